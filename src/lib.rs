@@ -1,0 +1,21 @@
+//! # dockcal
+//!
+//! Calibration and compensation of the attitude errors of a small-satellite
+//! docking test rig (Zhang, Sun, Lai, Dai: *Dynamics and Attitude Error
+//! Analysis for Dock Test System of Small Satellite*).
+//!
+//! The pipeline, one module per stage:
+//!
+//! - [`model`]: the rig's kinematics, exact chain and the paper's closed form, with Jacobians;
+//! - [`io`]: problem files, paper tables, atomic output;
+//! - [`analysis`]: the paper's worst-case attitude error analysis (Section 4).
+//!
+//! Radians inside; degrees and arc-seconds only at the edges.
+#![warn(missing_docs)]
+
+pub mod analysis;
+pub mod io;
+pub mod model;
+pub mod plot;
+
+pub use model::{Attitude, JointAngles, ModelKind, RigParams};

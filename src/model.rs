@@ -1,0 +1,695 @@
+//! The rig's attitude model: the exact rotation chain of `MODEL.md`, the
+//! paper's first-order closed form (Eqs. 23–26), their read-off into yaw,
+//! roll and pitch, and analytic Jacobians of both.
+//!
+//! Conventions (see `MODEL.md`):
+//!
+//! ```text
+//! E(ψ, θ, φ) = Rz(φ + Δφ) · Rot(n, ψ + Δψ) · Rx(θ + Δθ)
+//! n          = (−sin δ₂, √(1 − sin²δ₁ − sin²δ₂), −sin δ₁)
+//! E          = Rz(β) · Rx(α) · Ry(γ)
+//! α = asin(E₃₂),  γ = atan2(−E₃₁, E₃₃),  β = atan2(−E₁₂, E₂₂)
+//! ```
+//!
+//! Every bias enters with `+`: the actual joint angle is the commanded
+//! angle plus the bias. All angles are radians inside this module.
+
+use nalgebra::{Matrix3, SMatrix, Vector3};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::FRAC_PI_2;
+use std::fmt;
+use std::str::FromStr;
+
+/// Arc-seconds per radian.
+pub const ARCSEC_PER_RAD: f64 = 180.0 * 3600.0 / std::f64::consts::PI;
+
+/// Converts arc-seconds to radians.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// assert_relative_eq!(dockcal::model::arcsec_to_rad(3600.0), 1f64.to_radians());
+/// ```
+pub fn arcsec_to_rad(arcsec: f64) -> f64 {
+    arcsec / ARCSEC_PER_RAD
+}
+
+/// Converts radians to arc-seconds.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// assert_relative_eq!(dockcal::model::rad_to_arcsec(1f64.to_radians()), 3600.0, epsilon = 1e-9);
+/// ```
+pub fn rad_to_arcsec(rad: f64) -> f64 {
+    rad * ARCSEC_PER_RAD
+}
+
+/// Names of the five rig parameters, in the order of [`RigParams::to_array`].
+pub const PARAM_NAMES: [&str; 5] = ["delta1", "delta2", "bias_psi", "bias_theta", "bias_phi"];
+
+/// The five error parameters of the rig, in radians.
+///
+/// `delta1`, `delta2` tilt the yaw joint's axis (δ₂ in its x component,
+/// δ₁ in its z component); the biases are joint zero errors, with
+/// actual joint angle = commanded + bias.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// use dockcal::model::RigParams;
+/// let p = RigParams::from_arcsec(30.0, -30.0, 0.0, 3.6, 0.0);
+/// assert_relative_eq!(p.delta1_arcsec(), 30.0, epsilon = 1e-12);
+/// assert_relative_eq!(p.bias_theta_deg(), 0.001, epsilon = 1e-15);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RigParams {
+    /// Tilt of the yaw axis, z component (rad).
+    pub delta1: f64,
+    /// Tilt of the yaw axis, x component (rad).
+    pub delta2: f64,
+    /// Zero error of the yaw joint ψ (rad).
+    pub bias_psi: f64,
+    /// Zero error of the tilt joint θ (rad).
+    pub bias_theta: f64,
+    /// Zero error of the third joint φ (rad).
+    pub bias_phi: f64,
+}
+
+impl RigParams {
+    /// The ideal rig: every parameter zero.
+    pub fn ideal() -> Self {
+        Self::default()
+    }
+
+    /// Builds the parameters from arc-seconds.
+    pub fn from_arcsec(d1: f64, d2: f64, bpsi: f64, btheta: f64, bphi: f64) -> Self {
+        Self::from_array([d1, d2, bpsi, btheta, bphi].map(arcsec_to_rad))
+    }
+
+    /// Builds the parameters from degrees.
+    pub fn from_deg(d1: f64, d2: f64, bpsi: f64, btheta: f64, bphi: f64) -> Self {
+        Self::from_array([d1, d2, bpsi, btheta, bphi].map(f64::to_radians))
+    }
+
+    /// The parameters as an array in the order of [`PARAM_NAMES`] (rad).
+    pub fn to_array(&self) -> [f64; 5] {
+        [
+            self.delta1,
+            self.delta2,
+            self.bias_psi,
+            self.bias_theta,
+            self.bias_phi,
+        ]
+    }
+
+    /// Builds the parameters from an array in the order of [`PARAM_NAMES`] (rad).
+    pub fn from_array(a: [f64; 5]) -> Self {
+        Self {
+            delta1: a[0],
+            delta2: a[1],
+            bias_psi: a[2],
+            bias_theta: a[3],
+            bias_phi: a[4],
+        }
+    }
+
+    /// The parameters in arc-seconds, in the order of [`PARAM_NAMES`].
+    pub fn to_arcsec(&self) -> [f64; 5] {
+        self.to_array().map(rad_to_arcsec)
+    }
+
+    /// δ₁ in arc-seconds.
+    pub fn delta1_arcsec(&self) -> f64 {
+        rad_to_arcsec(self.delta1)
+    }
+    /// δ₂ in arc-seconds.
+    pub fn delta2_arcsec(&self) -> f64 {
+        rad_to_arcsec(self.delta2)
+    }
+    /// Δψ in degrees.
+    pub fn bias_psi_deg(&self) -> f64 {
+        self.bias_psi.to_degrees()
+    }
+    /// Δθ in degrees.
+    pub fn bias_theta_deg(&self) -> f64 {
+        self.bias_theta.to_degrees()
+    }
+    /// Δφ in degrees.
+    pub fn bias_phi_deg(&self) -> f64 {
+        self.bias_phi.to_degrees()
+    }
+
+    /// The unit yaw axis `n` tilted by δ₁ and δ₂.
+    pub fn yaw_axis(&self) -> Vector3<f64> {
+        let (s1, s2) = (self.delta1.sin(), self.delta2.sin());
+        Vector3::new(-s2, (1.0 - s1 * s1 - s2 * s2).sqrt(), -s1)
+    }
+}
+
+/// Commanded joint angles of the rig (rad).
+///
+/// ```
+/// use dockcal::model::JointAngles;
+/// let j = JointAngles::from_deg(2.0, 8.0, 0.0);
+/// assert!(j.check_domain().is_ok());
+/// assert!(JointAngles::from_deg(0.0, 95.0, 0.0).check_domain().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct JointAngles {
+    /// Yaw joint ψ (rad).
+    pub psi: f64,
+    /// Tilt joint θ (rad).
+    pub theta: f64,
+    /// Third joint φ (rad).
+    pub phi: f64,
+}
+
+/// Why a set of joint angles lies outside the model's domain.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DomainError {
+    /// An angle is NaN or infinite.
+    #[error("{name} is not a finite number")]
+    NotFinite {
+        /// The joint's name.
+        name: &'static str,
+    },
+    /// |ψ| or |θ| is 90° or more, where the read-off or the closed form is singular.
+    #[error("|{name}| = {value_deg}° is outside the model's domain (|{name}| < 90°)")]
+    OutOfRange {
+        /// The joint's name.
+        name: &'static str,
+        /// The offending value (deg).
+        value_deg: f64,
+    },
+}
+
+impl JointAngles {
+    /// Builds joint angles from radians.
+    pub fn new(psi: f64, theta: f64, phi: f64) -> Self {
+        Self { psi, theta, phi }
+    }
+
+    /// Builds joint angles from degrees.
+    pub fn from_deg(psi: f64, theta: f64, phi: f64) -> Self {
+        Self::new(psi.to_radians(), theta.to_radians(), phi.to_radians())
+    }
+
+    /// The angles as `[ψ, θ, φ]` (rad).
+    pub fn to_array(&self) -> [f64; 3] {
+        [self.psi, self.theta, self.phi]
+    }
+
+    /// The angles in degrees, `[ψ, θ, φ]`.
+    pub fn to_deg(&self) -> [f64; 3] {
+        self.to_array().map(f64::to_degrees)
+    }
+
+    /// Checks that the angles are finite and |ψ|, |θ| < 90°: the model's domain.
+    pub fn check_domain(&self) -> Result<(), DomainError> {
+        for (name, v) in [("psi", self.psi), ("theta", self.theta), ("phi", self.phi)] {
+            if !v.is_finite() {
+                return Err(DomainError::NotFinite { name });
+            }
+        }
+        for (name, v) in [("psi", self.psi), ("theta", self.theta)] {
+            if v.abs() >= FRAC_PI_2 {
+                return Err(DomainError::OutOfRange {
+                    name,
+                    value_deg: v.to_degrees(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The actual joint angles `commanded + bias`.
+    pub fn actual(&self, p: &RigParams) -> Self {
+        Self::new(
+            self.psi + p.bias_psi,
+            self.theta + p.bias_theta,
+            self.phi + p.bias_phi,
+        )
+    }
+}
+
+/// Attitude of the docking mechanism (rad): yaw γ, roll α, pitch β.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Attitude {
+    /// Yaw γ (rad).
+    pub yaw: f64,
+    /// Roll α (rad).
+    pub roll: f64,
+    /// Pitch β (rad).
+    pub pitch: f64,
+}
+
+impl Attitude {
+    /// Builds an attitude from radians.
+    pub fn new(yaw: f64, roll: f64, pitch: f64) -> Self {
+        Self { yaw, roll, pitch }
+    }
+    /// `[γ, α, β]` (rad).
+    pub fn to_array(&self) -> [f64; 3] {
+        [self.yaw, self.roll, self.pitch]
+    }
+    /// `[γ, α, β]` in degrees.
+    pub fn to_deg(&self) -> [f64; 3] {
+        self.to_array().map(f64::to_degrees)
+    }
+    /// Per-axis difference `self − other`, with the pitch difference wrapped into (−π, π].
+    pub fn minus(&self, other: &Attitude) -> [f64; 3] {
+        [
+            self.yaw - other.yaw,
+            self.roll - other.roll,
+            wrap_pi(self.pitch - other.pitch),
+        ]
+    }
+    /// The rotation `Rz(β) · Rx(α) · Ry(γ)` of this attitude.
+    pub fn rotation(&self) -> Matrix3<f64> {
+        rot_z(self.pitch) * rot_x(self.roll) * rot_y(self.yaw)
+    }
+}
+
+/// Wraps an angle into (−π, π].
+pub fn wrap_pi(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f64::consts::PI {
+        r - t
+    } else {
+        r
+    }
+}
+
+/// Which attitude model to evaluate.
+///
+/// ```
+/// use dockcal::model::ModelKind;
+/// let m: ModelKind = "closed".parse().unwrap();
+/// assert_eq!(m, ModelKind::Closed);
+/// assert_eq!(ModelKind::default().to_string(), "exact");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, Hash)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The exact rotation chain of `MODEL.md` (default).
+    #[default]
+    Exact,
+    /// The paper's first-order closed form (Eqs. 23–26).
+    Closed,
+}
+
+impl fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            ModelKind::Exact => "exact",
+            ModelKind::Closed => "closed",
+        })
+    }
+}
+
+impl FromStr for ModelKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "exact" => Ok(ModelKind::Exact),
+            "closed" => Ok(ModelKind::Closed),
+            _ => Err(format!("unknown model `{s}` (expected `exact` or `closed`)")),
+        }
+    }
+}
+
+/// The Jacobians of the attitude at one pose.
+///
+/// Rows are (γ, α, β); `params` has columns in the order of [`PARAM_NAMES`],
+/// `joints` has columns (ψ, θ, φ). Because a bias adds to its joint angle,
+/// the bias columns of `params` equal the columns of `joints`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeJacobian {
+    /// ∂(γ, α, β)/∂(δ₁, δ₂, Δψ, Δθ, Δφ).
+    pub params: SMatrix<f64, 3, 5>,
+    /// ∂(γ, α, β)/∂(ψ, θ, φ).
+    pub joints: Matrix3<f64>,
+}
+
+impl ModelKind {
+    /// The attitude of the rig with parameters `p` at commanded joints `j`.
+    ///
+    /// ```
+    /// use approx::assert_relative_eq;
+    /// use dockcal::model::{JointAngles, ModelKind, RigParams};
+    /// // Eq. 19 on the ideal rig: sin α = sin θ cos ψ.
+    /// let j = JointAngles::from_deg(6.0, 4.0, 0.0);
+    /// let a = ModelKind::Exact.attitude(&RigParams::ideal(), &j);
+    /// assert_relative_eq!(a.roll.sin(), j.theta.sin() * j.psi.cos(), epsilon = 1e-15);
+    /// ```
+    pub fn attitude(&self, p: &RigParams, j: &JointAngles) -> Attitude {
+        match self {
+            ModelKind::Exact => read_off(&exact_chain(p, j)),
+            ModelKind::Closed => closed_form(p, j).0,
+        }
+    }
+
+    /// The attitude together with its analytic Jacobians.
+    ///
+    /// ```
+    /// use approx::assert_relative_eq;
+    /// use dockcal::model::{JointAngles, ModelKind, RigParams};
+    /// let (_, jac) = ModelKind::Exact.attitude_jacobian(&RigParams::ideal(), &JointAngles::default());
+    /// // At the zero pose, a φ change is a pure pitch change.
+    /// assert_relative_eq!(jac.joints[(2, 2)], 1.0, epsilon = 1e-15);
+    /// ```
+    pub fn attitude_jacobian(&self, p: &RigParams, j: &JointAngles) -> (Attitude, AttitudeJacobian) {
+        let (att, jac) = match self {
+            ModelKind::Exact => exact_with_jacobian(p, j),
+            ModelKind::Closed => closed_form(p, j),
+        };
+        let joints = jac.fixed_columns::<3>(2).into_owned();
+        (
+            att,
+            AttitudeJacobian {
+                params: jac,
+                joints,
+            },
+        )
+    }
+}
+
+/// Elementary rotation about x.
+pub fn rot_x(t: f64) -> Matrix3<f64> {
+    let (s, c) = t.sin_cos();
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+}
+
+/// Elementary rotation about y.
+pub fn rot_y(t: f64) -> Matrix3<f64> {
+    let (s, c) = t.sin_cos();
+    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+}
+
+/// Elementary rotation about z.
+pub fn rot_z(t: f64) -> Matrix3<f64> {
+    let (s, c) = t.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Rotation by `t` about the unit axis `n` (Rodrigues).
+pub fn rot_axis(n: &Vector3<f64>, t: f64) -> Matrix3<f64> {
+    let k = skew(n);
+    Matrix3::identity() + k * t.sin() + k * k * (1.0 - t.cos())
+}
+
+/// The exact chain `E = Rz(φ + Δφ) · Rot(n, ψ + Δψ) · Rx(θ + Δθ)`.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// use dockcal::model::{exact_chain, JointAngles, RigParams};
+/// let e = exact_chain(&RigParams::from_arcsec(30.0, -30.0, 1.0, 2.0, 3.0), &JointAngles::from_deg(4.0, 6.0, 2.0));
+/// assert_relative_eq!(e.determinant(), 1.0, epsilon = 1e-14);
+/// ```
+pub fn exact_chain(p: &RigParams, j: &JointAngles) -> Matrix3<f64> {
+    let a = j.actual(p);
+    rot_z(a.phi) * rot_axis(&p.yaw_axis(), a.psi) * rot_x(a.theta)
+}
+
+/// Reads (γ, α, β) off a rotation `E = Rz(β) · Rx(α) · Ry(γ)`.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// use dockcal::model::{read_off, Attitude};
+/// let a = Attitude::new(0.1, -0.2, 0.3);
+/// let b = read_off(&a.rotation());
+/// assert_relative_eq!(b.yaw, 0.1, epsilon = 1e-15);
+/// assert_relative_eq!(b.roll, -0.2, epsilon = 1e-15);
+/// assert_relative_eq!(b.pitch, 0.3, epsilon = 1e-15);
+/// ```
+pub fn read_off(e: &Matrix3<f64>) -> Attitude {
+    Attitude {
+        roll: e[(2, 1)].clamp(-1.0, 1.0).asin(),
+        yaw: (-e[(2, 0)]).atan2(e[(2, 2)]),
+        pitch: (-e[(0, 1)]).atan2(e[(1, 1)]),
+    }
+}
+
+/// Differential of the read-off: d(γ, α, β) for a change dE of the matrix.
+fn read_off_diff(e: &Matrix3<f64>, de: &Matrix3<f64>) -> Vector3<f64> {
+    let (e31, e33) = (e[(2, 0)], e[(2, 2)]);
+    let (e12, e22) = (e[(0, 1)], e[(1, 1)]);
+    let e32 = e[(2, 1)];
+    let dyaw = (-e33 * de[(2, 0)] + e31 * de[(2, 2)]) / (e31 * e31 + e33 * e33);
+    let droll = de[(2, 1)] / (1.0 - e32 * e32).sqrt();
+    let dpitch = (-e22 * de[(0, 1)] + e12 * de[(1, 1)]) / (e12 * e12 + e22 * e22);
+    Vector3::new(dyaw, droll, dpitch)
+}
+
+/// Exact attitude and ∂/∂(δ₁, δ₂, P, T, Φ) (the last three are the actual joint angles).
+fn exact_with_jacobian(p: &RigParams, j: &JointAngles) -> (Attitude, SMatrix<f64, 3, 5>) {
+    let a = j.actual(p);
+    let n = p.yaw_axis();
+    let k = skew(&n);
+    let (sp, cp) = a.psi.sin_cos();
+    let rz = rot_z(a.phi);
+    let rn = Matrix3::identity() + k * sp + k * k * (1.0 - cp);
+    let rx = rot_x(a.theta);
+    let e = rz * rn * rx;
+
+    // ∂n/∂δ₁ and ∂n/∂δ₂.
+    let (s1, c1) = p.delta1.sin_cos();
+    let (s2, c2) = p.delta2.sin_cos();
+    let dn_d1 = Vector3::new(0.0, -s1 * c1 / n.y, -c1);
+    let dn_d2 = Vector3::new(-c2, -s2 * c2 / n.y, 0.0);
+    // ∂Rot/∂n along a direction v: sin t · [v]× + (1 − cos t)([v]×K + K[v]×).
+    let drn = |v: &Vector3<f64>| {
+        let sv = skew(v);
+        sv * sp + (sv * k + k * sv) * (1.0 - cp)
+    };
+    let kz = skew(&Vector3::z());
+    let kx = skew(&Vector3::x());
+    let des = [
+        rz * drn(&dn_d1) * rx,
+        rz * drn(&dn_d2) * rx,
+        rz * k * rn * rx,
+        e * kx,
+        kz * e,
+    ];
+    let mut jac = SMatrix::<f64, 3, 5>::zeros();
+    for (c, de) in des.iter().enumerate() {
+        jac.set_column(c, &read_off_diff(&e, de));
+    }
+    (read_off(&e), jac)
+}
+
+/// The paper's closed form (Eqs. 23–24 with biases inside, every bias `+`)
+/// and its analytic Jacobian ∂/∂(δ₁, δ₂, P, T, Φ).
+fn closed_form(p: &RigParams, j: &JointAngles) -> (Attitude, SMatrix<f64, 3, 5>) {
+    let a = j.actual(p);
+    let (d1, d2) = (p.delta1, p.delta2);
+    let (s, c) = a.psi.sin_cos();
+    let (st, ct) = a.theta.sin_cos();
+    let tt = st / ct;
+    let tp = s / c;
+    let sec2t = 1.0 / (ct * ct);
+    let sec2p = 1.0 / (c * c);
+    let omc = 1.0 - c;
+
+    // e_i and their gradients over (δ₁, δ₂, P, T); ∂/∂Φ is zero.
+    let e1 = tt * (d1 * omc / c + d2 * tp);
+    let g1 = [
+        tt * omc / c,
+        tt * tp,
+        tt * (d1 * s + d2) * sec2p,
+        sec2t * (d1 * omc / c + d2 * tp),
+    ];
+    let e2 = ct * (d1 * omc + d2 * s);
+    let g2 = [
+        ct * omc,
+        ct * s,
+        ct * (d1 * s + d2 * c),
+        -st * (d1 * omc + d2 * s),
+    ];
+    let e3 = d1 * s - d2 * omc;
+    let g3 = [s, -omc, d1 * c - d2 * s, 0.0];
+    let e4 = tt * (d1 * omc - d2 * s);
+    let g4 = [
+        tt * omc,
+        -tt * s,
+        tt * (d1 * s - d2 * c),
+        sec2t * (d1 * omc - d2 * s),
+    ];
+
+    // γ = atan(u), u = tan P / (cos T (1 + e₁)).
+    let den = ct * (1.0 + e1);
+    let u = tp / den;
+    let dnum = [0.0, 0.0, sec2p, 0.0];
+    let dden = [
+        ct * g1[0],
+        ct * g1[1],
+        ct * g1[2],
+        -st * (1.0 + e1) + ct * g1[3],
+    ];
+    // α = asin(w), w = sin T cos P − e₂.
+    let w = st * c - e2;
+    let dw = [-g2[0], -g2[1], -st * s - g2[2], ct * c - g2[3]];
+    // β = Φ + atan(v), v = −(sin P tan T + e₃)/(1 − e₄).
+    let nb = s * tt + e3;
+    let db = 1.0 - e4;
+    let v = -nb / db;
+    let dnb = [g3[0], g3[1], c * tt + g3[2], s * sec2t + g3[3]];
+    let ddb = [-g4[0], -g4[1], -g4[2], -g4[3]];
+
+    let att = Attitude {
+        yaw: u.atan(),
+        roll: w.clamp(-1.0, 1.0).asin(),
+        pitch: a.phi + v.atan(),
+    };
+    let mut jac = SMatrix::<f64, 3, 5>::zeros();
+    let ky = 1.0 / (1.0 + u * u);
+    let kr = 1.0 / (1.0 - w * w).sqrt();
+    let kp = 1.0 / (1.0 + v * v);
+    for i in 0..4 {
+        let du = (dnum[i] * den - tp * dden[i]) / (den * den);
+        let dv = -(dnb[i] * db - nb * ddb[i]) / (db * db);
+        jac[(0, i)] = ky * du;
+        jac[(1, i)] = kr * dw[i];
+        jac[(2, i)] = kp * dv;
+    }
+    jac[(2, 4)] = 1.0;
+    (att, jac)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use proptest::prelude::*;
+
+    fn central_diff_params(m: ModelKind, p: &RigParams, j: &JointAngles) -> SMatrix<f64, 3, 5> {
+        let h = 1e-6;
+        let mut out = SMatrix::<f64, 3, 5>::zeros();
+        for c in 0..5 {
+            let mut a = p.to_array();
+            a[c] += h;
+            let up = m.attitude(&RigParams::from_array(a), j).to_array();
+            a[c] -= 2.0 * h;
+            let dn = m.attitude(&RigParams::from_array(a), j).to_array();
+            for r in 0..3 {
+                out[(r, c)] = (up[r] - dn[r]) / (2.0 * h);
+            }
+        }
+        out
+    }
+
+    fn central_diff_joints(m: ModelKind, p: &RigParams, j: &JointAngles) -> Matrix3<f64> {
+        let h = 1e-6;
+        let mut out = Matrix3::zeros();
+        for c in 0..3 {
+            let mut a = j.to_array();
+            a[c] += h;
+            let up = m.attitude(p, &JointAngles::new(a[0], a[1], a[2])).to_array();
+            a[c] -= 2.0 * h;
+            let dn = m.attitude(p, &JointAngles::new(a[0], a[1], a[2])).to_array();
+            for r in 0..3 {
+                out[(r, c)] = (up[r] - dn[r]) / (2.0 * h);
+            }
+        }
+        out
+    }
+
+    fn deg() -> impl Strategy<Value = f64> {
+        -30.0f64..30.0
+    }
+    fn tilt() -> impl Strategy<Value = f64> {
+        -3600.0f64..3600.0
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        #[test]
+        fn jacobians_match_central_differences(
+            psi in deg(), theta in deg(), phi in deg(),
+            d1 in tilt(), d2 in tilt(), bp in tilt(), bt in tilt(), bf in tilt(),
+        ) {
+            let p = RigParams::from_arcsec(d1, d2, bp, bt, bf);
+            let j = JointAngles::from_deg(psi, theta, phi);
+            for m in [ModelKind::Exact, ModelKind::Closed] {
+                let (_, jac) = m.attitude_jacobian(&p, &j);
+                let fd = central_diff_params(m, &p, &j);
+                let fdj = central_diff_joints(m, &p, &j);
+                for r in 0..3 {
+                    for c in 0..5 {
+                        prop_assert!((jac.params[(r, c)] - fd[(r, c)]).abs() < 1e-7,
+                            "{m} params ({r},{c}): {} vs {}", jac.params[(r, c)], fd[(r, c)]);
+                    }
+                    for c in 0..3 {
+                        prop_assert!((jac.joints[(r, c)] - fdj[(r, c)]).abs() < 1e-7);
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn chain_is_orthonormal(
+            psi in deg(), theta in deg(), phi in deg(), d1 in tilt(), d2 in tilt(),
+        ) {
+            let p = RigParams::from_arcsec(d1, d2, 0.0, 0.0, 0.0);
+            let e = exact_chain(&p, &JointAngles::from_deg(psi, theta, phi));
+            let err = (e.transpose() * e - Matrix3::identity()).abs().max();
+            prop_assert!(err < 1e-14);
+            prop_assert!((e.determinant() - 1.0).abs() < 1e-14);
+        }
+
+        #[test]
+        fn read_off_inverts_composition(
+            yaw in -3.1f64..3.1, roll in -1.55f64..1.55, pitch in -3.1f64..3.1,
+        ) {
+            let a = Attitude::new(yaw, roll, pitch);
+            let b = read_off(&a.rotation());
+            prop_assert!((a.yaw - b.yaw).abs() < 1e-12);
+            prop_assert!((a.roll - b.roll).abs() < 1e-12);
+            prop_assert!((a.pitch - b.pitch).abs() < 1e-12);
+        }
+
+        #[test]
+        fn eq19_holds_on_the_ideal_rig(psi in -60.0f64..60.0, theta in -60.0f64..60.0, phi in -60.0f64..60.0) {
+            let j = JointAngles::from_deg(psi, theta, phi);
+            let (ps, th, ph) = (j.psi, j.theta, j.phi);
+            let bbar = (-th.tan() * ps.sin()).atan();
+            let want = [(ps.tan() / th.cos()).atan(), (th.sin() * ps.cos()).asin(), ph + bbar];
+            for m in [ModelKind::Exact, ModelKind::Closed] {
+                let got = m.attitude(&RigParams::ideal(), &j).to_array();
+                for k in 0..3 {
+                    prop_assert!((got[k] - want[k]).abs() < 1e-13, "{m} axis {k}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn yaw_axis_is_unit_and_tilted_as_documented() {
+        let p = RigParams::from_arcsec(10.0, 20.0, 0.0, 0.0, 0.0);
+        let n = p.yaw_axis();
+        assert_relative_eq!(n.norm(), 1.0, epsilon = 1e-15);
+        assert!(n.x < 0.0 && n.z < 0.0);
+        assert_relative_eq!(n.x, -p.delta2.sin());
+        assert_relative_eq!(n.z, -p.delta1.sin());
+    }
+
+    #[test]
+    fn tilt_has_no_effect_at_zero_yaw() {
+        let j = JointAngles::from_deg(0.0, 7.0, 3.0);
+        let a0 = ModelKind::Exact.attitude(&RigParams::ideal(), &j);
+        let a1 = ModelKind::Exact.attitude(&RigParams::from_arcsec(60.0, -45.0, 0.0, 0.0, 0.0), &j);
+        for (x, y) in a0.to_array().iter().zip(a1.to_array()) {
+            assert_relative_eq!(*x, y, epsilon = 1e-15);
+        }
+    }
+
+    #[test]
+    fn wrap_pi_wraps() {
+        assert_relative_eq!(wrap_pi(3.0 * std::f64::consts::PI), std::f64::consts::PI);
+        assert_relative_eq!(wrap_pi(-0.5), -0.5);
+    }
+}
