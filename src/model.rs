@@ -312,7 +312,9 @@ impl FromStr for ModelKind {
         match s {
             "exact" => Ok(ModelKind::Exact),
             "closed" => Ok(ModelKind::Closed),
-            _ => Err(format!("unknown model `{s}` (expected `exact` or `closed`)")),
+            _ => Err(format!(
+                "unknown model `{s}` (expected `exact` or `closed`)"
+            )),
         }
     }
 }
@@ -357,7 +359,11 @@ impl ModelKind {
     /// // At the zero pose, a φ change is a pure pitch change.
     /// assert_relative_eq!(jac.joints[(2, 2)], 1.0, epsilon = 1e-15);
     /// ```
-    pub fn attitude_jacobian(&self, p: &RigParams, j: &JointAngles) -> (Attitude, AttitudeJacobian) {
+    pub fn attitude_jacobian(
+        &self,
+        p: &RigParams,
+        j: &JointAngles,
+    ) -> (Attitude, AttitudeJacobian) {
         let (att, jac) = match self {
             ModelKind::Exact => exact_with_jacobian(p, j),
             ModelKind::Closed => closed_form(p, j),
@@ -587,9 +593,13 @@ mod tests {
         for c in 0..3 {
             let mut a = j.to_array();
             a[c] += h;
-            let up = m.attitude(p, &JointAngles::new(a[0], a[1], a[2])).to_array();
+            let up = m
+                .attitude(p, &JointAngles::new(a[0], a[1], a[2]))
+                .to_array();
             a[c] -= 2.0 * h;
-            let dn = m.attitude(p, &JointAngles::new(a[0], a[1], a[2])).to_array();
+            let dn = m
+                .attitude(p, &JointAngles::new(a[0], a[1], a[2]))
+                .to_array();
             for r in 0..3 {
                 out[(r, c)] = (up[r] - dn[r]) / (2.0 * h);
             }

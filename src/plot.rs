@@ -1,1 +1,184 @@
-//! p
+//! SVG plots (plotters): heatmaps of errors over the envelope, time histories.
+
+use crate::grid::Grid2;
+use plotters::prelude::*;
+
+/// One heatmap panel: a title and values over a grid (x-major), already in display units.
+#[derive(Debug, Clone)]
+pub struct Panel<'a> {
+    /// Panel title, units included.
+    pub title: String,
+    /// Values over the grid, x-major.
+    pub values: &'a [f64],
+}
+
+/// A diverging colour for `v` in `[-m, m]`: blue below zero, white at zero, red above.
+fn diverging(v: f64, m: f64) -> RGBColor {
+    let t = if m > 0.0 {
+        (v / m).clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let fade = |c: f64| (255.0 * (1.0 - t.abs()) + c * t.abs()) as u8;
+    if t >= 0.0 {
+        RGBColor(fade(200.0), fade(30.0), fade(30.0))
+    } else {
+        RGBColor(fade(30.0), fade(60.0), fade(200.0))
+    }
+}
+
+/// Draws heatmap panels side by side over a grid whose axes are in degrees.
+/// Each panel has its own symmetric colour scale, printed in its title.
+///
+/// ```
+/// use dockcal::grid::Grid2;
+/// use dockcal::plot::{heatmaps_svg, Panel};
+/// let g = Grid2::new(vec![0.0, 1.0], vec![0.0, 1.0]).unwrap();
+/// let v = [0.0, 1.0, -1.0, 0.5];
+/// let svg = heatmaps_svg("test", "psi (deg)", "theta (deg)", &g, &[Panel { title: "x (arcsec)".into(), values: &v }]).unwrap();
+/// assert!(svg.starts_with("<svg"));
+/// ```
+pub fn heatmaps_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    grid_deg: &Grid2,
+    panels: &[Panel<'_>],
+) -> Result<String, String> {
+    let mut svg = String::new();
+    let w = 420 * panels.len().max(1) as u32;
+    {
+        let root = SVGBackend::with_string(&mut svg, (w, 460)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let root = root
+            .titled(title, ("sans-serif", 18))
+            .map_err(|e| e.to_string())?;
+        let areas = root.split_evenly((1, panels.len().max(1)));
+        let (xs, ys) = (&grid_deg.xs, &grid_deg.ys);
+        let half = |a: &[f64], i: usize| {
+            let lo = if i == 0 {
+                a[0]
+            } else {
+                0.5 * (a[i - 1] + a[i])
+            };
+            let hi = if i + 1 == a.len() {
+                a[i]
+            } else {
+                0.5 * (a[i] + a[i + 1])
+            };
+            (lo, hi)
+        };
+        for (area, p) in areas.iter().zip(panels) {
+            let m = p.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let caption = format!("{}  [±{:.3}]", p.title, m);
+            let mut chart = ChartBuilder::on(area)
+                .caption(caption, ("sans-serif", 14))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(45)
+                .build_cartesian_2d(xs[0]..xs[xs.len() - 1], ys[0]..ys[ys.len() - 1])
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_desc(x_label)
+                .y_desc(y_label)
+                .draw()
+                .map_err(|e| e.to_string())?;
+            let cells = (0..xs.len()).flat_map(|i| (0..ys.len()).map(move |j| (i, j)));
+            chart
+                .draw_series(cells.map(|(i, j)| {
+                    let (x0, x1) = half(xs, i);
+                    let (y0, y1) = half(ys, j);
+                    let c = diverging(p.values[grid_deg.index(i, j)], m);
+                    Rectangle::new([(x0, y0), (x1, y1)], c.filled())
+                }))
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// One line of a line plot: a label and its points.
+#[derive(Debug, Clone)]
+pub struct Line {
+    /// Legend label.
+    pub label: String,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Draws stacked line plots sharing an x axis; each entry is (y label, lines).
+///
+/// ```
+/// use dockcal::plot::{lines_svg, Line};
+/// let l = Line { label: "a".into(), points: vec![(0.0, 0.0), (1.0, 1.0)] };
+/// let svg = lines_svg("t", "time (s)", &[("y".into(), vec![l])]).unwrap();
+/// assert!(svg.contains("<svg"));
+/// ```
+pub fn lines_svg(
+    title: &str,
+    x_label: &str,
+    panels: &[(String, Vec<Line>)],
+) -> Result<String, String> {
+    let mut svg = String::new();
+    {
+        let h = 300 * panels.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (800, h + 40)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let root = root
+            .titled(title, ("sans-serif", 18))
+            .map_err(|e| e.to_string())?;
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        for (area, (ylab, lines)) in areas.iter().zip(panels) {
+            let pts = lines.iter().flat_map(|l| l.points.iter());
+            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for &(x, y) in pts {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+            if x0 >= x1 {
+                x1 = x0 + 1.0;
+            }
+            if y0 >= y1 {
+                y0 -= 0.5;
+                y1 += 0.5;
+            }
+            let pad = 0.05 * (y1 - y0);
+            let mut chart = ChartBuilder::on(area)
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(70)
+                .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(ylab.as_str())
+                .draw()
+                .map_err(|e| e.to_string())?;
+            for (k, l) in lines.iter().enumerate() {
+                let color = Palette99::pick(k).to_rgba();
+                chart
+                    .draw_series(LineSeries::new(
+                        l.points.iter().copied(),
+                        color.stroke_width(2),
+                    ))
+                    .map_err(|e| e.to_string())?
+                    .label(l.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}

@@ -7,13 +7,20 @@ const TOL_DEG: f64 = 1e-9;
 
 #[test]
 fn every_reference_row_matches_both_models() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/attitude_vectors.csv");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/attitude_vectors.csv"
+    );
     let mut rdr = csv::Reader::from_path(path).unwrap();
     let headers = rdr.headers().unwrap().clone();
     let col = |name: &str| headers.iter().position(|h| h == name).unwrap();
     let (ipsi, ith, iph) = (col("psi_deg"), col("theta_deg"), col("phi_deg"));
     let (id1, id2) = (col("delta1_arcsec"), col("delta2_arcsec"));
-    let (ibp, ibt, ibf) = (col("bias_psi_deg"), col("bias_theta_deg"), col("bias_phi_deg"));
+    let (ibp, ibt, ibf) = (
+        col("bias_psi_deg"),
+        col("bias_theta_deg"),
+        col("bias_phi_deg"),
+    );
     let mut n = 0;
     let mut worst = [0.0f64; 2];
     for rec in rdr.records() {
@@ -42,5 +49,8 @@ fn every_reference_row_matches_both_models() {
         n += 1;
     }
     assert_eq!(n, 124, "the reference file holds 124 cases");
-    eprintln!("worst |diff|: exact {:e}°, closed {:e}°", worst[0], worst[1]);
+    eprintln!(
+        "worst |diff|: exact {:e}°, closed {:e}°",
+        worst[0], worst[1]
+    );
 }

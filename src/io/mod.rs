@@ -1,1 +1,363 @@
-//! io
+//! Input and output at the edges: problem files, CSV tables, atomic writes.
+//!
+//! Every error names the file, and where it can the line and the key or
+//! column. Every output is written to a temporary file beside its target
+//! and then renamed, so a failed run never leaves a half-written file.
+
+pub mod paper;
+pub mod problem;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+pub use problem::Problem;
+
+/// What went wrong reading or writing a file.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The file could not be opened or read.
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file could not be written.
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file's syntax or structure is wrong (TOML or CSV).
+    #[error("{path}:{line}:{column}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column (characters).
+        column: usize,
+        /// What was expected.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{path}:{line}: `{key}`: {message}")]
+    Value {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line (0 when unknown).
+        line: usize,
+        /// The key or column.
+        key: String,
+        /// What was expected.
+        message: String,
+    },
+}
+
+/// Where a CSV value sits, for error messages.
+#[derive(Debug, Clone)]
+pub struct CsvPos<'a> {
+    /// The file.
+    pub path: &'a Path,
+    /// 1-based line.
+    pub line: usize,
+    /// The column's name.
+    pub column: &'a str,
+}
+
+impl CsvPos<'_> {
+    /// An error at this position.
+    pub fn error(&self, message: impl fmt::Display) -> IoError {
+        IoError::Value {
+            path: self.path.to_path_buf(),
+            line: self.line,
+            key: self.column.to_string(),
+            message: message.to_string(),
+        }
+    }
+}
+
+/// Parses one CSV field as a finite number.
+///
+/// ```
+/// use dockcal::io::{parse_finite, CsvPos};
+/// use std::path::Path;
+/// let pos = CsvPos { path: Path::new("log.csv"), line: 3, column: "yaw_deg" };
+/// assert_eq!(parse_finite(" 1.5", &pos).unwrap(), 1.5);
+/// let err = parse_finite("NaN", &pos).unwrap_err().to_string();
+/// assert!(err.contains("log.csv:3") && err.contains("yaw_deg"));
+/// ```
+pub fn parse_finite(field: &str, pos: &CsvPos<'_>) -> Result<f64, IoError> {
+    let f = field.trim();
+    if f.is_empty() {
+        return Err(pos.error("missing value (expected a number)"));
+    }
+    match f.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(pos.error(format!("`{f}` is not a finite number"))),
+        Err(_) => Err(pos.error(format!("`{f}` is not a number"))),
+    }
+}
+
+/// One data row of a numeric CSV table: its line and the requested columns' values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CsvRow {
+    /// 1-based line in the file.
+    pub line: usize,
+    /// The values, in the order the columns were requested.
+    pub values: Vec<f64>,
+}
+
+/// Opens a CSV file with `#` comment lines and a header row.
+pub(crate) fn csv_reader(path: &Path) -> Result<csv::Reader<std::fs::File>, IoError> {
+    let file = std::fs::File::open(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(file))
+}
+
+/// Turns a csv crate error into an [`IoError`] naming the file and line.
+pub(crate) fn csv_error(path: &Path, e: csv::Error) -> IoError {
+    let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+    match e.into_kind() {
+        csv::ErrorKind::Io(source) => IoError::Read {
+            path: path.to_path_buf(),
+            source,
+        },
+        kind => IoError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            column: 1,
+            message: format!("{kind:?}"),
+        },
+    }
+}
+
+/// 1-based line of a CSV file's header: its first line that is not a `#` comment.
+pub(crate) fn header_line(path: &Path) -> usize {
+    use std::io::BufRead;
+    let Ok(f) = std::fs::File::open(path) else {
+        return 1;
+    };
+    std::io::BufReader::new(f)
+        .lines()
+        .map_while(Result::ok)
+        .position(|l| !l.trim_start().starts_with('#'))
+        .map_or(1, |i| i + 1)
+}
+
+/// Finds each named column in a header, or names the first one missing.
+pub(crate) fn locate_columns(
+    path: &Path,
+    headers: &csv::StringRecord,
+    columns: &[&str],
+) -> Result<Vec<usize>, IoError> {
+    let line = header_line(path);
+    columns
+        .iter()
+        .map(|c| {
+            headers
+                .iter()
+                .position(|h| h == *c)
+                .ok_or_else(|| IoError::Value {
+                    path: path.to_path_buf(),
+                    line,
+                    key: (*c).to_string(),
+                    message: format!(
+                        "missing column (the header must name {}; found {})",
+                        columns.join(","),
+                        headers.iter().collect::<Vec<_>>().join(",")
+                    ),
+                })
+        })
+        .collect()
+}
+
+/// Reads the named numeric columns of a CSV table (other columns are ignored).
+///
+/// Comment lines start with `#`. A missing column, a ragged row, an empty
+/// or non-numeric field, NaN or infinity is an error naming the file, the
+/// line and the column; so is a table with no rows.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.csv");
+/// std::fs::write(&p, "# a table\nb,a\n1,2\n3,4\n").unwrap();
+/// let rows = dockcal::io::read_numeric_csv(&p, &["a", "b"]).unwrap();
+/// assert_eq!(rows[1].values, vec![4.0, 3.0]);
+/// assert_eq!(rows[1].line, 4);
+/// ```
+pub fn read_numeric_csv(path: &Path, columns: &[&str]) -> Result<Vec<CsvRow>, IoError> {
+    let mut rdr = csv_reader(path)?;
+    let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
+    if headers.is_empty() {
+        return Err(IoError::Syntax {
+            path: path.to_path_buf(),
+            line: 1,
+            column: 1,
+            message: "the file is empty (expected a header row)".into(),
+        });
+    }
+    let idx = locate_columns(path, &headers, columns)?;
+    let mut rows = Vec::new();
+    for rec in rdr.records() {
+        let rec = rec.map_err(|e| csv_error(path, e))?;
+        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
+        if rec.len() != headers.len() {
+            return Err(IoError::Syntax {
+                path: path.to_path_buf(),
+                line,
+                column: 1,
+                message: format!(
+                    "ragged row: {} fields where the header has {}",
+                    rec.len(),
+                    headers.len()
+                ),
+            });
+        }
+        let values = idx
+            .iter()
+            .zip(columns)
+            .map(|(&i, c)| {
+                parse_finite(
+                    &rec[i],
+                    &CsvPos {
+                        path,
+                        line,
+                        column: c,
+                    },
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        rows.push(CsvRow { line, values });
+    }
+    if rows.is_empty() {
+        return Err(IoError::Syntax {
+            path: path.to_path_buf(),
+            line: header_line(path),
+            column: 1,
+            message: "the table has a header but no rows".into(),
+        });
+    }
+    Ok(rows)
+}
+
+/// Writes `bytes` to `path` atomically: to a temporary file beside it, then renamed.
+///
+/// Creates the parent directory if needed. On failure the target is untouched.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("sub/out.csv");
+/// dockcal::io::write_atomic(&p, b"a,b\n").unwrap();
+/// assert_eq!(std::fs::read_to_string(&p).unwrap(), "a,b\n");
+/// ```
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    use std::io::Write;
+    let werr = |source| IoError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir).map_err(werr)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(werr(e));
+    }
+    Ok(())
+}
+
+/// Formats rows of numbers as CSV under a header, with optional `#` comment lines first.
+///
+/// ```
+/// let s = dockcal::io::format_csv(&["# made by a test"], &["a_deg", "b_deg"], &[vec![1.0, 2.5]]);
+/// assert_eq!(s, "# made by a test\na_deg,b_deg\n1,2.5\n");
+/// ```
+pub fn format_csv(comments: &[&str], header: &[&str], rows: &[Vec<f64>]) -> String {
+    let mut s = String::new();
+    for c in comments {
+        s.push_str(c);
+        s.push('\n');
+    }
+    s.push_str(&header.join(","));
+    s.push('\n');
+    for r in rows {
+        let fields: Vec<String> = r.iter().map(|v| format!("{v}")).collect();
+        s.push_str(&fields.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// 1-based line and column of a byte offset in a text.
+pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_col_counts_from_one() {
+        let t = "ab\ncd\nef";
+        assert_eq!(line_col(t, 0), (1, 1));
+        assert_eq!(line_col(t, 4), (2, 2));
+        assert_eq!(line_col(t, 6), (3, 1));
+    }
+
+    #[test]
+    fn numeric_csv_rejects_bad_fields_with_position() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.csv");
+        for (body, want) in [
+            ("a,b\n1,2\n3,x\n", "t.csv:3: `b`: `x` is not a number"),
+            ("a,b\n1,2\n3\n", "t.csv:3:1: ragged row"),
+            ("a,b\n1,inf\n", "t.csv:2: `b`: `inf` is not a finite number"),
+            ("a,c\n1,2\n", "t.csv:1: `b`: missing column"),
+            ("a,b\n", "header but no rows"),
+            ("", "empty"),
+            ("a,b\n1,\n", "t.csv:2: `b`: missing value"),
+        ] {
+            std::fs::write(&p, body).unwrap();
+            let e = read_numeric_csv(&p, &["a", "b"]).unwrap_err().to_string();
+            assert!(e.contains(want), "{body:?}: got {e}");
+        }
+    }
+
+    #[test]
+    fn atomic_write_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.txt");
+        write_atomic(&p, b"1").unwrap();
+        write_atomic(&p, b"2").unwrap();
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "2");
+    }
+}

@@ -1,0 +1,505 @@
+//! Problem files: a rig's envelope, joint range, constants and settings, in TOML.
+//!
+//! The file is read into raw structs that remember where each value sits,
+//! then validated into a [`Problem`] in radians and SI units. An unknown
+//! key, a malformed value, or a value out of range is an [`IoError`]
+//! naming the file, the line and the key.
+//!
+//! ```
+//! let p = dockcal::io::Problem::load(std::path::Path::new(concat!(
+//!     env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+//! assert_eq!(p.groups.len(), 24);
+//! assert!((p.tolerance_arcsec() - 30.0).abs() < 1e-12);
+//! ```
+
+use super::{line_col, IoError};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+type Num = Spanned<f64>;
+type Pair = Spanned<[f64; 2]>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawProblem {
+    rig: RawRig,
+    envelope: RawBox,
+    joint_range: RawBox,
+    groups: RawGroups,
+    friction: RawFriction,
+    contact: RawContact,
+    inertia: RawInertia,
+    #[serde(default)]
+    paper: RawPaper,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRig {
+    name: String,
+    nonorthogonality_tolerance_arcsec: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBox {
+    psi_deg: Pair,
+    theta_deg: Pair,
+    phi_deg: Pair,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGroups {
+    psi_deg: Spanned<Vec<f64>>,
+    theta_deg: Spanned<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFriction {
+    mu: Num,
+    load_n: Num,
+    ball_radius_m: Num,
+    mandrel_radius_m: Num,
+    alpha1_deg: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawContact {
+    stiffness: Num,
+    damping: Num,
+    exponent: Num,
+    jaw_speed_m_per_s: Num,
+    groove_angle_deg: Num,
+    jaw_arm_m: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInertia {
+    jz_kg_m2: Num,
+    mandrel_kg_m2: Spanned<[f64; 3]>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawPaper {
+    table2: Option<String>,
+    table3: Option<String>,
+}
+
+/// A closed interval `[lo, hi]` (rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interval {
+    /// Lower end (rad).
+    pub lo: f64,
+    /// Upper end (rad).
+    pub hi: f64,
+}
+
+impl Interval {
+    /// Whether `x` lies in the interval.
+    pub fn contains(&self, x: f64) -> bool {
+        x >= self.lo && x <= self.hi
+    }
+    /// `n ≥ 2` evenly spaced points from `lo` to `hi`, both included.
+    pub fn linspace(&self, n: usize) -> Vec<f64> {
+        let n = n.max(2);
+        (0..n)
+            .map(|i| self.lo + (self.hi - self.lo) * i as f64 / (n - 1) as f64)
+            .collect()
+    }
+}
+
+/// A box over the three joints (rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointBox {
+    /// Yaw joint ψ.
+    pub psi: Interval,
+    /// Tilt joint θ.
+    pub theta: Interval,
+    /// Third joint φ.
+    pub phi: Interval,
+}
+
+impl JointBox {
+    /// The three intervals in the order ψ, θ, φ.
+    pub fn axes(&self) -> [Interval; 3] {
+        [self.psi, self.theta, self.phi]
+    }
+}
+
+/// Friction constants of the spherical joint (Eq. 5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Friction {
+    /// Friction coefficient μ.
+    pub mu: f64,
+    /// Axial load Q (N).
+    pub load_n: f64,
+    /// Ball radius R (m).
+    pub ball_radius_m: f64,
+    /// Mandrel radius r (m).
+    pub mandrel_radius_m: f64,
+    /// Contact half-angle α₁ (rad).
+    pub alpha1: f64,
+}
+
+/// Contact constants of the jaws (Eqs. 6–10).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Equivalent stiffness k (N/mⁿ).
+    pub stiffness: f64,
+    /// Damping D (N·s/m).
+    pub damping: f64,
+    /// Stiffness exponent n.
+    pub exponent: f64,
+    /// Radial jaw speed v₀ (m/s).
+    pub jaw_speed_m_per_s: f64,
+    /// Opening angle of the V-groove (rad).
+    pub groove_angle: f64,
+    /// Jaw arm a (m).
+    pub jaw_arm_m: f64,
+}
+
+/// Rotational inertias (kg·m²).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inertia {
+    /// Hanger frame about z, J_z.
+    pub jz: f64,
+    /// Mandrel principal inertias A, B, C about ξ, η, ζ.
+    pub mandrel: [f64; 3],
+}
+
+/// A validated problem: a rig, its envelope and limits, its constants.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// The rig's name.
+    pub name: String,
+    /// Tolerance d on the non-orthogonality δ₁, δ₂ (rad).
+    pub tolerance: f64,
+    /// The operating envelope of desired setpoints.
+    pub envelope: JointBox,
+    /// What the joints can reach (contains the envelope).
+    pub joint_range: JointBox,
+    /// The paper's groups (ψ, θ) of Table 1 (rad).
+    pub groups: Vec<(f64, f64)>,
+    /// Friction of the spherical joint.
+    pub friction: Friction,
+    /// Jaw contact.
+    pub contact: Contact,
+    /// Inertias.
+    pub inertia: Inertia,
+    /// The paper's Table 2 (kinematic errors), resolved against the file's folder.
+    pub table2: Option<PathBuf>,
+    /// The paper's Table 3 (printed attitude errors), resolved against the file's folder.
+    pub table3: Option<PathBuf>,
+}
+
+struct Checker<'a> {
+    path: &'a Path,
+    text: &'a str,
+}
+
+impl Checker<'_> {
+    fn err<T>(&self, key: &str, v: &Spanned<T>, message: String) -> IoError {
+        IoError::Value {
+            path: self.path.to_path_buf(),
+            line: line_col(self.text, v.span().start).0,
+            key: key.to_string(),
+            message,
+        }
+    }
+
+    /// `v` within `[lo, hi]` (or `(lo, hi]` etc. as `open_lo`/`open_hi` say).
+    fn num(
+        &self,
+        key: &str,
+        v: &Num,
+        lo: f64,
+        hi: f64,
+        open_lo: bool,
+        open_hi: bool,
+    ) -> Result<f64, IoError> {
+        let x = *v.get_ref();
+        let ok_lo = if open_lo { x > lo } else { x >= lo };
+        let ok_hi = if open_hi { x < hi } else { x <= hi };
+        if x.is_finite() && ok_lo && ok_hi {
+            Ok(x)
+        } else {
+            let range = format!(
+                "{}{lo}, {hi}{}",
+                if open_lo { "(" } else { "[" },
+                if open_hi { ")" } else { "]" }
+            );
+            Err(self.err(key, v, format!("{x} is out of range (allowed {range})")))
+        }
+    }
+
+    fn positive(&self, key: &str, v: &Num) -> Result<f64, IoError> {
+        self.num(key, v, 0.0, f64::INFINITY, true, true)
+    }
+
+    fn interval(&self, key: &str, v: &Pair, limit_deg: f64) -> Result<Interval, IoError> {
+        let [lo, hi] = *v.get_ref();
+        if !(lo.is_finite() && hi.is_finite() && lo < hi && lo > -limit_deg && hi < limit_deg) {
+            return Err(self.err(
+                key,
+                v,
+                format!("[{lo}, {hi}] must be an interval [lo, hi] with -{limit_deg} < lo < hi < {limit_deg}"),
+            ));
+        }
+        Ok(Interval {
+            lo: lo.to_radians(),
+            hi: hi.to_radians(),
+        })
+    }
+
+    fn joint_box(&self, section: &str, b: &RawBox) -> Result<JointBox, IoError> {
+        Ok(JointBox {
+            psi: self.interval(&format!("{section}.psi_deg"), &b.psi_deg, 90.0)?,
+            theta: self.interval(&format!("{section}.theta_deg"), &b.theta_deg, 90.0)?,
+            phi: self.interval(&format!("{section}.phi_deg"), &b.phi_deg, 180.0)?,
+        })
+    }
+}
+
+impl Problem {
+    /// Reads and validates a problem file.
+    pub fn load(path: &Path) -> Result<Problem, IoError> {
+        let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Validates problem-file text; `path` names it in errors and anchors relative paths.
+    pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
+        let raw: RawProblem = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
+            IoError::Syntax {
+                path: path.to_path_buf(),
+                line,
+                column,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        let c = Checker { path, text };
+
+        let tolerance_arcsec = c.num(
+            "rig.nonorthogonality_tolerance_arcsec",
+            &raw.rig.nonorthogonality_tolerance_arcsec,
+            0.0,
+            3600.0,
+            false,
+            false,
+        )?;
+        let envelope = c.joint_box("envelope", &raw.envelope)?;
+        let joint_range = c.joint_box("joint_range", &raw.joint_range)?;
+        let raw_range = [
+            ("joint_range.psi_deg", &raw.joint_range.psi_deg),
+            ("joint_range.theta_deg", &raw.joint_range.theta_deg),
+            ("joint_range.phi_deg", &raw.joint_range.phi_deg),
+        ];
+        for ((env, rng), (key, raw_v)) in envelope
+            .axes()
+            .iter()
+            .zip(joint_range.axes())
+            .zip(raw_range)
+        {
+            if rng.lo > env.lo + 1e-12 || rng.hi < env.hi - 1e-12 {
+                return Err(c.err(
+                    key,
+                    raw_v,
+                    format!(
+                        "the joint range must contain the envelope [{}, {}] deg",
+                        env.lo.to_degrees(),
+                        env.hi.to_degrees()
+                    ),
+                ));
+            }
+        }
+
+        let mut groups = Vec::new();
+        for (key, v) in [
+            ("groups.psi_deg", &raw.groups.psi_deg),
+            ("groups.theta_deg", &raw.groups.theta_deg),
+        ] {
+            if v.get_ref().is_empty()
+                || v.get_ref()
+                    .iter()
+                    .any(|x| !x.is_finite() || x.abs() >= 90.0)
+            {
+                return Err(c.err(
+                    key,
+                    v,
+                    "expected a non-empty list of angles with |angle| < 90 deg".into(),
+                ));
+            }
+        }
+        for &psi in raw.groups.psi_deg.get_ref() {
+            for &theta in raw.groups.theta_deg.get_ref() {
+                groups.push((psi.to_radians(), theta.to_radians()));
+            }
+        }
+
+        let f = &raw.friction;
+        let ball = c.positive("friction.ball_radius_m", &f.ball_radius_m)?;
+        let friction = Friction {
+            mu: c.num("friction.mu", &f.mu, 0.0, 2.0, false, false)?,
+            load_n: c.num(
+                "friction.load_n",
+                &f.load_n,
+                0.0,
+                f64::INFINITY,
+                false,
+                true,
+            )?,
+            ball_radius_m: ball,
+            mandrel_radius_m: c.num(
+                "friction.mandrel_radius_m",
+                &f.mandrel_radius_m,
+                0.0,
+                ball,
+                true,
+                true,
+            )?,
+            alpha1: c
+                .num("friction.alpha1_deg", &f.alpha1_deg, 0.0, 90.0, true, false)?
+                .to_radians(),
+        };
+        let k = &raw.contact;
+        let contact = Contact {
+            stiffness: c.positive("contact.stiffness", &k.stiffness)?,
+            damping: c.num(
+                "contact.damping",
+                &k.damping,
+                0.0,
+                f64::INFINITY,
+                false,
+                true,
+            )?,
+            exponent: c.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?,
+            jaw_speed_m_per_s: c.positive("contact.jaw_speed_m_per_s", &k.jaw_speed_m_per_s)?,
+            groove_angle: c
+                .num(
+                    "contact.groove_angle_deg",
+                    &k.groove_angle_deg,
+                    0.0,
+                    180.0,
+                    true,
+                    true,
+                )?
+                .to_radians(),
+            jaw_arm_m: c.positive("contact.jaw_arm_m", &k.jaw_arm_m)?,
+        };
+        let m = raw.inertia.mandrel_kg_m2.get_ref();
+        if m.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(c.err(
+                "inertia.mandrel_kg_m2",
+                &raw.inertia.mandrel_kg_m2,
+                "expected three positive inertias [A, B, C]".into(),
+            ));
+        }
+        let inertia = Inertia {
+            jz: c.positive("inertia.jz_kg_m2", &raw.inertia.jz_kg_m2)?,
+            mandrel: *m,
+        };
+        let base = path.parent().unwrap_or(Path::new("."));
+        Ok(Problem {
+            path: path.to_path_buf(),
+            name: raw.rig.name,
+            tolerance: crate::model::arcsec_to_rad(tolerance_arcsec),
+            envelope,
+            joint_range,
+            groups,
+            friction,
+            contact,
+            inertia,
+            table2: raw.paper.table2.map(|p| base.join(p)),
+            table3: raw.paper.table3.map(|p| base.join(p)),
+        })
+    }
+
+    /// The non-orthogonality tolerance d in arc-seconds.
+    pub fn tolerance_arcsec(&self) -> f64 {
+        crate::model::rad_to_arcsec(self.tolerance)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_text() -> String {
+        std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/problems/paper-rig.toml"
+        ))
+        .unwrap()
+    }
+
+    fn parse(text: &str) -> Result<Problem, IoError> {
+        Problem::parse(Path::new("p.toml"), text)
+    }
+
+    #[test]
+    fn paper_rig_carries_the_paper_constants() {
+        let p = parse(&paper_text()).unwrap();
+        assert_eq!(p.groups.len(), 24);
+        assert!((p.friction.mu - 0.4).abs() < 1e-15);
+        assert!((p.friction.alpha1 - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert!((p.contact.groove_angle.to_degrees() - 120.0).abs() < 1e-12);
+        assert_eq!(p.inertia.mandrel, [37.78, 3.75, 37.78]);
+        assert!((p.joint_range.psi.lo.to_degrees() + 0.5).abs() < 1e-12);
+        assert!((p.envelope.theta.hi.to_degrees() - 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_line() {
+        let t = paper_text().replace("mu = 0.4", "mu = 0.4\nmuu = 1.0");
+        let line = t.lines().position(|l| l.starts_with("muu")).unwrap() + 1;
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(e.contains("unknown field `muu`"), "{e}");
+        assert!(e.contains(&format!("p.toml:{line}:")), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_names_field_and_range() {
+        let t = paper_text().replace("mu = 0.4", "mu = -0.4");
+        let line = t.lines().position(|l| l.starts_with("mu =")).unwrap() + 1;
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(e.contains(&format!("p.toml:{line}: `friction.mu`")), "{e}");
+        assert!(e.contains("allowed [0, 2]"), "{e}");
+    }
+
+    #[test]
+    fn joint_range_must_contain_envelope() {
+        let t = paper_text().replace("psi_deg = [-0.5, 10.5]", "psi_deg = [1.0, 10.5]");
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(
+            e.contains("joint_range.psi_deg") && e.contains("contain the envelope"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn malformed_value_is_a_syntax_error() {
+        let t = paper_text().replace("mu = 0.4", "mu = \"much\"");
+        let e = parse(&t).unwrap_err();
+        assert!(matches!(e, IoError::Syntax { .. }), "{e}");
+        assert!(e.to_string().contains("invalid type"), "{e}");
+    }
+
+    #[test]
+    fn missing_section_is_named() {
+        let t = paper_text().replace("[inertia]", "[inertiaa]");
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(e.contains("inertiaa") || e.contains("inertia"), "{e}");
+    }
+}
