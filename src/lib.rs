@@ -12,11 +12,15 @@
 //!
 //! Radians inside; degrees and arc-seconds only at the edges.
 #![warn(missing_docs)]
+// Numeric code indexes matrices and per-axis arrays by the same index.
+#![allow(clippy::needless_range_loop)]
 
 pub mod analysis;
+pub mod calibrate;
 pub mod grid;
 pub mod io;
 pub mod model;
 pub mod plot;
+pub mod simulate;
 
 pub use model::{Attitude, JointAngles, ModelKind, RigParams};

@@ -345,7 +345,7 @@ impl ModelKind {
     /// ```
     pub fn attitude(&self, p: &RigParams, j: &JointAngles) -> Attitude {
         match self {
-            ModelKind::Exact => read_off(&exact_chain(p, j)),
+            ModelKind::Exact => exact_attitude(p, j),
             ModelKind::Closed => closed_form(p, j).0,
         }
     }
@@ -439,52 +439,70 @@ pub fn read_off(e: &Matrix3<f64>) -> Attitude {
     }
 }
 
-/// Differential of the read-off: d(γ, α, β) for a change dE of the matrix.
-fn read_off_diff(e: &Matrix3<f64>, de: &Matrix3<f64>) -> Vector3<f64> {
-    let (e31, e33) = (e[(2, 0)], e[(2, 2)]);
-    let (e12, e22) = (e[(0, 1)], e[(1, 1)]);
-    let e32 = e[(2, 1)];
-    let dyaw = (-e33 * de[(2, 0)] + e31 * de[(2, 2)]) / (e31 * e31 + e33 * e33);
-    let droll = de[(2, 1)] / (1.0 - e32 * e32).sqrt();
-    let dpitch = (-e22 * de[(0, 1)] + e12 * de[(1, 1)]) / (e12 * e12 + e22 * e22);
-    Vector3::new(dyaw, droll, dpitch)
+/// `M = Rot(n, P) · Rx(T)`, so that `E = Rz(Φ) · M`. Rz leaves E's third row alone,
+/// so γ and α come from M's third row, and β = Φ + atan2(−M₁₂, M₂₂).
+fn inner_chain(n: &Vector3<f64>, sp: f64, cp: f64, theta: f64) -> (Matrix3<f64>, Matrix3<f64>) {
+    let k = skew(n);
+    // Rodrigues: Rot(n, P) = cos P · I + sin P · [n]× + (1 − cos P) · n nᵀ.
+    let rn = Matrix3::identity() * cp + k * sp + n * n.transpose() * (1.0 - cp);
+    (rn * rot_x(theta), k)
+}
+
+/// Exact attitude from the inner chain.
+fn exact_attitude(p: &RigParams, j: &JointAngles) -> Attitude {
+    let a = j.actual(p);
+    let (sp, cp) = a.psi.sin_cos();
+    let (m, _) = inner_chain(&p.yaw_axis(), sp, cp, a.theta);
+    Attitude {
+        roll: m[(2, 1)].clamp(-1.0, 1.0).asin(),
+        yaw: (-m[(2, 0)]).atan2(m[(2, 2)]),
+        pitch: wrap_pi(a.phi + (-m[(0, 1)]).atan2(m[(1, 1)])),
+    }
 }
 
 /// Exact attitude and ∂/∂(δ₁, δ₂, P, T, Φ) (the last three are the actual joint angles).
 fn exact_with_jacobian(p: &RigParams, j: &JointAngles) -> (Attitude, SMatrix<f64, 3, 5>) {
     let a = j.actual(p);
     let n = p.yaw_axis();
-    let k = skew(&n);
     let (sp, cp) = a.psi.sin_cos();
-    let rz = rot_z(a.phi);
-    let rn = Matrix3::identity() + k * sp + k * k * (1.0 - cp);
     let rx = rot_x(a.theta);
-    let e = rz * rn * rx;
+    let (m, k) = inner_chain(&n, sp, cp, a.theta);
 
     // ∂n/∂δ₁ and ∂n/∂δ₂.
     let (s1, c1) = p.delta1.sin_cos();
     let (s2, c2) = p.delta2.sin_cos();
     let dn_d1 = Vector3::new(0.0, -s1 * c1 / n.y, -c1);
     let dn_d2 = Vector3::new(-c2, -s2 * c2 / n.y, 0.0);
-    // ∂Rot/∂n along a direction v: sin t · [v]× + (1 − cos t)([v]×K + K[v]×).
+    // ∂Rot/∂n along v: sin P · [v]× + (1 − cos P)([v]×[n]× + [n]×[v]×),
+    // and [v]×[n]× + [n]×[v]× = v nᵀ + n vᵀ − 2 (v·n) I.
     let drn = |v: &Vector3<f64>| {
-        let sv = skew(v);
-        sv * sp + (sv * k + k * sv) * (1.0 - cp)
+        skew(v) * sp
+            + (v * n.transpose() + n * v.transpose() - Matrix3::identity() * (2.0 * v.dot(&n)))
+                * (1.0 - cp)
     };
-    let kz = skew(&Vector3::z());
-    let kx = skew(&Vector3::x());
-    let des = [
-        rz * drn(&dn_d1) * rx,
-        rz * drn(&dn_d2) * rx,
-        rz * k * rn * rx,
-        e * kx,
-        kz * e,
-    ];
+    // ∂M/∂T = M · [x]×: its column 2 is M's column 3, its column 3 is −M's column 2.
+    let mut dm_dt = Matrix3::zeros();
+    dm_dt.set_column(1, &m.column(2));
+    dm_dt.set_column(2, &(-m.column(1)));
+    let dms = [drn(&dn_d1) * rx, drn(&dn_d2) * rx, k * m, dm_dt];
+
+    let (m31, m32, m33, m12, m22) = (m[(2, 0)], m[(2, 1)], m[(2, 2)], m[(0, 1)], m[(1, 1)]);
+    let ky = 1.0 / (m31 * m31 + m33 * m33);
+    let kr = 1.0 / (1.0 - m32 * m32).sqrt();
+    let kp = 1.0 / (m12 * m12 + m22 * m22);
     let mut jac = SMatrix::<f64, 3, 5>::zeros();
-    for (c, de) in des.iter().enumerate() {
-        jac.set_column(c, &read_off_diff(&e, de));
+    for (c, dm) in dms.iter().enumerate() {
+        jac[(0, c)] = (-m33 * dm[(2, 0)] + m31 * dm[(2, 2)]) * ky;
+        jac[(1, c)] = dm[(2, 1)] * kr;
+        jac[(2, c)] = (-m22 * dm[(0, 1)] + m12 * dm[(1, 1)]) * kp;
     }
-    (read_off(&e), jac)
+    jac[(2, 4)] = 1.0;
+    let att = Attitude {
+        roll: m32.clamp(-1.0, 1.0).asin(),
+        yaw: (-m31).atan2(m33),
+        pitch: wrap_pi(a.phi + (-m12).atan2(m22)),
+    };
+    (att, jac)
 }
 
 /// The paper's closed form (Eqs. 23–24 with biases inside, every bias `+`)

@@ -4,6 +4,7 @@
 //! column. Every output is written to a temporary file beside its target
 //! and then renamed, so a failed run never leaves a half-written file.
 
+pub mod log;
 pub mod paper;
 pub mod problem;
 

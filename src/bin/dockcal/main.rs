@@ -2,7 +2,9 @@
 //!
 //! This binary only parses arguments, calls the library and prints.
 
+mod calibrate;
 mod errors;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -19,14 +21,42 @@ struct Cli {
 enum Command {
     /// The paper's worst-case attitude error analysis (Section 4, Table 3, Fig. 7).
     Errors(errors::Args),
+    /// Write a synthetic rig log of known truth, and its truth JSON.
+    Simulate(simulate::Args),
+    /// Fit delta1, delta2 and the joint biases to a rig log, with uncertainties.
+    Calibrate(calibrate::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
 pub const EXIT_BAD_INPUT: u8 = 2;
 
+/// A bad command-line value: exit code 2, like a bad file.
+#[derive(Debug)]
+pub struct Usage(pub String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
+/// Wraps any error as a [`Usage`] error.
+pub fn usage(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(Usage(e.to_string()))
+}
+
 fn exit_code(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
+        if let Some(c) = cause.downcast_ref::<dockcal::calibrate::CalibrationError>() {
+            return match c {
+                dockcal::calibrate::CalibrationError::Solver(_) => 1,
+                _ => EXIT_BAD_INPUT,
+            };
+        }
         if cause.downcast_ref::<dockcal::io::IoError>().is_some()
+            || cause.downcast_ref::<Usage>().is_some()
             || cause
                 .downcast_ref::<dockcal::model::DomainError>()
                 .is_some()
@@ -41,12 +71,21 @@ fn exit_code(e: &anyhow::Error) -> u8 {
 }
 
 fn main() -> ExitCode {
+    // Die quietly on a closed pipe (`dockcal ... | head`), as command-line tools do,
+    // instead of panicking in print!.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Errors(a) => errors::run(a),
+        Command::Errors(a) => errors::run(a).map(|()| 0),
+        Command::Simulate(a) => simulate::run(a).map(|()| 0),
+        Command::Calibrate(a) => calibrate::run(a),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit_code(&e))

@@ -1,0 +1,179 @@
+//! `dockcal simulate`: a synthetic log of known truth, and its truth JSON.
+
+use anyhow::{bail, Context, Result};
+use dockcal::io::{log::write_log, write_atomic, Problem};
+use dockcal::model::{arcsec_to_rad, rad_to_arcsec, ModelKind, PARAM_NAMES};
+use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Poses {
+    /// An N x N grid over the envelope's psi and theta (at its lowest phi).
+    Grid,
+    /// The problem file's groups (the paper's 24 of Table 1), at phi = 0.
+    Groups,
+    /// Poses drawn uniformly over the envelope.
+    Random,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Problem file (envelope and groups).
+    #[arg(long, default_value = "problems/paper-rig.toml")]
+    problem: PathBuf,
+    /// Which poses the log visits.
+    #[arg(long, value_enum, default_value = "grid")]
+    poses: Poses,
+    /// Points per axis of the grid.
+    #[arg(long, default_value_t = 11)]
+    grid_points: usize,
+    /// Number of random poses.
+    #[arg(long, default_value_t = 200)]
+    random_poses: usize,
+    /// Measurements per pose.
+    #[arg(long, default_value_t = 1)]
+    repeats: usize,
+    /// Noise sigma in arcsec: one value for every axis, or yaw,roll,pitch.
+    #[arg(long, default_value = "1.0", value_delimiter = ',')]
+    noise_arcsec: Vec<f64>,
+    /// Fraction of rows that get an outlier error.
+    #[arg(long, default_value_t = 0.0)]
+    outlier_fraction: f64,
+    /// Sigma of an outlier's extra error (arcsec).
+    #[arg(long, default_value_t = 60.0)]
+    outlier_arcsec: f64,
+    /// Truth parameters in arcsec, as NAME=VALUE,... (names: delta1, delta2, bias_psi, bias_theta, bias_phi);
+    /// unnamed ones keep their defaults (25, -18, 12, -9, 6).
+    #[arg(long, value_delimiter = ',')]
+    truth: Vec<String>,
+    /// Model that makes the attitudes.
+    #[arg(long, default_value = "exact")]
+    model: ModelKind,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the noise sigmas as the log's sigma columns.
+    #[arg(long)]
+    sigmas: bool,
+    /// The log to write.
+    #[arg(long, default_value = "out/simulated-log.csv")]
+    out: PathBuf,
+    /// The truth JSON to write (default: beside the log, `.truth.json`).
+    #[arg(long)]
+    truth_out: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let problem = Problem::load(&a.problem)?;
+    let (spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    let t = spec.truth.to_arcsec();
+    write(&a, &spec, noise, t, &problem)
+}
+
+fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
+    let noise = match a.noise_arcsec.as_slice() {
+        [s] => [*s; 3],
+        [y, r, p] => [*y, *r, *p],
+        _ => bail!("--noise-arcsec takes one value or three (yaw,roll,pitch)"),
+    };
+    let mut spec = SimulationSpec {
+        poses: match a.poses {
+            Poses::Grid => PoseSet::Grid { n: a.grid_points },
+            Poses::Groups => PoseSet::Groups {
+                points: problem.groups.clone(),
+            },
+            Poses::Random => PoseSet::Random { n: a.random_poses },
+        },
+        repeats: a.repeats,
+        noise: noise.map(arcsec_to_rad),
+        outlier_fraction: a.outlier_fraction,
+        outlier_sigma: arcsec_to_rad(a.outlier_arcsec),
+        model: a.model,
+        seed: a.seed,
+        with_sigmas: a.sigmas,
+        ..Default::default()
+    };
+    let mut t = spec.truth.to_arcsec();
+    for item in &a.truth {
+        let (name, value) = item
+            .split_once('=')
+            .with_context(|| format!("--truth `{item}`: expected NAME=VALUE (arcsec)"))?;
+        let k = PARAM_NAMES
+            .iter()
+            .position(|n| *n == name.trim())
+            .with_context(|| {
+                format!(
+                    "--truth: unknown parameter `{name}` (expected one of {})",
+                    PARAM_NAMES.join(", ")
+                )
+            })?;
+        t[k] = value
+            .trim()
+            .parse()
+            .with_context(|| format!("--truth {name}: `{value}` is not a number"))?;
+    }
+    spec.truth = dockcal::RigParams::from_array(t.map(arcsec_to_rad));
+    spec.validate().map_err(anyhow::Error::msg)?;
+    Ok((spec, noise))
+}
+
+fn write(
+    a: &Args,
+    spec: &SimulationSpec,
+    noise: [f64; 3],
+    t: [f64; 5],
+    problem: &Problem,
+) -> Result<()> {
+    let log = simulate(spec, &problem.envelope).map_err(anyhow::Error::msg)?;
+
+    let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
+    let header = format!("# made by: dockcal {command}");
+    let truth_line = format!(
+        "# truth (arcsec): {}; noise (arcsec): {} {} {}",
+        PARAM_NAMES
+            .iter()
+            .zip(t)
+            .map(|(n, v)| format!("{n}={v}"))
+            .collect::<Vec<_>>()
+            .join(" "),
+        noise[0],
+        noise[1],
+        noise[2]
+    );
+    write_log(&a.out, &[&header, &truth_line], &log.rows)?;
+    let truth_path = a
+        .truth_out
+        .clone()
+        .unwrap_or_else(|| a.out.with_extension("truth.json"));
+    let mut params = serde_json::Map::new();
+    for (n, v) in PARAM_NAMES.iter().zip(spec.truth.to_array()) {
+        params.insert(
+            n.to_string(),
+            serde_json::json!({ "value_arcsec": rad_to_arcsec(v) }),
+        );
+    }
+    let truth = serde_json::json!({
+        "command": format!("dockcal {command}"),
+        "parameters": params,
+        "noise_arcsec": { "yaw": noise[0], "roll": noise[1], "pitch": noise[2] },
+        "model": spec.model,
+        "seed": spec.seed,
+        "repeats": spec.repeats,
+        "n_rows": log.rows.len(),
+        "outlier_fraction": spec.outlier_fraction,
+        "outlier_sigma_arcsec": a.outlier_arcsec,
+        "outlier_rows": log.outlier_rows,
+        "log": a.out.display().to_string(),
+    });
+    write_atomic(
+        &truth_path,
+        serde_json::to_string_pretty(&truth)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} ({} rows) and {}",
+        a.out.display(),
+        log.rows.len(),
+        truth_path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,295 @@
+//! Levenberg–Marquardt as an argmin [`Solver`], for problems that
+//! accumulate their normal equations in one streaming pass.
+//!
+//! argmin has no Levenberg–Marquardt; this one follows its
+//! `GaussNewton` solver's shape (`init`, `next_iter`, `terminate`), with
+//! Marquardt's diagonal scaling and Nielsen's update of the damping.
+
+use argmin::core::{
+    Error, IterState, Problem, Solver, State, TerminationReason, TerminationStatus, KV,
+};
+use nalgebra::{DMatrix, DVector};
+
+/// The normal equations of a weighted least-squares problem at one point.
+///
+/// For residuals `r = y − f(p)` with Jacobian `J = ∂f/∂p` and weights `W`:
+/// `jtwj = JᵀWJ`, `jtwr = JᵀWr`, and `cost` is the objective (½ Σ w r² for
+/// the squared loss, its robust counterpart otherwise).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalEquations {
+    /// JᵀWJ.
+    pub jtwj: DMatrix<f64>,
+    /// JᵀWr.
+    pub jtwr: DVector<f64>,
+    /// The objective.
+    pub cost: f64,
+}
+
+/// A least-squares problem that can form its normal equations at a point.
+pub trait LeastSquares {
+    /// The normal equations at `p`.
+    fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, Error>;
+}
+
+/// Settings of [`LevenbergMarquardt`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LmSettings {
+    /// Initial damping λ relative to the largest diagonal of JᵀWJ.
+    pub initial_lambda: f64,
+    /// Converged when the accepted step decreases the cost by less than this fraction.
+    pub cost_rtol: f64,
+    /// Converged when every step component is below this many standard errors
+    /// (|δᵢ|·√(JᵀWJ)ᵢᵢ / √max(cost, tiny)).
+    pub step_tol: f64,
+    /// Gives up when λ grows past this.
+    pub max_lambda: f64,
+}
+
+impl Default for LmSettings {
+    fn default() -> Self {
+        Self {
+            initial_lambda: 1e-6,
+            cost_rtol: 1e-12,
+            step_tol: 1e-7,
+            max_lambda: 1e16,
+        }
+    }
+}
+
+impl LmSettings {
+    /// Checks that every setting is positive and finite.
+    pub fn validate(&self) -> Result<(), String> {
+        for (n, v) in [
+            ("initial_lambda", self.initial_lambda),
+            ("cost_rtol", self.cost_rtol),
+            ("step_tol", self.step_tol),
+            ("max_lambda", self.max_lambda),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("LM setting {n} = {v} must be positive and finite"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Levenberg–Marquardt with Marquardt scaling: solves
+/// `(JᵀWJ + λ·diag(JᵀWJ)) δ = JᵀWr` and accepts the step when the cost falls.
+///
+/// ```
+/// use argmin::core::{Executor, State};
+/// use dockcal::calibrate::lm::{LeastSquares, LevenbergMarquardt, NormalEquations};
+/// use nalgebra::{DMatrix, DVector};
+/// // Fit y = a·exp(b·x) to exact data.
+/// struct Exp(Vec<(f64, f64)>);
+/// impl LeastSquares for Exp {
+///     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
+///         let (mut a, mut g, mut cost) = (DMatrix::zeros(2, 2), DVector::zeros(2), 0.0);
+///         for &(x, y) in &self.0 {
+///             let f = p[0] * (p[1] * x).exp();
+///             let j = DVector::from_vec(vec![(p[1] * x).exp(), p[0] * x * (p[1] * x).exp()]);
+///             a += &j * j.transpose();
+///             g += &j * (y - f);
+///             cost += 0.5 * (y - f).powi(2);
+///         }
+///         Ok(NormalEquations { jtwj: a, jtwr: g, cost })
+///     }
+/// }
+/// let data = (0..10).map(|i| { let x = i as f64 * 0.1; (x, 2.0 * (0.5 * x).exp()) }).collect();
+/// let res = Executor::new(Exp(data), LevenbergMarquardt::default())
+///     .configure(|s| s.param(DVector::from_vec(vec![1.0, 0.0])).max_iters(100))
+///     .run().unwrap();
+/// let p = res.state().get_best_param().unwrap();
+/// assert!((p[0] - 2.0).abs() < 1e-9 && (p[1] - 0.5).abs() < 1e-9);
+/// ```
+#[derive(Debug, Clone)]
+pub struct LevenbergMarquardt {
+    settings: LmSettings,
+    lambda: f64,
+    nu: f64,
+    current: Option<NormalEquations>,
+    converged: Option<&'static str>,
+    rejected: u64,
+}
+
+impl Default for LevenbergMarquardt {
+    fn default() -> Self {
+        Self::new(LmSettings::default())
+    }
+}
+
+impl LevenbergMarquardt {
+    /// A solver with these settings.
+    pub fn new(settings: LmSettings) -> Self {
+        Self {
+            settings,
+            lambda: 0.0,
+            nu: 2.0,
+            current: None,
+            converged: None,
+            rejected: 0,
+        }
+    }
+
+    /// The normal equations at the current (best) point.
+    pub fn normal_equations(&self) -> Option<&NormalEquations> {
+        self.current.as_ref()
+    }
+
+    /// How many trial steps were rejected.
+    pub fn rejected_steps(&self) -> u64 {
+        self.rejected
+    }
+}
+
+type LmState = IterState<DVector<f64>, DVector<f64>, (), DMatrix<f64>, (), f64>;
+
+impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
+    fn name(&self) -> &str {
+        "Levenberg-Marquardt"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<O>,
+        mut state: LmState,
+    ) -> Result<(LmState, Option<KV>), Error> {
+        let p = state
+            .take_param()
+            .ok_or_else(|| Error::msg("Levenberg-Marquardt needs an initial parameter vector"))?;
+        let ne = problem.problem("normal_equations_count", |o| o.normal_equations(&p))?;
+        let dmax = ne.jtwj.diagonal().iter().fold(0.0f64, |a, &v| a.max(v));
+        self.lambda = self.settings.initial_lambda * if dmax > 0.0 { 1.0 } else { 0.0 };
+        self.nu = 2.0;
+        self.converged = None;
+        let cost = ne.cost;
+        let grad = ne.jtwr.clone();
+        self.current = Some(ne);
+        Ok((state.param(p).cost(cost).gradient(grad), None))
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: LmState,
+    ) -> Result<(LmState, Option<KV>), Error> {
+        let p = state
+            .get_param()
+            .ok_or_else(|| Error::msg("Levenberg-Marquardt: no parameter"))?
+            .clone();
+        let cur = self
+            .current
+            .clone()
+            .ok_or_else(|| Error::msg("Levenberg-Marquardt: not initialised"))?;
+        let n = p.len();
+        let diag: Vec<f64> = (0..n).map(|i| cur.jtwj[(i, i)].max(1e-300)).collect();
+        let mut a = cur.jtwj.clone();
+        for (i, d) in diag.iter().enumerate() {
+            a[(i, i)] += self.lambda * d;
+        }
+        let step = match a.clone().cholesky() {
+            Some(ch) => ch.solve(&cur.jtwr),
+            None => a.pseudo_inverse(1e-14).map_err(Error::msg)? * &cur.jtwr,
+        };
+        // A step too small to matter (a negligible fraction of the residual norm along
+        // every parameter) means the current point is the optimum: stop without a pass.
+        let scale = cur.cost.max(1e-300).sqrt();
+        let step_se = (0..n)
+            .map(|i| step[i].abs() * diag[i].sqrt() / scale)
+            .fold(0.0f64, f64::max);
+        if step_se <= self.settings.step_tol || step.amax() < 1e-15 {
+            self.converged = Some("step below tolerance");
+            let cost = cur.cost;
+            return Ok((state.param(p).cost(cost), None));
+        }
+        let trial = &p + &step;
+        let ne = problem.problem("normal_equations_count", |o| o.normal_equations(&trial))?;
+        // Predicted decrease of the quadratic model: δᵀg − ½ δᵀAδ.
+        let predicted = step.dot(&cur.jtwr) - 0.5 * step.dot(&(&cur.jtwj * &step));
+        let actual = cur.cost - ne.cost;
+        let kv = argmin::kv!("lambda" => self.lambda; "cost_decrease" => actual;);
+        if ne.cost.is_finite() && actual >= 0.0 {
+            let rho = if predicted > 0.0 {
+                actual / predicted
+            } else {
+                1.0
+            };
+            self.lambda *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
+            self.nu = 2.0;
+            if actual <= self.settings.cost_rtol * cur.cost {
+                self.converged = Some("cost change below tolerance");
+            }
+            let cost = ne.cost;
+            let grad = ne.jtwr.clone();
+            self.current = Some(ne);
+            Ok((state.param(trial).cost(cost).gradient(grad), Some(kv)))
+        } else {
+            self.rejected += 1;
+            self.lambda = if self.lambda == 0.0 {
+                self.settings.initial_lambda
+            } else {
+                self.lambda * self.nu
+            };
+            self.nu *= 2.0;
+            let cost = cur.cost;
+            Ok((state.param(p).cost(cost), Some(kv)))
+        }
+    }
+
+    fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
+        if let Some(why) = self.converged {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit(why.into()));
+        }
+        if self.lambda > self.settings.max_lambda {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit(
+                "no further decrease (damping at its limit)".into(),
+            ));
+        }
+        TerminationStatus::NotTerminated
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use argmin::core::{Executor, State};
+
+    /// Rosenbrock as least squares: r = (1 − x, 10(y − x²)).
+    struct Rosen;
+    impl LeastSquares for Rosen {
+        fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, Error> {
+            let (x, y) = (p[0], p[1]);
+            let r = DVector::from_vec(vec![1.0 - x, 10.0 * (y - x * x)]);
+            // f = −r up to a constant: J_f = −∂r/∂p.
+            let j = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 20.0 * x, -10.0]);
+            Ok(NormalEquations {
+                jtwj: j.transpose() * &j,
+                jtwr: j.transpose() * &r,
+                cost: 0.5 * r.norm_squared(),
+            })
+        }
+    }
+
+    #[test]
+    fn solves_rosenbrock_from_far() {
+        let res = Executor::new(Rosen, LevenbergMarquardt::default())
+            .configure(|s| s.param(DVector::from_vec(vec![-1.2, 1.0])).max_iters(200))
+            .run()
+            .unwrap();
+        let p = res.state().get_best_param().unwrap();
+        assert!(
+            (p[0] - 1.0).abs() < 1e-8 && (p[1] - 1.0).abs() < 1e-8,
+            "{p}"
+        );
+    }
+
+    #[test]
+    fn settings_validate() {
+        assert!(LmSettings::default().validate().is_ok());
+        let s = LmSettings {
+            step_tol: -1.0,
+            ..Default::default()
+        };
+        assert!(s.validate().is_err());
+    }
+}

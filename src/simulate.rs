@@ -1,0 +1,201 @@
+//! Synthetic rig logs of known truth, for tests, benchmarks and the sample data.
+
+use crate::io::log::Measurement;
+use crate::io::problem::JointBox;
+use crate::model::{JointAngles, ModelKind, RigParams};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+/// Which commanded poses a synthetic log visits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseSet {
+    /// An `n × n` grid over the envelope's ψ and θ, at the envelope's lowest φ.
+    Grid {
+        /// Points per axis.
+        n: usize,
+    },
+    /// The given (ψ, θ) groups (rad) at φ = 0, such as the paper's 24 of Table 1.
+    Groups {
+        /// (ψ, θ) pairs (rad).
+        points: Vec<(f64, f64)>,
+    },
+    /// `n` poses drawn uniformly over the envelope, φ included.
+    Random {
+        /// Number of poses.
+        n: usize,
+    },
+}
+
+/// A synthetic log's recipe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulationSpec {
+    /// The poses.
+    pub poses: PoseSet,
+    /// Measurements per pose.
+    pub repeats: usize,
+    /// Noise σ per axis (γ, α, β) (rad).
+    pub noise: [f64; 3],
+    /// Fraction of rows that are outliers.
+    pub outlier_fraction: f64,
+    /// σ of an outlier's extra error, per axis (rad).
+    pub outlier_sigma: f64,
+    /// The rig's true parameters.
+    pub truth: RigParams,
+    /// The model that makes the attitudes.
+    pub model: ModelKind,
+    /// Random seed.
+    pub seed: u64,
+    /// Whether rows carry the noise σ as sigma columns.
+    pub with_sigmas: bool,
+}
+
+impl Default for SimulationSpec {
+    fn default() -> Self {
+        Self {
+            poses: PoseSet::Grid { n: 11 },
+            repeats: 1,
+            noise: [crate::model::arcsec_to_rad(1.0); 3],
+            outlier_fraction: 0.0,
+            outlier_sigma: crate::model::arcsec_to_rad(60.0),
+            truth: RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0),
+            model: ModelKind::Exact,
+            seed: 1,
+            with_sigmas: false,
+        }
+    }
+}
+
+impl SimulationSpec {
+    /// Checks the recipe.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.repeats == 0 {
+            return Err("repeats must be at least 1".into());
+        }
+        match &self.poses {
+            PoseSet::Grid { n } if *n < 2 => {
+                return Err("a grid needs at least 2 points per axis".into())
+            }
+            PoseSet::Random { n } if *n == 0 => {
+                return Err("random poses: n must be at least 1".into())
+            }
+            PoseSet::Groups { points } if points.is_empty() => return Err("no groups given".into()),
+            _ => {}
+        }
+        if self.noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return Err("noise sigmas must be finite and non-negative".into());
+        }
+        if self.with_sigmas && self.noise.iter().any(|s| *s <= 0.0) {
+            return Err("sigma columns need positive noise on every axis".into());
+        }
+        if !(0.0..=1.0).contains(&self.outlier_fraction) {
+            return Err(format!(
+                "outlier fraction {} must lie in [0, 1]",
+                self.outlier_fraction
+            ));
+        }
+        if !(self.outlier_sigma.is_finite() && self.outlier_sigma >= 0.0) {
+            return Err("outlier sigma must be finite and non-negative".into());
+        }
+        if self.truth.to_array().iter().any(|v| !v.is_finite()) {
+            return Err("truth parameters must be finite".into());
+        }
+        Ok(())
+    }
+}
+
+/// A synthetic log: its rows and the lines (1-based, counting only data rows) that are outliers.
+#[derive(Debug, Clone)]
+pub struct SyntheticLog {
+    /// The measurements (their `line` is the row number, from 1).
+    pub rows: Vec<Measurement>,
+    /// Row numbers that received outlier errors.
+    pub outlier_rows: Vec<usize>,
+}
+
+/// The commanded poses of a pose set over an envelope.
+pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<JointAngles> {
+    match set {
+        PoseSet::Grid { n } => {
+            let (ps, ts) = (envelope.psi.linspace(*n), envelope.theta.linspace(*n));
+            ps.iter()
+                .flat_map(|&p| {
+                    ts.iter()
+                        .map(move |&t| JointAngles::new(p, t, envelope.phi.lo))
+                })
+                .collect()
+        }
+        PoseSet::Groups { points } => points
+            .iter()
+            .map(|&(p, t)| JointAngles::new(p, t, 0.0))
+            .collect(),
+        PoseSet::Random { n } => (0..*n)
+            .map(|_| {
+                // Drawn uniformly, then rounded to 1e-6 deg, an encoder's resolution, so the log stays short.
+                let u = |iv: crate::io::problem::Interval, r: &mut dyn rand::RngCore| {
+                    let deg = (iv.lo + (iv.hi - iv.lo) * r.gen::<f64>()).to_degrees();
+                    ((deg * 1e6).round() / 1e6).to_radians()
+                };
+                JointAngles::new(
+                    u(envelope.psi, rng),
+                    u(envelope.theta, rng),
+                    u(envelope.phi, rng),
+                )
+            })
+            .collect(),
+    }
+}
+
+/// Makes a synthetic log; the joint errors are the truth's constant biases.
+///
+/// ```
+/// use dockcal::simulate::{simulate, SimulationSpec};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let log = simulate(&SimulationSpec::default(), &env).unwrap();
+/// assert_eq!(log.rows.len(), 121);
+/// ```
+pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticLog, String> {
+    simulate_with(spec, envelope, |_| (0.0, 0.0, 0.0))
+}
+
+/// Makes a synthetic log whose joints carry, on top of the truth's biases, a
+/// setpoint-dependent error `joint_error(cmd) = (dψ, dθ, dφ)` (rad), such as the
+/// capture dynamics give.
+pub fn simulate_with(
+    spec: &SimulationSpec,
+    envelope: &JointBox,
+    joint_error: impl Fn(&JointAngles) -> (f64, f64, f64),
+) -> Result<SyntheticLog, String> {
+    spec.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let cmds = poses(&spec.poses, envelope, &mut rng);
+    let std = Normal::new(0.0, 1.0).map_err(|e| e.to_string())?;
+    let mut rows = Vec::with_capacity(cmds.len() * spec.repeats);
+    let mut outlier_rows = Vec::new();
+    for cmd in &cmds {
+        let (dp, dt, df) = joint_error(cmd);
+        let actual_cmd = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
+        let clean = spec.model.attitude(&spec.truth, &actual_cmd);
+        for _ in 0..spec.repeats {
+            let mut a = clean.to_array();
+            for (k, v) in a.iter_mut().enumerate() {
+                *v += spec.noise[k] * std.sample(&mut rng);
+            }
+            if spec.outlier_fraction > 0.0 && rng.gen::<f64>() < spec.outlier_fraction {
+                for v in a.iter_mut() {
+                    *v += spec.outlier_sigma * std.sample(&mut rng);
+                }
+                outlier_rows.push(rows.len() + 1);
+            }
+            rows.push(Measurement {
+                line: rows.len() + 1,
+                cmd: *cmd,
+                att: crate::model::Attitude::new(a[0], a[1], a[2]),
+                sigma: spec.with_sigmas.then_some(spec.noise),
+            });
+        }
+    }
+    Ok(SyntheticLog { rows, outlier_rows })
+}

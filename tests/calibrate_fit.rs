@@ -1,0 +1,356 @@
+//! The fit against independent truths: Monte Carlo coverage and spread against the
+//! Cramér–Rao bound, MODEL.md's bound table, the two models, identifiability, robustness.
+
+use dockcal::calibrate::{calibrate, cramer_rao_std, CalibrationSettings, Loss};
+use dockcal::io::log::Measurement;
+use dockcal::io::Problem;
+use dockcal::model::{
+    arcsec_to_rad, rad_to_arcsec, JointAngles, ModelKind, RigParams, PARAM_NAMES,
+};
+use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
+use rayon::prelude::*;
+
+fn envelope() -> dockcal::io::problem::JointBox {
+    Problem::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"))
+        .unwrap()
+        .envelope
+}
+
+fn groups() -> Vec<(f64, f64)> {
+    [2.0f64, 4.0, 6.0, 10.0]
+        .iter()
+        .flat_map(|&p| (0..6).map(move |t| (p.to_radians(), (2.0 * t as f64).to_radians())))
+        .collect()
+}
+
+/// Runs `trials` seeded fits and checks 95 % coverage and spread against the CRB.
+fn monte_carlo(with_sigmas: bool, noise: [f64; 3], seed0: u64) {
+    let env = envelope();
+    let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    let trials = 1200;
+    let base = SimulationSpec {
+        poses: PoseSet::Grid { n: 8 },
+        repeats: 1,
+        noise: noise.map(arcsec_to_rad),
+        truth,
+        with_sigmas,
+        ..Default::default()
+    };
+    let settings = CalibrationSettings::default();
+    let results: Vec<([f64; 5], [f64; 5], [f64; 5])> = (0..trials)
+        .into_par_iter()
+        .map(|t| {
+            let spec = SimulationSpec {
+                seed: seed0 + t as u64,
+                ..base.clone()
+            };
+            let log = simulate(&spec, &env).unwrap();
+            let rep = calibrate(&log.rows, &settings).unwrap();
+            assert_eq!(rep.status, "converged");
+            let p = rep.parameters.to_array();
+            let hw: [f64; 5] = std::array::from_fn(|k| rep.half_width95_arcsec(k).unwrap());
+            (
+                p.map(|e| e.value_arcsec),
+                p.map(|e| e.std_arcsec.unwrap()),
+                hw,
+            )
+        })
+        .collect();
+    let cmds: Vec<JointAngles> = simulate(&base, &env)
+        .unwrap()
+        .rows
+        .iter()
+        .map(|m| m.cmd)
+        .collect();
+    let crb = cramer_rao_std(&cmds, &truth, base.noise, ModelKind::Exact, &[None; 5]);
+    let truth_as = truth.to_arcsec();
+    for k in 0..5 {
+        let covered = results
+            .iter()
+            .filter(|(v, _, hw)| (v[k] - truth_as[k]).abs() <= hw[k])
+            .count();
+        let coverage = covered as f64 / trials as f64;
+        let mean = results.iter().map(|r| r.0[k]).sum::<f64>() / trials as f64;
+        let spread = (results.iter().map(|r| (r.0[k] - mean).powi(2)).sum::<f64>()
+            / (trials - 1) as f64)
+            .sqrt();
+        let bound = rad_to_arcsec(crb[k].unwrap());
+        eprintln!(
+            "{} sigmas={with_sigmas}: coverage {:.3}, spread {spread:.4}\" vs CRB {bound:.4}\" (ratio {:.3}), bias {:+.4}\"",
+            PARAM_NAMES[k],
+            coverage,
+            spread / bound,
+            mean - truth_as[k]
+        );
+        assert!(
+            (0.93..=0.97).contains(&coverage),
+            "{}: coverage {coverage}",
+            PARAM_NAMES[k]
+        );
+        assert!(
+            (spread / bound - 1.0).abs() < 0.10,
+            "{}: spread {spread} vs CRB {bound}",
+            PARAM_NAMES[k]
+        );
+    }
+}
+
+#[test]
+fn monte_carlo_coverage_and_crb_without_sigmas() {
+    monte_carlo(false, [1.0, 1.5, 2.0], 10_000);
+}
+
+#[test]
+fn monte_carlo_coverage_and_crb_with_sigmas() {
+    monte_carlo(true, [1.0, 1.0, 1.0], 50_000);
+}
+
+/// MODEL.md's table: 24 groups with σ = 1″ give std(δ) ≈ 3.96″, Δψ 0.20″, Δθ 0.43″, Δφ 0.43″;
+/// an 11 × 11 grid 1.65″, 0.09″, 0.17″, 0.17″. The fit's reported std (absolute sigmas) must match.
+#[test]
+fn reported_std_matches_model_md_table() {
+    let env = envelope();
+    for (poses, want) in [
+        (
+            PoseSet::Groups { points: groups() },
+            [3.96, 3.96, 0.20, 0.43, 0.43],
+        ),
+        (PoseSet::Grid { n: 11 }, [1.65, 1.65, 0.09, 0.17, 0.17]),
+    ] {
+        let spec = SimulationSpec {
+            poses,
+            truth: RigParams::from_arcsec(30.0, 30.0, 0.0, 0.0, 0.0),
+            with_sigmas: true,
+            seed: 7,
+            ..Default::default()
+        };
+        let log = simulate(&spec, &env).unwrap();
+        let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
+        for (k, w) in want.iter().enumerate() {
+            let got = rep.parameters.to_array()[k].std_arcsec.unwrap();
+            assert!(
+                (got - w).abs() <= 0.02 * w + 0.005,
+                "{}: {got} vs {w}",
+                PARAM_NAMES[k]
+            );
+        }
+        // MODEL.md: δ₁ correlates with Δφ and δ₂ with Δθ, ρ ≈ 0.88 (24 groups).
+        if rep.n_rows == 24 {
+            assert!((rep.correlation[0][4].unwrap().abs() - 0.88).abs() < 0.02);
+            assert!((rep.correlation[1][3].unwrap().abs() - 0.88).abs() < 0.02);
+        }
+    }
+}
+
+fn noiseless(truth: RigParams, model: ModelKind, n: usize) -> Vec<Measurement> {
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n },
+        truth,
+        model,
+        noise: [0.0; 3],
+        seed: 3,
+        ..Default::default()
+    };
+    simulate(&spec, &envelope()).unwrap().rows
+}
+
+#[test]
+fn closed_and_exact_fits_agree_for_small_tilts() {
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n: 300 },
+        truth: RigParams::from_arcsec(60.0, -55.0, 20.0, -15.0, 10.0),
+        seed: 11,
+        ..Default::default()
+    };
+    let rows = simulate(&spec, &envelope()).unwrap().rows;
+    let fit = |m| {
+        calibrate(
+            &rows,
+            &CalibrationSettings {
+                model: m,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+        .params
+        .to_arcsec()
+    };
+    let (e, c) = (fit(ModelKind::Exact), fit(ModelKind::Closed));
+    for k in 0..5 {
+        assert!(
+            (e[k] - c[k]).abs() < 0.01,
+            "{}: exact {} closed {}",
+            PARAM_NAMES[k],
+            e[k],
+            c[k]
+        );
+    }
+}
+
+#[test]
+fn large_tilt_exact_recovers_closed_is_biased_and_says_so() {
+    let truth = RigParams::from_deg(1.0, -1.0, 0.01, -0.02, 0.015);
+    let rows = noiseless(truth, ModelKind::Exact, 200);
+    let exact = calibrate(&rows, &CalibrationSettings::default()).unwrap();
+    for (g, t) in exact.params.to_arcsec().iter().zip(truth.to_arcsec()) {
+        assert!((g - t).abs() < 1e-6, "exact {g} vs {t}");
+    }
+    let closed = calibrate(
+        &rows,
+        &CalibrationSettings {
+            model: ModelKind::Closed,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let bias = closed
+        .params
+        .to_arcsec()
+        .iter()
+        .zip(truth.to_arcsec())
+        .map(|(g, t)| (g - t).abs())
+        .fold(0.0, f64::max);
+    assert!(bias > 1.0, "closed-form bias {bias}\"");
+    assert!(
+        closed
+            .residual_rms_arcsec
+            .to_array()
+            .iter()
+            .any(|r| *r > 0.5),
+        "{:?}",
+        closed.residual_rms_arcsec
+    );
+    assert!(
+        closed
+            .warnings
+            .iter()
+            .any(|w| w.contains("first order in delta")),
+        "{:?}",
+        closed.warnings
+    );
+}
+
+#[test]
+fn single_psi_cannot_determine_the_tilts() {
+    for psi in [0.0, 5.0] {
+        let mut rows = Vec::new();
+        let truth = RigParams::from_arcsec(20.0, 10.0, 5.0, 3.0, 2.0);
+        for t in 0..6 {
+            for f in 0..3 {
+                let cmd = JointAngles::from_deg(psi, 2.0 * t as f64, 5.0 * f as f64);
+                rows.push(Measurement {
+                    line: rows.len() + 2,
+                    cmd,
+                    att: ModelKind::Exact.attitude(&truth, &cmd),
+                    sigma: None,
+                });
+            }
+        }
+        let rep = calibrate(&rows, &CalibrationSettings::default()).unwrap();
+        assert!(!rep.is_determined(), "psi = {psi}");
+        let text = rep.identifiability.undetermined.join(" ");
+        assert!(text.contains("delta1") && text.contains("delta2"), "{text}");
+        assert!(text.contains("every pose has psi"), "{text}");
+        // Holding the tilts makes the rest determined.
+        let mut s = CalibrationSettings::default();
+        s.fix("delta1", 0.0).unwrap();
+        s.fix("delta2", 0.0).unwrap();
+        let rep = calibrate(&rows, &s).unwrap();
+        assert!(rep.is_determined(), "{:?}", rep.identifiability);
+        assert!(rep.parameters.delta1.fixed && rep.parameters.delta1.std_arcsec.is_none());
+    }
+}
+
+#[test]
+fn fixed_parameter_is_held() {
+    let rows = noiseless(
+        RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0),
+        ModelKind::Exact,
+        100,
+    );
+    let mut s = CalibrationSettings::default();
+    s.fix("bias_phi", arcsec_to_rad(6.0)).unwrap();
+    let rep = calibrate(&rows, &s).unwrap();
+    assert_eq!(
+        rep.parameters.bias_phi.value_arcsec,
+        rad_to_arcsec(arcsec_to_rad(6.0))
+    );
+    assert!((rep.parameters.delta1.value_arcsec - 25.0).abs() < 1e-6);
+    assert!(s.fix("delta3", 0.0).is_err());
+}
+
+#[test]
+fn robust_losses_flag_outliers_and_resist_them() {
+    let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n: 400 },
+        truth,
+        outlier_fraction: 0.05,
+        outlier_sigma: arcsec_to_rad(120.0),
+        seed: 5,
+        ..Default::default()
+    };
+    let log = simulate(&spec, &envelope()).unwrap();
+    let plain = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
+    for loss in [Loss::Huber, Loss::Cauchy] {
+        let rep = calibrate(
+            &log.rows,
+            &CalibrationSettings {
+                loss,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let err = rep
+            .params
+            .to_arcsec()
+            .iter()
+            .zip(truth.to_arcsec())
+            .map(|(g, t)| (g - t).abs())
+            .fold(0.0, f64::max);
+        let err_plain = plain
+            .params
+            .to_arcsec()
+            .iter()
+            .zip(truth.to_arcsec())
+            .map(|(g, t)| (g - t).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 0.5 * err_plain, "{loss}: {err} vs plain {err_plain}");
+        // Most flagged lines are true outliers, and most true outliers are flagged.
+        let flagged: std::collections::BTreeSet<usize> =
+            rep.outliers.iter().map(|o| o.line).collect();
+        let truth_set: std::collections::BTreeSet<usize> =
+            log.outlier_rows.iter().copied().collect();
+        let hits = flagged.intersection(&truth_set).count();
+        assert!(
+            hits as f64 >= 0.8 * truth_set.len() as f64,
+            "{loss}: {hits} of {}",
+            truth_set.len()
+        );
+        assert!(
+            flagged.len() - hits <= 2,
+            "{loss}: {} false flags",
+            flagged.len() - hits
+        );
+    }
+}
+
+#[test]
+fn chi_square_catches_understated_sigmas() {
+    let spec = SimulationSpec {
+        noise: [arcsec_to_rad(3.0); 3],
+        with_sigmas: true,
+        seed: 9,
+        ..Default::default()
+    };
+    let mut rows = simulate(&spec, &envelope()).unwrap().rows;
+    let ok = calibrate(&rows, &CalibrationSettings::default()).unwrap();
+    assert!(ok.chi2.unwrap().consistent, "{:?}", ok.chi2);
+    for r in rows.iter_mut() {
+        r.sigma = Some([arcsec_to_rad(1.0); 3]);
+    }
+    let rep = calibrate(&rows, &CalibrationSettings::default()).unwrap();
+    let c = rep.chi2.unwrap();
+    assert!(!c.consistent && c.chi2 > 5.0 * c.dof, "{c:?}");
+    assert!(rep.warnings.iter().any(|w| w.contains("chi-square")));
+}

@@ -1,0 +1,450 @@
+//! End-to-end tests of `dockcal simulate` and `dockcal calibrate` on the real binary.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+
+const HEADER: &str = "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg";
+
+/// A small valid log (grid over 0-10 deg) written by the real `simulate`.
+fn small_log(dir: &Path) -> PathBuf {
+    let p = dir.join("log.csv");
+    let o = dockcal(
+        &root(),
+        &[
+            "simulate",
+            "--grid-points",
+            "6",
+            "--out",
+            p.to_str().unwrap(),
+            "--truth-out",
+            dir.join("truth.json").to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    p
+}
+
+/// Replaces line `n` (1-based) of a file.
+fn set_line(p: &Path, n: usize, text: &str) {
+    let mut lines: Vec<String> = std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    lines[n - 1] = text.to_string();
+    std::fs::write(p, lines.join("\n") + "\n").unwrap();
+}
+
+fn calibrate_fails(log: &Path, extra: &[&str], code: i32, needles: &[&str]) {
+    let dir = log.parent().unwrap();
+    let out = dir.join("cal-out");
+    let cal = out.join("cal.json");
+    let mut args = vec![
+        "calibrate",
+        log.to_str().unwrap(),
+        "--out",
+        cal.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = dockcal(dir, &args);
+    assert_fails(&o, code, needles, &out);
+}
+
+#[test]
+fn sample_log_calibrates_near_its_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cal = tmp.path().join("cal.json");
+    let o = dockcal(
+        &root(),
+        &[
+            "calibrate",
+            "data/sample-rig-log.csv",
+            "--loss",
+            "huber",
+            "--out",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    for needle in [
+        "delta1",
+        "correlations",
+        "residual RMS (arcsec)",
+        "iterations",
+        "condition number",
+        "outliers:",
+    ] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("data/sample-rig-truth.json")).unwrap(),
+    )
+    .unwrap();
+    for name in ["delta1", "delta2", "bias_psi", "bias_theta", "bias_phi"] {
+        let v = rep["parameters"][name]["value_arcsec"].as_f64().unwrap();
+        let s = rep["parameters"][name]["std_arcsec"].as_f64().unwrap();
+        let t = truth["parameters"][name]["value_arcsec"].as_f64().unwrap();
+        assert!((v - t).abs() < 4.0 * s, "{name}: {v} ± {s} vs truth {t}");
+    }
+    for key in [
+        "correlation",
+        "residual_rms_arcsec",
+        "model",
+        "n_rows",
+        "status",
+    ] {
+        assert!(!rep[key].is_null(), "{key}");
+    }
+    assert_eq!(rep["model"], "exact");
+    assert_eq!(rep["status"], "converged");
+    assert!(rep["residual_rms_arcsec"]["pitch"].as_f64().is_some());
+    // The sample's four outlier rows are reported at their file lines (row + 3: two comments and the header).
+    let lines: std::collections::BTreeSet<u64> = rep["outliers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["line"].as_u64().unwrap())
+        .collect();
+    let want: std::collections::BTreeSet<u64> = truth["outlier_rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_u64().unwrap() + 3)
+        .collect();
+    assert_eq!(lines, want);
+}
+
+#[test]
+fn bad_fields_name_file_line_and_column() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = small_log(tmp.path());
+    let text = std::fs::read_to_string(&log).unwrap();
+    let cases: [(&str, &str, &[&str]); 6] = [
+        (
+            "1,2,3,,0.1,0.2",
+            "missing",
+            &["log.csv:6:", "`yaw_deg`", "missing value"],
+        ),
+        ("1,2,3,0.1,0.2", "ragged", &["log.csv:6:", "ragged row"]),
+        (
+            "1,2,3,abc,0.1,0.2",
+            "nan-text",
+            &["log.csv:6:", "`yaw_deg`", "`abc` is not a number"],
+        ),
+        (
+            "1,2,3,NaN,0.1,0.2",
+            "nan",
+            &["log.csv:6:", "`yaw_deg`", "not a finite number"],
+        ),
+        (
+            "1,2,3,0.1,inf,0.2",
+            "inf",
+            &["log.csv:6:", "`roll_deg`", "not a finite number"],
+        ),
+        (
+            "1,95,3,0.1,0.2,0.3",
+            "domain",
+            &[
+                "log.csv:6:",
+                "`theta_cmd_deg`",
+                "outside the model's domain",
+            ],
+        ),
+    ];
+    for (row, _name, needles) in cases {
+        std::fs::write(&log, &text).unwrap();
+        set_line(&log, 6, row);
+        calibrate_fails(&log, &[], 2, needles);
+    }
+}
+
+#[test]
+fn skip_bad_rows_skips_and_counts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = small_log(tmp.path());
+    set_line(&log, 6, "1,2,3,abc,0.1,0.2");
+    set_line(&log, 9, "1,2,3");
+    let cal = tmp.path().join("cal.json");
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--skip-bad-rows",
+            "--out",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("skipped 2 bad rows"), "{}", stderr(&o));
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    assert_eq!(rep["n_rows"], 34);
+}
+
+#[test]
+fn bad_files_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("log.csv");
+    std::fs::write(&log, "").unwrap();
+    calibrate_fails(&log, &[], 2, &["log.csv:1:", "empty"]);
+    std::fs::write(&log, "# only a comment\n").unwrap();
+    calibrate_fails(&log, &[], 2, &["log.csv:", "empty"]);
+    std::fs::write(&log, format!("# c\n{HEADER}\n")).unwrap();
+    calibrate_fails(&log, &[], 2, &["log.csv:2:", "header but no rows"]);
+    std::fs::write(
+        &log,
+        "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg\n1,2,3,4,5\n",
+    )
+    .unwrap();
+    calibrate_fails(
+        &log,
+        &[],
+        2,
+        &["log.csv:1:", "`pitch_deg`", "missing column"],
+    );
+    std::fs::write(&log, format!("{HEADER},yaw_rad\n1,2,3,4,5,6,7\n")).unwrap();
+    calibrate_fails(&log, &[], 2, &["both `yaw_deg` and `yaw_rad`"]);
+    std::fs::write(&log, format!("{HEADER},yaw_sigma_arcsec\n1,2,3,4,5,6,7\n")).unwrap();
+    calibrate_fails(
+        &log,
+        &[],
+        2,
+        &["`roll_sigma_arcsec`", "all three sigma columns or none"],
+    );
+    calibrate_fails(
+        &tmp.path().join("absent.csv"),
+        &[],
+        2,
+        &["absent.csv", "cannot read"],
+    );
+}
+
+#[test]
+fn bad_options_are_usage_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = small_log(tmp.path());
+    calibrate_fails(
+        &log,
+        &["--fix", "delta3=1"],
+        2,
+        &["unknown parameter `delta3`"],
+    );
+    calibrate_fails(
+        &log,
+        &["--fix", "delta1=abc"],
+        2,
+        &["--fix delta1", "not a number"],
+    );
+    calibrate_fails(&log, &["--loss", "tukey"], 2, &["unknown loss `tukey`"]);
+}
+
+#[test]
+fn radians_in_degree_columns_get_a_warning() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("log.csv");
+    let mut s = format!("{HEADER}\n");
+    for i in 0..6 {
+        for j in 0..6 {
+            let (p, t) = (
+                (i as f64 * 2.0f64).to_radians(),
+                (j as f64 * 2.0f64).to_radians(),
+            );
+            s.push_str(&format!("{p},{t},0,{p},{t},0\n"));
+        }
+    }
+    std::fs::write(&log, s).unwrap();
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--out",
+            tmp.path().join("c.json").to_str().unwrap(),
+        ],
+    );
+    assert!(stderr(&o).contains("look like radians"), "{}", stderr(&o));
+}
+
+#[test]
+fn verbose_lists_ignored_columns_and_rad_columns_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = small_log(tmp.path());
+    // Re-express the log in radians with an extra column, in another column order.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut out = String::from("# radians\ntemperature_c,pitch_rad,roll_rad,yaw_rad,phi_cmd_rad,theta_cmd_rad,psi_cmd_rad\n");
+    for l in text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("psi"))
+    {
+        let v: Vec<f64> = l
+            .split(',')
+            .map(|x| x.parse::<f64>().unwrap().to_radians())
+            .collect();
+        out.push_str(&format!(
+            "21.5,{},{},{},{},{},{}\n",
+            v[5], v[4], v[3], v[2], v[1], v[0]
+        ));
+    }
+    let rad = tmp.path().join("rad.csv");
+    std::fs::write(&rad, out).unwrap();
+    let (c1, c2) = (tmp.path().join("c1.json"), tmp.path().join("c2.json"));
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            rad.to_str().unwrap(),
+            "-v",
+            "--out",
+            c1.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("ignored columns: temperature_c"),
+        "{}",
+        stderr(&o)
+    );
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--out",
+            c2.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success());
+    let j = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (a, b) = (j(&c1), j(&c2));
+    let (x, y) = (
+        a["parameters"]["delta1"]["value_arcsec"].as_f64().unwrap(),
+        b["parameters"]["delta1"]["value_arcsec"].as_f64().unwrap(),
+    );
+    assert!((x - y).abs() < 1e-6, "{x} vs {y}");
+}
+
+#[test]
+fn undetermined_tilts_exit_3_and_write_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("log.csv");
+    let mut s = format!("{HEADER}\n");
+    for j in 0..6 {
+        for f in 0..3 {
+            let t = 2.0 * j as f64;
+            let ph = 5.0 * f as f64;
+            // The ideal rig at psi = 0: yaw 0, roll theta, pitch phi.
+            s.push_str(&format!("0,{t},{ph},0.001,{},{}\n", t + 0.002, ph - 0.001));
+        }
+    }
+    std::fs::write(&log, s).unwrap();
+    calibrate_fails(&log, &[], 3, &["cannot determine the parameters"]);
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--out",
+            tmp.path().join("x/c.json").to_str().unwrap(),
+        ],
+    );
+    let text = stdout(&o);
+    assert!(
+        text.contains("NOT DETERMINED") && text.contains("every pose has psi = 0.0000 deg"),
+        "{text}"
+    );
+    // Holding the tilts lets the biases be fitted.
+    let cal = tmp.path().join("ok.json");
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--fix",
+            "delta1=0",
+            "--fix",
+            "delta2=0",
+            "--out",
+            cal.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(cal.exists());
+}
+
+#[test]
+fn line_numbers_survive_block_boundaries() {
+    // A log of several MB, read in parallel blocks: an error deep inside names its true line.
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("big.csv");
+    let o = dockcal(
+        &root(),
+        &[
+            "simulate",
+            "--poses",
+            "random",
+            "--random-poses",
+            "60000",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::metadata(&log).unwrap().len() > 3 << 20);
+    for line in [40_001usize, 59_999] {
+        let text = std::fs::read_to_string(&log).unwrap();
+        set_line(&log, line, "1,2,3,x,0.1,0.2");
+        calibrate_fails(&log, &[], 2, &[&format!("big.csv:{line}:"), "`yaw_deg`"]);
+        std::fs::write(&log, text).unwrap();
+    }
+}
+
+#[test]
+fn simulate_writes_log_and_truth_and_rejects_bad_options() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("s.csv");
+    let o = dockcal(
+        &root(),
+        &[
+            "simulate",
+            "--poses",
+            "groups",
+            "--repeats",
+            "2",
+            "--sigmas",
+            "--truth",
+            "delta1=40,bias_phi=-3",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.starts_with("# made by: dockcal simulate"));
+    assert!(text.contains("yaw_sigma_arcsec"));
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("s.truth.json")).unwrap())
+            .unwrap();
+    assert_eq!(truth["parameters"]["delta1"]["value_arcsec"], 40.0);
+    assert_eq!(truth["n_rows"], 48);
+    let out = tmp.path().join("o");
+    for bad in [
+        &["--truth", "delta3=1"][..],
+        &["--noise-arcsec", "1,2"],
+        &["--outlier-fraction", "2"],
+        &["--repeats", "0"],
+    ] {
+        let mut args = vec!["simulate", "--out"];
+        let p = out.join("x.csv");
+        args.push(p.to_str().unwrap());
+        args.extend_from_slice(bad);
+        let o = dockcal(&root(), &args);
+        assert_fails(&o, 2, &["error:"], &out);
+    }
+}
