@@ -108,6 +108,38 @@ fn bench_calibrate() {
     );
 }
 
+fn bench_compensate() {
+    let pr = problem();
+    let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    for (spacing, name) in [
+        (0.5, "compensate: 21 x 21 nodes, 41 x 41 points"),
+        (0.25, "compensate: 41 x 41 nodes, 81 x 81 points"),
+    ] {
+        let s = dockcal::compensate::CompensationSettings {
+            grid_spacing_deg: spacing,
+            ..Default::default()
+        };
+        time(name, 3, || {
+            dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap()
+        });
+        let r = dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap();
+        println!(
+            "    worst {:.4}\" -> {:.6}\" (first stage {:.6}\"), mean {:.6}\"",
+            r.worst_before_arcsec,
+            r.worst_after_arcsec,
+            r.worst_first_stage_arcsec,
+            r.mean_after_arcsec
+        );
+        for sv in &r.solves {
+            println!(
+                "    {:<10} it {} {:<8} {:>3} Clarabel iterations {:>8.3} s  exact worst {:.6}\" {}",
+                sv.stage, sv.iteration, sv.status, sv.clarabel_iterations, sv.solve_time_s, sv.exact_worst_arcsec,
+                if sv.accepted { "accepted" } else { "rejected" }
+            );
+        }
+    }
+}
+
 fn main() {
     let filter: Vec<String> = std::env::args()
         .skip(1)
@@ -120,6 +152,9 @@ fn main() {
     }
     if want("sweep") {
         bench_sweep();
+    }
+    if want("compensate") {
+        bench_compensate();
     }
     if want("calibrate-1m") {
         bench_calibrate();

@@ -8,7 +8,10 @@
 //!
 //! - [`model`]: the rig's kinematics, exact chain and the paper's closed form, with Jacobians;
 //! - [`io`]: problem files, paper tables, atomic output;
-//! - [`analysis`]: the paper's worst-case attitude error analysis (Section 4).
+//! - [`calibrate`]: the fit of δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties;
+//! - [`compensate`]: Clarabel minimax offsets, the controller's table, verification;
+//! - [`analysis`]: the paper's worst-case attitude error analysis (Section 4);
+//! - [`simulate`]: synthetic logs of known truth.
 //!
 //! Radians inside; degrees and arc-seconds only at the edges.
 #![warn(missing_docs)]
@@ -17,6 +20,7 @@
 
 pub mod analysis;
 pub mod calibrate;
+pub mod compensate;
 pub mod grid;
 pub mod io;
 pub mod model;

@@ -1,0 +1,260 @@
+//! Verification of a compensation table with the exact nonlinear model, on
+//! a grid denser than the nodes, with a confidence bound over the
+//! calibration's uncertainty, and against measured logs.
+
+use super::{attitude_error, refine, CompensationTable};
+use crate::grid::Grid2;
+use crate::io::log::Measurement;
+use crate::io::problem::JointBox;
+use crate::model::{rad_to_arcsec, JointAngles, ModelKind, RigParams};
+use nalgebra::{SMatrix, SVector, SymmetricEigen};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Settings of a verification.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VerifySettings {
+    /// Verification points per node interval (≥ 4).
+    pub density: usize,
+    /// Parameter samples for the confidence bound.
+    pub confidence_samples: usize,
+    /// Seed of the parameter samples.
+    pub seed: u64,
+}
+
+impl Default for VerifySettings {
+    fn default() -> Self {
+        Self {
+            density: 4,
+            confidence_samples: 200,
+            seed: 1,
+        }
+    }
+}
+
+/// Worst |error| and RMS per axis (arcsec), and the worst rotation angle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AxisStats {
+    /// Worst |Δγ|, |Δα|, |Δβ| (arcsec).
+    pub worst_arcsec: [f64; 3],
+    /// RMS of Δγ, Δα, Δβ (arcsec).
+    pub rms_arcsec: [f64; 3],
+    /// Mean |error| per axis (arcsec).
+    pub mean_abs_arcsec: [f64; 3],
+}
+
+impl AxisStats {
+    fn of(e: &[[f64; 3]]) -> Self {
+        let n = e.len().max(1) as f64;
+        Self {
+            worst_arcsec: std::array::from_fn(|a| {
+                e.iter()
+                    .fold(0.0f64, |m, x| m.max(rad_to_arcsec(x[a].abs())))
+            }),
+            rms_arcsec: std::array::from_fn(|a| {
+                rad_to_arcsec((e.iter().map(|x| x[a] * x[a]).sum::<f64>() / n).sqrt())
+            }),
+            mean_abs_arcsec: std::array::from_fn(|a| {
+                rad_to_arcsec(e.iter().map(|x| x[a].abs()).sum::<f64>() / n)
+            }),
+        }
+    }
+    /// The largest of the three worst cases (arcsec).
+    pub fn max_worst(&self) -> f64 {
+        self.worst_arcsec.iter().fold(0.0f64, |a, &b| a.max(b))
+    }
+}
+
+/// A point where the joint range binds the command.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Binding {
+    /// Desired ψ (deg).
+    pub psi_deg: f64,
+    /// Desired θ (deg).
+    pub theta_deg: f64,
+    /// `psi`, `theta` or `phi`.
+    pub joint: &'static str,
+}
+
+/// The verification of a table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verification {
+    /// Verification points (rad).
+    #[serde(skip)]
+    pub grid: Grid2,
+    /// Points per axis.
+    pub points: [usize; 2],
+    /// Without the table.
+    pub before: AxisStats,
+    /// With the table.
+    pub after: AxisStats,
+    /// Errors per point without the table (rad), x-major.
+    #[serde(skip)]
+    pub before_errors: Vec<[f64; 3]>,
+    /// Errors per point with the table (rad), x-major.
+    #[serde(skip)]
+    pub after_errors: Vec<[f64; 3]>,
+    /// Points where a command sits on the joint range's edge.
+    pub binding: Vec<Binding>,
+    /// Per axis, the worst |error| with the table that holds with 95 % confidence over
+    /// the calibration's uncertainty (arcsec); `None` without a covariance.
+    pub confidence95_worst_arcsec: Option<[f64; 3]>,
+    /// Largest |offset| in the table (deg).
+    pub max_offset_deg: f64,
+    /// Largest neighbour difference in the table (deg).
+    pub max_step_deg: f64,
+}
+
+fn errors_over(
+    table: Option<&CompensationTable>,
+    params: &RigParams,
+    model: ModelKind,
+    pts: &[JointAngles],
+) -> Vec<[f64; 3]> {
+    pts.par_iter()
+        .map(|d| {
+            let c = table.map_or(*d, |t| t.command(d));
+            attitude_error(model, params, &c, d)
+        })
+        .collect()
+}
+
+/// Verifies `table` for the rig `params` over the envelope with the exact model.
+///
+/// `covariance` (rad², order of [`crate::model::PARAM_NAMES`]) gives the
+/// confidence bound: the rig's parameters are drawn from N(params, covariance)
+/// and the 95th percentile of the worst case over the samples is reported.
+///
+/// ```
+/// use dockcal::compensate::{newton_baseline, verify, VerifySettings};
+/// use dockcal::io::Problem;
+/// use dockcal::model::{ModelKind, RigParams};
+/// let pr = Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.envelope);
+/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.joint_range, &pr.envelope.phi);
+/// let v = verify(&t, &rig, None, &pr.envelope, &pr.joint_range, &VerifySettings::default());
+/// assert!(v.after.max_worst() < v.before.max_worst() / 10.0);
+/// ```
+pub fn verify(
+    table: &CompensationTable,
+    params: &RigParams,
+    covariance: Option<[[f64; 5]; 5]>,
+    envelope: &JointBox,
+    range: &JointBox,
+    s: &VerifySettings,
+) -> Verification {
+    let grid = refine(&table.grid, s.density.max(4));
+    let phi = envelope.phi.lo;
+    let pts: Vec<JointAngles> = grid
+        .nodes()
+        .map(|(p, t)| JointAngles::new(p, t, phi))
+        .collect();
+    let model = ModelKind::Exact;
+    let before_errors = errors_over(None, params, model, &pts);
+    let after_errors = errors_over(Some(table), params, model, &pts);
+    let eps = crate::model::arcsec_to_rad(1e-3);
+    let mut binding = Vec::new();
+    for d in &pts {
+        let c = table.command(d);
+        let o = table.offset_at(d.psi, d.theta);
+        let checks = [
+            ("psi", c.psi, range.psi),
+            ("theta", c.theta, range.theta),
+            // φ spans the envelope: the offset binds when either end of it meets the range.
+            ("phi", f64::NAN, range.phi),
+        ];
+        for (joint, x, iv) in checks {
+            let hit = if joint == "phi" {
+                (envelope.phi.lo + o[2] - iv.lo).abs() < eps
+                    || (envelope.phi.hi + o[2] - iv.hi).abs() < eps
+            } else {
+                (x - iv.lo).abs() < eps || (x - iv.hi).abs() < eps
+            };
+            if hit {
+                binding.push(Binding {
+                    psi_deg: d.psi.to_degrees(),
+                    theta_deg: d.theta.to_degrees(),
+                    joint,
+                });
+            }
+        }
+    }
+    let confidence95_worst_arcsec = covariance.map(|cov| {
+        let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
+        let eig = SymmetricEigen::new(c);
+        let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        let l = eig.eigenvectors * sq;
+        let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+        let samples: Vec<RigParams> = (0..s.confidence_samples)
+            .map(|_| {
+                let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+                let d = l * z;
+                let p = params.to_array();
+                RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
+            })
+            .collect();
+        let worsts: Vec<[f64; 3]> = samples
+            .par_iter()
+            .map(|q| {
+                let e = errors_over(Some(table), q, model, &pts);
+                std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
+            })
+            .collect();
+        std::array::from_fn(|a| {
+            let mut v: Vec<f64> = worsts.iter().map(|w| w[a]).collect();
+            v.sort_by(|x, y| x.total_cmp(y));
+            let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+            rad_to_arcsec(v[k])
+        })
+    });
+    Verification {
+        points: [grid.xs.len(), grid.ys.len()],
+        before: AxisStats::of(&before_errors),
+        after: AxisStats::of(&after_errors),
+        grid,
+        before_errors,
+        after_errors,
+        binding,
+        confidence95_worst_arcsec,
+        max_offset_deg: table.max_abs_offset().to_degrees(),
+        max_step_deg: table.max_step().to_degrees(),
+    }
+}
+
+/// Errors measured in a log taken with the table applied, beside what the
+/// calibrated model predicts there with and without the table.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MeasuredCheck {
+    /// Rows.
+    pub n_rows: usize,
+    /// Predicted without the table (the calibrated model at the desired setpoints).
+    pub predicted_before: AxisStats,
+    /// Predicted with the table.
+    pub predicted_after: AxisStats,
+    /// Measured with the table: measured attitude − ideal attitude at the desired setpoint.
+    pub measured_after: AxisStats,
+}
+
+/// Compares a measured log (commanded columns = desired setpoints, table applied) with predictions.
+pub fn check_measured(
+    table: &CompensationTable,
+    params: &RigParams,
+    rows: &[Measurement],
+) -> MeasuredCheck {
+    let model = ModelKind::Exact;
+    let pts: Vec<JointAngles> = rows.iter().map(|m| m.cmd).collect();
+    let measured: Vec<[f64; 3]> = rows
+        .iter()
+        .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
+        .collect();
+    MeasuredCheck {
+        n_rows: rows.len(),
+        predicted_before: AxisStats::of(&errors_over(None, params, model, &pts)),
+        predicted_after: AxisStats::of(&errors_over(Some(table), params, model, &pts)),
+        measured_after: AxisStats::of(&measured),
+    }
+}
