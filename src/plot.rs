@@ -27,7 +27,7 @@ fn diverging(v: f64, m: f64) -> RGBColor {
     }
 }
 
-/// Draws heatmap panels side by side over a grid whose axes are in degrees.
+/// Draws heatmap panels, `cols` to a row, over a grid whose axes are in degrees.
 /// Each panel has its own symmetric colour scale, printed in its title.
 ///
 /// ```
@@ -35,7 +35,7 @@ fn diverging(v: f64, m: f64) -> RGBColor {
 /// use dockcal::plot::{heatmaps_svg, Panel};
 /// let g = Grid2::new(vec![0.0, 1.0], vec![0.0, 1.0]).unwrap();
 /// let v = [0.0, 1.0, -1.0, 0.5];
-/// let svg = heatmaps_svg("test", "psi (deg)", "theta (deg)", &g, &[Panel { title: "x (arcsec)".into(), values: &v }]).unwrap();
+/// let svg = heatmaps_svg("test", "psi (deg)", "theta (deg)", &g, &[Panel { title: "x (arcsec)".into(), values: &v }], 3).unwrap();
 /// assert!(svg.starts_with("<svg"));
 /// ```
 pub fn heatmaps_svg(
@@ -44,16 +44,19 @@ pub fn heatmaps_svg(
     y_label: &str,
     grid_deg: &Grid2,
     panels: &[Panel<'_>],
+    cols: usize,
 ) -> Result<String, String> {
     let mut svg = String::new();
-    let w = 420 * panels.len().max(1) as u32;
+    let cols = cols.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(cols).max(1);
+    let (w, h) = (420 * cols as u32, 420 * rows as u32 + 40);
     {
-        let root = SVGBackend::with_string(&mut svg, (w, 460)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let root = root
             .titled(title, ("sans-serif", 18))
             .map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((1, panels.len().max(1)));
+        let areas = root.split_evenly((rows, cols));
         let (xs, ys) = (&grid_deg.xs, &grid_deg.ys);
         let half = |a: &[f64], i: usize| {
             let lo = if i == 0 {
@@ -90,6 +93,9 @@ pub fn heatmaps_svg(
                 .draw_series(cells.map(|(i, j)| {
                     let (x0, x1) = half(xs, i);
                     let (y0, y1) = half(ys, j);
+                    // Overlap neighbours a little so that no hairlines show between cells.
+                    let (ox, oy) = (0.02 * (x1 - x0), 0.02 * (y1 - y0));
+                    let (x1, y1) = (x1 + ox, y1 + oy);
                     let c = diverging(p.values[grid_deg.index(i, j)], m);
                     Rectangle::new([(x0, y0), (x1, y1)], c.filled())
                 }))

@@ -586,8 +586,8 @@ pub fn compensate_observed(
     let (_, mut mean) = ctx.worst(&u);
     for it in 1..=3 {
         let lin = ctx.linearise(&u);
-        // Hold the worst case within half the tolerance: the interior gets that much room.
-        let hold = rad_to_arcsec(first_stage) + 0.5 * s.tolerance_arcsec;
+        // Hold the worst case within a tenth of the tolerance: the interior gets that much room.
+        let hold = rad_to_arcsec(first_stage) + 0.1 * s.tolerance_arcsec;
         let out = run(
             Stage::Interior { hold },
             &u,

@@ -32,6 +32,7 @@ struct RawProblem {
     inertia: RawInertia,
     #[serde(default)]
     paper: RawPaper,
+    compensation: Option<Spanned<crate::compensate::CompensationSettings>>,
 }
 
 #[derive(Deserialize)]
@@ -198,6 +199,8 @@ pub struct Problem {
     pub table2: Option<PathBuf>,
     /// The paper's Table 3 (printed attitude errors), resolved against the file's folder.
     pub table3: Option<PathBuf>,
+    /// Compensation settings (`[compensation]`; defaults where absent).
+    pub compensation: crate::compensate::CompensationSettings,
 }
 
 struct Checker<'a> {
@@ -410,6 +413,15 @@ impl Problem {
             jz: c.positive("inertia.jz_kg_m2", &raw.inertia.jz_kg_m2)?,
             mandrel: *m,
         };
+        let compensation = match &raw.compensation {
+            None => Default::default(),
+            Some(sp) => {
+                sp.get_ref()
+                    .validate()
+                    .map_err(|m| c.err("compensation", sp, m))?;
+                sp.get_ref().clone()
+            }
+        };
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
@@ -423,6 +435,7 @@ impl Problem {
             inertia,
             table2: raw.paper.table2.map(|p| base.join(p)),
             table3: raw.paper.table3.map(|p| base.join(p)),
+            compensation,
         })
     }
 
@@ -494,6 +507,21 @@ mod tests {
         let e = parse(&t).unwrap_err();
         assert!(matches!(e, IoError::Syntax { .. }), "{e}");
         assert!(e.to_string().contains("invalid type"), "{e}");
+    }
+
+    #[test]
+    fn compensation_settings_are_read_and_checked() {
+        let p = parse(&paper_text()).unwrap();
+        assert_eq!(p.compensation.grid_spacing_deg, 0.5);
+        let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limit_deg = -0.5");
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(
+            e.contains("`compensation`") && e.contains("offset_limit_deg = -0.5 must be positive"),
+            "{e}"
+        );
+        let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limt_deg = 0.5");
+        let e = parse(&t).unwrap_err().to_string();
+        assert!(e.contains("unknown field `offset_limt_deg`"), "{e}");
     }
 
     #[test]

@@ -192,6 +192,7 @@ pub fn run(a: Args) -> Result<()> {
         "theta (deg)",
         &grid_deg,
         &panels,
+        3,
     )
     .map_err(anyhow::Error::msg)?;
     let out_svg = a.out.join("worst_case_sweep.svg");

@@ -3,7 +3,9 @@
 //! This binary only parses arguments, calls the library and prints.
 
 mod calibrate;
+mod compensate;
 mod errors;
+mod run;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +27,14 @@ enum Command {
     Simulate(simulate::Args),
     /// Fit delta1, delta2 and the joint biases to a rig log, with uncertainties.
     Calibrate(calibrate::Args),
+    /// Solve for the setpoint offsets (Clarabel) and write the controller's table.
+    Compensate(compensate::Args),
+    /// Verify a table with the exact model (and against a measured log).
+    Verify(compensate::VerifyArgs),
+    /// Validate a table file (and its sidecar).
+    CheckTable(compensate::CheckArgs),
+    /// The main job: calibrate, compensate and verify, writing everything to one folder.
+    Run(run::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -52,6 +62,12 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(c) = cause.downcast_ref::<dockcal::calibrate::CalibrationError>() {
             return match c {
                 dockcal::calibrate::CalibrationError::Solver(_) => 1,
+                _ => EXIT_BAD_INPUT,
+            };
+        }
+        if let Some(c) = cause.downcast_ref::<dockcal::compensate::CompensateError>() {
+            return match c {
+                dockcal::compensate::CompensateError::Solver { .. } => 1,
                 _ => EXIT_BAD_INPUT,
             };
         }
@@ -83,6 +99,10 @@ fn main() -> ExitCode {
         Command::Errors(a) => errors::run(a).map(|()| 0),
         Command::Simulate(a) => simulate::run(a).map(|()| 0),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Compensate(a) => compensate::run(a).map(|()| 0),
+        Command::Verify(a) => compensate::run_verify(a).map(|()| 0),
+        Command::CheckTable(a) => compensate::run_check(a).map(|()| 0),
+        Command::Run(a) => run::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

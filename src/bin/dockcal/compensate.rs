@@ -1,0 +1,487 @@
+//! `dockcal compensate`, `dockcal verify`, `dockcal check-table`: the controller's table.
+
+use anyhow::{Context, Result};
+use dockcal::calibrate::CalibrationReport;
+use dockcal::compensate::table::{SidecarGrid, SidecarLimits};
+use dockcal::compensate::verify::check_measured;
+use dockcal::compensate::{
+    attitude_error, check_table, compensate_observed, evaluate_table, newton_baseline, verify,
+    CompensationSettings, Objective, TableSidecar, Verification, VerifySettings,
+};
+use dockcal::grid::Grid2;
+use dockcal::io::log::{read_log, LogOptions};
+use dockcal::io::{write_atomic, IoError, Problem};
+use dockcal::model::{rad_to_arcsec, JointAngles};
+use dockcal::plot::{heatmaps_svg, Panel};
+use std::path::{Path, PathBuf};
+
+const AXES: [&str; 3] = ["yaw", "roll", "pitch"];
+
+/// Options that override the problem file's `[compensation]` settings.
+#[derive(clap::Args, Clone, Default)]
+pub struct SettingsArgs {
+    /// Objective: axis (weighted worst per-axis error, LP) or angle (worst rotation angle, SOCP).
+    #[arg(long)]
+    objective: Option<Objective>,
+    /// Node spacing of the table (deg).
+    #[arg(long)]
+    grid_spacing_deg: Option<f64>,
+    /// Also write the table as a C header (TABLE.h).
+    #[arg(long)]
+    c_header: bool,
+    /// Print every Clarabel solve.
+    #[arg(long)]
+    show_solves: bool,
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The calibration JSON (from `dockcal calibrate`).
+    calibration: PathBuf,
+    /// Problem file (envelope, joint range, compensation settings).
+    #[arg(long, default_value = "problems/paper-rig.toml")]
+    problem: PathBuf,
+    /// The table to write (CSV); its sidecar goes beside it as .json.
+    #[arg(long, default_value = "out/compensation.csv")]
+    out: PathBuf,
+    #[command(flatten)]
+    settings: SettingsArgs,
+}
+
+/// Reads a calibration JSON, naming the file, line and column of a bad one.
+pub fn read_calibration(path: &Path) -> Result<CalibrationReport> {
+    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let rep = CalibrationReport::from_json(&text).map_err(|e| IoError::Syntax {
+        path: path.to_path_buf(),
+        line: e.line(),
+        column: e.column(),
+        message: format!("not a dockcal calibration: {e}"),
+    })?;
+    if !rep.is_determined() {
+        return Err(crate::usage(format!(
+            "{}: the calibration is undetermined; it cannot be compensated",
+            path.display()
+        )));
+    }
+    Ok(rep)
+}
+
+fn settings(problem: &Problem, a: &SettingsArgs) -> Result<CompensationSettings> {
+    let mut s = problem.compensation.clone();
+    if let Some(o) = a.objective {
+        s.objective = o;
+    }
+    if let Some(g) = a.grid_spacing_deg {
+        s.grid_spacing_deg = g;
+    }
+    s.validate().map_err(crate::usage)?;
+    Ok(s)
+}
+
+fn grid_deg(g: &Grid2) -> Grid2 {
+    Grid2::new(
+        g.xs.iter().map(|v| v.to_degrees()).collect(),
+        g.ys.iter().map(|v| v.to_degrees()).collect(),
+    )
+    .expect("a valid grid in degrees")
+}
+
+fn stats_line(name: &str, worst: [f64; 3], rms: [f64; 3]) -> String {
+    format!(
+        "  {name:<22} worst yaw {:>10.4}\"  roll {:>10.4}\"  pitch {:>10.4}\"   RMS {:>9.4}\" {:>9.4}\" {:>9.4}\"",
+        worst[0], worst[1], worst[2], rms[0], rms[1], rms[2]
+    )
+}
+
+/// Prints a verification.
+pub fn print_verification(v: &Verification) {
+    println!(
+        "verification on {} x {} points, exact model:",
+        v.points[0], v.points[1]
+    );
+    println!(
+        "{}",
+        stats_line(
+            "before (no table)",
+            v.before.worst_arcsec,
+            v.before.rms_arcsec
+        )
+    );
+    println!(
+        "{}",
+        stats_line("after (table)", v.after.worst_arcsec, v.after.rms_arcsec)
+    );
+    if let Some(c) = v.confidence95_worst_arcsec {
+        println!(
+            "  95 % confidence over the calibration's uncertainty: worst yaw {:.4}\", roll {:.4}\", pitch {:.4}\"",
+            c[0], c[1], c[2]
+        );
+    }
+    if v.binding.is_empty() {
+        println!("  the joint range binds nowhere");
+    } else {
+        let mut by: std::collections::BTreeMap<&str, usize> = Default::default();
+        for b in &v.binding {
+            *by.entry(b.joint).or_default() += 1;
+        }
+        let s: Vec<String> = by
+            .iter()
+            .map(|(j, n)| format!("{j} at {n} points"))
+            .collect();
+        println!("  the joint range binds: {}", s.join(", "));
+    }
+}
+
+/// Writes the before/after heatmaps of a verification.
+pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
+    let g = grid_deg(&v.grid);
+    let to_as =
+        |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
+    let data: Vec<(String, Vec<f64>)> = (0..3)
+        .map(|a| {
+            (
+                format!("{} error before (arcsec)", AXES[a]),
+                to_as(&v.before_errors, a),
+            )
+        })
+        .chain((0..3).map(|a| {
+            (
+                format!("{} error after (arcsec)", AXES[a]),
+                to_as(&v.after_errors, a),
+            )
+        }))
+        .collect();
+    let panels: Vec<Panel> = data
+        .iter()
+        .map(|(t, d)| Panel {
+            title: t.clone(),
+            values: d,
+        })
+        .collect();
+    let svg = heatmaps_svg(
+        "Attitude error over the envelope, before and after compensation",
+        "psi (deg)",
+        "theta (deg)",
+        &g,
+        &panels,
+        3,
+    )
+    .map_err(anyhow::Error::msg)?;
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// Compensates, compares with the baseline, verifies, and writes the table, its sidecar and
+/// optionally a C header. Returns the verification.
+pub fn make_table(
+    cal_path: &Path,
+    cal: &CalibrationReport,
+    problem: &Problem,
+    sa: &SettingsArgs,
+    out: &Path,
+) -> Result<Verification> {
+    let s = settings(problem, sa)?;
+    let verbose = sa.show_solves;
+    let mut progress = |r: &dockcal::compensate::SolveRecord| {
+        if verbose {
+            eprintln!(
+                "  Clarabel {:<10} step {}: {:<12} {:>3} iterations {:>7.3} s, exact worst {:.6}\" ({})",
+                r.stage,
+                r.iteration,
+                r.status,
+                r.clarabel_iterations,
+                r.solve_time_s,
+                r.exact_worst_arcsec,
+                if r.accepted { "accepted" } else { "rejected" }
+            );
+        }
+    };
+    let model = cal.model;
+    let result = compensate_observed(&cal.params, model, problem, &s, &mut progress)
+        .with_context(|| format!("compensating {}", cal_path.display()))?;
+    let nodes = &result.table.grid;
+    let (base, clipped) = newton_baseline(
+        &cal.params,
+        model,
+        nodes,
+        &problem.joint_range,
+        &problem.envelope.phi,
+    );
+    let (bw, bm) = evaluate_table(&base, &cal.params, model, problem, &s);
+    let unit = if s.objective == Objective::Axis {
+        "weighted axis error"
+    } else {
+        "rotation angle"
+    };
+    println!(
+        "compensation ({} objective, {} x {} nodes, {} x {} evaluation points):",
+        s.objective,
+        nodes.xs.len(),
+        nodes.ys.len(),
+        result.evaluation.xs.len(),
+        result.evaluation.ys.len()
+    );
+    println!(
+        "  worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
+        result.worst_before_arcsec, result.worst_after_arcsec, result.mean_after_arcsec, bw, bm
+    );
+    let total: f64 = result.solves.iter().map(|r| r.solve_time_s).sum();
+    let iters: u32 = result.solves.iter().map(|r| r.clarabel_iterations).sum();
+    println!(
+        "  {} Clarabel solves, {iters} iterations, {total:.3} s; converged: {}",
+        result.solves.len(),
+        result.converged
+    );
+    let mut notes = Vec::new();
+    if clipped > 0 {
+        notes.push(format!(
+            "the baseline was clipped into the joint range at {clipped} nodes"
+        ));
+    }
+    if base.max_abs_offset() > s.offset_limit_deg.to_radians() {
+        notes.push(format!(
+            "the baseline breaks the offset limit: {:.6} deg > {} deg",
+            base.max_abs_offset().to_degrees(),
+            s.offset_limit_deg
+        ));
+    }
+    if base.max_step() > s.smoothness_limit_deg.to_radians() {
+        notes.push(format!(
+            "the baseline breaks the smoothness limit: {:.6} deg > {} deg",
+            base.max_step().to_degrees(),
+            s.smoothness_limit_deg
+        ));
+    }
+    for n in &notes {
+        println!("  note: {n}");
+    }
+
+    let cov = cal.covariance_rad2();
+    let vs = VerifySettings {
+        density: s.verification_density,
+        confidence_samples: s.confidence_samples,
+        seed: 1,
+    };
+    let verification = verify(
+        &result.table,
+        &cal.params,
+        Some(cov),
+        &problem.envelope,
+        &problem.joint_range,
+        &vs,
+    );
+
+    // Predicted residuals at the nodes, for the CSV's extra columns.
+    let phi = problem.envelope.phi.lo;
+    let node_err: Vec<[f64; 3]> = nodes
+        .nodes()
+        .map(|(p, t)| {
+            let d = JointAngles::new(p, t, phi);
+            attitude_error(model, &cal.params, &result.table.command(&d), &d)
+        })
+        .collect();
+    let extra: Vec<(&str, Vec<f64>)> = [
+        "pred_dyaw_arcsec",
+        "pred_droll_arcsec",
+        "pred_dpitch_arcsec",
+    ]
+    .iter()
+    .enumerate()
+    .map(|(a, n)| (*n, node_err.iter().map(|e| rad_to_arcsec(e[a])).collect()))
+    .collect();
+    let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
+    let comments = [
+        format!("# dockcal compensation table, made by: dockcal {command}"),
+        "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
+        "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
+        format!("# calibration: {}", cal_path.display()),
+    ];
+    let c: Vec<&str> = comments.iter().map(String::as_str).collect();
+    let units = [
+        ("psi_deg", "deg"),
+        ("theta_deg", "deg"),
+        ("dpsi_deg", "deg"),
+        ("dtheta_deg", "deg"),
+        ("dphi_deg", "deg"),
+        ("pred_dyaw_arcsec", "arcsec"),
+        ("pred_droll_arcsec", "arcsec"),
+        ("pred_dpitch_arcsec", "arcsec"),
+    ];
+    let jr = &problem.joint_range;
+    let deg2 = |iv: &dockcal::io::problem::Interval| [iv.lo.to_degrees(), iv.hi.to_degrees()];
+    let sidecar = TableSidecar {
+        table: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        grid: SidecarGrid {
+            axes: vec!["psi".into(), "theta".into()],
+            psi_deg: nodes.xs.iter().map(|v| v.to_degrees()).collect(),
+            theta_deg: nodes.ys.iter().map(|v| v.to_degrees()).collect(),
+        },
+        units: units.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect(),
+        interpolation: "bilinear in (psi, theta) between the nodes; clamped to the nearest edge outside the grid".into(),
+        sign_convention: "command = desired + offset, per joint".into(),
+        phi: "the phi offset is tabulated on the (psi, theta) nodes: under the model yaw and roll do not depend on phi and pitch only shifts with it, so the offset does not depend on phi".into(),
+        limits: SidecarLimits {
+            offset_limit_deg: s.offset_limit_deg,
+            smoothness_limit_deg: s.smoothness_limit_deg,
+            joint_range_psi_deg: deg2(&jr.psi),
+            joint_range_theta_deg: deg2(&jr.theta),
+            joint_range_phi_deg: deg2(&jr.phi),
+        },
+        calibration: serde_json::json!({
+            "file": cal_path.display().to_string(),
+            "model": cal.model,
+            "status": cal.status,
+            "parameters": cal.parameters,
+        }),
+        solver: serde_json::json!({
+            "objective": s.objective,
+            "converged": result.converged,
+            "worst_before_arcsec": result.worst_before_arcsec,
+            "worst_first_stage_arcsec": result.worst_first_stage_arcsec,
+            "worst_after_arcsec": result.worst_after_arcsec,
+            "mean_after_arcsec": result.mean_after_arcsec,
+            "baseline_worst_arcsec": bw,
+            "baseline_mean_arcsec": bm,
+            "baseline_notes": notes,
+            "solves": result.solves,
+        }),
+        verified: serde_json::to_value(&verification)?,
+    };
+    result.table.write_csv(out, &c, &extra)?;
+    write_atomic(
+        &out.with_extension("json"),
+        serde_json::to_string_pretty(&sidecar)?.as_bytes(),
+    )?;
+    if sa.c_header {
+        write_atomic(
+            &out.with_extension("h"),
+            result
+                .table
+                .to_c_header(&format!("Made by: dockcal {command}"))
+                .as_bytes(),
+        )?;
+    }
+    Ok(verification)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let problem = Problem::load(&a.problem)?;
+    let cal = read_calibration(&a.calibration)?;
+    let verification = make_table(&a.calibration, &cal, &problem, &a.settings, &a.out)?;
+    print_verification(&verification);
+    println!(
+        "wrote {} and {}{}",
+        a.out.display(),
+        a.out.with_extension("json").display(),
+        if a.settings.c_header {
+            format!(" and {}", a.out.with_extension("h").display())
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct VerifyArgs {
+    /// The table (CSV).
+    #[arg(long)]
+    table: PathBuf,
+    /// The calibration JSON the table is verified against.
+    #[arg(long)]
+    calibration: PathBuf,
+    /// A log measured with the table applied (commanded columns = desired setpoints).
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Problem file (envelope, joint range, verification density).
+    #[arg(long, default_value = "problems/paper-rig.toml")]
+    problem: PathBuf,
+    /// Output folder for verify.json and verify_heatmaps.svg.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+}
+
+pub fn run_verify(a: VerifyArgs) -> Result<()> {
+    let problem = Problem::load(&a.problem)?;
+    let (table, _) = check_table(&a.table)?;
+    let cal = read_calibration(&a.calibration)?;
+    let s = &problem.compensation;
+    let vs = VerifySettings {
+        density: s.verification_density,
+        confidence_samples: s.confidence_samples,
+        seed: 1,
+    };
+    let v = verify(
+        &table,
+        &cal.params,
+        Some(cal.covariance_rad2()),
+        &problem.envelope,
+        &problem.joint_range,
+        &vs,
+    );
+    print_verification(&v);
+    let mut json = serde_json::json!({ "table": a.table.display().to_string(), "calibration": a.calibration.display().to_string(), "model": v });
+    if let Some(log) = &a.log {
+        let rows = read_log(log, LogOptions::default())?;
+        let m = check_measured(&table, &cal.params, &rows.rows);
+        println!("measured log {} ({} rows):", log.display(), m.n_rows);
+        println!(
+            "{}",
+            stats_line(
+                "predicted, no table",
+                m.predicted_before.worst_arcsec,
+                m.predicted_before.rms_arcsec
+            )
+        );
+        println!(
+            "{}",
+            stats_line(
+                "predicted, with table",
+                m.predicted_after.worst_arcsec,
+                m.predicted_after.rms_arcsec
+            )
+        );
+        println!(
+            "{}",
+            stats_line(
+                "measured, with table",
+                m.measured_after.worst_arcsec,
+                m.measured_after.rms_arcsec
+            )
+        );
+        json["measured"] = serde_json::to_value(m)?;
+    }
+    let jp = a.out.join("verify.json");
+    write_atomic(&jp, serde_json::to_string_pretty(&json)?.as_bytes())?;
+    let sp = a.out.join("verify_heatmaps.svg");
+    write_heatmaps(&v, &sp)?;
+    println!("wrote {} and {}", jp.display(), sp.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct CheckArgs {
+    /// The table (CSV); a sidecar beside it (.json) is checked too.
+    table: PathBuf,
+}
+
+pub fn run_check(a: CheckArgs) -> Result<()> {
+    let (t, sidecar) = check_table(&a.table)?;
+    println!(
+        "{}: valid table, {} x {} nodes, psi {:.4}..{:.4} deg, theta {:.4}..{:.4} deg, largest offset {:.6} deg, largest neighbour step {:.6} deg{}",
+        a.table.display(),
+        t.grid.xs.len(),
+        t.grid.ys.len(),
+        t.grid.xs[0].to_degrees(),
+        t.grid.xs[t.grid.xs.len() - 1].to_degrees(),
+        t.grid.ys[0].to_degrees(),
+        t.grid.ys[t.grid.ys.len() - 1].to_degrees(),
+        t.max_abs_offset().to_degrees(),
+        t.max_step().to_degrees(),
+        if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }
+    );
+    Ok(())
+}

@@ -1,0 +1,235 @@
+//! End-to-end tests of `dockcal compensate`, `verify`, `check-table` and `run` on the real binary.
+
+mod common;
+use common::*;
+use std::path::Path;
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn run_is_the_main_job_and_cuts_the_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = dockcal(&root(), &["run", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(
+        text.contains("worst-case attitude error over the envelope (arcsec), before -> after"),
+        "{text}"
+    );
+    for f in [
+        "calibration.json",
+        "compensation.csv",
+        "compensation.json",
+        "verify_heatmaps.svg",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let side = json(&out.join("compensation.json"));
+    let before = side["verified"]["before"]["worst_arcsec"]
+        .as_array()
+        .unwrap();
+    let after = side["verified"]["after"]["worst_arcsec"]
+        .as_array()
+        .unwrap();
+    for k in 0..3 {
+        let (b, a) = (before[k].as_f64().unwrap(), after[k].as_f64().unwrap());
+        assert!(a * 10.0 < b, "axis {k}: {b} -> {a}");
+    }
+    assert_eq!(
+        side["sign_convention"],
+        "command = desired + offset, per joint"
+    );
+    assert!(side["interpolation"].as_str().unwrap().contains("bilinear"));
+    assert!(side["verified"]["confidence95_worst_arcsec"].is_array());
+    let csv = std::fs::read_to_string(out.join("compensation.csv")).unwrap();
+    let header = csv.lines().find(|l| !l.starts_with('#')).unwrap();
+    assert!(
+        header.starts_with("psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg"),
+        "{header}"
+    );
+    // The table passes its own check.
+    let o = dockcal(
+        &root(),
+        &[
+            "check-table",
+            out.join("compensation.csv").to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("sidecar agrees"));
+}
+
+#[test]
+fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let table = tmp.path().join("t/table.csv");
+    let cal = root().join("tests/data/calibration.json");
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--out",
+            table.to_str().unwrap(),
+            "--c-header",
+            "--grid-spacing-deg",
+            "1.0",
+            "--objective",
+            "angle",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("angle objective, 11 x 11 nodes"),
+        "{}",
+        stdout(&o)
+    );
+    assert!(table.with_extension("h").exists());
+    assert!(std::fs::read_to_string(table.with_extension("h"))
+        .unwrap()
+        .contains("dockcal_offset_deg"));
+    // A log "measured" with the table applied: the truth rig of the sample, commanded through the table.
+    let log = tmp.path().join("measured.csv");
+    let truth = dockcal::RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    let t = dockcal::compensate::CompensationTable::read_csv(&table).unwrap();
+    let rows: Vec<dockcal::io::log::Measurement> = (0..50)
+        .map(|i| {
+            let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
+            let att = dockcal::ModelKind::Exact.attitude(&truth, &t.command(&d));
+            dockcal::io::log::Measurement {
+                line: 0,
+                cmd: d,
+                att,
+                sigma: None,
+            }
+        })
+        .collect();
+    dockcal::io::log::write_log(&log, &["# measured with the table"], &rows).unwrap();
+    let vout = tmp.path().join("v");
+    let o = dockcal(
+        &root(),
+        &[
+            "verify",
+            "--table",
+            table.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+            "--out",
+            vout.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("measured, with table"), "{text}");
+    let v = json(&vout.join("verify.json"));
+    let m = &v["measured"];
+    let before = m["predicted_before"]["worst_arcsec"][0].as_f64().unwrap();
+    let measured = m["measured_after"]["worst_arcsec"][0].as_f64().unwrap();
+    assert!(
+        measured * 3.0 < before,
+        "measured yaw {measured} vs uncompensated {before}"
+    );
+    assert!(vout.join("verify_heatmaps.svg").exists());
+}
+
+#[test]
+fn bad_tables_are_rejected_by_check_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("t.csv");
+    let h = "psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n";
+    for (body, needles) in [
+        (
+            format!("{h}0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n"),
+            &["t.csv:2:", "not a full grid"][..],
+        ),
+        (
+            format!("{h}0,0,0,0,0\n0,1,0,inf,0\n1,0,0,0,0\n1,1,0,0,0\n"),
+            &["t.csv:3:", "`dtheta_deg`", "not a finite number"],
+        ),
+        (
+            format!("{h}0,0,0,0,0\n0,1,0,0\n1,0,0,0,0\n1,1,0,0,0\n"),
+            &["t.csv:3:", "ragged row"],
+        ),
+        (
+            "psi_deg,theta_deg,dpsi_deg\n0,0,0\n".to_string(),
+            &["`dtheta_deg`", "missing column"],
+        ),
+    ] {
+        std::fs::write(&p, body).unwrap();
+        let o = dockcal(tmp.path(), &["check-table", p.to_str().unwrap()]);
+        assert_fails(&o, 2, needles, &tmp.path().join("nothing"));
+    }
+    // A sidecar whose limits the table breaks.
+    let tmp2 = tempfile::tempdir().unwrap();
+    let out = tmp2.path().join("out");
+    let o = dockcal(
+        &root(),
+        &[
+            "run",
+            "--out",
+            out.to_str().unwrap(),
+            "--grid-spacing-deg",
+            "2.5",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = out.join("compensation.csv");
+    let text = std::fs::read_to_string(&t).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let k = lines.iter().position(|l| l.starts_with("5,5,")).unwrap();
+    let mut f: Vec<String> = lines[k].split(',').map(String::from).collect();
+    f[2] = "0.9".into();
+    lines[k] = f.join(",");
+    std::fs::write(&t, lines.join("\n") + "\n").unwrap();
+    let o = dockcal(tmp2.path(), &["check-table", t.to_str().unwrap()]);
+    assert_fails(
+        &o,
+        2,
+        &["compensation.json", "exceeds the limit"],
+        &tmp2.path().join("nothing"),
+    );
+}
+
+#[test]
+fn bad_calibration_files_are_rejected() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let cal = tmp.path().join("cal.json");
+    std::fs::write(&cal, "{\n  \"parameters\": 3\n}\n").unwrap();
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--out",
+            out.join("t.csv").to_str().unwrap(),
+        ],
+    );
+    assert_fails(&o, 2, &["cal.json:2:", "not a dockcal calibration"], &out);
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            tmp.path().join("none.json").to_str().unwrap(),
+            "--out",
+            out.join("t.csv").to_str().unwrap(),
+        ],
+    );
+    assert_fails(&o, 2, &["none.json", "cannot read"], &out);
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            root().join("tests/data/calibration.json").to_str().unwrap(),
+            "--grid-spacing-deg=-1",
+            "--out",
+            out.join("t.csv").to_str().unwrap(),
+        ],
+    );
+    assert_fails(&o, 2, &["grid_spacing_deg = -1 must be positive"], &out);
+}
