@@ -73,7 +73,11 @@ pub fn heatmaps_svg(
         };
         for (area, p) in areas.iter().zip(panels) {
             let m = p.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-            let caption = format!("{}  [±{:.3}]", p.title, m);
+            let caption = if m >= 0.01 || m == 0.0 {
+                format!("{}  [±{m:.3}]", p.title)
+            } else {
+                format!("{}  [±{m:.2e}]", p.title)
+            };
             let mut chart = ChartBuilder::on(area)
                 .caption(caption, ("sans-serif", 14))
                 .margin(10)
