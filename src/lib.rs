@@ -11,6 +11,7 @@
 //! - [`calibrate`]: the fit of δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties;
 //! - [`compensate`]: Clarabel minimax offsets, the controller's table, verification;
 //! - [`analysis`]: the paper's worst-case attitude error analysis (Section 4);
+//! - [`dynamics`]: the capture simulation of the paper's Sections 2–3;
 //! - [`simulate`]: synthetic logs of known truth.
 //!
 //! Radians inside; degrees and arc-seconds only at the edges.
@@ -21,6 +22,7 @@
 pub mod analysis;
 pub mod calibrate;
 pub mod compensate;
+pub mod dynamics;
 pub mod grid;
 pub mod io;
 pub mod model;

@@ -241,10 +241,9 @@ pub fn attitude_error(
         .minus(&ModelKind::Exact.attitude(&RigParams::ideal(), desired))
 }
 
-/// The rotation angle (rad) between two attitudes.
+/// The rotation angle (rad) between two attitudes, accurate for small angles.
 pub fn rotation_angle(a: &Attitude, b: &Attitude) -> f64 {
-    let r = a.rotation() * b.rotation().transpose();
-    (((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0)).acos()
+    crate::dynamics::rigid::rotation_distance(&a.rotation(), &b.rotation())
 }
 
 /// One solve's figures.

@@ -33,6 +33,7 @@ struct RawProblem {
     #[serde(default)]
     paper: RawPaper,
     compensation: Option<Spanned<crate::compensate::CompensationSettings>>,
+    capture: Option<Spanned<crate::dynamics::CaptureSettings>>,
 }
 
 #[derive(Deserialize)]
@@ -201,6 +202,8 @@ pub struct Problem {
     pub table3: Option<PathBuf>,
     /// Compensation settings (`[compensation]`; defaults where absent).
     pub compensation: crate::compensate::CompensationSettings,
+    /// Capture-simulation settings (`[capture]`; defaults where absent).
+    pub capture: crate::dynamics::CaptureSettings,
 }
 
 struct Checker<'a> {
@@ -422,6 +425,15 @@ impl Problem {
                 sp.get_ref().clone()
             }
         };
+        let capture = match &raw.capture {
+            None => Default::default(),
+            Some(sp) => {
+                sp.get_ref()
+                    .validate()
+                    .map_err(|m| c.err("capture", sp, m))?;
+                sp.get_ref().clone()
+            }
+        };
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
@@ -436,6 +448,7 @@ impl Problem {
             table2: raw.paper.table2.map(|p| base.join(p)),
             table3: raw.paper.table3.map(|p| base.join(p)),
             compensation,
+            capture,
         })
     }
 

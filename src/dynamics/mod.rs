@@ -1,0 +1,529 @@
+//! The capture dynamics of the paper's Sections 2–3: the jaws close on the
+//! passive docking mechanism and drag it into line against the friction of
+//! the spherical joint. The residual misalignment when it comes to rest is
+//! the rig's kinematic error (the role of the paper's Table 2).
+//!
+//! # The model, and every assumption where the paper is silent
+//!
+//! - **Equations of motion** ([`rigid`]): derived from the kinetic energy of
+//!   Eq. 13 for a general inertia (A, B, C need not be equal), in the Z-Y-X
+//!   angles q = (ψ, θ, φ) of Eq. 1, which are regular everywhere in the
+//!   envelope (θ = 0 included). The hanger frame (J_z) turns with ψ.
+//! - **Friction** (Eq. 5): M_ξ = 3μQR·cos θ·(cos 2β − cos 2α₁)/(4(1 − cos³α₁)),
+//!   β = asin(r/R); 1.2636·cos θ N·m with the paper's numbers. *Assumption:* it
+//!   opposes the motion of each of the three joints (the paper subtracts it from
+//!   M_θ and M_ψ and is silent on φ). Coulomb friction is regularised as
+//!   −M_ξ·tanh(q̇/ω_ε), ω_ε = `friction_regularization_rad_per_s`; once the jaws
+//!   have closed, a joint whose speed is below ω_ε and whose other torques are
+//!   below M_ξ sticks, and the simulation ends when all three stick.
+//! - **Contact** (Eqs. 7–10 with MODEL.md erratum 9): F = k·δⁿ + D·δ̇ while
+//!   δ > 0, never pulling (F ≥ 0); k = 1e5, D = 100, n = 1.5.
+//! - **Jaws** (Eq. 6): three jaws close radially at v₀ = 1 mm/s on V-grooves.
+//!   *Assumption:* β′ is half the 120° groove angle, 60°. For a joint with
+//!   setpoint q₁ the flank is seen at β_e = β′ − q₁ and the jaw acts at the arm
+//!   of Eq. 6 at first contact, ρ = l·cos β_e with l = a·sin q₁/tan β_e + a·cos q₁
+//!   (a = 260 mm). *Assumption:* the oblique impact (θ) follows the same law
+//!   as the front impact (ψ), with θ₁ for ψ₁; φ gets no contact torque.
+//!   Each jaw presses both flanks of its groove: the penetrations are
+//!   δ± = (s(t) − g)·sin β_e ± ρ·cos β_e·Δq, Δq the misalignment, and the three
+//!   jaws' torque is −3ρ·cos β_e·(F₊ − F₋) (the exact gradient of the contact
+//!   energy, so the model conserves energy without friction and damping).
+//! - **Set-up** *(assumptions)*: the active mechanism's jaws are aligned with the
+//!   commanded pose; the passive one starts at rest, misaligned from it by
+//!   `initial_misalignment_deg`; time starts at first contact (g makes the
+//!   leading flank touch at t = 0); the jaws travel `closing_travel_m` past first
+//!   contact, then stop.
+//!
+//! The integrator ([`ode`]) is Dormand–Prince 5(4) with error control; the
+//! starts and ends of contact on each flank and the jaws' stop are located as
+//! events.
+
+pub mod ode;
+pub mod rigid;
+
+use crate::io::problem::{Contact, Friction, Problem};
+use ode::{integrate, OdeSettings, OdeStats};
+use rigid::Inertias;
+use serde::{Deserialize, Serialize};
+
+/// Settings of the capture simulation. Problem files set them in `[capture]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CaptureSettings {
+    /// Misalignment of the passive mechanism from the jaws at first contact, (ψ, θ, φ) (deg).
+    pub initial_misalignment_deg: [f64; 3],
+    /// Jaw travel past first contact before the jaws stop (m).
+    pub closing_travel_m: f64,
+    /// Flank angle β′ (deg); by default half the groove angle.
+    pub flank_angle_deg: Option<f64>,
+    /// Regularisation speed ω_ε of the Coulomb friction (rad/s).
+    pub friction_regularization_rad_per_s: f64,
+    /// Time allowed after the jaws stop for the mechanism to come to rest (s).
+    pub settle_time_s: f64,
+    /// Relative tolerance of the integrator.
+    pub rtol: f64,
+    /// Absolute tolerance of the integrator.
+    pub atol: f64,
+    /// Interval of the recorded time history (s).
+    pub sample_interval_s: f64,
+}
+
+impl Default for CaptureSettings {
+    fn default() -> Self {
+        Self {
+            initial_misalignment_deg: [0.5, 0.5, 0.0],
+            closing_travel_m: 0.005,
+            flank_angle_deg: None,
+            friction_regularization_rad_per_s: 1e-4,
+            settle_time_s: 20.0,
+            rtol: 1e-8,
+            atol: 1e-12,
+            sample_interval_s: 0.02,
+        }
+    }
+}
+
+impl CaptureSettings {
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<(), String> {
+        if self
+            .initial_misalignment_deg
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > 5.0)
+        {
+            return Err(
+                "capture.initial_misalignment_deg must be three finite angles within ±5 deg".into(),
+            );
+        }
+        for (n, v) in [
+            ("closing_travel_m", self.closing_travel_m),
+            (
+                "friction_regularization_rad_per_s",
+                self.friction_regularization_rad_per_s,
+            ),
+            ("settle_time_s", self.settle_time_s),
+            ("rtol", self.rtol),
+            ("atol", self.atol),
+            ("sample_interval_s", self.sample_interval_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("capture.{n} = {v} must be positive"));
+            }
+        }
+        if let Some(b) = self.flank_angle_deg {
+            if !(b > 0.0 && b < 90.0) {
+                return Err(format!("capture.flank_angle_deg = {b} must lie in (0, 90)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The spherical joint's friction torque M_ξ (Eq. 5) at tilt θ (N·m).
+///
+/// ```
+/// use dockcal::io::problem::Friction;
+/// let f = Friction { mu: 0.4, load_n: 60.0, ball_radius_m: 0.04, mandrel_radius_m: 0.014, alpha1: std::f64::consts::FRAC_PI_2 };
+/// let m = dockcal::dynamics::friction_torque(&f, 0.0);
+/// assert!((m - 1.2636).abs() < 5e-5);
+/// ```
+pub fn friction_torque(f: &Friction, theta: f64) -> f64 {
+    let beta = (f.mandrel_radius_m / f.ball_radius_m).asin();
+    3.0 * f.mu
+        * f.load_n
+        * f.ball_radius_m
+        * theta.cos()
+        * ((2.0 * beta).cos() - (2.0 * f.alpha1).cos())
+        / (4.0 * (1.0 - f.alpha1.cos().powi(3)))
+}
+
+/// Contact force of Eq. 10, F = k·δⁿ + D·δ̇ for δ > 0, never pulling (N).
+///
+/// ```
+/// assert_eq!(dockcal::dynamics::contact_force(1e5, 100.0, 1.5, -1e-3, 1.0), 0.0);
+/// assert_eq!(dockcal::dynamics::contact_force(1e5, 100.0, 1.5, 1e-4, -1.0), 0.0);
+/// ```
+pub fn contact_force(k: f64, d: f64, n: f64, delta: f64, delta_dot: f64) -> f64 {
+    if delta <= 0.0 {
+        0.0
+    } else {
+        (k * delta.powf(n) + d * delta_dot).max(0.0)
+    }
+}
+
+/// Hertz penetration for a force (MODEL.md erratum 9): δ = (9F²/(16E*²R))^(1/3).
+///
+/// ```
+/// use dockcal::dynamics::{hertz_force, hertz_penetration};
+/// let d = hertz_penetration(250.0, 2.1e11 / 2.0, 0.01);
+/// assert!((hertz_force(d, 2.1e11 / 2.0, 0.01) - 250.0).abs() < 1e-9);
+/// ```
+pub fn hertz_penetration(force: f64, e_star: f64, radius: f64) -> f64 {
+    (9.0 * force * force / (16.0 * e_star * e_star * radius)).cbrt()
+}
+
+/// Hertz force for a penetration: F = (4/3)·E*·√R·δ^(3/2).
+pub fn hertz_force(delta: f64, e_star: f64, radius: f64) -> f64 {
+    4.0 / 3.0 * e_star * radius.sqrt() * delta.max(0.0).powf(1.5)
+}
+
+/// One group's capture: its setup and physics.
+#[derive(Debug, Clone)]
+pub struct Capture {
+    /// Commanded (ψ₁, θ₁, φ₁) (rad).
+    pub setpoint: [f64; 3],
+    inertia: Inertias,
+    friction: Friction,
+    contact: Contact,
+    /// Flank angle and arm per contact joint (ψ, θ): (β_e, ρ).
+    flank: [(f64, f64); 2],
+    gap: f64,
+    t_close: f64,
+    eps: f64,
+    /// Whether friction acts (off in energy tests).
+    pub friction_on: bool,
+    /// Whether the jaws move (off in energy tests: they hold their position).
+    pub jaws_move: bool,
+    /// Whether the jaws touch at all (off in free-motion tests).
+    pub contact_on: bool,
+    settings: CaptureSettings,
+}
+
+/// A sample of a capture's time history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sample {
+    /// Time since first contact (s).
+    pub t: f64,
+    /// Joint angles (rad).
+    pub q: [f64; 3],
+    /// Joint rates (rad/s).
+    pub qd: [f64; 3],
+    /// Contact forces per jaw on the ψ flanks (+, −) and θ flanks (+, −) (N).
+    pub forces: [f64; 4],
+}
+
+/// A finished capture.
+#[derive(Debug, Clone)]
+pub struct CaptureResult {
+    /// Commanded (ψ₁, θ₁, φ₁) (rad).
+    pub setpoint: [f64; 3],
+    /// Final kinematic errors (Δψ, Δθ, Δφ) = final − commanded (rad).
+    pub error: [f64; 3],
+    /// When the mechanism came to rest (s), if it did within the settle time.
+    pub rest_time: Option<f64>,
+    /// The time history.
+    pub history: Vec<Sample>,
+    /// Integrator figures.
+    pub stats: OdeStats,
+}
+
+impl Capture {
+    /// Sets up the capture of a group at setpoint (ψ₁, θ₁) (rad), φ₁ = 0.
+    pub fn new(
+        problem: &Problem,
+        psi1: f64,
+        theta1: f64,
+        s: &CaptureSettings,
+    ) -> Result<Self, String> {
+        s.validate()?;
+        let c = problem.contact;
+        let beta_p = s
+            .flank_angle_deg
+            .map_or(c.groove_angle / 2.0, f64::to_radians);
+        let geom = |q1: f64| {
+            let be = beta_p - q1;
+            if be <= 0.0 {
+                return Err(format!(
+                    "setpoint {:.3} deg leaves no flank angle (beta' = {:.1} deg)",
+                    q1.to_degrees(),
+                    beta_p.to_degrees()
+                ));
+            }
+            let l = c.jaw_arm_m * q1.sin() / be.tan() + c.jaw_arm_m * q1.cos();
+            Ok((be, l * be.cos()))
+        };
+        let flank = [geom(psi1)?, geom(theta1)?];
+        let e0 = s.initial_misalignment_deg.map(f64::to_radians);
+        let gap = (0..2)
+            .map(|j| flank[j].1 * flank[j].0.cos() * e0[j].abs() / flank[j].0.sin())
+            .fold(0.0, f64::max);
+        Ok(Self {
+            setpoint: [psi1, theta1, 0.0],
+            inertia: Inertias {
+                jz: problem.inertia.jz,
+                abc: problem.inertia.mandrel,
+            },
+            friction: problem.friction,
+            contact: c,
+            flank,
+            gap,
+            t_close: s.closing_travel_m / c.jaw_speed_m_per_s,
+            eps: s.friction_regularization_rad_per_s,
+            friction_on: true,
+            jaws_move: true,
+            contact_on: true,
+            settings: s.clone(),
+        })
+    }
+
+    /// The initial state: at rest, misaligned by the set-up misalignment.
+    pub fn initial_state(&self) -> [f64; 6] {
+        let e0 = self.settings.initial_misalignment_deg.map(f64::to_radians);
+        [
+            self.setpoint[0] + e0[0],
+            self.setpoint[1] + e0[1],
+            self.setpoint[2] + e0[2],
+            0.0,
+            0.0,
+            0.0,
+        ]
+    }
+
+    /// When the jaws stop (s).
+    pub fn closing_time(&self) -> f64 {
+        self.t_close
+    }
+
+    /// Jaw travel past first contact and its rate at time t.
+    fn travel(&self, t: f64) -> (f64, f64) {
+        let v = self.contact.jaw_speed_m_per_s;
+        if !self.jaws_move {
+            return (v * self.t_close, 0.0);
+        }
+        if t < self.t_close {
+            (v * t, v)
+        } else {
+            (v * self.t_close, 0.0)
+        }
+    }
+
+    /// Penetrations and their rates of the four flanks (ψ+, ψ−, θ+, θ−).
+    fn flanks(&self, t: f64, y: &[f64; 6]) -> [(f64, f64); 4] {
+        let (s, sd) = self.travel(t);
+        let mut out = [(0.0, 0.0); 4];
+        for j in 0..2 {
+            let (be, rho) = self.flank[j];
+            let dq = y[j] - self.setpoint[j];
+            let base = (s - self.gap) * be.sin();
+            let based = sd * be.sin();
+            let lever = rho * be.cos();
+            out[2 * j] = (base + lever * dq, based + lever * y[3 + j]);
+            out[2 * j + 1] = (base - lever * dq, based - lever * y[3 + j]);
+        }
+        out
+    }
+
+    /// Contact forces per jaw on the four flanks (N).
+    pub fn forces(&self, t: f64, y: &[f64; 6]) -> [f64; 4] {
+        if !self.contact_on {
+            return [0.0; 4];
+        }
+        let c = &self.contact;
+        self.flanks(t, y)
+            .map(|(d, dd)| contact_force(c.stiffness, c.damping, c.exponent, d, dd))
+    }
+
+    /// Generalised torques of the contact (N·m).
+    fn contact_torque(&self, t: f64, y: &[f64; 6]) -> [f64; 3] {
+        let f = self.forces(t, y);
+        let mut tau = [0.0; 3];
+        for j in 0..2 {
+            let (be, rho) = self.flank[j];
+            tau[j] = -3.0 * rho * be.cos() * (f[2 * j] - f[2 * j + 1]);
+        }
+        tau
+    }
+
+    /// The right-hand side of the state equation.
+    pub fn rhs(&self, t: f64, y: &[f64; 6]) -> [f64; 6] {
+        let q = [y[0], y[1], y[2]];
+        let qd = [y[3], y[4], y[5]];
+        let mut tau = self.contact_torque(t, y);
+        if self.friction_on {
+            let m = friction_torque(&self.friction, y[1]);
+            for j in 0..3 {
+                tau[j] -= m * (qd[j] / self.eps).tanh();
+            }
+        }
+        let a = self.inertia.accelerations(&q, &qd, &tau);
+        [qd[0], qd[1], qd[2], a[0], a[1], a[2]]
+    }
+
+    /// Kinetic plus contact (elastic) energy (J).
+    pub fn energy(&self, t: f64, y: &[f64; 6]) -> f64 {
+        let c = &self.contact;
+        let elastic: f64 = if !self.contact_on {
+            0.0
+        } else {
+            self.flanks(t, y)
+                .iter()
+                .filter(|(d, _)| *d > 0.0)
+                .map(|(d, _)| 3.0 * c.stiffness * d.powf(c.exponent + 1.0) / (c.exponent + 1.0))
+                .sum()
+        };
+        self.inertia
+            .kinetic_energy(&[y[0], y[1], y[2]], &[y[3], y[4], y[5]])
+            + elastic
+    }
+
+    /// The inertias.
+    pub fn inertias(&self) -> Inertias {
+        self.inertia
+    }
+
+    /// Replaces the inertias (for tests of the equations of motion).
+    pub fn set_inertias(&mut self, i: Inertias) {
+        self.inertia = i;
+    }
+
+    /// Replaces the contact damping D (for energy tests).
+    pub fn set_damping(&mut self, d: f64) {
+        self.contact.damping = d;
+    }
+
+    /// Whether every joint sticks: slower than ω_ε with its other torques below M_ξ.
+    fn sticks(&self, t: f64, y: &[f64; 6]) -> bool {
+        let m = friction_torque(&self.friction, y[1]);
+        let tau = self.contact_torque(t, y);
+        (0..3).all(|j| y[3 + j].abs() < self.eps && tau[j].abs() < m)
+    }
+
+    /// Runs the capture from first contact until the jaws have stopped and the mechanism is at rest.
+    pub fn run(&self) -> Result<CaptureResult, String> {
+        self.run_from(
+            self.initial_state(),
+            self.t_close + self.settings.settle_time_s,
+            true,
+        )
+    }
+
+    /// Integrates from `y0` at t = 0 to `t_end`; with `stop_at_rest`, ends when the mechanism sticks after the jaws stop.
+    pub fn run_from(
+        &self,
+        y0: [f64; 6],
+        t_end: f64,
+        stop_at_rest: bool,
+    ) -> Result<CaptureResult, String> {
+        let o = OdeSettings {
+            rtol: self.settings.rtol,
+            atol: self.settings.atol,
+            h0: 1e-4,
+            h_max: 0.02,
+            ..Default::default()
+        };
+        let mut history = vec![Sample {
+            t: 0.0,
+            q: [y0[0], y0[1], y0[2]],
+            qd: [y0[3], y0[4], y0[5]],
+            forces: self.forces(0.0, &y0),
+        }];
+        let mut next_sample = self.settings.sample_interval_s;
+        let mut rest_time = None;
+        let t_close = self.t_close;
+        let (t, y, _, stats) = integrate(
+            |t, y| self.rhs(t, y),
+            y0,
+            0.0,
+            t_end,
+            &o,
+            |t, y| {
+                let mut g: Vec<f64> = self.flanks(t, y).iter().map(|f| f.0).collect();
+                g.push(t - t_close);
+                g
+            },
+            |t, y, _| {
+                if t >= next_sample {
+                    history.push(Sample {
+                        t,
+                        q: [y[0], y[1], y[2]],
+                        qd: [y[3], y[4], y[5]],
+                        forces: self.forces(t, y),
+                    });
+                    next_sample = t + self.settings.sample_interval_s;
+                }
+                if stop_at_rest && t > t_close && self.sticks(t, y) {
+                    rest_time = Some(t);
+                    return false;
+                }
+                true
+            },
+        )?;
+        if history.last().is_some_and(|s| s.t < t) {
+            history.push(Sample {
+                t,
+                q: [y[0], y[1], y[2]],
+                qd: [y[3], y[4], y[5]],
+                forces: self.forces(t, &y),
+            });
+        }
+        Ok(CaptureResult {
+            setpoint: self.setpoint,
+            error: std::array::from_fn(|j| y[j] - self.setpoint[j]),
+            rest_time,
+            history,
+            stats,
+        })
+    }
+}
+
+/// Runs the capture of every group of a problem, in parallel; `progress()` is called as each ends.
+pub fn run_groups(
+    problem: &Problem,
+    s: &CaptureSettings,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<CaptureResult>, String> {
+    use rayon::prelude::*;
+    problem
+        .groups
+        .par_iter()
+        .map(|&(p, t)| {
+            let r = Capture::new(problem, p, t, s)?.run();
+            progress();
+            r
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem() -> Problem {
+        Problem::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/problems/paper-rig.toml"
+        )))
+        .unwrap()
+    }
+
+    #[test]
+    fn paper_friction_is_1_2636_cos_theta() {
+        let p = problem();
+        for th in [0.0f64, 0.1, 0.17, 0.5] {
+            assert!((friction_torque(&p.friction, th) - 1.2636 * th.cos()).abs() < 5e-5 * th.cos());
+        }
+    }
+
+    #[test]
+    fn contact_torque_is_the_gradient_of_the_contact_energy() {
+        let p = problem();
+        let mut c = Capture::new(&p, 0.07, 0.1, &CaptureSettings::default()).unwrap();
+        c.friction_on = false;
+        c.jaws_move = false;
+        let y = [0.07 + 0.003, 0.1 - 0.002, 0.0, 0.0, 0.0, 0.0];
+        let tau = c.contact_torque(3.0, &y);
+        for j in 0..2 {
+            let h = 1e-8;
+            let (mut a, mut b) = (y, y);
+            a[j] += h;
+            b[j] -= h;
+            let dv = (c.energy(3.0, &a) - c.energy(3.0, &b)) / (2.0 * h);
+            assert!(
+                (tau[j] + dv).abs() < 1e-5 * tau[j].abs().max(1.0),
+                "{j}: {} vs {}",
+                tau[j],
+                -dv
+            );
+        }
+    }
+}

@@ -1,0 +1,155 @@
+//! The capture simulation against physics: energy conservation, two independent
+//! formulations of the equations of motion, the paper's friction value, Hertz
+//! round trips, rest, determinism.
+
+use dockcal::dynamics::ode::{integrate, OdeSettings};
+use dockcal::dynamics::rigid::{
+    euler_rhs, quaternion_rotation, rotation_distance, rotation_zyx, Inertias,
+};
+use dockcal::dynamics::{
+    friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings,
+};
+use dockcal::io::Problem;
+
+fn problem() -> Problem {
+    Problem::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"))
+        .unwrap()
+}
+
+fn tight() -> CaptureSettings {
+    CaptureSettings {
+        rtol: 1e-12,
+        atol: 1e-16,
+        ..Default::default()
+    }
+}
+
+/// Without friction and damping, with the jaws holding still, kinetic plus contact
+/// energy is conserved over a long run in which the mechanism rocks in the grooves.
+#[test]
+fn energy_is_conserved_without_friction_and_damping() {
+    let p = problem();
+    let mut c = Capture::new(&p, 4f64.to_radians(), 6f64.to_radians(), &tight()).unwrap();
+    c.friction_on = false;
+    c.jaws_move = false;
+    c.set_damping(0.0);
+    let mut y0 = c.initial_state();
+    y0[3] = 0.002;
+    y0[4] = -0.003;
+    y0[5] = 0.004;
+    let e0 = c.energy(0.0, &y0);
+    let r = c.run_from(y0, 60.0, false).unwrap();
+    let mut worst: f64 = 0.0;
+    for s in &r.history {
+        let y = [s.q[0], s.q[1], s.q[2], s.qd[0], s.qd[1], s.qd[2]];
+        worst = worst.max(((c.energy(s.t, &y) - e0) / e0).abs());
+    }
+    eprintln!(
+        "energy drift {worst:e} over 60 s, {} steps, {} events",
+        r.stats.accepted, r.stats.events
+    );
+    assert!(
+        r.history.iter().any(|s| s.forces.iter().any(|f| *f > 0.0)),
+        "the run must be in contact"
+    );
+    assert!(worst < 1e-8, "relative energy drift {worst}");
+}
+
+/// The Lagrange equations in Z-Y-X angles and Euler's equations with a quaternion
+/// give the same rotation on a smooth free trajectory (J_z = 0, general inertia).
+#[test]
+fn lagrange_and_quaternion_formulations_agree() {
+    let p = problem();
+    let abc = [37.78, 3.75, 20.0];
+    let mut c = Capture::new(&p, 0.1, 0.05, &tight()).unwrap();
+    c.friction_on = false;
+    c.contact_on = false;
+    c.set_inertias(Inertias { jz: 0.0, abc });
+    let q0 = [0.1, 0.05, -0.2];
+    let qd0 = [0.05, -0.08, 0.12];
+    let y0 = [q0[0], q0[1], q0[2], qd0[0], qd0[1], qd0[2]];
+    let t_end = 5.0;
+    let lag = c.run_from(y0, t_end, false).unwrap();
+    let last = lag.history.last().unwrap();
+    assert!((last.t - t_end).abs() < 1e-12);
+    // Quaternion and body rates.
+    let r0 = rotation_zyx(&q0);
+    let uq = nalgebra::UnitQuaternion::from_matrix(&r0);
+    let w0 = dockcal::dynamics::rigid::body_rates(&q0, &qd0);
+    let o = OdeSettings {
+        rtol: 1e-13,
+        atol: 1e-16,
+        ..Default::default()
+    };
+    let (_, yq, _, _) = integrate(
+        |_, y: &[f64; 7]| euler_rhs(&abc, y),
+        [uq.w, uq.i, uq.j, uq.k, w0.x, w0.y, w0.z],
+        0.0,
+        t_end,
+        &o,
+        |_, _| vec![],
+        |_, _, _| true,
+    )
+    .unwrap();
+    let d = rotation_distance(&rotation_zyx(&last.q), &quaternion_rotation(&yq));
+    eprintln!("formulations differ by {d:e} rad after {t_end} s");
+    assert!(d < 1e-9, "{d}");
+    // And the motion was not trivial.
+    assert!(rotation_distance(&r0, &rotation_zyx(&last.q)) > 0.1);
+}
+
+#[test]
+fn paper_friction_torque_is_1_2636_cos_theta() {
+    let p = problem();
+    for deg in [0.0f64, 2.0, 5.0, 10.0] {
+        let th = deg.to_radians();
+        let m = friction_torque(&p.friction, th);
+        assert!((m / th.cos() - 1.2636).abs() < 5e-5, "{m}");
+    }
+}
+
+#[test]
+fn hertz_force_and_penetration_round_trip() {
+    for &(f, e, r) in &[(1.0, 1e9, 0.01), (250.0, 1.05e11, 0.005), (1e4, 7e10, 0.2)] {
+        let d = hertz_penetration(f, e, r);
+        assert!((hertz_force(d, e, r) - f).abs() < 1e-9 * f);
+        // Erratum 9: δ = (9F²/(16E*²R))^(1/3), not the printed 16ER².
+        assert!((d - (9.0 * f * f / (16.0 * e * e * r)).cbrt()).abs() < 1e-18);
+    }
+}
+
+#[test]
+fn a_rig_at_rest_without_contact_stays_at_rest() {
+    let p = problem();
+    let mut c = Capture::new(&p, 0.1, 0.1, &CaptureSettings::default()).unwrap();
+    c.contact_on = false;
+    let y0 = [0.1, 0.1, 0.02, 0.0, 0.0, 0.0];
+    let r = c.run_from(y0, 30.0, false).unwrap();
+    for s in &r.history {
+        assert_eq!(s.q, [0.1, 0.1, 0.02]);
+        assert_eq!(s.qd, [0.0; 3]);
+    }
+}
+
+#[test]
+fn captures_are_deterministic() {
+    let p = problem();
+    let a = run_groups(&p, &p.capture, &|| {}).unwrap();
+    let b = run_groups(&p, &p.capture, &|| {}).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.error.map(f64::to_bits), y.error.map(f64::to_bits));
+        assert_eq!(x.history.len(), y.history.len());
+    }
+    // Every group comes to rest after the jaws stop, displaced towards the jaws.
+    for g in &a {
+        let t = g.rest_time.expect("at rest");
+        assert!(t > 5.0, "{t}");
+        for j in 0..2 {
+            assert!(
+                g.error[j] < 0.5f64.to_radians() && g.error[j] > 0.0,
+                "{:?}",
+                g.error
+            );
+        }
+    }
+}
