@@ -1,7 +1,7 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, calibrate-1m.
+//! Names: model, sweep, compensate, dynamics, calibrate-1m.
 
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::io::log::{read_log, write_log, LogOptions};
@@ -140,6 +140,17 @@ fn bench_compensate() {
     }
 }
 
+fn bench_dynamics() {
+    let pr = problem();
+    time("dynamics: the 24 groups' captures (rayon)", 5, || {
+        dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap()
+    });
+    let r = dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap();
+    let steps: usize = r.iter().map(|g| g.stats.accepted).sum();
+    let events: usize = r.iter().map(|g| g.stats.events).sum();
+    println!("    {steps} accepted steps, {events} events over the 24 groups");
+}
+
 fn main() {
     let filter: Vec<String> = std::env::args()
         .skip(1)
@@ -155,6 +166,9 @@ fn main() {
     }
     if want("compensate") {
         bench_compensate();
+    }
+    if want("dynamics") {
+        bench_dynamics();
     }
     if want("calibrate-1m") {
         bench_calibrate();

@@ -157,25 +157,33 @@ pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<Join
 /// assert_eq!(log.rows.len(), 121);
 /// ```
 pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticLog, String> {
-    simulate_with(spec, envelope, |_| (0.0, 0.0, 0.0))
+    simulate_with(spec, envelope, |cmds| Ok(vec![[0.0; 3]; cmds.len()]))
 }
 
 /// Makes a synthetic log whose joints carry, on top of the truth's biases, a
-/// setpoint-dependent error `joint_error(cmd) = (dψ, dθ, dφ)` (rad), such as the
-/// capture dynamics give.
+/// setpoint-dependent error: `joint_errors(poses)` returns (dψ, dθ, dφ) (rad)
+/// for every commanded pose, such as the capture dynamics give.
 pub fn simulate_with(
     spec: &SimulationSpec,
     envelope: &JointBox,
-    joint_error: impl Fn(&JointAngles) -> (f64, f64, f64),
+    joint_errors: impl FnOnce(&[JointAngles]) -> Result<Vec<[f64; 3]>, String>,
 ) -> Result<SyntheticLog, String> {
     spec.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let cmds = poses(&spec.poses, envelope, &mut rng);
+    let errors = joint_errors(&cmds)?;
+    if errors.len() != cmds.len() {
+        return Err(format!(
+            "{} joint errors for {} poses",
+            errors.len(),
+            cmds.len()
+        ));
+    }
     let std = Normal::new(0.0, 1.0).map_err(|e| e.to_string())?;
     let mut rows = Vec::with_capacity(cmds.len() * spec.repeats);
     let mut outlier_rows = Vec::new();
-    for cmd in &cmds {
-        let (dp, dt, df) = joint_error(cmd);
+    for (cmd, err) in cmds.iter().zip(&errors) {
+        let [dp, dt, df] = *err;
         let actual_cmd = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
         let clean = spec.model.attitude(&spec.truth, &actual_cmd);
         for _ in 0..spec.repeats {

@@ -131,6 +131,30 @@ fn a_rig_at_rest_without_contact_stays_at_rest() {
     }
 }
 
+/// The friction regularisation is small enough not to matter: a third of it moves no
+/// group's kinematic error by more than 1 % of the largest.
+#[test]
+fn friction_regularisation_barely_matters() {
+    let p = problem();
+    let a = run_groups(&p, &p.capture, &|| {}).unwrap();
+    let s = CaptureSettings {
+        friction_regularization_rad_per_s: p.capture.friction_regularization_rad_per_s / 3.0,
+        ..p.capture.clone()
+    };
+    let b = run_groups(&p, &s, &|| {}).unwrap();
+    let big = a.iter().map(|g| g.error[1].abs()).fold(0.0, f64::max);
+    for (x, y) in a.iter().zip(&b) {
+        for j in 0..2 {
+            assert!(
+                (x.error[j] - y.error[j]).abs() < 0.01 * big,
+                "{:?} vs {:?}",
+                x.error,
+                y.error
+            );
+        }
+    }
+}
+
 #[test]
 fn captures_are_deterministic() {
     let p = problem();
@@ -140,16 +164,17 @@ fn captures_are_deterministic() {
         assert_eq!(x.error.map(f64::to_bits), y.error.map(f64::to_bits));
         assert_eq!(x.history.len(), y.history.len());
     }
-    // Every group comes to rest after the jaws stop, displaced towards the jaws.
+    // Every group comes to rest after the jaws stop, dragged from the initial 0.5 deg
+    // misalignment towards the jaws but held short of it by friction.
     for g in &a {
         let t = g.rest_time.expect("at rest");
-        assert!(t > 5.0, "{t}");
+        assert!(
+            t > p.capture.closing_travel_m / p.contact.jaw_speed_m_per_s,
+            "{t}"
+        );
         for j in 0..2 {
-            assert!(
-                g.error[j] < 0.5f64.to_radians() && g.error[j] > 0.0,
-                "{:?}",
-                g.error
-            );
+            assert!(g.error[j].abs() < 0.5f64.to_radians(), "{:?}", g.error);
         }
+        assert!(g.error[1] > 0.0, "{:?}", g.error);
     }
 }

@@ -14,8 +14,8 @@
 //!   opposes the motion of each of the three joints (the paper subtracts it from
 //!   M_θ and M_ψ and is silent on φ). Coulomb friction is regularised as
 //!   −M_ξ·tanh(q̇/ω_ε), ω_ε = `friction_regularization_rad_per_s`; once the jaws
-//!   have closed, a joint whose speed is below ω_ε and whose other torques are
-//!   below M_ξ sticks, and the simulation ends when all three stick.
+//!   have closed, a joint slower than 3·ω_ε whose other torques are below M_ξ
+//!   sticks, and the simulation ends when all three stick.
 //! - **Contact** (Eqs. 7–10 with MODEL.md erratum 9): F = k·δⁿ + D·δ̇ while
 //!   δ > 0, never pulling (F ≥ 0); k = 1e5, D = 100, n = 1.5.
 //! - **Jaws** (Eq. 6): three jaws close radially at v₀ = 1 mm/s on V-grooves.
@@ -74,7 +74,7 @@ impl Default for CaptureSettings {
             initial_misalignment_deg: [0.5, 0.5, 0.0],
             closing_travel_m: 0.005,
             flank_angle_deg: None,
-            friction_regularization_rad_per_s: 1e-4,
+            friction_regularization_rad_per_s: 1e-5,
             settle_time_s: 20.0,
             rtol: 1e-8,
             atol: 1e-12,
@@ -381,11 +381,12 @@ impl Capture {
         self.contact.damping = d;
     }
 
-    /// Whether every joint sticks: slower than ω_ε with its other torques below M_ξ.
+    /// Whether every joint sticks: its other torques are below M_ξ and it moves no faster
+    /// than the regularised friction's creep, 3·ω_ε (tanh(3) = 0.995).
     fn sticks(&self, t: f64, y: &[f64; 6]) -> bool {
         let m = friction_torque(&self.friction, y[1]);
         let tau = self.contact_torque(t, y);
-        (0..3).all(|j| y[3 + j].abs() < self.eps && tau[j].abs() < m)
+        (0..3).all(|j| y[3 + j].abs() < 3.0 * self.eps && tau[j].abs() < m)
     }
 
     /// Runs the capture from first contact until the jaws have stopped and the mechanism is at rest.
@@ -480,6 +481,24 @@ pub fn run_groups(
             let r = Capture::new(problem, p, t, s)?.run();
             progress();
             r
+        })
+        .collect()
+}
+
+/// The capture's kinematic errors (Δψ, Δθ, Δφ) (rad) at each commanded pose, in parallel:
+/// the joint errors a real rig's capture leaves, for synthetic logs.
+pub fn joint_errors(
+    problem: &Problem,
+    s: &CaptureSettings,
+    poses: &[crate::model::JointAngles],
+) -> Result<Vec<[f64; 3]>, String> {
+    use rayon::prelude::*;
+    poses
+        .par_iter()
+        .map(|c| {
+            Capture::new(problem, c.psi, c.theta, s)?
+                .run()
+                .map(|r| r.error)
         })
         .collect()
 }

@@ -4,6 +4,7 @@
 
 mod calibrate;
 mod compensate;
+mod dynamics;
 mod errors;
 mod run;
 mod simulate;
@@ -35,6 +36,8 @@ enum Command {
     CheckTable(compensate::CheckArgs),
     /// The main job: calibrate, compensate and verify, writing everything to one folder.
     Run(run::Args),
+    /// The capture dynamics of the paper's Sections 2-3 for the 24 groups (the role of Table 2).
+    Dynamics(dynamics::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -103,6 +106,7 @@ fn main() -> ExitCode {
         Command::Verify(a) => compensate::run_verify(a).map(|()| 0),
         Command::CheckTable(a) => compensate::run_check(a).map(|()| 0),
         Command::Run(a) => run::run(a),
+        Command::Dynamics(a) => dynamics::run(a).map(|()| 0),
     };
     match result {
         Ok(code) => ExitCode::from(code),

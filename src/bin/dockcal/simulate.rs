@@ -55,6 +55,9 @@ pub struct Args {
     /// Write the noise sigmas as the log's sigma columns.
     #[arg(long)]
     sigmas: bool,
+    /// Add the joint errors the capture dynamics leave at each pose (`dockcal dynamics`'s model).
+    #[arg(long)]
+    dynamics: bool,
     /// The log to write.
     #[arg(long, default_value = "out/simulated-log.csv")]
     out: PathBuf,
@@ -124,7 +127,14 @@ fn write(
     t: [f64; 5],
     problem: &Problem,
 ) -> Result<()> {
-    let log = simulate(spec, &problem.envelope).map_err(anyhow::Error::msg)?;
+    let log = if a.dynamics {
+        dockcal::simulate::simulate_with(spec, &problem.envelope, |poses| {
+            dockcal::dynamics::joint_errors(problem, &problem.capture, poses)
+        })
+    } else {
+        simulate(spec, &problem.envelope)
+    }
+    .map_err(anyhow::Error::msg)?;
 
     let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
     let header = format!("# made by: dockcal {command}");
@@ -164,6 +174,7 @@ fn write(
         "outlier_sigma_arcsec": a.outlier_arcsec,
         "outlier_rows": log.outlier_rows,
         "log": a.out.display().to_string(),
+        "capture_dynamics": a.dynamics,
     });
     write_atomic(
         &truth_path,
