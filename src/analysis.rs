@@ -286,6 +286,7 @@ mod tests {
             }
         }
         let w = rad_to_arcsec(worst);
+        eprintln!("a 30\" tilt alone moves the attitude by at most {w:.3}\" over 0-10 deg");
         assert!(w > 1.0 && w < 6.5, "{w}");
     }
 

@@ -54,3 +54,39 @@ fn every_reference_row_matches_both_models() {
         worst[0], worst[1]
     );
 }
+
+/// MODEL.md: measured against the chain with random joint angles in 0–10° and biases up to
+/// ±0.05°, the closed form's largest difference is 7e-4″ for |δ| ≤ 30″, 0.07″ for |δ| ≤ 300″
+/// and 11″ for |δ| ≤ 1°. Recomputed here with our own random draw.
+#[test]
+fn closed_form_accuracy_matches_model_md() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+    for (dmax_arcsec, lo, hi) in [(30.0, 3e-4, 1e-3), (300.0, 0.03, 0.1), (3600.0, 5.0, 15.0)] {
+        let mut worst: f64 = 0.0;
+        for _ in 0..20_000 {
+            let mut u = |a: f64, b: f64| a + (b - a) * rng.gen::<f64>();
+            let j = JointAngles::from_deg(u(0.0, 10.0), u(0.0, 10.0), u(0.0, 10.0));
+            let mut p =
+                RigParams::from_deg(0.0, 0.0, u(-0.05, 0.05), u(-0.05, 0.05), u(-0.05, 0.05));
+            let t = RigParams::from_arcsec(
+                u(-dmax_arcsec, dmax_arcsec),
+                u(-dmax_arcsec, dmax_arcsec),
+                0.0,
+                0.0,
+                0.0,
+            );
+            (p.delta1, p.delta2) = (t.delta1, t.delta2);
+            let e = ModelKind::Exact.attitude(&p, &j);
+            let c = ModelKind::Closed.attitude(&p, &j);
+            for d in e.minus(&c) {
+                worst = worst.max(dockcal::model::rad_to_arcsec(d.abs()));
+            }
+        }
+        eprintln!("|delta| <= {dmax_arcsec}\": closed form within {worst:.4e}\" of the chain");
+        assert!(
+            worst > lo && worst < hi,
+            "|delta| <= {dmax_arcsec}: {worst}"
+        );
+    }
+}
