@@ -544,23 +544,32 @@ pub fn compensate_observed(
         })
     };
 
+    let mut record = |solves: &mut Vec<SolveRecord>,
+                      stage: &str,
+                      iteration: usize,
+                      out: &lp::LpOutput,
+                      w: f64,
+                      accepted: bool| {
+        let rec = SolveRecord {
+            stage: stage.into(),
+            iteration,
+            status: format!("{:?}", out.status),
+            clarabel_iterations: out.iterations,
+            solve_time_s: out.solve_time,
+            exact_worst_arcsec: rad_to_arcsec(w),
+            accepted,
+        };
+        progress(&rec);
+        solves.push(rec);
+    };
+
     // Stage 1: minimise the worst case, re-linearising with a trust region.
     for it in 1..=s.max_iterations {
         let lin = ctx.linearise(&u);
         let out = run(Stage::Worst, &u, trust, &lin)?;
         let (w_new, _) = ctx.worst(&out.u);
         let accepted = w_new <= worst + 1e-3 * tol;
-        let rec = SolveRecord {
-            stage: "worst case".into(),
-            iteration: it,
-            status: format!("{:?}", out.status),
-            clarabel_iterations: out.iterations,
-            solve_time_s: out.solve_time,
-            exact_worst_arcsec: rad_to_arcsec(w_new),
-            accepted,
-        };
-        progress(&rec);
-        solves.push(rec);
+        record(&mut solves, "worst case", it, &out, w_new, accepted);
         if accepted {
             let change = worst - w_new;
             u = out.u;
@@ -595,17 +604,7 @@ pub fn compensate_observed(
         )?;
         let (w_new, m_new) = ctx.worst(&out.u);
         let accepted = w_new <= first_stage + tol && m_new <= mean;
-        let rec = SolveRecord {
-            stage: "interior".into(),
-            iteration: it,
-            status: format!("{:?}", out.status),
-            clarabel_iterations: out.iterations,
-            solve_time_s: out.solve_time,
-            exact_worst_arcsec: rad_to_arcsec(w_new),
-            accepted,
-        };
-        progress(&rec);
-        solves.push(rec);
+        record(&mut solves, "interior", it, &out, w_new, accepted);
         if !accepted {
             break;
         }

@@ -228,8 +228,7 @@ fn parse_block(
         .flexible(true)
         .trim(csv::Trim::All)
         .from_reader(bytes);
-    let mut rows = Vec::with_capacity(newlines + 1);
-    let mut errs = Vec::new();
+    let mut out = BlockRows::new(newlines, keep_going);
     let mut rec = csv::ByteRecord::new();
     loop {
         let result = match rdr.read_byte_record(&mut rec) {
@@ -240,17 +239,44 @@ fn parse_block(
             }
             Err(e) => Err(csv_error(path, e)),
         };
-        match result {
-            Ok(m) => rows.push(m),
-            Err(e) => {
-                errs.push(e);
-                if !keep_going {
-                    break;
-                }
-            }
+        if !out.take(result) {
+            break;
         }
     }
-    (rows, errs, newlines)
+    out.finish()
+}
+
+/// The rows and errors of one block; stops at the first error unless `keep_going`.
+struct BlockRows {
+    rows: Vec<Measurement>,
+    errs: Vec<IoError>,
+    newlines: usize,
+    keep_going: bool,
+}
+
+impl BlockRows {
+    fn new(newlines: usize, keep_going: bool) -> Self {
+        Self {
+            rows: Vec::with_capacity(newlines + 1),
+            errs: Vec::new(),
+            newlines,
+            keep_going,
+        }
+    }
+    /// Records a row's outcome; false when parsing should stop.
+    fn take(&mut self, r: Result<Measurement, IoError>) -> bool {
+        match r {
+            Ok(m) => self.rows.push(m),
+            Err(e) => {
+                self.errs.push(e);
+                return self.keep_going;
+            }
+        }
+        true
+    }
+    fn finish(self) -> (Vec<Measurement>, Vec<IoError>, usize) {
+        (self.rows, self.errs, self.newlines)
+    }
 }
 
 /// The fast path of [`parse_block`] for blocks without quotes: fields are split on commas.
@@ -263,8 +289,7 @@ fn parse_block_plain(
     keep_going: bool,
     newlines: usize,
 ) -> (Vec<Measurement>, Vec<IoError>, usize) {
-    let mut rows = Vec::with_capacity(newlines + 1);
-    let mut errs = Vec::new();
+    let mut out = BlockRows::new(newlines, keep_going);
     let mut rec = csv::ByteRecord::new();
     for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         let line = raw.strip_suffix(b"\r").unwrap_or(raw);
@@ -278,17 +303,11 @@ fn parse_block_plain(
         for f in line.split(|&b| b == b',') {
             rec.push_field(f.trim_ascii());
         }
-        match parse_row(path, &rec, i + 1, n_fields, cols, sigma) {
-            Ok(m) => rows.push(m),
-            Err(e) => {
-                errs.push(e);
-                if !keep_going {
-                    break;
-                }
-            }
+        if !out.take(parse_row(path, &rec, i + 1, n_fields, cols, sigma)) {
+            break;
         }
     }
-    (rows, errs, newlines)
+    out.finish()
 }
 
 /// Reads a rig log.

@@ -246,6 +246,22 @@ impl Checker<'_> {
         }
     }
 
+    /// An optional section: its defaults when absent, else its value once `validate` accepts it.
+    fn section<T: Clone + Default>(
+        &self,
+        key: &str,
+        v: &Option<Spanned<T>>,
+        validate: impl Fn(&T) -> Result<(), String>,
+    ) -> Result<T, IoError> {
+        match v {
+            None => Ok(T::default()),
+            Some(sp) => {
+                validate(sp.get_ref()).map_err(|m| self.err(key, sp, m))?;
+                Ok(sp.get_ref().clone())
+            }
+        }
+    }
+
     fn positive(&self, key: &str, v: &Num) -> Result<f64, IoError> {
         self.num(key, v, 0.0, f64::INFINITY, true, true)
     }
@@ -416,24 +432,8 @@ impl Problem {
             jz: c.positive("inertia.jz_kg_m2", &raw.inertia.jz_kg_m2)?,
             mandrel: *m,
         };
-        let compensation = match &raw.compensation {
-            None => Default::default(),
-            Some(sp) => {
-                sp.get_ref()
-                    .validate()
-                    .map_err(|m| c.err("compensation", sp, m))?;
-                sp.get_ref().clone()
-            }
-        };
-        let capture = match &raw.capture {
-            None => Default::default(),
-            Some(sp) => {
-                sp.get_ref()
-                    .validate()
-                    .map_err(|m| c.err("capture", sp, m))?;
-                sp.get_ref().clone()
-            }
-        };
+        let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
+        let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
