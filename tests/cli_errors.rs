@@ -58,20 +58,43 @@ fn errors_runs_on_the_paper_rig_and_matches_model_md() {
     assert!(header.lines().nth(1).unwrap() == "psi_deg,theta_deg,exact_dyaw_deg,exact_droll_deg,exact_dpitch_deg,closed_dyaw_deg,closed_droll_deg,closed_dpitch_deg,paper_dyaw_deg,paper_droll_deg");
 }
 
+/// Runs `dockcal errors --problem P --out OUT` in `dir`.
+fn errors_with(
+    dir: &std::path::Path,
+    problem: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Output {
+    dockcal(
+        dir,
+        &[
+            "errors",
+            "--problem",
+            problem.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+}
+
+/// A problem file in `dir` whose Table 2 is the shipped one edited by `edit`.
+fn problem_with_table2(dir: &std::path::Path, edit: impl Fn(&str) -> String) -> std::path::PathBuf {
+    let t2 = std::fs::read_to_string(root().join("data/paper/table2.csv")).unwrap();
+    let edited = edit(&t2);
+    assert_ne!(edited, t2, "the edit must change the table");
+    std::fs::write(dir.join("t2.csv"), edited).unwrap();
+    write_problem(dir, "p.toml", |t| {
+        t.replace(
+            &format!("{}/data/paper/table2.csv", root().display()),
+            "t2.csv",
+        )
+    })
+}
+
 #[test]
 fn missing_problem_file_is_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            "nope.toml",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let o = errors_with(tmp.path(), std::path::Path::new("nope.toml"), &out);
     assert_fails(&o, 2, &["nope.toml", "cannot read"], &out);
 }
 
@@ -88,17 +111,12 @@ fn malformed_problem_file_names_line() {
         .position(|l| l.starts_with("load_n"))
         .unwrap()
         + 1;
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
+    assert_fails(
+        &errors_with(tmp.path(), &p, &out),
+        2,
+        &[&format!("bad.toml:{line}:")],
+        &out,
     );
-    assert_fails(&o, 2, &[&format!("bad.toml:{line}:")], &out);
 }
 
 #[test]
@@ -108,33 +126,17 @@ fn unknown_key_and_out_of_range_value() {
     let p = write_problem(tmp.path(), "unk.toml", |t| {
         t.replace("[contact]", "[contact]\nstifness = 3.0")
     });
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
+    assert_fails(
+        &errors_with(tmp.path(), &p, &out),
+        2,
+        &["unk.toml:", "unknown field `stifness`"],
+        &out,
     );
-    assert_fails(&o, 2, &["unk.toml:", "unknown field `stifness`"], &out);
-
     let p = write_problem(tmp.path(), "range.toml", |t| {
         t.replace("exponent = 1.5", "exponent = 7.5")
     });
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
     assert_fails(
-        &o,
+        &errors_with(tmp.path(), &p, &out),
         2,
         &["range.toml:", "`contact.exponent`", "allowed [1, 3]"],
         &out,
@@ -145,30 +147,9 @@ fn unknown_key_and_out_of_range_value() {
 fn table_with_wrong_column_is_named() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let t2 = std::fs::read_to_string(root().join("data/paper/table2.csv")).unwrap();
-    std::fs::write(
-        tmp.path().join("t2.csv"),
-        t2.replace("dtheta_deg", "dth_deg"),
-    )
-    .unwrap();
-    let p = write_problem(tmp.path(), "p.toml", |t| {
-        t.replace(
-            &format!("{}/data/paper/table2.csv", root().display()),
-            "t2.csv",
-        )
-    });
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let p = problem_with_table2(tmp.path(), |t| t.replace("dtheta_deg", "dth_deg"));
     assert_fails(
-        &o,
+        &errors_with(tmp.path(), &p, &out),
         2,
         &["t2.csv:2:", "`dtheta_deg`", "missing column"],
         &out,
@@ -179,45 +160,22 @@ fn table_with_wrong_column_is_named() {
 fn angles_outside_the_domain_are_rejected() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let t2 = std::fs::read_to_string(root().join("data/paper/table2.csv")).unwrap();
-    let bad = t2.replace("\n2,4,2.0031,4.0065,", "\n2,94,2.0031,94.0065,");
-    assert_ne!(bad, t2);
-    std::fs::write(tmp.path().join("t2.csv"), bad).unwrap();
-    let p = write_problem(tmp.path(), "p.toml", |t| {
-        t.replace(
-            &format!("{}/data/paper/table2.csv", root().display()),
-            "t2.csv",
-        )
+    let p = problem_with_table2(tmp.path(), |t| {
+        t.replace("\n2,4,2.0031,4.0065,", "\n2,94,2.0031,94.0065,")
     });
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
     assert_fails(
-        &o,
+        &errors_with(tmp.path(), &p, &out),
         2,
         &["t2.csv:5:", "theta1_deg", "outside the model's domain"],
         &out,
     );
-
     let p = write_problem(tmp.path(), "q.toml", |t| {
         t.replace("theta_deg = [0.0, 10.0]", "theta_deg = [0.0, 95.0]")
     });
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "errors",
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
+    assert_fails(
+        &errors_with(tmp.path(), &p, &out),
+        2,
+        &["q.toml:", "envelope.theta_deg", "< 90"],
+        &out,
     );
-    assert_fails(&o, 2, &["q.toml:", "envelope.theta_deg", "< 90"], &out);
 }
