@@ -512,6 +512,12 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
             ));
         }
     }
+    if !robust && !outliers.is_empty() {
+        warnings.push(format!(
+            "{} residuals are outliers under the squared loss, which they pull on: consider --loss huber or --loss cauchy",
+            outliers.len()
+        ));
+    }
     if inp.termination.contains("Maximum number") {
         warnings.push(format!(
             "the solver stopped at its iteration limit ({}) before converging",
