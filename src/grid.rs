@@ -67,6 +67,13 @@ impl Grid2 {
     }
 
     /// The bilinear stencil at `(x, y)`; outside the grid the point is clamped to its edge.
+    ///
+    /// ```
+    /// use dockcal::grid::Grid2;
+    /// let g = Grid2::new(vec![0.0, 1.0], vec![0.0, 1.0]).unwrap();
+    /// let s = g.stencil(0.25, 0.5);
+    /// assert_eq!(s[0], (0, 0.375));
+    /// ```
     pub fn stencil(&self, x: f64, y: f64) -> Stencil {
         let (i, tx) = locate(&self.xs, x);
         let (j, ty) = locate(&self.ys, y);

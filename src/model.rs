@@ -138,9 +138,15 @@ impl RigParams {
     }
 
     /// The unit yaw axis `n` tilted by δ₁ and δ₂.
+    ///
+    /// ```
+    /// use dockcal::model::RigParams;
+    /// assert_eq!(RigParams::ideal().yaw_axis(), nalgebra::Vector3::y());
+    /// ```
     pub fn yaw_axis(&self) -> Vector3<f64> {
         let (s1, s2) = (self.delta1.sin(), self.delta2.sin());
-        Vector3::new(-s2, (1.0 - s1 * s1 - s2 * s2).sqrt(), -s1)
+        // For tilts beyond any physical rig (sin²δ₁ + sin²δ₂ > 1) the axis lies flat.
+        Vector3::new(-s2, (1.0 - s1 * s1 - s2 * s2).max(0.0).sqrt(), -s1)
     }
 }
 
@@ -221,6 +227,12 @@ impl JointAngles {
     }
 
     /// The actual joint angles `commanded + bias`.
+    ///
+    /// ```
+    /// use dockcal::model::{JointAngles, RigParams};
+    /// let a = JointAngles::new(0.1, 0.2, 0.3).actual(&RigParams::from_array([0.0, 0.0, 0.01, 0.02, 0.03]));
+    /// assert_eq!(a.to_array(), [0.11, 0.22, 0.32999999999999996]);
+    /// ```
     pub fn actual(&self, p: &RigParams) -> Self {
         Self::new(
             self.psi + p.bias_psi,
@@ -255,6 +267,12 @@ impl Attitude {
         self.to_array().map(f64::to_degrees)
     }
     /// Per-axis difference `self − other`, with the pitch difference wrapped into (−π, π].
+    ///
+    /// ```
+    /// use dockcal::model::Attitude;
+    /// let d = Attitude::new(0.2, 0.1, 3.1).minus(&Attitude::new(0.1, 0.1, -3.1));
+    /// assert!((d[2] - (6.2 - std::f64::consts::TAU)).abs() < 1e-12);
+    /// ```
     pub fn minus(&self, other: &Attitude) -> [f64; 3] {
         [
             self.yaw - other.yaw,
@@ -269,6 +287,11 @@ impl Attitude {
 }
 
 /// Wraps an angle into (−π, π].
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// assert_relative_eq!(dockcal::model::wrap_pi(3.0 * std::f64::consts::FRAC_PI_2), -std::f64::consts::FRAC_PI_2);
+/// ```
 pub fn wrap_pi(a: f64) -> f64 {
     let t = std::f64::consts::TAU;
     let r = a.rem_euclid(t);
@@ -380,18 +403,36 @@ impl ModelKind {
 }
 
 /// Elementary rotation about x.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// let r = dockcal::model::rot_x(0.3);
+/// assert_relative_eq!((r * nalgebra::Vector3::y()).z, 0.3f64.sin());
+/// ```
 pub fn rot_x(t: f64) -> Matrix3<f64> {
     let (s, c) = t.sin_cos();
     Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
 }
 
 /// Elementary rotation about y.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// let r = dockcal::model::rot_y(0.3);
+/// assert_relative_eq!((r * nalgebra::Vector3::z()).x, 0.3f64.sin());
+/// ```
 pub fn rot_y(t: f64) -> Matrix3<f64> {
     let (s, c) = t.sin_cos();
     Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
 }
 
 /// Elementary rotation about z.
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// let r = dockcal::model::rot_z(0.3);
+/// assert_relative_eq!((r * nalgebra::Vector3::x()).y, 0.3f64.sin());
+/// ```
 pub fn rot_z(t: f64) -> Matrix3<f64> {
     let (s, c) = t.sin_cos();
     Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
@@ -402,6 +443,13 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// Rotation by `t` about the unit axis `n` (Rodrigues).
+///
+/// ```
+/// use approx::assert_relative_eq;
+/// use dockcal::model::{rot_axis, rot_y};
+/// let (a, b) = (rot_axis(&nalgebra::Vector3::y(), 0.4), rot_y(0.4));
+/// assert_relative_eq!((a - b).abs().max(), 0.0, epsilon = 1e-15);
+/// ```
 pub fn rot_axis(n: &Vector3<f64>, t: f64) -> Matrix3<f64> {
     let k = skew(n);
     Matrix3::identity() + k * t.sin() + k * k * (1.0 - t.cos())

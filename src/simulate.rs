@@ -116,6 +116,13 @@ pub struct SyntheticLog {
 }
 
 /// The commanded poses of a pose set over an envelope.
+///
+/// ```
+/// use dockcal::simulate::{poses, PoseSet};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+/// assert_eq!(poses(&PoseSet::Grid { n: 3 }, &env, &mut rng).len(), 9);
+/// ```
 pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<JointAngles> {
     match set {
         PoseSet::Grid { n } => {
@@ -163,6 +170,14 @@ pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticL
 /// Makes a synthetic log whose joints carry, on top of the truth's biases, a
 /// setpoint-dependent error: `joint_errors(poses)` returns (dψ, dθ, dφ) (rad)
 /// for every commanded pose, such as the capture dynamics give.
+///
+/// ```
+/// use dockcal::simulate::{simulate_with, SimulationSpec};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let spec = SimulationSpec { noise: [0.0; 3], ..Default::default() };
+/// let log = simulate_with(&spec, &env, |p| Ok(vec![[1e-5, 0.0, 0.0]; p.len()])).unwrap();
+/// assert_eq!(log.rows.len(), 121);
+/// ```
 pub fn simulate_with(
     spec: &SimulationSpec,
     envelope: &JointBox,

@@ -188,6 +188,12 @@ impl CalibrationSettings {
     }
 
     /// Holds parameter `name` at `value_rad`.
+    ///
+    /// ```
+    /// let mut s = dockcal::calibrate::CalibrationSettings::default();
+    /// s.fix("bias_phi", 0.0).unwrap();
+    /// assert!(s.fix("delta9", 0.0).is_err());
+    /// ```
     pub fn fix(&mut self, name: &str, value_rad: f64) -> Result<(), CalibrationError> {
         let k = PARAM_NAMES.iter().position(|n| *n == name).ok_or_else(|| {
             CalibrationError::Settings(format!(

@@ -189,6 +189,12 @@ impl CompensationSettings {
 }
 
 /// Points `density` times denser than the nodes along each axis, nodes and edges included.
+///
+/// ```
+/// use dockcal::grid::Grid2;
+/// let g = dockcal::compensate::refine(&Grid2::new(vec![0.0, 1.0], vec![0.0, 2.0]).unwrap(), 2);
+/// assert_eq!((g.xs, g.ys), (vec![0.0, 0.5, 1.0], vec![0.0, 1.0, 2.0]));
+/// ```
 pub fn refine(grid: &Grid2, density: usize) -> Grid2 {
     let r = |a: &[f64]| {
         let mut v = Vec::with_capacity((a.len() - 1) * density + 1);
@@ -230,6 +236,16 @@ pub enum CompensateError {
 }
 
 /// The error of the rig `params` commanded at `cmd` against the ideal rig at `desired`, [γ, α, β] (rad).
+///
+/// ```
+/// use dockcal::compensate::attitude_error;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// let d = JointAngles::from_deg(3.0, 4.0, 0.0);
+/// // A pure ψ bias is undone by commanding ψ − bias.
+/// let rig = RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0);
+/// let c = JointAngles::new(d.psi - rig.bias_psi, d.theta, d.phi);
+/// assert!(attitude_error(ModelKind::Exact, &rig, &c, &d).iter().all(|e| e.abs() < 1e-15));
+/// ```
 pub fn attitude_error(
     model: ModelKind,
     params: &RigParams,
@@ -242,6 +258,12 @@ pub fn attitude_error(
 }
 
 /// The rotation angle (rad) between two attitudes, accurate for small angles.
+///
+/// ```
+/// use dockcal::model::Attitude;
+/// let a = dockcal::compensate::rotation_angle(&Attitude::new(0.0, 0.0, 1e-9), &Attitude::default());
+/// assert!((a - 1e-9).abs() < 1e-15);
+/// ```
 pub fn rotation_angle(a: &Attitude, b: &Attitude) -> f64 {
     crate::dynamics::rigid::rotation_distance(&a.rotation(), &b.rotation())
 }
@@ -375,6 +397,17 @@ impl Context<'_> {
 /// The worst case and mean cost (arcsec) of any table at a compensation's
 /// evaluation points, measured as the compensation measures its own: use it to
 /// compare the convex table with the baseline.
+///
+/// ```
+/// use dockcal::compensate::{evaluate_table, CompensationSettings, CompensationTable};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let s = CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() };
+/// let zero = CompensationTable::zero(s.node_grid(&pr.envelope));
+/// let (worst, _) = evaluate_table(&zero, &RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0), ModelKind::Exact, &pr, &s);
+/// // A 10″ ψ bias moves yaw by 10″/cos θ at ψ = 0: at most 10.15″ over 0–10°.
+/// assert!(worst > 10.0 && worst < 10.3, "{worst}");
+/// ```
 pub fn evaluate_table(
     table: &CompensationTable,
     params: &RigParams,
@@ -483,6 +516,13 @@ pub fn compensate_observed(
     progress: &mut dyn FnMut(&SolveRecord),
 ) -> Result<Compensation, CompensateError> {
     s.validate().map_err(CompensateError::Settings)?;
+    let p = params.to_array();
+    if p.iter().any(|v| !v.is_finite()) || p[0].sin().powi(2) + p[1].sin().powi(2) >= 1.0 {
+        return Err(CompensateError::Settings(format!(
+            "the calibrated parameters {:?} (arcsec) are not a usable rig",
+            params.to_arcsec()
+        )));
+    }
     let nodes = s.node_grid(&problem.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
     let phi0 = problem.envelope.phi.lo;

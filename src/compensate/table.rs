@@ -231,6 +231,13 @@ impl CompensationTable {
 
     /// The table as a C header for an embedded controller: the node axes, the
     /// offsets, and an inline bilinear interpolation `dockcal_offset_deg`.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationTable;
+    /// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap());
+    /// let h = t.to_c_header("example");
+    /// assert!(h.contains("#define DOCKCAL_N_PSI 2") && h.contains("dockcal_offset_deg"));
+    /// ```
     pub fn to_c_header(&self, comment: &str) -> String {
         use std::fmt::Write;
         let (nx, ny) = (self.grid.xs.len(), self.grid.ys.len());
@@ -389,6 +396,14 @@ impl TableSidecar {
 
 /// Reads a table and checks it against its sidecar when one sits beside it
 /// (`T.json` for `T.csv`): same grid, offsets within the recorded limits.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.csv");
+/// std::fs::write(&p, "psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0.001,0,0\n").unwrap();
+/// let (t, sidecar) = dockcal::compensate::check_table(&p).unwrap();
+/// assert!(sidecar.is_none() && (t.max_abs_offset().to_degrees() - 0.001).abs() < 1e-12);
+/// ```
 pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
     let table = CompensationTable::read_csv(path)?;
     let side_path = path.with_extension("json");

@@ -240,6 +240,16 @@ pub struct MeasuredCheck {
 }
 
 /// Compares a measured log (commanded columns = desired setpoints, table applied) with predictions.
+///
+/// ```
+/// use dockcal::compensate::{verify::check_measured, CompensationTable};
+/// use dockcal::io::log::Measurement;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
+/// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
+/// let m = Measurement { line: 0, cmd: d, att: ModelKind::Exact.attitude(&RigParams::ideal(), &d), sigma: None };
+/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[m]).measured_after.max_worst(), 0.0);
+/// ```
 pub fn check_measured(
     table: &CompensationTable,
     params: &RigParams,

@@ -163,6 +163,10 @@ pub fn hertz_penetration(force: f64, e_star: f64, radius: f64) -> f64 {
 }
 
 /// Hertz force for a penetration: F = (4/3)·E*·√R·δ^(3/2).
+///
+/// ```
+/// assert_eq!(dockcal::dynamics::hertz_force(-1.0, 1e11, 0.01), 0.0);
+/// ```
 pub fn hertz_force(delta: f64, e_star: f64, radius: f64) -> f64 {
     4.0 / 3.0 * e_star * radius.sqrt() * delta.max(0.0).powf(1.5)
 }
@@ -390,6 +394,13 @@ impl Capture {
     }
 
     /// Runs the capture from first contact until the jaws have stopped and the mechanism is at rest.
+    ///
+    /// ```
+    /// use dockcal::dynamics::Capture;
+    /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+    /// let r = Capture::new(&p, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
+    /// assert!(r.rest_time.is_some());
+    /// ```
     pub fn run(&self) -> Result<CaptureResult, String> {
         self.run_from(
             self.initial_state(),
@@ -468,6 +479,12 @@ impl Capture {
 }
 
 /// Runs the capture of every group of a problem, in parallel; `progress()` is called as each ends.
+///
+/// ```
+/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let r = dockcal::dynamics::run_groups(&p, &p.capture, &|| {}).unwrap();
+/// assert_eq!(r.len(), 24);
+/// ```
 pub fn run_groups(
     problem: &Problem,
     s: &CaptureSettings,
@@ -487,6 +504,13 @@ pub fn run_groups(
 
 /// The capture's kinematic errors (Δψ, Δθ, Δφ) (rad) at each commanded pose, in parallel:
 /// the joint errors a real rig's capture leaves, for synthetic logs.
+///
+/// ```
+/// use dockcal::model::JointAngles;
+/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let e = dockcal::dynamics::joint_errors(&p, &p.capture, &[JointAngles::from_deg(4.0, 6.0, 0.0)]).unwrap();
+/// assert!(e[0][1] > 0.0);
+/// ```
 pub fn joint_errors(
     problem: &Problem,
     s: &CaptureSettings,

@@ -48,6 +48,12 @@ fn w_and_partials(theta: f64, phi: f64) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<
 }
 
 /// The mandrel's body angular velocity for joint rates `qd` at angles `q` (ψ, θ, φ).
+///
+/// ```
+/// // At ψ = θ = φ = 0 the body rates are (φ̇, θ̇, ψ̇).
+/// let w = dockcal::dynamics::rigid::body_rates(&[0.0; 3], &[1.0, 2.0, 3.0]);
+/// assert_eq!((w.x, w.y, w.z), (3.0, 2.0, 1.0));
+/// ```
 pub fn body_rates(q: &[f64; 3], qd: &[f64; 3]) -> Vector3<f64> {
     w_and_partials(q[1], q[2]).0 * Vector3::new(qd[0], qd[1], qd[2])
 }
@@ -101,6 +107,12 @@ impl Inertias {
 }
 
 /// The rotation R = Rz(ψ)·Ry(θ)·Rx(φ) of Eq. 1.
+///
+/// ```
+/// use dockcal::dynamics::rigid::rotation_zyx;
+/// let r = rotation_zyx(&[0.0, 0.0, 0.3]);
+/// assert!((r - dockcal::model::rot_x(0.3)).abs().max() < 1e-15);
+/// ```
 pub fn rotation_zyx(q: &[f64; 3]) -> Matrix3<f64> {
     let (ps, pc) = q[0].sin_cos();
     let (ts, tc) = q[1].sin_cos();
@@ -114,6 +126,12 @@ pub fn rotation_zyx(q: &[f64; 3]) -> Matrix3<f64> {
 /// The independent check: a torque-free rigid body with principal inertias
 /// `abc` (no hanger frame, J_z = 0), as a unit quaternion and body rates under
 /// Euler's equations I ω̇ = −ω × I ω. State: (w, x, y, z, ωx, ωy, ωz).
+///
+/// ```
+/// // Spinning about a principal axis is steady.
+/// let d = dockcal::dynamics::rigid::euler_rhs(&[1.0, 2.0, 3.0], &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]);
+/// assert_eq!(&d[4..], &[0.0, 0.0, 0.0]);
+/// ```
 pub fn euler_rhs(abc: &[f64; 3], y: &[f64; 7]) -> [f64; 7] {
     let q = Quaternion::new(y[0], y[1], y[2], y[3]);
     let w = Vector3::new(y[4], y[5], y[6]);

@@ -108,6 +108,11 @@ impl Interval {
         x >= self.lo && x <= self.hi
     }
     /// `n ≥ 2` evenly spaced points from `lo` to `hi`, both included.
+    ///
+    /// ```
+    /// use dockcal::io::problem::Interval;
+    /// assert_eq!(Interval { lo: 0.0, hi: 1.0 }.linspace(3), vec![0.0, 0.5, 1.0]);
+    /// ```
     pub fn linspace(&self, n: usize) -> Vec<f64> {
         let n = n.max(2);
         (0..n)
@@ -301,6 +306,13 @@ impl Problem {
     }
 
     /// Validates problem-file text; `path` names it in errors and anchors relative paths.
+    ///
+    /// ```
+    /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml")).unwrap();
+    /// let bad = text.replace("mu = 0.4", "mu = 3.0");
+    /// let e = dockcal::io::Problem::parse(std::path::Path::new("rig.toml"), &bad).unwrap_err().to_string();
+    /// assert!(e.starts_with("rig.toml:") && e.contains("`friction.mu`"), "{e}");
+    /// ```
     pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
         let raw: RawProblem = toml::from_str(text).map_err(|e| {
             let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
