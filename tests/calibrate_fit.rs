@@ -354,3 +354,39 @@ fn chi_square_catches_understated_sigmas() {
     assert!(!c.consistent && c.chi2 > 5.0 * c.dof, "{c:?}");
     assert!(rep.warnings.iter().any(|w| w.contains("chi-square")));
 }
+
+/// With repeats, the lack-of-fit test passes a rig of constant biases and flags
+/// the setpoint-dependent joint errors the capture dynamics leave.
+#[test]
+fn lack_of_fit_flags_setpoint_dependent_errors() {
+    let pr = Problem::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"),
+    )
+    .unwrap();
+    let spec = SimulationSpec {
+        poses: PoseSet::Grid { n: 6 },
+        repeats: 3,
+        seed: 21,
+        ..Default::default()
+    };
+    let plain = simulate(&spec, &pr.envelope).unwrap();
+    let rep = calibrate(&plain.rows, &CalibrationSettings::default()).unwrap();
+    assert_eq!(rep.lack_of_fit.len(), 3);
+    assert!(
+        rep.lack_of_fit.iter().all(|l| l.p_value > 1e-3),
+        "{:?}",
+        rep.lack_of_fit
+    );
+    assert!(!rep.warnings.iter().any(|w| w.contains("does not fit")));
+    let dynamic = dockcal::simulate::simulate_with(&spec, &pr.envelope, |p| {
+        dockcal::dynamics::joint_errors(&pr, &pr.capture, p)
+    })
+    .unwrap();
+    let rep = calibrate(&dynamic.rows, &CalibrationSettings::default()).unwrap();
+    assert!(
+        rep.lack_of_fit.iter().any(|l| l.p_value < 1e-6),
+        "{:?}",
+        rep.lack_of_fit
+    );
+    assert!(rep.warnings.iter().any(|w| w.contains("does not fit")));
+}

@@ -32,8 +32,8 @@ pub mod lm;
 mod report;
 
 pub use report::{
-    t95, AxisValues, CalibrationReport, Chi2Check, Identifiability, Outlier, ParamEstimate,
-    Parameters,
+    t95, AxisValues, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier,
+    ParamEstimate, Parameters,
 };
 
 use crate::io::log::Measurement;

@@ -8,7 +8,7 @@ use crate::model::{rad_to_arcsec, ModelKind, RigParams, PARAM_NAMES};
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use statrs::distribution::{ChiSquared, ContinuousCDF, Normal, StudentsT};
+use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor, Normal, StudentsT};
 use std::fmt;
 
 /// One parameter's estimate, in arc-seconds.
@@ -111,6 +111,22 @@ pub struct Chi2Check {
     pub consistent: bool,
 }
 
+/// A lack-of-fit test on one axis: do the residuals vary with the setpoint more
+/// than the scatter of repeated measurements at one setpoint allows?
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LackOfFit {
+    /// `yaw`, `roll` or `pitch`.
+    pub axis: String,
+    /// F statistic: lack-of-fit mean square over pure-error mean square.
+    pub f: f64,
+    /// Degrees of freedom of the lack of fit (setpoints less the axis' share of parameters).
+    pub dof_lack_of_fit: f64,
+    /// Degrees of freedom of the pure error (rows less setpoints).
+    pub dof_pure_error: f64,
+    /// P(F ≥ f) if the model fitted.
+    pub p_value: f64,
+}
+
 /// Identifiability of the parameters from the column-scaled Jacobian.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Identifiability {
@@ -158,6 +174,9 @@ pub struct CalibrationReport {
     pub identifiability: Identifiability,
     /// χ² check, for logs with sigmas.
     pub chi2: Option<Chi2Check>,
+    /// Lack-of-fit tests per axis, when the log repeats setpoints (consecutive rows at one setpoint).
+    #[serde(default)]
+    pub lack_of_fit: Vec<LackOfFit>,
     /// Degrees of freedom of the standard deviations: `null` when they are absolute
     /// (sigmas from the log), else that of the per-axis residual variances. Use
     /// Student's t with it for intervals ([`CalibrationReport::half_width95_arcsec`]).
@@ -453,6 +472,56 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         weighted_ss / (used - k as f64).max(1.0)
     };
     let mut warnings = Vec::new();
+
+    // Lack of fit from repeats: consecutive rows at the same commanded setpoint form a group.
+    let mut groups: Vec<(f64, [f64; 3], [f64; 3])> = Vec::new();
+    let mut prev: Option<[f64; 3]> = None;
+    for (st, row) in stats.iter().zip(inp.rows) {
+        let c = row.cmd.to_array();
+        if prev != Some(c) {
+            groups.push((0.0, [0.0; 3], [0.0; 3]));
+            prev = Some(c);
+        }
+        let g = groups.last_mut().expect("a group was just pushed");
+        g.0 += 1.0;
+        for ax in 0..3 {
+            g.1[ax] += st.u[ax];
+            g.2[ax] += st.u[ax] * st.u[ax];
+        }
+    }
+    let n_groups = groups.len() as f64;
+    let dof_pe = n - n_groups;
+    let dof_lof = n_groups - k as f64 / 3.0;
+    let mut lack_of_fit = Vec::new();
+    if dof_pe >= 10.0 && dof_lof >= 3.0 {
+        for ax in 0..3 {
+            let ss_pe: f64 = groups
+                .iter()
+                .map(|g| g.2[ax] - g.1[ax] * g.1[ax] / g.0)
+                .sum();
+            let ss_lof: f64 = groups.iter().map(|g| g.1[ax] * g.1[ax] / g.0).sum();
+            if ss_pe <= 0.0 {
+                continue;
+            }
+            let f = (ss_lof / dof_lof) / (ss_pe / dof_pe);
+            let p = FisherSnedecor::new(dof_lof, dof_pe)
+                .map(|d| 1.0 - d.cdf(f))
+                .unwrap_or(f64::NAN);
+            if p < 1e-3 {
+                warnings.push(format!(
+                    "the model does not fit the {} axis: its residuals vary with the setpoint far more than the repeats scatter (F = {f:.1} on {dof_lof:.0} and {dof_pe:.0} dof, p = {p:.1e}); the joints may have setpoint-dependent errors (such as the capture's) that constant biases cannot describe",
+                    AXES[ax]
+                ));
+            }
+            lack_of_fit.push(LackOfFit {
+                axis: AXES[ax].into(),
+                f,
+                dof_lack_of_fit: dof_lof,
+                dof_pure_error: dof_pe,
+                p_value: p,
+            });
+        }
+    }
     let chi2 = if inp.has_sigma {
         let dof_c = (used - k as f64).max(1.0);
         let p = ChiSquared::new(dof_c)
@@ -572,6 +641,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
             undetermined,
         },
         chi2,
+        lack_of_fit,
         std_dof: (!inp.has_sigma).then(|| (n - k as f64 / 3.0).max(1.0)),
         outlier_threshold: threshold,
         outliers,
@@ -652,6 +722,13 @@ impl fmt::Display for CalibrationReport {
                 } else {
                     "NOT consistent with the sigmas"
                 }
+            )?;
+        }
+        for l in &self.lack_of_fit {
+            writeln!(
+                f,
+                "lack of fit, {}: F = {:.2} on {:.0} and {:.0} dof, p = {:.3}",
+                l.axis, l.f, l.dof_lack_of_fit, l.dof_pure_error, l.p_value
             )?;
         }
         if self.outliers.is_empty() {
