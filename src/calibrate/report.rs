@@ -474,36 +474,43 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     let mut warnings = Vec::new();
 
     // Lack of fit from repeats: consecutive rows at the same commanded setpoint form a group.
-    let mut groups: Vec<(f64, [f64; 3], [f64; 3])> = Vec::new();
+    // Each group's sums fold into the pure-error and lack-of-fit sums as it closes.
+    let (mut ss_pe, mut ss_lof) = ([0.0f64; 3], [0.0f64; 3]);
+    let mut n_groups = 0.0;
+    let mut cur: (f64, [f64; 3], [f64; 3]) = (0.0, [0.0; 3], [0.0; 3]);
+    let close = |g: &(f64, [f64; 3], [f64; 3]), pe: &mut [f64; 3], lof: &mut [f64; 3]| {
+        if g.0 > 0.0 {
+            for ax in 0..3 {
+                pe[ax] += g.2[ax] - g.1[ax] * g.1[ax] / g.0;
+                lof[ax] += g.1[ax] * g.1[ax] / g.0;
+            }
+        }
+    };
     let mut prev: Option<[f64; 3]> = None;
     for (st, row) in stats.iter().zip(inp.rows) {
         let c = row.cmd.to_array();
         if prev != Some(c) {
-            groups.push((0.0, [0.0; 3], [0.0; 3]));
+            close(&cur, &mut ss_pe, &mut ss_lof);
+            cur = (0.0, [0.0; 3], [0.0; 3]);
+            n_groups += 1.0;
             prev = Some(c);
         }
-        let g = groups.last_mut().expect("a group was just pushed");
-        g.0 += 1.0;
+        cur.0 += 1.0;
         for ax in 0..3 {
-            g.1[ax] += st.u[ax];
-            g.2[ax] += st.u[ax] * st.u[ax];
+            cur.1[ax] += st.u[ax];
+            cur.2[ax] += st.u[ax] * st.u[ax];
         }
     }
-    let n_groups = groups.len() as f64;
+    close(&cur, &mut ss_pe, &mut ss_lof);
     let dof_pe = n - n_groups;
     let dof_lof = n_groups - k as f64 / 3.0;
     let mut lack_of_fit = Vec::new();
     if dof_pe >= 10.0 && dof_lof >= 3.0 {
         for ax in 0..3 {
-            let ss_pe: f64 = groups
-                .iter()
-                .map(|g| g.2[ax] - g.1[ax] * g.1[ax] / g.0)
-                .sum();
-            let ss_lof: f64 = groups.iter().map(|g| g.1[ax] * g.1[ax] / g.0).sum();
-            if ss_pe <= 0.0 {
+            if ss_pe[ax] <= 0.0 {
                 continue;
             }
-            let f = (ss_lof / dof_lof) / (ss_pe / dof_pe);
+            let f = (ss_lof[ax] / dof_lof) / (ss_pe[ax] / dof_pe);
             let p = FisherSnedecor::new(dof_lof, dof_pe)
                 .map(|d| 1.0 - d.cdf(f))
                 .unwrap_or(f64::NAN);
