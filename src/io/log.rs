@@ -126,8 +126,13 @@ fn locate(path: &Path, headers: &csv::StringRecord) -> Result<LocatedColumns, Io
     Ok((cols, sigma, ignored))
 }
 
-fn field(rec: &csv::ByteRecord, i: usize) -> &str {
-    std::str::from_utf8(&rec[i]).unwrap_or("\u{fffd}")
+/// Parses a field's bytes as a finite number: the fast path of [`parse_finite`],
+/// which gives the message when the bytes are not one.
+fn parse_field(bytes: &[u8], pos: &CsvPos<'_>) -> Result<f64, IoError> {
+    match fast_float2::parse::<f64, _>(bytes) {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => parse_finite(&String::from_utf8_lossy(bytes), pos),
+    }
 }
 
 fn parse_row(
@@ -151,8 +156,8 @@ fn parse_row(
     }
     let mut v = [0.0; 6];
     for (k, c) in cols.iter().enumerate() {
-        let x = parse_finite(
-            field(rec, c.index),
+        let x = parse_field(
+            &rec[c.index],
             &CsvPos {
                 path,
                 line,
@@ -184,7 +189,7 @@ fn parse_row(
                     line,
                     column: SIGMA_COLUMNS[k],
                 };
-                let x = parse_finite(field(rec, i), &pos)?;
+                let x = parse_field(&rec[i], &pos)?;
                 if x <= 0.0 {
                     return Err(pos.error(format!("{x} is not a positive standard deviation")));
                 }
@@ -539,4 +544,36 @@ pub fn write_log(path: &Path, comments: &[&str], rows: &[Measurement]) -> Result
         s.push('\n');
     }
     super::write_atomic(path, s.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn pos() -> CsvPos<'static> {
+        CsvPos {
+            path: Path::new("log.csv"),
+            line: 2,
+            column: "yaw_deg",
+        }
+    }
+
+    proptest! {
+        /// The fast byte parser reads every number exactly as the standard library does.
+        #[test]
+        fn fast_parse_agrees_with_std(x in -1e6f64..1e6, digits in 0usize..17) {
+            for text in [format!("{x:.digits$}"), format!("{x:e}"), format!("{x}")] {
+                let want: f64 = text.parse().unwrap();
+                prop_assert_eq!(parse_field(text.as_bytes(), &pos()).unwrap().to_bits(), want.to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn fast_parse_rejects_what_std_rejects() {
+        for bad in ["", "abc", "1.2.3", "nan", "inf", "-inf", "1e999", "0x10"] {
+            assert!(parse_field(bad.as_bytes(), &pos()).is_err(), "{bad}");
+        }
+    }
 }
