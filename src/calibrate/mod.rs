@@ -213,7 +213,7 @@ pub enum CalibrationError {
     #[error("calibration settings: {0}")]
     Settings(String),
     /// Nothing to fit.
-    #[error("the log has {rows} rows: too few to fit {free} free parameters")]
+    #[error("the log has {rows} row(s), {} residuals: too few to fit {free} free parameters", 3 * rows)]
     TooFewRows {
         /// Rows.
         rows: usize,
