@@ -51,7 +51,11 @@ fn errors_runs_on_the_paper_rig_and_matches_model_md() {
     for r in &rows {
         assert!((r.values[2] - r.values[5]).abs() * 3600.0 < 0.01);
     }
-    for f in ["worst_case_sweep.csv", "worst_case_sweep.svg"] {
+    for f in [
+        "worst_case_sweep.csv",
+        "worst_case_sweep.svg",
+        "worst_case_groups.svg",
+    ] {
         assert!(out.join(f).exists(), "{f}");
     }
     let header = std::fs::read_to_string(out.join("worst_case.csv")).unwrap();

@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use dockcal::analysis::{group_worst_cases, sweep_envelope, KinematicErrorField, Sweep};
 use dockcal::grid::Grid2;
 use dockcal::io::{format_csv, paper, write_atomic, Problem};
-use dockcal::plot::{heatmaps_svg, Panel};
+use dockcal::plot::{heatmaps_svg, lines_svg, Line, Panel};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -120,6 +120,42 @@ pub fn run(a: Args) -> Result<()> {
     let out_groups = a.out.join("worst_case.csv");
     write_atomic(&out_groups, csv.as_bytes())?;
 
+    // Fig. 7 as the paper draws it: the worst case per axis against theta1, one line per psi1.
+    let mut psis: Vec<f64> = groups.iter().map(|g| g.psi).collect();
+    psis.sort_by(|x, y| x.total_cmp(y));
+    psis.dedup();
+    let panels: Vec<(String, Vec<Line>)> = ["yaw", "roll", "pitch"]
+        .iter()
+        .enumerate()
+        .map(|(k, axis)| {
+            let lines = psis
+                .iter()
+                .map(|&p| Line {
+                    label: format!("psi1 = {:.0} deg", p.to_degrees()),
+                    points: groups
+                        .iter()
+                        .filter(|g| g.psi == p)
+                        .map(|g| {
+                            (
+                                g.theta.to_degrees(),
+                                dockcal::model::rad_to_arcsec(g.exact[k]),
+                            )
+                        })
+                        .collect(),
+                })
+                .collect();
+            (format!("worst {axis} error (arcsec)"), lines)
+        })
+        .collect();
+    let svg = lines_svg(
+        "Worst-case attitude error at the paper's groups (exact chain)",
+        "theta1 (deg)",
+        &panels,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let out_fig7 = a.out.join("worst_case_groups.svg");
+    write_atomic(&out_fig7, svg.as_bytes())?;
+
     let field = KinematicErrorField::from_table2(&table2)
         .with_context(|| format!("{}", t2_path.display()))?;
     let n = a.sweep_points as usize;
@@ -219,8 +255,9 @@ pub fn run(a: Args) -> Result<()> {
     }
     println!("sweep of {} points took {:.3} s", n * n, secs);
     println!(
-        "wrote {}, {}, {}",
+        "wrote {}, {}, {}, {}",
         out_groups.display(),
+        out_fig7.display(),
         out_sweep.display(),
         out_svg.display()
     );
