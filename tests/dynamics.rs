@@ -178,3 +178,23 @@ fn captures_are_deterministic() {
         assert!(g.error[1] > 0.0, "{:?}", g.error);
     }
 }
+
+/// Large pose sets interpolate captures simulated on a grid; at a grid node the
+/// interpolation is the capture itself.
+#[test]
+fn many_poses_interpolate_grid_captures() {
+    let p = problem();
+    let node = dockcal::JointAngles::from_deg(5.0, 5.0, 0.0);
+    let poses = vec![node; dockcal::dynamics::DIRECT_CAPTURE_LIMIT + 1];
+    let many = dockcal::dynamics::joint_errors(&p, &p.capture, &poses).unwrap();
+    let one = dockcal::dynamics::joint_errors(&p, &p.capture, &poses[..1]).unwrap();
+    for j in 0..3 {
+        assert!(
+            (many[0][j] - one[0][j]).abs() < 1e-9,
+            "{:?} vs {:?}",
+            many[0],
+            one[0]
+        );
+        assert_eq!(many[0][j], many[1000][j]);
+    }
+}

@@ -502,29 +502,42 @@ pub fn run_groups(
         .collect()
 }
 
-/// The capture's kinematic errors (Δψ, Δθ, Δφ) (rad) at each commanded pose, in parallel:
-/// the joint errors a real rig's capture leaves, for synthetic logs.
+/// Above this many poses, [`joint_errors`] interpolates from captures on a grid.
+pub const DIRECT_CAPTURE_LIMIT: usize = 1000;
+
+/// The capture's kinematic errors (Δψ, Δθ, Δφ) (rad) at each commanded pose, in
+/// parallel: the joint errors a real rig's capture leaves, for synthetic logs.
 ///
-/// ```
-/// use dockcal::model::JointAngles;
-/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
-/// let e = dockcal::dynamics::joint_errors(&p, &p.capture, &[JointAngles::from_deg(4.0, 6.0, 0.0)]).unwrap();
-/// assert!(e[0][1] > 0.0);
-/// ```
+/// Up to [`DIRECT_CAPTURE_LIMIT`] poses, each pose's capture is simulated. Beyond,
+/// the captures are simulated on a 21 × 21 grid over the problem's envelope and
+/// interpolated bilinearly, so that a million-row log takes seconds, not hours.
 pub fn joint_errors(
     problem: &Problem,
     s: &CaptureSettings,
     poses: &[crate::model::JointAngles],
 ) -> Result<Vec<[f64; 3]>, String> {
     use rayon::prelude::*;
-    poses
-        .par_iter()
+    let direct = |pts: &[(f64, f64)]| -> Result<Vec<[f64; 3]>, String> {
+        pts.par_iter()
+            .map(|&(p, t)| Capture::new(problem, p, t, s)?.run().map(|r| r.error))
+            .collect()
+    };
+    if poses.len() <= DIRECT_CAPTURE_LIMIT {
+        let pts: Vec<(f64, f64)> = poses.iter().map(|c| (c.psi, c.theta)).collect();
+        return direct(&pts);
+    }
+    let env = &problem.envelope;
+    let grid = crate::grid::Grid2::new(env.psi.linspace(21), env.theta.linspace(21))
+        .map_err(|e| e.to_string())?;
+    let nodes: Vec<(f64, f64)> = grid.nodes().collect();
+    let at_nodes = direct(&nodes)?;
+    Ok(poses
+        .iter()
         .map(|c| {
-            Capture::new(problem, c.psi, c.theta, s)?
-                .run()
-                .map(|r| r.error)
+            let st = grid.stencil(c.psi, c.theta);
+            std::array::from_fn(|j| st.iter().map(|&(k, w)| w * at_nodes[k][j]).sum())
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
