@@ -419,7 +419,6 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         super::mad_scale(&mut v)
     });
     let m = inp.n_residuals as f64;
-    let dof = (m - k as f64).max(1.0);
     let threshold = inp.settings.outlier_threshold.unwrap_or_else(|| {
         let nrm = Normal::new(0.0, 1.0).expect("standard normal");
         nrm.inverse_cdf(1.0 - 0.01 / (2.0 * m)).max(3.0)
@@ -619,7 +618,6 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
             inp.problem.loss
         ),
     };
-    let _ = dof;
     Ok(CalibrationReport {
         parameters,
         correlation: corr,
