@@ -233,3 +233,33 @@ fn bad_calibration_files_are_rejected() {
     );
     assert_fails(&o, 2, &["grid_spacing_deg = -1 must be positive"], &out);
 }
+
+#[test]
+fn a_clarabel_failure_is_a_clear_error_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let p = write_problem(tmp.path(), "p.toml", |t| {
+        t.replace("clarabel_max_iter = 200", "clarabel_max_iter = 2")
+    });
+    let cal = root().join("tests/data/calibration.json");
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--problem",
+            p.to_str().unwrap(),
+            "--out",
+            out.join("t.csv").to_str().unwrap(),
+        ],
+    );
+    assert_fails(
+        &o,
+        1,
+        &[
+            "Clarabel failed in the worst case (first stage)",
+            "MaxIterations",
+        ],
+        &out,
+    );
+}
