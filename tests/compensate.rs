@@ -63,10 +63,19 @@ fn table_from_a_calibration_cuts_the_truths_worst_case_tenfold() {
 /// and in the mean absolute error over the evaluation points.
 #[test]
 fn constrained_case_keeps_the_guarantees_against_the_baseline() {
+    for objective in [Objective::Axis, Objective::Angle] {
+        constrained_case(objective);
+    }
+}
+
+fn constrained_case(objective: Objective) {
     let mut pr = problem();
     pr.joint_range = pr.envelope;
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    let s = coarse();
+    let s = CompensationSettings {
+        objective,
+        ..coarse()
+    };
     let r = compensate(&rig, ModelKind::Exact, &pr, &s).unwrap();
     let nodes = s.node_grid(&pr.envelope);
     let (base, clipped) = newton_baseline(
@@ -130,11 +139,25 @@ fn second_stage_improves_the_interior() {
 fn linearised_bound_agrees_with_exact_verification() {
     let mut pr = problem();
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    for constrained in [false, true] {
+    for (constrained, objective) in [
+        (false, Objective::Axis),
+        (false, Objective::Angle),
+        (true, Objective::Axis),
+        (true, Objective::Angle),
+    ] {
         if constrained {
             pr.joint_range = pr.envelope;
         }
-        let r = compensate(&rig, ModelKind::Exact, &pr, &coarse()).unwrap();
+        let r = compensate(
+            &rig,
+            ModelKind::Exact,
+            &pr,
+            &CompensationSettings {
+                objective,
+                ..coarse()
+            },
+        )
+        .unwrap();
         let exact = r.worst_first_stage_arcsec;
         let lin = r.linearised_worst_arcsec;
         assert!(
