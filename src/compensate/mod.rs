@@ -323,7 +323,37 @@ struct Context<'a> {
     objective: Objective,
 }
 
-impl Context<'_> {
+impl<'a> Context<'a> {
+    /// The evaluation points (at φ = `phi0`), their stencils over `nodes`, and the ideal attitudes.
+    fn new(
+        params: &'a RigParams,
+        model: ModelKind,
+        s: &CompensationSettings,
+        nodes: &Grid2,
+        evaluation: &Grid2,
+        phi0: f64,
+    ) -> Self {
+        let ideal = RigParams::ideal();
+        let points = evaluation
+            .nodes()
+            .map(|(p, t)| {
+                let d = JointAngles::new(p, t, phi0);
+                (
+                    d,
+                    nodes.stencil(p, t),
+                    ModelKind::Exact.attitude(&ideal, &d),
+                )
+            })
+            .collect();
+        Self {
+            params,
+            model,
+            points,
+            weights: s.axis_weights,
+            objective: s.objective,
+        }
+    }
+
     fn interp(&self, u: &[[f64; 3]], s: &crate::grid::Stencil) -> [f64; 3] {
         let mut o = [0.0; 3];
         for &(k, w) in s {
@@ -417,25 +447,7 @@ pub fn evaluate_table(
 ) -> (f64, f64) {
     let evaluation = refine(&s.node_grid(&problem.envelope), s.evaluation_density);
     let phi0 = problem.envelope.phi.lo;
-    let ideal = RigParams::ideal();
-    let points = evaluation
-        .nodes()
-        .map(|(p, t)| {
-            let d = JointAngles::new(p, t, phi0);
-            (
-                d,
-                table.grid.stencil(p, t),
-                ModelKind::Exact.attitude(&ideal, &d),
-            )
-        })
-        .collect();
-    let ctx = Context {
-        params,
-        model,
-        points,
-        weights: s.axis_weights,
-        objective: s.objective,
-    };
+    let ctx = Context::new(params, model, s, &table.grid, &evaluation, phi0);
     let (w, m) = ctx.worst(&table.offsets);
     (rad_to_arcsec(w), rad_to_arcsec(m))
 }
@@ -526,25 +538,7 @@ pub fn compensate_observed(
     let nodes = s.node_grid(&problem.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
     let phi0 = problem.envelope.phi.lo;
-    let ideal = RigParams::ideal();
-    let points = evaluation
-        .nodes()
-        .map(|(p, t)| {
-            let d = JointAngles::new(p, t, phi0);
-            (
-                d,
-                nodes.stencil(p, t),
-                ModelKind::Exact.attitude(&ideal, &d),
-            )
-        })
-        .collect();
-    let ctx = Context {
-        params,
-        model,
-        points,
-        weights: s.axis_weights,
-        objective: s.objective,
-    };
+    let ctx = Context::new(params, model, s, &nodes, &evaluation, phi0);
     let edges = edges(&nodes);
     let limit = s.offset_limit_deg.to_radians();
     let smooth = s.smoothness_limit_deg.to_radians();
