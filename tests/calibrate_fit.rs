@@ -10,6 +10,16 @@ use dockcal::model::{
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use rayon::prelude::*;
 
+/// The largest |estimate − truth| over the five parameters (arcsec).
+fn largest_error_arcsec(estimate: &RigParams, truth: &RigParams) -> f64 {
+    estimate
+        .to_arcsec()
+        .iter()
+        .zip(truth.to_arcsec())
+        .map(|(g, t)| (g - t).abs())
+        .fold(0.0, f64::max)
+}
+
 fn envelope() -> dockcal::io::problem::JointBox {
     Problem::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"))
         .unwrap()
@@ -203,13 +213,7 @@ fn large_tilt_exact_recovers_closed_is_biased_and_says_so() {
         },
     )
     .unwrap();
-    let bias = closed
-        .params
-        .to_arcsec()
-        .iter()
-        .zip(truth.to_arcsec())
-        .map(|(g, t)| (g - t).abs())
-        .fold(0.0, f64::max);
+    let bias = largest_error_arcsec(&closed.params, &truth);
     assert!(bias > 1.0, "closed-form bias {bias}\"");
     assert!(
         closed
@@ -301,20 +305,8 @@ fn robust_losses_flag_outliers_and_resist_them() {
             },
         )
         .unwrap();
-        let err = rep
-            .params
-            .to_arcsec()
-            .iter()
-            .zip(truth.to_arcsec())
-            .map(|(g, t)| (g - t).abs())
-            .fold(0.0, f64::max);
-        let err_plain = plain
-            .params
-            .to_arcsec()
-            .iter()
-            .zip(truth.to_arcsec())
-            .map(|(g, t)| (g - t).abs())
-            .fold(0.0, f64::max);
+        let err = largest_error_arcsec(&rep.params, &truth);
+        let err_plain = largest_error_arcsec(&plain.params, &truth);
         assert!(err < 0.5 * err_plain, "{loss}: {err} vs plain {err_plain}");
         // Most flagged lines are true outliers, and most true outliers are flagged.
         let flagged: std::collections::BTreeSet<usize> =
