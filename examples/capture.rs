@@ -5,7 +5,7 @@ fn main() {
     let p = dockcal::io::Problem::load(std::path::Path::new("problems/paper-rig.toml"))
         .expect("problem file");
     let t0 = std::time::Instant::now();
-    let r = dockcal::dynamics::run_groups(&p, &p.capture, &|| {}).expect("capture");
+    let r = dockcal::dynamics::run_groups(&p.rig, &p.capture, &|| {}).expect("capture");
     for g in &r {
         println!(
             "psi {:5.1} theta {:5.1}: dpsi {:+.5} dtheta {:+.5} dphi {:+.6} deg, rest at {:?} s, {} steps, {} events",

@@ -11,17 +11,17 @@ fn main() {
     let problem =
         Problem::load(std::path::Path::new("problems/paper-rig.toml")).expect("problem file");
     let spec = SimulationSpec::default();
-    let log = simulate(&spec, &problem.envelope).expect("simulation");
+    let log = simulate(&spec, &problem.rig.envelope).expect("simulation");
     let cal = calibrate(&log.rows, &CalibrationSettings::default()).expect("calibration");
     print!("{cal}");
-    let comp =
-        compensate(&cal.params, cal.model, &problem, &problem.compensation).expect("compensation");
+    let comp = compensate(&cal.params, cal.model, &problem.rig, &problem.compensation)
+        .expect("compensation");
     let v = verify(
         &comp.table,
         &spec.truth,
         None,
-        &problem.envelope,
-        &problem.joint_range,
+        &problem.rig.envelope,
+        &problem.rig.joint_range,
         &VerifySettings::default(),
     );
     println!(

@@ -9,9 +9,9 @@
 //! bound the square.)
 
 use crate::grid::Grid2;
-use crate::io::paper::{KinematicError, PrintedError};
-use crate::io::problem::JointBox;
 use crate::model::{JointAngles, ModelKind, RigParams};
+use crate::rig::JointBox;
+use crate::rig::{KinematicError, PrintedError};
 use rayon::prelude::*;
 
 /// What can go wrong in the analysis.
@@ -96,7 +96,7 @@ pub struct GroupWorstCase {
 ///
 /// ```
 /// use dockcal::analysis::group_worst_cases;
-/// use dockcal::io::paper::KinematicError;
+/// use dockcal::rig::KinematicError;
 /// let t2 = [KinematicError { psi: 0.1, theta: 0.1, dpsi: 0.0, dtheta: 0.0 }];
 /// let g = group_worst_cases(&t2, None, dockcal::model::arcsec_to_rad(30.0)).unwrap();
 /// assert!(g[0].paper.is_none());
@@ -207,8 +207,8 @@ impl Sweep {
 ///
 /// ```
 /// use dockcal::analysis::{sweep_envelope, KinematicErrorField};
-/// use dockcal::io::paper::KinematicError;
-/// use dockcal::io::problem::{Interval, JointBox};
+/// use dockcal::rig::KinematicError;
+/// use dockcal::rig::{Interval, JointBox};
 /// let t2: Vec<_> = [0.0, 0.1].iter().flat_map(|&p| [0.0, 0.1].map(move |t|
 ///     KinematicError { psi: p, theta: t, dpsi: 1e-5, dtheta: 0.0 })).collect();
 /// let field = KinematicErrorField::from_table2(&t2).unwrap();

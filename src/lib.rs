@@ -4,29 +4,47 @@
 //! docking test rig (Zhang, Sun, Lai, Dai: *Dynamics and Attitude Error
 //! Analysis for Dock Test System of Small Satellite*).
 //!
-//! The pipeline, one module per stage:
+//! The layers run one way, each using only those below it:
 //!
-//! - [`model`]: the rig's kinematics, exact chain and the paper's closed form, with Jacobians;
-//! - [`io`]: problem files, paper tables, atomic output;
-//! - [`calibrate`]: the fit of δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties;
-//! - [`compensate`]: Clarabel minimax offsets, the controller's table, verification;
-//! - [`analysis`]: the paper's worst-case attitude error analysis (Section 4);
-//! - [`dynamics`]: the capture simulation of the paper's Sections 2–3;
-//! - [`simulate`]: synthetic logs of known truth.
+//! 1. the rig, at the bottom: [`model`] (the kinematics: exact chain, the
+//!    paper's closed form, Jacobians, rotations, units), [`rig`] (joint boxes,
+//!    constants, measurements, kinematic errors), [`grid`] (bilinear grids) and
+//!    [`names`] (named enums);
+//! 2. the stages, each with its own settings type: [`calibrate`] (the fit of
+//!    δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties), [`compensate`]
+//!    (Clarabel minimax offsets, the controller's table, verification),
+//!    [`analysis`] (the paper's worst-case attitude error analysis),
+//!    [`dynamics`] (the capture simulation of the paper's Sections 2–3) and
+//!    [`simulate`] (synthetic logs of known truth);
+//! 3. [`io`], which only converts between files and the types above, and
+//!    `plot` (SVG figures, feature `plot`);
+//! 4. the `dockcal` binary (feature `cli`), which parses arguments and formats.
+//!
+//! `tests/layers.rs` checks the imports against this order.
 //!
 //! Radians inside; degrees and arc-seconds only at the edges.
 #![warn(missing_docs)]
 // Numeric code indexes matrices and per-axis arrays by the same index.
 #![allow(clippy::needless_range_loop)]
 
+pub mod names;
+
+pub mod grid;
+pub mod model;
+pub mod rig;
+
 pub mod analysis;
 pub mod calibrate;
 pub mod compensate;
 pub mod dynamics;
-pub mod grid;
-pub mod io;
-pub mod model;
-pub mod plot;
 pub mod simulate;
+
+pub mod io;
+#[cfg(feature = "plot")]
+pub mod plot;
+
+#[cfg(feature = "cli")]
+#[doc(hidden)]
+pub use clap as __clap;
 
 pub use model::{Attitude, JointAngles, ModelKind, RigParams};

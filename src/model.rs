@@ -631,6 +631,19 @@ fn closed_form(p: &RigParams, j: &JointAngles) -> (Attitude, SMatrix<f64, 3, 5>)
     (att, jac)
 }
 
+/// The angle (rad) between two rotations, accurate for small angles too:
+/// ‖A·Bᵀ − I‖_F = 2√2·sin(angle/2).
+///
+/// ```
+/// use dockcal::model::{rot_x, rotation_distance};
+/// let d = rotation_distance(&rot_x(0.1), &rot_x(0.1 + 1e-12));
+/// assert!((d - 1e-12).abs() < 1e-15);
+/// ```
+pub fn rotation_distance(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let d = (a * b.transpose() - Matrix3::identity()).norm();
+    2.0 * (d / (2.0 * std::f64::consts::SQRT_2)).min(1.0).asin()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,8 +1,8 @@
 //! Synthetic rig logs of known truth, for tests, benchmarks and the sample data.
 
-use crate::io::log::Measurement;
-use crate::io::problem::JointBox;
 use crate::model::{JointAngles, ModelKind, RigParams};
+use crate::rig::JointBox;
+use crate::rig::Measurement;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -119,7 +119,7 @@ pub struct SyntheticLog {
 ///
 /// ```
 /// use dockcal::simulate::{poses, PoseSet};
-/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
 /// let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
 /// assert_eq!(poses(&PoseSet::Grid { n: 3 }, &env, &mut rng).len(), 9);
 /// ```
@@ -141,8 +141,8 @@ pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<Join
         PoseSet::Random { n } => (0..*n)
             .map(|_| {
                 // Drawn uniformly, then rounded to 1e-6 deg, an encoder's resolution, so the log stays short.
-                let u = |iv: crate::io::problem::Interval, r: &mut dyn rand::RngCore| {
-                    let deg = (iv.lo + (iv.hi - iv.lo) * r.gen::<f64>()).to_degrees();
+                let u = |iv: crate::rig::Interval, r: &mut dyn rand::RngCore| {
+                    let deg = (iv.lo + (iv.hi - iv.lo) * r.random::<f64>()).to_degrees();
                     ((deg * 1e6).round() / 1e6).to_radians()
                 };
                 JointAngles::new(
@@ -159,7 +159,7 @@ pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<Join
 ///
 /// ```
 /// use dockcal::simulate::{simulate, SimulationSpec};
-/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
 /// let log = simulate(&SimulationSpec::default(), &env).unwrap();
 /// assert_eq!(log.rows.len(), 121);
 /// ```
@@ -173,7 +173,7 @@ pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticL
 ///
 /// ```
 /// use dockcal::simulate::{simulate_with, SimulationSpec};
-/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().envelope;
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
 /// let spec = SimulationSpec { noise: [0.0; 3], ..Default::default() };
 /// let log = simulate_with(&spec, &env, |p| Ok(vec![[1e-5, 0.0, 0.0]; p.len()])).unwrap();
 /// assert_eq!(log.rows.len(), 121);
@@ -206,7 +206,7 @@ pub fn simulate_with(
             for (k, v) in a.iter_mut().enumerate() {
                 *v += spec.noise[k] * std.sample(&mut rng);
             }
-            if spec.outlier_fraction > 0.0 && rng.gen::<f64>() < spec.outlier_fraction {
+            if spec.outlier_fraction > 0.0 && rng.random::<f64>() < spec.outlier_fraction {
                 for v in a.iter_mut() {
                     *v += spec.outlier_sigma * std.sample(&mut rng);
                 }

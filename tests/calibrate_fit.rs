@@ -2,11 +2,11 @@
 //! Cramér–Rao bound, MODEL.md's bound table, the two models, identifiability, robustness.
 
 use dockcal::calibrate::{calibrate, cramer_rao_std, CalibrationSettings, Loss};
-use dockcal::io::log::Measurement;
 use dockcal::io::Problem;
 use dockcal::model::{
     arcsec_to_rad, rad_to_arcsec, JointAngles, ModelKind, RigParams, PARAM_NAMES,
 };
+use dockcal::rig::Measurement;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use rayon::prelude::*;
 
@@ -20,9 +20,10 @@ fn largest_error_arcsec(estimate: &RigParams, truth: &RigParams) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn envelope() -> dockcal::io::problem::JointBox {
+fn envelope() -> dockcal::rig::JointBox {
     Problem::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"))
         .unwrap()
+        .rig
         .envelope
 }
 
@@ -361,7 +362,7 @@ fn lack_of_fit_flags_setpoint_dependent_errors() {
         seed: 21,
         ..Default::default()
     };
-    let plain = simulate(&spec, &pr.envelope).unwrap();
+    let plain = simulate(&spec, &pr.rig.envelope).unwrap();
     let rep = calibrate(&plain.rows, &CalibrationSettings::default()).unwrap();
     assert_eq!(rep.lack_of_fit.len(), 3);
     assert!(
@@ -370,8 +371,8 @@ fn lack_of_fit_flags_setpoint_dependent_errors() {
         rep.lack_of_fit
     );
     assert!(!rep.warnings.iter().any(|w| w.contains("does not fit")));
-    let dynamic = dockcal::simulate::simulate_with(&spec, &pr.envelope, |p| {
-        dockcal::dynamics::joint_errors(&pr, &pr.capture, p)
+    let dynamic = dockcal::simulate::simulate_with(&spec, &pr.rig.envelope, |p| {
+        dockcal::dynamics::joint_errors(&pr.rig, &pr.capture, p)
     })
     .unwrap();
     let rep = calibrate(&dynamic.rows, &CalibrationSettings::default()).unwrap();

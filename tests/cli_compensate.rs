@@ -95,11 +95,11 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     let log = tmp.path().join("measured.csv");
     let truth = dockcal::RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     let t = dockcal::compensate::CompensationTable::read_csv(&table).unwrap();
-    let rows: Vec<dockcal::io::log::Measurement> = (0..50)
+    let rows: Vec<dockcal::rig::Measurement> = (0..50)
         .map(|i| {
             let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
             let att = dockcal::ModelKind::Exact.attitude(&truth, &t.command(&d));
-            dockcal::io::log::Measurement {
+            dockcal::rig::Measurement {
                 line: 0,
                 cmd: d,
                 att,

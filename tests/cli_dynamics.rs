@@ -19,7 +19,7 @@ fn dynamics_writes_table2_histories_and_plot() {
     assert_eq!(rows.len(), 24);
     // Against the library run on the same problem: the CLI adds nothing of its own.
     let p = dockcal::io::Problem::load(&root().join("problems/paper-rig.toml")).unwrap();
-    let lib = dockcal::dynamics::run_groups(&p, &p.capture, &|| {}).unwrap();
+    let lib = dockcal::dynamics::run_groups(&p.rig, &p.capture, &|| {}).unwrap();
     for (r, g) in rows.iter().zip(&lib) {
         assert!((r.values[3] - g.error[1].to_degrees()).abs() < 1e-12);
     }

@@ -35,20 +35,20 @@ fn table_from_a_calibration_cuts_the_truths_worst_case_tenfold() {
         noise: [arcsec_to_rad(0.5); 3],
         ..Default::default()
     };
-    let log = simulate(&spec, &pr.envelope).unwrap();
+    let log = simulate(&spec, &pr.rig.envelope).unwrap();
     let cal = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
     for objective in [Objective::Axis, Objective::Angle] {
         let s = CompensationSettings {
             objective,
             ..coarse()
         };
-        let r = compensate(&cal.params, ModelKind::Exact, &pr, &s).unwrap();
+        let r = compensate(&cal.params, ModelKind::Exact, &pr.rig, &s).unwrap();
         let v = verify(
             &r.table,
             &truth,
             None,
-            &pr.envelope,
-            &pr.joint_range,
+            &pr.rig.envelope,
+            &pr.rig.joint_range,
             &VerifySettings::default(),
         );
         let (b, a) = (v.before.max_worst(), v.after.max_worst());
@@ -70,24 +70,24 @@ fn constrained_case_keeps_the_guarantees_against_the_baseline() {
 
 fn constrained_case(objective: Objective) {
     let mut pr = problem();
-    pr.joint_range = pr.envelope;
+    pr.rig.joint_range = pr.rig.envelope;
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     let s = CompensationSettings {
         objective,
         ..coarse()
     };
-    let r = compensate(&rig, ModelKind::Exact, &pr, &s).unwrap();
-    let nodes = s.node_grid(&pr.envelope);
+    let r = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
+    let nodes = s.node_grid(&pr.rig.envelope);
     let (base, clipped) = newton_baseline(
         &rig,
         ModelKind::Exact,
         &nodes,
-        &pr.joint_range,
-        &pr.envelope.phi,
+        &pr.rig.joint_range,
+        &pr.rig.envelope.phi,
     );
     assert!(clipped > 0, "the baseline must be clipped somewhere");
-    let (bw, bm) = evaluate_table(&base, &rig, ModelKind::Exact, &pr, &s);
-    let (cw, cm) = evaluate_table(&r.table, &rig, ModelKind::Exact, &pr, &s);
+    let (bw, bm) = evaluate_table(&base, &rig, ModelKind::Exact, &pr.rig, &s);
+    let (cw, cm) = evaluate_table(&r.table, &rig, ModelKind::Exact, &pr.rig, &s);
     eprintln!("before {:.4}\"; baseline worst {bw:.5}\" mean {bm:.5}\"; convex worst {cw:.5}\" mean {cm:.5}\"", r.worst_before_arcsec);
     assert!((cw - r.worst_after_arcsec).abs() < 1e-9);
     assert!(cw <= bw + 1e-3, "worst: convex {cw} vs baseline {bw}");
@@ -98,21 +98,21 @@ fn constrained_case(objective: Objective) {
         &r.table,
         &rig,
         None,
-        &pr.envelope,
-        &pr.joint_range,
+        &pr.rig.envelope,
+        &pr.rig.joint_range,
         &VerifySettings::default(),
     );
     assert!(!v.binding.is_empty());
     for (p, t) in v.grid.nodes() {
         let c = r.table.command(&dockcal::JointAngles::new(p, t, 0.0));
         assert!(
-            pr.joint_range.psi.contains(c.psi + 1e-12)
-                || pr.joint_range.psi.contains(c.psi - 1e-12),
+            pr.rig.joint_range.psi.contains(c.psi + 1e-12)
+                || pr.rig.joint_range.psi.contains(c.psi - 1e-12),
             "{c:?}"
         );
         assert!(
-            c.theta >= pr.joint_range.theta.lo - 1e-12
-                && c.theta <= pr.joint_range.theta.hi + 1e-12
+            c.theta >= pr.rig.joint_range.theta.lo - 1e-12
+                && c.theta <= pr.rig.joint_range.theta.hi + 1e-12
         );
     }
 }
@@ -121,9 +121,9 @@ fn constrained_case(objective: Objective) {
 #[test]
 fn second_stage_improves_the_interior() {
     let mut pr = problem();
-    pr.joint_range = pr.envelope;
+    pr.rig.joint_range = pr.rig.envelope;
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    let r = compensate(&rig, ModelKind::Exact, &pr, &coarse()).unwrap();
+    let r = compensate(&rig, ModelKind::Exact, &pr.rig, &coarse()).unwrap();
     assert!(r.worst_after_arcsec <= r.worst_first_stage_arcsec + 1e-3);
     assert!(r.solves.iter().any(|s| s.stage == "interior"));
     assert!(
@@ -146,12 +146,12 @@ fn linearised_bound_agrees_with_exact_verification() {
         (true, Objective::Angle),
     ] {
         if constrained {
-            pr.joint_range = pr.envelope;
+            pr.rig.joint_range = pr.rig.envelope;
         }
         let r = compensate(
             &rig,
             ModelKind::Exact,
-            &pr,
+            &pr.rig,
             &CompensationSettings {
                 objective,
                 ..coarse()
@@ -171,7 +171,7 @@ fn linearised_bound_agrees_with_exact_verification() {
 fn tables_round_trip_through_csv_and_c() {
     let pr = problem();
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    let r = compensate(&rig, ModelKind::Exact, &pr, &coarse()).unwrap();
+    let r = compensate(&rig, ModelKind::Exact, &pr.rig, &coarse()).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("t.csv");
     r.table
@@ -275,7 +275,7 @@ fn clarabel_failure_surfaces_as_an_error() {
         clarabel_max_iter: 2,
         ..coarse()
     };
-    match compensate(&rig, ModelKind::Exact, &pr, &s) {
+    match compensate(&rig, ModelKind::Exact, &pr.rig, &s) {
         Err(CompensateError::Solver { status, stage, .. }) => {
             assert!(status.contains("MaxIterations"), "{status}");
             assert!(stage.contains("first stage"));
@@ -287,7 +287,7 @@ fn clarabel_failure_surfaces_as_an_error() {
         ..coarse()
     };
     assert!(matches!(
-        compensate(&rig, ModelKind::Exact, &pr, &bad),
+        compensate(&rig, ModelKind::Exact, &pr.rig, &bad),
         Err(CompensateError::Settings(_))
     ));
 }

@@ -3,13 +3,12 @@
 //! round trips, rest, determinism.
 
 use dockcal::dynamics::ode::{integrate, OdeSettings};
-use dockcal::dynamics::rigid::{
-    euler_rhs, quaternion_rotation, rotation_distance, rotation_zyx, Inertias,
-};
+use dockcal::dynamics::rigid::{euler_rhs, quaternion_rotation, rotation_zyx, Inertias};
 use dockcal::dynamics::{
     friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings,
 };
 use dockcal::io::Problem;
+use dockcal::model::rotation_distance;
 
 fn problem() -> Problem {
     Problem::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("problems/paper-rig.toml"))
@@ -29,7 +28,7 @@ fn tight() -> CaptureSettings {
 #[test]
 fn energy_is_conserved_without_friction_and_damping() {
     let p = problem();
-    let mut c = Capture::new(&p, 4f64.to_radians(), 6f64.to_radians(), &tight()).unwrap();
+    let mut c = Capture::new(&p.rig, 4f64.to_radians(), 6f64.to_radians(), &tight()).unwrap();
     c.friction_on = false;
     c.jaws_move = false;
     c.set_damping(0.0);
@@ -61,7 +60,7 @@ fn energy_is_conserved_without_friction_and_damping() {
 fn lagrange_and_quaternion_formulations_agree() {
     let p = problem();
     let abc = [37.78, 3.75, 20.0];
-    let mut c = Capture::new(&p, 0.1, 0.05, &tight()).unwrap();
+    let mut c = Capture::new(&p.rig, 0.1, 0.05, &tight()).unwrap();
     c.friction_on = false;
     c.contact_on = false;
     c.set_inertias(Inertias { jz: 0.0, abc });
@@ -103,7 +102,7 @@ fn paper_friction_torque_is_1_2636_cos_theta() {
     let p = problem();
     for deg in [0.0f64, 2.0, 5.0, 10.0] {
         let th = deg.to_radians();
-        let m = friction_torque(&p.friction, th);
+        let m = friction_torque(&p.rig.friction, th);
         assert!((m / th.cos() - 1.2636).abs() < 5e-5, "{m}");
     }
 }
@@ -121,7 +120,7 @@ fn hertz_force_and_penetration_round_trip() {
 #[test]
 fn a_rig_at_rest_without_contact_stays_at_rest() {
     let p = problem();
-    let mut c = Capture::new(&p, 0.1, 0.1, &CaptureSettings::default()).unwrap();
+    let mut c = Capture::new(&p.rig, 0.1, 0.1, &CaptureSettings::default()).unwrap();
     c.contact_on = false;
     let y0 = [0.1, 0.1, 0.02, 0.0, 0.0, 0.0];
     let r = c.run_from(y0, 30.0, false).unwrap();
@@ -136,12 +135,12 @@ fn a_rig_at_rest_without_contact_stays_at_rest() {
 #[test]
 fn friction_regularisation_barely_matters() {
     let p = problem();
-    let a = run_groups(&p, &p.capture, &|| {}).unwrap();
+    let a = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
     let s = CaptureSettings {
         friction_regularization_rad_per_s: p.capture.friction_regularization_rad_per_s / 3.0,
         ..p.capture.clone()
     };
-    let b = run_groups(&p, &s, &|| {}).unwrap();
+    let b = run_groups(&p.rig, &s, &|| {}).unwrap();
     let big = a.iter().map(|g| g.error[1].abs()).fold(0.0, f64::max);
     for (x, y) in a.iter().zip(&b) {
         for j in 0..2 {
@@ -158,8 +157,8 @@ fn friction_regularisation_barely_matters() {
 #[test]
 fn captures_are_deterministic() {
     let p = problem();
-    let a = run_groups(&p, &p.capture, &|| {}).unwrap();
-    let b = run_groups(&p, &p.capture, &|| {}).unwrap();
+    let a = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
+    let b = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.error.map(f64::to_bits), y.error.map(f64::to_bits));
         assert_eq!(x.history.len(), y.history.len());
@@ -169,7 +168,7 @@ fn captures_are_deterministic() {
     for g in &a {
         let t = g.rest_time.expect("at rest");
         assert!(
-            t > p.capture.closing_travel_m / p.contact.jaw_speed_m_per_s,
+            t > p.capture.closing_travel_m / p.rig.contact.jaw_speed_m_per_s,
             "{t}"
         );
         for j in 0..2 {
@@ -186,8 +185,8 @@ fn many_poses_interpolate_grid_captures() {
     let p = problem();
     let node = dockcal::JointAngles::from_deg(5.0, 5.0, 0.0);
     let poses = vec![node; dockcal::dynamics::DIRECT_CAPTURE_LIMIT + 1];
-    let many = dockcal::dynamics::joint_errors(&p, &p.capture, &poses).unwrap();
-    let one = dockcal::dynamics::joint_errors(&p, &p.capture, &poses[..1]).unwrap();
+    let many = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &poses).unwrap();
+    let one = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &poses[..1]).unwrap();
     for j in 0..3 {
         assert!(
             (many[0][j] - one[0][j]).abs() < 1e-9,

@@ -65,7 +65,7 @@ fn closed_form_accuracy_matches_model_md() {
     for (dmax_arcsec, lo, hi) in [(30.0, 3e-4, 1e-3), (300.0, 0.03, 0.1), (3600.0, 5.0, 15.0)] {
         let mut worst: f64 = 0.0;
         for _ in 0..20_000 {
-            let mut u = |a: f64, b: f64| a + (b - a) * rng.gen::<f64>();
+            let mut u = |a: f64, b: f64| a + (b - a) * rng.random::<f64>();
             let j = JointAngles::from_deg(u(0.0, 10.0), u(0.0, 10.0), u(0.0, 10.0));
             let mut p =
                 RigParams::from_deg(0.0, 0.0, u(-0.05, 0.05), u(-0.05, 0.05), u(-0.05, 0.05));

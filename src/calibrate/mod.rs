@@ -16,7 +16,7 @@
 //!
 //! ```
 //! use dockcal::calibrate::{calibrate, CalibrationSettings};
-//! use dockcal::io::log::Measurement;
+//! use dockcal::rig::Measurement;
 //! use dockcal::model::{JointAngles, ModelKind, RigParams};
 //! let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 //! let mut rows = Vec::new();
@@ -36,8 +36,8 @@ pub use report::{
     ParamEstimate, Parameters,
 };
 
-use crate::io::log::Measurement;
 use crate::model::{ModelKind, RigParams, PARAM_NAMES};
+use crate::rig::Measurement;
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};

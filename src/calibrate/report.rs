@@ -3,8 +3,8 @@
 //! later stages.
 
 use super::{CalibrationError, CalibrationSettings, LogProblem, Loss};
-use crate::io::log::Measurement;
 use crate::model::{rad_to_arcsec, ModelKind, RigParams, PARAM_NAMES};
+use crate::rig::Measurement;
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

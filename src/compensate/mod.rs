@@ -28,7 +28,7 @@
 //! let problem = Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 //! let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 //! let s = CompensationSettings { grid_spacing_deg: 2.5, ..Default::default() };
-//! let r = compensate(&rig, dockcal::ModelKind::Exact, &problem, &s).unwrap();
+//! let r = compensate(&rig, dockcal::ModelKind::Exact, &problem.rig, &s).unwrap();
 //! assert!(r.worst_after_arcsec < r.worst_before_arcsec / 10.0);
 //! ```
 
@@ -40,9 +40,9 @@ pub use table::{check_table, CompensationTable, TableLimits, TableSidecar};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
 
 use crate::grid::Grid2;
-use crate::io::problem::{Interval, JointBox};
-use crate::io::Problem;
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles, ModelKind, RigParams};
+use crate::rig::Rig;
+use crate::rig::{Interval, JointBox};
 use lp::{LpInput, PointLin, Stage};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -265,7 +265,7 @@ pub fn attitude_error(
 /// assert!((a - 1e-9).abs() < 1e-15);
 /// ```
 pub fn rotation_angle(a: &Attitude, b: &Attitude) -> f64 {
-    crate::dynamics::rigid::rotation_distance(&a.rotation(), &b.rotation())
+    crate::model::rotation_distance(&a.rotation(), &b.rotation())
 }
 
 /// One solve's figures.
@@ -433,8 +433,8 @@ impl<'a> Context<'a> {
 /// use dockcal::model::{ModelKind, RigParams};
 /// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 /// let s = CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() };
-/// let zero = CompensationTable::zero(s.node_grid(&pr.envelope));
-/// let (worst, _) = evaluate_table(&zero, &RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0), ModelKind::Exact, &pr, &s);
+/// let zero = CompensationTable::zero(s.node_grid(&pr.rig.envelope));
+/// let (worst, _) = evaluate_table(&zero, &RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0), ModelKind::Exact, &pr.rig, &s);
 /// // A 10″ ψ bias moves yaw by 10″/cos θ at ψ = 0: at most 10.15″ over 0–10°.
 /// assert!(worst > 10.0 && worst < 10.3, "{worst}");
 /// ```
@@ -442,11 +442,11 @@ pub fn evaluate_table(
     table: &CompensationTable,
     params: &RigParams,
     model: ModelKind,
-    problem: &Problem,
+    rig: &Rig,
     s: &CompensationSettings,
 ) -> (f64, f64) {
-    let evaluation = refine(&s.node_grid(&problem.envelope), s.evaluation_density);
-    let phi0 = problem.envelope.phi.lo;
+    let evaluation = refine(&s.node_grid(&rig.envelope), s.evaluation_density);
+    let phi0 = rig.envelope.phi.lo;
     let ctx = Context::new(params, model, s, &table.grid, &evaluation, phi0);
     let (w, m) = ctx.worst(&table.offsets);
     (rad_to_arcsec(w), rad_to_arcsec(m))
@@ -513,17 +513,17 @@ fn edges(g: &Grid2) -> Vec<(usize, usize)> {
 pub fn compensate(
     params: &RigParams,
     model: ModelKind,
-    problem: &Problem,
+    rig: &Rig,
     s: &CompensationSettings,
 ) -> Result<Compensation, CompensateError> {
-    compensate_observed(params, model, problem, s, &mut |_| {})
+    compensate_observed(params, model, rig, s, &mut |_| {})
 }
 
 /// [`compensate`], calling `progress` after every solve.
 pub fn compensate_observed(
     params: &RigParams,
     model: ModelKind,
-    problem: &Problem,
+    rig: &Rig,
     s: &CompensationSettings,
     progress: &mut dyn FnMut(&SolveRecord),
 ) -> Result<Compensation, CompensateError> {
@@ -535,9 +535,9 @@ pub fn compensate_observed(
             params.to_arcsec()
         )));
     }
-    let nodes = s.node_grid(&problem.envelope);
+    let nodes = s.node_grid(&rig.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
-    let phi0 = problem.envelope.phi.lo;
+    let phi0 = rig.envelope.phi.lo;
     let ctx = Context::new(params, model, s, &nodes, &evaluation, phi0);
     let edges = edges(&nodes);
     let limit = s.offset_limit_deg.to_radians();
@@ -556,14 +556,7 @@ pub fn compensate_observed(
                trust: f64,
                lin: &[PointLin]|
      -> Result<lp::LpOutput, CompensateError> {
-        let (lo, hi) = node_bounds(
-            &nodes,
-            u,
-            &problem.joint_range,
-            &problem.envelope.phi,
-            limit,
-            trust,
-        )?;
+        let (lo, hi) = node_bounds(&nodes, u, &rig.joint_range, &rig.envelope.phi, limit, trust)?;
         lp::solve(&LpInput {
             n_nodes: nodes.len(),
             points: lin,
@@ -673,7 +666,7 @@ pub fn compensate_observed(
 /// ```
 /// use dockcal::compensate::newton_baseline;
 /// use dockcal::grid::Grid2;
-/// use dockcal::io::problem::{Interval, JointBox};
+/// use dockcal::rig::{Interval, JointBox};
 /// use dockcal::model::{JointAngles, ModelKind, RigParams};
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 /// let g = Grid2::new(vec![0.05, 0.1], vec![0.05, 0.1]).unwrap();

@@ -4,9 +4,9 @@
 
 use super::{attitude_error, refine, CompensationTable};
 use crate::grid::Grid2;
-use crate::io::log::Measurement;
-use crate::io::problem::JointBox;
 use crate::model::{rad_to_arcsec, JointAngles, ModelKind, RigParams};
+use crate::rig::JointBox;
+use crate::rig::Measurement;
 use nalgebra::{SMatrix, SVector, SymmetricEigen};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -134,9 +134,9 @@ fn errors_over(
 /// use dockcal::model::{ModelKind, RigParams};
 /// let pr = Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-/// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.envelope);
-/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.joint_range, &pr.envelope.phi);
-/// let v = verify(&t, &rig, None, &pr.envelope, &pr.joint_range, &VerifySettings::default());
+/// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.rig.envelope);
+/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi);
+/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
 /// assert!(v.after.max_worst() < v.before.max_worst() / 10.0);
 /// ```
 pub fn verify(
@@ -243,7 +243,7 @@ pub struct MeasuredCheck {
 ///
 /// ```
 /// use dockcal::compensate::{verify::check_measured, CompensationTable};
-/// use dockcal::io::log::Measurement;
+/// use dockcal::rig::Measurement;
 /// use dockcal::model::{JointAngles, ModelKind, RigParams};
 /// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
 /// let d = JointAngles::from_deg(5.0, 5.0, 0.0);

@@ -41,7 +41,7 @@
 pub mod ode;
 pub mod rigid;
 
-use crate::io::problem::{Contact, Friction, Problem};
+use crate::rig::{Contact, Friction, Rig};
 use ode::{integrate, OdeSettings, OdeStats};
 use rigid::Inertias;
 use serde::{Deserialize, Serialize};
@@ -122,7 +122,7 @@ impl CaptureSettings {
 /// The spherical joint's friction torque M_ξ (Eq. 5) at tilt θ (N·m).
 ///
 /// ```
-/// use dockcal::io::problem::Friction;
+/// use dockcal::rig::Friction;
 /// let f = Friction { mu: 0.4, load_n: 60.0, ball_radius_m: 0.04, mandrel_radius_m: 0.014, alpha1: std::f64::consts::FRAC_PI_2 };
 /// let m = dockcal::dynamics::friction_torque(&f, 0.0);
 /// assert!((m - 1.2636).abs() < 5e-5);
@@ -223,14 +223,9 @@ pub struct CaptureResult {
 
 impl Capture {
     /// Sets up the capture of a group at setpoint (ψ₁, θ₁) (rad), φ₁ = 0.
-    pub fn new(
-        problem: &Problem,
-        psi1: f64,
-        theta1: f64,
-        s: &CaptureSettings,
-    ) -> Result<Self, String> {
+    pub fn new(rig: &Rig, psi1: f64, theta1: f64, s: &CaptureSettings) -> Result<Self, String> {
         s.validate()?;
-        let c = problem.contact;
+        let c = rig.contact;
         let beta_p = s
             .flank_angle_deg
             .map_or(c.groove_angle / 2.0, f64::to_radians);
@@ -254,10 +249,10 @@ impl Capture {
         Ok(Self {
             setpoint: [psi1, theta1, 0.0],
             inertia: Inertias {
-                jz: problem.inertia.jz,
-                abc: problem.inertia.mandrel,
+                jz: rig.inertia.jz,
+                abc: rig.inertia.mandrel,
             },
-            friction: problem.friction,
+            friction: rig.friction,
             contact: c,
             flank,
             gap,
@@ -398,7 +393,7 @@ impl Capture {
     /// ```
     /// use dockcal::dynamics::Capture;
     /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
-    /// let r = Capture::new(&p, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
+    /// let r = Capture::new(&p.rig, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
     /// assert!(r.rest_time.is_some());
     /// ```
     pub fn run(&self) -> Result<CaptureResult, String> {
@@ -482,20 +477,19 @@ impl Capture {
 ///
 /// ```
 /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
-/// let r = dockcal::dynamics::run_groups(&p, &p.capture, &|| {}).unwrap();
+/// let r = dockcal::dynamics::run_groups(&p.rig, &p.capture, &|| {}).unwrap();
 /// assert_eq!(r.len(), 24);
 /// ```
 pub fn run_groups(
-    problem: &Problem,
+    rig: &Rig,
     s: &CaptureSettings,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<CaptureResult>, String> {
     use rayon::prelude::*;
-    problem
-        .groups
+    rig.groups
         .par_iter()
         .map(|&(p, t)| {
-            let r = Capture::new(problem, p, t, s)?.run();
+            let r = Capture::new(rig, p, t, s)?.run();
             progress();
             r
         })
@@ -512,21 +506,21 @@ pub const DIRECT_CAPTURE_LIMIT: usize = 1000;
 /// the captures are simulated on a 21 × 21 grid over the problem's envelope and
 /// interpolated bilinearly, so that a million-row log takes seconds, not hours.
 pub fn joint_errors(
-    problem: &Problem,
+    rig: &Rig,
     s: &CaptureSettings,
     poses: &[crate::model::JointAngles],
 ) -> Result<Vec<[f64; 3]>, String> {
     use rayon::prelude::*;
     let direct = |pts: &[(f64, f64)]| -> Result<Vec<[f64; 3]>, String> {
         pts.par_iter()
-            .map(|&(p, t)| Capture::new(problem, p, t, s)?.run().map(|r| r.error))
+            .map(|&(p, t)| Capture::new(rig, p, t, s)?.run().map(|r| r.error))
             .collect()
     };
     if poses.len() <= DIRECT_CAPTURE_LIMIT {
         let pts: Vec<(f64, f64)> = poses.iter().map(|c| (c.psi, c.theta)).collect();
         return direct(&pts);
     }
-    let env = &problem.envelope;
+    let env = &rig.envelope;
     let grid = crate::grid::Grid2::new(env.psi.linspace(21), env.theta.linspace(21))
         .map_err(|e| e.to_string())?;
     let nodes: Vec<(f64, f64)> = grid.nodes().collect();
@@ -544,12 +538,13 @@ pub fn joint_errors(
 mod tests {
     use super::*;
 
-    fn problem() -> Problem {
-        Problem::load(std::path::Path::new(concat!(
+    fn problem() -> Rig {
+        crate::io::Problem::load(std::path::Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/problems/paper-rig.toml"
         )))
         .unwrap()
+        .rig
     }
 
     #[test]

@@ -156,19 +156,6 @@ pub fn quaternion_rotation(y: &[f64; 7]) -> Matrix3<f64> {
         .into_inner()
 }
 
-/// The angle (rad) between two rotations, accurate for small angles too:
-/// ‖A·Bᵀ − I‖_F = 2√2·sin(angle/2).
-///
-/// ```
-/// use dockcal::dynamics::rigid::{rotation_distance, rotation_zyx};
-/// let d = rotation_distance(&rotation_zyx(&[0.1, 0.2, 0.3]), &rotation_zyx(&[0.1 + 1e-12, 0.2, 0.3]));
-/// assert!((d - 1e-12).abs() < 1e-15);
-/// ```
-pub fn rotation_distance(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
-    let d = (a * b.transpose() - Matrix3::identity()).norm();
-    2.0 * (d / (2.0 * std::f64::consts::SQRT_2)).min(1.0).asin()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,21 +9,9 @@
 
 use super::{csv_error, header_line, parse_finite, CsvPos, IoError};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles};
+use crate::rig::Measurement;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-
-/// One row of a rig log (radians inside).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Measurement {
-    /// 1-based line in the log (0 for rows not read from a file).
-    pub line: usize,
-    /// The commanded joint angles.
-    pub cmd: JointAngles,
-    /// The measured attitude.
-    pub att: Attitude,
-    /// Standard deviations of the measured (γ, α, β) (rad), when the log gives them.
-    pub sigma: Option<[f64; 3]>,
-}
 
 /// How to read a log.
 #[derive(Debug, Clone, Copy, Default)]
@@ -501,7 +489,8 @@ pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
 /// columns if every row has them), after `#` comment lines. Atomic.
 ///
 /// ```
-/// use dockcal::io::log::{read_log, write_log, LogOptions, Measurement};
+/// use dockcal::io::log::{read_log, write_log, LogOptions};
+/// use dockcal::rig::Measurement;
 /// use dockcal::model::{Attitude, JointAngles};
 /// let dir = tempfile::tempdir().unwrap();
 /// let p = dir.path().join("log.csv");

@@ -2,20 +2,8 @@
 
 use super::{read_numeric_csv, IoError};
 use crate::model::JointAngles;
+use crate::rig::{KinematicError, PrintedError};
 use std::path::Path;
-
-/// One group of the paper's Table 2: commanded angles and the simulated kinematic errors (rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct KinematicError {
-    /// Commanded ψ₁ (rad).
-    pub psi: f64,
-    /// Commanded θ₁ (rad).
-    pub theta: f64,
-    /// Δψ = ψ − ψ₁ (rad).
-    pub dpsi: f64,
-    /// Δθ = θ − θ₁ (rad).
-    pub dtheta: f64,
-}
 
 /// Reads Table 2 (`psi1_deg,theta1_deg,psi_deg,theta_deg,dpsi_deg,dtheta_deg`).
 ///
@@ -68,19 +56,6 @@ pub fn read_table2(path: &Path) -> Result<Vec<KinematicError>, IoError> {
             })
         })
         .collect()
-}
-
-/// One row of the paper's printed Table 3 (rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PrintedError {
-    /// ψ₁ (rad).
-    pub psi: f64,
-    /// θ₁ (rad).
-    pub theta: f64,
-    /// Printed Δγ (rad).
-    pub dyaw: f64,
-    /// Printed Δα (rad).
-    pub droll: f64,
 }
 
 /// Reads Table 3 (`psi_deg,theta_deg,dyaw_deg,droll_deg`).

@@ -8,11 +8,14 @@
 //! ```
 //! let p = dockcal::io::Problem::load(std::path::Path::new(concat!(
 //!     env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
-//! assert_eq!(p.groups.len(), 24);
-//! assert!((p.tolerance_arcsec() - 30.0).abs() < 1e-12);
+//! assert_eq!(p.rig.groups.len(), 24);
+//! assert!((p.rig.tolerance_arcsec() - 30.0).abs() < 1e-12);
 //! ```
 
 use super::{line_col, IoError};
+use crate::compensate::CompensationSettings;
+use crate::dynamics::CaptureSettings;
+use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
@@ -32,8 +35,8 @@ struct RawProblem {
     inertia: RawInertia,
     #[serde(default)]
     paper: RawPaper,
-    compensation: Option<Spanned<crate::compensate::CompensationSettings>>,
-    capture: Option<Spanned<crate::dynamics::CaptureSettings>>,
+    compensation: Option<Spanned<CompensationSettings>>,
+    capture: Option<Spanned<CaptureSettings>>,
 }
 
 #[derive(Deserialize)]
@@ -93,122 +96,21 @@ struct RawPaper {
     table3: Option<String>,
 }
 
-/// A closed interval `[lo, hi]` (rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Interval {
-    /// Lower end (rad).
-    pub lo: f64,
-    /// Upper end (rad).
-    pub hi: f64,
-}
-
-impl Interval {
-    /// Whether `x` lies in the interval.
-    pub fn contains(&self, x: f64) -> bool {
-        x >= self.lo && x <= self.hi
-    }
-    /// `n ≥ 2` evenly spaced points from `lo` to `hi`, both included.
-    ///
-    /// ```
-    /// use dockcal::io::problem::Interval;
-    /// assert_eq!(Interval { lo: 0.0, hi: 1.0 }.linspace(3), vec![0.0, 0.5, 1.0]);
-    /// ```
-    pub fn linspace(&self, n: usize) -> Vec<f64> {
-        let n = n.max(2);
-        (0..n)
-            .map(|i| self.lo + (self.hi - self.lo) * i as f64 / (n - 1) as f64)
-            .collect()
-    }
-}
-
-/// A box over the three joints (rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JointBox {
-    /// Yaw joint ψ.
-    pub psi: Interval,
-    /// Tilt joint θ.
-    pub theta: Interval,
-    /// Third joint φ.
-    pub phi: Interval,
-}
-
-impl JointBox {
-    /// The three intervals in the order ψ, θ, φ.
-    pub fn axes(&self) -> [Interval; 3] {
-        [self.psi, self.theta, self.phi]
-    }
-}
-
-/// Friction constants of the spherical joint (Eq. 5).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Friction {
-    /// Friction coefficient μ.
-    pub mu: f64,
-    /// Axial load Q (N).
-    pub load_n: f64,
-    /// Ball radius R (m).
-    pub ball_radius_m: f64,
-    /// Mandrel radius r (m).
-    pub mandrel_radius_m: f64,
-    /// Contact half-angle α₁ (rad).
-    pub alpha1: f64,
-}
-
-/// Contact constants of the jaws (Eqs. 6–10).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Contact {
-    /// Equivalent stiffness k (N/mⁿ).
-    pub stiffness: f64,
-    /// Damping D (N·s/m).
-    pub damping: f64,
-    /// Stiffness exponent n.
-    pub exponent: f64,
-    /// Radial jaw speed v₀ (m/s).
-    pub jaw_speed_m_per_s: f64,
-    /// Opening angle of the V-groove (rad).
-    pub groove_angle: f64,
-    /// Jaw arm a (m).
-    pub jaw_arm_m: f64,
-}
-
-/// Rotational inertias (kg·m²).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Inertia {
-    /// Hanger frame about z, J_z.
-    pub jz: f64,
-    /// Mandrel principal inertias A, B, C about ξ, η, ζ.
-    pub mandrel: [f64; 3],
-}
-
-/// A validated problem: a rig, its envelope and limits, its constants.
+/// A validated problem: the rig, the paper's tables and each stage's settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Problem {
     /// The file it came from.
     pub path: PathBuf,
-    /// The rig's name.
-    pub name: String,
-    /// Tolerance d on the non-orthogonality δ₁, δ₂ (rad).
-    pub tolerance: f64,
-    /// The operating envelope of desired setpoints.
-    pub envelope: JointBox,
-    /// What the joints can reach (contains the envelope).
-    pub joint_range: JointBox,
-    /// The paper's groups (ψ, θ) of Table 1 (rad).
-    pub groups: Vec<(f64, f64)>,
-    /// Friction of the spherical joint.
-    pub friction: Friction,
-    /// Jaw contact.
-    pub contact: Contact,
-    /// Inertias.
-    pub inertia: Inertia,
+    /// The rig: envelope, joint range, groups, constants.
+    pub rig: Rig,
     /// The paper's Table 2 (kinematic errors), resolved against the file's folder.
     pub table2: Option<PathBuf>,
     /// The paper's Table 3 (printed attitude errors), resolved against the file's folder.
     pub table3: Option<PathBuf>,
     /// Compensation settings (`[compensation]`; defaults where absent).
-    pub compensation: crate::compensate::CompensationSettings,
+    pub compensation: CompensationSettings,
     /// Capture-simulation settings (`[capture]`; defaults where absent).
-    pub capture: crate::dynamics::CaptureSettings,
+    pub capture: CaptureSettings,
 }
 
 struct Checker<'a> {
@@ -449,24 +351,21 @@ impl Problem {
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
-            name: raw.rig.name,
-            tolerance: crate::model::arcsec_to_rad(tolerance_arcsec),
-            envelope,
-            joint_range,
-            groups,
-            friction,
-            contact,
-            inertia,
+            rig: Rig {
+                name: raw.rig.name,
+                tolerance: crate::model::arcsec_to_rad(tolerance_arcsec),
+                envelope,
+                joint_range,
+                groups,
+                friction,
+                contact,
+                inertia,
+            },
             table2: raw.paper.table2.map(|p| base.join(p)),
             table3: raw.paper.table3.map(|p| base.join(p)),
             compensation,
             capture,
         })
-    }
-
-    /// The non-orthogonality tolerance d in arc-seconds.
-    pub fn tolerance_arcsec(&self) -> f64 {
-        crate::model::rad_to_arcsec(self.tolerance)
     }
 }
 
@@ -489,13 +388,13 @@ mod tests {
     #[test]
     fn paper_rig_carries_the_paper_constants() {
         let p = parse(&paper_text()).unwrap();
-        assert_eq!(p.groups.len(), 24);
-        assert!((p.friction.mu - 0.4).abs() < 1e-15);
-        assert!((p.friction.alpha1 - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
-        assert!((p.contact.groove_angle.to_degrees() - 120.0).abs() < 1e-12);
-        assert_eq!(p.inertia.mandrel, [37.78, 3.75, 37.78]);
-        assert!((p.joint_range.psi.lo.to_degrees() + 0.5).abs() < 1e-12);
-        assert!((p.envelope.theta.hi.to_degrees() - 10.0).abs() < 1e-12);
+        assert_eq!(p.rig.groups.len(), 24);
+        assert!((p.rig.friction.mu - 0.4).abs() < 1e-15);
+        assert!((p.rig.friction.alpha1 - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert!((p.rig.contact.groove_angle.to_degrees() - 120.0).abs() < 1e-12);
+        assert_eq!(p.rig.inertia.mandrel, [37.78, 3.75, 37.78]);
+        assert!((p.rig.joint_range.psi.lo.to_degrees() + 0.5).abs() < 1e-12);
+        assert!((p.rig.envelope.theta.hi.to_degrees() - 10.0).abs() < 1e-12);
     }
 
     #[test]

@@ -200,17 +200,17 @@ pub fn make_table(
         }
     };
     let model = cal.model;
-    let result = compensate_observed(&cal.params, model, problem, &s, &mut progress)
+    let result = compensate_observed(&cal.params, model, &problem.rig, &s, &mut progress)
         .with_context(|| format!("compensating {}", cal_path.display()))?;
     let nodes = &result.table.grid;
     let (base, clipped) = newton_baseline(
         &cal.params,
         model,
         nodes,
-        &problem.joint_range,
-        &problem.envelope.phi,
+        &problem.rig.joint_range,
+        &problem.rig.envelope.phi,
     );
-    let (bw, bm) = evaluate_table(&base, &cal.params, model, problem, &s);
+    let (bw, bm) = evaluate_table(&base, &cal.params, model, &problem.rig, &s);
     let unit = if s.objective == Objective::Axis {
         "weighted axis error"
     } else {
@@ -269,13 +269,13 @@ pub fn make_table(
         &result.table,
         &cal.params,
         Some(cov),
-        &problem.envelope,
-        &problem.joint_range,
+        &problem.rig.envelope,
+        &problem.rig.joint_range,
         &vs,
     );
 
     // Predicted residuals at the nodes, for the CSV's extra columns.
-    let phi = problem.envelope.phi.lo;
+    let phi = problem.rig.envelope.phi.lo;
     let node_err: Vec<[f64; 3]> = nodes
         .nodes()
         .map(|(p, t)| {
@@ -310,8 +310,8 @@ pub fn make_table(
         ("pred_droll_arcsec", "arcsec"),
         ("pred_dpitch_arcsec", "arcsec"),
     ];
-    let jr = &problem.joint_range;
-    let deg2 = |iv: &dockcal::io::problem::Interval| [iv.lo.to_degrees(), iv.hi.to_degrees()];
+    let jr = &problem.rig.joint_range;
+    let deg2 = |iv: &dockcal::rig::Interval| [iv.lo.to_degrees(), iv.hi.to_degrees()];
     let sidecar = TableSidecar {
         table: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         grid: SidecarGrid {
@@ -418,8 +418,8 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         &table,
         &cal.params,
         Some(cal.covariance_rad2()),
-        &problem.envelope,
-        &problem.joint_range,
+        &problem.rig.envelope,
+        &problem.rig.joint_range,
         &vs,
     );
     print_verification(&v);

@@ -42,10 +42,10 @@ fn largest(r: &[CaptureResult]) -> [f64; 3] {
 pub fn run(a: Args) -> Result<()> {
     let problem = Problem::load(&a.problem)?;
     let s = problem.capture.clone();
-    let pb = bar(problem.groups.len());
+    let pb = bar(problem.rig.groups.len());
     pb.set_message("capture");
     let t0 = std::time::Instant::now();
-    let results = run_groups(&problem, &s, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
+    let results = run_groups(&problem.rig, &s, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
     let secs = t0.elapsed().as_secs_f64();
     pb.finish_and_clear();
 
@@ -150,7 +150,7 @@ pub fn run(a: Args) -> Result<()> {
         .find(|g| (g.setpoint[0] - pp).abs() < 1e-9 && (g.setpoint[1] - pt).abs() < 1e-9)
         .cloned()
         .map(Ok)
-        .unwrap_or_else(|| Capture::new(&problem, pp, pt, &s).and_then(|c| c.run()))
+        .unwrap_or_else(|| Capture::new(&problem.rig, pp, pt, &s).and_then(|c| c.run()))
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("--plot-group {},{}", a.plot_group[0], a.plot_group[1]))?;
     let ang = |j: usize, name: &str| Line {
@@ -232,7 +232,7 @@ pub fn run(a: Args) -> Result<()> {
             ),
         ];
         for (name, v) in variants {
-            let r = run_groups(&problem, &v, &|| {}).map_err(anyhow::Error::msg)?;
+            let r = run_groups(&problem.rig, &v, &|| {}).map_err(anyhow::Error::msg)?;
             let d: [f64; 3] = std::array::from_fn(|j| {
                 r.iter()
                     .zip(&base)
@@ -249,7 +249,7 @@ pub fn run(a: Args) -> Result<()> {
         "wrote {}, {}, and {} group histories in {}",
         tpath.display(),
         spath.display(),
-        problem.groups.len(),
+        problem.rig.groups.len(),
         dir.join("groups").display()
     );
     Ok(())

@@ -37,12 +37,12 @@ pub fn run(a: Args) -> Result<()> {
         .as_deref()
         .map(paper::read_table3)
         .transpose()?;
-    let d = problem.tolerance;
+    let d = problem.rig.tolerance;
 
     let groups = group_worst_cases(&table2, table3.as_deref(), d)?;
     println!(
         "Worst-case attitude errors at the paper's groups: Table 2 kinematic errors as biases, |delta1| = |delta2| = d = {}\" (deg)",
-        problem.tolerance_arcsec()
+        problem.rig.tolerance_arcsec()
     );
     println!(
         "{:>6} {:>6} | {:>10} {:>10} {:>10} | {:>10} {:>10} {:>10} | {:>8} {:>8}",
@@ -160,7 +160,7 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("{}", t2_path.display()))?;
     let n = a.sweep_points as usize;
     let t0 = Instant::now();
-    let sweep = sweep_envelope(&field, &problem.envelope, n, d)?;
+    let sweep = sweep_envelope(&field, &problem.rig.envelope, n, d)?;
     let secs = t0.elapsed().as_secs_f64();
     let mut header = vec!["psi_deg".to_string(), "theta_deg".to_string()];
     for m in ["exact", "closed"] {
@@ -222,7 +222,7 @@ pub fn run(a: Args) -> Result<()> {
     let svg = heatmaps_svg(
         &format!(
             "Worst-case attitude error over the envelope (exact chain, d = {}\")",
-            problem.tolerance_arcsec()
+            problem.rig.tolerance_arcsec()
         ),
         "psi (deg)",
         "theta (deg)",

@@ -83,7 +83,7 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
         poses: match a.poses {
             Poses::Grid => PoseSet::Grid { n: a.grid_points },
             Poses::Groups => PoseSet::Groups {
-                points: problem.groups.clone(),
+                points: problem.rig.groups.clone(),
             },
             Poses::Random => PoseSet::Random { n: a.random_poses },
         },
@@ -128,11 +128,11 @@ fn write(
     problem: &Problem,
 ) -> Result<()> {
     let log = if a.dynamics {
-        dockcal::simulate::simulate_with(spec, &problem.envelope, |poses| {
-            dockcal::dynamics::joint_errors(problem, &problem.capture, poses)
+        dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
+            dockcal::dynamics::joint_errors(&problem.rig, &problem.capture, poses)
         })
     } else {
-        simulate(spec, &problem.envelope)
+        simulate(spec, &problem.rig.envelope)
     }
     .map_err(anyhow::Error::msg)?;
 
