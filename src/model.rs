@@ -17,8 +17,6 @@
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
-use std::fmt;
-use std::str::FromStr;
 
 /// Arc-seconds per radian.
 pub const ARCSEC_PER_RAD: f64 = 180.0 * 3600.0 / std::f64::consts::PI;
@@ -302,43 +300,101 @@ pub fn wrap_pi(a: f64) -> f64 {
     }
 }
 
-/// Which attitude model to evaluate.
-///
-/// ```
-/// use dockcal::model::ModelKind;
-/// let m: ModelKind = "closed".parse().unwrap();
-/// assert_eq!(m, ModelKind::Closed);
-/// assert_eq!(ModelKind::default().to_string(), "exact");
-/// ```
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, Hash)]
-#[serde(rename_all = "lowercase")]
-pub enum ModelKind {
-    /// The exact rotation chain of `MODEL.md` (default).
-    #[default]
-    Exact,
-    /// The paper's first-order closed form (Eqs. 23–26).
-    Closed,
-}
-
-impl fmt::Display for ModelKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            ModelKind::Exact => "exact",
-            ModelKind::Closed => "closed",
-        })
+crate::named_enum! {
+    /// Which attitude model to evaluate.
+    ///
+    /// ```
+    /// use dockcal::model::ModelKind;
+    /// let m: ModelKind = "closed".parse().unwrap();
+    /// assert_eq!(m, ModelKind::Closed);
+    /// assert_eq!(ModelKind::default().to_string(), "exact");
+    /// ```
+    #[derive(Default)]
+    pub enum ModelKind ("model") {
+        /// The exact rotation chain of `docs/MODEL.md` (default).
+        #[default]
+        Exact = "exact",
+        /// The paper's first-order closed form (Eqs. 23–26).
+        Closed = "closed",
     }
 }
 
-impl FromStr for ModelKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "exact" => Ok(ModelKind::Exact),
-            "closed" => Ok(ModelKind::Closed),
-            _ => Err(format!(
-                "unknown model `{s}` (expected `exact` or `closed`)"
-            )),
-        }
+crate::named_enum! {
+    /// An attitude axis: yaw γ, roll α, pitch β, in the order of [`Attitude::to_array`].
+    ///
+    /// ```
+    /// use dockcal::model::Axis;
+    /// assert_eq!(Axis::Roll.index(), 1);
+    /// assert_eq!("pitch".parse::<Axis>().unwrap(), Axis::Pitch);
+    /// ```
+    pub enum Axis ("axis") {
+        /// Yaw γ.
+        Yaw = "yaw",
+        /// Roll α.
+        Roll = "roll",
+        /// Pitch β.
+        Pitch = "pitch",
+    }
+}
+
+impl Axis {
+    /// The position of the axis in `[yaw, roll, pitch]` arrays.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+}
+
+crate::named_enum! {
+    /// A joint: yaw ψ, tilt θ, third joint φ, in the order of [`JointAngles::to_array`].
+    ///
+    /// ```
+    /// use dockcal::model::Joint;
+    /// assert_eq!(Joint::ALL[2], Joint::Phi);
+    /// assert_eq!(Joint::Theta.to_string(), "theta");
+    /// ```
+    pub enum Joint ("joint") {
+        /// Yaw joint ψ.
+        Psi = "psi",
+        /// Tilt joint θ.
+        Theta = "theta",
+        /// Third joint φ.
+        Phi = "phi",
+    }
+}
+
+impl Joint {
+    /// The position of the joint in `[psi, theta, phi]` arrays.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+}
+
+crate::named_enum! {
+    /// One of the rig's five error parameters, in the order of [`RigParams::to_array`].
+    ///
+    /// ```
+    /// use dockcal::model::{Param, PARAM_NAMES};
+    /// assert_eq!(Param::BiasTheta.index(), 3);
+    /// assert_eq!(Param::ALL.iter().map(|p| p.name()).collect::<Vec<_>>(), PARAM_NAMES);
+    /// ```
+    pub enum Param ("parameter") {
+        /// δ₁, the yaw axis' tilt in its z component.
+        Delta1 = "delta1",
+        /// δ₂, the yaw axis' tilt in its x component.
+        Delta2 = "delta2",
+        /// Δψ, the yaw joint's zero error.
+        BiasPsi = "bias_psi",
+        /// Δθ, the tilt joint's zero error.
+        BiasTheta = "bias_theta",
+        /// Δφ, the third joint's zero error.
+        BiasPhi = "bias_phi",
+    }
+}
+
+impl Param {
+    /// The position of the parameter in [`RigParams::to_array`].
+    pub const fn index(self) -> usize {
+        self as usize
     }
 }
 
