@@ -19,7 +19,20 @@ use rayon::prelude::*;
 pub enum AnalysisError {
     /// The kinematic-error table does not form a full rectangular grid.
     #[error("the kinematic-error table is not a full rectangular grid of (psi, theta): {0}")]
-    NotAGrid(String),
+    NotAGrid(#[from] crate::grid::GridError),
+    /// The table's rows do not fill the grid of its distinct (ψ, θ).
+    #[error("the kinematic-error table is not a full rectangular grid of (psi, theta): {rows} rows for {nx} x {ny} nodes")]
+    Incomplete {
+        /// Rows in the table.
+        rows: usize,
+        /// Distinct ψ.
+        nx: usize,
+        /// Distinct θ.
+        ny: usize,
+    },
+    /// A group lies off the grid's nodes.
+    #[error("the kinematic-error table is not a full rectangular grid of (psi, theta): a group is not on a node")]
+    OffNode,
     /// An angle lies outside the model's domain.
     #[error("setpoint psi = {psi_deg} deg, theta = {theta_deg} deg: {source}")]
     Domain {
@@ -145,12 +158,11 @@ impl KinematicErrorField {
         let grid =
             Grid2::new(axis(|k| k.psi), axis(|k| k.theta)).map_err(AnalysisError::NotAGrid)?;
         if grid.len() != t.len() {
-            return Err(AnalysisError::NotAGrid(format!(
-                "{} rows for {} x {} nodes",
-                t.len(),
-                grid.xs.len(),
-                grid.ys.len()
-            )));
+            return Err(AnalysisError::Incomplete {
+                rows: t.len(),
+                nx: grid.xs().len(),
+                ny: grid.ys().len(),
+            });
         }
         let (mut dpsi, mut dtheta) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
         for k in t {
@@ -159,7 +171,7 @@ impl KinematicErrorField {
                 .iter()
                 .find(|p| p.1 > 1.0 - 1e-9)
                 .map(|p| p.0)
-                .ok_or_else(|| AnalysisError::NotAGrid("a group is not on a node".into()))?;
+                .ok_or(AnalysisError::OffNode)?;
             dpsi[node] = k.dpsi;
             dtheta[node] = k.dtheta;
         }

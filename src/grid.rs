@@ -16,10 +16,29 @@
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grid2 {
-    /// Node coordinates along the first axis.
-    pub xs: Vec<f64>,
-    /// Node coordinates along the second axis.
-    pub ys: Vec<f64>,
+    /// Node coordinates along the first axis (strictly increasing, ≥ 2).
+    xs: Vec<f64>,
+    /// Node coordinates along the second axis (strictly increasing, ≥ 2).
+    ys: Vec<f64>,
+}
+
+/// Why a grid's axes are not a grid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GridError {
+    /// Fewer than two nodes on an axis.
+    #[error("the {axis} axis needs at least 2 nodes, has {nodes}")]
+    TooFewNodes {
+        /// `first` or `second`.
+        axis: &'static str,
+        /// How many it has.
+        nodes: usize,
+    },
+    /// A node is not finite or the nodes do not increase.
+    #[error("the {axis} axis' nodes must be finite and strictly increasing")]
+    NotIncreasing {
+        /// `first` or `second`.
+        axis: &'static str,
+    },
 }
 
 /// The four nodes of a bilinear interpolation and their weights.
@@ -27,21 +46,29 @@ pub type Stencil = [(usize, f64); 4];
 
 impl Grid2 {
     /// A grid over `xs × ys`; each axis needs two or more strictly increasing finite nodes.
-    pub fn new(xs: Vec<f64>, ys: Vec<f64>) -> Result<Self, String> {
-        for (name, a) in [("first", &xs), ("second", &ys)] {
+    pub fn new(xs: Vec<f64>, ys: Vec<f64>) -> Result<Self, GridError> {
+        for (axis, a) in [("first", &xs), ("second", &ys)] {
             if a.len() < 2 {
-                return Err(format!(
-                    "the {name} axis needs at least 2 nodes, has {}",
-                    a.len()
-                ));
+                return Err(GridError::TooFewNodes {
+                    axis,
+                    nodes: a.len(),
+                });
             }
             if a.iter().any(|v| !v.is_finite()) || a.windows(2).any(|w| w[1] <= w[0]) {
-                return Err(format!(
-                    "the {name} axis' nodes must be finite and strictly increasing"
-                ));
+                return Err(GridError::NotIncreasing { axis });
             }
         }
         Ok(Self { xs, ys })
+    }
+
+    /// Node coordinates along the first axis.
+    pub fn xs(&self) -> &[f64] {
+        &self.xs
+    }
+
+    /// Node coordinates along the second axis.
+    pub fn ys(&self) -> &[f64] {
+        &self.ys
     }
 
     /// Number of nodes.

@@ -57,7 +57,7 @@ pub fn heatmaps_svg(
             .titled(title, ("sans-serif", 18))
             .map_err(|e| e.to_string())?;
         let areas = root.split_evenly((rows, cols));
-        let (xs, ys) = (&grid_deg.xs, &grid_deg.ys);
+        let (xs, ys) = (&grid_deg.xs(), &grid_deg.ys());
         let half = |a: &[f64], i: usize| {
             let lo = if i == 0 {
                 a[0]

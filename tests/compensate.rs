@@ -182,7 +182,7 @@ fn tables_round_trip_through_csv_and_c() {
         )
         .unwrap();
     let back = CompensationTable::read_csv(&p).unwrap();
-    assert_eq!(back.grid.xs.len(), r.table.grid.xs.len());
+    assert_eq!(back.grid.xs().len(), r.table.grid.xs().len());
     for (a, b) in back.offsets.iter().zip(&r.table.offsets) {
         for c in 0..3 {
             assert!((a[c] - b[c]).abs() < 1e-18, "{a:?} vs {b:?}");

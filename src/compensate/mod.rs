@@ -206,7 +206,7 @@ pub fn refine(grid: &Grid2, density: usize) -> Grid2 {
         v.push(a[a.len() - 1]);
         v
     };
-    Grid2::new(r(&grid.xs), r(&grid.ys)).expect("a refinement of a valid grid is valid")
+    Grid2::new(r(&grid.xs()), r(&grid.ys())).expect("a refinement of a valid grid is valid")
 }
 
 /// What can stop a compensation.
@@ -494,7 +494,7 @@ fn node_bounds(
 }
 
 fn edges(g: &Grid2) -> Vec<(usize, usize)> {
-    let (nx, ny) = (g.xs.len(), g.ys.len());
+    let (nx, ny) = (g.xs().len(), g.ys().len());
     let mut e = Vec::new();
     for i in 0..nx {
         for j in 0..ny {

@@ -99,7 +99,7 @@ impl CompensationTable {
 
     /// The largest difference of an offset between neighbouring nodes (rad).
     pub fn max_step(&self) -> f64 {
-        let (nx, ny) = (self.grid.xs.len(), self.grid.ys.len());
+        let (nx, ny) = (self.grid.xs().len(), self.grid.ys().len());
         let mut m = 0.0f64;
         for i in 0..nx {
             for j in 0..ny {
@@ -206,7 +206,7 @@ impl CompensationTable {
             ps.iter().map(|v| v.to_radians()).collect(),
             ts.iter().map(|v| v.to_radians()).collect(),
         )
-        .map_err(|m| err(rows[0].line, "psi_deg", m))?;
+        .map_err(|m| err(rows[0].line, "psi_deg", m.to_string()))?;
         let mut offsets = vec![None; grid.len()];
         for r in &rows {
             let i = ps.iter().position(|&v| v == r.values[0]).unwrap_or(0);
@@ -240,7 +240,7 @@ impl CompensationTable {
     /// ```
     pub fn to_c_header(&self, comment: &str) -> String {
         use std::fmt::Write;
-        let (nx, ny) = (self.grid.xs.len(), self.grid.ys.len());
+        let (nx, ny) = (self.grid.xs().len(), self.grid.ys().len());
         let mut s = String::new();
         let _ = writeln!(s, "/* dockcal compensation table. {comment}");
         let _ = writeln!(
@@ -265,12 +265,12 @@ impl CompensationTable {
         let _ = writeln!(
             s,
             "static const double dockcal_psi_deg[DOCKCAL_N_PSI] = {{{}}};",
-            arr(&self.grid.xs)
+            arr(&self.grid.xs())
         );
         let _ = writeln!(
             s,
             "static const double dockcal_theta_deg[DOCKCAL_N_THETA] = {{{}}};",
-            arr(&self.grid.ys)
+            arr(&self.grid.ys())
         );
         let _ = writeln!(s, "/* [psi][theta][dpsi, dtheta, dphi] */");
         let _ = writeln!(
@@ -425,7 +425,8 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
                     .zip(b)
                     .all(|(x, y)| (x.to_degrees() - y).abs() < 1e-9)
         };
-        if !same(&table.grid.xs, &sc.grid.psi_deg) || !same(&table.grid.ys, &sc.grid.theta_deg) {
+        if !same(&table.grid.xs(), &sc.grid.psi_deg) || !same(&table.grid.ys(), &sc.grid.theta_deg)
+        {
             return Err(verr(
                 "grid",
                 format!("the sidecar's grid does not match {}", path.display()),

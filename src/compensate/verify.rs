@@ -212,7 +212,7 @@ pub fn verify(
         })
     });
     Verification {
-        points: [grid.xs.len(), grid.ys.len()],
+        points: [grid.xs().len(), grid.ys().len()],
         before: AxisStats::of(&before_errors),
         after: AxisStats::of(&after_errors),
         grid,

@@ -83,8 +83,8 @@ fn settings(problem: &Problem, a: &SettingsArgs) -> Result<CompensationSettings>
 
 fn grid_deg(g: &Grid2) -> Grid2 {
     Grid2::new(
-        g.xs.iter().map(|v| v.to_degrees()).collect(),
-        g.ys.iter().map(|v| v.to_degrees()).collect(),
+        g.xs().iter().map(|v| v.to_degrees()).collect(),
+        g.ys().iter().map(|v| v.to_degrees()).collect(),
     )
     .expect("a valid grid in degrees")
 }
@@ -219,10 +219,10 @@ pub fn make_table(
     println!(
         "compensation ({} objective, {} x {} nodes, {} x {} evaluation points):",
         s.objective,
-        nodes.xs.len(),
-        nodes.ys.len(),
-        result.evaluation.xs.len(),
-        result.evaluation.ys.len()
+        nodes.xs().len(),
+        nodes.ys().len(),
+        result.evaluation.xs().len(),
+        result.evaluation.ys().len()
     );
     println!(
         "  worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
@@ -316,8 +316,8 @@ pub fn make_table(
         table: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         grid: SidecarGrid {
             axes: vec!["psi".into(), "theta".into()],
-            psi_deg: nodes.xs.iter().map(|v| v.to_degrees()).collect(),
-            theta_deg: nodes.ys.iter().map(|v| v.to_degrees()).collect(),
+            psi_deg: nodes.xs().iter().map(|v| v.to_degrees()).collect(),
+            theta_deg: nodes.ys().iter().map(|v| v.to_degrees()).collect(),
         },
         units: units.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect(),
         interpolation: "bilinear in (psi, theta) between the nodes; clamped to the nearest edge outside the grid".into(),
@@ -473,12 +473,12 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
     println!(
         "{}: valid table, {} x {} nodes, psi {:.4}..{:.4} deg, theta {:.4}..{:.4} deg, largest offset {:.6} deg, largest neighbour step {:.6} deg{}",
         a.table.display(),
-        t.grid.xs.len(),
-        t.grid.ys.len(),
-        t.grid.xs[0].to_degrees(),
-        t.grid.xs[t.grid.xs.len() - 1].to_degrees(),
-        t.grid.ys[0].to_degrees(),
-        t.grid.ys[t.grid.ys.len() - 1].to_degrees(),
+        t.grid.xs().len(),
+        t.grid.ys().len(),
+        t.grid.xs()[0].to_degrees(),
+        t.grid.xs()[t.grid.xs().len() - 1].to_degrees(),
+        t.grid.ys()[0].to_degrees(),
+        t.grid.ys()[t.grid.ys().len() - 1].to_degrees(),
         t.max_abs_offset().to_degrees(),
         t.max_step().to_degrees(),
         if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }

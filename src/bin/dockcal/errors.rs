@@ -194,8 +194,8 @@ pub fn run(a: Args) -> Result<()> {
     write_atomic(&out_sweep, csv.as_bytes())?;
 
     let grid_deg = Grid2::new(
-        sweep.grid.xs.iter().map(|v| v.to_degrees()).collect(),
-        sweep.grid.ys.iter().map(|v| v.to_degrees()).collect(),
+        sweep.grid.xs().iter().map(|v| v.to_degrees()).collect(),
+        sweep.grid.ys().iter().map(|v| v.to_degrees()).collect(),
     )
     .map_err(anyhow::Error::msg)?;
     let arcsec: Vec<Vec<f64>> = sweep
