@@ -193,7 +193,7 @@ impl CompensationSettings {
 /// ```
 /// use dockcal::grid::Grid2;
 /// let g = dockcal::compensate::refine(&Grid2::new(vec![0.0, 1.0], vec![0.0, 2.0]).unwrap(), 2);
-/// assert_eq!((g.xs, g.ys), (vec![0.0, 0.5, 1.0], vec![0.0, 1.0, 2.0]));
+/// assert_eq!((g.xs(), g.ys()), (&[0.0, 0.5, 1.0][..], &[0.0, 1.0, 2.0][..]));
 /// ```
 pub fn refine(grid: &Grid2, density: usize) -> Grid2 {
     let r = |a: &[f64]| {
