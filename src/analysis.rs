@@ -138,6 +138,20 @@ pub fn group_worst_cases(
         .collect()
 }
 
+/// The largest |worst-case error| per axis `[Δγ, Δα, Δβ]` over the groups, exact chain (rad).
+///
+/// ```
+/// use dockcal::analysis::{group_worst_cases, largest_at_groups};
+/// use dockcal::rig::KinematicError;
+/// let t2 = [0.05, 0.1].map(|p| KinematicError { psi: p, theta: 0.1, dpsi: 1e-5, dtheta: 0.0 });
+/// let g = group_worst_cases(&t2, None, dockcal::model::arcsec_to_rad(30.0)).unwrap();
+/// let l = largest_at_groups(&g);
+/// assert_eq!(l[0], g[0].exact[0].abs().max(g[1].exact[0].abs()));
+/// ```
+pub fn largest_at_groups(groups: &[GroupWorstCase]) -> [f64; 3] {
+    std::array::from_fn(|k| groups.iter().map(|g| g.exact[k].abs()).fold(0.0, f64::max))
+}
+
 /// Kinematic errors over (ψ, θ), bilinear between the groups, constant beyond them.
 #[derive(Debug, Clone)]
 pub struct KinematicErrorField {

@@ -3,6 +3,28 @@
 use crate::grid::Grid2;
 use plotters::prelude::*;
 
+/// What can go wrong drawing a plot.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlotError {
+    /// The drawing backend failed.
+    #[error("{0}")]
+    Drawing(String),
+    /// A heatmap panel's values do not cover its grid.
+    #[error("heatmap panel `{panel}`: {values} values for a grid of {nodes} nodes")]
+    PanelSize {
+        /// The panel's title.
+        panel: String,
+        /// Values given.
+        values: usize,
+        /// Nodes of the grid.
+        nodes: usize,
+    },
+}
+
+fn drawing(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Drawing(e.to_string())
+}
+
 /// One heatmap panel: a title and values over a grid (x-major), already in display units.
 #[derive(Debug, Clone)]
 pub struct Panel<'a> {
@@ -37,6 +59,9 @@ fn diverging(v: f64, m: f64) -> RGBColor {
 /// let v = [0.0, 1.0, -1.0, 0.5];
 /// let svg = heatmaps_svg("test", "psi (deg)", "theta (deg)", &g, &[Panel { title: "x (arcsec)".into(), values: &v }], 3).unwrap();
 /// assert!(svg.starts_with("<svg"));
+/// // Values that do not cover the grid are an error, not a panic.
+/// let short = heatmaps_svg("test", "x", "y", &g, &[Panel { title: "x".into(), values: &v[..3] }], 3);
+/// assert!(matches!(short, Err(dockcal::plot::PlotError::PanelSize { values: 3, nodes: 4, .. })));
 /// ```
 pub fn heatmaps_svg(
     title: &str,
@@ -45,17 +70,22 @@ pub fn heatmaps_svg(
     grid_deg: &Grid2,
     panels: &[Panel<'_>],
     cols: usize,
-) -> Result<String, String> {
+) -> Result<String, PlotError> {
+    if let Some(p) = panels.iter().find(|p| p.values.len() != grid_deg.len()) {
+        return Err(PlotError::PanelSize {
+            panel: p.title.clone(),
+            values: p.values.len(),
+            nodes: grid_deg.len(),
+        });
+    }
     let mut svg = String::new();
     let cols = cols.clamp(1, panels.len().max(1));
     let rows = panels.len().div_ceil(cols).max(1);
     let (w, h) = (420 * cols as u32, 420 * rows as u32 + 40);
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 18))
-            .map_err(|e| e.to_string())?;
+        root.fill(&WHITE).map_err(drawing)?;
+        let root = root.titled(title, ("sans-serif", 18)).map_err(drawing)?;
         let areas = root.split_evenly((rows, cols));
         let (xs, ys) = (&grid_deg.xs(), &grid_deg.ys());
         let half = |a: &[f64], i: usize| {
@@ -84,14 +114,14 @@ pub fn heatmaps_svg(
                 .x_label_area_size(35)
                 .y_label_area_size(45)
                 .build_cartesian_2d(xs[0]..xs[xs.len() - 1], ys[0]..ys[ys.len() - 1])
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .disable_mesh()
                 .x_desc(x_label)
                 .y_desc(y_label)
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
             let cells = (0..xs.len()).flat_map(|i| (0..ys.len()).map(move |j| (i, j)));
             chart
                 .draw_series(cells.map(|(i, j)| {
@@ -103,9 +133,9 @@ pub fn heatmaps_svg(
                     let c = diverging(p.values[grid_deg.index(i, j)], m);
                     Rectangle::new([(x0, y0), (x1, y1)], c.filled())
                 }))
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
         }
-        root.present().map_err(|e| e.to_string())?;
+        root.present().map_err(drawing)?;
     }
     Ok(svg)
 }
@@ -131,15 +161,13 @@ pub fn lines_svg(
     title: &str,
     x_label: &str,
     panels: &[(String, Vec<Line>)],
-) -> Result<String, String> {
+) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
         let h = 300 * panels.len().max(1) as u32;
         let root = SVGBackend::with_string(&mut svg, (800, h + 40)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 18))
-            .map_err(|e| e.to_string())?;
+        root.fill(&WHITE).map_err(drawing)?;
+        let root = root.titled(title, ("sans-serif", 18)).map_err(drawing)?;
         let areas = root.split_evenly((panels.len().max(1), 1));
         for (area, (ylab, lines)) in areas.iter().zip(panels) {
             let pts = lines.iter().flat_map(|l| l.points.iter());
@@ -163,13 +191,13 @@ pub fn lines_svg(
                 .x_label_area_size(35)
                 .y_label_area_size(70)
                 .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc(x_label)
                 .y_desc(ylab.as_str())
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
             for (k, l) in lines.iter().enumerate() {
                 let color = Palette99::pick(k).to_rgba();
                 chart
@@ -177,7 +205,7 @@ pub fn lines_svg(
                         l.points.iter().copied(),
                         color.stroke_width(2),
                     ))
-                    .map_err(|e| e.to_string())?
+                    .map_err(drawing)?
                     .label(l.label.as_str())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
             }
@@ -186,9 +214,9 @@ pub fn lines_svg(
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .draw()
-                .map_err(|e| e.to_string())?;
+                .map_err(drawing)?;
         }
-        root.present().map_err(|e| e.to_string())?;
+        root.present().map_err(drawing)?;
     }
     Ok(svg)
 }

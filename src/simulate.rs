@@ -5,7 +5,7 @@ use crate::rig::JointBox;
 use crate::rig::Measurement;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// Which commanded poses a synthetic log visits.
@@ -68,39 +68,81 @@ impl Default for SimulationSpec {
     }
 }
 
+/// What can go wrong making a synthetic log.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulateError {
+    /// `repeats` is 0.
+    #[error("repeats must be at least 1")]
+    NoRepeats,
+    /// A grid of fewer than 2 points per axis.
+    #[error("a grid needs at least 2 points per axis")]
+    GridTooSmall,
+    /// No random poses asked for.
+    #[error("random poses: n must be at least 1")]
+    NoRandomPoses,
+    /// An empty list of groups.
+    #[error("no groups given")]
+    NoGroups,
+    /// A noise σ is negative or not finite.
+    #[error("noise sigmas must be finite and non-negative")]
+    Noise,
+    /// Sigma columns asked for with a zero noise σ.
+    #[error("sigma columns need positive noise on every axis")]
+    SigmaColumnsNeedNoise,
+    /// The outlier fraction lies outside [0, 1].
+    #[error("outlier fraction {0} must lie in [0, 1]")]
+    OutlierFraction(f64),
+    /// The outlier σ is negative or not finite.
+    #[error("outlier sigma must be finite and non-negative")]
+    OutlierSigma,
+    /// A truth parameter is not finite.
+    #[error("truth parameters must be finite")]
+    Truth,
+    /// The joint-error model returned the wrong number of errors.
+    #[error("{errors} joint errors for {poses} poses")]
+    JointErrorCount {
+        /// Errors returned.
+        errors: usize,
+        /// Poses given.
+        poses: usize,
+    },
+    /// The joint-error model failed (for instance the capture dynamics).
+    #[error(transparent)]
+    JointErrors(Box<dyn std::error::Error + Send + Sync>),
+}
+
 impl SimulationSpec {
     /// Checks the recipe.
-    pub fn validate(&self) -> Result<(), String> {
+    ///
+    /// ```
+    /// use dockcal::simulate::{SimulateError, SimulationSpec};
+    /// let spec = SimulationSpec { outlier_fraction: 1.5, ..Default::default() };
+    /// assert!(matches!(spec.validate(), Err(SimulateError::OutlierFraction(f)) if f == 1.5));
+    /// ```
+    pub fn validate(&self) -> Result<(), SimulateError> {
         if self.repeats == 0 {
-            return Err("repeats must be at least 1".into());
+            return Err(SimulateError::NoRepeats);
         }
         match &self.poses {
-            PoseSet::Grid { n } if *n < 2 => {
-                return Err("a grid needs at least 2 points per axis".into())
-            }
-            PoseSet::Random { n } if *n == 0 => {
-                return Err("random poses: n must be at least 1".into())
-            }
-            PoseSet::Groups { points } if points.is_empty() => return Err("no groups given".into()),
+            PoseSet::Grid { n } if *n < 2 => return Err(SimulateError::GridTooSmall),
+            PoseSet::Random { n } if *n == 0 => return Err(SimulateError::NoRandomPoses),
+            PoseSet::Groups { points } if points.is_empty() => return Err(SimulateError::NoGroups),
             _ => {}
         }
         if self.noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
-            return Err("noise sigmas must be finite and non-negative".into());
+            return Err(SimulateError::Noise);
         }
         if self.with_sigmas && self.noise.iter().any(|s| *s <= 0.0) {
-            return Err("sigma columns need positive noise on every axis".into());
+            return Err(SimulateError::SigmaColumnsNeedNoise);
         }
         if !(0.0..=1.0).contains(&self.outlier_fraction) {
-            return Err(format!(
-                "outlier fraction {} must lie in [0, 1]",
-                self.outlier_fraction
-            ));
+            return Err(SimulateError::OutlierFraction(self.outlier_fraction));
         }
         if !(self.outlier_sigma.is_finite() && self.outlier_sigma >= 0.0) {
-            return Err("outlier sigma must be finite and non-negative".into());
+            return Err(SimulateError::OutlierSigma);
         }
         if self.truth.to_array().iter().any(|v| !v.is_finite()) {
-            return Err("truth parameters must be finite".into());
+            return Err(SimulateError::Truth);
         }
         Ok(())
     }
@@ -163,8 +205,10 @@ pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<Join
 /// let log = simulate(&SimulationSpec::default(), &env).unwrap();
 /// assert_eq!(log.rows.len(), 121);
 /// ```
-pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticLog, String> {
-    simulate_with(spec, envelope, |cmds| Ok(vec![[0.0; 3]; cmds.len()]))
+pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticLog, SimulateError> {
+    simulate_with(spec, envelope, |cmds| {
+        Ok::<_, std::convert::Infallible>(vec![[0.0; 3]; cmds.len()])
+    })
 }
 
 /// Makes a synthetic log whose joints carry, on top of the truth's biases, a
@@ -175,40 +219,57 @@ pub fn simulate(spec: &SimulationSpec, envelope: &JointBox) -> Result<SyntheticL
 /// use dockcal::simulate::{simulate_with, SimulationSpec};
 /// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
 /// let spec = SimulationSpec { noise: [0.0; 3], ..Default::default() };
-/// let log = simulate_with(&spec, &env, |p| Ok(vec![[1e-5, 0.0, 0.0]; p.len()])).unwrap();
+/// let log = simulate_with(&spec, &env, |p| Ok::<_, std::convert::Infallible>(vec![[1e-5, 0.0, 0.0]; p.len()])).unwrap();
 /// assert_eq!(log.rows.len(), 121);
 /// ```
-pub fn simulate_with(
+pub fn simulate_with<E>(
     spec: &SimulationSpec,
     envelope: &JointBox,
-    joint_errors: impl FnOnce(&[JointAngles]) -> Result<Vec<[f64; 3]>, String>,
-) -> Result<SyntheticLog, String> {
+    joint_errors: impl FnOnce(&[JointAngles]) -> Result<Vec<[f64; 3]>, E>,
+) -> Result<SyntheticLog, SimulateError>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
     spec.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let cmds = poses(&spec.poses, envelope, &mut rng);
-    let errors = joint_errors(&cmds)?;
+    let errors = joint_errors(&cmds).map_err(|e| SimulateError::JointErrors(Box::new(e)))?;
     if errors.len() != cmds.len() {
-        return Err(format!(
-            "{} joint errors for {} poses",
-            errors.len(),
-            cmds.len()
-        ));
+        return Err(SimulateError::JointErrorCount {
+            errors: errors.len(),
+            poses: cmds.len(),
+        });
     }
-    let std = Normal::new(0.0, 1.0).map_err(|e| e.to_string())?;
+    Ok(measure(spec, &cmds, &errors, &mut rng))
+}
+
+/// A standard normal draw (the same stream as `Normal::new(0.0, 1.0)`, whose sample is 0 + 1·z).
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+/// The rows of a synthetic log: each pose's attitude with its joint errors, `repeats`
+/// times with noise and, by chance, an outlier.
+fn measure(
+    spec: &SimulationSpec,
+    cmds: &[JointAngles],
+    errors: &[[f64; 3]],
+    rng: &mut ChaCha8Rng,
+) -> SyntheticLog {
     let mut rows = Vec::with_capacity(cmds.len() * spec.repeats);
     let mut outlier_rows = Vec::new();
-    for (cmd, err) in cmds.iter().zip(&errors) {
+    for (cmd, err) in cmds.iter().zip(errors) {
         let [dp, dt, df] = *err;
         let actual_cmd = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
         let clean = spec.model.attitude(&spec.truth, &actual_cmd);
         for _ in 0..spec.repeats {
             let mut a = clean.to_array();
             for (k, v) in a.iter_mut().enumerate() {
-                *v += spec.noise[k] * std.sample(&mut rng);
+                *v += spec.noise[k] * normal(rng);
             }
             if spec.outlier_fraction > 0.0 && rng.random::<f64>() < spec.outlier_fraction {
                 for v in a.iter_mut() {
-                    *v += spec.outlier_sigma * std.sample(&mut rng);
+                    *v += spec.outlier_sigma * normal(rng);
                 }
                 outlier_rows.push(rows.len() + 1);
             }
@@ -220,5 +281,5 @@ pub fn simulate_with(
             });
         }
     }
-    Ok(SyntheticLog { rows, outlier_rows })
+    SyntheticLog { rows, outlier_rows }
 }

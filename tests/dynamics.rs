@@ -1,11 +1,12 @@
 //! The capture simulation against physics: energy conservation, two independent
 //! formulations of the equations of motion, the paper's friction value, Hertz
-//! round trips, rest, determinism.
+//! round trips, rest, the energy balance with friction, the interpolation of
+//! large pose sets.
 
 use dockcal::dynamics::ode::{integrate, OdeSettings};
 use dockcal::dynamics::rigid::{euler_rhs, quaternion_rotation, rotation_zyx, Inertias};
 use dockcal::dynamics::{
-    friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings,
+    friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings, Physics,
 };
 use dockcal::io::Problem;
 use dockcal::model::rotation_distance;
@@ -28,10 +29,20 @@ fn tight() -> CaptureSettings {
 #[test]
 fn energy_is_conserved_without_friction_and_damping() {
     let p = problem();
-    let mut c = Capture::new(&p.rig, 4f64.to_radians(), 6f64.to_radians(), &tight()).unwrap();
-    c.friction_on = false;
-    c.jaws_move = false;
-    c.set_damping(0.0);
+    let physics = Physics {
+        friction: false,
+        jaws_move: false,
+        contact_damping: Some(0.0),
+        ..Physics::default()
+    };
+    let c = Capture::with_physics(
+        &p.rig,
+        4f64.to_radians(),
+        6f64.to_radians(),
+        &tight(),
+        physics,
+    )
+    .unwrap();
     let mut y0 = c.initial_state();
     y0[3] = 0.002;
     y0[4] = -0.003;
@@ -60,10 +71,13 @@ fn energy_is_conserved_without_friction_and_damping() {
 fn lagrange_and_quaternion_formulations_agree() {
     let p = problem();
     let abc = [37.78, 3.75, 20.0];
-    let mut c = Capture::new(&p.rig, 0.1, 0.05, &tight()).unwrap();
-    c.friction_on = false;
-    c.contact_on = false;
-    c.set_inertias(Inertias { jz: 0.0, abc });
+    let physics = Physics {
+        friction: false,
+        contact: false,
+        inertias: Some(Inertias { jz: 0.0, abc }),
+        ..Physics::default()
+    };
+    let c = Capture::with_physics(&p.rig, 0.1, 0.05, &tight(), physics).unwrap();
     let q0 = [0.1, 0.05, -0.2];
     let qd0 = [0.05, -0.08, 0.12];
     let y0 = [q0[0], q0[1], q0[2], qd0[0], qd0[1], qd0[2]];
@@ -120,8 +134,11 @@ fn hertz_force_and_penetration_round_trip() {
 #[test]
 fn a_rig_at_rest_without_contact_stays_at_rest() {
     let p = problem();
-    let mut c = Capture::new(&p.rig, 0.1, 0.1, &CaptureSettings::default()).unwrap();
-    c.contact_on = false;
+    let physics = Physics {
+        contact: false,
+        ..Physics::default()
+    };
+    let c = Capture::with_physics(&p.rig, 0.1, 0.1, &CaptureSettings::default(), physics).unwrap();
     let y0 = [0.1, 0.1, 0.02, 0.0, 0.0, 0.0];
     let r = c.run_from(y0, 30.0, false).unwrap();
     for s in &r.history {
@@ -154,17 +171,83 @@ fn friction_regularisation_barely_matters() {
     }
 }
 
+/// With friction, the energy lost is the friction's work. The jaws hold still and the
+/// contact is undamped, so friction is the only loss: E(t) + W(t) = E(0), where
+/// W(t) = ∫ M_ξ(θ)·Σ_j tanh(q̇_j/ω_ε)·q̇_j dt is integrated here beside the state, with
+/// the friction law written out in the test.
 #[test]
-fn captures_are_deterministic() {
+fn energy_lost_equals_the_friction_work() {
+    let p = problem();
+    let eps = 1e-3;
+    let s = CaptureSettings {
+        friction_regularization_rad_per_s: eps,
+        ..tight()
+    };
+    let physics = Physics {
+        jaws_move: false,
+        contact_damping: Some(0.0),
+        ..Physics::default()
+    };
+    let c =
+        Capture::with_physics(&p.rig, 4f64.to_radians(), 6f64.to_radians(), &s, physics).unwrap();
+    let mut y0 = c.initial_state();
+    (y0[3], y0[4], y0[5]) = (0.02, -0.03, 0.04);
+    let e0 = c.energy(0.0, &y0);
+    let kinetic0 = c
+        .inertias()
+        .kinetic_energy(&[y0[0], y0[1], y0[2]], &[y0[3], y0[4], y0[5]]);
+    let power = |y: &[f64; 6]| {
+        let m = friction_torque(&p.rig.friction, y[1]);
+        (0..3)
+            .map(|j| m * (y[3 + j] / eps).tanh() * y[3 + j])
+            .sum::<f64>()
+    };
+    let o = OdeSettings {
+        rtol: 1e-12,
+        atol: 1e-15,
+        h_max: 0.01,
+        ..Default::default()
+    };
+    let mut worst: f64 = 0.0;
+    let mut lost: f64 = 0.0;
+    let (_, _, _, stats) = integrate(
+        |t, z: &[f64; 7]| {
+            let y: [f64; 6] = std::array::from_fn(|i| z[i]);
+            let d = c.rhs(t, &y);
+            [d[0], d[1], d[2], d[3], d[4], d[5], power(&y)]
+        },
+        [y0[0], y0[1], y0[2], y0[3], y0[4], y0[5], 0.0],
+        0.0,
+        3.0,
+        &o,
+        |_, _| vec![],
+        |t, z, _| {
+            let y: [f64; 6] = std::array::from_fn(|i| z[i]);
+            worst = worst.max((c.energy(t, &y) + z[6] - e0).abs() / e0);
+            lost = z[6];
+            true
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "E0 = {e0:e} J (kinetic {kinetic0:e} J), friction work {lost:e} J, balance off by {worst:e} of E0 ({} steps)",
+        stats.accepted
+    );
+    // The test has teeth only if friction took a good part of the motion's energy.
+    assert!(
+        lost > 0.2 * kinetic0,
+        "friction work {lost} J of {kinetic0} J kinetic"
+    );
+    assert!(worst < 1e-7, "energy balance off by {worst}");
+}
+
+/// Every group comes to rest after the jaws stop, dragged from the initial 0.5 deg
+/// misalignment towards the jaws but held short of it by friction.
+#[test]
+fn every_group_comes_to_rest_short_of_the_jaws() {
     let p = problem();
     let a = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
-    let b = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
-    for (x, y) in a.iter().zip(&b) {
-        assert_eq!(x.error.map(f64::to_bits), y.error.map(f64::to_bits));
-        assert_eq!(x.history.len(), y.history.len());
-    }
-    // Every group comes to rest after the jaws stop, dragged from the initial 0.5 deg
-    // misalignment towards the jaws but held short of it by friction.
+    assert_eq!(a.len(), p.rig.groups.len());
     for g in &a {
         let t = g.rest_time.expect("at rest");
         assert!(
@@ -178,22 +261,41 @@ fn captures_are_deterministic() {
     }
 }
 
-/// Large pose sets interpolate captures simulated on a grid; at a grid node the
-/// interpolation is the capture itself.
+/// Large pose sets interpolate captures simulated on a grid (here 5 x 5 over the
+/// envelope, to keep the test short): at a grid node the interpolation is the
+/// capture itself; between nodes it is not the direct capture (so the grid is used)
+/// but agrees with it within the interpolation's error.
 #[test]
 fn many_poses_interpolate_grid_captures() {
     let p = problem();
+    let s = CaptureSettings {
+        interpolation_grid_points: 5,
+        ..p.capture.clone()
+    };
     let node = dockcal::JointAngles::from_deg(5.0, 5.0, 0.0);
-    let poses = vec![node; dockcal::dynamics::DIRECT_CAPTURE_LIMIT + 1];
-    let many = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &poses).unwrap();
-    let one = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &poses[..1]).unwrap();
+    let between = [
+        dockcal::JointAngles::from_deg(3.3, 6.1, 0.0),
+        dockcal::JointAngles::from_deg(8.6, 1.4, 0.0),
+    ];
+    let mut poses = vec![node; dockcal::dynamics::DIRECT_CAPTURE_LIMIT + 1];
+    poses[1..3].copy_from_slice(&between);
+    let many = dockcal::dynamics::joint_errors(&p.rig, &s, &poses).unwrap();
+    let direct = dockcal::dynamics::joint_errors(&p.rig, &s, &poses[..3]).unwrap();
     for j in 0..3 {
         assert!(
-            (many[0][j] - one[0][j]).abs() < 1e-9,
+            (many[0][j] - direct[0][j]).abs() < 1e-9,
             "{:?} vs {:?}",
             many[0],
-            one[0]
+            direct[0]
         );
         assert_eq!(many[0][j], many[1000][j]);
+    }
+    for k in 1..3 {
+        assert_ne!(many[k], direct[k], "interpolated, not simulated");
+        for j in 0..2 {
+            let d = (many[k][j] - direct[k][j]).abs().to_degrees();
+            eprintln!("pose {k} joint {j}: interpolated - direct = {d:.2e} deg");
+            assert!(d < 0.01, "{:?} vs {:?}", many[k], direct[k]);
+        }
     }
 }

@@ -42,7 +42,7 @@ pub mod ode;
 pub mod rigid;
 
 use crate::rig::{Contact, Friction, Rig};
-use ode::{integrate, OdeSettings, OdeStats};
+use ode::{integrate, OdeError, OdeSettings, OdeStats};
 use rigid::Inertias;
 use serde::{Deserialize, Serialize};
 
@@ -66,6 +66,10 @@ pub struct CaptureSettings {
     pub atol: f64,
     /// Interval of the recorded time history (s).
     pub sample_interval_s: f64,
+    /// Points per axis of the grid over the envelope on which [`joint_errors`]
+    /// simulates captures for pose sets larger than [`DIRECT_CAPTURE_LIMIT`]
+    /// (at least 2; 21 by default).
+    pub interpolation_grid_points: usize,
 }
 
 impl Default for CaptureSettings {
@@ -79,23 +83,34 @@ impl Default for CaptureSettings {
             rtol: 1e-8,
             atol: 1e-12,
             sample_interval_s: 0.02,
+            interpolation_grid_points: 21,
         }
     }
 }
 
 impl CaptureSettings {
     /// Checks the settings.
-    pub fn validate(&self) -> Result<(), String> {
-        if self
+    ///
+    /// ```
+    /// use dockcal::dynamics::{CaptureError, CaptureSettings};
+    /// let s = CaptureSettings { closing_travel_m: -0.005, ..Default::default() };
+    /// let e = s.validate().unwrap_err();
+    /// assert!(matches!(e, CaptureError::Setting { setting: "closing_travel_m", .. }));
+    /// assert_eq!(e.to_string(), "capture.closing_travel_m = -0.005 must be positive");
+    /// ```
+    pub fn validate(&self) -> Result<(), CaptureError> {
+        if let Some(&v) = self
             .initial_misalignment_deg
             .iter()
-            .any(|v| !v.is_finite() || v.abs() > 5.0)
+            .find(|v| !v.is_finite() || v.abs() > MAX_MISALIGNMENT_DEG)
         {
-            return Err(
-                "capture.initial_misalignment_deg must be three finite angles within ±5 deg".into(),
-            );
+            return Err(CaptureError::Setting {
+                setting: "initial_misalignment_deg",
+                value: v,
+                allowed: Allowed::Misalignment,
+            });
         }
-        for (n, v) in [
+        for (setting, value) in [
             ("closing_travel_m", self.closing_travel_m),
             (
                 "friction_regularization_rad_per_s",
@@ -106,16 +121,96 @@ impl CaptureSettings {
             ("atol", self.atol),
             ("sample_interval_s", self.sample_interval_s),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("capture.{n} = {v} must be positive"));
+            if !(value.is_finite() && value > 0.0) {
+                return Err(CaptureError::Setting {
+                    setting,
+                    value,
+                    allowed: Allowed::Positive,
+                });
             }
         }
         if let Some(b) = self.flank_angle_deg {
             if !(b > 0.0 && b < 90.0) {
-                return Err(format!("capture.flank_angle_deg = {b} must lie in (0, 90)"));
+                return Err(CaptureError::Setting {
+                    setting: "flank_angle_deg",
+                    value: b,
+                    allowed: Allowed::OpenInterval(0.0, 90.0),
+                });
             }
         }
+        if self.interpolation_grid_points < 2 {
+            return Err(CaptureError::Setting {
+                setting: "interpolation_grid_points",
+                value: self.interpolation_grid_points as f64,
+                allowed: Allowed::AtLeast(2.0),
+            });
+        }
         Ok(())
+    }
+}
+
+/// The largest initial misalignment a problem file may set, per joint (deg).
+pub const MAX_MISALIGNMENT_DEG: f64 = 5.0;
+
+/// The range a capture setting must lie in (see [`CaptureError::Setting`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Allowed {
+    /// Finite and > 0.
+    Positive,
+    /// Finite, within ±[`MAX_MISALIGNMENT_DEG`].
+    Misalignment,
+    /// Strictly between the two bounds.
+    OpenInterval(f64, f64),
+    /// At least the bound.
+    AtLeast(f64),
+}
+
+/// What can go wrong in the capture simulation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CaptureError {
+    /// A `[capture]` setting is out of its range (bad input).
+    #[error("{}", setting_message(setting, *value, *allowed))]
+    Setting {
+        /// The setting's key in `[capture]`.
+        setting: &'static str,
+        /// The offending value (for the misalignment, the offending component).
+        value: f64,
+        /// The range it must lie in.
+        allowed: Allowed,
+    },
+    /// The setpoint tilts the groove flank past the jaw (bad input).
+    #[error("setpoint {setpoint_deg:.3} deg leaves no flank angle (beta' = {flank_deg:.1} deg)")]
+    NoFlank {
+        /// The joint's setpoint (deg).
+        setpoint_deg: f64,
+        /// The flank angle β′ (deg).
+        flank_deg: f64,
+    },
+    /// The envelope does not make an interpolation grid (bad input).
+    #[error("interpolation grid of the captures")]
+    Grid(#[from] crate::grid::GridError),
+    /// The integrator failed (a numerical failure).
+    #[error("capture at psi1 = {psi_deg:.3} deg, theta1 = {theta_deg:.3} deg")]
+    Integration {
+        /// ψ₁ (deg).
+        psi_deg: f64,
+        /// θ₁ (deg).
+        theta_deg: f64,
+        /// The integrator's failure.
+        source: OdeError,
+    },
+}
+
+fn setting_message(setting: &str, value: f64, allowed: Allowed) -> String {
+    match allowed {
+        Allowed::Positive => format!("capture.{setting} = {value} must be positive"),
+        Allowed::Misalignment => format!(
+            "capture.{setting} must be three finite angles within ±{MAX_MISALIGNMENT_DEG} deg (got {value})"
+        ),
+        Allowed::OpenInterval(lo, hi) => {
+            format!("capture.{setting} = {value} must lie in ({lo}, {hi})")
+        }
+        Allowed::AtLeast(lo) => format!("capture.{setting} = {value} must be at least {lo}"),
     }
 }
 
@@ -171,11 +266,51 @@ pub fn hertz_force(delta: f64, e_star: f64, radius: f64) -> f64 {
     4.0 / 3.0 * e_star * radius.sqrt() * delta.max(0.0).powf(1.5)
 }
 
+/// Which parts of the physics act in a [`Capture`], and overrides of the rig's
+/// inertia and contact damping. The default is the full model, as
+/// [`Capture::new`] builds it; the rest isolate one part of the model for tests
+/// of the equations of motion (energy conservation, free motion).
+///
+/// ```
+/// use dockcal::dynamics::{Capture, CaptureSettings, Physics};
+/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// // Free motion: no friction, no contact; a body at rest stays at rest.
+/// let free = Physics { friction: false, contact: false, ..Physics::default() };
+/// let c = Capture::with_physics(&p.rig, 0.1, 0.1, &CaptureSettings::default(), free).unwrap();
+/// let y = [0.1, 0.1, 0.0, 0.0, 0.0, 0.0];
+/// assert_eq!(c.rhs(0.0, &y), [0.0; 6]);
+/// assert_eq!(c.physics(), free);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Physics {
+    /// Whether the joint friction (Eq. 5) acts.
+    pub friction: bool,
+    /// Whether the jaws close; if not, they hold the position they reach at the end of closing.
+    pub jaws_move: bool,
+    /// Whether the jaws touch the grooves at all.
+    pub contact: bool,
+    /// Replaces the contact damping D of the rig (N·s/m), e.g. 0 for energy conservation.
+    pub contact_damping: Option<f64>,
+    /// Replaces the rig's inertias.
+    pub inertias: Option<Inertias>,
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        Self {
+            friction: true,
+            jaws_move: true,
+            contact: true,
+            contact_damping: None,
+            inertias: None,
+        }
+    }
+}
+
 /// One group's capture: its setup and physics.
 #[derive(Debug, Clone)]
 pub struct Capture {
-    /// Commanded (ψ₁, θ₁, φ₁) (rad).
-    pub setpoint: [f64; 3],
+    setpoint: [f64; 3],
     inertia: Inertias,
     friction: Friction,
     contact: Contact,
@@ -184,12 +319,7 @@ pub struct Capture {
     gap: f64,
     t_close: f64,
     eps: f64,
-    /// Whether friction acts (off in energy tests).
-    pub friction_on: bool,
-    /// Whether the jaws move (off in energy tests: they hold their position).
-    pub jaws_move: bool,
-    /// Whether the jaws touch at all (off in free-motion tests).
-    pub contact_on: bool,
+    physics: Physics,
     settings: CaptureSettings,
 }
 
@@ -221,48 +351,90 @@ pub struct CaptureResult {
     pub stats: OdeStats,
 }
 
+/// The flank angle β_e = β′ − q₁ and the jaw's arm ρ = l·cos β_e of Eq. 6 for a joint with setpoint q₁.
+fn flank_geometry(c: &Contact, beta_p: f64, q1: f64) -> Result<(f64, f64), CaptureError> {
+    let be = beta_p - q1;
+    if be <= 0.0 {
+        return Err(CaptureError::NoFlank {
+            setpoint_deg: q1.to_degrees(),
+            flank_deg: beta_p.to_degrees(),
+        });
+    }
+    let l = c.jaw_arm_m * q1.sin() / be.tan() + c.jaw_arm_m * q1.cos();
+    Ok((be, l * be.cos()))
+}
+
 impl Capture {
-    /// Sets up the capture of a group at setpoint (ψ₁, θ₁) (rad), φ₁ = 0.
-    pub fn new(rig: &Rig, psi1: f64, theta1: f64, s: &CaptureSettings) -> Result<Self, String> {
+    /// Sets up the capture of a group at setpoint (ψ₁, θ₁) (rad), φ₁ = 0, with the full physics.
+    pub fn new(
+        rig: &Rig,
+        psi1: f64,
+        theta1: f64,
+        s: &CaptureSettings,
+    ) -> Result<Self, CaptureError> {
+        Self::with_physics(rig, psi1, theta1, s, Physics::default())
+    }
+
+    /// Sets up a capture as [`Capture::new`] does, with only part of the physics
+    /// (see [`Physics`]).
+    pub fn with_physics(
+        rig: &Rig,
+        psi1: f64,
+        theta1: f64,
+        s: &CaptureSettings,
+        physics: Physics,
+    ) -> Result<Self, CaptureError> {
         s.validate()?;
-        let c = rig.contact;
+        let mut c = rig.contact;
+        if let Some(d) = physics.contact_damping {
+            c.damping = d;
+        }
         let beta_p = s
             .flank_angle_deg
             .map_or(c.groove_angle / 2.0, f64::to_radians);
-        let geom = |q1: f64| {
-            let be = beta_p - q1;
-            if be <= 0.0 {
-                return Err(format!(
-                    "setpoint {:.3} deg leaves no flank angle (beta' = {:.1} deg)",
-                    q1.to_degrees(),
-                    beta_p.to_degrees()
-                ));
-            }
-            let l = c.jaw_arm_m * q1.sin() / be.tan() + c.jaw_arm_m * q1.cos();
-            Ok((be, l * be.cos()))
-        };
-        let flank = [geom(psi1)?, geom(theta1)?];
+        let flank = [
+            flank_geometry(&c, beta_p, psi1)?,
+            flank_geometry(&c, beta_p, theta1)?,
+        ];
         let e0 = s.initial_misalignment_deg.map(f64::to_radians);
         let gap = (0..2)
             .map(|j| flank[j].1 * flank[j].0.cos() * e0[j].abs() / flank[j].0.sin())
             .fold(0.0, f64::max);
         Ok(Self {
             setpoint: [psi1, theta1, 0.0],
-            inertia: Inertias {
+            inertia: physics.inertias.unwrap_or(Inertias {
                 jz: rig.inertia.jz,
                 abc: rig.inertia.mandrel,
-            },
+            }),
             friction: rig.friction,
             contact: c,
             flank,
             gap,
             t_close: s.closing_travel_m / c.jaw_speed_m_per_s,
             eps: s.friction_regularization_rad_per_s,
-            friction_on: true,
-            jaws_move: true,
-            contact_on: true,
+            physics,
             settings: s.clone(),
         })
+    }
+
+    /// Commanded (ψ₁, θ₁, φ₁) (rad).
+    pub fn setpoint(&self) -> [f64; 3] {
+        self.setpoint
+    }
+
+    /// The parts of the physics that act.
+    pub fn physics(&self) -> Physics {
+        self.physics
+    }
+
+    /// The regularised friction torques on the three joints at state `y` (N·m):
+    /// −M_ξ(θ)·tanh(q̇/ω_ε) per joint, or zero without friction.
+    pub fn friction_torques(&self, y: &[f64; 6]) -> [f64; 3] {
+        if !self.physics.friction {
+            return [0.0; 3];
+        }
+        let m = friction_torque(&self.friction, y[1]);
+        std::array::from_fn(|j| -m * (y[3 + j] / self.eps).tanh())
     }
 
     /// The initial state: at rest, misaligned by the set-up misalignment.
@@ -286,7 +458,7 @@ impl Capture {
     /// Jaw travel past first contact and its rate at time t.
     fn travel(&self, t: f64) -> (f64, f64) {
         let v = self.contact.jaw_speed_m_per_s;
-        if !self.jaws_move {
+        if !self.physics.jaws_move {
             return (v * self.t_close, 0.0);
         }
         if t < self.t_close {
@@ -314,7 +486,7 @@ impl Capture {
 
     /// Contact forces per jaw on the four flanks (N).
     pub fn forces(&self, t: f64, y: &[f64; 6]) -> [f64; 4] {
-        if !self.contact_on {
+        if !self.physics.contact {
             return [0.0; 4];
         }
         let c = &self.contact;
@@ -338,11 +510,8 @@ impl Capture {
         let q = [y[0], y[1], y[2]];
         let qd = [y[3], y[4], y[5]];
         let mut tau = self.contact_torque(t, y);
-        if self.friction_on {
-            let m = friction_torque(&self.friction, y[1]);
-            for j in 0..3 {
-                tau[j] -= m * (qd[j] / self.eps).tanh();
-            }
+        for (t, f) in tau.iter_mut().zip(self.friction_torques(y)) {
+            *t += f;
         }
         let a = self.inertia.accelerations(&q, &qd, &tau);
         [qd[0], qd[1], qd[2], a[0], a[1], a[2]]
@@ -351,7 +520,7 @@ impl Capture {
     /// Kinetic plus contact (elastic) energy (J).
     pub fn energy(&self, t: f64, y: &[f64; 6]) -> f64 {
         let c = &self.contact;
-        let elastic: f64 = if !self.contact_on {
+        let elastic: f64 = if !self.physics.contact {
             0.0
         } else {
             self.flanks(t, y)
@@ -370,16 +539,6 @@ impl Capture {
         self.inertia
     }
 
-    /// Replaces the inertias (for tests of the equations of motion).
-    pub fn set_inertias(&mut self, i: Inertias) {
-        self.inertia = i;
-    }
-
-    /// Replaces the contact damping D (for energy tests).
-    pub fn set_damping(&mut self, d: f64) {
-        self.contact.damping = d;
-    }
-
     /// Whether every joint sticks: its other torques are below M_ξ and it moves no faster
     /// than the regularised friction's creep, 3·ω_ε (tanh(3) = 0.995).
     fn sticks(&self, t: f64, y: &[f64; 6]) -> bool {
@@ -396,7 +555,7 @@ impl Capture {
     /// let r = Capture::new(&p.rig, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
     /// assert!(r.rest_time.is_some());
     /// ```
-    pub fn run(&self) -> Result<CaptureResult, String> {
+    pub fn run(&self) -> Result<CaptureResult, CaptureError> {
         self.run_from(
             self.initial_state(),
             self.t_close + self.settings.settle_time_s,
@@ -410,7 +569,7 @@ impl Capture {
         y0: [f64; 6],
         t_end: f64,
         stop_at_rest: bool,
-    ) -> Result<CaptureResult, String> {
+    ) -> Result<CaptureResult, CaptureError> {
         let o = OdeSettings {
             rtol: self.settings.rtol,
             atol: self.settings.atol,
@@ -454,7 +613,12 @@ impl Capture {
                 }
                 true
             },
-        )?;
+        )
+        .map_err(|source| CaptureError::Integration {
+            psi_deg: self.setpoint[0].to_degrees(),
+            theta_deg: self.setpoint[1].to_degrees(),
+            source,
+        })?;
         if history.last().is_some_and(|s| s.t < t) {
             history.push(Sample {
                 t,
@@ -484,7 +648,7 @@ pub fn run_groups(
     rig: &Rig,
     s: &CaptureSettings,
     progress: &(dyn Fn() + Sync),
-) -> Result<Vec<CaptureResult>, String> {
+) -> Result<Vec<CaptureResult>, CaptureError> {
     use rayon::prelude::*;
     rig.groups
         .par_iter()
@@ -503,28 +667,29 @@ pub const DIRECT_CAPTURE_LIMIT: usize = 1000;
 /// parallel: the joint errors a real rig's capture leaves, for synthetic logs.
 ///
 /// Up to [`DIRECT_CAPTURE_LIMIT`] poses, each pose's capture is simulated. Beyond,
-/// the captures are simulated on a 21 × 21 grid over the problem's envelope and
+/// the captures are simulated on an n × n grid over the problem's envelope
+/// (n = [`CaptureSettings::interpolation_grid_points`], 21 by default) and
 /// interpolated bilinearly, so that a million-row log takes seconds, not hours.
+///
+/// ```
+/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let e = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &[dockcal::JointAngles::from_deg(4.0, 6.0, 0.0)]).unwrap();
+/// assert!(e[0][1] > 0.0);
+/// ```
 pub fn joint_errors(
     rig: &Rig,
     s: &CaptureSettings,
     poses: &[crate::model::JointAngles],
-) -> Result<Vec<[f64; 3]>, String> {
-    use rayon::prelude::*;
-    let direct = |pts: &[(f64, f64)]| -> Result<Vec<[f64; 3]>, String> {
-        pts.par_iter()
-            .map(|&(p, t)| Capture::new(rig, p, t, s)?.run().map(|r| r.error))
-            .collect()
-    };
+) -> Result<Vec<[f64; 3]>, CaptureError> {
     if poses.len() <= DIRECT_CAPTURE_LIMIT {
         let pts: Vec<(f64, f64)> = poses.iter().map(|c| (c.psi, c.theta)).collect();
-        return direct(&pts);
+        return direct_errors(rig, s, &pts);
     }
     let env = &rig.envelope;
-    let grid = crate::grid::Grid2::new(env.psi.linspace(21), env.theta.linspace(21))
-        .map_err(|e| e.to_string())?;
+    let n = s.interpolation_grid_points;
+    let grid = crate::grid::Grid2::new(env.psi.linspace(n), env.theta.linspace(n))?;
     let nodes: Vec<(f64, f64)> = grid.nodes().collect();
-    let at_nodes = direct(&nodes)?;
+    let at_nodes = direct_errors(rig, s, &nodes)?;
     Ok(poses
         .iter()
         .map(|c| {
@@ -532,6 +697,111 @@ pub fn joint_errors(
             std::array::from_fn(|j| st.iter().map(|&(k, w)| w * at_nodes[k][j]).sum())
         })
         .collect())
+}
+
+/// The capture's kinematic errors at each (ψ₁, θ₁), each simulated, in parallel.
+fn direct_errors(
+    rig: &Rig,
+    s: &CaptureSettings,
+    pts: &[(f64, f64)],
+) -> Result<Vec<[f64; 3]>, CaptureError> {
+    use rayon::prelude::*;
+    pts.par_iter()
+        .map(|&(p, t)| Capture::new(rig, p, t, s)?.run().map(|r| r.error))
+        .collect()
+}
+
+/// The largest |kinematic error| per joint over a set of captures (rad).
+///
+/// ```
+/// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let r = dockcal::dynamics::run_groups(&p.rig, &p.capture, &|| {}).unwrap();
+/// let l = dockcal::dynamics::largest_errors(&r);
+/// assert!(r.iter().all(|g| g.error[1].abs() <= l[1]));
+/// ```
+pub fn largest_errors(results: &[CaptureResult]) -> [f64; 3] {
+    std::array::from_fn(|j| results.iter().map(|g| g.error[j].abs()).fold(0.0, f64::max))
+}
+
+/// One variation of an assumption for [`sensitivity`], and its effect.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sensitivity {
+    /// What changed, e.g. "closing travel x 2".
+    pub assumption: &'static str,
+    /// The varied settings.
+    pub settings: CaptureSettings,
+    /// The largest change of any group's kinematic error per joint (rad).
+    pub largest_change: [f64; 3],
+}
+
+/// The variations of the model's assumptions that [`sensitivity`] measures:
+/// the friction regularisation / 3, the closing travel × 2, the initial
+/// misalignment × 2, a flank angle β′ of 45°, the integrator tolerance / 100.
+pub fn assumption_variants(s: &CaptureSettings) -> Vec<(&'static str, CaptureSettings)> {
+    vec![
+        (
+            "friction regularisation / 3",
+            CaptureSettings {
+                friction_regularization_rad_per_s: s.friction_regularization_rad_per_s / 3.0,
+                ..s.clone()
+            },
+        ),
+        (
+            "closing travel x 2",
+            CaptureSettings {
+                closing_travel_m: 2.0 * s.closing_travel_m,
+                ..s.clone()
+            },
+        ),
+        (
+            "initial misalignment x 2",
+            CaptureSettings {
+                initial_misalignment_deg: s.initial_misalignment_deg.map(|v| 2.0 * v),
+                ..s.clone()
+            },
+        ),
+        (
+            "flank angle beta' 45 deg",
+            CaptureSettings {
+                flank_angle_deg: Some(45.0),
+                ..s.clone()
+            },
+        ),
+        (
+            "integrator tolerance / 100",
+            CaptureSettings {
+                rtol: s.rtol / 100.0,
+                ..s.clone()
+            },
+        ),
+    ]
+}
+
+/// How much the groups' kinematic errors depend on each assumption: reruns the
+/// groups with each of [`assumption_variants`] and compares with `base`, the
+/// captures of the groups with the settings `s`.
+pub fn sensitivity(
+    rig: &Rig,
+    s: &CaptureSettings,
+    base: &[CaptureResult],
+) -> Result<Vec<Sensitivity>, CaptureError> {
+    assumption_variants(s)
+        .into_iter()
+        .map(|(assumption, settings)| {
+            let r = run_groups(rig, &settings, &|| {})?;
+            let largest_change = std::array::from_fn(|j| {
+                r.iter()
+                    .zip(base)
+                    .map(|(x, y)| (x.error[j] - y.error[j]).abs())
+                    .fold(0.0, f64::max)
+            });
+            Ok(Sensitivity {
+                assumption,
+                settings,
+                largest_change,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -558,9 +828,12 @@ mod tests {
     #[test]
     fn contact_torque_is_the_gradient_of_the_contact_energy() {
         let p = problem();
-        let mut c = Capture::new(&p, 0.07, 0.1, &CaptureSettings::default()).unwrap();
-        c.friction_on = false;
-        c.jaws_move = false;
+        let physics = Physics {
+            friction: false,
+            jaws_move: false,
+            ..Physics::default()
+        };
+        let c = Capture::with_physics(&p, 0.07, 0.1, &CaptureSettings::default(), physics).unwrap();
         let y = [0.07 + 0.003, 0.1 - 0.002, 0.0, 0.0, 0.0, 0.0];
         let tau = c.contact_torque(3.0, &y);
         for j in 0..2 {

@@ -2,6 +2,26 @@
 //! error control, and location of events (sign changes of event functions)
 //! to a time tolerance.
 
+/// Why an integration failed: both are numerical failures (the problem is too stiff
+/// for the tolerances, or the right-hand side is not finite).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum OdeError {
+    /// More than `max_steps` steps (accepted plus rejected) were taken.
+    #[error("the integrator took more than {max_steps} steps (t = {t} s)")]
+    TooManySteps {
+        /// The limit, [`OdeSettings::max_steps`].
+        max_steps: usize,
+        /// Where the integration stood (s).
+        t: f64,
+    },
+    /// The step size fell below 1e-14 s without meeting the tolerances.
+    #[error("the step size underflowed at t = {t} s")]
+    StepUnderflow {
+        /// Where the integration stood (s).
+        t: f64,
+    },
+}
+
 /// Settings of the integrator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OdeSettings {
@@ -168,17 +188,17 @@ pub fn integrate<const N: usize>(
     o: &OdeSettings,
     mut events: impl FnMut(f64, &[f64; N]) -> Vec<f64>,
     mut observe: impl FnMut(f64, &[f64; N], bool) -> bool,
-) -> Result<(f64, [f64; N], Stop, OdeStats), String> {
+) -> Result<(f64, [f64; N], Stop, OdeStats), OdeError> {
     let (mut t, mut y) = (t0, y0);
     let mut h = o.h0.min(t1 - t0);
     let mut g = events(t, &y);
     let mut stats = OdeStats::default();
     while t < t1 {
         if stats.accepted + stats.rejected > o.max_steps {
-            return Err(format!(
-                "the integrator took more than {} steps (t = {t} s)",
-                o.max_steps
-            ));
+            return Err(OdeError::TooManySteps {
+                max_steps: o.max_steps,
+                t,
+            });
         }
         h = h.min(t1 - t).min(o.h_max);
         let (y1, e) = step(&mut f, t, &y, h);
@@ -191,7 +211,7 @@ pub fn integrate<const N: usize>(
                 0.1
             };
             if h < 1e-14 {
-                return Err(format!("the step size underflowed at t = {t} s"));
+                return Err(OdeError::StepUnderflow { t });
             }
             continue;
         }

@@ -347,7 +347,9 @@ impl Problem {
             mandrel: *m,
         };
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
-        let capture = c.section("capture", &raw.capture, |v| v.validate())?;
+        let capture = c.section("capture", &raw.capture, |v| {
+            v.validate().map_err(|e| e.to_string())
+        })?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),

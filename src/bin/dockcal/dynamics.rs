@@ -1,10 +1,11 @@
 //! `dockcal dynamics`: the capture simulation of the 24 groups, beside the paper's Table 2.
 
 use anyhow::{Context, Result};
-use dockcal::dynamics::{run_groups, Capture, CaptureResult, CaptureSettings};
+use dockcal::dynamics::{largest_errors, run_groups, sensitivity, Capture, CaptureResult};
 use dockcal::io::{format_csv, paper, write_atomic, Problem};
 use dockcal::plot::{lines_svg, Line};
-use std::path::PathBuf;
+use dockcal::rig::KinematicError;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -31,21 +32,12 @@ fn bar(n: usize) -> indicatif::ProgressBar {
     pb
 }
 
-fn largest(r: &[CaptureResult]) -> [f64; 3] {
-    std::array::from_fn(|j| {
-        r.iter()
-            .map(|g| g.error[j].abs().to_degrees())
-            .fold(0.0, f64::max)
-    })
-}
-
 pub fn run(a: Args) -> Result<()> {
     let problem = Problem::load(&a.problem)?;
-    let s = problem.capture.clone();
     let pb = bar(problem.rig.groups.len());
     pb.set_message("capture");
     let t0 = std::time::Instant::now();
-    let results = run_groups(&problem.rig, &s, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
+    let results = run_groups(&problem.rig, &problem.capture, &|| pb.inc(1))?;
     let secs = t0.elapsed().as_secs_f64();
     pb.finish_and_clear();
 
@@ -55,6 +47,39 @@ pub fn run(a: Args) -> Result<()> {
         .as_deref()
         .map(paper::read_table2)
         .transpose()?;
+    print_table(&results, paper2.as_deref(), secs);
+    for g in &results {
+        write_history(&dir, g)?;
+    }
+    let tpath = write_table2(&dir, &results)?;
+    let spath = write_plot(&dir, &a, &problem, &results)?;
+    if a.sensitivity {
+        print_sensitivity(&problem, &results)?;
+    }
+    println!(
+        "wrote {}, {}, and {} group histories in {}",
+        tpath.display(),
+        spath.display(),
+        problem.rig.groups.len(),
+        dir.join("groups").display()
+    );
+    Ok(())
+}
+
+/// The paper's (dpsi, dtheta) (deg) at a group's setpoint, NaN where Table 2 lacks it.
+fn paper_at(paper2: Option<&[KinematicError]>, setpoint: [f64; 3]) -> [f64; 2] {
+    paper2
+        .and_then(|t| {
+            t.iter().find(|k| {
+                (k.psi - setpoint[0]).abs() < 1e-9 && (k.theta - setpoint[1]).abs() < 1e-9
+            })
+        })
+        .map(|k| [k.dpsi.to_degrees(), k.dtheta.to_degrees()])
+        .unwrap_or([f64::NAN; 2])
+}
+
+/// The table of kinematic errors per group beside the paper's Table 2, and the largest.
+fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, secs: f64) {
     println!(
         "kinematic errors after capture (deg): dockcal's capture model beside the paper's Table 2"
     );
@@ -62,18 +87,9 @@ pub fn run(a: Args) -> Result<()> {
         "{:>6} {:>6} | {:>10} {:>10} {:>11} | {:>9} {:>9} | {:>7} {:>6}",
         "psi", "theta", "dpsi", "dtheta", "dphi", "paper dpsi", "dtheta", "rest s", "steps"
     );
-    let mut rows = Vec::new();
-    for g in &results {
+    for g in results {
         let e = g.error.map(f64::to_degrees);
-        let p = paper2
-            .as_ref()
-            .and_then(|t| {
-                t.iter().find(|k| {
-                    (k.psi - g.setpoint[0]).abs() < 1e-9 && (k.theta - g.setpoint[1]).abs() < 1e-9
-                })
-            })
-            .map(|k| [k.dpsi.to_degrees(), k.dtheta.to_degrees()])
-            .unwrap_or([f64::NAN; 2]);
+        let p = paper_at(paper2, g.setpoint);
         println!(
             "{:>6.1} {:>6.1} | {:>10.5} {:>10.5} {:>11.2e} | {:>10.4} {:>9.4} | {:>7.2} {:>6}",
             g.setpoint[0].to_degrees(),
@@ -86,55 +102,68 @@ pub fn run(a: Args) -> Result<()> {
             g.rest_time.unwrap_or(f64::NAN),
             g.stats.accepted
         );
-        rows.push(vec![
-            g.setpoint[0].to_degrees(),
-            g.setpoint[1].to_degrees(),
-            e[0],
-            e[1],
-            e[2],
-        ]);
-
-        let hist: Vec<Vec<f64>> = g
-            .history
-            .iter()
-            .map(|h| {
-                let mut r = vec![h.t];
-                r.extend(
-                    h.q.iter()
-                        .zip(&g.setpoint)
-                        .map(|(q, s)| (q - s).to_degrees()),
-                );
-                r.extend(h.qd.iter().map(|v| v.to_degrees()));
-                r.extend(h.forces);
-                r
-            })
-            .collect();
-        let name = format!(
-            "group_psi{}_theta{}.csv",
-            g.setpoint[0].to_degrees().round(),
-            g.setpoint[1].to_degrees().round()
-        );
-        let csv = format_csv(
-            &[&format!(
-                "# dockcal dynamics: capture of group psi1 = {:.1} deg, theta1 = {:.1} deg; angles are the misalignment from the setpoint; forces per jaw",
-                g.setpoint[0].to_degrees(),
-                g.setpoint[1].to_degrees()
-            )],
-            &[
-                "t_s", "dpsi_deg", "dtheta_deg", "dphi_deg", "psi_rate_deg_per_s", "theta_rate_deg_per_s", "phi_rate_deg_per_s",
-                "force_psi_plus_n", "force_psi_minus_n", "force_theta_plus_n", "force_theta_minus_n",
-            ],
-            &hist,
-        );
-        write_atomic(&dir.join("groups").join(name), csv.as_bytes())?;
     }
-    let l = largest(&results);
+    let l = largest_errors(results).map(f64::to_degrees);
     println!(
         "largest |dpsi| {:.5}, |dtheta| {:.5}, |dphi| {:.2e} deg; 24 groups in {secs:.3} s",
         l[0], l[1], l[2]
     );
     println!("note: the paper's Table 2 comes from a simulation whose contact geometry and set-up it does not give; dockcal's numbers follow the assumptions stated in the README and src/dynamics/mod.rs");
+}
 
+/// DIR/groups/group_psiP_thetaT.csv: one capture's time history.
+fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
+    let hist: Vec<Vec<f64>> = g
+        .history
+        .iter()
+        .map(|h| {
+            let mut r = vec![h.t];
+            r.extend(
+                h.q.iter()
+                    .zip(&g.setpoint)
+                    .map(|(q, s)| (q - s).to_degrees()),
+            );
+            r.extend(h.qd.iter().map(|v| v.to_degrees()));
+            r.extend(h.forces);
+            r
+        })
+        .collect();
+    let name = format!(
+        "group_psi{}_theta{}.csv",
+        g.setpoint[0].to_degrees().round(),
+        g.setpoint[1].to_degrees().round()
+    );
+    let csv = format_csv(
+        &[&format!(
+            "# dockcal dynamics: capture of group psi1 = {:.1} deg, theta1 = {:.1} deg; angles are the misalignment from the setpoint; forces per jaw",
+            g.setpoint[0].to_degrees(),
+            g.setpoint[1].to_degrees()
+        )],
+        &[
+            "t_s", "dpsi_deg", "dtheta_deg", "dphi_deg", "psi_rate_deg_per_s", "theta_rate_deg_per_s", "phi_rate_deg_per_s",
+            "force_psi_plus_n", "force_psi_minus_n", "force_theta_plus_n", "force_theta_minus_n",
+        ],
+        &hist,
+    );
+    write_atomic(&dir.join("groups").join(name), csv.as_bytes())?;
+    Ok(())
+}
+
+/// DIR/table2.csv: the kinematic errors per group.
+fn write_table2(dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
+    let rows: Vec<Vec<f64>> = results
+        .iter()
+        .map(|g| {
+            let e = g.error.map(f64::to_degrees);
+            vec![
+                g.setpoint[0].to_degrees(),
+                g.setpoint[1].to_degrees(),
+                e[0],
+                e[1],
+                e[2],
+            ]
+        })
+        .collect();
     let table = format_csv(
         &["# dockcal dynamics: kinematic errors per group (final - commanded), like the paper's Table 2"],
         &["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"],
@@ -142,17 +171,28 @@ pub fn run(a: Args) -> Result<()> {
     );
     let tpath = dir.join("table2.csv");
     write_atomic(&tpath, table.as_bytes())?;
+    Ok(tpath)
+}
 
-    // The plot of one capture.
+/// DIR/capture.svg: the misalignment and contact forces of the `--plot-group` capture
+/// (one of the groups, or simulated for it).
+fn write_plot(
+    dir: &Path,
+    a: &Args,
+    problem: &Problem,
+    results: &[CaptureResult],
+) -> Result<PathBuf> {
     let (pp, pt) = (a.plot_group[0].to_radians(), a.plot_group[1].to_radians());
-    let g = results
+    let found = results
         .iter()
         .find(|g| (g.setpoint[0] - pp).abs() < 1e-9 && (g.setpoint[1] - pt).abs() < 1e-9)
-        .cloned()
-        .map(Ok)
-        .unwrap_or_else(|| Capture::new(&problem.rig, pp, pt, &s).and_then(|c| c.run()))
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("--plot-group {},{}", a.plot_group[0], a.plot_group[1]))?;
+        .cloned();
+    let g = match found {
+        Some(g) => g,
+        None => Capture::new(&problem.rig, pp, pt, &problem.capture)
+            .and_then(|c| c.run())
+            .with_context(|| format!("--plot-group {},{}", a.plot_group[0], a.plot_group[1]))?,
+    };
     let ang = |j: usize, name: &str| Line {
         label: name.into(),
         points: g
@@ -186,71 +226,21 @@ pub fn run(a: Args) -> Result<()> {
                 ],
             ),
         ],
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     let spath = dir.join("capture.svg");
     write_atomic(&spath, svg.as_bytes())?;
+    Ok(spath)
+}
 
-    if a.sensitivity {
-        println!("\nsensitivity: largest change of any group's kinematic error when one assumption changes (deg)");
-        let base = results;
-        let variants: Vec<(&str, CaptureSettings)> = vec![
-            (
-                "friction regularisation / 3",
-                CaptureSettings {
-                    friction_regularization_rad_per_s: s.friction_regularization_rad_per_s / 3.0,
-                    ..s.clone()
-                },
-            ),
-            (
-                "closing travel x 2",
-                CaptureSettings {
-                    closing_travel_m: 2.0 * s.closing_travel_m,
-                    ..s.clone()
-                },
-            ),
-            (
-                "initial misalignment x 2",
-                CaptureSettings {
-                    initial_misalignment_deg: s.initial_misalignment_deg.map(|v| 2.0 * v),
-                    ..s.clone()
-                },
-            ),
-            (
-                "flank angle beta' 45 deg",
-                CaptureSettings {
-                    flank_angle_deg: Some(45.0),
-                    ..s.clone()
-                },
-            ),
-            (
-                "integrator tolerance / 100",
-                CaptureSettings {
-                    rtol: s.rtol / 100.0,
-                    ..s.clone()
-                },
-            ),
-        ];
-        for (name, v) in variants {
-            let r = run_groups(&problem.rig, &v, &|| {}).map_err(anyhow::Error::msg)?;
-            let d: [f64; 3] = std::array::from_fn(|j| {
-                r.iter()
-                    .zip(&base)
-                    .map(|(x, y)| (x.error[j] - y.error[j]).abs().to_degrees())
-                    .fold(0.0, f64::max)
-            });
-            println!(
-                "  {name:<30} dpsi {:.2e}  dtheta {:.2e}  dphi {:.2e}",
-                d[0], d[1], d[2]
-            );
-        }
+/// `--sensitivity`: the largest change of any group's error per varied assumption.
+fn print_sensitivity(problem: &Problem, base: &[CaptureResult]) -> Result<()> {
+    println!("\nsensitivity: largest change of any group's kinematic error when one assumption changes (deg)");
+    for v in sensitivity(&problem.rig, &problem.capture, base)? {
+        let d = v.largest_change.map(f64::to_degrees);
+        println!(
+            "  {:<30} dpsi {:.2e}  dtheta {:.2e}  dphi {:.2e}",
+            v.assumption, d[0], d[1], d[2]
+        );
     }
-    println!(
-        "wrote {}, {}, and {} group histories in {}",
-        tpath.display(),
-        spath.display(),
-        problem.rig.groups.len(),
-        dir.join("groups").display()
-    );
     Ok(())
 }

@@ -1,11 +1,16 @@
 //! `dockcal errors`: the paper's worst-case attitude error analysis.
 
 use anyhow::{Context, Result};
-use dockcal::analysis::{group_worst_cases, sweep_envelope, KinematicErrorField, Sweep};
+use dockcal::analysis::{
+    group_worst_cases, largest_at_groups, sweep_envelope, GroupWorstCase, KinematicErrorField,
+    Sweep,
+};
 use dockcal::grid::Grid2;
 use dockcal::io::{format_csv, paper, write_atomic, Problem};
+use dockcal::model::rad_to_arcsec;
 use dockcal::plot::{heatmaps_svg, lines_svg, Line, Panel};
-use std::path::PathBuf;
+use dockcal::rig::{KinematicError, PrintedError};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -23,26 +28,82 @@ pub struct Args {
 
 const AXES: [&str; 3] = ["dyaw", "droll", "dpitch"];
 
-pub fn run(a: Args) -> Result<()> {
-    let problem = Problem::load(&a.problem)?;
-    let t2_path = problem.table2.clone().with_context(|| {
+/// The paper's tables the analysis reads: Table 2 (required) and Table 3 (optional).
+struct Tables {
+    table2_path: PathBuf,
+    table2: Vec<KinematicError>,
+    table3: Option<Vec<PrintedError>>,
+}
+
+fn read_tables(a: &Args, problem: &Problem) -> Result<Tables> {
+    let table2_path = problem.table2.clone().with_context(|| {
         format!(
             "{}: [paper] table2 is not set: the analysis needs the paper's Table 2",
             a.problem.display()
         )
     })?;
-    let table2 = paper::read_table2(&t2_path)?;
+    let table2 = paper::read_table2(&table2_path)?;
     let table3 = problem
         .table3
         .as_deref()
         .map(paper::read_table3)
         .transpose()?;
-    let d = problem.rig.tolerance;
+    Ok(Tables {
+        table2_path,
+        table2,
+        table3,
+    })
+}
 
-    let groups = group_worst_cases(&table2, table3.as_deref(), d)?;
+pub fn run(a: Args) -> Result<()> {
+    let problem = Problem::load(&a.problem)?;
+    let tables = read_tables(&a, &problem)?;
+    let d = problem.rig.tolerance;
+    let groups = group_worst_cases(&tables.table2, tables.table3.as_deref(), d)?;
+    print_groups(
+        &groups,
+        problem.rig.tolerance_arcsec(),
+        tables.table3.is_some(),
+    );
+    let out_groups = write_groups_csv(&a, &groups)?;
+    let out_fig7 = write_fig7(&a.out, &groups)?;
+
+    let field = KinematicErrorField::from_table2(&tables.table2)
+        .with_context(|| format!("{}", tables.table2_path.display()))?;
+    let n = a.sweep_points as usize;
+    let t0 = Instant::now();
+    let sweep = sweep_envelope(&field, &problem.rig.envelope, n, d)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let out_sweep = write_sweep_csv(&a.out, &sweep)?;
+    let out_svg = write_sweep_svg(&a.out, &sweep, problem.rig.tolerance_arcsec())?;
+    print_sweep_worst(&sweep, n);
+    println!("sweep of {} points took {:.3} s", n * n, secs);
     println!(
-        "Worst-case attitude errors at the paper's groups: Table 2 kinematic errors as biases, |delta1| = |delta2| = d = {}\" (deg)",
-        problem.rig.tolerance_arcsec()
+        "wrote {}, {}, {}, {}",
+        out_groups.display(),
+        out_fig7.display(),
+        out_sweep.display(),
+        out_svg.display()
+    );
+    Ok(())
+}
+
+/// A group's row: psi, theta, exact and closed worst cases, the paper's (NaN where absent) (deg).
+fn group_row(g: &GroupWorstCase) -> Vec<f64> {
+    let p = g
+        .paper
+        .map(|p| p.map(f64::to_degrees))
+        .unwrap_or([f64::NAN; 2]);
+    let mut r = vec![g.psi.to_degrees(), g.theta.to_degrees()];
+    r.extend(g.exact.map(f64::to_degrees));
+    r.extend(g.closed.map(f64::to_degrees));
+    r.extend(p);
+    r
+}
+
+fn print_groups(groups: &[GroupWorstCase], d_arcsec: f64, with_table3: bool) {
+    println!(
+        "Worst-case attitude errors at the paper's groups: Table 2 kinematic errors as biases, |delta1| = |delta2| = d = {d_arcsec}\" (deg)"
     );
     println!(
         "{:>6} {:>6} | {:>10} {:>10} {:>10} | {:>10} {:>10} {:>10} | {:>8} {:>8}",
@@ -57,49 +118,27 @@ pub fn run(a: Args) -> Result<()> {
         "paper dyaw",
         "droll"
     );
-    let mut rows = Vec::new();
-    for g in &groups {
-        let e = g.exact.map(f64::to_degrees);
-        let c = g.closed.map(f64::to_degrees);
-        let p = g
-            .paper
-            .map(|p| p.map(f64::to_degrees))
-            .unwrap_or([f64::NAN; 2]);
+    for g in groups {
+        let r = group_row(g);
         println!(
             "{:>6.1} {:>6.1} | {:>10.6} {:>10.6} {:>10.6} | {:>11.6} {:>10.6} {:>10.6} | {:>10.4} {:>8.4}",
-            g.psi.to_degrees(),
-            g.theta.to_degrees(),
-            e[0], e[1], e[2], c[0], c[1], c[2], p[0], p[1]
+            r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9]
         );
-        rows.push(vec![
-            g.psi.to_degrees(),
-            g.theta.to_degrees(),
-            e[0],
-            e[1],
-            e[2],
-            c[0],
-            c[1],
-            c[2],
-            p[0],
-            p[1],
-        ]);
     }
-    let max_at_groups = |f: fn(&dockcal::analysis::GroupWorstCase) -> [f64; 3]| -> [f64; 3] {
-        std::array::from_fn(|k| groups.iter().map(|g| f(g)[k].abs()).fold(0.0, f64::max))
-    };
-    let ge = max_at_groups(|g| g.exact);
+    let ge = largest_at_groups(groups).map(rad_to_arcsec);
     println!(
         "largest at the groups (exact): |dyaw| = {:.3}\", |droll| = {:.3}\", |dpitch| = {:.3}\"",
-        ge.map(dockcal::model::rad_to_arcsec)[0],
-        ge.map(dockcal::model::rad_to_arcsec)[1],
-        ge.map(dockcal::model::rad_to_arcsec)[2]
+        ge[0], ge[1], ge[2]
     );
-    if table3.is_some() {
+    if with_table3 {
         println!(
             "note: the paper's printed Table 3 disagrees with these numbers; its own Eq. 26 with Table 2 and d = 30\" cannot produce it (MODEL.md, erratum 5). dockcal's numbers are the result."
         );
     }
+}
 
+/// OUT/worst_case.csv: the worst case at the groups.
+fn write_groups_csv(a: &Args, groups: &[GroupWorstCase]) -> Result<PathBuf> {
     let header = [
         "psi_deg",
         "theta_deg",
@@ -112,15 +151,20 @@ pub fn run(a: Args) -> Result<()> {
         "paper_dyaw_deg",
         "paper_droll_deg",
     ];
+    let rows: Vec<Vec<f64>> = groups.iter().map(group_row).collect();
     let csv = format_csv(
         &[&format!("# dockcal errors --problem {}: worst case over delta1, delta2 = +-d at the paper's groups; paper columns are its printed Table 3 (NaN where absent)", a.problem.display())],
         &header,
         &rows,
     );
-    let out_groups = a.out.join("worst_case.csv");
-    write_atomic(&out_groups, csv.as_bytes())?;
+    let path = a.out.join("worst_case.csv");
+    write_atomic(&path, csv.as_bytes())?;
+    Ok(path)
+}
 
-    // Fig. 7 as the paper draws it: the worst case per axis against theta1, one line per psi1.
+/// OUT/worst_case_groups.svg: Fig. 7 as the paper draws it, the worst case per axis
+/// against theta1, one line per psi1.
+fn write_fig7(out: &Path, groups: &[GroupWorstCase]) -> Result<PathBuf> {
     let mut psis: Vec<f64> = groups.iter().map(|g| g.psi).collect();
     psis.sort_by(|x, y| x.total_cmp(y));
     psis.dedup();
@@ -135,12 +179,7 @@ pub fn run(a: Args) -> Result<()> {
                     points: groups
                         .iter()
                         .filter(|g| g.psi == p)
-                        .map(|g| {
-                            (
-                                g.theta.to_degrees(),
-                                dockcal::model::rad_to_arcsec(g.exact[k]),
-                            )
-                        })
+                        .map(|g| (g.theta.to_degrees(), rad_to_arcsec(g.exact[k])))
                         .collect(),
                 })
                 .collect();
@@ -151,17 +190,14 @@ pub fn run(a: Args) -> Result<()> {
         "Worst-case attitude error at the paper's groups (exact chain)",
         "theta1 (deg)",
         &panels,
-    )
-    .map_err(anyhow::Error::msg)?;
-    let out_fig7 = a.out.join("worst_case_groups.svg");
-    write_atomic(&out_fig7, svg.as_bytes())?;
+    )?;
+    let path = out.join("worst_case_groups.svg");
+    write_atomic(&path, svg.as_bytes())?;
+    Ok(path)
+}
 
-    let field = KinematicErrorField::from_table2(&table2)
-        .with_context(|| format!("{}", t2_path.display()))?;
-    let n = a.sweep_points as usize;
-    let t0 = Instant::now();
-    let sweep = sweep_envelope(&field, &problem.rig.envelope, n, d)?;
-    let secs = t0.elapsed().as_secs_f64();
+/// OUT/worst_case_sweep.csv: the dense sweep, both models.
+fn write_sweep_csv(out: &Path, sweep: &Sweep) -> Result<PathBuf> {
     let mut header = vec!["psi_deg".to_string(), "theta_deg".to_string()];
     for m in ["exact", "closed"] {
         for ax in AXES {
@@ -190,22 +226,21 @@ pub fn run(a: Args) -> Result<()> {
         &hdr,
         &rows,
     );
-    let out_sweep = a.out.join("worst_case_sweep.csv");
-    write_atomic(&out_sweep, csv.as_bytes())?;
+    let path = out.join("worst_case_sweep.csv");
+    write_atomic(&path, csv.as_bytes())?;
+    Ok(path)
+}
 
+/// OUT/worst_case_sweep.svg: heatmaps of the exact chain's sweep (arcsec).
+fn write_sweep_svg(out: &Path, sweep: &Sweep, d_arcsec: f64) -> Result<PathBuf> {
     let grid_deg = Grid2::new(
         sweep.grid.xs().iter().map(|v| v.to_degrees()).collect(),
         sweep.grid.ys().iter().map(|v| v.to_degrees()).collect(),
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     let arcsec: Vec<Vec<f64>> = sweep
         .exact
         .iter()
-        .map(|v| {
-            v.iter()
-                .map(|x| dockcal::model::rad_to_arcsec(*x))
-                .collect()
-        })
+        .map(|v| v.iter().map(|x| rad_to_arcsec(*x)).collect())
         .collect();
     let panels: Vec<Panel> = [
         "yaw error (arcsec)",
@@ -220,20 +255,20 @@ pub fn run(a: Args) -> Result<()> {
     })
     .collect();
     let svg = heatmaps_svg(
-        &format!(
-            "Worst-case attitude error over the envelope (exact chain, d = {}\")",
-            problem.rig.tolerance_arcsec()
-        ),
+        &format!("Worst-case attitude error over the envelope (exact chain, d = {d_arcsec}\")"),
         "psi (deg)",
         "theta (deg)",
         &grid_deg,
         &panels,
         3,
-    )
-    .map_err(anyhow::Error::msg)?;
-    let out_svg = a.out.join("worst_case_sweep.svg");
-    write_atomic(&out_svg, svg.as_bytes())?;
+    )?;
+    let path = out.join("worst_case_sweep.svg");
+    write_atomic(&path, svg.as_bytes())?;
+    Ok(path)
+}
 
+/// The largest error per axis over the sweep, and where, for both models.
+fn print_sweep_worst(sweep: &Sweep, n: usize) {
     for (name, vals) in [("exact", &sweep.exact), ("closed", &sweep.closed)] {
         let w = Sweep::worst(vals, &sweep.grid);
         let s: Vec<String> = AXES
@@ -242,7 +277,7 @@ pub fn run(a: Args) -> Result<()> {
             .map(|(ax, (v, p, t))| {
                 format!(
                     "{ax} {:+.3}\" at ({:.2}, {:.2}) deg",
-                    dockcal::model::rad_to_arcsec(v),
+                    rad_to_arcsec(v),
                     p.to_degrees(),
                     t.to_degrees()
                 )
@@ -253,13 +288,4 @@ pub fn run(a: Args) -> Result<()> {
             s.join("; ")
         );
     }
-    println!("sweep of {} points took {:.3} s", n * n, secs);
-    println!(
-        "wrote {}, {}, {}, {}",
-        out_groups.display(),
-        out_fig7.display(),
-        out_sweep.display(),
-        out_svg.display()
-    );
-    Ok(())
 }

@@ -60,6 +60,17 @@ pub fn usage(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::Error::new(Usage(e.to_string()))
 }
 
+/// A capture error, directly or as the joint-error model of `simulate --dynamics`.
+fn capture_error<'a>(
+    cause: &'a (dyn std::error::Error + 'static),
+) -> Option<&'a dockcal::dynamics::CaptureError> {
+    use dockcal::simulate::SimulateError;
+    cause.downcast_ref().or_else(|| match cause.downcast_ref() {
+        Some(SimulateError::JointErrors(inner)) => inner.downcast_ref(),
+        _ => None,
+    })
+}
+
 fn exit_code(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
         if let Some(c) = cause.downcast_ref::<dockcal::calibrate::CalibrationError>() {
@@ -73,6 +84,19 @@ fn exit_code(e: &anyhow::Error) -> u8 {
                 dockcal::compensate::CompensateError::Solver { .. } => 1,
                 _ => EXIT_BAD_INPUT,
             };
+        }
+        if let Some(c) = capture_error(cause) {
+            return match c {
+                dockcal::dynamics::CaptureError::Integration { .. } => 1,
+                _ => EXIT_BAD_INPUT,
+            };
+        }
+        if let Some(c) = cause.downcast_ref::<dockcal::simulate::SimulateError>() {
+            match c {
+                // The joint-error model's own error decides.
+                dockcal::simulate::SimulateError::JointErrors(_) => {}
+                _ => return EXIT_BAD_INPUT,
+            }
         }
         if cause.downcast_ref::<dockcal::io::IoError>().is_some()
             || cause.downcast_ref::<Usage>().is_some()

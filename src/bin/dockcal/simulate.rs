@@ -116,7 +116,7 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
             .with_context(|| format!("--truth {name}: `{value}` is not a number"))?;
     }
     spec.truth = dockcal::RigParams::from_array(t.map(arcsec_to_rad));
-    spec.validate().map_err(anyhow::Error::msg)?;
+    spec.validate()?;
     Ok((spec, noise))
 }
 
@@ -133,8 +133,7 @@ fn write(
         })
     } else {
         simulate(spec, &problem.rig.envelope)
-    }
-    .map_err(anyhow::Error::msg)?;
+    }?;
 
     let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
     let header = format!("# made by: dockcal {command}");
