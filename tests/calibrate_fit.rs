@@ -1,10 +1,10 @@
 //! The fit against independent truths: Monte Carlo coverage and spread against the
 //! Cramér–Rao bound, MODEL.md's bound table, the two models, identifiability, robustness.
 
-use dockcal::calibrate::{calibrate, cramer_rao_std, CalibrationSettings, Loss};
+use dockcal::calibrate::{calibrate, cramer_rao_std, CalibrationSettings, Loss, Status};
 use dockcal::io::Problem;
 use dockcal::model::{
-    arcsec_to_rad, rad_to_arcsec, JointAngles, ModelKind, RigParams, PARAM_NAMES,
+    arcsec_to_rad, rad_to_arcsec, JointAngles, ModelKind, Param, RigParams, PARAM_NAMES,
 };
 use dockcal::rig::Measurement;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
@@ -57,9 +57,10 @@ fn monte_carlo(with_sigmas: bool, noise: [f64; 3], seed0: u64) {
             };
             let log = simulate(&spec, &env).unwrap();
             let rep = calibrate(&log.rows, &settings).unwrap();
-            assert_eq!(rep.status, "converged");
-            let p = rep.parameters.to_array();
-            let hw: [f64; 5] = std::array::from_fn(|k| rep.half_width95_arcsec(k).unwrap());
+            assert_eq!(rep.status, Status::Converged);
+            let p: [_; 5] = std::array::from_fn(|k| rep.parameters[Param::ALL[k]]);
+            let hw: [f64; 5] =
+                std::array::from_fn(|k| rep.half_width95_arcsec(Param::ALL[k]).unwrap());
             (
                 p.map(|e| e.value_arcsec),
                 p.map(|e| e.std_arcsec.unwrap()),
@@ -138,7 +139,7 @@ fn reported_std_matches_model_md_table() {
         let log = simulate(&spec, &env).unwrap();
         let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
         for (k, w) in want.iter().enumerate() {
-            let got = rep.parameters.to_array()[k].std_arcsec.unwrap();
+            let got = rep.parameters[Param::ALL[k]].std_arcsec.unwrap();
             assert!(
                 (got - w).abs() <= 0.02 * w + 0.005,
                 "{}: {got} vs {w}",
@@ -258,11 +259,12 @@ fn single_psi_cannot_determine_the_tilts() {
         assert!(text.contains("every pose has psi"), "{text}");
         // Holding the tilts makes the rest determined.
         let mut s = CalibrationSettings::default();
-        s.fix("delta1", 0.0).unwrap();
-        s.fix("delta2", 0.0).unwrap();
+        s.fix(Param::Delta1, 0.0).unwrap();
+        s.fix(Param::Delta2, 0.0).unwrap();
         let rep = calibrate(&rows, &s).unwrap();
         assert!(rep.is_determined(), "{:?}", rep.identifiability);
-        assert!(rep.parameters.delta1.fixed && rep.parameters.delta1.std_arcsec.is_none());
+        let d1 = rep.parameters[Param::Delta1];
+        assert!(d1.fixed && d1.std_arcsec.is_none());
     }
 }
 
@@ -274,14 +276,14 @@ fn fixed_parameter_is_held() {
         100,
     );
     let mut s = CalibrationSettings::default();
-    s.fix("bias_phi", arcsec_to_rad(6.0)).unwrap();
+    s.fix(Param::BiasPhi, arcsec_to_rad(6.0)).unwrap();
     let rep = calibrate(&rows, &s).unwrap();
     assert_eq!(
-        rep.parameters.bias_phi.value_arcsec,
+        rep.parameters[Param::BiasPhi].value_arcsec,
         rad_to_arcsec(arcsec_to_rad(6.0))
     );
-    assert!((rep.parameters.delta1.value_arcsec - 25.0).abs() < 1e-6);
-    assert!(s.fix("delta3", 0.0).is_err());
+    assert!((rep.parameters[Param::Delta1].value_arcsec - 25.0).abs() < 1e-6);
+    assert!(s.fix(Param::Delta1, f64::INFINITY).is_err());
 }
 
 #[test]
@@ -344,7 +346,7 @@ fn chi_square_catches_understated_sigmas() {
     }
     let rep = calibrate(&rows, &CalibrationSettings::default()).unwrap();
     let c = rep.chi2.unwrap();
-    assert!(!c.consistent && c.chi2 > 5.0 * c.dof, "{c:?}");
+    assert!(!c.consistent && c.chi2.unwrap() > 5.0 * c.dof, "{c:?}");
     assert!(rep.warnings.iter().any(|w| w.contains("chi-square")));
 }
 
@@ -366,7 +368,7 @@ fn lack_of_fit_flags_setpoint_dependent_errors() {
     let rep = calibrate(&plain.rows, &CalibrationSettings::default()).unwrap();
     assert_eq!(rep.lack_of_fit.len(), 3);
     assert!(
-        rep.lack_of_fit.iter().all(|l| l.p_value > 1e-3),
+        rep.lack_of_fit.iter().all(|l| l.p_value.unwrap() > 1e-3),
         "{:?}",
         rep.lack_of_fit
     );
@@ -377,9 +379,248 @@ fn lack_of_fit_flags_setpoint_dependent_errors() {
     .unwrap();
     let rep = calibrate(&dynamic.rows, &CalibrationSettings::default()).unwrap();
     assert!(
-        rep.lack_of_fit.iter().any(|l| l.p_value < 1e-6),
+        rep.lack_of_fit.iter().any(|l| l.p_value.unwrap() < 1e-6),
         "{:?}",
         rep.lack_of_fit
     );
     assert!(rep.warnings.iter().any(|w| w.contains("does not fit")));
+}
+
+/// Every number in `a` equals the one at the same place in `b` to a few ulps; all else exactly.
+fn assert_json_close(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
+    use serde_json::Value as V;
+    match (a, b) {
+        (V::Number(x), V::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= 4.0 * f64::EPSILON * x.abs().max(y.abs()),
+                "{at}: {x} vs {y}"
+            );
+        }
+        (V::Array(x), V::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}");
+            for (i, (x, y)) in x.iter().zip(y).enumerate() {
+                assert_json_close(x, y, &format!("{at}[{i}]"));
+            }
+        }
+        (V::Object(x), V::Object(y)) => {
+            assert_eq!(
+                x.keys().collect::<Vec<_>>(),
+                y.keys().collect::<Vec<_>>(),
+                "{at}"
+            );
+            for (k, v) in x {
+                assert_json_close(v, &y[k], &format!("{at}.{k}"));
+            }
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
+/// A log whose poses all have psi = 5 deg: the tilts cannot be told from the biases.
+fn single_psi_log() -> Vec<Measurement> {
+    let truth = RigParams::from_arcsec(20.0, 10.0, 5.0, 3.0, 2.0);
+    (0..18)
+        .map(|i| {
+            let cmd = JointAngles::from_deg(5.0, 2.0 * (i / 3) as f64, 5.0 * (i % 3) as f64);
+            Measurement {
+                line: i + 2,
+                cmd,
+                att: ModelKind::Exact.attitude(&truth, &cmd),
+                sigma: None,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn undetermined_report_round_trips_through_json() {
+    let rep = calibrate(&single_psi_log(), &CalibrationSettings::default()).unwrap();
+    assert_eq!(rep.status, Status::Undetermined);
+    // Undetermined: the condition number is infinite, written as null, and no std is given.
+    assert_eq!(rep.identifiability.condition_number, None);
+    let text = rep.to_json();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(json["status"], "undetermined");
+    assert!(json["identifiability"]["condition_number"].is_null());
+    assert!(json["parameters"]["delta1"]["std_arcsec"].is_null());
+    let back = dockcal::calibrate::CalibrationReport::from_json(&text).unwrap();
+    assert_eq!(back.status, rep.status);
+    assert_eq!(back.termination, rep.termination);
+    assert_eq!(back.weighting, rep.weighting);
+    assert_eq!(
+        back.identifiability.undetermined,
+        rep.identifiability.undetermined
+    );
+    assert!(!back.is_determined());
+    assert_json_close(&serde_json::to_value(&back).unwrap(), &json, "report");
+    // The estimate in radians is restored from the arc-seconds.
+    for (g, w) in back.params.to_array().iter().zip(rep.params.to_array()) {
+        assert!((g - w).abs() <= 1e-15 * w.abs().max(1e-12), "{g} vs {w}");
+    }
+}
+
+#[test]
+fn robust_report_round_trips_through_json() {
+    let spec = SimulationSpec {
+        poses: PoseSet::Grid { n: 6 },
+        repeats: 3,
+        with_sigmas: true,
+        outlier_fraction: 0.05,
+        seed: 4,
+        ..Default::default()
+    };
+    let log = simulate(&spec, &envelope()).unwrap();
+    let s = CalibrationSettings {
+        loss: Loss::Cauchy,
+        ..Default::default()
+    };
+    let rep = calibrate(&log.rows, &s).unwrap();
+    assert!(rep.chi2.is_some() && !rep.lack_of_fit.is_empty() && !rep.outliers.is_empty());
+    let text = rep.to_json();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        json["weighting"],
+        "per-row sigmas from the log, absolute; cauchy loss on MAD-scaled residuals"
+    );
+    let back = dockcal::calibrate::CalibrationReport::from_json(&text).unwrap();
+    assert_eq!(
+        back.outliers
+            .iter()
+            .map(|o| (o.line, o.axis))
+            .collect::<Vec<_>>(),
+        rep.outliers
+            .iter()
+            .map(|o| (o.line, o.axis))
+            .collect::<Vec<_>>()
+    );
+    assert_json_close(&serde_json::to_value(&back).unwrap(), &json, "report");
+}
+
+#[test]
+fn iteration_limit_is_status_max_iterations() {
+    let rows = noiseless(
+        RigParams::from_deg(1.0, -1.0, 0.01, -0.02, 0.015),
+        ModelKind::Exact,
+        200,
+    );
+    let s = CalibrationSettings {
+        max_iterations: 1,
+        ..Default::default()
+    };
+    let rep = calibrate(&rows, &s).unwrap();
+    assert_eq!(rep.status, Status::MaxIterations);
+    assert_eq!(
+        rep.termination,
+        dockcal::calibrate::Termination::MaxIterations
+    );
+    let json: serde_json::Value = serde_json::from_str(&rep.to_json()).unwrap();
+    assert_eq!(json["status"], "max_iterations");
+    assert_eq!(json["termination"], "Maximum number of iterations reached");
+    assert!(
+        rep.warnings
+            .iter()
+            .any(|w| w.contains("iteration limit (1)")),
+        "{:?}",
+        rep.warnings
+    );
+}
+
+#[test]
+fn bad_settings_say_which_value_and_range() {
+    use dockcal::calibrate::{CalibrationError as E, FitStage, Range, Setting, ValueRole};
+    let rows = single_psi_log();
+    let err = |s: CalibrationSettings| calibrate(&rows, &s).unwrap_err();
+    let d = CalibrationSettings::default;
+    let cases = [
+        (
+            CalibrationSettings {
+                max_iterations: 0,
+                ..d()
+            },
+            Setting::MaxIterations,
+            0.0,
+            Range::AtLeastOne,
+        ),
+        (
+            CalibrationSettings {
+                outlier_threshold: Some(-2.0),
+                ..d()
+            },
+            Setting::OutlierThreshold,
+            -2.0,
+            Range::PositiveFinite,
+        ),
+        (
+            CalibrationSettings {
+                rank_tolerance: 1.0,
+                ..d()
+            },
+            Setting::RankTolerance,
+            1.0,
+            Range::OpenUnitInterval,
+        ),
+        (
+            CalibrationSettings {
+                condition_warning: 0.5,
+                ..d()
+            },
+            Setting::ConditionWarning,
+            0.5,
+            Range::AboveOne,
+        ),
+    ];
+    for (s, setting, value, expected) in cases {
+        match err(s) {
+            E::OutOfRange {
+                setting: a,
+                value: v,
+                expected: r,
+            } => {
+                assert_eq!((a, v, r), (setting, value, expected));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    let mut s = d();
+    s.lm.max_lambda = f64::INFINITY;
+    let e = err(s);
+    assert!(
+        matches!(
+            e,
+            E::OutOfRange {
+                setting: Setting::LmMaxLambda,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert_eq!(
+        e.to_string(),
+        "calibration settings: lm.max_lambda = inf must be positive and finite"
+    );
+    let mut s = d();
+    s.initial.bias_theta = f64::NAN;
+    match err(s) {
+        E::NotFinite { param, role, value } => {
+            assert_eq!((param, role), (Param::BiasTheta, ValueRole::Initial));
+            assert!(value.is_nan());
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut mixed = rows.clone();
+    mixed[3].sigma = Some([1e-5; 3]);
+    match calibrate(&mixed, &d()).unwrap_err() {
+        E::MixedSigmas { with, without } => assert_eq!((with, without), (1, 17)),
+        other => panic!("{other:?}"),
+    }
+    // The solver's failures name their stage.
+    let e = E::Solver {
+        stage: FitStage::Robust,
+        message: "boom".into(),
+    };
+    assert_eq!(
+        e.to_string(),
+        "the least-squares solver failed in the robust stage: boom"
+    );
 }

@@ -10,6 +10,55 @@ use argmin::core::{
 };
 use nalgebra::{DMatrix, DVector};
 
+use super::{CalibrationError, Range, Setting};
+
+crate::named_enum! {
+    /// Why a Levenberg–Marquardt run stopped: argmin's own reasons and this
+    /// solver's exits, by name (the name is the text argmin reports).
+    ///
+    /// ```
+    /// use dockcal::calibrate::Termination;
+    /// assert_eq!(Termination::MaxIterations.to_string(), "Maximum number of iterations reached");
+    /// assert_eq!("step below tolerance".parse::<Termination>().unwrap(), Termination::StepBelowTolerance);
+    /// ```
+    pub enum Termination ("termination") {
+        /// The iteration limit was reached (argmin's `MaxItersReached`).
+        MaxIterations = "Maximum number of iterations reached",
+        /// The last step was negligible against the standard errors.
+        StepBelowTolerance = "step below tolerance",
+        /// The last accepted step decreased the cost by a negligible fraction.
+        CostChangeBelowTolerance = "cost change below tolerance",
+        /// The damping grew past its limit without a decrease of the cost.
+        DampingAtLimit = "no further decrease (damping at its limit)",
+        /// argmin's `TargetCostReached`.
+        TargetCost = "Target cost value reached",
+        /// argmin's `SolverConverged`.
+        SolverConverged = "Solver converged",
+        /// argmin's `Interrupt`.
+        Interrupt = "Interrupt",
+        /// argmin's `Timeout`.
+        Timeout = "Timeout reached",
+        /// No reason recorded (or a solver exit this solver does not make).
+        Unknown = "unknown" | "Undefined",
+    }
+}
+
+impl Termination {
+    /// The termination from argmin's reason, with `exit`, the solver's own
+    /// exit, standing for a `SolverExit`.
+    pub fn from_argmin(reason: Option<&TerminationReason>, exit: Option<Termination>) -> Self {
+        match reason {
+            Some(TerminationReason::MaxItersReached) => Termination::MaxIterations,
+            Some(TerminationReason::TargetCostReached) => Termination::TargetCost,
+            Some(TerminationReason::SolverConverged) => Termination::SolverConverged,
+            Some(TerminationReason::Interrupt) => Termination::Interrupt,
+            Some(TerminationReason::Timeout) => Termination::Timeout,
+            Some(TerminationReason::SolverExit(_)) => exit.unwrap_or(Termination::Unknown),
+            None => Termination::Unknown,
+        }
+    }
+}
+
 /// The normal equations of a weighted least-squares problem at one point.
 ///
 /// For residuals `r = y − f(p)` with Jacobian `J = ∂f/∂p` and weights `W`:
@@ -58,15 +107,19 @@ impl Default for LmSettings {
 
 impl LmSettings {
     /// Checks that every setting is positive and finite.
-    pub fn validate(&self) -> Result<(), String> {
-        for (n, v) in [
-            ("initial_lambda", self.initial_lambda),
-            ("cost_rtol", self.cost_rtol),
-            ("step_tol", self.step_tol),
-            ("max_lambda", self.max_lambda),
+    pub fn validate(&self) -> Result<(), CalibrationError> {
+        for (setting, value) in [
+            (Setting::LmInitialLambda, self.initial_lambda),
+            (Setting::LmCostRtol, self.cost_rtol),
+            (Setting::LmStepTol, self.step_tol),
+            (Setting::LmMaxLambda, self.max_lambda),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("LM setting {n} = {v} must be positive and finite"));
+            if !(value.is_finite() && value > 0.0) {
+                return Err(CalibrationError::OutOfRange {
+                    setting,
+                    value,
+                    expected: Range::PositiveFinite,
+                });
             }
         }
         Ok(())
@@ -108,7 +161,7 @@ pub struct LevenbergMarquardt {
     lambda: f64,
     nu: f64,
     current: Option<NormalEquations>,
-    converged: Option<&'static str>,
+    exit: Option<Termination>,
     rejected: u64,
 }
 
@@ -126,7 +179,7 @@ impl LevenbergMarquardt {
             lambda: 0.0,
             nu: 2.0,
             current: None,
-            converged: None,
+            exit: None,
             rejected: 0,
         }
     }
@@ -134,6 +187,11 @@ impl LevenbergMarquardt {
     /// The normal equations at the current (best) point.
     pub fn normal_equations(&self) -> Option<&NormalEquations> {
         self.current.as_ref()
+    }
+
+    /// Why the solver itself stopped, when it did (not argmin's iteration limit).
+    pub fn exit(&self) -> Option<Termination> {
+        self.exit
     }
 
     /// How many trial steps were rejected.
@@ -161,7 +219,7 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
         let dmax = ne.jtwj.diagonal().iter().fold(0.0f64, |a, &v| a.max(v));
         self.lambda = self.settings.initial_lambda * if dmax > 0.0 { 1.0 } else { 0.0 };
         self.nu = 2.0;
-        self.converged = None;
+        self.exit = None;
         let cost = ne.cost;
         let grad = ne.jtwr.clone();
         self.current = Some(ne);
@@ -198,7 +256,7 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             .map(|i| step[i].abs() * diag[i].sqrt() / scale)
             .fold(0.0f64, f64::max);
         if step_se <= self.settings.step_tol || step.amax() < 1e-15 {
-            self.converged = Some("step below tolerance");
+            self.exit = Some(Termination::StepBelowTolerance);
             let cost = cur.cost;
             return Ok((state.param(p).cost(cost), None));
         }
@@ -217,7 +275,7 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             self.lambda *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
             self.nu = 2.0;
             if actual <= self.settings.cost_rtol * cur.cost {
-                self.converged = Some("cost change below tolerance");
+                self.exit = Some(Termination::CostChangeBelowTolerance);
             }
             let cost = ne.cost;
             let grad = ne.jtwr.clone();
@@ -237,13 +295,11 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
     }
 
     fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
-        if let Some(why) = self.converged {
-            return TerminationStatus::Terminated(TerminationReason::SolverExit(why.into()));
+        if self.exit.is_none() && self.lambda > self.settings.max_lambda {
+            self.exit = Some(Termination::DampingAtLimit);
         }
-        if self.lambda > self.settings.max_lambda {
-            return TerminationStatus::Terminated(TerminationReason::SolverExit(
-                "no further decrease (damping at its limit)".into(),
-            ));
+        if let Some(why) = self.exit {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit(why.name().into()));
         }
         TerminationStatus::NotTerminated
     }
@@ -290,6 +346,37 @@ mod tests {
             step_tol: -1.0,
             ..Default::default()
         };
-        assert!(s.validate().is_err());
+        match s.validate() {
+            Err(CalibrationError::OutOfRange {
+                setting: Setting::LmStepTol,
+                value,
+                expected: Range::PositiveFinite,
+            }) => assert_eq!(value, -1.0),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn exits_are_typed_and_named_as_argmin_reports_them() {
+        // Rosenbrock converges by one of the solver's own exits, not the iteration limit.
+        let res = Executor::new(Rosen, LevenbergMarquardt::default())
+            .configure(|s| s.param(DVector::from_vec(vec![-1.2, 1.0])).max_iters(200))
+            .run()
+            .unwrap();
+        let exit = res.solver().exit().expect("a solver exit");
+        let reason = res.state().get_termination_reason().unwrap();
+        assert_eq!(reason.text(), exit.name());
+        assert_eq!(Termination::from_argmin(Some(reason), Some(exit)), exit);
+        // Two iterations cannot converge from far: argmin's limit, whatever its text.
+        let res = Executor::new(Rosen, LevenbergMarquardt::default())
+            .configure(|s| s.param(DVector::from_vec(vec![-1.2, 1.0])).max_iters(2))
+            .run()
+            .unwrap();
+        let reason = res.state().get_termination_reason().unwrap();
+        assert_eq!(reason, &TerminationReason::MaxItersReached);
+        assert_eq!(
+            Termination::from_argmin(Some(reason), res.solver().exit()),
+            Termination::MaxIterations
+        );
     }
 }

@@ -31,31 +31,38 @@
 pub mod lm;
 mod report;
 
+pub use lm::Termination;
 pub use report::{
     t95, AxisValues, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier,
-    ParamEstimate, Parameters,
+    ParamEstimate, Parameters, ReportError, Status, Weighting,
 };
 
-use crate::model::{ModelKind, RigParams, PARAM_NAMES};
+use crate::model::{ModelKind, Param, RigParams};
 use crate::rig::Measurement;
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use rayon::prelude::*;
 use std::fmt;
-use std::str::FromStr;
 
-/// The loss on the normalised residuals.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Loss {
-    /// Plain least squares.
-    #[default]
-    Squared,
-    /// Huber, c = 1.345 robust scales.
-    Huber,
-    /// Cauchy, c = 2.385 robust scales.
-    Cauchy,
+crate::named_enum! {
+    /// The loss on the normalised residuals.
+    ///
+    /// ```
+    /// use dockcal::calibrate::Loss;
+    /// assert_eq!("l2".parse::<Loss>().unwrap(), Loss::Squared);
+    /// assert_eq!(Loss::Huber.to_string(), "huber");
+    /// ```
+    #[derive(Default)]
+    pub enum Loss ("loss") {
+        /// Plain least squares.
+        #[default]
+        Squared = "squared" | "l2",
+        /// Huber, c = 1.345 robust scales.
+        Huber = "huber",
+        /// Cauchy, c = 2.385 robust scales.
+        Cauchy = "cauchy",
+    }
 }
 
 impl Loss {
@@ -86,27 +93,71 @@ impl Loss {
     }
 }
 
-impl fmt::Display for Loss {
+crate::named_enum! {
+    /// A numeric calibration setting, by the name it has in the settings.
+    pub enum Setting ("setting") {
+        /// [`CalibrationSettings::max_iterations`].
+        MaxIterations = "max_iterations",
+        /// [`CalibrationSettings::outlier_threshold`].
+        OutlierThreshold = "outlier_threshold",
+        /// [`CalibrationSettings::rank_tolerance`].
+        RankTolerance = "rank_tolerance",
+        /// [`CalibrationSettings::condition_warning`].
+        ConditionWarning = "condition_warning",
+        /// [`LmSettings::initial_lambda`].
+        LmInitialLambda = "lm.initial_lambda",
+        /// [`LmSettings::cost_rtol`].
+        LmCostRtol = "lm.cost_rtol",
+        /// [`LmSettings::step_tol`].
+        LmStepTol = "lm.step_tol",
+        /// [`LmSettings::max_lambda`].
+        LmMaxLambda = "lm.max_lambda",
+    }
+}
+
+/// The range a setting must lie in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Range {
+    /// An integer ≥ 1.
+    AtLeastOne,
+    /// A finite number > 0.
+    PositiveFinite,
+    /// The open interval (0, 1).
+    OpenUnitInterval,
+    /// A number > 1.
+    AboveOne,
+}
+
+impl fmt::Display for Range {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
-            Loss::Squared => "squared",
-            Loss::Huber => "huber",
-            Loss::Cauchy => "cauchy",
+            Range::AtLeastOne => "at least 1",
+            Range::PositiveFinite => "positive and finite",
+            Range::OpenUnitInterval => "in (0, 1)",
+            Range::AboveOne => "above 1",
         })
     }
 }
 
-impl FromStr for Loss {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "squared" | "l2" => Ok(Loss::Squared),
-            "huber" => Ok(Loss::Huber),
-            "cauchy" => Ok(Loss::Cauchy),
-            _ => Err(format!(
-                "unknown loss `{s}` (expected squared, huber or cauchy)"
-            )),
-        }
+crate::named_enum! {
+    /// Which value of a parameter a setting gives.
+    pub enum ValueRole ("value role") {
+        /// The value it is held at ([`CalibrationSettings::fixed`]).
+        Fixed = "fixed",
+        /// The starting point ([`CalibrationSettings::initial`]).
+        Initial = "initial",
+    }
+}
+
+crate::named_enum! {
+    /// The stages of a fit, each a Levenberg–Marquardt run.
+    pub enum FitStage ("fit stage") {
+        /// Least squares with equal weights, or the log's sigmas.
+        Plain = "plain least-squares",
+        /// Each axis weighted by its residual variance (logs without sigmas).
+        AxisWeights = "per-axis reweighted",
+        /// The robust loss on MAD-scaled residuals.
+        Robust = "robust",
     }
 }
 
@@ -117,7 +168,7 @@ pub struct CalibrationSettings {
     pub model: ModelKind,
     /// The loss (default: squared).
     pub loss: Loss,
-    /// Parameters held at a value (rad), by index of [`PARAM_NAMES`].
+    /// Parameters held at a value (rad), by [`Param::index`].
     pub fixed: [Option<f64>; 5],
     /// Starting point (rad); fixed entries are overridden by `fixed`.
     pub initial: RigParams,
@@ -152,56 +203,79 @@ impl Default for CalibrationSettings {
 
 impl CalibrationSettings {
     /// Checks the settings.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{CalibrationError, CalibrationSettings, Range, Setting};
+    /// let s = CalibrationSettings { rank_tolerance: 2.0, ..Default::default() };
+    /// match s.validate() {
+    ///     Err(CalibrationError::OutOfRange { setting, value, expected }) => {
+    ///         assert_eq!((setting, value, expected), (Setting::RankTolerance, 2.0, Range::OpenUnitInterval));
+    ///     }
+    ///     other => panic!("{other:?}"),
+    /// }
+    /// ```
     pub fn validate(&self) -> Result<(), CalibrationError> {
-        let bad = |m: String| Err(CalibrationError::Settings(m));
+        let out = |setting, value, expected| {
+            Err(CalibrationError::OutOfRange {
+                setting,
+                value,
+                expected,
+            })
+        };
         if self.max_iterations == 0 {
-            return bad("max_iterations must be at least 1".into());
+            return out(Setting::MaxIterations, 0.0, Range::AtLeastOne);
         }
         if let Some(t) = self.outlier_threshold {
             if !(t.is_finite() && t > 0.0) {
-                return bad(format!("outlier threshold {t} must be positive"));
+                return out(Setting::OutlierThreshold, t, Range::PositiveFinite);
             }
         }
         if !(self.rank_tolerance > 0.0 && self.rank_tolerance < 1.0) {
-            return bad(format!(
-                "rank tolerance {} must lie in (0, 1)",
-                self.rank_tolerance
-            ));
+            let t = self.rank_tolerance;
+            return out(Setting::RankTolerance, t, Range::OpenUnitInterval);
         }
         if self.condition_warning.is_nan() || self.condition_warning <= 1.0 {
-            return bad(format!(
-                "condition warning {} must exceed 1",
-                self.condition_warning
-            ));
+            return out(
+                Setting::ConditionWarning,
+                self.condition_warning,
+                Range::AboveOne,
+            );
         }
-        for (k, f) in self.fixed.iter().enumerate() {
-            if let Some(v) = f {
-                if !v.is_finite() {
-                    return bad(format!("fixed value of {} is not finite", PARAM_NAMES[k]));
+        for p in Param::ALL.iter().copied() {
+            for (role, v) in [
+                (ValueRole::Fixed, self.fixed[p.index()]),
+                (ValueRole::Initial, Some(self.initial.to_array()[p.index()])),
+            ] {
+                if let Some(value) = v.filter(|v| !v.is_finite()) {
+                    return Err(CalibrationError::NotFinite {
+                        param: p,
+                        role,
+                        value,
+                    });
                 }
             }
         }
-        if self.initial.to_array().iter().any(|v| !v.is_finite()) {
-            return bad("initial parameters must be finite".into());
-        }
-        self.lm.validate().map_err(CalibrationError::Settings)
+        self.lm.validate()
     }
 
-    /// Holds parameter `name` at `value_rad`.
+    /// Holds parameter `param` at `value_rad`, which must be finite.
     ///
     /// ```
+    /// use dockcal::model::Param;
     /// let mut s = dockcal::calibrate::CalibrationSettings::default();
-    /// s.fix("bias_phi", 0.0).unwrap();
-    /// assert!(s.fix("delta9", 0.0).is_err());
+    /// s.fix(Param::BiasPhi, 0.0).unwrap();
+    /// assert_eq!(s.fixed[Param::BiasPhi.index()], Some(0.0));
+    /// assert!(s.fix(Param::Delta1, f64::NAN).is_err());
     /// ```
-    pub fn fix(&mut self, name: &str, value_rad: f64) -> Result<(), CalibrationError> {
-        let k = PARAM_NAMES.iter().position(|n| *n == name).ok_or_else(|| {
-            CalibrationError::Settings(format!(
-                "unknown parameter `{name}` (expected one of {})",
-                PARAM_NAMES.join(", ")
-            ))
-        })?;
-        self.fixed[k] = Some(value_rad);
+    pub fn fix(&mut self, param: Param, value_rad: f64) -> Result<(), CalibrationError> {
+        if !value_rad.is_finite() {
+            return Err(CalibrationError::NotFinite {
+                param,
+                role: ValueRole::Fixed,
+                value: value_rad,
+            });
+        }
+        self.fixed[param.index()] = Some(value_rad);
         Ok(())
     }
 }
@@ -209,9 +283,34 @@ impl CalibrationSettings {
 /// What can stop a calibration.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
-    /// The settings are inconsistent.
-    #[error("calibration settings: {0}")]
-    Settings(String),
+    /// A numeric setting lies outside its range.
+    #[error("calibration settings: {setting} = {value} must be {expected}")]
+    OutOfRange {
+        /// The setting.
+        setting: Setting,
+        /// Its value.
+        value: f64,
+        /// Where it must lie.
+        expected: Range,
+    },
+    /// A parameter's fixed or initial value is NaN or infinite.
+    #[error("calibration settings: the {role} value of {param} is {value}, not a finite number")]
+    NotFinite {
+        /// The parameter.
+        param: Param,
+        /// Which of its values.
+        role: ValueRole,
+        /// The value (rad).
+        value: f64,
+    },
+    /// Some rows of the log give sigmas and some do not.
+    #[error("calibration settings: some rows give sigmas and some do not ({with} with, {without} without)")]
+    MixedSigmas {
+        /// Rows with sigmas.
+        with: usize,
+        /// Rows without.
+        without: usize,
+    },
     /// Nothing to fit.
     #[error("the log has {rows} row(s), {} residuals: too few to fit {free} free parameters", 3 * rows)]
     TooFewRows {
@@ -223,9 +322,14 @@ pub enum CalibrationError {
     /// Every parameter is fixed.
     #[error("every parameter is fixed: nothing to fit")]
     NothingToFit,
-    /// The solver failed.
-    #[error("the least-squares solver failed: {0}")]
-    Solver(String),
+    /// The solver failed in one stage of the fit.
+    #[error("the least-squares solver failed in the {stage} stage: {message}")]
+    Solver {
+        /// The stage that failed.
+        stage: FitStage,
+        /// What went wrong (argmin's message, or what was missing).
+        message: String,
+    },
 }
 
 /// The weighted least-squares problem of one log.
@@ -410,41 +514,53 @@ fn mad_scale(v: &mut [f64]) -> f64 {
     1.4826 * *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
 }
 
-/// One Levenberg–Marquardt run: (free parameters, iterations, termination, solver).
-type LmRun<'a> = (DVector<f64>, u64, String, NormalEquations, LogProblem<'a>);
+/// One Levenberg–Marquardt run's outcome.
+struct LmRun<'a> {
+    /// The free parameters at the solution.
+    p: DVector<f64>,
+    iterations: u64,
+    termination: Termination,
+    normal: NormalEquations,
+    /// The problem, handed back for the next stage.
+    problem: LogProblem<'a>,
+}
 
 fn run_lm<'a>(
     problem: LogProblem<'a>,
     start: DVector<f64>,
     s: &CalibrationSettings,
-    observer: Option<&mut dyn FnMut(u64, f64)>,
+    stage: FitStage,
+    observer: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
+    let fail = |message: String| CalibrationError::Solver { stage, message };
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
-        .map_err(|e| CalibrationError::Solver(e.to_string()))?;
+        .map_err(|e| fail(e.to_string()))?;
     let state = res.state();
-    let iters = state.get_iter();
-    let reason = state
-        .get_termination_reason()
-        .map(|r| r.text().to_string())
-        .unwrap_or_else(|| "unknown".into());
+    let iterations = state.get_iter();
+    let termination = Termination::from_argmin(state.get_termination_reason(), res.solver().exit());
     let p = state
         .get_param()
         .cloned()
-        .ok_or_else(|| CalibrationError::Solver("no solution".into()))?;
-    if let Some(obs) = observer {
-        obs(iters, state.get_cost());
-    }
-    let ne =
-        res.solver().normal_equations().cloned().ok_or_else(|| {
-            CalibrationError::Solver("no normal equations at the solution".into())
-        })?;
+        .ok_or_else(|| fail("no solution".into()))?;
+    observer(iterations, state.get_cost());
+    let normal = res
+        .solver()
+        .normal_equations()
+        .cloned()
+        .ok_or_else(|| fail("no normal equations at the solution".into()))?;
     let problem = res
         .problem
         .take_problem()
-        .ok_or_else(|| CalibrationError::Solver("the problem was lost".into()))?;
-    Ok((p, iters, reason, ne, problem))
+        .ok_or_else(|| fail("the problem was lost".into()))?;
+    Ok(LmRun {
+        p,
+        iterations,
+        termination,
+        normal,
+        problem,
+    })
 }
 
 /// Fits the rig parameters to `rows` and reports estimates, uncertainties,
@@ -461,12 +577,18 @@ pub fn calibrate(
     calibrate_observed(rows, s, &mut |_, _| {})
 }
 
-/// [`calibrate`], calling `progress(iterations, cost)` after each solver run.
-pub fn calibrate_observed(
-    rows: &[Measurement],
-    s: &CalibrationSettings,
-    progress: &mut dyn FnMut(u64, f64),
-) -> Result<CalibrationReport, CalibrationError> {
+/// What a log and the settings leave to fit.
+struct Setup {
+    /// Every parameter's starting value, fixed ones at their value (rad).
+    base: [f64; 5],
+    /// Indices of the free parameters.
+    free: Vec<usize>,
+    /// Whether the rows give sigmas.
+    has_sigma: bool,
+}
+
+/// Checks the settings against the rows and lays out the free parameters.
+fn setup(rows: &[Measurement], s: &CalibrationSettings) -> Result<Setup, CalibrationError> {
     s.validate()?;
     let mut base = s.initial.to_array();
     for (k, f) in s.fixed.iter().enumerate() {
@@ -484,13 +606,115 @@ pub fn calibrate_observed(
             free: free.len(),
         });
     }
-    let has_sigma = rows.iter().all(|m| m.sigma.is_some());
-    let mixed = !has_sigma && rows.iter().any(|m| m.sigma.is_some());
-    if mixed {
-        return Err(CalibrationError::Settings(
-            "some rows give sigmas and some do not".into(),
-        ));
+    let with = rows.iter().filter(|m| m.sigma.is_some()).count();
+    if with != 0 && with != rows.len() {
+        return Err(CalibrationError::MixedSigmas {
+            with,
+            without: rows.len() - with,
+        });
     }
+    Ok(Setup {
+        base,
+        free,
+        has_sigma: with == rows.len(),
+    })
+}
+
+/// Stage 2 (no sigmas): weights each axis by its residual variance at `run`'s
+/// solution and fits again; `run` itself when the residuals vanish.
+fn reweight_axes<'a>(
+    run: LmRun<'a>,
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<LmRun<'a>, CalibrationError> {
+    let (n, k) = (run.problem.rows.len() as f64, run.problem.free.len() as f64);
+    // The per-axis objective at the solution is ½ Σ u² (unit weights): no pass needed.
+    let sums = run.problem.sums_at(&run.p);
+    let var: [f64; 3] = std::array::from_fn(|a| {
+        2.0 * sums.cost[a] / run.problem.axis_weight[a] / (n - k / 3.0).max(1.0)
+    });
+    let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
+    if vmax <= 0.0 {
+        return Ok(run);
+    }
+    let LmRun {
+        p,
+        iterations,
+        mut problem,
+        ..
+    } = run;
+    problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
+    let next = run_lm(problem, p, s, FitStage::AxisWeights, progress)?;
+    Ok(LmRun {
+        iterations: iterations + next.iterations,
+        ..next
+    })
+}
+
+/// Stage 3 (robust loss): scales by the MAD and reweights iteratively; twice,
+/// so the scale follows the robust fit.
+fn robust_rounds<'a>(
+    mut run: LmRun<'a>,
+    s: &CalibrationSettings,
+    has_sigma: bool,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<LmRun<'a>, CalibrationError> {
+    run.problem.loss = s.loss;
+    for _ in 0..2 {
+        let problem = &mut run.problem;
+        let mut u = problem.normalised_residuals(&problem.params(&run.p));
+        let mad: [f64; 3] = std::array::from_fn(|a| mad_scale(&mut u[a]).max(1e-12));
+        if has_sigma {
+            // The sigmas weight the rows; the MAD only sets where the loss turns robust.
+            problem.scale = mad;
+        } else {
+            // Without sigmas the MAD is the axis' noise: it weights the axis too.
+            problem.axis_weight =
+                std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
+            problem.scale = [1.0; 3];
+        }
+        let LmRun {
+            p,
+            iterations,
+            problem,
+            ..
+        } = run;
+        let next = run_lm(problem, p, s, FitStage::Robust, progress)?;
+        run = LmRun {
+            iterations: iterations + next.iterations,
+            ..next
+        };
+    }
+    Ok(run)
+}
+
+/// [`calibrate`], calling `progress(iterations, cost)` after each solver run.
+///
+/// ```
+/// use dockcal::calibrate::{calibrate_observed, CalibrationSettings};
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::rig::Measurement;
+/// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let rows: Vec<Measurement> = (0..36).map(|i| {
+///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 3.0);
+///     Measurement { line: i + 2, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+/// }).collect();
+/// let mut runs = 0;
+/// let rep = calibrate_observed(&rows, &CalibrationSettings::default(), &mut |_, _| runs += 1).unwrap();
+/// // Without sigmas: a plain fit, then one weighted by the per-axis residual variances.
+/// assert_eq!(runs, 2);
+/// assert!((rep.params.delta2_arcsec() + 18.0).abs() < 1e-6);
+/// ```
+pub fn calibrate_observed(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<CalibrationReport, CalibrationError> {
+    let Setup {
+        base,
+        free,
+        has_sigma,
+    } = setup(rows, s)?;
     let start = DVector::from_fn(free.len(), |i, _| base[free[i]]);
     let problem = LogProblem {
         rows,
@@ -502,66 +726,26 @@ pub fn calibrate_observed(
         scale: [1.0; 3],
         cache: std::sync::Mutex::new(None),
     };
-    let m = 3 * rows.len();
-    let k = free.len();
-
     // Stage 1: plain least squares (weighted by sigmas where given).
-    let (mut p, mut iters, mut reason, mut ne, mut problem) =
-        run_lm(problem, start, s, Some(progress))?;
-
-    // Stage 2 (no sigmas): weight each axis by its residual variance.
+    let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
     if !has_sigma {
-        // The per-axis objective at the solution is ½ Σ u² (unit weights): no pass needed.
-        let sums = problem.sums_at(&p);
-        let var: [f64; 3] = std::array::from_fn(|a| {
-            2.0 * sums.cost[a]
-                / problem.axis_weight[a]
-                / (rows.len() as f64 - k as f64 / 3.0).max(1.0)
-        });
-        let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
-        if vmax > 0.0 {
-            problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
-            let (p2, i2, r2, ne2, pr2) = run_lm(problem, p, s, Some(progress))?;
-            (p, ne, problem) = (p2, ne2, pr2);
-            iters += i2;
-            reason = r2;
-        }
+        run = reweight_axes(run, s, progress)?;
     }
-
-    // Stage 3 (robust): scale by MAD, reweight iteratively; twice, so the scale follows the robust fit.
     if s.loss != Loss::Squared {
-        problem.loss = s.loss;
-        for _ in 0..2 {
-            let mut u = problem.normalised_residuals(&problem.params(&p));
-            let mad: [f64; 3] = std::array::from_fn(|a| mad_scale(&mut u[a]).max(1e-12));
-            if has_sigma {
-                // The sigmas weight the rows; the MAD only sets where the loss turns robust.
-                problem.scale = mad;
-            } else {
-                // Without sigmas the MAD is the axis' noise: it weights the axis too.
-                problem.axis_weight =
-                    std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
-                problem.scale = [1.0; 3];
-            }
-            let (p2, i2, r2, ne2, pr2) = run_lm(problem, p, s, Some(progress))?;
-            (p, ne, problem) = (p2, ne2, pr2);
-            iters += i2;
-            reason = r2;
-        }
+        run = robust_rounds(run, s, has_sigma, progress)?;
     }
-
-    let estimate = problem.params(&p);
+    let estimate = run.problem.params(&run.p);
     report::build(report::Inputs {
         rows,
         settings: s,
-        problem: &problem,
+        problem: &run.problem,
         estimate,
-        normal: &ne,
+        normal: &run.normal,
         free: &free,
         has_sigma,
-        iterations: iters,
-        termination: reason,
-        n_residuals: m,
+        iterations: run.iterations,
+        termination: run.termination,
+        n_residuals: 3 * rows.len(),
     })
 }
 

@@ -1,15 +1,25 @@
 //! The calibration report: estimates, covariance, identifiability,
 //! residuals, outliers; printed for people and written as JSON for the
 //! later stages.
+//!
+//! [`build`] runs the report's stages in order: identifiability, covariance,
+//! the residual pass, outliers, the covariance's scale, lack of fit, χ²,
+//! warnings, assembly. Each is a function of its own below.
 
-use super::{CalibrationError, CalibrationSettings, LogProblem, Loss};
-use crate::model::{rad_to_arcsec, ModelKind, RigParams, PARAM_NAMES};
+use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
+use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, ModelKind, Param, RigParams};
 use crate::rig::Measurement;
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor, Normal, StudentsT};
 use std::fmt;
+use std::str::FromStr;
+
+/// `Some(x)` when `x` is finite: JSON has no inf or NaN, so those become `null`.
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
 
 /// One parameter's estimate, in arc-seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -23,40 +33,66 @@ pub struct ParamEstimate {
     pub fixed: bool,
 }
 
-/// The five estimates, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Parameters {
-    /// δ₁.
-    pub delta1: ParamEstimate,
-    /// δ₂.
-    pub delta2: ParamEstimate,
-    /// Δψ.
-    pub bias_psi: ParamEstimate,
-    /// Δθ.
-    pub bias_theta: ParamEstimate,
-    /// Δφ.
-    pub bias_phi: ParamEstimate,
-}
+/// How many parameters a report holds: one per [`Param`].
+const N_PARAMS: usize = Param::ALL.len();
+
+/// The estimates keyed by [`Param`]; every parameter has one. In JSON an
+/// object keyed by the parameters' names (`parameters.delta1.value_arcsec`).
+///
+/// ```
+/// use dockcal::calibrate::{ParamEstimate, Parameters};
+/// use dockcal::model::Param;
+/// let p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: q.index() as f64, std_arcsec: None, fixed: false });
+/// assert_eq!(p[Param::BiasTheta].value_arcsec, 3.0);
+/// let json = serde_json::to_value(p).unwrap();
+/// assert_eq!(json["bias_theta"]["value_arcsec"], 3.0);
+/// assert_eq!(serde_json::from_value::<Parameters>(json).unwrap(), p);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Parameters([ParamEstimate; N_PARAMS]);
 
 impl Parameters {
-    fn from_array(a: [ParamEstimate; 5]) -> Self {
-        Self {
-            delta1: a[0],
-            delta2: a[1],
-            bias_psi: a[2],
-            bias_theta: a[3],
-            bias_phi: a[4],
-        }
+    /// The estimates `f(p)` for every parameter `p`.
+    pub fn from_fn(mut f: impl FnMut(Param) -> ParamEstimate) -> Self {
+        Self(std::array::from_fn(|k| f(Param::ALL[k])))
     }
-    /// The estimates in the order of [`PARAM_NAMES`].
-    pub fn to_array(&self) -> [ParamEstimate; 5] {
-        [
-            self.delta1,
-            self.delta2,
-            self.bias_psi,
-            self.bias_theta,
-            self.bias_phi,
-        ]
+
+    /// The estimates with their parameters, in the order of [`Param::ALL`].
+    pub fn iter(&self) -> impl Iterator<Item = (Param, &ParamEstimate)> {
+        Param::ALL.iter().copied().zip(self.0.iter())
+    }
+
+    /// The estimates in arc-seconds, as a [`RigParams`] in radians.
+    pub fn rig_params(&self) -> RigParams {
+        RigParams::from_array(std::array::from_fn(|k| {
+            arcsec_to_rad(self.0[k].value_arcsec)
+        }))
+    }
+}
+
+impl std::ops::Index<Param> for Parameters {
+    type Output = ParamEstimate;
+    fn index(&self, p: Param) -> &ParamEstimate {
+        &self.0[p.index()]
+    }
+}
+
+impl Serialize for Parameters {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(self.iter())
+    }
+}
+
+impl<'de> Deserialize<'de> for Parameters {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut map = std::collections::BTreeMap::<Param, ParamEstimate>::deserialize(d)?;
+        let mut out = [None; N_PARAMS];
+        for (k, p) in Param::ALL.iter().enumerate() {
+            out[k] = Some(map.remove(p).ok_or_else(|| {
+                <D::Error as serde::de::Error>::custom(format!("missing parameter `{p}`"))
+            })?);
+        }
+        Ok(Self(out.map(|e| e.expect("every parameter was read"))))
     }
 }
 
@@ -90,8 +126,8 @@ impl AxisValues {
 pub struct Outlier {
     /// Line in the log.
     pub line: usize,
-    /// `yaw`, `roll` or `pitch`.
-    pub axis: String,
+    /// The attitude axis.
+    pub axis: Axis,
     /// Residual measured − model (arcsec).
     pub residual_arcsec: f64,
     /// Studentized residual.
@@ -101,12 +137,12 @@ pub struct Outlier {
 /// χ² consistency of the residuals with the log's sigmas.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Chi2Check {
-    /// Σ (r/σ)² over the residuals used.
-    pub chi2: f64,
+    /// Σ (r/σ)² over the residuals used; `null` if it overflowed.
+    pub chi2: Option<f64>,
     /// Degrees of freedom.
     pub dof: f64,
-    /// P(χ²_dof ≥ chi2).
-    pub p_value: f64,
+    /// P(χ²_dof ≥ chi2); `null` when it cannot be computed.
+    pub p_value: Option<f64>,
     /// Whether 0.001 ≤ p ≤ 0.999.
     pub consistent: bool,
 }
@@ -115,27 +151,205 @@ pub struct Chi2Check {
 /// than the scatter of repeated measurements at one setpoint allows?
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LackOfFit {
-    /// `yaw`, `roll` or `pitch`.
-    pub axis: String,
-    /// F statistic: lack-of-fit mean square over pure-error mean square.
-    pub f: f64,
+    /// The attitude axis.
+    pub axis: Axis,
+    /// F statistic: lack-of-fit mean square over pure-error mean square; `null` if infinite.
+    pub f: Option<f64>,
     /// Degrees of freedom of the lack of fit (setpoints less the axis' share of parameters).
     pub dof_lack_of_fit: f64,
     /// Degrees of freedom of the pure error (rows less setpoints).
     pub dof_pure_error: f64,
-    /// P(F ≥ f) if the model fitted.
-    pub p_value: f64,
+    /// P(F ≥ f) if the model fitted; `null` when it cannot be computed.
+    pub p_value: Option<f64>,
 }
 
 /// Identifiability of the parameters from the column-scaled Jacobian.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Identifiability {
-    /// Condition number of the column-scaled Jacobian (free parameters).
-    pub condition_number: f64,
+    /// Condition number of the column-scaled Jacobian (free parameters);
+    /// `null` when infinite (the log leaves a direction undetermined).
+    pub condition_number: Option<f64>,
     /// Singular values of the column-scaled Jacobian, largest first.
     pub singular_values: Vec<f64>,
     /// Plain statements of what the log cannot determine; empty when all is determined.
     pub undetermined: Vec<String>,
+}
+
+crate::named_enum! {
+    /// How a calibration ended.
+    pub enum Status ("status") {
+        /// Every parameter is determined and the solver converged.
+        Converged = "converged",
+        /// The last solver stage stopped at its iteration limit.
+        MaxIterations = "max_iterations",
+        /// The log cannot determine some direction of the parameters.
+        Undetermined = "undetermined",
+    }
+}
+
+impl Status {
+    /// The status of a fit: undetermined first, then how the solver stopped.
+    pub fn of(determined: bool, termination: Termination) -> Self {
+        if !determined {
+            Status::Undetermined
+        } else if termination == Termination::MaxIterations {
+            Status::MaxIterations
+        } else {
+            Status::Converged
+        }
+    }
+}
+
+/// How the residuals were weighted. In JSON the sentence [`fmt::Display`] writes.
+///
+/// ```
+/// use dockcal::calibrate::{Loss, Weighting};
+/// let w = Weighting::new(false, Loss::Huber);
+/// assert_eq!(w.to_string(), "per-axis residual variance; huber loss on MAD-scaled residuals");
+/// assert_eq!(w.to_string().parse::<Weighting>().unwrap(), w);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Weighting {
+    /// The log's per-row sigmas, taken as absolute; squared loss.
+    Sigmas,
+    /// The log's per-row sigmas with a robust loss on MAD-scaled residuals.
+    SigmasRobust(Loss),
+    /// Each axis by its residual variance, which scales the covariance; squared loss.
+    AxisVariance,
+    /// Each axis by its residual variance with a robust loss on MAD-scaled residuals.
+    AxisVarianceRobust(Loss),
+}
+
+const SIGMAS: &str = "per-row sigmas from the log, absolute";
+const AXIS_VARIANCE: &str = "per-axis residual variance";
+const SCALED: &str = " (covariance scaled by it)";
+const ROBUST: &str = " loss on MAD-scaled residuals";
+
+impl Weighting {
+    /// The weighting of a fit with or without the log's sigmas, under `loss`.
+    pub fn new(sigmas: bool, loss: Loss) -> Self {
+        match (sigmas, loss) {
+            (true, Loss::Squared) => Weighting::Sigmas,
+            (true, l) => Weighting::SigmasRobust(l),
+            (false, Loss::Squared) => Weighting::AxisVariance,
+            (false, l) => Weighting::AxisVarianceRobust(l),
+        }
+    }
+
+    /// The loss.
+    pub fn loss(&self) -> Loss {
+        match self {
+            Weighting::Sigmas | Weighting::AxisVariance => Loss::Squared,
+            Weighting::SigmasRobust(l) | Weighting::AxisVarianceRobust(l) => *l,
+        }
+    }
+
+    /// Whether the weights are the log's sigmas (absolute) rather than residual variances.
+    pub fn uses_sigmas(&self) -> bool {
+        matches!(self, Weighting::Sigmas | Weighting::SigmasRobust(_))
+    }
+}
+
+impl fmt::Display for Weighting {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Weighting::Sigmas => f.write_str(SIGMAS),
+            Weighting::SigmasRobust(l) => write!(f, "{SIGMAS}; {l}{ROBUST}"),
+            Weighting::AxisVariance => write!(f, "{AXIS_VARIANCE}{SCALED}"),
+            Weighting::AxisVarianceRobust(l) => write!(f, "{AXIS_VARIANCE}; {l}{ROBUST}"),
+        }
+    }
+}
+
+impl FromStr for Weighting {
+    type Err = ReportError;
+    fn from_str(s: &str) -> Result<Self, ReportError> {
+        let bad = || ReportError::Weighting {
+            given: s.to_string(),
+        };
+        let robust = |rest: &str| -> Result<Loss, ReportError> {
+            let loss = rest
+                .strip_prefix("; ")
+                .and_then(|r| r.strip_suffix(ROBUST))
+                .and_then(|l| l.parse::<Loss>().ok())
+                .ok_or_else(bad)?;
+            if loss == Loss::Squared {
+                return Err(bad());
+            }
+            Ok(loss)
+        };
+        if let Some(rest) = s.strip_prefix(SIGMAS) {
+            if rest.is_empty() {
+                return Ok(Weighting::Sigmas);
+            }
+            return robust(rest).map(Weighting::SigmasRobust);
+        }
+        if let Some(rest) = s.strip_prefix(AXIS_VARIANCE) {
+            if rest == SCALED {
+                return Ok(Weighting::AxisVariance);
+            }
+            return robust(rest).map(Weighting::AxisVarianceRobust);
+        }
+        Err(bad())
+    }
+}
+
+impl Serialize for Weighting {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Weighting {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = std::borrow::Cow::<'de, str>::deserialize(d)?;
+        s.parse().map_err(<D::Error as serde::de::Error>::custom)
+    }
+}
+
+/// What can be wrong with a calibration report's JSON.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Not JSON, or not a report's shape.
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// A `weighting` this version does not write.
+    #[error("unknown weighting `{given}`")]
+    Weighting {
+        /// The text read.
+        given: String,
+    },
+    /// The matrices' order is not the parameters' order.
+    #[error(
+        "parameter_order is [{}], expected [{}]",
+        join(found),
+        join(Param::ALL)
+    )]
+    ParameterOrder {
+        /// The order read.
+        found: Vec<Param>,
+    },
+}
+
+fn join(p: &[Param]) -> String {
+    p.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")
+}
+
+impl ReportError {
+    /// The line (1-based) of a JSON error; 0 for errors of the content as a whole.
+    pub fn line(&self) -> usize {
+        match self {
+            ReportError::Json(e) => e.line(),
+            _ => 0,
+        }
+    }
+    /// The column (1-based) of a JSON error; 0 for errors of the content as a whole.
+    pub fn column(&self) -> usize {
+        match self {
+            ReportError::Json(e) => e.column(),
+            _ => 0,
+        }
+    }
 }
 
 /// Everything a calibration found. The JSON form ([`CalibrationReport::to_json`])
@@ -148,8 +362,8 @@ pub struct CalibrationReport {
     pub correlation: Vec<Vec<Option<f64>>>,
     /// Covariance (arcsec²), same order.
     pub covariance_arcsec2: Vec<Vec<Option<f64>>>,
-    /// The order of the matrices' rows and columns.
-    pub parameter_order: Vec<String>,
+    /// The order of the matrices' rows and columns: [`Param::ALL`].
+    pub parameter_order: Vec<Param>,
     /// Residual RMS per axis over all rows (arcsec).
     pub residual_rms_arcsec: AxisValues,
     /// Robust (1.4826·MAD) residual scale per axis (arcsec for logs without sigmas; in σ units with).
@@ -160,16 +374,16 @@ pub struct CalibrationReport {
     pub loss: Loss,
     /// Rows fitted.
     pub n_rows: usize,
-    /// `converged`, `max_iterations` or `undetermined`.
-    pub status: String,
+    /// How the calibration ended.
+    pub status: Status,
     /// How the residuals were weighted.
-    pub weighting: String,
+    pub weighting: Weighting,
     /// Levenberg–Marquardt iterations, over all stages.
     pub iterations: u64,
     /// Why the last stage stopped.
-    pub termination: String,
-    /// The final objective.
-    pub final_cost: f64,
+    pub termination: Termination,
+    /// The final objective; `null` if not finite.
+    pub final_cost: Option<f64>,
     /// Identifiability.
     pub identifiability: Identifiability,
     /// χ² check, for logs with sigmas.
@@ -201,11 +415,11 @@ impl CalibrationReport {
         self.identifiability.undetermined.is_empty()
     }
 
-    /// Half-width (arcsec) of the two-sided 95 % interval of parameter `k`
-    /// (order of [`PARAM_NAMES`]); `None` for fixed or undetermined parameters.
-    pub fn half_width95_arcsec(&self, k: usize) -> Option<f64> {
+    /// Half-width (arcsec) of the two-sided 95 % interval of parameter `p`;
+    /// `None` for fixed or undetermined parameters.
+    pub fn half_width95_arcsec(&self, p: Param) -> Option<f64> {
         let t = self.std_dof.map_or(1.959964, t95);
-        self.parameters.to_array()[k].std_arcsec.map(|s| t * s)
+        self.parameters[p].std_arcsec.map(|s| t * s)
     }
 
     /// The JSON text of the report.
@@ -220,20 +434,23 @@ impl CalibrationReport {
     /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/calibration.json")).unwrap();
     /// let rep = CalibrationReport::from_json(&text).unwrap();
     /// assert!(rep.params.delta1 != 0.0);
+    /// let e = CalibrationReport::from_json("{\n  \"parameters\": 3\n}").unwrap_err();
+    /// assert_eq!(e.line(), 2);
     /// ```
-    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+    pub fn from_json(text: &str) -> Result<Self, ReportError> {
         let mut r: CalibrationReport = serde_json::from_str(text)?;
-        let v = r
-            .parameters
-            .to_array()
-            .map(|p| crate::model::arcsec_to_rad(p.value_arcsec));
-        r.params = RigParams::from_array(v);
+        if r.parameter_order != Param::ALL {
+            return Err(ReportError::ParameterOrder {
+                found: r.parameter_order,
+            });
+        }
+        r.params = r.parameters.rig_params();
         Ok(r)
     }
 
-    /// The covariance (rad²) in the order of [`PARAM_NAMES`], zero for fixed parameters.
+    /// The covariance (rad²) in the order of [`Param::ALL`], zero for fixed parameters.
     pub fn covariance_rad2(&self) -> [[f64; 5]; 5] {
-        let k = crate::model::arcsec_to_rad(1.0).powi(2);
+        let k = arcsec_to_rad(1.0).powi(2);
         std::array::from_fn(|i| {
             std::array::from_fn(|j| {
                 self.covariance_arcsec2
@@ -257,11 +474,9 @@ pub(super) struct Inputs<'a, 'b> {
     pub free: &'a [usize],
     pub has_sigma: bool,
     pub iterations: u64,
-    pub termination: String,
+    pub termination: Termination,
     pub n_residuals: usize,
 }
-
-const AXES: [&str; 3] = ["yaw", "roll", "pitch"];
 
 /// Joins coefficients and names into "0.71·delta1 − 0.70·bias_phi".
 fn combination(v: &[f64], names: &[&str]) -> String {
@@ -293,26 +508,13 @@ fn combination(v: &[f64], names: &[&str]) -> String {
     s
 }
 
-pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, CalibrationError> {
-    let k = inp.free.len();
-    let names: Vec<&str> = inp.free.iter().map(|&i| PARAM_NAMES[i]).collect();
-    let a = &inp.normal.jtwj;
-
-    // Identifiability: SVD of the column-scaled Jacobian, through JᵀWJ = VΣ²Vᵀ.
-    let d: Vec<f64> = (0..k).map(|i| a[(i, i)].max(0.0).sqrt()).collect();
-    let dmax = d.iter().fold(0.0f64, |x, &y| x.max(y));
-    let mut undetermined = Vec::new();
-    let live: Vec<usize> = (0..k)
-        .filter(|&i| d[i] > 1e-12 * dmax && d[i] > 0.0)
-        .collect();
-    for i in 0..k {
-        if !live.contains(&i) {
-            undetermined.push(format!(
-                "{} has no effect on any measured attitude in this log",
-                names[i]
-            ));
-        }
-    }
+/// The spectrum of the column-scaled JᵀWJ over the `live` parameters: its
+/// singular values (largest first), their eigenvector columns, and the eigenvectors.
+fn scaled_spectrum(
+    a: &DMatrix<f64>,
+    d: &[f64],
+    live: &[usize],
+) -> (Vec<f64>, Vec<usize>, DMatrix<f64>) {
     let scaled = DMatrix::from_fn(live.len(), live.len(), |i, j| {
         a[(live[i], live[j])] / (d[live[i]] * d[live[j]])
     });
@@ -323,17 +525,41 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         .iter()
         .map(|&i| eig.eigenvalues[i].max(0.0).sqrt())
         .collect();
+    (sv, order, eig.eigenvectors)
+}
+
+/// Stage 1, identifiability: the SVD of the column-scaled Jacobian, through
+/// JᵀWJ = VΣ²Vᵀ, and plain statements of what the log leaves undetermined.
+fn identifiability(inp: &Inputs<'_, '_>) -> Identifiability {
+    let k = inp.free.len();
+    let names: Vec<&str> = inp.free.iter().map(|&i| Param::ALL[i].name()).collect();
+    let a = &inp.normal.jtwj;
+    let d: Vec<f64> = (0..k).map(|i| a[(i, i)].max(0.0).sqrt()).collect();
+    let dmax = d.iter().fold(0.0f64, |x, &y| x.max(y));
+    let live: Vec<usize> = (0..k)
+        .filter(|&i| d[i] > 1e-12 * dmax && d[i] > 0.0)
+        .collect();
+    let mut undetermined: Vec<String> = (0..k)
+        .filter(|i| !live.contains(i))
+        .map(|i| {
+            format!(
+                "{} has no effect on any measured attitude in this log",
+                names[i]
+            )
+        })
+        .collect();
+    let (sv, order, vectors) = scaled_spectrum(a, &d, &live);
     let smax = sv.first().copied().unwrap_or(0.0);
     let smin = sv.last().copied().unwrap_or(0.0);
     let condition_number = if live.len() < k || smin <= 0.0 {
-        f64::INFINITY
+        None
     } else {
-        smax / smin
+        finite(smax / smin)
     };
     let live_names: Vec<&str> = live.iter().map(|&i| names[i]).collect();
     for (pos, &i) in order.iter().enumerate() {
         if sv[pos] < inp.settings.rank_tolerance * smax {
-            let v: Vec<f64> = eig.eigenvectors.column(i).iter().copied().collect();
+            let v: Vec<f64> = vectors.column(i).iter().copied().collect();
             undetermined.push(format!(
                 "the log cannot determine the combination {} (relative singular value {:.1e}): the data fit any value of it equally well",
                 combination(&v, &live_names),
@@ -342,75 +568,89 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         }
     }
     if !undetermined.is_empty() {
-        let psi0 = inp.rows[0].cmd.psi;
-        let tilt_free = inp.free.iter().any(|&i| i < 2);
-        if tilt_free && inp.rows.iter().all(|m| (m.cmd.psi - psi0).abs() < 1e-9) {
-            undetermined.push(format!(
-                "every pose has psi = {:.4} deg: at a single psi the tilts delta1, delta2 act exactly like a combination of the joint biases (at psi = 0 they have no effect at all); add poses at other psi, or hold delta1 and delta2 with --fix",
-                psi0.to_degrees()
-            ));
+        undetermined.extend(single_psi_note(inp));
+    }
+    Identifiability {
+        condition_number,
+        singular_values: sv,
+        undetermined,
+    }
+}
+
+/// Why a log at one ψ cannot determine the tilts, when that is the case.
+fn single_psi_note(inp: &Inputs<'_, '_>) -> Option<String> {
+    let psi0 = inp.rows[0].cmd.psi;
+    let tilt_free = inp.free.iter().any(|&i| i < 2);
+    (tilt_free && inp.rows.iter().all(|m| (m.cmd.psi - psi0).abs() < 1e-9)).then(|| format!(
+        "every pose has psi = {:.4} deg: at a single psi the tilts delta1, delta2 act exactly like a combination of the joint biases (at psi = 0 they have no effect at all); add poses at other psi, or hold delta1 and delta2 with --fix",
+        psi0.to_degrees()
+    ))
+}
+
+/// Stage 2, covariance: (JᵀWJ)⁻¹ of the free parameters, when all are determined.
+fn inverse_normal(a: &DMatrix<f64>, determined: bool) -> Option<DMatrix<f64>> {
+    if !determined {
+        return None;
+    }
+    a.clone()
+        .cholesky()
+        .map(|c| c.inverse())
+        .or_else(|| a.clone().try_inverse())
+}
+
+/// (JᵀWJ)⁻¹ spread over all five parameters, zero for the fixed ones.
+fn spread5(ai: &DMatrix<f64>, free: &[usize]) -> SMatrix<f64, 5, 5> {
+    let mut m = SMatrix::<f64, 5, 5>::zeros();
+    for (i, &fi) in free.iter().enumerate() {
+        for (j, &fj) in free.iter().enumerate() {
+            m[(fi, fj)] = ai[(i, j)];
         }
     }
-    let determined = undetermined.is_empty();
+    m
+}
 
-    // Covariance of the free parameters.
-    let ainv = if determined {
-        a.clone()
-            .cholesky()
-            .map(|c| c.inverse())
-            .or_else(|| a.clone().try_inverse())
-    } else {
-        None
-    };
+/// A row's normalised residuals u and leverages h, per axis.
+struct RowStat {
+    u: [f64; 3],
+    h: [f32; 3],
+}
 
-    // (JᵀWJ)⁻¹ spread over all five parameters, zero for the fixed ones.
-    let ainv5: Option<SMatrix<f64, 5, 5>> = ainv.as_ref().map(|ai| {
-        let mut m = SMatrix::<f64, 5, 5>::zeros();
-        for i in 0..k {
-            for j in 0..k {
-                m[(inp.free[i], inp.free[j])] = ai[(i, j)];
-            }
-        }
-        m
-    });
-    // Final pass: normalised residuals, leverage, robust weights.
-    let tuning = inp.problem.loss.tuning();
-    struct RowStat {
-        u: [f64; 3],
-        h: [f32; 3],
-    }
-    let stats: Vec<RowStat> = inp
-        .rows
+/// Stage 3, the residual pass: normalised residuals and, with a covariance,
+/// leverages (robustly weighted) of every row.
+fn residual_pass(inp: &Inputs<'_, '_>, ainv5: Option<&SMatrix<f64, 5, 5>>) -> Vec<RowStat> {
+    let pr = inp.problem;
+    let tuning = pr.loss.tuning();
+    inp.rows
         .par_iter()
         .map(|m| {
-            let (r, j) = inp.problem.residual(&inp.estimate, m);
-            let sw = inp.problem.sqrt_w(m);
+            let (r, j) = pr.residual(&inp.estimate, m);
+            let sw = pr.sqrt_w(m);
             let mut st = RowStat {
                 u: [0.0; 3],
                 h: [0.0; 3],
             };
             for ax in 0..3 {
                 st.u[ax] = r[ax] * sw[ax];
-                if let Some(ai) = &ainv5 {
+                if let Some(ai) = ainv5 {
                     let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
-                    let (_, omega) = inp
-                        .problem
-                        .loss
-                        .rho_weight(st.u[ax], tuning * inp.problem.scale[ax]);
+                    let (_, omega) = pr.loss.rho_weight(st.u[ax], tuning * pr.scale[ax]);
                     st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
                 }
             }
             st
         })
-        .collect();
+        .collect()
+}
+
+/// The RMS of the raw residuals (arcsec, u / √w) and the robust scale of the
+/// normalised ones, per axis.
+fn residual_scales(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3]) {
     let n = inp.rows.len() as f64;
-    let sw_axes = |m: &Measurement| inp.problem.sqrt_w(m);
-    // RMS in arcsec of the raw residuals: u / √w.
     let rms: [f64; 3] = std::array::from_fn(|ax| {
         let s: f64 = stats
             .iter()
             .zip(inp.rows)
-            .map(|(s, m)| (s.u[ax] / sw_axes(m)[ax]).powi(2))
+            .map(|(s, m)| (s.u[ax] / inp.problem.sqrt_w(m)[ax]).powi(2))
             .sum();
         rad_to_arcsec((s / n).sqrt())
     });
@@ -418,65 +658,74 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         let mut v: Vec<f64> = stats.iter().map(|s| s.u[ax]).collect();
         super::mad_scale(&mut v)
     });
-    let m = inp.n_residuals as f64;
-    let threshold = inp.settings.outlier_threshold.unwrap_or_else(|| {
+    (rms, robust_scale)
+}
+
+/// The studentized threshold: the settings', or Bonferroni at 1 % over `m` residuals.
+fn outlier_threshold(s: &CalibrationSettings, m: f64) -> f64 {
+    s.outlier_threshold.unwrap_or_else(|| {
         let nrm = Normal::new(0.0, 1.0).expect("standard normal");
         nrm.inverse_cdf(1.0 - 0.01 / (2.0 * m)).max(3.0)
-    });
+    })
+}
+
+/// Stage 4, outliers: the residuals whose |studentized value| exceeds
+/// `threshold`, largest first, and a per-row bit mask of the flagged axes
+/// (bit `ax`), so that later passes look a residual up in constant time.
+fn find_outliers(
+    inp: &Inputs<'_, '_>,
+    stats: &[RowStat],
+    robust_scale: &[f64; 3],
+    threshold: f64,
+) -> (Vec<Outlier>, Vec<u8>) {
     let mut outliers = Vec::new();
-    for (s, row) in stats.iter().zip(inp.rows) {
-        for ax in 0..3 {
+    let mut flags = vec![0u8; stats.len()];
+    for ((s, row), flag) in stats.iter().zip(inp.rows).zip(flags.iter_mut()) {
+        for (ax, axis) in Axis::ALL.iter().enumerate() {
             let scale = robust_scale[ax].max(1e-300);
             let t = s.u[ax] / (scale * (1.0 - s.h[ax] as f64).max(1e-6).sqrt());
             if t.abs() > threshold {
+                *flag |= 1 << ax;
                 outliers.push(Outlier {
                     line: row.line,
-                    axis: AXES[ax].into(),
-                    residual_arcsec: rad_to_arcsec(s.u[ax] / sw_axes(row)[ax]),
+                    axis: *axis,
+                    residual_arcsec: rad_to_arcsec(s.u[ax] / inp.problem.sqrt_w(row)[ax]),
                     studentized: t,
                 });
             }
         }
     }
     outliers.sort_by(|x, y| y.studentized.abs().total_cmp(&x.studentized.abs()));
-    let robust = inp.problem.loss != Loss::Squared;
-    let is_out = |row: &Measurement, ax: usize| {
-        robust
-            && outliers
-                .iter()
-                .any(|o| o.line == row.line && o.axis == AXES[ax])
-    };
+    (outliers, flags)
+}
 
-    // Scale factor of the covariance: 1 with sigmas (absolute), else the residual variance.
-    let weighted_ss: f64 = stats
+/// Stage 5, the covariance's scale: Σ ω u² over the residuals kept (a robust
+/// loss drops the flagged ones; `flags` as from [`find_outliers`]).
+fn weighted_ss(inp: &Inputs<'_, '_>, stats: &[RowStat], flags: &[u8], robust: bool) -> f64 {
+    let pr = inp.problem;
+    let tuning = pr.loss.tuning();
+    stats
         .iter()
-        .zip(inp.rows)
-        .map(|(s, row)| {
+        .zip(flags)
+        .map(|(s, &flag)| {
             (0..3)
-                .filter(|&ax| !is_out(row, ax))
+                .filter(|&ax| !(robust && flag & (1 << ax) != 0))
                 .map(|ax| {
-                    let (_, omega) = inp
-                        .problem
-                        .loss
-                        .rho_weight(s.u[ax], tuning * inp.problem.scale[ax]);
+                    let (_, omega) = pr.loss.rho_weight(s.u[ax], tuning * pr.scale[ax]);
                     omega * s.u[ax] * s.u[ax]
                 })
                 .sum::<f64>()
         })
-        .sum();
-    let used = m - if robust { outliers.len() as f64 } else { 0.0 };
-    let factor = if inp.has_sigma {
-        1.0
-    } else {
-        weighted_ss / (used - k as f64).max(1.0)
-    };
-    let mut warnings = Vec::new();
+        .sum()
+}
 
-    // Lack of fit from repeats: consecutive rows at the same commanded setpoint form a group.
-    // Each group's sums fold into the pure-error and lack-of-fit sums as it closes.
+/// Sums over groups of repeats (consecutive rows at one commanded setpoint):
+/// pure-error and lack-of-fit sums of squares per axis, and the number of groups.
+fn repeat_sums(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3], f64) {
     let (mut ss_pe, mut ss_lof) = ([0.0f64; 3], [0.0f64; 3]);
     let mut n_groups = 0.0;
     let mut cur: (f64, [f64; 3], [f64; 3]) = (0.0, [0.0; 3], [0.0; 3]);
+    // Each group's sums fold into the pure-error and lack-of-fit sums as it closes.
     let close = |g: &(f64, [f64; 3], [f64; 3]), pe: &mut [f64; 3], lof: &mut [f64; 3]| {
         if g.0 > 0.0 {
             for ax in 0..3 {
@@ -501,85 +750,109 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         }
     }
     close(&cur, &mut ss_pe, &mut ss_lof);
-    let dof_pe = n - n_groups;
-    let dof_lof = n_groups - k as f64 / 3.0;
-    let mut lack_of_fit = Vec::new();
-    if dof_pe >= 10.0 && dof_lof >= 3.0 {
-        for ax in 0..3 {
-            if ss_pe[ax] <= 0.0 {
-                continue;
-            }
-            let f = (ss_lof[ax] / dof_lof) / (ss_pe[ax] / dof_pe);
-            let p = FisherSnedecor::new(dof_lof, dof_pe)
-                .map(|d| 1.0 - d.cdf(f))
-                .unwrap_or(f64::NAN);
-            if p < 1e-3 {
-                warnings.push(format!(
-                    "the model does not fit the {} axis: its residuals vary with the setpoint far more than the repeats scatter (F = {f:.1} on {dof_lof:.0} and {dof_pe:.0} dof, p = {p:.1e}); the joints may have setpoint-dependent errors (such as the capture's) that constant biases cannot describe",
-                    AXES[ax]
-                ));
-            }
-            lack_of_fit.push(LackOfFit {
-                axis: AXES[ax].into(),
-                f,
-                dof_lack_of_fit: dof_lof,
-                dof_pure_error: dof_pe,
-                p_value: p,
-            });
-        }
+    (ss_pe, ss_lof, n_groups)
+}
+
+/// Stage 6, lack of fit from repeats: an F test per axis, with a warning for
+/// each axis the model does not fit.
+fn lack_of_fit(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> (Vec<LackOfFit>, Vec<String>) {
+    let (ss_pe, ss_lof, n_groups) = repeat_sums(inp, stats);
+    let dof_pe = inp.rows.len() as f64 - n_groups;
+    let dof_lof = n_groups - inp.free.len() as f64 / 3.0;
+    let (mut tests, mut warnings) = (Vec::new(), Vec::new());
+    if !(dof_pe >= 10.0 && dof_lof >= 3.0) {
+        return (tests, warnings);
     }
-    let chi2 = if inp.has_sigma {
-        let dof_c = (used - k as f64).max(1.0);
-        let p = ChiSquared::new(dof_c)
-            .map(|c| 1.0 - c.cdf(weighted_ss))
+    for (ax, axis) in Axis::ALL.iter().enumerate() {
+        if ss_pe[ax] <= 0.0 {
+            continue;
+        }
+        let f = (ss_lof[ax] / dof_lof) / (ss_pe[ax] / dof_pe);
+        let p = FisherSnedecor::new(dof_lof, dof_pe)
+            .map(|d| 1.0 - d.cdf(f))
             .unwrap_or(f64::NAN);
-        let consistent = (0.001..=0.999).contains(&p);
-        if !consistent {
+        if p < 1e-3 {
             warnings.push(format!(
-                "chi-square {weighted_ss:.1} on {dof_c} degrees of freedom (p = {p:.2e}): the residuals are {} than the log's sigmas say{}",
-                if weighted_ss > dof_c { "larger" } else { "smaller" },
-                if weighted_ss > dof_c { "; either the sigmas are too small or the model does not fit" } else { "; the sigmas look too large" }
+                "the model does not fit the {axis} axis: its residuals vary with the setpoint far more than the repeats scatter (F = {f:.1} on {dof_lof:.0} and {dof_pe:.0} dof, p = {p:.1e}); the joints may have setpoint-dependent errors (such as the capture's) that constant biases cannot describe"
             ));
         }
-        Some(Chi2Check {
-            chi2: weighted_ss,
-            dof: dof_c,
-            p_value: p,
-            consistent,
-        })
-    } else {
-        None
-    };
+        tests.push(LackOfFit {
+            axis: *axis,
+            f: finite(f),
+            dof_lack_of_fit: dof_lof,
+            dof_pure_error: dof_pe,
+            p_value: finite(p),
+        });
+    }
+    (tests, warnings)
+}
 
-    // Standard deviations and correlations in the full order.
+/// Stage 7, χ² of the residuals against the log's sigmas on `dof` degrees of
+/// freedom, with a warning when inconsistent.
+fn chi2_check(chi2: f64, dof: f64) -> (Chi2Check, Option<String>) {
+    let p = ChiSquared::new(dof)
+        .map(|c| 1.0 - c.cdf(chi2))
+        .unwrap_or(f64::NAN);
+    let consistent = (0.001..=0.999).contains(&p);
+    let warning = (!consistent).then(|| format!(
+        "chi-square {chi2:.1} on {dof} degrees of freedom (p = {p:.2e}): the residuals are {} than the log's sigmas say{}",
+        if chi2 > dof { "larger" } else { "smaller" },
+        if chi2 > dof { "; either the sigmas are too small or the model does not fit" } else { "; the sigmas look too large" }
+    ));
+    let check = Chi2Check {
+        chi2: finite(chi2),
+        dof,
+        p_value: finite(p),
+        consistent,
+    };
+    (check, warning)
+}
+
+/// A 5×5 matrix in the order of [`Param::ALL`], `None` off the free parameters.
+type Matrix5 = Vec<Vec<Option<f64>>>;
+
+/// Stage 8, the parameter table: estimates ± 1σ, covariance (arcsec²) and
+/// correlations from (JᵀWJ)⁻¹ scaled by `factor`.
+fn parameter_table(
+    inp: &Inputs<'_, '_>,
+    ainv: Option<&DMatrix<f64>>,
+    factor: f64,
+) -> (Parameters, Matrix5, Matrix5) {
     let mut cov = vec![vec![None; 5]; 5];
     let mut corr = vec![vec![None; 5]; 5];
     let mut std = [None; 5];
-    if let Some(ai) = &ainv {
-        for i in 0..k {
-            for j in 0..k {
+    if let Some(ai) = ainv {
+        for (i, &fi) in inp.free.iter().enumerate() {
+            for (j, &fj) in inp.free.iter().enumerate() {
                 let c = ai[(i, j)] * factor;
-                cov[inp.free[i]][inp.free[j]] = Some(rad_to_arcsec(1.0).powi(2) * c);
-                corr[inp.free[i]][inp.free[j]] =
-                    Some(c / (ai[(i, i)] * ai[(j, j)]).sqrt() / factor);
+                cov[fi][fj] = finite(rad_to_arcsec(1.0).powi(2) * c);
+                corr[fi][fj] = finite(c / (ai[(i, i)] * ai[(j, j)]).sqrt() / factor);
             }
-            std[inp.free[i]] = Some(rad_to_arcsec((ai[(i, i)] * factor).sqrt()));
+            std[fi] = finite(rad_to_arcsec((ai[(i, i)] * factor).sqrt()));
         }
     }
     let est = inp.estimate.to_arcsec();
-    let parameters = Parameters::from_array(std::array::from_fn(|i| ParamEstimate {
-        value_arcsec: est[i],
-        std_arcsec: std[i],
-        fixed: inp.settings.fixed[i].is_some(),
-    }));
+    let parameters = Parameters::from_fn(|p| ParamEstimate {
+        value_arcsec: est[p.index()],
+        std_arcsec: std[p.index()],
+        fixed: inp.settings.fixed[p.index()].is_some(),
+    });
+    (parameters, cov, corr)
+}
 
-    if determined && condition_number > inp.settings.condition_warning {
+/// Stage 9, the warnings on conditioning, the model, the loss and the solver.
+fn fit_warnings(inp: &Inputs<'_, '_>, ident: &Identifiability, n_outliers: usize) -> Vec<String> {
+    let s = inp.settings;
+    let mut warnings = Vec::new();
+    let condition = ident.condition_number.unwrap_or(f64::INFINITY);
+    if ident.undetermined.is_empty() && condition > s.condition_warning {
         warnings.push(format!(
-            "the parameters are ill-conditioned in this log: condition number {condition_number:.3e} of the column-scaled Jacobian (warning above {:.0e}); their uncertainties are large and strongly correlated",
-            inp.settings.condition_warning
+            "the parameters are ill-conditioned in this log: condition number {condition:.3e} of the column-scaled Jacobian (warning above {:.0e}); their uncertainties are large and strongly correlated",
+            s.condition_warning
         ));
     }
-    if inp.settings.model == ModelKind::Closed {
+    if s.model == ModelKind::Closed {
+        let est = inp.estimate.to_arcsec();
         let dmax = est[0].abs().max(est[1].abs());
         if dmax > 300.0 {
             warnings.push(format!(
@@ -587,67 +860,76 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
             ));
         }
     }
-    if !robust && !outliers.is_empty() {
+    if inp.problem.loss == Loss::Squared && n_outliers > 0 {
         warnings.push(format!(
-            "{} residuals are outliers under the squared loss, which they pull on: consider --loss huber or --loss cauchy",
-            outliers.len()
+            "{n_outliers} residuals are outliers under the squared loss, which they pull on: consider --loss huber or --loss cauchy"
         ));
     }
-    if inp.termination.contains("Maximum number") {
+    if inp.termination == Termination::MaxIterations {
         warnings.push(format!(
             "the solver stopped at its iteration limit ({}) before converging",
-            inp.settings.max_iterations
+            s.max_iterations
         ));
     }
-    let status = if !determined {
-        "undetermined"
-    } else if inp.termination.contains("Maximum number") {
-        "max_iterations"
+    warnings
+}
+
+/// Builds the report of a finished fit, stage by stage.
+pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, CalibrationError> {
+    let k = inp.free.len() as f64;
+    let ident = identifiability(&inp);
+    let determined = ident.undetermined.is_empty();
+    let ainv = inverse_normal(&inp.normal.jtwj, determined);
+    let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
+    let stats = residual_pass(&inp, ainv5.as_ref());
+    let (rms, robust_scale) = residual_scales(&inp, &stats);
+    let m = inp.n_residuals as f64;
+    let threshold = outlier_threshold(inp.settings, m);
+    let (outliers, flags) = find_outliers(&inp, &stats, &robust_scale, threshold);
+    let robust = inp.problem.loss != Loss::Squared;
+    let wss = weighted_ss(&inp, &stats, &flags, robust);
+    // Scale factor of the covariance: 1 with sigmas (absolute), else the residual variance.
+    let used = m - if robust { outliers.len() as f64 } else { 0.0 };
+    let factor = if inp.has_sigma {
+        1.0
     } else {
-        "converged"
+        wss / (used - k).max(1.0)
     };
-    let weighting = match (inp.has_sigma, robust) {
-        (true, false) => "per-row sigmas from the log, absolute".to_string(),
-        (true, true) => format!(
-            "per-row sigmas from the log, absolute; {} loss on MAD-scaled residuals",
-            inp.problem.loss
-        ),
-        (false, false) => "per-axis residual variance (covariance scaled by it)".to_string(),
-        (false, true) => format!(
-            "per-axis residual variance; {} loss on MAD-scaled residuals",
-            inp.problem.loss
-        ),
+    let (lack_of_fit, mut warnings) = lack_of_fit(&inp, &stats);
+    let chi2 = inp.has_sigma.then(|| {
+        let (check, warning) = chi2_check(wss, (used - k).max(1.0));
+        warnings.extend(warning);
+        check
+    });
+    let (parameters, covariance, correlation) = parameter_table(&inp, ainv.as_ref(), factor);
+    warnings.extend(fit_warnings(&inp, &ident, outliers.len()));
+    let robust_scale = if inp.has_sigma {
+        robust_scale
+    } else {
+        // in arcsec: u·σ_axis
+        std::array::from_fn(|ax| {
+            rad_to_arcsec(robust_scale[ax] / inp.problem.axis_weight[ax].sqrt())
+        })
     };
     Ok(CalibrationReport {
         parameters,
-        correlation: corr,
-        covariance_arcsec2: cov,
-        parameter_order: PARAM_NAMES.iter().map(|s| s.to_string()).collect(),
+        correlation,
+        covariance_arcsec2: covariance,
+        parameter_order: Param::ALL.to_vec(),
         residual_rms_arcsec: AxisValues::new(rms),
-        residual_robust_scale: AxisValues::new(if inp.has_sigma {
-            robust_scale
-        } else {
-            // in arcsec: u·σ_axis
-            std::array::from_fn(|ax| {
-                rad_to_arcsec(robust_scale[ax] / inp.problem.axis_weight[ax].sqrt())
-            })
-        }),
+        residual_robust_scale: AxisValues::new(robust_scale),
         model: inp.settings.model,
         loss: inp.problem.loss,
         n_rows: inp.rows.len(),
-        status: status.into(),
-        weighting,
+        status: Status::of(determined, inp.termination),
+        weighting: Weighting::new(inp.has_sigma, inp.problem.loss),
         iterations: inp.iterations,
         termination: inp.termination,
-        final_cost: inp.normal.cost,
-        identifiability: Identifiability {
-            condition_number,
-            singular_values: sv,
-            undetermined,
-        },
+        final_cost: finite(inp.normal.cost),
+        identifiability: ident,
         chi2,
         lack_of_fit,
-        std_dof: (!inp.has_sigma).then(|| (n - k as f64 / 3.0).max(1.0)),
+        std_dof: (!inp.has_sigma).then(|| (inp.rows.len() as f64 - k / 3.0).max(1.0)),
         outlier_threshold: threshold,
         outliers,
         warnings,
@@ -668,8 +950,13 @@ pub fn t95(dof: f64) -> f64 {
         .unwrap_or(1.959964)
 }
 
-impl fmt::Display for CalibrationReport {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+/// A value printed as before the `null`s: missing numbers print as NaN or inf.
+fn or_nan(x: Option<f64>) -> f64 {
+    x.unwrap_or(f64::NAN)
+}
+
+impl CalibrationReport {
+    fn fmt_header(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
             "calibration: {} rows, model {}, loss {}, weighting: {}",
@@ -681,34 +968,49 @@ impl fmt::Display for CalibrationReport {
             self.status,
             self.iterations,
             self.termination,
-            self.final_cost,
-            self.identifiability.condition_number
-        )?;
+            or_nan(self.final_cost),
+            self.identifiability
+                .condition_number
+                .unwrap_or(f64::INFINITY)
+        )
+    }
+
+    fn fmt_parameters(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "parameters (arcsec, ±1σ):")?;
-        for (name, p) in PARAM_NAMES.iter().zip(self.parameters.to_array()) {
+        for (name, p) in self.parameters.iter() {
             let std = match (p.fixed, p.std_arcsec) {
                 (true, _) => "fixed".to_string(),
                 (false, Some(s)) => format!("± {s:.4}"),
                 (false, None) => "undetermined".to_string(),
             };
-            writeln!(f, "  {name:<11} {:>12.4}  {std}", p.value_arcsec)?;
+            writeln!(f, "  {:<11} {:>12.4}  {std}", name.name(), p.value_arcsec)?;
         }
         writeln!(f, "correlations:")?;
         write!(f, "  {:<11}", "")?;
-        for n in PARAM_NAMES {
-            write!(f, " {:>10}", n)?;
+        for n in Param::ALL {
+            write!(f, " {:>10}", n.name())?;
         }
         writeln!(f)?;
-        for (i, n) in PARAM_NAMES.iter().enumerate() {
-            write!(f, "  {n:<11}")?;
-            for j in 0..5 {
-                match self.correlation[i][j] {
+        for (i, n) in Param::ALL.iter().enumerate() {
+            write!(f, "  {:<11}", n.name())?;
+            for j in 0..Param::ALL.len() {
+                match self
+                    .correlation
+                    .get(i)
+                    .and_then(|r| r.get(j))
+                    .copied()
+                    .flatten()
+                {
                     Some(c) => write!(f, " {c:>10.3}")?,
                     None => write!(f, " {:>10}", "-")?,
                 }
             }
             writeln!(f)?;
         }
+        Ok(())
+    }
+
+    fn fmt_statistics(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let r = self.residual_rms_arcsec;
         writeln!(
             f,
@@ -719,9 +1021,9 @@ impl fmt::Display for CalibrationReport {
             writeln!(
                 f,
                 "chi-square: {:.1} on {} dof, p = {:.3} ({})",
-                c.chi2,
+                c.chi2.unwrap_or(f64::INFINITY),
                 c.dof,
-                c.p_value,
+                or_nan(c.p_value),
                 if c.consistent {
                     "consistent with the sigmas"
                 } else {
@@ -733,37 +1035,57 @@ impl fmt::Display for CalibrationReport {
             writeln!(
                 f,
                 "lack of fit, {}: F = {:.2} on {:.0} and {:.0} dof, p = {:.3}",
-                l.axis, l.f, l.dof_lack_of_fit, l.dof_pure_error, l.p_value
+                l.axis,
+                l.f.unwrap_or(f64::INFINITY),
+                l.dof_lack_of_fit,
+                l.dof_pure_error,
+                or_nan(l.p_value)
             )?;
         }
+        Ok(())
+    }
+
+    fn fmt_outliers(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.outliers.is_empty() {
-            writeln!(
+            return writeln!(
                 f,
                 "outliers: none (|studentized residual| > {:.2})",
                 self.outlier_threshold
-            )?;
-        } else {
+            );
+        }
+        writeln!(
+            f,
+            "outliers: {} residuals with |studentized| > {:.2}:",
+            self.outliers.len(),
+            self.outlier_threshold
+        )?;
+        for o in self.outliers.iter().take(20) {
             writeln!(
                 f,
-                "outliers: {} residuals with |studentized| > {:.2}:",
-                self.outliers.len(),
-                self.outlier_threshold
+                "  line {:>7} {:<5} residual {:>10.3}\"  studentized {:>8.2}",
+                o.line,
+                o.axis.name(),
+                o.residual_arcsec,
+                o.studentized
             )?;
-            for o in self.outliers.iter().take(20) {
-                writeln!(
-                    f,
-                    "  line {:>7} {:<5} residual {:>10.3}\"  studentized {:>8.2}",
-                    o.line, o.axis, o.residual_arcsec, o.studentized
-                )?;
-            }
-            if self.outliers.len() > 20 {
-                writeln!(
-                    f,
-                    "  ... and {} more (all are in the JSON)",
-                    self.outliers.len() - 20
-                )?;
-            }
         }
+        if self.outliers.len() > 20 {
+            writeln!(
+                f,
+                "  ... and {} more (all are in the JSON)",
+                self.outliers.len() - 20
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for CalibrationReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.fmt_header(f)?;
+        self.fmt_parameters(f)?;
+        self.fmt_statistics(f)?;
+        self.fmt_outliers(f)?;
         for u in &self.identifiability.undetermined {
             writeln!(f, "NOT DETERMINED: {u}")?;
         }
@@ -771,5 +1093,95 @@ impl fmt::Display for CalibrationReport {
             writeln!(f, "warning: {w}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weighting_reads_the_sentences_earlier_versions_wrote() {
+        // The texts as written before the weighting was typed.
+        let old = [
+            ("per-row sigmas from the log, absolute", Weighting::Sigmas),
+            (
+                "per-row sigmas from the log, absolute; cauchy loss on MAD-scaled residuals",
+                Weighting::SigmasRobust(Loss::Cauchy),
+            ),
+            (
+                "per-axis residual variance (covariance scaled by it)",
+                Weighting::AxisVariance,
+            ),
+            (
+                "per-axis residual variance; huber loss on MAD-scaled residuals",
+                Weighting::AxisVarianceRobust(Loss::Huber),
+            ),
+        ];
+        for (text, w) in old {
+            assert_eq!(text.parse::<Weighting>().unwrap(), w, "{text}");
+            assert_eq!(w.to_string(), text);
+            let json = serde_json::to_string(&w).unwrap();
+            assert_eq!(serde_json::from_str::<Weighting>(&json).unwrap(), w);
+        }
+        for bad in [
+            "",
+            "per-axis residual variance",
+            "per-axis residual variance; squared loss on MAD-scaled residuals",
+            "per-row sigmas from the log, absolute; tukey loss on MAD-scaled residuals",
+        ] {
+            assert!(bad.parse::<Weighting>().is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn every_weighting_round_trips() {
+        for sigmas in [false, true] {
+            for &loss in Loss::ALL {
+                let w = Weighting::new(sigmas, loss);
+                assert_eq!((w.uses_sigmas(), w.loss()), (sigmas, loss));
+                assert_eq!(w.to_string().parse::<Weighting>().unwrap(), w);
+            }
+        }
+    }
+
+    #[test]
+    fn parameters_need_every_name() {
+        let one = r#"{"value_arcsec": 1.5, "std_arcsec": null, "fixed": true}"#;
+        let all: Vec<String> = Param::ALL
+            .iter()
+            .map(|p| format!("\"{p}\": {one}"))
+            .collect();
+        let p: Parameters = serde_json::from_str(&format!("{{{}}}", all.join(","))).unwrap();
+        assert!(p.iter().all(|(_, e)| e.value_arcsec == 1.5 && e.fixed));
+        let e = serde_json::from_str::<Parameters>(&format!("{{{}}}", all[..4].join(",")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing parameter `bias_phi`"), "{e}");
+        let e = serde_json::from_str::<Parameters>(&format!(
+            "{{{}, \"delta9\": {one}}}",
+            all.join(",")
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("unknown parameter `delta9`"), "{e}");
+    }
+
+    #[test]
+    fn status_follows_identifiability_then_the_solver() {
+        use Termination as T;
+        assert_eq!(
+            Status::of(false, T::StepBelowTolerance),
+            Status::Undetermined
+        );
+        assert_eq!(Status::of(false, T::MaxIterations), Status::Undetermined);
+        assert_eq!(Status::of(true, T::MaxIterations), Status::MaxIterations);
+        for t in [
+            T::StepBelowTolerance,
+            T::CostChangeBelowTolerance,
+            T::DampingAtLimit,
+        ] {
+            assert_eq!(Status::of(true, t), Status::Converged);
+        }
     }
 }

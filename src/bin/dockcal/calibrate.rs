@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::write_atomic;
-use dockcal::model::ModelKind;
+use dockcal::model::{ModelKind, Param};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Clone)]
@@ -77,8 +77,12 @@ impl FitArgs {
             let (name, value) = f
                 .split_once('=')
                 .with_context(|| format!("--fix `{f}`: expected NAME=VALUE"))?;
-            let v = parse_angle(value).with_context(|| format!("--fix {name}"))?;
-            s.fix(name.trim(), v)?;
+            let param: Param = name
+                .trim()
+                .parse()
+                .with_context(|| format!("--fix `{f}`"))?;
+            let v = parse_angle(value).with_context(|| format!("--fix {param}"))?;
+            s.fix(param, v)?;
         }
         s.validate()?;
         Ok(s)

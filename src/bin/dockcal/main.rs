@@ -64,7 +64,7 @@ fn exit_code(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
         if let Some(c) = cause.downcast_ref::<dockcal::calibrate::CalibrationError>() {
             return match c {
-                dockcal::calibrate::CalibrationError::Solver(_) => 1,
+                dockcal::calibrate::CalibrationError::Solver { .. } => 1,
                 _ => EXIT_BAD_INPUT,
             };
         }
