@@ -127,32 +127,32 @@ fn bad_fields_name_file_line_and_column() {
         (
             "1,2,3,,0.1,0.2",
             "missing",
-            &["log.csv:6:", "`yaw_deg`", "missing value"],
+            &["log.csv:6: `yaw_deg`: missing value (expected a number)"],
         ),
-        ("1,2,3,0.1,0.2", "ragged", &["log.csv:6:", "ragged row"]),
+        (
+            "1,2,3,0.1,0.2",
+            "ragged",
+            &["log.csv:6:1: ragged row: 5 fields where the header has 6"],
+        ),
         (
             "1,2,3,abc,0.1,0.2",
             "nan-text",
-            &["log.csv:6:", "`yaw_deg`", "`abc` is not a number"],
+            &["log.csv:6: `yaw_deg`: `abc` is not a number"],
         ),
         (
             "1,2,3,NaN,0.1,0.2",
             "nan",
-            &["log.csv:6:", "`yaw_deg`", "not a finite number"],
+            &["log.csv:6: `yaw_deg`: `NaN` is not a finite number"],
         ),
         (
             "1,2,3,0.1,inf,0.2",
             "inf",
-            &["log.csv:6:", "`roll_deg`", "not a finite number"],
+            &["log.csv:6: `roll_deg`: `inf` is not a finite number"],
         ),
         (
             "1,95,3,0.1,0.2,0.3",
             "domain",
-            &[
-                "log.csv:6:",
-                "`theta_cmd_deg`",
-                "outside the model's domain",
-            ],
+            &["log.csv:6: `theta_cmd_deg`: |theta| = 95° is outside the model's domain (|theta| < 90°)"],
         ),
     ];
     for (row, _name, needles) in cases {
@@ -190,12 +190,18 @@ fn skip_bad_rows_skips_and_counts() {
 fn bad_files_are_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let log = tmp.path().join("log.csv");
+    let empty = "the file is empty (expected a header row and measurements)";
     std::fs::write(&log, "").unwrap();
-    calibrate_fails(&log, &[], 2, &["log.csv:1:", "empty"]);
+    calibrate_fails(&log, &[], 2, &[&format!("log.csv:1:1: {empty}")]);
     std::fs::write(&log, "# only a comment\n").unwrap();
-    calibrate_fails(&log, &[], 2, &["log.csv:", "empty"]);
+    calibrate_fails(&log, &[], 2, &[&format!("log.csv:1:1: {empty}")]);
     std::fs::write(&log, format!("# c\n{HEADER}\n")).unwrap();
-    calibrate_fails(&log, &[], 2, &["log.csv:2:", "header but no rows"]);
+    calibrate_fails(
+        &log,
+        &[],
+        2,
+        &["log.csv:2:1: the log has a header but no rows"],
+    );
     std::fs::write(
         &log,
         "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg\n1,2,3,4,5\n",
@@ -205,22 +211,27 @@ fn bad_files_are_errors() {
         &log,
         &[],
         2,
-        &["log.csv:1:", "`pitch_deg`", "missing column"],
+        &["log.csv:1: `pitch_deg`: missing column (expected `pitch_deg` or `pitch_rad`; a log needs psi_cmd, theta_cmd, phi_cmd, yaw, roll, pitch; found psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg)"],
     );
     std::fs::write(&log, format!("{HEADER},yaw_rad\n1,2,3,4,5,6,7\n")).unwrap();
-    calibrate_fails(&log, &[], 2, &["both `yaw_deg` and `yaw_rad`"]);
+    calibrate_fails(
+        &log,
+        &[],
+        2,
+        &["log.csv:1: `yaw_deg`: both `yaw_deg` and `yaw_rad` are present; give one"],
+    );
     std::fs::write(&log, format!("{HEADER},yaw_sigma_arcsec\n1,2,3,4,5,6,7\n")).unwrap();
     calibrate_fails(
         &log,
         &[],
         2,
-        &["`roll_sigma_arcsec`", "all three sigma columns or none"],
+        &["log.csv:1: `roll_sigma_arcsec`: missing column: give all three sigma columns or none"],
     );
     calibrate_fails(
         &tmp.path().join("absent.csv"),
         &[],
         2,
-        &["absent.csv", "cannot read"],
+        &["absent.csv: cannot read: "],
     );
 }
 
@@ -228,19 +239,80 @@ fn bad_files_are_errors() {
 fn bad_options_are_usage_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let log = small_log(tmp.path());
-    calibrate_fails(
-        &log,
-        &["--fix", "delta3=1"],
-        2,
-        &["unknown parameter `delta3`"],
+    let names = "(expected delta1, delta2, bias_psi, bias_theta, bias_phi)";
+    let cases: [(&[&str], &[&str]); 9] = [
+        (
+            &["--fix", "delta3=1"],
+            &["error: --fix `delta3=1`: unknown parameter `delta3`", names],
+        ),
+        (
+            &["--fix", "delta1=abc"],
+            &["error: --fix delta1: `abc` is not a number"],
+        ),
+        (
+            &["--fix", "bias_phi=inf"],
+            &["error: --fix bias_phi: `inf` is not finite"],
+        ),
+        (
+            &["--fix", "delta1"],
+            &["error: --fix `delta1`: expected NAME=VALUE"],
+        ),
+        (
+            &["--loss", "tukey"],
+            &[
+                "error: invalid value 'tukey' for '--loss <LOSS>'",
+                "[possible values: squared, huber, cauchy]",
+            ],
+        ),
+        (
+            &["--max-iterations", "0"],
+            &["error: calibration settings: max_iterations = 0 must be at least 1"],
+        ),
+        (
+            &["--outlier-threshold=-1"],
+            &["error: calibration settings: outlier_threshold = -1 must be positive and finite"],
+        ),
+        (
+            &["--outlier-threshold", "NaN"],
+            &["error: calibration settings: outlier_threshold = NaN must be positive and finite"],
+        ),
+        (
+            &["--model", "linear"],
+            &[
+                "error: invalid value 'linear' for '--model <MODEL>'",
+                "exact, closed",
+            ],
+        ),
+    ];
+    for (extra, needles) in cases {
+        calibrate_fails(&log, extra, 2, needles);
+    }
+}
+
+#[test]
+fn loss_alias_l2_is_the_squared_loss() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = small_log(tmp.path());
+    let cal = tmp.path().join("cal.json");
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "calibrate",
+            log.to_str().unwrap(),
+            "--loss",
+            "l2",
+            "--out",
+            cal.to_str().unwrap(),
+        ],
     );
-    calibrate_fails(
-        &log,
-        &["--fix", "delta1=abc"],
-        2,
-        &["--fix delta1", "not a number"],
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    assert_eq!(rep["loss"], "squared");
+    assert_eq!(
+        rep["weighting"],
+        "per-axis residual variance (covariance scaled by it)"
     );
-    calibrate_fails(&log, &["--loss", "tukey"], 2, &["unknown loss `tukey`"]);
 }
 
 #[test]
@@ -344,7 +416,12 @@ fn undetermined_tilts_exit_3_and_write_nothing() {
         }
     }
     std::fs::write(&log, s).unwrap();
-    calibrate_fails(&log, &[], 3, &["cannot determine the parameters"]);
+    calibrate_fails(
+        &log,
+        &[],
+        3,
+        &["log.csv: the log cannot determine the parameters (see NOT DETERMINED above); no calibration written"],
+    );
     let o = dockcal(
         tmp.path(),
         &[
@@ -400,7 +477,12 @@ fn line_numbers_survive_block_boundaries() {
     for line in [40_001usize, 59_999] {
         let text = std::fs::read_to_string(&log).unwrap();
         set_line(&log, line, "1,2,3,x,0.1,0.2");
-        calibrate_fails(&log, &[], 2, &[&format!("big.csv:{line}:"), "`yaw_deg`"]);
+        calibrate_fails(
+            &log,
+            &[],
+            2,
+            &[&format!("big.csv:{line}: `yaw_deg`: `x` is not a number")],
+        );
         std::fs::write(&log, text).unwrap();
     }
 }
@@ -434,17 +516,27 @@ fn simulate_writes_log_and_truth_and_rejects_bad_options() {
     assert_eq!(truth["parameters"]["delta1"]["value_arcsec"], 40.0);
     assert_eq!(truth["n_rows"], 48);
     let out = tmp.path().join("o");
-    for bad in [
-        &["--truth", "delta3=1"][..],
-        &["--noise-arcsec", "1,2"],
-        &["--outlier-fraction", "2"],
-        &["--repeats", "0"],
-    ] {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["--truth", "delta3=1"],
+            "error: --truth: unknown parameter `delta3` (expected one of delta1, delta2, bias_psi, bias_theta, bias_phi)",
+        ),
+        (
+            &["--noise-arcsec", "1,2"],
+            "error: --noise-arcsec takes one value or three (yaw,roll,pitch)",
+        ),
+        (
+            &["--outlier-fraction", "2"],
+            "error: outlier fraction 2 must lie in [0, 1]",
+        ),
+        (&["--repeats", "0"], "error: repeats must be at least 1"),
+    ];
+    for (bad, message) in cases {
         let mut args = vec!["simulate", "--out"];
         let p = out.join("x.csv");
         args.push(p.to_str().unwrap());
         args.extend_from_slice(bad);
         let o = dockcal(&root(), &args);
-        assert_fails(&o, 2, &["error:"], &out);
+        assert_fails(&o, 2, &[message], &out);
     }
 }
