@@ -1,12 +1,12 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, compensate, dynamics, calibrate-1m.
+//! Names: model, sweep, compensate, dynamics, calibrate-1m, calibrate-huber-1m.
 
-use dockcal::calibrate::{calibrate, CalibrationSettings};
+use dockcal::calibrate::{calibrate, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, write_log, LogOptions};
 use dockcal::io::Problem;
-use dockcal::model::{JointAngles, ModelKind, RigParams};
+use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, Param, RigParams};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use std::hint::black_box;
 use std::path::Path;
@@ -65,7 +65,7 @@ fn bench_sweep() {
     let t2 = dockcal::io::paper::read_table2(pr.table2.as_ref().unwrap()).unwrap();
     let field = dockcal::analysis::KinematicErrorField::from_table2(&t2).unwrap();
     time("errors: dense sweep 201 x 201, both models", 10, || {
-        dockcal::analysis::sweep_envelope(&field, &pr.envelope, 201, pr.tolerance).unwrap()
+        dockcal::analysis::sweep_envelope(&field, &pr.rig.envelope, 201, pr.rig.tolerance).unwrap()
     });
 }
 
@@ -78,7 +78,7 @@ fn bench_calibrate() {
             poses: PoseSet::Random { n: 1_000_000 },
             ..Default::default()
         };
-        let log = simulate(&spec, &pr.envelope).unwrap();
+        let log = simulate(&spec, &pr.rig.envelope).unwrap();
         write_log(
             &path,
             &["# dockcal bench: 1,000,000 random poses"],
@@ -103,8 +103,40 @@ fn bench_calibrate() {
     println!(
         "    {} iterations, delta1 = {:.4} +- {:.4} arcsec",
         rep.iterations,
-        rep.parameters.delta1.value_arcsec,
-        rep.parameters.delta1.std_arcsec.unwrap()
+        rep.parameters[Param::Delta1].value_arcsec,
+        rep.parameters[Param::Delta1].std_arcsec.unwrap()
+    );
+}
+
+/// The robust fit's outlier pass on a large log with many outliers: it must be
+/// linear in the rows (a lookup per residual in the outlier list took 61 s at 320k rows).
+fn bench_calibrate_huber() {
+    let pr = problem();
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n: 1_000_000 },
+        outlier_fraction: 0.05,
+        outlier_sigma: arcsec_to_rad(60.0),
+        seed: 17,
+        ..Default::default()
+    };
+    let log = simulate(&spec, &pr.rig.envelope).unwrap();
+    let s = CalibrationSettings {
+        loss: Loss::Huber,
+        ..Default::default()
+    };
+    time(
+        "calibrate-huber-1m: Huber fit, 5 % outliers of 60\"",
+        3,
+        || calibrate(&log.rows, &s).unwrap(),
+    );
+    let rep = calibrate(&log.rows, &s).unwrap();
+    println!(
+        "    {} iterations, {} residuals flagged, {} outlier rows simulated, delta1 = {:.4} +- {:.4} arcsec",
+        rep.iterations,
+        rep.outliers.len(),
+        log.outlier_rows.len(),
+        rep.parameters[Param::Delta1].value_arcsec,
+        rep.parameters[Param::Delta1].std_arcsec.unwrap()
     );
 }
 
@@ -120,9 +152,9 @@ fn bench_compensate() {
             ..Default::default()
         };
         time(name, 3, || {
-            dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap()
+            dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap()
         });
-        let r = dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap();
+        let r = dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
         println!(
             "    worst {:.4}\" -> {:.6}\" (first stage {:.6}\"), mean {:.6}\"",
             r.worst_before_arcsec,
@@ -143,9 +175,9 @@ fn bench_compensate() {
 fn bench_dynamics() {
     let pr = problem();
     time("dynamics: the 24 groups' captures (rayon)", 5, || {
-        dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap()
+        dockcal::dynamics::run_groups(&pr.rig, &pr.capture, &|| {}).unwrap()
     });
-    let r = dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap();
+    let r = dockcal::dynamics::run_groups(&pr.rig, &pr.capture, &|| {}).unwrap();
     let steps: usize = r.iter().map(|g| g.stats.accepted).sum();
     let events: usize = r.iter().map(|g| g.stats.events).sum();
     println!("    {steps} accepted steps, {events} events over the 24 groups");
@@ -172,5 +204,8 @@ fn main() {
     }
     if want("calibrate-1m") {
         bench_calibrate();
+    }
+    if want("calibrate-huber-1m") {
+        bench_calibrate_huber();
     }
 }
