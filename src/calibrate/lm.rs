@@ -46,6 +46,16 @@ crate::named_enum! {
 impl Termination {
     /// The termination from argmin's reason, with `exit`, the solver's own
     /// exit, standing for a `SolverExit`.
+    ///
+    /// ```
+    /// use argmin::core::TerminationReason;
+    /// use dockcal::calibrate::Termination;
+    /// let t = Termination::from_argmin(Some(&TerminationReason::MaxItersReached), None);
+    /// assert_eq!(t, Termination::MaxIterations);
+    /// let exit = TerminationReason::SolverExit("any text".into());
+    /// let t = Termination::from_argmin(Some(&exit), Some(Termination::DampingAtLimit));
+    /// assert_eq!(t, Termination::DampingAtLimit);
+    /// ```
     pub fn from_argmin(reason: Option<&TerminationReason>, exit: Option<Termination>) -> Self {
         match reason {
             Some(TerminationReason::MaxItersReached) => Termination::MaxIterations,
@@ -190,6 +200,11 @@ impl LevenbergMarquardt {
     }
 
     /// Why the solver itself stopped, when it did (not argmin's iteration limit).
+    ///
+    /// ```
+    /// use dockcal::calibrate::lm::LevenbergMarquardt;
+    /// assert_eq!(LevenbergMarquardt::default().exit(), None);
+    /// ```
     pub fn exit(&self) -> Option<Termination> {
         self.exit
     }

@@ -58,11 +58,24 @@ impl Parameters {
     }
 
     /// The estimates with their parameters, in the order of [`Param::ALL`].
+    ///
+    /// ```
+    /// use dockcal::calibrate::{ParamEstimate, Parameters};
+    /// let p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 1.0, std_arcsec: None, fixed: false });
+    /// let names: Vec<_> = p.iter().map(|(q, _)| q.name()).collect();
+    /// assert_eq!(names, dockcal::model::PARAM_NAMES);
+    /// ```
     pub fn iter(&self) -> impl Iterator<Item = (Param, &ParamEstimate)> {
         Param::ALL.iter().copied().zip(self.0.iter())
     }
 
     /// The estimates in arc-seconds, as a [`RigParams`] in radians.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{ParamEstimate, Parameters};
+    /// let p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: 3600.0 * q.index() as f64, std_arcsec: None, fixed: false });
+    /// assert!((p.rig_params().bias_phi - 4f64.to_radians()).abs() < 1e-15);
+    /// ```
     pub fn rig_params(&self) -> RigParams {
         RigParams::from_array(std::array::from_fn(|k| {
             arcsec_to_rad(self.0[k].value_arcsec)
@@ -189,6 +202,13 @@ crate::named_enum! {
 
 impl Status {
     /// The status of a fit: undetermined first, then how the solver stopped.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{Status, Termination};
+    /// assert_eq!(Status::of(true, Termination::MaxIterations), Status::MaxIterations);
+    /// assert_eq!(Status::of(false, Termination::StepBelowTolerance), Status::Undetermined);
+    /// assert_eq!(Status::Converged.to_string(), "converged");
+    /// ```
     pub fn of(determined: bool, termination: Termination) -> Self {
         if !determined {
             Status::Undetermined
@@ -237,6 +257,13 @@ impl Weighting {
     }
 
     /// The loss.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{Loss, Weighting};
+    /// assert_eq!(Weighting::SigmasRobust(Loss::Cauchy).loss(), Loss::Cauchy);
+    /// assert!(Weighting::SigmasRobust(Loss::Cauchy).uses_sigmas());
+    /// assert_eq!(Weighting::AxisVariance.loss(), Loss::Squared);
+    /// ```
     pub fn loss(&self) -> Loss {
         match self {
             Weighting::Sigmas | Weighting::AxisVariance => Loss::Squared,
