@@ -4,13 +4,28 @@
 //! `psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg`; each
 //! may end in `_rad` instead. Optional per-row standard deviations are
 //! `yaw_sigma_arcsec,roll_sigma_arcsec,pitch_sigma_arcsec` (all three or
-//! none). Column order is free, other columns are ignored, and lines that
-//! start with `#` are comments.
+//! none). Column order is free and other columns are ignored.
+//!
+//! The text follows the rules of [`super::records`]: a line whose first
+//! non-blank character is `#` is a comment; blank lines are skipped; CRLF
+//! line ends and a UTF-8 byte-order mark are accepted; quotes follow
+//! RFC 4180 (a quoted field may span lines); whitespace around a field is
+//! trimmed; a trailing comma is one more, empty, field. Lines are counted
+//! from the top of the file, comments, blank lines and quoted line ends
+//! included.
+//!
+//! The input is read once, front to back (a pipe works), in blocks of
+//! 1 MiB parsed in parallel. Each block ends at a line end outside quotes;
+//! a block without any `"` is split by a fast comma splitter, one with a
+//! `"` by the csv crate. The two follow the same rules (a property test
+//! checks that they give the same rows and errors).
 
-use super::{csv_error, header_line, parse_finite, CsvPos, IoError};
+use super::records::{self, Header, HeaderSearch, Splitter};
+use super::{parse_finite, ragged_row, CsvPos, IoError};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles};
 use crate::rig::Measurement;
 use rayon::prelude::*;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// How to read a log.
@@ -51,67 +66,111 @@ pub const SIGMA_COLUMNS: [&str; 3] = [
     "pitch_sigma_arcsec",
 ];
 
+/// The size of the blocks parsed in parallel.
+const BLOCK: usize = 1 << 20;
+/// How many blocks are read before they are parsed in parallel.
+const BATCH: usize = 16;
+
+/// One angle column of the log.
+#[derive(Debug)]
 struct Column {
     index: usize,
     name: String,
     radians: bool,
 }
 
-/// The angle columns, the sigma columns if any, and the ignored column names.
-type LocatedColumns = (Vec<Column>, Option<Vec<usize>>, Vec<String>);
+/// Where the log's quantities sit in its rows.
+#[derive(Debug)]
+struct Layout {
+    /// The six angle columns, in the order of [`LOG_QUANTITIES`].
+    cols: Vec<Column>,
+    /// The three sigma columns, if given.
+    sigma: Option<Vec<usize>>,
+    /// The names of the columns not used.
+    ignored: Vec<String>,
+    /// The header's field count: every row must have as many.
+    n_fields: usize,
+}
 
-fn locate(path: &Path, headers: &csv::StringRecord) -> Result<LocatedColumns, IoError> {
-    let line = header_line(path);
-    let err = |key: &str, message: String| IoError::Value {
+/// An error about the header's column `key`.
+fn header_error(path: &Path, header: &Header, key: &str, message: String) -> IoError {
+    IoError::Value {
         path: path.to_path_buf(),
-        line,
+        line: header.line,
         key: key.to_string(),
         message,
-    };
-    let find = |name: &str| headers.iter().position(|h| h == name);
-    let mut used = vec![false; headers.len()];
-    let mut cols = Vec::new();
-    for q in LOG_QUANTITIES {
-        let (deg, rad) = (format!("{q}_deg"), format!("{q}_rad"));
-        let col = match (find(&deg), find(&rad)) {
-            (Some(i), None) => Column { index: i, name: deg, radians: false },
-            (None, Some(i)) => Column { index: i, name: rad, radians: true },
-            (Some(_), Some(_)) => return Err(err(&deg, format!("both `{deg}` and `{rad}` are present; give one"))),
-            (None, None) => {
-                return Err(err(
-                    &deg,
-                    format!(
-                        "missing column (expected `{deg}` or `{rad}`; a log needs psi_cmd, theta_cmd, phi_cmd, yaw, roll, pitch; found {})",
-                        headers.iter().collect::<Vec<_>>().join(",")
-                    ),
-                ))
-            }
-        };
-        used[col.index] = true;
-        cols.push(col);
     }
-    let sig: Vec<Option<usize>> = SIGMA_COLUMNS.iter().map(|c| find(c)).collect();
-    let sigma = if sig.iter().all(Option::is_none) {
-        None
-    } else if let Some(k) = sig.iter().position(Option::is_none) {
-        return Err(err(
+}
+
+/// The column of quantity `q`, as `q_deg` or `q_rad` (exactly one of them).
+fn angle_column(path: &Path, header: &Header, q: &str) -> Result<Column, IoError> {
+    let find = |name: &str| header.names.iter().position(|h| h == name);
+    let (deg, rad) = (format!("{q}_deg"), format!("{q}_rad"));
+    match (find(&deg), find(&rad)) {
+        (Some(i), None) => Ok(Column { index: i, name: deg, radians: false }),
+        (None, Some(i)) => Ok(Column { index: i, name: rad, radians: true }),
+        (Some(_), Some(_)) => Err(header_error(
+            path,
+            header,
+            &deg,
+            format!("both `{deg}` and `{rad}` are present; give one"),
+        )),
+        (None, None) => Err(header_error(
+            path,
+            header,
+            &deg,
+            format!(
+                "missing column (expected `{deg}` or `{rad}`; a log needs psi_cmd, theta_cmd, phi_cmd, yaw, roll, pitch; found {})",
+                header.names.join(",")
+            ),
+        )),
+    }
+}
+
+/// The three sigma columns, or none; one or two of them is an error.
+fn sigma_columns(path: &Path, header: &Header) -> Result<Option<Vec<usize>>, IoError> {
+    let sig: Vec<Option<usize>> = SIGMA_COLUMNS
+        .iter()
+        .map(|c| header.names.iter().position(|h| h == c))
+        .collect();
+    if sig.iter().all(Option::is_none) {
+        return Ok(None);
+    }
+    if let Some(k) = sig.iter().position(Option::is_none) {
+        return Err(header_error(
+            path,
+            header,
             SIGMA_COLUMNS[k],
             "missing column: give all three sigma columns or none".into(),
         ));
-    } else {
-        let idx: Vec<usize> = sig.into_iter().flatten().collect();
-        for &i in &idx {
-            used[i] = true;
-        }
-        Some(idx)
-    };
-    let ignored = headers
+    }
+    Ok(Some(sig.into_iter().flatten().collect()))
+}
+
+/// Finds the log's columns in its header.
+fn locate(path: &Path, header: &Header) -> Result<Layout, IoError> {
+    let cols = LOG_QUANTITIES
+        .iter()
+        .map(|q| angle_column(path, header, q))
+        .collect::<Result<Vec<_>, _>>()?;
+    let sigma = sigma_columns(path, header)?;
+    let mut used = vec![false; header.names.len()];
+    for i in cols.iter().map(|c| c.index).chain(sigma.iter().flatten().copied()) {
+        used[i] = true;
+    }
+    let ignored = header
+        .names
         .iter()
         .zip(&used)
         .filter(|(_, u)| !**u)
-        .map(|(h, _)| h.to_string())
+        .map(|(h, _)| h.clone())
         .collect();
-    Ok((cols, sigma, ignored))
+    Ok(Layout {
+        cols,
+        sigma,
+        ignored,
+        n_fields: header.names.len(),
+    })
 }
 
 /// Parses a field's bytes as a finite number: the fast path of [`parse_finite`],
@@ -123,35 +182,21 @@ fn parse_field(bytes: &[u8], pos: &CsvPos<'_>) -> Result<f64, IoError> {
     }
 }
 
-fn parse_row(
+/// The commanded joints and the measured attitude of a row, in radians.
+fn parse_angles(
     path: &Path,
     rec: &csv::ByteRecord,
     line: usize,
-    n_fields: usize,
     cols: &[Column],
-    sigma: &Option<Vec<usize>>,
-) -> Result<Measurement, IoError> {
-    if rec.len() != n_fields {
-        return Err(IoError::Syntax {
-            path: path.to_path_buf(),
-            line,
-            column: 1,
-            message: format!(
-                "ragged row: {} fields where the header has {n_fields}",
-                rec.len()
-            ),
-        });
-    }
+) -> Result<(JointAngles, Attitude), IoError> {
     let mut v = [0.0; 6];
     for (k, c) in cols.iter().enumerate() {
-        let x = parse_field(
-            &rec[c.index],
-            &CsvPos {
-                path,
-                line,
-                column: &c.name,
-            },
-        )?;
+        let pos = CsvPos {
+            path,
+            line,
+            column: &c.name,
+        };
+        let x = parse_field(&rec[c.index], &pos)?;
         v[k] = if c.radians { x } else { x.to_radians() };
     }
     let cmd = JointAngles::new(v[0], v[1], v[2]);
@@ -160,36 +205,58 @@ fn parse_row(
             crate::model::DomainError::OutOfRange { name: "psi", .. } => 0,
             _ => 1,
         };
-        return Err(CsvPos {
+        let pos = CsvPos {
             path,
             line,
             column: &cols[k].name,
-        }
-        .error(e));
+        };
+        return Err(pos.error(e));
     }
-    let sigma = match sigma {
-        None => None,
-        Some(idx) => {
-            let mut s = [0.0; 3];
-            for (k, &i) in idx.iter().enumerate() {
-                let pos = CsvPos {
-                    path,
-                    line,
-                    column: SIGMA_COLUMNS[k],
-                };
-                let x = parse_field(&rec[i], &pos)?;
-                if x <= 0.0 {
-                    return Err(pos.error(format!("{x} is not a positive standard deviation")));
-                }
-                s[k] = arcsec_to_rad(x);
-            }
-            Some(s)
+    Ok((cmd, Attitude::new(v[3], v[4], v[5])))
+}
+
+/// A row's three standard deviations in radians, from arcsec; each must be positive.
+fn parse_sigma(
+    path: &Path,
+    rec: &csv::ByteRecord,
+    line: usize,
+    idx: &[usize],
+) -> Result<[f64; 3], IoError> {
+    let mut s = [0.0; 3];
+    for (k, &i) in idx.iter().enumerate() {
+        let pos = CsvPos {
+            path,
+            line,
+            column: SIGMA_COLUMNS[k],
+        };
+        let x = parse_field(&rec[i], &pos)?;
+        if x <= 0.0 {
+            return Err(pos.error(format!("{x} is not a positive standard deviation")));
         }
+        s[k] = arcsec_to_rad(x);
+    }
+    Ok(s)
+}
+
+/// One row of the log as a measurement, or why not.
+fn parse_row(
+    path: &Path,
+    rec: &csv::ByteRecord,
+    line: usize,
+    layout: &Layout,
+) -> Result<Measurement, IoError> {
+    if rec.len() != layout.n_fields {
+        return Err(ragged_row(path, line, rec.len(), layout.n_fields));
+    }
+    let (cmd, att) = parse_angles(path, rec, line, &layout.cols)?;
+    let sigma = match &layout.sigma {
+        None => None,
+        Some(idx) => Some(parse_sigma(path, rec, line, idx)?),
     };
     Ok(Measurement {
         line,
         cmd,
-        att: Attitude::new(v[3], v[4], v[5]),
+        att,
         sigma,
     })
 }
@@ -201,106 +268,209 @@ fn shift_line(e: &mut IoError, offset: usize) {
     }
 }
 
-/// Parses one block of whole lines; lines are numbered from 1 within the block.
-/// Returns the rows, the errors (stopping at the first unless `keep_going`), and the block's line count.
-fn parse_block(
-    path: &Path,
-    bytes: &[u8],
-    n_fields: usize,
-    cols: &[Column],
-    sigma: &Option<Vec<usize>>,
-    keep_going: bool,
-) -> (Vec<Measurement>, Vec<IoError>, usize) {
-    let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
-    if !bytes.contains(&b'"') {
-        return parse_block_plain(path, bytes, n_fields, cols, sigma, keep_going, newlines);
-    }
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .comment(Some(b'#'))
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes);
-    let mut out = BlockRows::new(newlines, keep_going);
-    let mut rec = csv::ByteRecord::new();
-    loop {
-        let result = match rdr.read_byte_record(&mut rec) {
-            Ok(false) => break,
-            Ok(true) => {
-                let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
-                parse_row(path, &rec, line, n_fields, cols, sigma)
-            }
-            Err(e) => Err(csv_error(path, e)),
-        };
-        if !out.take(result) {
-            break;
-        }
-    }
-    out.finish()
-}
-
-/// The rows and errors of one block; stops at the first error unless `keep_going`.
+/// The rows and errors of one block, lines numbered from 1 within the block.
+#[derive(Debug)]
 struct BlockRows {
     rows: Vec<Measurement>,
     errs: Vec<IoError>,
+    /// The block's `\n` count, to number the next block's lines.
     newlines: usize,
-    keep_going: bool,
 }
 
-impl BlockRows {
-    fn new(newlines: usize, keep_going: bool) -> Self {
-        Self {
-            rows: Vec::with_capacity(newlines + 1),
-            errs: Vec::new(),
-            newlines,
-            keep_going,
-        }
-    }
-    /// Records a row's outcome; false when parsing should stop.
-    fn take(&mut self, r: Result<Measurement, IoError>) -> bool {
-        match r {
-            Ok(m) => self.rows.push(m),
-            Err(e) => {
-                self.errs.push(e);
-                return self.keep_going;
-            }
-        }
-        true
-    }
-    fn finish(self) -> (Vec<Measurement>, Vec<IoError>, usize) {
-        (self.rows, self.errs, self.newlines)
-    }
-}
-
-/// The fast path of [`parse_block`] for blocks without quotes: fields are split on commas.
-fn parse_block_plain(
+/// Parses one block of whole records with `splitter`; stops at the first
+/// error unless `keep_going`.
+fn parse_block(
     path: &Path,
     bytes: &[u8],
-    n_fields: usize,
-    cols: &[Column],
-    sigma: &Option<Vec<usize>>,
+    layout: &Layout,
     keep_going: bool,
-    newlines: usize,
-) -> (Vec<Measurement>, Vec<IoError>, usize) {
-    let mut out = BlockRows::new(newlines, keep_going);
-    let mut rec = csv::ByteRecord::new();
-    for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
-        let line = raw.strip_suffix(b"\r").unwrap_or(raw);
-        let first = line.iter().position(|b| !b.is_ascii_whitespace());
-        match first {
-            None => continue,
-            Some(k) if line[k] == b'#' => continue,
-            _ => {}
+    splitter: Splitter,
+) -> BlockRows {
+    let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
+    let mut rows = Vec::with_capacity(newlines + 1);
+    let mut errs = Vec::new();
+    let done = records::for_each_record(path, bytes, splitter, |line, rec| {
+        match parse_row(path, rec, line, layout) {
+            Ok(m) => rows.push(m),
+            Err(e) => errs.push(e),
         }
-        rec.clear();
-        for f in line.split(|&b| b == b',') {
-            rec.push_field(f.trim_ascii());
-        }
-        if !out.take(parse_row(path, &rec, i + 1, n_fields, cols, sigma)) {
-            break;
+        keep_going || errs.is_empty()
+    });
+    if let Err(e) = done {
+        errs.push(e);
+    }
+    BlockRows {
+        rows,
+        errs,
+        newlines,
+    }
+}
+
+/// Reads an input in blocks that each end at a record end (a line end
+/// outside quotes), or at the end of the input.
+struct BlockReader<R> {
+    input: R,
+    /// Bytes read past the last whole record.
+    carry: Vec<u8>,
+    eof: bool,
+    block: usize,
+}
+
+impl<R: Read> BlockReader<R> {
+    fn new(input: R, block: usize) -> Self {
+        Self {
+            input,
+            carry: Vec::new(),
+            eof: false,
+            block: block.max(1),
         }
     }
-    out.finish()
+
+    /// Reads into `buf` until it is full or the input ends; returns the count.
+    fn fill(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let mut got = 0;
+        while got < buf.len() {
+            match self.input.read(&mut buf[got..]) {
+                Ok(0) => {
+                    self.eof = true;
+                    break;
+                }
+                Ok(n) => got += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(got)
+    }
+
+    /// The next block, or `None` at the end of the input.
+    fn next_block(&mut self) -> std::io::Result<Option<Vec<u8>>> {
+        let mut buf = std::mem::take(&mut self.carry);
+        while !self.eof {
+            let start = buf.len();
+            buf.resize(start + self.block, 0);
+            let got = self.fill(&mut buf[start..])?;
+            buf.truncate(start + got);
+            if self.eof {
+                break;
+            }
+            if let Some(k) = records::whole_records_len(&buf) {
+                self.carry = buf.split_off(k);
+                return Ok(Some(buf));
+            }
+        }
+        Ok((!buf.is_empty()).then_some(buf))
+    }
+
+    /// Up to `n` next blocks (none at the end of the input).
+    fn next_batch(&mut self, n: usize) -> std::io::Result<Vec<Vec<u8>>> {
+        let mut blocks = Vec::with_capacity(n);
+        while blocks.len() < n {
+            match self.next_block()? {
+                Some(b) => blocks.push(b),
+                None => break,
+            }
+        }
+        Ok(blocks)
+    }
+}
+
+/// The rows of a log and the rows skipped.
+type Rows = (Vec<Measurement>, Vec<IoError>);
+
+/// Reads and parses the rows after the header (whose line is `header_line`).
+fn read_rows<R: Read>(
+    path: &Path,
+    blocks: &mut BlockReader<R>,
+    layout: &Layout,
+    header_line: usize,
+    opts: LogOptions,
+    size_hint: u64,
+) -> Result<Rows, IoError> {
+    let (mut rows, mut skipped) = (Vec::new(), Vec::new());
+    let mut offset = header_line;
+    loop {
+        let batch = blocks.next_batch(BATCH).map_err(|source| IoError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if batch.is_empty() {
+            return Ok((rows, skipped));
+        }
+        let parsed: Vec<BlockRows> = batch
+            .par_iter()
+            .map(|b| parse_block(path, b, layout, opts.skip_bad_rows, Splitter::for_text(b)))
+            .collect();
+        if rows.is_empty() {
+            let per_byte = parsed[0].rows.len() as f64 / batch[0].len().max(1) as f64;
+            let est = (size_hint as f64 * per_byte * 1.02) as usize;
+            rows.reserve(est.min(size_hint as usize / 8 + 16));
+        }
+        for mut b in parsed {
+            for mut e in b.errs {
+                shift_line(&mut e, offset);
+                if !opts.skip_bad_rows {
+                    return Err(e);
+                }
+                skipped.push(e);
+            }
+            for m in b.rows.iter_mut() {
+                m.line += offset;
+            }
+            rows.append(&mut b.rows);
+            offset += b.newlines;
+        }
+    }
+}
+
+/// The error for a log without usable rows.
+fn no_rows(path: &Path, header_line: usize, skipped: &[IoError]) -> IoError {
+    let message = match skipped.first() {
+        None => "the log has a header but no rows".to_string(),
+        Some(first) => format!(
+            "no usable rows: all {} rows were bad; the first: {first}",
+            skipped.len()
+        ),
+    };
+    IoError::Syntax {
+        path: path.to_path_buf(),
+        line: header_line,
+        column: 1,
+        message,
+    }
+}
+
+/// A warning when every value in the degree columns is so small that they look like radians.
+fn radian_warning(path: &Path, cols: &[Column], rows: &[Measurement]) -> Option<String> {
+    let deg_cols: Vec<usize> = (0..6).filter(|&k| !cols[k].radians).collect();
+    if deg_cols.is_empty() {
+        return None;
+    }
+    let max_deg = rows
+        .par_iter()
+        .map(|m| {
+            let v = [
+                m.cmd.psi,
+                m.cmd.theta,
+                m.cmd.phi,
+                m.att.yaw,
+                m.att.roll,
+                m.att.pitch,
+            ];
+            deg_cols
+                .iter()
+                .fold(0.0f64, |a, &k| a.max(v[k].to_degrees().abs()))
+        })
+        .reduce(|| 0.0, f64::max);
+    if !(max_deg > 0.0 && max_deg <= 0.2) {
+        return None;
+    }
+    let names: Vec<&str> = deg_cols.iter().map(|&k| cols[k].name.as_str()).collect();
+    Some(format!(
+        "{}: every value in the degree columns ({}) is at most {max_deg:.4} in magnitude: they look like radians; if so, name the columns `_rad`",
+        path.display(),
+        names.join(", ")
+    ))
 }
 
 /// Reads a rig log.
@@ -308,7 +478,8 @@ fn parse_block_plain(
 /// A row that fails (missing field, ragged row, not a number, NaN or inf, an
 /// angle outside the model's domain) is an error naming the file, the line and
 /// the column, unless `opts.skip_bad_rows`, when it is skipped and recorded.
-/// An empty file, or a header with no rows, is an error.
+/// An empty file, or a header with no rows, is an error. The file is read
+/// once, front to back, so `/dev/stdin` works.
 ///
 /// ```
 /// use dockcal::io::log::{read_log, LogOptions};
@@ -321,167 +492,46 @@ fn parse_block_plain(
 /// assert!((log.rows[0].cmd.psi - 2f64.to_radians()).abs() < 1e-15);
 /// ```
 pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
-    use std::io::{BufRead, Read};
-    let rerr = |source| IoError::Read {
+    let file = std::fs::File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
         source,
-    };
-    let file = std::fs::File::open(path).map_err(rerr)?;
-    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let mut reader = std::io::BufReader::with_capacity(1 << 20, file);
+    })?;
+    let size = file.metadata().map_or(0, |m| m.len());
+    read_log_from(path, file, size, opts, BLOCK)
+}
 
-    // The header: the first line that is not a comment or blank.
-    let mut line_no = 0usize;
-    let mut text = String::new();
-    let header_text = loop {
-        text.clear();
-        if reader.read_line(&mut text).map_err(rerr)? == 0 {
-            break None;
-        }
-        line_no += 1;
-        let t = text.trim();
-        if !t.is_empty() && !t.starts_with('#') {
-            break Some(t.to_string());
-        }
-    };
-    let Some(header_text) = header_text else {
-        return Err(IoError::Syntax {
-            path: path.to_path_buf(),
-            line: line_no.max(1),
-            column: 1,
-            message: "the file is empty (expected a header row and measurements)".into(),
-        });
-    };
-    let headers = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .trim(csv::Trim::All)
-        .from_reader(header_text.as_bytes())
-        .records()
-        .next()
-        .transpose()
-        .map_err(|e| csv_error(path, e))?
-        .unwrap_or_default();
-    let (cols, sigma, ignored_columns) = locate(path, &headers)?;
-    let n_fields = headers.len();
-
-    // The rows, in batches of blocks parsed in parallel; each block ends at a line end.
-    const BLOCK: usize = 1 << 20;
-    const BATCH: usize = 16;
-    let mut rows: Vec<Measurement> = Vec::new();
-    let mut skipped = Vec::new();
-    let mut carry: Vec<u8> = Vec::new();
-    let mut eof = false;
-    let mut first_line = line_no + 1;
-    while !eof {
-        let mut blocks: Vec<Vec<u8>> = Vec::with_capacity(BATCH);
-        while blocks.len() < BATCH && !eof {
-            let mut buf = std::mem::take(&mut carry);
-            let start = buf.len();
-            buf.resize(start + BLOCK, 0);
-            let mut got = start;
-            while got < buf.len() {
-                let n = reader.read(&mut buf[got..]).map_err(rerr)?;
-                if n == 0 {
-                    eof = true;
-                    break;
-                }
-                got += n;
-            }
-            buf.truncate(got);
-            if !eof {
-                match buf.iter().rposition(|&b| b == b'\n') {
-                    Some(k) => {
-                        carry = buf[k + 1..].to_vec();
-                        buf.truncate(k + 1);
-                    }
-                    None => {
-                        carry = buf;
-                        continue;
-                    }
-                }
-            }
-            if !buf.is_empty() {
-                blocks.push(buf);
-            }
-        }
-        let parsed: Vec<(Vec<Measurement>, Vec<IoError>, usize)> = blocks
-            .par_iter()
-            .map(|b| parse_block(path, b, n_fields, &cols, &sigma, opts.skip_bad_rows))
-            .collect();
-        if rows.is_empty() {
-            if let Some((r, _, _)) = parsed.first() {
-                let bytes = blocks[0].len().max(1) as f64;
-                let est = (size as f64 / bytes * r.len() as f64 * 1.02) as usize;
-                rows.reserve(est.min(size as usize / 8 + 16));
-            }
-        }
-        for (mut r, errs, newlines) in parsed {
-            let offset = first_line - 1;
-            for mut e in errs {
-                shift_line(&mut e, offset);
-                if !opts.skip_bad_rows {
-                    return Err(e);
-                }
-                skipped.push(e);
-            }
-            for m in r.iter_mut() {
-                m.line += offset;
-            }
-            rows.append(&mut r);
-            first_line += newlines;
-        }
-    }
-    if rows.is_empty() {
-        let why = if skipped.is_empty() {
-            "the log has a header but no rows".to_string()
-        } else {
-            format!(
-                "no usable rows: all {} rows were bad; the first: {}",
-                skipped.len(),
-                skipped[0]
-            )
-        };
-        return Err(IoError::Syntax {
-            path: path.to_path_buf(),
-            line: header_line(path),
-            column: 1,
-            message: why,
-        });
-    }
-    let mut warnings = Vec::new();
-    let deg_cols: Vec<usize> = (0..6).filter(|&k| !cols[k].radians).collect();
-    if !deg_cols.is_empty() {
-        let max_deg = rows
-            .par_iter()
-            .map(|m| {
-                let v = [
-                    m.cmd.psi,
-                    m.cmd.theta,
-                    m.cmd.phi,
-                    m.att.yaw,
-                    m.att.roll,
-                    m.att.pitch,
-                ];
-                deg_cols
-                    .iter()
-                    .fold(0.0f64, |a, &k| a.max(v[k].to_degrees().abs()))
+/// [`read_log`] from any input (`path` names it), in blocks of `block` bytes.
+fn read_log_from(
+    path: &Path,
+    input: impl Read,
+    size_hint: u64,
+    opts: LogOptions,
+    block: usize,
+) -> Result<RigLog, IoError> {
+    let mut reader = std::io::BufReader::with_capacity(block.max(8 << 10), input);
+    let header = match records::read_header(path, &mut reader)? {
+        HeaderSearch::Found(h) => h,
+        HeaderSearch::Missing { lines } => {
+            return Err(IoError::Syntax {
+                path: path.to_path_buf(),
+                line: lines.max(1),
+                column: 1,
+                message: "the file is empty (expected a header row and measurements)".into(),
             })
-            .reduce(|| 0.0, f64::max);
-        if max_deg > 0.0 && max_deg <= 0.2 {
-            let names: Vec<&str> = deg_cols.iter().map(|&k| cols[k].name.as_str()).collect();
-            warnings.push(format!(
-                "{}: every value in the degree columns ({}) is at most {max_deg:.4} in magnitude: they look like radians; if so, name the columns `_rad`",
-                path.display(),
-                names.join(", ")
-            ));
         }
+    };
+    let layout = locate(path, &header)?;
+    let mut blocks = BlockReader::new(reader, block);
+    let (rows, skipped) = read_rows(path, &mut blocks, &layout, header.line, opts, size_hint)?;
+    if rows.is_empty() {
+        return Err(no_rows(path, header.line, &skipped));
     }
     Ok(RigLog {
         path: path.to_path_buf(),
+        warnings: radian_warning(path, &layout.cols, &rows).into_iter().collect(),
         rows,
-        ignored_columns,
+        ignored_columns: layout.ignored,
         skipped,
-        warnings,
     })
 }
 

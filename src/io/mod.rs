@@ -7,11 +7,13 @@
 pub mod log;
 pub mod paper;
 pub mod problem;
+pub mod records;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use problem::Problem;
+use records::{Header, HeaderSearch, Splitter};
 
 /// What went wrong reading or writing a file.
 #[derive(Debug, thiserror::Error)]
@@ -112,81 +114,77 @@ pub struct CsvRow {
     pub values: Vec<f64>,
 }
 
-/// Opens a CSV file with `#` comment lines and a header row.
-pub(crate) fn csv_reader(path: &Path) -> Result<csv::Reader<std::fs::File>, IoError> {
-    let file = std::fs::File::open(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok(csv::ReaderBuilder::new()
-        .comment(Some(b'#'))
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(file))
-}
-
-/// Turns a csv crate error into an [`IoError`] naming the file and line.
-pub(crate) fn csv_error(path: &Path, e: csv::Error) -> IoError {
-    let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
-    match e.into_kind() {
-        csv::ErrorKind::Io(source) => IoError::Read {
-            path: path.to_path_buf(),
-            source,
-        },
-        kind => IoError::Syntax {
-            path: path.to_path_buf(),
-            line,
-            column: 1,
-            message: format!("{kind:?}"),
-        },
-    }
-}
-
-/// 1-based line of a CSV file's header: its first line that is not a `#` comment.
-pub(crate) fn header_line(path: &Path) -> usize {
-    use std::io::BufRead;
-    let Ok(f) = std::fs::File::open(path) else {
-        return 1;
-    };
-    std::io::BufReader::new(f)
-        .lines()
-        .map_while(Result::ok)
-        .position(|l| !l.trim_start().starts_with('#'))
-        .map_or(1, |i| i + 1)
-}
-
 /// Finds each named column in a header, or names the first one missing.
 pub(crate) fn locate_columns(
     path: &Path,
-    headers: &csv::StringRecord,
+    header: &Header,
     columns: &[&str],
 ) -> Result<Vec<usize>, IoError> {
-    let line = header_line(path);
     columns
         .iter()
         .map(|c| {
-            headers
+            header
+                .names
                 .iter()
-                .position(|h| h == *c)
+                .position(|h| h == c)
                 .ok_or_else(|| IoError::Value {
                     path: path.to_path_buf(),
-                    line,
+                    line: header.line,
                     key: (*c).to_string(),
                     message: format!(
                         "missing column (the header must name {}; found {})",
                         columns.join(","),
-                        headers.iter().collect::<Vec<_>>().join(",")
+                        header.names.join(",")
                     ),
                 })
         })
         .collect()
 }
 
+/// One row of a numeric table: the requested columns' values, or why not.
+fn numeric_row(
+    path: &Path,
+    rec: &csv::ByteRecord,
+    line: usize,
+    n_fields: usize,
+    idx: &[usize],
+    columns: &[&str],
+) -> Result<CsvRow, IoError> {
+    if rec.len() != n_fields {
+        return Err(ragged_row(path, line, rec.len(), n_fields));
+    }
+    let values = idx
+        .iter()
+        .zip(columns)
+        .map(|(&i, c)| {
+            let pos = CsvPos {
+                path,
+                line,
+                column: c,
+            };
+            parse_finite(&String::from_utf8_lossy(&rec[i]), &pos)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(CsvRow { line, values })
+}
+
+/// The error for a row whose field count is not the header's.
+pub(crate) fn ragged_row(path: &Path, line: usize, fields: usize, n_fields: usize) -> IoError {
+    IoError::Syntax {
+        path: path.to_path_buf(),
+        line,
+        column: 1,
+        message: format!("ragged row: {fields} fields where the header has {n_fields}"),
+    }
+}
+
 /// Reads the named numeric columns of a CSV table (other columns are ignored).
 ///
-/// Comment lines start with `#`. A missing column, a ragged row, an empty
-/// or non-numeric field, NaN or infinity is an error naming the file, the
-/// line and the column; so is a table with no rows.
+/// The text follows the rules of [`records`] (`#` comments, blank lines,
+/// CRLF, a byte-order mark, RFC 4180 quotes). A missing column, a ragged
+/// row, an empty or non-numeric field, NaN or infinity is an error naming
+/// the file, the line and the column; so is a table with no rows. The file
+/// is read once, so a pipe works as well as a file.
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
@@ -197,53 +195,42 @@ pub(crate) fn locate_columns(
 /// assert_eq!(rows[1].line, 4);
 /// ```
 pub fn read_numeric_csv(path: &Path, columns: &[&str]) -> Result<Vec<CsvRow>, IoError> {
-    let mut rdr = csv_reader(path)?;
-    let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
-    if headers.is_empty() {
-        return Err(IoError::Syntax {
-            path: path.to_path_buf(),
-            line: 1,
-            column: 1,
-            message: "the file is empty (expected a header row)".into(),
-        });
-    }
-    let idx = locate_columns(path, &headers, columns)?;
-    let mut rows = Vec::new();
-    for rec in rdr.records() {
-        let rec = rec.map_err(|e| csv_error(path, e))?;
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
-        if rec.len() != headers.len() {
+    let bytes = std::fs::read(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut body = &bytes[..];
+    let header = match records::read_header(path, &mut body)? {
+        HeaderSearch::Found(h) => h,
+        HeaderSearch::Missing { .. } => {
             return Err(IoError::Syntax {
                 path: path.to_path_buf(),
-                line,
+                line: 1,
                 column: 1,
-                message: format!(
-                    "ragged row: {} fields where the header has {}",
-                    rec.len(),
-                    headers.len()
-                ),
-            });
-        }
-        let values = idx
-            .iter()
-            .zip(columns)
-            .map(|(&i, c)| {
-                parse_finite(
-                    &rec[i],
-                    &CsvPos {
-                        path,
-                        line,
-                        column: c,
-                    },
-                )
+                message: "the file is empty (expected a header row)".into(),
             })
-            .collect::<Result<Vec<_>, _>>()?;
-        rows.push(CsvRow { line, values });
+        }
+    };
+    let idx = locate_columns(path, &header, columns)?;
+    let n_fields = header.names.len();
+    let mut rows = Vec::new();
+    let mut first_error = None;
+    let splitter = Splitter::for_text(body);
+    records::for_each_record(path, body, splitter, |k, rec| {
+        let line = header.line + k;
+        match numeric_row(path, rec, line, n_fields, &idx, columns) {
+            Ok(r) => rows.push(r),
+            Err(e) => first_error = Some(e),
+        }
+        first_error.is_none()
+    })?;
+    if let Some(e) = first_error {
+        return Err(e);
     }
     if rows.is_empty() {
         return Err(IoError::Syntax {
             path: path.to_path_buf(),
-            line: header_line(path),
+            line: header.line,
             column: 1,
             message: "the table has a header but no rows".into(),
         });
