@@ -155,7 +155,11 @@ fn locate(path: &Path, header: &Header) -> Result<Layout, IoError> {
         .collect::<Result<Vec<_>, _>>()?;
     let sigma = sigma_columns(path, header)?;
     let mut used = vec![false; header.names.len()];
-    for i in cols.iter().map(|c| c.index).chain(sigma.iter().flatten().copied()) {
+    for i in cols
+        .iter()
+        .map(|c| c.index)
+        .chain(sigma.iter().flatten().copied())
+    {
         used[i] = true;
     }
     let ignored = header
@@ -528,7 +532,9 @@ fn read_log_from(
     }
     Ok(RigLog {
         path: path.to_path_buf(),
-        warnings: radian_warning(path, &layout.cols, &rows).into_iter().collect(),
+        warnings: radian_warning(path, &layout.cols, &rows)
+            .into_iter()
+            .collect(),
         rows,
         ignored_columns: layout.ignored,
         skipped,
@@ -715,7 +721,15 @@ mod tests {
     fn expected_row(nums: &[Num], line: usize) -> Measurement {
         let v: Vec<f64> = nums
             .iter()
-            .map(|n| number(n).trim().trim_matches('"').trim().parse::<f64>().unwrap().to_radians())
+            .map(|n| {
+                number(n)
+                    .trim()
+                    .trim_matches('"')
+                    .trim()
+                    .parse::<f64>()
+                    .unwrap()
+                    .to_radians()
+            })
             .collect();
         Measurement {
             line,
@@ -776,16 +790,21 @@ mod tests {
 
     fn num() -> impl Strategy<Value = Num> {
         let pad = || prop::sample::select(vec!["", " ", "\t"]);
-        (-80.0f64..80.0, 0u8..6, prop::bool::weighted(0.2), pad(), pad()).prop_map(
-            |(x, fmt, quoted, pre, post)| Num {
+        (
+            -80.0f64..80.0,
+            0u8..6,
+            prop::bool::weighted(0.2),
+            pad(),
+            pad(),
+        )
+            .prop_map(|(x, fmt, quoted, pre, post)| Num {
                 x,
                 fmt,
                 quoted,
                 // A blank before a quote would make it an ordinary character.
                 pre: if quoted { "" } else { pre },
                 post,
-            },
-        )
+            })
     }
 
     fn line() -> impl Strategy<Value = Line> {
@@ -807,14 +826,16 @@ mod tests {
             prop::collection::vec((line(), any::<bool>()), 0..24),
             any::<bool>(),
         )
-            .prop_map(|(bom, before, quote_header, note_at, body, last_terminated)| Gen {
-                bom,
-                before,
-                quote_header,
-                note_at,
-                body,
-                last_terminated,
-            })
+            .prop_map(
+                |(bom, before, quote_header, note_at, body, last_terminated)| Gen {
+                    bom,
+                    before,
+                    quote_header,
+                    note_at,
+                    body,
+                    last_terminated,
+                },
+            )
     }
 
     fn layout_of(r: &Rendered) -> Layout {
@@ -883,10 +904,20 @@ mod tests {
         let row = "1,2,3,4,5,6,\"a\nb\"\n";
         let text = format!("{head}{}", row.repeat(50));
         for block in [1, 7, 14, 15, 16, 17, 100] {
-            let log = read_log_from(Path::new("q.csv"), text.as_bytes(), 0, LogOptions::default(), block)
-                .unwrap();
+            let log = read_log_from(
+                Path::new("q.csv"),
+                text.as_bytes(),
+                0,
+                LogOptions::default(),
+                block,
+            )
+            .unwrap();
             let lines: Vec<usize> = log.rows.iter().map(|m| m.line).collect();
-            assert_eq!(lines, (0..50).map(|k| 2 + 2 * k).collect::<Vec<_>>(), "block {block}");
+            assert_eq!(
+                lines,
+                (0..50).map(|k| 2 + 2 * k).collect::<Vec<_>>(),
+                "block {block}"
+            );
         }
     }
 
@@ -894,15 +925,23 @@ mod tests {
     fn indented_comments_and_blank_lines_before_the_header_keep_line_numbers() {
         let text = "\n   # indented\r\n\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\r\n  # c\r\n1,2,3,4,5,6\r\n1,2,3\n";
         for block in [3, BLOCK] {
-            let e = read_log_from(Path::new("l.csv"), text.as_bytes(), 0, LogOptions::default(), block)
-                .unwrap_err()
-                .to_string();
+            let e = read_log_from(
+                Path::new("l.csv"),
+                text.as_bytes(),
+                0,
+                LogOptions::default(),
+                block,
+            )
+            .unwrap_err()
+            .to_string();
             assert_eq!(e, "l.csv:7:1: ragged row: 3 fields where the header has 6");
             let log = read_log_from(
                 Path::new("l.csv"),
                 text.as_bytes(),
                 0,
-                LogOptions { skip_bad_rows: true },
+                LogOptions {
+                    skip_bad_rows: true,
+                },
                 block,
             )
             .unwrap();

@@ -17,6 +17,7 @@ use crate::compensate::CompensationSettings;
 use crate::dynamics::CaptureSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
 use serde::Deserialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 
@@ -153,20 +154,51 @@ impl Checker<'_> {
         }
     }
 
-    /// An optional section: its defaults when absent, else its value once `validate` accepts it.
-    fn section<T: Clone + Default>(
+    /// An optional section: its defaults when absent, else its value once
+    /// `validate` accepts it. A refusal names the line of the key the
+    /// message names (`section.key` or the bare key), else the section's.
+    fn section<T: Clone + Default, E: std::fmt::Display>(
         &self,
         key: &str,
         v: &Option<Spanned<T>>,
-        validate: impl Fn(&T) -> Result<(), String>,
+        validate: impl Fn(&T) -> Result<(), E>,
     ) -> Result<T, IoError> {
-        match v {
-            None => Ok(T::default()),
-            Some(sp) => {
-                validate(sp.get_ref()).map_err(|m| self.err(key, sp, m))?;
-                Ok(sp.get_ref().clone())
-            }
+        let Some(sp) = v else {
+            return Ok(T::default());
+        };
+        if let Err(e) = validate(sp.get_ref()) {
+            let message = e.to_string();
+            let line = self
+                .key_line(key, &message)
+                .unwrap_or_else(|| line_col(self.text, sp.span().start).0);
+            return Err(IoError::Value {
+                path: self.path.to_path_buf(),
+                line,
+                key: key.to_string(),
+                message,
+            });
         }
+        Ok(sp.get_ref().clone())
+    }
+
+    /// The line of the key of table `section` that `message` names, if any:
+    /// `section.key` first, else the bare key as a whole word.
+    fn key_line(&self, section: &str, message: &str) -> Option<usize> {
+        type Keys = BTreeMap<Spanned<String>, toml::Value>;
+        let tables: BTreeMap<String, Keys> = toml::from_str(self.text).ok()?;
+        let keys = tables.get(section)?;
+        let qualified = |k: &str| message.contains(&format!("{section}.{k}"));
+        let word = |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_');
+        let bare = |k: &str| {
+            message.match_indices(k).any(|(i, _)| {
+                !word(message[..i].chars().next_back())
+                    && !word(message[i + k.len()..].chars().next())
+            })
+        };
+        keys.keys()
+            .find(|k| qualified(k.get_ref()))
+            .or_else(|| keys.keys().find(|k| bare(k.get_ref())))
+            .map(|k| line_col(self.text, k.span().start).0)
     }
 
     fn positive(&self, key: &str, v: &Num) -> Result<f64, IoError> {
@@ -195,6 +227,171 @@ impl Checker<'_> {
             phi: self.interval(&format!("{section}.phi_deg"), &b.phi_deg, 180.0)?,
         })
     }
+
+    /// `[envelope]` and `[joint_range]`; the joint range must contain the envelope.
+    fn boxes(&self, env: &RawBox, range: &RawBox) -> Result<(JointBox, JointBox), IoError> {
+        let envelope = self.joint_box("envelope", env)?;
+        let joint_range = self.joint_box("joint_range", range)?;
+        let raw_range = [
+            ("joint_range.psi_deg", &range.psi_deg),
+            ("joint_range.theta_deg", &range.theta_deg),
+            ("joint_range.phi_deg", &range.phi_deg),
+        ];
+        for ((e, r), (key, raw_v)) in envelope
+            .axes()
+            .iter()
+            .zip(joint_range.axes())
+            .zip(raw_range)
+        {
+            if r.lo > e.lo + 1e-12 || r.hi < e.hi - 1e-12 {
+                return Err(self.err(
+                    key,
+                    raw_v,
+                    format!(
+                        "the joint range must contain the envelope [{}, {}] deg",
+                        e.lo.to_degrees(),
+                        e.hi.to_degrees()
+                    ),
+                ));
+            }
+        }
+        Ok((envelope, joint_range))
+    }
+
+    /// `[groups]`: every (ψ, θ) pair of the two lists, in radians.
+    fn groups(&self, g: &RawGroups) -> Result<Vec<(f64, f64)>, IoError> {
+        for (key, v) in [
+            ("groups.psi_deg", &g.psi_deg),
+            ("groups.theta_deg", &g.theta_deg),
+        ] {
+            if v.get_ref().is_empty()
+                || v.get_ref()
+                    .iter()
+                    .any(|x| !x.is_finite() || x.abs() >= 90.0)
+            {
+                return Err(self.err(
+                    key,
+                    v,
+                    "expected a non-empty list of angles with |angle| < 90 deg".into(),
+                ));
+            }
+        }
+        let mut groups = Vec::new();
+        for &psi in g.psi_deg.get_ref() {
+            for &theta in g.theta_deg.get_ref() {
+                groups.push((psi.to_radians(), theta.to_radians()));
+            }
+        }
+        Ok(groups)
+    }
+
+    /// `[friction]`.
+    fn friction(&self, f: &RawFriction) -> Result<Friction, IoError> {
+        let ball = self.positive("friction.ball_radius_m", &f.ball_radius_m)?;
+        Ok(Friction {
+            mu: self.num("friction.mu", &f.mu, 0.0, 2.0, false, false)?,
+            load_n: self.num(
+                "friction.load_n",
+                &f.load_n,
+                0.0,
+                f64::INFINITY,
+                false,
+                true,
+            )?,
+            ball_radius_m: ball,
+            mandrel_radius_m: self.num(
+                "friction.mandrel_radius_m",
+                &f.mandrel_radius_m,
+                0.0,
+                ball,
+                true,
+                true,
+            )?,
+            alpha1: self
+                .num("friction.alpha1_deg", &f.alpha1_deg, 0.0, 90.0, true, false)?
+                .to_radians(),
+        })
+    }
+
+    /// `[contact]`.
+    fn contact(&self, k: &RawContact) -> Result<Contact, IoError> {
+        Ok(Contact {
+            stiffness: self.positive("contact.stiffness", &k.stiffness)?,
+            damping: self.num(
+                "contact.damping",
+                &k.damping,
+                0.0,
+                f64::INFINITY,
+                false,
+                true,
+            )?,
+            exponent: self.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?,
+            jaw_speed_m_per_s: self.positive("contact.jaw_speed_m_per_s", &k.jaw_speed_m_per_s)?,
+            groove_angle: self
+                .num(
+                    "contact.groove_angle_deg",
+                    &k.groove_angle_deg,
+                    0.0,
+                    180.0,
+                    true,
+                    true,
+                )?
+                .to_radians(),
+            jaw_arm_m: self.positive("contact.jaw_arm_m", &k.jaw_arm_m)?,
+        })
+    }
+
+    /// `[inertia]`.
+    fn inertia(&self, i: &RawInertia) -> Result<Inertia, IoError> {
+        let m = i.mandrel_kg_m2.get_ref();
+        if m.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+            return Err(self.err(
+                "inertia.mandrel_kg_m2",
+                &i.mandrel_kg_m2,
+                "expected three positive inertias [A, B, C]".into(),
+            ));
+        }
+        Ok(Inertia {
+            jz: self.positive("inertia.jz_kg_m2", &i.jz_kg_m2)?,
+            mandrel: *m,
+        })
+    }
+
+    /// `[rig]` with the sections that describe the rig.
+    fn rig(&self, raw: &RawProblem) -> Result<Rig, IoError> {
+        let tolerance_arcsec = self.num(
+            "rig.nonorthogonality_tolerance_arcsec",
+            &raw.rig.nonorthogonality_tolerance_arcsec,
+            0.0,
+            3600.0,
+            false,
+            false,
+        )?;
+        let (envelope, joint_range) = self.boxes(&raw.envelope, &raw.joint_range)?;
+        Ok(Rig {
+            name: raw.rig.name.clone(),
+            tolerance: crate::model::arcsec_to_rad(tolerance_arcsec),
+            envelope,
+            joint_range,
+            groups: self.groups(&raw.groups)?,
+            friction: self.friction(&raw.friction)?,
+            contact: self.contact(&raw.contact)?,
+            inertia: self.inertia(&raw.inertia)?,
+        })
+    }
+}
+
+/// The text as raw sections, or the TOML error at its line and column.
+fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
+    toml::from_str(text).map_err(|e| {
+        let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
+        IoError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: e.message().trim().to_string(),
+        }
+    })
 }
 
 impl Problem {
@@ -216,151 +413,15 @@ impl Problem {
     /// assert!(e.starts_with("rig.toml:") && e.contains("`friction.mu`"), "{e}");
     /// ```
     pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
-        let raw: RawProblem = toml::from_str(text).map_err(|e| {
-            let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
-            IoError::Syntax {
-                path: path.to_path_buf(),
-                line,
-                column,
-                message: e.message().trim().to_string(),
-            }
-        })?;
+        let raw = deserialize(path, text)?;
         let c = Checker { path, text };
-
-        let tolerance_arcsec = c.num(
-            "rig.nonorthogonality_tolerance_arcsec",
-            &raw.rig.nonorthogonality_tolerance_arcsec,
-            0.0,
-            3600.0,
-            false,
-            false,
-        )?;
-        let envelope = c.joint_box("envelope", &raw.envelope)?;
-        let joint_range = c.joint_box("joint_range", &raw.joint_range)?;
-        let raw_range = [
-            ("joint_range.psi_deg", &raw.joint_range.psi_deg),
-            ("joint_range.theta_deg", &raw.joint_range.theta_deg),
-            ("joint_range.phi_deg", &raw.joint_range.phi_deg),
-        ];
-        for ((env, rng), (key, raw_v)) in envelope
-            .axes()
-            .iter()
-            .zip(joint_range.axes())
-            .zip(raw_range)
-        {
-            if rng.lo > env.lo + 1e-12 || rng.hi < env.hi - 1e-12 {
-                return Err(c.err(
-                    key,
-                    raw_v,
-                    format!(
-                        "the joint range must contain the envelope [{}, {}] deg",
-                        env.lo.to_degrees(),
-                        env.hi.to_degrees()
-                    ),
-                ));
-            }
-        }
-
-        let mut groups = Vec::new();
-        for (key, v) in [
-            ("groups.psi_deg", &raw.groups.psi_deg),
-            ("groups.theta_deg", &raw.groups.theta_deg),
-        ] {
-            if v.get_ref().is_empty()
-                || v.get_ref()
-                    .iter()
-                    .any(|x| !x.is_finite() || x.abs() >= 90.0)
-            {
-                return Err(c.err(
-                    key,
-                    v,
-                    "expected a non-empty list of angles with |angle| < 90 deg".into(),
-                ));
-            }
-        }
-        for &psi in raw.groups.psi_deg.get_ref() {
-            for &theta in raw.groups.theta_deg.get_ref() {
-                groups.push((psi.to_radians(), theta.to_radians()));
-            }
-        }
-
-        let f = &raw.friction;
-        let ball = c.positive("friction.ball_radius_m", &f.ball_radius_m)?;
-        let friction = Friction {
-            mu: c.num("friction.mu", &f.mu, 0.0, 2.0, false, false)?,
-            load_n: c.num(
-                "friction.load_n",
-                &f.load_n,
-                0.0,
-                f64::INFINITY,
-                false,
-                true,
-            )?,
-            ball_radius_m: ball,
-            mandrel_radius_m: c.num(
-                "friction.mandrel_radius_m",
-                &f.mandrel_radius_m,
-                0.0,
-                ball,
-                true,
-                true,
-            )?,
-            alpha1: c
-                .num("friction.alpha1_deg", &f.alpha1_deg, 0.0, 90.0, true, false)?
-                .to_radians(),
-        };
-        let k = &raw.contact;
-        let contact = Contact {
-            stiffness: c.positive("contact.stiffness", &k.stiffness)?,
-            damping: c.num(
-                "contact.damping",
-                &k.damping,
-                0.0,
-                f64::INFINITY,
-                false,
-                true,
-            )?,
-            exponent: c.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?,
-            jaw_speed_m_per_s: c.positive("contact.jaw_speed_m_per_s", &k.jaw_speed_m_per_s)?,
-            groove_angle: c
-                .num(
-                    "contact.groove_angle_deg",
-                    &k.groove_angle_deg,
-                    0.0,
-                    180.0,
-                    true,
-                    true,
-                )?
-                .to_radians(),
-            jaw_arm_m: c.positive("contact.jaw_arm_m", &k.jaw_arm_m)?,
-        };
-        let m = raw.inertia.mandrel_kg_m2.get_ref();
-        if m.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-            return Err(c.err(
-                "inertia.mandrel_kg_m2",
-                &raw.inertia.mandrel_kg_m2,
-                "expected three positive inertias [A, B, C]".into(),
-            ));
-        }
-        let inertia = Inertia {
-            jz: c.positive("inertia.jz_kg_m2", &raw.inertia.jz_kg_m2)?,
-            mandrel: *m,
-        };
+        let rig = c.rig(&raw)?;
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
-            rig: Rig {
-                name: raw.rig.name,
-                tolerance: crate::model::arcsec_to_rad(tolerance_arcsec),
-                envelope,
-                joint_range,
-                groups,
-                friction,
-                contact,
-                inertia,
-            },
+            rig,
             table2: raw.paper.table2.map(|p| base.join(p)),
             table3: raw.paper.table3.map(|p| base.join(p)),
             compensation,
@@ -451,7 +512,87 @@ mod tests {
     #[test]
     fn missing_section_is_named() {
         let t = paper_text().replace("[inertia]", "[inertiaa]");
+        let line = t.lines().position(|l| l == "[inertiaa]").unwrap() + 1;
         let e = parse(&t).unwrap_err().to_string();
-        assert!(e.contains("inertiaa") || e.contains("inertia"), "{e}");
+        assert_eq!(
+            e,
+            format!(
+                "p.toml:{line}:2: unknown field `inertiaa`, expected one of `rig`, `envelope`, \
+                 `joint_range`, `groups`, `friction`, `contact`, `inertia`, `paper`, \
+                 `compensation`, `capture`"
+            )
+        );
+        let t: String = paper_text()
+            .lines()
+            .filter(|l| {
+                !["[inertia]", "jz_kg_m2", "mandrel_kg_m2"]
+                    .iter()
+                    .any(|k| l.starts_with(k))
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let e = parse(&t).unwrap_err().to_string();
+        // The toml crate gives no span for a missing table: line 1.
+        assert_eq!(e, "p.toml:1:1: missing field `inertia`");
+    }
+
+    #[test]
+    fn a_refused_setting_names_its_own_line() {
+        for (old, new, key) in [
+            (
+                "offset_limit_deg = 0.5",
+                "offset_limit_deg = -0.5",
+                "compensation",
+            ),
+            ("rtol = 1e-8", "rtol = -1.0", "capture"),
+        ] {
+            let t = paper_text().replace(old, new);
+            let line = t.lines().position(|l| l.starts_with(new)).unwrap() + 1;
+            let e = parse(&t).unwrap_err();
+            let IoError::Value {
+                line: got, key: k, ..
+            } = &e
+            else {
+                panic!("{e}");
+            };
+            assert_eq!((*got, k.as_str()), (line, key), "{e}");
+        }
+    }
+
+    #[test]
+    fn section_takes_any_displayable_error() {
+        #[derive(Debug)]
+        struct Refused;
+        impl std::fmt::Display for Refused {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("not this one")
+            }
+        }
+        let text = "[capture]\nrtol = 1.0\n";
+        let c = Checker {
+            path: Path::new("s.toml"),
+            text,
+        };
+        #[derive(Deserialize)]
+        struct Raw {
+            capture: Option<Spanned<CaptureSettings>>,
+        }
+        let raw: Raw = toml::from_str(text).unwrap();
+        let e = c
+            .section("capture", &raw.capture, |_| Err(Refused))
+            .unwrap_err();
+        // No key named: the section's line.
+        assert_eq!(e.to_string(), "s.toml:1: `capture`: not this one");
+        let e = c
+            .section("capture", &raw.capture, |_| {
+                Err(String::from("capture.rtol is wrong"))
+            })
+            .unwrap_err();
+        assert_eq!(e.to_string(), "s.toml:2: `capture`: capture.rtol is wrong");
+        let none: Option<Spanned<CaptureSettings>> = None;
+        assert_eq!(
+            c.section("capture", &none, |_| Err(Refused)).unwrap(),
+            CaptureSettings::default()
+        );
     }
 }

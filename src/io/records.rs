@@ -342,7 +342,10 @@ mod tests {
     #[test]
     fn a_quote_inside_a_field_is_an_ordinary_character() {
         let t = "1, \"2\",x\"y\n";
-        assert_eq!(records(t, Splitter::Csv), vec![row(1, &["1", "\"2\"", "x\"y"])]);
+        assert_eq!(
+            records(t, Splitter::Csv),
+            vec![row(1, &["1", "\"2\"", "x\"y"])]
+        );
     }
 
     #[test]
@@ -361,7 +364,13 @@ mod tests {
             panic!("no header");
         };
         // A space before the quote makes it an ordinary character.
-        assert_eq!(h, Header { line: 3, names: vec!["\"a\"".into(), "b".into()] });
+        assert_eq!(
+            h,
+            Header {
+                line: 3,
+                names: vec!["\"a\"".into(), "b".into()]
+            }
+        );
         assert_eq!(input, b"1,2\n");
         let mut input = "\u{feff}\"a\",b\n".as_bytes();
         let HeaderSearch::Found(h) = read_header(Path::new("t"), &mut input).unwrap() else {
