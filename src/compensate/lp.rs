@@ -13,9 +13,96 @@ use crate::grid::Stencil;
 use crate::model::ARCSEC_PER_RAD;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolution, DefaultSolver, IPSolver,
+    SolverStatus, SupportedConeT,
 };
 use nalgebra::Matrix3;
+
+crate::named_enum! {
+    /// The stage of the compensation a solve belongs to.
+    pub enum SolveStage ("solve stage") {
+        /// The first stage: minimise the worst case (sequential convex programming).
+        Worst = "worst case",
+        /// The second stage: hold the worst case, lower the interior.
+        Interior = "interior",
+    }
+}
+
+impl SolveStage {
+    /// The stage's longer name, as error messages give it.
+    ///
+    /// ```
+    /// use dockcal::compensate::SolveStage;
+    /// assert_eq!(SolveStage::Worst.describe(), "worst case (first stage)");
+    /// ```
+    pub const fn describe(&self) -> &'static str {
+        match self {
+            SolveStage::Worst => "worst case (first stage)",
+            SolveStage::Interior => "interior (second stage)",
+        }
+    }
+}
+
+crate::named_enum! {
+    /// Clarabel's status at the end of a solve, named as Clarabel names it.
+    pub enum SolveStatus ("solver status") {
+        /// Not solved (the solver has not run).
+        Unsolved = "Unsolved",
+        /// Solved.
+        Solved = "Solved",
+        /// Primal infeasible (a certificate).
+        PrimalInfeasible = "PrimalInfeasible",
+        /// Dual infeasible (a certificate).
+        DualInfeasible = "DualInfeasible",
+        /// Solved to reduced accuracy.
+        AlmostSolved = "AlmostSolved",
+        /// Primal infeasible, to reduced accuracy.
+        AlmostPrimalInfeasible = "AlmostPrimalInfeasible",
+        /// Dual infeasible, to reduced accuracy.
+        AlmostDualInfeasible = "AlmostDualInfeasible",
+        /// The iteration limit was reached.
+        MaxIterations = "MaxIterations",
+        /// The time limit was reached.
+        MaxTime = "MaxTime",
+        /// A numerical error.
+        NumericalError = "NumericalError",
+        /// No progress.
+        InsufficientProgress = "InsufficientProgress",
+        /// Stopped by a callback.
+        CallbackTerminated = "CallbackTerminated",
+    }
+}
+
+impl SolveStatus {
+    /// Whether the solve gave a usable solution.
+    ///
+    /// ```
+    /// use dockcal::compensate::SolveStatus;
+    /// assert!(SolveStatus::AlmostSolved.is_solved() && !SolveStatus::MaxIterations.is_solved());
+    /// ```
+    pub const fn is_solved(&self) -> bool {
+        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
+    }
+}
+
+impl From<SolverStatus> for SolveStatus {
+    fn from(s: SolverStatus) -> Self {
+        match s {
+            SolverStatus::Unsolved => SolveStatus::Unsolved,
+            SolverStatus::Solved => SolveStatus::Solved,
+            SolverStatus::PrimalInfeasible => SolveStatus::PrimalInfeasible,
+            SolverStatus::DualInfeasible => SolveStatus::DualInfeasible,
+            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+            SolverStatus::AlmostPrimalInfeasible => SolveStatus::AlmostPrimalInfeasible,
+            SolverStatus::AlmostDualInfeasible => SolveStatus::AlmostDualInfeasible,
+            SolverStatus::MaxIterations => SolveStatus::MaxIterations,
+            SolverStatus::MaxTime => SolveStatus::MaxTime,
+            SolverStatus::NumericalError => SolveStatus::NumericalError,
+            SolverStatus::InsufficientProgress => SolveStatus::InsufficientProgress,
+            SolverStatus::CallbackTerminated => SolveStatus::CallbackTerminated,
+        }
+    }
+}
 
 /// The linearisation at one evaluation point.
 #[derive(Debug, Clone)]
@@ -34,7 +121,7 @@ pub(crate) struct PointLin {
 
 /// Which program to solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum Stage {
+pub(crate) enum Program {
     /// Minimise the worst case.
     Worst,
     /// Hold the worst case at `hold` (arcsec) and minimise the sum of per-point bounds.
@@ -42,6 +129,16 @@ pub(crate) enum Stage {
         /// The worst case to hold (arcsec).
         hold: f64,
     },
+}
+
+impl Program {
+    /// The stage the program belongs to.
+    pub(crate) fn stage(self) -> SolveStage {
+        match self {
+            Program::Worst => SolveStage::Worst,
+            Program::Interior { .. } => SolveStage::Interior,
+        }
+    }
 }
 
 /// One program's data.
@@ -57,7 +154,7 @@ pub(crate) struct LpInput<'a> {
     pub smooth: f64,
     pub weights: [f64; 3],
     pub objective: Objective,
-    pub stage: Stage,
+    pub program: Program,
     pub max_iter: u32,
 }
 
@@ -73,7 +170,7 @@ pub(crate) struct LpOutput {
     /// Clarabel's solve time (s).
     pub solve_time: f64,
     /// Clarabel's status.
-    pub status: SolverStatus,
+    pub status: SolveStatus,
 }
 
 /// Accumulates triplets of A and the right-hand side b, one row at a time.
@@ -119,6 +216,56 @@ impl Rows {
     }
 }
 
+/// Where the program's variables sit: offsets first, then the bound variables.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    /// Offset variables (3 per node).
+    nu: usize,
+    /// All variables.
+    n: usize,
+    /// Bound variables per point (0: one shared bound).
+    extra_per_point: usize,
+    program: Program,
+}
+
+impl Layout {
+    fn of(inp: &LpInput<'_>) -> Self {
+        let nu = 3 * inp.n_nodes;
+        let m = inp.points.len();
+        let (n_extra, extra_per_point) = match (inp.program, inp.objective) {
+            (Program::Worst, _) => (1, 0),
+            (Program::Interior { .. }, Objective::Axis) => (3 * m, 3),
+            (Program::Interior { .. }, Objective::Angle) => (m, 1),
+        };
+        Self {
+            nu,
+            n: nu + n_extra,
+            extra_per_point,
+            program: inp.program,
+        }
+    }
+
+    /// The bound variable of point j, axis a.
+    fn bound_var(&self, j: usize, a: usize) -> usize {
+        match self.program {
+            Program::Worst => self.nu,
+            Program::Interior { .. } => {
+                self.nu + j * self.extra_per_point + if self.extra_per_point == 3 { a } else { 0 }
+            }
+        }
+    }
+
+    /// The linear cost: the shared bound, or the mean of the per-point bounds.
+    fn cost(&self, m: usize) -> Vec<f64> {
+        let mut q = vec![0.0; self.n];
+        match self.program {
+            Program::Worst => q[self.nu] = 1.0,
+            Program::Interior { .. } => q[self.nu..].iter_mut().for_each(|v| *v = 1.0 / m as f64),
+        }
+        q
+    }
+}
+
 /// The linearised error of point `p` on axis `a` in arcsec: (constant, [(var, coeff)]).
 fn error_terms(p: &PointLin, a: usize) -> (f64, Vec<(usize, f64)>) {
     let mut konst = p.e0[a];
@@ -134,32 +281,8 @@ fn error_terms(p: &PointLin, a: usize) -> (f64, Vec<(usize, f64)>) {
     (konst * ARCSEC_PER_RAD, terms)
 }
 
-/// Builds and solves one program. Offsets enter in arcsec and leave in rad.
-pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
-    let nu = 3 * inp.n_nodes;
-    let m = inp.points.len();
-    let (n_extra, extra_per_point) = match (inp.stage, inp.objective) {
-        (Stage::Worst, _) => (1, 0),
-        (Stage::Interior { .. }, Objective::Axis) => (3 * m, 3),
-        (Stage::Interior { .. }, Objective::Angle) => (m, 1),
-    };
-    let n = nu + n_extra;
-    let mut q = vec![0.0; n];
-    match inp.stage {
-        Stage::Worst => q[nu] = 1.0,
-        Stage::Interior { .. } => q[nu..].iter_mut().for_each(|v| *v = 1.0 / m as f64),
-    }
-    // The bound variable of point j, axis a.
-    let bound_var = |j: usize, a: usize| match inp.stage {
-        Stage::Worst => nu,
-        Stage::Interior { .. } => {
-            nu + j * extra_per_point + if extra_per_point == 3 { a } else { 0 }
-        }
-    };
-
-    let mut rows = Rows::new();
-    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
-    // Non-negative block: bounds, smoothness, (axis) error bounds, (interior) hold.
+/// Node bounds and the smoothness limit, as rows of the non-negative block.
+fn push_node_rows(rows: &mut Rows, inp: &LpInput<'_>, nu: usize) {
     rows.family("offset limit, joint range and trust region (node bounds)");
     for k in 0..nu {
         rows.push([(k, 1.0)], inp.upper[k] * ARCSEC_PER_RAD);
@@ -173,126 +296,182 @@ pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
             rows.push([(3 * k1 + c, -1.0), (3 * k2 + c, 1.0)], l);
         }
     }
-    if inp.objective == Objective::Axis {
-        rows.family("per-axis error bounds");
-        for (j, p) in inp.points.iter().enumerate() {
-            for a in 0..3 {
-                let (konst, terms) = error_terms(p, a);
-                let w = inp.weights[a];
-                let t = bound_var(j, a);
-                // ±w·(konst + terms·U) ≤ t
-                rows.push(
-                    terms.iter().map(|&(v, c)| (v, w * c)).chain([(t, -1.0)]),
-                    -w * konst,
-                );
-                rows.push(
-                    terms.iter().map(|&(v, c)| (v, -w * c)).chain([(t, -1.0)]),
-                    w * konst,
-                );
-            }
+}
+
+/// The per-axis bounds ±w·e ≤ t of the axis objective.
+fn push_axis_rows(rows: &mut Rows, inp: &LpInput<'_>, lay: &Layout) {
+    rows.family("per-axis error bounds");
+    for (j, p) in inp.points.iter().enumerate() {
+        for a in 0..3 {
+            let (konst, terms) = error_terms(p, a);
+            let w = inp.weights[a];
+            let t = lay.bound_var(j, a);
+            // ±w·(konst + terms·U) ≤ t
+            rows.push(
+                terms.iter().map(|&(v, c)| (v, w * c)).chain([(t, -1.0)]),
+                -w * konst,
+            );
+            rows.push(
+                terms.iter().map(|&(v, c)| (v, -w * c)).chain([(t, -1.0)]),
+                w * konst,
+            );
         }
     }
-    if let Stage::Interior { hold } = inp.stage {
+}
+
+/// The second-order cones ‖R·e‖ ≤ t of the angle objective, one per point.
+fn push_angle_cones(
+    rows: &mut Rows,
+    cones: &mut Vec<SupportedConeT<f64>>,
+    inp: &LpInput<'_>,
+    lay: &Layout,
+) {
+    rows.family("rotation-angle bounds (second-order cones)");
+    for (j, p) in inp.points.iter().enumerate() {
+        // s = (t, ω) with ω = R·(konst + terms·U): rows give b − A x = s.
+        let t = lay.bound_var(j, 0);
+        rows.push([(t, -1.0)], 0.0);
+        let lin: Vec<(f64, Vec<(usize, f64)>)> = (0..3).map(|a| error_terms(p, a)).collect();
+        for r in 0..3 {
+            let konst: f64 = (0..3).map(|a| p.rot[(r, a)] * lin[a].0).sum();
+            let mut terms: Vec<(usize, f64)> = Vec::with_capacity(12);
+            for (k, _) in lin[0].1.iter().enumerate() {
+                let var = lin[0].1[k].0;
+                let c: f64 = (0..3).map(|a| p.rot[(r, a)] * lin[a].1[k].1).sum();
+                terms.push((var, -c));
+            }
+            rows.push(terms, konst);
+        }
+        cones.push(SupportedConeT::SecondOrderConeT(4));
+    }
+}
+
+/// Every constraint of the program: the non-negative block, then any cones.
+fn constraints(inp: &LpInput<'_>, lay: &Layout) -> (Rows, Vec<SupportedConeT<f64>>) {
+    let mut rows = Rows::new();
+    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
+    push_node_rows(&mut rows, inp, lay.nu);
+    if inp.objective == Objective::Axis {
+        push_axis_rows(&mut rows, inp, lay);
+    }
+    if let Program::Interior { hold } = inp.program {
         rows.family("worst-case hold (second stage)");
-        for v in nu..n {
+        for v in lay.nu..lay.n {
             rows.push([(v, 1.0)], hold);
         }
     }
-    let n_nonneg = rows.b.len();
-    cones.push(SupportedConeT::NonnegativeConeT(n_nonneg));
+    cones.push(SupportedConeT::NonnegativeConeT(rows.b.len()));
     if inp.objective == Objective::Angle {
-        rows.family("rotation-angle bounds (second-order cones)");
-        for (j, p) in inp.points.iter().enumerate() {
-            // s = (t, ω) with ω = R·(konst + terms·U): rows give b − A x = s.
-            let t = bound_var(j, 0);
-            rows.push([(t, -1.0)], 0.0);
-            let lin: Vec<(f64, Vec<(usize, f64)>)> = (0..3).map(|a| error_terms(p, a)).collect();
-            for r in 0..3 {
-                let konst: f64 = (0..3).map(|a| p.rot[(r, a)] * lin[a].0).sum();
-                let mut terms: Vec<(usize, f64)> = Vec::with_capacity(12);
-                for (k, _) in lin[0].1.iter().enumerate() {
-                    let var = lin[0].1[k].0;
-                    let c: f64 = (0..3).map(|a| p.rot[(r, a)] * lin[a].1[k].1).sum();
-                    terms.push((var, -c));
-                }
-                rows.push(terms, konst);
-            }
-            cones.push(SupportedConeT::SecondOrderConeT(4));
-        }
+        push_angle_cones(&mut rows, &mut cones, inp, lay);
     }
+    (rows, cones)
+}
 
-    let mrows = rows.b.len();
-    let a_mat =
-        CscMatrix::new_from_triplets(mrows, n, rows.i.clone(), rows.j.clone(), rows.v.clone());
-    let p_mat = CscMatrix::<f64>::zeros((n, n));
-    let settings = DefaultSettingsBuilder::default()
+fn solver_settings(inp: &LpInput<'_>) -> Result<DefaultSettings<f64>, CompensateError> {
+    DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(inp.max_iter)
         .presolve_enable(true)
         .build()
-        .map_err(|e| CompensateError::Settings(format!("Clarabel settings: {e:?}")))?;
-    let mut solver =
-        DefaultSolver::new(&p_mat, &q, &a_mat, &rows.b, &cones, settings).map_err(|e| {
-            CompensateError::Solver {
-                stage: stage_name(inp.stage),
-                status: format!("setup failed: {e:?}"),
-                family: String::new(),
-            }
+        .map_err(|e| CompensateError::SolverSetup {
+            stage: inp.program.stage(),
+            message: format!("Clarabel settings: {e:?}"),
+        })
+}
+
+/// The error of a failed solve, naming the constraint families that carry the dual certificate.
+fn failure(rows: &Rows, sol: &DefaultSolution<f64>, stage: SolveStage) -> CompensateError {
+    let status = SolveStatus::from(sol.status);
+    let mut mass: Vec<(&'static str, f64)> = Vec::new();
+    for (r, z) in sol.z.iter().enumerate() {
+        let f = rows.family_of(r);
+        match mass.iter_mut().find(|x| x.0 == f) {
+            Some(x) => x.1 += z.abs(),
+            None => mass.push((f, z.abs())),
+        }
+    }
+    mass.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let family = match status {
+        SolveStatus::PrimalInfeasible | SolveStatus::AlmostPrimalInfeasible => format!(
+            "infeasible; the certificate points at: {}",
+            mass.iter()
+                .filter(|m| m.1 > 0.0)
+                .take(2)
+                .map(|m| m.0)
+                .collect::<Vec<_>>()
+                .join(" and ")
+        ),
+        _ => "no constraint family is at fault: the solver did not finish".into(),
+    };
+    CompensateError::Solver {
+        stage,
+        status,
+        family,
+    }
+}
+
+/// Builds and solves one program. Offsets enter in arcsec and leave in rad.
+pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
+    let lay = Layout::of(inp);
+    let q = lay.cost(inp.points.len());
+    let (rows, cones) = constraints(inp, &lay);
+    let a_mat = CscMatrix::new_from_triplets(
+        rows.b.len(),
+        lay.n,
+        rows.i.clone(),
+        rows.j.clone(),
+        rows.v.clone(),
+    );
+    let p_mat = CscMatrix::<f64>::zeros((lay.n, lay.n));
+    let stage = inp.program.stage();
+    let mut solver = DefaultSolver::new(&p_mat, &q, &a_mat, &rows.b, &cones, solver_settings(inp)?)
+        .map_err(|e| CompensateError::SolverSetup {
+            stage,
+            message: format!("setup failed: {e:?}"),
         })?;
     solver.solve();
     let sol = &solver.solution;
-    match sol.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {}
-        status => {
-            // Name the constraint families that carry the dual certificate.
-            let mut mass: Vec<(&'static str, f64)> = Vec::new();
-            for (r, z) in sol.z.iter().enumerate() {
-                let f = rows.family_of(r);
-                match mass.iter_mut().find(|x| x.0 == f) {
-                    Some(x) => x.1 += z.abs(),
-                    None => mass.push((f, z.abs())),
-                }
-            }
-            mass.sort_by(|a, b| b.1.total_cmp(&a.1));
-            let family = match status {
-                SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                    format!(
-                        "infeasible; the certificate points at: {}",
-                        mass.iter()
-                            .filter(|m| m.1 > 0.0)
-                            .take(2)
-                            .map(|m| m.0)
-                            .collect::<Vec<_>>()
-                            .join(" and ")
-                    )
-                }
-                _ => "no constraint family is at fault: the solver did not finish".into(),
-            };
-            return Err(CompensateError::Solver {
-                stage: stage_name(inp.stage),
-                status: format!("{status:?}"),
-                family,
-            });
-        }
+    let status = SolveStatus::from(sol.status);
+    if !status.is_solved() {
+        return Err(failure(&rows, sol, stage));
     }
     let u = (0..inp.n_nodes)
         .map(|k| std::array::from_fn(|c| sol.x[3 * k + c] / ARCSEC_PER_RAD))
         .collect();
     Ok(LpOutput {
         u,
-        objective: match inp.stage {
-            Stage::Worst => sol.x[nu],
-            Stage::Interior { .. } => sol.obj_val,
+        objective: match inp.program {
+            Program::Worst => sol.x[lay.nu],
+            Program::Interior { .. } => sol.obj_val,
         },
         iterations: sol.iterations,
         solve_time: sol.solve_time,
-        status: sol.status,
+        status,
     })
 }
 
-fn stage_name(s: Stage) -> &'static str {
-    match s {
-        Stage::Worst => "worst case (first stage)",
-        Stage::Interior { .. } => "interior (second stage)",
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_clarabel_status_keeps_its_debug_name() {
+        use SolverStatus as S;
+        for s in [
+            S::Unsolved,
+            S::Solved,
+            S::PrimalInfeasible,
+            S::DualInfeasible,
+            S::AlmostSolved,
+            S::AlmostPrimalInfeasible,
+            S::AlmostDualInfeasible,
+            S::MaxIterations,
+            S::MaxTime,
+            S::NumericalError,
+            S::InsufficientProgress,
+            S::CallbackTerminated,
+        ] {
+            assert_eq!(SolveStatus::from(s).name(), format!("{s:?}"));
+        }
     }
 }

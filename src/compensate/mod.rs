@@ -33,50 +33,90 @@
 //! ```
 
 mod lp;
+pub mod sidecar;
 pub mod table;
 pub mod verify;
 
-pub use table::{check_table, CompensationTable, TableLimits, TableSidecar};
+pub use lp::{SolveStage, SolveStatus};
+pub use sidecar::{CalibrationSummary, TableSidecar};
+pub use table::{CompensationTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
 
 use crate::grid::Grid2;
-use crate::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles, ModelKind, RigParams};
+use crate::model::{
+    arcsec_to_rad, rad_to_arcsec, Attitude, Joint, JointAngles, ModelKind, RigParams,
+};
 use crate::rig::Rig;
 use crate::rig::{Interval, JointBox};
-use lp::{LpInput, PointLin, Stage};
+use lp::{LpInput, LpOutput, PointLin, Program};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::fmt;
-use std::str::FromStr;
 
-/// What the compensation minimises.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Objective {
-    /// The weighted worst per-axis error (an LP).
-    #[default]
-    Axis,
-    /// The worst rotation angle between actual and desired attitude (an SOCP).
-    Angle,
-}
-
-impl fmt::Display for Objective {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Objective::Axis => "axis",
-            Objective::Angle => "angle",
-        })
+crate::named_enum! {
+    /// What the compensation minimises.
+    #[derive(Default)]
+    pub enum Objective ("objective") {
+        /// The weighted worst per-axis error (an LP).
+        #[default]
+        Axis = "axis",
+        /// The worst rotation angle between actual and desired attitude (an SOCP).
+        Angle = "angle",
     }
 }
 
-impl FromStr for Objective {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "axis" => Ok(Objective::Axis),
-            "angle" => Ok(Objective::Angle),
-            _ => Err(format!("unknown objective `{s}` (expected axis or angle)")),
+crate::named_enum! {
+    /// A setting of `[compensation]`, by its key.
+    pub enum Setting ("compensation setting") {
+        /// `grid_spacing_deg`.
+        GridSpacingDeg = "grid_spacing_deg",
+        /// `evaluation_density`.
+        EvaluationDensity = "evaluation_density",
+        /// `verification_density`.
+        VerificationDensity = "verification_density",
+        /// `offset_limit_deg`.
+        OffsetLimitDeg = "offset_limit_deg",
+        /// `smoothness_limit_deg`.
+        SmoothnessLimitDeg = "smoothness_limit_deg",
+        /// `axis_weights` (each of the three).
+        AxisWeights = "axis_weights",
+        /// `trust_region_deg`.
+        TrustRegionDeg = "trust_region_deg",
+        /// `max_iterations`.
+        MaxIterations = "max_iterations",
+        /// `tolerance_arcsec`.
+        ToleranceArcsec = "tolerance_arcsec",
+        /// `clarabel_max_iter`.
+        ClarabelMaxIter = "clarabel_max_iter",
+        /// `confidence_samples`.
+        ConfidenceSamples = "confidence_samples",
+    }
+}
+
+/// The values a setting allows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Allowed {
+    /// A finite number above zero.
+    Positive,
+    /// A count of at least this.
+    AtLeast(usize),
+}
+
+impl fmt::Display for Allowed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Allowed::Positive => f.write_str("positive"),
+            Allowed::AtLeast(n) => write!(f, "at least {n}"),
+        }
+    }
+}
+
+impl Allowed {
+    fn admits(self, v: f64) -> bool {
+        match self {
+            Allowed::Positive => v.is_finite() && v > 0.0,
+            Allowed::AtLeast(n) => v >= n as f64,
         }
     }
 }
@@ -131,48 +171,67 @@ impl Default for CompensationSettings {
 }
 
 impl CompensationSettings {
-    /// Checks every setting; the message names the setting and its allowed range.
-    pub fn validate(&self) -> Result<(), String> {
-        let pos = |n: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("compensation.{n} = {v} must be positive"))
-            }
-        };
-        pos("grid_spacing_deg", self.grid_spacing_deg)?;
-        pos("offset_limit_deg", self.offset_limit_deg)?;
-        pos("smoothness_limit_deg", self.smoothness_limit_deg)?;
-        pos("trust_region_deg", self.trust_region_deg)?;
-        pos("tolerance_arcsec", self.tolerance_arcsec)?;
-        if self.evaluation_density < 2 {
-            return Err(format!(
-                "compensation.evaluation_density = {} must be at least 2",
-                self.evaluation_density
-            ));
-        }
-        if self.verification_density < 4 {
-            return Err(format!(
-                "compensation.verification_density = {} must be at least 4",
-                self.verification_density
-            ));
-        }
-        if self
-            .axis_weights
-            .iter()
-            .any(|w| !(w.is_finite() && *w > 0.0))
+    /// Checks every setting; the error names the setting, its value and the allowed range.
+    ///
+    /// ```
+    /// use dockcal::compensate::{Allowed, CompensateError, CompensationSettings, Setting};
+    /// let s = CompensationSettings { evaluation_density: 1, ..Default::default() };
+    /// let e = s.validate().unwrap_err();
+    /// assert!(matches!(e, CompensateError::Setting { setting: Setting::EvaluationDensity, allowed: Allowed::AtLeast(2), .. }));
+    /// assert_eq!(e.to_string(), "compensation.evaluation_density = 1 must be at least 2");
+    /// ```
+    pub fn validate(&self) -> Result<(), CompensateError> {
+        use Allowed::{AtLeast, Positive};
+        let checks = [
+            (Setting::GridSpacingDeg, self.grid_spacing_deg, Positive),
+            (Setting::OffsetLimitDeg, self.offset_limit_deg, Positive),
+            (
+                Setting::SmoothnessLimitDeg,
+                self.smoothness_limit_deg,
+                Positive,
+            ),
+            (Setting::TrustRegionDeg, self.trust_region_deg, Positive),
+            (Setting::ToleranceArcsec, self.tolerance_arcsec, Positive),
+            (
+                Setting::EvaluationDensity,
+                self.evaluation_density as f64,
+                AtLeast(2),
+            ),
+            (
+                Setting::VerificationDensity,
+                self.verification_density as f64,
+                AtLeast(4),
+            ),
+            (Setting::AxisWeights, self.axis_weights[0], Positive),
+            (Setting::AxisWeights, self.axis_weights[1], Positive),
+            (Setting::AxisWeights, self.axis_weights[2], Positive),
+            (
+                Setting::MaxIterations,
+                self.max_iterations as f64,
+                AtLeast(1),
+            ),
+            (
+                Setting::ClarabelMaxIter,
+                f64::from(self.clarabel_max_iter),
+                AtLeast(1),
+            ),
+            (
+                Setting::ConfidenceSamples,
+                self.confidence_samples as f64,
+                AtLeast(20),
+            ),
+        ];
+        match checks
+            .into_iter()
+            .find(|(_, v, allowed)| !allowed.admits(*v))
         {
-            return Err("compensation.axis_weights must be three positive numbers".into());
+            Some((setting, value, allowed)) => Err(CompensateError::Setting {
+                setting,
+                value,
+                allowed,
+            }),
+            None => Ok(()),
         }
-        if self.max_iterations == 0 || self.clarabel_max_iter == 0 {
-            return Err(
-                "compensation.max_iterations and clarabel_max_iter must be at least 1".into(),
-            );
-        }
-        if self.confidence_samples < 20 {
-            return Err("compensation.confidence_samples must be at least 20".into());
-        }
-        Ok(())
     }
 
     /// The node grid over an envelope.
@@ -206,33 +265,124 @@ pub fn refine(grid: &Grid2, density: usize) -> Grid2 {
         v.push(a[a.len() - 1]);
         v
     };
-    Grid2::new(r(&grid.xs()), r(&grid.ys())).expect("a refinement of a valid grid is valid")
+    Grid2::new(r(grid.xs()), r(grid.ys())).expect("a refinement of a valid grid is valid")
 }
 
-/// What can stop a compensation.
-#[derive(Debug, thiserror::Error)]
+/// What can stop a compensation, or make a table or its sidecar unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CompensateError {
-    /// Bad settings.
-    #[error("compensation settings: {0}")]
-    Settings(String),
-    /// Constraints that cannot all hold, found before any solve.
-    #[error("infeasible constraints ({family}): {detail}")]
+    /// A setting outside its allowed range.
+    #[error("compensation.{setting} = {value} must be {allowed}")]
+    Setting {
+        /// The setting.
+        setting: Setting,
+        /// Its value.
+        value: f64,
+        /// What it may be.
+        allowed: Allowed,
+    },
+    /// Calibrated parameters that are not a rig (not finite, or δ₁, δ₂ too large).
+    #[error(
+        "compensation settings: the calibrated parameters {arcsec:?} (arcsec) are not a usable rig"
+    )]
+    UnusableParams {
+        /// δ₁, δ₂, Δψ, Δθ, Δφ (arcsec).
+        arcsec: [f64; 5],
+    },
+    /// The joint range and the offset limit leave no room at a node, found before any solve.
+    #[error("infeasible constraints (joint range and offset limit): at node ({:.4}, {:.4}) deg the {joint} offset must lie in [{lo_deg:.6}, {hi_deg:.6}] deg", node_deg[0], node_deg[1])]
     Infeasible {
-        /// The family of constraints.
-        family: String,
-        /// Where and why.
-        detail: String,
+        /// The node (ψ, θ) (deg).
+        node_deg: [f64; 2],
+        /// The joint.
+        joint: Joint,
+        /// The offset's lower bound there (deg).
+        lo_deg: f64,
+        /// Its upper bound, below the lower one (deg).
+        hi_deg: f64,
     },
     /// Clarabel did not solve a program.
-    #[error("Clarabel failed in the {stage}: status {status}; {family}")]
+    #[error("Clarabel failed in the {}: status {status}; {family}", stage.describe())]
     Solver {
         /// Which stage.
-        stage: &'static str,
+        stage: SolveStage,
         /// Clarabel's status.
-        status: String,
+        status: SolveStatus,
         /// The constraints at fault, where known.
         family: String,
     },
+    /// Clarabel refused to set a program up.
+    #[error("Clarabel failed in the {}: {message}", stage.describe())]
+    SolverSetup {
+        /// Which stage.
+        stage: SolveStage,
+        /// Clarabel's complaint.
+        message: String,
+    },
+    /// A table whose offsets do not match its nodes.
+    #[error("{offsets} offsets for {nodes} nodes")]
+    TableSize {
+        /// Offsets given.
+        offsets: usize,
+        /// Nodes of the grid.
+        nodes: usize,
+    },
+    /// A table with an offset that is not finite.
+    #[error("offset at node {node} is not finite")]
+    OffsetNotFinite {
+        /// The node's index.
+        node: usize,
+    },
+    /// An offset beyond the offset limit.
+    #[error("an offset of {offset_deg:.6} deg exceeds the limit {limit_deg:.6} deg")]
+    OffsetLimit {
+        /// The largest |offset| (deg).
+        offset_deg: f64,
+        /// The limit (deg).
+        limit_deg: f64,
+    },
+    /// Neighbouring offsets further apart than the smoothness limit.
+    #[error(
+        "neighbouring offsets differ by {step_deg:.6} deg, beyond the limit {limit_deg:.6} deg"
+    )]
+    Smoothness {
+        /// The largest neighbour difference (deg).
+        step_deg: f64,
+        /// The limit (deg).
+        limit_deg: f64,
+    },
+    /// A sidecar whose grid is not the table's.
+    #[error("the sidecar's grid does not match the table")]
+    SidecarGrid,
+    /// A node's command outside the joint range.
+    #[error("the command {command_deg:.6} deg at node ({:.4}, {:.4}) deg leaves the {joint} joint range [{}, {}] deg", node_deg[0], node_deg[1], range_deg[0], range_deg[1])]
+    JointRange {
+        /// The joint.
+        joint: Joint,
+        /// The command (deg).
+        command_deg: f64,
+        /// The node (ψ, θ) (deg).
+        node_deg: [f64; 2],
+        /// The joint range (deg).
+        range_deg: [f64; 2],
+    },
+}
+
+impl CompensateError {
+    /// The sidecar key a table-against-sidecar error is about (`limits` for the others).
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensateError;
+    /// assert_eq!(CompensateError::SidecarGrid.sidecar_key(), "grid");
+    /// ```
+    pub fn sidecar_key(&self) -> &'static str {
+        match self {
+            CompensateError::SidecarGrid => "grid",
+            CompensateError::OffsetLimit { .. } => "limits.offset_limit_deg",
+            CompensateError::Smoothness { .. } => "limits.smoothness_limit_deg",
+            _ => "limits",
+        }
+    }
 }
 
 /// The error of the rig `params` commanded at `cmd` against the ideal rig at `desired`, [γ, α, β] (rad).
@@ -269,22 +419,25 @@ pub fn rotation_angle(a: &Attitude, b: &Attitude) -> f64 {
 }
 
 /// One solve's figures.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+///
+/// The fields are in alphabetical order, the order of the keys in the sidecars
+/// written so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolveRecord {
-    /// Stage.
-    pub stage: String,
-    /// SCP iteration.
-    pub iteration: usize,
-    /// Clarabel's status.
-    pub status: String,
-    /// Clarabel's iterations.
-    pub clarabel_iterations: u32,
-    /// Clarabel's solve time (s).
-    pub solve_time_s: f64,
-    /// The exact (nonlinear) worst case at the program's solution (arcsec).
-    pub exact_worst_arcsec: f64,
     /// Whether the step was accepted.
     pub accepted: bool,
+    /// Clarabel's iterations.
+    pub clarabel_iterations: u32,
+    /// The exact (nonlinear) worst case at the program's solution (arcsec).
+    pub exact_worst_arcsec: f64,
+    /// SCP iteration.
+    pub iteration: usize,
+    /// Clarabel's solve time (s).
+    pub solve_time_s: f64,
+    /// Stage.
+    pub stage: SolveStage,
+    /// Clarabel's status.
+    pub status: SolveStatus,
 }
 
 /// The result of a compensation.
@@ -447,8 +600,8 @@ pub fn evaluate_table(
 ) -> (f64, f64) {
     let evaluation = refine(&s.node_grid(&rig.envelope), s.evaluation_density);
     let phi0 = rig.envelope.phi.lo;
-    let ctx = Context::new(params, model, s, &table.grid, &evaluation, phi0);
-    let (w, m) = ctx.worst(&table.offsets);
+    let ctx = Context::new(params, model, s, table.grid(), &evaluation, phi0);
+    let (w, m) = ctx.worst(table.offsets());
     (rad_to_arcsec(w), rad_to_arcsec(m))
 }
 
@@ -470,20 +623,16 @@ fn node_bounds(
             (range.theta.lo - t, range.theta.hi - t),
             (range.phi.lo - phi_env.lo, range.phi.hi - phi_env.hi),
         ];
-        for c in 0..3 {
+        for (c, joint) in Joint::ALL.iter().enumerate() {
+            debug_assert_eq!(joint.index(), c);
             let l = per[c].0.max(-limit).max(u[k][c] - trust);
             let h = per[c].1.min(limit).min(u[k][c] + trust);
             if l > h + 1e-15 {
                 return Err(CompensateError::Infeasible {
-                    family: "joint range and offset limit".into(),
-                    detail: format!(
-                        "at node ({:.4}, {:.4}) deg the {} offset must lie in [{:.6}, {:.6}] deg",
-                        p.to_degrees(),
-                        t.to_degrees(),
-                        ["psi", "theta", "phi"][c],
-                        l.to_degrees(),
-                        h.to_degrees()
-                    ),
+                    node_deg: [p.to_degrees(), t.to_degrees()],
+                    joint: *joint,
+                    lo_deg: l.to_degrees(),
+                    hi_deg: h.to_degrees(),
                 });
             }
             lo[3 * k + c] = l.min(h);
@@ -519,6 +668,136 @@ pub fn compensate(
     compensate_observed(params, model, rig, s, &mut |_| {})
 }
 
+/// Refuses parameters that are not a rig: not finite, or sin²δ₁ + sin²δ₂ ≥ 1.
+fn check_params(params: &RigParams) -> Result<(), CompensateError> {
+    let p = params.to_array();
+    if p.iter().any(|v| !v.is_finite()) || p[0].sin().powi(2) + p[1].sin().powi(2) >= 1.0 {
+        return Err(CompensateError::UnusableParams {
+            arcsec: params.to_arcsec(),
+        });
+    }
+    Ok(())
+}
+
+/// Where the sequential convex programming stands: the offsets and their figures (rad).
+struct Iterate {
+    u: Vec<[f64; 3]>,
+    worst: f64,
+    mean: f64,
+    trust: f64,
+    lin_worst: f64,
+    converged: bool,
+}
+
+/// The sequential convex programming: the problem's fixed parts, and the solves so far.
+struct Scp<'a> {
+    ctx: Context<'a>,
+    nodes: &'a Grid2,
+    edges: Vec<(usize, usize)>,
+    rig: &'a Rig,
+    s: &'a CompensationSettings,
+    progress: &'a mut dyn FnMut(&SolveRecord),
+    solves: Vec<SolveRecord>,
+}
+
+impl Scp<'_> {
+    /// Solves one program around the offsets `u`, within the trust region.
+    fn solve(
+        &self,
+        program: Program,
+        u: &[[f64; 3]],
+        trust: f64,
+        lin: &[PointLin],
+    ) -> Result<LpOutput, CompensateError> {
+        let r = self.rig;
+        let limit = self.s.offset_limit_deg.to_radians();
+        let (lo, hi) = node_bounds(self.nodes, u, &r.joint_range, &r.envelope.phi, limit, trust)?;
+        lp::solve(&LpInput {
+            n_nodes: self.nodes.len(),
+            points: lin,
+            lower: &lo,
+            upper: &hi,
+            edges: &self.edges,
+            smooth: self.s.smoothness_limit_deg.to_radians(),
+            weights: self.s.axis_weights,
+            objective: self.s.objective,
+            program,
+            max_iter: self.s.clarabel_max_iter,
+        })
+    }
+
+    fn record(&mut self, iteration: usize, out: &LpOutput, stage: SolveStage, w: f64, ok: bool) {
+        let rec = SolveRecord {
+            accepted: ok,
+            clarabel_iterations: out.iterations,
+            exact_worst_arcsec: rad_to_arcsec(w),
+            iteration,
+            solve_time_s: out.solve_time,
+            stage,
+            status: out.status,
+        };
+        (self.progress)(&rec);
+        self.solves.push(rec);
+    }
+
+    /// Stage 1: minimise the worst case, re-linearising with a trust region.
+    fn first_stage(&mut self, it: &mut Iterate) -> Result<(), CompensateError> {
+        let tol = arcsec_to_rad(self.s.tolerance_arcsec);
+        for i in 1..=self.s.max_iterations {
+            let lin = self.ctx.linearise(&it.u);
+            let out = self.solve(Program::Worst, &it.u, it.trust, &lin)?;
+            let (w_new, _) = self.ctx.worst(&out.u);
+            let accepted = w_new <= it.worst + 1e-3 * tol;
+            self.record(i, &out, SolveStage::Worst, w_new, accepted);
+            if accepted {
+                let change = it.worst - w_new;
+                it.lin_worst = arcsec_to_rad(out.objective);
+                it.u = out.u;
+                it.worst = w_new;
+                if change < tol {
+                    it.converged = true;
+                    break;
+                }
+            } else {
+                it.trust /= 4.0;
+                if it.trust < arcsec_to_rad(1e-4) {
+                    it.converged = true;
+                    break;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Stage 2: hold the worst case `first` (rad), minimise the per-point bounds;
+    /// accept only if the exact worst case holds within the tolerance.
+    fn second_stage(&mut self, it: &mut Iterate, first: f64) -> Result<(), CompensateError> {
+        let tol = arcsec_to_rad(self.s.tolerance_arcsec);
+        it.mean = self.ctx.worst(&it.u).1;
+        // Hold the worst case within a tenth of the tolerance: the interior gets that much room.
+        let hold = rad_to_arcsec(first) + 0.1 * self.s.tolerance_arcsec;
+        let trust = it.trust.max(self.s.trust_region_deg.to_radians() / 4.0);
+        for i in 1..=3 {
+            let lin = self.ctx.linearise(&it.u);
+            let out = self.solve(Program::Interior { hold }, &it.u, trust, &lin)?;
+            let (w_new, m_new) = self.ctx.worst(&out.u);
+            let accepted = w_new <= first + tol && m_new <= it.mean;
+            self.record(i, &out, SolveStage::Interior, w_new, accepted);
+            if !accepted {
+                break;
+            }
+            let done = it.mean - m_new < tol;
+            it.u = out.u;
+            it.worst = w_new;
+            it.mean = m_new;
+            if done {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// [`compensate`], calling `progress` after every solve.
 pub fn compensate_observed(
     params: &RigParams,
@@ -527,141 +806,155 @@ pub fn compensate_observed(
     s: &CompensationSettings,
     progress: &mut dyn FnMut(&SolveRecord),
 ) -> Result<Compensation, CompensateError> {
-    s.validate().map_err(CompensateError::Settings)?;
-    let p = params.to_array();
-    if p.iter().any(|v| !v.is_finite()) || p[0].sin().powi(2) + p[1].sin().powi(2) >= 1.0 {
-        return Err(CompensateError::Settings(format!(
-            "the calibrated parameters {:?} (arcsec) are not a usable rig",
-            params.to_arcsec()
-        )));
-    }
+    s.validate()?;
+    check_params(params)?;
     let nodes = s.node_grid(&rig.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
-    let phi0 = rig.envelope.phi.lo;
-    let ctx = Context::new(params, model, s, &nodes, &evaluation, phi0);
-    let edges = edges(&nodes);
-    let limit = s.offset_limit_deg.to_radians();
-    let smooth = s.smoothness_limit_deg.to_radians();
-    let tol = arcsec_to_rad(s.tolerance_arcsec);
-
-    let mut u = vec![[0.0; 3]; nodes.len()];
+    let ctx = Context::new(params, model, s, &nodes, &evaluation, rig.envelope.phi.lo);
+    let u = vec![[0.0; 3]; nodes.len()];
     let (before, mean_before) = ctx.worst(&u);
-    let mut worst = before;
-    let mut trust = s.trust_region_deg.to_radians();
-    let mut solves = Vec::new();
-    let mut converged = false;
-    let mut lin_worst = before;
-    let run = |stage: Stage,
-               u: &[[f64; 3]],
-               trust: f64,
-               lin: &[PointLin]|
-     -> Result<lp::LpOutput, CompensateError> {
-        let (lo, hi) = node_bounds(&nodes, u, &rig.joint_range, &rig.envelope.phi, limit, trust)?;
-        lp::solve(&LpInput {
-            n_nodes: nodes.len(),
-            points: lin,
-            lower: &lo,
-            upper: &hi,
-            edges: &edges,
-            smooth,
-            weights: s.axis_weights,
-            objective: s.objective,
-            stage,
-            max_iter: s.clarabel_max_iter,
-        })
+    let mut it = Iterate {
+        u,
+        worst: before,
+        mean: mean_before,
+        trust: s.trust_region_deg.to_radians(),
+        lin_worst: before,
+        converged: false,
     };
-
-    let mut record = |solves: &mut Vec<SolveRecord>,
-                      stage: &str,
-                      iteration: usize,
-                      out: &lp::LpOutput,
-                      w: f64,
-                      accepted: bool| {
-        let rec = SolveRecord {
-            stage: stage.into(),
-            iteration,
-            status: format!("{:?}", out.status),
-            clarabel_iterations: out.iterations,
-            solve_time_s: out.solve_time,
-            exact_worst_arcsec: rad_to_arcsec(w),
-            accepted,
-        };
-        progress(&rec);
-        solves.push(rec);
+    let mut scp = Scp {
+        ctx,
+        nodes: &nodes,
+        edges: edges(&nodes),
+        rig,
+        s,
+        progress,
+        solves: Vec::new(),
     };
-
-    // Stage 1: minimise the worst case, re-linearising with a trust region.
-    for it in 1..=s.max_iterations {
-        let lin = ctx.linearise(&u);
-        let out = run(Stage::Worst, &u, trust, &lin)?;
-        let (w_new, _) = ctx.worst(&out.u);
-        let accepted = w_new <= worst + 1e-3 * tol;
-        record(&mut solves, "worst case", it, &out, w_new, accepted);
-        if accepted {
-            let change = worst - w_new;
-            u = out.u;
-            worst = w_new;
-            lin_worst = arcsec_to_rad(out.objective);
-            if change < tol {
-                converged = true;
-                break;
-            }
-        } else {
-            trust /= 4.0;
-            if trust < arcsec_to_rad(1e-4) {
-                converged = true;
-                break;
-            }
-        }
-    }
-    let first_stage = worst;
-
-    // Stage 2: hold the worst case, minimise the per-point bounds; accept only if the
-    // exact worst case holds within the tolerance.
-    let (_, mut mean) = ctx.worst(&u);
-    for it in 1..=3 {
-        let lin = ctx.linearise(&u);
-        // Hold the worst case within a tenth of the tolerance: the interior gets that much room.
-        let hold = rad_to_arcsec(first_stage) + 0.1 * s.tolerance_arcsec;
-        let out = run(
-            Stage::Interior { hold },
-            &u,
-            trust.max(s.trust_region_deg.to_radians() / 4.0),
-            &lin,
-        )?;
-        let (w_new, m_new) = ctx.worst(&out.u);
-        let accepted = w_new <= first_stage + tol && m_new <= mean;
-        record(&mut solves, "interior", it, &out, w_new, accepted);
-        if !accepted {
-            break;
-        }
-        let done = mean - m_new < tol;
-        u = out.u;
-        worst = w_new;
-        mean = m_new;
-        if done {
-            break;
-        }
-    }
-    let table = CompensationTable::new(nodes.clone(), u).map_err(CompensateError::Settings)?;
+    scp.first_stage(&mut it)?;
+    let first_stage = it.worst;
+    scp.second_stage(&mut it, first_stage)?;
+    let solves = scp.solves;
     Ok(Compensation {
-        table,
+        table: CompensationTable::new(nodes.clone(), it.u)?,
         evaluation,
         worst_before_arcsec: rad_to_arcsec(before),
         worst_first_stage_arcsec: rad_to_arcsec(first_stage),
-        worst_after_arcsec: rad_to_arcsec(worst),
-        mean_after_arcsec: rad_to_arcsec(mean),
+        worst_after_arcsec: rad_to_arcsec(it.worst),
+        mean_after_arcsec: rad_to_arcsec(it.mean),
         mean_before_arcsec: rad_to_arcsec(mean_before),
-        linearised_worst_arcsec: rad_to_arcsec(lin_worst),
+        linearised_worst_arcsec: rad_to_arcsec(it.lin_worst),
         solves,
-        converged,
+        converged: it.converged,
         settings: s.clone(),
+    })
+}
+
+/// The predicted error [γ, α, β] (rad) of the rig `params` at each node of `table`
+/// (at φ = `phi`), commanded through the table.
+///
+/// ```
+/// use dockcal::compensate::{predicted_node_errors, CompensationTable};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+/// // A 10″ ψ bias undone by a −10″ ψ offset everywhere.
+/// let rig = RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0);
+/// let t = CompensationTable::new(g, vec![[-rig.bias_psi, 0.0, 0.0]; 4]).unwrap();
+/// let e = predicted_node_errors(&t, &rig, ModelKind::Exact, 0.0);
+/// assert!(e.iter().flatten().all(|x| x.abs() < 1e-15));
+/// ```
+pub fn predicted_node_errors(
+    table: &CompensationTable,
+    params: &RigParams,
+    model: ModelKind,
+    phi: f64,
+) -> Vec<[f64; 3]> {
+    table
+        .grid()
+        .nodes()
+        .map(|(p, t)| {
+            let d = JointAngles::new(p, t, phi);
+            attitude_error(model, params, &table.command(&d), &d)
+        })
+        .collect()
+}
+
+/// The Newton baseline, measured as a compensation measures its own table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Baseline {
+    /// The baseline's table.
+    pub table: CompensationTable,
+    /// Nodes whose command was clipped into the joint range.
+    pub clipped: usize,
+    /// Its worst case at the evaluation points (arcsec; weighted axis or angle).
+    pub worst_arcsec: f64,
+    /// Its mean cost at the evaluation points (arcsec).
+    pub mean_arcsec: f64,
+    /// Where it breaks the joint range, the offset limit or the smoothness limit.
+    pub notes: Vec<String>,
+}
+
+/// The Newton baseline on a compensation's nodes, for comparison with its table.
+///
+/// ```
+/// use dockcal::compensate::{baseline, compensate, CompensationSettings};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let s = CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() };
+/// let c = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
+/// let b = baseline(&c, &rig, ModelKind::Exact, &pr.rig).unwrap();
+/// // With room to spare in the joint range nothing is clipped, and the convex table is no worse.
+/// assert!(b.clipped == 0 && b.notes.is_empty());
+/// assert!(c.worst_after_arcsec <= b.worst_arcsec + 1e-3);
+/// ```
+pub fn baseline(
+    c: &Compensation,
+    params: &RigParams,
+    model: ModelKind,
+    rig: &Rig,
+) -> Result<Baseline, CompensateError> {
+    let s = &c.settings;
+    let (table, clipped) = newton_baseline(
+        params,
+        model,
+        c.table.grid(),
+        &rig.joint_range,
+        &rig.envelope.phi,
+    )?;
+    let (worst_arcsec, mean_arcsec) = evaluate_table(&table, params, model, rig, s);
+    let mut notes = Vec::new();
+    if clipped > 0 {
+        notes.push(format!(
+            "the baseline was clipped into the joint range at {clipped} nodes"
+        ));
+    }
+    if table.max_abs_offset() > s.offset_limit_deg.to_radians() {
+        notes.push(format!(
+            "the baseline breaks the offset limit: {:.6} deg > {} deg",
+            table.max_abs_offset().to_degrees(),
+            s.offset_limit_deg
+        ));
+    }
+    if table.max_step() > s.smoothness_limit_deg.to_radians() {
+        notes.push(format!(
+            "the baseline breaks the smoothness limit: {:.6} deg > {} deg",
+            table.max_step().to_degrees(),
+            s.smoothness_limit_deg
+        ));
+    }
+    Ok(Baseline {
+        table,
+        clipped,
+        worst_arcsec,
+        mean_arcsec,
+        notes,
     })
 }
 
 /// The baseline: at each node, Newton's method inverts the calibrated chain
 /// (command c with attitude(c) = ideal attitude(s)), then the command is
-/// clipped into the joint range. Returns the table and how many nodes were clipped.
+/// clipped into the joint range. Returns the table and how many nodes were clipped;
+/// an error when the rig gives offsets that are not finite.
 ///
 /// ```
 /// use dockcal::compensate::newton_baseline;
@@ -671,7 +964,7 @@ pub fn compensate_observed(
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 /// let g = Grid2::new(vec![0.05, 0.1], vec![0.05, 0.1]).unwrap();
 /// let iv = Interval { lo: -0.1, hi: 0.3 };
-/// let (t, clipped) = newton_baseline(&rig, ModelKind::Exact, &g, &JointBox { psi: iv, theta: iv, phi: iv }, &Interval { lo: 0.0, hi: 0.1 });
+/// let (t, clipped) = newton_baseline(&rig, ModelKind::Exact, &g, &JointBox { psi: iv, theta: iv, phi: iv }, &Interval { lo: 0.0, hi: 0.1 }).unwrap();
 /// assert_eq!(clipped, 0);
 /// let d = JointAngles::new(0.1, 0.1, 0.0);
 /// let e = dockcal::compensate::attitude_error(ModelKind::Exact, &rig, &t.command(&d), &d);
@@ -683,7 +976,7 @@ pub fn newton_baseline(
     nodes: &Grid2,
     range: &JointBox,
     phi_env: &Interval,
-) -> (CompensationTable, usize) {
+) -> Result<(CompensationTable, usize), CompensateError> {
     let phi = phi_env.lo;
     let ideal = RigParams::ideal();
     let results: Vec<([f64; 3], bool)> = nodes
@@ -720,9 +1013,6 @@ pub fn newton_baseline(
         })
         .collect();
     let clipped = results.iter().filter(|r| r.1).count();
-    let table = CompensationTable {
-        grid: nodes.clone(),
-        offsets: results.into_iter().map(|r| r.0).collect(),
-    };
-    (table, clipped)
+    let table = CompensationTable::new(nodes.clone(), results.into_iter().map(|r| r.0).collect())?;
+    Ok((table, clipped))
 }

@@ -4,7 +4,7 @@
 
 use super::{attitude_error, refine, CompensationTable};
 use crate::grid::Grid2;
-use crate::model::{rad_to_arcsec, JointAngles, ModelKind, RigParams};
+use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
 use crate::rig::Measurement;
 use nalgebra::{SMatrix, SVector, SymmetricEigen};
@@ -35,15 +35,17 @@ impl Default for VerifySettings {
     }
 }
 
-/// Worst |error| and RMS per axis (arcsec), and the worst rotation angle.
+/// Worst |error|, RMS and mean |error| per axis (arcsec).
+///
+/// The fields are in alphabetical order, the order of the keys in the files written so far.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AxisStats {
-    /// Worst |Δγ|, |Δα|, |Δβ| (arcsec).
-    pub worst_arcsec: [f64; 3],
-    /// RMS of Δγ, Δα, Δβ (arcsec).
-    pub rms_arcsec: [f64; 3],
     /// Mean |error| per axis (arcsec).
     pub mean_abs_arcsec: [f64; 3],
+    /// RMS of Δγ, Δα, Δβ (arcsec).
+    pub rms_arcsec: [f64; 3],
+    /// Worst |Δγ|, |Δα|, |Δβ| (arcsec).
+    pub worst_arcsec: [f64; 3],
 }
 
 impl AxisStats {
@@ -68,15 +70,15 @@ impl AxisStats {
     }
 }
 
-/// A point where the joint range binds the command.
+/// A point where the joint range binds the command (fields in alphabetical order, as written so far).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Binding {
+    /// The joint whose range binds.
+    pub joint: Joint,
     /// Desired ψ (deg).
     pub psi_deg: f64,
     /// Desired θ (deg).
     pub theta_deg: f64,
-    /// `psi`, `theta` or `phi`.
-    pub joint: &'static str,
 }
 
 /// The verification of a table.
@@ -135,7 +137,7 @@ fn errors_over(
 /// let pr = Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 /// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.rig.envelope);
-/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi);
+/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi).unwrap();
 /// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
 /// assert!(v.after.max_worst() < v.before.max_worst() / 10.0);
 /// ```
@@ -147,7 +149,7 @@ pub fn verify(
     range: &JointBox,
     s: &VerifySettings,
 ) -> Verification {
-    let grid = refine(&table.grid, s.density.max(4));
+    let grid = refine(table.grid(), s.density.max(4));
     let phi = envelope.phi.lo;
     let pts: Vec<JointAngles> = grid
         .nodes()
@@ -156,61 +158,6 @@ pub fn verify(
     let model = ModelKind::Exact;
     let before_errors = errors_over(None, params, model, &pts);
     let after_errors = errors_over(Some(table), params, model, &pts);
-    let eps = crate::model::arcsec_to_rad(1e-3);
-    let mut binding = Vec::new();
-    for d in &pts {
-        let c = table.command(d);
-        let o = table.offset_at(d.psi, d.theta);
-        let checks = [
-            ("psi", c.psi, range.psi),
-            ("theta", c.theta, range.theta),
-            // φ spans the envelope: the offset binds when either end of it meets the range.
-            ("phi", f64::NAN, range.phi),
-        ];
-        for (joint, x, iv) in checks {
-            let hit = if joint == "phi" {
-                (envelope.phi.lo + o[2] - iv.lo).abs() < eps
-                    || (envelope.phi.hi + o[2] - iv.hi).abs() < eps
-            } else {
-                (x - iv.lo).abs() < eps || (x - iv.hi).abs() < eps
-            };
-            if hit {
-                binding.push(Binding {
-                    psi_deg: d.psi.to_degrees(),
-                    theta_deg: d.theta.to_degrees(),
-                    joint,
-                });
-            }
-        }
-    }
-    let confidence95_worst_arcsec = covariance.map(|cov| {
-        let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
-        let eig = SymmetricEigen::new(c);
-        let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-        let l = eig.eigenvectors * sq;
-        let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-        let samples: Vec<RigParams> = (0..s.confidence_samples)
-            .map(|_| {
-                let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-                let d = l * z;
-                let p = params.to_array();
-                RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
-            })
-            .collect();
-        let worsts: Vec<[f64; 3]> = samples
-            .par_iter()
-            .map(|q| {
-                let e = errors_over(Some(table), q, model, &pts);
-                std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
-            })
-            .collect();
-        std::array::from_fn(|a| {
-            let mut v: Vec<f64> = worsts.iter().map(|w| w[a]).collect();
-            v.sort_by(|x, y| x.total_cmp(y));
-            let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-            rad_to_arcsec(v[k])
-        })
-    });
     Verification {
         points: [grid.xs().len(), grid.ys().len()],
         before: AxisStats::of(&before_errors),
@@ -218,16 +165,88 @@ pub fn verify(
         grid,
         before_errors,
         after_errors,
-        binding,
-        confidence95_worst_arcsec,
+        binding: bindings(table, &pts, envelope, range),
+        confidence95_worst_arcsec: covariance.map(|cov| confidence95(table, params, &cov, &pts, s)),
         max_offset_deg: table.max_abs_offset().to_degrees(),
         max_step_deg: table.max_step().to_degrees(),
     }
 }
 
+/// The points where the table's command sits on the joint range's edge (within 0.001″).
+fn bindings(
+    table: &CompensationTable,
+    pts: &[JointAngles],
+    envelope: &JointBox,
+    range: &JointBox,
+) -> Vec<Binding> {
+    let eps = crate::model::arcsec_to_rad(1e-3);
+    let on_edge = |x: f64, lo: f64, hi: f64| (x - lo).abs() < eps || (x - hi).abs() < eps;
+    let mut binding = Vec::new();
+    for d in pts {
+        let c = table.command(d);
+        let o = table.offset_at(d.psi, d.theta);
+        for joint in Joint::ALL.iter().copied() {
+            let hit = match joint {
+                Joint::Psi => on_edge(c.psi, range.psi.lo, range.psi.hi),
+                Joint::Theta => on_edge(c.theta, range.theta.lo, range.theta.hi),
+                // φ spans the envelope: the offset binds when either end of it meets the range.
+                Joint::Phi => {
+                    (envelope.phi.lo + o[2] - range.phi.lo).abs() < eps
+                        || (envelope.phi.hi + o[2] - range.phi.hi).abs() < eps
+                }
+            };
+            if hit {
+                binding.push(Binding {
+                    joint,
+                    psi_deg: d.psi.to_degrees(),
+                    theta_deg: d.theta.to_degrees(),
+                });
+            }
+        }
+    }
+    binding
+}
+
+/// Per axis, the 95th percentile over rigs drawn from N(params, cov) of the
+/// worst |error| with the table at `pts` (arcsec). The draws are seeded.
+fn confidence95(
+    table: &CompensationTable,
+    params: &RigParams,
+    cov: &[[f64; 5]; 5],
+    pts: &[JointAngles],
+    s: &VerifySettings,
+) -> [f64; 3] {
+    let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
+    let eig = SymmetricEigen::new(c);
+    let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+    let l = eig.eigenvectors * sq;
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+    let samples: Vec<RigParams> = (0..s.confidence_samples)
+        .map(|_| {
+            let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+            let d = l * z;
+            let p = params.to_array();
+            RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
+        })
+        .collect();
+    let worsts: Vec<[f64; 3]> = samples
+        .par_iter()
+        .map(|q| {
+            let e = errors_over(Some(table), q, ModelKind::Exact, pts);
+            std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
+        })
+        .collect();
+    std::array::from_fn(|a| {
+        let mut v: Vec<f64> = worsts.iter().map(|w| w[a]).collect();
+        v.sort_by(|x, y| x.total_cmp(y));
+        let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+        rad_to_arcsec(v[k])
+    })
+}
+
 /// Errors measured in a log taken with the table applied, beside what the
 /// calibrated model predicts there with and without the table.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MeasuredCheck {
     /// Rows.
     pub n_rows: usize,

@@ -7,6 +7,7 @@
 pub mod log;
 pub mod paper;
 pub mod problem;
+pub mod table;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -346,7 +346,9 @@ impl Problem {
             jz: c.positive("inertia.jz_kg_m2", &raw.inertia.jz_kg_m2)?,
             mandrel: *m,
         };
-        let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
+        let compensation = c.section("compensation", &raw.compensation, |v| {
+            v.validate().map_err(|e| e.to_string())
+        })?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {

@@ -1,0 +1,301 @@
+//! The JSON sidecar of a compensation table: what a controller engineer
+//! needs to load the table safely (its axes, units, conventions and limits),
+//! and where it came from (the calibration, the solver, the verification).
+//!
+//! Every part is a typed struct. Where the sidecars written so far held
+//! objects built as JSON values, the fields are in alphabetical order, so
+//! that the keys come out as they did. The files are read and written by
+//! `crate::io::table`.
+
+use super::table::{CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_COLUMNS};
+use super::verify::{AxisStats, Binding, Verification};
+use super::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
+use crate::model::{Joint, ModelKind};
+use crate::rig::{Interval, JointBox};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// How offsets between nodes are found (the sidecar's `interpolation`).
+pub const INTERPOLATION: &str =
+    "bilinear in (psi, theta) between the nodes; clamped to the nearest edge outside the grid";
+/// How an offset is applied (the sidecar's `sign_convention`).
+pub const SIGN_CONVENTION: &str = "command = desired + offset, per joint";
+/// Why φ is not a grid axis (the sidecar's `phi`).
+pub const PHI_NOTE: &str = "the phi offset is tabulated on the (psi, theta) nodes: under the model yaw and roll do not depend on phi and pitch only shifts with it, so the offset does not depend on phi";
+
+/// The JSON sidecar of a table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TableSidecar {
+    /// The CSV file it describes (its file name).
+    pub table: String,
+    /// Node axes.
+    pub grid: SidecarGrid,
+    /// Units of every column.
+    pub units: BTreeMap<String, String>,
+    /// How offsets between nodes are found.
+    pub interpolation: String,
+    /// How an offset is applied.
+    pub sign_convention: String,
+    /// Why φ is not a grid axis.
+    pub phi: String,
+    /// Limits the table was built within.
+    pub limits: SidecarLimits,
+    /// The calibration it came from.
+    pub calibration: CalibrationSummary,
+    /// Solver status and figures.
+    pub solver: SolverSummary,
+    /// Verified bounds.
+    pub verified: VerifiedBounds,
+}
+
+/// Node axes of a table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SidecarGrid {
+    /// Axis names in order, outermost first.
+    pub axes: Vec<Joint>,
+    /// ψ nodes (deg).
+    pub psi_deg: Vec<f64>,
+    /// θ nodes (deg).
+    pub theta_deg: Vec<f64>,
+}
+
+/// Limits recorded in the sidecar.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SidecarLimits {
+    /// Largest |offset| (deg).
+    pub offset_limit_deg: f64,
+    /// Largest neighbour difference (deg).
+    pub smoothness_limit_deg: f64,
+    /// Joint range ψ (deg).
+    pub joint_range_psi_deg: [f64; 2],
+    /// Joint range θ (deg).
+    pub joint_range_theta_deg: [f64; 2],
+    /// Joint range φ (deg).
+    pub joint_range_phi_deg: [f64; 2],
+}
+
+/// One estimate of the calibration, as the sidecar records it (arcsec).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ParamSummary {
+    /// Whether it was held fixed.
+    #[serde(default)]
+    pub fixed: bool,
+    /// Its standard deviation; `null` when fixed or undetermined.
+    pub std_arcsec: Option<f64>,
+    /// The estimate.
+    pub value_arcsec: f64,
+}
+
+/// The five estimates by name.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ParamSummaries {
+    /// Δφ.
+    pub bias_phi: ParamSummary,
+    /// Δψ.
+    pub bias_psi: ParamSummary,
+    /// Δθ.
+    pub bias_theta: ParamSummary,
+    /// δ₁.
+    pub delta1: ParamSummary,
+    /// δ₂.
+    pub delta2: ParamSummary,
+}
+
+impl ParamSummaries {
+    /// From the estimates in the order of [`crate::model::PARAM_NAMES`].
+    ///
+    /// ```
+    /// use dockcal::compensate::sidecar::{ParamSummaries, ParamSummary};
+    /// let p = |v| ParamSummary { fixed: false, std_arcsec: None, value_arcsec: v };
+    /// let s = ParamSummaries::from_array([p(1.0), p(2.0), p(3.0), p(4.0), p(5.0)]);
+    /// assert_eq!((s.delta2.value_arcsec, s.bias_phi.value_arcsec), (2.0, 5.0));
+    /// ```
+    pub fn from_array(a: [ParamSummary; 5]) -> Self {
+        let [delta1, delta2, bias_psi, bias_theta, bias_phi] = a;
+        Self {
+            bias_phi,
+            bias_psi,
+            bias_theta,
+            delta1,
+            delta2,
+        }
+    }
+}
+
+/// The calibration a table was made from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationSummary {
+    /// The calibration file.
+    pub file: String,
+    /// The model fitted.
+    pub model: ModelKind,
+    /// The estimates ± 1σ.
+    pub parameters: ParamSummaries,
+    /// The calibration's status (`converged`, …).
+    pub status: String,
+}
+
+/// The solver's figures, and the baseline's for comparison.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SolverSummary {
+    /// The Newton baseline's mean cost (arcsec).
+    pub baseline_mean_arcsec: f64,
+    /// Where the baseline breaks the limits.
+    pub baseline_notes: Vec<String>,
+    /// The Newton baseline's worst case (arcsec).
+    pub baseline_worst_arcsec: f64,
+    /// Whether the worst case converged.
+    pub converged: bool,
+    /// Mean cost with the table (arcsec).
+    pub mean_after_arcsec: f64,
+    /// What was minimised.
+    pub objective: Objective,
+    /// Every solve.
+    pub solves: Vec<SolveRecord>,
+    /// Worst case with the table (arcsec).
+    pub worst_after_arcsec: f64,
+    /// Worst case without compensation (arcsec).
+    pub worst_before_arcsec: f64,
+    /// Worst case after the first stage (arcsec).
+    pub worst_first_stage_arcsec: f64,
+}
+
+/// The verified bounds of a table: a [`Verification`]'s figures without its per-point errors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VerifiedBounds {
+    /// With the table.
+    pub after: AxisStats,
+    /// Without the table.
+    pub before: AxisStats,
+    /// Points where a command sits on the joint range's edge.
+    pub binding: Vec<Binding>,
+    /// Per axis, the 95 % confidence worst |error| with the table (arcsec).
+    pub confidence95_worst_arcsec: Option<[f64; 3]>,
+    /// Largest |offset| in the table (deg).
+    pub max_offset_deg: f64,
+    /// Largest neighbour difference in the table (deg).
+    pub max_step_deg: f64,
+    /// Verification points per axis.
+    pub points: [usize; 2],
+}
+
+impl From<&Verification> for VerifiedBounds {
+    fn from(v: &Verification) -> Self {
+        Self {
+            after: v.after,
+            before: v.before,
+            binding: v.binding.clone(),
+            confidence95_worst_arcsec: v.confidence95_worst_arcsec,
+            max_offset_deg: v.max_offset_deg,
+            max_step_deg: v.max_step_deg,
+            points: v.points,
+        }
+    }
+}
+
+fn deg2(iv: &Interval) -> [f64; 2] {
+    [iv.lo.to_degrees(), iv.hi.to_degrees()]
+}
+
+impl TableSidecar {
+    /// The sidecar of a compensation's table, written beside the file `table_file`.
+    pub fn new(
+        table_file: &str,
+        c: &Compensation,
+        baseline: &Baseline,
+        calibration: CalibrationSummary,
+        verification: &Verification,
+        joint_range: &JointBox,
+    ) -> Self {
+        let s = &c.settings;
+        let nodes = c.table.grid();
+        let units = TABLE_COLUMNS
+            .iter()
+            .map(|k| (k, "deg"))
+            .chain(PREDICTED_COLUMNS.iter().map(|k| (k, "arcsec")))
+            .map(|(k, u)| (k.to_string(), u.to_string()))
+            .collect();
+        Self {
+            table: table_file.to_string(),
+            grid: SidecarGrid {
+                axes: vec![Joint::Psi, Joint::Theta],
+                psi_deg: nodes.xs().iter().map(|v| v.to_degrees()).collect(),
+                theta_deg: nodes.ys().iter().map(|v| v.to_degrees()).collect(),
+            },
+            units,
+            interpolation: INTERPOLATION.into(),
+            sign_convention: SIGN_CONVENTION.into(),
+            phi: PHI_NOTE.into(),
+            limits: SidecarLimits {
+                offset_limit_deg: s.offset_limit_deg,
+                smoothness_limit_deg: s.smoothness_limit_deg,
+                joint_range_psi_deg: deg2(&joint_range.psi),
+                joint_range_theta_deg: deg2(&joint_range.theta),
+                joint_range_phi_deg: deg2(&joint_range.phi),
+            },
+            calibration,
+            solver: SolverSummary {
+                baseline_mean_arcsec: baseline.mean_arcsec,
+                baseline_notes: baseline.notes.clone(),
+                baseline_worst_arcsec: baseline.worst_arcsec,
+                converged: c.converged,
+                mean_after_arcsec: c.mean_after_arcsec,
+                objective: s.objective,
+                solves: c.solves.clone(),
+                worst_after_arcsec: c.worst_after_arcsec,
+                worst_before_arcsec: c.worst_before_arcsec,
+                worst_first_stage_arcsec: c.worst_first_stage_arcsec,
+            },
+            verified: verification.into(),
+        }
+    }
+
+    /// Checks a table against the sidecar: the same grid, offsets within the
+    /// offset and smoothness limits, commands at the nodes within the ψ and θ
+    /// joint ranges. The error's [`CompensateError::sidecar_key`] names the key at fault.
+    pub fn check(&self, table: &CompensationTable) -> Result<(), CompensateError> {
+        let same = |a: &[f64], b: &[f64]| {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x.to_degrees() - y).abs() < 1e-9)
+        };
+        let g = table.grid();
+        if !same(g.xs(), &self.grid.psi_deg) || !same(g.ys(), &self.grid.theta_deg) {
+            return Err(CompensateError::SidecarGrid);
+        }
+        table.check_limits(&TableLimits {
+            offset_limit: self.limits.offset_limit_deg.to_radians(),
+        })?;
+        let step = table.max_step();
+        let limit = self.limits.smoothness_limit_deg;
+        if step > limit.to_radians() * (1.0 + 1e-6) + 1e-12 {
+            return Err(CompensateError::Smoothness {
+                step_deg: step.to_degrees(),
+                limit_deg: limit,
+            });
+        }
+        self.check_joint_range(table)
+    }
+
+    fn check_joint_range(&self, table: &CompensationTable) -> Result<(), CompensateError> {
+        let jr = [
+            self.limits.joint_range_psi_deg,
+            self.limits.joint_range_theta_deg,
+        ];
+        for ((p, t), o) in table.grid().nodes().zip(table.offsets()) {
+            for (joint, x) in [(Joint::Psi, p + o[0]), (Joint::Theta, t + o[1])] {
+                let (d, r) = (x.to_degrees(), jr[joint.index()]);
+                if d < r[0] - 1e-9 || d > r[1] + 1e-9 {
+                    return Err(CompensateError::JointRange {
+                        joint,
+                        command_deg: d,
+                        node_deg: [p.to_degrees(), t.to_degrees()],
+                        range_deg: r,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,319 @@
+//! Compensation table files: the CSV table a controller loads, its JSON
+//! sidecar, and the C header for an embedded controller.
+//!
+//! The table and sidecar types and their rules are in
+//! [`crate::compensate`]; this module turns them into files and back, with
+//! errors that name the file, the line and the key.
+
+use super::{format_csv, line_col, read_numeric_csv, write_atomic, IoError};
+use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
+use crate::compensate::{CompensationTable, TableSidecar};
+use crate::grid::Grid2;
+use crate::model::rad_to_arcsec;
+use std::path::Path;
+
+/// The table as CSV text: `psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg`, then
+/// any `extra` columns (one value per node), after `#` comment lines.
+///
+/// ```
+/// use dockcal::compensate::CompensationTable;
+/// let g = dockcal::grid::Grid2::new(vec![0.0, 1f64.to_radians()], vec![0.0, 2f64.to_radians()]).unwrap();
+/// let t = CompensationTable::new(g, vec![[0.0, 0.0, 0.5f64.to_radians()]; 4]).unwrap();
+/// let csv = dockcal::io::table::to_csv(&t, &["# test"], &[("n", vec![1.0, 2.0, 3.0, 4.0])]);
+/// assert_eq!(csv.lines().nth(1), Some("psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg,n"));
+/// assert_eq!(csv.lines().nth(3), Some("0,2,0,0,0.5,2"));
+/// ```
+pub fn to_csv(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f64>)]) -> String {
+    let mut header: Vec<&str> = TABLE_COLUMNS.to_vec();
+    header.extend(extra.iter().map(|e| e.0));
+    let rows: Vec<Vec<f64>> = table
+        .grid()
+        .nodes()
+        .zip(table.offsets())
+        .enumerate()
+        .map(|(k, ((p, t), o))| {
+            let mut r = vec![
+                p.to_degrees(),
+                t.to_degrees(),
+                o[0].to_degrees(),
+                o[1].to_degrees(),
+                o[2].to_degrees(),
+            ];
+            r.extend(extra.iter().map(|e| e.1[k]));
+            r
+        })
+        .collect();
+    format_csv(comments, &header, &rows)
+}
+
+/// Writes the table as CSV ([`to_csv`]), atomically.
+pub fn write_csv(
+    table: &CompensationTable,
+    path: &Path,
+    comments: &[&str],
+    extra: &[(&str, Vec<f64>)],
+) -> Result<(), IoError> {
+    write_atomic(path, to_csv(table, comments, extra).as_bytes())
+}
+
+/// Reads a table from CSV and validates it: a full rectangular grid, each
+/// node once, finite values. Errors name the file and line.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.csv");
+/// std::fs::write(&p, "psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n").unwrap();
+/// let e = dockcal::io::table::read_csv(&p).unwrap_err().to_string();
+/// assert!(e.contains("not a full grid"), "{e}");
+/// ```
+pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
+    let rows = read_numeric_csv(path, &TABLE_COLUMNS)?;
+    let err = |line: usize, key: &str, message: String| IoError::Value {
+        path: path.to_path_buf(),
+        line,
+        key: key.to_string(),
+        message,
+    };
+    let axis = |k: usize| {
+        let mut v: Vec<f64> = rows.iter().map(|r| r.values[k]).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.dedup();
+        v
+    };
+    let (ps, ts) = (axis(0), axis(1));
+    if ps.len() * ts.len() != rows.len() || ps.len() < 2 || ts.len() < 2 {
+        return Err(err(
+            rows[0].line,
+            "psi_deg",
+            format!(
+                "not a full grid: {} rows for {} psi values x {} theta values (every psi with every theta, once each, at least 2 x 2)",
+                rows.len(),
+                ps.len(),
+                ts.len()
+            ),
+        ));
+    }
+    let grid = Grid2::new(
+        ps.iter().map(|v| v.to_radians()).collect(),
+        ts.iter().map(|v| v.to_radians()).collect(),
+    )
+    .map_err(|m| err(rows[0].line, "psi_deg", m.to_string()))?;
+    let mut offsets = vec![None; grid.len()];
+    for r in &rows {
+        let i = ps.iter().position(|&v| v == r.values[0]).unwrap_or(0);
+        let j = ts.iter().position(|&v| v == r.values[1]).unwrap_or(0);
+        let k = grid.index(i, j);
+        if offsets[k].is_some() {
+            return Err(err(
+                r.line,
+                "psi_deg",
+                format!("node ({}, {}) deg appears twice", r.values[0], r.values[1]),
+            ));
+        }
+        offsets[k] = Some([
+            r.values[2].to_radians(),
+            r.values[3].to_radians(),
+            r.values[4].to_radians(),
+        ]);
+    }
+    let offsets: Vec<[f64; 3]> = offsets.into_iter().map(|o| o.unwrap_or([0.0; 3])).collect();
+    CompensationTable::new(grid, offsets).map_err(|e| err(rows[0].line, "dpsi_deg", e.to_string()))
+}
+
+/// The table as a C header for an embedded controller: the node axes, the
+/// offsets, and an inline bilinear interpolation `dockcal_offset_deg`.
+///
+/// ```
+/// use dockcal::compensate::CompensationTable;
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap());
+/// let h = dockcal::io::table::to_c_header(&t, "example");
+/// assert!(h.contains("#define DOCKCAL_N_PSI 2") && h.contains("dockcal_offset_deg"));
+/// ```
+pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
+    use std::fmt::Write;
+    let (nx, ny) = (table.grid().xs().len(), table.grid().ys().len());
+    let mut s = String::new();
+    let _ = writeln!(s, "/* dockcal compensation table. {comment}");
+    let _ = writeln!(
+        s,
+        " * command = desired + offset; offsets interpolated bilinearly in (psi, theta),"
+    );
+    let _ = writeln!(
+        s,
+        " * clamped at the grid's edges. All angles in degrees. */"
+    );
+    let _ = writeln!(s, "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n");
+    let _ = writeln!(
+        s,
+        "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n"
+    );
+    let arr = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{:.17e}", x.to_degrees()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let _ = writeln!(
+        s,
+        "static const double dockcal_psi_deg[DOCKCAL_N_PSI] = {{{}}};",
+        arr(table.grid().xs())
+    );
+    let _ = writeln!(
+        s,
+        "static const double dockcal_theta_deg[DOCKCAL_N_THETA] = {{{}}};",
+        arr(table.grid().ys())
+    );
+    let _ = writeln!(s, "/* [psi][theta][dpsi, dtheta, dphi] */");
+    let _ = writeln!(
+        s,
+        "static const double dockcal_offset_table_deg[DOCKCAL_N_PSI][DOCKCAL_N_THETA][3] = {{"
+    );
+    for i in 0..nx {
+        let _ = write!(s, "  {{");
+        for j in 0..ny {
+            let _ = write!(
+                s,
+                "{{{}}}{}",
+                arr(&table.offsets()[table.grid().index(i, j)]),
+                if j + 1 < ny { ", " } else { "" }
+            );
+        }
+        let _ = writeln!(s, "}}{}", if i + 1 < nx { "," } else { "" });
+    }
+    let _ = writeln!(s, "}};\n");
+    s.push_str(C_INTERP);
+    let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
+    s
+}
+
+const C_INTERP: &str = r#"static inline int dockcal_cell_(const double *a, int n, double x, double *t) {
+  int i = 0;
+  while (i < n - 2 && x >= a[i + 1]) i++;
+  *t = (x - a[i]) / (a[i + 1] - a[i]);
+  if (*t < 0.0) *t = 0.0;
+  if (*t > 1.0) *t = 1.0;
+  return i;
+}
+
+/* The offsets (deg) for a desired setpoint (deg): out = {dpsi, dtheta, dphi}. */
+static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double out[3]) {
+  double tx, ty;
+  int i = dockcal_cell_(dockcal_psi_deg, DOCKCAL_N_PSI, psi_deg, &tx);
+  int j = dockcal_cell_(dockcal_theta_deg, DOCKCAL_N_THETA, theta_deg, &ty);
+  for (int c = 0; c < 3; c++) {
+    out[c] = (1.0 - tx) * (1.0 - ty) * dockcal_offset_table_deg[i][j][c]
+           + tx * (1.0 - ty) * dockcal_offset_table_deg[i + 1][j][c]
+           + (1.0 - tx) * ty * dockcal_offset_table_deg[i][j + 1][c]
+           + tx * ty * dockcal_offset_table_deg[i + 1][j + 1][c];
+  }
+}
+"#;
+
+/// Reads a sidecar. Sidecars written by earlier versions read too.
+pub fn read_sidecar(path: &Path) -> Result<TableSidecar, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        let off: usize = text
+            .lines()
+            .take(e.line().saturating_sub(1))
+            .map(|l| l.len() + 1)
+            .sum();
+        let (line, column) = line_col(&text, off + e.column().saturating_sub(1));
+        IoError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: e.to_string(),
+        }
+    })
+}
+
+/// The sidecar as JSON text (pretty-printed).
+pub fn sidecar_json(sidecar: &TableSidecar) -> String {
+    serde_json::to_string_pretty(sidecar).expect("a sidecar serialises")
+}
+
+/// Writes a sidecar, atomically.
+pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError> {
+    write_atomic(path, sidecar_json(sidecar).as_bytes())
+}
+
+/// Reads a table and checks it against its sidecar when one sits beside it
+/// (`T.json` for `T.csv`): same grid, offsets within the recorded limits
+/// ([`TableSidecar::check`]).
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.csv");
+/// std::fs::write(&p, "psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0.001,0,0\n").unwrap();
+/// let (t, sidecar) = dockcal::io::table::check_table(&p).unwrap();
+/// assert!(sidecar.is_none() && (t.max_abs_offset().to_degrees() - 0.001).abs() < 1e-12);
+/// ```
+pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
+    let table = read_csv(path)?;
+    let side_path = path.with_extension("json");
+    if !side_path.exists() {
+        return Ok((table, None));
+    }
+    let sidecar = read_sidecar(&side_path)?;
+    sidecar.check(&table).map_err(|e| IoError::Value {
+        path: side_path.clone(),
+        line: 0,
+        key: e.sidecar_key().into(),
+        message: match e {
+            crate::compensate::CompensateError::SidecarGrid => {
+                format!("the sidecar's grid does not match {}", path.display())
+            }
+            e => e.to_string(),
+        },
+    })?;
+    Ok((table, Some(sidecar)))
+}
+
+/// What a compensation writes: the table (CSV, with the predicted residuals
+/// at the nodes), its sidecar (`.json` beside it) and optionally a C header (`.h`).
+#[derive(Debug, Clone, Copy)]
+pub struct TableFiles<'a> {
+    /// The table to write (CSV).
+    pub path: &'a Path,
+    /// The command that made it, for the files' comments.
+    pub made_by: &'a str,
+    /// The calibration file it came from.
+    pub calibration: &'a Path,
+    /// Whether to write the C header too.
+    pub c_header: bool,
+}
+
+impl TableFiles<'_> {
+    /// Writes the table, its sidecar and (if asked) the C header, each atomically.
+    /// `predicted` holds the residual [γ, α, β] (rad) at each node.
+    pub fn write(
+        &self,
+        table: &CompensationTable,
+        predicted: &[[f64; 3]],
+        sidecar: &TableSidecar,
+    ) -> Result<(), IoError> {
+        let extra: Vec<(&str, Vec<f64>)> = PREDICTED_COLUMNS
+            .iter()
+            .enumerate()
+            .map(|(a, n)| (*n, predicted.iter().map(|e| rad_to_arcsec(e[a])).collect()))
+            .collect();
+        let comments = [
+            format!("# dockcal compensation table, made by: dockcal {}", self.made_by),
+            "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
+            "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
+            format!("# calibration: {}", self.calibration.display()),
+        ];
+        let c: Vec<&str> = comments.iter().map(String::as_str).collect();
+        write_csv(table, self.path, &c, &extra)?;
+        write_sidecar(&self.path.with_extension("json"), sidecar)?;
+        if self.c_header {
+            let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
+            write_atomic(&self.path.with_extension("h"), h.as_bytes())?;
+        }
+        Ok(())
+    }
+}
