@@ -2,16 +2,17 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::table::{SidecarGrid, SidecarLimits};
+use dockcal::compensate::sidecar::{ParamSummaries, ParamSummary};
 use dockcal::compensate::verify::check_measured;
 use dockcal::compensate::{
-    attitude_error, check_table, compensate_observed, evaluate_table, newton_baseline, verify,
-    CompensationSettings, Objective, TableSidecar, Verification, VerifySettings,
+    baseline, compensate_observed, predicted_node_errors, verify, CalibrationSummary, Compensation,
+    CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifySettings,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
+use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{write_atomic, IoError, Problem};
-use dockcal::model::{rad_to_arcsec, JointAngles};
+use dockcal::model::rad_to_arcsec;
 use dockcal::plot::{heatmaps_svg, Panel};
 use std::path::{Path, PathBuf};
 
@@ -125,7 +126,7 @@ pub fn print_verification(v: &Verification) {
     } else {
         let mut by: std::collections::BTreeMap<&str, usize> = Default::default();
         for b in &v.binding {
-            *by.entry(b.joint).or_default() += 1;
+            *by.entry(b.joint.name()).or_default() += 1;
         }
         let s: Vec<String> = by
             .iter()
@@ -174,6 +175,66 @@ pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
     Ok(())
 }
 
+fn print_solve(r: &SolveRecord) {
+    eprintln!(
+        "  Clarabel {:<10} step {}: {:<12} {:>3} iterations {:>7.3} s, exact worst {:.6}\" ({})",
+        r.stage.name(),
+        r.iteration,
+        r.status.name(),
+        r.clarabel_iterations,
+        r.solve_time_s,
+        r.exact_worst_arcsec,
+        if r.accepted { "accepted" } else { "rejected" }
+    );
+}
+
+fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
+    let s = &c.settings;
+    let unit = if s.objective == Objective::Axis {
+        "weighted axis error"
+    } else {
+        "rotation angle"
+    };
+    let nodes = c.table.grid();
+    println!(
+        "compensation ({} objective, {} x {} nodes, {} x {} evaluation points):",
+        s.objective,
+        nodes.xs().len(),
+        nodes.ys().len(),
+        c.evaluation.xs().len(),
+        c.evaluation.ys().len()
+    );
+    println!(
+        "  worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
+        c.worst_before_arcsec, c.worst_after_arcsec, c.mean_after_arcsec, b.worst_arcsec, b.mean_arcsec
+    );
+    let total: f64 = c.solves.iter().map(|r| r.solve_time_s).sum();
+    let iters: u32 = c.solves.iter().map(|r| r.clarabel_iterations).sum();
+    println!(
+        "  {} Clarabel solves, {iters} iterations, {total:.3} s; converged: {}",
+        c.solves.len(),
+        c.converged
+    );
+    for n in &b.notes {
+        println!("  note: {n}");
+    }
+}
+
+/// What the sidecar records of the calibration.
+fn calibration_summary(cal_path: &Path, cal: &CalibrationReport) -> CalibrationSummary {
+    let p = cal.parameters.to_array().map(|e| ParamSummary {
+        fixed: e.fixed,
+        std_arcsec: e.std_arcsec,
+        value_arcsec: e.value_arcsec,
+    });
+    CalibrationSummary {
+        file: cal_path.display().to_string(),
+        model: cal.model,
+        parameters: ParamSummaries::from_array(p),
+        status: cal.status.to_string(),
+    }
+}
+
 /// Compensates, compares with the baseline, verifies, and writes the table, its sidecar and
 /// optionally a C header. Returns the verification.
 pub fn make_table(
@@ -184,186 +245,49 @@ pub fn make_table(
     out: &Path,
 ) -> Result<Verification> {
     let s = settings(problem, sa)?;
-    let verbose = sa.show_solves;
-    let mut progress = |r: &dockcal::compensate::SolveRecord| {
-        if verbose {
-            eprintln!(
-                "  Clarabel {:<10} step {}: {:<12} {:>3} iterations {:>7.3} s, exact worst {:.6}\" ({})",
-                r.stage,
-                r.iteration,
-                r.status,
-                r.clarabel_iterations,
-                r.solve_time_s,
-                r.exact_worst_arcsec,
-                if r.accepted { "accepted" } else { "rejected" }
-            );
+    let mut progress = |r: &SolveRecord| {
+        if sa.show_solves {
+            print_solve(r);
         }
     };
-    let model = cal.model;
-    let result = compensate_observed(&cal.params, model, &problem.rig, &s, &mut progress)
+    let rig = &problem.rig;
+    let result = compensate_observed(&cal.params, cal.model, rig, &s, &mut progress)
         .with_context(|| format!("compensating {}", cal_path.display()))?;
-    let nodes = &result.table.grid;
-    let (base, clipped) = newton_baseline(
-        &cal.params,
-        model,
-        nodes,
-        &problem.rig.joint_range,
-        &problem.rig.envelope.phi,
-    );
-    let (bw, bm) = evaluate_table(&base, &cal.params, model, &problem.rig, &s);
-    let unit = if s.objective == Objective::Axis {
-        "weighted axis error"
-    } else {
-        "rotation angle"
-    };
-    println!(
-        "compensation ({} objective, {} x {} nodes, {} x {} evaluation points):",
-        s.objective,
-        nodes.xs().len(),
-        nodes.ys().len(),
-        result.evaluation.xs().len(),
-        result.evaluation.ys().len()
-    );
-    println!(
-        "  worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
-        result.worst_before_arcsec, result.worst_after_arcsec, result.mean_after_arcsec, bw, bm
-    );
-    let total: f64 = result.solves.iter().map(|r| r.solve_time_s).sum();
-    let iters: u32 = result.solves.iter().map(|r| r.clarabel_iterations).sum();
-    println!(
-        "  {} Clarabel solves, {iters} iterations, {total:.3} s; converged: {}",
-        result.solves.len(),
-        result.converged
-    );
-    let mut notes = Vec::new();
-    if clipped > 0 {
-        notes.push(format!(
-            "the baseline was clipped into the joint range at {clipped} nodes"
-        ));
-    }
-    if base.max_abs_offset() > s.offset_limit_deg.to_radians() {
-        notes.push(format!(
-            "the baseline breaks the offset limit: {:.6} deg > {} deg",
-            base.max_abs_offset().to_degrees(),
-            s.offset_limit_deg
-        ));
-    }
-    if base.max_step() > s.smoothness_limit_deg.to_radians() {
-        notes.push(format!(
-            "the baseline breaks the smoothness limit: {:.6} deg > {} deg",
-            base.max_step().to_degrees(),
-            s.smoothness_limit_deg
-        ));
-    }
-    for n in &notes {
-        println!("  note: {n}");
-    }
-
-    let cov = cal.covariance_rad2();
+    let base = baseline(&result, &cal.params, cal.model, rig)?;
+    print_compensation(&result, &base);
     let vs = VerifySettings {
         density: s.verification_density,
         confidence_samples: s.confidence_samples,
         seed: 1,
     };
+    let cov = Some(cal.covariance_rad2());
     let verification = verify(
         &result.table,
         &cal.params,
-        Some(cov),
-        &problem.rig.envelope,
-        &problem.rig.joint_range,
+        cov,
+        &rig.envelope,
+        &rig.joint_range,
         &vs,
     );
-
-    // Predicted residuals at the nodes, for the CSV's extra columns.
-    let phi = problem.rig.envelope.phi.lo;
-    let node_err: Vec<[f64; 3]> = nodes
-        .nodes()
-        .map(|(p, t)| {
-            let d = JointAngles::new(p, t, phi);
-            attitude_error(model, &cal.params, &result.table.command(&d), &d)
-        })
-        .collect();
-    let extra: Vec<(&str, Vec<f64>)> = [
-        "pred_dyaw_arcsec",
-        "pred_droll_arcsec",
-        "pred_dpitch_arcsec",
-    ]
-    .iter()
-    .enumerate()
-    .map(|(a, n)| (*n, node_err.iter().map(|e| rad_to_arcsec(e[a])).collect()))
-    .collect();
+    let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
+    let sidecar = TableSidecar::new(
+        &file.unwrap_or_default(),
+        &result,
+        &base,
+        calibration_summary(cal_path, cal),
+        &verification,
+        &rig.joint_range,
+    );
+    let predicted =
+        predicted_node_errors(&result.table, &cal.params, cal.model, rig.envelope.phi.lo);
     let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
-    let comments = [
-        format!("# dockcal compensation table, made by: dockcal {command}"),
-        "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
-        "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
-        format!("# calibration: {}", cal_path.display()),
-    ];
-    let c: Vec<&str> = comments.iter().map(String::as_str).collect();
-    let units = [
-        ("psi_deg", "deg"),
-        ("theta_deg", "deg"),
-        ("dpsi_deg", "deg"),
-        ("dtheta_deg", "deg"),
-        ("dphi_deg", "deg"),
-        ("pred_dyaw_arcsec", "arcsec"),
-        ("pred_droll_arcsec", "arcsec"),
-        ("pred_dpitch_arcsec", "arcsec"),
-    ];
-    let jr = &problem.rig.joint_range;
-    let deg2 = |iv: &dockcal::rig::Interval| [iv.lo.to_degrees(), iv.hi.to_degrees()];
-    let sidecar = TableSidecar {
-        table: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-        grid: SidecarGrid {
-            axes: vec!["psi".into(), "theta".into()],
-            psi_deg: nodes.xs().iter().map(|v| v.to_degrees()).collect(),
-            theta_deg: nodes.ys().iter().map(|v| v.to_degrees()).collect(),
-        },
-        units: units.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect(),
-        interpolation: "bilinear in (psi, theta) between the nodes; clamped to the nearest edge outside the grid".into(),
-        sign_convention: "command = desired + offset, per joint".into(),
-        phi: "the phi offset is tabulated on the (psi, theta) nodes: under the model yaw and roll do not depend on phi and pitch only shifts with it, so the offset does not depend on phi".into(),
-        limits: SidecarLimits {
-            offset_limit_deg: s.offset_limit_deg,
-            smoothness_limit_deg: s.smoothness_limit_deg,
-            joint_range_psi_deg: deg2(&jr.psi),
-            joint_range_theta_deg: deg2(&jr.theta),
-            joint_range_phi_deg: deg2(&jr.phi),
-        },
-        calibration: serde_json::json!({
-            "file": cal_path.display().to_string(),
-            "model": cal.model,
-            "status": cal.status,
-            "parameters": cal.parameters,
-        }),
-        solver: serde_json::json!({
-            "objective": s.objective,
-            "converged": result.converged,
-            "worst_before_arcsec": result.worst_before_arcsec,
-            "worst_first_stage_arcsec": result.worst_first_stage_arcsec,
-            "worst_after_arcsec": result.worst_after_arcsec,
-            "mean_after_arcsec": result.mean_after_arcsec,
-            "baseline_worst_arcsec": bw,
-            "baseline_mean_arcsec": bm,
-            "baseline_notes": notes,
-            "solves": result.solves,
-        }),
-        verified: serde_json::to_value(&verification)?,
+    let files = TableFiles {
+        path: out,
+        made_by: &command,
+        calibration: cal_path,
+        c_header: sa.c_header,
     };
-    result.table.write_csv(out, &c, &extra)?;
-    write_atomic(
-        &out.with_extension("json"),
-        serde_json::to_string_pretty(&sidecar)?.as_bytes(),
-    )?;
-    if sa.c_header {
-        write_atomic(
-            &out.with_extension("h"),
-            result
-                .table
-                .to_c_header(&format!("Made by: dockcal {command}"))
-                .as_bytes(),
-        )?;
-    }
+    files.write(&result.table, &predicted, &sidecar)?;
     Ok(verification)
 }
 
@@ -473,12 +397,12 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
     println!(
         "{}: valid table, {} x {} nodes, psi {:.4}..{:.4} deg, theta {:.4}..{:.4} deg, largest offset {:.6} deg, largest neighbour step {:.6} deg{}",
         a.table.display(),
-        t.grid.xs().len(),
-        t.grid.ys().len(),
-        t.grid.xs()[0].to_degrees(),
-        t.grid.xs()[t.grid.xs().len() - 1].to_degrees(),
-        t.grid.ys()[0].to_degrees(),
-        t.grid.ys()[t.grid.ys().len() - 1].to_degrees(),
+        t.grid().xs().len(),
+        t.grid().ys().len(),
+        t.grid().xs()[0].to_degrees(),
+        t.grid().xs()[t.grid().xs().len() - 1].to_degrees(),
+        t.grid().ys()[0].to_degrees(),
+        t.grid().ys()[t.grid().ys().len() - 1].to_degrees(),
         t.max_abs_offset().to_degrees(),
         t.max_step().to_degrees(),
         if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }
