@@ -60,6 +60,19 @@ fn run_is_the_main_job_and_cuts_the_errors() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("sidecar agrees"));
+    // The sidecar reads back into its type, losing nothing.
+    let typed = dockcal::io::table::read_sidecar(&out.join("compensation.json")).unwrap();
+    let again: serde_json::Value =
+        serde_json::from_str(&dockcal::io::table::sidecar_json(&typed)).unwrap();
+    assert_eq!(again, side);
+}
+
+#[test]
+fn check_table_reads_a_sidecar_written_before_the_typed_one() {
+    let t = root().join("tests/data/sidecar-v0/compensation.csv");
+    let o = dockcal(&root(), &["check-table", t.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("3 x 3 nodes") && stdout(&o).contains("sidecar agrees"));
 }
 
 #[test]
@@ -94,7 +107,7 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     // A log "measured" with the table applied: the truth rig of the sample, commanded through the table.
     let log = tmp.path().join("measured.csv");
     let truth = dockcal::RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    let t = dockcal::compensate::CompensationTable::read_csv(&table).unwrap();
+    let t = dockcal::io::table::read_csv(&table).unwrap();
     let rows: Vec<dockcal::rig::Measurement> = (0..50)
         .map(|i| {
             let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);

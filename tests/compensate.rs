@@ -1,13 +1,19 @@
 //! Compensation: the convex table against the truth, the baseline, the linearisation,
 //! table files and solver failures.
+//!
+//! The table's errors are measured here by an evaluator of the test's own (its
+//! own bilinear interpolation, the exact model, its own points), not by the
+//! library's.
 
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::compensate::{
-    compensate, evaluate_table, newton_baseline, verify, CompensateError, CompensationSettings,
-    CompensationTable, Objective, VerifySettings,
+    compensate, evaluate_table, newton_baseline, verify, Allowed, CompensateError,
+    CompensationSettings, CompensationTable, Objective, Setting, SolveStage, SolveStatus,
+    VerifySettings,
 };
 use dockcal::io::Problem;
-use dockcal::model::{arcsec_to_rad, ModelKind, RigParams};
+use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
+use dockcal::rig::JointBox;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 
 fn problem() -> Problem {
@@ -19,6 +25,158 @@ fn coarse() -> CompensationSettings {
     CompensationSettings {
         grid_spacing_deg: 1.0,
         ..Default::default()
+    }
+}
+
+/// The offset of `table` at (ψ, θ) by bilinear interpolation, written here from the
+/// table's documented layout (x-major offsets), clamped to the grid's edges.
+fn interpolate(table: &CompensationTable, psi: f64, theta: f64) -> [f64; 3] {
+    let (xs, ys) = (table.grid().xs(), table.grid().ys());
+    let cell = |a: &[f64], x: f64| {
+        let i = (0..a.len() - 1).rev().find(|&i| x >= a[i]).unwrap_or(0);
+        (i, ((x - a[i]) / (a[i + 1] - a[i])).clamp(0.0, 1.0))
+    };
+    let ((i, tx), (j, ty)) = (cell(xs, psi), cell(ys, theta));
+    let at = |i: usize, j: usize| table.offsets()[i * ys.len() + j];
+    std::array::from_fn(|c| {
+        (1.0 - tx) * (1.0 - ty) * at(i, j)[c]
+            + tx * (1.0 - ty) * at(i + 1, j)[c]
+            + (1.0 - tx) * ty * at(i, j + 1)[c]
+            + tx * ty * at(i + 1, j + 1)[c]
+    })
+}
+
+/// The error [yaw, roll, pitch] (arcsec) of the rig `params` commanded at desired + offset,
+/// against the ideal rig at the desired setpoint.
+fn error_at(table: &CompensationTable, params: &RigParams, d: JointAngles) -> [f64; 3] {
+    let o = interpolate(table, d.psi, d.theta);
+    let c = JointAngles::new(d.psi + o[0], d.theta + o[1], d.phi + o[2]);
+    let a = ModelKind::Exact.attitude(params, &c);
+    let i = ModelKind::Exact.attitude(&RigParams::ideal(), &d);
+    [
+        (a.yaw - i.yaw) * ARCSEC_PER_RAD,
+        (a.roll - i.roll) * ARCSEC_PER_RAD,
+        (a.pitch - i.pitch) * ARCSEC_PER_RAD,
+    ]
+}
+
+/// The errors (arcsec) at `per_cell` points per node interval of the table's grid along
+/// each axis, edges included, at φ = the envelope's lower end.
+fn errors_on_grid(
+    table: &CompensationTable,
+    params: &RigParams,
+    env: &JointBox,
+    per_cell: usize,
+) -> Vec<[f64; 3]> {
+    let line = |a: &[f64]| -> Vec<f64> {
+        let n = (a.len() - 1) * per_cell;
+        (0..=n)
+            .map(|k| a[0] + (a[a.len() - 1] - a[0]) * k as f64 / n as f64)
+            .collect()
+    };
+    let (ps, ts) = (line(table.grid().xs()), line(table.grid().ys()));
+    let mut e = Vec::new();
+    for &p in &ps {
+        for &t in &ts {
+            e.push(error_at(table, params, JointAngles::new(p, t, env.phi.lo)));
+        }
+    }
+    e
+}
+
+/// Worst |error| per axis (arcsec).
+fn worst_per_axis(e: &[[f64; 3]]) -> [f64; 3] {
+    std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
+}
+
+/// The axis objective with unit weights (arcsec): the worst over points of the largest
+/// |axis error|, and the mean over points of the mean |axis error|.
+fn axis_objective(e: &[[f64; 3]]) -> (f64, f64) {
+    let worst = e.iter().fold(0.0f64, |m, x| {
+        m.max(x[0].abs().max(x[1].abs()).max(x[2].abs()))
+    });
+    let mean = e
+        .iter()
+        .map(|x| (x[0].abs() + x[1].abs() + x[2].abs()) / 3.0)
+        .sum::<f64>()
+        / e.len() as f64;
+    (worst, mean)
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-9
+}
+
+/// The library's figures of a table (the solver's own, `evaluate_table`'s and
+/// `verify`'s) agree with the evaluator written here, on the library's points; and a
+/// grid four times denser finds no worst case much beyond the verification's.
+#[test]
+fn library_figures_agree_with_an_independent_evaluator() {
+    for constrained in [false, true] {
+        let mut pr = problem();
+        if constrained {
+            pr.rig.joint_range = pr.rig.envelope;
+        }
+        let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+        let s = coarse();
+        let r = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
+        let env = pr.rig.envelope;
+        // The evaluation points: `evaluation_density` per node interval.
+        let (w, m) = axis_objective(&errors_on_grid(&r.table, &rig, &env, s.evaluation_density));
+        let (lw, lm) = evaluate_table(&r.table, &rig, ModelKind::Exact, &pr.rig, &s);
+        assert!(
+            close(w, lw, 1e-6) && close(w, r.worst_after_arcsec, 1e-6),
+            "{w} vs {lw}, {}",
+            r.worst_after_arcsec
+        );
+        assert!(
+            close(m, lm, 1e-6) && close(m, r.mean_after_arcsec, 1e-6),
+            "{m} vs {lm}, {}",
+            r.mean_after_arcsec
+        );
+        // Without a table: the plain model error.
+        let zero = CompensationTable::zero(r.table.grid().clone());
+        let (w0, _) = axis_objective(&errors_on_grid(&zero, &rig, &env, s.evaluation_density));
+        assert!(
+            close(w0, r.worst_before_arcsec, 1e-9),
+            "{w0} vs {}",
+            r.worst_before_arcsec
+        );
+        // Verification: per-axis worst cases at 4 points per interval, then 16.
+        let v = verify(
+            &r.table,
+            &rig,
+            None,
+            &env,
+            &pr.rig.joint_range,
+            &VerifySettings::default(),
+        );
+        let at4 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 4));
+        let at16 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 16));
+        let before4 = worst_per_axis(&errors_on_grid(&zero, &rig, &env, 4));
+        for a in 0..3 {
+            assert!(
+                close(at4[a], v.after.worst_arcsec[a], 1e-6),
+                "axis {a}: {} vs {}",
+                at4[a],
+                v.after.worst_arcsec[a]
+            );
+            assert!(
+                close(before4[a], v.before.worst_arcsec[a], 1e-9),
+                "axis {a}"
+            );
+            eprintln!(
+                "constrained {constrained}, axis {a}: verified {:.6}\", 16 per cell {:.6}\"",
+                at4[a], at16[a]
+            );
+            assert!(at16[a] >= at4[a] - 1e-9);
+            assert!(
+                at16[a] <= 1.5 * at4[a] + 1e-4,
+                "axis {a}: denser points find {} beyond {}",
+                at16[a],
+                at4[a]
+            );
+        }
     }
 }
 
@@ -84,12 +242,30 @@ fn constrained_case(objective: Objective) {
         &nodes,
         &pr.rig.joint_range,
         &pr.rig.envelope.phi,
-    );
+    )
+    .unwrap();
     assert!(clipped > 0, "the baseline must be clipped somewhere");
-    let (bw, bm) = evaluate_table(&base, &rig, ModelKind::Exact, &pr.rig, &s);
-    let (cw, cm) = evaluate_table(&r.table, &rig, ModelKind::Exact, &pr.rig, &s);
-    eprintln!("before {:.4}\"; baseline worst {bw:.5}\" mean {bm:.5}\"; convex worst {cw:.5}\" mean {cm:.5}\"", r.worst_before_arcsec);
-    assert!((cw - r.worst_after_arcsec).abs() < 1e-9);
+    // Measured by the test's own evaluator at the evaluation points; with the angle
+    // objective the guarantee is on the angle, so the axis figures are only printed.
+    let env = pr.rig.envelope;
+    let (bw, bm) = axis_objective(&errors_on_grid(&base, &rig, &env, s.evaluation_density));
+    let (cw, cm) = axis_objective(&errors_on_grid(&r.table, &rig, &env, s.evaluation_density));
+    eprintln!("{objective}: before {:.4}\"; baseline worst {bw:.5}\" mean {bm:.5}\"; convex worst {cw:.5}\" mean {cm:.5}\"", r.worst_before_arcsec);
+    let (bw, bm) = if objective == Objective::Axis {
+        (bw, bm)
+    } else {
+        evaluate_table(&base, &rig, ModelKind::Exact, &pr.rig, &s)
+    };
+    let (cw, cm) = if objective == Objective::Axis {
+        assert!(
+            close(cw, r.worst_after_arcsec, 1e-6),
+            "{cw} vs {}",
+            r.worst_after_arcsec
+        );
+        (cw, cm)
+    } else {
+        (r.worst_after_arcsec, r.mean_after_arcsec)
+    };
     assert!(cw <= bw + 1e-3, "worst: convex {cw} vs baseline {bw}");
     assert!(cm <= bm, "mean: convex {cm} vs baseline {bm}");
     assert!(cw > 0.1, "some edge error must remain: {cw}");
@@ -125,7 +301,7 @@ fn second_stage_improves_the_interior() {
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     let r = compensate(&rig, ModelKind::Exact, &pr.rig, &coarse()).unwrap();
     assert!(r.worst_after_arcsec <= r.worst_first_stage_arcsec + 1e-3);
-    assert!(r.solves.iter().any(|s| s.stage == "interior"));
+    assert!(r.solves.iter().any(|s| s.stage == SolveStage::Interior));
     assert!(
         r.mean_after_arcsec < 0.5 * r.worst_after_arcsec,
         "{} vs {}",
@@ -167,6 +343,31 @@ fn linearised_bound_agrees_with_exact_verification() {
     }
 }
 
+/// Compiles `src` with the C compiler `cc`. Without one the test fails, unless
+/// `DOCKCAL_SKIP_C=1` says to skip (CI installs gcc).
+fn compile_c(src: &std::path::Path, exe: &std::path::Path) -> bool {
+    let cc = std::process::Command::new("cc")
+        .args(["-std=c99", "-O1", "-o"])
+        .arg(exe)
+        .arg(src)
+        .output();
+    match cc {
+        Ok(cc) => {
+            assert!(
+                cc.status.success(),
+                "{}",
+                String::from_utf8_lossy(&cc.stderr)
+            );
+            true
+        }
+        Err(e) if std::env::var("DOCKCAL_SKIP_C").is_ok_and(|v| v == "1") => {
+            eprintln!("no C compiler ({e}); DOCKCAL_SKIP_C=1: the C header is not compiled");
+            false
+        }
+        Err(e) => panic!("no C compiler `cc` ({e}): install one, or set DOCKCAL_SKIP_C=1 to skip"),
+    }
+}
+
 #[test]
 fn tables_round_trip_through_csv_and_c() {
     let pr = problem();
@@ -174,23 +375,24 @@ fn tables_round_trip_through_csv_and_c() {
     let r = compensate(&rig, ModelKind::Exact, &pr.rig, &coarse()).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("t.csv");
-    r.table
-        .write_csv(
-            &p,
-            &["# test"],
-            &[("pred_dyaw_arcsec", vec![0.0; r.table.grid.len()])],
-        )
-        .unwrap();
-    let back = CompensationTable::read_csv(&p).unwrap();
-    assert_eq!(back.grid.xs().len(), r.table.grid.xs().len());
-    for (a, b) in back.offsets.iter().zip(&r.table.offsets) {
+    let n = r.table.grid().len();
+    dockcal::io::table::write_csv(
+        &r.table,
+        &p,
+        &["# test"],
+        &[("pred_dyaw_arcsec", vec![0.0; n])],
+    )
+    .unwrap();
+    let back = dockcal::io::table::read_csv(&p).unwrap();
+    assert_eq!(back.grid().xs().len(), r.table.grid().xs().len());
+    for (a, b) in back.offsets().iter().zip(r.table.offsets()) {
         for c in 0..3 {
             assert!((a[c] - b[c]).abs() < 1e-18, "{a:?} vs {b:?}");
         }
     }
-    // The C header, compiled, interpolates as the library does.
+    // The C header, compiled, interpolates as the test's own interpolation does.
     let h = dir.path().join("table.h");
-    std::fs::write(&h, r.table.to_c_header("test")).unwrap();
+    std::fs::write(&h, dockcal::io::table::to_c_header(&r.table, "test")).unwrap();
     let src = dir.path().join("main.c");
     std::fs::write(
         &src,
@@ -200,35 +402,28 @@ fn tables_round_trip_through_csv_and_c() {
     )
     .unwrap();
     let exe = dir.path().join("a.out");
-    let cc = std::process::Command::new("cc")
-        .args(["-std=c99", "-O1", "-o"])
-        .arg(&exe)
-        .arg(&src)
-        .output();
-    let Ok(cc) = cc else {
-        eprintln!("no C compiler: C header not compiled");
+    if !compile_c(&src, &exe) {
         return;
-    };
-    assert!(
-        cc.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cc.stderr)
-    );
+    }
     let out = String::from_utf8(std::process::Command::new(&exe).output().unwrap().stdout).unwrap();
+    assert_eq!(out.lines().count(), 4, "{out}");
     for (line, (p, t)) in out
         .lines()
         .zip([(0.3, 0.7), (5.55, 2.25), (9.99, 10.0), (-1.0, 11.0)])
     {
-        let want = r.table.offset_at(f64::to_radians(p), f64::to_radians(t));
-        for (got, w) in line
+        let want = interpolate(&r.table, f64::to_radians(p), f64::to_radians(t));
+        let lib = r.table.offset_at(f64::to_radians(p), f64::to_radians(t));
+        for ((got, w), l) in line
             .split_whitespace()
             .map(|v| v.parse::<f64>().unwrap())
             .zip(want)
+            .zip(lib)
         {
             assert!(
-                (got - w.to_degrees()).abs() < 1e-15,
-                "({p}, {t}): C {got} vs Rust {}",
-                w.to_degrees()
+                (got - w.to_degrees()).abs() < 1e-15 && (l - w).abs() < 1e-18,
+                "({p}, {t}): C {got} vs test {} vs library {}",
+                w.to_degrees(),
+                l.to_degrees()
             );
         }
     }
@@ -262,7 +457,7 @@ fn bad_table_files_are_rejected_with_clear_messages() {
         ),
     ] {
         std::fs::write(&p, body).unwrap();
-        let e = CompensationTable::read_csv(&p).unwrap_err().to_string();
+        let e = dockcal::io::table::read_csv(&p).unwrap_err().to_string();
         assert!(e.contains(want), "{want}: {e}");
     }
 }
@@ -276,9 +471,14 @@ fn clarabel_failure_surfaces_as_an_error() {
         ..coarse()
     };
     match compensate(&rig, ModelKind::Exact, &pr.rig, &s) {
-        Err(CompensateError::Solver { status, stage, .. }) => {
-            assert!(status.contains("MaxIterations"), "{status}");
-            assert!(stage.contains("first stage"));
+        Err(e @ CompensateError::Solver { status, stage, .. }) => {
+            assert_eq!(status, SolveStatus::MaxIterations);
+            assert_eq!(stage, SolveStage::Worst);
+            let m = e.to_string();
+            assert!(
+                m.contains("worst case (first stage): status MaxIterations"),
+                "{m}"
+            );
         }
         other => panic!("expected a solver error, got {other:?}"),
     }
@@ -286,8 +486,228 @@ fn clarabel_failure_surfaces_as_an_error() {
         evaluation_density: 1,
         ..coarse()
     };
+    assert_eq!(
+        compensate(&rig, ModelKind::Exact, &pr.rig, &bad).unwrap_err(),
+        CompensateError::Setting {
+            setting: Setting::EvaluationDensity,
+            value: 1.0,
+            allowed: Allowed::AtLeast(2)
+        }
+    );
+}
+
+/// Each setting broken in turn is the one the error names, with its value and range.
+#[test]
+fn every_bad_setting_is_named() {
+    type Break = fn(&mut CompensationSettings);
+    let cases: [(Break, Setting, f64, &str); 11] = [
+        (
+            |s| s.grid_spacing_deg = 0.0,
+            Setting::GridSpacingDeg,
+            0.0,
+            "positive",
+        ),
+        (
+            |s| s.evaluation_density = 1,
+            Setting::EvaluationDensity,
+            1.0,
+            "at least 2",
+        ),
+        (
+            |s| s.verification_density = 3,
+            Setting::VerificationDensity,
+            3.0,
+            "at least 4",
+        ),
+        (
+            |s| s.offset_limit_deg = -0.5,
+            Setting::OffsetLimitDeg,
+            -0.5,
+            "positive",
+        ),
+        (
+            |s| s.smoothness_limit_deg = f64::INFINITY,
+            Setting::SmoothnessLimitDeg,
+            f64::INFINITY,
+            "positive",
+        ),
+        (
+            |s| s.axis_weights[2] = -1.0,
+            Setting::AxisWeights,
+            -1.0,
+            "positive",
+        ),
+        (
+            |s| s.trust_region_deg = -1.0,
+            Setting::TrustRegionDeg,
+            -1.0,
+            "positive",
+        ),
+        (
+            |s| s.max_iterations = 0,
+            Setting::MaxIterations,
+            0.0,
+            "at least 1",
+        ),
+        (
+            |s| s.tolerance_arcsec = 0.0,
+            Setting::ToleranceArcsec,
+            0.0,
+            "positive",
+        ),
+        (
+            |s| s.clarabel_max_iter = 0,
+            Setting::ClarabelMaxIter,
+            0.0,
+            "at least 1",
+        ),
+        (
+            |s| s.confidence_samples = 19,
+            Setting::ConfidenceSamples,
+            19.0,
+            "at least 20",
+        ),
+    ];
+    assert!(CompensationSettings::default().validate().is_ok());
+    for (brk, setting, value, allowed) in cases {
+        let mut s = CompensationSettings::default();
+        brk(&mut s);
+        let e = s.validate().unwrap_err();
+        match &e {
+            CompensateError::Setting {
+                setting: got,
+                value: v,
+                ..
+            } => {
+                assert_eq!((*got, *v), (setting, value), "{e}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            e.to_string(),
+            format!("compensation.{setting} = {value} must be {allowed}")
+        );
+    }
+    // A NaN is no number in range either.
+    let s = CompensationSettings {
+        grid_spacing_deg: f64::NAN,
+        ..Default::default()
+    };
+    assert!(s.validate().is_err());
+}
+
+/// What a solve record writes: the names of the stages and statuses, as the sidecars have them.
+#[test]
+fn solve_records_write_the_names_of_their_stage_and_status() {
+    let pr = problem();
+    let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    let r = compensate(
+        &rig,
+        ModelKind::Exact,
+        &pr.rig,
+        &CompensationSettings {
+            grid_spacing_deg: 5.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let j = serde_json::to_value(&r.solves).unwrap();
+    assert_eq!(j[0]["stage"], "worst case");
+    assert_eq!(j[0]["status"], "Solved");
+    let last = &j[r.solves.len() - 1];
+    assert_eq!(last["stage"], "interior");
+    let back: Vec<dockcal::compensate::SolveRecord> = serde_json::from_value(j).unwrap();
+    assert_eq!(back, r.solves);
+}
+
+/// A sidecar written as before this version (`tests/data/sidecar-v0`) reads, checks
+/// against its table, and writes back the same JSON.
+#[test]
+fn old_sidecars_read_and_write_back_unchanged() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sidecar-v0");
+    let (table, sidecar) = dockcal::io::table::check_table(&dir.join("compensation.csv")).unwrap();
+    let sidecar = sidecar.expect("the sidecar beside the table");
+    assert_eq!(sidecar.grid.psi_deg.len(), table.grid().xs().len());
+    assert_eq!(
+        sidecar.calibration.parameters.delta1.value_arcsec,
+        23.28962396391036
+    );
+    assert!(sidecar.verified.binding.is_empty());
+    let text = std::fs::read_to_string(dir.join("compensation.json")).unwrap();
+    let old: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let new: serde_json::Value =
+        serde_json::from_str(&dockcal::io::table::sidecar_json(&sidecar)).unwrap();
+    assert_eq!(old, new);
+    // Byte for byte too: the keys keep their order.
+    assert_eq!(dockcal::io::table::sidecar_json(&sidecar), text.trim_end());
+}
+
+/// A sidecar made now, with joint-range bindings in it, round-trips through its file;
+/// a table that breaks its limits is refused naming the key.
+#[test]
+fn new_sidecars_round_trip_and_police_their_table() {
+    use dockcal::compensate::sidecar::{ParamSummaries, ParamSummary};
+    use dockcal::compensate::{baseline, CalibrationSummary, TableSidecar};
+    let mut pr = problem();
+    pr.rig.joint_range = pr.rig.envelope;
+    let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    let s = CompensationSettings {
+        grid_spacing_deg: 2.5,
+        ..Default::default()
+    };
+    let r = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
+    let b = baseline(&r, &rig, ModelKind::Exact, &pr.rig).unwrap();
+    assert!(b.clipped > 0 && !b.notes.is_empty());
+    let v = verify(
+        &r.table,
+        &rig,
+        None,
+        &pr.rig.envelope,
+        &pr.rig.joint_range,
+        &VerifySettings::default(),
+    );
+    assert!(!v.binding.is_empty());
+    let p = ParamSummary {
+        fixed: false,
+        std_arcsec: None,
+        value_arcsec: 1.0,
+    };
+    let cal = CalibrationSummary {
+        file: "cal.json".into(),
+        model: ModelKind::Exact,
+        parameters: ParamSummaries::from_array([p; 5]),
+        status: "converged".into(),
+    };
+    let sc = TableSidecar::new("t.csv", &r, &b, cal, &v, &pr.rig.joint_range);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.json");
+    dockcal::io::table::write_sidecar(&path, &sc).unwrap();
+    let back = dockcal::io::table::read_sidecar(&path).unwrap();
+    assert_eq!(back, sc);
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(
+        j["verified"]["binding"][0]["joint"]
+            .as_str()
+            .map(|s| ["psi", "theta", "phi"].contains(&s)),
+        Some(true)
+    );
+    assert_eq!(j["grid"]["axes"], serde_json::json!(["psi", "theta"]));
+    assert!(sc.check(&r.table).is_ok());
+    // One offset beyond the limit, one node outside the range.
+    let mut off = r.table.offsets().to_vec();
+    off[0][0] = 0.6f64.to_radians();
+    let t = CompensationTable::new(r.table.grid().clone(), off).unwrap();
+    let e = sc.check(&t).unwrap_err();
+    assert_eq!(e.sidecar_key(), "limits.offset_limit_deg", "{e}");
+    let mut off = r.table.offsets().to_vec();
+    off[0][0] = -0.01f64.to_radians();
+    let t = CompensationTable::new(r.table.grid().clone(), off).unwrap();
     assert!(matches!(
-        compensate(&rig, ModelKind::Exact, &pr.rig, &bad),
-        Err(CompensateError::Settings(_))
+        sc.check(&t),
+        Err(CompensateError::JointRange {
+            joint: dockcal::model::Joint::Psi,
+            ..
+        })
     ));
 }
