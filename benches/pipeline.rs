@@ -65,7 +65,7 @@ fn bench_sweep() {
     let t2 = dockcal::io::paper::read_table2(pr.table2.as_ref().unwrap()).unwrap();
     let field = dockcal::analysis::KinematicErrorField::from_table2(&t2).unwrap();
     time("errors: dense sweep 201 x 201, both models", 10, || {
-        dockcal::analysis::sweep_envelope(&field, &pr.envelope, 201, pr.tolerance).unwrap()
+        dockcal::analysis::sweep_envelope(&field, &pr.rig.envelope, 201, pr.rig.tolerance).unwrap()
     });
 }
 
@@ -78,7 +78,7 @@ fn bench_calibrate() {
             poses: PoseSet::Random { n: 1_000_000 },
             ..Default::default()
         };
-        let log = simulate(&spec, &pr.envelope).unwrap();
+        let log = simulate(&spec, &pr.rig.envelope).unwrap();
         write_log(
             &path,
             &["# dockcal bench: 1,000,000 random poses"],
@@ -120,9 +120,9 @@ fn bench_compensate() {
             ..Default::default()
         };
         time(name, 3, || {
-            dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap()
+            dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap()
         });
-        let r = dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr, &s).unwrap();
+        let r = dockcal::compensate::compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
         println!(
             "    worst {:.4}\" -> {:.6}\" (first stage {:.6}\"), mean {:.6}\"",
             r.worst_before_arcsec,
@@ -133,7 +133,7 @@ fn bench_compensate() {
         for sv in &r.solves {
             println!(
                 "    {:<10} it {} {:<8} {:>3} Clarabel iterations {:>8.3} s  exact worst {:.6}\" {}",
-                sv.stage, sv.iteration, sv.status, sv.clarabel_iterations, sv.solve_time_s, sv.exact_worst_arcsec,
+                sv.stage.name(), sv.iteration, sv.status.name(), sv.clarabel_iterations, sv.solve_time_s, sv.exact_worst_arcsec,
                 if sv.accepted { "accepted" } else { "rejected" }
             );
         }
@@ -143,9 +143,9 @@ fn bench_compensate() {
 fn bench_dynamics() {
     let pr = problem();
     time("dynamics: the 24 groups' captures (rayon)", 5, || {
-        dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap()
+        dockcal::dynamics::run_groups(&pr.rig, &pr.capture, &|| {}).unwrap()
     });
-    let r = dockcal::dynamics::run_groups(&pr, &pr.capture, &|| {}).unwrap();
+    let r = dockcal::dynamics::run_groups(&pr.rig, &pr.capture, &|| {}).unwrap();
     let steps: usize = r.iter().map(|g| g.stats.accepted).sum();
     let events: usize = r.iter().map(|g| g.stats.events).sum();
     println!("    {steps} accepted steps, {events} events over the 24 groups");
