@@ -38,6 +38,7 @@ pub const PREDICTED_COLUMNS: [&str; 3] = [
 /// let t = CompensationTable::new(g, vec![[1e-4, 0.0, 0.0]; 4]).unwrap();
 /// let c = t.command(&JointAngles::new(0.05, 0.05, 0.0));
 /// assert_relative_eq!(c.psi, 0.05 + 1e-4);
+/// assert_eq!((t.grid().len(), t.offsets().len()), (4, 4));
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct CompensationTable {

@@ -237,6 +237,25 @@ pub fn sidecar_json(sidecar: &TableSidecar) -> String {
 }
 
 /// Writes a sidecar, atomically.
+///
+/// ```
+/// use dockcal::compensate::sidecar::{ParamSummaries, ParamSummary};
+/// use dockcal::compensate::*;
+/// use dockcal::model::{ModelKind, RigParams};
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let s = CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() };
+/// let c = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
+/// let b = baseline(&c, &rig, ModelKind::Exact, &pr.rig).unwrap();
+/// let v = verify(&c.table, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
+/// let p = ParamSummary { fixed: false, std_arcsec: Some(0.5), value_arcsec: 1.0 };
+/// let cal = CalibrationSummary { file: "cal.json".into(), model: ModelKind::Exact, parameters: ParamSummaries::from_array([p; 5]), status: "converged".into() };
+/// let sc = TableSidecar::new("t.csv", &c, &b, cal, &v, &pr.rig.joint_range);
+/// let dir = tempfile::tempdir().unwrap();
+/// dockcal::io::table::write_sidecar(&dir.path().join("t.json"), &sc).unwrap();
+/// assert_eq!(dockcal::io::table::read_sidecar(&dir.path().join("t.json")).unwrap(), sc);
+/// assert!(sc.check(&c.table).is_ok());
+/// ```
 pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError> {
     write_atomic(path, sidecar_json(sidecar).as_bytes())
 }

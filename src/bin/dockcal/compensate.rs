@@ -12,11 +12,9 @@ use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{write_atomic, IoError, Problem};
-use dockcal::model::rad_to_arcsec;
+use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::plot::{heatmaps_svg, Panel};
 use std::path::{Path, PathBuf};
-
-const AXES: [&str; 3] = ["yaw", "roll", "pitch"];
 
 /// Options that override the problem file's `[compensation]` settings.
 #[derive(clap::Args, Clone, Default)]
@@ -141,17 +139,18 @@ pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
     let g = grid_deg(&v.grid);
     let to_as =
         |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
-    let data: Vec<(String, Vec<f64>)> = (0..3)
+    let data: Vec<(String, Vec<f64>)> = Axis::ALL
+        .iter()
         .map(|a| {
             (
-                format!("{} error before (arcsec)", AXES[a]),
-                to_as(&v.before_errors, a),
+                format!("{a} error before (arcsec)"),
+                to_as(&v.before_errors, a.index()),
             )
         })
-        .chain((0..3).map(|a| {
+        .chain(Axis::ALL.iter().map(|a| {
             (
-                format!("{} error after (arcsec)", AXES[a]),
-                to_as(&v.after_errors, a),
+                format!("{a} error after (arcsec)"),
+                to_as(&v.after_errors, a.index()),
             )
         }))
         .collect();

@@ -4,6 +4,7 @@ use crate::calibrate::{fit, FitArgs, EXIT_UNDETERMINED};
 use crate::compensate::{make_table, print_verification, write_heatmaps, SettingsArgs};
 use anyhow::Result;
 use dockcal::io::{write_atomic, Problem};
+use dockcal::model::Axis;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -45,10 +46,13 @@ pub fn run(a: Args) -> Result<u8> {
     let svg = a.out.join("verify_heatmaps.svg");
     write_heatmaps(&v, &svg)?;
     println!("\nworst-case attitude error over the envelope (arcsec), before -> after:");
-    for (k, ax) in ["yaw", "roll", "pitch"].iter().enumerate() {
+    for ax in Axis::ALL {
+        let k = ax.index();
         println!(
-            "  {ax:<5} {:>10.4} -> {:>10.6}",
-            v.before.worst_arcsec[k], v.after.worst_arcsec[k]
+            "  {:<5} {:>10.4} -> {:>10.6}",
+            ax.name(),
+            v.before.worst_arcsec[k],
+            v.after.worst_arcsec[k]
         );
     }
     println!(
