@@ -165,7 +165,7 @@ fn bench_compensate() {
         for sv in &r.solves {
             println!(
                 "    {:<10} it {} {:<8} {:>3} Clarabel iterations {:>8.3} s  exact worst {:.6}\" {}",
-                sv.stage, sv.iteration, sv.status, sv.clarabel_iterations, sv.solve_time_s, sv.exact_worst_arcsec,
+                sv.stage.name(), sv.iteration, sv.status.name(), sv.clarabel_iterations, sv.solve_time_s, sv.exact_worst_arcsec,
                 if sv.accepted { "accepted" } else { "rejected" }
             );
         }

@@ -31,10 +31,11 @@
 pub mod lm;
 mod report;
 
+pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
 pub use lm::Termination;
 pub use report::{
     t95, AxisValues, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier,
-    ParamEstimate, Parameters, ReportError, Status, Weighting,
+    ReportError, Weighting,
 };
 
 use crate::model::{ModelKind, Param, RigParams};

@@ -8,7 +8,7 @@
 
 use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, ModelKind, Param, RigParams};
-use crate::rig::Measurement;
+use crate::rig::{CalibrationStatus as Status, Measurement, ParamEstimate, Parameters};
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -19,94 +19,6 @@ use std::str::FromStr;
 /// `Some(x)` when `x` is finite: JSON has no inf or NaN, so those become `null`.
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
-}
-
-/// One parameter's estimate, in arc-seconds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ParamEstimate {
-    /// The estimate (arcsec).
-    pub value_arcsec: f64,
-    /// Its standard deviation (arcsec); `null` when fixed or undetermined.
-    pub std_arcsec: Option<f64>,
-    /// Whether it was held fixed.
-    #[serde(default)]
-    pub fixed: bool,
-}
-
-/// How many parameters a report holds: one per [`Param`].
-const N_PARAMS: usize = Param::ALL.len();
-
-/// The estimates keyed by [`Param`]; every parameter has one. In JSON an
-/// object keyed by the parameters' names (`parameters.delta1.value_arcsec`).
-///
-/// ```
-/// use dockcal::calibrate::{ParamEstimate, Parameters};
-/// use dockcal::model::Param;
-/// let p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: q.index() as f64, std_arcsec: None, fixed: false });
-/// assert_eq!(p[Param::BiasTheta].value_arcsec, 3.0);
-/// let json = serde_json::to_value(p).unwrap();
-/// assert_eq!(json["bias_theta"]["value_arcsec"], 3.0);
-/// assert_eq!(serde_json::from_value::<Parameters>(json).unwrap(), p);
-/// ```
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Parameters([ParamEstimate; N_PARAMS]);
-
-impl Parameters {
-    /// The estimates `f(p)` for every parameter `p`.
-    pub fn from_fn(mut f: impl FnMut(Param) -> ParamEstimate) -> Self {
-        Self(std::array::from_fn(|k| f(Param::ALL[k])))
-    }
-
-    /// The estimates with their parameters, in the order of [`Param::ALL`].
-    ///
-    /// ```
-    /// use dockcal::calibrate::{ParamEstimate, Parameters};
-    /// let p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 1.0, std_arcsec: None, fixed: false });
-    /// let names: Vec<_> = p.iter().map(|(q, _)| q.name()).collect();
-    /// assert_eq!(names, dockcal::model::PARAM_NAMES);
-    /// ```
-    pub fn iter(&self) -> impl Iterator<Item = (Param, &ParamEstimate)> {
-        Param::ALL.iter().copied().zip(self.0.iter())
-    }
-
-    /// The estimates in arc-seconds, as a [`RigParams`] in radians.
-    ///
-    /// ```
-    /// use dockcal::calibrate::{ParamEstimate, Parameters};
-    /// let p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: 3600.0 * q.index() as f64, std_arcsec: None, fixed: false });
-    /// assert!((p.rig_params().bias_phi - 4f64.to_radians()).abs() < 1e-15);
-    /// ```
-    pub fn rig_params(&self) -> RigParams {
-        RigParams::from_array(std::array::from_fn(|k| {
-            arcsec_to_rad(self.0[k].value_arcsec)
-        }))
-    }
-}
-
-impl std::ops::Index<Param> for Parameters {
-    type Output = ParamEstimate;
-    fn index(&self, p: Param) -> &ParamEstimate {
-        &self.0[p.index()]
-    }
-}
-
-impl Serialize for Parameters {
-    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_map(self.iter())
-    }
-}
-
-impl<'de> Deserialize<'de> for Parameters {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let mut map = std::collections::BTreeMap::<Param, ParamEstimate>::deserialize(d)?;
-        let mut out = [None; N_PARAMS];
-        for (k, p) in Param::ALL.iter().enumerate() {
-            out[k] = Some(map.remove(p).ok_or_else(|| {
-                <D::Error as serde::de::Error>::custom(format!("missing parameter `{p}`"))
-            })?);
-        }
-        Ok(Self(out.map(|e| e.expect("every parameter was read"))))
-    }
 }
 
 /// A value per attitude axis.
@@ -186,18 +98,6 @@ pub struct Identifiability {
     pub singular_values: Vec<f64>,
     /// Plain statements of what the log cannot determine; empty when all is determined.
     pub undetermined: Vec<String>,
-}
-
-crate::named_enum! {
-    /// How a calibration ended.
-    pub enum Status ("status") {
-        /// Every parameter is determined and the solver converged.
-        Converged = "converged",
-        /// The last solver stage stopped at its iteration limit.
-        MaxIterations = "max_iterations",
-        /// The log cannot determine some direction of the parameters.
-        Undetermined = "undetermined",
-    }
 }
 
 impl Status {

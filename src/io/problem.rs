@@ -417,9 +417,7 @@ impl Problem {
         let c = Checker { path, text };
         let rig = c.rig(&raw)?;
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
-        let capture = c.section("capture", &raw.capture, |v| {
-            v.validate().map_err(|e| e.to_string())
-        })?;
+        let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
