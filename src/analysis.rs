@@ -299,7 +299,7 @@ mod tests {
         }
     }
 
-    /// A tilt of d alone moves the attitude by at most a few arc-seconds (MODEL.md erratum 5).
+    /// A tilt of d alone moves the attitude by at most a few arc-seconds (docs/MODEL.md §7 and erratum 5).
     #[test]
     fn tilt_alone_stays_below_six_arcsec() {
         let d = arcsec_to_rad(30.0);

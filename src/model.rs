@@ -1,8 +1,8 @@
-//! The rig's attitude model: the exact rotation chain of `MODEL.md`, the
+//! The rig's attitude model: the exact rotation chain of `docs/MODEL.md` §2, the
 //! paper's first-order closed form (Eqs. 23–26), their read-off into yaw,
 //! roll and pitch, and analytic Jacobians of both.
 //!
-//! Conventions (see `MODEL.md`):
+//! Conventions (`docs/MODEL.md` §1–§3):
 //!
 //! ```text
 //! E(ψ, θ, φ) = Rz(φ + Δφ) · Rot(n, ψ + Δψ) · Rx(θ + Δθ)
@@ -311,7 +311,7 @@ crate::named_enum! {
     /// ```
     #[derive(Default)]
     pub enum ModelKind ("model") {
-        /// The exact rotation chain of `docs/MODEL.md` (default).
+        /// The exact rotation chain of `docs/MODEL.md` §2 (default).
         #[default]
         Exact = "exact",
         /// The paper's first-order closed form (Eqs. 23–26).

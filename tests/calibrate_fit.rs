@@ -1,5 +1,5 @@
 //! The fit against independent truths: Monte Carlo coverage and spread against the
-//! Cramér–Rao bound, MODEL.md's bound table, the two models, identifiability, robustness.
+//! Cramér–Rao bound, docs/MODEL.md §5.3's bound table, the two models, identifiability, robustness.
 
 use dockcal::calibrate::{calibrate, cramer_rao_std, CalibrationSettings, Loss, Status};
 use dockcal::io::Problem;
@@ -117,7 +117,7 @@ fn monte_carlo_coverage_and_crb_with_sigmas() {
     monte_carlo(true, [1.0, 1.0, 1.0], 50_000);
 }
 
-/// MODEL.md's table: 24 groups with σ = 1″ give std(δ) ≈ 3.96″, Δψ 0.20″, Δθ 0.43″, Δφ 0.43″;
+/// docs/MODEL.md §5.3: 24 groups with σ = 1″ give std(δ) ≈ 3.96″, Δψ 0.20″, Δθ 0.43″, Δφ 0.43″;
 /// an 11 × 11 grid 1.65″, 0.09″, 0.17″, 0.17″. The fit's reported std (absolute sigmas) must match.
 #[test]
 fn reported_std_matches_model_md_table() {
@@ -146,7 +146,7 @@ fn reported_std_matches_model_md_table() {
                 PARAM_NAMES[k]
             );
         }
-        // MODEL.md: δ₁ correlates with Δφ and δ₂ with Δθ, ρ ≈ 0.88 (24 groups).
+        // docs/MODEL.md §5.3 (why: §5.2): δ₁ correlates with Δφ and δ₂ with Δθ, ρ ≈ 0.88 (24 groups).
         if rep.n_rows == 24 {
             assert!((rep.correlation[0][4].unwrap().abs() - 0.88).abs() < 0.02);
             assert!((rep.correlation[1][3].unwrap().abs() - 0.88).abs() < 0.02);

@@ -37,7 +37,7 @@ fn errors_runs_on_the_paper_rig_and_matches_model_md() {
     .unwrap();
     assert_eq!(rows.len(), 24);
     let max = |k: usize| rows.iter().map(|r| r.values[k].abs()).fold(0.0, f64::max);
-    // MODEL.md erratum 5: Eq. 26 gives at most about 0.024 deg roll, 0.007 deg yaw, 0.0065 deg pitch.
+    // docs/MODEL.md, erratum 5 and §7: Eq. 26 gives at most about 0.024 deg roll, 0.007 deg yaw, 0.0065 deg pitch.
     assert!((max(3) - 0.024).abs() < 0.001, "roll {}", max(3));
     assert!((max(2) - 0.007).abs() < 0.001, "yaw {}", max(2));
     assert!((max(4) - 0.0065).abs() < 0.0005, "pitch {}", max(4));

@@ -55,8 +55,8 @@ fn every_reference_row_matches_both_models() {
     );
 }
 
-/// MODEL.md: measured against the chain with random joint angles in 0–10° and biases up to
-/// ±0.05°, the closed form's largest difference is 7e-4″ for |δ| ≤ 30″, 0.07″ for |δ| ≤ 300″
+/// docs/MODEL.md §4: measured against the chain with random joint angles in 0–10° and biases up to
+/// ±0.05°, the closed form's largest difference is 7e-4″ for |δ| ≤ 30″, 0.08″ for |δ| ≤ 300″
 /// and 11″ for |δ| ≤ 1°. Recomputed here with our own random draw.
 #[test]
 fn closed_form_accuracy_matches_model_md() {

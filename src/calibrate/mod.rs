@@ -758,7 +758,7 @@ pub fn calibrate_observed(
 /// ```
 /// use dockcal::calibrate::cramer_rao_std;
 /// use dockcal::model::{arcsec_to_rad, rad_to_arcsec, JointAngles, ModelKind, RigParams};
-/// // MODEL.md: the paper's 24 groups, σ = 1″, δ ≈ 30″: std(δ₁) ≈ 3.96″.
+/// // docs/MODEL.md §5.3: the paper's 24 groups, σ = 1″, δ ≈ 30″: std(δ₁) ≈ 3.96″.
 /// let cmds: Vec<_> = [2.0, 4.0, 6.0, 10.0].iter().flat_map(|&p| (0..6).map(move |t| JointAngles::from_deg(p, 2.0 * t as f64, 0.0))).collect();
 /// let truth = RigParams::from_arcsec(30.0, 30.0, 0.0, 0.0, 0.0);
 /// let s = cramer_rao_std(&cmds, &truth, [arcsec_to_rad(1.0); 3], ModelKind::Exact, &[None; 5]);

@@ -783,7 +783,7 @@ fn fit_warnings(inp: &Inputs<'_, '_>, ident: &Identifiability, n_outliers: usize
         let dmax = est[0].abs().max(est[1].abs());
         if dmax > 300.0 {
             warnings.push(format!(
-                "the closed form is first order in delta: at |delta| = {dmax:.0}\" it departs from the exact chain by far more than 0.07\" (MODEL.md); its estimates are biased: fit with --model exact"
+                "the closed form is first order in delta: at |delta| = {dmax:.0}\" it departs from the exact chain by far more than 0.08\" (docs/MODEL.md §4); its estimates are biased: fit with --model exact"
             ));
         }
     }

@@ -16,7 +16,7 @@
 //!   −M_ξ·tanh(q̇/ω_ε), ω_ε = `friction_regularization_rad_per_s`; once the jaws
 //!   have closed, a joint slower than 3·ω_ε whose other torques are below M_ξ
 //!   sticks, and the simulation ends when all three stick.
-//! - **Contact** (Eqs. 7–10 with MODEL.md erratum 9): F = k·δⁿ + D·δ̇ while
+//! - **Contact** (Eq. 10 with k given; docs/MODEL.md §9.2 and erratum 9): F = k·δⁿ + D·δ̇ while
 //!   δ > 0, never pulling (F ≥ 0); k = 1e5, D = 100, n = 1.5.
 //! - **Jaws** (Eq. 6): three jaws close radially at v₀ = 1 mm/s on V-grooves.
 //!   *Assumption:* β′ is half the 120° groove angle, 60°. For a joint with
@@ -246,7 +246,7 @@ pub fn contact_force(k: f64, d: f64, n: f64, delta: f64, delta_dot: f64) -> f64 
     }
 }
 
-/// Hertz penetration for a force (MODEL.md erratum 9): δ = (9F²/(16E*²R))^(1/3).
+/// Hertz penetration for a force (docs/MODEL.md, erratum 9): δ = (9F²/(16E*²R))^(1/3).
 ///
 /// ```
 /// use dockcal::dynamics::{hertz_force, hertz_penetration};

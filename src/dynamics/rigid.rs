@@ -9,7 +9,7 @@
 //! The kinetic energy is T = ½ J_z ψ̇² + ½ ωᵀ·diag(A, B, C)·ω = ½ q̇ᵀ M(q) q̇ with
 //! M = Wᵀ diag(A, B, C) W + J_z e_ψ e_ψᵀ, and Lagrange's equations give
 //! M q̈ = τ − Ṁ q̇ + ½ (q̇ᵀ ∂M/∂q_k q̇)_k, with ∂M/∂q_k from ∂W/∂q_k in closed form.
-//! (Eqs. 16–17 of the paper are not used: MODEL.md errata 7–8.)
+//! (Eqs. 16–17 of the paper are not used: docs/MODEL.md, errata 7–8, and §9.1.)
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 

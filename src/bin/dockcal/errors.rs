@@ -132,7 +132,7 @@ fn print_groups(groups: &[GroupWorstCase], d_arcsec: f64, with_table3: bool) {
     );
     if with_table3 {
         println!(
-            "note: the paper's printed Table 3 disagrees with these numbers; its own Eq. 26 with Table 2 and d = 30\" cannot produce it (MODEL.md, erratum 5). dockcal's numbers are the result."
+            "note: the paper's printed Table 3 disagrees with these numbers; its own Eq. 26 with Table 2 and d = 30\" cannot produce it (docs/MODEL.md, erratum 5). dockcal's numbers are the result."
         );
     }
 }
