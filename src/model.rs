@@ -319,6 +319,37 @@ crate::named_enum! {
     }
 }
 
+/// A value per attitude axis; in JSON an object `{yaw, roll, pitch}`.
+///
+/// ```
+/// let v = dockcal::model::AxisValues::new([1.0, 2.0, 3.0]);
+/// assert_eq!((v.roll, v.to_array()), (2.0, [1.0, 2.0, 3.0]));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AxisValues {
+    /// Yaw γ.
+    pub yaw: f64,
+    /// Roll α.
+    pub roll: f64,
+    /// Pitch β.
+    pub pitch: f64,
+}
+
+impl AxisValues {
+    /// From `[yaw, roll, pitch]`.
+    pub fn new(a: [f64; 3]) -> Self {
+        Self {
+            yaw: a[0],
+            roll: a[1],
+            pitch: a[2],
+        }
+    }
+    /// `[yaw, roll, pitch]`.
+    pub fn to_array(&self) -> [f64; 3] {
+        [self.yaw, self.roll, self.pitch]
+    }
+}
+
 crate::named_enum! {
     /// An attitude axis: yaw γ, roll α, pitch β, in the order of [`Attitude::to_array`].
     ///

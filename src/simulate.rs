@@ -157,6 +157,88 @@ pub struct SyntheticLog {
     pub outlier_rows: Vec<usize>,
 }
 
+/// A true parameter value, as the truth record writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrueValue {
+    /// The value (arcsec).
+    pub value_arcsec: f64,
+}
+
+/// The truth JSON written beside a synthetic log: its recipe and what it put in.
+///
+/// ```
+/// use dockcal::simulate::{simulate, SimulationSpec, TruthRecord};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
+/// let spec = SimulationSpec::default();
+/// let log = simulate(&spec, &env).unwrap();
+/// let t = TruthRecord::new(&spec, &log, "dockcal simulate".into(), "log.csv".into(), false);
+/// assert_eq!(t.parameters[&dockcal::model::Param::Delta1].value_arcsec, 25.0);
+/// let back: TruthRecord = serde_json::from_str(&serde_json::to_string(&t).unwrap()).unwrap();
+/// assert_eq!(back, t);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthRecord {
+    /// The command that made the log.
+    pub command: String,
+    /// The log written.
+    pub log: String,
+    /// The model that made the attitudes.
+    pub model: ModelKind,
+    /// Rows written.
+    pub n_rows: usize,
+    /// Noise σ per axis (arcsec).
+    pub noise_arcsec: crate::model::AxisValues,
+    /// Fraction of rows that are outliers.
+    pub outlier_fraction: f64,
+    /// Row numbers (data rows, from 1) that received outlier errors.
+    pub outlier_rows: Vec<usize>,
+    /// σ of an outlier's extra error (arcsec).
+    pub outlier_sigma_arcsec: f64,
+    /// The true parameters, by name.
+    pub parameters: std::collections::BTreeMap<crate::model::Param, TrueValue>,
+    /// Measurements per pose.
+    pub repeats: usize,
+    /// Random seed.
+    pub seed: u64,
+    /// Whether the capture dynamics' joint errors were added.
+    #[serde(default)]
+    pub capture_dynamics: bool,
+}
+
+impl TruthRecord {
+    /// The record of a log made from `spec`.
+    pub fn new(
+        spec: &SimulationSpec,
+        log: &SyntheticLog,
+        command: String,
+        log_path: String,
+        capture_dynamics: bool,
+    ) -> Self {
+        use crate::model::{rad_to_arcsec, AxisValues, Param};
+        let truth = spec.truth.to_array();
+        Self {
+            command,
+            log: log_path,
+            model: spec.model,
+            n_rows: log.rows.len(),
+            noise_arcsec: AxisValues::new(spec.noise.map(rad_to_arcsec)),
+            outlier_fraction: spec.outlier_fraction,
+            outlier_rows: log.outlier_rows.clone(),
+            outlier_sigma_arcsec: rad_to_arcsec(spec.outlier_sigma),
+            parameters: Param::ALL
+                .iter()
+                .map(|&p| {
+                    let value_arcsec = rad_to_arcsec(truth[p.index()]);
+                    (p, TrueValue { value_arcsec })
+                })
+                .collect(),
+            repeats: spec.repeats,
+            seed: spec.seed,
+            capture_dynamics,
+        }
+    }
+}
+
 /// The commanded poses of a pose set over an envelope.
 ///
 /// ```

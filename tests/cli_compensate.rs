@@ -148,6 +148,13 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
         "measured yaw {measured} vs uncompensated {before}"
     );
     assert!(vout.join("verify_heatmaps.svg").exists());
+    // The file reads back as the library's type, with the measured check in it.
+    let report: dockcal::compensate::VerifyReport =
+        serde_json::from_str(&std::fs::read_to_string(vout.join("verify.json")).unwrap()).unwrap();
+    assert_eq!(
+        report.measured.unwrap().measured_after.worst_arcsec[0],
+        measured
+    );
 }
 
 #[test]

@@ -31,11 +31,11 @@
 pub mod lm;
 mod report;
 
+pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
 pub use lm::Termination;
 pub use report::{
-    t95, AxisValues, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier,
-    ReportError, Weighting,
+    t95, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier, ReportError, Weighting,
 };
 
 use crate::model::{ModelKind, Param, RigParams};

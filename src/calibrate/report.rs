@@ -7,7 +7,7 @@
 //! warnings, assembly. Each is a function of its own below.
 
 use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
-use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, ModelKind, Param, RigParams};
+use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, AxisValues, ModelKind, Param, RigParams};
 use crate::rig::{CalibrationStatus as Status, Measurement, ParamEstimate, Parameters};
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
@@ -19,31 +19,6 @@ use std::str::FromStr;
 /// `Some(x)` when `x` is finite: JSON has no inf or NaN, so those become `null`.
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
-}
-
-/// A value per attitude axis.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct AxisValues {
-    /// Yaw γ.
-    pub yaw: f64,
-    /// Roll α.
-    pub roll: f64,
-    /// Pitch β.
-    pub pitch: f64,
-}
-
-impl AxisValues {
-    fn new(a: [f64; 3]) -> Self {
-        Self {
-            yaw: a[0],
-            roll: a[1],
-            pitch: a[2],
-        }
-    }
-    /// `[yaw, roll, pitch]`.
-    pub fn to_array(&self) -> [f64; 3] {
-        [self.yaw, self.roll, self.pitch]
-    }
 }
 
 /// A residual flagged by its studentized value.

@@ -38,7 +38,7 @@ pub mod table;
 pub mod verify;
 
 pub use lp::{SolveStage, SolveStatus};
-pub use sidecar::{CalibrationSummary, TableSidecar};
+pub use sidecar::{CalibrationSummary, TableSidecar, VerifiedBounds, VerifyReport};
 pub use table::{CompensationTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
 

@@ -131,6 +131,34 @@ pub struct VerifiedBounds {
     pub points: [usize; 2],
 }
 
+/// What `dockcal verify` writes (`verify.json`): the files it read, the bounds the
+/// calibrated model predicts, and, with a measured log, the measured check.
+///
+/// ```
+/// use dockcal::compensate::{newton_baseline, verify, VerifySettings, VerifyReport, VerifiedBounds};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.rig.envelope);
+/// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi).unwrap();
+/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
+/// let r = VerifyReport { table: "t.csv".into(), calibration: "c.json".into(), model: VerifiedBounds::from(&v), measured: None };
+/// let back: VerifyReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+/// assert_eq!(back, r);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VerifyReport {
+    /// The table verified.
+    pub table: String,
+    /// The calibration it was verified against.
+    pub calibration: String,
+    /// What the calibrated model predicts, before and after.
+    pub model: VerifiedBounds,
+    /// The measured check, with `--log`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured: Option<super::verify::MeasuredCheck>,
+}
+
 impl From<&Verification> for VerifiedBounds {
     fn from(v: &Verification) -> Self {
         Self {

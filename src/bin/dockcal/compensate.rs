@@ -5,7 +5,8 @@ use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::verify::check_measured;
 use dockcal::compensate::{
     baseline, compensate_observed, predicted_node_errors, verify, CalibrationSummary, Compensation,
-    CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifySettings,
+    CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifiedBounds,
+    VerifyReport, VerifySettings,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
@@ -340,7 +341,12 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         &vs,
     );
     print_verification(&v);
-    let mut json = serde_json::json!({ "table": a.table.display().to_string(), "calibration": a.calibration.display().to_string(), "model": v });
+    let mut report = VerifyReport {
+        table: a.table.display().to_string(),
+        calibration: a.calibration.display().to_string(),
+        model: VerifiedBounds::from(&v),
+        measured: None,
+    };
     if let Some(log) = &a.log {
         let rows = read_log(log, LogOptions::default())?;
         let m = check_measured(&table, &cal.params, &rows.rows);
@@ -369,10 +375,10 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
                 m.measured_after.rms_arcsec
             )
         );
-        json["measured"] = serde_json::to_value(m)?;
+        report.measured = Some(m);
     }
     let jp = a.out.join("verify.json");
-    write_atomic(&jp, serde_json::to_string_pretty(&json)?.as_bytes())?;
+    write_atomic(&jp, serde_json::to_string_pretty(&report)?.as_bytes())?;
     let sp = a.out.join("verify_heatmaps.svg");
     write_heatmaps(&v, &sp)?;
     println!("wrote {} and {}", jp.display(), sp.display());

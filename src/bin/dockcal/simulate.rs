@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use dockcal::io::{log::write_log, write_atomic, Problem};
-use dockcal::model::{arcsec_to_rad, rad_to_arcsec, ModelKind, PARAM_NAMES};
+use dockcal::model::{arcsec_to_rad, ModelKind, Param, PARAM_NAMES};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use std::path::PathBuf;
 
@@ -101,15 +101,11 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
         let (name, value) = item
             .split_once('=')
             .with_context(|| format!("--truth `{item}`: expected NAME=VALUE (arcsec)"))?;
-        let k = PARAM_NAMES
-            .iter()
-            .position(|n| *n == name.trim())
-            .with_context(|| {
-                format!(
-                    "--truth: unknown parameter `{name}` (expected one of {})",
-                    PARAM_NAMES.join(", ")
-                )
-            })?;
+        let k = name
+            .trim()
+            .parse::<Param>()
+            .with_context(|| format!("--truth `{item}`"))?
+            .index();
         t[k] = value
             .trim()
             .parse()
@@ -154,27 +150,13 @@ fn write(
         .truth_out
         .clone()
         .unwrap_or_else(|| a.out.with_extension("truth.json"));
-    let mut params = serde_json::Map::new();
-    for (n, v) in PARAM_NAMES.iter().zip(spec.truth.to_array()) {
-        params.insert(
-            n.to_string(),
-            serde_json::json!({ "value_arcsec": rad_to_arcsec(v) }),
-        );
-    }
-    let truth = serde_json::json!({
-        "command": format!("dockcal {command}"),
-        "parameters": params,
-        "noise_arcsec": { "yaw": noise[0], "roll": noise[1], "pitch": noise[2] },
-        "model": spec.model,
-        "seed": spec.seed,
-        "repeats": spec.repeats,
-        "n_rows": log.rows.len(),
-        "outlier_fraction": spec.outlier_fraction,
-        "outlier_sigma_arcsec": a.outlier_arcsec,
-        "outlier_rows": log.outlier_rows,
-        "log": a.out.display().to_string(),
-        "capture_dynamics": a.dynamics,
-    });
+    let truth = dockcal::simulate::TruthRecord::new(
+        spec,
+        &log,
+        format!("dockcal {command}"),
+        a.out.display().to_string(),
+        a.dynamics,
+    );
     write_atomic(
         &truth_path,
         serde_json::to_string_pretty(&truth)?.as_bytes(),
