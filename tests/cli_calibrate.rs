@@ -519,7 +519,7 @@ fn simulate_writes_log_and_truth_and_rejects_bad_options() {
     let cases: [(&[&str], &str); 4] = [
         (
             &["--truth", "delta3=1"],
-            "error: --truth: unknown parameter `delta3` (expected one of delta1, delta2, bias_psi, bias_theta, bias_phi)",
+            "error: --truth `delta3=1`: unknown parameter `delta3` (expected delta1, delta2, bias_psi, bias_theta, bias_phi)",
         ),
         (
             &["--noise-arcsec", "1,2"],
