@@ -5,6 +5,7 @@
 //! and then renamed, so a failed run never leaves a half-written file.
 
 pub mod log;
+pub mod output;
 pub mod paper;
 pub mod problem;
 pub mod records;
@@ -239,42 +240,24 @@ pub fn read_numeric_csv(path: &Path, columns: &[&str]) -> Result<Vec<CsvRow>, Io
     Ok(rows)
 }
 
-/// Writes `bytes` to `path` atomically: to a temporary file beside it, then renamed.
+/// Writes `bytes` to `path` atomically: a one-file [`output::OutputSet`].
 ///
-/// Creates the parent directory if needed. On failure the target is untouched.
+/// The file goes to a temporary beside the target and is renamed over it;
+/// the parent folder is made if needed. On failure the target is untouched
+/// and no temporary is left. A target that is a folder, a FIFO, a device
+/// node or a symbolic link is refused, never replaced.
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
 /// let p = dir.path().join("sub/out.csv");
 /// dockcal::io::write_atomic(&p, b"a,b\n").unwrap();
 /// assert_eq!(std::fs::read_to_string(&p).unwrap(), "a,b\n");
+/// assert!(dockcal::io::write_atomic(std::path::Path::new("/dev/null"), b"x").is_err());
 /// ```
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
-    use std::io::Write;
-    let werr = |source| IoError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&dir).map_err(werr)?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(werr(e));
-    }
+    let mut set = output::OutputSet::new();
+    set.stage(path, bytes.to_vec())?;
+    set.commit()?;
     Ok(())
 }
 

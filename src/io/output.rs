@@ -1,0 +1,803 @@
+//! Writing a run's files: all of them or none, never over an input.
+//!
+//! An [`OutputSet`] is what one run writes. The binary declares every target
+//! before it computes anything ([`OutputSet::declare`]), so a target that
+//! would replace an input, another output of the same run, a folder, a FIFO,
+//! a device node or a symbolic link is refused at once. The content is then
+//! staged in memory ([`OutputSet::stage`]) and [`OutputSet::commit`] writes
+//! every file to a temporary beside its target and renames them in the order
+//! staged. A failure before the renames removes every temporary and leaves
+//! the targets untouched. Each set carries one run id
+//! ([`OutputSet::run_id`]) that multi-file outputs (a table, its sidecar and
+//! C header) record, so a set mixed by a kill between two renames is told
+//! apart from a whole one.
+//!
+//! A temporary is named `.NAME.tmpPID` (`NAME` shortened so that the name
+//! fits the file system's 255 bytes). Temporaries left by a killed run are
+//! removed when a later run declares the same target, or reported when the
+//! process that made them may still be running. [`abort_commits`] lets a
+//! signal handler stop a commit and remove its temporaries.
+
+use std::io::Write;
+use std::path::{Component, Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
+
+/// The longest file name (bytes) the file systems dockcal writes to allow.
+pub const NAME_MAX: usize = 255;
+
+/// Bytes written between two checks for an abort.
+const CHUNK: usize = 1 << 20;
+
+/// What went wrong declaring or writing an output.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// The target is one of the run's inputs (same path or same file).
+    #[error("{output}: refusing to write over the input {input}")]
+    ClobbersInput {
+        /// The output.
+        output: PathBuf,
+        /// The input it would replace.
+        input: PathBuf,
+    },
+    /// Two outputs of one run are the same file.
+    #[error("{output}: refusing to write it twice in one run (also the target of {other})")]
+    Duplicate {
+        /// The output.
+        output: PathBuf,
+        /// The other output with the same target.
+        other: PathBuf,
+    },
+    /// The target exists and is not a regular file.
+    #[error("{path}: is {kind}; dockcal only writes regular files and never replaces anything else")]
+    NotRegular {
+        /// The target.
+        path: PathBuf,
+        /// What it is (a folder, a FIFO, ...).
+        kind: &'static str,
+    },
+    /// The target's name is unusable (empty, `..`, or too long).
+    #[error("{path}: {message}")]
+    BadName {
+        /// The target.
+        path: PathBuf,
+        /// What was expected.
+        message: String,
+    },
+    /// A folder on the target's path is a file.
+    #[error("{path}: cannot be written: {parent} is not a folder")]
+    ParentNotFolder {
+        /// The target.
+        path: PathBuf,
+        /// The ancestor that is not a folder.
+        parent: PathBuf,
+    },
+    /// Writing or renaming failed (the set's targets are untouched unless `renamed` > 0).
+    #[error("{path}: cannot write ({renamed} of the run's files already in place)")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// How many targets had been renamed into place.
+        renamed: usize,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The run was interrupted (SIGINT/SIGTERM) before its files were renamed into place.
+    #[error("interrupted: no file written")]
+    Interrupted,
+}
+
+impl OutputError {
+    /// Whether the error is the user's (a refused target: exit code 2), not the system's.
+    ///
+    /// ```
+    /// let e = dockcal::io::output::OutputError::Interrupted;
+    /// assert!(!e.is_bad_input());
+    /// ```
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, Self::Write { .. } | Self::Interrupted)
+    }
+}
+
+impl From<OutputError> for super::IoError {
+    fn from(e: OutputError) -> Self {
+        let path = match &e {
+            OutputError::ClobbersInput { output: p, .. }
+            | OutputError::Duplicate { output: p, .. }
+            | OutputError::NotRegular { path: p, .. }
+            | OutputError::BadName { path: p, .. }
+            | OutputError::ParentNotFolder { path: p, .. }
+            | OutputError::Write { path: p, .. } => p.clone(),
+            OutputError::Interrupted => PathBuf::new(),
+        };
+        let message = e.to_string();
+        let message = message
+            .strip_prefix(&format!("{}: ", path.display()))
+            .unwrap_or(&message)
+            .to_string();
+        super::IoError::Write {
+            path,
+            source: std::io::Error::other(message),
+        }
+    }
+}
+
+/// A file as the file system knows it: canonical path and, when it exists, device and inode.
+#[derive(Debug, Clone)]
+struct FileId {
+    shown: PathBuf,
+    canonical: PathBuf,
+    inode: Option<(u64, u64)>,
+}
+
+impl FileId {
+    fn same(&self, other: &FileId) -> bool {
+        self.canonical == other.canonical
+            || matches!((self.inode, other.inode), (Some(a), Some(b)) if a == b)
+    }
+}
+
+#[cfg(unix)]
+fn inode(m: &std::fs::Metadata) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    Some((m.dev(), m.ino()))
+}
+
+#[cfg(not(unix))]
+fn inode(_: &std::fs::Metadata) -> Option<(u64, u64)> {
+    None
+}
+
+/// The canonical form of a path that need not exist: its deepest existing
+/// ancestor canonicalised, the rest appended (`.` dropped, `..` resolved).
+fn canonical(path: &Path) -> PathBuf {
+    let abs = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(path)
+    };
+    let mut tail = Vec::new();
+    let mut head = abs.as_path();
+    loop {
+        if let Ok(c) = head.canonicalize() {
+            let mut out = c;
+            for part in tail.iter().rev() {
+                match part {
+                    Component::ParentDir => {
+                        out.pop();
+                    }
+                    Component::CurDir => {}
+                    p => out.push(p.as_os_str()),
+                }
+            }
+            return out;
+        }
+        match (head.parent(), head.components().next_back()) {
+            (Some(p), Some(c)) => {
+                tail.push(c);
+                head = p;
+            }
+            _ => return abs,
+        }
+    }
+}
+
+fn file_id(path: &Path) -> FileId {
+    // `-` is standard input; on Linux /dev/stdin names the file behind it.
+    let real = if path == Path::new("-") {
+        Path::new("/dev/stdin")
+    } else {
+        path
+    };
+    FileId {
+        shown: path.to_path_buf(),
+        canonical: canonical(real),
+        inode: std::fs::metadata(real).ok().as_ref().and_then(inode),
+    }
+}
+
+/// What a non-regular file is, for messages.
+fn kind(ft: std::fs::FileType) -> Option<&'static str> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if ft.is_fifo() {
+            return Some("a FIFO (named pipe)");
+        }
+        if ft.is_char_device() {
+            return Some("a character device");
+        }
+        if ft.is_block_device() {
+            return Some("a block device");
+        }
+        if ft.is_socket() {
+            return Some("a socket");
+        }
+    }
+    if ft.is_symlink() {
+        Some("a symbolic link")
+    } else if ft.is_dir() {
+        Some("a folder")
+    } else if ft.is_file() {
+        None
+    } else {
+        Some("not a regular file")
+    }
+}
+
+/// One output of a set.
+#[derive(Debug)]
+struct Target {
+    id: FileId,
+    bytes: Option<Vec<u8>>,
+}
+
+/// The files one run writes, all or none. See the [module](self) documentation.
+///
+/// ```
+/// use dockcal::io::output::OutputSet;
+/// let dir = tempfile::tempdir().unwrap();
+/// let input = dir.path().join("log.csv");
+/// std::fs::write(&input, "a\n1\n").unwrap();
+/// let mut set = OutputSet::new();
+/// set.input(&input);
+/// assert!(set.declare(&input).is_err()); // never over an input
+/// let out = dir.path().join("out/cal.json");
+/// set.declare(&out).unwrap();
+/// set.stage(&out, format!("{{\"run_id\": \"{}\"}}", set.run_id()).into_bytes()).unwrap();
+/// assert!(!out.exists()); // nothing until the commit
+/// set.commit().unwrap();
+/// assert!(std::fs::read_to_string(&out).unwrap().contains("run_id"));
+/// ```
+#[derive(Debug)]
+pub struct OutputSet {
+    run_id: String,
+    inputs: Vec<FileId>,
+    targets: Vec<Target>,
+    notes: Vec<String>,
+}
+
+impl Default for OutputSet {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A fresh run id: the time (ns since 1970, hex), the process id and a counter.
+fn new_run_id() -> String {
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let k = COUNT.fetch_add(1, Ordering::Relaxed);
+    format!("{ns:x}-{:x}-{k}", std::process::id())
+}
+
+impl OutputSet {
+    /// An empty set with a fresh run id.
+    ///
+    /// ```
+    /// let (a, b) = (dockcal::io::output::OutputSet::new(), dockcal::io::output::OutputSet::new());
+    /// assert_ne!(a.run_id(), b.run_id());
+    /// ```
+    pub fn new() -> Self {
+        Self {
+            run_id: new_run_id(),
+            inputs: Vec::new(),
+            targets: Vec::new(),
+            notes: Vec::new(),
+        }
+    }
+
+    /// The run id every file of the set may record.
+    ///
+    /// ```
+    /// assert!(!dockcal::io::output::OutputSet::new().run_id().is_empty());
+    /// ```
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// Registers an input of the run: no output may be the same file (same
+    /// canonical path, or same device and inode, as a hard link is). An input
+    /// that does not exist is still compared by path. `-` is standard input.
+    ///
+    /// ```
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// set.input(std::path::Path::new("no/such/file.csv"));
+    /// assert!(set.declare(std::path::Path::new("no/such/../such/file.csv")).is_err());
+    /// ```
+    pub fn input(&mut self, path: &Path) {
+        self.inputs.push(file_id(path));
+    }
+
+    /// Declares a target and checks it now, before any work: a usable name
+    /// that fits [`NAME_MAX`], not an input, not another output of the set,
+    /// not an existing folder, FIFO, device node, socket or symbolic link,
+    /// no file where a folder of its path should be. Temporaries a killed
+    /// run left beside it are removed (or reported, see [`OutputSet::notes`]).
+    /// Declaring a target twice is an error.
+    ///
+    /// ```
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// let e = set.declare(std::path::Path::new("/dev/null")).unwrap_err();
+    /// assert!(e.to_string().contains("character device"), "{e}");
+    /// ```
+    pub fn declare(&mut self, path: &Path) -> Result<(), OutputError> {
+        check_name(path)?;
+        let id = file_id(path);
+        if let Some(i) = self.inputs.iter().find(|i| i.same(&id)) {
+            return Err(OutputError::ClobbersInput {
+                output: path.to_path_buf(),
+                input: i.shown.clone(),
+            });
+        }
+        if let Some(t) = self.targets.iter().find(|t| t.id.same(&id)) {
+            return Err(OutputError::Duplicate {
+                output: path.to_path_buf(),
+                other: t.id.shown.clone(),
+            });
+        }
+        check_target(path)?;
+        self.notes.extend(clean_stale(path));
+        self.targets.push(Target { id, bytes: None });
+        Ok(())
+    }
+
+    /// Stages a target's content (declaring it first if it was not). Nothing is
+    /// written until [`OutputSet::commit`]. Staging a target again replaces its content.
+    ///
+    /// ```
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// let dir = tempfile::tempdir().unwrap();
+    /// set.stage(&dir.path().join("a.txt"), b"1".to_vec()).unwrap();
+    /// assert!(set.stage(&dir.path().join("./a.txt"), b"2".to_vec()).is_ok());
+    /// ```
+    pub fn stage(&mut self, path: &Path, bytes: Vec<u8>) -> Result<(), OutputError> {
+        let id = file_id(path);
+        if let Some(t) = self.targets.iter_mut().find(|t| t.id.same(&id)) {
+            t.bytes = Some(bytes);
+            return Ok(());
+        }
+        self.declare(path)?;
+        if let Some(t) = self.targets.last_mut() {
+            t.bytes = Some(bytes);
+        }
+        Ok(())
+    }
+
+    /// What declaring found worth telling (stale temporaries removed or left).
+    ///
+    /// ```
+    /// assert!(dockcal::io::output::OutputSet::new().notes().is_empty());
+    /// ```
+    pub fn notes(&self) -> &[String] {
+        &self.notes
+    }
+
+    /// Writes every staged target: each to a temporary beside it (creating
+    /// folders as needed), then renames them in the order staged, so stage
+    /// the file that names the set (a table, whose sidecar goes first) last.
+    /// Declared targets never staged are not written. On an error or an
+    /// abort before the renames, the temporaries and the folders made are
+    /// removed and no target changes. Returns the paths written.
+    ///
+    /// ```
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// set.stage(&dir.path().join("x/a.txt"), b"a".to_vec()).unwrap();
+    /// set.declare(&dir.path().join("x/b.txt")).unwrap();
+    /// assert_eq!(set.commit().unwrap().len(), 1);
+    /// assert_eq!(std::fs::read_dir(dir.path().join("x")).unwrap().count(), 1);
+    /// ```
+    pub fn commit(self) -> Result<Vec<PathBuf>, OutputError> {
+        let mut live = live();
+        let staged: Vec<(&Path, &[u8])> = self
+            .targets
+            .iter()
+            .filter_map(|t| t.bytes.as_deref().map(|b| (t.id.shown.as_path(), b)))
+            .collect();
+        let mut made_dirs = Vec::new();
+        let mut temps = Vec::new();
+        let written = write_temps(&staged, &mut live, &mut made_dirs, &mut temps);
+        let result = written.and_then(|()| rename_all(&staged, &temps));
+        if result.is_err() {
+            for t in &temps {
+                let _ = std::fs::remove_file(t);
+            }
+            for d in made_dirs.iter().rev() {
+                let _ = std::fs::remove_dir(d);
+            }
+        }
+        live.clear();
+        result.map(|()| staged.iter().map(|s| s.0.to_path_buf()).collect())
+    }
+}
+
+/// The temporaries of the commit under way (the lock is held for the whole commit).
+fn live() -> MutexGuard<'static, Vec<PathBuf>> {
+    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+static ABORT: AtomicBool = AtomicBool::new(false);
+
+/// Stops any commit under way and every later one, and removes the
+/// temporaries of one in flight; for a SIGINT/SIGTERM handler, which then
+/// exits. A commit that had begun renaming finishes (its set is whole);
+/// otherwise no target changes. Returns how many temporaries were removed.
+///
+/// ```
+/// // (Calling it would stop every later commit of the process.)
+/// let _: fn() -> usize = dockcal::io::output::abort_commits;
+/// ```
+pub fn abort_commits() -> usize {
+    ABORT.store(true, Ordering::SeqCst);
+    let mut live = live();
+    let n = live.iter().filter(|t| std::fs::remove_file(t).is_ok()).count();
+    live.clear();
+    // Hold the lock until the process exits, so that no commit starts.
+    std::mem::forget(live);
+    n
+}
+
+fn interrupted() -> Result<(), OutputError> {
+    if ABORT.load(Ordering::SeqCst) {
+        Err(OutputError::Interrupted)
+    } else {
+        Ok(())
+    }
+}
+
+fn werr(path: &Path, renamed: usize) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Write {
+        path: path.to_path_buf(),
+        renamed,
+        source,
+    }
+}
+
+/// Writes each staged file to its temporary (registered in `live` before it is created).
+fn write_temps(
+    staged: &[(&Path, &[u8])],
+    live: &mut Vec<PathBuf>,
+    made_dirs: &mut Vec<PathBuf>,
+    temps: &mut Vec<PathBuf>,
+) -> Result<(), OutputError> {
+    for (k, (path, bytes)) in staged.iter().enumerate() {
+        interrupted()?;
+        let dir = parent(path);
+        make_dirs(&dir, made_dirs).map_err(werr(path, 0))?;
+        let tmp = dir.join(temp_name(path, k));
+        live.push(tmp.clone());
+        temps.push(tmp.clone());
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(werr(path, 0))?;
+        for chunk in bytes.chunks(CHUNK) {
+            interrupted()?;
+            f.write_all(chunk).map_err(werr(path, 0))?;
+        }
+        f.sync_all().map_err(werr(path, 0))?;
+    }
+    interrupted()
+}
+
+/// Renames the temporaries into place, after rechecking every target (a
+/// folder or FIFO may have taken a target's place since it was declared).
+fn rename_all(staged: &[(&Path, &[u8])], temps: &[PathBuf]) -> Result<(), OutputError> {
+    for (path, _) in staged {
+        check_target(path)?;
+    }
+    for (k, ((path, _), tmp)) in staged.iter().zip(temps).enumerate() {
+        std::fs::rename(tmp, path).map_err(werr(path, k))?;
+    }
+    Ok(())
+}
+
+/// Creates `dir` and its missing ancestors, recording each one made.
+fn make_dirs(dir: &Path, made: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    let mut missing = Vec::new();
+    let mut d = dir;
+    while !d.as_os_str().is_empty() && std::fs::symlink_metadata(d).is_err() {
+        missing.push(d.to_path_buf());
+        match d.parent() {
+            Some(p) => d = p,
+            None => break,
+        }
+    }
+    for m in missing.into_iter().rev() {
+        std::fs::create_dir(&m)?;
+        made.push(m);
+    }
+    Ok(())
+}
+
+fn parent(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+fn check_name(path: &Path) -> Result<(), OutputError> {
+    let bad = |message: String| OutputError::BadName {
+        path: path.to_path_buf(),
+        message,
+    };
+    let Some(name) = path.file_name() else {
+        return Err(bad("expected a file name, not a folder".into()));
+    };
+    let n = name.len();
+    if n > NAME_MAX {
+        return Err(bad(format!(
+            "the file name is {n} bytes; file systems allow at most {NAME_MAX}"
+        )));
+    }
+    Ok(())
+}
+
+/// The target as it stands: absent or a regular file, under folders.
+fn check_target(path: &Path) -> Result<(), OutputError> {
+    if let Ok(m) = std::fs::symlink_metadata(path) {
+        if let Some(kind) = kind(m.file_type()) {
+            return Err(OutputError::NotRegular {
+                path: path.to_path_buf(),
+                kind,
+            });
+        }
+        return Ok(());
+    }
+    let mut d = path.parent();
+    while let Some(p) = d {
+        if p.as_os_str().is_empty() {
+            break;
+        }
+        if let Ok(m) = std::fs::metadata(p) {
+            if !m.is_dir() {
+                return Err(OutputError::ParentNotFolder {
+                    path: path.to_path_buf(),
+                    parent: p.to_path_buf(),
+                });
+            }
+            break;
+        }
+        d = p.parent();
+    }
+    Ok(())
+}
+
+/// The longest prefix of `s` of at most `max` bytes, on a character boundary.
+fn truncate(s: &str, max: usize) -> &str {
+    let mut end = s.len().min(max);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+/// The temporary's name for the `k`-th file of a commit: `.NAME.tmpPID` (`.NAME.tmpPID.K`
+/// for k > 0), `NAME` shortened so that it fits [`NAME_MAX`].
+fn temp_name(path: &Path, k: usize) -> String {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tail = if k == 0 {
+        format!(".tmp{}", std::process::id())
+    } else {
+        format!(".tmp{}.{k}", std::process::id())
+    };
+    format!(".{}{tail}", truncate(&name, NAME_MAX - 1 - tail.len()))
+}
+
+/// The process id in a temporary's name made for `target_name`, if it is one.
+fn temp_pid(file: &str, target_name: &str) -> Option<u32> {
+    let rest = file.strip_prefix('.')?;
+    let at = rest.rfind(".tmp")?;
+    let (prefix, tail) = (&rest[..at], &rest[at + 4..]);
+    if prefix.is_empty() || !target_name.starts_with(prefix) {
+        return None;
+    }
+    let (pid, k) = tail.split_once('.').unwrap_or((tail, "0"));
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    if !digits(pid) || !digits(k) {
+        return None;
+    }
+    // A prefix shorter than the name only where the name was shortened to fit.
+    if prefix.len() < target_name.len() && 1 + rest.len() < NAME_MAX - 12 {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Whether a process may be running (`None`: cannot tell on this system).
+fn pid_alive(pid: u32) -> Option<bool> {
+    let proc = Path::new("/proc");
+    proc.join("self")
+        .exists()
+        .then(|| pid != std::process::id() && proc.join(pid.to_string()).exists())
+}
+
+/// Removes the temporaries a killed run left for `target`; returns what it did, for the user.
+fn clean_stale(target: &Path) -> Vec<String> {
+    let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Vec::new();
+    };
+    let Ok(rd) = std::fs::read_dir(parent(target)) else {
+        return Vec::new();
+    };
+    let mut notes = Vec::new();
+    for e in rd.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = temp_pid(&file, &name) else {
+            continue;
+        };
+        let p = e.path();
+        let regular = e.file_type().is_ok_and(|t| t.is_file());
+        match pid_alive(pid) {
+            Some(false) if regular => match std::fs::remove_file(&p) {
+                Ok(()) => notes.push(format!(
+                    "removed {}, a temporary left by an interrupted run (process {pid})",
+                    p.display()
+                )),
+                Err(e) => notes.push(format!("cannot remove the stale temporary {}: {e}", p.display())),
+            },
+            _ => notes.push(format!(
+                "{} looks like a temporary of another run (process {pid}); left in place",
+                p.display()
+            )),
+        }
+    }
+    notes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn temporaries_fit_the_name_limit_and_are_recognised() {
+        let long = format!("{}.csv", "a".repeat(246));
+        assert_eq!(long.len(), 250);
+        for name in ["t.csv", long.as_str(), "é".repeat(127).as_str()] {
+            for k in [0, 1, 12] {
+                let t = temp_name(Path::new(name), k);
+                assert!(t.len() <= NAME_MAX, "{t}");
+                assert_eq!(temp_pid(&t, name), Some(std::process::id()), "{t}");
+                assert_eq!(temp_pid(&t, "other.csv"), None);
+            }
+        }
+        // The old write_atomic's names, and what is not a temporary.
+        assert_eq!(temp_pid(".t.csv.tmp4242", "t.csv"), Some(4242));
+        for f in [".t.csv.tmp", ".t.csv.tmpx1", "t.csv.tmp1", ".t.tmp1", ".t.csv.tmp1.x"] {
+            assert_eq!(temp_pid(f, "t.csv"), None, "{f}");
+        }
+    }
+
+    #[test]
+    fn a_250_character_name_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join(format!("{}.csv", "b".repeat(246)));
+        let mut set = OutputSet::new();
+        set.stage(&p, b"x".to_vec()).unwrap();
+        set.stage(&p.with_extension("json"), b"y".to_vec()).unwrap();
+        set.commit().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"x");
+        assert_eq!(names(dir.path()).len(), 2);
+        let e = OutputSet::new()
+            .declare(&dir.path().join("c".repeat(256)))
+            .unwrap_err();
+        assert!(e.to_string().contains("256 bytes"), "{e}");
+    }
+
+    #[test]
+    fn inputs_and_each_other_are_refused_by_path_and_inode() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("in.csv");
+        std::fs::write(&input, "1").unwrap();
+        let link = dir.path().join("hard.csv");
+        std::fs::hard_link(&input, &link).unwrap();
+        let mut set = OutputSet::new();
+        set.input(&input);
+        let sub = dir.path().join("sub");
+        std::fs::create_dir(&sub).unwrap();
+        for p in [input.clone(), link.clone(), sub.join("../in.csv")] {
+            let e = set.declare(&p).unwrap_err();
+            assert!(matches!(e, OutputError::ClobbersInput { .. }), "{p:?}: {e}");
+            assert!(e.to_string().contains("in.csv") && e.is_bad_input());
+        }
+        set.declare(&dir.path().join("o.csv")).unwrap();
+        let e = set.declare(&sub.join("../o.csv")).unwrap_err();
+        assert!(matches!(e, OutputError::Duplicate { .. }), "{e}");
+        assert_eq!(std::fs::read_to_string(&input).unwrap(), "1");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn non_regular_targets_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().join("real.txt");
+        std::fs::write(&real, "keep").unwrap();
+        let link = dir.path().join("link.txt");
+        std::os::unix::fs::symlink(&real, &link).unwrap();
+        let fifo = dir.path().join("fifo");
+        let status = std::process::Command::new("mkfifo").arg(&fifo).status();
+        let mut set = OutputSet::new();
+        for (p, kind) in [
+            (link.as_path(), "symbolic link"),
+            (dir.path(), "folder"),
+            (Path::new("/dev/null"), "character device"),
+        ] {
+            let e = set.declare(p).unwrap_err();
+            assert!(e.to_string().contains(kind), "{p:?}: {e}");
+        }
+        if status.is_ok_and(|s| s.success()) {
+            assert!(set.declare(&fifo).unwrap_err().to_string().contains("FIFO"));
+        }
+        let under_file = real.join("x.csv");
+        let e = set.declare(&under_file).unwrap_err();
+        assert!(matches!(e, OutputError::ParentNotFolder { .. }), "{e}");
+        assert_eq!(std::fs::read_to_string(&real).unwrap(), "keep");
+    }
+
+    #[test]
+    fn a_failed_commit_changes_nothing_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("new/a.txt");
+        let b = dir.path().join("b.txt");
+        std::fs::write(&b, "old").unwrap();
+        let mut set = OutputSet::new();
+        set.stage(&a, b"new a".to_vec()).unwrap();
+        set.stage(&b, b"new b".to_vec()).unwrap();
+        // After the checks, something takes the second target's place.
+        std::fs::remove_file(&b).unwrap();
+        std::fs::create_dir(&b).unwrap();
+        let e = set.commit().unwrap_err();
+        assert!(e.to_string().contains("folder"), "{e}");
+        assert_eq!(names(dir.path()), vec!["b.txt"]);
+        assert!(!dir.path().join("new").exists());
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_processes_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("t.csv");
+        // A finished child's id stands for a killed run's.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let stale = dir.path().join(format!(".t.csv.tmp{dead}"));
+        std::fs::write(&stale, "half").unwrap();
+        let other = dir.path().join(".u.csv.tmp1");
+        std::fs::write(&other, "not ours").unwrap();
+        let mut set = OutputSet::new();
+        set.declare(&target).unwrap();
+        if pid_alive(dead) == Some(false) {
+            assert!(!stale.exists());
+            assert!(set.notes()[0].contains("interrupted run"), "{:?}", set.notes());
+        } else {
+            assert!(!set.notes().is_empty());
+        }
+        assert!(other.exists());
+    }
+
+    #[test]
+    fn canonical_resolves_missing_tails() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = canonical(&dir.path().join("x/../y/./z.csv"));
+        assert_eq!(c, dir.path().canonicalize().unwrap().join("y/z.csv"));
+    }
+}
