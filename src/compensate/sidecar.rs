@@ -26,6 +26,11 @@ pub const PHI_NOTE: &str = "the phi offset is tabulated on the (psi, theta) node
 /// The JSON sidecar of a table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TableSidecar {
+    /// The run that wrote the table, its sidecar and C header: the three
+    /// carry the same id, and a set whose ids differ is refused. `None` in
+    /// sidecars written before run ids.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_id: Option<String>,
     /// The CSV file it describes (its file name).
     pub table: String,
     /// Node axes.
@@ -196,6 +201,7 @@ impl TableSidecar {
             .map(|(k, u)| (k.to_string(), u.to_string()))
             .collect();
         Self {
+            run_id: None,
             table: table_file.to_string(),
             grid: SidecarGrid {
                 axes: vec![Joint::Psi, Joint::Theta],

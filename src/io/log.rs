@@ -557,6 +557,16 @@ fn read_log_from(
 /// assert!((back.rows[0].att.roll - 0.02).abs() < 2e-14);
 /// ```
 pub fn write_log(path: &Path, comments: &[&str], rows: &[Measurement]) -> Result<(), IoError> {
+    super::write_atomic(path, log_text(comments, rows).as_bytes())
+}
+
+/// A log as CSV text, as [`write_log`] writes it (for an [`super::output::OutputSet`]).
+///
+/// ```
+/// let t = dockcal::io::log::log_text(&["# empty"], &[]);
+/// assert_eq!(t, "# empty\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
+/// ```
+pub fn log_text(comments: &[&str], rows: &[Measurement]) -> String {
     use std::fmt::Write;
     let with_sigma = !rows.is_empty() && rows.iter().all(|r| r.sigma.is_some());
     let mut s = String::with_capacity(rows.len() * 100 + 200);
@@ -588,7 +598,7 @@ pub fn write_log(path: &Path, comments: &[&str], rows: &[Measurement]) -> Result
         }
         s.push('\n');
     }
-    super::write_atomic(path, s.as_bytes())
+    s
 }
 
 #[cfg(test)]

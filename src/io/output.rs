@@ -49,7 +49,9 @@ pub enum OutputError {
         other: PathBuf,
     },
     /// The target exists and is not a regular file.
-    #[error("{path}: is {kind}; dockcal only writes regular files and never replaces anything else")]
+    #[error(
+        "{path}: is {kind}; dockcal only writes regular files and never replaces anything else"
+    )]
     NotRegular {
         /// The target.
         path: PathBuf,
@@ -240,7 +242,7 @@ struct Target {
 /// let input = dir.path().join("log.csv");
 /// std::fs::write(&input, "a\n1\n").unwrap();
 /// let mut set = OutputSet::new();
-/// set.input(&input);
+/// set.input(&input).unwrap();
 /// assert!(set.declare(&input).is_err()); // never over an input
 /// let out = dir.path().join("out/cal.json");
 /// set.declare(&out).unwrap();
@@ -301,14 +303,25 @@ impl OutputSet {
     /// Registers an input of the run: no output may be the same file (same
     /// canonical path, or same device and inode, as a hard link is). An input
     /// that does not exist is still compared by path. `-` is standard input.
+    /// An input that is an output already declared is refused.
     ///
     /// ```
     /// let mut set = dockcal::io::output::OutputSet::new();
-    /// set.input(std::path::Path::new("no/such/file.csv"));
+    /// set.input(std::path::Path::new("no/such/file.csv")).unwrap();
     /// assert!(set.declare(std::path::Path::new("no/such/../such/file.csv")).is_err());
+    /// set.declare(std::path::Path::new("no/such/out.csv")).unwrap();
+    /// assert!(set.input(std::path::Path::new("no/such/out.csv")).is_err());
     /// ```
-    pub fn input(&mut self, path: &Path) {
-        self.inputs.push(file_id(path));
+    pub fn input(&mut self, path: &Path) -> Result<(), OutputError> {
+        let id = file_id(path);
+        if let Some(t) = self.targets.iter().find(|t| t.id.same(&id)) {
+            return Err(OutputError::ClobbersInput {
+                output: t.id.shown.clone(),
+                input: path.to_path_buf(),
+            });
+        }
+        self.inputs.push(id);
+        Ok(())
     }
 
     /// Declares a target and checks it now, before any work: a usable name
@@ -434,7 +447,10 @@ static ABORT: AtomicBool = AtomicBool::new(false);
 pub fn abort_commits() -> usize {
     ABORT.store(true, Ordering::SeqCst);
     let mut live = live();
-    let n = live.iter().filter(|t| std::fs::remove_file(t).is_ok()).count();
+    let n = live
+        .iter()
+        .filter(|t| std::fs::remove_file(t).is_ok())
+        .count();
     live.clear();
     // Hold the lock until the process exits, so that no commit starts.
     std::mem::forget(live);
@@ -643,7 +659,10 @@ fn clean_stale(target: &Path) -> Vec<String> {
                     "removed {}, a temporary left by an interrupted run (process {pid})",
                     p.display()
                 )),
-                Err(e) => notes.push(format!("cannot remove the stale temporary {}: {e}", p.display())),
+                Err(e) => notes.push(format!(
+                    "cannot remove the stale temporary {}: {e}",
+                    p.display()
+                )),
             },
             _ => notes.push(format!(
                 "{} looks like a temporary of another run (process {pid}); left in place",
@@ -682,7 +701,13 @@ mod tests {
         }
         // The old write_atomic's names, and what is not a temporary.
         assert_eq!(temp_pid(".t.csv.tmp4242", "t.csv"), Some(4242));
-        for f in [".t.csv.tmp", ".t.csv.tmpx1", "t.csv.tmp1", ".t.tmp1", ".t.csv.tmp1.x"] {
+        for f in [
+            ".t.csv.tmp",
+            ".t.csv.tmpx1",
+            "t.csv.tmp1",
+            ".t.tmp1",
+            ".t.csv.tmp1.x",
+        ] {
             assert_eq!(temp_pid(f, "t.csv"), None, "{f}");
         }
     }
@@ -711,7 +736,7 @@ mod tests {
         let link = dir.path().join("hard.csv");
         std::fs::hard_link(&input, &link).unwrap();
         let mut set = OutputSet::new();
-        set.input(&input);
+        set.input(&input).unwrap();
         let sub = dir.path().join("sub");
         std::fs::create_dir(&sub).unwrap();
         for p in [input.clone(), link.clone(), sub.join("../in.csv")] {
@@ -787,7 +812,11 @@ mod tests {
         set.declare(&target).unwrap();
         if pid_alive(dead) == Some(false) {
             assert!(!stale.exists());
-            assert!(set.notes()[0].contains("interrupted run"), "{:?}", set.notes());
+            assert!(
+                set.notes()[0].contains("interrupted run"),
+                "{:?}",
+                set.notes()
+            );
         } else {
             assert!(!set.notes().is_empty());
         }

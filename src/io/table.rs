@@ -5,12 +5,13 @@
 //! [`crate::compensate`]; this module turns them into files and back, with
 //! errors that name the file, the line and the key.
 
+use super::output::{OutputError, OutputSet};
 use super::{format_csv, line_col, read_numeric_csv, write_atomic, IoError};
 use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, TableSidecar};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The table as CSV text: `psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg`, then
 /// any `extra` columns (one value per node), after `#` comment lines.
@@ -262,7 +263,10 @@ pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError>
 
 /// Reads a table and checks it against its sidecar when one sits beside it
 /// (`T.json` for `T.csv`): same grid, offsets within the recorded limits
-/// ([`TableSidecar::check`]).
+/// ([`TableSidecar::check`]), and one set: the table, the sidecar and the C
+/// header (`T.h`, when there is one) carry the same run id, and a companion
+/// the table names (its `# run_files:` line) is there. A table and sidecar
+/// written before run ids (neither has one) still check.
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
@@ -270,14 +274,27 @@ pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError>
 /// std::fs::write(&p, "psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0.001,0,0\n").unwrap();
 /// let (t, sidecar) = dockcal::io::table::check_table(&p).unwrap();
 /// assert!(sidecar.is_none() && (t.max_abs_offset().to_degrees() - 0.001).abs() < 1e-12);
+/// std::fs::write(&p, "# run_id: a1\n# run_files: json\npsi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0,0,0\n").unwrap();
+/// let e = dockcal::io::table::check_table(&p).unwrap_err().to_string();
+/// assert!(e.contains("t.json") && e.contains("missing"), "{e}");
 /// ```
 pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
     let table = read_csv(path)?;
+    // A pipe cannot be read twice; a table on one has no companions.
+    let stamp = match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => RunStamp::of_table(path)?,
+        _ => RunStamp::default(),
+    };
     let side_path = path.with_extension("json");
-    if !side_path.exists() {
+    let sidecar = if side_path.exists() {
+        Some(read_sidecar(&side_path)?)
+    } else {
+        None
+    };
+    stamp.check_set(path, sidecar.as_ref())?;
+    let Some(sidecar) = sidecar else {
         return Ok((table, None));
-    }
-    let sidecar = read_sidecar(&side_path)?;
+    };
     sidecar.check(&table).map_err(|e| IoError::Value {
         path: side_path.clone(),
         line: 0,
@@ -290,6 +307,122 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
         },
     })?;
     Ok((table, Some(sidecar)))
+}
+
+/// What a table file says of the set it belongs to: its `# run_id:` and
+/// `# run_files:` comment lines (before the header).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunStamp {
+    /// The run id, and the line it is on.
+    pub run_id: Option<(String, usize)>,
+    /// The companions written with it (`json`, `h`).
+    pub companions: Vec<String>,
+}
+
+/// The comment line that carries a table's run id.
+const RUN_ID_TAG: &str = "# run_id:";
+/// The comment line that names a table's companions.
+const RUN_FILES_TAG: &str = "# run_files:";
+/// The C header's run id macro.
+const HEADER_RUN_ID: &str = "#define DOCKCAL_RUN_ID ";
+
+impl RunStamp {
+    /// Reads the stamp from the comment lines before a table's header.
+    ///
+    /// ```
+    /// let s = dockcal::io::table::RunStamp::parse("# x\n# run_id: 9f-1\n# run_files: json,h\npsi_deg\n# run_id: no\n");
+    /// assert_eq!(s.run_id, Some(("9f-1".to_string(), 2)));
+    /// assert_eq!(s.companions, vec!["json", "h"]);
+    /// ```
+    pub fn parse(text: &str) -> Self {
+        let mut stamp = Self::default();
+        for (k, line) in text.lines().enumerate() {
+            let line = line.trim_start_matches('\u{feff}').trim();
+            if line.is_empty() {
+                continue;
+            }
+            if !line.starts_with('#') {
+                break;
+            }
+            if let Some(id) = line.strip_prefix(RUN_ID_TAG) {
+                stamp.run_id = Some((id.trim().to_string(), k + 1));
+            } else if let Some(f) = line.strip_prefix(RUN_FILES_TAG) {
+                stamp.companions = f
+                    .split(',')
+                    .map(|x| x.trim().to_string())
+                    .filter(|x| !x.is_empty())
+                    .collect();
+            }
+        }
+        stamp
+    }
+
+    fn of_table(path: &Path) -> Result<Self, IoError> {
+        let bytes = std::fs::read(path).map_err(|source| IoError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self::parse(&String::from_utf8_lossy(&bytes)))
+    }
+
+    /// Checks the table's companions against this stamp: present when named,
+    /// and carrying the same run id.
+    fn check_set(&self, path: &Path, sidecar: Option<&TableSidecar>) -> Result<(), IoError> {
+        let (id, line) = match &self.run_id {
+            Some((id, line)) => (Some(id.as_str()), *line),
+            None => (None, 1),
+        };
+        let fail = |message: String| IoError::Value {
+            path: path.to_path_buf(),
+            line,
+            key: "run_id".into(),
+            message,
+        };
+        let side_path = path.with_extension("json");
+        match (sidecar, id) {
+            (None, _) if self.companions.iter().any(|c| c == "json") => {
+                return Err(fail(format!(
+                    "{} is missing: the table was written with it (run {}); the set is incomplete",
+                    side_path.display(),
+                    id.unwrap_or("?")
+                )))
+            }
+            (Some(s), _) if s.run_id.as_deref() != id => {
+                return Err(fail(mismatch(&side_path, s.run_id.as_deref(), id)))
+            }
+            _ => {}
+        }
+        let h_path = path.with_extension("h");
+        let header = std::fs::read_to_string(&h_path).ok();
+        match header {
+            None if self.companions.iter().any(|c| c == "h") => Err(fail(format!(
+                "{} is missing: the table was written with it (run {}); the set is incomplete",
+                h_path.display(),
+                id.unwrap_or("?")
+            ))),
+            Some(h) if header_run_id(&h).as_deref() != id => {
+                Err(fail(mismatch(&h_path, header_run_id(&h).as_deref(), id)))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+fn mismatch(other: &Path, theirs: Option<&str>, ours: Option<&str>) -> String {
+    let show = |x: Option<&str>| x.map_or("none".to_string(), |s| format!("`{s}`"));
+    format!(
+        "{} carries run id {} but the table carries {}: the files are not one set (a run was interrupted between its renames, or files were mixed); rerun `dockcal compensate`",
+        other.display(),
+        show(theirs),
+        show(ours)
+    )
+}
+
+/// The run id a C header written by [`to_c_header`] carries.
+fn header_run_id(text: &str) -> Option<String> {
+    text.lines()
+        .find_map(|l| l.trim().strip_prefix(HEADER_RUN_ID))
+        .map(|v| v.trim().trim_matches('"').to_string())
 }
 
 /// What a compensation writes: the table (CSV, with the predicted residuals
@@ -307,32 +440,94 @@ pub struct TableFiles<'a> {
 }
 
 impl TableFiles<'_> {
-    /// Writes the table, its sidecar and (if asked) the C header, each atomically.
-    /// `predicted` holds the residual [γ, α, β] (rad) at each node.
+    /// The files, in the order they are renamed into place: the sidecar, the
+    /// C header (if asked), and the table last, so that a table is never newer
+    /// than its companions.
+    ///
+    /// ```
+    /// use std::path::Path;
+    /// let f = dockcal::io::table::TableFiles { path: Path::new("o/t.csv"), made_by: "", calibration: Path::new("c.json"), c_header: true };
+    /// assert_eq!(f.paths(), [Path::new("o/t.json"), Path::new("o/t.h"), Path::new("o/t.csv")]);
+    /// ```
+    pub fn paths(&self) -> Vec<PathBuf> {
+        let mut v = vec![self.path.with_extension("json")];
+        if self.c_header {
+            v.push(self.path.with_extension("h"));
+        }
+        v.push(self.path.to_path_buf());
+        v
+    }
+
+    /// Declares every file in `set` ([`OutputSet::declare`]): before any work,
+    /// so that a target that cannot be written (`--out t.json`, whose sidecar
+    /// would be the table itself; a folder named `t.json`) is refused at once.
+    ///
+    /// ```
+    /// use std::path::Path;
+    /// let f = dockcal::io::table::TableFiles { path: Path::new("t.json"), made_by: "", calibration: Path::new("c.json"), c_header: false };
+    /// let e = f.declare(&mut dockcal::io::output::OutputSet::new()).unwrap_err();
+    /// assert!(e.to_string().contains("twice"), "{e}");
+    /// ```
+    pub fn declare(&self, set: &mut OutputSet) -> Result<(), OutputError> {
+        self.paths().iter().try_for_each(|p| set.declare(p))
+    }
+
+    /// Stages the table, its sidecar and (if asked) the C header in `set`,
+    /// all three carrying the set's run id. `predicted` holds the residual
+    /// [γ, α, β] (rad) at each node.
+    pub fn stage(
+        &self,
+        set: &mut OutputSet,
+        table: &CompensationTable,
+        predicted: &[[f64; 3]],
+        sidecar: &TableSidecar,
+    ) -> Result<(), OutputError> {
+        let run_id = set.run_id().to_string();
+        let extra: Vec<(&str, Vec<f64>)> = PREDICTED_COLUMNS
+            .iter()
+            .enumerate()
+            .map(|(a, n)| (*n, predicted.iter().map(|e| rad_to_arcsec(e[a])).collect()))
+            .collect();
+        let companions = if self.c_header { "json,h" } else { "json" };
+        let comments = [
+            format!("# dockcal compensation table, made by: dockcal {}", self.made_by),
+            format!("{RUN_ID_TAG} {run_id}"),
+            format!("{RUN_FILES_TAG} {companions}"),
+            "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
+            "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
+            format!("# calibration: {}", self.calibration.display()),
+        ];
+        let c: Vec<&str> = comments.iter().map(String::as_str).collect();
+        let mut sidecar = sidecar.clone();
+        sidecar.run_id = Some(run_id.clone());
+        set.stage(
+            &self.path.with_extension("json"),
+            sidecar_json(&sidecar).into_bytes(),
+        )?;
+        if self.c_header {
+            let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
+            let h = h.replacen(
+                "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n",
+                &format!("#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n\n/* the run that wrote this header, its table and sidecar */\n{HEADER_RUN_ID}\"{run_id}\"\n"),
+                1,
+            );
+            set.stage(&self.path.with_extension("h"), h.into_bytes())?;
+        }
+        set.stage(self.path, to_csv(table, &c, &extra).into_bytes())
+    }
+
+    /// Writes the table, its sidecar and (if asked) the C header as one set,
+    /// all or none ([`TableFiles::stage`], then [`OutputSet::commit`]).
     pub fn write(
         &self,
         table: &CompensationTable,
         predicted: &[[f64; 3]],
         sidecar: &TableSidecar,
     ) -> Result<(), IoError> {
-        let extra: Vec<(&str, Vec<f64>)> = PREDICTED_COLUMNS
-            .iter()
-            .enumerate()
-            .map(|(a, n)| (*n, predicted.iter().map(|e| rad_to_arcsec(e[a])).collect()))
-            .collect();
-        let comments = [
-            format!("# dockcal compensation table, made by: dockcal {}", self.made_by),
-            "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
-            "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
-            format!("# calibration: {}", self.calibration.display()),
-        ];
-        let c: Vec<&str> = comments.iter().map(String::as_str).collect();
-        write_csv(table, self.path, &c, &extra)?;
-        write_sidecar(&self.path.with_extension("json"), sidecar)?;
-        if self.c_header {
-            let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
-            write_atomic(&self.path.with_extension("h"), h.as_bytes())?;
-        }
+        let mut set = OutputSet::new();
+        self.declare(&mut set)?;
+        self.stage(&mut set, table, predicted, sidecar)?;
+        set.commit()?;
         Ok(())
     }
 }

@@ -3,7 +3,6 @@
 use anyhow::{Context, Result};
 use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, LogOptions};
-use dockcal::io::write_atomic;
 use dockcal::model::{ModelKind, Param};
 use std::path::PathBuf;
 
@@ -137,6 +136,7 @@ pub fn fit(log: &std::path::Path, fa: &FitArgs) -> Result<CalibrationReport> {
 }
 
 pub fn run(a: Args) -> Result<u8> {
+    let mut out = crate::outputs(&[&a.log], &[&a.out])?;
     let rep = fit(&a.log, &a.fit)?;
     print!("{rep}");
     if !rep.is_determined() {
@@ -146,7 +146,8 @@ pub fn run(a: Args) -> Result<u8> {
         );
         return Ok(EXIT_UNDETERMINED);
     }
-    write_atomic(&a.out, rep.to_json().as_bytes())?;
+    out.stage(&a.out, rep.to_json().into_bytes())?;
+    out.commit()?;
     println!("wrote {}", a.out.display());
     Ok(0)
 }

@@ -10,8 +10,9 @@ use dockcal::compensate::{
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
+use dockcal::io::output::OutputSet;
 use dockcal::io::table::{check_table, TableFiles};
-use dockcal::io::{write_atomic, IoError, Problem};
+use dockcal::io::{IoError, Problem};
 use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::plot::{heatmaps_svg, Panel};
 use std::path::{Path, PathBuf};
@@ -68,7 +69,8 @@ pub fn read_calibration(path: &Path) -> Result<CalibrationReport> {
     Ok(rep)
 }
 
-fn settings(problem: &Problem, a: &SettingsArgs) -> Result<CompensationSettings> {
+/// The compensation settings: the problem file's, overridden by the options, validated.
+pub fn settings(problem: &Problem, a: &SettingsArgs) -> Result<CompensationSettings> {
     let mut s = problem.compensation.clone();
     if let Some(o) = a.objective {
         s.objective = o;
@@ -134,8 +136,8 @@ pub fn print_verification(v: &Verification) {
     }
 }
 
-/// Writes the before/after heatmaps of a verification.
-pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
+/// Stages the before/after heatmaps of a verification in `set`.
+pub fn write_heatmaps(set: &mut OutputSet, v: &Verification, path: &Path) -> Result<()> {
     let g = grid_deg(&v.grid);
     let to_as =
         |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
@@ -170,7 +172,7 @@ pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
         3,
     )
     .map_err(anyhow::Error::msg)?;
-    write_atomic(path, svg.as_bytes())?;
+    set.stage(path, svg.into_bytes())?;
     Ok(())
 }
 
@@ -229,14 +231,35 @@ fn calibration_summary(cal_path: &Path, cal: &CalibrationReport) -> CalibrationS
     }
 }
 
-/// Compensates, compares with the baseline, verifies, and writes the table, its sidecar and
-/// optionally a C header. Returns the verification.
+/// The files a compensation writes to `out` (the table, its sidecar, the C header if asked).
+pub fn table_files<'a>(
+    out: &'a Path,
+    cal_path: &'a Path,
+    command: &'a str,
+    sa: &SettingsArgs,
+) -> TableFiles<'a> {
+    TableFiles {
+        path: out,
+        made_by: command,
+        calibration: cal_path,
+        c_header: sa.c_header,
+    }
+}
+
+/// The command line, for the files' comments.
+pub fn command_line() -> String {
+    std::env::args().skip(1).collect::<Vec<_>>().join(" ")
+}
+
+/// Compensates, compares with the baseline, verifies, and stages the table, its sidecar and
+/// optionally a C header in `set` (declared there by the caller). Returns the verification.
 pub fn make_table(
     cal_path: &Path,
     cal: &CalibrationReport,
     problem: &Problem,
     sa: &SettingsArgs,
     out: &Path,
+    set: &mut OutputSet,
 ) -> Result<Verification> {
     let s = settings(problem, sa)?;
     let mut progress = |r: &SolveRecord| {
@@ -274,21 +297,29 @@ pub fn make_table(
     );
     let predicted =
         predicted_node_errors(&result.table, &cal.params, cal.model, rig.envelope.phi.lo);
-    let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
-    let files = TableFiles {
-        path: out,
-        made_by: &command,
-        calibration: cal_path,
-        c_header: sa.c_header,
-    };
-    files.write(&result.table, &predicted, &sidecar)?;
+    let command = command_line();
+    table_files(out, cal_path, &command, sa).stage(set, &result.table, &predicted, &sidecar)?;
     Ok(verification)
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let mut set = crate::outputs(&[&a.calibration, &a.problem], &[])?;
+    let command = command_line();
+    table_files(&a.out, &a.calibration, &command, &a.settings).declare(&mut set)?;
+    crate::print_notes(&set);
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let cal = read_calibration(&a.calibration)?;
-    let verification = make_table(&a.calibration, &cal, &problem, &a.settings, &a.out)?;
+    settings(&problem, &a.settings)?;
+    let verification = make_table(
+        &a.calibration,
+        &cal,
+        &problem,
+        &a.settings,
+        &a.out,
+        &mut set,
+    )?;
+    set.commit()?;
     print_verification(&verification);
     println!(
         "wrote {} and {}{}",
@@ -323,10 +354,23 @@ pub struct VerifyArgs {
 }
 
 pub fn run_verify(a: VerifyArgs) -> Result<()> {
+    let (jp, sp) = (a.out.join("verify.json"), a.out.join("verify_heatmaps.svg"));
+    let side = (a.table.with_extension("json"), a.table.with_extension("h"));
+    let mut inputs = vec![
+        a.table.as_path(),
+        &side.0,
+        &side.1,
+        &a.calibration,
+        &a.problem,
+    ];
+    inputs.extend(a.log.as_deref());
+    let mut set = crate::outputs(&inputs, &[&jp, &sp])?;
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let (table, _) = check_table(&a.table)?;
     let cal = read_calibration(&a.calibration)?;
     let s = &problem.compensation;
+    s.validate().map_err(crate::usage)?;
     let vs = VerifySettings {
         density: s.verification_density,
         confidence_samples: s.confidence_samples,
@@ -377,10 +421,9 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         );
         report.measured = Some(m);
     }
-    let jp = a.out.join("verify.json");
-    write_atomic(&jp, serde_json::to_string_pretty(&report)?.as_bytes())?;
-    let sp = a.out.join("verify_heatmaps.svg");
-    write_heatmaps(&v, &sp)?;
+    set.stage(&jp, serde_json::to_string_pretty(&report)?.into_bytes())?;
+    write_heatmaps(&mut set, &v, &sp)?;
+    set.commit()?;
     println!("wrote {} and {}", jp.display(), sp.display());
     Ok(())
 }

@@ -2,7 +2,8 @@
 
 use anyhow::{Context, Result};
 use dockcal::dynamics::{largest_errors, run_groups, sensitivity, Capture, CaptureResult};
-use dockcal::io::{format_csv, paper, write_atomic, Problem};
+use dockcal::io::output::OutputSet;
+use dockcal::io::{format_csv, paper, Problem};
 use dockcal::plot::{lines_svg, Line};
 use dockcal::rig::KinematicError;
 use std::path::{Path, PathBuf};
@@ -32,8 +33,45 @@ fn bar(n: usize) -> indicatif::ProgressBar {
     pb
 }
 
+/// A group's time-history file name.
+fn history_name(setpoint: [f64; 2]) -> String {
+    format!(
+        "group_psi{}_theta{}.csv",
+        setpoint[0].to_degrees().round(),
+        setpoint[1].to_degrees().round()
+    )
+}
+
+/// Declares every file the run writes and checks `--plot-group`, before any capture runs.
+fn declare(a: &Args, problem: &Problem, set: &mut OutputSet) -> Result<()> {
+    let dir = a.out.join("dynamics");
+    for g in &problem.rig.groups {
+        set.declare(&dir.join("groups").join(history_name([g.0, g.1])))?;
+    }
+    set.declare(&dir.join("table2.csv"))?;
+    set.declare(&dir.join("capture.svg"))?;
+    crate::print_notes(set);
+    let (pp, pt) = (a.plot_group[0], a.plot_group[1]);
+    if !(pp.is_finite() && pt.is_finite()) {
+        return Err(crate::usage(format!(
+            "--plot-group {pp},{pt}: expected two finite angles (deg)"
+        )));
+    }
+    Capture::new(
+        &problem.rig,
+        pp.to_radians(),
+        pt.to_radians(),
+        &problem.capture,
+    )
+    .map(drop)
+    .with_context(|| format!("--plot-group {pp},{pt}"))
+}
+
 pub fn run(a: Args) -> Result<()> {
+    let mut set = crate::outputs(&[&a.problem], &[])?;
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
+    declare(&a, &problem, &mut set)?;
     let pb = bar(problem.rig.groups.len());
     pb.set_message("capture");
     let t0 = std::time::Instant::now();
@@ -49,10 +87,11 @@ pub fn run(a: Args) -> Result<()> {
         .transpose()?;
     print_table(&results, paper2.as_deref(), secs);
     for g in &results {
-        write_history(&dir, g)?;
+        write_history(&mut set, &dir, g)?;
     }
-    let tpath = write_table2(&dir, &results)?;
-    let spath = write_plot(&dir, &a, &problem, &results)?;
+    let tpath = write_table2(&mut set, &dir, &results)?;
+    let spath = write_plot(&mut set, &dir, &a, &problem, &results)?;
+    set.commit()?;
     if a.sensitivity {
         print_sensitivity(&problem, &results)?;
     }
@@ -112,7 +151,7 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
 }
 
 /// DIR/groups/group_psiP_thetaT.csv: one capture's time history.
-fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
+fn write_history(set: &mut OutputSet, dir: &Path, g: &CaptureResult) -> Result<()> {
     let hist: Vec<Vec<f64>> = g
         .history
         .iter()
@@ -128,11 +167,7 @@ fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
             r
         })
         .collect();
-    let name = format!(
-        "group_psi{}_theta{}.csv",
-        g.setpoint[0].to_degrees().round(),
-        g.setpoint[1].to_degrees().round()
-    );
+    let name = history_name([g.setpoint[0], g.setpoint[1]]);
     let csv = format_csv(
         &[&format!(
             "# dockcal dynamics: capture of group psi1 = {:.1} deg, theta1 = {:.1} deg; angles are the misalignment from the setpoint; forces per jaw",
@@ -145,12 +180,12 @@ fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
         ],
         &hist,
     );
-    write_atomic(&dir.join("groups").join(name), csv.as_bytes())?;
+    set.stage(&dir.join("groups").join(name), csv.into_bytes())?;
     Ok(())
 }
 
 /// DIR/table2.csv: the kinematic errors per group.
-fn write_table2(dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
+fn write_table2(set: &mut OutputSet, dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
     let rows: Vec<Vec<f64>> = results
         .iter()
         .map(|g| {
@@ -170,13 +205,14 @@ fn write_table2(dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
         &rows,
     );
     let tpath = dir.join("table2.csv");
-    write_atomic(&tpath, table.as_bytes())?;
+    set.stage(&tpath, table.into_bytes())?;
     Ok(tpath)
 }
 
 /// DIR/capture.svg: the misalignment and contact forces of the `--plot-group` capture
 /// (one of the groups, or simulated for it).
 fn write_plot(
+    set: &mut OutputSet,
     dir: &Path,
     a: &Args,
     problem: &Problem,
@@ -228,7 +264,7 @@ fn write_plot(
         ],
     )?;
     let spath = dir.join("capture.svg");
-    write_atomic(&spath, svg.as_bytes())?;
+    set.stage(&spath, svg.into_bytes())?;
     Ok(spath)
 }
 

@@ -6,7 +6,8 @@ use dockcal::analysis::{
     Sweep,
 };
 use dockcal::grid::Grid2;
-use dockcal::io::{format_csv, paper, write_atomic, Problem};
+use dockcal::io::output::OutputSet;
+use dockcal::io::{format_csv, paper, Problem};
 use dockcal::model::rad_to_arcsec;
 use dockcal::plot::{heatmaps_svg, lines_svg, Line, Panel};
 use dockcal::rig::{KinematicError, PrintedError};
@@ -55,8 +56,20 @@ fn read_tables(a: &Args, problem: &Problem) -> Result<Tables> {
     })
 }
 
+/// The files the analysis writes, in the order they are renamed into place.
+const OUTPUTS: [&str; 4] = [
+    "worst_case.csv",
+    "worst_case_groups.svg",
+    "worst_case_sweep.csv",
+    "worst_case_sweep.svg",
+];
+
 pub fn run(a: Args) -> Result<()> {
+    let targets: Vec<PathBuf> = OUTPUTS.iter().map(|n| a.out.join(n)).collect();
+    let t: Vec<&Path> = targets.iter().map(PathBuf::as_path).collect();
+    let mut set = crate::outputs(&[&a.problem], &t)?;
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let tables = read_tables(&a, &problem)?;
     let d = problem.rig.tolerance;
     let groups = group_worst_cases(&tables.table2, tables.table3.as_deref(), d)?;
@@ -65,8 +78,8 @@ pub fn run(a: Args) -> Result<()> {
         problem.rig.tolerance_arcsec(),
         tables.table3.is_some(),
     );
-    let out_groups = write_groups_csv(&a, &groups)?;
-    let out_fig7 = write_fig7(&a.out, &groups)?;
+    let out_groups = write_groups_csv(&mut set, &a, &groups)?;
+    let out_fig7 = write_fig7(&mut set, &a.out, &groups)?;
 
     let field = KinematicErrorField::from_table2(&tables.table2)
         .with_context(|| format!("{}", tables.table2_path.display()))?;
@@ -74,8 +87,9 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     let sweep = sweep_envelope(&field, &problem.rig.envelope, n, d)?;
     let secs = t0.elapsed().as_secs_f64();
-    let out_sweep = write_sweep_csv(&a.out, &sweep)?;
-    let out_svg = write_sweep_svg(&a.out, &sweep, problem.rig.tolerance_arcsec())?;
+    let out_sweep = write_sweep_csv(&mut set, &a.out, &sweep)?;
+    let out_svg = write_sweep_svg(&mut set, &a.out, &sweep, problem.rig.tolerance_arcsec())?;
+    set.commit()?;
     print_sweep_worst(&sweep, n);
     println!("sweep of {} points took {:.3} s", n * n, secs);
     println!(
@@ -138,7 +152,7 @@ fn print_groups(groups: &[GroupWorstCase], d_arcsec: f64, with_table3: bool) {
 }
 
 /// OUT/worst_case.csv: the worst case at the groups.
-fn write_groups_csv(a: &Args, groups: &[GroupWorstCase]) -> Result<PathBuf> {
+fn write_groups_csv(set: &mut OutputSet, a: &Args, groups: &[GroupWorstCase]) -> Result<PathBuf> {
     let header = [
         "psi_deg",
         "theta_deg",
@@ -158,13 +172,13 @@ fn write_groups_csv(a: &Args, groups: &[GroupWorstCase]) -> Result<PathBuf> {
         &rows,
     );
     let path = a.out.join("worst_case.csv");
-    write_atomic(&path, csv.as_bytes())?;
+    set.stage(&path, csv.into_bytes())?;
     Ok(path)
 }
 
 /// OUT/worst_case_groups.svg: Fig. 7 as the paper draws it, the worst case per axis
 /// against theta1, one line per psi1.
-fn write_fig7(out: &Path, groups: &[GroupWorstCase]) -> Result<PathBuf> {
+fn write_fig7(set: &mut OutputSet, out: &Path, groups: &[GroupWorstCase]) -> Result<PathBuf> {
     let mut psis: Vec<f64> = groups.iter().map(|g| g.psi).collect();
     psis.sort_by(|x, y| x.total_cmp(y));
     psis.dedup();
@@ -192,12 +206,12 @@ fn write_fig7(out: &Path, groups: &[GroupWorstCase]) -> Result<PathBuf> {
         &panels,
     )?;
     let path = out.join("worst_case_groups.svg");
-    write_atomic(&path, svg.as_bytes())?;
+    set.stage(&path, svg.into_bytes())?;
     Ok(path)
 }
 
 /// OUT/worst_case_sweep.csv: the dense sweep, both models.
-fn write_sweep_csv(out: &Path, sweep: &Sweep) -> Result<PathBuf> {
+fn write_sweep_csv(set: &mut OutputSet, out: &Path, sweep: &Sweep) -> Result<PathBuf> {
     let mut header = vec!["psi_deg".to_string(), "theta_deg".to_string()];
     for m in ["exact", "closed"] {
         for ax in AXES {
@@ -227,12 +241,17 @@ fn write_sweep_csv(out: &Path, sweep: &Sweep) -> Result<PathBuf> {
         &rows,
     );
     let path = out.join("worst_case_sweep.csv");
-    write_atomic(&path, csv.as_bytes())?;
+    set.stage(&path, csv.into_bytes())?;
     Ok(path)
 }
 
 /// OUT/worst_case_sweep.svg: heatmaps of the exact chain's sweep (arcsec).
-fn write_sweep_svg(out: &Path, sweep: &Sweep, d_arcsec: f64) -> Result<PathBuf> {
+fn write_sweep_svg(
+    set: &mut OutputSet,
+    out: &Path,
+    sweep: &Sweep,
+    d_arcsec: f64,
+) -> Result<PathBuf> {
     let grid_deg = Grid2::new(
         sweep.grid.xs().iter().map(|v| v.to_degrees()).collect(),
         sweep.grid.ys().iter().map(|v| v.to_degrees()).collect(),
@@ -263,7 +282,7 @@ fn write_sweep_svg(out: &Path, sweep: &Sweep, d_arcsec: f64) -> Result<PathBuf> 
         3,
     )?;
     let path = out.join("worst_case_sweep.svg");
-    write_atomic(&path, svg.as_bytes())?;
+    set.stage(&path, svg.into_bytes())?;
     Ok(path)
 }
 

@@ -10,6 +10,8 @@ mod run;
 mod simulate;
 
 use clap::{Parser, Subcommand};
+use dockcal::io::output::OutputSet;
+use std::path::Path;
 use std::process::ExitCode;
 
 /// Calibrate and compensate the attitude errors of a small-satellite docking test rig.
@@ -60,6 +62,86 @@ pub fn usage(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::Error::new(Usage(e.to_string()))
 }
 
+/// A run's output set: `inputs` registered, `targets` declared (refused at once
+/// when one would replace an input, another target or a non-regular file),
+/// and what declaring found (stale temporaries) printed.
+pub fn outputs(inputs: &[&Path], targets: &[&Path]) -> anyhow::Result<OutputSet> {
+    let mut set = OutputSet::new();
+    for i in inputs {
+        set.input(i)?;
+    }
+    for t in targets {
+        set.declare(t)?;
+    }
+    print_notes(&set);
+    Ok(set)
+}
+
+/// Registers more inputs (found in a file just read) in a set.
+pub fn more_inputs<'a>(
+    set: &mut OutputSet,
+    inputs: impl IntoIterator<Item = &'a Path>,
+) -> anyhow::Result<()> {
+    for i in inputs {
+        set.input(i)?;
+    }
+    Ok(())
+}
+
+/// Prints what declaring a set's targets found.
+pub fn print_notes(set: &OutputSet) {
+    for n in set.notes() {
+        eprintln!("note: {n}");
+    }
+}
+
+/// The inputs a problem file names (the paper's tables).
+pub fn problem_inputs(p: &dockcal::io::Problem) -> Vec<&Path> {
+    p.table2
+        .iter()
+        .chain(&p.table3)
+        .map(|x| x.as_path())
+        .collect()
+}
+
+/// Blocks SIGINT and SIGTERM in every thread and handles them in one: a
+/// commit under way stops and removes its temporaries, then the process
+/// exits with 128 + the signal. Called first, before any thread starts.
+#[cfg(unix)]
+fn watch_signals() {
+    // SAFETY: plain libc calls on a zeroed, initialised signal set; no thread runs yet.
+    let set = unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+        set
+    };
+    std::thread::spawn(move || {
+        let mut sig: libc::c_int = 0;
+        // SAFETY: waits for a signal of a set this thread blocks.
+        if unsafe { libc::sigwait(&set, &mut sig) } != 0 {
+            return;
+        }
+        let removed = dockcal::io::output::abort_commits();
+        let name = if sig == libc::SIGINT {
+            "SIGINT"
+        } else {
+            "SIGTERM"
+        };
+        eprintln!(
+            "error: interrupted ({name}); no output was written or replaced{}",
+            if removed > 0 {
+                ", temporaries removed"
+            } else {
+                ""
+            }
+        );
+        std::process::exit(128 + sig);
+    });
+}
+
 /// A capture error, directly or as the joint-error model of `simulate --dynamics`.
 fn capture_error<'a>(
     cause: &'a (dyn std::error::Error + 'static),
@@ -99,6 +181,9 @@ fn exit_code(e: &anyhow::Error) -> u8 {
                 _ => return EXIT_BAD_INPUT,
             }
         }
+        if let Some(o) = cause.downcast_ref::<dockcal::io::output::OutputError>() {
+            return if o.is_bad_input() { EXIT_BAD_INPUT } else { 1 };
+        }
         if cause.downcast_ref::<dockcal::io::IoError>().is_some()
             || cause.downcast_ref::<Usage>().is_some()
             || cause
@@ -122,6 +207,8 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    #[cfg(unix)]
+    watch_signals();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Errors(a) => errors::run(a).map(|()| 0),

@@ -1,9 +1,12 @@
 //! `dockcal run`: calibrate, compensate and verify in one go.
 
 use crate::calibrate::{fit, FitArgs, EXIT_UNDETERMINED};
-use crate::compensate::{make_table, print_verification, write_heatmaps, SettingsArgs};
+use crate::compensate::{
+    command_line, make_table, print_verification, settings, table_files, write_heatmaps,
+    SettingsArgs,
+};
 use anyhow::Result;
-use dockcal::io::{write_atomic, Problem};
+use dockcal::io::Problem;
 use dockcal::model::Axis;
 use std::path::PathBuf;
 
@@ -25,7 +28,22 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<u8> {
+    let cal = a.out.join("calibration.json");
+    let table = a.out.join("compensation.csv");
+    let svg = a.out.join("verify_heatmaps.svg");
+    let command = command_line();
+    let files = table_files(&table, &cal, &command, &a.comp);
+    let mut set = crate::outputs(&[&a.log, &a.problem], &[&cal])?;
+    files.declare(&mut set)?;
+    set.declare(&svg)?;
+    crate::print_notes(&set);
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
+    // Every setting is checked before the fit, so that bad input fails at once.
+    settings(&problem, &a.comp)?;
+    a.fit
+        .settings()
+        .map_err(|e| crate::usage(format!("{e:#}")))?;
     println!("== calibrate {}", a.log.display());
     let rep = fit(&a.log, &a.fit)?;
     print!("{rep}");
@@ -36,15 +54,13 @@ pub fn run(a: Args) -> Result<u8> {
         );
         return Ok(EXIT_UNDETERMINED);
     }
-    let cal = a.out.join("calibration.json");
-    write_atomic(&cal, rep.to_json().as_bytes())?;
+    set.stage(&cal, rep.to_json().into_bytes())?;
     println!("\n== compensate");
-    let table = a.out.join("compensation.csv");
-    let v = make_table(&cal, &rep, &problem, &a.comp, &table)?;
+    let v = make_table(&cal, &rep, &problem, &a.comp, &table, &mut set)?;
     println!("\n== verify");
     print_verification(&v);
-    let svg = a.out.join("verify_heatmaps.svg");
-    write_heatmaps(&v, &svg)?;
+    write_heatmaps(&mut set, &v, &svg)?;
+    set.commit()?;
     println!("\nworst-case attitude error over the envelope (arcsec), before -> after:");
     for ax in Axis::ALL {
         let k = ax.index();

@@ -1,7 +1,8 @@
 //! `dockcal simulate`: a synthetic log of known truth, and its truth JSON.
 
 use anyhow::{bail, Context, Result};
-use dockcal::io::{log::write_log, write_atomic, Problem};
+use dockcal::io::output::OutputSet;
+use dockcal::io::{log::log_text, Problem};
 use dockcal::model::{arcsec_to_rad, ModelKind, Param, PARAM_NAMES};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use std::path::PathBuf;
@@ -66,11 +67,20 @@ pub struct Args {
     truth_out: Option<PathBuf>,
 }
 
+/// The truth JSON's path: `--truth-out`, or beside the log as `.truth.json`.
+fn truth_path(a: &Args) -> PathBuf {
+    a.truth_out
+        .clone()
+        .unwrap_or_else(|| a.out.with_extension("truth.json"))
+}
+
 pub fn run(a: Args) -> Result<()> {
+    let mut set = crate::outputs(&[&a.problem], &[&truth_path(&a), &a.out])?;
     let problem = Problem::load(&a.problem)?;
+    crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let (spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
     let t = spec.truth.to_arcsec();
-    write(&a, &spec, noise, t, &problem)
+    write(&a, &spec, noise, t, &problem, set)
 }
 
 fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
@@ -122,6 +132,7 @@ fn write(
     noise: [f64; 3],
     t: [f64; 5],
     problem: &Problem,
+    mut set: OutputSet,
 ) -> Result<()> {
     let log = if a.dynamics {
         dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
@@ -145,11 +156,8 @@ fn write(
         noise[1],
         noise[2]
     );
-    write_log(&a.out, &[&header, &truth_line], &log.rows)?;
-    let truth_path = a
-        .truth_out
-        .clone()
-        .unwrap_or_else(|| a.out.with_extension("truth.json"));
+    let text = log_text(&[&header, &truth_line], &log.rows);
+    let truth_path = truth_path(a);
     let truth = dockcal::simulate::TruthRecord::new(
         spec,
         &log,
@@ -157,10 +165,12 @@ fn write(
         a.out.display().to_string(),
         a.dynamics,
     );
-    write_atomic(
+    set.stage(
         &truth_path,
-        serde_json::to_string_pretty(&truth)?.as_bytes(),
+        serde_json::to_string_pretty(&truth)?.into_bytes(),
     )?;
+    set.stage(&a.out, text.into_bytes())?;
+    set.commit()?;
     println!(
         "wrote {} ({} rows) and {}",
         a.out.display(),
