@@ -206,7 +206,8 @@ fn check_table_refuses_a_set_mixed_by_a_kill_between_renames() {
     // old table with a new sidecar (or header), or the new table alone.
     let (tmp, a, b) = two_sets();
     let mixed = tmp.path().join("m");
-    let cases: [(&str, &[(&Path, &str)], &str); 4] = [
+    type Case<'a> = (&'a str, &'a [(&'a Path, &'a str)], &'a str);
+    let cases: [Case; 4] = [
         (
             "new table, old sidecar and header",
             &[(&b, "t.csv"), (&a, "t.json"), (&a, "t.h")],
