@@ -3,173 +3,65 @@
 //! the spherical joint. The residual misalignment when it comes to rest is
 //! the rig's kinematic error (the role of the paper's Table 2).
 //!
-//! # The model, and every assumption where the paper is silent
+//! # The model, and every assumption where the paper is silent (docs/MODEL.md §9)
 //!
 //! - **Equations of motion** ([`rigid`]): derived from the kinetic energy of
 //!   Eq. 13 for a general inertia (A, B, C need not be equal), in the Z-Y-X
 //!   angles q = (ψ, θ, φ) of Eq. 1, which are regular everywhere in the
-//!   envelope (θ = 0 included). The hanger frame (J_z) turns with ψ.
+//!   envelope (θ = 0 included). The hanger frame (J_z) turns with ψ. At the zero
+//!   pose ψ carries C + J_z, θ carries B (the body η axis) and φ carries A.
 //! - **Friction** (Eq. 5): M_ξ = 3μQR·cos θ·(cos 2β − cos 2α₁)/(4(1 − cos³α₁)),
 //!   β = asin(r/R); 1.2636·cos θ N·m with the paper's numbers. *Assumption:* it
-//!   opposes the motion of each of the three joints (the paper subtracts it from
-//!   M_θ and M_ψ and is silent on φ). Coulomb friction is regularised as
-//!   −M_ξ·tanh(q̇/ω_ε), ω_ε = `friction_regularization_rad_per_s`; once the jaws
-//!   have closed, a joint slower than 3·ω_ε whose other torques are below M_ξ
-//!   sticks, and the simulation ends when all three stick.
-//! - **Contact** (Eq. 10 with k given; docs/MODEL.md §9.2 and erratum 9): F = k·δⁿ + D·δ̇ while
-//!   δ > 0, never pulling (F ≥ 0); k = 1e5, D = 100, n = 1.5.
-//! - **Jaws** (Eq. 6): three jaws close radially at v₀ = 1 mm/s on V-grooves.
-//!   *Assumption:* β′ is half the 120° groove angle, 60°. For a joint with
-//!   setpoint q₁ the flank is seen at β_e = β′ − q₁ and the jaw acts at the arm
-//!   of Eq. 6 at first contact, ρ = l·cos β_e with l = a·sin q₁/tan β_e + a·cos q₁
-//!   (a = 260 mm). *Assumption:* the oblique impact (θ) follows the same law
-//!   as the front impact (ψ), with θ₁ for ψ₁; φ gets no contact torque.
-//!   Each jaw presses both flanks of its groove: the penetrations are
-//!   δ± = (s(t) − g)·sin β_e ± ρ·cos β_e·Δq, Δq the misalignment, and the three
-//!   jaws' torque is −3ρ·cos β_e·(F₊ − F₋) (the exact gradient of the contact
+//!   opposes the motion of each of the three joints. While moving it is
+//!   −M_ξ·tanh(q̇/ω_ε); at rest it follows [`FrictionModel`]: a Karnopp-type stick
+//!   band (`stick`, default) or none (`no_stiction`).
+//! - **Contact** (Eq. 10; docs/MODEL.md §9.2 and erratum 9): F = k·δⁿ + D·δ̇ while
+//!   δ > 0, never pulling (F ≥ 0). The problem file names k's unit, or computes
+//!   it from Eqs. 7–9 ([`HertzContact`]).
+//! - **Jaws** (Eq. 6): three jaws close radially at v₀ on V-grooves.
+//!   *Assumption:* β′ is half the 120° groove angle, 60°. The jaws are aligned
+//!   with the commanded pose, so the groove geometry seen from the jaws is the
+//!   same at every setpoint: Eq. 6 at q₁ = 0, flank angle β′ and arm
+//!   ρ = a·cos β′ (a = 260 mm), for ψ and θ alike; φ gets no contact torque. ψ is
+//!   then a cyclic coordinate and Δψ cannot depend on ψ₁.
+//!   Each jaw presses both flanks of each groove: the penetrations are
+//!   δ± = (s(t) − g)·sin β′ ± L·Δq, L = ρ·cos β′, Δq the misalignment, and the three
+//!   jaws' torque is −3L·(F₊ − F₋) (the exact gradient of the contact
 //!   energy, so the model conserves energy without friction and damping).
-//! - **Set-up** *(assumptions)*: the active mechanism's jaws are aligned with the
-//!   commanded pose; the passive one starts at rest, misaligned from it by
-//!   `initial_misalignment_deg`; time starts at first contact (g makes the
-//!   leading flank touch at t = 0); the jaws travel `closing_travel_m` past first
-//!   contact, then stop.
+//! - **End condition**: the jaws close until the radial force on each jaw,
+//!   sin β′·ΣF over the flanks it presses, reaches `jaw_force_limit_n`, then stop;
+//!   if they reach `max_closing_travel_m` first, the capture is incomplete.
+//! - **Set-up** *(assumptions)*: the passive mechanism starts at rest, misaligned
+//!   from the jaws by `initial_misalignment_deg`; time starts at first contact (g
+//!   makes the leading flank touch at t = 0).
 //!
 //! The integrator ([`ode`]) is Dormand–Prince 5(4) with error control; the
 //! starts and ends of contact on each flank and the jaws' stop are located as
-//! events.
+//! events. Every capture reports [`Diagnostics`]: whether it is complete, and the
+//! friction dead band M_ξ/K each joint can stop anywhere within.
 
 pub mod ode;
+mod readings;
 pub mod rigid;
+mod settings;
+
+pub use readings::{
+    assumption_variants, reading_variants, readings, sensitivity, Reading, ReadingSummary, Sensitivity,
+};
+pub use settings::{
+    setting_range, Allowed, CaptureSettings, FrictionModel, MAX_MISALIGNMENT_DEG, SETTING_RANGES,
+};
 
 use crate::rig::{Contact, Friction, Rig};
 use ode::{integrate, OdeError, OdeSettings, OdeStats};
 use rigid::Inertias;
 use serde::{Deserialize, Serialize};
 
-/// Settings of the capture simulation. Problem files set them in `[capture]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CaptureSettings {
-    /// Misalignment of the passive mechanism from the jaws at first contact, (ψ, θ, φ) (deg).
-    pub initial_misalignment_deg: [f64; 3],
-    /// Jaw travel past first contact before the jaws stop (m).
-    pub closing_travel_m: f64,
-    /// Flank angle β′ (deg); by default half the groove angle.
-    pub flank_angle_deg: Option<f64>,
-    /// Regularisation speed ω_ε of the Coulomb friction (rad/s).
-    pub friction_regularization_rad_per_s: f64,
-    /// Time allowed after the jaws stop for the mechanism to come to rest (s).
-    pub settle_time_s: f64,
-    /// Relative tolerance of the integrator.
-    pub rtol: f64,
-    /// Absolute tolerance of the integrator.
-    pub atol: f64,
-    /// Interval of the recorded time history (s).
-    pub sample_interval_s: f64,
-    /// Points per axis of the grid over the envelope on which [`joint_errors`]
-    /// simulates captures for pose sets larger than [`DIRECT_CAPTURE_LIMIT`]
-    /// (at least 2; 21 by default).
-    pub interpolation_grid_points: usize,
-}
-
-impl Default for CaptureSettings {
-    fn default() -> Self {
-        Self {
-            initial_misalignment_deg: [0.5, 0.5, 0.0],
-            closing_travel_m: 0.005,
-            flank_angle_deg: None,
-            friction_regularization_rad_per_s: 1e-5,
-            settle_time_s: 20.0,
-            rtol: 1e-8,
-            atol: 1e-12,
-            sample_interval_s: 0.02,
-            interpolation_grid_points: 21,
-        }
-    }
-}
-
-impl CaptureSettings {
-    /// Checks the settings.
-    ///
-    /// ```
-    /// use dockcal::dynamics::{CaptureError, CaptureSettings};
-    /// let s = CaptureSettings { closing_travel_m: -0.005, ..Default::default() };
-    /// let e = s.validate().unwrap_err();
-    /// assert!(matches!(e, CaptureError::Setting { setting: "closing_travel_m", .. }));
-    /// assert_eq!(e.to_string(), "capture.closing_travel_m = -0.005 must be positive");
-    /// ```
-    pub fn validate(&self) -> Result<(), CaptureError> {
-        if let Some(&v) = self
-            .initial_misalignment_deg
-            .iter()
-            .find(|v| !v.is_finite() || v.abs() > MAX_MISALIGNMENT_DEG)
-        {
-            return Err(CaptureError::Setting {
-                setting: "initial_misalignment_deg",
-                value: v,
-                allowed: Allowed::Misalignment,
-            });
-        }
-        for (setting, value) in [
-            ("closing_travel_m", self.closing_travel_m),
-            (
-                "friction_regularization_rad_per_s",
-                self.friction_regularization_rad_per_s,
-            ),
-            ("settle_time_s", self.settle_time_s),
-            ("rtol", self.rtol),
-            ("atol", self.atol),
-            ("sample_interval_s", self.sample_interval_s),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(CaptureError::Setting {
-                    setting,
-                    value,
-                    allowed: Allowed::Positive,
-                });
-            }
-        }
-        if let Some(b) = self.flank_angle_deg {
-            if !(b > 0.0 && b < 90.0) {
-                return Err(CaptureError::Setting {
-                    setting: "flank_angle_deg",
-                    value: b,
-                    allowed: Allowed::OpenInterval(0.0, 90.0),
-                });
-            }
-        }
-        if self.interpolation_grid_points < 2 {
-            return Err(CaptureError::Setting {
-                setting: "interpolation_grid_points",
-                value: self.interpolation_grid_points as f64,
-                allowed: Allowed::AtLeast(2.0),
-            });
-        }
-        Ok(())
-    }
-}
-
-/// The largest initial misalignment a problem file may set, per joint (deg).
-pub const MAX_MISALIGNMENT_DEG: f64 = 5.0;
-
-/// The range a capture setting must lie in (see [`CaptureError::Setting`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Allowed {
-    /// Finite and > 0.
-    Positive,
-    /// Finite, within ±[`MAX_MISALIGNMENT_DEG`].
-    Misalignment,
-    /// Strictly between the two bounds.
-    OpenInterval(f64, f64),
-    /// At least the bound.
-    AtLeast(f64),
-}
-
 /// What can go wrong in the capture simulation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CaptureError {
     /// A `[capture]` setting is out of its range (bad input).
-    #[error("{}", setting_message(setting, *value, *allowed))]
+    #[error("{}", settings::setting_message(setting, *value, *allowed))]
     Setting {
         /// The setting's key in `[capture]`.
         setting: &'static str,
@@ -177,14 +69,6 @@ pub enum CaptureError {
         value: f64,
         /// The range it must lie in.
         allowed: Allowed,
-    },
-    /// The setpoint tilts the groove flank past the jaw (bad input).
-    #[error("setpoint {setpoint_deg:.3} deg leaves no flank angle (beta' = {flank_deg:.1} deg)")]
-    NoFlank {
-        /// The joint's setpoint (deg).
-        setpoint_deg: f64,
-        /// The flank angle β′ (deg).
-        flank_deg: f64,
     },
     /// The envelope does not make an interpolation grid (bad input).
     #[error("interpolation grid of the captures")]
@@ -199,19 +83,17 @@ pub enum CaptureError {
         /// The integrator's failure.
         source: OdeError,
     },
-}
-
-fn setting_message(setting: &str, value: f64, allowed: Allowed) -> String {
-    match allowed {
-        Allowed::Positive => format!("capture.{setting} = {value} must be positive"),
-        Allowed::Misalignment => format!(
-            "capture.{setting} must be three finite angles within ±{MAX_MISALIGNMENT_DEG} deg (got {value})"
-        ),
-        Allowed::OpenInterval(lo, hi) => {
-            format!("capture.{setting} = {value} must lie in ({lo}, {hi})")
-        }
-        Allowed::AtLeast(lo) => format!("capture.{setting} = {value} must be at least {lo}"),
-    }
+    /// A capture did not complete, so it has no kinematic error to give (for
+    /// [`joint_errors`]; `dockcal dynamics` reports it as a warning and exit 4).
+    #[error("the capture at psi1 = {psi_deg:.3} deg, theta1 = {theta_deg:.3} deg is incomplete: {why}")]
+    Incomplete {
+        /// ψ₁ (deg).
+        psi_deg: f64,
+        /// θ₁ (deg).
+        theta_deg: f64,
+        /// What is missing, from [`Diagnostics::why_incomplete`].
+        why: String,
+    },
 }
 
 /// The spherical joint's friction torque M_ξ (Eq. 5) at tilt θ (N·m).
@@ -266,6 +148,60 @@ pub fn hertz_force(delta: f64, e_star: f64, radius: f64) -> f64 {
     4.0 / 3.0 * e_star * radius.sqrt() * delta.max(0.0).powf(1.5)
 }
 
+/// Eqs. 7–9's materials and curvature radii of a jaw's contact: the Hertz
+/// constant k = (4/3)·E*·√R of F = k·δ^1.5 (docs/MODEL.md, erratum 9).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HertzContact {
+    /// Young's modulus E₁ of the jaw's ball (Pa).
+    pub youngs_modulus_1_pa: f64,
+    /// Poisson ratio μ₁ of the ball.
+    pub poisson_ratio_1: f64,
+    /// Curvature radius R₁ of the ball (m).
+    pub radius_1_m: f64,
+    /// Young's modulus E₂ of the groove's flank (Pa).
+    pub youngs_modulus_2_pa: f64,
+    /// Poisson ratio μ₂ of the flank.
+    pub poisson_ratio_2: f64,
+    /// Curvature radius R₂ of the flank (m); `None` for a flat flank.
+    pub radius_2_m: Option<f64>,
+}
+
+impl HertzContact {
+    /// E* of Eq. 9: 1/E* = (1 − μ₁²)/E₁ + (1 − μ₂²)/E₂ (Pa).
+    pub fn e_star(&self) -> f64 {
+        1.0 / ((1.0 - self.poisson_ratio_1.powi(2)) / self.youngs_modulus_1_pa
+            + (1.0 - self.poisson_ratio_2.powi(2)) / self.youngs_modulus_2_pa)
+    }
+
+    /// R of Eq. 8: 1/R = 1/R₁ + 1/R₂ (m).
+    pub fn radius(&self) -> f64 {
+        1.0 / (1.0 / self.radius_1_m + self.radius_2_m.map_or(0.0, |r| 1.0 / r))
+    }
+
+    /// The stiffness k = (4/3)·E*·√R (N/m^1.5).
+    ///
+    /// ```
+    /// // A steel ball of 5 mm radius on a flat steel flank: 1.1e10 N/m^1.5.
+    /// let h = dockcal::dynamics::HertzContact { youngs_modulus_1_pa: 2.1e11, poisson_ratio_1: 0.3, radius_1_m: 0.005,
+    ///     youngs_modulus_2_pa: 2.1e11, poisson_ratio_2: 0.3, radius_2_m: None };
+    /// assert!((h.stiffness() / 1.088e10 - 1.0).abs() < 1e-3);
+    /// ```
+    pub fn stiffness(&self) -> f64 {
+        4.0 / 3.0 * self.e_star() * self.radius().sqrt()
+    }
+}
+
+/// A steel ball of 5 mm radius on a flat steel flank (E = 210 GPa, μ = 0.3): the
+/// Hertz contact [`readings`] compares with.
+pub const STEEL_BALL_5MM: HertzContact = HertzContact {
+    youngs_modulus_1_pa: 2.1e11,
+    poisson_ratio_1: 0.3,
+    radius_1_m: 0.005,
+    youngs_modulus_2_pa: 2.1e11,
+    poisson_ratio_2: 0.3,
+    radius_2_m: None,
+};
+
 /// Which parts of the physics act in a [`Capture`], and overrides of the rig's
 /// inertia and contact damping. The default is the full model, as
 /// [`Capture::new`] builds it; the rest isolate one part of the model for tests
@@ -285,7 +221,8 @@ pub fn hertz_force(delta: f64, e_star: f64, radius: f64) -> f64 {
 pub struct Physics {
     /// Whether the joint friction (Eq. 5) acts.
     pub friction: bool,
-    /// Whether the jaws close; if not, they hold the position they reach at the end of closing.
+    /// Whether the jaws close; if not, they hold the travel at which the jaw force
+    /// would reach its limit with the mechanism centred ([`Capture::held_travel`]).
     pub jaws_move: bool,
     /// Whether the jaws touch the grooves at all.
     pub contact: bool,
@@ -307,6 +244,20 @@ impl Default for Physics {
     }
 }
 
+crate::named_enum! {
+    /// How the jaws' closing ended.
+    pub enum JawEnd ("jaw end") {
+        /// The jaw force reached `jaw_force_limit_n`: the rig's end condition.
+        ForceLimit = "force_limit",
+        /// The jaws reached `max_closing_travel_m` first.
+        MaxTravel = "max_travel",
+        /// The jaws did not move ([`Physics::jaws_move`] off).
+        Held = "held",
+        /// The jaws were still closing when the run ended.
+        Closing = "closing",
+    }
+}
+
 /// One group's capture: its setup and physics.
 #[derive(Debug, Clone)]
 pub struct Capture {
@@ -314,9 +265,10 @@ pub struct Capture {
     inertia: Inertias,
     friction: Friction,
     contact: Contact,
-    /// Flank angle and arm per contact joint (ψ, θ): (β_e, ρ).
+    /// Flank angle and arm per contact joint (ψ, θ): (β′, ρ).
     flank: [(f64, f64); 2],
     gap: f64,
+    /// When the jaws stop (s): at the latest the end of the maximum travel.
     t_close: f64,
     eps: f64,
     physics: Physics,
@@ -336,6 +288,71 @@ pub struct Sample {
     pub forces: [f64; 4],
 }
 
+/// What a finished capture says about itself: whether it ended as a rig's capture
+/// ends, and the friction dead band of each contact joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Diagnostics {
+    /// How the jaws' closing ended.
+    pub jaw_end: JawEnd,
+    /// When the jaws stopped (s).
+    pub jaw_stop_time: f64,
+    /// The radial force on each jaw at the end (N).
+    pub jaw_force: f64,
+    /// Whether each flank (ψ+, ψ−, θ+, θ−) carries force at the end.
+    pub flanks_engaged: [bool; 4],
+    /// Whether the mechanism came to rest within the settle time.
+    pub at_rest: bool,
+    /// The grooves' torsional stiffness about the centre per contact joint (ψ, θ),
+    /// K = 6·n·k·L²·δ₀ⁿ⁻¹ with δ₀ the flanks' mean penetration at the end (N·m/rad).
+    pub groove_stiffness: [f64; 2],
+    /// The dead band M_ξ/K per contact joint (rad): with stiction the mechanism can
+    /// stop anywhere within it of the centre; `None` where K = 0.
+    pub dead_band: [Option<f64>; 2],
+}
+
+impl Diagnostics {
+    /// Every flank engaged at rest and the jaws at their force limit.
+    pub fn complete(&self) -> bool {
+        self.why_incomplete().is_none()
+    }
+
+    /// What keeps the capture from being complete, in words; `None` if it is complete.
+    pub fn why_incomplete(&self) -> Option<String> {
+        let mut why = Vec::new();
+        if !self.at_rest {
+            why.push("not at rest at the end of the settle time".to_string());
+        }
+        match self.jaw_end {
+            JawEnd::MaxTravel => why.push(format!(
+                "the jaws reached the maximum travel at {:.3} N, short of the force limit",
+                self.jaw_force
+            )),
+            JawEnd::Closing => why.push("the jaws were still closing".to_string()),
+            JawEnd::ForceLimit | JawEnd::Held => {}
+        }
+        let names = ["psi+", "psi-", "theta+", "theta-"];
+        let idle: Vec<&str> = (0..4)
+            .filter(|&k| !self.flanks_engaged[k])
+            .map(|k| names[k])
+            .collect();
+        if !idle.is_empty() {
+            why.push(format!("flanks {} carry no force", idle.join(", ")));
+        }
+        (!why.is_empty()).then(|| why.join("; "))
+    }
+
+    /// |residual| / dead band per contact joint, given the capture's kinematic error.
+    pub fn residual_over_dead_band(&self, error: &[f64; 3]) -> [Option<f64>; 2] {
+        std::array::from_fn(|j| self.dead_band[j].map(|b| error[j].abs() / b))
+    }
+
+    /// Whether the residual sits at the dead band's edge (within 10 %), per contact joint.
+    pub fn at_dead_band(&self, error: &[f64; 3]) -> [bool; 2] {
+        self.residual_over_dead_band(error)
+            .map(|r| r.is_some_and(|r| (r - 1.0).abs() <= 0.1))
+    }
+}
+
 /// A finished capture.
 #[derive(Debug, Clone)]
 pub struct CaptureResult {
@@ -345,24 +362,47 @@ pub struct CaptureResult {
     pub error: [f64; 3],
     /// When the mechanism came to rest (s), if it did within the settle time.
     pub rest_time: Option<f64>,
+    /// When the run ended (s).
+    pub end_time: f64,
     /// The time history.
     pub history: Vec<Sample>,
     /// Integrator figures.
     pub stats: OdeStats,
+    /// Completeness and the dead band.
+    pub diagnostics: Diagnostics,
 }
 
-/// The flank angle β_e = β′ − q₁ and the jaw's arm ρ = l·cos β_e of Eq. 6 for a joint with setpoint q₁.
-fn flank_geometry(c: &Contact, beta_p: f64, q1: f64) -> Result<(f64, f64), CaptureError> {
-    let be = beta_p - q1;
-    if be <= 0.0 {
-        return Err(CaptureError::NoFlank {
-            setpoint_deg: q1.to_degrees(),
-            flank_deg: beta_p.to_degrees(),
-        });
+impl CaptureResult {
+    /// The kinematic errors, or [`CaptureError::Incomplete`] when the capture is not complete.
+    pub fn complete_error(&self) -> Result<[f64; 3], CaptureError> {
+        match self.diagnostics.why_incomplete() {
+            None => Ok(self.error),
+            Some(why) => Err(CaptureError::Incomplete {
+                psi_deg: self.setpoint[0].to_degrees(),
+                theta_deg: self.setpoint[1].to_degrees(),
+                why,
+            }),
+        }
     }
-    let l = c.jaw_arm_m * q1.sin() / be.tan() + c.jaw_arm_m * q1.cos();
-    Ok((be, l * be.cos()))
 }
+
+/// The flank angle β′ and the jaw's arm ρ = l·cos β′ with Eq. 6's l at q₁ = 0, l = a:
+/// the groove as the jaws, aligned with the commanded pose, see it at every setpoint.
+fn flank_geometry(c: &Contact, beta_p: f64) -> (f64, f64) {
+    (beta_p, c.jaw_arm_m * beta_p.cos())
+}
+
+/// The capture's state with the jaw travel: (q, q̇, s).
+type State = [f64; 7];
+
+/// The joint part (q, q̇) of a [`State`].
+fn joints(z: &State) -> [f64; 6] {
+    std::array::from_fn(|i| z[i])
+}
+
+/// Half-width of the drive's force band: the jaws slow linearly from v₀ to rest
+/// as the jaw force rises through the last 10 % below its limit.
+const FORCE_BAND: f64 = 0.1;
 
 impl Capture {
     /// Sets up the capture of a group at setpoint (ψ₁, θ₁) (rad), φ₁ = 0, with the full physics.
@@ -392,10 +432,7 @@ impl Capture {
         let beta_p = s
             .flank_angle_deg
             .map_or(c.groove_angle / 2.0, f64::to_radians);
-        let flank = [
-            flank_geometry(&c, beta_p, psi1)?,
-            flank_geometry(&c, beta_p, theta1)?,
-        ];
+        let flank = [flank_geometry(&c, beta_p), flank_geometry(&c, beta_p)];
         let e0 = s.initial_misalignment_deg.map(f64::to_radians);
         let gap = (0..2)
             .map(|j| flank[j].1 * flank[j].0.cos() * e0[j].abs() / flank[j].0.sin())
@@ -410,7 +447,7 @@ impl Capture {
             contact: c,
             flank,
             gap,
-            t_close: s.closing_travel_m / c.jaw_speed_m_per_s,
+            t_close: s.max_closing_travel_m / c.jaw_speed_m_per_s,
             eps: s.friction_regularization_rad_per_s,
             physics,
             settings: s.clone(),
@@ -450,27 +487,45 @@ impl Capture {
         ]
     }
 
-    /// When the jaws stop (s).
+    /// When the jaws stop at the latest, at the maximum travel (s).
     pub fn closing_time(&self) -> f64 {
         self.t_close
+    }
+
+    /// The lever L = ρ·cos β′ of each contact joint (ψ, θ) (m): δ± = base ± L·Δq.
+    pub fn levers(&self) -> [f64; 2] {
+        self.flank.map(|(be, rho)| rho * be.cos())
+    }
+
+    /// The jaw travel past first contact at which, with the mechanism centred and at
+    /// rest, the jaw force is at its limit (m): where [`Physics::jaws_move`] off holds them.
+    pub fn held_travel(&self) -> f64 {
+        let c = &self.contact;
+        let sb = self.flank[0].0.sin();
+        let d0 = (self.settings.jaw_force_limit_n / (4.0 * c.stiffness * sb)).powf(1.0 / c.exponent);
+        self.gap + d0 / sb
     }
 
     /// Jaw travel past first contact and its rate at time t.
     fn travel(&self, t: f64) -> (f64, f64) {
         let v = self.contact.jaw_speed_m_per_s;
         if !self.physics.jaws_move {
-            return (v * self.t_close, 0.0);
-        }
-        if t < self.t_close {
+            (self.held_travel(), 0.0)
+        } else if t < self.t_close {
             (v * t, v)
         } else {
             (v * self.t_close, 0.0)
         }
     }
 
-    /// Penetrations and their rates of the four flanks (ψ+, ψ−, θ+, θ−).
+    /// Penetrations and their rates of the four flanks (ψ+, ψ−, θ+, θ−) with the jaws
+    /// at the prescribed travel of time t.
     fn flanks(&self, t: f64, y: &[f64; 6]) -> [(f64, f64); 4] {
-        let (s, sd) = self.travel(t);
+        self.flanks_at(self.travel(t), y)
+    }
+
+    /// Penetrations and their rates of the four flanks at jaw travel and rate `(s, ṡ)`.
+    fn flanks_at(&self, (s, sd): (f64, f64), y: &[f64; 6]) -> [(f64, f64); 4] {
         let mut out = [(0.0, 0.0); 4];
         for j in 0..2 {
             let (be, rho) = self.flank[j];
@@ -486,17 +541,42 @@ impl Capture {
 
     /// Contact forces per jaw on the four flanks (N).
     pub fn forces(&self, t: f64, y: &[f64; 6]) -> [f64; 4] {
+        self.forces_at(self.travel(t), y)
+    }
+
+    /// Contact forces per jaw on the four flanks at jaw travel and rate `(s, ṡ)` (N).
+    fn forces_at(&self, travel: (f64, f64), y: &[f64; 6]) -> [f64; 4] {
         if !self.physics.contact {
             return [0.0; 4];
         }
         let c = &self.contact;
-        self.flanks(t, y)
+        self.flanks_at(travel, y)
             .map(|(d, dd)| contact_force(c.stiffness, c.damping, c.exponent, d, dd))
     }
 
+    /// The radial force on each jaw, sin β′·ΣF over the flanks it presses (N): the
+    /// force conjugate to the jaw travel.
+    pub fn jaw_force(&self, t: f64, y: &[f64; 6]) -> f64 {
+        self.jaw_force_at(self.travel(t), y)
+    }
+
+    /// The radial force on each jaw at jaw travel and rate `(s, ṡ)` (N).
+    fn jaw_force_at(&self, travel: (f64, f64), y: &[f64; 6]) -> f64 {
+        let f = self.forces_at(travel, y);
+        (0..2)
+            .map(|j| self.flank[j].0.sin() * (f[2 * j] + f[2 * j + 1]))
+            .sum()
+    }
+
     /// Generalised torques of the contact (N·m).
+    #[cfg(test)]
     fn contact_torque(&self, t: f64, y: &[f64; 6]) -> [f64; 3] {
-        let f = self.forces(t, y);
+        self.contact_torque_at(self.travel(t), y)
+    }
+
+    /// Generalised torques of the contact at jaw travel and rate `(s, ṡ)` (N·m).
+    fn contact_torque_at(&self, travel: (f64, f64), y: &[f64; 6]) -> [f64; 3] {
+        let f = self.forces_at(travel, y);
         let mut tau = [0.0; 3];
         for j in 0..2 {
             let (be, rho) = self.flank[j];
@@ -507,9 +587,14 @@ impl Capture {
 
     /// The right-hand side of the state equation.
     pub fn rhs(&self, t: f64, y: &[f64; 6]) -> [f64; 6] {
+        self.rhs_at(self.travel(t), y)
+    }
+
+    /// The right-hand side with the jaws at travel and rate `(s, ṡ)`.
+    fn rhs_at(&self, travel: (f64, f64), y: &[f64; 6]) -> [f64; 6] {
         let q = [y[0], y[1], y[2]];
         let qd = [y[3], y[4], y[5]];
-        let mut tau = self.contact_torque(t, y);
+        let mut tau = self.contact_torque_at(travel, y);
         for (t, f) in tau.iter_mut().zip(self.friction_torques(y)) {
             *t += f;
         }
@@ -539,36 +624,60 @@ impl Capture {
         self.inertia
     }
 
-    /// Whether every joint sticks: its other torques are below M_ξ and it moves no faster
-    /// than the regularised friction's creep, 3·ω_ε (tanh(3) = 0.995).
-    fn sticks(&self, t: f64, y: &[f64; 6]) -> bool {
+    /// Whether the mechanism is at rest: every joint moves no faster than the
+    /// regularised friction's creep, 3·ω_ε (tanh(3) = 0.995), and feels a contact
+    /// torque below M_ξ (the stick band, [`FrictionModel::Stick`]) or below
+    /// 1e-3·M_ξ (no stiction: it has crept to the centre).
+    fn at_rest_at(&self, travel: (f64, f64), y: &[f64; 6]) -> bool {
         let m = friction_torque(&self.friction, y[1]);
-        let tau = self.contact_torque(t, y);
-        (0..3).all(|j| y[3 + j].abs() < 3.0 * self.eps && tau[j].abs() < m)
+        let breakaway = match self.settings.friction_model {
+            FrictionModel::Stick => m,
+            FrictionModel::NoStiction => 1e-3 * m,
+        };
+        let tau = self.contact_torque_at(travel, y);
+        (0..3).all(|j| y[3 + j].abs() < 3.0 * self.eps && tau[j].abs() < breakaway)
     }
 
-    /// Runs the capture from first contact until the jaws have stopped and the mechanism is at rest.
-    ///
-    /// ```
-    /// use dockcal::dynamics::Capture;
-    /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
-    /// let r = Capture::new(&p.rig, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
-    /// assert!(r.rest_time.is_some());
-    /// ```
-    pub fn run(&self) -> Result<CaptureResult, CaptureError> {
-        self.run_from(
-            self.initial_state(),
-            self.t_close + self.settings.settle_time_s,
-            true,
-        )
+    /// The drive's jaw speed at travel s (m/s): v₀ while the jaw force is more than
+    /// 10 % below its limit, slowing linearly to rest at the limit, and zero at the
+    /// maximum travel. The force is taken without the jaw's own damping term.
+    fn jaw_rate(&self, s: f64, y: &[f64; 6]) -> f64 {
+        if !self.physics.jaws_move || s >= self.settings.max_closing_travel_m {
+            return 0.0;
+        }
+        let lim = self.settings.jaw_force_limit_n;
+        let f = self.jaw_force_at((s, 0.0), y);
+        self.contact.jaw_speed_m_per_s * ((lim - f) / (FORCE_BAND * lim)).clamp(0.0, 1.0)
     }
 
-    /// Integrates from `y0` at t = 0 to `t_end`; with `stop_at_rest`, ends when the mechanism sticks after the jaws stop.
-    pub fn run_from(
+    /// The jaws' travel and rate: driven by the force-limited drive from the state's
+    /// travel, or prescribed in time.
+    fn drive(&self, t: f64, z: &State, driven: bool) -> (f64, f64) {
+        if driven {
+            (z[6], self.jaw_rate(z[6], &joints(z)))
+        } else {
+            self.travel(t)
+        }
+    }
+
+    /// A sample of the history at joint state `y`.
+    fn sample_at(&self, t: f64, travel: (f64, f64), y: &[f64; 6]) -> Sample {
+        Sample {
+            t,
+            q: [y[0], y[1], y[2]],
+            qd: [y[3], y[4], y[5]],
+            forces: self.forces_at(travel, y),
+        }
+    }
+
+    /// Integrates from `y0` at t = 0 to `t_end`, the jaws driven or prescribed; with
+    /// `stop_at_rest`, ends when the jaws are still and the mechanism is at rest.
+    fn integrate_capture(
         &self,
         y0: [f64; 6],
         t_end: f64,
         stop_at_rest: bool,
+        driven: bool,
     ) -> Result<CaptureResult, CaptureError> {
         let o = OdeSettings {
             rtol: self.settings.rtol,
@@ -577,41 +686,44 @@ impl Capture {
             h_max: 0.02,
             ..Default::default()
         };
-        let mut history = vec![Sample {
-            t: 0.0,
-            q: [y0[0], y0[1], y0[2]],
-            qd: [y0[3], y0[4], y0[5]],
-            forces: self.forces(0.0, &y0),
-        }];
-        let mut next_sample = self.settings.sample_interval_s;
-        let mut rest_time = None;
-        let t_close = self.t_close;
-        let (t, y, _, stats) = integrate(
-            |t, y| self.rhs(t, y),
-            y0,
+        let z0 = [y0[0], y0[1], y0[2], y0[3], y0[4], y0[5], 0.0];
+        let dt = self.settings.sample_interval_s;
+        let mut history = vec![self.sample_at(0.0, self.drive(0.0, &z0, driven), &y0)];
+        let (mut next_sample, mut rest_time, mut jaw_stop) = (dt, None, 0.0);
+        let v = self.contact.jaw_speed_m_per_s;
+        let (t, z, _, stats) = integrate(
+            |t, z: &State| {
+                let tr = self.drive(t, z, driven);
+                let d = self.rhs_at(tr, &joints(z));
+                [d[0], d[1], d[2], d[3], d[4], d[5], if driven { tr.1 } else { 0.0 }]
+            },
+            z0,
             0.0,
             t_end,
             &o,
-            |t, y| {
-                let mut g: Vec<f64> = self.flanks(t, y).iter().map(|f| f.0).collect();
-                g.push(t - t_close);
-                g
+            |t, z| {
+                let f = self.flanks_at(self.drive(t, z, driven), &joints(z));
+                f.iter().map(|f| f.0).collect()
             },
-            |t, y, _| {
+            |t, z, _| {
+                let (tr, y) = (self.drive(t, z, driven), joints(z));
                 if t >= next_sample {
-                    history.push(Sample {
-                        t,
-                        q: [y[0], y[1], y[2]],
-                        qd: [y[3], y[4], y[5]],
-                        forces: self.forces(t, y),
-                    });
-                    next_sample = t + self.settings.sample_interval_s;
+                    history.push(self.sample_at(t, tr, &y));
+                    next_sample = t + dt;
                 }
-                if stop_at_rest && t > t_close && self.sticks(t, y) {
+                let still = if driven {
+                    tr.1 < 1e-3 * v
+                } else {
+                    !self.physics.jaws_move || t >= self.t_close
+                };
+                if !still {
+                    jaw_stop = t;
+                }
+                let rest = stop_at_rest && still && self.at_rest_at(tr, &y);
+                if rest {
                     rest_time = Some(t);
-                    return false;
                 }
-                true
+                !rest
             },
         )
         .map_err(|source| CaptureError::Integration {
@@ -619,21 +731,95 @@ impl Capture {
             theta_deg: self.setpoint[1].to_degrees(),
             source,
         })?;
+        let tr = self.drive(t, &z, driven);
         if history.last().is_some_and(|s| s.t < t) {
-            history.push(Sample {
-                t,
-                q: [y[0], y[1], y[2]],
-                qd: [y[3], y[4], y[5]],
-                forces: self.forces(t, &y),
-            });
+            history.push(self.sample_at(t, tr, &joints(&z)));
         }
-        Ok(CaptureResult {
+        let jaw_end = self.jaw_end(tr, &joints(&z), driven);
+        let r = (t, joints(&z), rest_time, stats, history);
+        Ok(self.finish(r, tr, (jaw_end, jaw_stop)))
+    }
+
+    /// How the jaws' closing ended, at the end of a run.
+    fn jaw_end(&self, (s, sd): (f64, f64), y: &[f64; 6], driven: bool) -> JawEnd {
+        if !self.physics.jaws_move {
+            JawEnd::Held
+        } else if !driven || s >= self.settings.max_closing_travel_m {
+            JawEnd::MaxTravel
+        } else if sd < 1e-3 * self.contact.jaw_speed_m_per_s
+            && self.jaw_force_at((s, 0.0), y) > 0.0
+        {
+            JawEnd::ForceLimit
+        } else {
+            JawEnd::Closing
+        }
+    }
+
+    /// Runs the capture from first contact: the jaws close until the jaw force reaches
+    /// its limit (the drive slows through the last 10 % below it), or the maximum
+    /// travel, and the mechanism comes to rest; at most the closing time plus the
+    /// settle time.
+    ///
+    /// ```
+    /// use dockcal::dynamics::Capture;
+    /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+    /// let r = Capture::new(&p.rig, 0.1, 0.1, &p.capture).unwrap().run().unwrap();
+    /// assert!(r.rest_time.is_some() && r.diagnostics.complete());
+    /// ```
+    pub fn run(&self) -> Result<CaptureResult, CaptureError> {
+        let t_end = self.t_close + self.settings.settle_time_s;
+        self.integrate_capture(self.initial_state(), t_end, true, self.physics.jaws_move)
+    }
+
+    /// Integrates from `y0` at t = 0 to `t_end` with the jaws prescribed: held
+    /// ([`Physics::jaws_move`] off) or closing at v₀ to the maximum travel; with
+    /// `stop_at_rest`, ends when the mechanism is at rest and the jaws are still.
+    pub fn run_from(
+        &self,
+        y0: [f64; 6],
+        t_end: f64,
+        stop_at_rest: bool,
+    ) -> Result<CaptureResult, CaptureError> {
+        self.integrate_capture(y0, t_end, stop_at_rest, false)
+    }
+
+    /// The result and its diagnostics at the end of a run.
+    fn finish(
+        &self,
+        (t, y, rest_time, stats, history): (f64, [f64; 6], Option<f64>, OdeStats, Vec<Sample>),
+        travel: (f64, f64),
+        (jaw_end, jaw_stop_time): (JawEnd, f64),
+    ) -> CaptureResult {
+        let c = &self.contact;
+        let m = friction_torque(&self.friction, y[1]);
+        let pen = self.flanks_at(travel, &y);
+        let groove_stiffness: [f64; 2] = std::array::from_fn(|j| {
+            let d0 = 0.5 * (pen[2 * j].0 + pen[2 * j + 1].0);
+            let l = self.levers()[j];
+            if d0 > 0.0 && self.physics.contact {
+                6.0 * c.exponent * c.stiffness * l * l * d0.powf(c.exponent - 1.0)
+            } else {
+                0.0
+            }
+        });
+        let diagnostics = Diagnostics {
+            jaw_end,
+            jaw_stop_time,
+            jaw_force: self.jaw_force_at(travel, &y),
+            flanks_engaged: self.forces_at(travel, &y).map(|f| f > 0.0),
+            at_rest: rest_time.is_some(),
+            groove_stiffness,
+            dead_band: groove_stiffness.map(|k| (k > 0.0).then(|| m / k)),
+        };
+        CaptureResult {
             setpoint: self.setpoint,
             error: std::array::from_fn(|j| y[j] - self.setpoint[j]),
             rest_time,
+            end_time: t,
             history,
             stats,
-        })
+            diagnostics,
+        }
     }
 }
 
@@ -670,6 +856,8 @@ pub const DIRECT_CAPTURE_LIMIT: usize = 1000;
 /// the captures are simulated on an n × n grid over the problem's envelope
 /// (n = [`CaptureSettings::interpolation_grid_points`], 21 by default) and
 /// interpolated bilinearly, so that a million-row log takes seconds, not hours.
+/// A capture that does not complete is [`CaptureError::Incomplete`]: it has no
+/// kinematic error to give.
 ///
 /// ```
 /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
@@ -699,7 +887,8 @@ pub fn joint_errors(
         .collect())
 }
 
-/// The capture's kinematic errors at each (ψ₁, θ₁), each simulated, in parallel.
+/// The capture's kinematic errors at each (ψ₁, θ₁), each simulated, in parallel;
+/// an incomplete capture is an error.
 fn direct_errors(
     rig: &Rig,
     s: &CaptureSettings,
@@ -707,7 +896,7 @@ fn direct_errors(
 ) -> Result<Vec<[f64; 3]>, CaptureError> {
     use rayon::prelude::*;
     pts.par_iter()
-        .map(|&(p, t)| Capture::new(rig, p, t, s)?.run().map(|r| r.error))
+        .map(|&(p, t)| Capture::new(rig, p, t, s)?.run()?.complete_error())
         .collect()
 }
 
@@ -721,87 +910,6 @@ fn direct_errors(
 /// ```
 pub fn largest_errors(results: &[CaptureResult]) -> [f64; 3] {
     std::array::from_fn(|j| results.iter().map(|g| g.error[j].abs()).fold(0.0, f64::max))
-}
-
-/// One variation of an assumption for [`sensitivity`], and its effect.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Sensitivity {
-    /// What changed, e.g. "closing travel x 2".
-    pub assumption: &'static str,
-    /// The varied settings.
-    pub settings: CaptureSettings,
-    /// The largest change of any group's kinematic error per joint (rad).
-    pub largest_change: [f64; 3],
-}
-
-/// The variations of the model's assumptions that [`sensitivity`] measures:
-/// the friction regularisation / 3, the closing travel × 2, the initial
-/// misalignment × 2, a flank angle β′ of 45°, the integrator tolerance / 100.
-pub fn assumption_variants(s: &CaptureSettings) -> Vec<(&'static str, CaptureSettings)> {
-    vec![
-        (
-            "friction regularisation / 3",
-            CaptureSettings {
-                friction_regularization_rad_per_s: s.friction_regularization_rad_per_s / 3.0,
-                ..s.clone()
-            },
-        ),
-        (
-            "closing travel x 2",
-            CaptureSettings {
-                closing_travel_m: 2.0 * s.closing_travel_m,
-                ..s.clone()
-            },
-        ),
-        (
-            "initial misalignment x 2",
-            CaptureSettings {
-                initial_misalignment_deg: s.initial_misalignment_deg.map(|v| 2.0 * v),
-                ..s.clone()
-            },
-        ),
-        (
-            "flank angle beta' 45 deg",
-            CaptureSettings {
-                flank_angle_deg: Some(45.0),
-                ..s.clone()
-            },
-        ),
-        (
-            "integrator tolerance / 100",
-            CaptureSettings {
-                rtol: s.rtol / 100.0,
-                ..s.clone()
-            },
-        ),
-    ]
-}
-
-/// How much the groups' kinematic errors depend on each assumption: reruns the
-/// groups with each of [`assumption_variants`] and compares with `base`, the
-/// captures of the groups with the settings `s`.
-pub fn sensitivity(
-    rig: &Rig,
-    s: &CaptureSettings,
-    base: &[CaptureResult],
-) -> Result<Vec<Sensitivity>, CaptureError> {
-    assumption_variants(s)
-        .into_iter()
-        .map(|(assumption, settings)| {
-            let r = run_groups(rig, &settings, &|| {})?;
-            let largest_change = std::array::from_fn(|j| {
-                r.iter()
-                    .zip(base)
-                    .map(|(x, y)| (x.error[j] - y.error[j]).abs())
-                    .fold(0.0, f64::max)
-            });
-            Ok(Sensitivity {
-                assumption,
-                settings,
-                largest_change,
-            })
-        })
-        .collect()
 }
 
 #[cfg(test)]

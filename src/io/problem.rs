@@ -75,12 +75,29 @@ struct RawFriction {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawContact {
-    stiffness: Num,
+    /// Refused: k's unit is unsaid.
+    stiffness: Option<Num>,
+    stiffness_n_per_m_n: Option<Num>,
+    stiffness_n_per_mm_n: Option<Num>,
+    stiffness_from: Option<Spanned<String>>,
+    hertz: Option<Spanned<RawHertz>>,
     damping: Num,
     exponent: Num,
     jaw_speed_m_per_s: Num,
     groove_angle_deg: Num,
     jaw_arm_m: Num,
+}
+
+/// `[contact.hertz]`: Eqs. 7–9's materials and radii.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHertz {
+    youngs_modulus_1_pa: Num,
+    poisson_ratio_1: Num,
+    radius_1_m: Num,
+    youngs_modulus_2_pa: Num,
+    poisson_ratio_2: Num,
+    radius_2_m: Option<Num>,
 }
 
 #[derive(Deserialize)]
@@ -315,29 +332,95 @@ impl Checker<'_> {
 
     /// `[contact]`.
     fn contact(&self, k: &RawContact) -> Result<Contact, IoError> {
+        let exponent = self.num("contact.exponent", &k.exponent, 1.0, 2.0, false, false)?;
         Ok(Contact {
-            stiffness: self.positive("contact.stiffness", &k.stiffness)?,
-            damping: self.num(
-                "contact.damping",
-                &k.damping,
-                0.0,
-                f64::INFINITY,
+            stiffness: self.stiffness(k, exponent)?,
+            damping: self.num("contact.damping", &k.damping, 0.0, 1e5, false, false)?,
+            exponent,
+            jaw_speed_m_per_s: self.num(
+                "contact.jaw_speed_m_per_s",
+                &k.jaw_speed_m_per_s,
+                1e-4,
+                1.0,
                 false,
-                true,
+                false,
             )?,
-            exponent: self.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?,
-            jaw_speed_m_per_s: self.positive("contact.jaw_speed_m_per_s", &k.jaw_speed_m_per_s)?,
             groove_angle: self
                 .num(
                     "contact.groove_angle_deg",
                     &k.groove_angle_deg,
-                    0.0,
-                    180.0,
-                    true,
-                    true,
+                    2.0,
+                    178.0,
+                    false,
+                    false,
                 )?
                 .to_radians(),
-            jaw_arm_m: self.positive("contact.jaw_arm_m", &k.jaw_arm_m)?,
+            jaw_arm_m: self.num("contact.jaw_arm_m", &k.jaw_arm_m, 1e-3, 10.0, false, false)?,
+        })
+    }
+
+    /// k in N/m^n, from exactly one of `stiffness_n_per_m_n`, `stiffness_n_per_mm_n`
+    /// (× 1000ⁿ) and `stiffness_from = "hertz"` with `[contact.hertz]` (n = 1.5 only).
+    /// Between 1 and 1e12 N/m^n: stiffer contact needs steps too small to integrate.
+    fn stiffness(&self, k: &RawContact, n: f64) -> Result<f64, IoError> {
+        if let Some(v) = &k.stiffness {
+            return Err(self.err(
+                "contact.stiffness",
+                v,
+                "k's unit is unsaid: write `stiffness_n_per_m_n` (N/m^n), `stiffness_n_per_mm_n` \
+                 (N/mm^n) or `stiffness_from = \"hertz\"` with [contact.hertz]"
+                    .into(),
+            ));
+        }
+        let (lo, hi) = (1.0, 1e12);
+        let given = [k.stiffness_n_per_m_n.is_some(), k.stiffness_n_per_mm_n.is_some(), k.stiffness_from.is_some()];
+        if given.iter().filter(|g| **g).count() != 1 {
+            return Err(IoError::Value {
+                path: self.path.to_path_buf(),
+                line: self.key_line("contact", "stiffness_n_per_m_n stiffness_n_per_mm_n stiffness_from")
+                    .or_else(|| self.key_line("contact", "damping"))
+                    .unwrap_or(1),
+                key: "contact".into(),
+                message: "give exactly one of `stiffness_n_per_m_n`, `stiffness_n_per_mm_n`, `stiffness_from`".into(),
+            });
+        }
+        if let Some(v) = &k.stiffness_n_per_m_n {
+            return self.num("contact.stiffness_n_per_m_n", v, lo, hi, false, false);
+        }
+        if let Some(v) = &k.stiffness_n_per_mm_n {
+            let scale = 1000f64.powf(n);
+            return Ok(scale * self.num("contact.stiffness_n_per_mm_n", v, lo / scale, hi / scale, false, false)?);
+        }
+        let from = k.stiffness_from.as_ref().expect("one of the three");
+        if from.get_ref() != "hertz" {
+            return Err(self.err("contact.stiffness_from", from, format!("`{}`: expected \"hertz\"", from.get_ref().chars().take(80).collect::<String>())));
+        }
+        let Some(h) = &k.hertz else {
+            return Err(self.err("contact.stiffness_from", from, "\"hertz\" needs a [contact.hertz] section with the materials and radii".into()));
+        };
+        if n != 1.5 {
+            return Err(self.err("contact.stiffness_from", from, format!("Hertz contact has exponent 1.5, not {n}")));
+        }
+        let hz = self.hertz(h.get_ref())?;
+        let kv = hz.stiffness();
+        if !(lo..=hi).contains(&kv) {
+            return Err(self.err("contact.hertz", h, format!("gives k = {kv:e} N/m^1.5, outside [{lo}, {hi:e}]")));
+        }
+        Ok(kv)
+    }
+
+    /// `[contact.hertz]`.
+    fn hertz(&self, h: &RawHertz) -> Result<crate::dynamics::HertzContact, IoError> {
+        let modulus = |key: &str, v: &Num| self.num(key, v, 1e5, 1e13, false, false);
+        let poisson = |key: &str, v: &Num| self.num(key, v, 0.0, 0.5, false, true);
+        let radius = |key: &str, v: &Num| self.num(key, v, 1e-6, 100.0, false, false);
+        Ok(crate::dynamics::HertzContact {
+            youngs_modulus_1_pa: modulus("contact.hertz.youngs_modulus_1_pa", &h.youngs_modulus_1_pa)?,
+            poisson_ratio_1: poisson("contact.hertz.poisson_ratio_1", &h.poisson_ratio_1)?,
+            radius_1_m: radius("contact.hertz.radius_1_m", &h.radius_1_m)?,
+            youngs_modulus_2_pa: modulus("contact.hertz.youngs_modulus_2_pa", &h.youngs_modulus_2_pa)?,
+            poisson_ratio_2: poisson("contact.hertz.poisson_ratio_2", &h.poisson_ratio_2)?,
+            radius_2_m: h.radius_2_m.as_ref().map(|v| radius("contact.hertz.radius_2_m", v)).transpose()?,
         })
     }
 

@@ -21,7 +21,17 @@ pub struct Args {
     /// Also measure how much the result depends on each assumption.
     #[arg(long)]
     sensitivity: bool,
+    /// Also run each reading of the paper's constants (k's unit, n, mu, stiction,
+    /// inertia, jaw force) and print what each gives beside Table 2.
+    #[arg(long)]
+    readings: bool,
+    /// Exit 0 even when a capture is incomplete (the warning stays).
+    #[arg(long)]
+    allow_incomplete: bool,
 }
+
+/// Exit code when a capture did not complete (README, exit codes).
+const EXIT_INCOMPLETE: u8 = 4;
 
 fn bar(n: usize) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::new(n as u64);
@@ -32,7 +42,7 @@ fn bar(n: usize) -> indicatif::ProgressBar {
     pb
 }
 
-pub fn run(a: Args) -> Result<()> {
+pub fn run(a: Args) -> Result<u8> {
     let problem = Problem::load(&a.problem)?;
     let pb = bar(problem.rig.groups.len());
     pb.set_message("capture");
@@ -56,6 +66,9 @@ pub fn run(a: Args) -> Result<()> {
     if a.sensitivity {
         print_sensitivity(&problem, &results)?;
     }
+    if a.readings {
+        print_readings(&problem, paper2.as_deref())?;
+    }
     println!(
         "wrote {}, {}, and {} group histories in {}",
         tpath.display(),
@@ -63,6 +76,60 @@ pub fn run(a: Args) -> Result<()> {
         problem.rig.groups.len(),
         dir.join("groups").display()
     );
+    let incomplete: Vec<&CaptureResult> = results
+        .iter()
+        .filter(|g| !g.diagnostics.complete())
+        .collect();
+    for g in &incomplete {
+        eprintln!(
+            "warning: group psi1 = {:.1} deg, theta1 = {:.1} deg: incomplete capture ({}); its kinematic error is not a result",
+            g.setpoint[0].to_degrees(),
+            g.setpoint[1].to_degrees(),
+            g.diagnostics.why_incomplete().unwrap_or_default()
+        );
+    }
+    if incomplete.is_empty() || a.allow_incomplete {
+        Ok(0)
+    } else {
+        eprintln!(
+            "error: {} of {} captures incomplete (exit {EXIT_INCOMPLETE}; --allow-incomplete to accept)",
+            incomplete.len(),
+            results.len()
+        );
+        Ok(EXIT_INCOMPLETE)
+    }
+}
+
+/// `--readings`: what each reading of the paper's constants gives, beside Table 2.
+fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Result<()> {
+    println!("\nreadings: the largest kinematic errors (deg) each reading of the paper's constants gives");
+    println!(
+        "  {:<62} {:>9} {:>9} {:>12} {:>10}",
+        "reading", "|dpsi|", "|dtheta|", "dead band", "incomplete"
+    );
+    if let Some(t) = paper2 {
+        let big = |f: fn(&KinematicError) -> f64| t.iter().map(|k| f(k).abs()).fold(0.0, f64::max).to_degrees();
+        println!(
+            "  {:<62} {:>9.5} {:>9.5}",
+            "the paper's Table 2",
+            big(|k| k.dpsi),
+            big(|k| k.dtheta)
+        );
+    }
+    for r in dockcal::dynamics::readings(&problem.rig, &problem.capture)? {
+        let s = r.summary;
+        let band = s.largest_dead_band[0].max(s.largest_dead_band[1]).to_degrees();
+        println!(
+            "  {:<62} {:>9.5} {:>9.5} {:>12.2e} {:>7}/{}",
+            r.label,
+            s.largest[0].to_degrees(),
+            s.largest[1].to_degrees(),
+            band,
+            s.incomplete,
+            s.groups
+        );
+    }
+    println!("  (dead band: the largest M_xi/K, the distance from the centre within which friction can hold the mechanism)");
     Ok(())
 }
 
@@ -84,14 +151,15 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
         "kinematic errors after capture (deg): dockcal's capture model beside the paper's Table 2"
     );
     println!(
-        "{:>6} {:>6} | {:>10} {:>10} {:>11} | {:>9} {:>9} | {:>7} {:>6}",
-        "psi", "theta", "dpsi", "dtheta", "dphi", "paper dpsi", "dtheta", "rest s", "steps"
+        "{:>6} {:>6} | {:>10} {:>10} {:>11} | {:>9} {:>9} | {:>9} {:>9} {:>8} | {:>7} {:>6}",
+        "psi", "theta", "dpsi", "dtheta", "dphi", "paper dpsi", "dtheta", "band psi", "band th", "complete", "rest s", "steps"
     );
     for g in results {
         let e = g.error.map(f64::to_degrees);
         let p = paper_at(paper2, g.setpoint);
+        let band = g.diagnostics.dead_band.map(|b| b.map_or(f64::INFINITY, f64::to_degrees));
         println!(
-            "{:>6.1} {:>6.1} | {:>10.5} {:>10.5} {:>11.2e} | {:>10.4} {:>9.4} | {:>7.2} {:>6}",
+            "{:>6.1} {:>6.1} | {:>10.5} {:>10.5} {:>11.2e} | {:>10.4} {:>9.4} | {:>9.2e} {:>9.2e} {:>8} | {:>7.2} {:>6}",
             g.setpoint[0].to_degrees(),
             g.setpoint[1].to_degrees(),
             e[0],
@@ -99,6 +167,9 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
             e[2],
             p[0],
             p[1],
+            band[0],
+            band[1],
+            if g.diagnostics.complete() { "yes" } else { "NO" },
             g.rest_time.unwrap_or(f64::NAN),
             g.stats.accepted
         );
@@ -149,24 +220,48 @@ fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
     Ok(())
 }
 
-/// DIR/table2.csv: the kinematic errors per group.
+/// The columns of DIR/table2.csv.
+pub const TABLE2_COLUMNS: [&str; 15] = [
+    "psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg", "complete", "at_rest",
+    "end_time_s", "jaw_force_n", "dead_band_psi_deg", "dead_band_theta_deg",
+    "residual_over_dead_band_psi", "residual_over_dead_band_theta", "at_dead_band_psi",
+    "at_dead_band_theta",
+];
+
+/// DIR/table2.csv: the kinematic errors per group and the diagnostics.
 fn write_table2(dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
+    let flag = |b: bool| if b { 1.0 } else { 0.0 };
     let rows: Vec<Vec<f64>> = results
         .iter()
         .map(|g| {
+            let d = &g.diagnostics;
             let e = g.error.map(f64::to_degrees);
+            // No contact stiffness: no dead band to speak of (written as 0, ratio 0).
+            let band = d.dead_band.map(|b| b.map_or(0.0, f64::to_degrees));
+            let ratio = d.residual_over_dead_band(&g.error).map(|r| r.unwrap_or(0.0));
+            let at = d.at_dead_band(&g.error);
             vec![
                 g.setpoint[0].to_degrees(),
                 g.setpoint[1].to_degrees(),
                 e[0],
                 e[1],
                 e[2],
+                flag(d.complete()),
+                flag(d.at_rest),
+                g.end_time,
+                d.jaw_force,
+                band[0],
+                band[1],
+                ratio[0],
+                ratio[1],
+                flag(at[0]),
+                flag(at[1]),
             ]
         })
         .collect();
     let table = format_csv(
-        &["# dockcal dynamics: kinematic errors per group (final - commanded), like the paper's Table 2"],
-        &["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"],
+        &["# dockcal dynamics: kinematic errors per group (final - commanded), like the paper's Table 2; complete, at_rest, at_dead_band_* are 1 or 0; dead band = M_xi/K"],
+        &TABLE2_COLUMNS,
         &rows,
     );
     let tpath = dir.join("table2.csv");

@@ -89,6 +89,7 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(c) = capture_error(cause) {
             return match c {
                 dockcal::dynamics::CaptureError::Integration { .. } => 1,
+                dockcal::dynamics::CaptureError::Incomplete { .. } => 4,
                 _ => EXIT_BAD_INPUT,
             };
         }
@@ -131,7 +132,7 @@ fn main() -> ExitCode {
         Command::Verify(a) => compensate::run_verify(a).map(|()| 0),
         Command::CheckTable(a) => compensate::run_check(a).map(|()| 0),
         Command::Run(a) => run::run(a),
-        Command::Dynamics(a) => dynamics::run(a).map(|()| 0),
+        Command::Dynamics(a) => dynamics::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),
