@@ -13,15 +13,29 @@ fn dynamics_writes_table2_histories_and_plot() {
     assert!(text.contains("beside the paper's Table 2"), "{text}");
     let rows = dockcal::io::read_numeric_csv(
         &out.join("dynamics/table2.csv"),
-        &["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"],
+        &[
+            "psi_deg",
+            "theta_deg",
+            "dpsi_deg",
+            "dtheta_deg",
+            "dphi_deg",
+            "complete",
+            "dead_band_theta_deg",
+        ],
     )
     .unwrap();
     assert_eq!(rows.len(), 24);
+    assert!(
+        rows.iter().all(|r| r.values[5] == 1.0),
+        "every group complete"
+    );
     // Against the library run on the same problem: the CLI adds nothing of its own.
     let p = dockcal::io::Problem::load(&root().join("problems/paper-rig.toml")).unwrap();
     let lib = dockcal::dynamics::run_groups(&p.rig, &p.capture, &|| {}).unwrap();
     for (r, g) in rows.iter().zip(&lib) {
         assert!((r.values[3] - g.error[1].to_degrees()).abs() < 1e-12);
+        let band = g.diagnostics.dead_band[1].unwrap().to_degrees();
+        assert!((r.values[6] - band).abs() < 1e-15);
     }
     assert_eq!(walk(&out.join("dynamics/groups")).len(), 24);
     let svg = std::fs::read_to_string(out.join("dynamics/capture.svg")).unwrap();
@@ -39,8 +53,17 @@ fn dynamics_rejects_bad_capture_settings() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
     let p = write_problem(tmp.path(), "p.toml", |t| {
-        t.replace("closing_travel_m = 0.005", "closing_travel_m = -0.005")
+        t.replace(
+            "max_closing_travel_m = 0.01",
+            "max_closing_travel_m = 1e308",
+        )
     });
+    let line = std::fs::read_to_string(&p)
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with("max_closing_travel_m"))
+        .unwrap()
+        + 1;
     let o = dockcal(
         &root(),
         &[
@@ -55,11 +78,111 @@ fn dynamics_rejects_bad_capture_settings() {
         &o,
         2,
         &[
-            "p.toml:",
+            &format!("p.toml:{line}"),
             "`capture`",
-            "closing_travel_m = -0.005 must be positive",
+            "max_closing_travel_m = 1e308 is out of range (allowed [1e-5, 0.05]",
         ],
         &out,
+    );
+}
+
+/// An incomplete capture: a warning naming the group, table2.csv marks it, exit 4;
+/// with --allow-incomplete, exit 0 and the warning stays.
+#[test]
+fn an_incomplete_capture_warns_and_exits_4() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let p = write_problem(tmp.path(), "p.toml", |t| {
+        t.replace("max_closing_travel_m = 0.01", "max_closing_travel_m = 1e-4")
+            .replace("[0.5, 0.5, 0.0]", "[2.0, 2.0, 0.0]")
+    });
+    let args = [
+        "dynamics",
+        "--problem",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = dockcal(&root(), &args);
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("warning: group psi1 = 10.0 deg, theta1 = 0.0 deg: incomplete capture"),
+        "{err}"
+    );
+    let rows =
+        dockcal::io::read_numeric_csv(&out.join("dynamics/table2.csv"), &["complete"]).unwrap();
+    assert!(rows.iter().any(|r| r.values[0] == 0.0));
+    let mut allow = args.to_vec();
+    allow.push("--allow-incomplete");
+    let o = dockcal(&root(), &allow);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("incomplete capture"));
+    // simulate --dynamics refuses the incomplete captures' errors: exit 4.
+    let log = tmp.path().join("s.csv");
+    let o = dockcal(
+        &root(),
+        &[
+            "simulate",
+            "--dynamics",
+            "--grid-points",
+            "3",
+            "--problem",
+            p.to_str().unwrap(),
+            "--out",
+            log.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(4), "{}", stderr(&o));
+    assert!(stderr(&o).contains("is incomplete"), "{}", stderr(&o));
+    assert!(!log.exists());
+}
+
+/// A stiffness whose unit is unsaid is refused; the unit keys and Hertz are read.
+#[test]
+fn stiffness_needs_its_unit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let p = write_problem(tmp.path(), "p.toml", |t| {
+        t.replace("stiffness_n_per_mm_n = 1.0e5", "stiffness = 1.0e5")
+    });
+    let o = dockcal(
+        &root(),
+        &[
+            "dynamics",
+            "--problem",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_fails(
+        &o,
+        2,
+        &["p.toml:", "`contact.stiffness`", "unit is unsaid"],
+        &out,
+    );
+    let text = std::fs::read_to_string(root().join("problems/paper-rig.toml")).unwrap();
+    let mm = dockcal::io::Problem::parse(std::path::Path::new("a.toml"), &text).unwrap();
+    assert!((mm.rig.contact.stiffness / (1e5 * 1000f64.powf(1.5)) - 1.0).abs() < 1e-12);
+    let si = text.replace(
+        "stiffness_n_per_mm_n = 1.0e5",
+        "stiffness_n_per_m_n = 1.0e5",
+    );
+    let si = dockcal::io::Problem::parse(std::path::Path::new("b.toml"), &si).unwrap();
+    assert_eq!(si.rig.contact.stiffness, 1e5);
+    let hz = text
+        .replace("stiffness_n_per_mm_n = 1.0e5", "stiffness_from = \"hertz\"")
+        .replace("# [contact.hertz]", "[contact.hertz]")
+        .replace("# youngs_modulus_1_pa", "youngs_modulus_1_pa")
+        .replace("# poisson_ratio_1", "poisson_ratio_1")
+        .replace("# radius_1_m", "radius_1_m")
+        .replace("# youngs_modulus_2_pa", "youngs_modulus_2_pa")
+        .replace("# poisson_ratio_2", "poisson_ratio_2");
+    let hz = dockcal::io::Problem::parse(std::path::Path::new("c.toml"), &hz).unwrap();
+    assert!(
+        (hz.rig.contact.stiffness / dockcal::dynamics::STEEL_BALL_5MM.stiffness() - 1.0).abs()
+            < 1e-12
     );
 }
 
@@ -91,9 +214,11 @@ fn simulate_with_dynamics_adds_setpoint_dependent_joint_errors() {
         .zip(&rb)
         .map(|(x, y)| (x.values[3] - y.values[3]).abs())
         .collect();
-    // The capture leaves tenths of a degree of roll error, varying with the setpoint.
+    // The capture leaves roll errors of order 1e-4 deg with the stiff default contact,
+    // varying with the setpoint.
+    eprintln!("roll differences {:?}", diffs);
     let (lo, hi) = diffs
         .iter()
         .fold((f64::MAX, 0.0f64), |(l, h), &d| (l.min(d), h.max(d)));
-    assert!(hi > 0.05 && hi - lo > 0.01, "{lo} .. {hi}");
+    assert!(hi > 2e-5 && hi - lo > 1e-5, "{lo} .. {hi}");
 }

@@ -6,7 +6,8 @@
 use dockcal::dynamics::ode::{integrate, OdeSettings};
 use dockcal::dynamics::rigid::{euler_rhs, quaternion_rotation, rotation_zyx, Inertias};
 use dockcal::dynamics::{
-    friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings, Physics,
+    friction_torque, hertz_force, hertz_penetration, run_groups, Capture, CaptureSettings,
+    FrictionModel, HertzContact, JawEnd, Physics,
 };
 use dockcal::io::Problem;
 use dockcal::model::rotation_distance;
@@ -28,7 +29,9 @@ fn tight() -> CaptureSettings {
 /// energy is conserved over a long run in which the mechanism rocks in the grooves.
 #[test]
 fn energy_is_conserved_without_friction_and_damping() {
-    let p = problem();
+    // The soft SI reading of k: a slow rocking that 60 s of integration can follow.
+    let mut p = problem();
+    p.rig.contact.stiffness = 1e5;
     let physics = Physics {
         friction: false,
         jaws_move: false,
@@ -148,7 +151,8 @@ fn a_rig_at_rest_without_contact_stays_at_rest() {
 }
 
 /// The friction regularisation is small enough not to matter: a third of it moves no
-/// group's kinematic error by more than 1 % of the largest.
+/// group's kinematic error by more than the friction dead band M_ξ/K within which the
+/// mechanism may stop anywhere.
 #[test]
 fn friction_regularisation_barely_matters() {
     let p = problem();
@@ -158,12 +162,12 @@ fn friction_regularisation_barely_matters() {
         ..p.capture.clone()
     };
     let b = run_groups(&p.rig, &s, &|| {}).unwrap();
-    let big = a.iter().map(|g| g.error[1].abs()).fold(0.0, f64::max);
     for (x, y) in a.iter().zip(&b) {
         for j in 0..2 {
+            let band = x.diagnostics.dead_band[j].unwrap();
             assert!(
-                (x.error[j] - y.error[j]).abs() < 0.01 * big,
-                "{:?} vs {:?}",
+                (x.error[j] - y.error[j]).abs() < band,
+                "{:?} vs {:?}, band {band}",
                 x.error,
                 y.error
             );
@@ -241,23 +245,248 @@ fn energy_lost_equals_the_friction_work() {
     assert!(worst < 1e-7, "energy balance off by {worst}");
 }
 
-/// Every group comes to rest after the jaws stop, dragged from the initial 0.5 deg
-/// misalignment towards the jaws but held short of it by friction.
+/// Every group of the paper's problem completes: the jaws stop at their force limit,
+/// every flank is engaged, the mechanism is at rest, within the settle time.
 #[test]
-fn every_group_comes_to_rest_short_of_the_jaws() {
+fn every_group_completes_at_the_force_limit() {
     let p = problem();
     let a = run_groups(&p.rig, &p.capture, &|| {}).unwrap();
     assert_eq!(a.len(), p.rig.groups.len());
     for g in &a {
-        let t = g.rest_time.expect("at rest");
+        let d = &g.diagnostics;
+        assert!(d.complete(), "{:?}: {:?}", g.setpoint, d.why_incomplete());
+        assert_eq!(d.jaw_end, JawEnd::ForceLimit);
+        // The drive stops within its 10 % band below the limit.
         assert!(
-            t > p.capture.closing_travel_m / p.rig.contact.jaw_speed_m_per_s,
-            "{t}"
+            (d.jaw_force - p.capture.jaw_force_limit_n).abs() < 0.1 * p.capture.jaw_force_limit_n,
+            "{}",
+            d.jaw_force
         );
         for j in 0..2 {
             assert!(g.error[j].abs() < 0.5f64.to_radians(), "{:?}", g.error);
         }
-        assert!(g.error[1] > 0.0, "{:?}", g.error);
+    }
+}
+
+/// ψ is a cyclic coordinate: neither the mass matrix, nor the friction, nor the
+/// setpoint-free groove geometry depends on it, so at a fixed θ₁ every ψ₁ leaves the
+/// same Δψ and Δθ, within the integrator's tolerance.
+#[test]
+fn psi_is_cyclic_so_the_errors_do_not_depend_on_psi1() {
+    let p = problem();
+    for theta in [0.0f64, 6.0, 10.0] {
+        let at = |psi: f64| {
+            Capture::new(&p.rig, psi.to_radians(), theta.to_radians(), &p.capture)
+                .unwrap()
+                .run()
+                .unwrap()
+                .error
+        };
+        let e0 = at(0.0);
+        for psi in [2.0, 4.0, 6.0, 10.0, 37.0] {
+            let e = at(psi);
+            // The step control weighs rtol·|ψ| (rtol 1e-8, ψ < 0.7 rad): the
+            // integrator's tolerance is a few 1e-7 deg. The setpoint-dependent
+            // geometry of the earlier reading moved Δψ by 0.2 deg over 2–10 deg.
+            for j in 0..3 {
+                let d = (e[j] - e0[j]).abs().to_degrees();
+                assert!(d < 1e-6, "theta {theta} psi {psi} joint {j}: {d:e} deg");
+            }
+        }
+    }
+}
+
+/// The dead band M_ξ/K: K = 6·n·k·L²·δ₀ⁿ⁻¹ written out here from the flank law, against
+/// a finite difference of the contact torque about the centre at the end state,
+/// and the soft SI reading of k leaves each residual at the band's edge.
+#[test]
+fn the_residual_of_the_soft_reading_sits_at_the_friction_dead_band() {
+    let mut p = problem();
+    p.rig.contact.stiffness = 1e5;
+    let g = Capture::new(&p.rig, 4f64.to_radians(), 6f64.to_radians(), &p.capture)
+        .unwrap()
+        .run()
+        .unwrap();
+    let d = g.diagnostics;
+    assert!(d.complete(), "{:?}", d.why_incomplete());
+    // Finite difference of the static torque -3L(F+ - F-) about the centre.
+    let c = Capture::new(&p.rig, 0.0, 0.0, &p.capture).unwrap();
+    let l = c.levers()[0];
+    let (k, n) = (p.rig.contact.stiffness, p.rig.contact.exponent);
+    let d0 = (d.jaw_force / (4.0 * k * 60f64.to_radians().sin())).powf(1.0 / n);
+    let torque = |x: f64| -3.0 * l * (k * (d0 + l * x).powf(n) - k * (d0 - l * x).powf(n));
+    let h = 1e-7;
+    let kfd = -(torque(h) - torque(-h)) / (2.0 * h);
+    assert!(
+        (d.groove_stiffness[0] / kfd - 1.0).abs() < 0.02,
+        "{} vs {kfd}",
+        d.groove_stiffness[0]
+    );
+    let ratio = d.residual_over_dead_band(&g.error);
+    eprintln!(
+        "residual / dead band: {ratio:?}, band {:?} rad",
+        d.dead_band
+    );
+    // Δθ sits at the band's edge; Δψ within the band.
+    assert!(d.at_dead_band(&g.error)[1], "{ratio:?}");
+    assert!(ratio[0].unwrap() < 1.1, "{ratio:?}");
+}
+
+/// A capture that ends with a flank carrying no force is incomplete, says why, and
+/// [`joint_errors`](dockcal::dynamics::joint_errors) refuses it.
+#[test]
+fn an_incomplete_capture_is_flagged_and_refused() {
+    let p = problem();
+    let s = CaptureSettings {
+        initial_misalignment_deg: [2.0, 2.0, 0.0],
+        max_closing_travel_m: 1e-4,
+        ..p.capture.clone()
+    };
+    let g = Capture::new(&p.rig, 10f64.to_radians(), 0.0, &s)
+        .unwrap()
+        .run()
+        .unwrap();
+    let why = g.diagnostics.why_incomplete().expect("incomplete");
+    assert!(
+        why.contains("maximum travel") && why.contains("carry no force"),
+        "{why}"
+    );
+    assert_eq!(g.diagnostics.jaw_end, JawEnd::MaxTravel);
+    let e = dockcal::dynamics::joint_errors(
+        &p.rig,
+        &s,
+        &[dockcal::JointAngles::from_deg(10.0, 0.0, 0.0)],
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, dockcal::dynamics::CaptureError::Incomplete { .. }),
+        "{e}"
+    );
+}
+
+/// The Hertz constant of Eqs. 7–9 against a hand computation: steel on steel,
+/// E = 210 GPa, μ = 0.3: E* = 210e9 / (2·0.91) = 115.38 GPa; a 5 mm ball on a 20 mm
+/// concave-free convex flank, R = 1/(1/5 + 1/20) mm = 4 mm; k = 4/3·E*·√R
+/// = 4/3 · 115.38e9 · 0.063246 = 9.7297e9 N/m^1.5.
+#[test]
+fn hertz_constant_matches_a_hand_computation() {
+    let h = HertzContact {
+        youngs_modulus_1_pa: 2.1e11,
+        poisson_ratio_1: 0.3,
+        radius_1_m: 0.005,
+        youngs_modulus_2_pa: 2.1e11,
+        poisson_ratio_2: 0.3,
+        radius_2_m: Some(0.02),
+    };
+    assert!(
+        (h.e_star() / 115.3846e9 - 1.0).abs() < 1e-6,
+        "{}",
+        h.e_star()
+    );
+    assert!((h.radius() - 0.004).abs() < 1e-15);
+    assert!(
+        (h.stiffness() / 9.7297e9 - 1.0).abs() < 1e-4,
+        "{}",
+        h.stiffness()
+    );
+    // And it is the k of hertz_force: F = k δ^1.5.
+    let d = 1e-6;
+    assert!((hertz_force(d, h.e_star(), h.radius()) - h.stiffness() * d.powf(1.5)).abs() < 1e-9);
+}
+
+/// Without stiction the mechanism creeps to the centre: the residual is far inside
+/// the dead band that holds it with stiction.
+#[test]
+fn without_stiction_the_mechanism_centres() {
+    let p = problem();
+    let s = CaptureSettings {
+        friction_model: FrictionModel::NoStiction,
+        ..p.capture.clone()
+    };
+    let g = Capture::new(&p.rig, 4f64.to_radians(), 6f64.to_radians(), &s)
+        .unwrap()
+        .run()
+        .unwrap();
+    let d = g.diagnostics;
+    assert!(d.complete(), "{:?}", d.why_incomplete());
+    for j in 0..2 {
+        let band = d.dead_band[j].unwrap();
+        assert!(
+            g.error[j].abs() < 0.01 * band,
+            "{j}: {} vs band {band}",
+            g.error[j]
+        );
+    }
+}
+
+/// Every setting that could make the integration unbounded is refused up front,
+/// naming the key and its allowed range.
+#[test]
+fn unbounded_settings_are_refused_up_front() {
+    let d = CaptureSettings::default();
+    for (s, key) in [
+        (
+            CaptureSettings {
+                atol: 1e-300,
+                ..d.clone()
+            },
+            "atol",
+        ),
+        (
+            CaptureSettings {
+                rtol: 0.0,
+                ..d.clone()
+            },
+            "rtol",
+        ),
+        (
+            CaptureSettings {
+                max_closing_travel_m: 1e308,
+                ..d.clone()
+            },
+            "max_closing_travel_m",
+        ),
+        (
+            CaptureSettings {
+                settle_time_s: 1e9,
+                ..d.clone()
+            },
+            "settle_time_s",
+        ),
+        (
+            CaptureSettings {
+                friction_regularization_rad_per_s: 1e-300,
+                ..d.clone()
+            },
+            "friction_regularization_rad_per_s",
+        ),
+        (
+            CaptureSettings {
+                sample_interval_s: 1e-12,
+                ..d.clone()
+            },
+            "sample_interval_s",
+        ),
+        (
+            CaptureSettings {
+                jaw_force_limit_n: f64::NAN,
+                ..d.clone()
+            },
+            "jaw_force_limit_n",
+        ),
+        (
+            CaptureSettings {
+                interpolation_grid_points: 1_000_000,
+                ..d.clone()
+            },
+            "interpolation_grid_points",
+        ),
+    ] {
+        let e = s.validate().unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("capture.{key} = ")) && e.contains("allowed ["),
+            "{e}"
+        );
     }
 }
 

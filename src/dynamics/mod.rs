@@ -46,7 +46,8 @@ pub mod rigid;
 mod settings;
 
 pub use readings::{
-    assumption_variants, reading_variants, readings, sensitivity, Reading, ReadingSummary, Sensitivity,
+    assumption_variants, reading_variants, readings, sensitivity, Reading, ReadingSummary,
+    Sensitivity,
 };
 pub use settings::{
     setting_range, Allowed, CaptureSettings, FrictionModel, MAX_MISALIGNMENT_DEG, SETTING_RANGES,
@@ -85,7 +86,9 @@ pub enum CaptureError {
     },
     /// A capture did not complete, so it has no kinematic error to give (for
     /// [`joint_errors`]; `dockcal dynamics` reports it as a warning and exit 4).
-    #[error("the capture at psi1 = {psi_deg:.3} deg, theta1 = {theta_deg:.3} deg is incomplete: {why}")]
+    #[error(
+        "the capture at psi1 = {psi_deg:.3} deg, theta1 = {theta_deg:.3} deg is incomplete: {why}"
+    )]
     Incomplete {
         /// ψ₁ (deg).
         psi_deg: f64,
@@ -502,7 +505,8 @@ impl Capture {
     pub fn held_travel(&self) -> f64 {
         let c = &self.contact;
         let sb = self.flank[0].0.sin();
-        let d0 = (self.settings.jaw_force_limit_n / (4.0 * c.stiffness * sb)).powf(1.0 / c.exponent);
+        let d0 =
+            (self.settings.jaw_force_limit_n / (4.0 * c.stiffness * sb)).powf(1.0 / c.exponent);
         self.gap + d0 / sb
     }
 
@@ -695,7 +699,15 @@ impl Capture {
             |t, z: &State| {
                 let tr = self.drive(t, z, driven);
                 let d = self.rhs_at(tr, &joints(z));
-                [d[0], d[1], d[2], d[3], d[4], d[5], if driven { tr.1 } else { 0.0 }]
+                [
+                    d[0],
+                    d[1],
+                    d[2],
+                    d[3],
+                    d[4],
+                    d[5],
+                    if driven { tr.1 } else { 0.0 },
+                ]
             },
             z0,
             0.0,
@@ -746,8 +758,7 @@ impl Capture {
             JawEnd::Held
         } else if !driven || s >= self.settings.max_closing_travel_m {
             JawEnd::MaxTravel
-        } else if sd < 1e-3 * self.contact.jaw_speed_m_per_s
-            && self.jaw_force_at((s, 0.0), y) > 0.0
+        } else if sd < 1e-3 * self.contact.jaw_speed_m_per_s && self.jaw_force_at((s, 0.0), y) > 0.0
         {
             JawEnd::ForceLimit
         } else {

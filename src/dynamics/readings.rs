@@ -111,10 +111,7 @@ impl ReadingSummary {
                     .filter_map(|g| g.diagnostics.dead_band[j])
                     .fold(0.0, f64::max)
             }),
-            incomplete: results
-                .iter()
-                .filter(|g| !g.diagnostics.complete())
-                .count(),
+            incomplete: results.iter().filter(|g| !g.diagnostics.complete()).count(),
             groups: results.len(),
         }
     }
@@ -165,16 +162,65 @@ pub fn reading_variants(rig: &Rig, s: &CaptureSettings) -> Vec<(String, Rig, Cap
     };
     vec![
         ("this problem file".into(), rig.clone(), s.clone()),
-        ("k = 1e5 N/m^1.5 (the paper's k in SI)".into(), si.clone(), s.clone()),
-        ("  ... and k = 1e6 N/m^1.5".into(), rig_with(&si, &|r| r.contact.stiffness = 1e6), s.clone()),
-        ("  ... and n = 1 (k = 1e5 N/m)".into(), rig_with(&si, &|r| r.contact.exponent = 1.0), s.clone()),
-        ("  ... and mu / 10".into(), rig_with(&si, &|r| r.friction.mu /= 10.0), s.clone()),
-        ("  ... and no stiction (friction only while moving)".into(), si.clone(), no_stiction.clone()),
-        ("  ... and theta carries A (Eq. 16), A <-> B".into(), rig_with(&si, &|r| r.inertia.mandrel = [b, a, c]), s.clone()),
-        ("  ... and jaw force limit x 10".into(), si.clone(), force_x10),
-        (format!("k = 1e5 N/mm^1.5 = {mm:.3e} N/m^1.5"), rig_with(rig, &|r| { r.contact.stiffness = mm; r.contact.exponent = 1.5 }), s.clone()),
-        (format!("k = Hertz, steel ball R = 5 mm on flat steel = {hertz:.3e} N/m^1.5"), rig_with(rig, &|r| { r.contact.stiffness = hertz; r.contact.exponent = 1.5 }), s.clone()),
-        ("  ... and no stiction".into(), rig_with(rig, &|r| { r.contact.stiffness = hertz; r.contact.exponent = 1.5 }), no_stiction),
+        (
+            "k = 1e5 N/m^1.5 (the paper's k in SI)".into(),
+            si.clone(),
+            s.clone(),
+        ),
+        (
+            "  ... and k = 1e6 N/m^1.5".into(),
+            rig_with(&si, &|r| r.contact.stiffness = 1e6),
+            s.clone(),
+        ),
+        (
+            "  ... and n = 1 (k = 1e5 N/m)".into(),
+            rig_with(&si, &|r| r.contact.exponent = 1.0),
+            s.clone(),
+        ),
+        (
+            "  ... and mu / 10".into(),
+            rig_with(&si, &|r| r.friction.mu /= 10.0),
+            s.clone(),
+        ),
+        (
+            "  ... and no stiction (friction only while moving)".into(),
+            si.clone(),
+            no_stiction.clone(),
+        ),
+        (
+            "  ... and theta carries A (Eq. 16), A <-> B".into(),
+            rig_with(&si, &|r| r.inertia.mandrel = [b, a, c]),
+            s.clone(),
+        ),
+        (
+            "  ... and jaw force limit x 10".into(),
+            si.clone(),
+            force_x10,
+        ),
+        (
+            format!("k = 1e5 N/mm^1.5 = {mm:.3e} N/m^1.5"),
+            rig_with(rig, &|r| {
+                r.contact.stiffness = mm;
+                r.contact.exponent = 1.5
+            }),
+            s.clone(),
+        ),
+        (
+            format!("k = Hertz, steel ball R = 5 mm on flat steel = {hertz:.3e} N/m^1.5"),
+            rig_with(rig, &|r| {
+                r.contact.stiffness = hertz;
+                r.contact.exponent = 1.5
+            }),
+            s.clone(),
+        ),
+        (
+            "  ... and no stiction".into(),
+            rig_with(rig, &|r| {
+                r.contact.stiffness = hertz;
+                r.contact.exponent = 1.5
+            }),
+            no_stiction,
+        ),
     ]
 }
 

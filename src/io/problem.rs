@@ -373,7 +373,11 @@ impl Checker<'_> {
             ));
         }
         let (lo, hi) = (1.0, 1e12);
-        let given = [k.stiffness_n_per_m_n.is_some(), k.stiffness_n_per_mm_n.is_some(), k.stiffness_from.is_some()];
+        let given = [
+            k.stiffness_n_per_m_n.is_some(),
+            k.stiffness_n_per_mm_n.is_some(),
+            k.stiffness_from.is_some(),
+        ];
         if given.iter().filter(|g| **g).count() != 1 {
             return Err(IoError::Value {
                 path: self.path.to_path_buf(),
@@ -389,22 +393,49 @@ impl Checker<'_> {
         }
         if let Some(v) = &k.stiffness_n_per_mm_n {
             let scale = 1000f64.powf(n);
-            return Ok(scale * self.num("contact.stiffness_n_per_mm_n", v, lo / scale, hi / scale, false, false)?);
+            return Ok(scale
+                * self.num(
+                    "contact.stiffness_n_per_mm_n",
+                    v,
+                    lo / scale,
+                    hi / scale,
+                    false,
+                    false,
+                )?);
         }
         let from = k.stiffness_from.as_ref().expect("one of the three");
         if from.get_ref() != "hertz" {
-            return Err(self.err("contact.stiffness_from", from, format!("`{}`: expected \"hertz\"", from.get_ref().chars().take(80).collect::<String>())));
+            return Err(self.err(
+                "contact.stiffness_from",
+                from,
+                format!(
+                    "`{}`: expected \"hertz\"",
+                    from.get_ref().chars().take(80).collect::<String>()
+                ),
+            ));
         }
         let Some(h) = &k.hertz else {
-            return Err(self.err("contact.stiffness_from", from, "\"hertz\" needs a [contact.hertz] section with the materials and radii".into()));
+            return Err(self.err(
+                "contact.stiffness_from",
+                from,
+                "\"hertz\" needs a [contact.hertz] section with the materials and radii".into(),
+            ));
         };
         if n != 1.5 {
-            return Err(self.err("contact.stiffness_from", from, format!("Hertz contact has exponent 1.5, not {n}")));
+            return Err(self.err(
+                "contact.stiffness_from",
+                from,
+                format!("Hertz contact has exponent 1.5, not {n}"),
+            ));
         }
         let hz = self.hertz(h.get_ref())?;
         let kv = hz.stiffness();
         if !(lo..=hi).contains(&kv) {
-            return Err(self.err("contact.hertz", h, format!("gives k = {kv:e} N/m^1.5, outside [{lo}, {hi:e}]")));
+            return Err(self.err(
+                "contact.hertz",
+                h,
+                format!("gives k = {kv:e} N/m^1.5, outside [{lo}, {hi:e}]"),
+            ));
         }
         Ok(kv)
     }
@@ -415,12 +446,22 @@ impl Checker<'_> {
         let poisson = |key: &str, v: &Num| self.num(key, v, 0.0, 0.5, false, true);
         let radius = |key: &str, v: &Num| self.num(key, v, 1e-6, 100.0, false, false);
         Ok(crate::dynamics::HertzContact {
-            youngs_modulus_1_pa: modulus("contact.hertz.youngs_modulus_1_pa", &h.youngs_modulus_1_pa)?,
+            youngs_modulus_1_pa: modulus(
+                "contact.hertz.youngs_modulus_1_pa",
+                &h.youngs_modulus_1_pa,
+            )?,
             poisson_ratio_1: poisson("contact.hertz.poisson_ratio_1", &h.poisson_ratio_1)?,
             radius_1_m: radius("contact.hertz.radius_1_m", &h.radius_1_m)?,
-            youngs_modulus_2_pa: modulus("contact.hertz.youngs_modulus_2_pa", &h.youngs_modulus_2_pa)?,
+            youngs_modulus_2_pa: modulus(
+                "contact.hertz.youngs_modulus_2_pa",
+                &h.youngs_modulus_2_pa,
+            )?,
             poisson_ratio_2: poisson("contact.hertz.poisson_ratio_2", &h.poisson_ratio_2)?,
-            radius_2_m: h.radius_2_m.as_ref().map(|v| radius("contact.hertz.radius_2_m", v)).transpose()?,
+            radius_2_m: h
+                .radius_2_m
+                .as_ref()
+                .map(|v| radius("contact.hertz.radius_2_m", v))
+                .transpose()?,
         })
     }
 

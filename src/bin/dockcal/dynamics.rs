@@ -108,7 +108,12 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
         "reading", "|dpsi|", "|dtheta|", "dead band", "incomplete"
     );
     if let Some(t) = paper2 {
-        let big = |f: fn(&KinematicError) -> f64| t.iter().map(|k| f(k).abs()).fold(0.0, f64::max).to_degrees();
+        let big = |f: fn(&KinematicError) -> f64| {
+            t.iter()
+                .map(|k| f(k).abs())
+                .fold(0.0, f64::max)
+                .to_degrees()
+        };
         println!(
             "  {:<62} {:>9.5} {:>9.5}",
             "the paper's Table 2",
@@ -118,7 +123,9 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
     }
     for r in dockcal::dynamics::readings(&problem.rig, &problem.capture)? {
         let s = r.summary;
-        let band = s.largest_dead_band[0].max(s.largest_dead_band[1]).to_degrees();
+        let band = s.largest_dead_band[0]
+            .max(s.largest_dead_band[1])
+            .to_degrees();
         println!(
             "  {:<62} {:>9.5} {:>9.5} {:>12.2e} {:>7}/{}",
             r.label,
@@ -152,12 +159,26 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
     );
     println!(
         "{:>6} {:>6} | {:>10} {:>10} {:>11} | {:>9} {:>9} | {:>9} {:>9} {:>8} | {:>7} {:>6}",
-        "psi", "theta", "dpsi", "dtheta", "dphi", "paper dpsi", "dtheta", "band psi", "band th", "complete", "rest s", "steps"
+        "psi",
+        "theta",
+        "dpsi",
+        "dtheta",
+        "dphi",
+        "paper dpsi",
+        "dtheta",
+        "band psi",
+        "band th",
+        "complete",
+        "rest s",
+        "steps"
     );
     for g in results {
         let e = g.error.map(f64::to_degrees);
         let p = paper_at(paper2, g.setpoint);
-        let band = g.diagnostics.dead_band.map(|b| b.map_or(f64::INFINITY, f64::to_degrees));
+        let band = g
+            .diagnostics
+            .dead_band
+            .map(|b| b.map_or(f64::INFINITY, f64::to_degrees));
         println!(
             "{:>6.1} {:>6.1} | {:>10.5} {:>10.5} {:>11.2e} | {:>10.4} {:>9.4} | {:>9.2e} {:>9.2e} {:>8} | {:>7.2} {:>6}",
             g.setpoint[0].to_degrees(),
@@ -222,9 +243,20 @@ fn write_history(dir: &Path, g: &CaptureResult) -> Result<()> {
 
 /// The columns of DIR/table2.csv.
 pub const TABLE2_COLUMNS: [&str; 15] = [
-    "psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg", "complete", "at_rest",
-    "end_time_s", "jaw_force_n", "dead_band_psi_deg", "dead_band_theta_deg",
-    "residual_over_dead_band_psi", "residual_over_dead_band_theta", "at_dead_band_psi",
+    "psi_deg",
+    "theta_deg",
+    "dpsi_deg",
+    "dtheta_deg",
+    "dphi_deg",
+    "complete",
+    "at_rest",
+    "end_time_s",
+    "jaw_force_n",
+    "dead_band_psi_deg",
+    "dead_band_theta_deg",
+    "residual_over_dead_band_psi",
+    "residual_over_dead_band_theta",
+    "at_dead_band_psi",
     "at_dead_band_theta",
 ];
 
@@ -238,7 +270,9 @@ fn write_table2(dir: &Path, results: &[CaptureResult]) -> Result<PathBuf> {
             let e = g.error.map(f64::to_degrees);
             // No contact stiffness: no dead band to speak of (written as 0, ratio 0).
             let band = d.dead_band.map(|b| b.map_or(0.0, f64::to_degrees));
-            let ratio = d.residual_over_dead_band(&g.error).map(|r| r.unwrap_or(0.0));
+            let ratio = d
+                .residual_over_dead_band(&g.error)
+                .map(|r| r.unwrap_or(0.0));
             let at = d.at_dead_band(&g.error);
             vec![
                 g.setpoint[0].to_degrees(),
