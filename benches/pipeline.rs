@@ -180,7 +180,8 @@ fn bench_dynamics() {
     let r = dockcal::dynamics::run_groups(&pr.rig, &pr.capture, &|| {}).unwrap();
     let steps: usize = r.iter().map(|g| g.stats.accepted).sum();
     let events: usize = r.iter().map(|g| g.stats.events).sum();
-    println!("    {steps} accepted steps, {events} events over the 24 groups");
+    let complete = r.iter().filter(|g| g.diagnostics.complete()).count();
+    println!("    {steps} accepted steps, {events} events over the 24 groups, {complete} complete");
 }
 
 fn main() {

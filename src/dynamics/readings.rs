@@ -130,6 +130,19 @@ pub struct Reading {
     pub summary: ReadingSummary,
 }
 
+/// The settings of the no-stiction and ten-fold jaw force readings.
+fn variant_settings(s: &CaptureSettings) -> (CaptureSettings, CaptureSettings) {
+    let no_stiction = CaptureSettings {
+        friction_model: FrictionModel::NoStiction,
+        ..s.clone()
+    };
+    let force_x10 = CaptureSettings {
+        jaw_force_limit_n: (10.0 * s.jaw_force_limit_n).min(1e4),
+        ..s.clone()
+    };
+    (no_stiction, force_x10)
+}
+
 /// The readings of the paper's constants [`readings`] runs: label, rig, settings.
 ///
 /// ```
@@ -152,14 +165,7 @@ pub fn reading_variants(rig: &Rig, s: &CaptureSettings) -> Vec<(String, Rig, Cap
     let [a, b, c] = rig.inertia.mandrel;
     let mm = 1e5 * 1000f64.powf(1.5);
     let hertz = super::STEEL_BALL_5MM.stiffness();
-    let no_stiction = CaptureSettings {
-        friction_model: FrictionModel::NoStiction,
-        ..s.clone()
-    };
-    let force_x10 = CaptureSettings {
-        jaw_force_limit_n: (10.0 * s.jaw_force_limit_n).min(1e4),
-        ..s.clone()
-    };
+    let (no_stiction, force_x10) = variant_settings(s);
     vec![
         ("this problem file".into(), rig.clone(), s.clone()),
         (
