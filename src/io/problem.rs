@@ -332,7 +332,7 @@ impl Checker<'_> {
 
     /// `[contact]`.
     fn contact(&self, k: &RawContact) -> Result<Contact, IoError> {
-        let exponent = self.num("contact.exponent", &k.exponent, 1.0, 2.0, false, false)?;
+        let exponent = self.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?;
         Ok(Contact {
             stiffness: self.stiffness(k, exponent)?,
             damping: self.num("contact.damping", &k.damping, 0.0, 1e5, false, false)?,
