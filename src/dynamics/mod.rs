@@ -873,7 +873,7 @@ pub const DIRECT_CAPTURE_LIMIT: usize = 1000;
 /// ```
 /// let p = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 /// let e = dockcal::dynamics::joint_errors(&p.rig, &p.capture, &[dockcal::JointAngles::from_deg(4.0, 6.0, 0.0)]).unwrap();
-/// assert!(e[0][1] > 0.0);
+/// assert!(e[0][1] != 0.0 && e[0][1].abs() < 1e-3f64.to_radians());
 /// ```
 pub fn joint_errors(
     rig: &Rig,
