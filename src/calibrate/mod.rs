@@ -35,8 +35,10 @@ pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
 pub use lm::Termination;
 pub use report::{
-    t95, CalibrationReport, Chi2Check, Identifiability, LackOfFit, Outlier, ReportError, Weighting,
+    t95, AxisChi2, CalibrationReport, Chi2Check, Identifiability, LackOfFit, NoiseSource, Outlier,
+    ReportError, ResidualRow, Weighting,
 };
+pub use report::CovarianceMethod;
 
 use crate::model::{ModelKind, Param, RigParams};
 use crate::rig::Measurement;
@@ -92,6 +94,24 @@ impl Loss {
             }
         }
     }
+    /// ψ′(u), the derivative of the influence function ψ(u) = ω(u)·u (½ρ′):
+    /// what the sandwich covariance's "bread" weights each residual by.
+    fn psi_slope(&self, u: f64, c: f64) -> f64 {
+        match self {
+            Loss::Squared => 1.0,
+            Loss::Huber => {
+                if u.abs() <= c {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Loss::Cauchy => {
+                let z2 = (u / c).powi(2);
+                (1.0 - z2) / ((1.0 + z2) * (1.0 + z2))
+            }
+        }
+    }
 }
 
 crate::named_enum! {
@@ -113,6 +133,8 @@ crate::named_enum! {
         LmStepTol = "lm.step_tol",
         /// [`LmSettings::max_lambda`].
         LmMaxLambda = "lm.max_lambda",
+        /// [`CalibrationSettings::instrument_noise`].
+        InstrumentNoise = "instrument.noise_arcsec",
     }
 }
 
@@ -184,6 +206,13 @@ pub struct CalibrationSettings {
     pub rank_tolerance: f64,
     /// Levenberg–Marquardt settings.
     pub lm: LmSettings,
+    /// The instrument's stated noise per axis (yaw, roll, pitch; rad), from a
+    /// problem file's `[instrument]` or `--noise-arcsec`. When given (and the
+    /// log has no sigma columns) it weights the rows as absolute, a χ² test
+    /// per axis checks it, and the covariance is not scaled by the residuals.
+    pub instrument_noise: Option<[f64; 3]>,
+    /// Keep one [`ResidualRow`] per log row in [`CalibrationReport::residuals`].
+    pub keep_residuals: bool,
 }
 
 impl Default for CalibrationSettings {
@@ -198,6 +227,8 @@ impl Default for CalibrationSettings {
             condition_warning: 1e3,
             rank_tolerance: 1e-6,
             lm: LmSettings::default(),
+            instrument_noise: None,
+            keep_residuals: false,
         }
     }
 }
@@ -241,6 +272,11 @@ impl CalibrationSettings {
                 self.condition_warning,
                 Range::AboveOne,
             );
+        }
+        if let Some(noise) = self.instrument_noise {
+            if let Some(&v) = noise.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return out(Setting::InstrumentNoise, v, Range::PositiveFinite);
+            }
         }
         for p in Param::ALL.iter().copied() {
             for (role, v) in [
@@ -657,7 +693,7 @@ fn reweight_axes<'a>(
 fn robust_rounds<'a>(
     mut run: LmRun<'a>,
     s: &CalibrationSettings,
-    has_sigma: bool,
+    absolute: bool,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
     run.problem.loss = s.loss;
@@ -665,8 +701,9 @@ fn robust_rounds<'a>(
         let problem = &mut run.problem;
         let mut u = problem.normalised_residuals(&problem.params(&run.p));
         let mad: [f64; 3] = std::array::from_fn(|a| mad_scale(&mut u[a]).max(1e-12));
-        if has_sigma {
-            // The sigmas weight the rows; the MAD only sets where the loss turns robust.
+        if absolute {
+            // The sigmas (or the instrument's noise) weight the rows; the MAD only sets
+            // where the loss turns robust.
             problem.scale = mad;
         } else {
             // Without sigmas the MAD is the axis' noise: it weights the axis too.
@@ -717,26 +754,31 @@ pub fn calibrate_observed(
         has_sigma,
     } = setup(rows, s)?;
     let start = DVector::from_fn(free.len(), |i, _| base[free[i]]);
+    let noise = NoiseSource::of(has_sigma, s.instrument_noise.is_some());
     let problem = LogProblem {
         rows,
         model: s.model,
         free: free.clone(),
         base,
-        axis_weight: [1.0; 3],
+        // The instrument's stated noise weights every row as absolute.
+        axis_weight: match (noise, s.instrument_noise) {
+            (NoiseSource::Instrument, Some(n)) => n.map(|v| 1.0 / (v * v)),
+            _ => [1.0; 3],
+        },
         loss: Loss::Squared,
         scale: [1.0; 3],
         cache: std::sync::Mutex::new(None),
     };
     // Stage 1: plain least squares (weighted by sigmas where given).
     let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
-    if !has_sigma {
+    if !noise.is_absolute() {
         run = reweight_axes(run, s, progress)?;
     }
     if s.loss != Loss::Squared {
-        run = robust_rounds(run, s, has_sigma, progress)?;
+        run = robust_rounds(run, s, noise.is_absolute(), progress)?;
     }
     let estimate = run.problem.params(&run.p);
-    report::build(report::Inputs {
+    let mut rep = report::build(report::Inputs {
         rows,
         settings: s,
         problem: &run.problem,
@@ -744,10 +786,56 @@ pub fn calibrate_observed(
         normal: &run.normal,
         free: &free,
         has_sigma,
+        noise,
         iterations: run.iterations,
         termination: run.termination,
         n_residuals: 3 * rows.len(),
-    })
+    })?;
+    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
+        robust_comparison(rows, s, &mut rep)?;
+    }
+    Ok(rep)
+}
+
+/// A squared-loss fit that flagged outliers: fits Huber from its optimum and
+/// puts the robust figures beside the squared ones in the outlier warning.
+fn robust_comparison(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    rep: &mut CalibrationReport,
+) -> Result<(), CalibrationError> {
+    let hs = CalibrationSettings {
+        loss: Loss::Huber,
+        initial: rep.params,
+        keep_residuals: false,
+        ..s.clone()
+    };
+    let huber = calibrate_observed(rows, &hs, &mut |_, _| {})?;
+    let figures: Vec<String> = Param::ALL
+        .iter()
+        .filter(|p| !rep.parameters[**p].fixed)
+        .map(|&p| {
+            let (a, b) = (&huber.parameters[p], &rep.parameters[p]);
+            let sd = |e: &ParamEstimate| e.std_arcsec.map_or("?".into(), |v| format!("{v:.2}"));
+            format!(
+                "{p} {:.2} ± {} (squared {:.2} ± {})",
+                a.value_arcsec,
+                sd(a),
+                b.value_arcsec,
+                sd(b)
+            )
+        })
+        .collect();
+    let note = format!("; the Huber fit gives (arcsec) {}", figures.join(", "));
+    if let Some(w) = rep
+        .warnings
+        .iter_mut()
+        .find(|w| w.contains("outliers under the squared loss"))
+    {
+        w.push_str(&note);
+    }
+    rep.robust_comparison = Some(huber.parameters);
+    Ok(())
 }
 
 /// The Cramér–Rao bound: standard deviations (rad) of the free parameters'

@@ -34,6 +34,87 @@ pub struct Outlier {
     pub studentized: f64,
 }
 
+crate::named_enum! {
+    /// Where the measurement noise the uncertainties rest on came from.
+    ///
+    /// ```
+    /// use dockcal::calibrate::NoiseSource;
+    /// assert_eq!(NoiseSource::of(false, true), NoiseSource::Instrument);
+    /// assert!(NoiseSource::Instrument.is_absolute() && !NoiseSource::ResidualVariance.is_absolute());
+    /// ```
+    pub enum NoiseSource ("noise source") {
+        /// The log's per-row sigma columns, absolute.
+        SigmaColumns = "sigma columns",
+        /// The instrument's stated noise (`[instrument]` or `--noise-arcsec`), absolute.
+        Instrument = "instrument",
+        /// Unknown: each axis' residual variance, which scales the covariance (the fallback).
+        ResidualVariance = "residual variance",
+    }
+}
+
+impl NoiseSource {
+    /// The source for a log with or without sigma columns and an instrument noise.
+    /// Sigma columns win over the instrument's noise.
+    pub fn of(sigma_columns: bool, instrument: bool) -> Self {
+        match (sigma_columns, instrument) {
+            (true, _) => NoiseSource::SigmaColumns,
+            (false, true) => NoiseSource::Instrument,
+            (false, false) => NoiseSource::ResidualVariance,
+        }
+    }
+    /// Whether the noise is known (absolute weights, no scaling by the residuals).
+    pub fn is_absolute(&self) -> bool {
+        *self != NoiseSource::ResidualVariance
+    }
+}
+
+crate::named_enum! {
+    /// How the parameters' covariance was formed.
+    pub enum CovarianceMethod ("covariance method") {
+        /// (JᵀWJ)⁻¹ with absolute weights (squared loss, known noise).
+        InverseNormal = "inverse normal matrix",
+        /// (JᵀWJ)⁻¹ scaled by the residual variance (squared loss, noise unknown).
+        ScaledInverseNormal = "inverse normal matrix scaled by the residual variance",
+        /// The robust sandwich K²·m/(m−k)·A⁻¹BA⁻¹, A = Σψ′·J̃J̃ᵀ, B = Σψ²·J̃J̃ᵀ.
+        Sandwich = "robust sandwich",
+    }
+}
+
+/// A χ² test of one axis' residuals against the stated noise (sigma columns
+/// or the instrument's).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AxisChi2 {
+    /// The attitude axis.
+    pub axis: Axis,
+    /// Σ (r/σ)² over the axis' residuals used; `null` if it overflowed.
+    pub chi2: Option<f64>,
+    /// Degrees of freedom: residuals used less their leverages.
+    pub dof: f64,
+    /// P(χ²_dof ≥ chi2); `null` when it cannot be computed.
+    pub p_value: Option<f64>,
+    /// Observed over stated noise, √(χ²/dof).
+    pub noise_ratio: Option<f64>,
+    /// Whether 0.001 ≤ p ≤ 0.999.
+    pub consistent: bool,
+}
+
+/// One log row's residuals, for `calibrate --residuals` and the residual plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualRow {
+    /// Line in the log.
+    pub line: usize,
+    /// The commanded joint angles.
+    pub cmd: crate::model::JointAngles,
+    /// Residual measured − model per axis (arcsec).
+    pub residual_arcsec: [f64; 3],
+    /// Studentized residual per axis (the statistic the outlier test uses).
+    pub studentized: [f64; 3],
+    /// The robust loss' IRLS weight ω(u) = ψ(u)/u per axis (1 under the squared loss).
+    pub weight: [f64; 3],
+    /// Whether each axis' residual is flagged as an outlier.
+    pub outlier: [bool; 3],
+}
+
 /// χ² consistency of the residuals with the log's sigmas.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Chi2Check {
@@ -113,12 +194,17 @@ pub enum Weighting {
     AxisVariance,
     /// Each axis by its residual variance with a robust loss on MAD-scaled residuals.
     AxisVarianceRobust(Loss),
+    /// The instrument's stated noise per axis, absolute; squared loss.
+    Instrument,
+    /// The instrument's stated noise with a robust loss on MAD-scaled residuals.
+    InstrumentRobust(Loss),
 }
 
 const SIGMAS: &str = "per-row sigmas from the log, absolute";
 const AXIS_VARIANCE: &str = "per-axis residual variance";
 const SCALED: &str = " (covariance scaled by it)";
 const ROBUST: &str = " loss on MAD-scaled residuals";
+const INSTRUMENT: &str = "instrument noise per axis, absolute";
 
 impl Weighting {
     /// The weighting of a fit with or without the log's sigmas, under `loss`.
@@ -128,6 +214,20 @@ impl Weighting {
             (true, l) => Weighting::SigmasRobust(l),
             (false, Loss::Squared) => Weighting::AxisVariance,
             (false, l) => Weighting::AxisVarianceRobust(l),
+        }
+    }
+
+    /// The weighting for a noise source under `loss`.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{Loss, NoiseSource, Weighting};
+    /// assert_eq!(Weighting::with_noise(NoiseSource::Instrument, Loss::Squared), Weighting::Instrument);
+    /// ```
+    pub fn with_noise(noise: NoiseSource, loss: Loss) -> Self {
+        match (noise, loss) {
+            (NoiseSource::Instrument, Loss::Squared) => Weighting::Instrument,
+            (NoiseSource::Instrument, l) => Weighting::InstrumentRobust(l),
+            (n, l) => Weighting::new(n == NoiseSource::SigmaColumns, l),
         }
     }
 
@@ -141,8 +241,10 @@ impl Weighting {
     /// ```
     pub fn loss(&self) -> Loss {
         match self {
-            Weighting::Sigmas | Weighting::AxisVariance => Loss::Squared,
-            Weighting::SigmasRobust(l) | Weighting::AxisVarianceRobust(l) => *l,
+            Weighting::Sigmas | Weighting::AxisVariance | Weighting::Instrument => Loss::Squared,
+            Weighting::SigmasRobust(l)
+            | Weighting::AxisVarianceRobust(l)
+            | Weighting::InstrumentRobust(l) => *l,
         }
     }
 
@@ -159,6 +261,8 @@ impl fmt::Display for Weighting {
             Weighting::SigmasRobust(l) => write!(f, "{SIGMAS}; {l}{ROBUST}"),
             Weighting::AxisVariance => write!(f, "{AXIS_VARIANCE}{SCALED}"),
             Weighting::AxisVarianceRobust(l) => write!(f, "{AXIS_VARIANCE}; {l}{ROBUST}"),
+            Weighting::Instrument => f.write_str(INSTRUMENT),
+            Weighting::InstrumentRobust(l) => write!(f, "{INSTRUMENT}; {l}{ROBUST}"),
         }
     }
 }
@@ -185,6 +289,12 @@ impl FromStr for Weighting {
                 return Ok(Weighting::Sigmas);
             }
             return robust(rest).map(Weighting::SigmasRobust);
+        }
+        if let Some(rest) = s.strip_prefix(INSTRUMENT) {
+            if rest.is_empty() {
+                return Ok(Weighting::Instrument);
+            }
+            return robust(rest).map(Weighting::InstrumentRobust);
         }
         if let Some(rest) = s.strip_prefix(AXIS_VARIANCE) {
             if rest == SCALED {
@@ -306,6 +416,24 @@ pub struct CalibrationReport {
     /// The log fitted, where known.
     #[serde(default)]
     pub source_log: Option<String>,
+    /// Where the noise came from (`null` in reports of earlier versions).
+    #[serde(default)]
+    pub noise_source: Option<NoiseSource>,
+    /// The instrument's stated noise used (arcsec), when it weighted the fit.
+    #[serde(default)]
+    pub instrument_noise_arcsec: Option<AxisValues>,
+    /// How the covariance was formed (`null` in reports of earlier versions).
+    #[serde(default)]
+    pub covariance_method: Option<CovarianceMethod>,
+    /// χ² per axis against the stated noise (sigma columns or instrument), when known.
+    #[serde(default)]
+    pub chi2_per_axis: Vec<AxisChi2>,
+    /// Under the squared loss with outliers: the Huber fit's estimates, for comparison.
+    #[serde(default)]
+    pub robust_comparison: Option<Parameters>,
+    /// One row per log row, when [`CalibrationSettings::keep_residuals`] asked for them.
+    #[serde(skip)]
+    pub residuals: Vec<ResidualRow>,
     /// The estimate (rad), for use in code.
     #[serde(skip)]
     pub params: RigParams,
@@ -375,6 +503,7 @@ pub(super) struct Inputs<'a, 'b> {
     pub normal: &'a super::NormalEquations,
     pub free: &'a [usize],
     pub has_sigma: bool,
+    pub noise: NoiseSource,
     pub iterations: u64,
     pub termination: Termination,
     pub n_residuals: usize,
@@ -563,42 +692,278 @@ fn residual_scales(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 
     (rms, robust_scale)
 }
 
-/// The studentized threshold: the settings', or Bonferroni at 1 % over `m` residuals.
-fn outlier_threshold(s: &CalibrationSettings, m: f64) -> f64 {
-    s.outlier_threshold.unwrap_or_else(|| {
-        let nrm = Normal::new(0.0, 1.0).expect("standard normal");
-        nrm.inverse_cdf(1.0 - 0.01 / (2.0 * m)).max(3.0)
-    })
+/// The family-wise rate of the default outlier bound.
+const OUTLIER_FAMILY_RATE: f64 = 0.01;
+
+/// The two-sided Bonferroni bound at 1 % family-wise over `m` residuals: the
+/// normal's (known noise) or, with `dof` degrees of freedom, Student's t.
+fn bonferroni_bound(m: f64, dof: Option<f64>) -> f64 {
+    let q = 1.0 - OUTLIER_FAMILY_RATE / (2.0 * m.max(1.0));
+    match dof {
+        None => Normal::new(0.0, 1.0)
+            .map(|n| n.inverse_cdf(q))
+            .unwrap_or(3.0),
+        Some(d) => StudentsT::new(0.0, 1.0, d.max(1.0))
+            .map(|t| t.inverse_cdf(q))
+            .unwrap_or(3.0),
+    }
 }
 
-/// Stage 4, outliers: the residuals whose |studentized value| exceeds
-/// `threshold`, largest first, and a per-row bit mask of the flagged axes
-/// (bit `ax`), so that later passes look a residual up in constant time.
+/// How residuals are studentized. With known noise (sigma columns, the
+/// instrument's) t = u/√(1−h), u in σ units. Without, u is divided by the
+/// axis' residual standard deviation with the residual itself left out
+/// (externally studentized), which follows Student's t on ν − 1 dof.
+struct Studentizer {
+    absolute: bool,
+    /// Per axis: Σ u² over the residuals not flagged.
+    ss: [f64; 3],
+    /// Per axis: residual degrees of freedom ν (residuals not flagged less their leverages).
+    nu: [f64; 3],
+    /// Per axis: the bound |t| must exceed to be flagged.
+    bound: [f64; 3],
+}
+
+impl Studentizer {
+    fn t(&self, ax: usize, u: f64, h: f64, flagged: bool) -> f64 {
+        let q = (1.0 - h).max(1e-6);
+        if self.absolute {
+            return u / q.sqrt();
+        }
+        let s2 = if flagged {
+            self.ss[ax] / self.nu[ax].max(1.0)
+        } else {
+            (self.ss[ax] - u * u / q).max(0.0) / (self.nu[ax] - 1.0).max(1.0)
+        };
+        u / (s2 * q).sqrt().max(1e-300)
+    }
+
+    /// Re-estimates the scales and bounds from the residuals not in `flags`.
+    fn refit(&mut self, stats: &[RowStat], flags: &[u8], s: &CalibrationSettings, m: f64) {
+        let (mut ss, mut n, mut tr) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
+        for (st, &f) in stats.iter().zip(flags) {
+            for ax in 0..3 {
+                if f & (1 << ax) == 0 {
+                    ss[ax] += st.u[ax] * st.u[ax];
+                    n[ax] += 1.0;
+                    tr[ax] += st.h[ax] as f64;
+                }
+            }
+        }
+        self.ss = ss;
+        self.nu = std::array::from_fn(|ax| (n[ax] - tr[ax]).max(1.0));
+        let absolute = self.absolute;
+        let nu = self.nu;
+        self.bound = std::array::from_fn(|ax| {
+            s.outlier_threshold
+                .unwrap_or_else(|| bonferroni_bound(m, (!absolute).then(|| nu[ax] - 1.0)))
+        });
+    }
+
+    /// The flags of every row (bit `ax` per axis) under the current scales.
+    fn flags(&self, stats: &[RowStat], old: &[u8]) -> Vec<u8> {
+        stats
+            .par_iter()
+            .zip(old)
+            .map(|(st, &f)| {
+                (0..3).fold(0u8, |acc, ax| {
+                    let t = self.t(ax, st.u[ax], st.h[ax] as f64, f & (1 << ax) != 0);
+                    acc | (((t.abs() > self.bound[ax]) as u8) << ax)
+                })
+            })
+            .collect()
+    }
+}
+
+/// Stage 4, outliers: the residuals whose |studentized value| exceeds the
+/// bound (1 % family-wise unless the settings give one), largest first; a
+/// per-row bit mask of the flagged axes (bit `ax`), so that later passes look
+/// a residual up in constant time; and the studentizer. Without known noise
+/// the flags and the scale they leave are iterated to a fixed point, from
+/// MAD-based flags for a robust loss.
 fn find_outliers(
     inp: &Inputs<'_, '_>,
     stats: &[RowStat],
     robust_scale: &[f64; 3],
-    threshold: f64,
-) -> (Vec<Outlier>, Vec<u8>) {
+) -> (Vec<Outlier>, Vec<u8>, Studentizer) {
+    let m = inp.n_residuals as f64;
+    let mut st = Studentizer {
+        absolute: inp.noise.is_absolute(),
+        ss: [0.0; 3],
+        nu: [1.0; 3],
+        bound: [0.0; 3],
+    };
+    let none = vec![0u8; stats.len()];
+    st.refit(stats, &none, inp.settings, m);
+    let mut flags = if st.absolute || inp.problem.loss == Loss::Squared {
+        none
+    } else {
+        let z = bonferroni_bound(m, None);
+        stats
+            .iter()
+            .map(|r| {
+                (0..3).fold(0u8, |acc, ax| {
+                    let lim = z * robust_scale[ax] * (1.0 - r.h[ax] as f64).max(1e-6).sqrt();
+                    acc | (((r.u[ax].abs() > lim) as u8) << ax)
+                })
+            })
+            .collect()
+    };
+    for _ in 0..20 {
+        if !st.absolute {
+            st.refit(stats, &flags, inp.settings, m);
+        }
+        let next = st.flags(stats, &flags);
+        if next == flags {
+            break;
+        }
+        flags = next;
+    }
     let mut outliers = Vec::new();
-    let mut flags = vec![0u8; stats.len()];
-    for ((s, row), flag) in stats.iter().zip(inp.rows).zip(flags.iter_mut()) {
+    for ((r, row), &flag) in stats.iter().zip(inp.rows).zip(&flags) {
         for (ax, axis) in Axis::ALL.iter().enumerate() {
-            let scale = robust_scale[ax].max(1e-300);
-            let t = s.u[ax] / (scale * (1.0 - s.h[ax] as f64).max(1e-6).sqrt());
-            if t.abs() > threshold {
-                *flag |= 1 << ax;
+            if flag & (1 << ax) != 0 {
                 outliers.push(Outlier {
                     line: row.line,
                     axis: *axis,
-                    residual_arcsec: rad_to_arcsec(s.u[ax] / inp.problem.sqrt_w(row)[ax]),
-                    studentized: t,
+                    residual_arcsec: rad_to_arcsec(r.u[ax] / inp.problem.sqrt_w(row)[ax]),
+                    studentized: st.t(ax, r.u[ax], r.h[ax] as f64, true),
                 });
             }
         }
     }
     outliers.sort_by(|x, y| y.studentized.abs().total_cmp(&x.studentized.abs()));
-    (outliers, flags)
+    (outliers, flags, st)
+}
+
+/// Stage 4b, the rows for `--residuals` and the residual plot.
+fn residual_rows(
+    inp: &Inputs<'_, '_>,
+    stats: &[RowStat],
+    flags: &[u8],
+    st: &Studentizer,
+) -> Vec<ResidualRow> {
+    let pr = inp.problem;
+    let tuning = pr.loss.tuning();
+    stats
+        .par_iter()
+        .zip(inp.rows)
+        .zip(flags)
+        .map(|((r, row), &f)| {
+            let sw = pr.sqrt_w(row);
+            let out: [bool; 3] = std::array::from_fn(|ax| f & (1 << ax) != 0);
+            ResidualRow {
+                line: row.line,
+                cmd: row.cmd,
+                residual_arcsec: std::array::from_fn(|ax| rad_to_arcsec(r.u[ax] / sw[ax])),
+                studentized: std::array::from_fn(|ax| st.t(ax, r.u[ax], r.h[ax] as f64, out[ax])),
+                weight: std::array::from_fn(|ax| {
+                    pr.loss.rho_weight(r.u[ax], tuning * pr.scale[ax]).1
+                }),
+                outlier: out,
+            }
+        })
+        .collect()
+}
+
+/// Stage 3b (robust losses), the sandwich covariance of the free parameters:
+/// K²·m/(m−k)·A⁻¹BA⁻¹ with A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ over the
+/// normalised residuals u and rows J̃ = √w·J, and Huber's small-sample factor
+/// K = 1 + (k/m)·var(ψ′)/mean(ψ′)². `None` when A is not positive definite.
+fn sandwich(inp: &Inputs<'_, '_>) -> Option<DMatrix<f64>> {
+    type M5 = SMatrix<f64, 5, 5>;
+    type Acc = (M5, M5, f64, f64);
+    let pr = inp.problem;
+    let tuning = pr.loss.tuning();
+    let zero = || (M5::zeros(), M5::zeros(), 0.0, 0.0);
+    let (a, b, s1, s2): Acc = inp
+        .rows
+        .par_chunks(4096)
+        .map(|chunk| {
+            let mut acc = zero();
+            for m in chunk {
+                let (r, j) = pr.residual(&inp.estimate, m);
+                let sw = pr.sqrt_w(m);
+                for ax in 0..3 {
+                    let u = r[ax] * sw[ax];
+                    let c = tuning * pr.scale[ax];
+                    let (_, omega) = pr.loss.rho_weight(u, c);
+                    let d = pr.loss.psi_slope(u, c);
+                    let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
+                    let jj = jr * jr.transpose();
+                    acc.0 += d * jj;
+                    acc.1 += (omega * u).powi(2) * jj;
+                    acc.2 += d;
+                    acc.3 += d * d;
+                }
+            }
+            acc
+        })
+        .reduce(zero, |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2, x.3 + y.3));
+    let k = inp.free.len();
+    let pick = |m: &M5| DMatrix::from_fn(k, k, |i, j| m[(inp.free[i], inp.free[j])]);
+    let ainv = pick(&a).cholesky()?.inverse();
+    let m = inp.n_residuals as f64;
+    let mean = s1 / m;
+    if !(mean > 0.0) {
+        return None;
+    }
+    let var = (s2 / m - mean * mean).max(0.0);
+    let kf = 1.0 + (k as f64 / m) * var / (mean * mean);
+    let cov = &ainv * pick(&b) * &ainv * (kf * kf * m / (m - k as f64).max(1.0));
+    cov.iter().all(|v| v.is_finite()).then_some(cov)
+}
+
+/// Stage 7b, χ² per axis against known noise, over the residuals used, with
+/// a warning naming each axis whose noise is not the stated one.
+fn axis_chi2(
+    inp: &Inputs<'_, '_>,
+    stats: &[RowStat],
+    flags: &[u8],
+    robust: bool,
+) -> (Vec<AxisChi2>, Vec<String>) {
+    let (mut ss, mut n, mut tr) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
+    for (st, &f) in stats.iter().zip(flags) {
+        for ax in 0..3 {
+            if !(robust && f & (1 << ax) != 0) {
+                ss[ax] += st.u[ax] * st.u[ax];
+                n[ax] += 1.0;
+                tr[ax] += st.h[ax] as f64;
+            }
+        }
+    }
+    let source = match inp.noise {
+        NoiseSource::Instrument => "the instrument's stated noise",
+        _ => "the log's sigmas",
+    };
+    let (mut tests, mut warnings) = (Vec::new(), Vec::new());
+    for (ax, axis) in Axis::ALL.iter().enumerate() {
+        let dof = (n[ax] - tr[ax]).max(1.0);
+        let p = ChiSquared::new(dof)
+            .map(|c| 1.0 - c.cdf(ss[ax]))
+            .unwrap_or(f64::NAN);
+        let ratio = (ss[ax] / dof).sqrt();
+        let consistent = (0.001..=0.999).contains(&p);
+        if !consistent {
+            warnings.push(format!(
+                "the {axis} residuals are {ratio:.2} times {source} (chi-square {:.1} on {dof:.0} dof, p = {p:.2e}): {}",
+                ss[ax],
+                if ratio > 1.0 {
+                    "either the noise is larger than stated or the model does not fit this axis (see the residual plot)"
+                } else {
+                    "the stated noise looks too large"
+                }
+            ));
+        }
+        tests.push(AxisChi2 {
+            axis: *axis,
+            chi2: finite(ss[ax]),
+            dof,
+            p_value: finite(p),
+            noise_ratio: finite(ratio),
+            consistent,
+        });
+    }
+    (tests, warnings)
 }
 
 /// Stage 5, the covariance's scale: Σ ω u² over the residuals kept (a robust
@@ -776,6 +1141,31 @@ fn fit_warnings(inp: &Inputs<'_, '_>, ident: &Identifiability, n_outliers: usize
     warnings
 }
 
+/// The covariance of the free parameters and how it was formed: the robust
+/// sandwich under a robust loss, else (JᵀWJ)⁻¹, scaled by the residual
+/// variance `wss/(m − k)` when the noise is unknown.
+fn covariance(
+    inp: &Inputs<'_, '_>,
+    ainv: Option<&DMatrix<f64>>,
+    wss: f64,
+) -> (Option<DMatrix<f64>>, CovarianceMethod) {
+    let (m, k) = (inp.n_residuals as f64, inp.free.len() as f64);
+    if inp.problem.loss != Loss::Squared {
+        if let Some(c) = ainv.and_then(|_| sandwich(inp)) {
+            return (Some(c), CovarianceMethod::Sandwich);
+        }
+    }
+    if inp.noise.is_absolute() {
+        (ainv.cloned(), CovarianceMethod::InverseNormal)
+    } else {
+        let factor = wss / (m - k).max(1.0);
+        (
+            ainv.map(|a| a * factor),
+            CovarianceMethod::ScaledInverseNormal,
+        )
+    }
+}
+
 /// Builds the report of a finished fit, stage by stage.
 pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, CalibrationError> {
     let k = inp.free.len() as f64;
@@ -786,26 +1176,32 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     let stats = residual_pass(&inp, ainv5.as_ref());
     let (rms, robust_scale) = residual_scales(&inp, &stats);
     let m = inp.n_residuals as f64;
-    let threshold = outlier_threshold(inp.settings, m);
-    let (outliers, flags) = find_outliers(&inp, &stats, &robust_scale, threshold);
+    let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
     let robust = inp.problem.loss != Loss::Squared;
     let wss = weighted_ss(&inp, &stats, &flags, robust);
-    // Scale factor of the covariance: 1 with sigmas (absolute), else the residual variance.
     let used = m - if robust { outliers.len() as f64 } else { 0.0 };
-    let factor = if inp.has_sigma {
-        1.0
-    } else {
-        wss / (used - k).max(1.0)
-    };
+    let (cov, method) = covariance(&inp, ainv.as_ref(), wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(&inp, &stats);
     let chi2 = inp.has_sigma.then(|| {
         let (check, warning) = chi2_check(wss, (used - k).max(1.0));
         warnings.extend(warning);
         check
     });
-    let (parameters, covariance, correlation) = parameter_table(&inp, ainv.as_ref(), factor);
+    let chi2_per_axis = if inp.noise.is_absolute() {
+        let (tests, w) = axis_chi2(&inp, &stats, &flags, robust);
+        warnings.extend(w);
+        tests
+    } else {
+        Vec::new()
+    };
+    let (parameters, covariance, correlation) = parameter_table(&inp, cov.as_ref(), 1.0);
     warnings.extend(fit_warnings(&inp, &ident, outliers.len()));
-    let robust_scale = if inp.has_sigma {
+    let residuals = if inp.settings.keep_residuals {
+        residual_rows(&inp, &stats, &flags, &studentizer)
+    } else {
+        Vec::new()
+    };
+    let robust_scale = if inp.noise.is_absolute() {
         robust_scale
     } else {
         // in arcsec: u·σ_axis
@@ -813,6 +1209,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
             rad_to_arcsec(robust_scale[ax] / inp.problem.axis_weight[ax].sqrt())
         })
     };
+    let absolute_std = inp.noise.is_absolute() && method != CovarianceMethod::Sandwich;
     Ok(CalibrationReport {
         parameters,
         correlation,
@@ -824,18 +1221,26 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         loss: inp.problem.loss,
         n_rows: inp.rows.len(),
         status: Status::of(determined, inp.termination),
-        weighting: Weighting::new(inp.has_sigma, inp.problem.loss),
+        weighting: Weighting::with_noise(inp.noise, inp.problem.loss),
         iterations: inp.iterations,
         termination: inp.termination,
         final_cost: finite(inp.normal.cost),
         identifiability: ident,
         chi2,
         lack_of_fit,
-        std_dof: (!inp.has_sigma).then(|| (inp.rows.len() as f64 - k / 3.0).max(1.0)),
-        outlier_threshold: threshold,
+        std_dof: (!absolute_std).then(|| (inp.rows.len() as f64 - k / 3.0).max(1.0)),
+        outlier_threshold: studentizer.bound.iter().fold(0.0, |a: f64, &b| a.max(b)),
         outliers,
         warnings,
         source_log: None,
+        noise_source: Some(inp.noise),
+        instrument_noise_arcsec: (inp.noise == NoiseSource::Instrument)
+            .then(|| inp.settings.instrument_noise.map(|n| AxisValues::new(n.map(rad_to_arcsec))))
+            .flatten(),
+        covariance_method: Some(method),
+        chi2_per_axis,
+        robust_comparison: None,
+        residuals,
         params: inp.estimate,
     })
 }
