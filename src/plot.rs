@@ -220,3 +220,81 @@ pub fn lines_svg(
     }
     Ok(svg)
 }
+
+/// The points of one residual panel: (x, residual) for inliers and outliers (arcsec).
+#[derive(Debug, Clone, Default)]
+pub struct ResidualPanel {
+    /// The residuals not flagged, (pose angle in degrees, residual in arcsec).
+    pub inliers: Vec<(f64, f64)>,
+    /// The flagged ones, same units.
+    pub outliers: Vec<(f64, f64)>,
+}
+
+/// Residuals per attitude axis (rows: yaw, roll, pitch) against each commanded
+/// joint angle (columns: ψ, θ, φ), the picture a pointing-model user looks at
+/// first. `panels[axis][joint]`. Every panel shares one residual scale, ±1.1 ×
+/// the largest inlier; outliers are red triangles, drawn at the edge when beyond.
+///
+/// ```
+/// use dockcal::plot::{residuals_svg, ResidualPanel};
+/// let p = ResidualPanel { inliers: vec![(0.0, 0.5), (10.0, -0.4)], outliers: vec![(5.0, 60.0)] };
+/// let panels: [[ResidualPanel; 3]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| p.clone()));
+/// let svg = residuals_svg("residuals", &panels).unwrap();
+/// assert!(svg.starts_with("<svg") && svg.contains("yaw residual (arcsec)"));
+/// ```
+pub fn residuals_svg(title: &str, panels: &[[ResidualPanel; 3]; 3]) -> Result<String, PlotError> {
+    let all = || panels.iter().flatten();
+    let inlier_max = all()
+        .flat_map(|p| p.inliers.iter().map(|q| q.1.abs()))
+        .fold(0.0f64, f64::max);
+    let any_max = all()
+        .flat_map(|p| p.outliers.iter().map(|q| q.1.abs()))
+        .fold(inlier_max, f64::max);
+    let lim = 1.1 * if inlier_max > 0.0 { inlier_max } else { any_max.max(1e-3) };
+    let (x0, x1) = all()
+        .flat_map(|p| p.inliers.iter().chain(&p.outliers).map(|q| q.0))
+        .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+    let (x0, x1) = if x0 < x1 { (x0, x1) } else { (x0.min(0.0), x0.max(0.0) + 1.0) };
+    let pad = 0.03 * (x1 - x0);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1200, 900)).into_drawing_area();
+        root.fill(&WHITE).map_err(drawing)?;
+        let caption = format!("{title} (shared scale ±{lim:.3}\"; outliers red, at the edge when beyond)");
+        let root = root.titled(&caption, ("sans-serif", 16)).map_err(drawing)?;
+        let areas = root.split_evenly((3, 3));
+        let axes = ["yaw", "roll", "pitch"];
+        let joints = ["psi_cmd (deg)", "theta_cmd (deg)", "phi_cmd (deg)"];
+        for (idx, area) in areas.iter().enumerate() {
+            let (a, j) = (idx / 3, idx % 3);
+            let p = &panels[a][j];
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d((x0 - pad)..(x1 + pad), -lim..lim)
+                .map_err(drawing)?;
+            chart
+                .configure_mesh()
+                .x_desc(joints[j])
+                .y_desc(format!("{} residual (arcsec)", axes[a]))
+                .draw()
+                .map_err(drawing)?;
+            chart
+                .draw_series(
+                    p.inliers
+                        .iter()
+                        .map(|&(x, y)| Circle::new((x, y), 1, BLUE.mix(0.5).filled())),
+                )
+                .map_err(drawing)?;
+            chart
+                .draw_series(p.outliers.iter().map(|&(x, y)| {
+                    let y = y.clamp(-lim, lim);
+                    TriangleMarker::new((x, y), 4, RED.filled())
+                }))
+                .map_err(drawing)?;
+        }
+        root.present().map_err(drawing)?;
+    }
+    Ok(svg)
+}

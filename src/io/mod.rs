@@ -8,6 +8,7 @@ pub mod log;
 pub mod paper;
 pub mod problem;
 pub mod records;
+pub mod residuals;
 pub mod table;
 
 use std::fmt;

@@ -38,6 +38,13 @@ struct RawProblem {
     paper: RawPaper,
     compensation: Option<Spanned<CompensationSettings>>,
     capture: Option<Spanned<CaptureSettings>>,
+    instrument: Option<RawInstrument>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInstrument {
+    noise_arcsec: Spanned<[f64; 3]>,
 }
 
 #[derive(Deserialize)]
@@ -112,6 +119,9 @@ pub struct Problem {
     pub compensation: CompensationSettings,
     /// Capture-simulation settings (`[capture]`; defaults where absent).
     pub capture: CaptureSettings,
+    /// The attitude instrument's stated noise per axis, yaw, roll, pitch (rad)
+    /// (`[instrument]`, `noise_arcsec`); `None` where absent.
+    pub instrument_noise: Option<[f64; 3]>,
 }
 
 struct Checker<'a> {
@@ -357,6 +367,21 @@ impl Checker<'_> {
         })
     }
 
+    /// `[instrument]`: the stated noise per axis, each in (0, 3600] arcsec.
+    fn instrument(&self, raw: &Option<RawInstrument>) -> Result<Option<[f64; 3]>, IoError> {
+        let Some(i) = raw else { return Ok(None) };
+        let v = &i.noise_arcsec;
+        let n = *v.get_ref();
+        if let Some(bad) = n.iter().find(|x| !(x.is_finite() && **x > 0.0 && **x <= 3600.0)) {
+            return Err(self.err(
+                "instrument.noise_arcsec",
+                v,
+                format!("{bad} is out of range (each of [yaw, roll, pitch] must be in (0, 3600] arcsec)"),
+            ));
+        }
+        Ok(Some(n.map(crate::model::arcsec_to_rad)))
+    }
+
     /// `[rig]` with the sections that describe the rig.
     fn rig(&self, raw: &RawProblem) -> Result<Rig, IoError> {
         let tolerance_arcsec = self.num(
@@ -418,6 +443,7 @@ impl Problem {
         let rig = c.rig(&raw)?;
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
+        let instrument_noise = c.instrument(&raw.instrument)?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
@@ -426,6 +452,7 @@ impl Problem {
             table3: raw.paper.table3.map(|p| base.join(p)),
             compensation,
             capture,
+            instrument_noise,
         })
     }
 }

@@ -1,0 +1,47 @@
+//! The per-row residual file of `dockcal calibrate --residuals`.
+
+use super::{write_atomic, IoError};
+use crate::calibrate::ResidualRow;
+use std::fmt::Write;
+use std::path::Path;
+
+/// The residual file's header: line, pose, residual, studentized residual,
+/// robust weight and outlier flag per axis.
+pub const RESIDUALS_HEADER: &str = "line,psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,\
+yaw_residual_arcsec,roll_residual_arcsec,pitch_residual_arcsec,\
+yaw_studentized,roll_studentized,pitch_studentized,\
+yaw_weight,roll_weight,pitch_weight,yaw_outlier,roll_outlier,pitch_outlier";
+
+/// The residual rows as CSV text (header first).
+///
+/// ```
+/// use dockcal::calibrate::ResidualRow;
+/// use dockcal::model::JointAngles;
+/// let r = ResidualRow { line: 7, cmd: JointAngles::from_deg(1.0, 2.0, 3.0), residual_arcsec: [0.5, -0.25, 0.0],
+///     studentized: [0.5, -0.25, 0.0], weight: [1.0; 3], outlier: [false, true, false] };
+/// let text = dockcal::io::residuals::residuals_csv(&[r]);
+/// assert_eq!(text.lines().nth(1).unwrap(), "7,1,2,3,0.5,-0.25,0,0.5,-0.25,0,1,1,1,0,1,0");
+/// ```
+pub fn residuals_csv(rows: &[ResidualRow]) -> String {
+    let mut s = String::with_capacity(rows.len() * 120 + 256);
+    s.push_str(RESIDUALS_HEADER);
+    s.push('\n');
+    for r in rows {
+        let c = r.cmd.to_array().map(f64::to_degrees);
+        let _ = write!(s, "{},{},{},{}", r.line, c[0], c[1], c[2]);
+        for v in r.residual_arcsec.iter().chain(&r.studentized).chain(&r.weight) {
+            // Shortest text that reads back to the same f64 (residuals to ~1e-12″).
+            let _ = write!(s, ",{v}");
+        }
+        for o in r.outlier {
+            let _ = write!(s, ",{}", o as u8);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Writes [`residuals_csv`] to `path`, atomically.
+pub fn write_residuals(path: &Path, rows: &[ResidualRow]) -> Result<(), IoError> {
+    write_atomic(path, residuals_csv(rows).as_bytes())
+}
