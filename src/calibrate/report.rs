@@ -1269,6 +1269,12 @@ impl CalibrationReport {
             "calibration: {} rows, model {}, loss {}, weighting: {}",
             self.n_rows, self.model, self.loss, self.weighting
         )?;
+        if let (Some(n), Some(c)) = (self.noise_source, self.covariance_method) {
+            let stated = self.instrument_noise_arcsec.map_or(String::new(), |v| {
+                format!(" (yaw {}\", roll {}\", pitch {}\")", v.yaw, v.roll, v.pitch)
+            });
+            writeln!(f, "noise: {n}{stated}; covariance: {c}")?;
+        }
         writeln!(
             f,
             "status: {} ({} iterations; {}; final cost {:.6e}; condition number {:.3e})",
@@ -1336,6 +1342,18 @@ impl CalibrationReport {
                 } else {
                     "NOT consistent with the sigmas"
                 }
+            )?;
+        }
+        for c in &self.chi2_per_axis {
+            writeln!(
+                f,
+                "chi-square, {}: {:.1} on {:.0} dof, p = {:.3}, noise {:.2} x stated ({})",
+                c.axis,
+                c.chi2.unwrap_or(f64::INFINITY),
+                c.dof,
+                or_nan(c.p_value),
+                or_nan(c.noise_ratio),
+                if c.consistent { "consistent" } else { "NOT consistent" }
             )?;
         }
         for l in &self.lack_of_fit {

@@ -3,9 +3,10 @@
 use anyhow::{Context, Result};
 use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, LogOptions};
-use dockcal::io::write_atomic;
+use dockcal::io::{write_atomic, Problem};
 use dockcal::model::{ModelKind, Param};
-use std::path::PathBuf;
+use dockcal::plot::{residuals_svg, ResidualPanel};
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone)]
 pub struct Args {
@@ -14,6 +15,15 @@ pub struct Args {
     /// Where to write the calibration JSON.
     #[arg(long, default_value = "out/calibration.json")]
     out: PathBuf,
+    /// Problem file whose `[instrument]` section gives the stated noise (see --noise-arcsec).
+    #[arg(long)]
+    problem: Option<PathBuf>,
+    /// Write one row per log row: line, pose, residuals (arcsec), studentized residuals, weights, outlier flags.
+    #[arg(long, value_name = "FILE.csv")]
+    residuals: Option<PathBuf>,
+    /// Draw the residuals per axis against psi, theta and phi (SVG).
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
     #[command(flatten)]
     pub fit: FitArgs,
 }
@@ -25,8 +35,14 @@ pub struct FitArgs {
     #[arg(long, default_value = "exact")]
     pub model: ModelKind,
     /// Loss: squared, huber or cauchy (robust losses scale residuals by the MAD).
-    #[arg(long, default_value = "squared")]
-    pub loss: Loss,
+    /// Default: squared for `calibrate`, huber for `run`.
+    #[arg(long)]
+    pub loss: Option<Loss>,
+    /// The instrument's stated noise (arcsec, 1 sigma): one value or yaw,roll,pitch.
+    /// Weights the fit as absolute and tests each axis by chi-square; overrides the
+    /// problem file's `[instrument]`.
+    #[arg(long, value_name = "ARCSEC[,ARCSEC,ARCSEC]")]
+    pub noise_arcsec: Option<String>,
     /// Hold a parameter at a value: NAME=VALUE, VALUE in arcsec (or with a `deg` or `rad` suffix). Repeatable.
     #[arg(long = "fix", value_name = "NAME=VALUE")]
     pub fix: Vec<String>,
@@ -64,13 +80,52 @@ fn parse_angle(v: &str) -> Result<f64> {
     Ok(x * scale)
 }
 
+/// Parses `--noise-arcsec`: one value for all three axes or yaw,roll,pitch (rad out).
+fn parse_noise(v: &str) -> Result<[f64; 3]> {
+    let parts: Vec<&str> = v.split(',').map(str::trim).collect();
+    let nums = parts
+        .iter()
+        .map(|p| {
+            let x: f64 = p
+                .parse()
+                .with_context(|| format!("--noise-arcsec `{v}`: `{p}` is not a number"))?;
+            anyhow::ensure!(
+                x.is_finite() && x > 0.0 && x <= 3600.0,
+                "--noise-arcsec `{v}`: {x} is out of range (expected (0, 3600] arcsec)"
+            );
+            Ok(dockcal::model::arcsec_to_rad(x))
+        })
+        .collect::<Result<Vec<f64>>>()?;
+    match nums[..] {
+        [a] => Ok([a; 3]),
+        [a, b, c] => Ok([a, b, c]),
+        _ => anyhow::bail!("--noise-arcsec `{v}`: expected one value or three (yaw,roll,pitch)"),
+    }
+}
+
+/// What the caller of [`fit`] adds to the options.
+pub struct FitContext {
+    /// The loss when `--loss` is not given.
+    pub default_loss: Loss,
+    /// The problem file's `[instrument]` noise (rad), if any.
+    pub instrument_noise: Option<[f64; 3]>,
+    /// Keep per-row residuals (for `--residuals` and the plot).
+    pub keep_residuals: bool,
+}
+
 impl FitArgs {
-    pub fn settings(&self) -> Result<CalibrationSettings> {
+    pub fn settings(&self, ctx: &FitContext) -> Result<CalibrationSettings> {
+        let noise = match &self.noise_arcsec {
+            Some(v) => Some(parse_noise(v)?),
+            None => ctx.instrument_noise,
+        };
         let mut s = CalibrationSettings {
             model: self.model,
-            loss: self.loss,
+            loss: self.loss.unwrap_or(ctx.default_loss),
             max_iterations: self.max_iterations,
             outlier_threshold: self.outlier_threshold,
+            instrument_noise: noise,
+            keep_residuals: ctx.keep_residuals,
             ..Default::default()
         };
         for f in &self.fix {
@@ -93,8 +148,10 @@ impl FitArgs {
 pub const EXIT_UNDETERMINED: u8 = 3;
 
 /// Reads, fits, prints; returns the report (undetermined reports are returned too).
-pub fn fit(log: &std::path::Path, fa: &FitArgs) -> Result<CalibrationReport> {
-    let settings = fa.settings().map_err(|e| crate::usage(format!("{e:#}")))?;
+pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationReport> {
+    let settings = fa
+        .settings(ctx)
+        .map_err(|e| crate::usage(format!("{e:#}")))?;
     let log_data = read_log(
         log,
         LogOptions {
@@ -136,8 +193,61 @@ pub fn fit(log: &std::path::Path, fa: &FitArgs) -> Result<CalibrationReport> {
     Ok(rep)
 }
 
+/// At most this many rows are drawn per panel (every k-th row), outliers always.
+const PLOT_ROWS: usize = 20_000;
+
+/// The residual plot's panels, `[axis][joint]`, from the report's residual rows.
+pub fn residual_panels(rep: &CalibrationReport) -> [[ResidualPanel; 3]; 3] {
+    let mut panels: [[ResidualPanel; 3]; 3] = Default::default();
+    let stride = rep.residuals.len().div_ceil(PLOT_ROWS).max(1);
+    for (i, r) in rep.residuals.iter().enumerate() {
+        let pose = r.cmd.to_deg();
+        for ax in 0..3 {
+            if !(r.outlier[ax] || i % stride == 0) {
+                continue;
+            }
+            for j in 0..3 {
+                let p = (pose[j], r.residual_arcsec[ax]);
+                let panel = &mut panels[ax][j];
+                if r.outlier[ax] {
+                    panel.outliers.push(p);
+                } else {
+                    panel.inliers.push(p);
+                }
+            }
+        }
+    }
+    panels
+}
+
+/// Draws the residual plot of a report fitted with residual rows.
+pub fn write_residual_plot(rep: &CalibrationReport, path: &Path) -> Result<()> {
+    let title = format!(
+        "calibration residuals, {} rows, loss {}{}",
+        rep.n_rows,
+        rep.loss,
+        if rep.residuals.len() > PLOT_ROWS {
+            format!(" (every {}th row drawn)", rep.residuals.len().div_ceil(PLOT_ROWS))
+        } else {
+            String::new()
+        }
+    );
+    let svg = residuals_svg(&title, &residual_panels(rep))?;
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<u8> {
-    let rep = fit(&a.log, &a.fit)?;
+    let instrument_noise = match &a.problem {
+        Some(p) => Problem::load(p)?.instrument_noise,
+        None => None,
+    };
+    let ctx = FitContext {
+        default_loss: Loss::Squared,
+        instrument_noise,
+        keep_residuals: a.residuals.is_some() || a.plot.is_some(),
+    };
+    let rep = fit(&a.log, &a.fit, &ctx)?;
     print!("{rep}");
     if !rep.is_determined() {
         eprintln!(
@@ -148,5 +258,13 @@ pub fn run(a: Args) -> Result<u8> {
     }
     write_atomic(&a.out, rep.to_json().as_bytes())?;
     println!("wrote {}", a.out.display());
+    if let Some(p) = &a.residuals {
+        dockcal::io::residuals::write_residuals(p, &rep.residuals)?;
+        println!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.plot {
+        write_residual_plot(&rep, p)?;
+        println!("wrote {}", p.display());
+    }
     Ok(0)
 }

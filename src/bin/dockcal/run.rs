@@ -1,6 +1,6 @@
 //! `dockcal run`: calibrate, compensate and verify in one go.
 
-use crate::calibrate::{fit, FitArgs, EXIT_UNDETERMINED};
+use crate::calibrate::{fit, write_residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
 use crate::compensate::{make_table, print_verification, write_heatmaps, SettingsArgs};
 use anyhow::Result;
 use dockcal::io::{write_atomic, Problem};
@@ -27,7 +27,15 @@ pub struct Args {
 pub fn run(a: Args) -> Result<u8> {
     let problem = Problem::load(&a.problem)?;
     println!("== calibrate {}", a.log.display());
-    let rep = fit(&a.log, &a.fit)?;
+    let ctx = FitContext {
+        default_loss: dockcal::calibrate::Loss::Huber,
+        instrument_noise: problem.instrument_noise,
+        keep_residuals: true,
+    };
+    let rep = fit(&a.log, &a.fit, &ctx)?;
+    if a.fit.loss.is_none() {
+        println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
+    }
     print!("{rep}");
     if !rep.is_determined() {
         eprintln!(
@@ -38,6 +46,8 @@ pub fn run(a: Args) -> Result<u8> {
     }
     let cal = a.out.join("calibration.json");
     write_atomic(&cal, rep.to_json().as_bytes())?;
+    let residual_svg = a.out.join("residuals.svg");
+    write_residual_plot(&rep, &residual_svg)?;
     println!("\n== compensate");
     let table = a.out.join("compensation.csv");
     let v = make_table(&cal, &rep, &problem, &a.comp, &table)?;
@@ -56,8 +66,9 @@ pub fn run(a: Args) -> Result<u8> {
         );
     }
     println!(
-        "wrote {}, {}, {}, {}",
+        "wrote {}, {}, {}, {}, {}",
         cal.display(),
+        residual_svg.display(),
         table.display(),
         table.with_extension("json").display(),
         svg.display()
