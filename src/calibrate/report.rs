@@ -1270,8 +1270,17 @@ impl CalibrationReport {
             self.n_rows, self.model, self.loss, self.weighting
         )?;
         if let (Some(n), Some(c)) = (self.noise_source, self.covariance_method) {
+            let short = |x: f64| {
+                let t = format!("{x:.6}");
+                t.trim_end_matches('0').trim_end_matches('.').to_string()
+            };
             let stated = self.instrument_noise_arcsec.map_or(String::new(), |v| {
-                format!(" (yaw {}\", roll {}\", pitch {}\")", v.yaw, v.roll, v.pitch)
+                format!(
+                    " (yaw {}\", roll {}\", pitch {}\")",
+                    short(v.yaw),
+                    short(v.roll),
+                    short(v.pitch)
+                )
             });
             writeln!(f, "noise: {n}{stated}; covariance: {c}")?;
         }
