@@ -250,17 +250,27 @@ pub fn residuals_svg(title: &str, panels: &[[ResidualPanel; 3]; 3]) -> Result<St
     let any_max = all()
         .flat_map(|p| p.outliers.iter().map(|q| q.1.abs()))
         .fold(inlier_max, f64::max);
-    let lim = 1.1 * if inlier_max > 0.0 { inlier_max } else { any_max.max(1e-3) };
+    let lim = 1.1
+        * if inlier_max > 0.0 {
+            inlier_max
+        } else {
+            any_max.max(1e-3)
+        };
     let (x0, x1) = all()
         .flat_map(|p| p.inliers.iter().chain(&p.outliers).map(|q| q.0))
         .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    let (x0, x1) = if x0 < x1 { (x0, x1) } else { (x0.min(0.0), x0.max(0.0) + 1.0) };
+    let (x0, x1) = if x0 < x1 {
+        (x0, x1)
+    } else {
+        (x0.min(0.0), x0.max(0.0) + 1.0)
+    };
     let pad = 0.03 * (x1 - x0);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1200, 900)).into_drawing_area();
         root.fill(&WHITE).map_err(drawing)?;
-        let caption = format!("{title} (shared scale ±{lim:.3}\"; outliers red, at the edge when beyond)");
+        let caption =
+            format!("{title} (shared scale ±{lim:.3}\"; outliers red, at the edge when beyond)");
         let root = root.titled(&caption, ("sans-serif", 16)).map_err(drawing)?;
         let areas = root.split_evenly((3, 3));
         let axes = ["yaw", "roll", "pitch"];

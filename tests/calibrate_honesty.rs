@@ -215,14 +215,22 @@ fn instrument_noise_catches_a_model_that_does_not_fit() {
     assert!((2.2..2.8).contains(&ratio), "{ratio}");
     assert!(rep.chi2_per_axis[1].consistent && rep.chi2_per_axis[2].consistent);
     let w = rep.warnings.join("\n");
-    assert!(w.contains("the yaw residuals are") && w.contains(&format!("{ratio:.2} times the instrument's stated noise")), "{w}");
+    assert!(
+        w.contains("the yaw residuals are")
+            && w.contains(&format!("{ratio:.2} times the instrument's stated noise")),
+        "{w}"
+    );
     // The χ² itself, recomputed from the residual rows.
     let s = CalibrationSettings {
         keep_residuals: true,
         ..s
     };
     let rep = calibrate(&log.rows, &s).unwrap();
-    let chi2: f64 = rep.residuals.iter().map(|r| r.residual_arcsec[0].powi(2)).sum();
+    let chi2: f64 = rep
+        .residuals
+        .iter()
+        .map(|r| r.residual_arcsec[0].powi(2))
+        .sum();
     assert!((chi2 - rep.chi2_per_axis[0].chi2.unwrap()).abs() < 1e-6 * chi2);
 }
 
@@ -248,15 +256,18 @@ fn sandwich_matches_a_covariance_formed_in_the_test() {
     let sigma = arcsec_to_rad(1.0);
     let (mut a, mut b) = (DMatrix::<f64>::zeros(5, 5), DMatrix::<f64>::zeros(5, 5));
     let (mut s1, mut s2, mut m) = (0.0, 0.0, 0.0);
+    #[allow(clippy::needless_range_loop)]
     for (row, res) in log.rows.iter().zip(&rep.residuals) {
         let h = 1e-7;
         let jac: Vec<[f64; 3]> = (0..5)
             .map(|k| {
                 let mut p = rep.params.to_array();
                 p[k] += h;
-                let up = dockcal::model::ModelKind::Exact.attitude(&RigParams::from_array(p), &row.cmd);
+                let up =
+                    dockcal::model::ModelKind::Exact.attitude(&RigParams::from_array(p), &row.cmd);
                 p[k] -= 2.0 * h;
-                let dn = dockcal::model::ModelKind::Exact.attitude(&RigParams::from_array(p), &row.cmd);
+                let dn =
+                    dockcal::model::ModelKind::Exact.attitude(&RigParams::from_array(p), &row.cmd);
                 let d = up.minus(&dn);
                 [d[0] / (2.0 * h), d[1] / (2.0 * h), d[2] / (2.0 * h)]
             })
@@ -280,6 +291,10 @@ fn sandwich_matches_a_covariance_formed_in_the_test() {
     for i in 0..5 {
         let mine = dockcal::model::rad_to_arcsec(cov[(i, i)].sqrt());
         let theirs = rep.parameters[Param::ALL[i]].std_arcsec.unwrap();
-        assert!((mine - theirs).abs() < 1e-3 * theirs, "{}: {mine} vs {theirs}", Param::ALL[i]);
+        assert!(
+            (mine - theirs).abs() < 1e-3 * theirs,
+            "{}: {mine} vs {theirs}",
+            Param::ALL[i]
+        );
     }
 }

@@ -34,11 +34,11 @@ mod report;
 pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
 pub use lm::Termination;
+pub use report::CovarianceMethod;
 pub use report::{
     t95, AxisChi2, CalibrationReport, Chi2Check, Identifiability, LackOfFit, NoiseSource, Outlier,
     ReportError, ResidualRow, Weighting,
 };
-pub use report::CovarianceMethod;
 
 use crate::model::{ModelKind, Param, RigParams};
 use crate::rig::Measurement;

@@ -904,7 +904,7 @@ fn sandwich(inp: &Inputs<'_, '_>) -> Option<DMatrix<f64>> {
     let ainv = pick(&a).cholesky()?.inverse();
     let m = inp.n_residuals as f64;
     let mean = s1 / m;
-    if !(mean > 0.0) {
+    if mean.is_nan() || mean <= 0.0 {
         return None;
     }
     let var = (s2 / m - mean * mean).max(0.0);
@@ -1166,6 +1166,15 @@ fn covariance(
     }
 }
 
+/// The robust scale as reported: σ units with known noise, else arcsec (u·σ_axis).
+fn reported_robust_scale(inp: &Inputs<'_, '_>, scale: [f64; 3]) -> [f64; 3] {
+    if inp.noise.is_absolute() {
+        scale
+    } else {
+        std::array::from_fn(|ax| rad_to_arcsec(scale[ax] / inp.problem.axis_weight[ax].sqrt()))
+    }
+}
+
 /// Builds the report of a finished fit, stage by stage.
 pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, CalibrationError> {
     let k = inp.free.len() as f64;
@@ -1201,14 +1210,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     } else {
         Vec::new()
     };
-    let robust_scale = if inp.noise.is_absolute() {
-        robust_scale
-    } else {
-        // in arcsec: u·σ_axis
-        std::array::from_fn(|ax| {
-            rad_to_arcsec(robust_scale[ax] / inp.problem.axis_weight[ax].sqrt())
-        })
-    };
+    let robust_scale = reported_robust_scale(&inp, robust_scale);
     let absolute_std = inp.noise.is_absolute() && method != CovarianceMethod::Sandwich;
     Ok(CalibrationReport {
         parameters,
@@ -1235,7 +1237,11 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         source_log: None,
         noise_source: Some(inp.noise),
         instrument_noise_arcsec: (inp.noise == NoiseSource::Instrument)
-            .then(|| inp.settings.instrument_noise.map(|n| AxisValues::new(n.map(rad_to_arcsec))))
+            .then(|| {
+                inp.settings
+                    .instrument_noise
+                    .map(|n| AxisValues::new(n.map(rad_to_arcsec)))
+            })
             .flatten(),
         covariance_method: Some(method),
         chi2_per_axis,
@@ -1362,7 +1368,11 @@ impl CalibrationReport {
                 c.dof,
                 or_nan(c.p_value),
                 or_nan(c.noise_ratio),
-                if c.consistent { "consistent" } else { "NOT consistent" }
+                if c.consistent {
+                    "consistent"
+                } else {
+                    "NOT consistent"
+                }
             )?;
         }
         for l in &self.lack_of_fit {

@@ -372,7 +372,10 @@ impl Checker<'_> {
         let Some(i) = raw else { return Ok(None) };
         let v = &i.noise_arcsec;
         let n = *v.get_ref();
-        if let Some(bad) = n.iter().find(|x| !(x.is_finite() && **x > 0.0 && **x <= 3600.0)) {
+        if let Some(bad) = n
+            .iter()
+            .find(|x| !(x.is_finite() && **x > 0.0 && **x <= 3600.0))
+        {
             return Err(self.err(
                 "instrument.noise_arcsec",
                 v,

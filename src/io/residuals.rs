@@ -29,7 +29,12 @@ pub fn residuals_csv(rows: &[ResidualRow]) -> String {
     for r in rows {
         let c = r.cmd.to_array().map(f64::to_degrees);
         let _ = write!(s, "{},{},{},{}", r.line, c[0], c[1], c[2]);
-        for v in r.residual_arcsec.iter().chain(&r.studentized).chain(&r.weight) {
+        for v in r
+            .residual_arcsec
+            .iter()
+            .chain(&r.studentized)
+            .chain(&r.weight)
+        {
             // Shortest text that reads back to the same f64 (residuals to ~1e-12″).
             let _ = write!(s, ",{v}");
         }

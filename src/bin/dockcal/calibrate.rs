@@ -202,13 +202,12 @@ pub fn residual_panels(rep: &CalibrationReport) -> [[ResidualPanel; 3]; 3] {
     let stride = rep.residuals.len().div_ceil(PLOT_ROWS).max(1);
     for (i, r) in rep.residuals.iter().enumerate() {
         let pose = r.cmd.to_deg();
-        for ax in 0..3 {
+        for (ax, row) in panels.iter_mut().enumerate() {
             if !(r.outlier[ax] || i % stride == 0) {
                 continue;
             }
-            for j in 0..3 {
-                let p = (pose[j], r.residual_arcsec[ax]);
-                let panel = &mut panels[ax][j];
+            for (panel, &x) in row.iter_mut().zip(&pose) {
+                let p = (x, r.residual_arcsec[ax]);
                 if r.outlier[ax] {
                     panel.outliers.push(p);
                 } else {
@@ -227,7 +226,10 @@ pub fn write_residual_plot(rep: &CalibrationReport, path: &Path) -> Result<()> {
         rep.n_rows,
         rep.loss,
         if rep.residuals.len() > PLOT_ROWS {
-            format!(" (every {}th row drawn)", rep.residuals.len().div_ceil(PLOT_ROWS))
+            format!(
+                " (every {}th row drawn)",
+                rep.residuals.len().div_ceil(PLOT_ROWS)
+            )
         } else {
             String::new()
         }
