@@ -549,7 +549,7 @@ mod tests {
             format!(
                 "p.toml:{line}:2: unknown field `inertiaa`, expected one of `rig`, `envelope`, \
                  `joint_range`, `groups`, `friction`, `contact`, `inertia`, `paper`, \
-                 `compensation`, `capture`"
+                 `compensation`, `capture`, `instrument`"
             )
         );
         let t: String = paper_text()

@@ -27,7 +27,8 @@ pub fn residuals_csv(rows: &[ResidualRow]) -> String {
     s.push_str(RESIDUALS_HEADER);
     s.push('\n');
     for r in rows {
-        let c = r.cmd.to_array().map(f64::to_degrees);
+        // Poses to 1e-10 deg (the radian round trip leaves ...0000000004 otherwise).
+        let c = r.cmd.to_deg().map(|d| (d * 1e10).round() / 1e10);
         let _ = write!(s, "{},{},{},{}", r.line, c[0], c[1], c[2]);
         for v in r
             .residual_arcsec
