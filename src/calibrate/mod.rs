@@ -359,6 +359,14 @@ pub enum CalibrationError {
     /// Every parameter is fixed.
     #[error("every parameter is fixed: nothing to fit")]
     NothingToFit,
+    /// The per-row statistics of the report do not fit in memory.
+    #[error("the log's {rows} rows need {bytes} more bytes for the residual statistics than can be allocated; split the log or fit on a machine with more memory")]
+    OutOfMemory {
+        /// Rows.
+        rows: usize,
+        /// Bytes asked for.
+        bytes: usize,
+    },
     /// The solver failed in one stage of the fit.
     #[error("the least-squares solver failed in the {stage} stage: {message}")]
     Solver {

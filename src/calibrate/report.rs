@@ -648,29 +648,39 @@ struct RowStat {
 
 /// Stage 3, the residual pass: normalised residuals and, with a covariance,
 /// leverages (robustly weighted) of every row.
-fn residual_pass(inp: &Inputs<'_, '_>, ainv5: Option<&SMatrix<f64, 5, 5>>) -> Vec<RowStat> {
+/// The allocation is tried first, so that a log too large for memory is an
+/// error ([`CalibrationError::OutOfMemory`]) rather than an abort.
+fn residual_pass(
+    inp: &Inputs<'_, '_>,
+    ainv5: Option<&SMatrix<f64, 5, 5>>,
+) -> Result<Vec<RowStat>, CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
-    inp.rows
-        .par_iter()
-        .map(|m| {
-            let (r, j) = pr.residual(&inp.estimate, m);
-            let sw = pr.sqrt_w(m);
-            let mut st = RowStat {
-                u: [0.0; 3],
-                h: [0.0; 3],
-            };
-            for ax in 0..3 {
-                st.u[ax] = r[ax] * sw[ax];
-                if let Some(ai) = ainv5 {
-                    let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
-                    let (_, omega) = pr.loss.rho_weight(st.u[ax], tuning * pr.scale[ax]);
-                    st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
-                }
+    let mut out = Vec::new();
+    out.try_reserve_exact(inp.rows.len())
+        .map_err(|_| CalibrationError::OutOfMemory {
+            rows: inp.rows.len(),
+            bytes: inp.rows.len() * std::mem::size_of::<RowStat>(),
+        })?;
+    let stats = inp.rows.par_iter().map(|m| {
+        let (r, j) = pr.residual(&inp.estimate, m);
+        let sw = pr.sqrt_w(m);
+        let mut st = RowStat {
+            u: [0.0; 3],
+            h: [0.0; 3],
+        };
+        for ax in 0..3 {
+            st.u[ax] = r[ax] * sw[ax];
+            if let Some(ai) = ainv5 {
+                let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
+                let (_, omega) = pr.loss.rho_weight(st.u[ax], tuning * pr.scale[ax]);
+                st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
             }
-            st
-        })
-        .collect()
+        }
+        st
+    });
+    out.par_extend(stats);
+    Ok(out)
 }
 
 /// The RMS of the raw residuals (arcsec, u / √w) and the robust scale of the
@@ -1182,7 +1192,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     let determined = ident.undetermined.is_empty();
     let ainv = inverse_normal(&inp.normal.jtwj, determined);
     let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
-    let stats = residual_pass(&inp, ainv5.as_ref());
+    let stats = residual_pass(&inp, ainv5.as_ref())?;
     let (rms, robust_scale) = residual_scales(&inp, &stats);
     let m = inp.n_residuals as f64;
     let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
