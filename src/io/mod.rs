@@ -9,6 +9,7 @@ pub mod output;
 pub mod paper;
 pub mod problem;
 pub mod records;
+pub mod residuals;
 pub mod table;
 
 use std::fmt;

@@ -1,6 +1,6 @@
 //! `dockcal run`: calibrate, compensate and verify in one go.
 
-use crate::calibrate::{fit, FitArgs, EXIT_UNDETERMINED};
+use crate::calibrate::{fit, residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
 use crate::compensate::{
     command_line, make_table, print_verification, settings, table_files, write_heatmaps,
     SettingsArgs,
@@ -31,21 +31,31 @@ pub fn run(a: Args) -> Result<u8> {
     let cal = a.out.join("calibration.json");
     let table = a.out.join("compensation.csv");
     let svg = a.out.join("verify_heatmaps.svg");
+    let residual_svg = a.out.join("residuals.svg");
     let command = command_line();
     let files = table_files(&table, &cal, &command, &a.comp);
     let mut set = crate::outputs(&[&a.log, &a.problem], &[&cal])?;
     files.declare(&mut set)?;
     set.declare(&svg)?;
+    set.declare(&residual_svg)?;
     crate::print_notes(&set);
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     // Every setting is checked before the fit, so that bad input fails at once.
     settings(&problem, &a.comp)?;
+    let ctx = FitContext {
+        default_loss: dockcal::calibrate::Loss::Huber,
+        instrument_noise: problem.instrument_noise,
+        keep_residuals: true,
+    };
     a.fit
-        .settings()
+        .settings(&ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
     println!("== calibrate {}", a.log.display());
-    let rep = fit(&a.log, &a.fit)?;
+    let rep = fit(&a.log, &a.fit, &ctx)?;
+    if a.fit.loss.is_none() {
+        println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
+    }
     print!("{rep}");
     if !rep.is_determined() {
         eprintln!(
@@ -55,6 +65,7 @@ pub fn run(a: Args) -> Result<u8> {
         return Ok(EXIT_UNDETERMINED);
     }
     set.stage(&cal, rep.to_json().into_bytes())?;
+    set.stage(&residual_svg, residual_plot(&rep)?.into_bytes())?;
     println!("\n== compensate");
     let v = make_table(&cal, &rep, &problem, &a.comp, &table, &mut set)?;
     println!("\n== verify");
@@ -72,8 +83,9 @@ pub fn run(a: Args) -> Result<u8> {
         );
     }
     println!(
-        "wrote {}, {}, {}, {}",
+        "wrote {}, {}, {}, {}, {}",
         cal.display(),
+        residual_svg.display(),
         table.display(),
         table.with_extension("json").display(),
         svg.display()
