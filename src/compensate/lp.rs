@@ -23,7 +23,9 @@ crate::named_enum! {
     pub enum SolveStage ("solve stage") {
         /// The first stage: minimise the worst case (sequential convex programming).
         Worst = "worst case",
-        /// The second stage: hold the worst case, lower the interior.
+        /// The second stage: hold the worst case, lower each axis's worst case.
+        AxisWorst = "axis worst",
+        /// The third stage: hold both, lower the interior (the mean).
         Interior = "interior",
     }
 }
@@ -38,7 +40,8 @@ impl SolveStage {
     pub const fn describe(&self) -> &'static str {
         match self {
             SolveStage::Worst => "worst case (first stage)",
-            SolveStage::Interior => "interior (second stage)",
+            SolveStage::AxisWorst => "per-axis worst case (second stage)",
+            SolveStage::Interior => "interior (third stage)",
         }
     }
 }
@@ -124,10 +127,19 @@ pub(crate) struct PointLin {
 pub(crate) enum Program {
     /// Minimise the worst case.
     Worst,
-    /// Hold the worst case at `hold` (arcsec) and minimise the sum of per-point bounds.
+    /// Hold the worst case at `hold` (arcsec) and minimise the weighted sum of the
+    /// per-axis worst cases.
+    AxisWorst {
+        /// The worst case to hold (arcsec).
+        hold: f64,
+    },
+    /// Hold the worst case at `hold` and each axis's worst case at `axis_hold` (arcsec),
+    /// and minimise the mean of the per-point bounds.
     Interior {
         /// The worst case to hold (arcsec).
         hold: f64,
+        /// Each axis's worst case to hold (arcsec).
+        axis_hold: [f64; 3],
     },
 }
 
@@ -136,6 +148,7 @@ impl Program {
     pub(crate) fn stage(self) -> SolveStage {
         match self {
             Program::Worst => SolveStage::Worst,
+            Program::AxisWorst { .. } => SolveStage::AxisWorst,
             Program::Interior { .. } => SolveStage::Interior,
         }
     }
@@ -156,6 +169,8 @@ pub(crate) struct LpInput<'a> {
     pub objective: Objective,
     pub program: Program,
     pub max_iter: u32,
+    /// Per point and axis, the largest |error| allowed (arcsec): no axis worse. `None`: no caps.
+    pub caps: Option<&'a [[f64; 3]]>,
 }
 
 /// One program's solution.
@@ -223,7 +238,7 @@ struct Layout {
     nu: usize,
     /// All variables.
     n: usize,
-    /// Bound variables per point (0: one shared bound).
+    /// Bound variables per point (0: shared bounds).
     extra_per_point: usize,
     program: Program,
 }
@@ -234,6 +249,7 @@ impl Layout {
         let m = inp.points.len();
         let (n_extra, extra_per_point) = match (inp.program, inp.objective) {
             (Program::Worst, _) => (1, 0),
+            (Program::AxisWorst { .. }, _) => (3, 0),
             (Program::Interior { .. }, Objective::Axis) => (3 * m, 3),
             (Program::Interior { .. }, Objective::Angle) => (m, 1),
         };
@@ -249,17 +265,20 @@ impl Layout {
     fn bound_var(&self, j: usize, a: usize) -> usize {
         match self.program {
             Program::Worst => self.nu,
+            Program::AxisWorst { .. } => self.nu + a,
             Program::Interior { .. } => {
                 self.nu + j * self.extra_per_point + if self.extra_per_point == 3 { a } else { 0 }
             }
         }
     }
 
-    /// The linear cost: the shared bound, or the mean of the per-point bounds.
-    fn cost(&self, m: usize) -> Vec<f64> {
+    /// The linear cost: the shared bound, the weighted per-axis bounds, or the mean of the
+    /// per-point bounds.
+    fn cost(&self, m: usize, weights: [f64; 3]) -> Vec<f64> {
         let mut q = vec![0.0; self.n];
         match self.program {
             Program::Worst => q[self.nu] = 1.0,
+            Program::AxisWorst { .. } => q[self.nu..].copy_from_slice(&weights),
             Program::Interior { .. } => q[self.nu..].iter_mut().for_each(|v| *v = 1.0 / m as f64),
         }
         q
@@ -298,23 +317,64 @@ fn push_node_rows(rows: &mut Rows, inp: &LpInput<'_>, nu: usize) {
     }
 }
 
-/// The per-axis bounds ±w·e ≤ t of the axis objective.
+/// The two rows ±scale·(konst + terms·U) − var ≤ rhs (no `var`: a constant bound).
+fn push_abs(
+    rows: &mut Rows,
+    (konst, terms): &(f64, Vec<(usize, f64)>),
+    scale: f64,
+    var: Option<usize>,
+    rhs: f64,
+) {
+    for sign in [1.0, -1.0] {
+        let f = sign * scale;
+        rows.push(
+            terms
+                .iter()
+                .map(|&(v, c)| (v, f * c))
+                .chain(var.map(|t| (t, -1.0))),
+            rhs - f * konst,
+        );
+    }
+}
+
+/// The per-axis rows: the objective's bounds (axis objective), the holds of the later
+/// stages and the caps that keep every axis from getting worse.
 fn push_axis_rows(rows: &mut Rows, inp: &LpInput<'_>, lay: &Layout) {
-    rows.family("per-axis error bounds");
+    rows.family("per-axis error bounds, holds and no-axis-worse caps");
     for (j, p) in inp.points.iter().enumerate() {
         for a in 0..3 {
-            let (konst, terms) = error_terms(p, a);
+            let lin = error_terms(p, a);
             let w = inp.weights[a];
+            let cap = inp.caps.map_or(f64::INFINITY, |c| c[j][a]);
             let t = lay.bound_var(j, a);
-            // ±w·(konst + terms·U) ≤ t
-            rows.push(
-                terms.iter().map(|&(v, c)| (v, w * c)).chain([(t, -1.0)]),
-                -w * konst,
-            );
-            rows.push(
-                terms.iter().map(|&(v, c)| (v, -w * c)).chain([(t, -1.0)]),
-                w * konst,
-            );
+            match (inp.program, inp.objective) {
+                (Program::Worst, Objective::Axis) | (Program::Interior { .. }, Objective::Axis) => {
+                    push_abs(rows, &lin, w, Some(t), 0.0);
+                    if cap.is_finite() && inp.program == Program::Worst {
+                        push_abs(rows, &lin, 1.0, None, cap);
+                    }
+                }
+                (Program::Worst, Objective::Angle) => {
+                    if cap.is_finite() {
+                        push_abs(rows, &lin, 1.0, None, cap);
+                    }
+                }
+                (Program::AxisWorst { hold }, _) => {
+                    push_abs(rows, &lin, 1.0, Some(t), 0.0);
+                    let held = if inp.objective == Objective::Axis {
+                        hold / w
+                    } else {
+                        f64::INFINITY
+                    };
+                    let c = cap.min(held);
+                    if c.is_finite() {
+                        push_abs(rows, &lin, 1.0, None, c);
+                    }
+                }
+                (Program::Interior { axis_hold, .. }, Objective::Angle) => {
+                    push_abs(rows, &lin, 1.0, None, cap.min(axis_hold[a]));
+                }
+            }
         }
     }
 }
@@ -329,8 +389,10 @@ fn push_angle_cones(
     rows.family("rotation-angle bounds (second-order cones)");
     for (j, p) in inp.points.iter().enumerate() {
         // s = (t, ω) with ω = R·(konst + terms·U): rows give b − A x = s.
-        let t = lay.bound_var(j, 0);
-        rows.push([(t, -1.0)], 0.0);
+        match inp.program {
+            Program::AxisWorst { hold } => rows.push([], hold),
+            _ => rows.push([(lay.bound_var(j, 0), -1.0)], 0.0),
+        }
         let lin: Vec<(f64, Vec<(usize, f64)>)> = (0..3).map(|a| error_terms(p, a)).collect();
         for r in 0..3 {
             let konst: f64 = (0..3).map(|a| p.rot[(r, a)] * lin[a].0).sum();
@@ -351,13 +413,19 @@ fn constraints(inp: &LpInput<'_>, lay: &Layout) -> (Rows, Vec<SupportedConeT<f64
     let mut rows = Rows::new();
     let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
     push_node_rows(&mut rows, inp, lay.nu);
-    if inp.objective == Objective::Axis {
-        push_axis_rows(&mut rows, inp, lay);
-    }
-    if let Program::Interior { hold } = inp.program {
-        rows.family("worst-case hold (second stage)");
+    push_axis_rows(&mut rows, inp, lay);
+    if let Program::Interior { hold, axis_hold } = inp.program {
+        rows.family("worst-case holds (third stage)");
         for v in lay.nu..lay.n {
-            rows.push([(v, 1.0)], hold);
+            let (j, a) = ((v - lay.nu) / 3, (v - lay.nu) % 3);
+            let bound = if inp.objective == Objective::Axis {
+                let w = inp.weights[a];
+                let cap = inp.caps.map_or(f64::INFINITY, |c| c[j][a]);
+                hold.min(w * axis_hold[a]).min(w * cap)
+            } else {
+                hold
+            };
+            rows.push([(v, 1.0)], bound);
         }
     }
     cones.push(SupportedConeT::NonnegativeConeT(rows.b.len()));
@@ -413,7 +481,7 @@ fn failure(rows: &Rows, sol: &DefaultSolution<f64>, stage: SolveStage) -> Compen
 /// Builds and solves one program. Offsets enter in arcsec and leave in rad.
 pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
     let lay = Layout::of(inp);
-    let q = lay.cost(inp.points.len());
+    let q = lay.cost(inp.points.len(), inp.weights);
     let (rows, cones) = constraints(inp, &lay);
     let a_mat = CscMatrix::new_from_triplets(
         rows.b.len(),
@@ -442,7 +510,7 @@ pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
         u,
         objective: match inp.program {
             Program::Worst => sol.x[lay.nu],
-            Program::Interior { .. } => sol.obj_val,
+            _ => sol.obj_val,
         },
         iterations: sol.iterations,
         solve_time: sol.solve_time,

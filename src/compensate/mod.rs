@@ -95,12 +95,21 @@ crate::named_enum! {
 }
 
 /// The values a setting allows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Allowed {
     /// A finite number above zero.
     Positive,
     /// A count of at least this.
     AtLeast(usize),
+    /// A finite number in `[lo, hi]`, for the reason given.
+    Within {
+        /// Smallest allowed.
+        lo: f64,
+        /// Largest allowed.
+        hi: f64,
+        /// Why the range is what it is.
+        why: &'static str,
+    },
 }
 
 impl fmt::Display for Allowed {
@@ -108,6 +117,7 @@ impl fmt::Display for Allowed {
         match self {
             Allowed::Positive => f.write_str("positive"),
             Allowed::AtLeast(n) => write!(f, "at least {n}"),
+            Allowed::Within { lo, hi, why } => write!(f, "within [{lo}, {hi}] ({why})"),
         }
     }
 }
@@ -117,8 +127,26 @@ impl Allowed {
         match self {
             Allowed::Positive => v.is_finite() && v > 0.0,
             Allowed::AtLeast(n) => v >= n as f64,
+            Allowed::Within { lo, hi, .. } => v.is_finite() && (lo..=hi).contains(&v),
         }
     }
+}
+
+/// The largest programs and verifications dockcal sets up, with the reasons.
+///
+/// A compensation's linear program has three rows per evaluation point and axis and
+/// Clarabel's factorisation grows faster than linearly with it: 161 × 161 points
+/// take about 10 s and 1 GB. A verification evaluates the exact model at every
+/// point for each parameter sample.
+pub mod limits {
+    /// Nodes of a table per axis at most (101: a 0.1° spacing over a 10° envelope).
+    pub const MAX_NODES_PER_AXIS: usize = 101;
+    /// Evaluation points of a program at most (161 × 161).
+    pub const MAX_EVALUATION_POINTS: usize = 161 * 161;
+    /// Verification points at most (401 × 401).
+    pub const MAX_VERIFICATION_POINTS: usize = 401 * 401;
+    /// Verification points × parameter samples at most (about 10 s of exact evaluations).
+    pub const MAX_VERIFICATION_WORK: usize = 100_000_000;
 }
 
 /// Settings of a compensation, with sane defaults. Problem files set them in `[compensation]`.
@@ -149,6 +177,10 @@ pub struct CompensationSettings {
     pub clarabel_max_iter: u32,
     /// Parameter samples for the 95 % confidence bound in verification.
     pub confidence_samples: usize,
+    /// Allow an axis to get worse at a point for a lower worst case (the pure minimax).
+    /// By default, per point and axis, the compensated |error| stays within
+    /// [`NO_WORSE_ARCSEC`] of the uncompensated one.
+    pub allow_worse: bool,
 }
 
 impl Default for CompensationSettings {
@@ -166,6 +198,7 @@ impl Default for CompensationSettings {
             tolerance_arcsec: 1e-3,
             clarabel_max_iter: 200,
             confidence_samples: 200,
+            allow_worse: false,
         }
     }
 }
@@ -181,44 +214,78 @@ impl CompensationSettings {
     /// assert_eq!(e.to_string(), "compensation.evaluation_density = 1 must be at least 2");
     /// ```
     pub fn validate(&self) -> Result<(), CompensateError> {
-        use Allowed::{AtLeast, Positive};
+        use Allowed::{AtLeast, Positive, Within};
+        let deg = |hi| Within {
+            lo: 1e-6,
+            hi,
+            why: "an angle on the rig's scale",
+        };
+        let count = |lo, hi, why| Within { lo, hi, why };
+        let weight = Within {
+            lo: 1e-3,
+            hi: 1e3,
+            why: "weights beyond 1e-3..1e3 make the solver's tolerances meaningless",
+        };
         let checks = [
-            (Setting::GridSpacingDeg, self.grid_spacing_deg, Positive),
-            (Setting::OffsetLimitDeg, self.offset_limit_deg, Positive),
             (
-                Setting::SmoothnessLimitDeg,
-                self.smoothness_limit_deg,
-                Positive,
+                Setting::GridSpacingDeg,
+                self.grid_spacing_deg,
+                Within {
+                    lo: 0.01,
+                    hi: 90.0,
+                    why: "finer than 0.01 deg is below any controller's resolution",
+                },
             ),
-            (Setting::TrustRegionDeg, self.trust_region_deg, Positive),
-            (Setting::ToleranceArcsec, self.tolerance_arcsec, Positive),
+            (Setting::OffsetLimitDeg, self.offset_limit_deg, deg(5.0)),
+            (Setting::SmoothnessLimitDeg, self.smoothness_limit_deg, deg(5.0)),
+            (Setting::TrustRegionDeg, self.trust_region_deg, deg(5.0)),
+            (
+                Setting::ToleranceArcsec,
+                self.tolerance_arcsec,
+                Within {
+                    lo: 1e-6,
+                    hi: 1.0,
+                    why: "below 1e-6 arcsec is under the solver's accuracy",
+                },
+            ),
+            (Setting::EvaluationDensity, self.evaluation_density as f64, AtLeast(2)),
             (
                 Setting::EvaluationDensity,
                 self.evaluation_density as f64,
-                AtLeast(2),
+                count(2.0, 16.0, "denser points add rows, not accuracy"),
             ),
+            (Setting::VerificationDensity, self.verification_density as f64, AtLeast(4)),
             (
                 Setting::VerificationDensity,
                 self.verification_density as f64,
-                AtLeast(4),
+                count(4.0, 64.0, "the verification grid must stay bounded"),
             ),
             (Setting::AxisWeights, self.axis_weights[0], Positive),
             (Setting::AxisWeights, self.axis_weights[1], Positive),
             (Setting::AxisWeights, self.axis_weights[2], Positive),
+            (Setting::AxisWeights, self.axis_weights[0], weight),
+            (Setting::AxisWeights, self.axis_weights[1], weight),
+            (Setting::AxisWeights, self.axis_weights[2], weight),
+            (Setting::MaxIterations, self.max_iterations as f64, AtLeast(1)),
             (
                 Setting::MaxIterations,
                 self.max_iterations as f64,
-                AtLeast(1),
+                count(1.0, 1000.0, "each iteration is a solve"),
             ),
             (
                 Setting::ClarabelMaxIter,
                 f64::from(self.clarabel_max_iter),
-                AtLeast(1),
+                count(
+                    25.0,
+                    10_000.0,
+                    "Clarabel takes 10-40 iterations on these programs; fewer cannot finish",
+                ),
             ),
+            (Setting::ConfidenceSamples, self.confidence_samples as f64, AtLeast(20)),
             (
                 Setting::ConfidenceSamples,
                 self.confidence_samples as f64,
-                AtLeast(20),
+                count(20.0, 100_000.0, "the verification's work must stay bounded"),
             ),
         ];
         match checks
@@ -234,16 +301,107 @@ impl CompensationSettings {
         }
     }
 
-    /// The node grid over an envelope.
-    pub fn node_grid(&self, envelope: &JointBox) -> Grid2 {
+    /// The nodes per axis over an envelope, or an error naming the limit it breaks.
+    ///
+    /// ```
+    /// use dockcal::compensate::{CompensateError, CompensationSettings};
+    /// use dockcal::rig::{Interval, JointBox};
+    /// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+    /// let env = JointBox { psi: iv, theta: iv, phi: iv };
+    /// let s = CompensationSettings::default();
+    /// assert_eq!(s.node_counts(&env).unwrap(), [21, 21]);
+    /// let fine = CompensationSettings { grid_spacing_deg: 0.05, ..Default::default() };
+    /// assert!(matches!(fine.node_counts(&env), Err(CompensateError::TooLarge { .. })));
+    /// ```
+    pub fn node_counts(&self, envelope: &JointBox) -> Result<[usize; 2], CompensateError> {
         let n = |iv: &Interval| {
-            (((iv.hi - iv.lo).to_degrees() / self.grid_spacing_deg).ceil() as usize).max(1) + 1
+            let cells = ((iv.hi - iv.lo).to_degrees() / self.grid_spacing_deg).ceil();
+            // Counted in f64 first: no cast wraps, whatever the spacing.
+            if cells.is_finite() && cells < limits::MAX_NODES_PER_AXIS as f64 {
+                Ok((cells as usize).max(1) + 1)
+            } else {
+                Err(CompensateError::TooLarge {
+                    what: "table nodes per axis".into(),
+                    count: if cells.is_finite() { cells + 1.0 } else { f64::INFINITY },
+                    limit: limits::MAX_NODES_PER_AXIS,
+                    hint: "raise grid_spacing_deg (--grid-spacing-deg)".into(),
+                })
+            }
         };
-        Grid2::new(
-            envelope.psi.linspace(n(&envelope.psi)),
-            envelope.theta.linspace(n(&envelope.theta)),
-        )
-        .expect("a validated envelope spans a non-empty interval")
+        Ok([n(&envelope.psi)?, n(&envelope.theta)?])
+    }
+
+    /// Checks that a compensation over `envelope` stays within [`limits`], before any work.
+    pub fn check_size(&self, envelope: &JointBox) -> Result<(), CompensateError> {
+        let [nx, ny] = self.node_counts(envelope)?;
+        let pts = |n: usize, d: usize| ((n - 1) * d + 1) as f64;
+        let m = pts(nx, self.evaluation_density) * pts(ny, self.evaluation_density);
+        if m > limits::MAX_EVALUATION_POINTS as f64 {
+            return Err(CompensateError::TooLarge {
+                what: format!("evaluation points ({nx} x {ny} nodes, density {})", self.evaluation_density),
+                count: m,
+                limit: limits::MAX_EVALUATION_POINTS,
+                hint: "raise grid_spacing_deg or lower evaluation_density".into(),
+            });
+        }
+        check_verification_size([nx, ny], self.verification_density, self.confidence_samples)
+    }
+
+    /// The node grid over an envelope ([`CompensationSettings::node_counts`]; at most
+    /// [`limits::MAX_NODES_PER_AXIS`] per axis, whatever the spacing).
+    pub fn node_grid(&self, envelope: &JointBox) -> Grid2 {
+        let [nx, ny] = self
+            .node_counts(envelope)
+            .unwrap_or([limits::MAX_NODES_PER_AXIS; 2]);
+        Grid2::new(envelope.psi.linspace(nx), envelope.theta.linspace(ny))
+            .expect("a validated envelope spans a non-empty interval")
+    }
+}
+
+/// Checks that verifying a table of `nodes` per axis at `density` with `samples` parameter
+/// samples stays within [`limits`].
+///
+/// ```
+/// use dockcal::compensate::{check_verification_size, CompensateError};
+/// assert!(check_verification_size([21, 21], 4, 200).is_ok());
+/// // A 401 x 401 table verified 4 times denser: 1601 x 1601 points.
+/// assert!(matches!(check_verification_size([401, 401], 4, 200), Err(CompensateError::TooLarge { .. })));
+/// ```
+pub fn check_verification_size(
+    nodes: [usize; 2],
+    density: usize,
+    samples: usize,
+) -> Result<(), CompensateError> {
+    let pts = |n: usize| (n.saturating_sub(1) as f64) * density as f64 + 1.0;
+    let v = pts(nodes[0]) * pts(nodes[1]);
+    let what = format!("verification points ({} x {} nodes, density {density})", nodes[0], nodes[1]);
+    if v > limits::MAX_VERIFICATION_POINTS as f64 {
+        return Err(CompensateError::TooLarge {
+            what,
+            count: v,
+            limit: limits::MAX_VERIFICATION_POINTS,
+            hint: "use a coarser table or lower verification_density".into(),
+        });
+    }
+    if v * samples as f64 > limits::MAX_VERIFICATION_WORK as f64 {
+        return Err(CompensateError::TooLarge {
+            what: format!("{what} x {samples} confidence samples"),
+            count: v * samples as f64,
+            limit: limits::MAX_VERIFICATION_WORK,
+            hint: "lower confidence_samples or verification_density".into(),
+        });
+    }
+    Ok(())
+}
+
+impl CompensationSettings {
+    /// The verification settings these settings imply (seed 1).
+    pub fn verify_settings(&self) -> VerifySettings {
+        VerifySettings {
+            density: self.verification_density,
+            confidence_samples: self.confidence_samples,
+            seed: 1,
+        }
     }
 }
 
@@ -280,6 +438,18 @@ pub enum CompensateError {
         value: f64,
         /// What it may be.
         allowed: Allowed,
+    },
+    /// A program or verification beyond [`limits`], refused before any work.
+    #[error("{what}: {count} is above the limit of {limit}; {hint}")]
+    TooLarge {
+        /// What was counted.
+        what: String,
+        /// How many it would be.
+        count: f64,
+        /// The most allowed.
+        limit: usize,
+        /// What to change.
+        hint: String,
     },
     /// Calibrated parameters that are not a rig (not finite, or δ₁, δ₂ too large).
     #[error(
@@ -453,7 +623,13 @@ pub struct Compensation {
     pub worst_first_stage_arcsec: f64,
     /// Worst case with the final table (arcsec).
     pub worst_after_arcsec: f64,
-    /// Mean over points of the second stage's cost with the final table (arcsec): the mean
+    /// Each axis's worst |error| at the evaluation points without compensation (arcsec).
+    pub axis_worst_before_arcsec: [f64; 3],
+    /// Each axis's worst |error| after the first stage (arcsec).
+    pub axis_worst_first_stage_arcsec: [f64; 3],
+    /// Each axis's worst |error| with the final table (arcsec).
+    pub axis_worst_after_arcsec: [f64; 3],
+    /// Mean over points of the third stage's cost with the final table (arcsec): the mean
     /// weighted |axis error| (axis objective) or the mean rotation angle (angle objective).
     pub mean_after_arcsec: f64,
     /// The same mean without compensation (arcsec).
@@ -517,39 +693,42 @@ impl<'a> Context<'a> {
         o
     }
 
-    /// Per point: (bound, cost) in rad. The bound is the weighted worst axis error (axis
-    /// objective) or the rotation angle (angle objective); the cost is what the second
-    /// stage minimises: the mean of the weighted |axis errors|, or the angle.
-    fn point_errors(&self, u: &[[f64; 3]]) -> Vec<(f64, f64)> {
-        self.points
+    /// (worst bound, mean cost) over the points, rad.
+    fn worst(&self, u: &[[f64; 3]]) -> (f64, f64) {
+        let f = self.figures(u);
+        (f.worst, f.mean)
+    }
+
+    /// The exact figures of the offsets `u` at the points.
+    fn figures(&self, u: &[[f64; 3]]) -> Figures {
+        let per: Vec<([f64; 3], f64, f64)> = self
+            .points
             .par_iter()
             .map(|(s, st, desired)| {
                 let o = self.interp(u, st);
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], s.phi + o[2]);
                 let att = self.model.attitude(self.params, &c);
-                match self.objective {
+                let e = att.minus(desired);
+                let (bound, cost) = match self.objective {
                     Objective::Axis => {
-                        let e = att.minus(desired);
                         let w: [f64; 3] = std::array::from_fn(|a| self.weights[a] * e[a].abs());
-                        (
-                            w.iter().fold(0.0f64, |a, &b| a.max(b)),
-                            w.iter().sum::<f64>() / 3.0,
-                        )
+                        (w.iter().fold(0.0f64, |a, &b| a.max(b)), w.iter().sum::<f64>() / 3.0)
                     }
                     Objective::Angle => {
                         let a = rotation_angle(&att, desired);
                         (a, a)
                     }
-                }
+                };
+                (e, bound, cost)
             })
-            .collect()
-    }
-
-    /// (worst bound, mean cost) over the points, rad.
-    fn worst(&self, u: &[[f64; 3]]) -> (f64, f64) {
-        let e = self.point_errors(u);
-        let w = e.iter().fold(0.0f64, |a, b| a.max(b.0));
-        (w, e.iter().map(|x| x.1).sum::<f64>() / e.len() as f64)
+            .collect();
+        let n = per.len().max(1) as f64;
+        Figures {
+            worst: per.iter().fold(0.0f64, |a, p| a.max(p.1)),
+            mean: per.iter().map(|p| p.2).sum::<f64>() / n,
+            axis_worst: std::array::from_fn(|a| per.iter().fold(0.0f64, |m, p| m.max(p.0[a].abs()))),
+            errors: per.into_iter().map(|p| p.0).collect(),
+        }
     }
 
     fn linearise(&self, u: &[[f64; 3]]) -> Vec<PointLin> {
@@ -679,15 +858,35 @@ fn check_params(params: &RigParams) -> Result<(), CompensateError> {
     Ok(())
 }
 
-/// Where the sequential convex programming stands: the offsets and their figures (rad).
+/// The exact figures of a set of offsets at the evaluation points (rad).
+#[derive(Debug, Clone)]
+struct Figures {
+    /// The objective's worst case (weighted axis error or rotation angle).
+    worst: f64,
+    /// The mean of the third stage's cost.
+    mean: f64,
+    /// Each axis's worst |error|.
+    axis_worst: [f64; 3],
+    /// The errors [γ, α, β] at every point.
+    errors: Vec<[f64; 3]>,
+}
+
+/// Where the sequential convex programming stands: the offsets, their figures and the trust region.
 struct Iterate {
     u: Vec<[f64; 3]>,
-    worst: f64,
-    mean: f64,
+    fig: Figures,
     trust: f64,
     lin_worst: f64,
     converged: bool,
 }
+
+/// How far beyond the uncompensated error an axis may go at a point (arcsec): the
+/// promise (`NO_WORSE_ARCSEC`) less a margin for the linearisation.
+const CAP_MARGIN_ARCSEC: f64 = 0.5 * NO_WORSE_ARCSEC;
+
+/// The promise of [`CompensationSettings::allow_worse`] = false: per point and axis, the
+/// compensated |error| exceeds the uncompensated one by at most this (arcsec).
+pub const NO_WORSE_ARCSEC: f64 = 0.01;
 
 /// The sequential convex programming: the problem's fixed parts, and the solves so far.
 struct Scp<'a> {
@@ -698,23 +897,48 @@ struct Scp<'a> {
     s: &'a CompensationSettings,
     progress: &'a mut dyn FnMut(&SolveRecord),
     solves: Vec<SolveRecord>,
+    /// The uncompensated |error| per point and axis (rad); `None` with `allow_worse`.
+    before: Option<Vec<[f64; 3]>>,
 }
 
 impl Scp<'_> {
-    /// Solves one program around the offsets `u`, within the trust region.
-    fn solve(
-        &self,
-        program: Program,
-        u: &[[f64; 3]],
-        trust: f64,
-        lin: &[PointLin],
-    ) -> Result<LpOutput, CompensateError> {
+    /// The caps of the no-axis-worse rows around the current errors (arcsec): the
+    /// uncompensated |error| plus the margin, or the current |error| if larger, so that
+    /// the current offsets are always feasible.
+    fn caps(&self, current: &[[f64; 3]]) -> Option<Vec<[f64; 3]>> {
+        self.before.as_ref().map(|b| {
+            b.iter()
+                .zip(current)
+                .map(|(b, c)| {
+                    std::array::from_fn(|a| {
+                        (rad_to_arcsec(b[a].abs()) + CAP_MARGIN_ARCSEC)
+                            .max(rad_to_arcsec(c[a].abs()) + 1e-6)
+                    })
+                })
+                .collect()
+        })
+    }
+
+    /// Whether the exact errors keep the no-axis-worse promise.
+    fn keeps_promise(&self, errors: &[[f64; 3]]) -> bool {
+        let lim = arcsec_to_rad(NO_WORSE_ARCSEC);
+        self.before.as_ref().is_none_or(|b| {
+            b.iter()
+                .zip(errors)
+                .all(|(b, e)| (0..3).all(|a| e[a].abs() <= b[a].abs() + lim))
+        })
+    }
+
+    /// Solves one program around the iterate, within its trust region.
+    fn solve(&self, program: Program, it: &Iterate, trust: f64) -> Result<LpOutput, CompensateError> {
         let r = self.rig;
         let limit = self.s.offset_limit_deg.to_radians();
-        let (lo, hi) = node_bounds(self.nodes, u, &r.joint_range, &r.envelope.phi, limit, trust)?;
+        let lin = self.ctx.linearise(&it.u);
+        let caps = self.caps(&it.fig.errors);
+        let (lo, hi) = node_bounds(self.nodes, &it.u, &r.joint_range, &r.envelope.phi, limit, trust)?;
         lp::solve(&LpInput {
             n_nodes: self.nodes.len(),
-            points: lin,
+            points: &lin,
             lower: &lo,
             upper: &hi,
             edges: &self.edges,
@@ -723,6 +947,7 @@ impl Scp<'_> {
             objective: self.s.objective,
             program,
             max_iter: self.s.clarabel_max_iter,
+            caps: caps.as_deref(),
         })
     }
 
@@ -740,21 +965,25 @@ impl Scp<'_> {
         self.solves.push(rec);
     }
 
-    /// Stage 1: minimise the worst case, re-linearising with a trust region.
+    /// Stage 1: minimise the worst case, re-linearising with a trust region. A step is
+    /// accepted when the exact model agrees it helps and keeps the promise; the stage ends
+    /// when the worst case changes by less than the tolerance or the linearisation's
+    /// prediction matches the exact worst case within it.
     fn first_stage(&mut self, it: &mut Iterate) -> Result<(), CompensateError> {
         let tol = arcsec_to_rad(self.s.tolerance_arcsec);
         for i in 1..=self.s.max_iterations {
-            let lin = self.ctx.linearise(&it.u);
-            let out = self.solve(Program::Worst, &it.u, it.trust, &lin)?;
-            let (w_new, _) = self.ctx.worst(&out.u);
-            let accepted = w_new <= it.worst + 1e-3 * tol;
-            self.record(i, &out, SolveStage::Worst, w_new, accepted);
+            let out = self.solve(Program::Worst, it, it.trust)?;
+            let fig = self.ctx.figures(&out.u);
+            let accepted = fig.worst <= it.fig.worst + 1e-3 * tol && self.keeps_promise(&fig.errors);
+            self.record(i, &out, SolveStage::Worst, fig.worst, accepted);
             if accepted {
-                let change = it.worst - w_new;
-                it.lin_worst = arcsec_to_rad(out.objective);
+                let change = it.fig.worst - fig.worst;
+                let lin = arcsec_to_rad(out.objective);
+                it.lin_worst = lin;
+                let agrees = (fig.worst - lin).abs() < 0.5 * tol;
                 it.u = out.u;
-                it.worst = w_new;
-                if change < tol {
+                it.fig = fig;
+                if change < tol || agrees {
                     it.converged = true;
                     break;
                 }
@@ -769,27 +998,49 @@ impl Scp<'_> {
         Ok(())
     }
 
-    /// Stage 2: hold the worst case `first` (rad), minimise the per-point bounds;
-    /// accept only if the exact worst case holds within the tolerance.
-    fn second_stage(&mut self, it: &mut Iterate, first: f64) -> Result<(), CompensateError> {
+    /// The worst case (arcsec) the later stages hold: the first stage's exact worst case
+    /// (or the linearisation's value at the current offsets, if larger) plus a tenth of the
+    /// tolerance, so that the current offsets are strictly feasible.
+    fn hold(&self, it: &Iterate, first: f64) -> f64 {
+        rad_to_arcsec(first.max(it.fig.worst)) + 0.1 * self.s.tolerance_arcsec
+    }
+
+    /// Stages 2 and 3: holding what the earlier stages reached (within a tenth of the
+    /// tolerance), lower each axis's worst case, then the mean. A step is kept only if the
+    /// exact figures hold within the tolerance and it improves its stage's goal.
+    fn later_stages(&mut self, it: &mut Iterate, first: f64) -> Result<(), CompensateError> {
         let tol = arcsec_to_rad(self.s.tolerance_arcsec);
-        it.mean = self.ctx.worst(&it.u).1;
-        // Hold the worst case within a tenth of the tolerance: the interior gets that much room.
-        let hold = rad_to_arcsec(first) + 0.1 * self.s.tolerance_arcsec;
         let trust = it.trust.max(self.s.trust_region_deg.to_radians() / 4.0);
+        let w = self.s.axis_weights;
+        let axis_sum = |f: &Figures| (0..3).map(|a| w[a] * f.axis_worst[a]).sum::<f64>();
+        let hold = self.hold(it, first);
+        let out = self.solve(Program::AxisWorst { hold }, it, trust)?;
+        let fig = self.ctx.figures(&out.u);
+        let ok = fig.worst <= first + tol
+            && axis_sum(&fig) <= axis_sum(&it.fig)
+            && self.keeps_promise(&fig.errors);
+        self.record(1, &out, SolveStage::AxisWorst, fig.worst, ok);
+        if ok {
+            it.u = out.u;
+            it.fig = fig;
+        }
+        let held: [f64; 3] = it.fig.axis_worst;
+        let axis_hold = held.map(|v| rad_to_arcsec(v) + 0.1 * self.s.tolerance_arcsec);
         for i in 1..=3 {
-            let lin = self.ctx.linearise(&it.u);
-            let out = self.solve(Program::Interior { hold }, &it.u, trust, &lin)?;
-            let (w_new, m_new) = self.ctx.worst(&out.u);
-            let accepted = w_new <= first + tol && m_new <= it.mean;
-            self.record(i, &out, SolveStage::Interior, w_new, accepted);
-            if !accepted {
+            let hold = self.hold(it, first);
+            let out = self.solve(Program::Interior { hold, axis_hold }, it, trust)?;
+            let fig = self.ctx.figures(&out.u);
+            let ok = fig.worst <= first + tol
+                && (0..3).all(|a| fig.axis_worst[a] <= held[a] + tol)
+                && fig.mean <= it.fig.mean
+                && self.keeps_promise(&fig.errors);
+            self.record(i, &out, SolveStage::Interior, fig.worst, ok);
+            if !ok {
                 break;
             }
-            let done = it.mean - m_new < tol;
+            let done = it.fig.mean - fig.mean < tol;
             it.u = out.u;
-            it.worst = w_new;
-            it.mean = m_new;
+            it.fig = fig;
             if done {
                 break;
             }
@@ -807,18 +1058,30 @@ pub fn compensate_observed(
     progress: &mut dyn FnMut(&SolveRecord),
 ) -> Result<Compensation, CompensateError> {
     s.validate()?;
+    s.check_size(&rig.envelope)?;
+    compensate_unchecked(params, model, rig, s, progress)
+}
+
+/// The compensation itself, for settings already checked.
+fn compensate_unchecked(
+    params: &RigParams,
+    model: ModelKind,
+    rig: &Rig,
+    s: &CompensationSettings,
+    progress: &mut dyn FnMut(&SolveRecord),
+) -> Result<Compensation, CompensateError> {
     check_params(params)?;
     let nodes = s.node_grid(&rig.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
     let ctx = Context::new(params, model, s, &nodes, &evaluation, rig.envelope.phi.lo);
     let u = vec![[0.0; 3]; nodes.len()];
-    let (before, mean_before) = ctx.worst(&u);
+    let fig0 = ctx.figures(&u);
+    let before = (!s.allow_worse).then(|| fig0.errors.clone());
     let mut it = Iterate {
         u,
-        worst: before,
-        mean: mean_before,
+        fig: fig0.clone(),
         trust: s.trust_region_deg.to_radians(),
-        lin_worst: before,
+        lin_worst: fig0.worst,
         converged: false,
     };
     let mut scp = Scp {
@@ -829,19 +1092,24 @@ pub fn compensate_observed(
         s,
         progress,
         solves: Vec::new(),
+        before,
     };
     scp.first_stage(&mut it)?;
-    let first_stage = it.worst;
-    scp.second_stage(&mut it, first_stage)?;
+    let first = it.fig.worst;
+    let first_axis = it.fig.axis_worst;
+    scp.later_stages(&mut it, first)?;
     let solves = scp.solves;
     Ok(Compensation {
         table: CompensationTable::new(nodes.clone(), it.u)?,
         evaluation,
-        worst_before_arcsec: rad_to_arcsec(before),
-        worst_first_stage_arcsec: rad_to_arcsec(first_stage),
-        worst_after_arcsec: rad_to_arcsec(it.worst),
-        mean_after_arcsec: rad_to_arcsec(it.mean),
-        mean_before_arcsec: rad_to_arcsec(mean_before),
+        worst_before_arcsec: rad_to_arcsec(fig0.worst),
+        worst_first_stage_arcsec: rad_to_arcsec(first),
+        worst_after_arcsec: rad_to_arcsec(it.fig.worst),
+        axis_worst_before_arcsec: fig0.axis_worst.map(rad_to_arcsec),
+        axis_worst_first_stage_arcsec: first_axis.map(rad_to_arcsec),
+        axis_worst_after_arcsec: it.fig.axis_worst.map(rad_to_arcsec),
+        mean_after_arcsec: rad_to_arcsec(it.fig.mean),
+        mean_before_arcsec: rad_to_arcsec(fig0.mean),
         linearised_worst_arcsec: rad_to_arcsec(it.lin_worst),
         solves,
         converged: it.converged,

@@ -25,6 +25,9 @@ pub struct SettingsArgs {
     /// Node spacing of the table (deg).
     #[arg(long)]
     grid_spacing_deg: Option<f64>,
+    /// Allow an axis to get worse at a point for a lower worst case (the pure minimax).
+    #[arg(long)]
+    allow_worse: bool,
     /// Also write the table as a C header (TABLE.h).
     #[arg(long)]
     c_header: bool,
@@ -76,7 +79,11 @@ fn settings(problem: &Problem, a: &SettingsArgs) -> Result<CompensationSettings>
     if let Some(g) = a.grid_spacing_deg {
         s.grid_spacing_deg = g;
     }
+    if a.allow_worse {
+        s.allow_worse = true;
+    }
     s.validate().map_err(crate::usage)?;
+    s.check_size(&problem.rig.envelope).map_err(crate::usage)?;
     Ok(s)
 }
 
