@@ -251,35 +251,41 @@ fn bad_calibration_files_are_rejected() {
             out.join("t.csv").to_str().unwrap(),
         ],
     );
-    assert_fails(&o, 2, &["grid_spacing_deg = -1 must be positive"], &out);
+    assert_fails(&o, 2, &["grid_spacing_deg = -1 must be within [0.01, 90]"], &out);
 }
 
+/// Settings that could only fail after work, or allocate without bound, are bad input:
+/// exit 2 at once, nothing written.
 #[test]
-fn a_clarabel_failure_is_a_clear_error_and_writes_nothing() {
+fn hopeless_or_huge_settings_are_refused_up_front() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let p = write_problem(tmp.path(), "p.toml", |t| {
-        t.replace("clarabel_max_iter = 200", "clarabel_max_iter = 2")
-    });
     let cal = root().join("tests/data/calibration.json");
-    let o = dockcal(
-        &root(),
-        &[
-            "compensate",
-            cal.to_str().unwrap(),
-            "--problem",
-            p.to_str().unwrap(),
-            "--out",
-            out.join("t.csv").to_str().unwrap(),
-        ],
-    );
-    assert_fails(
-        &o,
-        1,
-        &[
-            "Clarabel failed in the worst case (first stage)",
-            "MaxIterations",
-        ],
-        &out,
-    );
+    let cases: [(&str, &str, &[&str]); 5] = [
+        ("clarabel_max_iter = 200", "clarabel_max_iter = 1", &["p.toml:", "clarabel_max_iter = 1 must be within [25, 10000]", "fewer cannot finish"]),
+        ("axis_weights = [1.0, 1.0, 1.0]", "axis_weights = [1e-300, 1.0, 1.0]", &["p.toml:", "axis_weights", "must be within [0.001, 1000]"]),
+        ("confidence_samples = 200", "confidence_samples = 9223372036854775807", &["p.toml:", "confidence_samples"]),
+        ("evaluation_density = 2 ", "evaluation_density = 1000 ", &["p.toml:", "evaluation_density = 1000 must be within [2, 16]"]),
+        ("grid_spacing_deg = 0.5 ", "grid_spacing_deg = 0.05 ", &["table nodes per axis: 201 is above the limit of 101", "raise grid_spacing_deg"]),
+    ];
+    for (from, to, want) in cases {
+        let p = write_problem(tmp.path(), "p.toml", |t| {
+            assert!(t.contains(from), "{from}");
+            t.replace(from, to)
+        });
+        let t = std::time::Instant::now();
+        let o = dockcal(
+            &root(),
+            &["compensate", cal.to_str().unwrap(), "--problem", p.to_str().unwrap(), "--out", out.join("t.csv").to_str().unwrap()],
+        );
+        assert_fails(&o, 2, want, &out);
+        assert!(t.elapsed().as_secs_f64() < 5.0, "{to}: refused only after work");
+    }
+    for spacing in ["1e-300", "0.001", "0.05"] {
+        let o = dockcal(
+            &root(),
+            &["compensate", cal.to_str().unwrap(), "--grid-spacing-deg", spacing, "--out", out.join("t.csv").to_str().unwrap()],
+        );
+        assert_fails(&o, 2, &["grid_spacing_deg"], &out);
+    }
 }

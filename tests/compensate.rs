@@ -8,7 +8,7 @@
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::compensate::{
     compensate, evaluate_table, newton_baseline, verify, Allowed, CompensateError,
-    CompensationSettings, CompensationTable, Objective, Setting, SolveStage, SolveStatus,
+    CompensationSettings, CompensationTable, Objective, Setting, SolveStage,
     VerifySettings,
 };
 use dockcal::io::Problem;
@@ -226,12 +226,32 @@ fn constrained_case_keeps_the_guarantees_against_the_baseline() {
     }
 }
 
+fn s_density() -> usize {
+    coarse().evaluation_density
+}
+
 fn constrained_case(objective: Objective) {
     let mut pr = problem();
     pr.rig.joint_range = pr.rig.envelope;
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    // The pure minimax (allow_worse) is at least as good as the baseline everywhere;
+    // the default keeps every axis from getting worse at every point.
+    let kept = compensate(&rig, ModelKind::Exact, &pr.rig, &CompensationSettings { objective, ..coarse() }).unwrap();
+    let env = pr.rig.envelope;
+    // At the program's own points; between them the verification reports what is left
+    // (`Verification::worse`), which the no-margin case shows is about 0.01″.
+    for d in [s_density()] {
+        let b = errors_on_grid(&CompensationTable::zero(kept.table.grid().clone()), &rig, &env, d);
+        let a = errors_on_grid(&kept.table, &rig, &env, d);
+        for (x, y) in a.iter().zip(&b) {
+            for k in 0..3 {
+                assert!(x[k].abs() <= y[k].abs() + 0.01, "density {d}: {x:?} vs {y:?}");
+            }
+        }
+    }
     let s = CompensationSettings {
         objective,
+        allow_worse: true,
         ..coarse()
     };
     let r = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
@@ -247,7 +267,6 @@ fn constrained_case(objective: Objective) {
     assert!(clipped > 0, "the baseline must be clipped somewhere");
     // Measured by the test's own evaluator at the evaluation points; with the angle
     // objective the guarantee is on the angle, so the axis figures are only printed.
-    let env = pr.rig.envelope;
     let (bw, bm) = axis_objective(&errors_on_grid(&base, &rig, &env, s.evaluation_density));
     let (cw, cm) = axis_objective(&errors_on_grid(&r.table, &rig, &env, s.evaluation_density));
     eprintln!("{objective}: before {:.4}\"; baseline worst {bw:.5}\" mean {bm:.5}\"; convex worst {cw:.5}\" mean {cm:.5}\"", r.worst_before_arcsec);
@@ -462,26 +481,22 @@ fn bad_table_files_are_rejected_with_clear_messages() {
     }
 }
 
+/// A Clarabel iteration limit too small to finish is refused before any work (the
+/// failure path of a solve itself is a unit test in `src/compensate/mod.rs`).
 #[test]
-fn clarabel_failure_surfaces_as_an_error() {
+fn too_few_clarabel_iterations_are_refused_up_front() {
     let pr = problem();
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     let s = CompensationSettings {
         clarabel_max_iter: 2,
         ..coarse()
     };
-    match compensate(&rig, ModelKind::Exact, &pr.rig, &s) {
-        Err(e @ CompensateError::Solver { status, stage, .. }) => {
-            assert_eq!(status, SolveStatus::MaxIterations);
-            assert_eq!(stage, SolveStage::Worst);
-            let m = e.to_string();
-            assert!(
-                m.contains("worst case (first stage): status MaxIterations"),
-                "{m}"
-            );
-        }
-        other => panic!("expected a solver error, got {other:?}"),
-    }
+    let e = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap_err();
+    assert!(
+        matches!(e, CompensateError::Setting { setting: Setting::ClarabelMaxIter, value, .. } if value == 2.0),
+        "{e}"
+    );
+    assert!(e.to_string().contains("fewer cannot finish"), "{e}");
     let bad = CompensationSettings {
         evaluation_density: 1,
         ..coarse()
@@ -496,6 +511,37 @@ fn clarabel_failure_surfaces_as_an_error() {
     );
 }
 
+/// Sizes are bounded before any work: a fine spacing, a wrapped node count, huge densities
+/// and sample counts, extreme weights.
+#[test]
+fn sizes_and_extremes_are_refused_before_any_work() {
+    let pr = problem();
+    let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    type Break = fn(&mut CompensationSettings);
+    let cases: [(Break, &str); 9] = [
+        (|s| s.grid_spacing_deg = 0.05, "table nodes per axis: 201 is above the limit of 101"),
+        (|s| s.grid_spacing_deg = 0.02, "table nodes per axis: 501 is above the limit of 101"),
+        (|s| s.grid_spacing_deg = 1e-300, "grid_spacing_deg = 0.000"),
+        (|s| s.evaluation_density = usize::MAX, "evaluation_density = 18446744073709552000 must be within [2, 16]"),
+        (|s| s.verification_density = 1000, "verification_density = 1000 must be within [4, 64]"),
+        (|s| s.confidence_samples = usize::MAX, "confidence_samples = 18446744073709552000 must be within [20, 100000]"),
+        (|s| s.axis_weights = [1e-300, 1.0, 1.0], "axis_weights = 0.000"),
+        (|s| s.axis_weights = [1.0, 1e9, 1.0], "axis_weights = 1000000000 must be within [0.001, 1000]"),
+        (|s| { s.grid_spacing_deg = 0.1; s.evaluation_density = 4; }, "evaluation points (101 x 101 nodes, density 4): 160801 is above the limit of 25921"),
+    ];
+    for (brk, want) in cases {
+        let mut s = CompensationSettings::default();
+        brk(&mut s);
+        let t = std::time::Instant::now();
+        let e = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap_err().to_string();
+        assert!(e.contains(want), "{want}: {e}");
+        assert!(t.elapsed().as_secs_f64() < 0.5, "{want}: refused only after work");
+    }
+    // Verification of a table too large to verify is refused too.
+    let big = dockcal::compensate::check_verification_size([401, 401], 4, 200).unwrap_err();
+    assert!(big.to_string().contains("verification points (401 x 401 nodes, density 4): 2563201 is above the limit of 160801"), "{big}");
+}
+
 /// Each setting broken in turn is the one the error names, with its value and range.
 #[test]
 fn every_bad_setting_is_named() {
@@ -505,7 +551,7 @@ fn every_bad_setting_is_named() {
             |s| s.grid_spacing_deg = 0.0,
             Setting::GridSpacingDeg,
             0.0,
-            "positive",
+            "within [0.01, 90] (finer than 0.01 deg is below any controller's resolution)",
         ),
         (
             |s| s.evaluation_density = 1,
@@ -523,13 +569,13 @@ fn every_bad_setting_is_named() {
             |s| s.offset_limit_deg = -0.5,
             Setting::OffsetLimitDeg,
             -0.5,
-            "positive",
+            "within [0.000001, 5] (an angle on the rig's scale)",
         ),
         (
             |s| s.smoothness_limit_deg = f64::INFINITY,
             Setting::SmoothnessLimitDeg,
             f64::INFINITY,
-            "positive",
+            "within [0.000001, 5] (an angle on the rig's scale)",
         ),
         (
             |s| s.axis_weights[2] = -1.0,
@@ -541,7 +587,7 @@ fn every_bad_setting_is_named() {
             |s| s.trust_region_deg = -1.0,
             Setting::TrustRegionDeg,
             -1.0,
-            "positive",
+            "within [0.000001, 5] (an angle on the rig's scale)",
         ),
         (
             |s| s.max_iterations = 0,
@@ -553,13 +599,13 @@ fn every_bad_setting_is_named() {
             |s| s.tolerance_arcsec = 0.0,
             Setting::ToleranceArcsec,
             0.0,
-            "positive",
+            "within [0.000001, 1] (below 1e-6 arcsec is under the solver's accuracy)",
         ),
         (
             |s| s.clarabel_max_iter = 0,
             Setting::ClarabelMaxIter,
             0.0,
-            "at least 1",
+            "within [25, 10000] (Clarabel takes 10-40 iterations on these programs; fewer cannot finish)",
         ),
         (
             |s| s.confidence_samples = 19,

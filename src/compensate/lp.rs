@@ -522,6 +522,48 @@ pub(crate) fn solve(inp: &LpInput<'_>) -> Result<LpOutput, CompensateError> {
 mod tests {
     use super::*;
 
+    /// A solve Clarabel cannot finish is an error naming the stage and the status (reachable
+    /// only below the settings' floor of 25 iterations, so tested here).
+    #[test]
+    fn clarabel_failure_surfaces_as_an_error() {
+        let point = |x: f64| PointLin {
+            stencil: [(0, 1.0 - x), (1, x), (2, 0.0), (3, 0.0)],
+            e0: [1e-4, -5e-5, 2e-5],
+            jac: Matrix3::identity(),
+            du0: [0.0; 3],
+            rot: Matrix3::identity(),
+        };
+        let points: Vec<PointLin> = (0..5).map(|k| point(k as f64 / 4.0)).collect();
+        let (lo, hi) = (vec![-1e-3; 12], vec![1e-3; 12]);
+        for (program, max_iter) in [(Program::Worst, 2), (Program::AxisWorst { hold: 30.0 }, 2), (Program::Worst, 100)] {
+            let inp = LpInput {
+                n_nodes: 4,
+                points: &points,
+                lower: &lo,
+                upper: &hi,
+                edges: &[(0, 1), (2, 3), (0, 2), (1, 3)],
+                smooth: 1e-3,
+                weights: [1.0; 3],
+                objective: Objective::Axis,
+                program,
+                max_iter,
+                caps: None,
+            };
+            match solve(&inp) {
+                Err(e @ CompensateError::Solver { status, stage, .. }) => {
+                    assert_eq!((status, stage, max_iter), (SolveStatus::MaxIterations, program.stage(), 2));
+                    assert!(e.to_string().contains(&format!("{}: status MaxIterations", stage.describe())), "{e}");
+                }
+                Ok(out) => {
+                    assert_eq!(max_iter, 100);
+                    // Offset 1 undoes the yaw error at the point it carries alone: the worst is 0.
+                    assert!(out.objective.abs() < 1e-6 && out.status.is_solved(), "{}", out.objective);
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+
     #[test]
     fn every_clarabel_status_keeps_its_debug_name() {
         use SolverStatus as S;

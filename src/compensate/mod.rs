@@ -1284,3 +1284,4 @@ pub fn newton_baseline(
     let table = CompensationTable::new(nodes.clone(), results.into_iter().map(|r| r.0).collect())?;
     Ok((table, clipped))
 }
+
