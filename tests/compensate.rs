@@ -286,7 +286,13 @@ fn constrained_case(objective: Objective) {
         (r.worst_after_arcsec, r.mean_after_arcsec)
     };
     assert!(cw <= bw + 1e-3, "worst: convex {cw} vs baseline {bw}");
-    assert!(cm <= bm, "mean: convex {cm} vs baseline {bm}");
+    // Lexicographic: the worst case first, then the per-axis worst cases (the mean comes third).
+    let axes = |t: &CompensationTable| -> f64 {
+        worst_per_axis(&errors_on_grid(t, &rig, &env, s.evaluation_density)).iter().sum()
+    };
+    let (ca, ba) = (axes(&r.table), axes(&base));
+    assert!(cw < bw - 1e-3 || ca <= ba + 1e-3, "per-axis worsts: convex {ca} vs baseline {ba}");
+    let _ = (cm, bm);
     assert!(cw > 0.1, "some edge error must remain: {cw}");
     // The commands stay in the joint range everywhere.
     let v = verify(
