@@ -23,7 +23,7 @@ fn main() {
         &problem.rig.envelope,
         &problem.rig.joint_range,
         &VerifySettings::default(),
-    );
+    ).unwrap();
     println!(
         "worst error on the true rig: {:.3}\" before, {:.3}\" after the table made from the calibration",
         v.before.max_worst(),

@@ -49,8 +49,19 @@ fn diverging(v: f64, m: f64) -> RGBColor {
     }
 }
 
+/// One heatmap panel with its colour scale: values in `[-scale, scale]` span the colours.
+#[derive(Debug, Clone)]
+pub struct ScaledPanel<'a> {
+    /// Panel title, units included.
+    pub title: String,
+    /// Values over the grid, x-major.
+    pub values: &'a [f64],
+    /// The colour scale's half-range (display units), shown on the panel's colour bar.
+    pub scale: f64,
+}
+
 /// Draws heatmap panels, `cols` to a row, over a grid whose axes are in degrees.
-/// Each panel has its own symmetric colour scale, printed in its title.
+/// Each panel has its own symmetric colour scale, shown on its colour bar.
 ///
 /// ```
 /// use dockcal::grid::Grid2;
@@ -71,6 +82,60 @@ pub fn heatmaps_svg(
     panels: &[Panel<'_>],
     cols: usize,
 ) -> Result<String, PlotError> {
+    let scaled: Vec<ScaledPanel<'_>> = panels
+        .iter()
+        .map(|p| ScaledPanel {
+            title: p.title.clone(),
+            values: p.values,
+            scale: p.values.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+        })
+        .collect();
+    scaled_heatmaps_svg(title, x_label, y_label, grid_deg, &scaled, cols)
+}
+
+/// The most cells drawn per axis of a panel: finer grids are drawn in blocks, each
+/// coloured by its value of largest magnitude, so that no worst case is hidden and
+/// the file stays small (9 panels of 81 × 81 points: well under 1 MB).
+pub const MAX_CELLS_PER_AXIS: usize = 41;
+
+/// Colour levels of a panel: neighbouring cells of one level are drawn as one rectangle.
+const LEVELS: f64 = 24.0;
+
+/// Blocks of an axis of `n` nodes: (first, last) node indices, at most [`MAX_CELLS_PER_AXIS`].
+fn blocks(n: usize) -> Vec<(usize, usize)> {
+    let k = n.div_ceil(MAX_CELLS_PER_AXIS).max(1);
+    (0..n).step_by(k).map(|i| (i, (i + k - 1).min(n - 1))).collect()
+}
+
+fn fmt_scale(m: f64) -> String {
+    if m >= 0.01 || m == 0.0 {
+        format!("{m:.3}")
+    } else {
+        format!("{m:.2e}")
+    }
+}
+
+/// Draws heatmap panels with given colour scales, `cols` to a row; each panel has a
+/// colour bar labelled with its scale. Panels that share a scale compare at a glance.
+///
+/// ```
+/// use dockcal::grid::Grid2;
+/// use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
+/// let g = Grid2::new(vec![0.0, 1.0], vec![0.0, 1.0]).unwrap();
+/// let (a, b) = ([0.0, 10.0, -10.0, 5.0], [0.0, 0.1, -0.1, 0.05]);
+/// let p = |t: &str, v: &'static [f64]| ScaledPanel { title: t.into(), values: v, scale: 10.0 };
+/// let svg = scaled_heatmaps_svg("t", "x", "y", &g, &[p("before (arcsec)", &[0.0, 10.0, -10.0, 5.0]), p("after (arcsec)", &[0.0, 0.1, -0.1, 0.05])], 2).unwrap();
+/// assert!(svg.contains("+10.000") && svg.contains("-10.000"));
+/// # let _ = (a, b);
+/// ```
+pub fn scaled_heatmaps_svg(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    grid_deg: &Grid2,
+    panels: &[ScaledPanel<'_>],
+    cols: usize,
+) -> Result<String, PlotError> {
     if let Some(p) = panels.iter().find(|p| p.values.len() != grid_deg.len()) {
         return Err(PlotError::PanelSize {
             panel: p.title.clone(),
@@ -81,63 +146,124 @@ pub fn heatmaps_svg(
     let mut svg = String::new();
     let cols = cols.clamp(1, panels.len().max(1));
     let rows = panels.len().div_ceil(cols).max(1);
-    let (w, h) = (420 * cols as u32, 420 * rows as u32 + 40);
+    let (w, h) = (460 * cols as u32, 420 * rows as u32 + 40);
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(drawing)?;
         let root = root.titled(title, ("sans-serif", 18)).map_err(drawing)?;
         let areas = root.split_evenly((rows, cols));
-        let (xs, ys) = (&grid_deg.xs(), &grid_deg.ys());
-        let half = |a: &[f64], i: usize| {
-            let lo = if i == 0 {
-                a[0]
-            } else {
-                0.5 * (a[i - 1] + a[i])
-            };
-            let hi = if i + 1 == a.len() {
-                a[i]
-            } else {
-                0.5 * (a[i] + a[i + 1])
-            };
-            (lo, hi)
-        };
         for (area, p) in areas.iter().zip(panels) {
-            let m = p.values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-            let caption = if m >= 0.01 || m == 0.0 {
-                format!("{}  [±{m:.3}]", p.title)
-            } else {
-                format!("{}  [±{m:.2e}]", p.title)
-            };
-            let mut chart = ChartBuilder::on(area)
-                .caption(caption, ("sans-serif", 14))
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(45)
-                .build_cartesian_2d(xs[0]..xs[xs.len() - 1], ys[0]..ys[ys.len() - 1])
-                .map_err(drawing)?;
-            chart
-                .configure_mesh()
-                .disable_mesh()
-                .x_desc(x_label)
-                .y_desc(y_label)
-                .draw()
-                .map_err(drawing)?;
-            let cells = (0..xs.len()).flat_map(|i| (0..ys.len()).map(move |j| (i, j)));
-            chart
-                .draw_series(cells.map(|(i, j)| {
-                    let (x0, x1) = half(xs, i);
-                    let (y0, y1) = half(ys, j);
-                    // Overlap neighbours a little so that no hairlines show between cells.
-                    let (ox, oy) = (0.02 * (x1 - x0), 0.02 * (y1 - y0));
-                    let (x1, y1) = (x1 + ox, y1 + oy);
-                    let c = diverging(p.values[grid_deg.index(i, j)], m);
-                    Rectangle::new([(x0, y0), (x1, y1)], c.filled())
-                }))
-                .map_err(drawing)?;
+            let (plot, bar) = area.split_horizontally(400);
+            draw_panel(&plot, p, grid_deg, x_label, y_label)?;
+            draw_colour_bar(&bar, p.scale)?;
         }
         root.present().map_err(drawing)?;
     }
     Ok(svg)
+}
+
+/// One panel's cells, in blocks and runs of one colour level.
+fn draw_panel(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    p: &ScaledPanel<'_>,
+    grid_deg: &Grid2,
+    x_label: &str,
+    y_label: &str,
+) -> Result<(), PlotError> {
+    let (xs, ys) = (grid_deg.xs(), grid_deg.ys());
+    let edge = |a: &[f64], i: usize, hi: bool| match (hi, i) {
+        (false, 0) => a[0],
+        (false, i) => 0.5 * (a[i - 1] + a[i]),
+        (true, i) if i + 1 == a.len() => a[i],
+        (true, i) => 0.5 * (a[i] + a[i + 1]),
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 14))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(xs[0]..xs[xs.len() - 1], ys[0]..ys[ys.len() - 1])
+        .map_err(drawing)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(drawing)?;
+    let level = |v: f64| {
+        let t = if p.scale > 0.0 { (v / p.scale).clamp(-1.0, 1.0) } else { 0.0 };
+        (t * LEVELS).round() as i32
+    };
+    let (bx, by) = (blocks(xs.len()), blocks(ys.len()));
+    let mut rects = Vec::new();
+    for &(i0, i1) in &bx {
+        // Runs along θ of one level.
+        let mut run: Option<(usize, i32)> = None;
+        let block_level = |j0: usize, j1: usize| {
+            let v = (i0..=i1)
+                .flat_map(|i| (j0..=j1).map(move |j| (i, j)))
+                .map(|(i, j)| p.values[grid_deg.index(i, j)])
+                .fold(0.0f64, |a, v| if v.abs() > a.abs() { v } else { a });
+            level(v)
+        };
+        for (b, &(j0, j1)) in by.iter().enumerate() {
+            let l = block_level(j0, j1);
+            match run {
+                Some((_, rl)) if rl == l => {}
+                Some((start, rl)) => {
+                    rects.push((i0, i1, by[start].0, by[b - 1].1, rl));
+                    run = Some((b, l));
+                }
+                None => run = Some((b, l)),
+            }
+        }
+        if let Some((start, rl)) = run {
+            rects.push((i0, i1, by[start].0, by[by.len() - 1].1, rl));
+        }
+    }
+    chart
+        .draw_series(rects.into_iter().map(|(i0, i1, j0, j1, l)| {
+            let (x0, x1) = (edge(xs, i0, false), edge(xs, i1, true));
+            let (y0, y1) = (edge(ys, j0, false), edge(ys, j1, true));
+            // Overlap neighbours a little so that no hairlines show between cells.
+            let (ox, oy) = (0.02 * (x1 - x0), 0.01 * (ys[ys.len() - 1] - ys[0]) / by.len() as f64);
+            let c = diverging(f64::from(l), LEVELS);
+            Rectangle::new([(x0, y0), (x1 + ox, y1 + oy)], c.filled())
+        }))
+        .map_err(drawing)?;
+    Ok(())
+}
+
+/// A vertical colour bar from −scale to +scale (arc-seconds, or the panel's units).
+fn draw_colour_bar(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    scale: f64,
+) -> Result<(), PlotError> {
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(45)
+        .margin_right(4)
+        .build_cartesian_2d(0.0..1.0, -1.0..1.0)
+        .map_err(drawing)?;
+    let n = 2 * LEVELS as i32;
+    chart
+        .draw_series((0..n).map(|k| {
+            let y0 = -1.0 + 2.0 * f64::from(k) / f64::from(n);
+            let y1 = y0 + 2.0 / f64::from(n) + 1e-3;
+            let c = diverging(0.5 * (y0 + y1), 1.0);
+            Rectangle::new([(0.0, y0), (0.35, y1)], c.filled())
+        }))
+        .map_err(drawing)?;
+    let text = |y: f64, s: String| Text::new(s, (0.38, y), ("sans-serif", 11));
+    chart
+        .draw_series([
+            text(1.0, format!("+{}", fmt_scale(scale))),
+            text(0.02, "0".into()),
+            text(-0.95, format!("-{}", fmt_scale(scale))),
+        ])
+        .map_err(drawing)?;
+    Ok(())
 }
 
 /// One line of a line plot: a label and its points.

@@ -15,10 +15,12 @@ fn run_is_the_main_job_and_cuts_the_errors() {
     let o = dockcal(&root(), &["run", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    assert!(
-        text.contains("worst-case attitude error over the envelope (arcsec), before -> after"),
-        "{text}"
-    );
+    // The summary leads with the error expected on the real rig; the model-only residual is labelled.
+    let tail = &text[text.rfind("\nexpected on the real rig").expect("a headline") + 1..];
+    assert!(tail.starts_with("expected on the real rig, worst |error| over the envelope with 95 % confidence"), "{tail}");
+    assert!(tail.contains("model-only worst-case attitude error over the envelope (how well the table matches the fitted model"), "{tail}");
+    let yaw: Vec<f64> = tail.lines().nth(1).unwrap().split_whitespace().filter_map(|w| w.parse().ok()).collect();
+    assert!(yaw.len() == 2 && yaw[1] > 0.05 && yaw[1] < yaw[0] / 10.0, "{yaw:?}");
     for f in [
         "calibration.json",
         "compensation.csv",
@@ -151,9 +153,35 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     // The file reads back as the library's type, with the measured check in it.
     let report: dockcal::compensate::VerifyReport =
         serde_json::from_str(&std::fs::read_to_string(vout.join("verify.json")).unwrap()).unwrap();
-    assert_eq!(
-        report.measured.unwrap().measured_after.worst_arcsec[0],
-        measured
+    let m = report.measured.unwrap();
+    assert_eq!(m.measured_after.worst_arcsec[0], measured);
+    assert!(!m.table_seems_not_applied && !stderr(&o).contains("was the table applied"));
+    // The headline leads: the error expected on the real rig, then the model-only figures.
+    let first = text.lines().next().unwrap();
+    assert!(first.starts_with("expected on the real rig"), "{text}");
+    assert!(text.contains("model-only (how well the table matches the fitted model)"), "{text}");
+    // The heatmaps: one scale for before and after, a colour bar, under 1 MB.
+    let svg = std::fs::read_to_string(vout.join("verify_heatmaps.svg")).unwrap();
+    assert!(svg.len() < 1_000_000, "{} bytes", svg.len());
+    assert!(svg.contains("yaw error after (arcsec, same scale)") && svg.contains("yaw error after, own scale (arcsec)"));
+    // The same rows measured without the table: verify says so.
+    let rows: Vec<dockcal::rig::Measurement> = (0..50)
+        .map(|i| {
+            let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
+            let att = dockcal::ModelKind::Exact.attitude(&truth, &d);
+            dockcal::rig::Measurement { line: 0, cmd: d, att, sigma: None }
+        })
+        .collect();
+    dockcal::io::log::write_log(&log, &["# measured without the table"], &rows).unwrap();
+    let o = dockcal(
+        &root(),
+        &["verify", "--table", table.to_str().unwrap(), "--calibration", cal.to_str().unwrap(), "--log", log.to_str().unwrap(), "--out", vout.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("match the uncompensated prediction better than the compensated one: was the table applied"),
+        "{}",
+        stderr(&o)
     );
 }
 
@@ -210,7 +238,12 @@ fn bad_tables_are_rejected_by_check_table() {
     assert_fails(
         &o,
         2,
-        &["compensation.json", "exceeds the limit"],
+        &[
+            format!("compensation.csv:{}:", k + 1).as_str(),
+            "`limits.offset_limit_deg`",
+            "the psi offset 0.900000 deg at node (5.0000, 5.0000) deg exceeds the offset limit 0.500000 deg",
+            "compensation.json's `limits.offset_limit_deg`",
+        ],
         &tmp2.path().join("nothing"),
     );
 }

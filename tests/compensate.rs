@@ -150,7 +150,7 @@ fn library_figures_agree_with_an_independent_evaluator() {
             &env,
             &pr.rig.joint_range,
             &VerifySettings::default(),
-        );
+        ).unwrap();
         let at4 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 4));
         let at16 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 16));
         let before4 = worst_per_axis(&errors_on_grid(&zero, &rig, &env, 4));
@@ -208,7 +208,7 @@ fn table_from_a_calibration_cuts_the_truths_worst_case_tenfold() {
             &pr.rig.envelope,
             &pr.rig.joint_range,
             &VerifySettings::default(),
-        );
+        ).unwrap();
         let (b, a) = (v.before.max_worst(), v.after.max_worst());
         eprintln!("{objective}: truth worst {b:.4}\" -> {a:.4}\"");
         assert!(a * 10.0 <= b, "{objective}: {b} -> {a}");
@@ -302,7 +302,7 @@ fn constrained_case(objective: Objective) {
         &pr.rig.envelope,
         &pr.rig.joint_range,
         &VerifySettings::default(),
-    );
+    ).unwrap();
     assert!(!v.binding.is_empty());
     for (p, t) in v.grid.nodes() {
         let c = r.table.command(&dockcal::JointAngles::new(p, t, 0.0));
@@ -715,7 +715,7 @@ fn new_sidecars_round_trip_and_police_their_table() {
         &pr.rig.envelope,
         &pr.rig.joint_range,
         &VerifySettings::default(),
-    );
+    ).unwrap();
     assert!(!v.binding.is_empty());
     let p = ParamEstimate {
         fixed: false,

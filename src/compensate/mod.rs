@@ -504,22 +504,36 @@ pub enum CompensateError {
         node: usize,
     },
     /// An offset beyond the offset limit.
-    #[error("an offset of {offset_deg:.6} deg exceeds the limit {limit_deg:.6} deg")]
+    #[error("the {joint} offset {offset_deg:.6} deg at node ({:.4}, {:.4}) deg exceeds the offset limit {limit_deg:.6} deg", node_deg[0], node_deg[1])]
     OffsetLimit {
-        /// The largest |offset| (deg).
+        /// The |offset| (deg).
         offset_deg: f64,
         /// The limit (deg).
         limit_deg: f64,
+        /// The node's index (x-major).
+        node: usize,
+        /// The node (ψ, θ) (deg).
+        node_deg: [f64; 2],
+        /// The joint.
+        joint: Joint,
     },
     /// Neighbouring offsets further apart than the smoothness limit.
     #[error(
-        "neighbouring offsets differ by {step_deg:.6} deg, beyond the limit {limit_deg:.6} deg"
+        "the {joint} offsets at nodes ({:.4}, {:.4}) and ({:.4}, {:.4}) deg differ by {step_deg:.6} deg, beyond the smoothness limit {limit_deg:.6} deg", node_deg[0], node_deg[1], neighbour_deg[0], neighbour_deg[1]
     )]
     Smoothness {
-        /// The largest neighbour difference (deg).
+        /// The neighbour difference (deg).
         step_deg: f64,
         /// The limit (deg).
         limit_deg: f64,
+        /// The node's index (x-major).
+        node: usize,
+        /// The node (ψ, θ) (deg).
+        node_deg: [f64; 2],
+        /// Its neighbour (ψ, θ) (deg).
+        neighbour_deg: [f64; 2],
+        /// The joint.
+        joint: Joint,
     },
     /// A sidecar whose grid is not the table's.
     #[error("the sidecar's grid does not match the table")]
@@ -531,6 +545,8 @@ pub enum CompensateError {
         joint: Joint,
         /// The command (deg).
         command_deg: f64,
+        /// The node's index (x-major).
+        node: usize,
         /// The node (ψ, θ) (deg).
         node_deg: [f64; 2],
         /// The joint range (deg).
@@ -550,7 +566,28 @@ impl CompensateError {
             CompensateError::SidecarGrid => "grid",
             CompensateError::OffsetLimit { .. } => "limits.offset_limit_deg",
             CompensateError::Smoothness { .. } => "limits.smoothness_limit_deg",
+            CompensateError::JointRange { joint, .. } => match joint {
+                Joint::Psi => "limits.joint_range_psi_deg",
+                Joint::Theta => "limits.joint_range_theta_deg",
+                Joint::Phi => "limits.joint_range_phi_deg",
+            },
             _ => "limits",
+        }
+    }
+
+    /// The node (index, x-major) a table error is about, where it is about one.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensateError;
+    /// assert_eq!(CompensateError::SidecarGrid.node(), None);
+    /// ```
+    pub fn node(&self) -> Option<usize> {
+        match self {
+            CompensateError::OffsetLimit { node, .. }
+            | CompensateError::Smoothness { node, .. }
+            | CompensateError::JointRange { node, .. }
+            | CompensateError::OffsetNotFinite { node } => Some(*node),
+            _ => None,
         }
     }
 }

@@ -121,8 +121,18 @@ pub struct VerifiedBounds {
     pub before: AxisStats,
     /// Points where a command sits on the joint range's edge.
     pub binding: Vec<Binding>,
-    /// Per axis, the 95 % confidence worst |error| with the table (arcsec).
+    /// Per axis, the 95 % confidence worst |error| with the table (arcsec): what to
+    /// expect on the real rig.
     pub confidence95_worst_arcsec: Option<[f64; 3]>,
+    /// The same bound without the table (arcsec).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence95_before_arcsec: Option<[f64; 3]>,
+    /// Per axis, where the table makes the error worse than none (beyond 0.01″).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worse: Option<[super::verify::Worse; 3]>,
+    /// Per axis, the worst |error| with the table where the joint range binds (arcsec).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub binding_floor_arcsec: Option<[f64; 3]>,
     /// Largest |offset| in the table (deg).
     pub max_offset_deg: f64,
     /// Largest neighbour difference in the table (deg).
@@ -141,7 +151,7 @@ pub struct VerifiedBounds {
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 /// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.rig.envelope);
 /// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi).unwrap();
-/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
+/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default()).unwrap();
 /// let r = VerifyReport { table: "t.csv".into(), calibration: "c.json".into(), model: VerifiedBounds::from(&v), measured: None };
 /// let back: VerifyReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
 /// assert_eq!(back, r);
@@ -166,6 +176,9 @@ impl From<&Verification> for VerifiedBounds {
             before: v.before,
             binding: v.binding.clone(),
             confidence95_worst_arcsec: v.confidence95_worst_arcsec,
+            confidence95_before_arcsec: v.confidence95_before_arcsec,
+            worse: Some(v.worse),
+            binding_floor_arcsec: Some(v.binding_floor_arcsec),
             max_offset_deg: v.max_offset_deg,
             max_step_deg: v.max_step_deg,
             points: v.points,
@@ -247,14 +260,7 @@ impl TableSidecar {
         table.check_limits(&TableLimits {
             offset_limit: self.limits.offset_limit_deg.to_radians(),
         })?;
-        let step = table.max_step();
-        let limit = self.limits.smoothness_limit_deg;
-        if step > limit.to_radians() * (1.0 + 1e-6) + 1e-12 {
-            return Err(CompensateError::Smoothness {
-                step_deg: step.to_degrees(),
-                limit_deg: limit,
-            });
-        }
+        table.check_smoothness(self.limits.smoothness_limit_deg.to_radians())?;
         self.check_joint_range(table)
     }
 
@@ -263,13 +269,14 @@ impl TableSidecar {
             self.limits.joint_range_psi_deg,
             self.limits.joint_range_theta_deg,
         ];
-        for ((p, t), o) in table.grid().nodes().zip(table.offsets()) {
+        for (node, ((p, t), o)) in table.grid().nodes().zip(table.offsets()).enumerate() {
             for (joint, x) in [(Joint::Psi, p + o[0]), (Joint::Theta, t + o[1])] {
                 let (d, r) = (x.to_degrees(), jr[joint.index()]);
                 if d < r[0] - 1e-9 || d > r[1] + 1e-9 {
                     return Err(CompensateError::JointRange {
                         joint,
                         command_deg: d,
+                        node,
                         node_deg: [p.to_degrees(), t.to_degrees()],
                         range_deg: r,
                     });

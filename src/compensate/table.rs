@@ -14,7 +14,7 @@
 
 use super::CompensateError;
 use crate::grid::Grid2;
-use crate::model::JointAngles;
+use crate::model::{Joint, JointAngles};
 use serde::{Deserialize, Serialize};
 
 /// The CSV header of a table (extra columns may follow).
@@ -128,8 +128,13 @@ impl CompensationTable {
 
     /// The largest difference of an offset between neighbouring nodes (rad).
     pub fn max_step(&self) -> f64 {
+        self.largest_step().map_or(0.0, |s| s.0)
+    }
+
+    /// The largest neighbour difference (rad), its node, neighbour and joint index.
+    fn largest_step(&self) -> Option<(f64, usize, usize, usize)> {
         let (nx, ny) = (self.grid.xs().len(), self.grid.ys().len());
-        let mut m = 0.0f64;
+        let mut best: Option<(f64, usize, usize, usize)> = None;
         for i in 0..nx {
             for j in 0..ny {
                 let k = self.grid.index(i, j);
@@ -137,13 +142,46 @@ impl CompensationTable {
                     if i + di < nx && j + dj < ny {
                         let k2 = self.grid.index(i + di, j + dj);
                         for c in 0..3 {
-                            m = m.max((self.offsets[k][c] - self.offsets[k2][c]).abs());
+                            let d = (self.offsets[k][c] - self.offsets[k2][c]).abs();
+                            if best.is_none_or(|b| d > b.0) {
+                                best = Some((d, k, k2, c));
+                            }
                         }
                     }
                 }
             }
         }
-        m
+        best
+    }
+
+    /// The node (ψ, θ) of index `k` (deg).
+    fn node_deg(&self, k: usize) -> [f64; 2] {
+        let ny = self.grid.ys().len();
+        [self.grid.xs()[k / ny].to_degrees(), self.grid.ys()[k % ny].to_degrees()]
+    }
+
+    /// Checks the neighbour differences against a smoothness limit (rad), naming the
+    /// nodes of the largest one beyond it.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationTable;
+    /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+    /// let t = CompensationTable::new(g, vec![[0.0; 3], [0.0; 3], [0.0; 3], [0.0, 0.0, 0.002]]).unwrap();
+    /// let e = t.check_smoothness(0.001).unwrap_err().to_string();
+    /// assert!(e.starts_with("the phi offsets at nodes (5.7296, 0.0000) and (5.7296, 5.7296) deg"), "{e}");
+    /// ```
+    pub fn check_smoothness(&self, limit: f64) -> Result<(), CompensateError> {
+        match self.largest_step() {
+            Some((d, k, k2, c)) if d > limit * (1.0 + 1e-6) + 1e-12 => Err(CompensateError::Smoothness {
+                step_deg: d.to_degrees(),
+                limit_deg: limit.to_degrees(),
+                node: k,
+                node_deg: self.node_deg(k),
+                neighbour_deg: self.node_deg(k2),
+                joint: Joint::ALL[c],
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// Checks the offsets against limits.
@@ -157,13 +195,26 @@ impl CompensationTable {
     /// assert!(matches!(e, CompensateError::OffsetLimit { .. }), "{e}");
     /// ```
     pub fn check_limits(&self, limits: &TableLimits) -> Result<(), CompensateError> {
-        let m = self.max_abs_offset();
-        if m > limits.offset_limit * (1.0 + 1e-9) + 1e-15 {
-            return Err(CompensateError::OffsetLimit {
-                offset_deg: m.to_degrees(),
-                limit_deg: limits.offset_limit.to_degrees(),
+        let worst = self
+            .offsets
+            .iter()
+            .enumerate()
+            .flat_map(|(k, o)| (0..3).map(move |c| (o[c].abs(), k, c)))
+            .fold(None, |b: Option<(f64, usize, usize)>, x| match b {
+                Some(b) if b.0 >= x.0 => Some(b),
+                _ => Some(x),
             });
+        match worst {
+            Some((m, k, c)) if m > limits.offset_limit * (1.0 + 1e-9) + 1e-15 => {
+                Err(CompensateError::OffsetLimit {
+                    offset_deg: m.to_degrees(),
+                    limit_deg: limits.offset_limit.to_degrees(),
+                    node: k,
+                    node_deg: self.node_deg(k),
+                    joint: Joint::ALL[c],
+                })
+            }
+            _ => Ok(()),
         }
-        Ok(())
     }
 }

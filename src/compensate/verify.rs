@@ -70,6 +70,30 @@ impl AxisStats {
     }
 }
 
+/// Where the table makes an axis worse than no table (beyond [`super::NO_WORSE_ARCSEC`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Worse {
+    /// Points where it is worse.
+    pub points: usize,
+    /// By how much at most (arcsec); 0 at none.
+    pub max_arcsec: f64,
+}
+
+fn worse_of(before: &[[f64; 3]], after: &[[f64; 3]]) -> [Worse; 3] {
+    let lim = crate::model::arcsec_to_rad(super::NO_WORSE_ARCSEC);
+    std::array::from_fn(|a| {
+        let mut w = Worse::default();
+        for (b, e) in before.iter().zip(after) {
+            let d = e[a].abs() - b[a].abs();
+            if d > lim {
+                w.points += 1;
+                w.max_arcsec = w.max_arcsec.max(rad_to_arcsec(d));
+            }
+        }
+        w
+    })
+}
+
 /// A point where the joint range binds the command (fields in alphabetical order, as written so far).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Binding {
@@ -102,8 +126,17 @@ pub struct Verification {
     /// Points where a command sits on the joint range's edge.
     pub binding: Vec<Binding>,
     /// Per axis, the worst |error| with the table that holds with 95 % confidence over
-    /// the calibration's uncertainty (arcsec); `None` without a covariance.
+    /// the calibration's uncertainty (arcsec): the error expected on the real rig;
+    /// `None` without a covariance.
     pub confidence95_worst_arcsec: Option<[f64; 3]>,
+    /// The same bound without the table (arcsec).
+    pub confidence95_before_arcsec: Option<[f64; 3]>,
+    /// Per axis, where the table makes the error larger than without it beyond
+    /// [`super::NO_WORSE_ARCSEC`].
+    pub worse: [Worse; 3],
+    /// Per axis, the worst |error| with the table at the points where the joint range
+    /// binds (arcsec): the floor the range leaves; 0 where it binds nowhere.
+    pub binding_floor_arcsec: [f64; 3],
     /// Largest |offset| in the table (deg).
     pub max_offset_deg: f64,
     /// Largest neighbour difference in the table (deg).
@@ -138,7 +171,7 @@ fn errors_over(
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
 /// let nodes = dockcal::compensate::CompensationSettings::default().node_grid(&pr.rig.envelope);
 /// let (t, _) = newton_baseline(&rig, ModelKind::Exact, &nodes, &pr.rig.joint_range, &pr.rig.envelope.phi).unwrap();
-/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
+/// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default()).unwrap();
 /// assert!(v.after.max_worst() < v.before.max_worst() / 10.0);
 /// ```
 pub fn verify(
@@ -148,7 +181,9 @@ pub fn verify(
     envelope: &JointBox,
     range: &JointBox,
     s: &VerifySettings,
-) -> Verification {
+) -> Result<Verification, super::CompensateError> {
+    let g = table.grid();
+    super::check_verification_size([g.xs().len(), g.ys().len()], s.density.max(4), s.confidence_samples)?;
     let grid = refine(table.grid(), s.density.max(4));
     let phi = envelope.phi.lo;
     let pts: Vec<JointAngles> = grid
@@ -158,18 +193,28 @@ pub fn verify(
     let model = ModelKind::Exact;
     let before_errors = errors_over(None, params, model, &pts);
     let after_errors = errors_over(Some(table), params, model, &pts);
-    Verification {
+    let (at, binding): (Vec<usize>, Vec<Binding>) =
+        bindings(table, &pts, envelope, range).into_iter().unzip();
+    let binding_floor_arcsec = std::array::from_fn(|a| {
+        at.iter()
+            .fold(0.0f64, |m, &k| m.max(rad_to_arcsec(after_errors[k][a].abs())))
+    });
+    let conf = covariance.map(|cov| confidence95(table, params, &cov, &pts, s));
+    Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
         before: AxisStats::of(&before_errors),
         after: AxisStats::of(&after_errors),
+        worse: worse_of(&before_errors, &after_errors),
         grid,
         before_errors,
         after_errors,
-        binding: bindings(table, &pts, envelope, range),
-        confidence95_worst_arcsec: covariance.map(|cov| confidence95(table, params, &cov, &pts, s)),
+        binding,
+        binding_floor_arcsec,
+        confidence95_worst_arcsec: conf.map(|c| c.1),
+        confidence95_before_arcsec: conf.map(|c| c.0),
         max_offset_deg: table.max_abs_offset().to_degrees(),
         max_step_deg: table.max_step().to_degrees(),
-    }
+    })
 }
 
 /// The points where the table's command sits on the joint range's edge (within 0.001″).
@@ -178,11 +223,11 @@ fn bindings(
     pts: &[JointAngles],
     envelope: &JointBox,
     range: &JointBox,
-) -> Vec<Binding> {
+) -> Vec<(usize, Binding)> {
     let eps = crate::model::arcsec_to_rad(1e-3);
     let on_edge = |x: f64, lo: f64, hi: f64| (x - lo).abs() < eps || (x - hi).abs() < eps;
     let mut binding = Vec::new();
-    for d in pts {
+    for (k, d) in pts.iter().enumerate() {
         let c = table.command(d);
         let o = table.offset_at(d.psi, d.theta);
         for joint in Joint::ALL.iter().copied() {
@@ -196,26 +241,29 @@ fn bindings(
                 }
             };
             if hit {
-                binding.push(Binding {
-                    joint,
-                    psi_deg: d.psi.to_degrees(),
-                    theta_deg: d.theta.to_degrees(),
-                });
+                binding.push((
+                    k,
+                    Binding {
+                        joint,
+                        psi_deg: d.psi.to_degrees(),
+                        theta_deg: d.theta.to_degrees(),
+                    },
+                ));
             }
         }
     }
     binding
 }
 
-/// Per axis, the 95th percentile over rigs drawn from N(params, cov) of the
-/// worst |error| with the table at `pts` (arcsec). The draws are seeded.
+/// Per axis, the 95th percentiles over rigs drawn from N(params, cov) of the worst
+/// |error| at `pts` (arcsec), without and with the table. The draws are seeded.
 fn confidence95(
     table: &CompensationTable,
     params: &RigParams,
     cov: &[[f64; 5]; 5],
     pts: &[JointAngles],
     s: &VerifySettings,
-) -> [f64; 3] {
+) -> ([f64; 3], [f64; 3]) {
     let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
     let eig = SymmetricEigen::new(c);
     let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
@@ -229,19 +277,27 @@ fn confidence95(
             RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
         })
         .collect();
-    let worsts: Vec<[f64; 3]> = samples
+    let worst = |e: Vec<[f64; 3]>| -> [f64; 3] {
+        std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
+    };
+    let worsts: Vec<([f64; 3], [f64; 3])> = samples
         .par_iter()
         .map(|q| {
-            let e = errors_over(Some(table), q, ModelKind::Exact, pts);
-            std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
+            (
+                worst(errors_over(None, q, ModelKind::Exact, pts)),
+                worst(errors_over(Some(table), q, ModelKind::Exact, pts)),
+            )
         })
         .collect();
-    std::array::from_fn(|a| {
-        let mut v: Vec<f64> = worsts.iter().map(|w| w[a]).collect();
-        v.sort_by(|x, y| x.total_cmp(y));
-        let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-        rad_to_arcsec(v[k])
-    })
+    let p95 = |pick: fn(&([f64; 3], [f64; 3])) -> [f64; 3]| -> [f64; 3] {
+        std::array::from_fn(|a| {
+            let mut v: Vec<f64> = worsts.iter().map(|w| pick(w)[a]).collect();
+            v.sort_by(|x, y| x.total_cmp(y));
+            let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+            rad_to_arcsec(v[k])
+        })
+    };
+    (p95(|w| w.0), p95(|w| w.1))
 }
 
 /// Errors measured in a log taken with the table applied, beside what the
@@ -256,6 +312,16 @@ pub struct MeasuredCheck {
     pub predicted_after: AxisStats,
     /// Measured with the table: measured attitude − ideal attitude at the desired setpoint.
     pub measured_after: AxisStats,
+    /// RMS of measured − predicted with the table, per axis (arcsec).
+    #[serde(default)]
+    pub rms_vs_predicted_after_arcsec: [f64; 3],
+    /// RMS of measured − predicted without the table, per axis (arcsec).
+    #[serde(default)]
+    pub rms_vs_predicted_before_arcsec: [f64; 3],
+    /// Whether the measured errors match the uncompensated prediction better than the
+    /// compensated one: the log looks as if no table was applied.
+    #[serde(default)]
+    pub table_seems_not_applied: bool,
 }
 
 /// Compares a measured log (commanded columns = desired setpoints, table applied) with predictions.
@@ -280,10 +346,23 @@ pub fn check_measured(
         .iter()
         .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
         .collect();
+    let before = errors_over(None, params, model, &pts);
+    let after = errors_over(Some(table), params, model, &pts);
+    let rms = |p: &[[f64; 3]]| -> [f64; 3] {
+        let n = p.len().max(1) as f64;
+        std::array::from_fn(|a| {
+            rad_to_arcsec((p.iter().zip(&measured).map(|(x, m)| (m[a] - x[a]).powi(2)).sum::<f64>() / n).sqrt())
+        })
+    };
+    let (ra, rb) = (rms(&after), rms(&before));
+    let sum = |r: [f64; 3]| r.iter().map(|x| x * x).sum::<f64>();
     MeasuredCheck {
         n_rows: rows.len(),
-        predicted_before: AxisStats::of(&errors_over(None, params, model, &pts)),
-        predicted_after: AxisStats::of(&errors_over(Some(table), params, model, &pts)),
+        predicted_before: AxisStats::of(&before),
+        predicted_after: AxisStats::of(&after),
         measured_after: AxisStats::of(&measured),
+        rms_vs_predicted_after_arcsec: ra,
+        rms_vs_predicted_before_arcsec: rb,
+        table_seems_not_applied: !rows.is_empty() && sum(rb) < sum(ra),
     }
 }

@@ -67,6 +67,11 @@ pub fn write_csv(
 /// assert!(e.contains("not a full grid"), "{e}");
 /// ```
 pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
+    read_csv_lines(path).map(|t| t.0)
+}
+
+/// [`read_csv`], with the file's line of each node (x-major).
+fn read_csv_lines(path: &Path) -> Result<(CompensationTable, Vec<usize>), IoError> {
     let rows = read_numeric_csv(path, &TABLE_COLUMNS)?;
     let err = |line: usize, key: &str, message: String| IoError::Value {
         path: path.to_path_buf(),
@@ -99,6 +104,7 @@ pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
     )
     .map_err(|m| err(rows[0].line, "psi_deg", m.to_string()))?;
     let mut offsets = vec![None; grid.len()];
+    let mut lines = vec![0; grid.len()];
     for r in &rows {
         let i = ps.iter().position(|&v| v == r.values[0]).unwrap_or(0);
         let j = ts.iter().position(|&v| v == r.values[1]).unwrap_or(0);
@@ -110,6 +116,7 @@ pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
                 format!("node ({}, {}) deg appears twice", r.values[0], r.values[1]),
             ));
         }
+        lines[k] = r.line;
         offsets[k] = Some([
             r.values[2].to_radians(),
             r.values[3].to_radians(),
@@ -117,7 +124,9 @@ pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
         ]);
     }
     let offsets: Vec<[f64; 3]> = offsets.into_iter().map(|o| o.unwrap_or([0.0; 3])).collect();
-    CompensationTable::new(grid, offsets).map_err(|e| err(rows[0].line, "dpsi_deg", e.to_string()))
+    let table = CompensationTable::new(grid, offsets)
+        .map_err(|e| err(rows[0].line, "dpsi_deg", e.to_string()))?;
+    Ok((table, lines))
 }
 
 /// The table as a C header for an embedded controller: the node axes, the
@@ -247,7 +256,7 @@ pub fn sidecar_json(sidecar: &TableSidecar) -> String {
 /// let s = CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() };
 /// let c = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap();
 /// let b = baseline(&c, &rig, ModelKind::Exact, &pr.rig).unwrap();
-/// let v = verify(&c.table, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default());
+/// let v = verify(&c.table, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default()).unwrap();
 /// let p = ParamEstimate { fixed: false, std_arcsec: Some(0.5), value_arcsec: 1.0 };
 /// let cal = CalibrationSummary { file: "cal.json".into(), model: ModelKind::Exact, parameters: Parameters::from_fn(|_| p), status: CalibrationStatus::Converged };
 /// let sc = TableSidecar::new("t.csv", &c, &b, cal, &v, &pr.rig.joint_range);
@@ -272,21 +281,31 @@ pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError>
 /// assert!(sidecar.is_none() && (t.max_abs_offset().to_degrees() - 0.001).abs() < 1e-12);
 /// ```
 pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
-    let table = read_csv(path)?;
+    let (table, lines) = read_csv_lines(path)?;
     let side_path = path.with_extension("json");
     if !side_path.exists() {
         return Ok((table, None));
     }
     let sidecar = read_sidecar(&side_path)?;
-    sidecar.check(&table).map_err(|e| IoError::Value {
-        path: side_path.clone(),
-        line: 0,
-        key: e.sidecar_key().into(),
-        message: match e {
-            crate::compensate::CompensateError::SidecarGrid => {
-                format!("the sidecar's grid does not match {}", path.display())
-            }
-            e => e.to_string(),
+    sidecar.check(&table).map_err(|e| match (e.node(), &e) {
+        // A node beyond a limit: the table's line of that node, and the sidecar key it breaks.
+        (Some(k), _) => IoError::Value {
+            path: path.to_path_buf(),
+            line: lines[k],
+            key: e.sidecar_key().into(),
+            message: format!("{e} (the limit is {}'s `{}`)", side_path.display(), e.sidecar_key()),
+        },
+        (None, crate::compensate::CompensateError::SidecarGrid) => IoError::Value {
+            path: side_path.clone(),
+            line: 1,
+            key: e.sidecar_key().into(),
+            message: format!("the sidecar's grid does not match {}", path.display()),
+        },
+        (None, e) => IoError::Value {
+            path: side_path.clone(),
+            line: 1,
+            key: e.sidecar_key().into(),
+            message: e.to_string(),
         },
     })?;
     Ok((table, Some(sidecar)))

@@ -6,14 +6,14 @@ use dockcal::compensate::verify::check_measured;
 use dockcal::compensate::{
     baseline, compensate_observed, predicted_node_errors, verify, CalibrationSummary, Compensation,
     CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifiedBounds,
-    VerifyReport, VerifySettings,
+    VerifyReport,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{write_atomic, IoError, Problem};
 use dockcal::model::{rad_to_arcsec, Axis};
-use dockcal::plot::{heatmaps_svg, Panel};
+use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
 use std::path::{Path, PathBuf};
 
 /// Options that override the problem file's `[compensation]` settings.
@@ -102,10 +102,33 @@ fn stats_line(name: &str, worst: [f64; 3], rms: [f64; 3]) -> String {
     )
 }
 
-/// Prints a verification.
-pub fn print_verification(v: &Verification) {
+/// The headline of a verification: the error expected on the real rig (the 95 % bound over
+/// the calibration's uncertainty), before and after, per axis.
+pub fn headline(v: &Verification) -> Vec<String> {
+    let mut out = Vec::new();
+    match (v.confidence95_before_arcsec, v.confidence95_worst_arcsec) {
+        (Some(b), Some(a)) => {
+            out.push("expected on the real rig, worst |error| over the envelope with 95 % confidence over the calibration's uncertainty (arcsec), before -> after:".into());
+            for ax in Axis::ALL {
+                let k = ax.index();
+                out.push(format!("  {:<5} {:>10.4} -> {:>8.4}", ax.name(), b[k], a[k]));
+            }
+        }
+        _ => out.push("no covariance: the error expected on the real rig is unknown; model-only figures follow".into()),
+    }
+    out
+}
+
+/// Prints a verification: the expected error on the real rig first, then the model-only
+/// figures, labelled as such, then where the joint range binds and what floor it leaves.
+pub fn print_verification(v: &Verification, lead: bool) {
+    if lead {
+        for l in headline(v) {
+            println!("{l}");
+        }
+    }
     println!(
-        "verification on {} x {} points, exact model:",
+        "model-only (how well the table matches the fitted model), exact model on {} x {} points:",
         v.points[0], v.points[1]
     );
     println!(
@@ -120,56 +143,83 @@ pub fn print_verification(v: &Verification) {
         "{}",
         stats_line("after (table)", v.after.worst_arcsec, v.after.rms_arcsec)
     );
-    if let Some(c) = v.confidence95_worst_arcsec {
-        println!(
-            "  95 % confidence over the calibration's uncertainty: worst yaw {:.4}\", roll {:.4}\", pitch {:.4}\"",
-            c[0], c[1], c[2]
-        );
-    }
-    if v.binding.is_empty() {
-        println!("  the joint range binds nowhere");
-    } else {
-        let mut by: std::collections::BTreeMap<&str, usize> = Default::default();
-        for b in &v.binding {
-            *by.entry(b.joint.name()).or_default() += 1;
+    print_binding(v);
+    for ax in Axis::ALL {
+        let w = v.worse[ax.index()];
+        if w.points > 0 {
+            println!(
+                "  warning: the table makes {ax} worse than no table (by more than 0.01\") at {} of {} points, by up to {:.4}\"",
+                w.points,
+                v.before_errors.len(),
+                w.max_arcsec
+            );
         }
-        let s: Vec<String> = by
-            .iter()
-            .map(|(j, n)| format!("{j} at {n} points"))
-            .collect();
-        println!("  the joint range binds: {}", s.join(", "));
     }
 }
 
-/// Writes the before/after heatmaps of a verification.
+fn print_binding(v: &Verification) {
+    if v.binding.is_empty() {
+        println!("  the joint range binds nowhere");
+        return;
+    }
+    for &joint in dockcal::model::Joint::ALL.iter() {
+        let at: Vec<_> = v.binding.iter().filter(|b| b.joint == joint).collect();
+        if at.is_empty() {
+            continue;
+        }
+        let span = |f: fn(&&dockcal::compensate::verify::Binding) -> f64| {
+            at.iter()
+                .map(f)
+                .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
+        };
+        let (p, t) = (span(|b| b.psi_deg), span(|b| b.theta_deg));
+        println!(
+            "  the {joint} joint range binds at {} points (psi {:.2}..{:.2} deg, theta {:.2}..{:.2} deg)",
+            at.len(),
+            p.0,
+            p.1,
+            t.0,
+            t.1
+        );
+    }
+    let f = v.binding_floor_arcsec;
+    println!(
+        "  floor the joint range leaves there (model-only worst with the table): yaw {:.4}\", roll {:.4}\", pitch {:.4}\"",
+        f[0], f[1], f[2]
+    );
+}
+
+/// Writes the before/after heatmaps of a verification: per axis, before and after on one
+/// colour scale (the larger of the two), and after on its own scale, labelled as such.
 pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
     let g = grid_deg(&v.grid);
     let to_as =
         |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
-    let data: Vec<(String, Vec<f64>)> = Axis::ALL
+    let amax = |d: &[f64]| d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let data: Vec<(String, Vec<f64>, bool)> = Axis::ALL
         .iter()
-        .map(|a| {
-            (
-                format!("{a} error before (arcsec)"),
-                to_as(&v.before_errors, a.index()),
-            )
-        })
-        .chain(Axis::ALL.iter().map(|a| {
-            (
-                format!("{a} error after (arcsec)"),
-                to_as(&v.after_errors, a.index()),
-            )
-        }))
-        .collect();
-    let panels: Vec<Panel> = data
-        .iter()
-        .map(|(t, d)| Panel {
-            title: t.clone(),
-            values: d,
+        .flat_map(|a| {
+            let (b, af) = (to_as(&v.before_errors, a.index()), to_as(&v.after_errors, a.index()));
+            [
+                (format!("{a} error before (arcsec)"), b, true),
+                (format!("{a} error after (arcsec, same scale)"), af.clone(), true),
+                (format!("{a} error after, own scale (arcsec)"), af, false),
+            ]
         })
         .collect();
-    let svg = heatmaps_svg(
-        "Attitude error over the envelope, before and after compensation",
+    let panels: Vec<ScaledPanel> = data
+        .chunks(3)
+        .flat_map(|row| {
+            let shared = amax(&row[0].1).max(amax(&row[1].1));
+            row.iter().map(move |(t, d, sh)| ScaledPanel {
+                title: t.clone(),
+                values: d,
+                scale: if *sh { shared } else { amax(d) },
+            })
+        })
+        .collect();
+    let svg = scaled_heatmaps_svg(
+        "Attitude error over the envelope: before and after on one scale, and after on its own",
         "psi (deg)",
         "theta (deg)",
         &g,
@@ -211,7 +261,7 @@ fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
         c.evaluation.ys().len()
     );
     println!(
-        "  worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
+        "  model-only worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
         c.worst_before_arcsec, c.worst_after_arcsec, c.mean_after_arcsec, b.worst_arcsec, b.mean_arcsec
     );
     let total: f64 = c.solves.iter().map(|r| r.solve_time_s).sum();
@@ -255,12 +305,6 @@ pub fn make_table(
     let result = compensate_observed(&cal.params, cal.model, rig, &s, &mut progress)
         .with_context(|| format!("compensating {}", cal_path.display()))?;
     let base = baseline(&result, &cal.params, cal.model, rig)?;
-    print_compensation(&result, &base);
-    let vs = VerifySettings {
-        density: s.verification_density,
-        confidence_samples: s.confidence_samples,
-        seed: 1,
-    };
     let cov = Some(cal.covariance_rad2());
     let verification = verify(
         &result.table,
@@ -268,8 +312,12 @@ pub fn make_table(
         cov,
         &rig.envelope,
         &rig.joint_range,
-        &vs,
-    );
+        &s.verify_settings(),
+    )?;
+    for l in headline(&verification) {
+        println!("{l}");
+    }
+    print_compensation(&result, &base);
     let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
     let sidecar = TableSidecar::new(
         &file.unwrap_or_default(),
@@ -296,7 +344,7 @@ pub fn run(a: Args) -> Result<()> {
     let problem = Problem::load(&a.problem)?;
     let cal = read_calibration(&a.calibration)?;
     let verification = make_table(&a.calibration, &cal, &problem, &a.settings, &a.out)?;
-    print_verification(&verification);
+    print_verification(&verification, false);
     println!(
         "wrote {} and {}{}",
         a.out.display(),
@@ -333,21 +381,16 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let problem = Problem::load(&a.problem)?;
     let (table, _) = check_table(&a.table)?;
     let cal = read_calibration(&a.calibration)?;
-    let s = &problem.compensation;
-    let vs = VerifySettings {
-        density: s.verification_density,
-        confidence_samples: s.confidence_samples,
-        seed: 1,
-    };
     let v = verify(
         &table,
         &cal.params,
         Some(cal.covariance_rad2()),
         &problem.rig.envelope,
         &problem.rig.joint_range,
-        &vs,
-    );
-    print_verification(&v);
+        &problem.compensation.verify_settings(),
+    )
+    .with_context(|| format!("{}: cannot verify this table", a.table.display()))?;
+    print_verification(&v, true);
     let mut report = VerifyReport {
         table: a.table.display().to_string(),
         calibration: a.calibration.display().to_string(),
@@ -382,6 +425,21 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
                 m.measured_after.rms_arcsec
             )
         );
+        println!(
+            "  RMS of measured - predicted: with the table {:.4}\" {:.4}\" {:.4}\", without it {:.4}\" {:.4}\" {:.4}\"",
+            m.rms_vs_predicted_after_arcsec[0],
+            m.rms_vs_predicted_after_arcsec[1],
+            m.rms_vs_predicted_after_arcsec[2],
+            m.rms_vs_predicted_before_arcsec[0],
+            m.rms_vs_predicted_before_arcsec[1],
+            m.rms_vs_predicted_before_arcsec[2]
+        );
+        if m.table_seems_not_applied {
+            eprintln!(
+                "warning: {}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",
+                log.display()
+            );
+        }
         report.measured = Some(m);
     }
     let jp = a.out.join("verify.json");

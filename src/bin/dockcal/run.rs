@@ -1,7 +1,7 @@
 //! `dockcal run`: calibrate, compensate and verify in one go.
 
 use crate::calibrate::{fit, FitArgs, EXIT_UNDETERMINED};
-use crate::compensate::{make_table, print_verification, write_heatmaps, SettingsArgs};
+use crate::compensate::{headline, make_table, print_verification, write_heatmaps, SettingsArgs};
 use anyhow::Result;
 use dockcal::io::{write_atomic, Problem};
 use dockcal::model::Axis;
@@ -42,10 +42,14 @@ pub fn run(a: Args) -> Result<u8> {
     let table = a.out.join("compensation.csv");
     let v = make_table(&cal, &rep, &problem, &a.comp, &table)?;
     println!("\n== verify");
-    print_verification(&v);
+    print_verification(&v, false);
     let svg = a.out.join("verify_heatmaps.svg");
     write_heatmaps(&v, &svg)?;
-    println!("\nworst-case attitude error over the envelope (arcsec), before -> after:");
+    println!();
+    for l in headline(&v) {
+        println!("{l}");
+    }
+    println!("model-only worst-case attitude error over the envelope (how well the table matches the fitted model; arcsec), before -> after:");
     for ax in Axis::ALL {
         let k = ax.index();
         println!(
