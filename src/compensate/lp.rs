@@ -347,6 +347,7 @@ fn push_axis_rows(rows: &mut Rows, inp: &LpInput<'_>, lay: &Layout) {
             let w = inp.weights[a];
             let cap = inp.caps.map_or(f64::INFINITY, |c| c[j][a]);
             let t = lay.bound_var(j, a);
+            let _ = w;
             match (inp.program, inp.objective) {
                 (Program::Worst, Objective::Axis) | (Program::Interior { .. }, Objective::Axis) => {
                     push_abs(rows, &lin, w, Some(t), 0.0);
@@ -359,16 +360,12 @@ fn push_axis_rows(rows: &mut Rows, inp: &LpInput<'_>, lay: &Layout) {
                         push_abs(rows, &lin, 1.0, None, cap);
                     }
                 }
-                (Program::AxisWorst { hold }, _) => {
+                (Program::AxisWorst { .. }, _) => {
+                    // The hold of the axis objective is on t_a itself (w_a·t_a ≤ hold: see
+                    // `constraints`): three rows instead of two per point and axis.
                     push_abs(rows, &lin, 1.0, Some(t), 0.0);
-                    let held = if inp.objective == Objective::Axis {
-                        hold / w
-                    } else {
-                        f64::INFINITY
-                    };
-                    let c = cap.min(held);
-                    if c.is_finite() {
-                        push_abs(rows, &lin, 1.0, None, c);
+                    if cap.is_finite() {
+                        push_abs(rows, &lin, 1.0, None, cap);
                     }
                 }
                 (Program::Interior { axis_hold, .. }, Objective::Angle) => {
@@ -414,6 +411,12 @@ fn constraints(inp: &LpInput<'_>, lay: &Layout) -> (Rows, Vec<SupportedConeT<f64
     let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
     push_node_rows(&mut rows, inp, lay.nu);
     push_axis_rows(&mut rows, inp, lay);
+    if let (Program::AxisWorst { hold }, Objective::Axis) = (inp.program, inp.objective) {
+        rows.family("worst-case hold (second stage)");
+        for a in 0..3 {
+            rows.push([(lay.nu + a, inp.weights[a])], hold);
+        }
+    }
     if let Program::Interior { hold, axis_hold } = inp.program {
         rows.family("worst-case holds (third stage)");
         for v in lay.nu..lay.n {

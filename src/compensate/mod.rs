@@ -936,6 +936,10 @@ struct Scp<'a> {
     solves: Vec<SolveRecord>,
     /// The uncompensated |error| per point and axis (rad); `None` with `allow_worse`.
     before: Option<Vec<[f64; 3]>>,
+    /// The points whose no-axis-worse rows are in the programs. A program without a
+    /// point's rows whose solution keeps the promise there is also the optimum with them,
+    /// so rows are added only where a solution broke it (constraint generation).
+    active: Vec<bool>,
 }
 
 impl Scp<'_> {
@@ -946,14 +950,57 @@ impl Scp<'_> {
         self.before.as_ref().map(|b| {
             b.iter()
                 .zip(current)
-                .map(|(b, c)| {
+                .zip(&self.active)
+                .map(|((b, c), &on)| {
                     std::array::from_fn(|a| {
-                        (rad_to_arcsec(b[a].abs()) + CAP_MARGIN_ARCSEC)
-                            .max(rad_to_arcsec(c[a].abs()) + 1e-6)
+                        if on {
+                            (rad_to_arcsec(b[a].abs()) + CAP_MARGIN_ARCSEC)
+                                .max(rad_to_arcsec(c[a].abs()) + 1e-6)
+                        } else {
+                            f64::INFINITY
+                        }
                     })
                 })
                 .collect()
         })
+    }
+
+    /// Adds the rows of the points where `errors` go beyond the caps; whether any were added.
+    fn activate(&mut self, errors: &[[f64; 3]]) -> bool {
+        let Some(b) = &self.before else {
+            return false;
+        };
+        let lim = arcsec_to_rad(CAP_MARGIN_ARCSEC);
+        let mut added = false;
+        for ((b, e), on) in b.iter().zip(errors).zip(self.active.iter_mut()) {
+            if !*on && (0..3).any(|a| e[a].abs() > b[a].abs() + lim) {
+                *on = true;
+                added = true;
+            }
+        }
+        added
+    }
+
+    /// Solves a program, adding the no-axis-worse rows where its solution breaks them and
+    /// solving again, until it keeps them (at most 8 rounds); returns the solution and its
+    /// exact figures.
+    fn solve_kept(
+        &mut self,
+        program: Program,
+        it: &Iterate,
+        trust: f64,
+        iteration: usize,
+    ) -> Result<(LpOutput, Figures), CompensateError> {
+        let mut round = 0;
+        loop {
+            let out = self.solve(program, it, trust)?;
+            let fig = self.ctx.figures(&out.u);
+            round += 1;
+            if round >= 8 || !self.activate(&fig.errors) {
+                return Ok((out, fig));
+            }
+            self.record(iteration, &out, program.stage(), fig.worst, false);
+        }
     }
 
     /// Whether the exact errors keep the no-axis-worse promise.
@@ -1005,19 +1052,21 @@ impl Scp<'_> {
     /// Stage 1: minimise the worst case, re-linearising with a trust region. A step is
     /// accepted when the exact model agrees it helps and keeps the promise; the stage ends
     /// when the worst case changes by less than the tolerance or the linearisation's
-    /// prediction matches the exact worst case within it.
+    /// prediction matches the exact worst case within it (then the next step could not
+    /// gain more than the tolerance).
     fn first_stage(&mut self, it: &mut Iterate) -> Result<(), CompensateError> {
         let tol = arcsec_to_rad(self.s.tolerance_arcsec);
         for i in 1..=self.s.max_iterations {
-            let out = self.solve(Program::Worst, it, it.trust)?;
-            let fig = self.ctx.figures(&out.u);
+            let (out, fig) = self.solve_kept(Program::Worst, it, it.trust, i)?;
             let accepted = fig.worst <= it.fig.worst + 1e-3 * tol && self.keeps_promise(&fig.errors);
             self.record(i, &out, SolveStage::Worst, fig.worst, accepted);
             if accepted {
                 let change = it.fig.worst - fig.worst;
                 let lin = arcsec_to_rad(out.objective);
                 it.lin_worst = lin;
-                let agrees = (fig.worst - lin).abs() < 0.5 * tol;
+                // The next step could gain about the linearisation's miss: below the
+                // tolerance, it would change the worst case by less than the tolerance.
+                let agrees = (fig.worst - lin).abs() < tol;
                 it.u = out.u;
                 it.fig = fig;
                 if change < tol || agrees {
@@ -1051,8 +1100,7 @@ impl Scp<'_> {
         let w = self.s.axis_weights;
         let axis_sum = |f: &Figures| (0..3).map(|a| w[a] * f.axis_worst[a]).sum::<f64>();
         let hold = self.hold(it, first);
-        let out = self.solve(Program::AxisWorst { hold }, it, trust)?;
-        let fig = self.ctx.figures(&out.u);
+        let (out, fig) = self.solve_kept(Program::AxisWorst { hold }, it, trust, 1)?;
         let ok = fig.worst <= first + tol
             && axis_sum(&fig) <= axis_sum(&it.fig)
             && self.keeps_promise(&fig.errors);
@@ -1065,8 +1113,7 @@ impl Scp<'_> {
         let axis_hold = held.map(|v| rad_to_arcsec(v) + 0.1 * self.s.tolerance_arcsec);
         for i in 1..=3 {
             let hold = self.hold(it, first);
-            let out = self.solve(Program::Interior { hold, axis_hold }, it, trust)?;
-            let fig = self.ctx.figures(&out.u);
+            let (out, fig) = self.solve_kept(Program::Interior { hold, axis_hold }, it, trust, i)?;
             let ok = fig.worst <= first + tol
                 && (0..3).all(|a| fig.axis_worst[a] <= held[a] + tol)
                 && fig.mean <= it.fig.mean
@@ -1129,6 +1176,7 @@ fn compensate_unchecked(
         s,
         progress,
         solves: Vec::new(),
+        active: vec![false; evaluation.len()],
         before,
     };
     scp.first_stage(&mut it)?;
