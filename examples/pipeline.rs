@@ -16,17 +16,39 @@ fn main() {
     print!("{cal}");
     let comp = compensate(&cal.params, cal.model, &problem.rig, &problem.compensation)
         .expect("compensation");
+    let vs = problem.compensation.verify_settings();
+    let (env, range) = (&problem.rig.envelope, &problem.rig.joint_range);
+    // What to expect on the real rig: the 95 % bound over the calibration's uncertainty.
+    let expected = verify(
+        &comp.table,
+        &cal.params,
+        Some(cal.covariance_rad2()),
+        env,
+        range,
+        &vs,
+    )
+    .expect("verification");
+    let b = expected.confidence95_worst_arcsec.expect("a covariance");
+    println!(
+        "expected on the real rig (95 % bound over the calibration's uncertainty): yaw {:.3}\", roll {:.3}\", pitch {:.3}\"",
+        b[0], b[1], b[2]
+    );
+    // What the true rig does with the table (known here, never on a real rig).
     let v = verify(
         &comp.table,
         &spec.truth,
         None,
-        &problem.rig.envelope,
-        &problem.rig.joint_range,
+        env,
+        range,
         &VerifySettings::default(),
-    ).unwrap();
+    )
+    .expect("verification");
+    let a = v.after.worst_arcsec;
     println!(
-        "worst error on the true rig: {:.3}\" before, {:.3}\" after the table made from the calibration",
-        v.before.max_worst(),
-        v.after.max_worst()
+        "on the true rig: yaw {:.3}\", roll {:.3}\", pitch {:.3}\" (worst {:.3}\" before the table)",
+        a[0],
+        a[1],
+        a[2],
+        v.before.max_worst()
     );
 }

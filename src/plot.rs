@@ -104,7 +104,10 @@ const LEVELS: f64 = 24.0;
 /// Blocks of an axis of `n` nodes: (first, last) node indices, at most [`MAX_CELLS_PER_AXIS`].
 fn blocks(n: usize) -> Vec<(usize, usize)> {
     let k = n.div_ceil(MAX_CELLS_PER_AXIS).max(1);
-    (0..n).step_by(k).map(|i| (i, (i + k - 1).min(n - 1))).collect()
+    (0..n)
+        .step_by(k)
+        .map(|i| (i, (i + k - 1).min(n - 1)))
+        .collect()
 }
 
 fn fmt_scale(m: f64) -> String {
@@ -192,7 +195,11 @@ fn draw_panel(
         .draw()
         .map_err(drawing)?;
     let level = |v: f64| {
-        let t = if p.scale > 0.0 { (v / p.scale).clamp(-1.0, 1.0) } else { 0.0 };
+        let t = if p.scale > 0.0 {
+            (v / p.scale).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         (t * LEVELS).round() as i32
     };
     let (bx, by) = (blocks(xs.len()), blocks(ys.len()));
@@ -227,7 +234,10 @@ fn draw_panel(
             let (x0, x1) = (edge(xs, i0, false), edge(xs, i1, true));
             let (y0, y1) = (edge(ys, j0, false), edge(ys, j1, true));
             // Overlap neighbours a little so that no hairlines show between cells.
-            let (ox, oy) = (0.02 * (x1 - x0), 0.01 * (ys[ys.len() - 1] - ys[0]) / by.len() as f64);
+            let (ox, oy) = (
+                0.02 * (x1 - x0),
+                0.01 * (ys[ys.len() - 1] - ys[0]) / by.len() as f64,
+            );
             let c = diverging(f64::from(l), LEVELS);
             Rectangle::new([(x0, y0), (x1 + ox, y1 + oy)], c.filled())
         }))

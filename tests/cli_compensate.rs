@@ -16,11 +16,28 @@ fn run_is_the_main_job_and_cuts_the_errors() {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     // The summary leads with the error expected on the real rig; the model-only residual is labelled.
-    let tail = &text[text.rfind("\nexpected on the real rig").expect("a headline") + 1..];
-    assert!(tail.starts_with("expected on the real rig, worst |error| over the envelope with 95 % confidence"), "{tail}");
+    let tail = &text[text
+        .rfind("\nexpected on the real rig")
+        .expect("a headline")
+        + 1..];
+    assert!(
+        tail.starts_with(
+            "expected on the real rig, worst |error| over the envelope with 95 % confidence"
+        ),
+        "{tail}"
+    );
     assert!(tail.contains("model-only worst-case attitude error over the envelope (how well the table matches the fitted model"), "{tail}");
-    let yaw: Vec<f64> = tail.lines().nth(1).unwrap().split_whitespace().filter_map(|w| w.parse().ok()).collect();
-    assert!(yaw.len() == 2 && yaw[1] > 0.05 && yaw[1] < yaw[0] / 10.0, "{yaw:?}");
+    let yaw: Vec<f64> = tail
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    assert!(
+        yaw.len() == 2 && yaw[1] > 0.05 && yaw[1] < yaw[0] / 10.0,
+        "{yaw:?}"
+    );
     for f in [
         "calibration.json",
         "compensation.csv",
@@ -159,23 +176,44 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     // The headline leads: the error expected on the real rig, then the model-only figures.
     let first = text.lines().next().unwrap();
     assert!(first.starts_with("expected on the real rig"), "{text}");
-    assert!(text.contains("model-only (how well the table matches the fitted model)"), "{text}");
+    assert!(
+        text.contains("model-only (how well the table matches the fitted model)"),
+        "{text}"
+    );
     // The heatmaps: one scale for before and after, a colour bar, under 1 MB.
     let svg = std::fs::read_to_string(vout.join("verify_heatmaps.svg")).unwrap();
     assert!(svg.len() < 1_000_000, "{} bytes", svg.len());
-    assert!(svg.contains("yaw error after (arcsec, same scale)") && svg.contains("yaw error after, own scale (arcsec)"));
+    assert!(
+        svg.contains("yaw error after (arcsec, same scale)")
+            && svg.contains("yaw error after, own scale (arcsec)")
+    );
     // The same rows measured without the table: verify says so.
     let rows: Vec<dockcal::rig::Measurement> = (0..50)
         .map(|i| {
             let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
             let att = dockcal::ModelKind::Exact.attitude(&truth, &d);
-            dockcal::rig::Measurement { line: 0, cmd: d, att, sigma: None }
+            dockcal::rig::Measurement {
+                line: 0,
+                cmd: d,
+                att,
+                sigma: None,
+            }
         })
         .collect();
     dockcal::io::log::write_log(&log, &["# measured without the table"], &rows).unwrap();
     let o = dockcal(
         &root(),
-        &["verify", "--table", table.to_str().unwrap(), "--calibration", cal.to_str().unwrap(), "--log", log.to_str().unwrap(), "--out", vout.to_str().unwrap()],
+        &[
+            "verify",
+            "--table",
+            table.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+            "--out",
+            vout.to_str().unwrap(),
+        ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
@@ -284,7 +322,12 @@ fn bad_calibration_files_are_rejected() {
             out.join("t.csv").to_str().unwrap(),
         ],
     );
-    assert_fails(&o, 2, &["grid_spacing_deg = -1 must be within [0.01, 90]"], &out);
+    assert_fails(
+        &o,
+        2,
+        &["grid_spacing_deg = -1 must be within [0.01, 90]"],
+        &out,
+    );
 }
 
 /// Settings that could only fail after work, or allocate without bound, are bad input:
@@ -295,11 +338,41 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
     let out = tmp.path().join("out");
     let cal = root().join("tests/data/calibration.json");
     let cases: [(&str, &str, &[&str]); 5] = [
-        ("clarabel_max_iter = 200", "clarabel_max_iter = 1", &["p.toml:", "clarabel_max_iter = 1 must be within [25, 10000]", "fewer cannot finish"]),
-        ("axis_weights = [1.0, 1.0, 1.0]", "axis_weights = [1e-300, 1.0, 1.0]", &["p.toml:", "axis_weights", "must be within [0.001, 1000]"]),
-        ("confidence_samples = 200", "confidence_samples = 9223372036854775807", &["p.toml:", "confidence_samples"]),
-        ("evaluation_density = 2 ", "evaluation_density = 1000 ", &["p.toml:", "evaluation_density = 1000 must be within [2, 16]"]),
-        ("grid_spacing_deg = 0.5 ", "grid_spacing_deg = 0.05 ", &["table nodes per axis: 201 is above the limit of 101", "raise grid_spacing_deg"]),
+        (
+            "clarabel_max_iter = 200",
+            "clarabel_max_iter = 1",
+            &[
+                "p.toml:",
+                "clarabel_max_iter = 1 must be within [25, 10000]",
+                "fewer cannot finish",
+            ],
+        ),
+        (
+            "axis_weights = [1.0, 1.0, 1.0]",
+            "axis_weights = [1e-300, 1.0, 1.0]",
+            &["p.toml:", "axis_weights", "must be within [0.001, 1000]"],
+        ),
+        (
+            "confidence_samples = 200",
+            "confidence_samples = 9223372036854775807",
+            &["p.toml:", "confidence_samples"],
+        ),
+        (
+            "evaluation_density = 2 ",
+            "evaluation_density = 1000 ",
+            &[
+                "p.toml:",
+                "evaluation_density = 1000 must be within [2, 16]",
+            ],
+        ),
+        (
+            "grid_spacing_deg = 0.5 ",
+            "grid_spacing_deg = 0.05 ",
+            &[
+                "table nodes per axis: 201 is above the limit of 101",
+                "raise grid_spacing_deg",
+            ],
+        ),
     ];
     for (from, to, want) in cases {
         let p = write_problem(tmp.path(), "p.toml", |t| {
@@ -309,15 +382,32 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
         let t = std::time::Instant::now();
         let o = dockcal(
             &root(),
-            &["compensate", cal.to_str().unwrap(), "--problem", p.to_str().unwrap(), "--out", out.join("t.csv").to_str().unwrap()],
+            &[
+                "compensate",
+                cal.to_str().unwrap(),
+                "--problem",
+                p.to_str().unwrap(),
+                "--out",
+                out.join("t.csv").to_str().unwrap(),
+            ],
         );
         assert_fails(&o, 2, want, &out);
-        assert!(t.elapsed().as_secs_f64() < 5.0, "{to}: refused only after work");
+        assert!(
+            t.elapsed().as_secs_f64() < 5.0,
+            "{to}: refused only after work"
+        );
     }
     for spacing in ["1e-300", "0.001", "0.05"] {
         let o = dockcal(
             &root(),
-            &["compensate", cal.to_str().unwrap(), "--grid-spacing-deg", spacing, "--out", out.join("t.csv").to_str().unwrap()],
+            &[
+                "compensate",
+                cal.to_str().unwrap(),
+                "--grid-spacing-deg",
+                spacing,
+                "--out",
+                out.join("t.csv").to_str().unwrap(),
+            ],
         );
         assert_fails(&o, 2, &["grid_spacing_deg"], &out);
     }

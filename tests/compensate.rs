@@ -8,8 +8,7 @@
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::compensate::{
     compensate, evaluate_table, newton_baseline, verify, Allowed, CompensateError,
-    CompensationSettings, CompensationTable, Objective, Setting, SolveStage,
-    VerifySettings,
+    CompensationSettings, CompensationTable, Objective, Setting, SolveStage, VerifySettings,
 };
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
@@ -150,7 +149,8 @@ fn library_figures_agree_with_an_independent_evaluator() {
             &env,
             &pr.rig.joint_range,
             &VerifySettings::default(),
-        ).unwrap();
+        )
+        .unwrap();
         let at4 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 4));
         let at16 = worst_per_axis(&errors_on_grid(&r.table, &rig, &env, 16));
         let before4 = worst_per_axis(&errors_on_grid(&zero, &rig, &env, 4));
@@ -208,7 +208,8 @@ fn table_from_a_calibration_cuts_the_truths_worst_case_tenfold() {
             &pr.rig.envelope,
             &pr.rig.joint_range,
             &VerifySettings::default(),
-        ).unwrap();
+        )
+        .unwrap();
         let (b, a) = (v.before.max_worst(), v.after.max_worst());
         eprintln!("{objective}: truth worst {b:.4}\" -> {a:.4}\"");
         assert!(a * 10.0 <= b, "{objective}: {b} -> {a}");
@@ -236,16 +237,33 @@ fn constrained_case(objective: Objective) {
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     // The pure minimax (allow_worse) is at least as good as the baseline everywhere;
     // the default keeps every axis from getting worse at every point.
-    let kept = compensate(&rig, ModelKind::Exact, &pr.rig, &CompensationSettings { objective, ..coarse() }).unwrap();
+    let kept = compensate(
+        &rig,
+        ModelKind::Exact,
+        &pr.rig,
+        &CompensationSettings {
+            objective,
+            ..coarse()
+        },
+    )
+    .unwrap();
     let env = pr.rig.envelope;
     // At the program's own points; between them the verification reports what is left
     // (`Verification::worse`), which the no-margin case shows is about 0.01″.
     for d in [s_density()] {
-        let b = errors_on_grid(&CompensationTable::zero(kept.table.grid().clone()), &rig, &env, d);
+        let b = errors_on_grid(
+            &CompensationTable::zero(kept.table.grid().clone()),
+            &rig,
+            &env,
+            d,
+        );
         let a = errors_on_grid(&kept.table, &rig, &env, d);
         for (x, y) in a.iter().zip(&b) {
             for k in 0..3 {
-                assert!(x[k].abs() <= y[k].abs() + 0.01, "density {d}: {x:?} vs {y:?}");
+                assert!(
+                    x[k].abs() <= y[k].abs() + 0.01,
+                    "density {d}: {x:?} vs {y:?}"
+                );
             }
         }
     }
@@ -288,10 +306,15 @@ fn constrained_case(objective: Objective) {
     assert!(cw <= bw + 1e-3, "worst: convex {cw} vs baseline {bw}");
     // Lexicographic: the worst case first, then the per-axis worst cases (the mean comes third).
     let axes = |t: &CompensationTable| -> f64 {
-        worst_per_axis(&errors_on_grid(t, &rig, &env, s.evaluation_density)).iter().sum()
+        worst_per_axis(&errors_on_grid(t, &rig, &env, s.evaluation_density))
+            .iter()
+            .sum()
     };
     let (ca, ba) = (axes(&r.table), axes(&base));
-    assert!(cw < bw - 1e-3 || ca <= ba + 1e-3, "per-axis worsts: convex {ca} vs baseline {ba}");
+    assert!(
+        cw < bw - 1e-3 || ca <= ba + 1e-3,
+        "per-axis worsts: convex {ca} vs baseline {ba}"
+    );
     let _ = (cm, bm);
     assert!(cw > 0.1, "some edge error must remain: {cw}");
     // The commands stay in the joint range everywhere.
@@ -302,7 +325,8 @@ fn constrained_case(objective: Objective) {
         &pr.rig.envelope,
         &pr.rig.joint_range,
         &VerifySettings::default(),
-    ).unwrap();
+    )
+    .unwrap();
     assert!(!v.binding.is_empty());
     for (p, t) in v.grid.nodes() {
         let c = r.table.command(&dockcal::JointAngles::new(p, t, 0.0));
@@ -525,23 +549,55 @@ fn sizes_and_extremes_are_refused_before_any_work() {
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     type Break = fn(&mut CompensationSettings);
     let cases: [(Break, &str); 9] = [
-        (|s| s.grid_spacing_deg = 0.05, "table nodes per axis: 201 is above the limit of 101"),
-        (|s| s.grid_spacing_deg = 0.02, "table nodes per axis: 501 is above the limit of 101"),
+        (
+            |s| s.grid_spacing_deg = 0.05,
+            "table nodes per axis: 201 is above the limit of 101",
+        ),
+        (
+            |s| s.grid_spacing_deg = 0.02,
+            "table nodes per axis: 501 is above the limit of 101",
+        ),
         (|s| s.grid_spacing_deg = 1e-300, "grid_spacing_deg = 0.000"),
-        (|s| s.evaluation_density = usize::MAX, "evaluation_density = 18446744073709552000 must be within [2, 16]"),
-        (|s| s.verification_density = 1000, "verification_density = 1000 must be within [4, 64]"),
-        (|s| s.confidence_samples = usize::MAX, "confidence_samples = 18446744073709552000 must be within [20, 100000]"),
-        (|s| s.axis_weights = [1e-300, 1.0, 1.0], "axis_weights = 0.000"),
-        (|s| s.axis_weights = [1.0, 1e9, 1.0], "axis_weights = 1000000000 must be within [0.001, 1000]"),
-        (|s| { s.grid_spacing_deg = 0.1; s.evaluation_density = 4; }, "evaluation points (101 x 101 nodes, density 4): 160801 is above the limit of 25921"),
+        (
+            |s| s.evaluation_density = usize::MAX,
+            "evaluation_density = 18446744073709552000 must be within [2, 16]",
+        ),
+        (
+            |s| s.verification_density = 1000,
+            "verification_density = 1000 must be within [4, 64]",
+        ),
+        (
+            |s| s.confidence_samples = usize::MAX,
+            "confidence_samples = 18446744073709552000 must be within [20, 100000]",
+        ),
+        (
+            |s| s.axis_weights = [1e-300, 1.0, 1.0],
+            "axis_weights = 0.000",
+        ),
+        (
+            |s| s.axis_weights = [1.0, 1e9, 1.0],
+            "axis_weights = 1000000000 must be within [0.001, 1000]",
+        ),
+        (
+            |s| {
+                s.grid_spacing_deg = 0.1;
+                s.evaluation_density = 4;
+            },
+            "evaluation points (101 x 101 nodes, density 4): 160801 is above the limit of 25921",
+        ),
     ];
     for (brk, want) in cases {
         let mut s = CompensationSettings::default();
         brk(&mut s);
         let t = std::time::Instant::now();
-        let e = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap_err().to_string();
+        let e = compensate(&rig, ModelKind::Exact, &pr.rig, &s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(want), "{want}: {e}");
-        assert!(t.elapsed().as_secs_f64() < 0.5, "{want}: refused only after work");
+        assert!(
+            t.elapsed().as_secs_f64() < 0.5,
+            "{want}: refused only after work"
+        );
     }
     // Verification of a table too large to verify is refused too.
     let big = dockcal::compensate::check_verification_size([401, 401], 4, 200).unwrap_err();
@@ -715,7 +771,8 @@ fn new_sidecars_round_trip_and_police_their_table() {
         &pr.rig.envelope,
         &pr.rig.joint_range,
         &VerifySettings::default(),
-    ).unwrap();
+    )
+    .unwrap();
     assert!(!v.binding.is_empty());
     let p = ParamEstimate {
         fixed: false,

@@ -6,8 +6,12 @@
 //! settles, and solved with Clarabel directly (no trust region, no sparse assembly).
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use dockcal::compensate::{compensate, CompensationSettings, CompensationTable, Objective, NO_WORSE_ARCSEC};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use dockcal::compensate::{
+    compensate, CompensationSettings, CompensationTable, Objective, NO_WORSE_ARCSEC,
+};
 use dockcal::io::Problem;
 use dockcal::model::{JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
 use dockcal::rig::Rig;
@@ -34,12 +38,17 @@ struct Small {
 impl Small {
     fn new(rig: Rig, objective: Objective) -> Self {
         let lin = |lo: f64, hi: f64, n: usize| -> Vec<f64> {
-            (0..n).map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64).collect()
+            (0..n)
+                .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+                .collect()
         };
         let e = rig.envelope;
         let (psi, theta) = (lin(e.psi.lo, e.psi.hi, 3), lin(e.theta.lo, e.theta.hi, 3));
         let (pp, tp) = (lin(e.psi.lo, e.psi.hi, 5), lin(e.theta.lo, e.theta.hi, 5));
-        let points = pp.iter().flat_map(|&p| tp.iter().map(move |&t| (p, t))).collect();
+        let points = pp
+            .iter()
+            .flat_map(|&p| tp.iter().map(move |&t| (p, t)))
+            .collect();
         Self {
             psi,
             theta,
@@ -88,7 +97,11 @@ impl Small {
                 let i = ModelKind::Exact.attitude(&RigParams::ideal(), &d);
                 let r = i.rotation().transpose() * a.rotation();
                 // vee((R − Rᵀ)/2) = sin(angle)·axis: the rotation vector to third order.
-                let w = [r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]];
+                let w = [
+                    r[(2, 1)] - r[(1, 2)],
+                    r[(0, 2)] - r[(2, 0)],
+                    r[(1, 0)] - r[(0, 1)],
+                ];
                 (
                     [a.yaw - i.yaw, a.roll - i.roll, a.pitch - i.pitch].map(|x| x * ARCSEC_PER_RAD),
                     w.map(|x| 0.5 * x * ARCSEC_PER_RAD),
@@ -126,7 +139,12 @@ enum Goal {
 }
 
 /// One dense program around `u0` (rad); returns (offsets, objective).
-fn dense_program(sm: &Small, u0: &[f64], goal: Goal, before: &[([f64; 3], [f64; 3])]) -> (Vec<f64>, f64) {
+fn dense_program(
+    sm: &Small,
+    u0: &[f64],
+    goal: Goal,
+    before: &[([f64; 3], [f64; 3])],
+) -> (Vec<f64>, f64) {
     let n = sm.n();
     let m = sm.points.len();
     let e0 = sm.errors(u0);
@@ -155,7 +173,13 @@ fn dense_program(sm: &Small, u0: &[f64], goal: Goal, before: &[([f64; 3], [f64; 
     let extra = match goal {
         Goal::Worst => 1,
         Goal::AxisSum { .. } => 3,
-        Goal::Mean { .. } => if angle { m } else { 3 * m },
+        Goal::Mean { .. } => {
+            if angle {
+                m
+            } else {
+                3 * m
+            }
+        }
     };
     let nv = n + extra;
     let mut dense: Vec<Vec<f64>> = Vec::new();
@@ -172,7 +196,16 @@ fn dense_program(sm: &Small, u0: &[f64], goal: Goal, before: &[([f64; 3], [f64; 
     let lin = |j: usize, axis: usize, rot: bool| -> (f64, Vec<(usize, f64)>) {
         let c = if rot { e0[j].1[axis] } else { e0[j].0[axis] };
         let t = (0..n)
-            .map(|k| (k, if rot { grads[k][j].1[axis] } else { grads[k][j].0[axis] } / ARCSEC_PER_RAD))
+            .map(|k| {
+                (
+                    k,
+                    if rot {
+                        grads[k][j].1[axis]
+                    } else {
+                        grads[k][j].0[axis]
+                    } / ARCSEC_PER_RAD,
+                )
+            })
             .collect();
         (c, t)
     };
@@ -249,7 +282,12 @@ fn dense_program(sm: &Small, u0: &[f64], goal: Goal, before: &[([f64; 3], [f64; 
             }
             for r in 0..3 {
                 let (c, t) = lin(j, r, true);
-                row(t.iter().map(|&(k, v)| (k, -v)).collect(), c, &mut dense, &mut b);
+                row(
+                    t.iter().map(|&(k, v)| (k, -v)).collect(),
+                    c,
+                    &mut dense,
+                    &mut b,
+                );
             }
             cones.push(SupportedConeT::SecondOrderConeT(4));
         }
@@ -274,11 +312,17 @@ fn dense_program(sm: &Small, u0: &[f64], goal: Goal, before: &[([f64; 3], [f64; 
     }
     let a = CscMatrix::from(&dense);
     let p = CscMatrix::<f64>::zeros((nv, nv));
-    let settings = DefaultSettingsBuilder::default().verbose(false).build().unwrap();
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .build()
+        .unwrap();
     let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).unwrap();
     solver.solve();
     assert!(
-        matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved),
+        matches!(
+            solver.solution.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ),
         "{:?}",
         solver.solution.status
     );
@@ -328,33 +372,70 @@ fn check(rig: Rig, objective: Objective) {
     let before = sm.errors(&vec![0.0; sm.n()]);
     let u1 = settle(&sm, vec![0.0; sm.n()], Goal::Worst, &before);
     let (w1, _, _) = figures(&sm, &u1);
-    let u2 = settle(&sm, u1, Goal::AxisSum { hold: w1 + 0.1 * tol }, &before);
+    let u2 = settle(
+        &sm,
+        u1,
+        Goal::AxisSum {
+            hold: w1 + 0.1 * tol,
+        },
+        &before,
+    );
     let (_, ax2, _) = figures(&sm, &u2);
     let axis_hold = ax2.map(|v| v + 0.1 * tol);
-    let u3 = settle(&sm, u2, Goal::Mean { hold: w1 + 0.1 * tol, axis_hold }, &before);
+    let u3 = settle(
+        &sm,
+        u2,
+        Goal::Mean {
+            hold: w1 + 0.1 * tol,
+            axis_hold,
+        },
+        &before,
+    );
     let (w3, ax3, m3) = figures(&sm, &u3);
 
     let r = compensate(&sm.params, ModelKind::Exact, &sm.rig, &sm.s).unwrap();
     assert_eq!(r.table.grid().len(), 9);
-    let sum = |a: [f64; 3]| a.iter().zip(sm.s.axis_weights).map(|(x, w)| x * w).sum::<f64>();
+    let sum = |a: [f64; 3]| {
+        a.iter()
+            .zip(sm.s.axis_weights)
+            .map(|(x, w)| x * w)
+            .sum::<f64>()
+    };
     eprintln!(
         "{objective}: worst {w1:.6} vs {:.6}; axis {ax2:?} vs {:?}; mean {m3:.6} vs {:.6} (test's final worst {w3:.6}, axes {ax3:?})",
         r.worst_first_stage_arcsec, r.axis_worst_after_arcsec, r.mean_after_arcsec
     );
-    assert!((r.worst_first_stage_arcsec - w1).abs() < 1e-3, "stage 1: {} vs {w1}", r.worst_first_stage_arcsec);
-    assert!(r.worst_after_arcsec <= w1 + tol + 1e-6, "stage 1 held: {} vs {w1}", r.worst_after_arcsec);
+    assert!(
+        (r.worst_first_stage_arcsec - w1).abs() < 1e-3,
+        "stage 1: {} vs {w1}",
+        r.worst_first_stage_arcsec
+    );
+    assert!(
+        r.worst_after_arcsec <= w1 + tol + 1e-6,
+        "stage 1 held: {} vs {w1}",
+        r.worst_after_arcsec
+    );
     assert!(
         (sum(r.axis_worst_after_arcsec) - sum(ax2)).abs() < 1e-3,
         "stage 2: {:?} vs {ax2:?}",
         r.axis_worst_after_arcsec
     );
-    assert!((r.mean_after_arcsec - m3).abs() < 1e-3, "stage 3: {} vs {m3}", r.mean_after_arcsec);
+    assert!(
+        (r.mean_after_arcsec - m3).abs() < 1e-3,
+        "stage 3: {} vs {m3}",
+        r.mean_after_arcsec
+    );
     // And the promise itself, measured here at the library's table on the test's points.
     let t: &CompensationTable = &r.table;
     let u: Vec<f64> = t.offsets().iter().flatten().copied().collect();
     for (x, b) in sm.errors(&u).iter().zip(&before) {
         for a in 0..3 {
-            assert!(x.0[a].abs() <= b.0[a].abs() + NO_WORSE_ARCSEC, "{:?} vs {:?}", x.0, b.0);
+            assert!(
+                x.0[a].abs() <= b.0[a].abs() + NO_WORSE_ARCSEC,
+                "{:?} vs {:?}",
+                x.0,
+                b.0
+            );
         }
     }
 }

@@ -538,7 +538,11 @@ mod tests {
         };
         let points: Vec<PointLin> = (0..5).map(|k| point(k as f64 / 4.0)).collect();
         let (lo, hi) = (vec![-1e-3; 12], vec![1e-3; 12]);
-        for (program, max_iter) in [(Program::Worst, 2), (Program::AxisWorst { hold: 30.0 }, 2), (Program::Worst, 100)] {
+        for (program, max_iter) in [
+            (Program::Worst, 2),
+            (Program::AxisWorst { hold: 30.0 }, 2),
+            (Program::Worst, 100),
+        ] {
             let inp = LpInput {
                 n_nodes: 4,
                 points: &points,
@@ -554,13 +558,24 @@ mod tests {
             };
             match solve(&inp) {
                 Err(e @ CompensateError::Solver { status, stage, .. }) => {
-                    assert_eq!((status, stage, max_iter), (SolveStatus::MaxIterations, program.stage(), 2));
-                    assert!(e.to_string().contains(&format!("{}: status MaxIterations", stage.describe())), "{e}");
+                    assert_eq!(
+                        (status, stage, max_iter),
+                        (SolveStatus::MaxIterations, program.stage(), 2)
+                    );
+                    assert!(
+                        e.to_string()
+                            .contains(&format!("{}: status MaxIterations", stage.describe())),
+                        "{e}"
+                    );
                 }
                 Ok(out) => {
                     assert_eq!(max_iter, 100);
                     // Offset 1 undoes the yaw error at the point it carries alone: the worst is 0.
-                    assert!(out.objective.abs() < 1e-6 && out.status.is_solved(), "{}", out.objective);
+                    assert!(
+                        out.objective.abs() < 1e-6 && out.status.is_solved(),
+                        "{}",
+                        out.objective
+                    );
                 }
                 other => panic!("{other:?}"),
             }

@@ -214,19 +214,29 @@ impl CompensationSettings {
     /// assert_eq!(e.to_string(), "compensation.evaluation_density = 1 must be at least 2");
     /// ```
     pub fn validate(&self) -> Result<(), CompensateError> {
-        use Allowed::{AtLeast, Positive, Within};
+        match self
+            .checks()
+            .into_iter()
+            .find(|(_, v, allowed)| !allowed.admits(*v))
+        {
+            Some((setting, value, allowed)) => Err(CompensateError::Setting {
+                setting,
+                value,
+                allowed,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Every setting's value and what it allows, in the order they are checked.
+    fn checks(&self) -> Vec<(Setting, f64, Allowed)> {
+        use Allowed::Within;
         let deg = |hi| Within {
             lo: 1e-6,
             hi,
             why: "an angle on the rig's scale",
         };
-        let count = |lo, hi, why| Within { lo, hi, why };
-        let weight = Within {
-            lo: 1e-3,
-            hi: 1e3,
-            why: "weights beyond 1e-3..1e3 make the solver's tolerances meaningless",
-        };
-        let checks = [
+        let mut v = vec![
             (
                 Setting::GridSpacingDeg,
                 self.grid_spacing_deg,
@@ -237,7 +247,11 @@ impl CompensationSettings {
                 },
             ),
             (Setting::OffsetLimitDeg, self.offset_limit_deg, deg(5.0)),
-            (Setting::SmoothnessLimitDeg, self.smoothness_limit_deg, deg(5.0)),
+            (
+                Setting::SmoothnessLimitDeg,
+                self.smoothness_limit_deg,
+                deg(5.0),
+            ),
             (Setting::TrustRegionDeg, self.trust_region_deg, deg(5.0)),
             (
                 Setting::ToleranceArcsec,
@@ -248,13 +262,36 @@ impl CompensationSettings {
                     why: "below 1e-6 arcsec is under the solver's accuracy",
                 },
             ),
-            (Setting::EvaluationDensity, self.evaluation_density as f64, AtLeast(2)),
+        ];
+        v.extend(self.count_checks());
+        v
+    }
+
+    /// The checks of the counts and weights.
+    fn count_checks(&self) -> Vec<(Setting, f64, Allowed)> {
+        use Allowed::{AtLeast, Positive, Within};
+        let count = |lo, hi, why| Within { lo, hi, why };
+        let weight = Within {
+            lo: 1e-3,
+            hi: 1e3,
+            why: "weights beyond 1e-3..1e3 make the solver's tolerances meaningless",
+        };
+        vec![
+            (
+                Setting::EvaluationDensity,
+                self.evaluation_density as f64,
+                AtLeast(2),
+            ),
             (
                 Setting::EvaluationDensity,
                 self.evaluation_density as f64,
                 count(2.0, 16.0, "denser points add rows, not accuracy"),
             ),
-            (Setting::VerificationDensity, self.verification_density as f64, AtLeast(4)),
+            (
+                Setting::VerificationDensity,
+                self.verification_density as f64,
+                AtLeast(4),
+            ),
             (
                 Setting::VerificationDensity,
                 self.verification_density as f64,
@@ -266,7 +303,11 @@ impl CompensationSettings {
             (Setting::AxisWeights, self.axis_weights[0], weight),
             (Setting::AxisWeights, self.axis_weights[1], weight),
             (Setting::AxisWeights, self.axis_weights[2], weight),
-            (Setting::MaxIterations, self.max_iterations as f64, AtLeast(1)),
+            (
+                Setting::MaxIterations,
+                self.max_iterations as f64,
+                AtLeast(1),
+            ),
             (
                 Setting::MaxIterations,
                 self.max_iterations as f64,
@@ -281,24 +322,17 @@ impl CompensationSettings {
                     "Clarabel takes 10-40 iterations on these programs; fewer cannot finish",
                 ),
             ),
-            (Setting::ConfidenceSamples, self.confidence_samples as f64, AtLeast(20)),
+            (
+                Setting::ConfidenceSamples,
+                self.confidence_samples as f64,
+                AtLeast(20),
+            ),
             (
                 Setting::ConfidenceSamples,
                 self.confidence_samples as f64,
                 count(20.0, 100_000.0, "the verification's work must stay bounded"),
             ),
-        ];
-        match checks
-            .into_iter()
-            .find(|(_, v, allowed)| !allowed.admits(*v))
-        {
-            Some((setting, value, allowed)) => Err(CompensateError::Setting {
-                setting,
-                value,
-                allowed,
-            }),
-            None => Ok(()),
-        }
+        ]
     }
 
     /// The nodes per axis over an envelope, or an error naming the limit it breaks.
@@ -322,7 +356,11 @@ impl CompensationSettings {
             } else {
                 Err(CompensateError::TooLarge {
                     what: "table nodes per axis".into(),
-                    count: if cells.is_finite() { cells + 1.0 } else { f64::INFINITY },
+                    count: if cells.is_finite() {
+                        cells + 1.0
+                    } else {
+                        f64::INFINITY
+                    },
                     limit: limits::MAX_NODES_PER_AXIS,
                     hint: "raise grid_spacing_deg (--grid-spacing-deg)".into(),
                 })
@@ -338,7 +376,10 @@ impl CompensationSettings {
         let m = pts(nx, self.evaluation_density) * pts(ny, self.evaluation_density);
         if m > limits::MAX_EVALUATION_POINTS as f64 {
             return Err(CompensateError::TooLarge {
-                what: format!("evaluation points ({nx} x {ny} nodes, density {})", self.evaluation_density),
+                what: format!(
+                    "evaluation points ({nx} x {ny} nodes, density {})",
+                    self.evaluation_density
+                ),
                 count: m,
                 limit: limits::MAX_EVALUATION_POINTS,
                 hint: "raise grid_spacing_deg or lower evaluation_density".into(),
@@ -374,7 +415,10 @@ pub fn check_verification_size(
 ) -> Result<(), CompensateError> {
     let pts = |n: usize| (n.saturating_sub(1) as f64) * density as f64 + 1.0;
     let v = pts(nodes[0]) * pts(nodes[1]);
-    let what = format!("verification points ({} x {} nodes, density {density})", nodes[0], nodes[1]);
+    let what = format!(
+        "verification points ({} x {} nodes, density {density})",
+        nodes[0], nodes[1]
+    );
     if v > limits::MAX_VERIFICATION_POINTS as f64 {
         return Err(CompensateError::TooLarge {
             what,
@@ -749,7 +793,10 @@ impl<'a> Context<'a> {
                 let (bound, cost) = match self.objective {
                     Objective::Axis => {
                         let w: [f64; 3] = std::array::from_fn(|a| self.weights[a] * e[a].abs());
-                        (w.iter().fold(0.0f64, |a, &b| a.max(b)), w.iter().sum::<f64>() / 3.0)
+                        (
+                            w.iter().fold(0.0f64, |a, &b| a.max(b)),
+                            w.iter().sum::<f64>() / 3.0,
+                        )
                     }
                     Objective::Angle => {
                         let a = rotation_angle(&att, desired);
@@ -763,7 +810,9 @@ impl<'a> Context<'a> {
         Figures {
             worst: per.iter().fold(0.0f64, |a, p| a.max(p.1)),
             mean: per.iter().map(|p| p.2).sum::<f64>() / n,
-            axis_worst: std::array::from_fn(|a| per.iter().fold(0.0f64, |m, p| m.max(p.0[a].abs()))),
+            axis_worst: std::array::from_fn(|a| {
+                per.iter().fold(0.0f64, |m, p| m.max(p.0[a].abs()))
+            }),
             errors: per.into_iter().map(|p| p.0).collect(),
         }
     }
@@ -1014,12 +1063,24 @@ impl Scp<'_> {
     }
 
     /// Solves one program around the iterate, within its trust region.
-    fn solve(&self, program: Program, it: &Iterate, trust: f64) -> Result<LpOutput, CompensateError> {
+    fn solve(
+        &self,
+        program: Program,
+        it: &Iterate,
+        trust: f64,
+    ) -> Result<LpOutput, CompensateError> {
         let r = self.rig;
         let limit = self.s.offset_limit_deg.to_radians();
         let lin = self.ctx.linearise(&it.u);
         let caps = self.caps(&it.fig.errors);
-        let (lo, hi) = node_bounds(self.nodes, &it.u, &r.joint_range, &r.envelope.phi, limit, trust)?;
+        let (lo, hi) = node_bounds(
+            self.nodes,
+            &it.u,
+            &r.joint_range,
+            &r.envelope.phi,
+            limit,
+            trust,
+        )?;
         lp::solve(&LpInput {
             n_nodes: self.nodes.len(),
             points: &lin,
@@ -1058,7 +1119,8 @@ impl Scp<'_> {
         let tol = arcsec_to_rad(self.s.tolerance_arcsec);
         for i in 1..=self.s.max_iterations {
             let (out, fig) = self.solve_kept(Program::Worst, it, it.trust, i)?;
-            let accepted = fig.worst <= it.fig.worst + 1e-3 * tol && self.keeps_promise(&fig.errors);
+            let accepted =
+                fig.worst <= it.fig.worst + 1e-3 * tol && self.keeps_promise(&fig.errors);
             self.record(i, &out, SolveStage::Worst, fig.worst, accepted);
             if accepted {
                 let change = it.fig.worst - fig.worst;
@@ -1113,7 +1175,8 @@ impl Scp<'_> {
         let axis_hold = held.map(|v| rad_to_arcsec(v) + 0.1 * self.s.tolerance_arcsec);
         for i in 1..=3 {
             let hold = self.hold(it, first);
-            let (out, fig) = self.solve_kept(Program::Interior { hold, axis_hold }, it, trust, i)?;
+            let (out, fig) =
+                self.solve_kept(Program::Interior { hold, axis_hold }, it, trust, i)?;
             let ok = fig.worst <= first + tol
                 && (0..3).all(|a| fig.axis_worst[a] <= held[a] + tol)
                 && fig.mean <= it.fig.mean
@@ -1369,4 +1432,3 @@ pub fn newton_baseline(
     let table = CompensationTable::new(nodes.clone(), results.into_iter().map(|r| r.0).collect())?;
     Ok((table, clipped))
 }
-

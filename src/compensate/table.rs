@@ -157,7 +157,10 @@ impl CompensationTable {
     /// The node (ψ, θ) of index `k` (deg).
     fn node_deg(&self, k: usize) -> [f64; 2] {
         let ny = self.grid.ys().len();
-        [self.grid.xs()[k / ny].to_degrees(), self.grid.ys()[k % ny].to_degrees()]
+        [
+            self.grid.xs()[k / ny].to_degrees(),
+            self.grid.ys()[k % ny].to_degrees(),
+        ]
     }
 
     /// Checks the neighbour differences against a smoothness limit (rad), naming the
@@ -172,14 +175,16 @@ impl CompensationTable {
     /// ```
     pub fn check_smoothness(&self, limit: f64) -> Result<(), CompensateError> {
         match self.largest_step() {
-            Some((d, k, k2, c)) if d > limit * (1.0 + 1e-6) + 1e-12 => Err(CompensateError::Smoothness {
-                step_deg: d.to_degrees(),
-                limit_deg: limit.to_degrees(),
-                node: k,
-                node_deg: self.node_deg(k),
-                neighbour_deg: self.node_deg(k2),
-                joint: Joint::ALL[c],
-            }),
+            Some((d, k, k2, c)) if d > limit * (1.0 + 1e-6) + 1e-12 => {
+                Err(CompensateError::Smoothness {
+                    step_deg: d.to_degrees(),
+                    limit_deg: limit.to_degrees(),
+                    node: k,
+                    node_deg: self.node_deg(k),
+                    neighbour_deg: self.node_deg(k2),
+                    joint: Joint::ALL[c],
+                })
+            }
             _ => Ok(()),
         }
     }

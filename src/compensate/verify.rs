@@ -183,7 +183,11 @@ pub fn verify(
     s: &VerifySettings,
 ) -> Result<Verification, super::CompensateError> {
     let g = table.grid();
-    super::check_verification_size([g.xs().len(), g.ys().len()], s.density.max(4), s.confidence_samples)?;
+    super::check_verification_size(
+        [g.xs().len(), g.ys().len()],
+        s.density.max(4),
+        s.confidence_samples,
+    )?;
     let grid = refine(table.grid(), s.density.max(4));
     let phi = envelope.phi.lo;
     let pts: Vec<JointAngles> = grid
@@ -196,8 +200,9 @@ pub fn verify(
     let (at, binding): (Vec<usize>, Vec<Binding>) =
         bindings(table, &pts, envelope, range).into_iter().unzip();
     let binding_floor_arcsec = std::array::from_fn(|a| {
-        at.iter()
-            .fold(0.0f64, |m, &k| m.max(rad_to_arcsec(after_errors[k][a].abs())))
+        at.iter().fold(0.0f64, |m, &k| {
+            m.max(rad_to_arcsec(after_errors[k][a].abs()))
+        })
     });
     let conf = covariance.map(|cov| confidence95(table, params, &cov, &pts, s));
     Ok(Verification {
@@ -289,15 +294,18 @@ fn confidence95(
             )
         })
         .collect();
-    let p95 = |pick: fn(&([f64; 3], [f64; 3])) -> [f64; 3]| -> [f64; 3] {
+    let p95 = |after: bool| -> [f64; 3] {
         std::array::from_fn(|a| {
-            let mut v: Vec<f64> = worsts.iter().map(|w| pick(w)[a]).collect();
+            let mut v: Vec<f64> = worsts
+                .iter()
+                .map(|w| if after { w.1[a] } else { w.0[a] })
+                .collect();
             v.sort_by(|x, y| x.total_cmp(y));
             let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
             rad_to_arcsec(v[k])
         })
     };
-    (p95(|w| w.0), p95(|w| w.1))
+    (p95(false), p95(true))
 }
 
 /// Errors measured in a log taken with the table applied, beside what the
@@ -351,7 +359,14 @@ pub fn check_measured(
     let rms = |p: &[[f64; 3]]| -> [f64; 3] {
         let n = p.len().max(1) as f64;
         std::array::from_fn(|a| {
-            rad_to_arcsec((p.iter().zip(&measured).map(|(x, m)| (m[a] - x[a]).powi(2)).sum::<f64>() / n).sqrt())
+            rad_to_arcsec(
+                (p.iter()
+                    .zip(&measured)
+                    .map(|(x, m)| (m[a] - x[a]).powi(2))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt(),
+            )
         })
     };
     let (ra, rb) = (rms(&after), rms(&before));

@@ -293,7 +293,11 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
             path: path.to_path_buf(),
             line: lines[k],
             key: e.sidecar_key().into(),
-            message: format!("{e} (the limit is {}'s `{}`)", side_path.display(), e.sidecar_key()),
+            message: format!(
+                "{e} (the limit is {}'s `{}`)",
+                side_path.display(),
+                e.sidecar_key()
+            ),
         },
         (None, crate::compensate::CompensateError::SidecarGrid) => IoError::Value {
             path: side_path.clone(),

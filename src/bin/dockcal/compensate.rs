@@ -199,10 +199,17 @@ pub fn write_heatmaps(v: &Verification, path: &Path) -> Result<()> {
     let data: Vec<(String, Vec<f64>, bool)> = Axis::ALL
         .iter()
         .flat_map(|a| {
-            let (b, af) = (to_as(&v.before_errors, a.index()), to_as(&v.after_errors, a.index()));
+            let (b, af) = (
+                to_as(&v.before_errors, a.index()),
+                to_as(&v.after_errors, a.index()),
+            );
             [
                 (format!("{a} error before (arcsec)"), b, true),
-                (format!("{a} error after (arcsec, same scale)"), af.clone(), true),
+                (
+                    format!("{a} error after (arcsec, same scale)"),
+                    af.clone(),
+                    true,
+                ),
                 (format!("{a} error after, own scale (arcsec)"), af, false),
             ]
         })
