@@ -171,7 +171,7 @@ impl CompensationTable {
     /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
     /// let t = CompensationTable::new(g, vec![[0.0; 3], [0.0; 3], [0.0; 3], [0.0, 0.0, 0.002]]).unwrap();
     /// let e = t.check_smoothness(0.001).unwrap_err().to_string();
-    /// assert!(e.starts_with("the phi offsets at nodes (5.7296, 0.0000) and (5.7296, 5.7296) deg"), "{e}");
+    /// assert!(e.starts_with("the phi offsets at nodes (0.0000, 5.7296) and (5.7296, 5.7296) deg"), "{e}");
     /// ```
     pub fn check_smoothness(&self, limit: f64) -> Result<(), CompensateError> {
         match self.largest_step() {

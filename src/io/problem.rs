@@ -501,7 +501,8 @@ mod tests {
         let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limit_deg = -0.5");
         let e = parse(&t).unwrap_err().to_string();
         assert!(
-            e.contains("`compensation`") && e.contains("offset_limit_deg = -0.5 must be within [0.000001, 5]"),
+            e.contains("`compensation`")
+                && e.contains("offset_limit_deg = -0.5 must be within [0.000001, 5]"),
             "{e}"
         );
         let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limt_deg = 0.5");
