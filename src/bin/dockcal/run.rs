@@ -2,7 +2,7 @@
 
 use crate::calibrate::{fit, residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
 use crate::compensate::{
-    command_line, make_table, print_verification, settings, table_files, write_heatmaps,
+    command_line, headline, make_table, print_verification, settings, table_files, write_heatmaps,
     SettingsArgs,
 };
 use anyhow::Result;
@@ -69,10 +69,14 @@ pub fn run(a: Args) -> Result<u8> {
     println!("\n== compensate");
     let v = make_table(&cal, &rep, &problem, &a.comp, &table, &mut set)?;
     println!("\n== verify");
-    print_verification(&v);
+    print_verification(&v, false);
     write_heatmaps(&mut set, &v, &svg)?;
     set.commit()?;
-    println!("\nworst-case attitude error over the envelope (arcsec), before -> after:");
+    println!();
+    for l in headline(&v) {
+        println!("{l}");
+    }
+    println!("model-only worst-case attitude error over the envelope (how well the table matches the fitted model; arcsec), before -> after:");
     for ax in Axis::ALL {
         let k = ax.index();
         println!(
