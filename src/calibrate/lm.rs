@@ -102,6 +102,9 @@ pub struct LmSettings {
     pub step_tol: f64,
     /// Gives up when λ grows past this.
     pub max_lambda: f64,
+    /// Wall-clock guard: a run that takes longer than this many seconds stops
+    /// with [`LmError::WallClock`] (the iteration guard is argmin's `max_iters`).
+    pub max_seconds: f64,
 }
 
 impl Default for LmSettings {
@@ -111,6 +114,7 @@ impl Default for LmSettings {
             cost_rtol: 1e-12,
             step_tol: 1e-7,
             max_lambda: 1e16,
+            max_seconds: 600.0,
         }
     }
 }
@@ -123,6 +127,7 @@ impl LmSettings {
             (Setting::LmCostRtol, self.cost_rtol),
             (Setting::LmStepTol, self.step_tol),
             (Setting::LmMaxLambda, self.max_lambda),
+            (Setting::LmMaxSeconds, self.max_seconds),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(CalibrationError::OutOfRange {
@@ -134,6 +139,60 @@ impl LmSettings {
         }
         Ok(())
     }
+}
+
+/// Why a Levenberg–Marquardt run cannot go on (returned through argmin's
+/// `Error`; the calibration names the stage).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LmError {
+    /// JᵀWJ, JᵀWr or the cost is NaN or infinite at the current point: a residual
+    /// or a weight overflowed (an absurd value in the data or the settings).
+    #[error("the normal equations are not finite at iteration {iteration} (a residual or a weight overflowed: look for an absurd measurement, sigma or fixed value)")]
+    NotFinite {
+        /// The iteration (0: the starting point).
+        iteration: u64,
+    },
+    /// The damped system could not be solved (its SVD did not converge).
+    #[error("the damped normal equations could not be solved at iteration {iteration}")]
+    Singular {
+        /// The iteration.
+        iteration: u64,
+    },
+    /// The run took longer than [`LmSettings::max_seconds`].
+    #[error("the wall-clock limit of {limit_s} s was reached after {iteration} iterations")]
+    WallClock {
+        /// The limit (s).
+        limit_s: f64,
+        /// Iterations done.
+        iteration: u64,
+    },
+}
+
+/// Whether every entry of the normal equations is finite.
+///
+/// ```
+/// use dockcal::calibrate::lm::{all_finite, NormalEquations};
+/// use nalgebra::{DMatrix, DVector};
+/// let mut ne = NormalEquations { jtwj: DMatrix::identity(2, 2), jtwr: DVector::zeros(2), cost: 1.0 };
+/// assert!(all_finite(&ne));
+/// ne.jtwj[(0, 1)] = f64::NAN;
+/// assert!(!all_finite(&ne));
+/// ```
+pub fn all_finite(ne: &NormalEquations) -> bool {
+    ne.cost.is_finite()
+        && ne.jtwj.iter().all(|v| v.is_finite())
+        && ne.jtwr.iter().all(|v| v.is_finite())
+}
+
+/// Solves the damped system `a·δ = g` by Cholesky, else by an SVD with a
+/// bounded number of sweeps (never an unbounded loop), else `None`.
+fn solve_damped(a: &DMatrix<f64>, g: &DVector<f64>) -> Option<DVector<f64>> {
+    if let Some(ch) = a.clone().cholesky() {
+        return Some(ch.solve(g));
+    }
+    let svd = nalgebra::SVD::try_new(a.clone(), true, true, f64::EPSILON, 500)?;
+    let step = svd.pseudo_inverse(1e-14).ok()? * g;
+    step.iter().all(|v| v.is_finite()).then_some(step)
 }
 
 /// Levenberg–Marquardt with Marquardt scaling: solves
@@ -173,6 +232,7 @@ pub struct LevenbergMarquardt {
     current: Option<NormalEquations>,
     exit: Option<Termination>,
     rejected: u64,
+    started: Option<std::time::Instant>,
 }
 
 impl Default for LevenbergMarquardt {
@@ -191,6 +251,7 @@ impl LevenbergMarquardt {
             current: None,
             exit: None,
             rejected: 0,
+            started: None,
         }
     }
 
@@ -231,6 +292,10 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             .take_param()
             .ok_or_else(|| Error::msg("Levenberg-Marquardt needs an initial parameter vector"))?;
         let ne = problem.problem("normal_equations_count", |o| o.normal_equations(&p))?;
+        if !all_finite(&ne) {
+            return Err(LmError::NotFinite { iteration: 0 }.into());
+        }
+        self.started = Some(std::time::Instant::now());
         let dmax = ne.jtwj.diagonal().iter().fold(0.0f64, |a, &v| a.max(v));
         self.lambda = self.settings.initial_lambda * if dmax > 0.0 { 1.0 } else { 0.0 };
         self.nu = 2.0;
@@ -254,16 +319,20 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             .current
             .clone()
             .ok_or_else(|| Error::msg("Levenberg-Marquardt: not initialised"))?;
+        let iteration = state.get_iter() + 1;
+        if let Some(t0) = self.started {
+            if t0.elapsed().as_secs_f64() > self.settings.max_seconds {
+                let limit_s = self.settings.max_seconds;
+                return Err(LmError::WallClock { limit_s, iteration: iteration - 1 }.into());
+            }
+        }
         let n = p.len();
         let diag: Vec<f64> = (0..n).map(|i| cur.jtwj[(i, i)].max(1e-300)).collect();
         let mut a = cur.jtwj.clone();
         for (i, d) in diag.iter().enumerate() {
             a[(i, i)] += self.lambda * d;
         }
-        let step = match a.clone().cholesky() {
-            Some(ch) => ch.solve(&cur.jtwr),
-            None => a.pseudo_inverse(1e-14).map_err(Error::msg)? * &cur.jtwr,
-        };
+        let step = solve_damped(&a, &cur.jtwr).ok_or(LmError::Singular { iteration })?;
         // A step too small to matter (a negligible fraction of the residual norm along
         // every parameter) means the current point is the optimum: stop without a pass.
         let scale = cur.cost.max(1e-300).sqrt();
@@ -281,7 +350,8 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
         let predicted = step.dot(&cur.jtwr) - 0.5 * step.dot(&(&cur.jtwj * &step));
         let actual = cur.cost - ne.cost;
         let kv = argmin::kv!("lambda" => self.lambda; "cost_decrease" => actual;);
-        if ne.cost.is_finite() && actual >= 0.0 {
+        // A trial point where anything overflows is rejected like one that raises the cost.
+        if all_finite(&ne) && actual >= 0.0 {
             let rho = if predicted > 0.0 {
                 actual / predicted
             } else {

@@ -30,6 +30,7 @@
 
 pub mod lm;
 mod report;
+pub mod validate;
 
 pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
@@ -113,6 +114,8 @@ crate::named_enum! {
         LmStepTol = "lm.step_tol",
         /// [`LmSettings::max_lambda`].
         LmMaxLambda = "lm.max_lambda",
+        /// [`LmSettings::max_seconds`].
+        LmMaxSeconds = "lm.max_seconds",
     }
 }
 

@@ -231,6 +231,18 @@ pub enum ReportError {
         /// The order read.
         found: Vec<Param>,
     },
+    /// A value that parses but no stage may use ([`super::validate`]).
+    #[error("`{key}`: {message}")]
+    Invalid {
+        /// The JSON key, as `parameters.delta1.value_arcsec` or `covariance_arcsec2[1][2]`.
+        key: String,
+        /// What was expected.
+        message: String,
+        /// 1-based line of the value.
+        line: usize,
+        /// 1-based column of the value.
+        column: usize,
+    },
 }
 
 fn join(p: &[Param]) -> String {
@@ -242,6 +254,7 @@ impl ReportError {
     pub fn line(&self) -> usize {
         match self {
             ReportError::Json(e) => e.line(),
+            ReportError::Invalid { line, .. } => *line,
             _ => 0,
         }
     }
@@ -249,6 +262,7 @@ impl ReportError {
     pub fn column(&self) -> usize {
         match self {
             ReportError::Json(e) => e.column(),
+            ReportError::Invalid { column, .. } => *column,
             _ => 0,
         }
     }
@@ -314,7 +328,7 @@ pub struct CalibrationReport {
 impl CalibrationReport {
     /// Whether every free parameter is determined by the log.
     pub fn is_determined(&self) -> bool {
-        self.identifiability.undetermined.is_empty()
+        self.identifiability.undetermined.is_empty() && self.status != Status::Undetermined
     }
 
     /// Half-width (arcsec) of the two-sided 95 % interval of parameter `p`;
@@ -346,6 +360,7 @@ impl CalibrationReport {
                 found: r.parameter_order,
             });
         }
+        super::validate::check(&r, text)?;
         r.params = r.parameters.rig_params();
         Ok(r)
     }
@@ -417,6 +432,10 @@ fn scaled_spectrum(
     d: &[f64],
     live: &[usize],
 ) -> (Vec<f64>, Vec<usize>, DMatrix<f64>) {
+    if live.is_empty() {
+        // Nothing the log determines (SymmetricEigen panics on an empty matrix).
+        return (Vec::new(), Vec::new(), DMatrix::zeros(0, 0));
+    }
     let scaled = DMatrix::from_fn(live.len(), live.len(), |i, j| {
         a[(live[i], live[j])] / (d[live[i]] * d[live[j]])
     });
