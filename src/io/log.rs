@@ -33,7 +33,27 @@ use std::path::{Path, PathBuf};
 pub struct LogOptions {
     /// Skip rows that fail instead of stopping at the first.
     pub skip_bad_rows: bool,
+    /// Accept `_deg` columns whose values all look like radians (otherwise an error).
+    pub force_units: bool,
+    /// The memory the rows may take (bytes); `None`: what the machine has
+    /// available ([`available_memory`]).
+    pub memory_limit: Option<u64>,
 }
+
+/// The largest |value| of a measured yaw or pitch and of a commanded φ (deg):
+/// a full turn either way (the measured yaw and pitch are atan2 angles within ±180°).
+pub const MAX_ANGLE_DEG: f64 = 360.0;
+/// The largest |measured roll| (deg): roll is an arcsine.
+pub const MAX_ROLL_DEG: f64 = 90.0;
+/// The range of a sigma (arcsec): below a micro-arcsecond no instrument measures,
+/// and its weight 1/σ² would overflow the normal equations near 1e-160.
+pub const SIGMA_RANGE_ARCSEC: (f64, f64) = (1e-6, 1e6);
+/// The longest record (bytes): a line without an end, or an unterminated quote, is an error
+/// once it passes this instead of being held whole in memory.
+pub const MAX_RECORD_BYTES: usize = 1 << 20;
+/// The memory a row takes while the log is read and fitted, per [`Measurement`]:
+/// the row itself and the vector's growth.
+const ROW_MEMORY_FACTOR: u64 = 2;
 
 /// A rig log as read.
 #[derive(Debug)]
@@ -121,7 +141,7 @@ fn angle_column(path: &Path, header: &Header, q: &str) -> Result<Column, IoError
             &deg,
             format!(
                 "missing column (expected `{deg}` or `{rad}`; a log needs psi_cmd, theta_cmd, phi_cmd, yaw, roll, pitch; found {})",
-                header.names.join(",")
+                super::echo(&header.names.join(","))
             ),
         )),
     }
@@ -203,6 +223,20 @@ fn parse_angles(
         let x = parse_field(&rec[c.index], &pos)?;
         v[k] = if c.radians { x } else { x.to_radians() };
     }
+    for (k, limit) in [(2, MAX_ANGLE_DEG), (3, MAX_ANGLE_DEG), (4, MAX_ROLL_DEG), (5, MAX_ANGLE_DEG)] {
+        let deg = v[k].to_degrees();
+        if !(deg.abs() <= limit) {
+            let pos = CsvPos {
+                path,
+                line,
+                column: &cols[k].name,
+            };
+            let f = super::echo(&String::from_utf8_lossy(&rec[cols[k].index]));
+            return Err(pos.error(format!(
+                "`{f}` is out of range (allowed |value| <= {limit} deg)"
+            )));
+        }
+    }
     let cmd = JointAngles::new(v[0], v[1], v[2]);
     if let Err(e) = cmd.check_domain() {
         let k = match e {
@@ -234,8 +268,12 @@ fn parse_sigma(
             column: SIGMA_COLUMNS[k],
         };
         let x = parse_field(&rec[i], &pos)?;
-        if x <= 0.0 {
-            return Err(pos.error(format!("{x} is not a positive standard deviation")));
+        let (lo, hi) = SIGMA_RANGE_ARCSEC;
+        if !(lo..=hi).contains(&x) {
+            let f = super::echo(&String::from_utf8_lossy(&rec[i]));
+            return Err(pos.error(format!(
+                "`{f}` is not a usable standard deviation (allowed [{lo:e}, {hi:e}] arcsec)"
+            )));
         }
         s[k] = arcsec_to_rad(x);
     }
@@ -312,21 +350,40 @@ fn parse_block(
 
 /// Reads an input in blocks that each end at a record end (a line end
 /// outside quotes), or at the end of the input.
-struct BlockReader<R> {
+struct BlockReader<'a, R> {
     input: R,
     /// Bytes read past the last whole record.
     carry: Vec<u8>,
     eof: bool,
     block: usize,
+    /// The input, for errors.
+    path: &'a Path,
+    /// The line before the first block's first line, plus the line ends of the blocks returned.
+    lines: usize,
 }
 
-impl<R: Read> BlockReader<R> {
-    fn new(input: R, block: usize) -> Self {
+impl<'a, R: Read> BlockReader<'a, R> {
+    fn new(input: R, block: usize, path: &'a Path, header_line: usize) -> Self {
         Self {
             input,
             carry: Vec::new(),
             eof: false,
             block: block.max(1),
+            path,
+            lines: header_line,
+        }
+    }
+
+    /// The error for a record that grows past [`MAX_RECORD_BYTES`] without ending.
+    fn too_long(&self) -> IoError {
+        IoError::Syntax {
+            path: self.path.to_path_buf(),
+            line: self.lines + 1,
+            column: 1,
+            message: format!(
+                "a record (a line, or a quoted field with its line ends) longer than {} bytes: expected a line end, or a closing quote",
+                MAX_RECORD_BYTES
+            ),
         }
     }
 
@@ -348,18 +405,27 @@ impl<R: Read> BlockReader<R> {
     }
 
     /// The next block, or `None` at the end of the input.
-    fn next_block(&mut self) -> std::io::Result<Option<Vec<u8>>> {
+    fn next_block(&mut self) -> Result<Option<Vec<u8>>, IoError> {
+        let read_err = |source| IoError::Read {
+            path: self.path.to_path_buf(),
+            source,
+        };
         let mut buf = std::mem::take(&mut self.carry);
         while !self.eof {
             let start = buf.len();
             buf.resize(start + self.block, 0);
-            let got = self.fill(&mut buf[start..])?;
+            let got = self.fill(&mut buf[start..]).map_err(read_err)?;
             buf.truncate(start + got);
+            let whole = records::whole_records_len(&buf);
+            if whole.is_none() && buf.len() > self.block + MAX_RECORD_BYTES {
+                return Err(self.too_long());
+            }
             if self.eof {
                 break;
             }
-            if let Some(k) = records::whole_records_len(&buf) {
+            if let Some(k) = whole {
                 self.carry = buf.split_off(k);
+                self.lines += buf.iter().filter(|&&b| b == b'\n').count();
                 return Ok(Some(buf));
             }
         }
@@ -367,7 +433,7 @@ impl<R: Read> BlockReader<R> {
     }
 
     /// Up to `n` next blocks (none at the end of the input).
-    fn next_batch(&mut self, n: usize) -> std::io::Result<Vec<Vec<u8>>> {
+    fn next_batch(&mut self, n: usize) -> Result<Vec<Vec<u8>>, IoError> {
         let mut blocks = Vec::with_capacity(n);
         while blocks.len() < n {
             match self.next_block()? {
@@ -385,7 +451,7 @@ type Rows = (Vec<Measurement>, Vec<IoError>);
 /// Reads and parses the rows after the header (whose line is `header_line`).
 fn read_rows<R: Read>(
     path: &Path,
-    blocks: &mut BlockReader<R>,
+    blocks: &mut BlockReader<'_, R>,
     layout: &Layout,
     header_line: usize,
     opts: LogOptions,
@@ -393,11 +459,12 @@ fn read_rows<R: Read>(
 ) -> Result<Rows, IoError> {
     let (mut rows, mut skipped) = (Vec::new(), Vec::new());
     let mut offset = header_line;
+    let limit = opts
+        .memory_limit
+        .or_else(available_memory)
+        .unwrap_or(u64::MAX);
     loop {
-        let batch = blocks.next_batch(BATCH).map_err(|source| IoError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let batch = blocks.next_batch(BATCH)?;
         if batch.is_empty() {
             return Ok((rows, skipped));
         }
@@ -408,7 +475,14 @@ fn read_rows<R: Read>(
         if rows.is_empty() {
             let per_byte = parsed[0].rows.len() as f64 / batch[0].len().max(1) as f64;
             let est = (size_hint as f64 * per_byte * 1.02) as usize;
+            if rows_memory(est as u64) > limit {
+                return Err(too_large(path, est as u64, limit, true));
+            }
             rows.reserve(est.min(size_hint as usize / 8 + 16));
+        }
+        let after: usize = rows.len() + parsed.iter().map(|b| b.rows.len()).sum::<usize>();
+        if rows_memory(after as u64) > limit {
+            return Err(too_large(path, after as u64, limit, false));
         }
         for mut b in parsed {
             for mut e in b.errs {
@@ -444,8 +518,9 @@ fn no_rows(path: &Path, header_line: usize, skipped: &[IoError]) -> IoError {
     }
 }
 
-/// A warning when every value in the degree columns is so small that they look like radians.
-fn radian_warning(path: &Path, cols: &[Column], rows: &[Measurement]) -> Option<String> {
+/// When every value in the degree columns is so small that they look like
+/// radians: the columns' names and what the values look like.
+fn radian_check(cols: &[Column], rows: &[Measurement]) -> Option<(String, String)> {
     let deg_cols: Vec<usize> = (0..6).filter(|&k| !cols[k].radians).collect();
     if deg_cols.is_empty() {
         return None;
@@ -470,11 +545,64 @@ fn radian_warning(path: &Path, cols: &[Column], rows: &[Measurement]) -> Option<
         return None;
     }
     let names: Vec<&str> = deg_cols.iter().map(|&k| cols[k].name.as_str()).collect();
-    Some(format!(
-        "{}: every value in the degree columns ({}) is at most {max_deg:.4} in magnitude: they look like radians; if so, name the columns `_rad`",
-        path.display(),
-        names.join(", ")
+    Some((
+        names.join(","),
+        format!(
+            "every value in the degree columns ({}) is at most {max_deg:.4} in magnitude, as radians of a 0-10 deg envelope would be (in degrees {:.2}); name the columns `_rad`, or pass --force-units if they really are degrees",
+            names.join(", "),
+            max_deg.to_degrees()
+        ),
     ))
+}
+
+/// The memory this process may still take (bytes), if the system says: the least
+/// of the available memory (`MemAvailable`), the cgroup's limit less its use, and
+/// the address-space limit (`ulimit -v`) less the process' size.
+///
+/// ```
+/// if let Some(m) = dockcal::io::log::available_memory() {
+///     assert!(m > 0);
+/// }
+/// ```
+pub fn available_memory() -> Option<u64> {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let field = |text: &str, key: &str| -> Option<u64> {
+        let line = text.lines().find(|l| l.starts_with(key))?;
+        line[key.len()..].split_whitespace().next()?.parse().ok()
+    };
+    let mut out: Option<u64> = None;
+    let mut take = |v: Option<u64>| {
+        if let Some(v) = v {
+            out = Some(out.map_or(v, |o| o.min(v)));
+        }
+    };
+    take(read("/proc/meminfo").and_then(|t| field(&t, "MemAvailable:")).map(|kb| kb * 1024));
+    let cg_max = read("/sys/fs/cgroup/memory.max").and_then(|t| t.trim().parse::<u64>().ok());
+    let cg_cur = read("/sys/fs/cgroup/memory.current").and_then(|t| t.trim().parse::<u64>().ok());
+    take(cg_max.map(|m| m.saturating_sub(cg_cur.unwrap_or(0))));
+    let vm = read("/proc/self/status").and_then(|t| field(&t, "VmSize:")).map(|kb| kb * 1024);
+    let limit = read("/proc/self/limits").and_then(|t| {
+        let l = t.lines().find(|l| l.starts_with("Max address space"))?;
+        l["Max address space".len()..].split_whitespace().next()?.parse::<u64>().ok()
+    });
+    take(limit.map(|l| l.saturating_sub(vm.unwrap_or(0))));
+    out
+}
+
+/// The memory `rows` rows take while read and fitted (bytes).
+fn rows_memory(rows: u64) -> u64 {
+    rows.saturating_mul(std::mem::size_of::<Measurement>() as u64 * ROW_MEMORY_FACTOR)
+}
+
+/// The error when the rows will not fit in `limit` bytes.
+fn too_large(path: &Path, rows: u64, limit: u64, whole: bool) -> IoError {
+    IoError::TooLarge {
+        path: path.to_path_buf(),
+        rows,
+        need_mb: rows_memory(rows) / (1 << 20),
+        available_mb: limit / (1 << 20),
+        whole,
+    }
 }
 
 /// Reads a rig log.
@@ -483,7 +611,13 @@ fn radian_warning(path: &Path, cols: &[Column], rows: &[Measurement]) -> Option<
 /// angle outside the model's domain) is an error naming the file, the line and
 /// the column, unless `opts.skip_bad_rows`, when it is skipped and recorded.
 /// An empty file, or a header with no rows, is an error. The file is read
-/// once, front to back, so `/dev/stdin` works.
+/// once, front to back, so a pipe or a named FIFO works; `-` is the standard input.
+/// A measured yaw or pitch or a commanded φ beyond ±[`MAX_ANGLE_DEG`], a roll
+/// beyond ±[`MAX_ROLL_DEG`] and a sigma outside [`SIGMA_RANGE_ARCSEC`] are bad rows.
+/// `_deg` columns whose values all look like radians are an error unless
+/// `opts.force_units` (then a warning). A log whose rows would not fit in the
+/// memory available (`opts.memory_limit`, or [`available_memory`]) is an error
+/// once its first 16 MiB are read, before the rest is.
 ///
 /// ```
 /// use dockcal::io::log::{read_log, LogOptions};
@@ -496,11 +630,19 @@ fn radian_warning(path: &Path, cols: &[Column], rows: &[Measurement]) -> Option<
 /// assert!((log.rows[0].cmd.psi - 2f64.to_radians()).abs() < 1e-15);
 /// ```
 pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
+    if super::is_stdin(path) {
+        return read_log_from(path, std::io::stdin().lock(), 0, opts, BLOCK);
+    }
     let file = std::fs::File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let size = file.metadata().map_or(0, |m| m.len());
+    // Only a regular file's length is its size (a FIFO or a device says 0 or anything).
+    let size = file
+        .metadata()
+        .ok()
+        .filter(|m| m.is_file())
+        .map_or(0, |m| m.len());
     read_log_from(path, file, size, opts, BLOCK)
 }
 
@@ -525,16 +667,21 @@ fn read_log_from(
         }
     };
     let layout = locate(path, &header)?;
-    let mut blocks = BlockReader::new(reader, block);
+    let mut blocks = BlockReader::new(reader, block, path, header.line);
     let (rows, skipped) = read_rows(path, &mut blocks, &layout, header.line, opts, size_hint)?;
     if rows.is_empty() {
         return Err(no_rows(path, header.line, &skipped));
     }
+    let mut warnings = Vec::new();
+    if let Some((key, message)) = radian_check(&layout.cols, &rows) {
+        if !opts.force_units {
+            return Err(header_error(path, &header, &key, message));
+        }
+        warnings.push(format!("{}: {message} (accepted: --force-units)", path.display()));
+    }
     Ok(RigLog {
         path: path.to_path_buf(),
-        warnings: radian_warning(path, &layout.cols, &rows)
-            .into_iter()
-            .collect(),
+        warnings,
         rows,
         ignored_columns: layout.ignored,
         skipped,

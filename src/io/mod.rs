@@ -47,6 +47,20 @@ pub enum IoError {
         /// What was expected.
         message: String,
     },
+    /// The input would not fit in the memory available.
+    #[error("{path}: the log's {rows} rows need about {need_mb} MB, more than the {available_mb} MB available{}; split the log, or run where there is more memory", if *whole { " (estimated from its size before reading it)" } else { "" })]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Rows (estimated, or read so far).
+        rows: u64,
+        /// Memory they need (MB).
+        need_mb: u64,
+        /// Memory available (MB).
+        available_mb: u64,
+        /// Whether the estimate is for the whole file (from its size).
+        whole: bool,
+    },
     /// A value is out of range or inconsistent.
     #[error("{path}:{line}: `{key}`: {message}")]
     Value {
@@ -59,6 +73,92 @@ pub enum IoError {
         /// What was expected.
         message: String,
     },
+}
+
+/// Whether `path` names the standard input (`-`).
+///
+/// ```
+/// assert!(dockcal::io::is_stdin(std::path::Path::new("-")));
+/// assert!(!dockcal::io::is_stdin(std::path::Path::new("./-")));
+/// ```
+pub fn is_stdin(path: &Path) -> bool {
+    path.as_os_str() == "-"
+}
+
+/// The most bytes a text input (problem file, table, sidecar, calibration) may have.
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+
+/// Reads a whole input as bytes, once (`-`: the standard input), refusing one
+/// longer than [`MAX_TEXT_BYTES`].
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.txt");
+/// std::fs::write(&p, "a\n").unwrap();
+/// assert_eq!(dockcal::io::read_bytes(&p).unwrap(), b"a\n");
+/// ```
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
+    use std::io::Read;
+    let rerr = |source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut out = Vec::new();
+    let n = if is_stdin(path) {
+        std::io::stdin()
+            .lock()
+            .take(MAX_TEXT_BYTES + 1)
+            .read_to_end(&mut out)
+    } else {
+        std::fs::File::open(path)
+            .map_err(rerr)?
+            .take(MAX_TEXT_BYTES + 1)
+            .read_to_end(&mut out)
+    }
+    .map_err(rerr)?;
+    if n as u64 > MAX_TEXT_BYTES {
+        return Err(IoError::Syntax {
+            path: path.to_path_buf(),
+            line: 1,
+            column: 1,
+            message: format!("longer than {} MiB: not an input of this kind", MAX_TEXT_BYTES >> 20),
+        });
+    }
+    Ok(out)
+}
+
+/// `bytes` as UTF-8 text, or an error at the line and column of the first byte that is not.
+///
+/// ```
+/// use std::path::Path;
+/// let e = dockcal::io::utf8_text(Path::new("p.toml"), b"a = 1\n# caf\xe9\n".to_vec()).unwrap_err();
+/// assert_eq!(e.to_string(), "p.toml:2:6: byte 0xE9 is not UTF-8 (the file must be UTF-8 text)");
+/// ```
+pub fn utf8_text(path: &Path, bytes: Vec<u8>) -> Result<String, IoError> {
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let bytes = e.as_bytes();
+        let text = std::str::from_utf8(&bytes[..at]).unwrap_or("");
+        let (line, column) = line_col(text, at);
+        IoError::Syntax {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: format!("byte 0x{:02X} is not UTF-8 (the file must be UTF-8 text)", bytes[at]),
+        }
+    })
+}
+
+/// Reads a whole text input once ([`read_bytes`], then [`utf8_text`]).
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("t.txt");
+/// std::fs::write(&p, "a\n").unwrap();
+/// assert_eq!(dockcal::io::read_text(&p).unwrap(), "a\n");
+/// ```
+pub fn read_text(path: &Path) -> Result<String, IoError> {
+    utf8_text(path, read_bytes(path)?)
 }
 
 /// Where a CSV value sits, for error messages.
@@ -84,6 +184,26 @@ impl CsvPos<'_> {
     }
 }
 
+/// The most characters of a field an error message echoes.
+pub const ECHO_CHARS: usize = 80;
+
+/// A field as an error message echoes it: at most [`ECHO_CHARS`] characters,
+/// then `…` and how many more there were.
+///
+/// ```
+/// assert_eq!(dockcal::io::echo("1.5x"), "1.5x");
+/// let long = "9".repeat(100);
+/// assert_eq!(dockcal::io::echo(&long), format!("{}… (100 characters)", "9".repeat(80)));
+/// ```
+pub fn echo(field: &str) -> String {
+    let n = field.chars().count();
+    if n <= ECHO_CHARS {
+        return field.to_string();
+    }
+    let head: String = field.chars().take(ECHO_CHARS).collect();
+    format!("{head}… ({n} characters)")
+}
+
 /// Parses one CSV field as a finite number.
 ///
 /// ```
@@ -101,8 +221,8 @@ pub fn parse_finite(field: &str, pos: &CsvPos<'_>) -> Result<f64, IoError> {
     }
     match f.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(pos.error(format!("`{f}` is not a finite number"))),
-        Err(_) => Err(pos.error(format!("`{f}` is not a number"))),
+        Ok(_) => Err(pos.error(format!("`{}` is not a finite number", echo(f)))),
+        Err(_) => Err(pos.error(format!("`{}` is not a number", echo(f)))),
     }
 }
 
@@ -135,7 +255,7 @@ pub(crate) fn locate_columns(
                     message: format!(
                         "missing column (the header must name {}; found {})",
                         columns.join(","),
-                        header.names.join(",")
+                        echo(&header.names.join(","))
                     ),
                 })
         })
@@ -196,11 +316,21 @@ pub(crate) fn ragged_row(path: &Path, line: usize, fields: usize, n_fields: usiz
 /// assert_eq!(rows[1].line, 4);
 /// ```
 pub fn read_numeric_csv(path: &Path, columns: &[&str]) -> Result<Vec<CsvRow>, IoError> {
-    let bytes = std::fs::read(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut body = &bytes[..];
+    numeric_csv_from_bytes(path, &read_bytes(path)?, columns)
+}
+
+/// [`read_numeric_csv`] of text already read (`path` names it in errors).
+///
+/// ```
+/// let rows = dockcal::io::numeric_csv_from_bytes(std::path::Path::new("t.csv"), b"a\n1\n", &["a"]).unwrap();
+/// assert_eq!(rows[0].values, vec![1.0]);
+/// ```
+pub fn numeric_csv_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+    columns: &[&str],
+) -> Result<Vec<CsvRow>, IoError> {
+    let mut body = bytes;
     let header = match records::read_header(path, &mut body)? {
         HeaderSearch::Found(h) => h,
         HeaderSearch::Missing { .. } => {

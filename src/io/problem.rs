@@ -22,7 +22,8 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 type Num = Spanned<f64>;
-type Pair = Spanned<[f64; 2]>;
+/// An interval `[lo, hi]`, read as a list so that a list of another length is refused, not truncated.
+type Pair = Spanned<Vec<f64>>;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -157,7 +158,7 @@ impl Checker<'_> {
     /// An optional section: its defaults when absent, else its value once
     /// `validate` accepts it. A refusal names the line of the key the
     /// message names (`section.key` or the bare key), else the section's.
-    fn section<T: Clone + Default, E: std::fmt::Display>(
+    fn section<T: Clone + Default + serde::Serialize, E: std::fmt::Display>(
         &self,
         key: &str,
         v: &Option<Spanned<T>>,
@@ -166,6 +167,7 @@ impl Checker<'_> {
         let Some(sp) = v else {
             return Ok(T::default());
         };
+        self.array_lengths(key, sp.get_ref())?;
         if let Err(e) = validate(sp.get_ref()) {
             let message = e.to_string();
             let line = self
@@ -179,6 +181,32 @@ impl Checker<'_> {
             });
         }
         Ok(sp.get_ref().clone())
+    }
+
+    /// Refuses a list in table `section` whose length is not the one its setting
+    /// holds (serde would drop the extra values of a fixed-size array silently),
+    /// naming the key's own line.
+    fn array_lengths<T: serde::Serialize>(&self, section: &str, parsed: &T) -> Result<(), IoError> {
+        type Keys = BTreeMap<Spanned<String>, toml::Value>;
+        let Ok(tables) = toml::from_str::<BTreeMap<String, Keys>>(self.text) else {
+            return Ok(());
+        };
+        let (Some(keys), Ok(toml::Value::Table(back))) = (tables.get(section), toml::Value::try_from(parsed)) else {
+            return Ok(());
+        };
+        for (k, raw) in keys {
+            if let (toml::Value::Array(a), Some(toml::Value::Array(b))) = (raw, back.get(k.get_ref())) {
+                if a.len() != b.len() {
+                    return Err(IoError::Value {
+                        path: self.path.to_path_buf(),
+                        line: line_col(self.text, k.span().start).0,
+                        key: format!("{section}.{}", k.get_ref()),
+                        message: format!("{} values, expected {}", a.len(), b.len()),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The line of the key of table `section` that `message` names, if any:
@@ -206,7 +234,10 @@ impl Checker<'_> {
     }
 
     fn interval(&self, key: &str, v: &Pair, limit_deg: f64) -> Result<Interval, IoError> {
-        let [lo, hi] = *v.get_ref();
+        let [lo, hi] = v.get_ref()[..] else {
+            let n = v.get_ref().len();
+            return Err(self.err(key, v, format!("{n} values, expected 2 ([lo, hi])")));
+        };
         if !(lo.is_finite() && hi.is_finite() && lo < hi && lo > -limit_deg && hi < limit_deg) {
             return Err(self.err(
                 key,
@@ -397,11 +428,7 @@ fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
 impl Problem {
     /// Reads and validates a problem file.
     pub fn load(path: &Path) -> Result<Problem, IoError> {
-        let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(path, &text)
+        Self::parse(path, &super::read_text(path)?)
     }
 
     /// Validates problem-file text; `path` names it in errors and anchors relative paths.

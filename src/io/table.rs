@@ -5,7 +5,7 @@
 //! [`crate::compensate`]; this module turns them into files and back, with
 //! errors that name the file, the line and the key.
 
-use super::{format_csv, line_col, read_numeric_csv, write_atomic, IoError};
+use super::{format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError};
 use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, TableSidecar};
 use crate::grid::Grid2;
@@ -67,7 +67,17 @@ pub fn write_csv(
 /// assert!(e.contains("not a full grid"), "{e}");
 /// ```
 pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
-    let rows = read_numeric_csv(path, &TABLE_COLUMNS)?;
+    table_from_bytes(path, &read_bytes(path)?)
+}
+
+/// [`read_csv`] of text already read (`path` names it in errors).
+///
+/// ```
+/// let t = dockcal::io::table::table_from_bytes(std::path::Path::new("t.csv"), b"psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0,0,0\n").unwrap();
+/// assert_eq!(t.grid().len(), 4);
+/// ```
+pub fn table_from_bytes(path: &Path, bytes: &[u8]) -> Result<CompensationTable, IoError> {
+    let rows = numeric_csv_from_bytes(path, bytes, &TABLE_COLUMNS)?;
     let err = |line: usize, key: &str, message: String| IoError::Value {
         path: path.to_path_buf(),
         line,
@@ -211,17 +221,18 @@ static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double o
 
 /// Reads a sidecar. Sidecars written by earlier versions read too.
 pub fn read_sidecar(path: &Path) -> Result<TableSidecar, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| {
+    sidecar_from_text(path, &read_text(path)?)
+}
+
+/// [`read_sidecar`] of text already read (`path` names it in errors).
+pub fn sidecar_from_text(path: &Path, text: &str) -> Result<TableSidecar, IoError> {
+    serde_json::from_str(text).map_err(|e| {
         let off: usize = text
             .lines()
             .take(e.line().saturating_sub(1))
             .map(|l| l.len() + 1)
             .sum();
-        let (line, column) = line_col(&text, off + e.column().saturating_sub(1));
+        let (line, column) = line_col(text, off + e.column().saturating_sub(1));
         IoError::Syntax {
             path: path.to_path_buf(),
             line,
@@ -274,13 +285,33 @@ pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError>
 pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
     let table = read_csv(path)?;
     let side_path = path.with_extension("json");
-    if !side_path.exists() {
+    if super::is_stdin(path) || !side_path.exists() {
         return Ok((table, None));
     }
-    let sidecar = read_sidecar(&side_path)?;
-    sidecar.check(&table).map_err(|e| IoError::Value {
-        path: side_path.clone(),
-        line: 0,
+    let text = read_text(&side_path)?;
+    let sidecar = check_against_sidecar(path, &table, &side_path, &text)?;
+    Ok((table, Some(sidecar)))
+}
+
+/// Reads a sidecar from `text` and checks `table` (read from `path`) against it:
+/// [`check_table`] of inputs already read. An error names the sidecar key's own line.
+///
+/// ```
+/// use std::path::Path;
+/// let t = dockcal::io::table::table_from_bytes(Path::new("t.csv"), b"psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0,0,0\n").unwrap();
+/// let e = dockcal::io::table::check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), "{}").unwrap_err();
+/// assert!(e.to_string().starts_with("t.json:1:"), "{e}");
+/// ```
+pub fn check_against_sidecar(
+    path: &Path,
+    table: &CompensationTable,
+    side_path: &Path,
+    text: &str,
+) -> Result<TableSidecar, IoError> {
+    let sidecar = sidecar_from_text(side_path, text)?;
+    sidecar.check(table).map_err(|e| IoError::Value {
+        path: side_path.to_path_buf(),
+        line: key_line(text, e.sidecar_key()),
         key: e.sidecar_key().into(),
         message: match e {
             crate::compensate::CompensateError::SidecarGrid => {
@@ -289,7 +320,26 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
             e => e.to_string(),
         },
     })?;
-    Ok((table, Some(sidecar)))
+    Ok(sidecar)
+}
+
+/// The 1-based line of the last segment of a dotted JSON key (`limits.offset_limit_deg`)
+/// in pretty-printed JSON text: the first line holding `"segment":` after the lines
+/// of the segments before it; 1 when it is not found.
+fn key_line(text: &str, key: &str) -> usize {
+    let mut from = 0;
+    let mut line = 1;
+    for seg in key.split('.') {
+        let pat = format!("\"{seg}\"");
+        match text.lines().enumerate().skip(from).find(|(_, l)| l.contains(&pat)) {
+            Some((k, _)) => {
+                line = k + 1;
+                from = k;
+            }
+            None => return line,
+        }
+    }
+    line
 }
 
 /// What a compensation writes: the table (CSV, with the predicted residuals

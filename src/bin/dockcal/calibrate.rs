@@ -33,6 +33,9 @@ pub struct FitArgs {
     /// Skip rows that fail to parse, and report how many.
     #[arg(long)]
     pub skip_bad_rows: bool,
+    /// Accept `_deg` columns whose values all look like radians (refused otherwise).
+    #[arg(long)]
+    pub force_units: bool,
     /// |studentized residual| above which a residual is an outlier (default: Bonferroni, 1 % family-wise).
     #[arg(long)]
     pub outlier_threshold: Option<f64>,
@@ -61,6 +64,12 @@ fn parse_angle(v: &str) -> Result<f64> {
         .parse()
         .with_context(|| format!("`{v}` is not a number"))?;
     anyhow::ensure!(x.is_finite(), "`{v}` is not finite");
+    let max = dockcal::calibrate::validate::MAX_PARAM_ARCSEC;
+    let arcsec = dockcal::model::rad_to_arcsec(x * scale);
+    anyhow::ensure!(
+        arcsec.abs() <= max,
+        "`{v}` ({arcsec:.6e} arcsec) is out of range (allowed |value| <= {max} arcsec, 1 deg)"
+    );
     Ok(x * scale)
 }
 
@@ -99,6 +108,8 @@ pub fn fit(log: &std::path::Path, fa: &FitArgs) -> Result<CalibrationReport> {
         log,
         LogOptions {
             skip_bad_rows: fa.skip_bad_rows,
+            force_units: fa.force_units,
+            memory_limit: None,
         },
     )?;
     for w in &log_data.warnings {
