@@ -316,7 +316,7 @@ fn loss_alias_l2_is_the_squared_loss() {
 }
 
 #[test]
-fn radians_in_degree_columns_get_a_warning() {
+fn radians_in_degree_columns_are_refused_unless_forced() {
     let tmp = tempfile::tempdir().unwrap();
     let log = tmp.path().join("log.csv");
     let mut s = format!("{HEADER}\n");
@@ -330,16 +330,129 @@ fn radians_in_degree_columns_get_a_warning() {
         }
     }
     std::fs::write(&log, s).unwrap();
-    let o = dockcal(
-        tmp.path(),
-        &[
-            "calibrate",
-            log.to_str().unwrap(),
-            "--out",
-            tmp.path().join("c.json").to_str().unwrap(),
-        ],
+    let out = tmp.path().join("out");
+    let cal = out.join("c.json");
+    let args = ["calibrate", log.to_str().unwrap(), "--out", cal.to_str().unwrap()];
+    let o = dockcal(tmp.path(), &args);
+    // 10 deg = 0.1745 rad: what the values look like, at the header's line.
+    assert_fails(
+        &o,
+        2,
+        &["log.csv:1: `", "look like radians", "at most 0.1745", "--force-units"],
+        &out,
     );
-    assert!(stderr(&o).contains("look like radians"), "{}", stderr(&o));
+    let mut forced = args.to_vec();
+    forced.push("--force-units");
+    let o = dockcal(tmp.path(), &forced);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning:") && stderr(&o).contains("--force-units"));
+    assert!(cal.exists());
+}
+
+/// A copy of the sample log with line `line`'s field `col` (0-based) replaced.
+fn sample_with(dir: &std::path::Path, line: usize, col: usize, value: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join("data/sample-rig-log.csv")).unwrap();
+    let out: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(k, l)| {
+            if k + 1 != line {
+                return l.to_string();
+            }
+            let mut f: Vec<&str> = l.split(',').collect();
+            f[col] = value;
+            f.join(",")
+        })
+        .collect();
+    let p = dir.join(format!("s{line}_{col}.csv"));
+    std::fs::write(&p, out.join("\n") + "\n").unwrap();
+    p
+}
+
+#[test]
+fn absurd_values_are_refused_naming_the_value_and_never_hang() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let cal = out.join("c.json");
+    let cal = cal.to_str().unwrap();
+    // The repros: yaw 1e6 deg and 1e200 deg (line 4 is the second row).
+    for (col, v, want) in [
+        (3, "1e6", "`yaw_deg`: `1e6` is out of range (allowed |value| <= 360 deg)"),
+        (3, "1e200", "`yaw_deg`: `1e200` is out of range"),
+        (4, "-91", "`roll_deg`: `-91` is out of range (allowed |value| <= 90 deg)"),
+        (2, "1e300", "`phi_cmd_deg`: `1e300` is out of range"),
+    ] {
+        let log = sample_with(tmp.path(), 4, col, v);
+        let o = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", cal]);
+        assert_fails(&o, 2, &[":4: ", want], &out);
+    }
+    for bad in ["delta1=90deg", "delta1=1e6", "bias_phi=-3601", "delta2=0.1rad"] {
+        let log = root().join("data/sample-rig-log.csv");
+        let o = dockcal(
+            tmp.path(),
+            &["calibrate", log.to_str().unwrap(), "--fix", bad, "--out", cal],
+        );
+        let value = bad.split('=').nth(1).unwrap();
+        assert_fails(&o, 2, &[&format!("`{value}`"), "out of range", "3600 arcsec"], &out);
+    }
+    // Sigmas at 1e-160 arcsec would overflow the weights: refused with the value.
+    let log = tmp.path().join("sig.csv");
+    std::fs::write(
+        &log,
+        format!("{HEADER},yaw_sigma_arcsec,roll_sigma_arcsec,pitch_sigma_arcsec\n1,1,0,1,1,0,1,1,1\n2,3,0,2,3,0,1e-160,1,1\n"),
+    )
+    .unwrap();
+    let o = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", cal]);
+    assert_fails(&o, 2, &["sig.csv:3: `yaw_sigma_arcsec`: `1e-160` is not a usable standard deviation"], &out);
+}
+
+#[test]
+fn a_log_reads_from_stdin_and_from_a_fifo_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = root().join("data/sample-rig-log.csv");
+    let text = std::fs::read(&log).unwrap();
+    let want = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", "f.json"]);
+    assert!(want.status.success(), "{}", stderr(&want));
+    let want_json = std::fs::read_to_string(tmp.path().join("f.json")).unwrap();
+    // `-`: the standard input, with a comment line before the log.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dockcal"))
+        .args(["calibrate", "-", "--out", "s.json"])
+        .current_dir(tmp.path())
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(b"#\n").unwrap();
+        stdin.write_all(&text).unwrap();
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("600 rows"), "{}", stdout(&o));
+    let got = std::fs::read_to_string(tmp.path().join("s.json")).unwrap();
+    // The same rows give the same fit (the lines are one later: outliers' lines move).
+    let a: serde_json::Value = serde_json::from_str(&got).unwrap();
+    let b: serde_json::Value = serde_json::from_str(&want_json).unwrap();
+    assert_eq!(a["parameters"], b["parameters"]);
+    // A named FIFO: written by a thread, read once.
+    #[cfg(unix)]
+    {
+        let fifo = tmp.path().join("log.fifo");
+        let ok = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        assert!(ok.success());
+        let f2 = fifo.clone();
+        let writer = std::thread::spawn(move || std::fs::write(&f2, text).unwrap());
+        let o = dockcal(tmp.path(), &["calibrate", fifo.to_str().unwrap(), "--out", "p.json"]);
+        writer.join().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got = std::fs::read_to_string(tmp.path().join("p.json")).unwrap();
+        let c: serde_json::Value = serde_json::from_str(&got).unwrap();
+        assert_eq!(c["parameters"], b["parameters"]);
+        assert_eq!(c["n_rows"], 600);
+    }
 }
 
 #[test]

@@ -646,6 +646,24 @@ pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
     read_log_from(path, file, size, opts, BLOCK)
 }
 
+/// [`read_log`] from any input read once, front to back (`path` names it in errors).
+///
+/// ```
+/// use dockcal::io::log::{read_log_reader, LogOptions};
+/// let text = "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n1,2,3,4,5,6\n";
+/// let log = read_log_reader(std::path::Path::new("-"), text.as_bytes(), LogOptions::default()).unwrap();
+/// assert_eq!(log.rows[0].line, 2);
+/// ```
+pub fn read_log_reader(path: &Path, input: impl Read, opts: LogOptions) -> Result<RigLog, IoError> {
+    read_log_from(path, input, 0, opts, BLOCK)
+}
+
+/// [`read_log_reader`] in blocks of `block` bytes (for tests and fuzzing of the block boundaries).
+#[doc(hidden)]
+pub fn read_log_blocks(path: &Path, input: impl Read, opts: LogOptions, block: usize) -> Result<RigLog, IoError> {
+    read_log_from(path, input, 0, opts, block)
+}
+
 /// [`read_log`] from any input (`path` names it), in blocks of `block` bytes.
 fn read_log_from(
     path: &Path,

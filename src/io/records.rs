@@ -25,6 +25,9 @@
 use super::IoError;
 use std::path::Path;
 
+/// The longest line read before and as the header (bytes).
+pub(crate) const MAX_LINE_BYTES: usize = 1 << 20;
+
 /// The UTF-8 byte-order mark.
 const BOM: &[u8] = b"\xEF\xBB\xBF";
 
@@ -271,6 +274,21 @@ pub(crate) enum HeaderSearch {
     },
 }
 
+/// The first pair of fields (0-based) with the same non-empty name.
+fn duplicate(names: &[String]) -> Option<(usize, usize)> {
+    let mut seen = std::collections::HashMap::new();
+    for (j, n) in names.iter().enumerate() {
+        if n.is_empty() {
+            continue;
+        }
+        if let Some(&i) = seen.get(n.as_str()) {
+            return Some((i, j));
+        }
+        seen.insert(n.as_str(), j);
+    }
+    None
+}
+
 /// Reads lines up to and including the header (the first line that is not a
 /// comment or blank), so that `input` is left at the first row.
 pub(crate) fn read_header(
@@ -281,8 +299,7 @@ pub(crate) fn read_header(
     let mut line = 0;
     loop {
         buf.clear();
-        let n = input
-            .read_until(b'\n', &mut buf)
+        let n = std::io::BufRead::read_until(&mut std::io::Read::take(&mut *input, MAX_LINE_BYTES as u64 + 1), b'\n', &mut buf)
             .map_err(|source| IoError::Read {
                 path: path.to_path_buf(),
                 source,
@@ -291,6 +308,14 @@ pub(crate) fn read_header(
             return Ok(HeaderSearch::Missing { lines: line });
         }
         line += 1;
+        if buf.len() > MAX_LINE_BYTES {
+            return Err(IoError::Syntax {
+                path: path.to_path_buf(),
+                line,
+                column: 1,
+                message: format!("a line longer than {MAX_LINE_BYTES} bytes before the header: expected comments, blank lines and a header"),
+            });
+        }
         let text = if line == 1 { strip_bom(&buf) } else { &buf[..] };
         let text = text.strip_suffix(b"\n").unwrap_or(text);
         if classify(text) == LineKind::Data {
@@ -302,6 +327,19 @@ pub(crate) fn read_header(
                     .collect();
                 false
             })?;
+            if let Some((i, j)) = duplicate(&names) {
+                return Err(IoError::Syntax {
+                    path: path.to_path_buf(),
+                    line,
+                    column: 1,
+                    message: format!(
+                        "column `{}` appears twice (fields {} and {}): the header must name each column once",
+                        super::echo(&names[j]),
+                        i + 1,
+                        j + 1
+                    ),
+                });
+            }
             return Ok(HeaderSearch::Found(Header { line, names }));
         }
     }

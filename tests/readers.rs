@@ -1,0 +1,383 @@
+//! Every reader on bad input: the fuzz corpus replayed, a seeded random-mutation
+//! pass over each reader, and the issue-13 parsing cases, each checked for the
+//! file:line it names.
+
+mod common;
+use common::*;
+use dockcal::calibrate::CalibrationReport;
+use dockcal::io::log::{read_log_blocks, read_log_reader, LogOptions};
+use dockcal::io::table::{check_against_sidecar, table_from_bytes};
+use dockcal::io::{utf8_text, IoError, Problem};
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+
+/// The fuzz targets' bodies, so the corpus and the mutations run what the fuzzers run.
+fn log_target(data: &[u8]) {
+    let (block, skip, text) = match data {
+        [a, b, rest @ ..] => (
+            1 + (*a as usize % 64) * (1 + *b as usize % 4),
+            b & 1 == 1,
+            rest,
+        ),
+        _ => (1 << 20, false, data),
+    };
+    let opts = LogOptions {
+        skip_bad_rows: skip,
+        force_units: false,
+        memory_limit: Some(1 << 30),
+    };
+    let small = read_log_blocks(Path::new("f.csv"), text, opts, block);
+    let big = read_log_blocks(Path::new("f.csv"), text, opts, 1 << 20);
+    match (&small, &big) {
+        (Ok(a), Ok(b)) => assert_eq!(a.rows, b.rows),
+        (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+        _ => panic!("block {block}: {} vs {}", small.is_ok(), big.is_ok()),
+    }
+}
+
+fn problem_target(data: &[u8]) {
+    let p = Path::new("f.toml");
+    if let Ok(text) = utf8_text(p, data.to_vec()) {
+        let _ = Problem::parse(p, &text);
+    }
+}
+
+fn calibration_target(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        match CalibrationReport::from_json(text) {
+            Ok(r) => {
+                for (_, e) in r.parameters.iter() {
+                    assert!(e.value_arcsec.abs() <= 3600.0);
+                }
+            }
+            Err(e) => {
+                let _ = (e.line(), e.to_string());
+            }
+        }
+    }
+}
+
+fn table_target(data: &[u8]) {
+    let cut = data.iter().position(|&b| b == 0).unwrap_or(data.len());
+    let (table, side) = (&data[..cut], data.get(cut + 1..).unwrap_or(&[]));
+    if let Ok(t) = table_from_bytes(Path::new("t.csv"), table) {
+        if let Ok(text) = std::str::from_utf8(side) {
+            let _ = check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), text);
+        }
+    }
+}
+
+type Target = fn(&[u8]);
+const TARGETS: [(&str, Target); 4] = [
+    ("log_reader", log_target),
+    ("problem_file", problem_target),
+    ("calibration_json", calibration_target),
+    ("table_sidecar", table_target),
+];
+
+fn corpus(name: &str) -> Vec<Vec<u8>> {
+    let dir = root().join("fuzz/corpus").join(name);
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    files.sort();
+    files.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+#[test]
+fn the_fuzz_corpus_replays_without_a_panic() {
+    for (name, target) in TARGETS {
+        let inputs = corpus(name);
+        assert!(!inputs.is_empty(), "{name}: no corpus");
+        for input in &inputs {
+            target(input);
+        }
+    }
+}
+
+/// One random edit: a flipped bit, an inserted token, a deleted or repeated span.
+fn mutate(rng: &mut rand_chacha::ChaCha8Rng, v: &mut Vec<u8>) {
+    const TOKENS: [&[u8]; 14] = [
+        b"\"", b"\n", b"\r\n", b",", b"#", b"1e308", b"-1e-320", b"nan", b"\xff", b"[", b"]",
+        b"{", b"}", b"999999999999999999999",
+    ];
+    let at = if v.is_empty() { 0 } else { rng.random_range(0..v.len()) };
+    match rng.random_range(0..4) {
+        0 if !v.is_empty() => v[at] ^= 1 << rng.random_range(0..8),
+        1 => {
+            let t = TOKENS[rng.random_range(0..TOKENS.len())];
+            v.splice(at..at, t.iter().copied());
+        }
+        2 if !v.is_empty() => {
+            let end = (at + rng.random_range(1..64)).min(v.len());
+            v.drain(at..end);
+        }
+        _ if !v.is_empty() => {
+            let end = (at + rng.random_range(1..128)).min(v.len());
+            let span: Vec<u8> = v[at..end].to_vec();
+            v.splice(at..at, span);
+        }
+        _ => v.push(b'"'),
+    }
+}
+
+#[test]
+fn a_seeded_mutation_pass_never_panics_any_reader() {
+    let seeds: [(&str, Vec<u8>); 4] = [
+        ("log_reader", {
+            let mut v = vec![7u8, 1];
+            let t = std::fs::read(root().join("data/sample-rig-log.csv")).unwrap();
+            v.extend_from_slice(&t[..t.len().min(4000)]);
+            v
+        }),
+        (
+            "problem_file",
+            std::fs::read(root().join("problems/paper-rig.toml")).unwrap(),
+        ),
+        (
+            "calibration_json",
+            std::fs::read(root().join("tests/data/calibration.json")).unwrap(),
+        ),
+        ("table_sidecar", {
+            let mut v = std::fs::read(root().join("tests/data/sidecar-v0/compensation.csv")).unwrap();
+            v.push(0);
+            v.extend(std::fs::read(root().join("tests/data/sidecar-v0/compensation.json")).unwrap());
+            v
+        }),
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    for ((name, target), (seed_name, seed)) in TARGETS.iter().zip(seeds) {
+        assert_eq!(*name, seed_name);
+        for _ in 0..300 {
+            let mut v = seed.clone();
+            for _ in 0..rng.random_range(1..6) {
+                mutate(&mut rng, &mut v);
+            }
+            target(&v);
+        }
+    }
+}
+
+const HEAD: &str = "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg";
+
+fn read(text: &[u8]) -> Result<dockcal::io::log::RigLog, IoError> {
+    read_log_reader(Path::new("l.csv"), text, LogOptions::default())
+}
+
+#[test]
+fn a_quoted_multiline_field_across_the_1_mib_block_boundary_reads() {
+    let row = "1,2,3,4,5,6,\"a\nb\"\n";
+    let mut text = format!("{HEAD},note\n");
+    // Enough rows that several land across each 1 MiB boundary.
+    let n = (3 << 20) / row.len();
+    for _ in 0..n {
+        text.push_str(row);
+    }
+    let log = read(text.as_bytes()).unwrap();
+    assert_eq!(log.rows.len(), n);
+    assert!(log.rows.iter().enumerate().all(|(k, m)| m.line == 2 + 2 * k));
+}
+
+#[test]
+fn header_faults_name_their_line() {
+    // A duplicated column.
+    let e = read(format!("\n\n# c\n{HEAD},yaw_deg\n1,2,3,4,5,6,7\n").as_bytes()).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "l.csv:4:1: column `yaw_deg` appears twice (fields 4 and 7): the header must name each column once"
+    );
+    // Blank lines before the header keep the line numbers.
+    let e = read(format!("\n \n\n{HEAD}\n1,2,3,x,5,6\n").as_bytes()).unwrap_err();
+    assert!(e.to_string().starts_with("l.csv:5: `yaw_deg`"), "{e}");
+    // A non-UTF-8 byte in a field: the line, and the field's text.
+    let e = read(format!("{HEAD}\n1,2,3,4\xff,5,6\n").as_bytes().to_vec().as_slice());
+    let e = e.unwrap_err().to_string();
+    assert!(e.starts_with("l.csv:2: `yaw_deg`: `4"), "{e}");
+    // A non-UTF-8 byte in a comment is a comment.
+    let mut t = b"# caf\xe9\n".to_vec();
+    t.extend(format!("{HEAD}\n1,2,3,4,5,6\n").as_bytes());
+    assert_eq!(read(&t).unwrap().rows[0].line, 3);
+}
+
+#[test]
+fn a_long_bad_field_is_echoed_at_most_80_characters() {
+    let field = "7".repeat(10 << 20) + "x";
+    let e = read(format!("{HEAD}\n1,2,3,{field},5,6\n").as_bytes()).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.len() < 200, "{} characters", msg.len());
+    assert!(msg.contains(&format!("`{}… ({} characters)`", "7".repeat(80), field.len())), "{msg}");
+}
+
+#[test]
+fn a_record_without_an_end_is_refused_at_its_line() {
+    let mut text = format!("{HEAD},note\n1,2,3,4,5,6,x\n1,2,3,4,5,6,\"open");
+    text.push_str(&"y".repeat(3 << 20));
+    let e = read(text.as_bytes()).unwrap_err().to_string();
+    assert!(e.starts_with("l.csv:3:1: a record"), "{e}");
+}
+
+#[test]
+fn a_log_too_large_for_the_memory_is_refused_before_the_rest_is_read() {
+    let mut text = format!("{HEAD}\n");
+    for _ in 0..1000 {
+        text.push_str("1,2,3,4,5,6\n");
+    }
+    let opts = LogOptions {
+        memory_limit: Some(10_000),
+        ..Default::default()
+    };
+    let e = read_log_reader(Path::new("l.csv"), text.as_bytes(), opts).unwrap_err();
+    assert!(matches!(e, IoError::TooLarge { rows: 1000, .. }), "{e}");
+    assert!(e.to_string().contains("more than the 0 MB available"), "{e}");
+    // With room, it reads.
+    let opts = LogOptions {
+        memory_limit: Some(1 << 30),
+        ..Default::default()
+    };
+    assert_eq!(
+        read_log_reader(Path::new("l.csv"), text.as_bytes(), opts)
+            .unwrap()
+            .rows
+            .len(),
+        1000
+    );
+}
+
+#[test]
+fn problem_file_faults_name_the_key_line() {
+    let text = paper_problem();
+    let p = Path::new("p.toml");
+    let line_of = |needle: &str| text.lines().position(|l| l.starts_with(needle)).unwrap() + 1;
+    // A list of three where two are expected: refused, not truncated.
+    let bad = text.replacen("psi_deg = [0.0, 10.0]", "psi_deg = [0.0, 10.0, 20.0]", 1);
+    let e = Problem::parse(p, &bad).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!("p.toml:{}: `envelope.psi_deg`: 3 values, expected 2 ([lo, hi])", line_of("psi_deg = [0.0, 10.0]"))
+    );
+    // And in [compensation], a fixed-size list of another length.
+    let bad = text.replace("axis_weights = [1.0, 1.0, 1.0]", "axis_weights = [1.0, 1.0, 1.0, 9.0]");
+    let e = Problem::parse(p, &bad).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!("p.toml:{}: `compensation.axis_weights`: 4 values, expected 3", line_of("axis_weights"))
+    );
+    // A non-UTF-8 byte in a comment: its line and column.
+    let mut bytes = text.clone().into_bytes();
+    let at = text.find("\n#").unwrap() + 3;
+    bytes.insert(at, 0xff);
+    let e = utf8_text(p, bytes).unwrap_err().to_string();
+    let line = text[..at].matches('\n').count() + 1;
+    assert_eq!(e, format!("p.toml:{line}:3: byte 0xFF is not UTF-8 (the file must be UTF-8 text)"));
+}
+
+#[test]
+fn sidecar_errors_name_the_key_line() {
+    let dir = root().join("tests/data/sidecar-v0");
+    let table = std::fs::read(dir.join("compensation.csv")).unwrap();
+    let side = std::fs::read_to_string(dir.join("compensation.json")).unwrap();
+    let t = table_from_bytes(Path::new("t.csv"), &table).unwrap();
+    assert!(check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), &side).is_ok());
+    let bad = side.replace("\"offset_limit_deg\": 0.5", "\"offset_limit_deg\": 1e-9");
+    let e = check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), &bad)
+        .unwrap_err()
+        .to_string();
+    let line = side.lines().position(|l| l.contains("\"offset_limit_deg\"")).unwrap() + 1;
+    assert!(e.starts_with(&format!("t.json:{line}: `limits.offset_limit_deg`")), "{e}");
+}
+
+/// The shipped calibration with `from` replaced by `to` once.
+fn calibration_with(from: &str, to: &str) -> String {
+    let text = std::fs::read_to_string(root().join("tests/data/calibration.json")).unwrap();
+    assert!(text.contains(from), "{from}");
+    text.replacen(from, to, 1)
+}
+
+#[test]
+fn calibration_json_is_validated_naming_the_key_and_its_line() {
+    let text = std::fs::read_to_string(root().join("tests/data/calibration.json")).unwrap();
+    assert!(CalibrationReport::from_json(&text).is_ok());
+    let line_of = |t: &str, needle: &str| t.lines().position(|l| l.contains(needle)).unwrap() + 1;
+    let cases: Vec<(String, &str, String)> = vec![
+        (
+            calibration_with("23.28962396391036", "1e6"),
+            "parameters.delta1.value_arcsec",
+            "1000000 is out of range".into(),
+        ),
+        (
+            calibration_with("12.031549124681211", "1e300"),
+            "parameters.bias_psi.value_arcsec",
+            "out of range".into(),
+        ),
+        (
+            calibration_with("1.1084931572731493", "-1.1084931572731493"),
+            "parameters.delta1.std_arcsec",
+            "not a standard deviation".into(),
+        ),
+        (
+            calibration_with("\"converged\"", "\"undetermined\""),
+            "status",
+            "contradicts identifiability.undetermined".into(),
+        ),
+        (
+            calibration_with("1.228757079721395", "-1.228757079721395"),
+            "covariance_arcsec2[0][0]",
+            "a variance is never negative".into(),
+        ),
+        (
+            calibration_with("-0.10782005084654385", "0.5"),
+            "covariance_arcsec2[0][1]",
+            "must be symmetric".into(),
+        ),
+    ];
+    for (bad, key, want) in cases {
+        let e = CalibrationReport::from_json(&bad).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with(&format!("`{key}`")) && msg.contains(&want), "{key}: {msg}");
+        assert!(e.line() > 0 && e.column() > 0, "{key}: no position");
+        if key.starts_with("parameters") {
+            let field = key.rsplit('.').next().unwrap();
+            let name = key.split('.').nth(1).unwrap();
+            let l = line_of(&bad, &format!("\"{name}\""));
+            let l = l + bad.lines().skip(l).position(|x| x.contains(field)).unwrap() + 1;
+            assert_eq!(e.line(), l, "{key}");
+        }
+    }
+    // A non-PSD covariance: symmetric, but correlation 0.999 pairs that contradict.
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut w = v.clone();
+    let c = w["covariance_arcsec2"].as_array_mut().unwrap();
+    for (i, j) in [(0, 4), (4, 0)] {
+        c[i].as_array_mut().unwrap()[j] = serde_json::json!(5.0);
+    }
+    let e = CalibrationReport::from_json(&serde_json::to_string_pretty(&w).unwrap()).unwrap_err();
+    assert!(e.to_string().contains("not positive semi-definite"), "{e}");
+    // A wrongly shaped covariance.
+    let mut w = v;
+    w["covariance_arcsec2"].as_array_mut().unwrap().pop();
+    let e = CalibrationReport::from_json(&serde_json::to_string_pretty(&w).unwrap()).unwrap_err();
+    assert!(e.to_string().contains("4 rows, expected 5"), "{e}");
+}
+
+#[test]
+fn compensate_refuses_an_invalid_calibration_with_exit_2_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cal = tmp.path().join("cal.json");
+    std::fs::write(&cal, calibration_with("23.28962396391036", "1e6")).unwrap();
+    let out = tmp.path().join("out");
+    let problem = root().join("problems/paper-rig.toml");
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--problem",
+            problem.to_str().unwrap(),
+            "--out",
+            out.join("t.csv").to_str().unwrap(),
+        ],
+    );
+    assert_fails(&o, 2, &["cal.json:4:23:", "parameters.delta1.value_arcsec"], &out);
+}
