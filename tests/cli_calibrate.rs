@@ -332,13 +332,23 @@ fn radians_in_degree_columns_are_refused_unless_forced() {
     std::fs::write(&log, s).unwrap();
     let out = tmp.path().join("out");
     let cal = out.join("c.json");
-    let args = ["calibrate", log.to_str().unwrap(), "--out", cal.to_str().unwrap()];
+    let args = [
+        "calibrate",
+        log.to_str().unwrap(),
+        "--out",
+        cal.to_str().unwrap(),
+    ];
     let o = dockcal(tmp.path(), &args);
     // 10 deg = 0.1745 rad: what the values look like, at the header's line.
     assert_fails(
         &o,
         2,
-        &["log.csv:1: `", "look like radians", "at most 0.1745", "--force-units"],
+        &[
+            "log.csv:1: `",
+            "look like radians",
+            "at most 0.1745",
+            "--force-units",
+        ],
         &out,
     );
     let mut forced = args.to_vec();
@@ -377,23 +387,51 @@ fn absurd_values_are_refused_naming_the_value_and_never_hang() {
     let cal = cal.to_str().unwrap();
     // The repros: yaw 1e6 deg and 1e200 deg (line 4 is the second row).
     for (col, v, want) in [
-        (3, "1e6", "`yaw_deg`: `1e6` is out of range (allowed |value| <= 360 deg)"),
+        (
+            3,
+            "1e6",
+            "`yaw_deg`: `1e6` is out of range (allowed |value| <= 360 deg)",
+        ),
         (3, "1e200", "`yaw_deg`: `1e200` is out of range"),
-        (4, "-91", "`roll_deg`: `-91` is out of range (allowed |value| <= 90 deg)"),
+        (
+            4,
+            "-91",
+            "`roll_deg`: `-91` is out of range (allowed |value| <= 90 deg)",
+        ),
         (2, "1e300", "`phi_cmd_deg`: `1e300` is out of range"),
     ] {
         let log = sample_with(tmp.path(), 4, col, v);
-        let o = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", cal]);
+        let o = dockcal(
+            tmp.path(),
+            &["calibrate", log.to_str().unwrap(), "--out", cal],
+        );
         assert_fails(&o, 2, &[":4: ", want], &out);
     }
-    for bad in ["delta1=90deg", "delta1=1e6", "bias_phi=-3601", "delta2=0.1rad"] {
+    for bad in [
+        "delta1=90deg",
+        "delta1=1e6",
+        "bias_phi=-3601",
+        "delta2=0.1rad",
+    ] {
         let log = root().join("data/sample-rig-log.csv");
         let o = dockcal(
             tmp.path(),
-            &["calibrate", log.to_str().unwrap(), "--fix", bad, "--out", cal],
+            &[
+                "calibrate",
+                log.to_str().unwrap(),
+                "--fix",
+                bad,
+                "--out",
+                cal,
+            ],
         );
         let value = bad.split('=').nth(1).unwrap();
-        assert_fails(&o, 2, &[&format!("`{value}`"), "out of range", "3600 arcsec"], &out);
+        assert_fails(
+            &o,
+            2,
+            &[&format!("`{value}`"), "out of range", "3600 arcsec"],
+            &out,
+        );
     }
     // Sigmas at 1e-160 arcsec would overflow the weights: refused with the value.
     let log = tmp.path().join("sig.csv");
@@ -402,8 +440,16 @@ fn absurd_values_are_refused_naming_the_value_and_never_hang() {
         format!("{HEADER},yaw_sigma_arcsec,roll_sigma_arcsec,pitch_sigma_arcsec\n1,1,0,1,1,0,1,1,1\n2,3,0,2,3,0,1e-160,1,1\n"),
     )
     .unwrap();
-    let o = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", cal]);
-    assert_fails(&o, 2, &["sig.csv:3: `yaw_sigma_arcsec`: `1e-160` is not a usable standard deviation"], &out);
+    let o = dockcal(
+        tmp.path(),
+        &["calibrate", log.to_str().unwrap(), "--out", cal],
+    );
+    assert_fails(
+        &o,
+        2,
+        &["sig.csv:3: `yaw_sigma_arcsec`: `1e-160` is not a usable standard deviation"],
+        &out,
+    );
 }
 
 #[test]
@@ -411,7 +457,10 @@ fn a_log_reads_from_stdin_and_from_a_fifo_once() {
     let tmp = tempfile::tempdir().unwrap();
     let log = root().join("data/sample-rig-log.csv");
     let text = std::fs::read(&log).unwrap();
-    let want = dockcal(tmp.path(), &["calibrate", log.to_str().unwrap(), "--out", "f.json"]);
+    let want = dockcal(
+        tmp.path(),
+        &["calibrate", log.to_str().unwrap(), "--out", "f.json"],
+    );
     assert!(want.status.success(), "{}", stderr(&want));
     let want_json = std::fs::read_to_string(tmp.path().join("f.json")).unwrap();
     // `-`: the standard input, with a comment line before the log.
@@ -441,11 +490,17 @@ fn a_log_reads_from_stdin_and_from_a_fifo_once() {
     #[cfg(unix)]
     {
         let fifo = tmp.path().join("log.fifo");
-        let ok = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
         assert!(ok.success());
         let f2 = fifo.clone();
         let writer = std::thread::spawn(move || std::fs::write(&f2, text).unwrap());
-        let o = dockcal(tmp.path(), &["calibrate", fifo.to_str().unwrap(), "--out", "p.json"]);
+        let o = dockcal(
+            tmp.path(),
+            &["calibrate", fifo.to_str().unwrap(), "--out", "p.json"],
+        );
         writer.join().unwrap();
         assert!(o.status.success(), "{}", stderr(&o));
         let got = std::fs::read_to_string(tmp.path().join("p.json")).unwrap();

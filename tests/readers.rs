@@ -100,10 +100,26 @@ fn the_fuzz_corpus_replays_without_a_panic() {
 /// One random edit: a flipped bit, an inserted token, a deleted or repeated span.
 fn mutate(rng: &mut rand_chacha::ChaCha8Rng, v: &mut Vec<u8>) {
     const TOKENS: [&[u8]; 14] = [
-        b"\"", b"\n", b"\r\n", b",", b"#", b"1e308", b"-1e-320", b"nan", b"\xff", b"[", b"]",
-        b"{", b"}", b"999999999999999999999",
+        b"\"",
+        b"\n",
+        b"\r\n",
+        b",",
+        b"#",
+        b"1e308",
+        b"-1e-320",
+        b"nan",
+        b"\xff",
+        b"[",
+        b"]",
+        b"{",
+        b"}",
+        b"999999999999999999999",
     ];
-    let at = if v.is_empty() { 0 } else { rng.random_range(0..v.len()) };
+    let at = if v.is_empty() {
+        0
+    } else {
+        rng.random_range(0..v.len())
+    };
     match rng.random_range(0..4) {
         0 if !v.is_empty() => v[at] ^= 1 << rng.random_range(0..8),
         1 => {
@@ -141,9 +157,12 @@ fn a_seeded_mutation_pass_never_panics_any_reader() {
             std::fs::read(root().join("tests/data/calibration.json")).unwrap(),
         ),
         ("table_sidecar", {
-            let mut v = std::fs::read(root().join("tests/data/sidecar-v0/compensation.csv")).unwrap();
+            let mut v =
+                std::fs::read(root().join("tests/data/sidecar-v0/compensation.csv")).unwrap();
             v.push(0);
-            v.extend(std::fs::read(root().join("tests/data/sidecar-v0/compensation.json")).unwrap());
+            v.extend(
+                std::fs::read(root().join("tests/data/sidecar-v0/compensation.json")).unwrap(),
+            );
             v
         }),
     ];
@@ -177,7 +196,11 @@ fn a_quoted_multiline_field_across_the_1_mib_block_boundary_reads() {
     }
     let log = read(text.as_bytes()).unwrap();
     assert_eq!(log.rows.len(), n);
-    assert!(log.rows.iter().enumerate().all(|(k, m)| m.line == 2 + 2 * k));
+    assert!(log
+        .rows
+        .iter()
+        .enumerate()
+        .all(|(k, m)| m.line == 2 + 2 * k));
 }
 
 #[test]
@@ -192,8 +215,9 @@ fn header_faults_name_their_line() {
     let e = read(format!("\n \n\n{HEAD}\n1,2,3,x,5,6\n").as_bytes()).unwrap_err();
     assert!(e.to_string().starts_with("l.csv:5: `yaw_deg`"), "{e}");
     // A non-UTF-8 byte in a field: the line, and the field's text.
-    let e = read(format!("{HEAD}\n1,2,3,4\xff,5,6\n").as_bytes().to_vec().as_slice());
-    let e = e.unwrap_err().to_string();
+    let mut t = format!("{HEAD}\n1,2,3,4").into_bytes();
+    t.extend(b"\xff,5,6\n");
+    let e = read(&t).unwrap_err().to_string();
     assert!(e.starts_with("l.csv:2: `yaw_deg`: `4"), "{e}");
     // A non-UTF-8 byte in a comment is a comment.
     let mut t = b"# caf\xe9\n".to_vec();
@@ -203,11 +227,19 @@ fn header_faults_name_their_line() {
 
 #[test]
 fn a_long_bad_field_is_echoed_at_most_80_characters() {
-    let field = "7".repeat(10 << 20) + "x";
+    // (A field past 1 MiB is a record too long: `a_record_without_an_end_...`.)
+    let field = "7".repeat(500_000) + "x";
     let e = read(format!("{HEAD}\n1,2,3,{field},5,6\n").as_bytes()).unwrap_err();
     let msg = e.to_string();
     assert!(msg.len() < 200, "{} characters", msg.len());
-    assert!(msg.contains(&format!("`{}… ({} characters)`", "7".repeat(80), field.len())), "{msg}");
+    assert!(
+        msg.contains(&format!(
+            "`{}… ({} characters)`",
+            "7".repeat(80),
+            field.len()
+        )),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -230,7 +262,10 @@ fn a_log_too_large_for_the_memory_is_refused_before_the_rest_is_read() {
     };
     let e = read_log_reader(Path::new("l.csv"), text.as_bytes(), opts).unwrap_err();
     assert!(matches!(e, IoError::TooLarge { rows: 1000, .. }), "{e}");
-    assert!(e.to_string().contains("more than the 0 MB available"), "{e}");
+    assert!(
+        e.to_string().contains("more than the 0 MB available"),
+        "{e}"
+    );
     // With room, it reads.
     let opts = LogOptions {
         memory_limit: Some(1 << 30),
@@ -255,14 +290,23 @@ fn problem_file_faults_name_the_key_line() {
     let e = Problem::parse(p, &bad).unwrap_err().to_string();
     assert_eq!(
         e,
-        format!("p.toml:{}: `envelope.psi_deg`: 3 values, expected 2 ([lo, hi])", line_of("psi_deg = [0.0, 10.0]"))
+        format!(
+            "p.toml:{}: `envelope.psi_deg`: 3 values, expected 2 ([lo, hi])",
+            line_of("psi_deg = [0.0, 10.0]")
+        )
     );
     // And in [compensation], a fixed-size list of another length.
-    let bad = text.replace("axis_weights = [1.0, 1.0, 1.0]", "axis_weights = [1.0, 1.0, 1.0, 9.0]");
+    let bad = text.replace(
+        "axis_weights = [1.0, 1.0, 1.0]",
+        "axis_weights = [1.0, 1.0, 1.0, 9.0]",
+    );
     let e = Problem::parse(p, &bad).unwrap_err().to_string();
     assert_eq!(
         e,
-        format!("p.toml:{}: `compensation.axis_weights`: 4 values, expected 3", line_of("axis_weights"))
+        format!(
+            "p.toml:{}: `compensation.axis_weights`: 4 values, expected 3",
+            line_of("axis_weights")
+        )
     );
     // A non-UTF-8 byte in a comment: its line and column.
     let mut bytes = text.clone().into_bytes();
@@ -270,7 +314,10 @@ fn problem_file_faults_name_the_key_line() {
     bytes.insert(at, 0xff);
     let e = utf8_text(p, bytes).unwrap_err().to_string();
     let line = text[..at].matches('\n').count() + 1;
-    assert_eq!(e, format!("p.toml:{line}:3: byte 0xFF is not UTF-8 (the file must be UTF-8 text)"));
+    assert_eq!(
+        e,
+        format!("p.toml:{line}:3: byte 0xFF is not UTF-8 (the file must be UTF-8 text)")
+    );
 }
 
 #[test]
@@ -284,8 +331,15 @@ fn sidecar_errors_name_the_key_line() {
     let e = check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), &bad)
         .unwrap_err()
         .to_string();
-    let line = side.lines().position(|l| l.contains("\"offset_limit_deg\"")).unwrap() + 1;
-    assert!(e.starts_with(&format!("t.json:{line}: `limits.offset_limit_deg`")), "{e}");
+    let line = side
+        .lines()
+        .position(|l| l.contains("\"offset_limit_deg\""))
+        .unwrap()
+        + 1;
+    assert!(
+        e.starts_with(&format!("t.json:{line}: `limits.offset_limit_deg`")),
+        "{e}"
+    );
 }
 
 /// The shipped calibration with `from` replaced by `to` once.
@@ -328,14 +382,17 @@ fn calibration_json_is_validated_naming_the_key_and_its_line() {
         ),
         (
             calibration_with("-0.10782005084654385", "0.5"),
-            "covariance_arcsec2[0][1]",
-            "must be symmetric".into(),
+            "covariance_arcsec2[1][0]",
+            "but [0][1] is 0.5: the covariance must be symmetric".into(),
         ),
     ];
     for (bad, key, want) in cases {
         let e = CalibrationReport::from_json(&bad).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.starts_with(&format!("`{key}`")) && msg.contains(&want), "{key}: {msg}");
+        assert!(
+            msg.starts_with(&format!("`{key}`")) && msg.contains(&want),
+            "{key}: {msg}"
+        );
         assert!(e.line() > 0 && e.column() > 0, "{key}: no position");
         if key.starts_with("parameters") {
             let field = key.rsplit('.').next().unwrap();
@@ -379,5 +436,45 @@ fn compensate_refuses_an_invalid_calibration_with_exit_2_and_writes_nothing() {
             out.join("t.csv").to_str().unwrap(),
         ],
     );
-    assert_fails(&o, 2, &["cal.json:4:23:", "parameters.delta1.value_arcsec"], &out);
+    assert_fails(
+        &o,
+        2,
+        &["cal.json:4:23:", "parameters.delta1.value_arcsec"],
+        &out,
+    );
+}
+
+#[cfg(unix)]
+#[test]
+fn check_table_reads_a_fifo_and_stdin() {
+    let tmp = tempfile::tempdir().unwrap();
+    let table = std::fs::read(root().join("tests/data/sidecar-v0/compensation.csv")).unwrap();
+    let fifo = tmp.path().join("t.csv");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let (f2, t2) = (fifo.clone(), table.clone());
+    let writer = std::thread::spawn(move || std::fs::write(&f2, t2).unwrap());
+    let o = dockcal(tmp.path(), &["check-table", fifo.to_str().unwrap()]);
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("valid table, 3 x 3 nodes"),
+        "{}",
+        stdout(&o)
+    );
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dockcal"))
+        .args(["check-table", "-"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        child.stdin.take().unwrap().write_all(&table).unwrap();
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success() && stdout(&o).contains("valid table"));
 }

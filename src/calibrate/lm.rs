@@ -323,7 +323,11 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
         if let Some(t0) = self.started {
             if t0.elapsed().as_secs_f64() > self.settings.max_seconds {
                 let limit_s = self.settings.max_seconds;
-                return Err(LmError::WallClock { limit_s, iteration: iteration - 1 }.into());
+                return Err(LmError::WallClock {
+                    limit_s,
+                    iteration: iteration - 1,
+                }
+                .into());
             }
         }
         let n = p.len();

@@ -214,12 +214,10 @@ fn check_parameters(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErro
                     format!("{s}: a fixed parameter has no uncertainty (expected 0 or null)"),
                 ))
             }
-            None if determined && !e.fixed => {
-                return Err(c.err(
-                    &at("std_arcsec"),
-                    "missing: a free parameter of a usable calibration needs its standard deviation",
-                ))
-            }
+            None if determined && !e.fixed => return Err(c.err(
+                &at("std_arcsec"),
+                "missing: a free parameter of a usable calibration needs its standard deviation",
+            )),
             _ => {}
         }
     }
@@ -266,9 +264,10 @@ fn check_covariance(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErro
                         format!("{v}: a fixed parameter's row and column must be 0 or null"),
                     ))
                 }
-                None if both_free && determined => {
-                    return Err(c.err(&at(i, j), "missing (a usable calibration gives the covariance of its free parameters)"))
-                }
+                None if both_free && determined => return Err(c.err(
+                    &at(i, j),
+                    "missing (a usable calibration gives the covariance of its free parameters)",
+                )),
                 _ => {}
             }
         }
@@ -281,13 +280,22 @@ fn check_covariance(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErro
     let scale = (0..n).fold(0.0f64, |s, i| s.max(a[(i, i)].abs()));
     for i in 0..n {
         if a[(i, i)] < 0.0 {
-            return Err(c.err(&at(free[i], free[i]), format!("{}: a variance is never negative", a[(i, i)])));
+            return Err(c.err(
+                &at(free[i], free[i]),
+                format!("{}: a variance is never negative", a[(i, i)]),
+            ));
         }
         for j in 0..i {
             if (a[(i, j)] - a[(j, i)]).abs() > REL_TOL * scale.max(f64::MIN_POSITIVE) {
                 return Err(c.err(
                     &at(free[i], free[j]),
-                    format!("{} but [{}][{}] is {}: the covariance must be symmetric", a[(i, j)], free[j], free[i], a[(j, i)]),
+                    format!(
+                        "{} but [{}][{}] is {}: the covariance must be symmetric",
+                        a[(i, j)],
+                        free[j],
+                        free[i],
+                        a[(j, i)]
+                    ),
                 ));
             }
         }
@@ -312,9 +320,12 @@ fn check_correlation(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErr
     for (i, row) in r.correlation.iter().enumerate() {
         for (j, v) in row.iter().enumerate() {
             if let Some(v) = *v {
-                if !(v.abs() <= 1.0 + 1e-9) {
+                if v.abs() > 1.0 + 1e-9 {
                     let at = [key(NAME), Seg::Index(i), Seg::Index(j)];
-                    return Err(c.err(&at, format!("{v} is not a correlation (expected within [-1, 1])")));
+                    return Err(c.err(
+                        &at,
+                        format!("{v} is not a correlation (expected within [-1, 1])"),
+                    ));
                 }
             }
         }
@@ -367,7 +378,10 @@ mod tests {
         let b = t.as_bytes();
         let at = |p: &[Seg]| line_col(t, locate(b, 0, p));
         assert_eq!(at(&[key("c")]), (3, 7));
-        assert_eq!(at(&[key("a"), key("b"), Seg::Index(1), Seg::Index(1)]), (2, 19));
+        assert_eq!(
+            at(&[key("a"), key("b"), Seg::Index(1), Seg::Index(1)]),
+            (2, 19)
+        );
         // A missing key: the deepest value found.
         assert_eq!(at(&[key("a"), key("z")]), (2, 8));
         assert_eq!(path_name(&[key("a"), Seg::Index(2), key("b")]), "a[2].b");

@@ -223,9 +223,14 @@ fn parse_angles(
         let x = parse_field(&rec[c.index], &pos)?;
         v[k] = if c.radians { x } else { x.to_radians() };
     }
-    for (k, limit) in [(2, MAX_ANGLE_DEG), (3, MAX_ANGLE_DEG), (4, MAX_ROLL_DEG), (5, MAX_ANGLE_DEG)] {
+    for (k, limit) in [
+        (2, MAX_ANGLE_DEG),
+        (3, MAX_ANGLE_DEG),
+        (4, MAX_ROLL_DEG),
+        (5, MAX_ANGLE_DEG),
+    ] {
         let deg = v[k].to_degrees();
-        if !(deg.abs() <= limit) {
+        if deg.abs() > limit {
             let pos = CsvPos {
                 path,
                 line,
@@ -548,7 +553,7 @@ fn radian_check(cols: &[Column], rows: &[Measurement]) -> Option<(String, String
     Some((
         names.join(","),
         format!(
-            "every value in the degree columns ({}) is at most {max_deg:.4} in magnitude, as radians of a 0-10 deg envelope would be (in degrees {:.2}); name the columns `_rad`, or pass --force-units if they really are degrees",
+            "every value in the degree columns ({}) is at most {max_deg:.4} in magnitude: they look like radians (as degrees, the largest would be {:.2} deg); name the columns `_rad`, or pass --force-units if they really are degrees",
             names.join(", "),
             max_deg.to_degrees()
         ),
@@ -576,14 +581,24 @@ pub fn available_memory() -> Option<u64> {
             out = Some(out.map_or(v, |o| o.min(v)));
         }
     };
-    take(read("/proc/meminfo").and_then(|t| field(&t, "MemAvailable:")).map(|kb| kb * 1024));
+    take(
+        read("/proc/meminfo")
+            .and_then(|t| field(&t, "MemAvailable:"))
+            .map(|kb| kb * 1024),
+    );
     let cg_max = read("/sys/fs/cgroup/memory.max").and_then(|t| t.trim().parse::<u64>().ok());
     let cg_cur = read("/sys/fs/cgroup/memory.current").and_then(|t| t.trim().parse::<u64>().ok());
     take(cg_max.map(|m| m.saturating_sub(cg_cur.unwrap_or(0))));
-    let vm = read("/proc/self/status").and_then(|t| field(&t, "VmSize:")).map(|kb| kb * 1024);
+    let vm = read("/proc/self/status")
+        .and_then(|t| field(&t, "VmSize:"))
+        .map(|kb| kb * 1024);
     let limit = read("/proc/self/limits").and_then(|t| {
         let l = t.lines().find(|l| l.starts_with("Max address space"))?;
-        l["Max address space".len()..].split_whitespace().next()?.parse::<u64>().ok()
+        l["Max address space".len()..]
+            .split_whitespace()
+            .next()?
+            .parse::<u64>()
+            .ok()
     });
     take(limit.map(|l| l.saturating_sub(vm.unwrap_or(0))));
     out
@@ -660,7 +675,12 @@ pub fn read_log_reader(path: &Path, input: impl Read, opts: LogOptions) -> Resul
 
 /// [`read_log_reader`] in blocks of `block` bytes (for tests and fuzzing of the block boundaries).
 #[doc(hidden)]
-pub fn read_log_blocks(path: &Path, input: impl Read, opts: LogOptions, block: usize) -> Result<RigLog, IoError> {
+pub fn read_log_blocks(
+    path: &Path,
+    input: impl Read,
+    opts: LogOptions,
+    block: usize,
+) -> Result<RigLog, IoError> {
     read_log_from(path, input, 0, opts, block)
 }
 
@@ -695,7 +715,10 @@ fn read_log_from(
         if !opts.force_units {
             return Err(header_error(path, &header, &key, message));
         }
-        warnings.push(format!("{}: {message} (accepted: --force-units)", path.display()));
+        warnings.push(format!(
+            "{}: {message} (accepted: --force-units)",
+            path.display()
+        ));
     }
     Ok(RigLog {
         path: path.to_path_buf(),
@@ -1046,7 +1069,7 @@ mod tests {
                 let msgs = |e: &[IoError]| e.iter().map(|e| e.to_string()).collect::<Vec<_>>();
                 prop_assert_eq!(msgs(&plain.errs), msgs(&csv.errs));
             }
-            let opts = LogOptions { skip_bad_rows: true };
+            let opts = LogOptions { skip_bad_rows: true, ..Default::default() };
             for b in [block, BLOCK] {
                 let got = read_log_from(Path::new("g.csv"), r.text.as_bytes(), 0, opts, b);
                 match got {
@@ -1106,6 +1129,7 @@ mod tests {
                 0,
                 LogOptions {
                     skip_bad_rows: true,
+                    ..Default::default()
                 },
                 block,
             )

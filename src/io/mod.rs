@@ -121,7 +121,10 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
             path: path.to_path_buf(),
             line: 1,
             column: 1,
-            message: format!("longer than {} MiB: not an input of this kind", MAX_TEXT_BYTES >> 20),
+            message: format!(
+                "longer than {} MiB: not an input of this kind",
+                MAX_TEXT_BYTES >> 20
+            ),
         });
     }
     Ok(out)
@@ -144,7 +147,10 @@ pub fn utf8_text(path: &Path, bytes: Vec<u8>) -> Result<String, IoError> {
             path: path.to_path_buf(),
             line,
             column,
-            message: format!("byte 0x{:02X} is not UTF-8 (the file must be UTF-8 text)", bytes[at]),
+            message: format!(
+                "byte 0x{:02X} is not UTF-8 (the file must be UTF-8 text)",
+                bytes[at]
+            ),
         }
     })
 }

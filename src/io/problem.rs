@@ -191,11 +191,15 @@ impl Checker<'_> {
         let Ok(tables) = toml::from_str::<BTreeMap<String, Keys>>(self.text) else {
             return Ok(());
         };
-        let (Some(keys), Ok(toml::Value::Table(back))) = (tables.get(section), toml::Value::try_from(parsed)) else {
+        let (Some(keys), Ok(toml::Value::Table(back))) =
+            (tables.get(section), toml::Value::try_from(parsed))
+        else {
             return Ok(());
         };
         for (k, raw) in keys {
-            if let (toml::Value::Array(a), Some(toml::Value::Array(b))) = (raw, back.get(k.get_ref())) {
+            if let (toml::Value::Array(a), Some(toml::Value::Array(b))) =
+                (raw, back.get(k.get_ref()))
+            {
                 if a.len() != b.len() {
                     return Err(IoError::Value {
                         path: self.path.to_path_buf(),

@@ -299,11 +299,15 @@ pub(crate) fn read_header(
     let mut line = 0;
     loop {
         buf.clear();
-        let n = std::io::BufRead::read_until(&mut std::io::Read::take(&mut *input, MAX_LINE_BYTES as u64 + 1), b'\n', &mut buf)
-            .map_err(|source| IoError::Read {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let n = std::io::BufRead::read_until(
+            &mut std::io::Read::take(&mut *input, MAX_LINE_BYTES as u64 + 1),
+            b'\n',
+            &mut buf,
+        )
+        .map_err(|source| IoError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         if n == 0 {
             return Ok(HeaderSearch::Missing { lines: line });
         }

@@ -5,7 +5,9 @@
 //! [`crate::compensate`]; this module turns them into files and back, with
 //! errors that name the file, the line and the key.
 
-use super::{format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError};
+use super::{
+    format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
+};
 use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, TableSidecar};
 use crate::grid::Grid2;
@@ -331,7 +333,12 @@ fn key_line(text: &str, key: &str) -> usize {
     let mut line = 1;
     for seg in key.split('.') {
         let pat = format!("\"{seg}\"");
-        match text.lines().enumerate().skip(from).find(|(_, l)| l.contains(&pat)) {
+        match text
+            .lines()
+            .enumerate()
+            .skip(from)
+            .find(|(_, l)| l.contains(&pat))
+        {
             Some((k, _)) => {
                 line = k + 1;
                 from = k;
