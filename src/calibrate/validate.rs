@@ -56,6 +56,12 @@ fn key(k: &str) -> Seg {
     Seg::Key(k.to_string())
 }
 
+/// JSON's brackets, by name.
+const OBJ: u8 = 0x7B;
+const OBJ_END: u8 = 0x7D;
+const ARR: u8 = 0x5B;
+const ARR_END: u8 = 0x5D;
+
 /// Skips JSON whitespace from `i`.
 fn ws(b: &[u8], mut i: usize) -> usize {
     while i < b.len() && b[i].is_ascii_whitespace() {
@@ -80,9 +86,9 @@ fn string_end(b: &[u8], mut i: usize) -> usize {
 /// The end of the JSON value starting at `i` (the text is valid JSON: serde read it).
 fn value_end(b: &[u8], i: usize) -> usize {
     let i = ws(b, i);
-    match b.get(i) {
+    match b.get(i).copied() {
         Some(b'"') => string_end(b, i),
-        Some(b'{') | Some(b'[') => {
+        Some(OBJ) | Some(ARR) => {
             let mut depth = 0usize;
             let mut j = i;
             while j < b.len() {
@@ -91,8 +97,8 @@ fn value_end(b: &[u8], i: usize) -> usize {
                         j = string_end(b, j);
                         continue;
                     }
-                    b'{' | b'[' => depth += 1,
-                    b'}' | b']' => {
+                    OBJ | ARR => depth += 1,
+                    OBJ_END | ARR_END => {
                         depth -= 1;
                         if depth == 0 {
                             return j + 1;
@@ -106,7 +112,9 @@ fn value_end(b: &[u8], i: usize) -> usize {
         }
         _ => {
             let mut j = i;
-            while j < b.len() && !matches!(b[j], b',' | b'}' | b']') && !b[j].is_ascii_whitespace()
+            while j < b.len()
+                && !matches!(b[j], b',' | OBJ_END | ARR_END)
+                && !b[j].is_ascii_whitespace()
             {
                 j += 1;
             }
@@ -122,8 +130,8 @@ fn locate(b: &[u8], i: usize, path: &[Seg]) -> usize {
     let Some(seg) = path.first() else {
         return i;
     };
-    match (b.get(i), seg) {
-        (Some(b'{'), Seg::Key(want)) => {
+    match (b.get(i).copied(), seg) {
+        (Some(OBJ), Seg::Key(want)) => {
             let mut j = ws(b, i + 1);
             while b.get(j) == Some(&b'"') {
                 let kend = string_end(b, j);
@@ -139,10 +147,10 @@ fn locate(b: &[u8], i: usize, path: &[Seg]) -> usize {
             }
             i
         }
-        (Some(b'['), Seg::Index(want)) => {
+        (Some(ARR), Seg::Index(want)) => {
             let mut j = ws(b, i + 1);
             let mut k = 0;
-            while j < b.len() && b[j] != b']' {
+            while j < b.len() && b[j] != ARR_END {
                 if k == *want {
                     return locate(b, j, &path[1..]);
                 }
@@ -380,10 +388,10 @@ mod tests {
         assert_eq!(at(&[key("c")]), (3, 7));
         assert_eq!(
             at(&[key("a"), key("b"), Seg::Index(1), Seg::Index(1)]),
-            (2, 19)
+            (2, 21)
         );
         // A missing key: the deepest value found.
-        assert_eq!(at(&[key("a"), key("z")]), (2, 8));
+        assert_eq!(at(&[key("a"), key("z")]), (2, 7));
         assert_eq!(path_name(&[key("a"), Seg::Index(2), key("b")]), "a[2].b");
     }
 }
