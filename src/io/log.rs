@@ -51,9 +51,12 @@ pub const SIGMA_RANGE_ARCSEC: (f64, f64) = (1e-6, 1e6);
 /// The longest record (bytes): a line without an end, or an unterminated quote, is an error
 /// once it passes this instead of being held whole in memory.
 pub const MAX_RECORD_BYTES: usize = 1 << 20;
-/// The memory a row takes while the log is read and fitted, per [`Measurement`]:
-/// the row itself and the vector's growth.
-const ROW_MEMORY_FACTOR: u64 = 2;
+/// The memory a row takes while the log is read and fitted, in [`Measurement`]s:
+/// the row itself, the vector's growth, and the fit's per-row residuals and masks.
+const ROW_MEMORY_FACTOR: u64 = 3;
+/// Memory kept back for the rest of the process (bytes): thread stacks, the
+/// allocator's per-thread arenas (address space under `ulimit -v`), the fit's buffers.
+const PROCESS_RESERVE: u64 = 256 << 20;
 
 /// A rig log as read.
 #[derive(Debug)]
@@ -466,7 +469,7 @@ fn read_rows<R: Read>(
     let mut offset = header_line;
     let limit = opts
         .memory_limit
-        .or_else(available_memory)
+        .or_else(|| available_memory().map(|m| m.saturating_sub(PROCESS_RESERVE)))
         .unwrap_or(u64::MAX);
     loop {
         let batch = blocks.next_batch(BATCH)?;
