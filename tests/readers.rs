@@ -83,7 +83,8 @@ fn corpus(name: &str) -> Vec<Vec<u8>> {
         .map(|e| e.path())
         .collect();
     files.sort();
-    files.iter().map(|p| std::fs::read(p).unwrap()).collect()
+    // A file a running fuzzer has just removed (it reduces its corpus) is skipped.
+    files.iter().filter_map(|p| std::fs::read(p).ok()).collect()
 }
 
 #[test]
