@@ -30,6 +30,7 @@
 
 pub mod lm;
 mod report;
+pub mod validate;
 
 pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
@@ -135,6 +136,8 @@ crate::named_enum! {
         LmMaxLambda = "lm.max_lambda",
         /// [`CalibrationSettings::instrument_noise`].
         InstrumentNoise = "instrument.noise_arcsec",
+        /// [`LmSettings::max_seconds`].
+        LmMaxSeconds = "lm.max_seconds",
     }
 }
 

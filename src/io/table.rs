@@ -6,7 +6,9 @@
 //! errors that name the file, the line and the key.
 
 use super::output::{OutputError, OutputSet};
-use super::{format_csv, line_col, read_numeric_csv, write_atomic, IoError};
+use super::{
+    format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
+};
 use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, TableSidecar};
 use crate::grid::Grid2;
@@ -68,12 +70,25 @@ pub fn write_csv(
 /// assert!(e.contains("not a full grid"), "{e}");
 /// ```
 pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
-    read_csv_lines(path).map(|t| t.0)
+    table_from_bytes(path, &read_bytes(path)?)
 }
 
-/// [`read_csv`], with the file's line of each node (x-major).
-fn read_csv_lines(path: &Path) -> Result<(CompensationTable, Vec<usize>), IoError> {
-    let rows = read_numeric_csv(path, &TABLE_COLUMNS)?;
+/// [`read_csv`] of text already read (`path` names it in errors).
+///
+/// ```
+/// let t = dockcal::io::table::table_from_bytes(std::path::Path::new("t.csv"), b"psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0,0,0\n").unwrap();
+/// assert_eq!(t.grid().len(), 4);
+/// ```
+pub fn table_from_bytes(path: &Path, bytes: &[u8]) -> Result<CompensationTable, IoError> {
+    table_lines_from_bytes(path, bytes).map(|t| t.0)
+}
+
+/// [`table_from_bytes`], with the file's line of each node (x-major).
+fn table_lines_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(CompensationTable, Vec<usize>), IoError> {
+    let rows = numeric_csv_from_bytes(path, bytes, &TABLE_COLUMNS)?;
     let err = |line: usize, key: &str, message: String| IoError::Value {
         path: path.to_path_buf(),
         line,
@@ -221,17 +236,18 @@ static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double o
 
 /// Reads a sidecar. Sidecars written by earlier versions read too.
 pub fn read_sidecar(path: &Path) -> Result<TableSidecar, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| {
+    sidecar_from_text(path, &read_text(path)?)
+}
+
+/// [`read_sidecar`] of text already read (`path` names it in errors).
+pub fn sidecar_from_text(path: &Path, text: &str) -> Result<TableSidecar, IoError> {
+    serde_json::from_str(text).map_err(|e| {
         let off: usize = text
             .lines()
             .take(e.line().saturating_sub(1))
             .map(|l| l.len() + 1)
             .sum();
-        let (line, column) = line_col(&text, off + e.column().saturating_sub(1));
+        let (line, column) = line_col(text, off + e.column().saturating_sub(1));
         IoError::Syntax {
             path: path.to_path_buf(),
             line,
@@ -288,25 +304,61 @@ pub fn write_sidecar(path: &Path, sidecar: &TableSidecar) -> Result<(), IoError>
 /// assert!(e.contains("t.json") && e.contains("missing"), "{e}");
 /// ```
 pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSidecar>), IoError> {
-    let (table, lines) = read_csv_lines(path)?;
-    // A pipe cannot be read twice; a table on one has no companions.
-    let stamp = match std::fs::metadata(path) {
-        Ok(m) if m.is_file() => RunStamp::of_table(path)?,
-        _ => RunStamp::default(),
-    };
+    let bytes = read_bytes(path)?;
+    let (table, lines) = table_lines_from_bytes(path, &bytes)?;
+    let stamp = RunStamp::parse(&String::from_utf8_lossy(&bytes));
     let side_path = path.with_extension("json");
-    let sidecar = if side_path.exists() {
-        Some(read_sidecar(&side_path)?)
-    } else {
+    // A table on the standard input has no companions.
+    let text = if super::is_stdin(path) || !side_path.exists() {
         None
+    } else {
+        Some(read_text(&side_path)?)
     };
+    let sidecar = text
+        .as_deref()
+        .map(|t| sidecar_from_text(&side_path, t))
+        .transpose()?;
     stamp.check_set(path, sidecar.as_ref())?;
-    let Some(sidecar) = sidecar else {
+    let (Some(sidecar), Some(text)) = (sidecar, text) else {
         return Ok((table, None));
     };
-    sidecar.check(&table).map_err(|e| match (e.node(), &e) {
-        // A node beyond a limit: the table's line of that node, and the sidecar key it breaks.
-        (Some(k), _) => IoError::Value {
+    check_loaded(path, &table, &lines, &side_path, &text, &sidecar)?;
+    Ok((table, Some(sidecar)))
+}
+
+/// Reads a sidecar from `text` and checks `table` (read from `path`) against it:
+/// [`check_table`] of inputs already read. An error names the sidecar key's own line.
+///
+/// ```
+/// use std::path::Path;
+/// let t = dockcal::io::table::table_from_bytes(Path::new("t.csv"), b"psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0,0,0\n").unwrap();
+/// let e = dockcal::io::table::check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), "{}").unwrap_err();
+/// assert!(e.to_string().starts_with("t.json:1:"), "{e}");
+/// ```
+pub fn check_against_sidecar(
+    path: &Path,
+    table: &CompensationTable,
+    side_path: &Path,
+    text: &str,
+) -> Result<TableSidecar, IoError> {
+    let sidecar = sidecar_from_text(side_path, text)?;
+    let lines = vec![0; table.grid().len()];
+    check_loaded(path, table, &lines, side_path, text, &sidecar)?;
+    Ok(sidecar)
+}
+
+/// Checks a table against its sidecar: a node beyond a limit is named by the table's line
+/// of that node (when known) and the sidecar key it breaks; other faults by the key's line.
+fn check_loaded(
+    path: &Path,
+    table: &CompensationTable,
+    lines: &[usize],
+    side_path: &Path,
+    text: &str,
+    sidecar: &TableSidecar,
+) -> Result<(), IoError> {
+    sidecar.check(table).map_err(|e| match (e.node(), &e) {
+        (Some(k), _) if lines.get(k).is_some_and(|&l| l > 0) => IoError::Value {
             path: path.to_path_buf(),
             line: lines[k],
             key: e.sidecar_key().into(),
@@ -316,20 +368,43 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
                 e.sidecar_key()
             ),
         },
-        (None, crate::compensate::CompensateError::SidecarGrid) => IoError::Value {
-            path: side_path.clone(),
-            line: 1,
+        (_, crate::compensate::CompensateError::SidecarGrid) => IoError::Value {
+            path: side_path.to_path_buf(),
+            line: key_line(text, e.sidecar_key()),
             key: e.sidecar_key().into(),
             message: format!("the sidecar's grid does not match {}", path.display()),
         },
-        (None, e) => IoError::Value {
-            path: side_path.clone(),
-            line: 1,
+        (_, e) => IoError::Value {
+            path: side_path.to_path_buf(),
+            line: key_line(text, e.sidecar_key()),
             key: e.sidecar_key().into(),
             message: e.to_string(),
         },
-    })?;
-    Ok((table, Some(sidecar)))
+    })
+}
+
+/// The 1-based line of the last segment of a dotted JSON key (`limits.offset_limit_deg`)
+/// in pretty-printed JSON text: the first line holding `"segment":` after the lines
+/// of the segments before it; 1 when it is not found.
+fn key_line(text: &str, key: &str) -> usize {
+    let mut from = 0;
+    let mut line = 1;
+    for seg in key.split('.') {
+        let pat = format!("\"{seg}\"");
+        match text
+            .lines()
+            .enumerate()
+            .skip(from)
+            .find(|(_, l)| l.contains(&pat))
+        {
+            Some((k, _)) => {
+                line = k + 1;
+                from = k;
+            }
+            None => return line,
+        }
+    }
+    line
 }
 
 /// What a table file says of the set it belongs to: its `# run_id:` and
@@ -378,14 +453,6 @@ impl RunStamp {
             }
         }
         stamp
-    }
-
-    fn of_table(path: &Path) -> Result<Self, IoError> {
-        let bytes = std::fs::read(path).map_err(|source| IoError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(Self::parse(&String::from_utf8_lossy(&bytes)))
     }
 
     /// Checks the table's companions against this stamp: present when named,
