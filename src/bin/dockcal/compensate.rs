@@ -415,6 +415,58 @@ pub struct VerifyArgs {
     out: PathBuf,
 }
 
+/// `verify --log`: the measured errors beside the predicted ones, with a warning when the
+/// log looks as if it was taken without the table.
+fn measured_check(
+    log: &Path,
+    table: &dockcal::compensate::CompensationTable,
+    cal: &CalibrationReport,
+) -> Result<dockcal::compensate::verify::MeasuredCheck> {
+    let rows = read_log(log, LogOptions::default())?;
+    let m = check_measured(table, &cal.params, &rows.rows);
+    println!("measured log {} ({} rows):", log.display(), m.n_rows);
+    println!(
+        "{}",
+        stats_line(
+            "predicted, no table",
+            m.predicted_before.worst_arcsec,
+            m.predicted_before.rms_arcsec
+        )
+    );
+    println!(
+        "{}",
+        stats_line(
+            "predicted, with table",
+            m.predicted_after.worst_arcsec,
+            m.predicted_after.rms_arcsec
+        )
+    );
+    println!(
+        "{}",
+        stats_line(
+            "measured, with table",
+            m.measured_after.worst_arcsec,
+            m.measured_after.rms_arcsec
+        )
+    );
+    println!(
+        "  RMS of measured - predicted: with the table {:.4}\" {:.4}\" {:.4}\", without it {:.4}\" {:.4}\" {:.4}\"",
+        m.rms_vs_predicted_after_arcsec[0],
+        m.rms_vs_predicted_after_arcsec[1],
+        m.rms_vs_predicted_after_arcsec[2],
+        m.rms_vs_predicted_before_arcsec[0],
+        m.rms_vs_predicted_before_arcsec[1],
+        m.rms_vs_predicted_before_arcsec[2]
+    );
+    if m.table_seems_not_applied {
+        eprintln!(
+            "warning: {}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",
+            log.display()
+        );
+    }
+    Ok(m)
+}
+
 pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let (jp, sp) = (a.out.join("verify.json"), a.out.join("verify_heatmaps.svg"));
     let side = (a.table.with_extension("json"), a.table.with_extension("h"));
@@ -449,49 +501,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         measured: None,
     };
     if let Some(log) = &a.log {
-        let rows = read_log(log, LogOptions::default())?;
-        let m = check_measured(&table, &cal.params, &rows.rows);
-        println!("measured log {} ({} rows):", log.display(), m.n_rows);
-        println!(
-            "{}",
-            stats_line(
-                "predicted, no table",
-                m.predicted_before.worst_arcsec,
-                m.predicted_before.rms_arcsec
-            )
-        );
-        println!(
-            "{}",
-            stats_line(
-                "predicted, with table",
-                m.predicted_after.worst_arcsec,
-                m.predicted_after.rms_arcsec
-            )
-        );
-        println!(
-            "{}",
-            stats_line(
-                "measured, with table",
-                m.measured_after.worst_arcsec,
-                m.measured_after.rms_arcsec
-            )
-        );
-        println!(
-            "  RMS of measured - predicted: with the table {:.4}\" {:.4}\" {:.4}\", without it {:.4}\" {:.4}\" {:.4}\"",
-            m.rms_vs_predicted_after_arcsec[0],
-            m.rms_vs_predicted_after_arcsec[1],
-            m.rms_vs_predicted_after_arcsec[2],
-            m.rms_vs_predicted_before_arcsec[0],
-            m.rms_vs_predicted_before_arcsec[1],
-            m.rms_vs_predicted_before_arcsec[2]
-        );
-        if m.table_seems_not_applied {
-            eprintln!(
-                "warning: {}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",
-                log.display()
-            );
-        }
-        report.measured = Some(m);
+        report.measured = Some(measured_check(log, &table, &cal)?);
     }
     set.stage(&jp, serde_json::to_string_pretty(&report)?.into_bytes())?;
     write_heatmaps(&mut set, &v, &sp)?;
