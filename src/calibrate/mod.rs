@@ -438,6 +438,29 @@ struct SumsCache {
 
 const CHUNK: usize = 4096;
 
+/// Adds w·x·xᵀ to the upper triangle of `a` (element (i, j), i ≤ j, gets
+/// (w·xᵢ)·xⱼ): a third fewer products than the full outer product, and no
+/// temporaries. [`mirror_upper`] fills the lower triangle once the sums are done.
+#[inline(always)]
+fn add_outer_upper(a: &mut SMatrix<f64, 5, 5>, x: &[f64; 5], w: f64) {
+    let wx: [f64; 5] = std::array::from_fn(|i| w * x[i]);
+    let a = a.as_mut_slice();
+    for j in 0..5 {
+        for i in 0..=j {
+            a[i + 5 * j] += wx[i] * x[j];
+        }
+    }
+}
+
+/// Copies the upper triangle of `a` onto its lower one.
+fn mirror_upper(a: &mut SMatrix<f64, 5, 5>) {
+    for j in 0..5 {
+        for i in 0..j {
+            a[(j, i)] = a[(i, j)];
+        }
+    }
+}
+
 impl LogProblem<'_> {
     fn params(&self, p: &DVector<f64>) -> RigParams {
         let mut a = self.base;
@@ -463,7 +486,8 @@ impl LogProblem<'_> {
 
     fn sums(&self, p: &RigParams) -> Sums {
         let tuning = self.loss.tuning();
-        self.rows
+        let mut sums = self
+            .rows
             .par_chunks(CHUNK)
             .map(|chunk| {
                 let mut s = Sums::zero();
@@ -475,14 +499,20 @@ impl LogProblem<'_> {
                         let c = tuning * self.scale[k];
                         let (rho, omega) = self.loss.rho_weight(u, c);
                         s.cost[k] += 0.5 * rho;
-                        let jr = j.row(k).transpose() * sw[k];
-                        s.a[k] += (omega * jr) * jr.transpose();
-                        s.g[k] += jr * (omega * u);
+                        let jr: [f64; 5] = std::array::from_fn(|i| j[(k, i)] * sw[k]);
+                        add_outer_upper(&mut s.a[k], &jr, omega);
+                        for (g, x) in s.g[k].iter_mut().zip(&jr) {
+                            *g += x * (omega * u);
+                        }
                     }
                 }
                 s
             })
-            .reduce(Sums::zero, Sums::add)
+            .reduce(Sums::zero, Sums::add);
+        for a in &mut sums.a {
+            mirror_upper(a);
+        }
+        sums
     }
 
     /// Whether axis re-weighting can reuse earlier sums.

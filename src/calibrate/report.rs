@@ -641,46 +641,98 @@ fn spread5(ai: &DMatrix<f64>, free: &[usize]) -> SMatrix<f64, 5, 5> {
 }
 
 /// A row's normalised residuals u and leverages h, per axis.
+#[derive(Clone, Copy)]
 struct RowStat {
     u: [f64; 3],
     h: [f32; 3],
 }
 
+/// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
+/// (upper triangles until [`SandwichSums::finish`]), Σψ′ and Σψ′².
+#[derive(Clone, Copy)]
+struct SandwichSums {
+    a: SMatrix<f64, 5, 5>,
+    b: SMatrix<f64, 5, 5>,
+    s1: f64,
+    s2: f64,
+}
+
+impl SandwichSums {
+    fn zero() -> Self {
+        Self {
+            a: SMatrix::zeros(),
+            b: SMatrix::zeros(),
+            s1: 0.0,
+            s2: 0.0,
+        }
+    }
+    fn add(self, o: Self) -> Self {
+        Self {
+            a: self.a + o.a,
+            b: self.b + o.b,
+            s1: self.s1 + o.s1,
+            s2: self.s2 + o.s2,
+        }
+    }
+    fn finish(mut self) -> Self {
+        super::mirror_upper(&mut self.a);
+        super::mirror_upper(&mut self.b);
+        self
+    }
+}
+
 /// Stage 3, the residual pass: normalised residuals and, with a covariance,
-/// leverages (robustly weighted) of every row.
+/// leverages (robustly weighted) of every row; under a robust loss, in the
+/// same pass over the model, the sandwich's sums (stage 3b).
 /// The allocation is tried first, so that a log too large for memory is an
 /// error ([`CalibrationError::OutOfMemory`]) rather than an abort.
 fn residual_pass(
     inp: &Inputs<'_, '_>,
     ainv5: Option<&SMatrix<f64, 5, 5>>,
-) -> Result<Vec<RowStat>, CalibrationError> {
+) -> Result<(Vec<RowStat>, Option<SandwichSums>), CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
+    let robust = ainv5.is_some() && pr.loss != Loss::Squared;
     let mut out = Vec::new();
     out.try_reserve_exact(inp.rows.len())
         .map_err(|_| CalibrationError::OutOfMemory {
             rows: inp.rows.len(),
             bytes: inp.rows.len() * std::mem::size_of::<RowStat>(),
         })?;
-    let stats = inp.rows.par_iter().map(|m| {
-        let (r, j) = pr.residual(&inp.estimate, m);
-        let sw = pr.sqrt_w(m);
-        let mut st = RowStat {
-            u: [0.0; 3],
-            h: [0.0; 3],
-        };
-        for ax in 0..3 {
-            st.u[ax] = r[ax] * sw[ax];
-            if let Some(ai) = ainv5 {
-                let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
-                let (_, omega) = pr.loss.rho_weight(st.u[ax], tuning * pr.scale[ax]);
-                st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
+    let zero = RowStat {
+        u: [0.0; 3],
+        h: [0.0; 3],
+    };
+    out.resize_with(inp.rows.len(), || zero);
+    let sw_sums = out
+        .par_chunks_mut(4096)
+        .zip(inp.rows.par_chunks(4096))
+        .map(|(stats, rows)| {
+            let mut acc = SandwichSums::zero();
+            for (st, m) in stats.iter_mut().zip(rows) {
+                let (r, j) = pr.residual(&inp.estimate, m);
+                let sw = pr.sqrt_w(m);
+                for ax in 0..3 {
+                    st.u[ax] = r[ax] * sw[ax];
+                    let Some(ai) = ainv5 else { continue };
+                    let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
+                    let c = tuning * pr.scale[ax];
+                    let (_, omega) = pr.loss.rho_weight(st.u[ax], c);
+                    st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
+                    if robust {
+                        let d = pr.loss.psi_slope(st.u[ax], c);
+                        let x: [f64; 5] = jr.into();
+                        super::add_outer_upper(&mut acc.a, &x, d);
+                        super::add_outer_upper(&mut acc.b, &x, (omega * st.u[ax]).powi(2));
+                        acc.s1 += d;
+                        acc.s2 += d * d;
+                    }
+                }
             }
-        }
-        st
-    });
-    out.par_extend(stats);
-    Ok(out)
+            acc
+        })
+        .reduce(SandwichSums::zero, SandwichSums::add);
+    Ok((out, robust.then(|| sw_sums.finish())))
 }
 
 /// The RMS of the raw residuals (arcsec, u / √w) and the robust scale of the
@@ -879,36 +931,9 @@ fn residual_rows(
 /// K²·m/(m−k)·A⁻¹BA⁻¹ with A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ over the
 /// normalised residuals u and rows J̃ = √w·J, and Huber's small-sample factor
 /// K = 1 + (k/m)·var(ψ′)/mean(ψ′)². `None` when A is not positive definite.
-fn sandwich(inp: &Inputs<'_, '_>) -> Option<DMatrix<f64>> {
+fn sandwich(inp: &Inputs<'_, '_>, sums: &SandwichSums) -> Option<DMatrix<f64>> {
     type M5 = SMatrix<f64, 5, 5>;
-    type Acc = (M5, M5, f64, f64);
-    let pr = inp.problem;
-    let tuning = pr.loss.tuning();
-    let zero = || (M5::zeros(), M5::zeros(), 0.0, 0.0);
-    let (a, b, s1, s2): Acc = inp
-        .rows
-        .par_chunks(4096)
-        .map(|chunk| {
-            let mut acc = zero();
-            for m in chunk {
-                let (r, j) = pr.residual(&inp.estimate, m);
-                let sw = pr.sqrt_w(m);
-                for ax in 0..3 {
-                    let u = r[ax] * sw[ax];
-                    let c = tuning * pr.scale[ax];
-                    let (_, omega) = pr.loss.rho_weight(u, c);
-                    let d = pr.loss.psi_slope(u, c);
-                    let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
-                    let jj = jr * jr.transpose();
-                    acc.0 += d * jj;
-                    acc.1 += (omega * u).powi(2) * jj;
-                    acc.2 += d;
-                    acc.3 += d * d;
-                }
-            }
-            acc
-        })
-        .reduce(zero, |x, y| (x.0 + y.0, x.1 + y.1, x.2 + y.2, x.3 + y.3));
+    let (a, b, s1, s2) = (sums.a, sums.b, sums.s1, sums.s2);
     let k = inp.free.len();
     let pick = |m: &M5| DMatrix::from_fn(k, k, |i, j| m[(inp.free[i], inp.free[j])]);
     let ainv = pick(&a).cholesky()?.inverse();
@@ -1157,11 +1182,12 @@ fn fit_warnings(inp: &Inputs<'_, '_>, ident: &Identifiability, n_outliers: usize
 fn covariance(
     inp: &Inputs<'_, '_>,
     ainv: Option<&DMatrix<f64>>,
+    sandwich_sums: Option<&SandwichSums>,
     wss: f64,
 ) -> (Option<DMatrix<f64>>, CovarianceMethod) {
     let (m, k) = (inp.n_residuals as f64, inp.free.len() as f64);
     if inp.problem.loss != Loss::Squared {
-        if let Some(c) = ainv.and_then(|_| sandwich(inp)) {
+        if let Some(c) = ainv.and(sandwich_sums).and_then(|ss| sandwich(inp, ss)) {
             return (Some(c), CovarianceMethod::Sandwich);
         }
     }
@@ -1192,14 +1218,14 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     let determined = ident.undetermined.is_empty();
     let ainv = inverse_normal(&inp.normal.jtwj, determined);
     let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
-    let stats = residual_pass(&inp, ainv5.as_ref())?;
+    let (stats, sandwich_sums) = residual_pass(&inp, ainv5.as_ref())?;
     let (rms, robust_scale) = residual_scales(&inp, &stats);
     let m = inp.n_residuals as f64;
     let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
     let robust = inp.problem.loss != Loss::Squared;
     let wss = weighted_ss(&inp, &stats, &flags, robust);
     let used = m - if robust { outliers.len() as f64 } else { 0.0 };
-    let (cov, method) = covariance(&inp, ainv.as_ref(), wss);
+    let (cov, method) = covariance(&inp, ainv.as_ref(), sandwich_sums.as_ref(), wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(&inp, &stats);
     let chi2 = inp.has_sigma.then(|| {
         let (check, warning) = chi2_check(wss, (used - k).max(1.0));
