@@ -1,7 +1,9 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, compensate, dynamics, calibrate-1m, calibrate-huber-1m.
+//! Names: model, sweep, compensate, dynamics, calibrate-1m, calibrate-huber-1m,
+//! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
+//! only when named).
 
 use dockcal::calibrate::{calibrate, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, write_log, LogOptions};
@@ -108,6 +110,49 @@ fn bench_calibrate() {
     );
 }
 
+/// 10,000,000 random poses: written to a temporary file (about 750 MB, removed
+/// afterwards), read and fitted once, timed per stage.
+fn bench_calibrate_10m() {
+    let pr = problem();
+    let path = std::env::temp_dir().join(format!("dockcal-bench-10m-{}.csv", std::process::id()));
+    let t0 = Instant::now();
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n: 10_000_000 },
+        ..Default::default()
+    };
+    let log = simulate(&spec, &pr.rig.envelope).unwrap();
+    write_log(
+        &path,
+        &["# dockcal bench: 10,000,000 random poses"],
+        &log.rows,
+    )
+    .unwrap();
+    drop(log);
+    let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
+    println!(
+        "log: {} ({mb:.0} MB, written in {:.1} s)",
+        path.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    let t0 = Instant::now();
+    let log = read_log(&path, LogOptions::default());
+    let read = t0.elapsed();
+    std::fs::remove_file(&path).unwrap();
+    let log = log.unwrap();
+    let t1 = Instant::now();
+    let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
+    let fit = t1.elapsed();
+    println!(
+        "calibrate-10m: read {:.2} s + fit, covariance, outlier and lack-of-fit passes {:.2} s = {:.2} s; {} iterations, delta1 = {:.4} +- {:.4} arcsec",
+        read.as_secs_f64(),
+        fit.as_secs_f64(),
+        (read + fit).as_secs_f64(),
+        rep.iterations,
+        rep.parameters[Param::Delta1].value_arcsec,
+        rep.parameters[Param::Delta1].std_arcsec.unwrap()
+    );
+}
+
 /// The robust fit's outlier pass on a large log with many outliers: it must be
 /// linear in the rows (a lookup per residual in the outlier list took 61 s at 320k rows).
 fn bench_calibrate_huber() {
@@ -208,5 +253,9 @@ fn main() {
     }
     if want("calibrate-huber-1m") {
         bench_calibrate_huber();
+    }
+    // 750 MB on disk and about 1 GB in memory: only when asked for by name.
+    if filter.iter().any(|f| f.contains("calibrate-10m")) {
+        bench_calibrate_10m();
     }
 }
