@@ -747,14 +747,11 @@ fn residual_scales(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 
             .sum();
         rad_to_arcsec((s / n).sqrt())
     });
-    // The yaw axis' MAD beside the roll's and then the pitch's: two copies of a
-    // column alive at once, not three.
-    let mad = |ax: usize| {
+    let robust_scale: [f64; 3] = std::array::from_fn(|ax| {
         let mut v: Vec<f64> = stats.iter().map(|s| s.u[ax]).collect();
         super::mad_scale(&mut v)
-    };
-    let (yaw, (roll, pitch)) = rayon::join(|| mad(0), || (mad(1), mad(2)));
-    (rms, [yaw, roll, pitch])
+    });
+    (rms, robust_scale)
 }
 
 /// The family-wise rate of the default outlier bound.
