@@ -468,4 +468,78 @@ mod tests {
             Termination::MaxIterations
         );
     }
+
+    /// A far-off quadratic whose curvature overflows beyond `|x| > limit` while its cost
+    /// still falls there: only the finiteness guard keeps the fit from stepping in.
+    struct Overflowing {
+        limit: f64,
+        delay: std::time::Duration,
+    }
+    impl LeastSquares for Overflowing {
+        fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, Error> {
+            std::thread::sleep(self.delay);
+            let x = p[0];
+            let r = 1e6 - x;
+            let curvature = if x.abs() > self.limit {
+                f64::INFINITY
+            } else {
+                1.0
+            };
+            Ok(NormalEquations {
+                jtwj: DMatrix::from_element(1, 1, curvature),
+                jtwr: DVector::from_element(1, r),
+                cost: 0.5 * r * r,
+            })
+        }
+    }
+
+    fn run_overflowing(
+        start: f64,
+        limit: f64,
+        settings: LmSettings,
+        delay_ms: u64,
+    ) -> Result<f64, Error> {
+        let problem = Overflowing {
+            limit,
+            delay: std::time::Duration::from_millis(delay_ms),
+        };
+        let res = Executor::new(problem, LevenbergMarquardt::new(settings))
+            .configure(|s| s.param(DVector::from_vec(vec![start])).max_iters(1000))
+            .run()?;
+        Ok(res.state().get_best_param().unwrap()[0])
+    }
+
+    #[test]
+    fn a_non_finite_start_is_an_error_not_a_hang() {
+        let e = run_overflowing(10.0, 1.0, LmSettings::default(), 0).unwrap_err();
+        assert_eq!(
+            e.downcast_ref::<LmError>(),
+            Some(&LmError::NotFinite { iteration: 0 })
+        );
+    }
+
+    #[test]
+    fn overflowing_trial_steps_are_rejected_and_the_fit_stays_finite() {
+        // The optimum 1e6 lies beyond the overflow at 1e3, where the cost is lower but the
+        // curvature infinite: every step past it is rejected, and the fit stays inside.
+        let x = run_overflowing(0.0, 1e3, LmSettings::default(), 0).unwrap();
+        assert!(x.is_finite() && x.abs() <= 1e3, "{x}");
+    }
+
+    #[test]
+    fn the_wall_clock_guard_stops_a_slow_run() {
+        // Each evaluation takes 20 ms and the damping starts high: far more than 50 ms of work.
+        let settings = LmSettings {
+            max_seconds: 0.05,
+            initial_lambda: 1e6,
+            ..Default::default()
+        };
+        let t0 = std::time::Instant::now();
+        let e = run_overflowing(0.0, f64::INFINITY, settings, 20).unwrap_err();
+        assert!(
+            matches!(e.downcast_ref::<LmError>(), Some(LmError::WallClock { .. })),
+            "{e}"
+        );
+        assert!(t0.elapsed().as_secs_f64() < 5.0);
+    }
 }
