@@ -8,8 +8,8 @@
 //!
 //! 1. the rig, at the bottom: [`model`] (the kinematics: exact chain, the
 //!    paper's closed form, Jacobians, rotations, units), [`rig`] (joint boxes,
-//!    constants, measurements, kinematic errors), [`grid`] (bilinear grids) and
-//!    [`names`] (named enums);
+//!    constants, measurements, kinematic errors), [`grid`] (bilinear grids),
+//!    [`names`] (named enums) and [`text`] (line:col positions in text and JSON);
 //! 2. the stages, each with its own settings type: [`calibrate`] (the fit of
 //!    δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties), [`compensate`]
 //!    (Clarabel minimax offsets, the controller's table, verification),
@@ -28,6 +28,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod names;
+pub mod text;
 
 pub mod grid;
 pub mod model;

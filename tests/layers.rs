@@ -10,7 +10,7 @@ use std::path::Path;
 /// (and itself).
 fn layer(module: &str) -> Option<u8> {
     Some(match module {
-        "names" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
+        "names" | "text" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
         "model" | "grid" => 1,
         "rig" => 2,
         "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 3,

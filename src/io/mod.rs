@@ -15,6 +15,7 @@ pub mod table;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+pub(crate) use crate::text::line_col;
 pub use problem::Problem;
 use records::{Header, HeaderSearch, Splitter};
 
@@ -420,25 +421,9 @@ pub fn format_csv(comments: &[&str], header: &[&str], rows: &[Vec<f64>]) -> Stri
     s
 }
 
-/// 1-based line and column of a byte offset in a text.
-pub(crate) fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, col)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn line_col_counts_from_one() {
-        let t = "ab\ncd\nef";
-        assert_eq!(line_col(t, 0), (1, 1));
-        assert_eq!(line_col(t, 4), (2, 2));
-        assert_eq!(line_col(t, 6), (3, 1));
-    }
 
     #[test]
     fn numeric_csv_rejects_bad_fields_with_position() {

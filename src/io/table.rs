@@ -383,28 +383,11 @@ fn check_loaded(
     })
 }
 
-/// The 1-based line of the last segment of a dotted JSON key (`limits.offset_limit_deg`)
-/// in pretty-printed JSON text: the first line holding `"segment":` after the lines
-/// of the segments before it; 1 when it is not found.
+/// The 1-based line of a dotted sidecar key (`limits.offset_limit_deg`) in its JSON
+/// text: the line of its value, or of the deepest part of the path that exists.
 fn key_line(text: &str, key: &str) -> usize {
-    let mut from = 0;
-    let mut line = 1;
-    for seg in key.split('.') {
-        let pat = format!("\"{seg}\"");
-        match text
-            .lines()
-            .enumerate()
-            .skip(from)
-            .find(|(_, l)| l.contains(&pat))
-        {
-            Some((k, _)) => {
-                line = k + 1;
-                from = k;
-            }
-            None => return line,
-        }
-    }
-    line
+    let path = crate::text::parse_path(key);
+    line_col(text, crate::text::locate(text.as_bytes(), 0, &path)).0
 }
 
 /// What a table file says of the set it belongs to: its `# run_id:` and
