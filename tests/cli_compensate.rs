@@ -94,6 +94,43 @@ fn check_table_reads_a_sidecar_written_before_the_typed_one() {
     assert!(stdout(&o).contains("3 x 3 nodes") && stdout(&o).contains("sidecar agrees"));
 }
 
+/// 50 desired poses along the envelope's diagonal, "measured" on the rig `truth`
+/// when the controller commands `command(desired)`.
+fn measured_rows(
+    truth: &dockcal::RigParams,
+    command: impl Fn(&dockcal::JointAngles) -> dockcal::JointAngles,
+) -> Vec<dockcal::rig::Measurement> {
+    (0..50)
+        .map(|i| {
+            let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
+            dockcal::rig::Measurement {
+                line: 0,
+                cmd: d,
+                att: dockcal::ModelKind::Exact.attitude(truth, &command(&d)),
+                sigma: None,
+            }
+        })
+        .collect()
+}
+
+/// `dockcal verify` of a table against a calibration and a measured log.
+fn verify_with_log(table: &Path, cal: &Path, log: &Path, out: &Path) -> std::process::Output {
+    dockcal(
+        &root(),
+        &[
+            "verify",
+            "--table",
+            table.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+}
+
 #[test]
 fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     let tmp = tempfile::tempdir().unwrap();
@@ -127,34 +164,10 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     let log = tmp.path().join("measured.csv");
     let truth = dockcal::RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
     let t = dockcal::io::table::read_csv(&table).unwrap();
-    let rows: Vec<dockcal::rig::Measurement> = (0..50)
-        .map(|i| {
-            let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
-            let att = dockcal::ModelKind::Exact.attitude(&truth, &t.command(&d));
-            dockcal::rig::Measurement {
-                line: 0,
-                cmd: d,
-                att,
-                sigma: None,
-            }
-        })
-        .collect();
+    let rows = measured_rows(&truth, |d| t.command(d));
     dockcal::io::log::write_log(&log, &["# measured with the table"], &rows).unwrap();
     let vout = tmp.path().join("v");
-    let o = dockcal(
-        &root(),
-        &[
-            "verify",
-            "--table",
-            table.to_str().unwrap(),
-            "--calibration",
-            cal.to_str().unwrap(),
-            "--log",
-            log.to_str().unwrap(),
-            "--out",
-            vout.to_str().unwrap(),
-        ],
-    );
+    let o = verify_with_log(&table, &cal, &log, &vout);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
     assert!(text.contains("measured, with table"), "{text}");
@@ -188,33 +201,9 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
             && svg.contains("yaw error after, own scale (arcsec)")
     );
     // The same rows measured without the table: verify says so.
-    let rows: Vec<dockcal::rig::Measurement> = (0..50)
-        .map(|i| {
-            let d = dockcal::JointAngles::from_deg(0.2 * i as f64, 10.0 - 0.2 * i as f64, 1.0);
-            let att = dockcal::ModelKind::Exact.attitude(&truth, &d);
-            dockcal::rig::Measurement {
-                line: 0,
-                cmd: d,
-                att,
-                sigma: None,
-            }
-        })
-        .collect();
+    let rows = measured_rows(&truth, |d| *d);
     dockcal::io::log::write_log(&log, &["# measured without the table"], &rows).unwrap();
-    let o = dockcal(
-        &root(),
-        &[
-            "verify",
-            "--table",
-            table.to_str().unwrap(),
-            "--calibration",
-            cal.to_str().unwrap(),
-            "--log",
-            log.to_str().unwrap(),
-            "--out",
-            vout.to_str().unwrap(),
-        ],
-    );
+    let o = verify_with_log(&table, &cal, &log, &vout);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("match the uncompensated prediction better than the compensated one: was the table applied"),
