@@ -1,9 +1,7 @@
 //! The per-row residual file of `dockcal calibrate --residuals`.
 
-use super::{write_atomic, IoError};
 use crate::calibrate::ResidualRow;
 use std::fmt::Write;
-use std::path::Path;
 
 /// The residual file's header: line, pose, residual, studentized residual,
 /// robust weight and outlier flag per axis.
@@ -45,9 +43,4 @@ pub fn residuals_csv(rows: &[ResidualRow]) -> String {
         s.push('\n');
     }
     s
-}
-
-/// Writes [`residuals_csv`] to `path`, atomically.
-pub fn write_residuals(path: &Path, rows: &[ResidualRow]) -> Result<(), IoError> {
-    write_atomic(path, residuals_csv(rows).as_bytes())
 }
