@@ -16,8 +16,9 @@
 //!    [`analysis`] (the paper's worst-case attitude error analysis),
 //!    [`dynamics`] (the capture simulation of the paper's Sections 2–3) and
 //!    [`simulate`] (synthetic logs of known truth);
-//! 3. [`io`], which only converts between files and the types above, and
-//!    `plot` (SVG figures, feature `plot`);
+//! 3. [`io`], which only converts between files and the types above,
+//!    `plot` (SVG figures, feature `plot`) and `report` (the run's HTML
+//!    report, feature `plot`);
 //! 4. the `dockcal` binary (feature `cli`), which parses arguments and formats.
 //!
 //! `tests/layers.rs` checks the imports against this order.
@@ -43,6 +44,8 @@ pub mod simulate;
 pub mod io;
 #[cfg(feature = "plot")]
 pub mod plot;
+#[cfg(feature = "plot")]
+pub mod report;
 
 #[cfg(feature = "cli")]
 #[doc(hidden)]

@@ -14,7 +14,7 @@ fn layer(module: &str) -> Option<u8> {
         "model" | "grid" => 1,
         "rig" => 2,
         "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 3,
-        "io" | "plot" => 4,
+        "io" | "plot" | "report" => 4,
         _ => return None,
     })
 }

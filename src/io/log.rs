@@ -651,6 +651,9 @@ pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
     if super::is_stdin(path) {
         return read_log_from(path, std::io::stdin().lock(), 0, opts, BLOCK);
     }
+    if let Some(text) = super::builtin::lookup(path) {
+        return read_log_from(path, text.as_bytes(), text.len() as u64, opts, BLOCK);
+    }
     let file = std::fs::File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
         source,

@@ -4,6 +4,7 @@
 //! column. Every output is written to a temporary file beside its target
 //! and then renamed, so a failed run never leaves a half-written file.
 
+pub mod builtin;
 pub mod log;
 pub mod output;
 pub mod paper;
@@ -91,8 +92,8 @@ pub fn is_stdin(path: &Path) -> bool {
 /// The most bytes a text input (problem file, table, sidecar, calibration) may have.
 pub const MAX_TEXT_BYTES: u64 = 256 << 20;
 
-/// Reads a whole input as bytes, once (`-`: the standard input), refusing one
-/// longer than [`MAX_TEXT_BYTES`].
+/// Reads a whole input as bytes, once (`-`: the standard input; a
+/// [`builtin`] path: the compiled-in copy), refusing one longer than [`MAX_TEXT_BYTES`].
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
@@ -106,6 +107,9 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, IoError> {
         path: path.to_path_buf(),
         source,
     };
+    if let Some(text) = builtin::lookup(path) {
+        return Ok(text.as_bytes().to_vec());
+    }
     let mut out = Vec::new();
     let n = if is_stdin(path) {
         std::io::stdin()

@@ -265,14 +265,68 @@ impl Default for OutputSet {
     }
 }
 
-/// A fresh run id: the time (ns since 1970, hex), the process id and a counter.
+/// The UTC calendar date and time of `secs` seconds since 1970 (proleptic Gregorian).
+fn civil(secs: u64) -> [u64; 6] {
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Howard Hinnant's days-to-civil, for days since 1970-01-01.
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    [
+        y as u64,
+        m as u64,
+        d as u64,
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60,
+    ]
+}
+
+/// A time as ISO 8601 UTC, `2026-12-13T20:31:28Z`.
+///
+/// ```
+/// use std::time::{Duration, UNIX_EPOCH};
+/// let t = UNIX_EPOCH + Duration::from_secs(1_796_500_288);
+/// assert_eq!(dockcal::io::output::utc_iso(t), "2026-12-05T19:51:28Z");
+/// ```
+pub fn utc_iso(t: std::time::SystemTime) -> String {
+    let s = t
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let [y, mo, d, h, mi, se] = civil(s);
+    format!("{y:04}-{mo:02}-{d:02}T{h:02}:{mi:02}:{se:02}Z")
+}
+
+/// A fresh run id: the UTC time to the second and a short hash (8 hex digits) of the
+/// time in nanoseconds, the process id and a counter, `20261213T203128Z-1a2b3c4d`.
 fn new_run_id() -> String {
     static COUNT: AtomicU64 = AtomicU64::new(0);
-    let ns = std::time::SystemTime::now()
+    let now = std::time::SystemTime::now();
+    let ns = now
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
     let k = COUNT.fetch_add(1, Ordering::Relaxed);
-    format!("{ns:x}-{:x}-{k}", std::process::id())
+    // FNV-1a over the three numbers.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let bytes = ns
+        .to_le_bytes()
+        .into_iter()
+        .chain(std::process::id().to_le_bytes())
+        .chain(k.to_le_bytes());
+    for b in bytes {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    let stamp: String = utc_iso(now)
+        .chars()
+        .filter(|c| *c != '-' && *c != ':')
+        .collect();
+    format!("{stamp}-{:08x}", (h ^ (h >> 32)) as u32)
 }
 
 impl OutputSet {
@@ -377,6 +431,70 @@ impl OutputSet {
             t.bytes = Some(bytes);
         }
         Ok(())
+    }
+
+    /// Removes every declared target that exists now and has not been staged
+    /// (a previous run's files), so that a failure from here on leaves none of
+    /// them behind to be taken for this run's; returns the files removed. Only
+    /// regular files are declared, never an input, so nothing else is touched.
+    ///
+    /// ```
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let old = dir.path().join("table.csv");
+    /// std::fs::write(&old, "previous run").unwrap();
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// set.declare(&old).unwrap();
+    /// assert_eq!(set.remove_existing().unwrap(), vec![old.clone()]);
+    /// assert!(!old.exists());
+    /// ```
+    pub fn remove_existing(&mut self) -> Result<Vec<PathBuf>, OutputError> {
+        let mut removed = Vec::new();
+        for t in self.targets.iter().filter(|t| t.bytes.is_none()) {
+            let p = &t.id.shown;
+            check_target(p)?;
+            match std::fs::remove_file(p) {
+                Ok(()) => removed.push(p.clone()),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(source) => {
+                    return Err(OutputError::Write {
+                        path: p.clone(),
+                        renamed: 0,
+                        source,
+                    })
+                }
+            }
+        }
+        Ok(removed)
+    }
+
+    /// The content staged for `path`, if any (so that one output can be made from others
+    /// of the same set before they are written).
+    ///
+    /// ```
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// let p = std::path::Path::new("x/a.txt");
+    /// set.stage(p, b"1".to_vec()).unwrap();
+    /// assert_eq!(set.staged(p), Some(&b"1"[..]));
+    /// assert_eq!(set.staged(std::path::Path::new("x/b.txt")), None);
+    /// ```
+    pub fn staged(&self, path: &Path) -> Option<&[u8]> {
+        let id = file_id(path);
+        self.targets
+            .iter()
+            .find(|t| t.id.same(&id))
+            .and_then(|t| t.bytes.as_deref())
+    }
+
+    /// Whether `path` is a target already declared.
+    ///
+    /// ```
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// set.declare(std::path::Path::new("x/a.csv")).unwrap();
+    /// assert!(set.is_declared(std::path::Path::new("x/./a.csv")));
+    /// ```
+    pub fn is_declared(&self, path: &Path) -> bool {
+        let id = file_id(path);
+        self.targets.iter().any(|t| t.id.same(&id))
     }
 
     /// What declaring found worth telling (stale temporaries removed or left).

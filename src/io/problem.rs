@@ -140,6 +140,9 @@ pub struct Problem {
     /// The attitude instrument's stated noise per axis, yaw, roll, pitch (rad)
     /// (`[instrument]`, `noise_arcsec`); `None` where absent.
     pub instrument_noise: Option<[f64; 3]>,
+    /// What reading the file found worth telling (a `[paper]` table missing, replaced by
+    /// the built-in copy).
+    pub notes: Vec<String>,
 }
 
 struct Checker<'a> {
@@ -581,10 +584,46 @@ fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
     })
 }
 
+/// A `[paper]` table's path, resolved against the problem file's folder; a file that is
+/// not there is replaced by the built-in copy of the same name, with a note (none for the
+/// built-in problem itself).
+fn paper_table(
+    problem: &Path,
+    base: &Path,
+    key: &str,
+    given: &str,
+    notes: &mut Vec<String>,
+) -> PathBuf {
+    let resolved = base.join(given);
+    let builtin = super::builtin::is_builtin(&resolved);
+    if !builtin && resolved.exists() {
+        return resolved;
+    }
+    let file = Path::new(given)
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    match super::builtin::paper_table(&file) {
+        Some(b) => {
+            if !builtin {
+                notes.push(format!(
+                    "{}: [paper] {key} = \"{given}\": {} does not exist; using the built-in copy of the paper's {file}",
+                    problem.display(),
+                    resolved.display()
+                ));
+            }
+            b
+        }
+        None => resolved,
+    }
+}
+
 impl Problem {
-    /// Reads and validates a problem file.
+    /// Reads and validates a problem file; `paper-rig` names the built-in one
+    /// ([`super::builtin`]).
     pub fn load(path: &Path) -> Result<Problem, IoError> {
-        Self::parse(path, &super::read_text(path)?)
+        let path = super::builtin::problem_path(path);
+        Self::parse(&path, &super::read_text(&path)?)
     }
 
     /// Validates problem-file text; `path` names it in errors and anchors relative paths.
@@ -603,14 +642,20 @@ impl Problem {
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let instrument_noise = c.instrument(&raw.instrument)?;
         let base = path.parent().unwrap_or(Path::new("."));
+        let mut notes = Vec::new();
+        let mut table =
+            |key: &str, p: Option<String>| p.map(|p| paper_table(path, base, key, &p, &mut notes));
+        let table2 = table("table2", raw.paper.table2);
+        let table3 = table("table3", raw.paper.table3);
         Ok(Problem {
             path: path.to_path_buf(),
             rig,
-            table2: raw.paper.table2.map(|p| base.join(p)),
-            table3: raw.paper.table3.map(|p| base.join(p)),
+            table2,
+            table3,
             compensation,
             capture,
             instrument_noise,
+            notes,
         })
     }
 }

@@ -42,7 +42,7 @@ pub struct Args {
     /// The calibration JSON (from `dockcal calibrate`).
     calibration: PathBuf,
     /// Problem file (envelope, joint range, compensation settings).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// The table to write (CSV); its sidecar goes beside it as .json.
     #[arg(long, default_value = "out/compensation.csv")]
@@ -408,7 +408,7 @@ pub struct VerifyArgs {
     #[arg(long)]
     log: Option<PathBuf>,
     /// Problem file (envelope, joint range, verification density).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder for verify.json and verify_heatmaps.svg.
     #[arg(long, default_value = "out")]

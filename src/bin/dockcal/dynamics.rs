@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args)]
 pub struct Args {
     /// Problem file (constants and `[capture]` settings).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder; results go to DIR/dynamics/.
     #[arg(long, default_value = "out")]

@@ -17,7 +17,7 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct Args {
     /// Problem file (envelope, tolerance d, the paper's tables).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder.
     #[arg(long, default_value = "out")]

@@ -6,6 +6,7 @@ mod calibrate;
 mod compensate;
 mod dynamics;
 mod errors;
+mod report;
 mod run;
 mod simulate;
 
@@ -40,6 +41,8 @@ enum Command {
     Run(run::Args),
     /// The capture dynamics of the paper's Sections 2-3 for the 24 groups (the role of Table 2).
     Dynamics(dynamics::Args),
+    /// Write the HTML report of an output folder (DIR/report.html).
+    Report(report::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -95,12 +98,17 @@ pub fn print_notes(set: &OutputSet) {
     }
 }
 
-/// The inputs a problem file names (the paper's tables).
+/// The inputs a problem file names (the paper's tables; not the built-in ones), after
+/// printing the notes reading it left (a missing table replaced by the built-in copy).
 pub fn problem_inputs(p: &dockcal::io::Problem) -> Vec<&Path> {
+    for n in &p.notes {
+        eprintln!("note: {n}");
+    }
     p.table2
         .iter()
         .chain(&p.table3)
         .map(|x| x.as_path())
+        .filter(|x| !dockcal::io::builtin::is_builtin(x))
         .collect()
 }
 
@@ -220,6 +228,7 @@ fn main() -> ExitCode {
         Command::CheckTable(a) => compensate::run_check(a).map(|()| 0),
         Command::Run(a) => run::run(a),
         Command::Dynamics(a) => dynamics::run(a),
+        Command::Report(a) => report::run(a).map(|()| 0),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -20,7 +20,7 @@ pub enum Poses {
 #[derive(clap::Args)]
 pub struct Args {
     /// Problem file (envelope and groups).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Which poses the log visits.
     #[arg(long, value_enum, default_value = "grid")]

@@ -1,0 +1,670 @@
+//! The run report: one self-contained HTML file for the test record.
+//!
+//! [`render`] turns the files of an output folder (`run.json`,
+//! `calibration.json`, the table's sidecar, `verify.json` and the SVG
+//! figures, read by the caller) into one HTML page: inline CSS and SVG, no
+//! script, no external reference at all, so it opens offline and can be
+//! attached to a test record. Each part is optional: a folder written by
+//! `compensate` and `verify` alone gets the sections it has, and says which
+//! are missing. [`RunRecord`] is `run.json`, the run's own record.
+//! [`sha256_hex`] hashes the inputs it names.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// An input of a run as `run.json` records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunInput {
+    /// The path given (`builtin:...` for a file compiled into dockcal).
+    pub path: String,
+    /// SHA-256 of its bytes (hex); `None` for the standard input.
+    pub sha256: Option<String>,
+    /// Its size (bytes); `None` for the standard input.
+    pub bytes: Option<u64>,
+}
+
+/// `run.json`: what a `dockcal run` did, and the files it wrote.
+///
+/// ```
+/// use dockcal::report::{RunInput, RunRecord};
+/// let r = RunRecord {
+///     run_id: "20261213T203128Z-1a2b3c4d".into(),
+///     dockcal_version: "0.1.0".into(),
+///     command: "dockcal run".into(),
+///     finished_utc: "2026-12-13T20:31:30Z".into(),
+///     log: RunInput { path: "builtin:data/sample-rig-log.csv".into(), sha256: Some("ab".into()), bytes: Some(2) },
+///     problem: RunInput { path: "builtin:problems/paper-rig.toml".into(), sha256: None, bytes: None },
+///     files: vec!["out/calibration.json".into()],
+///     notes: vec![],
+/// };
+/// let back: RunRecord = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+/// assert_eq!(back, r);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The run id, `YYYYMMDDTHHMMSSZ-HASH8` (UTC time, short hash), the same as the table's
+    /// `# run_id:` line and its sidecar's `run_id`.
+    pub run_id: String,
+    /// The dockcal version that ran.
+    pub dockcal_version: String,
+    /// The command line.
+    pub command: String,
+    /// When the run finished computing (UTC, ISO 8601).
+    pub finished_utc: String,
+    /// The rig log.
+    pub log: RunInput,
+    /// The problem file.
+    pub problem: RunInput,
+    /// Every file the run wrote (this one last).
+    pub files: Vec<String>,
+    /// What the run found worth telling (previous files removed, built-in tables used).
+    #[serde(default)]
+    pub notes: Vec<String>,
+}
+
+const K: [u32; 64] = [
+    0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5,
+    0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174,
+    0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da,
+    0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967,
+    0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85,
+    0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070,
+    0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+    0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7, 0xc67178f2,
+];
+
+fn sha256_block(h: &mut [u32; 8], block: &[u8]) {
+    let mut w = [0u32; 64];
+    for (i, c) in block.chunks(4).enumerate() {
+        w[i] = u32::from_be_bytes([c[0], c[1], c[2], c[3]]);
+    }
+    for i in 16..64 {
+        let s0 = w[i - 15].rotate_right(7) ^ w[i - 15].rotate_right(18) ^ (w[i - 15] >> 3);
+        let s1 = w[i - 2].rotate_right(17) ^ w[i - 2].rotate_right(19) ^ (w[i - 2] >> 10);
+        w[i] = w[i - 16]
+            .wrapping_add(s0)
+            .wrapping_add(w[i - 7])
+            .wrapping_add(s1);
+    }
+    let mut v = *h;
+    for i in 0..64 {
+        let s1 = v[4].rotate_right(6) ^ v[4].rotate_right(11) ^ v[4].rotate_right(25);
+        let ch = (v[4] & v[5]) ^ (!v[4] & v[6]);
+        let t1 = v[7]
+            .wrapping_add(s1)
+            .wrapping_add(ch)
+            .wrapping_add(K[i])
+            .wrapping_add(w[i]);
+        let s0 = v[0].rotate_right(2) ^ v[0].rotate_right(13) ^ v[0].rotate_right(22);
+        let maj = (v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]);
+        let t2 = s0.wrapping_add(maj);
+        v = [
+            t1.wrapping_add(t2),
+            v[0],
+            v[1],
+            v[2],
+            v[3].wrapping_add(t1),
+            v[4],
+            v[5],
+            v[6],
+        ];
+    }
+    for (a, b) in h.iter_mut().zip(v) {
+        *a = a.wrapping_add(b);
+    }
+}
+
+/// The SHA-256 of `bytes`, as 64 lowercase hex digits (FIPS 180-4).
+///
+/// ```
+/// assert_eq!(
+///     dockcal::report::sha256_hex(b"abc"),
+///     "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+/// );
+/// ```
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    let mut h: [u32; 8] = [
+        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab,
+        0x5be0cd19,
+    ];
+    let mut chunks = bytes.chunks_exact(64);
+    for b in &mut chunks {
+        sha256_block(&mut h, b);
+    }
+    let rest = chunks.remainder();
+    let mut tail = rest.to_vec();
+    tail.push(0x80);
+    while tail.len() % 64 != 56 {
+        tail.push(0);
+    }
+    tail.extend_from_slice(&((bytes.len() as u64).wrapping_mul(8)).to_be_bytes());
+    for b in tail.chunks(64) {
+        sha256_block(&mut h, b);
+    }
+    h.iter().map(|x| format!("{x:08x}")).collect()
+}
+
+/// The files of an output folder the report is made from (each `None` when absent).
+#[derive(Debug, Clone, Default)]
+pub struct ReportFiles {
+    /// The folder, as the user named it.
+    pub folder: String,
+    /// `run.json`.
+    pub run: Option<RunRecord>,
+    /// `calibration.json`.
+    pub calibration: Option<Value>,
+    /// The table's sidecar, `compensation.json`.
+    pub sidecar: Option<Value>,
+    /// `verify.json`.
+    pub verify: Option<Value>,
+    /// `residuals.svg`.
+    pub residuals_svg: Option<String>,
+    /// `verify_heatmaps.svg`.
+    pub heatmaps_svg: Option<String>,
+    /// The table file's name, for the next steps.
+    pub table: String,
+}
+
+/// `s` with `&`, `<`, `>`, `"` and `'` escaped for HTML text and attributes.
+///
+/// ```
+/// assert_eq!(dockcal::report::escape("a<b & \"c\""), "a&lt;b &amp; &quot;c&quot;");
+/// ```
+pub fn escape(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+/// An SVG document made fit to sit inside HTML: the XML prolog, comments and the
+/// namespace attributes (which name URLs, though nothing is loaded from them) dropped.
+///
+/// ```
+/// let s = dockcal::report::inline_svg("<?xml version=\"1.0\"?>\n<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"2\"><rect/></svg>");
+/// assert_eq!(s, "<svg width=\"2\"><rect/></svg>");
+/// ```
+pub fn inline_svg(svg: &str) -> String {
+    let start = svg.find("<svg").unwrap_or(0);
+    let mut s = svg[start..].to_string();
+    for attr in ["xmlns", "xmlns:xlink", "xmlns:svg"] {
+        while let Some(k) = s.find(&format!(" {attr}=\"")) {
+            let v = k + attr.len() + 3;
+            let Some(end) = s[v..].find('"') else { break };
+            s.replace_range(k..v + end + 1, "");
+        }
+    }
+    while let (Some(a), Some(b)) = (s.find("<!--"), s.find("-->")) {
+        if b < a {
+            break;
+        }
+        s.replace_range(a..b + 3, "");
+    }
+    s
+}
+
+fn num(v: &Value, digits: usize) -> String {
+    v.as_f64()
+        .map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
+}
+
+fn axis3(v: &Value) -> [Value; 3] {
+    match v {
+        Value::Array(a) if a.len() == 3 => [a[0].clone(), a[1].clone(), a[2].clone()],
+        Value::Object(o) => ["yaw", "roll", "pitch"].map(|k| o.get(k).cloned().unwrap_or_default()),
+        _ => [Value::Null, Value::Null, Value::Null],
+    }
+}
+
+const AXES: [&str; 3] = ["yaw γ", "roll α", "pitch β"];
+
+const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}\
+h1{font-size:1.5em}h2{border-bottom:2px solid #369;padding-bottom:.2em;margin-top:1.6em}\
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:.25em .6em;text-align:right}\
+th{background:#eef}td.l,th.l{text-align:left}.warn{background:#fff3cd;border-left:4px solid #e0a800;padding:.4em .8em;margin:.3em 0}\
+.ok{background:#e8f5e9;border-left:4px solid #43a047;padding:.4em .8em;margin:.3em 0}\
+.big{font-size:1.25em}figure{margin:.5em 0;overflow-x:auto}figure svg{max-width:100%;height:auto}\
+code{background:#f4f4f4;padding:0 .2em}pre{background:#f4f4f4;padding:.6em;overflow-x:auto}";
+
+/// Renders the report: one self-contained HTML page with the sections
+/// `calibration`, `compensation`, `verification`, `inputs` and `next` (their
+/// element ids). `run_id` names the run (from `run.json` when there is one).
+///
+/// ```
+/// let f = dockcal::report::ReportFiles { folder: "out".into(), ..Default::default() };
+/// let html = dockcal::report::render(&f);
+/// assert!(html.starts_with("<!DOCTYPE html>") && html.contains("id=\"calibration\""));
+/// assert!(!html.contains("http"));
+/// ```
+pub fn render(f: &ReportFiles) -> String {
+    let run_id = f
+        .run
+        .as_ref()
+        .map_or("(no run.json: not made by `dockcal run`)", |r| {
+            r.run_id.as_str()
+        });
+    let mut h = String::new();
+    h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
+    h.push_str(&format!(
+        "<title>dockcal report {}</title><style>{STYLE}</style></head><body>\n",
+        escape(run_id)
+    ));
+    h.push_str(&format!(
+        "<h1>dockcal report: {}</h1><p>run <code>{}</code>{}</p>\n",
+        escape(&f.folder),
+        escape(run_id),
+        f.run.as_ref().map_or(String::new(), |r| format!(
+            ", finished {} UTC, dockcal {}",
+            escape(&r.finished_utc),
+            escape(&r.dockcal_version)
+        ))
+    ));
+    h.push_str(&summary_section(f));
+    h.push_str(&calibration_section(f));
+    h.push_str(&compensation_section(f));
+    h.push_str(&verification_section(f));
+    h.push_str(&inputs_section(f));
+    h.push_str(&next_section(f));
+    h.push_str("</body></html>\n");
+    h
+}
+
+/// The 95 % bounds on the real rig, before and after, from `verify.json` or the sidecar.
+fn bounds(f: &ReportFiles) -> Option<&Value> {
+    f.verify
+        .as_ref()
+        .map(|v| &v["model"])
+        .or_else(|| f.sidecar.as_ref().map(|s| &s["verified"]))
+}
+
+fn summary_section(f: &ReportFiles) -> String {
+    let Some(b) = bounds(f) else {
+        return String::new();
+    };
+    let (before, after) = (
+        axis3(&b["confidence95_before_arcsec"]),
+        axis3(&b["confidence95_worst_arcsec"]),
+    );
+    let mut h = String::from("<p class=\"big\">Expected on the real rig (worst |error| over the envelope, 95 % confidence over the calibration's uncertainty): ");
+    let parts: Vec<String> = (0..3)
+        .map(|k| {
+            format!(
+                "{} {}″ → <b>{}″</b>",
+                AXES[k],
+                num(&before[k], 2),
+                num(&after[k], 2)
+            )
+        })
+        .collect();
+    h.push_str(&parts.join("; "));
+    h.push_str("</p>\n");
+    h
+}
+
+fn missing(what: &str, file: &str) -> String {
+    format!("<p class=\"warn\">No {what}: <code>{file}</code> is not in this folder.</p>\n")
+}
+
+fn calibration_section(f: &ReportFiles) -> String {
+    let mut h = String::from("<section id=\"calibration\"><h2>Calibration</h2>\n");
+    let Some(c) = &f.calibration else {
+        h.push_str(&missing("calibration", "calibration.json"));
+        h.push_str("</section>\n");
+        return h;
+    };
+    h.push_str(&format!(
+        "<p>{} rows, model <code>{}</code>, loss <code>{}</code>, status <b>{}</b>, condition number {}.</p>\n",
+        num(&c["n_rows"], 0),
+        escape(c["model"].as_str().unwrap_or("?")),
+        escape(c["loss"].as_str().unwrap_or("?")),
+        escape(c["status"].as_str().unwrap_or("?")),
+        num(&c["identifiability"]["condition_number"], 1)
+    ));
+    h.push_str(&terms_table(c));
+    h.push_str(&correlation_table(c));
+    let rms = axis3(&c["residual_rms_arcsec"]);
+    h.push_str(&format!(
+        "<p>Residual RMS: yaw {}″, roll {}″, pitch {}″; {} outliers flagged.</p>\n",
+        num(&rms[0], 3),
+        num(&rms[1], 3),
+        num(&rms[2], 3),
+        c["outliers"].as_array().map_or(0, Vec::len)
+    ));
+    let warnings = c["warnings"].as_array().cloned().unwrap_or_default();
+    if warnings.is_empty() {
+        h.push_str("<p class=\"ok\">No calibration warnings.</p>\n");
+    }
+    for w in warnings {
+        h.push_str(&format!(
+            "<p class=\"warn\">warning: {}</p>\n",
+            escape(w.as_str().unwrap_or(""))
+        ));
+    }
+    match &f.residuals_svg {
+        Some(svg) => h.push_str(&format!("<figure>{}</figure>\n", inline_svg(svg))),
+        None => h.push_str(&missing("residual plot", "residuals.svg")),
+    }
+    h.push_str("</section>\n");
+    h
+}
+
+const TERMS: [(&str, &str); 5] = [
+    ("delta1", "δ₁ (yaw axis tilt)"),
+    ("delta2", "δ₂ (yaw axis tilt)"),
+    ("bias_psi", "Δψ (yaw joint zero)"),
+    ("bias_theta", "Δθ (tilt joint zero)"),
+    ("bias_phi", "Δφ (third joint zero)"),
+];
+
+fn terms_table(c: &Value) -> String {
+    let mut h = String::from("<table><tr><th class=\"l\">term</th><th>estimate (″)</th><th>± 1σ (″)</th><th class=\"l\"></th></tr>\n");
+    for (k, label) in TERMS {
+        let p = &c["parameters"][k];
+        h.push_str(&format!(
+            "<tr><td class=\"l\">{label}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td></tr>\n",
+            num(&p["value_arcsec"], 3),
+            num(&p["std_arcsec"], 3),
+            if p["fixed"].as_bool() == Some(true) {
+                "fixed"
+            } else {
+                ""
+            }
+        ));
+    }
+    h.push_str("</table>\n");
+    h
+}
+
+fn correlation_table(c: &Value) -> String {
+    let Some(rows) = c["correlation"].as_array() else {
+        return String::new();
+    };
+    let mut h = String::from("<p>Correlations of the estimates:</p><table><tr><th></th>");
+    for (k, _) in TERMS {
+        h.push_str(&format!("<th>{k}</th>"));
+    }
+    h.push_str("</tr>\n");
+    for ((k, _), row) in TERMS.iter().zip(rows) {
+        h.push_str(&format!("<tr><th class=\"l\">{k}</th>"));
+        for v in row.as_array().into_iter().flatten() {
+            let strong = v
+                .as_f64()
+                .is_some_and(|x| x.abs() > 0.9 && x.abs() < 0.999_999);
+            h.push_str(&format!(
+                "<td{}>{}</td>",
+                if strong {
+                    " style=\"background:#fdd\""
+                } else {
+                    ""
+                },
+                num(v, 3)
+            ));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table>\n");
+    h
+}
+
+fn stats_rows(rows: &[(&str, &Value)]) -> String {
+    let mut h = String::from("<table><tr><th class=\"l\"></th><th>worst yaw (″)</th><th>worst roll (″)</th><th>worst pitch (″)</th><th>RMS yaw</th><th>RMS roll</th><th>RMS pitch</th></tr>\n");
+    for (label, s) in rows {
+        let (w, r) = (axis3(&s["worst_arcsec"]), axis3(&s["rms_arcsec"]));
+        h.push_str(&format!("<tr><td class=\"l\">{label}</td>"));
+        for x in w.iter().chain(&r) {
+            h.push_str(&format!("<td>{}</td>", num(x, 4)));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table>\n");
+    h
+}
+
+fn compensation_section(f: &ReportFiles) -> String {
+    let mut h = String::from("<section id=\"compensation\"><h2>Compensation</h2>\n");
+    if let Some(b) = bounds(f) {
+        let (before, after) = (
+            axis3(&b["confidence95_before_arcsec"]),
+            axis3(&b["confidence95_worst_arcsec"]),
+        );
+        h.push_str("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty.</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
+        for k in 0..3 {
+            let cut = match (before[k].as_f64(), after[k].as_f64()) {
+                (Some(b), Some(a)) if a > 0.0 => format!("{:.1}×", b / a),
+                _ => "–".into(),
+            };
+            h.push_str(&format!(
+                "<tr><td class=\"l\">{}</td><td>{}</td><td><b>{}</b></td><td>{cut}</td></tr>\n",
+                AXES[k],
+                num(&before[k], 3),
+                num(&after[k], 3)
+            ));
+        }
+        h.push_str("</table>\n");
+        h.push_str(&binding(b));
+    }
+    match &f.sidecar {
+        Some(s) => {
+            let g = &s["grid"];
+            h.push_str(&format!(
+                "<p>Table <code>{}</code>: {} × {} nodes over ψ × θ, objective <code>{}</code>, largest offset {}°, largest neighbour step {}°; {}; {}.</p>\n",
+                escape(s["table"].as_str().unwrap_or("?")),
+                g["psi_deg"].as_array().map_or(0, Vec::len),
+                g["theta_deg"].as_array().map_or(0, Vec::len),
+                escape(s["solver"]["objective"].as_str().unwrap_or("?")),
+                num(&s["verified"]["max_offset_deg"], 5),
+                num(&s["verified"]["max_step_deg"], 5),
+                escape(s["sign_convention"].as_str().unwrap_or("")),
+                escape(s["interpolation"].as_str().unwrap_or(""))
+            ));
+            for n in s["solver"]["baseline_notes"]
+                .as_array()
+                .into_iter()
+                .flatten()
+            {
+                h.push_str(&format!(
+                    "<p class=\"warn\">baseline: {}</p>\n",
+                    escape(n.as_str().unwrap_or(""))
+                ));
+            }
+        }
+        None => h.push_str(&missing("table sidecar", "compensation.json")),
+    }
+    match &f.heatmaps_svg {
+        Some(svg) => h.push_str(&format!("<figure>{}</figure>\n", inline_svg(svg))),
+        None => h.push_str(&missing("heatmaps", "verify_heatmaps.svg")),
+    }
+    h.push_str("</section>\n");
+    h
+}
+
+/// Where the joint range binds, and the floor it leaves there.
+fn binding(b: &Value) -> String {
+    let pts = b["binding"].as_array().cloned().unwrap_or_default();
+    if pts.is_empty() {
+        return "<p class=\"ok\">The joint range binds nowhere: every command stays inside it.</p>\n".into();
+    }
+    let mut h = String::new();
+    for joint in ["psi", "theta", "phi"] {
+        let at: Vec<&Value> = pts
+            .iter()
+            .filter(|p| p["joint"].as_str() == Some(joint))
+            .collect();
+        if at.is_empty() {
+            continue;
+        }
+        let span = |k: &str| {
+            at.iter()
+                .filter_map(|p| p[k].as_f64())
+                .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
+        };
+        let (p, t) = (span("psi_deg"), span("theta_deg"));
+        h.push_str(&format!(
+            "<p class=\"warn\">The {joint} joint range binds at {} points (ψ {:.2}…{:.2}°, θ {:.2}…{:.2}°).</p>\n",
+            at.len(), p.0, p.1, t.0, t.1
+        ));
+    }
+    let fl = axis3(&b["binding_floor_arcsec"]);
+    h.push_str(&format!(
+        "<p>Floor the joint range leaves there (model-only worst with the table): yaw {}″, roll {}″, pitch {}″.</p>\n",
+        num(&fl[0], 4), num(&fl[1], 4), num(&fl[2], 4)
+    ));
+    h
+}
+
+fn verification_section(f: &ReportFiles) -> String {
+    let mut h = String::from("<section id=\"verification\"><h2>Verification</h2>\n");
+    let Some(b) = bounds(f) else {
+        h.push_str(&missing("verification", "verify.json"));
+        h.push_str("</section>\n");
+        return h;
+    };
+    let pts = axis3(&b["points"]);
+    h.push_str(&format!(
+        "<p>Model-only (how well the table matches the fitted model), the exact model on {} × {} points:</p>\n",
+        num(&pts[0], 0),
+        num(&pts[1], 0)
+    ));
+    h.push_str(&stats_rows(&[
+        ("before (no table)", &b["before"]),
+        ("after (table)", &b["after"]),
+    ]));
+    let worse = b["worse"].as_array().cloned().unwrap_or_default();
+    let mut any = false;
+    for (k, w) in worse.iter().enumerate().take(3) {
+        if w["points"].as_u64().unwrap_or(0) > 0 {
+            any = true;
+            h.push_str(&format!(
+                "<p class=\"warn\">The table makes {} worse than no table (by more than 0.01″) at {} points, by up to {}″.</p>\n",
+                AXES[k],
+                w["points"],
+                num(&w["max_arcsec"], 4)
+            ));
+        }
+    }
+    if !any {
+        h.push_str(
+            "<p class=\"ok\">No axis is made worse than no table anywhere (beyond 0.01″).</p>\n",
+        );
+    }
+    h.push_str(&measured(f));
+    h.push_str("</section>\n");
+    h
+}
+
+fn measured(f: &ReportFiles) -> String {
+    let Some(m) = f
+        .verify
+        .as_ref()
+        .map(|v| &v["measured"])
+        .filter(|m| !m.is_null())
+    else {
+        return "<p>No measured log yet: the figures above are predictions. Measure with the table applied and run <code>dockcal verify --log</code> (below).</p>\n".into();
+    };
+    let mut h = format!(
+        "<h3>Measured with the table applied ({} rows)</h3>\n",
+        num(&m["n_rows"], 0)
+    );
+    h.push_str(&stats_rows(&[
+        ("predicted, no table", &m["predicted_before"]),
+        ("predicted, with table", &m["predicted_after"]),
+        ("measured, with table", &m["measured_after"]),
+    ]));
+    if m["table_seems_not_applied"].as_bool() == Some(true) {
+        h.push_str("<p class=\"warn\">The measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?</p>\n");
+    }
+    h
+}
+
+fn inputs_section(f: &ReportFiles) -> String {
+    let mut h = String::from("<section id=\"inputs\"><h2>Inputs</h2>\n");
+    let Some(r) = &f.run else {
+        h.push_str(&missing("run record", "run.json"));
+        h.push_str("</section>\n");
+        return h;
+    };
+    h.push_str("<table><tr><th class=\"l\"></th><th class=\"l\">file</th><th class=\"l\">SHA-256</th><th>bytes</th></tr>\n");
+    for (label, i) in [("rig log", &r.log), ("problem", &r.problem)] {
+        h.push_str(&format!(
+            "<tr><td class=\"l\">{label}</td><td class=\"l\"><code>{}</code></td><td class=\"l\"><code>{}</code></td><td>{}</td></tr>\n",
+            escape(&i.path),
+            escape(i.sha256.as_deref().unwrap_or("(standard input: not hashed)")),
+            i.bytes.map_or("–".into(), |b| b.to_string())
+        ));
+    }
+    h.push_str("</table>\n");
+    h.push_str(&format!(
+        "<p>Command: <code>{}</code><br>dockcal {} · run <code>{}</code></p>\n<p>Files written:</p><ul>\n",
+        escape(&r.command),
+        escape(&r.dockcal_version),
+        escape(&r.run_id)
+    ));
+    for file in &r.files {
+        h.push_str(&format!("<li><code>{}</code></li>\n", escape(file)));
+    }
+    h.push_str("</ul>\n");
+    for n in &r.notes {
+        h.push_str(&format!("<p class=\"warn\">note: {}</p>\n", escape(n)));
+    }
+    h.push_str("</section>\n");
+    h
+}
+
+fn next_section(f: &ReportFiles) -> String {
+    let dir = &f.folder;
+    let table = if f.table.is_empty() {
+        format!("{dir}/compensation.csv")
+    } else {
+        f.table.clone()
+    };
+    let measured = f.verify.as_ref().is_some_and(|v| !v["measured"].is_null());
+    let mut h = String::from("<section id=\"next\"><h2>What to do next</h2>\n<ol>\n");
+    h.push_str(&format!(
+        "<li>Load <code>{}</code> into the rig controller: for a desired setpoint, command desired + offset, the offsets interpolated bilinearly in (ψ, θ) between the nodes (its sidecar <code>{}</code> gives the grid, units and limits; <code>dockcal check-table {}</code> validates it).</li>\n",
+        escape(&table),
+        escape(&table.replace(".csv", ".json")),
+        escape(&table)
+    ));
+    h.push_str("<li>Measure a log with the table applied: the commanded columns hold the desired setpoints, not the commands sent.</li>\n");
+    h.push_str(&format!(
+        "<li>Check it: <pre>dockcal verify --table {} --calibration {}/calibration.json --log MEASURED.csv --out {}\ndockcal report {}</pre>{}</li>\n",
+        escape(&table),
+        escape(dir),
+        escape(dir),
+        escape(dir),
+        if measured { " (done for this folder: see “Measured with the table applied”)." } else { "" }
+    ));
+    h.push_str("<li>Attach this file to the test record: it holds everything above and loads nothing from elsewhere.</li>\n</ol>\n</section>\n");
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sha256_matches_the_fips_examples() {
+        // FIPS 180-4 / NIST CSRC example values, independent of this code.
+        assert_eq!(
+            sha256_hex(b""),
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+        assert_eq!(
+            sha256_hex(b"abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
+            "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1"
+        );
+        let million = vec![b'a'; 1_000_000];
+        assert_eq!(
+            sha256_hex(&million),
+            "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0"
+        );
+    }
+}

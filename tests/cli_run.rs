@@ -1,0 +1,173 @@
+//! End-to-end tests of `dockcal run` on the real binary: defaults that work in any folder,
+//! the output folder as one set, the files it lists.
+
+mod common;
+use common::*;
+use dockcal::report::RunRecord;
+use std::path::Path;
+
+fn record(dir: &Path) -> RunRecord {
+    let text = std::fs::read_to_string(dir.join("run.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The SHA-256 of a file by the system's `sha256sum` (coreutils), independent of dockcal's.
+fn sha256sum(p: &Path) -> String {
+    let o = std::process::Command::new("sha256sum")
+        .arg(p)
+        .output()
+        .expect("sha256sum (coreutils) runs");
+    assert!(o.status.success());
+    String::from_utf8_lossy(&o.stdout)
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .to_string()
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = walk(dir)
+        .iter()
+        .map(|p| p.strip_prefix(dir).unwrap().display().to_string())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn run_works_in_an_empty_folder_on_the_built_in_problem_and_sample() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = dockcal(tmp.path(), &["run"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = tmp.path().join("out");
+    let r = record(&out);
+    // Every file in the folder is listed, and every listed file is there.
+    let mut listed: Vec<String> = r
+        .files
+        .iter()
+        .map(|f| f.strip_prefix("out/").unwrap().to_string())
+        .collect();
+    listed.sort();
+    assert_eq!(names(&out), listed);
+    for f in [
+        "calibration.json",
+        "compensation.csv",
+        "compensation.json",
+        "verify.json",
+        "verify_heatmaps.svg",
+        "residuals.svg",
+        "report.html",
+        "run.json",
+    ] {
+        assert!(listed.iter().any(|l| l == f), "{f} not in {listed:?}");
+        assert!(stdout(&o).contains(&format!("out/{f}")), "{f} not listed");
+    }
+    assert_eq!(r.files.last().map(String::as_str), Some("out/run.json"));
+    // The inputs are the built-in copies of the repository's files, hashed.
+    assert_eq!(r.log.path, "builtin:data/sample-rig-log.csv");
+    assert_eq!(
+        r.log.sha256.as_deref(),
+        Some(sha256sum(&root().join("data/sample-rig-log.csv")).as_str())
+    );
+    assert_eq!(
+        r.problem.sha256.as_deref(),
+        Some(sha256sum(&root().join("problems/paper-rig.toml")).as_str())
+    );
+    // run.json reads back as it was written.
+    let again = serde_json::to_string_pretty(&r).unwrap();
+    assert_eq!(serde_json::from_str::<RunRecord>(&again).unwrap(), r);
+    // One run id: time to the second and an 8-digit hash, in run.json, the table, its
+    // sidecar and the report.
+    let id = &r.run_id;
+    assert!(
+        id.len() == 25 && id.as_bytes()[8] == b'T' && id.as_bytes()[15] == b'Z',
+        "{id}"
+    );
+    assert!(id[17..].chars().all(|c| c.is_ascii_hexdigit()), "{id}");
+    let table = std::fs::read_to_string(out.join("compensation.csv")).unwrap();
+    assert!(table.contains(&format!("# run_id: {id}")));
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("compensation.json")).unwrap())
+            .unwrap();
+    assert_eq!(side["run_id"], id.as_str());
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains(id.as_str()));
+    // verify.json is a verify report, with the bounds the sidecar carries.
+    let v: dockcal::compensate::VerifyReport =
+        serde_json::from_str(&std::fs::read_to_string(out.join("verify.json")).unwrap()).unwrap();
+    assert_eq!(
+        serde_json::to_value(&v.model).unwrap(),
+        side["verified"],
+        "verify.json and the sidecar disagree"
+    );
+}
+
+#[test]
+fn the_built_in_problem_is_named_paper_rig_and_the_log_default_is_the_sample() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = dockcal(
+        tmp.path(),
+        &["simulate", "--problem", "paper-rig", "--out", "s.csv"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(tmp.path(), &["errors", "--out", "e"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("note:"), "{}", stderr(&o));
+    // A copied problem file whose [paper] paths lead nowhere falls back, with a note.
+    let deep = tmp.path().join("a/b");
+    std::fs::create_dir_all(&deep).unwrap();
+    std::fs::write(deep.join("p.toml"), paper_problem()).unwrap();
+    let o = dockcal(&deep, &["errors", "--problem", "p.toml", "--out", "e"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("note: p.toml: [paper] table2 = \"../data/paper/table2.csv\"")
+            && err.contains("using the built-in copy of the paper's table2.csv")
+            && err.contains("table3"),
+        "{err}"
+    );
+    // The same figures as from the repository's own tables.
+    let here = std::fs::read_to_string(deep.join("e/worst_case.csv")).unwrap();
+    let there = std::fs::read_to_string(tmp.path().join("e/worst_case.csv")).unwrap();
+    let strip = |s: &str| -> String {
+        s.lines()
+            .filter(|l| !l.starts_with('#'))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(strip(&here), strip(&there));
+}
+
+#[test]
+fn a_failed_run_leaves_none_of_the_previous_runs_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = dockcal(tmp.path(), &["run", "--c-header"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = tmp.path().join("out");
+    assert!(record(&out).files.iter().any(|f| f == "out/compensation.h"));
+    assert!(stdout(&o).contains("out/compensation.h"));
+    // Something of the user's in the folder stays.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    // A log that leaves psi undetermined: exit 3.
+    let mut log =
+        String::from("psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
+    for i in 1..=10 {
+        log.push_str(&format!("0,{i},0,0.001,{i}.001,0.002\n"));
+    }
+    std::fs::write(tmp.path().join("psi0only.csv"), log).unwrap();
+    let o = dockcal(tmp.path(), &["run", "psi0only.csv"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("removed the previous run's files from out") && err.contains("compensation.h"),
+        "{err}"
+    );
+    assert_eq!(names(&out), vec!["notes.txt"]);
+    // A run refused before it starts (a bad setting) changes nothing.
+    let o = dockcal(tmp.path(), &["run"]);
+    assert!(o.status.success());
+    let before = names(&out);
+    let o = dockcal(tmp.path(), &["run", "--grid-spacing-deg=0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(names(&out), before);
+}
