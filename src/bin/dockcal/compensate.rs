@@ -458,6 +458,22 @@ fn measured_check(
         m.rms_vs_predicted_before_arcsec[1],
         m.rms_vs_predicted_before_arcsec[2]
     );
+    let cut = |before: f64, after: f64| {
+        if after > 0.0 {
+            format!("{:.1}x", before / after)
+        } else {
+            "-".into()
+        }
+    };
+    let (pb, pa, ma) = (
+        m.predicted_before.worst_arcsec,
+        m.predicted_after.worst_arcsec,
+        m.measured_after.worst_arcsec,
+    );
+    println!(
+        "  worst case cut by the table (predicted without it / with it), predicted vs measured: yaw {} vs {}, roll {} vs {}, pitch {} vs {}",
+        cut(pb[0], pa[0]), cut(pb[0], ma[0]), cut(pb[1], pa[1]), cut(pb[1], ma[1]), cut(pb[2], pa[2]), cut(pb[2], ma[2])
+    );
     if m.table_seems_not_applied {
         eprintln!(
             "warning: {}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",

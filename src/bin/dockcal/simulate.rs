@@ -1,10 +1,13 @@
 //! `dockcal simulate`: a synthetic log of known truth, and its truth JSON.
 
 use anyhow::{bail, Context, Result};
+use dockcal::compensate::CompensationTable;
 use dockcal::io::output::OutputSet;
+use dockcal::io::table::check_table;
 use dockcal::io::{log::log_text, Problem};
+use dockcal::model::JointAngles;
 use dockcal::model::{arcsec_to_rad, ModelKind, Param, PARAM_NAMES};
-use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
+use dockcal::simulate::{PoseSet, SimulationSpec};
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -19,7 +22,7 @@ pub enum Poses {
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Problem file (envelope and groups).
+    /// Problem file (envelope and groups); `paper-rig` (the default) is the built-in one.
     #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Which poses the log visits.
@@ -59,7 +62,11 @@ pub struct Args {
     /// Add the joint errors the capture dynamics leave at each pose (`dockcal dynamics`'s model).
     #[arg(long)]
     dynamics: bool,
-    /// The log to write.
+    /// Measure with this compensation table applied: the commanded columns hold the desired
+    /// setpoints and the controller adds the table's offsets (interpolated as its sidecar says).
+    #[arg(long, value_name = "TABLE.csv")]
+    table: Option<PathBuf>,
+    /// The log to write (default: out/simulated-log.csv).
     #[arg(long, default_value = "out/simulated-log.csv")]
     out: PathBuf,
     /// The truth JSON to write (default: beside the log, `.truth.json`).
@@ -75,12 +82,77 @@ fn truth_path(a: &Args) -> PathBuf {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let mut set = crate::outputs(&[&a.problem], &[&truth_path(&a), &a.out])?;
+    let mut inputs = vec![a.problem.clone()];
+    if let Some(t) = &a.table {
+        inputs.extend([t.clone(), t.with_extension("json"), t.with_extension("h")]);
+    }
+    let refs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let mut set = crate::outputs(&refs, &[&truth_path(&a), &a.out])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let (spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    let table = a.table.as_deref().map(applied_table).transpose()?;
     let t = spec.truth.to_arcsec();
-    write(&a, &spec, noise, t, &problem, set)
+    write(&a, &spec, noise, t, &problem, table.as_ref(), set)
+}
+
+/// A table to apply, read and checked with its sidecar; the offsets are interpolated as the
+/// sidecar says (dockcal's own rule; any other is refused).
+pub struct Applied {
+    table: CompensationTable,
+    note: String,
+}
+
+fn applied_table(path: &std::path::Path) -> Result<Applied> {
+    let (table, sidecar) = check_table(path)?;
+    let rule = dockcal::compensate::sidecar::INTERPOLATION;
+    let note = match &sidecar {
+        Some(s) if s.interpolation != rule || s.sign_convention != dockcal::compensate::sidecar::SIGN_CONVENTION => {
+            return Err(crate::usage(format!(
+                "{}: its sidecar says `interpolation`: \"{}\", `sign_convention`: \"{}\"; dockcal applies only \"{rule}\" and \"{}\"",
+                path.display(),
+                s.interpolation,
+                s.sign_convention,
+                dockcal::compensate::sidecar::SIGN_CONVENTION
+            )))
+        }
+        Some(s) => format!(
+            "# table applied: {} (run {}): {}; {}; the commanded columns hold the desired setpoints",
+            path.display(),
+            s.run_id.as_deref().unwrap_or("unknown"),
+            s.sign_convention,
+            rule
+        ),
+        None => {
+            eprintln!(
+                "note: {}: no sidecar beside it; applying it as dockcal writes tables: {rule}",
+                path.display()
+            );
+            format!(
+                "# table applied: {} (no sidecar): command = desired + offset; {rule}; the commanded columns hold the desired setpoints",
+                path.display()
+            )
+        }
+    };
+    Ok(Applied { table, note })
+}
+
+/// The joint errors of a log measured with `table` applied: the controller adds the
+/// table's offset at each desired setpoint, on top of `other` (the capture dynamics').
+fn with_table(
+    table: Option<&Applied>,
+    poses: &[JointAngles],
+    mut other: Vec<[f64; 3]>,
+) -> Vec<[f64; 3]> {
+    if let Some(t) = table {
+        for (e, p) in other.iter_mut().zip(poses) {
+            let o = t.table.offset_at(p.psi, p.theta);
+            for k in 0..3 {
+                e[k] += o[k];
+            }
+        }
+    }
+    other
 }
 
 fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
@@ -132,14 +204,18 @@ fn write(
     noise: [f64; 3],
     t: [f64; 5],
     problem: &Problem,
+    table: Option<&Applied>,
     mut set: OutputSet,
 ) -> Result<()> {
     let log = if a.dynamics {
         dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
             dockcal::dynamics::joint_errors(&problem.rig, &problem.capture, poses)
+                .map(|e| with_table(table, poses, e))
         })
     } else {
-        simulate(spec, &problem.rig.envelope)
+        dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
+            Ok::<_, std::convert::Infallible>(with_table(table, poses, vec![[0.0; 3]; poses.len()]))
+        })
     }?;
 
     let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
@@ -156,7 +232,9 @@ fn write(
         noise[1],
         noise[2]
     );
-    let text = log_text(&[&header, &truth_line], &log.rows);
+    let mut comments = vec![header.as_str(), truth_line.as_str()];
+    comments.extend(table.map(|t| t.note.as_str()));
+    let text = log_text(&comments, &log.rows);
     let truth_path = truth_path(a);
     let truth = dockcal::simulate::TruthRecord::new(
         spec,
