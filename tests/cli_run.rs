@@ -171,3 +171,50 @@ fn a_failed_run_leaves_none_of_the_previous_runs_files() {
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(names(&out), before);
 }
+
+/// Runs the binary under a pseudo-terminal (util-linux `script`), returning what it showed.
+fn on_a_terminal(dir: &Path, args: &str) -> String {
+    let cmd = format!("{} {args}", env!("CARGO_BIN_EXE_dockcal"));
+    let o = std::process::Command::new("script")
+        .args(["-qec", &cmd, "/dev/null"])
+        .current_dir(dir)
+        .output()
+        .expect("script (util-linux) runs");
+    assert!(o.status.success(), "{}", stderr(&o));
+    stdout(&o)
+}
+
+#[test]
+fn progress_shows_on_a_terminal_unless_quiet_and_never_in_a_pipe() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shown = on_a_terminal(tmp.path(), "dynamics --sensitivity --out a");
+    assert!(shown.contains("/24 groups"), "{shown}");
+    assert!(
+        shown.contains("sensitivity: rerunning the captures"),
+        "{shown}"
+    );
+    let quiet = on_a_terminal(tmp.path(), "--quiet dynamics --out b");
+    assert!(
+        !quiet.contains("/24 groups") && quiet.contains("wrote"),
+        "{quiet}"
+    );
+    // Not a terminal: no bar in stderr.
+    let o = dockcal(
+        tmp.path(),
+        &["dynamics", "--out", "c", "--plot-group", "4,6"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("groups"), "{}", stderr(&o));
+    let o = dockcal(
+        tmp.path(),
+        &["dynamics", "--out", "c", "--plot-group", "4", "6", "-q"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(tmp.path(), &["dynamics", "--out", "d", "--plot-group", "4"]);
+    assert_fails(
+        &o,
+        2,
+        &["--plot-group 4: expected PSI,THETA"],
+        &tmp.path().join("d"),
+    );
+}

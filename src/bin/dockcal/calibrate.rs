@@ -194,8 +194,14 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
             eprintln!("  solver stage {stage}: {iters} iterations, cost {cost:.6e}");
         }
     };
-    let mut rep = calibrate_observed(&log_data.rows, &settings, &mut progress)
-        .with_context(|| format!("calibrating {}", log.display()))?;
+    let pb = if verbose {
+        indicatif::ProgressBar::hidden()
+    } else {
+        crate::spinner("calibrating")
+    };
+    let rep = calibrate_observed(&log_data.rows, &settings, &mut progress);
+    pb.finish_and_clear();
+    let mut rep = rep.with_context(|| format!("calibrating {}", log.display()))?;
     rep.source_log = Some(log.display().to_string());
     if !log_data.skipped.is_empty() {
         rep.warnings

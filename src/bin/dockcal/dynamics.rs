@@ -16,8 +16,8 @@ pub struct Args {
     /// Output folder; results go to DIR/dynamics/.
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// The group whose capture is plotted, as psi,theta (deg).
-    #[arg(long, default_value = "2,8", value_delimiter = ',', num_args = 2)]
+    /// The group whose capture is plotted, as PSI,THETA (deg; `4,6` or `4 6`).
+    #[arg(long, default_value = "2,8", value_delimiter = ',', num_args = 1..=2, value_name = "PSI,THETA")]
     plot_group: Vec<f64>,
     /// Also measure how much the result depends on each assumption.
     #[arg(long)]
@@ -33,15 +33,6 @@ pub struct Args {
 
 /// Exit code when a capture did not complete (README, exit codes).
 const EXIT_INCOMPLETE: u8 = 4;
-
-fn bar(n: usize) -> indicatif::ProgressBar {
-    let pb = indicatif::ProgressBar::new(n as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} groups ({elapsed})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    pb
-}
 
 /// A group's time-history file name.
 fn history_name(setpoint: [f64; 2]) -> String {
@@ -61,7 +52,16 @@ fn declare(a: &Args, problem: &Problem, set: &mut OutputSet) -> Result<()> {
     set.declare(&dir.join("table2.csv"))?;
     set.declare(&dir.join("capture.svg"))?;
     crate::print_notes(set);
-    let (pp, pt) = (a.plot_group[0], a.plot_group[1]);
+    let [pp, pt] = a.plot_group[..] else {
+        return Err(crate::usage(format!(
+            "--plot-group {}: expected PSI,THETA, two angles (deg), such as 4,6",
+            a.plot_group
+                .iter()
+                .map(f64::to_string)
+                .collect::<Vec<_>>()
+                .join(",")
+        )));
+    };
     if !(pp.is_finite() && pt.is_finite()) {
         return Err(crate::usage(format!(
             "--plot-group {pp},{pt}: expected two finite angles (deg)"
@@ -82,8 +82,7 @@ pub fn run(a: Args) -> Result<u8> {
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     declare(&a, &problem, &mut set)?;
-    let pb = bar(problem.rig.groups.len());
-    pb.set_message("capture");
+    let pb = crate::progress_bar(problem.rig.groups.len() as u64, "capture", "groups");
     let t0 = std::time::Instant::now();
     let results = run_groups(&problem.rig, &problem.capture, &|| pb.inc(1))?;
     let secs = t0.elapsed().as_secs_f64();
@@ -141,6 +140,10 @@ pub fn run(a: Args) -> Result<u8> {
 
 /// `--readings`: what each reading of the paper's constants gives, beside Table 2.
 fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Result<()> {
+    let pb =
+        crate::spinner("readings: running the captures with each reading of the paper's constants");
+    let readings = dockcal::dynamics::readings(&problem.rig, &problem.capture);
+    pb.finish_and_clear();
     println!("\nreadings: the largest kinematic errors (deg) each reading of the paper's constants gives");
     println!(
         "  {:<62} {:>9} {:>9} {:>12} {:>10}",
@@ -160,7 +163,7 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
             big(|k| k.dtheta)
         );
     }
-    for r in dockcal::dynamics::readings(&problem.rig, &problem.capture)? {
+    for r in readings? {
         let s = r.summary;
         let band = s.largest_dead_band[0]
             .max(s.largest_dead_band[1])
@@ -399,8 +402,11 @@ fn write_plot(
 
 /// `--sensitivity`: the largest change of any group's error per varied assumption.
 fn print_sensitivity(problem: &Problem, base: &[CaptureResult]) -> Result<()> {
+    let pb = crate::spinner("sensitivity: rerunning the captures with each assumption changed");
+    let varied = sensitivity(&problem.rig, &problem.capture, base);
+    pb.finish_and_clear();
     println!("\nsensitivity: largest change of any group's kinematic error when one assumption changes (deg)");
-    for v in sensitivity(&problem.rig, &problem.capture, base)? {
+    for v in varied? {
         let d = v.largest_change.map(f64::to_degrees);
         println!(
             "  {:<30} dpsi {:.2e}  dtheta {:.2e}  dphi {:.2e}",

@@ -19,8 +19,48 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "dockcal", version, about, long_about = None)]
 struct Cli {
+    /// No progress bars (they go to stderr, and only when it is a terminal).
+    #[arg(long, short, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
+}
+
+/// Whether `--quiet` was given.
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// A progress bar of `n` steps on stderr: hidden with `--quiet` or when stderr is not a terminal.
+pub fn progress_bar(n: u64, msg: &'static str, unit: &str) -> indicatif::ProgressBar {
+    if QUIET.load(std::sync::atomic::Ordering::Relaxed) {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb =
+        indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{msg}} [{{bar:30}}] {{pos}}/{{len}} {unit} ({{elapsed}})"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    pb.set_message(msg);
+    pb
+}
+
+/// A spinner with the elapsed time on stderr, for work of unknown length: hidden with
+/// `--quiet` or when stderr is not a terminal. Finish it before printing.
+pub fn spinner(msg: &'static str) -> indicatif::ProgressBar {
+    if QUIET.load(std::sync::atomic::Ordering::Relaxed) {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+    );
+    pb.set_message(msg);
+    pb.enable_steady_tick(std::time::Duration::from_millis(120));
+    pb
 }
 
 #[derive(Subcommand)]
@@ -219,6 +259,7 @@ fn main() -> ExitCode {
     #[cfg(unix)]
     watch_signals();
     let cli = Cli::parse();
+    QUIET.store(cli.quiet, std::sync::atomic::Ordering::Relaxed);
     let result = match cli.command {
         Command::Errors(a) => errors::run(a).map(|()| 0),
         Command::Simulate(a) => simulate::run(a).map(|()| 0),

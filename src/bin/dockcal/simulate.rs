@@ -208,10 +208,13 @@ fn write(
     mut set: OutputSet,
 ) -> Result<()> {
     let log = if a.dynamics {
-        dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
+        let pb = crate::spinner("simulating the captures at the poses");
+        let log = dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
             dockcal::dynamics::joint_errors(&problem.rig, &problem.capture, poses)
                 .map(|e| with_table(table, poses, e))
-        })
+        });
+        pb.finish_and_clear();
+        log
     } else {
         dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
             Ok::<_, std::convert::Infallible>(with_table(table, poses, vec![[0.0; 3]; poses.len()]))
