@@ -3,6 +3,8 @@
 //! case is computed here from the logs themselves (attitude − ideal attitude at the desired
 //! setpoint), not taken from dockcal's report, and must be cut at least 10×.
 
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 use common::*;
 use dockcal::io::log::{read_log, LogOptions};

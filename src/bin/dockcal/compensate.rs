@@ -459,7 +459,9 @@ fn measured_check(
         m.rms_vs_predicted_before_arcsec[2]
     );
     let cut = |before: f64, after: f64| {
-        if after > 0.0 {
+        if after > 0.0 && before / after >= 100.0 {
+            format!("{:.0}x", before / after)
+        } else if after > 0.0 {
             format!("{:.1}x", before / after)
         } else {
             "-".into()
