@@ -309,6 +309,21 @@ fn summary_section(f: &ReportFiles) -> String {
     h
 }
 
+/// The largest figure the report inlines (bytes); a larger one is named, not inlined.
+pub const MAX_FIGURE_BYTES: usize = 2 << 20;
+
+/// A figure inlined, or a note where it is missing or too large to inline.
+fn figure(svg: Option<&str>, what: &str, file: &str) -> String {
+    match svg {
+        Some(s) if s.len() <= MAX_FIGURE_BYTES => format!("<figure>{}</figure>\n", inline_svg(s)),
+        Some(s) => format!(
+            "<p class=\"warn\">The {what} <code>{file}</code> ({:.1} MB) is too large to inline here; open it beside this report.</p>\n",
+            s.len() as f64 / 1e6
+        ),
+        None => missing(what, file),
+    }
+}
+
 fn missing(what: &str, file: &str) -> String {
     format!("<p class=\"warn\">No {what}: <code>{file}</code> is not in this folder.</p>\n")
 }
@@ -348,10 +363,11 @@ fn calibration_section(f: &ReportFiles) -> String {
             escape(w.as_str().unwrap_or(""))
         ));
     }
-    match &f.residuals_svg {
-        Some(svg) => h.push_str(&format!("<figure>{}</figure>\n", inline_svg(svg))),
-        None => h.push_str(&missing("residual plot", "residuals.svg")),
-    }
+    h.push_str(&figure(
+        f.residuals_svg.as_deref(),
+        "residual plot",
+        "residuals.svg",
+    ));
     h.push_str("</section>\n");
     h
 }
@@ -478,10 +494,11 @@ fn compensation_section(f: &ReportFiles) -> String {
         }
         None => h.push_str(&missing("table sidecar", "compensation.json")),
     }
-    match &f.heatmaps_svg {
-        Some(svg) => h.push_str(&format!("<figure>{}</figure>\n", inline_svg(svg))),
-        None => h.push_str(&missing("heatmaps", "verify_heatmaps.svg")),
-    }
+    h.push_str(&figure(
+        f.heatmaps_svg.as_deref(),
+        "heatmaps",
+        "verify_heatmaps.svg",
+    ));
     h.push_str("</section>\n");
     h
 }

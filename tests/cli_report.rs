@@ -194,3 +194,40 @@ fn the_report_renders_in_headless_chromium() {
     // Both figures made it into the DOM as SVG elements.
     assert_eq!(dom.matches("<svg").count(), 2);
 }
+
+#[test]
+fn the_report_of_a_long_log_stays_small() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = dockcal(
+        d,
+        &[
+            "simulate",
+            "--poses",
+            "random",
+            "--random-poses",
+            "20000",
+            "--out",
+            "long.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(d, &["run", "long.csv"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let svg = std::fs::metadata(d.join("out/residuals.svg"))
+        .unwrap()
+        .len();
+    let html = std::fs::read_to_string(d.join("out/report.html")).unwrap();
+    assert!(
+        svg > 3 << 20,
+        "residuals.svg is {svg} bytes: the case is not tested"
+    );
+    assert_self_contained(&html);
+    assert!(html.contains("every 20th row drawn, and every outlier"));
+    // `report` over the folder cannot redraw the plot: it names it instead of inlining it.
+    let o = dockcal(d, &["report", "out", "--out", "again.html"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let again = std::fs::read_to_string(d.join("again.html")).unwrap();
+    assert_self_contained(&again);
+    assert!(again.contains("<code>residuals.svg</code>") && again.contains("too large to inline"));
+}

@@ -87,11 +87,21 @@ fn gather(
     Ok(f)
 }
 
-/// Stages `DIR/report.html` in a run's set, made from the files staged there.
-pub fn stage_report(set: &mut OutputSet, dir: &Path, path: &Path, run: &RunRecord) -> Result<()> {
-    let f = gather(dir, "compensation.csv", Some(run), |p| {
+/// Stages `DIR/report.html` in a run's set, made from the files staged there (with
+/// `residuals`, a lighter residual plot, in place of `residuals.svg`).
+pub fn stage_report(
+    set: &mut OutputSet,
+    dir: &Path,
+    path: &Path,
+    run: &RunRecord,
+    residuals: Option<String>,
+) -> Result<()> {
+    let mut f = gather(dir, "compensation.csv", Some(run), |p| {
         set.staged(p).map(<[u8]>::to_vec)
     })?;
+    if residuals.is_some() {
+        f.residuals_svg = residuals;
+    }
     set.stage(path, render(&f).into_bytes())?;
     Ok(())
 }

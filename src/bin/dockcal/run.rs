@@ -6,6 +6,7 @@ use crate::compensate::{
     SettingsArgs,
 };
 use anyhow::Result;
+use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::{VerifiedBounds, VerifyReport};
 use dockcal::io::output::OutputSet;
 use dockcal::io::{builtin, Problem};
@@ -213,7 +214,8 @@ pub fn run(a: Args) -> Result<u8> {
         ),
         notes,
     };
-    crate::report::stage_report(&mut set, &a.out, &f.report, &record)?;
+    let small = report_residual_plot(&rep)?;
+    crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
     set.stage(
         &f.record,
         serde_json::to_string_pretty(&record)?.into_bytes(),
@@ -221,6 +223,35 @@ pub fn run(a: Args) -> Result<u8> {
     let written = set.commit()?;
     summary(&v, &written);
     Ok(0)
+}
+
+/// Rows of the residual plot the report draws, at most (every k-th row, outliers always), so
+/// that the page stays about 1 MB whatever the log's length.
+const REPORT_ROWS: usize = 1000;
+
+/// The report's residual plot: `residuals.svg` itself for a short log, else one drawn from
+/// every k-th row (and every outlier), saying so in its title.
+fn report_residual_plot(rep: &CalibrationReport) -> Result<Option<String>> {
+    let n = rep.residuals.len();
+    if n <= REPORT_ROWS {
+        return Ok(None);
+    }
+    let k = n.div_ceil(REPORT_ROWS);
+    let mut small = rep.clone();
+    small.residuals = rep
+        .residuals
+        .iter()
+        .enumerate()
+        .filter(|(i, r)| i % k == 0 || r.outlier.iter().any(|o| *o))
+        .map(|(_, r)| r.clone())
+        .collect();
+    let svg = residual_plot(&small)?;
+    let head = format!("{} rows, loss {}", rep.n_rows, rep.loss);
+    Ok(Some(svg.replacen(
+        &head,
+        &format!("{head} (every {k}th row drawn, and every outlier)"),
+        1,
+    )))
 }
 
 /// Every file a run writes, in the order they are renamed into place (`run.json` last, so
