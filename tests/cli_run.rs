@@ -103,7 +103,7 @@ fn run_works_in_an_empty_folder_on_the_built_in_problem_and_sample() {
 }
 
 #[test]
-fn the_built_in_problem_is_named_paper_rig_and_the_log_default_is_the_sample() {
+fn paper_rig_names_the_built_in_problem_and_a_copied_file_falls_back_to_its_tables() {
     let tmp = tempfile::tempdir().unwrap();
     let o = dockcal(
         tmp.path(),

@@ -677,6 +677,45 @@ mod tests {
     }
 
     #[test]
+    fn missing_paper_tables_fall_back_to_the_built_in_copies_with_a_note() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        // In the repository the paths resolve to the shipped files: no note.
+        let here = Problem::parse(&root.join("problems/paper-rig.toml"), &paper_text()).unwrap();
+        assert_eq!(
+            here.table2,
+            Some(root.join("problems/../data/paper/table2.csv"))
+        );
+        assert!(here.notes.is_empty(), "{:?}", here.notes);
+        // Copied where `../data/paper/` leads nowhere: the built-in tables, one note each.
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join("a/b/p.toml");
+        let p = Problem::parse(&copy, &paper_text()).unwrap();
+        assert_eq!(
+            p.table2.as_deref(),
+            Some(Path::new("builtin:data/paper/table2.csv"))
+        );
+        assert_eq!(
+            p.table3.as_deref(),
+            Some(Path::new("builtin:data/paper/table3.csv"))
+        );
+        assert_eq!(p.notes.len(), 2, "{:?}", p.notes);
+        assert!(p.notes[0].contains("[paper] table2 = \"../data/paper/table2.csv\""));
+        let t2 = crate::io::paper::read_table2(p.table2.as_deref().unwrap()).unwrap();
+        let shipped = crate::io::paper::read_table2(here.table2.as_deref().unwrap()).unwrap();
+        assert_eq!(t2, shipped);
+        // A table name with no built-in copy stays as given (and fails when read).
+        let other = paper_text().replace("table3.csv\"", "mine.csv\"");
+        let p = Problem::parse(&copy, &other).unwrap();
+        assert!(p.table3.unwrap().ends_with("data/paper/mine.csv"));
+        // The built-in problem itself: built-in tables, no note.
+        let b = Problem::load(Path::new("paper-rig")).unwrap();
+        assert!(
+            b.notes.is_empty()
+                && b.table2.as_deref() == Some(Path::new("builtin:data/paper/table2.csv"))
+        );
+    }
+
+    #[test]
     fn paper_rig_carries_the_paper_constants() {
         let p = parse(&paper_text()).unwrap();
         assert_eq!(p.rig.groups.len(), 24);
