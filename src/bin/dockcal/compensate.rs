@@ -326,9 +326,10 @@ pub fn make_table(
     set: &mut OutputSet,
 ) -> Result<Verification> {
     let s = settings(problem, sa)?;
+    let pb = crate::spinner("compensating (Clarabel) and verifying");
     let mut progress = |r: &SolveRecord| {
         if sa.show_solves {
-            print_solve(r);
+            pb.suspend(|| print_solve(r));
         }
     };
     let rig = &problem.rig;
@@ -344,6 +345,7 @@ pub fn make_table(
         &rig.joint_range,
         &s.verify_settings(),
     )?;
+    pb.finish_and_clear();
     for l in headline(&verification) {
         println!("{l}");
     }

@@ -43,11 +43,11 @@ pub fn progress_bar(n: u64, msg: &'static str, unit: &str) -> indicatif::Progres
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     pb.set_message(msg);
-    pb
+    pb.with_finish(indicatif::ProgressFinish::AndClear)
 }
 
 /// A spinner with the elapsed time on stderr, for work of unknown length: hidden with
-/// `--quiet` or when stderr is not a terminal. Finish it before printing.
+/// `--quiet` or when stderr is not a terminal. Finish it before printing (dropped, it clears).
 pub fn spinner(msg: &'static str) -> indicatif::ProgressBar {
     if QUIET.load(std::sync::atomic::Ordering::Relaxed) {
         return indicatif::ProgressBar::hidden();
@@ -59,6 +59,7 @@ pub fn spinner(msg: &'static str) -> indicatif::ProgressBar {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
     );
     pb.set_message(msg);
+    let pb = pb.with_finish(indicatif::ProgressFinish::AndClear);
     pb.enable_steady_tick(std::time::Duration::from_millis(120));
     pb
 }
