@@ -146,8 +146,11 @@ fn a_failed_run_leaves_none_of_the_previous_runs_files() {
     let out = tmp.path().join("out");
     assert!(record(&out).files.iter().any(|f| f == "out/compensation.h"));
     assert!(stdout(&o).contains("out/compensation.h"));
-    // Something of the user's in the folder stays.
+    // Something of the user's in the folder stays, even when a run.json names it.
     std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let rec = std::fs::read_to_string(out.join("run.json")).unwrap();
+    let rec = rec.replace("\"out/run.json\"", "\"out/run.json\", \"out/notes.txt\"");
+    std::fs::write(out.join("run.json"), rec).unwrap();
     // A log that leaves psi undetermined: exit 3.
     let mut log =
         String::from("psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
@@ -159,7 +162,9 @@ fn a_failed_run_leaves_none_of_the_previous_runs_files() {
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(
-        err.contains("removed the previous run's files from out") && err.contains("compensation.h"),
+        err.contains("removed the previous run's files from out")
+            && err.contains("compensation.h")
+            && err.contains("out/notes.txt: left in place"),
         "{err}"
     );
     assert_eq!(names(&out), vec!["notes.txt"]);

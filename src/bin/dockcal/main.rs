@@ -78,7 +78,7 @@ enum Command {
     Verify(compensate::VerifyArgs),
     /// Validate a table file (and its sidecar).
     CheckTable(compensate::CheckArgs),
-    /// The main job: calibrate, compensate and verify, writing everything to one folder.
+    /// The main job: calibrate, compensate and verify, writing everything (and report.html) to one folder.
     Run(run::Args),
     /// The capture dynamics of the paper's Sections 2-3 for the 24 groups (the role of Table 2).
     Dynamics(dynamics::Args),

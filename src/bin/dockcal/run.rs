@@ -69,6 +69,19 @@ fn run_input(path: &Path) -> RunInput {
     }
 }
 
+/// The names of the files a run may write: only these are removed as a previous run's.
+const RUN_FILE_NAMES: [&str; 9] = [
+    "calibration.json",
+    "residuals.svg",
+    "compensation.csv",
+    "compensation.json",
+    "compensation.h",
+    "verify_heatmaps.svg",
+    "verify.json",
+    "report.html",
+    "run.json",
+];
+
 /// Declares the previous run's files (those its `run.json` lists, in this folder) so that
 /// they are removed with this run's targets before the work starts.
 fn declare_previous(set: &mut OutputSet, out: &Path, record: &Path) -> Vec<String> {
@@ -88,7 +101,8 @@ fn declare_previous(set: &mut OutputSet, out: &Path, record: &Path) -> Vec<Strin
             continue;
         };
         let p = out.join(name);
-        if !set.is_declared(&p) && set.declare(&p).is_err() {
+        let ours = name.to_str().is_some_and(|n| RUN_FILE_NAMES.contains(&n));
+        if !ours || (!set.is_declared(&p) && set.declare(&p).is_err()) {
             notes.push(format!(
                 "{}: left in place (not a file this run may replace)",
                 p.display()

@@ -66,7 +66,7 @@ pub struct Args {
     /// setpoints and the controller adds the table's offsets (interpolated as its sidecar says).
     #[arg(long, value_name = "TABLE.csv")]
     table: Option<PathBuf>,
-    /// The log to write (default: out/simulated-log.csv).
+    /// The log to write.
     #[arg(long, default_value = "out/simulated-log.csv")]
     out: PathBuf,
     /// The truth JSON to write (default: beside the log, `.truth.json`).
