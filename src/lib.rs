@@ -9,7 +9,9 @@
 //! 1. the rig, at the bottom: [`model`] (the kinematics: exact chain, the
 //!    paper's closed form, Jacobians, rotations, units), [`rig`] (joint boxes,
 //!    constants, measurements, kinematic errors), [`grid`] (bilinear grids),
-//!    [`names`] (named enums) and [`text`] (line:col positions in text and JSON);
+//!    [`names`] (named enums) and [`text`] (line:col positions in text and JSON),
+//!    with [`terms`] (the term library: instrument and target mounting, joint
+//!    scale, the measured chain) between `model` and `rig`;
 //! 2. the stages, each with its own settings type: [`calibrate`] (the fit of
 //!    δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties), [`compensate`]
 //!    (Clarabel minimax offsets, the controller's table, verification),
@@ -32,6 +34,7 @@ pub mod text;
 
 pub mod grid;
 pub mod model;
+pub mod terms;
 pub mod rig;
 
 pub mod analysis;

@@ -12,9 +12,10 @@ fn layer(module: &str) -> Option<u8> {
     Some(match module {
         "names" | "text" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
         "model" | "grid" => 1,
-        "rig" => 2,
-        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 3,
-        "io" | "plot" => 4,
+        "terms" => 2,
+        "rig" => 3,
+        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 4,
+        "io" | "plot" => 5,
         _ => return None,
     })
 }

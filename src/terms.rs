@@ -1,0 +1,650 @@
+//! The term library: the paper's five error terms and the measurement chain's
+//! others (instrument mounting, target mounting, joint scale), the checked set
+//! of term families a fit uses, and the measured chain with its analytic
+//! Jacobian (`docs/MODEL.md` §9).
+//!
+//! ```text
+//! E_meas = M · Rz(φ + Δφ + k_φ·φ) · Rot(n, ψ + Δψ + k_ψ·ψ) · Rx(θ + Δθ + k_θ·θ) · T
+//! M = Rx(mount_x) · Ry(mount_y)      instrument frame vs the rig's base (a z turn is Δφ)
+//! T = Ry(target_y) · Rz(target_z)    target (cube) vs the platform (an x turn is Δθ)
+//! ```
+//!
+//! Angles are radians and scale terms plain ratios inside; arc-seconds and
+//! ppm only at the edges ([`Term::to_unit`], [`Term::from_unit`]).
+//!
+//! ```
+//! use dockcal::terms::{measured_attitude, Term, TermValues};
+//! use dockcal::model::{JointAngles, ModelKind, RigParams};
+//! let p = RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0);
+//! let j = JointAngles::from_deg(6.0, 4.0, 5.0);
+//! // With only the paper's terms the measured chain is the exact model.
+//! let a = measured_attitude(&TermValues::from_rig(&p), &j);
+//! let b = ModelKind::Exact.attitude(&p, &j);
+//! assert!((a.roll - b.roll).abs() < 1e-15);
+//! let mut v = TermValues::from_rig(&p);
+//! v.set(Term::ScaleTheta, Term::ScaleTheta.from_unit(200.0));
+//! assert!((measured_attitude(&v, &j).roll - b.roll).abs() > 1e-6);
+//! ```
+
+use crate::model::{read_off, rot_axis, rot_x, rot_y, rot_z, Attitude, JointAngles, RigParams};
+use nalgebra::{Matrix3, SMatrix, Vector3};
+use std::fmt;
+
+/// How many terms the library has.
+pub const N_TERMS: usize = 12;
+
+/// Parts per million in one.
+pub const PPM: f64 = 1e6;
+
+crate::named_enum! {
+    /// One error term of the measured chain, in the order of [`TermValues`].
+    ///
+    /// ```
+    /// use dockcal::terms::{Term, TermFamily};
+    /// assert_eq!("mount_x".parse::<Term>().unwrap().family(), TermFamily::Mount);
+    /// assert_eq!(Term::ScalePhi.index(), 11);
+    /// ```
+    pub enum Term ("term") {
+        /// δ₁, the yaw axis' tilt in its z component.
+        Delta1 = "delta1",
+        /// δ₂, the yaw axis' tilt in its x component.
+        Delta2 = "delta2",
+        /// Δψ, the yaw joint's zero error.
+        BiasPsi = "bias_psi",
+        /// Δθ, the tilt joint's zero error.
+        BiasTheta = "bias_theta",
+        /// Δφ, the third joint's zero error.
+        BiasPhi = "bias_phi",
+        /// The instrument's tilt about the base's x axis.
+        MountX = "mount_x",
+        /// The instrument's tilt about the base's y axis.
+        MountY = "mount_y",
+        /// The target's turn about the platform's y axis.
+        TargetY = "target_y",
+        /// The target's turn about the platform's z axis.
+        TargetZ = "target_z",
+        /// The yaw joint's scale error k_ψ.
+        ScalePsi = "scale_psi",
+        /// The tilt joint's scale error k_θ.
+        ScaleTheta = "scale_theta",
+        /// The third joint's scale error k_φ.
+        ScalePhi = "scale_phi",
+    }
+}
+
+crate::named_enum! {
+    /// A family of terms, named on the command line (`--terms paper,mount`) and in JSON.
+    ///
+    /// ```
+    /// use dockcal::terms::{Term, TermFamily};
+    /// assert_eq!(TermFamily::Target.terms(), &[Term::TargetY, Term::TargetZ]);
+    /// ```
+    pub enum TermFamily ("term family") {
+        /// δ₁, δ₂, Δψ, Δθ, Δφ: the paper's five, always fitted.
+        Paper = "paper",
+        /// mount_x, mount_y: the instrument's mounting.
+        Mount = "mount",
+        /// target_y, target_z: the target's mounting.
+        Target = "target",
+        /// scale_psi, scale_theta, scale_phi: the joints' scale errors.
+        Scale = "scale",
+    }
+}
+
+/// The unit a term is written in outside the code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TermUnit {
+    /// Arc-seconds (angles).
+    Arcsec,
+    /// Parts per million (scale errors).
+    Ppm,
+}
+
+impl TermUnit {
+    /// The suffix of JSON keys and CSV headers: `arcsec` or `ppm`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            TermUnit::Arcsec => "arcsec",
+            TermUnit::Ppm => "ppm",
+        }
+    }
+}
+
+impl Term {
+    /// The position of the term in [`TermValues`].
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The family the term belongs to.
+    pub const fn family(self) -> TermFamily {
+        match self {
+            Term::Delta1 | Term::Delta2 | Term::BiasPsi | Term::BiasTheta | Term::BiasPhi => {
+                TermFamily::Paper
+            }
+            Term::MountX | Term::MountY => TermFamily::Mount,
+            Term::TargetY | Term::TargetZ => TermFamily::Target,
+            Term::ScalePsi | Term::ScaleTheta | Term::ScalePhi => TermFamily::Scale,
+        }
+    }
+
+    /// The unit the term is written in.
+    pub const fn unit(self) -> TermUnit {
+        match self.family() {
+            TermFamily::Scale => TermUnit::Ppm,
+            _ => TermUnit::Arcsec,
+        }
+    }
+
+    /// The paper's parameter this term is, if it is one.
+    pub fn param(self) -> Option<crate::model::Param> {
+        crate::model::Param::ALL.get(self.index()).copied()
+    }
+
+    /// A value in the code's unit (rad, or a plain ratio) in the term's unit (arcsec, ppm).
+    pub fn to_unit(self, v: f64) -> f64 {
+        match self.unit() {
+            TermUnit::Arcsec => crate::model::rad_to_arcsec(v),
+            TermUnit::Ppm => v * PPM,
+        }
+    }
+
+    /// A value in the term's unit (arcsec, ppm) in the code's unit (rad, or a plain ratio).
+    ///
+    /// ```
+    /// use dockcal::terms::Term;
+    /// assert_eq!(Term::ScalePsi.from_unit(200.0), 2e-4);
+    /// assert!((Term::MountY.to_unit(Term::MountY.from_unit(20.0)) - 20.0).abs() < 1e-12);
+    /// ```
+    pub fn from_unit(self, v: f64) -> f64 {
+        match self.unit() {
+            TermUnit::Arcsec => crate::model::arcsec_to_rad(v),
+            TermUnit::Ppm => v / PPM,
+        }
+    }
+
+    /// The terms beyond the paper's five, in order.
+    pub fn extra() -> &'static [Term] {
+        &Term::ALL[5..]
+    }
+}
+
+impl TermFamily {
+    /// The family's terms, in the order of [`Term::ALL`].
+    pub fn terms(self) -> &'static [Term] {
+        match self {
+            TermFamily::Paper => &Term::ALL[0..5],
+            TermFamily::Mount => &Term::ALL[5..7],
+            TermFamily::Target => &Term::ALL[7..9],
+            TermFamily::Scale => &Term::ALL[9..12],
+        }
+    }
+
+    /// The families a fit may add to the paper's: mount, target, scale.
+    pub fn candidates() -> &'static [TermFamily] {
+        &TermFamily::ALL[1..]
+    }
+
+    const fn bit(self) -> u8 {
+        1 << (self as u8)
+    }
+}
+
+/// A set of term families, the paper's always in.
+///
+/// ```
+/// use dockcal::terms::{Term, TermFamily, TermSet};
+/// let s: TermSet = "paper,mount,scale".parse().unwrap();
+/// assert!(s.contains(TermFamily::Scale) && !s.contains(TermFamily::Target));
+/// assert_eq!(s.terms().len(), 10);
+/// assert_eq!(s.to_string(), "paper,mount,scale");
+/// assert_eq!("mount".parse::<TermSet>().unwrap().to_string(), "paper,mount");
+/// assert!("paper,tilt".parse::<TermSet>().is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct TermSet(u8);
+
+impl Default for TermSet {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl TermSet {
+    /// The paper's five terms only.
+    pub const fn paper() -> Self {
+        Self(TermFamily::Paper.bit())
+    }
+
+    /// Every family.
+    pub fn all() -> Self {
+        TermFamily::ALL
+            .iter()
+            .fold(Self::paper(), |s, f| s.with(*f))
+    }
+
+    /// The set with `f` added.
+    pub const fn with(self, f: TermFamily) -> Self {
+        Self(self.0 | f.bit())
+    }
+
+    /// Whether family `f` is in the set.
+    pub const fn contains(self, f: TermFamily) -> bool {
+        self.0 & f.bit() != 0
+    }
+
+    /// Whether term `t` is in the set.
+    pub const fn has(self, t: Term) -> bool {
+        self.contains(t.family())
+    }
+
+    /// Whether only the paper's five terms are in.
+    pub const fn is_paper(self) -> bool {
+        self.0 == Self::paper().0
+    }
+
+    /// The families in the set, in order.
+    pub fn families(self) -> Vec<TermFamily> {
+        TermFamily::ALL
+            .iter()
+            .copied()
+            .filter(|f| self.contains(*f))
+            .collect()
+    }
+
+    /// The terms in the set, in the order of [`Term::ALL`].
+    pub fn terms(self) -> Vec<Term> {
+        Term::ALL
+            .iter()
+            .copied()
+            .filter(|t| self.has(*t))
+            .collect()
+    }
+}
+
+impl fmt::Display for TermSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = self.families().iter().map(|x| x.name()).collect();
+        f.write_str(&names.join(","))
+    }
+}
+
+/// Why a list of term families does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TermsError {
+    /// A name that is no family.
+    #[error("--terms `{given}`: {source}")]
+    Unknown {
+        /// The whole list given.
+        given: String,
+        /// The name that failed.
+        source: crate::names::UnknownName,
+    },
+    /// An empty list.
+    #[error("--terms: an empty list (expected families such as `paper,mount`, or `auto`)")]
+    Empty,
+}
+
+impl std::str::FromStr for TermSet {
+    type Err = TermsError;
+    fn from_str(s: &str) -> Result<Self, TermsError> {
+        let mut set = TermSet::paper();
+        let mut any = false;
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let f: TermFamily = part.parse().map_err(|source| TermsError::Unknown {
+                given: s.to_string(),
+                source,
+            })?;
+            set = set.with(f);
+            any = true;
+        }
+        if !any {
+            return Err(TermsError::Empty);
+        }
+        Ok(set)
+    }
+}
+
+impl serde::Serialize for TermSet {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.families())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for TermSet {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<TermFamily>::deserialize(d)?;
+        Ok(v.into_iter().fold(TermSet::paper(), TermSet::with))
+    }
+}
+
+/// Which terms a calibration fits: a fixed set, or the ones the data choose.
+///
+/// ```
+/// use dockcal::terms::{TermChoice, TermSet};
+/// assert_eq!("auto".parse::<TermChoice>().unwrap(), TermChoice::Auto);
+/// assert_eq!("paper".parse::<TermChoice>().unwrap(), TermChoice::Set(TermSet::paper()));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TermChoice {
+    /// These families.
+    Set(TermSet),
+    /// Start from the paper's and add the candidate families the data support.
+    Auto,
+}
+
+impl Default for TermChoice {
+    fn default() -> Self {
+        TermChoice::Set(TermSet::paper())
+    }
+}
+
+impl std::str::FromStr for TermChoice {
+    type Err = TermsError;
+    fn from_str(s: &str) -> Result<Self, TermsError> {
+        if s.trim() == "auto" {
+            Ok(TermChoice::Auto)
+        } else {
+            s.parse().map(TermChoice::Set)
+        }
+    }
+}
+
+impl fmt::Display for TermChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TermChoice::Set(s) => s.fmt(f),
+            TermChoice::Auto => f.write_str("auto"),
+        }
+    }
+}
+
+/// A value for every term (rad for angles, plain ratios for scales), in the order of [`Term::ALL`].
+///
+/// ```
+/// use dockcal::terms::{Term, TermValues};
+/// use dockcal::model::RigParams;
+/// let p = RigParams::from_arcsec(1.0, 2.0, 3.0, 4.0, 5.0);
+/// let v = TermValues::from_rig(&p);
+/// assert_eq!(v.rig_params(), p);
+/// assert_eq!(v.get(Term::MountX), 0.0);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TermValues(pub [f64; N_TERMS]);
+
+impl TermValues {
+    /// The paper's five from `p`, every other term zero.
+    pub fn from_rig(p: &RigParams) -> Self {
+        let mut a = [0.0; N_TERMS];
+        a[..5].copy_from_slice(&p.to_array());
+        Self(a)
+    }
+    /// The paper's five.
+    pub fn rig_params(&self) -> RigParams {
+        RigParams::from_array(std::array::from_fn(|k| self.0[k]))
+    }
+    /// One term's value.
+    pub fn get(&self, t: Term) -> f64 {
+        self.0[t.index()]
+    }
+    /// Sets one term's value.
+    pub fn set(&mut self, t: Term, v: f64) {
+        self.0[t.index()] = v;
+    }
+    /// Whether every term beyond the paper's five is zero.
+    pub fn is_paper(&self) -> bool {
+        self.0[5..].iter().all(|v| *v == 0.0)
+    }
+    /// The instrument's mounting `M = Rx(mount_x) · Ry(mount_y)`.
+    pub fn mount(&self) -> Matrix3<f64> {
+        rot_x(self.get(Term::MountX)) * rot_y(self.get(Term::MountY))
+    }
+    /// The target's mounting `T = Ry(target_y) · Rz(target_z)`.
+    pub fn target(&self) -> Matrix3<f64> {
+        rot_y(self.get(Term::TargetY)) * rot_z(self.get(Term::TargetZ))
+    }
+    /// The actual joint angles `j + bias + k·j`, `[ψ, θ, φ]` (rad).
+    pub fn actual_joints(&self, j: &JointAngles) -> [f64; 3] {
+        let c = j.to_array();
+        std::array::from_fn(|k| c[k] + self.0[2 + k] + self.0[9 + k] * c[k])
+    }
+}
+
+/// The measured chain `M · Rz(Φ) · Rot(n, P) · Rx(Θ) · T` at commanded joints `j`.
+///
+/// ```
+/// use dockcal::terms::{measured_chain, TermValues};
+/// let e = measured_chain(&TermValues::default(), &dockcal::JointAngles::from_deg(3.0, 4.0, 5.0));
+/// assert!((e.determinant() - 1.0).abs() < 1e-14);
+/// ```
+pub fn measured_chain(v: &TermValues, j: &JointAngles) -> Matrix3<f64> {
+    let [p, t, f] = v.actual_joints(j);
+    let n = v.rig_params().yaw_axis();
+    v.mount() * rot_z(f) * rot_axis(&n, p) * rot_x(t) * v.target()
+}
+
+/// The measured attitude (γ, α, β) read off [`measured_chain`].
+pub fn measured_attitude(v: &TermValues, j: &JointAngles) -> Attitude {
+    read_off(&measured_chain(v, j))
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// The derivative of (γ, α, β) read off `e` along `de`.
+fn read_off_derivative(e: &Matrix3<f64>, de: &Matrix3<f64>) -> [f64; 3] {
+    let (e31, e32, e33, e12, e22) = (e[(2, 0)], e[(2, 1)], e[(2, 2)], e[(0, 1)], e[(1, 1)]);
+    [
+        (-e33 * de[(2, 0)] + e31 * de[(2, 2)]) / (e31 * e31 + e33 * e33),
+        de[(2, 1)] / (1.0 - e32 * e32).sqrt(),
+        (-e22 * de[(0, 1)] + e12 * de[(1, 1)]) / (e12 * e12 + e22 * e22),
+    ]
+}
+
+/// The measured attitude and its Jacobian ∂(γ, α, β)/∂(every term), columns in
+/// the order of [`Term::ALL`] (per radian, or per unit of scale).
+///
+/// ```
+/// use dockcal::terms::{measured_attitude_jacobian, Term, TermValues};
+/// let j = dockcal::JointAngles::from_deg(0.0, 0.0, 8.0);
+/// let (_, jac) = measured_attitude_jacobian(&TermValues::default(), &j);
+/// // k_φ moves the pitch by φ per unit of scale.
+/// assert!((jac[(2, Term::ScalePhi.index())] - 8f64.to_radians()).abs() < 1e-12);
+/// ```
+pub fn measured_attitude_jacobian(
+    v: &TermValues,
+    j: &JointAngles,
+) -> (Attitude, SMatrix<f64, 3, N_TERMS>) {
+    let [p, t, f] = v.actual_joints(j);
+    let rp = v.rig_params();
+    let n = rp.yaw_axis();
+    let (sp, cp) = p.sin_cos();
+    let (mx, my) = (rot_x(v.get(Term::MountX)), rot_y(v.get(Term::MountY)));
+    let (ty, tz) = (rot_y(v.get(Term::TargetY)), rot_z(v.get(Term::TargetZ)));
+    let (m, tt) = (mx * my, ty * tz);
+    let (rz, rn, rx) = (rot_z(f), rot_axis(&n, p), rot_x(t));
+    let core = rz * rn * rx;
+    let e = m * core * tt;
+    let (kx, ky, kz, kn) = (
+        skew(&Vector3::x()),
+        skew(&Vector3::y()),
+        skew(&Vector3::z()),
+        skew(&n),
+    );
+    // ∂n/∂δ₁, ∂n/∂δ₂, and ∂Rot(n, P)/∂n along v (docs/MODEL.md §4).
+    let (s1, c1) = rp.delta1.sin_cos();
+    let (s2, c2) = rp.delta2.sin_cos();
+    let dn = [
+        Vector3::new(0.0, -s1 * c1 / n.y, -c1),
+        Vector3::new(-c2, -s2 * c2 / n.y, 0.0),
+    ];
+    let drn = |w: &Vector3<f64>| {
+        skew(w) * sp
+            + (w * n.transpose() + n * w.transpose() - Matrix3::identity() * (2.0 * w.dot(&n)))
+                * (1.0 - cp)
+    };
+    let de_psi = m * rz * kn * rn * rx * tt;
+    let de_theta = m * rz * rn * rx * kx * tt;
+    let de_phi = m * kz * core * tt;
+    let des: [Matrix3<f64>; 9] = [
+        m * rz * drn(&dn[0]) * rx * tt,
+        m * rz * drn(&dn[1]) * rx * tt,
+        de_psi,
+        de_theta,
+        de_phi,
+        mx * kx * my * core * tt,
+        m * ky * core * tt,
+        m * core * ty * ky * tz,
+        e * kz,
+    ];
+    let mut jac = SMatrix::<f64, 3, N_TERMS>::zeros();
+    for (c, de) in des.iter().enumerate() {
+        let d = read_off_derivative(&e, de);
+        for r in 0..3 {
+            jac[(r, c)] = d[r];
+        }
+    }
+    let cmd = j.to_array();
+    for k in 0..3 {
+        for r in 0..3 {
+            jac[(r, 9 + k)] = jac[(r, 2 + k)] * cmd[k];
+        }
+    }
+    (read_off(&e), jac)
+}
+
+/// The chain of a rig whose axes are the reference: the measured chain
+/// without the instrument's and the target's mounting (`Rz(Φ) · Rot(n, P) · Rx(Θ)`,
+/// the joints' scale errors in), read off as (γ, α, β).
+///
+/// ```
+/// use dockcal::terms::{rig_attitude, Term, TermValues};
+/// let mut v = TermValues::default();
+/// v.set(Term::MountX, 1e-4);
+/// let j = dockcal::JointAngles::from_deg(2.0, 3.0, 4.0);
+/// assert_eq!(rig_attitude(&v, &j), rig_attitude(&TermValues::default(), &j));
+/// ```
+pub fn rig_attitude(v: &TermValues, j: &JointAngles) -> Attitude {
+    let mut w = *v;
+    for t in [Term::MountX, Term::MountY, Term::TargetY, Term::TargetZ] {
+        w.set(t, 0.0);
+    }
+    measured_attitude(&w, j)
+}
+
+/// A measured attitude with the chain's extra terms taken out: the attitude
+/// the paper's chain would give at the joints the scale errors make, i.e. the
+/// commanded joints `j·(1 + k)` and the attitude read off `Mᵀ · E · Tᵀ`.
+///
+/// ```
+/// use dockcal::terms::{measured_attitude, remove_extra, Term, TermValues};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let p = RigParams::from_arcsec(20.0, 10.0, 5.0, -3.0, 2.0);
+/// let mut v = TermValues::from_rig(&p);
+/// v.set(Term::MountX, 1e-4);
+/// v.set(Term::TargetZ, -5e-5);
+/// v.set(Term::ScaleTheta, 2e-4);
+/// let j = dockcal::JointAngles::from_deg(2.0, 8.0, 4.0);
+/// let (j2, a2) = remove_extra(&v, &j, &measured_attitude(&v, &j));
+/// let b = ModelKind::Exact.attitude(&p, &j2);
+/// assert!((a2.roll - b.roll).abs() < 1e-15 && (a2.yaw - b.yaw).abs() < 1e-15);
+/// ```
+pub fn remove_extra(v: &TermValues, j: &JointAngles, att: &Attitude) -> (JointAngles, Attitude) {
+    let c = j.to_array();
+    let j2 = JointAngles::new(
+        c[0] * (1.0 + v.get(Term::ScalePsi)),
+        c[1] * (1.0 + v.get(Term::ScaleTheta)),
+        c[2] * (1.0 + v.get(Term::ScalePhi)),
+    );
+    let e = v.mount().transpose() * att.rotation() * v.target().transpose();
+    (j2, read_off(&e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelKind;
+    use proptest::prelude::*;
+
+    fn values(x: &[f64; N_TERMS]) -> TermValues {
+        TermValues(std::array::from_fn(|k| Term::ALL[k].from_unit(x[k])))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(100))]
+
+        #[test]
+        fn jacobian_matches_central_differences(
+            psi in -30.0f64..30.0, theta in -30.0f64..30.0, phi in -30.0f64..30.0,
+            x in proptest::array::uniform12(-3000.0f64..3000.0),
+        ) {
+            let v = values(&x);
+            let j = JointAngles::from_deg(psi, theta, phi);
+            let (_, jac) = measured_attitude_jacobian(&v, &j);
+            let h = 1e-6;
+            for c in 0..N_TERMS {
+                let (mut up, mut dn) = (v, v);
+                up.0[c] += h;
+                dn.0[c] -= h;
+                let (a, b) = (measured_attitude(&up, &j), measured_attitude(&dn, &j));
+                let d = a.minus(&b);
+                for r in 0..3 {
+                    let fd = d[r] / (2.0 * h);
+                    prop_assert!((jac[(r, c)] - fd).abs() < 1e-7,
+                        "{} axis {r}: {} vs {fd}", Term::ALL[c], jac[(r, c)]);
+                }
+            }
+        }
+
+        #[test]
+        fn paper_terms_only_is_the_exact_model(
+            psi in -30.0f64..30.0, theta in -30.0f64..30.0, phi in -30.0f64..30.0,
+            d in proptest::array::uniform5(-3000.0f64..3000.0),
+        ) {
+            let p = RigParams::from_arcsec(d[0], d[1], d[2], d[3], d[4]);
+            let j = JointAngles::from_deg(psi, theta, phi);
+            let (a, jac) = measured_attitude_jacobian(&TermValues::from_rig(&p), &j);
+            let (b, jb) = ModelKind::Exact.attitude_jacobian(&p, &j);
+            let diff = a.minus(&b);
+            for r in 0..3 {
+                prop_assert!(diff[r].abs() < 1e-14, "axis {r}: {}", diff[r]);
+                for c in 0..5 {
+                    prop_assert!((jac[(r, c)] - jb.params[(r, c)]).abs() < 1e-12,
+                        "({r},{c}): {} vs {}", jac[(r, c)], jb.params[(r, c)]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_term_has_one_family_and_the_families_cover_them() {
+        let mut seen = Vec::new();
+        for f in TermFamily::ALL {
+            for t in f.terms() {
+                assert_eq!(t.family(), *f, "{t}");
+                seen.push(*t);
+            }
+        }
+        assert_eq!(seen, Term::ALL);
+        for (k, p) in crate::model::Param::ALL.iter().enumerate() {
+            assert_eq!(Term::ALL[k].name(), p.name());
+            assert_eq!(Term::ALL[k].param(), Some(*p));
+        }
+    }
+
+    #[test]
+    fn term_lists_parse_and_refuse() {
+        assert_eq!(
+            "paper,mount,target,scale".parse::<TermSet>().unwrap(),
+            TermSet::all()
+        );
+        let e = "paper,tilt".parse::<TermSet>().unwrap_err().to_string();
+        assert!(e.contains("unknown term family `tilt`"), "{e}");
+        assert!(e.contains("paper, mount, target, scale"), "{e}");
+        assert_eq!(" , ".parse::<TermSet>(), Err(TermsError::Empty));
+        let j = serde_json::to_string(&TermSet::all()).unwrap();
+        assert_eq!(j, r#"["paper","mount","target","scale"]"#);
+        assert_eq!(serde_json::from_str::<TermSet>(&j).unwrap(), TermSet::all());
+    }
+}
