@@ -10,6 +10,7 @@
 //! ```
 
 use crate::model::{arcsec_to_rad, Attitude, JointAngles, Param, RigParams};
+use crate::terms::{Term, TermUnit, TermValues};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// A closed interval `[lo, hi]` (rad).
@@ -183,25 +184,53 @@ pub struct ParamEstimate {
 /// How many parameters a report holds: one per [`Param`].
 const N_PARAMS: usize = Param::ALL.len();
 
+/// One estimate of a term beyond the paper's five, in the term's unit
+/// (arc-seconds, or ppm for scale terms; [`crate::terms::Term::unit`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TermEstimate {
+    /// The estimate (arcsec or ppm).
+    pub value: f64,
+    /// Its standard deviation (same unit); `None` when fixed or undetermined.
+    pub std: Option<f64>,
+    /// Whether it was held fixed.
+    pub fixed: bool,
+}
+
 /// The estimates keyed by [`Param`]; every parameter has one. In JSON an
 /// object keyed by the parameters' names (`parameters.delta1.value_arcsec`).
+/// A calibration with terms beyond the paper's five carries them too
+/// (`parameters.mount_x.value_arcsec`, `parameters.scale_theta.value_ppm`).
 ///
 /// ```
-/// use dockcal::rig::{ParamEstimate, Parameters};
+/// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
 /// use dockcal::model::Param;
-/// let p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: q.index() as f64, std_arcsec: None, fixed: false });
+/// use dockcal::terms::Term;
+/// let mut p = Parameters::from_fn(|q| ParamEstimate { value_arcsec: q.index() as f64, std_arcsec: None, fixed: false });
 /// assert_eq!(p[Param::BiasTheta].value_arcsec, 3.0);
 /// let json = serde_json::to_value(p).unwrap();
 /// assert_eq!(json["bias_theta"]["value_arcsec"], 3.0);
 /// assert_eq!(serde_json::from_value::<Parameters>(json).unwrap(), p);
+/// p.set_extra(Term::ScaleTheta, Some(TermEstimate { value: 200.0, std: Some(3.0), fixed: false }));
+/// let json = serde_json::to_value(p).unwrap();
+/// assert_eq!(json["scale_theta"]["std_ppm"], 3.0);
+/// assert_eq!(serde_json::from_value::<Parameters>(json).unwrap(), p);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Parameters([ParamEstimate; N_PARAMS]);
+pub struct Parameters {
+    paper: [ParamEstimate; N_PARAMS],
+    extra: [Option<TermEstimate>; N_EXTRA],
+}
+
+/// How many terms beyond the paper's five the library has.
+const N_EXTRA: usize = crate::terms::N_TERMS - N_PARAMS;
 
 impl Parameters {
     /// The estimates `f(p)` for every parameter `p`.
     pub fn from_fn(mut f: impl FnMut(Param) -> ParamEstimate) -> Self {
-        Self(std::array::from_fn(|k| f(Param::ALL[k])))
+        Self {
+            paper: std::array::from_fn(|k| f(Param::ALL[k])),
+            extra: [None; N_EXTRA],
+        }
     }
 
     /// The estimates with their parameters, in the order of [`Param::ALL`].
@@ -213,7 +242,7 @@ impl Parameters {
     /// assert_eq!(names, dockcal::model::PARAM_NAMES);
     /// ```
     pub fn iter(&self) -> impl Iterator<Item = (Param, &ParamEstimate)> {
-        Param::ALL.iter().copied().zip(self.0.iter())
+        Param::ALL.iter().copied().zip(self.paper.iter())
     }
 
     /// The estimates in arc-seconds, as a [`RigParams`] in radians.
@@ -225,34 +254,140 @@ impl Parameters {
     /// ```
     pub fn rig_params(&self) -> RigParams {
         RigParams::from_array(std::array::from_fn(|k| {
-            arcsec_to_rad(self.0[k].value_arcsec)
+            arcsec_to_rad(self.paper[k].value_arcsec)
         }))
+    }
+
+    /// The estimate of a term beyond the paper's five, if the calibration has it.
+    pub fn extra(&self, t: Term) -> Option<TermEstimate> {
+        t.index()
+            .checked_sub(N_PARAMS)
+            .and_then(|k| self.extra[k])
+    }
+
+    /// Sets (or, with `None`, removes) the estimate of a term beyond the paper's five;
+    /// a paper term is left alone.
+    pub fn set_extra(&mut self, t: Term, e: Option<TermEstimate>) {
+        if let Some(k) = t.index().checked_sub(N_PARAMS) {
+            self.extra[k] = e;
+        }
+    }
+
+    /// The terms beyond the paper's five this calibration has, with their estimates.
+    pub fn extras(&self) -> impl Iterator<Item = (Term, TermEstimate)> + '_ {
+        Term::extra()
+            .iter()
+            .zip(self.extra.iter())
+            .filter_map(|(t, e)| e.map(|e| (*t, e)))
+    }
+
+    /// Every term's value in the code's units (rad, plain ratios), terms it lacks zero.
+    ///
+    /// ```
+    /// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
+    /// use dockcal::terms::Term;
+    /// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 0.0, std_arcsec: None, fixed: false });
+    /// p.set_extra(Term::ScalePhi, Some(TermEstimate { value: 100.0, std: None, fixed: true }));
+    /// assert_eq!(p.term_values().get(Term::ScalePhi), 1e-4);
+    /// ```
+    pub fn term_values(&self) -> TermValues {
+        let mut v = TermValues::from_rig(&self.rig_params());
+        for (t, e) in self.extras() {
+            v.set(t, t.from_unit(e.value));
+        }
+        v
+    }
+
+    /// Sets the estimate of a paper parameter.
+    pub fn set(&mut self, p: Param, e: ParamEstimate) {
+        self.paper[p.index()] = e;
     }
 }
 
 impl std::ops::Index<Param> for Parameters {
     type Output = ParamEstimate;
     fn index(&self, p: Param) -> &ParamEstimate {
-        &self.0[p.index()]
+        &self.paper[p.index()]
+    }
+}
+
+/// One estimate as JSON has it: arc-second keys, or ppm keys for scale terms.
+#[derive(Serialize, Deserialize)]
+struct RawEstimate {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    value_arcsec: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    value_ppm: Option<f64>,
+    #[serde(default)]
+    std_arcsec: Option<f64>,
+    #[serde(default)]
+    std_ppm: Option<f64>,
+    #[serde(default)]
+    fixed: bool,
+}
+
+/// A term estimate in its JSON form: `{value_<unit>, std_<unit>, fixed}`.
+struct ExtraOut(Term, TermEstimate);
+
+impl Serialize for ExtraOut {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let u = self.0.unit().suffix();
+        let mut m = s.serialize_map(Some(3))?;
+        m.serialize_entry(&format!("value_{u}"), &self.1.value)?;
+        m.serialize_entry(&format!("std_{u}"), &self.1.std)?;
+        m.serialize_entry("fixed", &self.1.fixed)?;
+        m.end()
     }
 }
 
 impl Serialize for Parameters {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_map(self.iter())
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(None)?;
+        for (p, e) in self.iter() {
+            m.serialize_entry(&p, e)?;
+        }
+        for (t, e) in self.extras() {
+            m.serialize_entry(&t, &ExtraOut(t, e))?;
+        }
+        m.end()
     }
 }
 
 impl<'de> Deserialize<'de> for Parameters {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let mut map = std::collections::BTreeMap::<Param, ParamEstimate>::deserialize(d)?;
-        let mut out = [None; N_PARAMS];
+        use serde::de::Error;
+        let mut map = std::collections::BTreeMap::<Term, RawEstimate>::deserialize(d)?;
+        let mut paper = [None; N_PARAMS];
         for (k, p) in Param::ALL.iter().enumerate() {
-            out[k] = Some(map.remove(p).ok_or_else(|| {
-                <D::Error as serde::de::Error>::custom(format!("missing parameter `{p}`"))
-            })?);
+            let raw = map
+                .remove(&Term::ALL[k])
+                .ok_or_else(|| D::Error::custom(format!("missing parameter `{p}`")))?;
+            let value_arcsec = raw
+                .value_arcsec
+                .ok_or_else(|| D::Error::custom(format!("parameter `{p}`: missing field `value_arcsec`")))?;
+            paper[k] = Some(ParamEstimate {
+                value_arcsec,
+                std_arcsec: raw.std_arcsec,
+                fixed: raw.fixed,
+            });
         }
-        Ok(Self(out.map(|e| e.expect("every parameter was read"))))
+        let mut out = Self {
+            paper: paper.map(|e| e.expect("every parameter was read")),
+            extra: [None; N_EXTRA],
+        };
+        for (t, raw) in map {
+            let (value, std) = match t.unit() {
+                TermUnit::Arcsec => (raw.value_arcsec, raw.std_arcsec),
+                TermUnit::Ppm => (raw.value_ppm, raw.std_ppm),
+            };
+            let u = t.unit().suffix();
+            let value = value
+                .ok_or_else(|| D::Error::custom(format!("parameter `{t}`: missing field `value_{u}`")))?;
+            out.set_extra(t, Some(TermEstimate { value, std, fixed: raw.fixed }));
+        }
+        Ok(out)
     }
 }
 

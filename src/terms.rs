@@ -44,7 +44,7 @@ crate::named_enum! {
     /// assert_eq!("mount_x".parse::<Term>().unwrap().family(), TermFamily::Mount);
     /// assert_eq!(Term::ScalePhi.index(), 11);
     /// ```
-    pub enum Term ("term") {
+    pub enum Term ("parameter") {
         /// δ₁, the yaw axis' tilt in its z component.
         Delta1 = "delta1",
         /// δ₂, the yaw axis' tilt in its x component.
@@ -88,6 +88,38 @@ crate::named_enum! {
         Target = "target",
         /// scale_psi, scale_theta, scale_phi: the joints' scale errors.
         Scale = "scale",
+    }
+}
+
+crate::named_enum! {
+    /// What the desired attitude is referred to (a problem file's `[rig] reference`).
+    ///
+    /// ```
+    /// use dockcal::terms::{Reference, TermFamily};
+    /// assert_eq!("instrument".parse::<Reference>().unwrap(), Reference::Instrument);
+    /// assert!(Reference::Instrument.is_rig_error(TermFamily::Mount));
+    /// assert!(!Reference::Rig.is_rig_error(TermFamily::Mount));
+    /// ```
+    #[derive(Default)]
+    pub enum Reference ("reference") {
+        /// The rig's own axes: mount and target are measurement-chain terms,
+        /// estimated and removed, not compensated (default).
+        #[default]
+        Rig = "rig",
+        /// The instrument's frame: the mount terms are rig errors, to be compensated.
+        Instrument = "instrument",
+    }
+}
+
+impl Reference {
+    /// Whether the family's terms are errors of the rig (to be compensated)
+    /// rather than of the measurement chain under this reference.
+    pub fn is_rig_error(self, f: TermFamily) -> bool {
+        match f {
+            TermFamily::Paper | TermFamily::Scale => true,
+            TermFamily::Mount => self == Reference::Instrument,
+            TermFamily::Target => false,
+        }
     }
 }
 

@@ -28,6 +28,7 @@
 //! assert!((rep.params.delta1_arcsec() - 25.0).abs() < 1e-6);
 //! ```
 
+pub mod extended;
 pub mod lm;
 mod report;
 pub mod validate;
@@ -42,6 +43,7 @@ pub use report::{
 };
 
 use crate::model::{ModelKind, Param, RigParams};
+use crate::terms::{Term, TermChoice, TermSet};
 use crate::rig::Measurement;
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
@@ -216,6 +218,14 @@ pub struct CalibrationSettings {
     pub instrument_noise: Option<[f64; 3]>,
     /// Keep one [`ResidualRow`] per log row in [`CalibrationReport::residuals`].
     pub keep_residuals: bool,
+    /// The terms fitted (default: the paper's five; [`crate::terms`]).
+    pub terms: TermChoice,
+    /// Terms beyond the paper's five held at a value (rad, or a plain ratio
+    /// for scale terms), by [`Term::index`] − 5.
+    pub fixed_extra: [Option<f64>; 7],
+    /// After a paper-terms fit with the exact model, run the score test of
+    /// every candidate family and warn of the significant ones (default: on).
+    pub score_tests: bool,
 }
 
 impl Default for CalibrationSettings {
@@ -232,6 +242,9 @@ impl Default for CalibrationSettings {
             lm: LmSettings::default(),
             instrument_noise: None,
             keep_residuals: false,
+            terms: TermChoice::default(),
+            fixed_extra: [None; 7],
+            score_tests: true,
         }
     }
 }
@@ -318,6 +331,40 @@ impl CalibrationSettings {
         self.fixed[param.index()] = Some(value_rad);
         Ok(())
     }
+
+    /// Holds any term at `value` (rad, or a plain ratio for scale terms), which must be finite.
+    ///
+    /// ```
+    /// use dockcal::terms::Term;
+    /// let mut s = dockcal::calibrate::CalibrationSettings::default();
+    /// s.fix_term(Term::ScaleTheta, 2e-4).unwrap();
+    /// s.fix_term(Term::Delta1, 1e-5).unwrap();
+    /// assert_eq!(s.fixed_term(Term::ScaleTheta), Some(2e-4));
+    /// assert_eq!(s.fixed[0], Some(1e-5));
+    /// ```
+    pub fn fix_term(&mut self, term: Term, value: f64) -> Result<(), CalibrationError> {
+        if let Some(p) = term.param() {
+            return self.fix(p, value);
+        }
+        if !value.is_finite() {
+            return Err(CalibrationError::TermNotFinite { term, value });
+        }
+        self.fixed_extra[term.index() - 5] = Some(value);
+        Ok(())
+    }
+
+    /// The value a term is held at, if it is fixed.
+    pub fn fixed_term(&self, term: Term) -> Option<f64> {
+        match term.param() {
+            Some(p) => self.fixed[p.index()],
+            None => self.fixed_extra[term.index() - 5],
+        }
+    }
+
+    /// Whether the fit involves any term beyond the paper's five.
+    fn extended(&self) -> bool {
+        self.terms != TermChoice::Set(TermSet::paper()) || self.fixed_extra.iter().any(Option::is_some)
+    }
 }
 
 /// What can stop a calibration.
@@ -362,6 +409,20 @@ pub enum CalibrationError {
     /// Every parameter is fixed.
     #[error("every parameter is fixed: nothing to fit")]
     NothingToFit,
+    /// A fixed term's value is NaN or infinite.
+    #[error("calibration settings: the fixed value of {term} is {value}, not a finite number")]
+    TermNotFinite {
+        /// The term.
+        term: Term,
+        /// The value.
+        value: f64,
+    },
+    /// Terms beyond the paper's five asked of the closed form.
+    #[error("--model closed fits the paper's five terms only; the terms {terms} need --model exact (the measured chain)")]
+    ClosedFormTerms {
+        /// The terms asked for.
+        terms: String,
+    },
     /// The per-row statistics of the report do not fit in memory.
     #[error("the log's {rows} rows need {bytes} more bytes for the residual statistics than can be allocated; split the log or fit on a machine with more memory")]
     OutOfMemory {
@@ -789,6 +850,83 @@ pub fn calibrate_observed(
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
+    if s.model == ModelKind::Closed {
+        if s.extended() {
+            return Err(CalibrationError::ClosedFormTerms {
+                terms: s.terms.to_string(),
+            });
+        }
+        return calibrate_paper(rows, s, progress);
+    }
+    s.validate()?;
+    let (set, candidates, selection) = match s.terms {
+        TermChoice::Auto => {
+            let (set, c) = extended::select(rows, s)?;
+            (set, c, "bic")
+        }
+        TermChoice::Set(set) => (set, Vec::new(), "given"),
+    };
+    let mut tr = extended::TermsReport::new(set, selection);
+    tr.candidates = candidates;
+    if set.is_paper() && s.fixed_extra.iter().all(Option::is_none) {
+        let mut rep = calibrate_paper(rows, s, progress)?;
+        if s.score_tests && rep.is_determined() {
+            tr.score_tests = extended::score_tests(rows, s, &rep);
+            for t in tr.score_tests.iter().filter(|t| t.significant) {
+                rep.warnings.push(format!(
+                    "the residuals carry the {} terms ({}): score test chi2 = {:.1} on {} dof, p = {:.1e}; rerun with --terms paper,{} (or --terms auto)",
+                    t.family,
+                    t.family.terms().iter().map(|x| x.name()).collect::<Vec<_>>().join(", "),
+                    t.statistic,
+                    t.dof,
+                    t.p_value,
+                    t.family
+                ));
+            }
+        }
+        rep.terms = Some(tr);
+        return Ok(rep);
+    }
+    calibrate_terms(rows, s, set, tr, progress)
+}
+
+/// A fit with terms beyond the paper's five: the joint fit, then the five-term
+/// report of the rows with the extra terms taken out, overlaid with the joint
+/// fit's figures.
+fn calibrate_terms(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    set: TermSet,
+    mut tr: extended::TermsReport,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<CalibrationReport, CalibrationError> {
+    let start = crate::terms::TermValues::from_rig(&s.initial);
+    let fit = extended::fit_terms(rows, s, set, &start, true)?;
+    progress(fit.iterations, f64::NAN);
+    let fixed_rows = extended::corrected_rows(rows, &fit.values);
+    let s5 = CalibrationSettings {
+        initial: fit.values.rig_params(),
+        terms: TermChoice::default(),
+        fixed_extra: [None; 7],
+        score_tests: false,
+        ..s.clone()
+    };
+    let mut rep = calibrate_paper(&fixed_rows, &s5, progress)?;
+    for (r, m) in rep.residuals.iter_mut().zip(rows) {
+        r.cmd = m.cmd;
+    }
+    rep.iterations += fit.iterations;
+    extended::overlay(&mut rep, &fit, s, &mut tr);
+    rep.terms = Some(tr);
+    Ok(rep)
+}
+
+/// The paper's five-term fit (today's path, untouched by the term library).
+fn calibrate_paper(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<CalibrationReport, CalibrationError> {
     let Setup {
         base,
         free,
@@ -851,7 +989,7 @@ fn robust_comparison(
         keep_residuals: false,
         ..s.clone()
     };
-    let huber = calibrate_observed(rows, &hs, &mut |_, _| {})?;
+    let huber = calibrate_paper(rows, &hs, &mut |_, _| {})?;
     let figures: Vec<String> = Param::ALL
         .iter()
         .filter(|p| !rep.parameters[**p].fixed)

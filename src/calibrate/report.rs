@@ -445,6 +445,11 @@ pub struct CalibrationReport {
     /// Under the squared loss with outliers: the Huber fit's estimates, for comparison.
     #[serde(default)]
     pub robust_comparison: Option<Parameters>,
+    /// The term library's part: the families fitted, how they were chosen, the
+    /// score tests of the ones left out, the correlations and identifiability of
+    /// every term (`null` for the closed form and reports of earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub terms: Option<super::extended::TermsReport>,
     /// One row per log row, when [`CalibrationSettings::keep_residuals`] asked for them.
     #[serde(skip)]
     pub residuals: Vec<ResidualRow>,
@@ -525,7 +530,7 @@ pub(super) struct Inputs<'a, 'b> {
 }
 
 /// Joins coefficients and names into "0.71·delta1 − 0.70·bias_phi".
-fn combination(v: &[f64], names: &[&str]) -> String {
+pub(super) fn combination(v: &[f64], names: &[&str]) -> String {
     let mut terms: Vec<(f64, &str)> = v
         .iter()
         .copied()
@@ -1301,6 +1306,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         covariance_method: Some(method),
         chi2_per_axis,
         robust_comparison: None,
+        terms: None,
         residuals,
         params: inp.estimate,
     })
@@ -1485,6 +1491,9 @@ impl fmt::Display for CalibrationReport {
         self.fmt_parameters(f)?;
         self.fmt_statistics(f)?;
         self.fmt_outliers(f)?;
+        if let Some(t) = &self.terms {
+            write!(f, "{t}")?;
+        }
         for u in &self.identifiability.undetermined {
             writeln!(f, "NOT DETERMINED: {u}")?;
         }

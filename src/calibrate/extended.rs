@@ -1,0 +1,710 @@
+//! Calibration over any set of terms ([`crate::terms`]): the fit of the
+//! measured chain with the instrument's and the target's mounting and the
+//! joints' scale errors, the choice of terms by BIC (`--terms auto`), and the
+//! score (Lagrange-multiplier) test of the families a paper-terms fit left
+//! out (`docs/MODEL.md` §9).
+//!
+//! The five-term path is untouched: a fit with extra terms is a joint fit of
+//! every active term by Levenberg–Marquardt here, followed by today's
+//! five-term report on the rows with the extra terms taken out
+//! ([`crate::terms::remove_extra`]), whose standard deviations, correlations
+//! and identifiability are then replaced by those of the joint fit.
+
+use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations};
+use super::{CalibrationError, CalibrationReport, CalibrationSettings, FitStage, Loss};
+use crate::model::{rad_to_arcsec, Param};
+use crate::rig::{Measurement, ParamEstimate, TermEstimate};
+use crate::terms::{
+    measured_attitude, measured_attitude_jacobian, remove_extra, Term, TermFamily, TermSet,
+    TermValues, N_TERMS,
+};
+use argmin::core::{Executor, State};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+use std::fmt;
+
+/// Significance level of the score test of a left-out family.
+pub const SCORE_TEST_ALPHA: f64 = 0.001;
+
+/// |ρ| above which a pair of terms is reported as hard to separate.
+pub const STRONG_CORRELATION: f64 = 0.95;
+
+/// One candidate family as `--terms auto` judged it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CandidateTest {
+    /// The family.
+    pub family: TermFamily,
+    /// Whether it was added.
+    pub added: bool,
+    /// BIC with the family minus BIC without, against the model it was judged
+    /// against (negative: the data support it).
+    pub delta_bic: f64,
+    /// The likelihood-ratio statistic −2·Δlog L of adding the family.
+    pub lr_statistic: f64,
+    /// Its degrees of freedom (the family's number of free terms).
+    pub dof: usize,
+    /// Whether the log can determine the family beside the other terms.
+    pub identifiable: bool,
+}
+
+/// The score (Lagrange-multiplier) test of one family left out of a fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoreTest {
+    /// The family.
+    pub family: TermFamily,
+    /// The statistic, χ² with `dof` degrees of freedom when the family is absent.
+    pub statistic: f64,
+    /// Its degrees of freedom.
+    pub dof: usize,
+    /// The p-value.
+    pub p_value: f64,
+    /// Whether p < [`SCORE_TEST_ALPHA`].
+    pub significant: bool,
+}
+
+/// A pair of terms the log hardly separates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StrongCorrelation {
+    /// The first term.
+    pub a: Term,
+    /// The second term.
+    pub b: Term,
+    /// Their correlation.
+    pub rho: f64,
+    /// What measurement would separate them, in plain words.
+    pub separate_by: String,
+}
+
+/// What the term library added to a calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TermsReport {
+    /// The families fitted.
+    pub families: TermSet,
+    /// How they were chosen: `given` (`--terms LIST`) or `bic` (`--terms auto`).
+    pub selection: String,
+    /// Under `--terms auto`: every candidate family and its test.
+    #[serde(default)]
+    pub candidates: Vec<CandidateTest>,
+    /// Score tests of the families left out (paper-terms fits).
+    #[serde(default)]
+    pub score_tests: Vec<ScoreTest>,
+    /// The order of `correlation`'s rows and columns: every fitted term.
+    #[serde(default)]
+    pub term_order: Vec<Term>,
+    /// Correlations of the fitted terms (`null` for fixed ones).
+    #[serde(default)]
+    pub correlation: Vec<Vec<Option<f64>>>,
+    /// Singular values of the column-scaled Jacobian of the free terms, largest first.
+    #[serde(default)]
+    pub singular_values: Vec<f64>,
+    /// Their ratio, largest over smallest.
+    #[serde(default)]
+    pub condition_number: Option<f64>,
+    /// The pairs with |ρ| > 0.95 and what would separate them.
+    #[serde(default)]
+    pub strong_correlations: Vec<StrongCorrelation>,
+    /// What the desired attitude is referred to (`rig` or `instrument`), when a problem file said.
+    #[serde(default)]
+    pub reference: Option<crate::terms::Reference>,
+}
+
+impl TermsReport {
+    pub(super) fn new(families: TermSet, selection: &str) -> Self {
+        Self {
+            families,
+            selection: selection.into(),
+            candidates: Vec::new(),
+            score_tests: Vec::new(),
+            term_order: Vec::new(),
+            correlation: Vec::new(),
+            singular_values: Vec::new(),
+            condition_number: None,
+            strong_correlations: Vec::new(),
+            reference: None,
+        }
+    }
+}
+
+impl fmt::Display for TermsReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "terms: {} ({})", self.families, self.selection)?;
+        for c in &self.candidates {
+            writeln!(
+                f,
+                "  candidate {:<7} {}: delta BIC {:+.1}, LR {:.1} on {} dof{}",
+                c.family.name(),
+                if c.added { "added" } else { "not added" },
+                c.delta_bic,
+                c.lr_statistic,
+                c.dof,
+                if c.identifiable { "" } else { ", not identifiable beside the others" }
+            )?;
+        }
+        for s in &self.score_tests {
+            writeln!(
+                f,
+                "  score test {:<7} chi2 {:.1} on {} dof, p = {:.2e}{}",
+                s.family.name(),
+                s.statistic,
+                s.dof,
+                s.p_value,
+                if s.significant { "  SIGNIFICANT" } else { "" }
+            )?;
+        }
+        if let Some(c) = self.condition_number {
+            writeln!(f, "  condition number of the {} free terms: {c:.3e}", self.singular_values.len())?;
+        }
+        for s in &self.strong_correlations {
+            writeln!(f, "  rho({}, {}) = {:+.3}: {}", s.a, s.b, s.rho, s.separate_by)?;
+        }
+        Ok(())
+    }
+}
+
+/// What measurement would separate two terms, in plain words.
+pub fn separation_advice(a: Term, b: Term) -> String {
+    use Term::*;
+    let has = |t: Term| a == t || b == t;
+    let joint = |t: Term| match t {
+        BiasPsi | ScalePsi | Delta1 | Delta2 | TargetZ => Some("psi"),
+        BiasTheta | ScaleTheta | MountX | TargetY => Some("theta"),
+        BiasPhi | ScalePhi | MountY => Some("phi"),
+    };
+    if has(MountX) || has(MountY) {
+        return "vary phi (the third joint) over a wider range: the instrument's tilt turns with the base, the joints' errors with phi".into();
+    }
+    for (bias, scale, j) in [
+        (BiasPsi, ScalePsi, "psi"),
+        (BiasTheta, ScaleTheta, "theta"),
+        (BiasPhi, ScalePhi, "phi"),
+    ] {
+        if has(bias) && has(scale) {
+            return format!("vary {j} over a wider range, both signs if the rig can: a scale error grows with {j}, a zero error does not");
+        }
+    }
+    if has(TargetY) || has(TargetZ) {
+        return "add poses at larger theta and psi together: the target's turn is carried through both joints".into();
+    }
+    let j = joint(a).unwrap_or("psi");
+    let k = joint(b).unwrap_or("theta");
+    format!("vary {j} and {k} independently over a wider range")
+}
+
+/// The joint least-squares problem over the active terms.
+struct TermProblem<'a> {
+    rows: &'a [Measurement],
+    free: Vec<Term>,
+    base: TermValues,
+    axis_weight: [f64; 3],
+    loss: Loss,
+    scale: [f64; 3],
+}
+
+/// Sums over rows of the full 12-term normal equations, per axis, and the objective.
+#[derive(Clone, Copy)]
+struct TermSums {
+    a: SMatrix<f64, N_TERMS, N_TERMS>,
+    g: SVector<f64, N_TERMS>,
+    cost: [f64; 3],
+}
+
+impl TermSums {
+    fn zero() -> Self {
+        Self {
+            a: SMatrix::zeros(),
+            g: SVector::zeros(),
+            cost: [0.0; 3],
+        }
+    }
+    fn add(mut self, o: Self) -> Self {
+        self.a += o.a;
+        self.g += o.g;
+        for k in 0..3 {
+            self.cost[k] += o.cost[k];
+        }
+        self
+    }
+}
+
+impl TermProblem<'_> {
+    fn values(&self, p: &DVector<f64>) -> TermValues {
+        let mut v = self.base;
+        for (k, t) in self.free.iter().enumerate() {
+            v.set(*t, p[k]);
+        }
+        v
+    }
+
+    fn sqrt_w(&self, m: &Measurement) -> [f64; 3] {
+        match m.sigma {
+            Some(s) => [1.0 / s[0], 1.0 / s[1], 1.0 / s[2]],
+            None => self.axis_weight.map(f64::sqrt),
+        }
+    }
+
+    fn sums(&self, v: &TermValues) -> TermSums {
+        let tuning = self.loss.tuning();
+        self.rows
+            .par_chunks(4096)
+            .map(|chunk| {
+                let mut s = TermSums::zero();
+                for m in chunk {
+                    let (att, jac) = measured_attitude_jacobian(v, &m.cmd);
+                    let r = m.att.minus(&att);
+                    let sw = self.sqrt_w(m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
+                        s.cost[k] += 0.5 * rho;
+                        let jr: SVector<f64, N_TERMS> = jac.row(k).transpose() * sw[k];
+                        s.a += jr * jr.transpose() * omega;
+                        s.g += jr * (omega * u);
+                    }
+                }
+                s
+            })
+            .reduce(TermSums::zero, TermSums::add)
+    }
+
+    /// Normalised residuals per axis at `v`.
+    fn normalised(&self, v: &TermValues) -> [Vec<f64>; 3] {
+        let per: Vec<[f64; 3]> = self
+            .rows
+            .par_iter()
+            .map(|m| {
+                let r = m.att.minus(&measured_attitude(v, &m.cmd));
+                let sw = self.sqrt_w(m);
+                [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
+            })
+            .collect();
+        std::array::from_fn(|k| per.iter().map(|u| u[k]).collect())
+    }
+
+    /// The normal equations of the free terms from the sums.
+    fn restrict(&self, s: &TermSums) -> NormalEquations {
+        let n = self.free.len();
+        let idx: Vec<usize> = self.free.iter().map(|t| t.index()).collect();
+        NormalEquations {
+            jtwj: DMatrix::from_fn(n, n, |i, j| s.a[(idx[i], idx[j])]),
+            jtwr: DVector::from_fn(n, |i, _| s.g[idx[i]]),
+            cost: s.cost.iter().sum(),
+        }
+    }
+}
+
+impl LeastSquares for TermProblem<'_> {
+    fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
+        Ok(self.restrict(&self.sums(&self.values(p))))
+    }
+}
+
+/// A joint fit over a set of terms.
+pub(super) struct TermFit {
+    /// Every term's value at the solution.
+    pub values: TermValues,
+    /// The free terms.
+    pub free: Vec<Term>,
+    /// JᵀWJ of the free terms at the solution (final weights).
+    pub info: DMatrix<f64>,
+    /// Factor by which (JᵀWJ)⁻¹ is scaled to the covariance.
+    pub cov_scale: f64,
+    /// −2 log L up to a constant (per-axis variances profiled out unless absolute).
+    pub m2ll: f64,
+    /// Solver iterations over all stages.
+    pub iterations: u64,
+}
+
+fn solve<'a>(
+    problem: TermProblem<'a>,
+    start: DVector<f64>,
+    s: &CalibrationSettings,
+    stage: FitStage,
+) -> Result<(TermProblem<'a>, DVector<f64>, u64), CalibrationError> {
+    let fail = |message: String| CalibrationError::Solver { stage, message };
+    let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
+        .configure(|st| st.param(start).max_iters(s.max_iterations))
+        .run()
+        .map_err(|e| fail(e.to_string()))?;
+    let iters = res.state().get_iter();
+    let p = res
+        .state()
+        .get_param()
+        .cloned()
+        .ok_or_else(|| fail("no solution".into()))?;
+    let problem = res
+        .problem
+        .take_problem()
+        .ok_or_else(|| fail("the problem was lost".into()))?;
+    Ok((problem, p, iters))
+}
+
+/// Fits the free terms of `set` (the settings' fixed terms held) from `start`.
+pub(super) fn fit_terms(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    robust: bool,
+) -> Result<TermFit, CalibrationError> {
+    let mut base = *start;
+    for t in Term::ALL {
+        if !set.has(*t) {
+            base.set(*t, 0.0);
+        }
+        if let Some(v) = s.fixed_term(*t) {
+            base.set(*t, v);
+        }
+    }
+    let free: Vec<Term> = set
+        .terms()
+        .into_iter()
+        .filter(|t| s.fixed_term(*t).is_none())
+        .collect();
+    if free.is_empty() {
+        return Err(CalibrationError::NothingToFit);
+    }
+    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
+    let absolute = has_sigma || s.instrument_noise.is_some();
+    let problem = TermProblem {
+        rows,
+        free: free.clone(),
+        base,
+        axis_weight: match (has_sigma, s.instrument_noise) {
+            (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
+            _ => [1.0; 3],
+        },
+        loss: Loss::Squared,
+        scale: [1.0; 3],
+    };
+    let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
+    let (mut problem, mut p, mut iterations) = solve(problem, x0, s, FitStage::Plain)?;
+    let n = rows.len() as f64;
+    let k = free.len() as f64;
+    if !absolute {
+        let sums = problem.sums(&problem.values(&p));
+        let var: [f64; 3] =
+            std::array::from_fn(|a| 2.0 * sums.cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
+        let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
+        if vmax > 0.0 {
+            problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
+            let (pr, q, it) = solve(problem, p, s, FitStage::AxisWeights)?;
+            (problem, p, iterations) = (pr, q, iterations + it);
+        }
+    }
+    if robust && s.loss != Loss::Squared {
+        problem.loss = s.loss;
+        for _ in 0..2 {
+            let mut u = problem.normalised(&problem.values(&p));
+            let mad: [f64; 3] = std::array::from_fn(|a| super::mad_scale(&mut u[a]).max(1e-12));
+            if absolute {
+                problem.scale = mad;
+            } else {
+                problem.axis_weight =
+                    std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
+                problem.scale = [1.0; 3];
+            }
+            let (pr, q, it) = solve(problem, p, s, FitStage::Robust)?;
+            (problem, p, iterations) = (pr, q, iterations + it);
+        }
+    }
+    let values = problem.values(&p);
+    let sums = problem.sums(&values);
+    let info = problem.restrict(&sums).jtwj;
+    let chi2: f64 = 2.0 * sums.cost.iter().sum::<f64>();
+    let cov_scale = if absolute {
+        1.0
+    } else {
+        chi2 / (3.0 * n - k).max(1.0)
+    };
+    // −2 log L: χ² with absolute noise; with the per-axis variances profiled out
+    // Σ N·ln(RSS/N) (plain residuals, the weights undone).
+    let m2ll = if absolute {
+        chi2
+    } else {
+        (0..3)
+            .map(|a| n * (2.0 * sums.cost[a] / problem.axis_weight[a] / n).max(1e-300).ln())
+            .sum()
+    };
+    Ok(TermFit {
+        values,
+        free,
+        info,
+        cov_scale,
+        m2ll,
+        iterations,
+    })
+}
+
+/// The singular values (largest first) of the column-scaled Jacobian, from JᵀWJ.
+fn scaled_singular_values(info: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>, Vec<usize>) {
+    let n = info.nrows();
+    let d: Vec<f64> = (0..n).map(|i| info[(i, i)].max(1e-300).sqrt()).collect();
+    let scaled = DMatrix::from_fn(n, n, |i, j| info[(i, j)] / (d[i] * d[j]));
+    let eig = SymmetricEigen::new(scaled);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let sv = order
+        .iter()
+        .map(|&i| eig.eigenvalues[i].max(0.0).sqrt())
+        .collect();
+    (sv, eig.eigenvectors, order)
+}
+
+/// Relative smallest singular value below which `--terms auto` calls a family unidentifiable.
+const IDENTIFIABLE: f64 = 1e-4;
+
+fn identifiable(fit: &TermFit) -> bool {
+    let (sv, _, _) = scaled_singular_values(&fit.info);
+    let smax = sv.first().copied().unwrap_or(0.0);
+    sv.last().is_some_and(|s| *s > IDENTIFIABLE * smax)
+}
+
+/// `--terms auto`: starts from the paper's terms and adds, one family at a time,
+/// the identifiable candidate with the lowest BIC while it lowers the BIC.
+pub(super) fn select(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+) -> Result<(TermSet, Vec<CandidateTest>), CalibrationError> {
+    let n_res = (3 * rows.len()) as f64;
+    let mut cur = TermSet::paper();
+    let mut cur_fit = fit_terms(rows, s, cur, &TermValues::from_rig(&s.initial), false)?;
+    let mut tests: Vec<CandidateTest> = Vec::new();
+    loop {
+        let mut best: Option<(TermFamily, TermFit, CandidateTest)> = None;
+        let mut judged = Vec::new();
+        for f in TermFamily::candidates() {
+            if cur.contains(*f) {
+                continue;
+            }
+            let dof = f.terms().iter().filter(|t| s.fixed_term(**t).is_none()).count();
+            let fit = fit_terms(rows, s, cur.with(*f), &cur_fit.values, false)?;
+            let lr = cur_fit.m2ll - fit.m2ll;
+            let t = CandidateTest {
+                family: *f,
+                added: false,
+                delta_bic: -lr + dof as f64 * n_res.ln(),
+                lr_statistic: lr,
+                dof,
+                identifiable: identifiable(&fit),
+            };
+            let better = best.as_ref().is_none_or(|b| t.delta_bic < b.2.delta_bic);
+            if dof > 0 && t.identifiable && t.delta_bic < 0.0 && better {
+                best = Some((*f, fit, t.clone()));
+            }
+            judged.push(t);
+        }
+        match best {
+            Some((f, fit, mut t)) => {
+                t.added = true;
+                tests.retain(|x| x.family != f);
+                tests.push(t);
+                cur = cur.with(f);
+                cur_fit = fit;
+            }
+            None => {
+                tests.extend(judged);
+                break;
+            }
+        }
+    }
+    tests.sort_by_key(|t| t.family);
+    Ok((cur, tests))
+}
+
+/// The score test of every candidate family at a paper-terms estimate: the
+/// gradient of the log-likelihood in the left-out terms, against its variance.
+pub(super) fn score_tests(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    rep: &CalibrationReport,
+) -> Vec<ScoreTest> {
+    let v = TermValues::from_rig(&rep.params);
+    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
+    let mut problem = TermProblem {
+        rows,
+        free: Term::ALL.to_vec(),
+        base: v,
+        axis_weight: [1.0; 3],
+        loss: Loss::Squared,
+        scale: [1.0; 3],
+    };
+    if !has_sigma {
+        // The per-axis noise: the instrument's, or a robust scale of the residuals.
+        problem.axis_weight = match s.instrument_noise {
+            Some(n) => n.map(|x| 1.0 / (x * x)),
+            None => {
+                let mut u = problem.normalised(&v);
+                std::array::from_fn(|a| 1.0 / super::mad_scale(&mut u[a]).max(1e-15).powi(2))
+            }
+        };
+    }
+    let sums = problem.sums(&v);
+    let paper_free: Vec<usize> = Param::ALL
+        .iter()
+        .filter(|p| s.fixed[p.index()].is_none())
+        .map(|p| p.index())
+        .collect();
+    let mut out = Vec::new();
+    for f in TermFamily::candidates() {
+        let extra: Vec<usize> = f
+            .terms()
+            .iter()
+            .filter(|t| s.fixed_term(**t).is_none())
+            .map(|t| t.index())
+            .collect();
+        if extra.is_empty() {
+            continue;
+        }
+        let idx: Vec<usize> = paper_free.iter().chain(&extra).copied().collect();
+        let n = idx.len();
+        let a = DMatrix::from_fn(n, n, |i, j| sums.a[(idx[i], idx[j])]);
+        let g = DVector::from_fn(n, |i, _| sums.g[idx[i]]);
+        let Some(ai) = a.clone().cholesky().map(|c| c.inverse()) else {
+            continue;
+        };
+        let stat = (g.transpose() * ai * &g)[(0, 0)].max(0.0);
+        let dof = extra.len();
+        let p_value = ChiSquared::new(dof as f64).map_or(f64::NAN, |d| d.sf(stat));
+        out.push(ScoreTest {
+            family: *f,
+            statistic: stat,
+            dof,
+            p_value,
+            significant: p_value < SCORE_TEST_ALPHA,
+        });
+    }
+    out
+}
+
+/// The rows with the fitted extra terms taken out, for the five-term report.
+pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+    rows.par_iter()
+        .map(|m| {
+            let (cmd, att) = remove_extra(v, &m.cmd, &m.att);
+            Measurement { cmd, att, ..*m }
+        })
+        .collect()
+}
+
+/// Puts the joint fit's estimates, standard deviations, correlations and
+/// identifiability into the five-term report of the corrected rows.
+pub(super) fn overlay(
+    rep: &mut CalibrationReport,
+    fit: &TermFit,
+    s: &CalibrationSettings,
+    tr: &mut TermsReport,
+) {
+    let free = &fit.free;
+    let (sv, vectors, order) = scaled_singular_values(&fit.info);
+    let smax = sv.first().copied().unwrap_or(0.0);
+    let smin = sv.last().copied().unwrap_or(0.0);
+    let names: Vec<&str> = free.iter().map(|t| t.name()).collect();
+    for (pos, &i) in order.iter().enumerate() {
+        if sv[pos] < s.rank_tolerance * smax {
+            let v: Vec<f64> = vectors.column(i).iter().copied().collect();
+            rep.identifiability.undetermined.push(format!(
+                "the log cannot determine the combination {} (relative singular value {:.1e}): the data fit any value of it equally well; drop a family from --terms or vary the poses",
+                super::report::combination(&v, &names),
+                sv[pos] / smax
+            ));
+        }
+    }
+    tr.singular_values = sv;
+    tr.condition_number = (smin > 0.0).then(|| smax / smin).filter(|c| c.is_finite());
+    if let Some(c) = tr.condition_number.filter(|c| *c > s.condition_warning) {
+        rep.warnings.push(format!(
+            "the {} free terms are poorly conditioned (condition number {c:.2e}): see the pairs named below",
+            free.len()
+        ));
+    }
+    let cov = fit
+        .info
+        .clone()
+        .cholesky()
+        .map(|c| c.inverse() * fit.cov_scale);
+    let Some(cov) = cov.filter(|_| rep.identifiability.undetermined.is_empty()) else {
+        return;
+    };
+    let sd: Vec<f64> = (0..free.len()).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
+    let pos = |t: Term| free.iter().position(|x| *x == t);
+    let order_terms: Vec<Term> = tr.families.terms();
+    tr.term_order = order_terms.clone();
+    tr.correlation = order_terms
+        .iter()
+        .map(|a| {
+            order_terms
+                .iter()
+                .map(|b| match (pos(*a), pos(*b)) {
+                    (Some(i), Some(j)) => Some(cov[(i, j)] / (sd[i] * sd[j])),
+                    _ => None,
+                })
+                .collect()
+        })
+        .collect();
+    for (i, a) in free.iter().enumerate() {
+        for (j, b) in free.iter().enumerate().skip(i + 1) {
+            let rho = cov[(i, j)] / (sd[i] * sd[j]);
+            if rho.abs() > STRONG_CORRELATION {
+                let advice = separation_advice(*a, *b);
+                rep.warnings.push(format!(
+                    "{a} and {b} are hard to separate in this log (correlation {rho:+.3}): {advice}"
+                ));
+                tr.strong_correlations.push(StrongCorrelation {
+                    a: *a,
+                    b: *b,
+                    rho,
+                    separate_by: advice,
+                });
+            }
+        }
+    }
+    write_estimates(rep, fit, &cov, &sd, s);
+}
+
+/// The estimates and their σ in the report's parameters, correlation and covariance.
+fn write_estimates(
+    rep: &mut CalibrationReport,
+    fit: &TermFit,
+    cov: &DMatrix<f64>,
+    sd: &[f64],
+    s: &CalibrationSettings,
+) {
+    let pos = |t: Term| fit.free.iter().position(|x| *x == t);
+    for p in Param::ALL {
+        let t = Term::ALL[p.index()];
+        let old = rep.parameters[*p];
+        rep.parameters.set(
+            *p,
+            ParamEstimate {
+                std_arcsec: pos(t).map(|i| rad_to_arcsec(sd[i])),
+                ..old
+            },
+        );
+        for q in Param::ALL {
+            let u = Term::ALL[q.index()];
+            if let (Some(i), Some(j)) = (pos(t), pos(u)) {
+                let (a, b) = (p.index(), q.index());
+                rep.correlation[a][b] = Some(cov[(i, j)] / (sd[i] * sd[j]));
+                rep.covariance_arcsec2[a][b] = Some(rad_to_arcsec(rad_to_arcsec(cov[(i, j)])));
+            }
+        }
+    }
+    for t in Term::extra() {
+        let e = if let Some(i) = pos(*t) {
+            Some(TermEstimate {
+                value: t.to_unit(fit.values.get(*t)),
+                std: Some(t.to_unit(sd[i])),
+                fixed: false,
+            })
+        } else {
+            s.fixed_term(*t).map(|v| TermEstimate {
+                value: t.to_unit(v),
+                std: None,
+                fixed: true,
+            })
+        };
+        rep.parameters.set_extra(*t, e);
+    }
+}
