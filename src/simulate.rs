@@ -3,6 +3,7 @@
 use crate::model::{JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
 use crate::rig::Measurement;
+use crate::terms::{Term, TermUnit, TermValues};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -50,6 +51,33 @@ pub struct SimulationSpec {
     pub seed: u64,
     /// Whether rows carry the noise σ as sigma columns.
     pub with_sigmas: bool,
+    /// The true values of the terms beyond the paper's five (rad, or plain
+    /// ratios for scale terms), in the order of [`Term::extra`]; zero: the
+    /// paper's chain.
+    pub extra_terms: [f64; 7],
+    /// A grid's poses are repeated at this many φ evenly spaced over the
+    /// envelope's φ range (1: at its lowest φ only).
+    pub phi_levels: usize,
+}
+
+impl SimulationSpec {
+    /// Every term's true value: the paper's five and [`SimulationSpec::extra_terms`].
+    ///
+    /// ```
+    /// use dockcal::simulate::SimulationSpec;
+    /// use dockcal::terms::Term;
+    /// let mut spec = SimulationSpec::default();
+    /// spec.extra_terms[Term::ScaleTheta.index() - 5] = 2e-4;
+    /// assert_eq!(spec.term_values().get(Term::ScaleTheta), 2e-4);
+    /// assert_eq!(spec.term_values().rig_params(), spec.truth);
+    /// ```
+    pub fn term_values(&self) -> TermValues {
+        let mut v = TermValues::from_rig(&self.truth);
+        for (t, x) in Term::extra().iter().zip(self.extra_terms) {
+            v.set(*t, x);
+        }
+        v
+    }
 }
 
 impl Default for SimulationSpec {
@@ -64,6 +92,8 @@ impl Default for SimulationSpec {
             model: ModelKind::Exact,
             seed: 1,
             with_sigmas: false,
+            extra_terms: [0.0; 7],
+            phi_levels: 1,
         }
     }
 }
@@ -98,6 +128,12 @@ pub enum SimulateError {
     /// A truth parameter is not finite.
     #[error("truth parameters must be finite")]
     Truth,
+    /// Terms beyond the paper's five asked of the closed form.
+    #[error("the closed form (--model closed) has the paper's five terms only; simulate mount, target and scale terms with --model exact")]
+    ClosedFormTerms,
+    /// No φ levels.
+    #[error("phi levels must be at least 1")]
+    NoPhiLevels,
     /// The joint-error model returned the wrong number of errors.
     #[error("{errors} joint errors for {poses} poses")]
     JointErrorCount {
@@ -141,8 +177,14 @@ impl SimulationSpec {
         if !(self.outlier_sigma.is_finite() && self.outlier_sigma >= 0.0) {
             return Err(SimulateError::OutlierSigma);
         }
-        if self.truth.to_array().iter().any(|v| !v.is_finite()) {
+        if self.truth.to_array().iter().chain(&self.extra_terms).any(|v| !v.is_finite()) {
             return Err(SimulateError::Truth);
+        }
+        if self.model == ModelKind::Closed && self.extra_terms.iter().any(|v| *v != 0.0) {
+            return Err(SimulateError::ClosedFormTerms);
+        }
+        if self.phi_levels == 0 {
+            return Err(SimulateError::NoPhiLevels);
         }
         Ok(())
     }
@@ -162,6 +204,17 @@ pub struct SyntheticLog {
 pub struct TrueValue {
     /// The value (arcsec).
     pub value_arcsec: f64,
+}
+
+/// The true value of a term beyond the paper's five, in its unit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrueTerm {
+    /// The value (arcsec), for angles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_arcsec: Option<f64>,
+    /// The value (ppm), for scale terms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_ppm: Option<f64>,
 }
 
 /// The truth JSON written beside a synthetic log: its recipe and what it put in.
@@ -203,6 +256,9 @@ pub struct TruthRecord {
     /// Whether the capture dynamics' joint errors were added.
     #[serde(default)]
     pub capture_dynamics: bool,
+    /// The true terms beyond the paper's five, by name (absent when all are zero).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub extra_parameters: std::collections::BTreeMap<Term, TrueTerm>,
 }
 
 impl TruthRecord {
@@ -235,6 +291,22 @@ impl TruthRecord {
             repeats: spec.repeats,
             seed: spec.seed,
             capture_dynamics,
+            extra_parameters: if spec.extra_terms.iter().all(|v| *v == 0.0) {
+                Default::default()
+            } else {
+                Term::extra()
+                    .iter()
+                    .zip(spec.extra_terms)
+                    .map(|(t, x)| {
+                        let v = Some(t.to_unit(x));
+                        let tt = match t.unit() {
+                            TermUnit::Arcsec => TrueTerm { value_arcsec: v, value_ppm: None },
+                            TermUnit::Ppm => TrueTerm { value_arcsec: None, value_ppm: v },
+                        };
+                        (*t, tt)
+                    })
+                    .collect()
+            },
         }
     }
 }
@@ -314,7 +386,14 @@ where
 {
     spec.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-    let cmds = poses(&spec.poses, envelope, &mut rng);
+    let mut cmds = poses(&spec.poses, envelope, &mut rng);
+    if matches!(spec.poses, PoseSet::Grid { .. }) && spec.phi_levels > 1 {
+        let phis = envelope.phi.linspace(spec.phi_levels);
+        cmds = phis
+            .iter()
+            .flat_map(|&f| cmds.iter().map(move |c| JointAngles::new(c.psi, c.theta, f)))
+            .collect();
+    }
     let errors = joint_errors(&cmds).map_err(|e| SimulateError::JointErrors(Box::new(e)))?;
     if errors.len() != cmds.len() {
         return Err(SimulateError::JointErrorCount {
@@ -340,10 +419,16 @@ fn measure(
 ) -> SyntheticLog {
     let mut rows = Vec::with_capacity(cmds.len() * spec.repeats);
     let mut outlier_rows = Vec::new();
+    let terms = spec.term_values();
+    let extended = !terms.is_paper();
     for (cmd, err) in cmds.iter().zip(errors) {
         let [dp, dt, df] = *err;
         let actual_cmd = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
-        let clean = spec.model.attitude(&spec.truth, &actual_cmd);
+        let clean = if extended {
+            crate::terms::measured_attitude(&terms, &actual_cmd)
+        } else {
+            spec.model.attitude(&spec.truth, &actual_cmd)
+        };
         for _ in 0..spec.repeats {
             let mut a = clean.to_array();
             for (k, v) in a.iter_mut().enumerate() {

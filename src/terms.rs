@@ -305,12 +305,12 @@ impl fmt::Display for TermSet {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TermsError {
     /// A name that is no family.
-    #[error("--terms `{given}`: {source}")]
+    #[error("--terms `{given}`: {name}")]
     Unknown {
         /// The whole list given.
         given: String,
         /// The name that failed.
-        source: crate::names::UnknownName,
+        name: crate::names::UnknownName,
     },
     /// An empty list.
     #[error("--terms: an empty list (expected families such as `paper,mount`, or `auto`)")]
@@ -323,9 +323,9 @@ impl std::str::FromStr for TermSet {
         let mut set = TermSet::paper();
         let mut any = false;
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let f: TermFamily = part.parse().map_err(|source| TermsError::Unknown {
+            let f: TermFamily = part.parse().map_err(|name| TermsError::Unknown {
                 given: s.to_string(),
-                source,
+                name,
             })?;
             set = set.with(f);
             any = true;

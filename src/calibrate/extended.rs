@@ -54,7 +54,8 @@ pub struct CandidateTest {
 pub struct ScoreTest {
     /// The family.
     pub family: TermFamily,
-    /// The statistic, χ² with `dof` degrees of freedom when the family is absent.
+    /// The statistic, χ² with `dof` degrees of freedom when the family is absent: the
+    /// increase of the score statistic over the families found significant before it.
     pub statistic: f64,
     /// Its degrees of freedom.
     pub dof: usize,
@@ -546,35 +547,67 @@ pub(super) fn score_tests(
         .filter(|p| s.fixed[p.index()].is_none())
         .map(|p| p.index())
         .collect();
-    let mut out = Vec::new();
-    for f in TermFamily::candidates() {
-        let extra: Vec<usize> = f
-            .terms()
-            .iter()
-            .filter(|t| s.fixed_term(**t).is_none())
-            .map(|t| t.index())
-            .collect();
-        if extra.is_empty() {
-            continue;
-        }
-        let idx: Vec<usize> = paper_free.iter().chain(&extra).copied().collect();
+    // gᵀ (JᵀWJ)⁻¹ g over the paper's free terms and `extra`.
+    let statistic = |extra: &[usize]| -> Option<f64> {
+        let idx: Vec<usize> = paper_free.iter().chain(extra).copied().collect();
         let n = idx.len();
         let a = DMatrix::from_fn(n, n, |i, j| sums.a[(idx[i], idx[j])]);
         let g = DVector::from_fn(n, |i, _| sums.g[idx[i]]);
-        let Some(ai) = a.clone().cholesky().map(|c| c.inverse()) else {
-            continue;
-        };
-        let stat = (g.transpose() * ai * &g)[(0, 0)].max(0.0);
-        let dof = extra.len();
-        let p_value = ChiSquared::new(dof as f64).map_or(f64::NAN, |d| d.sf(stat));
-        out.push(ScoreTest {
-            family: *f,
-            statistic: stat,
-            dof,
-            p_value,
-            significant: p_value < SCORE_TEST_ALPHA,
-        });
+        let ai = a.cholesky()?.inverse();
+        Some((g.transpose() * ai * &g)[(0, 0)].max(0.0))
+    };
+    let free_of = |f: &TermFamily| -> Vec<usize> {
+        f.terms()
+            .iter()
+            .filter(|t| s.fixed_term(**t).is_none())
+            .map(|t| t.index())
+            .collect()
+    };
+    // Forward, by the score: the family with the largest significant statistic
+    // is taken in, and the others are tested beside it (the statistic's increase,
+    // χ² on the family's terms), so that one missing family does not make
+    // another look present through their correlation.
+    let mut taken: Vec<usize> = Vec::new();
+    let mut base = 0.0;
+    let mut left: Vec<TermFamily> = TermFamily::candidates()
+        .iter()
+        .copied()
+        .filter(|f| !free_of(f).is_empty())
+        .collect();
+    let mut out = Vec::new();
+    while !left.is_empty() {
+        let mut tests: Vec<ScoreTest> = left
+            .iter()
+            .filter_map(|f| {
+                let extra = free_of(f);
+                let all: Vec<usize> = taken.iter().chain(&extra).copied().collect();
+                let stat = (statistic(&all)? - base).max(0.0);
+                let dof = extra.len();
+                let p_value = ChiSquared::new(dof as f64).map_or(f64::NAN, |d| d.sf(stat));
+                Some(ScoreTest {
+                    family: *f,
+                    statistic: stat,
+                    dof,
+                    p_value,
+                    significant: p_value < SCORE_TEST_ALPHA,
+                })
+            })
+            .collect();
+        tests.sort_by(|a, b| a.p_value.total_cmp(&b.p_value));
+        match tests.first().filter(|t| t.significant).cloned() {
+            Some(t) => {
+                taken.extend(free_of(&t.family));
+                base += t.statistic;
+                left.retain(|f| *f != t.family);
+                out.push(t);
+            }
+            None => {
+                out.extend(tests);
+                break;
+            }
+        }
     }
+    out.sort_by_key(|t| t.family);
     out
 }
 

@@ -4,7 +4,8 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::Problem;
-use dockcal::model::{ModelKind, Param};
+use dockcal::model::ModelKind;
+use dockcal::terms::{Term, TermChoice, TermUnit};
 use dockcal::plot::{residuals_svg, ResidualPanel};
 use std::path::{Path, PathBuf};
 
@@ -43,9 +44,15 @@ pub struct FitArgs {
     /// problem file's `[instrument]`.
     #[arg(long, value_name = "ARCSEC[,ARCSEC,ARCSEC]")]
     pub noise_arcsec: Option<String>,
-    /// Hold a parameter at a value: NAME=VALUE, VALUE in arcsec (or with a `deg` or `rad` suffix). Repeatable.
+    /// Hold a parameter at a value: NAME=VALUE, VALUE in arcsec (or with a `deg` or `rad` suffix),
+    /// in ppm for the scale terms (scale_psi, scale_theta, scale_phi). Any term of the library. Repeatable.
     #[arg(long = "fix", value_name = "NAME=VALUE")]
     pub fix: Vec<String>,
+    /// The terms fitted: families paper (always in), mount, target, scale, as a list
+    /// (`paper,mount,scale`), or `auto` (the candidates the data support, by BIC).
+    /// Default: paper for `calibrate` (with a score test of the others), auto for `run`.
+    #[arg(long, value_name = "LIST|auto")]
+    pub terms: Option<String>,
     /// Skip rows that fail to parse, and report how many.
     #[arg(long)]
     pub skip_bad_rows: bool,
@@ -120,6 +127,24 @@ pub struct FitContext {
     pub instrument_noise: Option<[f64; 3]>,
     /// Keep per-row residuals (for `--residuals` and the plot).
     pub keep_residuals: bool,
+    /// The terms when `--terms` is not given.
+    pub default_terms: TermChoice,
+}
+
+/// Parses a `--fix` value of term `t`: an angle, or ppm for the scale terms (code units out).
+fn parse_term_value(t: Term, v: &str) -> Result<f64> {
+    if t.unit() == TermUnit::Arcsec {
+        return parse_angle(v);
+    }
+    let num = v.trim().strip_suffix("ppm").unwrap_or(v.trim()).trim();
+    let x: f64 = num
+        .parse()
+        .with_context(|| format!("`{v}` is not a number (ppm)"))?;
+    anyhow::ensure!(
+        x.is_finite() && x.abs() <= 1e5,
+        "`{v}` is out of range (allowed |value| <= 100000 ppm)"
+    );
+    Ok(t.from_unit(x))
 }
 
 impl FitArgs {
@@ -135,18 +160,32 @@ impl FitArgs {
             outlier_threshold: self.outlier_threshold,
             instrument_noise: noise,
             keep_residuals: ctx.keep_residuals,
+            terms: match &self.terms {
+                Some(t) => t.parse()?,
+                // The closed form has the paper's terms only.
+                None if self.model == ModelKind::Closed => TermChoice::default(),
+                None => ctx.default_terms,
+            },
             ..Default::default()
         };
         for f in &self.fix {
             let (name, value) = f
                 .split_once('=')
                 .with_context(|| format!("--fix `{f}`: expected NAME=VALUE"))?;
-            let param: Param = name
+            let term: Term = name
                 .trim()
                 .parse()
                 .with_context(|| format!("--fix `{f}`"))?;
-            let v = parse_angle(value).with_context(|| format!("--fix {param}"))?;
-            s.fix(param, v)?;
+            let v = parse_term_value(term, value).with_context(|| format!("--fix {term}"))?;
+            s.fix_term(term, v)?;
+        }
+        if self.model == ModelKind::Closed
+            && (s.terms != TermChoice::default() || s.fixed_extra.iter().any(Option::is_some))
+        {
+            anyhow::bail!(
+                "--model closed fits the paper's five terms only; --terms {} (or a fixed mount, target or scale term) needs --model exact",
+                s.terms
+            );
         }
         s.validate()?;
         Ok(s)
@@ -265,6 +304,7 @@ pub fn run(a: Args) -> Result<u8> {
         default_loss: Loss::Squared,
         instrument_noise,
         keep_residuals: a.residuals.is_some() || a.plot.is_some(),
+        default_terms: TermChoice::default(),
     };
     let rep = fit(&a.log, &a.fit, &ctx)?;
     print!("{rep}");

@@ -47,6 +47,7 @@ pub fn run(a: Args) -> Result<u8> {
         default_loss: dockcal::calibrate::Loss::Huber,
         instrument_noise: problem.instrument_noise,
         keep_residuals: true,
+        default_terms: dockcal::terms::TermChoice::Auto,
     };
     a.fit
         .settings(&ctx)

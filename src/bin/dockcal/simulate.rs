@@ -3,7 +3,8 @@
 use anyhow::{bail, Context, Result};
 use dockcal::io::output::OutputSet;
 use dockcal::io::{log::log_text, Problem};
-use dockcal::model::{arcsec_to_rad, ModelKind, Param, PARAM_NAMES};
+use dockcal::model::{arcsec_to_rad, ModelKind, PARAM_NAMES};
+use dockcal::terms::Term;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use std::path::PathBuf;
 
@@ -28,6 +29,9 @@ pub struct Args {
     /// Points per axis of the grid.
     #[arg(long, default_value_t = 11)]
     grid_points: usize,
+    /// The grid is repeated at this many phi, evenly spaced over the envelope's phi range.
+    #[arg(long, default_value_t = 1)]
+    phi_levels: usize,
     /// Number of random poses.
     #[arg(long, default_value_t = 200)]
     random_poses: usize,
@@ -44,7 +48,8 @@ pub struct Args {
     #[arg(long, default_value_t = 60.0)]
     outlier_arcsec: f64,
     /// Truth parameters in arcsec, as NAME=VALUE,... (names: delta1, delta2, bias_psi, bias_theta, bias_phi);
-    /// unnamed ones keep their defaults (25, -18, 12, -9, 6).
+    /// unnamed ones keep their defaults (25, -18, 12, -9, 6). Any term of the library too:
+    /// mount_x, mount_y, target_y, target_z (arcsec), scale_psi, scale_theta, scale_phi (ppm); default 0.
     #[arg(long, value_delimiter = ',')]
     truth: Vec<String>,
     /// Model that makes the attitudes.
@@ -104,6 +109,7 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
         model: a.model,
         seed: a.seed,
         with_sigmas: a.sigmas,
+        phi_levels: a.phi_levels,
         ..Default::default()
     };
     let mut t = spec.truth.to_arcsec();
@@ -111,15 +117,18 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
         let (name, value) = item
             .split_once('=')
             .with_context(|| format!("--truth `{item}`: expected NAME=VALUE (arcsec)"))?;
-        let k = name
+        let term = name
             .trim()
-            .parse::<Param>()
-            .with_context(|| format!("--truth `{item}`"))?
-            .index();
-        t[k] = value
+            .parse::<Term>()
+            .with_context(|| format!("--truth `{item}`"))?;
+        let v: f64 = value
             .trim()
             .parse()
             .with_context(|| format!("--truth {name}: `{value}` is not a number"))?;
+        match term.param() {
+            Some(p) => t[p.index()] = v,
+            None => spec.extra_terms[term.index() - 5] = term.from_unit(v),
+        }
     }
     spec.truth = dockcal::RigParams::from_array(t.map(arcsec_to_rad));
     spec.validate()?;
@@ -145,11 +154,19 @@ fn write(
     let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
     let header = format!("# made by: dockcal {command}");
     let truth_line = format!(
-        "# truth (arcsec): {}; noise (arcsec): {} {} {}",
+        "# truth (arcsec{}): {}; noise (arcsec): {} {} {}",
+        if spec.extra_terms.iter().any(|v| *v != 0.0) { ", scale terms ppm" } else { "" },
         PARAM_NAMES
             .iter()
             .zip(t)
             .map(|(n, v)| format!("{n}={v}"))
+            .chain(
+                Term::extra()
+                    .iter()
+                    .zip(spec.extra_terms)
+                    .filter(|(_, x)| *x != 0.0)
+                    .map(|(n, x)| format!("{n}={}", n.to_unit(x))),
+            )
             .collect::<Vec<_>>()
             .join(" "),
         noise[0],
