@@ -53,6 +53,7 @@ struct RawInstrument {
 struct RawRig {
     name: String,
     nonorthogonality_tolerance_arcsec: Num,
+    reference: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -140,6 +141,8 @@ pub struct Problem {
     /// The attitude instrument's stated noise per axis, yaw, roll, pitch (rad)
     /// (`[instrument]`, `noise_arcsec`); `None` where absent.
     pub instrument_noise: Option<[f64; 3]>,
+    /// What the desired attitude is referred to (`[rig] reference`, `"rig"` where absent).
+    pub reference: crate::terms::Reference,
 }
 
 struct Checker<'a> {
@@ -544,6 +547,22 @@ impl Checker<'_> {
         Ok(Some(n.map(crate::model::arcsec_to_rad)))
     }
 
+    /// `[rig] reference`: `"rig"` (default) or `"instrument"`.
+    fn reference(&self, raw: &RawRig) -> Result<crate::terms::Reference, IoError> {
+        let Some(v) = &raw.reference else {
+            return Ok(Default::default());
+        };
+        v.get_ref().parse().map_err(|e: crate::names::UnknownName| {
+            let (line, column) = line_col(self.text, v.span().start);
+            IoError::Syntax {
+                path: self.path.to_path_buf(),
+                line,
+                column,
+                message: format!("`rig.reference`: {e}"),
+            }
+        })
+    }
+
     /// `[rig]` with the sections that describe the rig.
     fn rig(&self, raw: &RawProblem) -> Result<Rig, IoError> {
         let tolerance_arcsec = self.num(
@@ -602,6 +621,7 @@ impl Problem {
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let instrument_noise = c.instrument(&raw.instrument)?;
+        let reference = c.reference(&raw.rig)?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
@@ -611,6 +631,7 @@ impl Problem {
             compensation,
             capture,
             instrument_noise,
+            reference,
         })
     }
 }
@@ -629,6 +650,24 @@ mod tests {
 
     fn parse(text: &str) -> Result<Problem, IoError> {
         Problem::parse(Path::new("p.toml"), text)
+    }
+
+    #[test]
+    fn rig_reference_reads_and_refuses_with_line_and_column() {
+        assert_eq!(parse(&paper_text()).unwrap().reference, crate::terms::Reference::Rig);
+        let with = |v: &str| {
+            paper_text().replace(
+                "name = \"paper-rig\"\n",
+                &format!("name = \"paper-rig\"\nreference = {v}\n"),
+            )
+        };
+        let p = parse(&with("\"instrument\"")).unwrap();
+        assert_eq!(p.reference, crate::terms::Reference::Instrument);
+        let text = with("\"cube\"");
+        let e = parse(&text).unwrap_err().to_string();
+        let line = text.lines().position(|l| l.starts_with("reference")).unwrap() + 1;
+        assert!(e.starts_with(&format!("p.toml:{line}:13:")), "{e}");
+        assert!(e.contains("unknown reference `cube` (expected rig, instrument)"), "{e}");
     }
 
     #[test]

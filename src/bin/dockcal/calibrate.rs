@@ -5,7 +5,7 @@ use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSetti
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
-use dockcal::terms::{Term, TermChoice, TermUnit};
+use dockcal::terms::{measured_attitude, Term, TermChoice, TermUnit};
 use dockcal::plot::{residuals_svg, ResidualPanel};
 use std::path::{Path, PathBuf};
 
@@ -192,6 +192,61 @@ impl FitArgs {
     }
 }
 
+/// The largest effect (arcsec) a rig-error term may have over the envelope and
+/// still be left out of the compensation table.
+pub const NEGLIGIBLE_ARCSEC: f64 = 0.01;
+
+/// Refuses (exit 2) a calibration holding rig-error terms the compensation
+/// table cannot correct (the joints' scale errors; the instrument's mounting
+/// under `[rig] reference = "instrument"`) unless their effect over the
+/// envelope is below [`NEGLIGIBLE_ARCSEC`]: a table that ignored them would
+/// claim a cut it does not deliver.
+pub fn check_compensable(cal: &CalibrationReport, problem: &Problem) -> Result<()> {
+    let reference = problem.reference;
+    let uncorrected: Vec<Term> = cal
+        .parameters
+        .extras()
+        .filter(|(t, e)| e.value != 0.0 && reference.is_rig_error(t.family()))
+        .map(|(t, _)| t)
+        .collect();
+    if uncorrected.is_empty() {
+        return Ok(());
+    }
+    // Their effect: the attitude with them against without, over a grid of the envelope.
+    let all = cal.parameters.term_values();
+    let mut without = all;
+    for t in &uncorrected {
+        without.set(*t, 0.0);
+    }
+    let env = problem.rig.envelope;
+    let grid = |iv: dockcal::rig::Interval| iv.linspace(11);
+    let mut worst = 0.0f64;
+    for p in grid(env.psi) {
+        for t in grid(env.theta) {
+            for f in grid(env.phi) {
+                let j = dockcal::JointAngles::new(p, t, f);
+                let d = measured_attitude(&all, &j).minus(&measured_attitude(&without, &j));
+                worst = d.iter().fold(worst, |w, x| w.max(x.abs()));
+            }
+        }
+    }
+    let worst = dockcal::model::rad_to_arcsec(worst);
+    if worst < NEGLIGIBLE_ARCSEC {
+        return Ok(());
+    }
+    let names: Vec<String> = uncorrected
+        .iter()
+        .map(|t| {
+            let e = cal.parameters.extra(*t).map_or(0.0, |e| e.value);
+            format!("{t} = {e:.3} {}", t.unit().suffix())
+        })
+        .collect();
+    Err(crate::usage(format!(
+        "the calibration holds rig-error terms the compensation table cannot correct ({}; reference = \"{reference}\"): they move the attitude by up to {worst:.3} arcsec over the envelope, so a table of the paper's terms would not deliver the cut it claims; correct them at the rig (encoder scale, instrument mounting), or calibrate without them (--terms paper) knowing the table leaves them in",
+        names.join(", ")
+    )))
+}
+
 /// Exit code when the log cannot determine the parameters.
 pub const EXIT_UNDETERMINED: u8 = 3;
 
@@ -296,17 +351,18 @@ pub fn run(a: Args) -> Result<u8> {
         .chain(a.problem.as_deref())
         .collect();
     let mut out = crate::outputs(&inputs, &targets)?;
-    let instrument_noise = match &a.problem {
-        Some(p) => Problem::load(p)?.instrument_noise,
-        None => None,
-    };
+    let problem = a.problem.as_deref().map(Problem::load).transpose()?;
+    let instrument_noise = problem.as_ref().and_then(|p| p.instrument_noise);
     let ctx = FitContext {
         default_loss: Loss::Squared,
         instrument_noise,
         keep_residuals: a.residuals.is_some() || a.plot.is_some(),
         default_terms: TermChoice::default(),
     };
-    let rep = fit(&a.log, &a.fit, &ctx)?;
+    let mut rep = fit(&a.log, &a.fit, &ctx)?;
+    if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
+        t.reference = Some(p.reference);
+    }
     print!("{rep}");
     if !rep.is_determined() {
         eprintln!(

@@ -325,6 +325,7 @@ pub fn make_table(
     out: &Path,
     set: &mut OutputSet,
 ) -> Result<Verification> {
+    crate::calibrate::check_compensable(cal, problem)?;
     let s = settings(problem, sa)?;
     let mut progress = |r: &SolveRecord| {
         if sa.show_solves {

@@ -53,7 +53,10 @@ pub fn run(a: Args) -> Result<u8> {
         .settings(&ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
     println!("== calibrate {}", a.log.display());
-    let rep = fit(&a.log, &a.fit, &ctx)?;
+    let mut rep = fit(&a.log, &a.fit, &ctx)?;
+    if let Some(t) = rep.terms.as_mut() {
+        t.reference = Some(problem.reference);
+    }
     if a.fit.loss.is_none() {
         println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
     }
