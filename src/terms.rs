@@ -1,7 +1,7 @@
 //! The term library: the paper's five error terms and the measurement chain's
 //! others (instrument mounting, target mounting, joint scale), the checked set
 //! of term families a fit uses, and the measured chain with its analytic
-//! Jacobian (`docs/MODEL.md` §9).
+//! Jacobian (`docs/MODEL.md` §11).
 //!
 //! ```text
 //! E_meas = M · Rz(φ + Δφ + k_φ·φ) · Rot(n, ψ + Δψ + k_ψ·ψ) · Rx(θ + Δθ + k_θ·θ) · T
@@ -504,7 +504,7 @@ pub fn measured_attitude_jacobian(
         skew(&Vector3::z()),
         skew(&n),
     );
-    // ∂n/∂δ₁, ∂n/∂δ₂, and ∂Rot(n, P)/∂n along v (docs/MODEL.md §4).
+    // ∂n/∂δ₁, ∂n/∂δ₂, and ∂Rot(n, P)/∂n along v (docs/MODEL.md §5.1).
     let (s1, c1) = rp.delta1.sin_cos();
     let (s2, c2) = rp.delta2.sin_cos();
     let dn = [

@@ -239,7 +239,7 @@ fn bad_files_are_errors() {
 fn bad_options_are_usage_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let log = small_log(tmp.path());
-    let names = "(expected delta1, delta2, bias_psi, bias_theta, bias_phi)";
+    let names = "(expected delta1, delta2, bias_psi, bias_theta, bias_phi, mount_x, mount_y, target_y, target_z, scale_psi, scale_theta, scale_phi)";
     let cases: [(&[&str], &[&str]); 9] = [
         (
             &["--fix", "delta3=1"],
@@ -687,7 +687,7 @@ fn simulate_writes_log_and_truth_and_rejects_bad_options() {
     let cases: [(&[&str], &str); 4] = [
         (
             &["--truth", "delta3=1"],
-            "error: --truth `delta3=1`: unknown parameter `delta3` (expected delta1, delta2, bias_psi, bias_theta, bias_phi)",
+            "error: --truth `delta3=1`: unknown parameter `delta3` (expected delta1, delta2, bias_psi, bias_theta, bias_phi, mount_x, mount_y, target_y, target_z, scale_psi, scale_theta, scale_phi)",
         ),
         (
             &["--noise-arcsec", "1,2"],

@@ -2,7 +2,7 @@
 //! measured chain with the instrument's and the target's mounting and the
 //! joints' scale errors, the choice of terms by BIC (`--terms auto`), and the
 //! score (Lagrange-multiplier) test of the families a paper-terms fit left
-//! out (`docs/MODEL.md` §9).
+//! out (`docs/MODEL.md` §11).
 //!
 //! The five-term path is untouched: a fit with extra terms is a joint fit of
 //! every active term by Levenberg–Marquardt here, followed by today's
