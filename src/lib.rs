@@ -34,8 +34,8 @@ pub mod text;
 
 pub mod grid;
 pub mod model;
-pub mod terms;
 pub mod rig;
+pub mod terms;
 
 pub mod analysis;
 pub mod calibrate;

@@ -260,9 +260,7 @@ impl Parameters {
 
     /// The estimate of a term beyond the paper's five, if the calibration has it.
     pub fn extra(&self, t: Term) -> Option<TermEstimate> {
-        t.index()
-            .checked_sub(N_PARAMS)
-            .and_then(|k| self.extra[k])
+        t.index().checked_sub(N_PARAMS).and_then(|k| self.extra[k])
     }
 
     /// Sets (or, with `None`, removes) the estimate of a term beyond the paper's five;
@@ -364,9 +362,9 @@ impl<'de> Deserialize<'de> for Parameters {
             let raw = map
                 .remove(&Term::ALL[k])
                 .ok_or_else(|| D::Error::custom(format!("missing parameter `{p}`")))?;
-            let value_arcsec = raw
-                .value_arcsec
-                .ok_or_else(|| D::Error::custom(format!("parameter `{p}`: missing field `value_arcsec`")))?;
+            let value_arcsec = raw.value_arcsec.ok_or_else(|| {
+                D::Error::custom(format!("parameter `{p}`: missing field `value_arcsec`"))
+            })?;
             paper[k] = Some(ParamEstimate {
                 value_arcsec,
                 std_arcsec: raw.std_arcsec,
@@ -383,9 +381,17 @@ impl<'de> Deserialize<'de> for Parameters {
                 TermUnit::Ppm => (raw.value_ppm, raw.std_ppm),
             };
             let u = t.unit().suffix();
-            let value = value
-                .ok_or_else(|| D::Error::custom(format!("parameter `{t}`: missing field `value_{u}`")))?;
-            out.set_extra(t, Some(TermEstimate { value, std, fixed: raw.fixed }));
+            let value = value.ok_or_else(|| {
+                D::Error::custom(format!("parameter `{t}`: missing field `value_{u}`"))
+            })?;
+            out.set_extra(
+                t,
+                Some(TermEstimate {
+                    value,
+                    std,
+                    fixed: raw.fixed,
+                }),
+            );
         }
         Ok(out)
     }

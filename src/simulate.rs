@@ -177,7 +177,13 @@ impl SimulationSpec {
         if !(self.outlier_sigma.is_finite() && self.outlier_sigma >= 0.0) {
             return Err(SimulateError::OutlierSigma);
         }
-        if self.truth.to_array().iter().chain(&self.extra_terms).any(|v| !v.is_finite()) {
+        if self
+            .truth
+            .to_array()
+            .iter()
+            .chain(&self.extra_terms)
+            .any(|v| !v.is_finite())
+        {
             return Err(SimulateError::Truth);
         }
         if self.model == ModelKind::Closed && self.extra_terms.iter().any(|v| *v != 0.0) {
@@ -300,8 +306,14 @@ impl TruthRecord {
                     .map(|(t, x)| {
                         let v = Some(t.to_unit(x));
                         let tt = match t.unit() {
-                            TermUnit::Arcsec => TrueTerm { value_arcsec: v, value_ppm: None },
-                            TermUnit::Ppm => TrueTerm { value_arcsec: None, value_ppm: v },
+                            TermUnit::Arcsec => TrueTerm {
+                                value_arcsec: v,
+                                value_ppm: None,
+                            },
+                            TermUnit::Ppm => TrueTerm {
+                                value_arcsec: None,
+                                value_ppm: v,
+                            },
                         };
                         (*t, tt)
                     })
@@ -391,7 +403,10 @@ where
         let phis = envelope.phi.linspace(spec.phi_levels);
         cmds = phis
             .iter()
-            .flat_map(|&f| cmds.iter().map(move |c| JointAngles::new(c.psi, c.theta, f)))
+            .flat_map(|&f| {
+                cmds.iter()
+                    .map(move |c| JointAngles::new(c.psi, c.theta, f))
+            })
             .collect();
     }
     let errors = joint_errors(&cmds).map_err(|e| SimulateError::JointErrors(Box::new(e)))?;

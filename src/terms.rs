@@ -286,11 +286,7 @@ impl TermSet {
 
     /// The terms in the set, in the order of [`Term::ALL`].
     pub fn terms(self) -> Vec<Term> {
-        Term::ALL
-            .iter()
-            .copied()
-            .filter(|t| self.has(*t))
-            .collect()
+        Term::ALL.iter().copied().filter(|t| self.has(*t)).collect()
     }
 }
 

@@ -20,7 +20,10 @@ fn simulate(dir: &Path, name: &str, extra: &str) -> String {
         &[
             "simulate",
             "--problem",
-            common::root().join("problems/paper-rig.toml").to_str().unwrap(),
+            common::root()
+                .join("problems/paper-rig.toml")
+                .to_str()
+                .unwrap(),
             "--phi-levels",
             "3",
             "--truth",
@@ -53,18 +56,58 @@ fn simulate_takes_every_term_and_the_truth_json_lists_them() {
     assert_eq!(t["n_rows"], 363);
     assert_eq!(t["parameters"]["delta1"]["value_arcsec"], 24.0);
     assert_eq!(t["extra_parameters"]["mount_x"]["value_arcsec"], 20.0);
-    assert!((t["extra_parameters"]["scale_theta"]["value_ppm"].as_f64().unwrap() - 200.0).abs() < 1e-9);
+    assert!(
+        (t["extra_parameters"]["scale_theta"]["value_ppm"]
+            .as_f64()
+            .unwrap()
+            - 200.0)
+            .abs()
+            < 1e-9
+    );
     assert_eq!(t["extra_parameters"]["target_y"]["value_arcsec"], 0.0);
     let text = std::fs::read_to_string(&log).unwrap();
     let header = text.lines().nth(1).unwrap();
-    assert!(header.contains("mount_x=20") && header.contains("scale_theta=200") && header.contains("scale terms ppm"), "{header}");
+    assert!(
+        header.contains("mount_x=20")
+            && header.contains("scale_theta=200")
+            && header.contains("scale terms ppm"),
+        "{header}"
+    );
     let paper = common::root().join("problems/paper-rig.toml");
-    let o = dockcal(tmp.path(), &["simulate", "--problem", paper.to_str().unwrap(), "--truth", "mount_z=1", "--out", "x.csv"]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("unknown parameter `mount_z`"), "{}", stderr(&o));
     let o = dockcal(
         tmp.path(),
-        &["simulate", "--problem", common::root().join("problems/paper-rig.toml").to_str().unwrap(), "--model", "closed", "--truth", "scale_psi=5", "--out", "x.csv"],
+        &[
+            "simulate",
+            "--problem",
+            paper.to_str().unwrap(),
+            "--truth",
+            "mount_z=1",
+            "--out",
+            "x.csv",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("unknown parameter `mount_z`"),
+        "{}",
+        stderr(&o)
+    );
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "simulate",
+            "--problem",
+            common::root()
+                .join("problems/paper-rig.toml")
+                .to_str()
+                .unwrap(),
+            "--model",
+            "closed",
+            "--truth",
+            "scale_psi=5",
+            "--out",
+            "x.csv",
+        ],
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--model exact"), "{}", stderr(&o));
@@ -80,30 +123,60 @@ fn the_default_fit_warns_and_auto_finds_the_mount() {
     let out = stdout(&o);
     assert!(out.contains("rerun with --terms paper,mount"), "{out}");
     let j = json(&cal);
-    assert!(j["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("--terms paper,mount")));
-    assert!(j["parameters"].get("mount_x").is_none(), "{}", j["parameters"]);
+    assert!(j["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("--terms paper,mount")));
+    assert!(
+        j["parameters"].get("mount_x").is_none(),
+        "{}",
+        j["parameters"]
+    );
 
     let auto = tmp.path().join("a.json");
-    let o = calibrate(tmp.path(), &log, auto.to_str().unwrap(), &["--terms", "auto"]);
+    let o = calibrate(
+        tmp.path(),
+        &log,
+        auto.to_str().unwrap(),
+        &["--terms", "auto"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let j = json(&auto);
-    assert_eq!(j["terms"]["families"], serde_json::json!(["paper", "mount"]));
+    assert_eq!(
+        j["terms"]["families"],
+        serde_json::json!(["paper", "mount"])
+    );
     assert_eq!(j["terms"]["selection"], "bic");
     let cands = j["terms"]["candidates"].as_array().unwrap();
     assert_eq!(cands.len(), 3);
     for c in cands {
-        assert!(c["delta_bic"].is_number() && c["lr_statistic"].is_number(), "{c}");
+        assert!(
+            c["delta_bic"].is_number() && c["lr_statistic"].is_number(),
+            "{c}"
+        );
     }
-    for (name, truth) in [("mount_x", 20.0), ("mount_y", -15.0), ("delta1", 24.0), ("bias_theta", -15.0)] {
+    for (name, truth) in [
+        ("mount_x", 20.0),
+        ("mount_y", -15.0),
+        ("delta1", 24.0),
+        ("bias_theta", -15.0),
+    ] {
         let p = &j["parameters"][name];
-        let (v, s) = (p["value_arcsec"].as_f64().unwrap(), p["std_arcsec"].as_f64().unwrap());
+        let (v, s) = (
+            p["value_arcsec"].as_f64().unwrap(),
+            p["std_arcsec"].as_f64().unwrap(),
+        );
         assert!(((v - truth) / s).abs() < 3.5, "{name}: {v} ± {s}");
     }
     // The JSON reads back, to the same JSON.
     let text = std::fs::read_to_string(&auto).unwrap();
     let back = CalibrationReport::from_json(&text).unwrap();
     assert_eq!(back.to_json(), text);
-    assert!(back.parameters.extra(dockcal::terms::Term::MountX).is_some());
+    assert!(back
+        .parameters
+        .extra(dockcal::terms::Term::MountX)
+        .is_some());
 }
 
 #[test]
@@ -111,11 +184,30 @@ fn fix_takes_ppm_for_scale_terms_and_bad_terms_are_usage_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let log = simulate(tmp.path(), "k", "scale_theta=200");
     let cal = tmp.path().join("c.json");
-    let o = calibrate(tmp.path(), &log, cal.to_str().unwrap(), &["--terms", "scale", "--fix", "scale_theta=200ppm", "--fix", "scale_psi=0"]);
+    let o = calibrate(
+        tmp.path(),
+        &log,
+        cal.to_str().unwrap(),
+        &[
+            "--terms",
+            "scale",
+            "--fix",
+            "scale_theta=200ppm",
+            "--fix",
+            "scale_psi=0",
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let j = json(&cal);
     assert_eq!(j["parameters"]["scale_theta"]["fixed"], true);
-    assert!((j["parameters"]["scale_theta"]["value_ppm"].as_f64().unwrap() - 200.0).abs() < 1e-9);
+    assert!(
+        (j["parameters"]["scale_theta"]["value_ppm"]
+            .as_f64()
+            .unwrap()
+            - 200.0)
+            .abs()
+            < 1e-9
+    );
     assert!(j["parameters"]["scale_phi"]["std_ppm"].is_number());
     assert!(j["parameters"]["scale_theta"]["std_ppm"].is_null());
     let bad = tmp.path().join("bad");
@@ -137,28 +229,66 @@ fn compensate_refuses_the_terms_its_table_cannot_correct() {
     let tmp = tempfile::tempdir().unwrap();
     let rig = write_problem(tmp.path(), "rig.toml", |t| t);
     let inst = write_problem(tmp.path(), "inst.toml", |t| {
-        t.replace("name = \"paper-rig\"\n", "name = \"paper-rig\"\nreference = \"instrument\"\n")
+        t.replace(
+            "name = \"paper-rig\"\n",
+            "name = \"paper-rig\"\nreference = \"instrument\"\n",
+        )
     });
     let compensate = |cal: &Path, problem: &Path, out: &Path| {
-        dockcal(tmp.path(), &["compensate", cal.to_str().unwrap(), "--problem", problem.to_str().unwrap(), "--out", out.join("t.csv").to_str().unwrap()])
+        dockcal(
+            tmp.path(),
+            &[
+                "compensate",
+                cal.to_str().unwrap(),
+                "--problem",
+                problem.to_str().unwrap(),
+                "--out",
+                out.join("t.csv").to_str().unwrap(),
+            ],
+        )
     };
     // A scale error: a rig error under either reference, and the table does not model it.
     let log = simulate(tmp.path(), "k", "scale_theta=200");
     let cal = tmp.path().join("k.json");
-    let o = calibrate(tmp.path(), &log, cal.to_str().unwrap(), &["--terms", "auto", "--problem", rig.to_str().unwrap()]);
+    let o = calibrate(
+        tmp.path(),
+        &log,
+        cal.to_str().unwrap(),
+        &["--terms", "auto", "--problem", rig.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(json(&cal)["terms"]["reference"], "rig");
     let out = tmp.path().join("k-out");
-    assert_fails(&compensate(&cal, &rig, &out), 2, &["cannot correct", "scale_theta = "], &out);
+    assert_fails(
+        &compensate(&cal, &rig, &out),
+        2,
+        &["cannot correct", "scale_theta = "],
+        &out,
+    );
 
     // The instrument's mounting: removed under reference = "rig", a rig error under "instrument".
     let log = simulate(tmp.path(), "m", "mount_x=20,mount_y=-15");
     let cal = tmp.path().join("m.json");
-    let o = calibrate(tmp.path(), &log, cal.to_str().unwrap(), &["--terms", "paper,mount", "--problem", inst.to_str().unwrap()]);
+    let o = calibrate(
+        tmp.path(),
+        &log,
+        cal.to_str().unwrap(),
+        &[
+            "--terms",
+            "paper,mount",
+            "--problem",
+            inst.to_str().unwrap(),
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(json(&cal)["terms"]["reference"], "instrument");
     let out = tmp.path().join("m-inst");
-    assert_fails(&compensate(&cal, &inst, &out), 2, &["mount_x = ", "reference = \"instrument\""], &out);
+    assert_fails(
+        &compensate(&cal, &inst, &out),
+        2,
+        &["mount_x = ", "reference = \"instrument\""],
+        &out,
+    );
     let out = tmp.path().join("m-rig");
     let o = compensate(&cal, &rig, &out);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -68,12 +68,33 @@ fn cases() -> Vec<(&'static str, TermValues, TermSet)> {
     use Term::*;
     let p = TermSet::paper();
     vec![
-        ("instrument tilt", with(paper_truth(), &[(MountX, 20.0), (MountY, -15.0)]), p.with(TermFamily::Mount)),
-        ("target turn", with(paper_truth(), &[(TargetY, 20.0), (TargetZ, -15.0)]), p.with(TermFamily::Target)),
-        ("theta scale", with(paper_truth(), &[(ScaleTheta, 200.0)]), p.with(TermFamily::Scale)),
+        (
+            "instrument tilt",
+            with(paper_truth(), &[(MountX, 20.0), (MountY, -15.0)]),
+            p.with(TermFamily::Mount),
+        ),
+        (
+            "target turn",
+            with(paper_truth(), &[(TargetY, 20.0), (TargetZ, -15.0)]),
+            p.with(TermFamily::Target),
+        ),
+        (
+            "theta scale",
+            with(paper_truth(), &[(ScaleTheta, 200.0)]),
+            p.with(TermFamily::Scale),
+        ),
         (
             "all three",
-            with(paper_truth(), &[(MountX, 20.0), (MountY, -15.0), (TargetY, 20.0), (TargetZ, -15.0), (ScaleTheta, 200.0)]),
+            with(
+                paper_truth(),
+                &[
+                    (MountX, 20.0),
+                    (MountY, -15.0),
+                    (TargetY, 20.0),
+                    (TargetZ, -15.0),
+                    (ScaleTheta, 200.0),
+                ],
+            ),
             TermSet::all(),
         ),
     ]
@@ -90,7 +111,10 @@ fn settings(terms: TermChoice) -> CalibrationSettings {
 fn estimate(rep: &CalibrationReport, t: Term) -> (f64, Option<f64>) {
     match t.param() {
         Some(p) => (rep.parameters[p].value_arcsec, rep.parameters[p].std_arcsec),
-        None => rep.parameters.extra(t).map_or((0.0, None), |e| (e.value, e.std)),
+        None => rep
+            .parameters
+            .extra(t)
+            .map_or((0.0, None), |e| (e.value, e.std)),
     }
 }
 
@@ -107,7 +131,11 @@ fn auto_selects_the_true_families_and_every_term_is_within_3_5_sigma() {
             let (v, sd) = estimate(&rep, t);
             let sd = sd.unwrap_or_else(|| panic!("{name}: {t} has no sigma"));
             let z = (v - t.to_unit(truth.get(t))) / sd;
-            assert!(z.abs() < 3.5, "{name}: {t} = {v} ± {sd}, truth {}", t.to_unit(truth.get(t)));
+            assert!(
+                z.abs() < 3.5,
+                "{name}: {t} = {v} ± {sd}, truth {}",
+                t.to_unit(truth.get(t))
+            );
         }
     }
 }
@@ -133,7 +161,11 @@ fn the_default_terms_fit_warns_naming_the_missing_family() {
 fn on_clean_five_term_logs_auto_adds_nothing_in_99_percent_of_200_seeds() {
     let mut added = Vec::new();
     for seed in 0..200 {
-        let rep = calibrate(&log(&paper_truth(), 1.0, 1000 + seed), &settings(TermChoice::Auto)).unwrap();
+        let rep = calibrate(
+            &log(&paper_truth(), 1.0, 1000 + seed),
+            &settings(TermChoice::Auto),
+        )
+        .unwrap();
         let tr = rep.terms.unwrap();
         if !tr.families.is_paper() {
             added.push((seed, tr.families));
@@ -162,8 +194,20 @@ fn a_tilt_of_the_theta_axis_is_delta2_bias_phi_bias_psi_and_the_target() {
     let ra = rot_z(ez) * rot_y(ey);
     let n = rot_z(ez) * Vector3::y();
     let (d1, d2) = yaw_axis_terms(&n);
-    let p = RigParams::from_array([d1, d2, arcsec_to_rad(5.0), arcsec_to_rad(-7.0), arcsec_to_rad(9.0)]);
-    let mut v = TermValues::from_rig(&RigParams::from_array([0.0, 0.0, p.bias_psi + ey, p.bias_theta, p.bias_phi + ez]));
+    let p = RigParams::from_array([
+        d1,
+        d2,
+        arcsec_to_rad(5.0),
+        arcsec_to_rad(-7.0),
+        arcsec_to_rad(9.0),
+    ]);
+    let mut v = TermValues::from_rig(&RigParams::from_array([
+        0.0,
+        0.0,
+        p.bias_psi + ey,
+        p.bias_theta,
+        p.bias_phi + ez,
+    ]));
     v.set(Term::TargetY, -ey);
     v.set(Term::TargetZ, -ez);
     for j in grid().into_iter().step_by(7) {
@@ -183,8 +227,20 @@ fn a_tilt_of_the_phi_axis_is_the_mount_with_bias_psi_and_bias_theta() {
     let rb = rot_x(ex) * rot_y(ey);
     let n = rb * Vector3::y();
     let (d1, d2) = yaw_axis_terms(&n);
-    let p = RigParams::from_array([d1, d2, arcsec_to_rad(5.0), arcsec_to_rad(-7.0), arcsec_to_rad(9.0)]);
-    let mut v = TermValues::from_rig(&RigParams::from_array([0.0, 0.0, p.bias_psi - ey, p.bias_theta - ex, p.bias_phi]));
+    let p = RigParams::from_array([
+        d1,
+        d2,
+        arcsec_to_rad(5.0),
+        arcsec_to_rad(-7.0),
+        arcsec_to_rad(9.0),
+    ]);
+    let mut v = TermValues::from_rig(&RigParams::from_array([
+        0.0,
+        0.0,
+        p.bias_psi - ey,
+        p.bias_theta - ex,
+        p.bias_phi,
+    ]));
     v.set(Term::MountX, ex);
     v.set(Term::MountY, ey);
     for j in grid().into_iter().step_by(7) {
@@ -206,12 +262,17 @@ fn with_a_tilted_theta_axis_term_added_the_information_matrix_is_singular() {
     let p = v.rig_params();
     let tilted = |ez: f64, j: &JointAngles| {
         let a = j.actual(&p);
-        let e = rot_z(a.phi)
-            * rot_axis(&p.yaw_axis(), a.psi)
-            * conj(&rot_z(ez), rot_x(a.theta));
+        let e = rot_z(a.phi) * rot_axis(&p.yaw_axis(), a.psi) * conj(&rot_z(ez), rot_x(a.theta));
         dockcal::model::read_off(&e)
     };
-    let cols = [Term::Delta1, Term::Delta2, Term::BiasPsi, Term::BiasTheta, Term::BiasPhi, Term::TargetZ];
+    let cols = [
+        Term::Delta1,
+        Term::Delta2,
+        Term::BiasPsi,
+        Term::BiasTheta,
+        Term::BiasPhi,
+        Term::TargetZ,
+    ];
     let mut rows = Vec::new();
     for j in grid() {
         let (_, jac) = measured_attitude_jacobian(&v, &j);
@@ -270,7 +331,12 @@ fn monte_carlo(logs: u64, coverage: (f64, f64), sd_tol: f64) {
         let m = err[k].iter().sum::<f64>() / logs as f64;
         let sd = (err[k].iter().map(|e| (e - m).powi(2)).sum::<f64>() / (logs - 1) as f64).sqrt();
         let bound = t.to_unit(crlb[(k, k)].sqrt());
-        let line = format!("{:<11} coverage {:.3}  sd {sd:.4}  CRLB {bound:.4}  ratio {:.3}", t.name(), cov, sd / bound);
+        let line = format!(
+            "{:<11} coverage {:.3}  sd {sd:.4}  CRLB {bound:.4}  ratio {:.3}",
+            t.name(),
+            cov,
+            sd / bound
+        );
         if !(coverage.0..=coverage.1).contains(&cov) || (sd / bound - 1.0).abs() > sd_tol {
             bad.push(line.clone());
         }
@@ -291,4 +357,33 @@ fn monte_carlo_with_every_term_fast() {
 #[ignore]
 fn monte_carlo_with_every_term_500() {
     monte_carlo(500, (0.93, 0.97), 0.10);
+}
+
+#[test]
+fn outliers_are_not_a_family_of_terms() {
+    // 2 % of the rows with 60″ errors (as the shipped sample log has): the choice of
+    // terms and the score tests leave them out, so `auto` adds nothing and nothing warns.
+    use dockcal::calibrate::Loss;
+    let mut added = Vec::new();
+    for seed in 0..40 {
+        let mut rows = log(&paper_truth(), 1.0, 9000 + seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let big = Normal::new(0.0, arcsec_to_rad(60.0)).unwrap();
+        for m in rows.iter_mut().step_by(50) {
+            m.att.yaw += big.sample(&mut rng);
+            m.att.roll += big.sample(&mut rng);
+            m.att.pitch += big.sample(&mut rng);
+        }
+        for loss in [Loss::Squared, Loss::Huber] {
+            let s = CalibrationSettings {
+                loss,
+                ..settings(TermChoice::Auto)
+            };
+            let tr = calibrate(&rows, &s).unwrap().terms.unwrap();
+            if !tr.families.is_paper() || tr.score_tests.iter().any(|t| t.significant) {
+                added.push((seed, loss, tr.families));
+            }
+        }
+    }
+    assert!(added.len() <= 1, "{added:?}");
 }

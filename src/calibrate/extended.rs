@@ -140,7 +140,11 @@ impl fmt::Display for TermsReport {
                 c.delta_bic,
                 c.lr_statistic,
                 c.dof,
-                if c.identifiable { "" } else { ", not identifiable beside the others" }
+                if c.identifiable {
+                    ""
+                } else {
+                    ", not identifiable beside the others"
+                }
             )?;
         }
         for s in &self.score_tests {
@@ -155,10 +159,18 @@ impl fmt::Display for TermsReport {
             )?;
         }
         if let Some(c) = self.condition_number {
-            writeln!(f, "  condition number of the {} free terms: {c:.3e}", self.singular_values.len())?;
+            writeln!(
+                f,
+                "  condition number of the {} free terms: {c:.3e}",
+                self.singular_values.len()
+            )?;
         }
         for s in &self.strong_correlations {
-            writeln!(f, "  rho({}, {}) = {:+.3}: {}", s.a, s.b, s.rho, s.separate_by)?;
+            writeln!(
+                f,
+                "  rho({}, {}) = {:+.3}: {}",
+                s.a, s.b, s.rho, s.separate_by
+            )?;
         }
         Ok(())
     }
@@ -341,14 +353,12 @@ fn solve<'a>(
     Ok((problem, p, iters))
 }
 
-/// Fits the free terms of `set` (the settings' fixed terms held) from `start`.
-pub(super) fn fit_terms(
-    rows: &[Measurement],
+/// The starting values (terms outside `set` zero, fixed ones at their value) and the free terms.
+fn layout(
     s: &CalibrationSettings,
     set: TermSet,
     start: &TermValues,
-    robust: bool,
-) -> Result<TermFit, CalibrationError> {
+) -> Result<(TermValues, Vec<Term>), CalibrationError> {
     let mut base = *start;
     for t in Term::ALL {
         if !set.has(*t) {
@@ -366,6 +376,63 @@ pub(super) fn fit_terms(
     if free.is_empty() {
         return Err(CalibrationError::NothingToFit);
     }
+    Ok((base, free))
+}
+
+/// A solved problem: the problem, the free terms' values, the iterations so far.
+type Solved<'a> = (TermProblem<'a>, DVector<f64>, u64);
+
+/// Stage 2 (noise not stated): each axis weighted by its residual variance, fitted again.
+fn reweight_stage<'a>(
+    (mut problem, p, iterations): Solved<'a>,
+    s: &CalibrationSettings,
+) -> Result<Solved<'a>, CalibrationError> {
+    let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
+    let sums = problem.sums(&problem.values(&p));
+    let var: [f64; 3] = std::array::from_fn(|a| {
+        2.0 * sums.cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0)
+    });
+    let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
+    if vmax <= 0.0 {
+        return Ok((problem, p, iterations));
+    }
+    problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
+    let (pr, q, it) = solve(problem, p, s, FitStage::AxisWeights)?;
+    Ok((pr, q, iterations + it))
+}
+
+/// Stage 3 (robust loss): MAD scales and the loss' weights, twice.
+fn robust_stage<'a>(
+    (mut problem, mut p, mut iterations): Solved<'a>,
+    s: &CalibrationSettings,
+    absolute: bool,
+) -> Result<Solved<'a>, CalibrationError> {
+    problem.loss = s.loss;
+    for _ in 0..2 {
+        let mut u = problem.normalised(&problem.values(&p));
+        let mad: [f64; 3] = std::array::from_fn(|a| super::mad_scale(&mut u[a]).max(1e-12));
+        if absolute {
+            problem.scale = mad;
+        } else {
+            problem.axis_weight =
+                std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
+            problem.scale = [1.0; 3];
+        }
+        let (pr, q, it) = solve(problem, p, s, FitStage::Robust)?;
+        (problem, p, iterations) = (pr, q, iterations + it);
+    }
+    Ok((problem, p, iterations))
+}
+
+/// Fits the free terms of `set` (the settings' fixed terms held) from `start`.
+pub(super) fn fit_terms(
+    rows: &[Measurement],
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    robust: bool,
+) -> Result<TermFit, CalibrationError> {
+    let (base, free) = layout(s, set, start)?;
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
     let absolute = has_sigma || s.instrument_noise.is_some();
     let problem = TermProblem {
@@ -380,36 +447,15 @@ pub(super) fn fit_terms(
         scale: [1.0; 3],
     };
     let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
-    let (mut problem, mut p, mut iterations) = solve(problem, x0, s, FitStage::Plain)?;
-    let n = rows.len() as f64;
-    let k = free.len() as f64;
+    let mut solved = solve(problem, x0, s, FitStage::Plain)?;
     if !absolute {
-        let sums = problem.sums(&problem.values(&p));
-        let var: [f64; 3] =
-            std::array::from_fn(|a| 2.0 * sums.cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
-        let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
-        if vmax > 0.0 {
-            problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
-            let (pr, q, it) = solve(problem, p, s, FitStage::AxisWeights)?;
-            (problem, p, iterations) = (pr, q, iterations + it);
-        }
+        solved = reweight_stage(solved, s)?;
     }
     if robust && s.loss != Loss::Squared {
-        problem.loss = s.loss;
-        for _ in 0..2 {
-            let mut u = problem.normalised(&problem.values(&p));
-            let mad: [f64; 3] = std::array::from_fn(|a| super::mad_scale(&mut u[a]).max(1e-12));
-            if absolute {
-                problem.scale = mad;
-            } else {
-                problem.axis_weight =
-                    std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
-                problem.scale = [1.0; 3];
-            }
-            let (pr, q, it) = solve(problem, p, s, FitStage::Robust)?;
-            (problem, p, iterations) = (pr, q, iterations + it);
-        }
+        solved = robust_stage(solved, s, absolute)?;
     }
+    let (problem, p, iterations) = solved;
+    let (n, k) = (rows.len() as f64, free.len() as f64);
     let values = problem.values(&p);
     let sums = problem.sums(&values);
     let info = problem.restrict(&sums).jtwj;
@@ -425,7 +471,11 @@ pub(super) fn fit_terms(
         chi2
     } else {
         (0..3)
-            .map(|a| n * (2.0 * sums.cost[a] / problem.axis_weight[a] / n).max(1e-300).ln())
+            .map(|a| {
+                n * (2.0 * sums.cost[a] / problem.axis_weight[a] / n)
+                    .max(1e-300)
+                    .ln()
+            })
             .sum()
     };
     Ok(TermFit {
@@ -436,6 +486,28 @@ pub(super) fn fit_terms(
         m2ll,
         iterations,
     })
+}
+
+/// Residuals beyond this many robust scales (1.4826·MAD, per axis) leave a row
+/// out of the choice of terms and the score tests: gross outliers are not a
+/// family of terms.
+pub const TRIM_SCALES: f64 = 5.0;
+
+/// The rows whose residuals at `v` lie within [`TRIM_SCALES`] robust scales on every axis.
+fn trimmed(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+    let res: Vec<[f64; 3]> = rows
+        .par_iter()
+        .map(|m| m.att.minus(&measured_attitude(v, &m.cmd)))
+        .collect();
+    let mad: [f64; 3] = std::array::from_fn(|a| {
+        let mut u: Vec<f64> = res.iter().map(|r| r[a]).collect();
+        super::mad_scale(&mut u)
+    });
+    rows.iter()
+        .zip(&res)
+        .filter(|(_, r)| (0..3).all(|a| r[a].abs() <= TRIM_SCALES * mad[a] || mad[a] == 0.0))
+        .map(|(m, _)| *m)
+        .collect()
 }
 
 /// The singular values (largest first) of the column-scaled Jacobian, from JᵀWJ.
@@ -468,9 +540,12 @@ pub(super) fn select(
     rows: &[Measurement],
     s: &CalibrationSettings,
 ) -> Result<(TermSet, Vec<CandidateTest>), CalibrationError> {
-    let n_res = (3 * rows.len()) as f64;
     let mut cur = TermSet::paper();
-    let mut cur_fit = fit_terms(rows, s, cur, &TermValues::from_rig(&s.initial), false)?;
+    let first = fit_terms(rows, s, cur, &TermValues::from_rig(&s.initial), false)?;
+    let kept = trimmed(rows, &first.values);
+    let rows = &kept[..];
+    let n_res = (3 * rows.len()) as f64;
+    let mut cur_fit = fit_terms(rows, s, cur, &first.values, false)?;
     let mut tests: Vec<CandidateTest> = Vec::new();
     loop {
         let mut best: Option<(TermFamily, TermFit, CandidateTest)> = None;
@@ -479,7 +554,11 @@ pub(super) fn select(
             if cur.contains(*f) {
                 continue;
             }
-            let dof = f.terms().iter().filter(|t| s.fixed_term(**t).is_none()).count();
+            let dof = f
+                .terms()
+                .iter()
+                .filter(|t| s.fixed_term(**t).is_none())
+                .count();
             let fit = fit_terms(rows, s, cur.with(*f), &cur_fit.values, false)?;
             let lr = cur_fit.m2ll - fit.m2ll;
             let t = CandidateTest {
@@ -522,26 +601,8 @@ pub(super) fn score_tests(
     rep: &CalibrationReport,
 ) -> Vec<ScoreTest> {
     let v = TermValues::from_rig(&rep.params);
-    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
-    let mut problem = TermProblem {
-        rows,
-        free: Term::ALL.to_vec(),
-        base: v,
-        axis_weight: [1.0; 3],
-        loss: Loss::Squared,
-        scale: [1.0; 3],
-    };
-    if !has_sigma {
-        // The per-axis noise: the instrument's, or a robust scale of the residuals.
-        problem.axis_weight = match s.instrument_noise {
-            Some(n) => n.map(|x| 1.0 / (x * x)),
-            None => {
-                let mut u = problem.normalised(&v);
-                std::array::from_fn(|a| 1.0 / super::mad_scale(&mut u[a]).max(1e-15).powi(2))
-            }
-        };
-    }
-    let sums = problem.sums(&v);
+    let kept = trimmed(rows, &v);
+    let sums = score_sums(&kept, s, &v);
     let paper_free: Vec<usize> = Param::ALL
         .iter()
         .filter(|p| s.fixed[p.index()].is_none())
@@ -556,6 +617,42 @@ pub(super) fn score_tests(
         let ai = a.cholesky()?.inverse();
         Some((g.transpose() * ai * &g)[(0, 0)].max(0.0))
     };
+    forward_scores(s, &statistic)
+}
+
+/// The full 12-term sums at `v`, each axis weighted by its noise: stated, or
+/// 1.4826·MAD of the residuals.
+fn score_sums(rows: &[Measurement], s: &CalibrationSettings, v: &TermValues) -> TermSums {
+    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
+    let mut problem = TermProblem {
+        rows,
+        free: Term::ALL.to_vec(),
+        base: *v,
+        axis_weight: [1.0; 3],
+        loss: Loss::Squared,
+        scale: [1.0; 3],
+    };
+    if !has_sigma {
+        problem.axis_weight = match s.instrument_noise {
+            Some(n) => n.map(|x| 1.0 / (x * x)),
+            None => {
+                let mut u = problem.normalised(v);
+                std::array::from_fn(|a| 1.0 / super::mad_scale(&mut u[a]).max(1e-15).powi(2))
+            }
+        };
+    }
+    problem.sums(v)
+}
+
+/// The score tests taken forward: the family with the smallest significant
+/// p-value is taken in, and the others tested by the statistic's increase
+/// beside it, so that one missing family does not make another look present
+/// through their correlation. The first increase is over the paper's terms'
+/// own statistic (not zero when the rows were trimmed).
+fn forward_scores(
+    s: &CalibrationSettings,
+    statistic: &dyn Fn(&[usize]) -> Option<f64>,
+) -> Vec<ScoreTest> {
     let free_of = |f: &TermFamily| -> Vec<usize> {
         f.terms()
             .iter()
@@ -563,12 +660,8 @@ pub(super) fn score_tests(
             .map(|t| t.index())
             .collect()
     };
-    // Forward, by the score: the family with the largest significant statistic
-    // is taken in, and the others are tested beside it (the statistic's increase,
-    // χ² on the family's terms), so that one missing family does not make
-    // another look present through their correlation.
     let mut taken: Vec<usize> = Vec::new();
-    let mut base = 0.0;
+    let mut base = statistic(&[]).unwrap_or(0.0);
     let mut left: Vec<TermFamily> = TermFamily::candidates()
         .iter()
         .copied()
@@ -660,7 +753,9 @@ pub(super) fn overlay(
     let Some(cov) = cov.filter(|_| rep.identifiability.undetermined.is_empty()) else {
         return;
     };
-    let sd: Vec<f64> = (0..free.len()).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
+    let sd: Vec<f64> = (0..free.len())
+        .map(|i| cov[(i, i)].max(0.0).sqrt())
+        .collect();
     let pos = |t: Term| free.iter().position(|x| *x == t);
     let order_terms: Vec<Term> = tr.families.terms();
     tr.term_order = order_terms.clone();

@@ -43,8 +43,8 @@ pub use report::{
 };
 
 use crate::model::{ModelKind, Param, RigParams};
-use crate::terms::{Term, TermChoice, TermSet};
 use crate::rig::Measurement;
+use crate::terms::{Term, TermChoice, TermSet};
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -363,7 +363,8 @@ impl CalibrationSettings {
 
     /// Whether the fit involves any term beyond the paper's five.
     fn extended(&self) -> bool {
-        self.terms != TermChoice::Set(TermSet::paper()) || self.fixed_extra.iter().any(Option::is_some)
+        self.terms != TermChoice::Set(TermSet::paper())
+            || self.fixed_extra.iter().any(Option::is_some)
     }
 }
 

@@ -654,7 +654,10 @@ mod tests {
 
     #[test]
     fn rig_reference_reads_and_refuses_with_line_and_column() {
-        assert_eq!(parse(&paper_text()).unwrap().reference, crate::terms::Reference::Rig);
+        assert_eq!(
+            parse(&paper_text()).unwrap().reference,
+            crate::terms::Reference::Rig
+        );
         let with = |v: &str| {
             paper_text().replace(
                 "name = \"paper-rig\"\n",
@@ -665,9 +668,16 @@ mod tests {
         assert_eq!(p.reference, crate::terms::Reference::Instrument);
         let text = with("\"cube\"");
         let e = parse(&text).unwrap_err().to_string();
-        let line = text.lines().position(|l| l.starts_with("reference")).unwrap() + 1;
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("reference"))
+            .unwrap()
+            + 1;
         assert!(e.starts_with(&format!("p.toml:{line}:13:")), "{e}");
-        assert!(e.contains("unknown reference `cube` (expected rig, instrument)"), "{e}");
+        assert!(
+            e.contains("unknown reference `cube` (expected rig, instrument)"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -5,8 +5,8 @@ use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSetti
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
-use dockcal::terms::{measured_attitude, Term, TermChoice, TermUnit};
 use dockcal::plot::{residuals_svg, ResidualPanel};
+use dockcal::terms::{measured_attitude, Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone)]

@@ -4,8 +4,8 @@ use anyhow::{bail, Context, Result};
 use dockcal::io::output::OutputSet;
 use dockcal::io::{log::log_text, Problem};
 use dockcal::model::{arcsec_to_rad, ModelKind, PARAM_NAMES};
-use dockcal::terms::Term;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
+use dockcal::terms::Term;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -155,7 +155,11 @@ fn write(
     let header = format!("# made by: dockcal {command}");
     let truth_line = format!(
         "# truth (arcsec{}): {}; noise (arcsec): {} {} {}",
-        if spec.extra_terms.iter().any(|v| *v != 0.0) { ", scale terms ppm" } else { "" },
+        if spec.extra_terms.iter().any(|v| *v != 0.0) {
+            ", scale terms ppm"
+        } else {
+            ""
+        },
         PARAM_NAMES
             .iter()
             .zip(t)
