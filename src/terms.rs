@@ -27,7 +27,7 @@
 //! ```
 
 use crate::model::{read_off, rot_axis, rot_x, rot_y, rot_z, Attitude, JointAngles, RigParams};
-use nalgebra::{Matrix3, SMatrix, Vector3};
+use nalgebra::{Matrix3, RowVector3, SMatrix, Vector3};
 use std::fmt;
 
 /// How many terms the library has.
@@ -460,18 +460,47 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-/// The derivative of (γ, α, β) read off `e` along `de`.
-fn read_off_derivative(e: &Matrix3<f64>, de: &Matrix3<f64>) -> [f64; 3] {
+/// The parts of ∂E that the read-off needs, for ∂E = A·[k]×·B: E's third row
+/// and second column, as (row 3 of ∂E, column 2 of ∂E).
+#[inline(always)]
+fn skew_parts(
+    a: &Matrix3<f64>,
+    k: &Vector3<f64>,
+    b: &Matrix3<f64>,
+) -> (RowVector3<f64>, Vector3<f64>) {
+    // r·[k]× = (r × k)ᵀ for a row r; [k]×·c = k × c.
+    let r = a.row(2).transpose().cross(k).transpose() * b;
+    let c = a * k.cross(&b.column(1).into_owned());
+    (r, c)
+}
+
+/// The same for ∂E = A·D·B with a general D.
+#[inline(always)]
+fn general_parts(
+    a: &Matrix3<f64>,
+    d: &Matrix3<f64>,
+    b: &Matrix3<f64>,
+) -> (RowVector3<f64>, Vector3<f64>) {
+    (a.row(2) * d * b, a * (d * b.column(1)))
+}
+
+/// The derivative of (γ, α, β) read off `e` along ∂E given by its third row and second column.
+#[inline(always)]
+fn read_off_parts(e: &Matrix3<f64>, (r, c): (RowVector3<f64>, Vector3<f64>)) -> [f64; 3] {
     let (e31, e32, e33, e12, e22) = (e[(2, 0)], e[(2, 1)], e[(2, 2)], e[(0, 1)], e[(1, 1)]);
     [
-        (-e33 * de[(2, 0)] + e31 * de[(2, 2)]) / (e31 * e31 + e33 * e33),
-        de[(2, 1)] / (1.0 - e32 * e32).sqrt(),
-        (-e22 * de[(0, 1)] + e12 * de[(1, 1)]) / (e12 * e12 + e22 * e22),
+        (-e33 * r[0] + e31 * r[2]) / (e31 * e31 + e33 * e33),
+        r[1] / (1.0 - e32 * e32).sqrt(),
+        (-e22 * c[0] + e12 * c[1]) / (e12 * e12 + e22 * e22),
     ]
 }
 
 /// The measured attitude and its Jacobian ∂(γ, α, β)/∂(every term), columns in
 /// the order of [`Term::ALL`] (per radian, or per unit of scale).
+///
+/// Each column is ∂E = A·[a]×·B with the skew matrix put in at the term's place
+/// (docs/MODEL.md §11.1); only E's third row and second column are formed,
+/// which is all the read-off needs.
 ///
 /// ```
 /// use dockcal::terms::{measured_attitude_jacobian, Term, TermValues};
@@ -490,47 +519,42 @@ pub fn measured_attitude_jacobian(
     let (sp, cp) = p.sin_cos();
     let (mx, my) = (rot_x(v.get(Term::MountX)), rot_y(v.get(Term::MountY)));
     let (ty, tz) = (rot_y(v.get(Term::TargetY)), rot_z(v.get(Term::TargetZ)));
-    let (m, tt) = (mx * my, ty * tz);
+    let m = mx * my;
     let (rz, rn, rx) = (rot_z(f), rot_axis(&n, p), rot_x(t));
-    let core = rz * rn * rx;
-    let e = m * core * tt;
-    let (kx, ky, kz, kn) = (
-        skew(&Vector3::x()),
-        skew(&Vector3::y()),
-        skew(&Vector3::z()),
-        skew(&n),
-    );
-    // ∂n/∂δ₁, ∂n/∂δ₂, and ∂Rot(n, P)/∂n along v (docs/MODEL.md §5.1).
+    // Prefixes and suffixes of E = M·Rz·Rn·Rx·T.
+    let m_rz = m * rz;
+    let m_rz_rn_rx = m_rz * rn * rx;
+    let rx_t = rx * ty * tz;
+    let rn_rx_t = rn * rx_t;
+    let c_t = rz * rn_rx_t;
+    let e = m * c_t;
+    let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
+    // ∂n/∂δ₁, ∂n/∂δ₂, and ∂Rot(n, P)/∂n along w (docs/MODEL.md §5.1).
     let (s1, c1) = rp.delta1.sin_cos();
     let (s2, c2) = rp.delta2.sin_cos();
-    let dn = [
-        Vector3::new(0.0, -s1 * c1 / n.y, -c1),
-        Vector3::new(-c2, -s2 * c2 / n.y, 0.0),
-    ];
     let drn = |w: &Vector3<f64>| {
         skew(w) * sp
             + (w * n.transpose() + n * w.transpose() - Matrix3::identity() * (2.0 * w.dot(&n)))
                 * (1.0 - cp)
     };
-    let de_psi = m * rz * kn * rn * rx * tt;
-    let de_theta = m * rz * rn * rx * kx * tt;
-    let de_phi = m * kz * core * tt;
-    let des: [Matrix3<f64>; 9] = [
-        m * rz * drn(&dn[0]) * rx * tt,
-        m * rz * drn(&dn[1]) * rx * tt,
-        de_psi,
-        de_theta,
-        de_phi,
-        mx * kx * my * core * tt,
-        m * ky * core * tt,
-        m * core * ty * ky * tz,
-        e * kz,
+    let d1 = drn(&Vector3::new(0.0, -s1 * c1 / n.y, -c1));
+    let d2 = drn(&Vector3::new(-c2, -s2 * c2 / n.y, 0.0));
+    let parts = [
+        general_parts(&m_rz, &d1, &rx_t),
+        general_parts(&m_rz, &d2, &rx_t),
+        skew_parts(&m_rz, &n, &rn_rx_t),
+        skew_parts(&m_rz_rn_rx, &x, &(ty * tz)),
+        skew_parts(&m, &z, &c_t),
+        skew_parts(&mx, &x, &(my * c_t)),
+        skew_parts(&m, &y, &c_t),
+        skew_parts(&(m_rz_rn_rx * ty), &y, &tz),
+        skew_parts(&e, &z, &Matrix3::identity()),
     ];
     let mut jac = SMatrix::<f64, 3, N_TERMS>::zeros();
-    for (c, de) in des.iter().enumerate() {
-        let d = read_off_derivative(&e, de);
+    for (col, part) in parts.into_iter().enumerate() {
+        let d = read_off_parts(&e, part);
         for r in 0..3 {
-            jac[(r, c)] = d[r];
+            jac[(r, col)] = d[r];
         }
     }
     let cmd = j.to_array();

@@ -28,6 +28,9 @@ use std::fmt;
 /// Significance level of the score test of a left-out family.
 pub const SCORE_TEST_ALPHA: f64 = 0.001;
 
+/// At most about this many rows (every k-th of a longer log) enter the score tests.
+pub const SCORE_ROWS: usize = 50_000;
+
 /// |ρ| above which a pair of terms is reported as hard to separate.
 pub const STRONG_CORRELATION: f64 = 0.95;
 
@@ -231,6 +234,15 @@ impl TermSums {
             cost: [0.0; 3],
         }
     }
+    /// The lower triangle of `a` filled from the upper.
+    fn mirrored(mut self) -> Self {
+        for c in 0..N_TERMS {
+            for r in 0..c {
+                self.a[(c, r)] = self.a[(r, c)];
+            }
+        }
+        self
+    }
     fn add(mut self, o: Self) -> Self {
         self.a += o.a;
         self.g += o.g;
@@ -272,13 +284,21 @@ impl TermProblem<'_> {
                         let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
                         s.cost[k] += 0.5 * rho;
                         let jr: SVector<f64, N_TERMS> = jac.row(k).transpose() * sw[k];
-                        s.a += jr * jr.transpose() * omega;
+                        // The upper triangle only; mirrored once the sums are done.
+                        let a = s.a.as_mut_slice();
+                        for c in 0..N_TERMS {
+                            let wc = omega * jr[c];
+                            for r in 0..=c {
+                                a[r + N_TERMS * c] += jr[r] * wc;
+                            }
+                        }
                         s.g += jr * (omega * u);
                     }
                 }
                 s
             })
             .reduce(TermSums::zero, TermSums::add)
+            .mirrored()
     }
 
     /// Normalised residuals per axis at `v`.
@@ -601,7 +621,11 @@ pub(super) fn score_tests(
     rep: &CalibrationReport,
 ) -> Vec<ScoreTest> {
     let v = TermValues::from_rig(&rep.params);
-    let kept = trimmed(rows, &v);
+    // On long logs every k-th row: the test's power is ample, and the paper-terms
+    // fit keeps its speed.
+    let stride = rows.len().div_ceil(SCORE_ROWS).max(1);
+    let sample: Vec<Measurement> = rows.iter().step_by(stride).copied().collect();
+    let kept = trimmed(&sample, &v);
     let sums = score_sums(&kept, s, &v);
     let paper_free: Vec<usize> = Param::ALL
         .iter()
