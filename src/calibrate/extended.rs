@@ -28,6 +28,9 @@ use std::fmt;
 /// Significance level of the score test of a left-out family.
 pub const SCORE_TEST_ALPHA: f64 = 0.001;
 
+/// Rows of the sample whose fit starts the fit of a log of more than four times as many.
+pub const WARM_ROWS: usize = 25_000;
+
 /// At most about this many rows (every k-th of a longer log) enter the score tests.
 pub const SCORE_ROWS: usize = 50_000;
 
@@ -452,6 +455,17 @@ pub(super) fn fit_terms(
     start: &TermValues,
     robust: bool,
 ) -> Result<TermFit, CalibrationError> {
+    // A long log starts from the fit of every k-th row: the solver's iterations
+    // from zero then run on a sample, and the whole log needs only a few.
+    let warm;
+    let start = if rows.len() > 4 * WARM_ROWS {
+        let stride = rows.len().div_ceil(WARM_ROWS);
+        let sample: Vec<Measurement> = rows.iter().step_by(stride).copied().collect();
+        warm = fit_terms(&sample, s, set, start, false)?.values;
+        &warm
+    } else {
+        start
+    };
     let (base, free) = layout(s, set, start)?;
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
     let absolute = has_sigma || s.instrument_noise.is_some();
