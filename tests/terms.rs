@@ -173,6 +173,10 @@ fn on_clean_five_term_logs_auto_adds_nothing_in_99_percent_of_200_seeds() {
         // Every candidate is reported with its statistic.
         assert_eq!(tr.candidates.len(), 3);
     }
+    println!(
+        "auto added a family on {} of 200 clean logs: {added:?}",
+        added.len()
+    );
     assert!(added.len() <= 2, "{added:?}");
 }
 
