@@ -53,6 +53,7 @@ struct RawInstrument {
 struct RawRig {
     name: String,
     nonorthogonality_tolerance_arcsec: Num,
+    reference: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -143,6 +144,8 @@ pub struct Problem {
     /// What reading the file found worth telling (a `[paper]` table missing, replaced by
     /// the built-in copy).
     pub notes: Vec<String>,
+    /// What the desired attitude is referred to (`[rig] reference`, `"rig"` where absent).
+    pub reference: crate::terms::Reference,
 }
 
 struct Checker<'a> {
@@ -547,6 +550,22 @@ impl Checker<'_> {
         Ok(Some(n.map(crate::model::arcsec_to_rad)))
     }
 
+    /// `[rig] reference`: `"rig"` (default) or `"instrument"`.
+    fn reference(&self, raw: &RawRig) -> Result<crate::terms::Reference, IoError> {
+        let Some(v) = &raw.reference else {
+            return Ok(Default::default());
+        };
+        v.get_ref().parse().map_err(|e: crate::names::UnknownName| {
+            let (line, column) = line_col(self.text, v.span().start);
+            IoError::Syntax {
+                path: self.path.to_path_buf(),
+                line,
+                column,
+                message: format!("`rig.reference`: {e}"),
+            }
+        })
+    }
+
     /// `[rig]` with the sections that describe the rig.
     fn rig(&self, raw: &RawProblem) -> Result<Rig, IoError> {
         let tolerance_arcsec = self.num(
@@ -641,6 +660,7 @@ impl Problem {
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let instrument_noise = c.instrument(&raw.instrument)?;
+        let reference = c.reference(&raw.rig)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut notes = Vec::new();
         let mut table =
@@ -656,6 +676,7 @@ impl Problem {
             capture,
             instrument_noise,
             notes,
+            reference,
         })
     }
 }
@@ -712,6 +733,34 @@ mod tests {
         assert!(
             b.notes.is_empty()
                 && b.table2.as_deref() == Some(Path::new("builtin:data/paper/table2.csv"))
+        );
+    }
+
+    #[test]
+    fn rig_reference_reads_and_refuses_with_line_and_column() {
+        assert_eq!(
+            parse(&paper_text()).unwrap().reference,
+            crate::terms::Reference::Rig
+        );
+        let with = |v: &str| {
+            paper_text().replace(
+                "name = \"paper-rig\"\n",
+                &format!("name = \"paper-rig\"\nreference = {v}\n"),
+            )
+        };
+        let p = parse(&with("\"instrument\"")).unwrap();
+        assert_eq!(p.reference, crate::terms::Reference::Instrument);
+        let text = with("\"cube\"");
+        let e = parse(&text).unwrap_err().to_string();
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("reference"))
+            .unwrap()
+            + 1;
+        assert!(e.starts_with(&format!("p.toml:{line}:13:")), "{e}");
+        assert!(
+            e.contains("unknown reference `cube` (expected rig, instrument)"),
+            "{e}"
         );
     }
 

@@ -4,8 +4,9 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::Problem;
-use dockcal::model::{ModelKind, Param};
+use dockcal::model::ModelKind;
 use dockcal::plot::{residuals_svg, ResidualPanel};
+use dockcal::terms::{measured_attitude, Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone)]
@@ -43,9 +44,15 @@ pub struct FitArgs {
     /// problem file's `[instrument]`.
     #[arg(long, value_name = "ARCSEC[,ARCSEC,ARCSEC]")]
     pub noise_arcsec: Option<String>,
-    /// Hold a parameter at a value: NAME=VALUE, VALUE in arcsec (or with a `deg` or `rad` suffix). Repeatable.
+    /// Hold a parameter at a value: NAME=VALUE, VALUE in arcsec (or with a `deg` or `rad` suffix),
+    /// in ppm for the scale terms (scale_psi, scale_theta, scale_phi). Any term of the library. Repeatable.
     #[arg(long = "fix", value_name = "NAME=VALUE")]
     pub fix: Vec<String>,
+    /// The terms fitted: families paper (always in), mount, target, scale, as a list
+    /// (`paper,mount,scale`), or `auto` (the candidates the data support, by BIC).
+    /// Default: paper for `calibrate` (with a score test of the others), auto for `run`.
+    #[arg(long, value_name = "LIST|auto")]
+    pub terms: Option<String>,
     /// Skip rows that fail to parse, and report how many.
     #[arg(long)]
     pub skip_bad_rows: bool,
@@ -120,6 +127,24 @@ pub struct FitContext {
     pub instrument_noise: Option<[f64; 3]>,
     /// Keep per-row residuals (for `--residuals` and the plot).
     pub keep_residuals: bool,
+    /// The terms when `--terms` is not given.
+    pub default_terms: TermChoice,
+}
+
+/// Parses a `--fix` value of term `t`: an angle, or ppm for the scale terms (code units out).
+fn parse_term_value(t: Term, v: &str) -> Result<f64> {
+    if t.unit() == TermUnit::Arcsec {
+        return parse_angle(v);
+    }
+    let num = v.trim().strip_suffix("ppm").unwrap_or(v.trim()).trim();
+    let x: f64 = num
+        .parse()
+        .with_context(|| format!("`{v}` is not a number (ppm)"))?;
+    anyhow::ensure!(
+        x.is_finite() && x.abs() <= 1e5,
+        "`{v}` is out of range (allowed |value| <= 100000 ppm)"
+    );
+    Ok(t.from_unit(x))
 }
 
 impl FitArgs {
@@ -135,22 +160,91 @@ impl FitArgs {
             outlier_threshold: self.outlier_threshold,
             instrument_noise: noise,
             keep_residuals: ctx.keep_residuals,
+            terms: match &self.terms {
+                Some(t) => t.parse()?,
+                // The closed form has the paper's terms only.
+                None if self.model == ModelKind::Closed => TermChoice::default(),
+                None => ctx.default_terms,
+            },
             ..Default::default()
         };
         for f in &self.fix {
             let (name, value) = f
                 .split_once('=')
                 .with_context(|| format!("--fix `{f}`: expected NAME=VALUE"))?;
-            let param: Param = name
+            let term: Term = name
                 .trim()
                 .parse()
                 .with_context(|| format!("--fix `{f}`"))?;
-            let v = parse_angle(value).with_context(|| format!("--fix {param}"))?;
-            s.fix(param, v)?;
+            let v = parse_term_value(term, value).with_context(|| format!("--fix {term}"))?;
+            s.fix_term(term, v)?;
+        }
+        if self.model == ModelKind::Closed
+            && (s.terms != TermChoice::default() || s.fixed_extra.iter().any(Option::is_some))
+        {
+            anyhow::bail!(
+                "--model closed fits the paper's five terms only; --terms {} (or a fixed mount, target or scale term) needs --model exact",
+                s.terms
+            );
         }
         s.validate()?;
         Ok(s)
     }
+}
+
+/// The largest effect (arcsec) a rig-error term may have over the envelope and
+/// still be left out of the compensation table.
+pub const NEGLIGIBLE_ARCSEC: f64 = 0.01;
+
+/// Refuses (exit 2) a calibration holding rig-error terms the compensation
+/// table cannot correct (the joints' scale errors; the instrument's mounting
+/// under `[rig] reference = "instrument"`) unless their effect over the
+/// envelope is below [`NEGLIGIBLE_ARCSEC`]: a table that ignored them would
+/// claim a cut it does not deliver.
+pub fn check_compensable(cal: &CalibrationReport, problem: &Problem) -> Result<()> {
+    let reference = problem.reference;
+    let uncorrected: Vec<Term> = cal
+        .parameters
+        .extras()
+        .filter(|(t, e)| e.value != 0.0 && reference.is_rig_error(t.family()))
+        .map(|(t, _)| t)
+        .collect();
+    if uncorrected.is_empty() {
+        return Ok(());
+    }
+    // Their effect: the attitude with them against without, over a grid of the envelope.
+    let all = cal.parameters.term_values();
+    let mut without = all;
+    for t in &uncorrected {
+        without.set(*t, 0.0);
+    }
+    let env = problem.rig.envelope;
+    let grid = |iv: dockcal::rig::Interval| iv.linspace(11);
+    let mut worst = 0.0f64;
+    for p in grid(env.psi) {
+        for t in grid(env.theta) {
+            for f in grid(env.phi) {
+                let j = dockcal::JointAngles::new(p, t, f);
+                let d = measured_attitude(&all, &j).minus(&measured_attitude(&without, &j));
+                worst = d.iter().fold(worst, |w, x| w.max(x.abs()));
+            }
+        }
+    }
+    let worst = dockcal::model::rad_to_arcsec(worst);
+    if worst < NEGLIGIBLE_ARCSEC {
+        return Ok(());
+    }
+    let names: Vec<String> = uncorrected
+        .iter()
+        .map(|t| {
+            let e = cal.parameters.extra(*t).map_or(0.0, |e| e.value);
+            format!("{t} = {e:.3} {}", t.unit().suffix())
+        })
+        .collect();
+    Err(crate::usage(format!(
+        "the calibration holds rig-error terms the compensation table cannot correct ({}; reference = \"{reference}\"): they move the attitude by up to {worst:.3} arcsec over the envelope, so a table of the paper's terms would not deliver the cut it claims; correct them at the rig (encoder scale, instrument mounting), or calibrate without them (--terms paper) knowing the table leaves them in",
+        names.join(", ")
+    )))
 }
 
 /// Exit code when the log cannot determine the parameters.
@@ -263,16 +357,18 @@ pub fn run(a: Args) -> Result<u8> {
         .chain(a.problem.as_deref())
         .collect();
     let mut out = crate::outputs(&inputs, &targets)?;
-    let instrument_noise = match &a.problem {
-        Some(p) => Problem::load(p)?.instrument_noise,
-        None => None,
-    };
+    let problem = a.problem.as_deref().map(Problem::load).transpose()?;
+    let instrument_noise = problem.as_ref().and_then(|p| p.instrument_noise);
     let ctx = FitContext {
         default_loss: Loss::Squared,
         instrument_noise,
         keep_residuals: a.residuals.is_some() || a.plot.is_some(),
+        default_terms: TermChoice::default(),
     };
-    let rep = fit(&a.log, &a.fit, &ctx)?;
+    let mut rep = fit(&a.log, &a.fit, &ctx)?;
+    if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
+        t.reference = Some(p.reference);
+    }
     print!("{rep}");
     if !rep.is_determined() {
         eprintln!(

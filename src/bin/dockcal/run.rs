@@ -169,6 +169,7 @@ fn fit_context(problem: &Problem) -> FitContext {
         default_loss: dockcal::calibrate::Loss::Huber,
         instrument_noise: problem.instrument_noise,
         keep_residuals: true,
+        default_terms: dockcal::terms::TermChoice::Auto,
     }
 }
 
@@ -186,7 +187,10 @@ pub fn run(a: Args) -> Result<u8> {
         notes.push(n);
     }
     println!("== calibrate {}", log.display());
-    let rep = fit(&log, &a.fit, &fit_context(&problem))?;
+    let mut rep = fit(&log, &a.fit, &fit_context(&problem))?;
+    if let Some(t) = rep.terms.as_mut() {
+        t.reference = Some(problem.reference);
+    }
     if a.fit.loss.is_none() {
         println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
     }
