@@ -41,7 +41,7 @@ pub use report::{
     ReportError, ResidualRow, Weighting,
 };
 
-use crate::model::{ModelKind, Param, RigParams};
+use crate::model::{ModelKind, Param, PreparedModel, RigParams};
 use crate::rig::Measurement;
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
@@ -481,14 +481,16 @@ impl LogProblem<'_> {
         }
     }
 
-    /// Residuals y − f (rad) of a row at `p`, with the Jacobian if asked.
-    fn residual(&self, p: &RigParams, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, 5>) {
-        let (att, jac) = self.model.attitude_jacobian(p, &m.cmd);
+    /// Residuals y − f (rad) of a row at the prepared model's parameters, with the Jacobian.
+    #[inline(always)]
+    fn residual(&self, pm: &PreparedModel, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, 5>) {
+        let (att, jac) = pm.attitude_jacobian(&m.cmd);
         (m.att.minus(&att), jac.params)
     }
 
     fn sums(&self, p: &RigParams) -> Sums {
         let tuning = self.loss.tuning();
+        let p = &self.model.prepare(p);
         let mut sums = self
             .rows
             .par_chunks(CHUNK)
@@ -549,11 +551,12 @@ impl LogProblem<'_> {
 
     /// Normalised residuals u = r·√w per axis, at `p`.
     fn normalised_residuals(&self, p: &RigParams) -> [Vec<f64>; 3] {
+        let pm = &self.model.prepare(p);
         let per_row: Vec<[f64; 3]> = self
             .rows
             .par_iter()
             .map(|m| {
-                let att = self.model.attitude(p, &m.cmd);
+                let att = pm.attitude(&m.cmd);
                 let r = m.att.minus(&att);
                 let sw = self.sqrt_w(m);
                 [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]

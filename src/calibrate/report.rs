@@ -723,13 +723,14 @@ fn residual_pass(
         h: [0.0; 3],
     };
     out.resize_with(inp.rows.len(), || zero);
+    let pm = &pr.model.prepare(&inp.estimate);
     let sw_sums = out
         .par_chunks_mut(4096)
         .zip(inp.rows.par_chunks(4096))
         .map(|(stats, rows)| {
             let mut acc = SandwichSums::zero();
             for (st, m) in stats.iter_mut().zip(rows) {
-                let (r, j) = pr.residual(&inp.estimate, m);
+                let (r, j) = pr.residual(pm, m);
                 let sw = pr.sqrt_w(m);
                 for ax in 0..3 {
                     st.u[ax] = r[ax] * sw[ax];
