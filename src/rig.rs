@@ -112,6 +112,278 @@ pub struct Measurement {
     pub sigma: Option<[f64; 3]>,
 }
 
+/// The rows of a log, stored compactly for logs of millions of rows: the
+/// poses (48 bytes a row), the line numbers (nothing while they run on one by
+/// one, as in a log without comments between rows; else 4 bytes a row, 8 past
+/// `u32::MAX`) and the sigmas (nothing without them, 24 bytes a row with
+/// them), against 88 bytes for a [`Measurement`]. Rows go in and come out as
+/// [`Measurement`]s, unchanged.
+///
+/// ```
+/// use dockcal::rig::{LogRows, Measurement};
+/// use dockcal::model::{Attitude, JointAngles};
+/// let m = |line, sigma| Measurement { line, cmd: JointAngles::from_deg(1.0, 2.0, 3.0), att: Attitude::new(0.1, 0.2, 0.3), sigma };
+/// let v = vec![m(5, None), m(6, None), m(9, None)];
+/// let rows = LogRows::from(&v[..]);
+/// assert_eq!((rows.len(), rows.get(2)), (3, v[2]));
+/// assert_eq!(rows.to_vec(), v);
+/// assert!(!rows.has_sigmas());
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct LogRows {
+    poses: Vec<(JointAngles, Attitude)>,
+    lines: Lines,
+    sigma: Sigmas,
+}
+
+/// The line numbers of [`LogRows`].
+#[derive(Debug, Clone)]
+enum Lines {
+    /// Row `i` is on line `first + i`.
+    Consecutive {
+        first: usize,
+    },
+    Narrow(Vec<u32>),
+    Wide(Vec<usize>),
+}
+
+impl Default for Lines {
+    fn default() -> Self {
+        Lines::Consecutive { first: 0 }
+    }
+}
+
+/// The sigmas of [`LogRows`].
+#[derive(Debug, Clone, Default)]
+enum Sigmas {
+    /// No row has sigmas.
+    #[default]
+    None,
+    /// Every row has sigmas.
+    All(Vec<[f64; 3]>),
+    /// Some rows have them (a calibration refuses such rows; they are kept as given).
+    Mixed(Vec<Option<[f64; 3]>>),
+}
+
+impl LogRows {
+    /// No rows.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The bytes a row takes, with or without sigmas, when its lines run on one by one.
+    ///
+    /// ```
+    /// assert_eq!(dockcal::rig::LogRows::row_bytes(false), 48);
+    /// ```
+    pub const fn row_bytes(sigmas: bool) -> usize {
+        std::mem::size_of::<(JointAngles, Attitude)>()
+            + if sigmas {
+                std::mem::size_of::<[f64; 3]>()
+            } else {
+                0
+            }
+    }
+
+    /// Room for `additional` more rows' poses, or the allocator's error.
+    ///
+    /// ```
+    /// let mut r = dockcal::rig::LogRows::new();
+    /// assert!(r.try_reserve(1000).is_ok());
+    /// assert!(r.try_reserve(usize::MAX / 2).is_err());
+    /// ```
+    pub fn try_reserve(
+        &mut self,
+        additional: usize,
+    ) -> Result<(), std::collections::TryReserveError> {
+        self.poses.try_reserve(additional)
+    }
+
+    /// Adds a row at the end.
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let mut r = LogRows::new();
+    /// let m = Measurement { line: 7, cmd: Default::default(), att: Default::default(), sigma: Some([1e-6; 3]) };
+    /// r.push(m);
+    /// assert_eq!(r.get(0), m);
+    /// ```
+    pub fn push(&mut self, m: Measurement) {
+        let n = self.poses.len();
+        self.push_line(n, m.line);
+        self.push_sigma(n, m.sigma);
+        self.poses.push((m.cmd, m.att));
+    }
+
+    fn push_line(&mut self, n: usize, line: usize) {
+        match &mut self.lines {
+            Lines::Consecutive { first } => {
+                if n == 0 {
+                    *first = line;
+                } else if first.checked_add(n) != Some(line) {
+                    let first = *first;
+                    let mut v: Vec<usize> = (0..n).map(|i| first + i).collect();
+                    v.push(line);
+                    self.lines = Self::narrowed(v);
+                }
+            }
+            Lines::Narrow(v) => match u32::try_from(line) {
+                Ok(l) => v.push(l),
+                Err(_) => {
+                    let mut w: Vec<usize> = v.iter().map(|&l| l as usize).collect();
+                    w.push(line);
+                    self.lines = Lines::Wide(w);
+                }
+            },
+            Lines::Wide(v) => v.push(line),
+        }
+    }
+
+    /// Lines as `u32` when they all fit.
+    fn narrowed(v: Vec<usize>) -> Lines {
+        match v
+            .iter()
+            .map(|&l| u32::try_from(l))
+            .collect::<Result<Vec<u32>, _>>()
+        {
+            Ok(n) => Lines::Narrow(n),
+            Err(_) => Lines::Wide(v),
+        }
+    }
+
+    fn push_sigma(&mut self, n: usize, sigma: Option<[f64; 3]>) {
+        match (&mut self.sigma, sigma) {
+            (Sigmas::None, None) => {}
+            (Sigmas::None, Some(s)) if n == 0 => self.sigma = Sigmas::All(vec![s]),
+            (Sigmas::None, s) => {
+                let mut v = vec![None; n];
+                v.push(s);
+                self.sigma = Sigmas::Mixed(v);
+            }
+            (Sigmas::All(v), Some(s)) => v.push(s),
+            (Sigmas::All(v), None) => {
+                let mut w: Vec<Option<[f64; 3]>> = v.iter().copied().map(Some).collect();
+                w.push(None);
+                self.sigma = Sigmas::Mixed(w);
+            }
+            (Sigmas::Mixed(v), s) => v.push(s),
+        }
+    }
+
+    /// The number of rows.
+    ///
+    /// ```
+    /// assert_eq!(dockcal::rig::LogRows::new().len(), 0);
+    /// ```
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Whether there are no rows.
+    ///
+    /// ```
+    /// assert!(dockcal::rig::LogRows::new().is_empty());
+    /// ```
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Row `i` (panics past the end, as indexing a slice does).
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = Measurement { line: 3, cmd: Default::default(), att: Default::default(), sigma: None };
+    /// assert_eq!(LogRows::from(&[m][..]).get(0).line, 3);
+    /// ```
+    #[inline]
+    pub fn get(&self, i: usize) -> Measurement {
+        let (cmd, att) = self.poses[i];
+        let line = match &self.lines {
+            Lines::Consecutive { first } => first + i,
+            Lines::Narrow(v) => v[i] as usize,
+            Lines::Wide(v) => v[i],
+        };
+        let sigma = match &self.sigma {
+            Sigmas::None => None,
+            Sigmas::All(v) => Some(v[i]),
+            Sigmas::Mixed(v) => v[i],
+        };
+        Measurement {
+            line,
+            cmd,
+            att,
+            sigma,
+        }
+    }
+
+    /// The rows in order.
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = Measurement { line: 3, cmd: Default::default(), att: Default::default(), sigma: None };
+    /// let r = LogRows::from(&[m, Measurement { line: 8, ..m }][..]);
+    /// assert_eq!(r.iter().map(|m| m.line).collect::<Vec<_>>(), vec![3, 8]);
+    /// ```
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = Measurement> + '_ {
+        (0..self.len()).map(|i| self.get(i))
+    }
+
+    /// How many rows give sigmas.
+    ///
+    /// ```
+    /// assert_eq!(dockcal::rig::LogRows::new().with_sigmas(), 0);
+    /// ```
+    pub fn with_sigmas(&self) -> usize {
+        match &self.sigma {
+            Sigmas::None => 0,
+            Sigmas::All(v) => v.len(),
+            Sigmas::Mixed(v) => v.iter().filter(|s| s.is_some()).count(),
+        }
+    }
+
+    /// Whether the first row gives sigmas (as a log's rows all do or all do not).
+    ///
+    /// ```
+    /// assert!(!dockcal::rig::LogRows::new().has_sigmas());
+    /// ```
+    pub fn has_sigmas(&self) -> bool {
+        !self.is_empty() && self.get(0).sigma.is_some()
+    }
+
+    /// The rows as [`Measurement`]s.
+    ///
+    /// ```
+    /// assert!(dockcal::rig::LogRows::new().to_vec().is_empty());
+    /// ```
+    pub fn to_vec(&self) -> Vec<Measurement> {
+        self.iter().collect()
+    }
+}
+
+impl PartialEq for LogRows {
+    fn eq(&self, o: &Self) -> bool {
+        self.len() == o.len() && self.iter().zip(o.iter()).all(|(a, b)| a == b)
+    }
+}
+
+impl From<&[Measurement]> for LogRows {
+    fn from(rows: &[Measurement]) -> Self {
+        rows.iter().copied().collect()
+    }
+}
+
+impl FromIterator<Measurement> for LogRows {
+    fn from_iter<I: IntoIterator<Item = Measurement>>(it: I) -> Self {
+        let it = it.into_iter();
+        let mut r = LogRows::new();
+        r.poses.reserve(it.size_hint().0);
+        for m in it {
+            r.push(m);
+        }
+        r
+    }
+}
+
 /// One group of the paper's Table 2: commanded angles and the simulated kinematic errors (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KinematicError {
@@ -265,5 +537,58 @@ crate::named_enum! {
         MaxIterations = "max_iterations",
         /// The log cannot determine some direction of the parameters.
         Undetermined = "undetermined",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A row whose fields come from `k`, at `line`, with or without sigmas.
+    fn row(k: u64, line: usize, sigma: bool) -> Measurement {
+        let x = k as f64 * 1e-3;
+        Measurement {
+            line,
+            cmd: JointAngles::new(x, -x, 2.0 * x),
+            att: Attitude::new(x + 1e-7, x - 1e-7, -x),
+            sigma: sigma.then_some([x + 1e-6, x + 2e-6, x + 3e-6]),
+        }
+    }
+
+    proptest! {
+        /// Whatever the lines (runs, gaps, past u32) and the sigmas (none, all, some),
+        /// the rows come back as they went in.
+        #[test]
+        fn log_rows_give_back_what_was_pushed(
+            steps in prop::collection::vec((0usize..4, any::<bool>()), 0..200),
+            start in prop::sample::select(vec![0usize, 1, 7, u32::MAX as usize - 50, usize::MAX - 300]),
+            sigma_mode in 0u8..3,
+        ) {
+            let mut line = start;
+            let mut want = Vec::new();
+            for (k, (gap, s)) in steps.iter().enumerate() {
+                line = line.saturating_add(if *gap == 3 { 40 } else { *gap });
+                let sigma = match sigma_mode { 0 => false, 1 => true, _ => *s };
+                want.push(row(k as u64, line, sigma));
+                line = line.saturating_add(1);
+            }
+            let rows = LogRows::from(&want[..]);
+            prop_assert_eq!(rows.len(), want.len());
+            prop_assert_eq!(rows.to_vec(), want.clone());
+            prop_assert_eq!(rows.with_sigmas(), want.iter().filter(|m| m.sigma.is_some()).count());
+            prop_assert_eq!(rows.has_sigmas(), want.first().is_some_and(|m| m.sigma.is_some()));
+            let pushed: LogRows = want.iter().copied().collect();
+            prop_assert_eq!(&pushed, &rows);
+        }
+    }
+
+    #[test]
+    fn consecutive_lines_take_no_storage() {
+        let rows: LogRows = (0..1000).map(|k| row(k, 3 + k as usize, false)).collect();
+        assert!(matches!(rows.lines, Lines::Consecutive { first: 3 }));
+        assert!(matches!(rows.sigma, Sigmas::None));
+        assert_eq!(rows.get(999).line, 1002);
+        assert_eq!(LogRows::row_bytes(true), 72);
     }
 }

@@ -42,7 +42,7 @@ pub use report::{
 };
 
 use crate::model::{ModelKind, Param, PreparedModel, RigParams};
-use crate::rig::Measurement;
+use crate::rig::{LogRows, Measurement};
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -382,7 +382,7 @@ pub enum CalibrationError {
 
 /// The weighted least-squares problem of one log.
 struct LogProblem<'a> {
-    rows: &'a [Measurement],
+    rows: &'a LogRows,
     model: ModelKind,
     free: Vec<usize>,
     base: [f64; 5],
@@ -441,6 +441,22 @@ struct SumsCache {
 
 const CHUNK: usize = 4096;
 
+/// Maps each fixed chunk of [`CHUNK`] rows (its range of row indices, of `n`)
+/// in parallel and folds the results in chunk order: the same sums whatever
+/// the threads do.
+fn fold_chunks<T: Send>(
+    n: usize,
+    map: impl Fn(std::ops::Range<usize>) -> T + Sync,
+    zero: T,
+    add: impl Fn(T, T) -> T,
+) -> T {
+    let parts: Vec<T> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| map(c * CHUNK..((c + 1) * CHUNK).min(n)))
+        .collect();
+    parts.into_iter().fold(zero, add)
+}
+
 /// Adds w·x·xᵀ to the upper triangle of `a` (element (i, j), i ≤ j, gets
 /// (w·xᵢ)·xⱼ): a third fewer products than the full outer product, and no
 /// temporaries. [`mirror_upper`] fills the lower triangle once the sums are done.
@@ -491,14 +507,13 @@ impl LogProblem<'_> {
     fn sums(&self, p: &RigParams) -> Sums {
         let tuning = self.loss.tuning();
         let p = &self.model.prepare(p);
-        let mut sums = self
-            .rows
-            .par_chunks(CHUNK)
-            .map(|chunk| {
+        let mut sums = fold_chunks(
+            self.rows.len(),
+            |chunk| {
                 let mut s = Sums::zero();
-                for m in chunk {
-                    let (r, j) = self.residual(p, m);
-                    let sw = self.sqrt_w(m);
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let (r, j) = self.residual(p, &m);
+                    let sw = self.sqrt_w(&m);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         let c = tuning * self.scale[k];
@@ -512,8 +527,10 @@ impl LogProblem<'_> {
                     }
                 }
                 s
-            })
-            .reduce(Sums::zero, Sums::add);
+            },
+            Sums::zero(),
+            Sums::add,
+        );
         for a in &mut sums.a {
             mirror_upper(a);
         }
@@ -522,7 +539,7 @@ impl LogProblem<'_> {
 
     /// Whether axis re-weighting can reuse earlier sums.
     fn reweightable(&self) -> bool {
-        self.loss == Loss::Squared && self.rows.first().is_some_and(|m| m.sigma.is_none())
+        self.loss == Loss::Squared && !self.rows.has_sigmas()
     }
 
     /// The sums at free parameters `p`, from the cache when only the axis weights changed.
@@ -552,17 +569,22 @@ impl LogProblem<'_> {
     /// Normalised residuals u = r·√w per axis, at `p`.
     fn normalised_residuals(&self, p: &RigParams) -> [Vec<f64>; 3] {
         let pm = &self.model.prepare(p);
-        let per_row: Vec<[f64; 3]> = self
-            .rows
-            .par_iter()
-            .map(|m| {
-                let att = pm.attitude(&m.cmd);
-                let r = m.att.minus(&att);
-                let sw = self.sqrt_w(m);
-                [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
-            })
-            .collect();
-        std::array::from_fn(|k| per_row.iter().map(|u| u[k]).collect())
+        let n = self.rows.len();
+        let mut u: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+        let [u0, u1, u2] = &mut u;
+        u0.par_chunks_mut(CHUNK)
+            .zip(u1.par_chunks_mut(CHUNK))
+            .zip(u2.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, ((a, b), d))| {
+                for (k, ((a, b), d)) in a.iter_mut().zip(b).zip(d).enumerate() {
+                    let m = self.rows.get(c * CHUNK + k);
+                    let r = m.att.minus(&pm.attitude(&m.cmd));
+                    let sw = self.sqrt_w(&m);
+                    (*a, *b, *d) = (r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]);
+                }
+            });
+        u
     }
 }
 
@@ -655,7 +677,31 @@ pub fn calibrate(
     rows: &[Measurement],
     s: &CalibrationSettings,
 ) -> Result<CalibrationReport, CalibrationError> {
-    calibrate_observed(rows, s, &mut |_, _| {})
+    calibrate_rows_observed(&LogRows::from(rows), s, &mut |_, _| {})
+}
+
+/// [`calibrate`] of rows stored compactly ([`LogRows`], as
+/// [`crate::io::log::read_log_rows`] reads them): the same report, in about
+/// half the memory.
+///
+/// ```
+/// use dockcal::calibrate::{calibrate, calibrate_rows, CalibrationSettings};
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::rig::{LogRows, Measurement};
+/// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let rows: Vec<Measurement> = (0..36).map(|i| {
+///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 3.0);
+///     Measurement { line: i + 2, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+/// }).collect();
+/// let s = CalibrationSettings::default();
+/// let rep = calibrate_rows(&LogRows::from(&rows[..]), &s).unwrap();
+/// assert_eq!(rep.to_json(), calibrate(&rows, &s).unwrap().to_json());
+/// ```
+pub fn calibrate_rows(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+) -> Result<CalibrationReport, CalibrationError> {
+    calibrate_rows_observed(rows, s, &mut |_, _| {})
 }
 
 /// What a log and the settings leave to fit.
@@ -669,7 +715,7 @@ struct Setup {
 }
 
 /// Checks the settings against the rows and lays out the free parameters.
-fn setup(rows: &[Measurement], s: &CalibrationSettings) -> Result<Setup, CalibrationError> {
+fn setup(rows: &LogRows, s: &CalibrationSettings) -> Result<Setup, CalibrationError> {
     s.validate()?;
     let mut base = s.initial.to_array();
     for (k, f) in s.fixed.iter().enumerate() {
@@ -687,7 +733,7 @@ fn setup(rows: &[Measurement], s: &CalibrationSettings) -> Result<Setup, Calibra
             free: free.len(),
         });
     }
-    let with = rows.iter().filter(|m| m.sigma.is_some()).count();
+    let with = rows.with_sigmas();
     if with != 0 && with != rows.len() {
         return Err(CalibrationError::MixedSigmas {
             with,
@@ -792,6 +838,30 @@ pub fn calibrate_observed(
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
+    calibrate_rows_observed(&LogRows::from(rows), s, progress)
+}
+
+/// [`calibrate_observed`] of rows stored compactly ([`LogRows`]).
+///
+/// ```
+/// use dockcal::calibrate::{calibrate_rows_observed, CalibrationSettings};
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::rig::{LogRows, Measurement};
+/// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let rows: LogRows = (0..36).map(|i| {
+///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 3.0);
+///     Measurement { line: i + 2, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+/// }).collect();
+/// let mut runs = 0;
+/// let rep = calibrate_rows_observed(&rows, &CalibrationSettings::default(), &mut |_, _| runs += 1).unwrap();
+/// assert_eq!(runs, 2);
+/// assert!((rep.params.delta1_arcsec() - 25.0).abs() < 1e-6);
+/// ```
+pub fn calibrate_rows_observed(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<CalibrationReport, CalibrationError> {
     let Setup {
         base,
         free,
@@ -844,7 +914,7 @@ pub fn calibrate_observed(
 /// A squared-loss fit that flagged outliers: fits Huber from its optimum and
 /// puts the robust figures beside the squared ones in the outlier warning.
 fn robust_comparison(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
     rep: &mut CalibrationReport,
 ) -> Result<(), CalibrationError> {
@@ -854,7 +924,7 @@ fn robust_comparison(
         keep_residuals: false,
         ..s.clone()
     };
-    let huber = calibrate_observed(rows, &hs, &mut |_, _| {})?;
+    let huber = calibrate_rows_observed(rows, &hs, &mut |_, _| {})?;
     let figures: Vec<String> = Param::ALL
         .iter()
         .filter(|p| !rep.parameters[**p].fixed)

@@ -8,7 +8,7 @@
 
 use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, AxisValues, ModelKind, Param, RigParams};
-use crate::rig::{CalibrationStatus as Status, Measurement, ParamEstimate, Parameters};
+use crate::rig::{CalibrationStatus as Status, LogRows, ParamEstimate, Parameters};
 use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -511,7 +511,7 @@ impl CalibrationReport {
 }
 
 pub(super) struct Inputs<'a, 'b> {
-    pub rows: &'a [Measurement],
+    pub rows: &'a LogRows,
     pub settings: &'a CalibrationSettings,
     pub problem: &'a LogProblem<'b>,
     pub estimate: RigParams,
@@ -629,7 +629,7 @@ fn identifiability(inp: &Inputs<'_, '_>) -> Identifiability {
 
 /// Why a log at one ψ cannot determine the tilts, when that is the case.
 fn single_psi_note(inp: &Inputs<'_, '_>) -> Option<String> {
-    let psi0 = inp.rows[0].cmd.psi;
+    let psi0 = inp.rows.get(0).cmd.psi;
     let tilt_free = inp.free.iter().any(|&i| i < 2);
     (tilt_free && inp.rows.iter().all(|m| (m.cmd.psi - psi0).abs() < 1e-9)).then(|| format!(
         "every pose has psi = {:.4} deg: at a single psi the tilts delta1, delta2 act exactly like a combination of the joint biases (at psi = 0 they have no effect at all); add poses at other psi, or hold delta1 and delta2 with --fix",
@@ -664,6 +664,27 @@ fn spread5(ai: &DMatrix<f64>, free: &[usize]) -> SMatrix<f64, 5, 5> {
 struct RowStat {
     u: [f64; 3],
     h: [f32; 3],
+}
+
+/// Every row's [`RowStat`], in two vectors (36 bytes a row, no padding).
+struct RowStats {
+    u: Vec<[f64; 3]>,
+    h: Vec<[f32; 3]>,
+}
+
+impl RowStats {
+    fn iter(&self) -> impl Iterator<Item = RowStat> + '_ {
+        self.u.iter().zip(&self.h).map(|(&u, &h)| RowStat { u, h })
+    }
+    fn par_iter(&self) -> impl IndexedParallelIterator<Item = RowStat> + '_ {
+        self.u
+            .par_iter()
+            .zip(&self.h)
+            .map(|(&u, &h)| RowStat { u, h })
+    }
+    fn len(&self) -> usize {
+        self.u.len()
+    }
 }
 
 /// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
@@ -708,42 +729,43 @@ impl SandwichSums {
 fn residual_pass(
     inp: &Inputs<'_, '_>,
     ainv5: Option<&SMatrix<f64, 5, 5>>,
-) -> Result<(Vec<RowStat>, Option<SandwichSums>), CalibrationError> {
+) -> Result<(RowStats, Option<SandwichSums>), CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
     let robust = ainv5.is_some() && pr.loss != Loss::Squared;
-    let mut out = Vec::new();
-    out.try_reserve_exact(inp.rows.len())
-        .map_err(|_| CalibrationError::OutOfMemory {
-            rows: inp.rows.len(),
-            bytes: inp.rows.len() * std::mem::size_of::<RowStat>(),
-        })?;
-    let zero = RowStat {
-        u: [0.0; 3],
-        h: [0.0; 3],
-    };
-    out.resize_with(inp.rows.len(), || zero);
+    let n = inp.rows.len();
+    let (mut u, mut h) = (Vec::new(), Vec::new());
+    if u.try_reserve_exact(n).is_err() || h.try_reserve_exact(n).is_err() {
+        return Err(CalibrationError::OutOfMemory {
+            rows: n,
+            bytes: n * (std::mem::size_of::<[f64; 3]>() + std::mem::size_of::<[f32; 3]>()),
+        });
+    }
+    u.resize(n, [0.0; 3]);
+    h.resize(n, [0.0; 3]);
     let pm = &pr.model.prepare(&inp.estimate);
-    let sw_sums = out
-        .par_chunks_mut(4096)
-        .zip(inp.rows.par_chunks(4096))
-        .map(|(stats, rows)| {
+    let sw_sums = u
+        .par_chunks_mut(super::CHUNK)
+        .zip(h.par_chunks_mut(super::CHUNK))
+        .enumerate()
+        .map(|(c, (us, hs))| {
             let mut acc = SandwichSums::zero();
-            for (st, m) in stats.iter_mut().zip(rows) {
-                let (r, j) = pr.residual(pm, m);
-                let sw = pr.sqrt_w(m);
+            for (k, (su, sh)) in us.iter_mut().zip(hs).enumerate() {
+                let m = inp.rows.get(c * super::CHUNK + k);
+                let (r, j) = pr.residual(pm, &m);
+                let sw = pr.sqrt_w(&m);
                 for ax in 0..3 {
-                    st.u[ax] = r[ax] * sw[ax];
+                    su[ax] = r[ax] * sw[ax];
                     let Some(ai) = ainv5 else { continue };
                     let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
                     let c = tuning * pr.scale[ax];
-                    let (_, omega) = pr.loss.rho_weight(st.u[ax], c);
-                    st.h[ax] = (omega * jr.dot(&(ai * jr))) as f32;
+                    let (_, omega) = pr.loss.rho_weight(su[ax], c);
+                    sh[ax] = (omega * jr.dot(&(ai * jr))) as f32;
                     if robust {
-                        let d = pr.loss.psi_slope(st.u[ax], c);
+                        let d = pr.loss.psi_slope(su[ax], c);
                         let x: [f64; 5] = jr.into();
                         super::add_outer_upper(&mut acc.a, &x, d);
-                        super::add_outer_upper(&mut acc.b, &x, (omega * st.u[ax]).powi(2));
+                        super::add_outer_upper(&mut acc.b, &x, (omega * su[ax]).powi(2));
                         acc.s1 += d;
                         acc.s2 += d * d;
                     }
@@ -751,19 +773,21 @@ fn residual_pass(
             }
             acc
         })
-        .reduce(SandwichSums::zero, SandwichSums::add);
-    Ok((out, robust.then(|| sw_sums.finish())))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold(SandwichSums::zero(), SandwichSums::add);
+    Ok((RowStats { u, h }, robust.then(|| sw_sums.finish())))
 }
 
 /// The RMS of the raw residuals (arcsec, u / √w) and the robust scale of the
 /// normalised ones, per axis.
-fn residual_scales(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3]) {
+fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3]) {
     let n = inp.rows.len() as f64;
     let rms: [f64; 3] = std::array::from_fn(|ax| {
         let s: f64 = stats
             .iter()
-            .zip(inp.rows)
-            .map(|(s, m)| (s.u[ax] / inp.problem.sqrt_w(m)[ax]).powi(2))
+            .zip(inp.rows.iter())
+            .map(|(s, m)| (s.u[ax] / inp.problem.sqrt_w(&m)[ax]).powi(2))
             .sum();
         rad_to_arcsec((s / n).sqrt())
     });
@@ -820,7 +844,7 @@ impl Studentizer {
     }
 
     /// Re-estimates the scales and bounds from the residuals not in `flags`.
-    fn refit(&mut self, stats: &[RowStat], flags: &[u8], s: &CalibrationSettings, m: f64) {
+    fn refit(&mut self, stats: &RowStats, flags: &[u8], s: &CalibrationSettings, m: f64) {
         let (mut ss, mut n, mut tr) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
         for (st, &f) in stats.iter().zip(flags) {
             for ax in 0..3 {
@@ -842,7 +866,7 @@ impl Studentizer {
     }
 
     /// The flags of every row (bit `ax` per axis) under the current scales.
-    fn flags(&self, stats: &[RowStat], old: &[u8]) -> Vec<u8> {
+    fn flags(&self, stats: &RowStats, old: &[u8]) -> Vec<u8> {
         stats
             .par_iter()
             .zip(old)
@@ -864,7 +888,7 @@ impl Studentizer {
 /// MAD-based flags for a robust loss.
 fn find_outliers(
     inp: &Inputs<'_, '_>,
-    stats: &[RowStat],
+    stats: &RowStats,
     robust_scale: &[f64; 3],
 ) -> (Vec<Outlier>, Vec<u8>, Studentizer) {
     let m = inp.n_residuals as f64;
@@ -901,13 +925,13 @@ fn find_outliers(
         flags = next;
     }
     let mut outliers = Vec::new();
-    for ((r, row), &flag) in stats.iter().zip(inp.rows).zip(&flags) {
+    for ((r, row), &flag) in stats.iter().zip(inp.rows.iter()).zip(&flags) {
         for (ax, axis) in Axis::ALL.iter().enumerate() {
             if flag & (1 << ax) != 0 {
                 outliers.push(Outlier {
                     line: row.line,
                     axis: *axis,
-                    residual_arcsec: rad_to_arcsec(r.u[ax] / inp.problem.sqrt_w(row)[ax]),
+                    residual_arcsec: rad_to_arcsec(r.u[ax] / inp.problem.sqrt_w(&row)[ax]),
                     studentized: st.t(ax, r.u[ax], r.h[ax] as f64, true),
                 });
             }
@@ -920,7 +944,7 @@ fn find_outliers(
 /// Stage 4b, the rows for `--residuals` and the residual plot.
 fn residual_rows(
     inp: &Inputs<'_, '_>,
-    stats: &[RowStat],
+    stats: &RowStats,
     flags: &[u8],
     st: &Studentizer,
 ) -> Vec<ResidualRow> {
@@ -928,10 +952,11 @@ fn residual_rows(
     let tuning = pr.loss.tuning();
     stats
         .par_iter()
-        .zip(inp.rows)
+        .enumerate()
         .zip(flags)
-        .map(|((r, row), &f)| {
-            let sw = pr.sqrt_w(row);
+        .map(|((i, r), &f)| {
+            let row = inp.rows.get(i);
+            let sw = pr.sqrt_w(&row);
             let out: [bool; 3] = std::array::from_fn(|ax| f & (1 << ax) != 0);
             ResidualRow {
                 line: row.line,
@@ -972,7 +997,7 @@ fn sandwich(inp: &Inputs<'_, '_>, sums: &SandwichSums) -> Option<DMatrix<f64>> {
 /// a warning naming each axis whose noise is not the stated one.
 fn axis_chi2(
     inp: &Inputs<'_, '_>,
-    stats: &[RowStat],
+    stats: &RowStats,
     flags: &[u8],
     robust: bool,
 ) -> (Vec<AxisChi2>, Vec<String>) {
@@ -1023,7 +1048,7 @@ fn axis_chi2(
 
 /// Stage 5, the covariance's scale: Σ ω u² over the residuals kept (a robust
 /// loss drops the flagged ones; `flags` as from [`find_outliers`]).
-fn weighted_ss(inp: &Inputs<'_, '_>, stats: &[RowStat], flags: &[u8], robust: bool) -> f64 {
+fn weighted_ss(inp: &Inputs<'_, '_>, stats: &RowStats, flags: &[u8], robust: bool) -> f64 {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
     stats
@@ -1043,7 +1068,7 @@ fn weighted_ss(inp: &Inputs<'_, '_>, stats: &[RowStat], flags: &[u8], robust: bo
 
 /// Sums over groups of repeats (consecutive rows at one commanded setpoint):
 /// pure-error and lack-of-fit sums of squares per axis, and the number of groups.
-fn repeat_sums(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3], f64) {
+fn repeat_sums(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3], f64) {
     let (mut ss_pe, mut ss_lof) = ([0.0f64; 3], [0.0f64; 3]);
     let mut n_groups = 0.0;
     let mut cur: (f64, [f64; 3], [f64; 3]) = (0.0, [0.0; 3], [0.0; 3]);
@@ -1057,7 +1082,7 @@ fn repeat_sums(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3], 
         }
     };
     let mut prev: Option<[f64; 3]> = None;
-    for (st, row) in stats.iter().zip(inp.rows) {
+    for (st, row) in stats.iter().zip(inp.rows.iter()) {
         let c = row.cmd.to_array();
         if prev != Some(c) {
             close(&cur, &mut ss_pe, &mut ss_lof);
@@ -1077,7 +1102,7 @@ fn repeat_sums(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> ([f64; 3], [f64; 3], 
 
 /// Stage 6, lack of fit from repeats: an F test per axis, with a warning for
 /// each axis the model does not fit.
-fn lack_of_fit(inp: &Inputs<'_, '_>, stats: &[RowStat]) -> (Vec<LackOfFit>, Vec<String>) {
+fn lack_of_fit(inp: &Inputs<'_, '_>, stats: &RowStats) -> (Vec<LackOfFit>, Vec<String>) {
     let (ss_pe, ss_lof, n_groups) = repeat_sums(inp, stats);
     let dof_pe = inp.rows.len() as f64 - n_groups;
     let dof_lof = n_groups - inp.free.len() as f64 / 3.0;

@@ -23,7 +23,7 @@
 use super::records::{self, Header, HeaderSearch, Splitter};
 use super::{parse_finite, ragged_row, CsvPos, IoError};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles};
-use crate::rig::Measurement;
+use crate::rig::{LogRows, Measurement};
 use rayon::prelude::*;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -51,20 +51,26 @@ pub const SIGMA_RANGE_ARCSEC: (f64, f64) = (1e-6, 1e6);
 /// The longest record (bytes): a line without an end, or an unterminated quote, is an error
 /// once it passes this instead of being held whole in memory.
 pub const MAX_RECORD_BYTES: usize = 1 << 20;
-/// The memory a row takes while the log is read and fitted, in [`Measurement`]s:
-/// the row itself, the vector's growth, and the fit's per-row residuals and masks.
-const ROW_MEMORY_FACTOR: u64 = 3;
+/// The memory a row takes while the log is read and fitted, beyond its compact
+/// storage ([`LogRows::row_bytes`]) (bytes): 4 for a line number, and the fit's
+/// per-row statistics: normalised residuals (24), leverages (12, `f32`), one axis'
+/// copy for its median absolute deviation (8) and the outlier mask (1).
+const FIT_ROW_BYTES: u64 = 4 + 24 + 12 + 8 + 1;
+/// The memory a row takes while the log is read and fitted is this many quarters of
+/// its bytes: a quarter more for the vectors' growth and the allocator.
+const ROW_MEMORY_QUARTERS: u64 = 5;
 /// Memory kept back for the rest of the process (bytes): thread stacks, the
 /// allocator's per-thread arenas (address space under `ulimit -v`), the fit's buffers.
 const PROCESS_RESERVE: u64 = 256 << 20;
 
-/// A rig log as read.
+/// A rig log as read: its rows as a `Vec<Measurement>` ([`read_log`]) or
+/// compactly as [`LogRows`] ([`read_log_rows`], for logs of millions of rows).
 #[derive(Debug)]
-pub struct RigLog {
+pub struct RigLog<R = Vec<Measurement>> {
     /// The file.
     pub path: PathBuf,
     /// The rows that were read.
-    pub rows: Vec<Measurement>,
+    pub rows: R,
     /// Columns present but not used.
     pub ignored_columns: Vec<String>,
     /// Rows skipped under [`LogOptions::skip_bad_rows`], with why.
@@ -77,6 +83,45 @@ impl RigLog {
     /// Whether the log gives per-row standard deviations.
     pub fn has_sigmas(&self) -> bool {
         self.rows.first().is_some_and(|r| r.sigma.is_some())
+    }
+}
+
+impl RigLog<LogRows> {
+    /// Whether the log gives per-row standard deviations.
+    ///
+    /// ```
+    /// let text = "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n1,2,3,4,5,6\n";
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let p = dir.path().join("log.csv");
+    /// std::fs::write(&p, text).unwrap();
+    /// assert!(!dockcal::io::log::read_log_rows(&p, Default::default()).unwrap().has_sigmas());
+    /// ```
+    pub fn has_sigmas(&self) -> bool {
+        self.rows.has_sigmas()
+    }
+
+    /// The log with its rows as [`Measurement`]s; an error when they do not fit in memory.
+    fn expanded(self) -> Result<RigLog, IoError> {
+        let mut rows = Vec::new();
+        if rows.try_reserve_exact(self.rows.len()).is_err() {
+            let n = self.rows.len() as u64;
+            let bytes = n.saturating_mul(std::mem::size_of::<Measurement>() as u64);
+            return Err(IoError::TooLarge {
+                path: self.path,
+                rows: n,
+                need_mb: bytes / (1 << 20),
+                available_mb: available_memory().unwrap_or(0) / (1 << 20),
+                whole: true,
+            });
+        }
+        rows.extend(self.rows.iter());
+        Ok(RigLog {
+            path: self.path,
+            rows,
+            ignored_columns: self.ignored_columns,
+            skipped: self.skipped,
+            warnings: self.warnings,
+        })
     }
 }
 
@@ -454,7 +499,7 @@ impl<'a, R: Read> BlockReader<'a, R> {
 }
 
 /// The rows of a log and the rows skipped.
-type Rows = (Vec<Measurement>, Vec<IoError>);
+type Rows = (LogRows, Vec<IoError>);
 
 /// Reads and parses the rows after the header (whose line is `header_line`).
 fn read_rows<R: Read>(
@@ -465,8 +510,9 @@ fn read_rows<R: Read>(
     opts: LogOptions,
     size_hint: u64,
 ) -> Result<Rows, IoError> {
-    let (mut rows, mut skipped) = (Vec::new(), Vec::new());
+    let (mut rows, mut skipped) = (LogRows::new(), Vec::new());
     let mut offset = header_line;
+    let row_bytes = LogRows::row_bytes(layout.sigma.is_some()) as u64;
     let limit = opts
         .memory_limit
         .or_else(|| available_memory().map(|m| m.saturating_sub(PROCESS_RESERVE)))
@@ -483,16 +529,21 @@ fn read_rows<R: Read>(
         if rows.is_empty() {
             let per_byte = parsed[0].rows.len() as f64 / batch[0].len().max(1) as f64;
             let est = (size_hint as f64 * per_byte * 1.02) as usize;
-            if rows_memory(est as u64) > limit {
-                return Err(too_large(path, est as u64, limit, true));
+            if rows_memory(est as u64, row_bytes) > limit {
+                return Err(too_large(path, est as u64, limit, true, row_bytes));
             }
-            rows.reserve(est.min(size_hint as usize / 8 + 16));
+            if rows
+                .try_reserve(est.min(size_hint as usize / 8 + 16))
+                .is_err()
+            {
+                return Err(too_large(path, est as u64, limit, true, row_bytes));
+            }
         }
         let after: usize = rows.len() + parsed.iter().map(|b| b.rows.len()).sum::<usize>();
-        if rows_memory(after as u64) > limit {
-            return Err(too_large(path, after as u64, limit, false));
+        if rows_memory(after as u64, row_bytes) > limit {
+            return Err(too_large(path, after as u64, limit, false, row_bytes));
         }
-        for mut b in parsed {
+        for b in parsed {
             for mut e in b.errs {
                 shift_line(&mut e, offset);
                 if !opts.skip_bad_rows {
@@ -500,10 +551,12 @@ fn read_rows<R: Read>(
                 }
                 skipped.push(e);
             }
-            for m in b.rows.iter_mut() {
-                m.line += offset;
+            for m in b.rows {
+                rows.push(Measurement {
+                    line: m.line + offset,
+                    ..m
+                });
             }
-            rows.append(&mut b.rows);
             offset += b.newlines;
         }
     }
@@ -528,14 +581,15 @@ fn no_rows(path: &Path, header_line: usize, skipped: &[IoError]) -> IoError {
 
 /// When every value in the degree columns is so small that they look like
 /// radians: the columns' names and what the values look like.
-fn radian_check(cols: &[Column], rows: &[Measurement]) -> Option<(String, String)> {
+fn radian_check(cols: &[Column], rows: &LogRows) -> Option<(String, String)> {
     let deg_cols: Vec<usize> = (0..6).filter(|&k| !cols[k].radians).collect();
     if deg_cols.is_empty() {
         return None;
     }
-    let max_deg = rows
-        .par_iter()
-        .map(|m| {
+    let max_deg = (0..rows.len())
+        .into_par_iter()
+        .map(|i| {
+            let m = rows.get(i);
             let v = [
                 m.cmd.psi,
                 m.cmd.theta,
@@ -607,17 +661,18 @@ pub fn available_memory() -> Option<u64> {
     out
 }
 
-/// The memory `rows` rows take while read and fitted (bytes).
-fn rows_memory(rows: u64) -> u64 {
-    rows.saturating_mul(std::mem::size_of::<Measurement>() as u64 * ROW_MEMORY_FACTOR)
+/// The memory `rows` rows of `row_bytes` ([`LogRows::row_bytes`]) take while read
+/// and fitted (bytes).
+fn rows_memory(rows: u64, row_bytes: u64) -> u64 {
+    rows.saturating_mul((row_bytes + FIT_ROW_BYTES) * ROW_MEMORY_QUARTERS / 4)
 }
 
 /// The error when the rows will not fit in `limit` bytes.
-fn too_large(path: &Path, rows: u64, limit: u64, whole: bool) -> IoError {
+fn too_large(path: &Path, rows: u64, limit: u64, whole: bool, row_bytes: u64) -> IoError {
     IoError::TooLarge {
         path: path.to_path_buf(),
         rows,
-        need_mb: rows_memory(rows) / (1 << 20),
+        need_mb: rows_memory(rows, row_bytes) / (1 << 20),
         available_mb: limit / (1 << 20),
         whole,
     }
@@ -648,8 +703,24 @@ fn too_large(path: &Path, rows: u64, limit: u64, whole: bool) -> IoError {
 /// assert!((log.rows[0].cmd.psi - 2f64.to_radians()).abs() < 1e-15);
 /// ```
 pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
+    read_log_rows(path, opts)?.expanded()
+}
+
+/// [`read_log`], the rows kept compactly as [`LogRows`] (about half the memory
+/// of `Vec<Measurement>`): how `dockcal calibrate` reads a log.
+///
+/// ```
+/// use dockcal::io::log::{read_log, read_log_rows, LogOptions};
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("log.csv");
+/// std::fs::write(&p, "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n1,2,3,4,5,6\n# c\n2,3,4,5,6,7\n").unwrap();
+/// let log = read_log_rows(&p, LogOptions::default()).unwrap();
+/// assert_eq!(log.rows.to_vec(), read_log(&p, LogOptions::default()).unwrap().rows);
+/// assert_eq!(log.rows.get(1).line, 4);
+/// ```
+pub fn read_log_rows(path: &Path, opts: LogOptions) -> Result<RigLog<LogRows>, IoError> {
     if super::is_stdin(path) {
-        return read_log_from(path, std::io::stdin().lock(), 0, opts, BLOCK);
+        return read_rows_from(path, std::io::stdin().lock(), 0, opts, BLOCK);
     }
     let file = std::fs::File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
@@ -661,7 +732,7 @@ pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
         .ok()
         .filter(|m| m.is_file())
         .map_or(0, |m| m.len());
-    read_log_from(path, file, size, opts, BLOCK)
+    read_rows_from(path, file, size, opts, BLOCK)
 }
 
 /// [`read_log`] from any input read once, front to back (`path` names it in errors).
@@ -695,6 +766,17 @@ fn read_log_from(
     opts: LogOptions,
     block: usize,
 ) -> Result<RigLog, IoError> {
+    read_rows_from(path, input, size_hint, opts, block)?.expanded()
+}
+
+/// [`read_log_rows`] from any input (`path` names it), in blocks of `block` bytes.
+fn read_rows_from(
+    path: &Path,
+    input: impl Read,
+    size_hint: u64,
+    opts: LogOptions,
+    block: usize,
+) -> Result<RigLog<LogRows>, IoError> {
     let mut reader = std::io::BufReader::with_capacity(block.max(8 << 10), input);
     let header = match records::read_header(path, &mut reader)? {
         HeaderSearch::Found(h) => h,

@@ -1,8 +1,8 @@
 //! `dockcal calibrate`: fit the rig's parameters to a log.
 
 use anyhow::{Context, Result};
-use dockcal::calibrate::{calibrate_observed, CalibrationReport, CalibrationSettings, Loss};
-use dockcal::io::log::{read_log, LogOptions};
+use dockcal::calibrate::{calibrate_rows_observed, CalibrationReport, CalibrationSettings, Loss};
+use dockcal::io::log::{read_log_rows, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::{ModelKind, Param};
 use dockcal::plot::{residuals_svg, ResidualPanel};
@@ -161,7 +161,7 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
     let settings = fa
         .settings(ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
-    let log_data = read_log(
+    let log_data = read_log_rows(
         log,
         LogOptions {
             skip_bad_rows: fa.skip_bad_rows,
@@ -194,7 +194,7 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
             eprintln!("  solver stage {stage}: {iters} iterations, cost {cost:.6e}");
         }
     };
-    let mut rep = calibrate_observed(&log_data.rows, &settings, &mut progress)
+    let mut rep = calibrate_rows_observed(&log_data.rows, &settings, &mut progress)
         .with_context(|| format!("calibrating {}", log.display()))?;
     rep.source_log = Some(log.display().to_string());
     if !log_data.skipped.is_empty() {
