@@ -393,6 +393,30 @@ struct LogProblem<'a> {
     scale: [f64; 3],
     /// Last sums (squared loss without sigmas only).
     cache: std::sync::Mutex<Option<SumsCache>>,
+    /// What the solver's run has seen, to form only the cost at a trial it will reject.
+    trials: std::sync::Mutex<Trials>,
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests: never form the cost first (on this thread).
+    static NEVER_COST_FIRST: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The solver's run as [`LogProblem::normal_equations`] sees it. Levenberg–Marquardt
+/// ([`lm::LevenbergMarquardt`]) accepts a trial point when its normal equations are
+/// finite and its cost is at most the current point's, and otherwise uses nothing of
+/// it but the cost; so where a rejection is likely (after a rejection, and in the
+/// re-weighted stage, which starts at the optimum of a problem with the same
+/// minimiser up to rounding), the cost is formed first, in a pass without the
+/// Jacobian, and the normal equations only when the trial will be accepted. The
+/// solver sees the same numbers either way.
+#[derive(Debug, Clone, Copy, Default)]
+struct Trials {
+    /// The cost at the solver's current point (`None` before its first evaluation).
+    current: Option<f64>,
+    /// Whether to form the cost first at the next trial.
+    cost_first: bool,
 }
 
 /// Sums over rows, per attitude axis: the full 5×5 normal equations and the objective.
@@ -537,6 +561,31 @@ impl LogProblem<'_> {
         sums
     }
 
+    /// The objective at `p`, as [`LogProblem::sums`] forms it (the same terms, added in
+    /// the same order: the same bits), without the Jacobian.
+    fn cost(&self, p: &RigParams) -> f64 {
+        let tuning = self.loss.tuning();
+        let pm = &self.model.prepare(p);
+        let cost = fold_chunks(
+            self.rows.len(),
+            |chunk| {
+                let mut cost = [0.0f64; 3];
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let r = m.att.minus(&pm.attitude(&m.cmd));
+                    let sw = self.sqrt_w(&m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
+                    }
+                }
+                cost
+            },
+            [0.0; 3],
+            |a, b| std::array::from_fn(|k| a[k] + b[k]),
+        );
+        cost.iter().sum()
+    }
+
     /// Whether axis re-weighting can reuse earlier sums.
     fn reweightable(&self) -> bool {
         self.loss == Loss::Squared && !self.rows.has_sigmas()
@@ -590,17 +639,56 @@ impl LogProblem<'_> {
 
 impl LeastSquares for LogProblem<'_> {
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
+        let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
+        let n = self.free.len();
+        #[cfg(test)]
+        if NEVER_COST_FIRST.with(|f| f.get()) {
+            trials.cost_first = false;
+        }
+        if let (Some(cur), true) = (trials.current, trials.cost_first) {
+            let cost = self.cost(&self.params(p));
+            if !(cost.is_finite() && cur - cost >= 0.0) {
+                // Rejected: the solver uses only the cost. (A rejected trial's full sums
+                // would have replaced the cache; it holds nothing at this point either.)
+                if let Ok(mut g) = self.cache.lock() {
+                    *g = None;
+                }
+                return Ok(NormalEquations {
+                    jtwj: DMatrix::zeros(n, n),
+                    jtwr: DVector::zeros(n),
+                    cost,
+                });
+            }
+        }
+        let ne = self.full_normal_equations(p);
+        let accepted = trials
+            .current
+            .is_none_or(|cur| lm::all_finite(&ne) && cur - ne.cost >= 0.0);
+        if accepted {
+            trials.current = Some(ne.cost);
+        }
+        trials.cost_first = !accepted;
+        if let Ok(mut t) = self.trials.lock() {
+            *t = trials;
+        }
+        Ok(ne)
+    }
+}
+
+impl LogProblem<'_> {
+    /// The normal equations at free parameters `p`.
+    fn full_normal_equations(&self, p: &DVector<f64>) -> NormalEquations {
         let s = self.sums_at(p);
         let n = self.free.len();
         let a = s.a[0] + s.a[1] + s.a[2];
         let g = s.g[0] + s.g[1] + s.g[2];
         let jtwj = DMatrix::from_fn(n, n, |i, j| a[(self.free[i], self.free[j])]);
         let jtwr = DVector::from_fn(n, |i, _| g[self.free[i]]);
-        Ok(NormalEquations {
+        NormalEquations {
             jtwj,
             jtwr,
             cost: s.cost.iter().sum(),
-        })
+        }
     }
 }
 
@@ -636,6 +724,11 @@ fn run_lm<'a>(
     observer: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
+    let mut problem = problem;
+    problem.trials = std::sync::Mutex::new(Trials {
+        current: None,
+        cost_first: stage == FitStage::AxisWeights,
+    });
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
@@ -882,6 +975,7 @@ pub fn calibrate_rows_observed(
         loss: Loss::Squared,
         scale: [1.0; 3],
         cache: std::sync::Mutex::new(None),
+        trials: std::sync::Mutex::new(Trials::default()),
     };
     // Stage 1: plain least squares (weighted by sigmas where given).
     let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
@@ -993,4 +1087,83 @@ pub fn cramer_rao_std(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{arcsec_to_rad, Attitude, JointAngles};
+
+    /// Rows of a rig off by a few arc-seconds from `truth`, some with large errors.
+    fn rows(n: usize, sigma: bool) -> LogRows {
+        let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+        (0..n)
+            .map(|i| {
+                let x = i as f64;
+                let cmd =
+                    JointAngles::from_deg((x * 0.37) % 10.0, (x * 0.73) % 10.0, (x * 1.1) % 20.0);
+                let a = ModelKind::Exact.attitude(&truth, &cmd);
+                let e = arcsec_to_rad(((i * 7919) % 17) as f64 - 8.0)
+                    * if i % 50 == 0 { 30.0 } else { 1.0 };
+                Measurement {
+                    line: i + 2,
+                    cmd,
+                    att: Attitude::new(a.yaw + e, a.roll - 0.5 * e, a.pitch + 0.25 * e),
+                    sigma: sigma.then_some([arcsec_to_rad(1.0 + (i % 3) as f64); 3]),
+                }
+            })
+            .collect()
+    }
+
+    /// The cost-only pass that decides a rejected trial gives the bits of the full
+    /// sums' cost (a second formulation: the attitude without its Jacobian, and no
+    /// normal equations), under every loss, with and without sigmas.
+    #[test]
+    fn the_cost_pass_gives_the_full_sums_cost_exactly() {
+        for sigma in [false, true] {
+            let rows = rows(9_001, sigma);
+            for loss in Loss::ALL {
+                let pr = LogProblem {
+                    rows: &rows,
+                    model: ModelKind::Exact,
+                    free: vec![0, 1, 2, 3, 4],
+                    base: [0.0; 5],
+                    axis_weight: [3.0e10, 1.0e10, 2.0e10],
+                    loss: *loss,
+                    scale: [1.1, 0.9, 1.3],
+                    cache: std::sync::Mutex::new(None),
+                    trials: std::sync::Mutex::new(Trials::default()),
+                };
+                for k in 0..5 {
+                    let p =
+                        RigParams::from_arcsec(24.0 + k as f64, -17.0, 11.5, -9.5, 6.0 * k as f64);
+                    let full = pr.sums(&p);
+                    let want: f64 = full.cost.iter().sum();
+                    assert_eq!(
+                        pr.cost(&p).to_bits(),
+                        want.to_bits(),
+                        "{loss} sigma {sigma}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A fit that forms the cost first gives the solver the numbers it would have
+    /// had from the full normal equations: the same report as a fit that never does.
+    #[test]
+    fn forming_the_cost_first_changes_nothing() {
+        let rows = rows(5_000, false);
+        for loss in Loss::ALL {
+            let s = CalibrationSettings {
+                loss: *loss,
+                ..Default::default()
+            };
+            let with = calibrate_rows(&rows, &s).unwrap();
+            NEVER_COST_FIRST.with(|f| f.set(true));
+            let without = calibrate_rows(&rows, &s).unwrap();
+            NEVER_COST_FIRST.with(|f| f.set(false));
+            assert_eq!(with.to_json(), without.to_json(), "{loss}");
+        }
+    }
 }
