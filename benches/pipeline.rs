@@ -5,8 +5,8 @@
 //! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
 //! only when named).
 
-use dockcal::calibrate::{calibrate, CalibrationSettings, Loss};
-use dockcal::io::log::{read_log, write_log, LogOptions};
+use dockcal::calibrate::{calibrate_rows, CalibrationSettings, Loss};
+use dockcal::io::log::{read_log_rows, write_log, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, Param, RigParams};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
@@ -29,6 +29,22 @@ fn time<T>(name: &str, runs: usize, mut f: impl FnMut() -> T) -> Duration {
         t[runs / 2].as_secs_f64() * 1e3
     );
     t[0]
+}
+
+/// The process' peak resident set (kB, `VmHWM`), where Linux says.
+fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line["VmHWM:".len()..]
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Resets the peak resident set to the current one (Linux: `5` to `/proc/self/clear_refs`).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 fn problem() -> Problem {
@@ -90,18 +106,18 @@ fn bench_calibrate() {
     }
     let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
     println!("log: {} ({mb:.1} MB)", path.display());
-    let read = time("calibrate-1m: read log", 5, || {
-        read_log(&path, LogOptions::default()).unwrap()
+    let read = time("calibrate-1m: read log (compact rows)", 5, || {
+        read_log_rows(&path, LogOptions::default()).unwrap()
     });
-    let log = read_log(&path, LogOptions::default()).unwrap();
+    let log = read_log_rows(&path, LogOptions::default()).unwrap();
     let fit = time("calibrate-1m: fit + covariance", 5, || {
-        calibrate(&log.rows, &CalibrationSettings::default()).unwrap()
+        calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap()
     });
     println!(
         "    read + fit + covariance: {:.3} s",
         (read + fit).as_secs_f64()
     );
-    let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
+    let rep = calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap();
     println!(
         "    {} iterations, delta1 = {:.4} +- {:.4} arcsec",
         rep.iterations,
@@ -128,6 +144,8 @@ fn bench_calibrate_10m() {
     )
     .unwrap();
     drop(log);
+    // From here on the peak is the read's and the fit's, not the simulation's.
+    reset_peak_rss();
     let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
     println!(
         "log: {} ({mb:.0} MB, written in {:.1} s)",
@@ -135,13 +153,17 @@ fn bench_calibrate_10m() {
         t0.elapsed().as_secs_f64()
     );
     let t0 = Instant::now();
-    let log = read_log(&path, LogOptions::default());
+    let log = read_log_rows(&path, LogOptions::default());
     let read = t0.elapsed();
     std::fs::remove_file(&path).unwrap();
     let log = log.unwrap();
     let t1 = Instant::now();
-    let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
+    let rep = calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap();
     let fit = t1.elapsed();
+    println!(
+        "calibrate-10m: peak RSS of the read and the fit {} MB (target 1000 MB)",
+        peak_rss_kb().map_or("?".into(), |kb| format!("{:.0}", kb as f64 * 1024.0 / 1e6))
+    );
     println!(
         "calibrate-10m: read {:.2} s + fit, covariance, outlier and lack-of-fit passes {:.2} s = {:.2} s; {} iterations, delta1 = {:.4} +- {:.4} arcsec",
         read.as_secs_f64(),
@@ -165,6 +187,7 @@ fn bench_calibrate_huber() {
         ..Default::default()
     };
     let log = simulate(&spec, &pr.rig.envelope).unwrap();
+    let rows = dockcal::rig::LogRows::from(&log.rows[..]);
     let s = CalibrationSettings {
         loss: Loss::Huber,
         ..Default::default()
@@ -172,9 +195,9 @@ fn bench_calibrate_huber() {
     time(
         "calibrate-huber-1m: Huber fit, 5 % outliers of 60\"",
         3,
-        || calibrate(&log.rows, &s).unwrap(),
+        || calibrate_rows(&rows, &s).unwrap(),
     );
-    let rep = calibrate(&log.rows, &s).unwrap();
+    let rep = calibrate_rows(&rows, &s).unwrap();
     println!(
         "    {} iterations, {} residuals flagged, {} outlier rows simulated, delta1 = {:.4} +- {:.4} arcsec",
         rep.iterations,

@@ -705,6 +705,62 @@ fn mad_scale(v: &mut [f64]) -> f64 {
     1.4826 * *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
 }
 
+/// [`mad_scale`] of the values `f(0)`, …, `f(n − 1)`, without a copy of them
+/// (the same value: the same order statistics, by [`kth_smallest`]).
+fn mad_scale_of(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    if n == 0 {
+        return 0.0;
+    }
+    let mid = n / 2;
+    let med = kth_smallest(n, mid, &f);
+    1.4826 * kth_smallest(n, mid, |i| (f(i) - med).abs())
+}
+
+/// The key whose unsigned order is [`f64::total_cmp`]'s.
+fn total_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | (1 << 63)
+    }
+}
+
+/// The `k`-th smallest (from 0, by [`f64::total_cmp`]) of `f(0)`, …, `f(n − 1)`, the
+/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy, without the copy: a
+/// histogram of the next 16 bits of the values' [`total_key`]s finds the bucket that
+/// holds it, and once a bucket holds at most a 32nd of the values they are copied
+/// and selected.
+fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64) -> f64 {
+    let limit = (n / 32).max(4096);
+    let (mut prefix, mut bits, mut k) = (0u64, 0u32, k);
+    loop {
+        let in_prefix = |key: u64| bits == 0 || key >> (64 - bits) == prefix;
+        let mut hist = vec![0usize; 1 << 16];
+        for i in 0..n {
+            let key = total_key(f(i));
+            if in_prefix(key) {
+                hist[((key >> (48 - bits)) & 0xffff) as usize] += 1;
+            }
+        }
+        let (mut b, mut before) = (0usize, 0usize);
+        while before + hist[b] <= k {
+            before += hist[b];
+            b += 1;
+        }
+        k -= before;
+        prefix = (prefix << 16) | b as u64;
+        bits += 16;
+        if hist[b] <= limit || bits == 64 {
+            let mut v: Vec<f64> = (0..n)
+                .map(&f)
+                .filter(|&x| total_key(x) >> (64 - bits) == prefix)
+                .collect();
+            return *v.select_nth_unstable_by(k, f64::total_cmp).1;
+        }
+    }
+}
+
 /// One Levenberg–Marquardt run's outcome.
 struct LmRun<'a> {
     /// The free parameters at the solution.
@@ -1147,6 +1203,45 @@ mod tests {
                 }
             }
         }
+    }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The histogram selection gives what sorting a copy gives: any values, ties,
+        /// signed zeros, and buckets too large for one level.
+        #[test]
+        fn mad_without_a_copy_is_the_mad_of_a_copy(
+            v in prop::collection::vec(prop_oneof![
+                -1e3f64..1e3,
+                prop::sample::select(vec![0.0, -0.0, 1.0, -2.5, 1e-300, 3.0]),
+                (0u64..50).prop_map(|k| 1.0 + k as f64 * f64::EPSILON),
+            ], 1..9000),
+        ) {
+            let mut c = v.clone();
+            let want = mad_scale(&mut c);
+            prop_assert_eq!(mad_scale_of(v.len(), |i| v[i]).to_bits(), want.to_bits());
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            for k in [0, v.len() / 3, v.len() / 2, v.len() - 1] {
+                prop_assert_eq!(kth_smallest(v.len(), k, |i| v[i]).to_bits(), sorted[k].to_bits());
+            }
+        }
+    }
+
+    /// Values packed closer than one bucket (every level of the histogram is used).
+    #[test]
+    fn kth_smallest_resolves_values_a_few_ulps_apart() {
+        let v: Vec<f64> = (0..20_000u64)
+            .map(|i| f64::from_bits(1.0f64.to_bits() + (i * 7919) % 13))
+            .collect();
+        let mut sorted = v.clone();
+        sorted.sort_by(f64::total_cmp);
+        for k in [0, 1, 9_999, 10_000, 19_999] {
+            assert_eq!(kth_smallest(v.len(), k, |i| v[i]), sorted[k]);
+        }
+        let mut c = v.clone();
+        assert_eq!(mad_scale_of(v.len(), |i| v[i]), mad_scale(&mut c));
     }
 
     /// A fit that forms the cost first gives the solver the numbers it would have

@@ -791,10 +791,8 @@ fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3
             .sum();
         rad_to_arcsec((s / n).sqrt())
     });
-    let robust_scale: [f64; 3] = std::array::from_fn(|ax| {
-        let mut v: Vec<f64> = stats.iter().map(|s| s.u[ax]).collect();
-        super::mad_scale(&mut v)
-    });
+    let robust_scale: [f64; 3] =
+        std::array::from_fn(|ax| super::mad_scale_of(stats.len(), |i| stats.u[i][ax]));
     (rms, robust_scale)
 }
 

@@ -53,9 +53,9 @@ pub const SIGMA_RANGE_ARCSEC: (f64, f64) = (1e-6, 1e6);
 pub const MAX_RECORD_BYTES: usize = 1 << 20;
 /// The memory a row takes while the log is read and fitted, beyond its compact
 /// storage ([`LogRows::row_bytes`]) (bytes): 4 for a line number, and the fit's
-/// per-row statistics: normalised residuals (24), leverages (12, `f32`), one axis'
-/// copy for its median absolute deviation (8) and the outlier mask (1).
-const FIT_ROW_BYTES: u64 = 4 + 24 + 12 + 8 + 1;
+/// per-row statistics: normalised residuals (24), leverages (12, `f32`) and the
+/// outlier mask (1). (The robust stages' residuals, 24, are gone before these come.)
+const FIT_ROW_BYTES: u64 = 4 + 24 + 12 + 1;
 /// The memory a row takes while the log is read and fitted is this many quarters of
 /// its bytes: a quarter more for the vectors' growth and the allocator.
 const ROW_MEMORY_QUARTERS: u64 = 5;
