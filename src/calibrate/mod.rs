@@ -731,18 +731,32 @@ fn total_key(x: f64) -> u64 {
 /// histogram of the next 16 bits of the values' [`total_key`]s finds the bucket that
 /// holds it, and once a bucket holds at most a 32nd of the values they are copied
 /// and selected.
-fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64) -> f64 {
+fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
     let limit = (n / 32).max(4096);
     let (mut prefix, mut bits, mut k) = (0u64, 0u32, k);
     loop {
         let in_prefix = |key: u64| bits == 0 || key >> (64 - bits) == prefix;
-        let mut hist = vec![0usize; 1 << 16];
-        for i in 0..n {
-            let key = total_key(f(i));
-            if in_prefix(key) {
-                hist[((key >> (48 - bits)) & 0xffff) as usize] += 1;
-            }
-        }
+        // Counts, in parallel (integers: the same whatever the split).
+        let hist = (0..n)
+            .into_par_iter()
+            .with_min_len(1 << 16)
+            .fold(
+                || vec![0usize; 1 << 16],
+                |mut h, i| {
+                    let key = total_key(f(i));
+                    if in_prefix(key) {
+                        h[((key >> (48 - bits)) & 0xffff) as usize] += 1;
+                    }
+                    h
+                },
+            )
+            .reduce(
+                || vec![0usize; 1 << 16],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                    a
+                },
+            );
         let (mut b, mut before) = (0usize, 0usize);
         while before + hist[b] <= k {
             before += hist[b];
@@ -753,6 +767,7 @@ fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64) -> f64 {
         bits += 16;
         if hist[b] <= limit || bits == 64 {
             let mut v: Vec<f64> = (0..n)
+                .into_par_iter()
                 .map(&f)
                 .filter(|&x| total_key(x) >> (64 - bits) == prefix)
                 .collect();
