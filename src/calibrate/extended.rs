@@ -300,7 +300,10 @@ impl TermProblem<'_> {
                 }
                 s
             })
-            .reduce(TermSums::zero, TermSums::add)
+            // Folded in chunk order: the same bits on any number of threads.
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold(TermSums::zero(), TermSums::add)
             .mirrored()
     }
 

@@ -42,8 +42,8 @@ pub use report::{
     ReportError, ResidualRow, Weighting,
 };
 
-use crate::model::{ModelKind, Param, RigParams};
-use crate::rig::Measurement;
+use crate::model::{ModelKind, Param, PreparedModel, RigParams};
+use crate::rig::{LogRows, Measurement};
 use crate::terms::{Term, TermChoice, TermSet};
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
@@ -444,7 +444,7 @@ pub enum CalibrationError {
 
 /// The weighted least-squares problem of one log.
 struct LogProblem<'a> {
-    rows: &'a [Measurement],
+    rows: &'a LogRows,
     model: ModelKind,
     free: Vec<usize>,
     base: [f64; 5],
@@ -455,6 +455,30 @@ struct LogProblem<'a> {
     scale: [f64; 3],
     /// Last sums (squared loss without sigmas only).
     cache: std::sync::Mutex<Option<SumsCache>>,
+    /// What the solver's run has seen, to form only the cost at a trial it will reject.
+    trials: std::sync::Mutex<Trials>,
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests: never form the cost first (on this thread).
+    static NEVER_COST_FIRST: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The solver's run as [`LogProblem::normal_equations`] sees it. Levenberg–Marquardt
+/// ([`lm::LevenbergMarquardt`]) accepts a trial point when its normal equations are
+/// finite and its cost is at most the current point's, and otherwise uses nothing of
+/// it but the cost; so where a rejection is likely (after a rejection, and in the
+/// re-weighted stage, which starts at the optimum of a problem with the same
+/// minimiser up to rounding), the cost is formed first, in a pass without the
+/// Jacobian, and the normal equations only when the trial will be accepted. The
+/// solver sees the same numbers either way.
+#[derive(Debug, Clone, Copy, Default)]
+struct Trials {
+    /// The cost at the solver's current point (`None` before its first evaluation).
+    current: Option<f64>,
+    /// Whether to form the cost first at the next trial.
+    cost_first: bool,
 }
 
 /// Sums over rows, per attitude axis: the full 5×5 normal equations and the objective.
@@ -503,6 +527,22 @@ struct SumsCache {
 
 const CHUNK: usize = 4096;
 
+/// Maps each fixed chunk of [`CHUNK`] rows (its range of row indices, of `n`)
+/// in parallel and folds the results in chunk order: the same sums whatever
+/// the threads do.
+fn fold_chunks<T: Send>(
+    n: usize,
+    map: impl Fn(std::ops::Range<usize>) -> T + Sync,
+    zero: T,
+    add: impl Fn(T, T) -> T,
+) -> T {
+    let parts: Vec<T> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| map(c * CHUNK..((c + 1) * CHUNK).min(n)))
+        .collect();
+    parts.into_iter().fold(zero, add)
+}
+
 /// Adds w·x·xᵀ to the upper triangle of `a` (element (i, j), i ≤ j, gets
 /// (w·xᵢ)·xⱼ): a third fewer products than the full outer product, and no
 /// temporaries. [`mirror_upper`] fills the lower triangle once the sums are done.
@@ -543,22 +583,23 @@ impl LogProblem<'_> {
         }
     }
 
-    /// Residuals y − f (rad) of a row at `p`, with the Jacobian if asked.
-    fn residual(&self, p: &RigParams, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, 5>) {
-        let (att, jac) = self.model.attitude_jacobian(p, &m.cmd);
+    /// Residuals y − f (rad) of a row at the prepared model's parameters, with the Jacobian.
+    #[inline(always)]
+    fn residual(&self, pm: &PreparedModel, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, 5>) {
+        let (att, jac) = pm.attitude_jacobian(&m.cmd);
         (m.att.minus(&att), jac.params)
     }
 
     fn sums(&self, p: &RigParams) -> Sums {
         let tuning = self.loss.tuning();
-        let mut sums = self
-            .rows
-            .par_chunks(CHUNK)
-            .map(|chunk| {
+        let p = &self.model.prepare(p);
+        let mut sums = fold_chunks(
+            self.rows.len(),
+            |chunk| {
                 let mut s = Sums::zero();
-                for m in chunk {
-                    let (r, j) = self.residual(p, m);
-                    let sw = self.sqrt_w(m);
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let (r, j) = self.residual(p, &m);
+                    let sw = self.sqrt_w(&m);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         let c = tuning * self.scale[k];
@@ -572,17 +613,44 @@ impl LogProblem<'_> {
                     }
                 }
                 s
-            })
-            .reduce(Sums::zero, Sums::add);
+            },
+            Sums::zero(),
+            Sums::add,
+        );
         for a in &mut sums.a {
             mirror_upper(a);
         }
         sums
     }
 
+    /// The objective at `p`, as [`LogProblem::sums`] forms it (the same terms, added in
+    /// the same order: the same bits), without the Jacobian.
+    fn cost(&self, p: &RigParams) -> f64 {
+        let tuning = self.loss.tuning();
+        let pm = &self.model.prepare(p);
+        let cost = fold_chunks(
+            self.rows.len(),
+            |chunk| {
+                let mut cost = [0.0f64; 3];
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let r = m.att.minus(&pm.attitude(&m.cmd));
+                    let sw = self.sqrt_w(&m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
+                    }
+                }
+                cost
+            },
+            [0.0; 3],
+            |a, b| std::array::from_fn(|k| a[k] + b[k]),
+        );
+        cost.iter().sum()
+    }
+
     /// Whether axis re-weighting can reuse earlier sums.
     fn reweightable(&self) -> bool {
-        self.loss == Loss::Squared && self.rows.first().is_some_and(|m| m.sigma.is_none())
+        self.loss == Loss::Squared && !self.rows.has_sigmas()
     }
 
     /// The sums at free parameters `p`, from the cache when only the axis weights changed.
@@ -611,33 +679,78 @@ impl LogProblem<'_> {
 
     /// Normalised residuals u = r·√w per axis, at `p`.
     fn normalised_residuals(&self, p: &RigParams) -> [Vec<f64>; 3] {
-        let per_row: Vec<[f64; 3]> = self
-            .rows
-            .par_iter()
-            .map(|m| {
-                let att = self.model.attitude(p, &m.cmd);
-                let r = m.att.minus(&att);
-                let sw = self.sqrt_w(m);
-                [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
-            })
-            .collect();
-        std::array::from_fn(|k| per_row.iter().map(|u| u[k]).collect())
+        let pm = &self.model.prepare(p);
+        let n = self.rows.len();
+        let mut u: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+        let [u0, u1, u2] = &mut u;
+        u0.par_chunks_mut(CHUNK)
+            .zip(u1.par_chunks_mut(CHUNK))
+            .zip(u2.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, ((a, b), d))| {
+                for (k, ((a, b), d)) in a.iter_mut().zip(b).zip(d).enumerate() {
+                    let m = self.rows.get(c * CHUNK + k);
+                    let r = m.att.minus(&pm.attitude(&m.cmd));
+                    let sw = self.sqrt_w(&m);
+                    (*a, *b, *d) = (r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]);
+                }
+            });
+        u
     }
 }
 
 impl LeastSquares for LogProblem<'_> {
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
+        let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
+        let n = self.free.len();
+        #[cfg(test)]
+        if NEVER_COST_FIRST.with(|f| f.get()) {
+            trials.cost_first = false;
+        }
+        if let (Some(cur), true) = (trials.current, trials.cost_first) {
+            let cost = self.cost(&self.params(p));
+            if !(cost.is_finite() && cur - cost >= 0.0) {
+                // Rejected: the solver uses only the cost. (A rejected trial's full sums
+                // would have replaced the cache; it holds nothing at this point either.)
+                if let Ok(mut g) = self.cache.lock() {
+                    *g = None;
+                }
+                return Ok(NormalEquations {
+                    jtwj: DMatrix::zeros(n, n),
+                    jtwr: DVector::zeros(n),
+                    cost,
+                });
+            }
+        }
+        let ne = self.full_normal_equations(p);
+        let accepted = trials
+            .current
+            .is_none_or(|cur| lm::all_finite(&ne) && cur - ne.cost >= 0.0);
+        if accepted {
+            trials.current = Some(ne.cost);
+        }
+        trials.cost_first = !accepted;
+        if let Ok(mut t) = self.trials.lock() {
+            *t = trials;
+        }
+        Ok(ne)
+    }
+}
+
+impl LogProblem<'_> {
+    /// The normal equations at free parameters `p`.
+    fn full_normal_equations(&self, p: &DVector<f64>) -> NormalEquations {
         let s = self.sums_at(p);
         let n = self.free.len();
         let a = s.a[0] + s.a[1] + s.a[2];
         let g = s.g[0] + s.g[1] + s.g[2];
         let jtwj = DMatrix::from_fn(n, n, |i, j| a[(self.free[i], self.free[j])]);
         let jtwr = DVector::from_fn(n, |i, _| g[self.free[i]]);
-        Ok(NormalEquations {
+        NormalEquations {
             jtwj,
             jtwr,
             cost: s.cost.iter().sum(),
-        })
+        }
     }
 }
 
@@ -652,6 +765,77 @@ fn mad_scale(v: &mut [f64]) -> f64 {
         *x = (*x - med).abs();
     }
     1.4826 * *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+}
+
+/// [`mad_scale`] of the values `f(0)`, …, `f(n − 1)`, without a copy of them
+/// (the same value: the same order statistics, by [`kth_smallest`]).
+fn mad_scale_of(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    if n == 0 {
+        return 0.0;
+    }
+    let mid = n / 2;
+    let med = kth_smallest(n, mid, &f);
+    1.4826 * kth_smallest(n, mid, |i| (f(i) - med).abs())
+}
+
+/// The key whose unsigned order is [`f64::total_cmp`]'s.
+fn total_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | (1 << 63)
+    }
+}
+
+/// The `k`-th smallest (from 0, by [`f64::total_cmp`]) of `f(0)`, …, `f(n − 1)`, the
+/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy, without the copy: a
+/// histogram of the next 16 bits of the values' [`total_key`]s finds the bucket that
+/// holds it, and once a bucket holds at most a 32nd of the values they are copied
+/// and selected.
+fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    let limit = (n / 32).max(4096);
+    let (mut prefix, mut bits, mut k) = (0u64, 0u32, k);
+    loop {
+        let in_prefix = |key: u64| bits == 0 || key >> (64 - bits) == prefix;
+        // Counts, in parallel (integers: the same whatever the split).
+        let hist = (0..n)
+            .into_par_iter()
+            .with_min_len(1 << 16)
+            .fold(
+                || vec![0usize; 1 << 16],
+                |mut h, i| {
+                    let key = total_key(f(i));
+                    if in_prefix(key) {
+                        h[((key >> (48 - bits)) & 0xffff) as usize] += 1;
+                    }
+                    h
+                },
+            )
+            .reduce(
+                || vec![0usize; 1 << 16],
+                |mut a, b| {
+                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                    a
+                },
+            );
+        let (mut b, mut before) = (0usize, 0usize);
+        while before + hist[b] <= k {
+            before += hist[b];
+            b += 1;
+        }
+        k -= before;
+        prefix = (prefix << 16) | b as u64;
+        bits += 16;
+        if hist[b] <= limit || bits == 64 {
+            let mut v: Vec<f64> = (0..n)
+                .into_par_iter()
+                .map(&f)
+                .filter(|&x| total_key(x) >> (64 - bits) == prefix)
+                .collect();
+            return *v.select_nth_unstable_by(k, f64::total_cmp).1;
+        }
+    }
 }
 
 /// One Levenberg–Marquardt run's outcome.
@@ -673,6 +857,11 @@ fn run_lm<'a>(
     observer: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
+    let mut problem = problem;
+    problem.trials = std::sync::Mutex::new(Trials {
+        current: None,
+        cost_first: stage == FitStage::AxisWeights,
+    });
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
@@ -714,7 +903,31 @@ pub fn calibrate(
     rows: &[Measurement],
     s: &CalibrationSettings,
 ) -> Result<CalibrationReport, CalibrationError> {
-    calibrate_observed(rows, s, &mut |_, _| {})
+    calibrate_rows_observed(&LogRows::from(rows), s, &mut |_, _| {})
+}
+
+/// [`calibrate`] of rows stored compactly ([`LogRows`], as
+/// [`crate::io::log::read_log_rows`] reads them): the same report, in about
+/// half the memory.
+///
+/// ```
+/// use dockcal::calibrate::{calibrate, calibrate_rows, CalibrationSettings};
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::rig::{LogRows, Measurement};
+/// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let rows: Vec<Measurement> = (0..36).map(|i| {
+///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 3.0);
+///     Measurement { line: i + 2, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+/// }).collect();
+/// let s = CalibrationSettings::default();
+/// let rep = calibrate_rows(&LogRows::from(&rows[..]), &s).unwrap();
+/// assert_eq!(rep.to_json(), calibrate(&rows, &s).unwrap().to_json());
+/// ```
+pub fn calibrate_rows(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+) -> Result<CalibrationReport, CalibrationError> {
+    calibrate_rows_observed(rows, s, &mut |_, _| {})
 }
 
 /// What a log and the settings leave to fit.
@@ -728,7 +941,7 @@ struct Setup {
 }
 
 /// Checks the settings against the rows and lays out the free parameters.
-fn setup(rows: &[Measurement], s: &CalibrationSettings) -> Result<Setup, CalibrationError> {
+fn setup(rows: &LogRows, s: &CalibrationSettings) -> Result<Setup, CalibrationError> {
     s.validate()?;
     let mut base = s.initial.to_array();
     for (k, f) in s.fixed.iter().enumerate() {
@@ -746,7 +959,7 @@ fn setup(rows: &[Measurement], s: &CalibrationSettings) -> Result<Setup, Calibra
             free: free.len(),
         });
     }
-    let with = rows.iter().filter(|m| m.sigma.is_some()).count();
+    let with = rows.with_sigmas();
     if with != 0 && with != rows.len() {
         return Err(CalibrationError::MixedSigmas {
             with,
@@ -851,6 +1064,30 @@ pub fn calibrate_observed(
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
+    calibrate_rows_observed(&LogRows::from(rows), s, progress)
+}
+
+/// [`calibrate_observed`] of rows stored compactly ([`LogRows`]).
+///
+/// ```
+/// use dockcal::calibrate::{calibrate_rows_observed, CalibrationSettings};
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::rig::{LogRows, Measurement};
+/// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+/// let rows: LogRows = (0..36).map(|i| {
+///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 3.0);
+///     Measurement { line: i + 2, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+/// }).collect();
+/// let mut runs = 0;
+/// let rep = calibrate_rows_observed(&rows, &CalibrationSettings::default(), &mut |_, _| runs += 1).unwrap();
+/// assert_eq!(runs, 2);
+/// assert!((rep.params.delta1_arcsec() - 25.0).abs() < 1e-6);
+/// ```
+pub fn calibrate_rows_observed(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<CalibrationReport, CalibrationError> {
     if s.model == ModelKind::Closed {
         if s.extended() {
             return Err(CalibrationError::ClosedFormTerms {
@@ -862,7 +1099,7 @@ pub fn calibrate_observed(
     s.validate()?;
     let (set, candidates, selection) = match s.terms {
         TermChoice::Auto => {
-            let (set, c) = extended::select(rows, s)?;
+            let (set, c) = extended::select(&rows.to_vec(), s)?;
             (set, c, "bic")
         }
         TermChoice::Set(set) => (set, Vec::new(), "given"),
@@ -872,7 +1109,7 @@ pub fn calibrate_observed(
     if set.is_paper() && s.fixed_extra.iter().all(Option::is_none) {
         let mut rep = calibrate_paper(rows, s, progress)?;
         if s.score_tests && rep.is_determined() {
-            tr.score_tests = extended::score_tests(rows, s, &rep);
+            tr.score_tests = extended::score_tests(&score_sample(rows), s, &rep);
             for t in tr.score_tests.iter().filter(|t| t.significant) {
                 rep.warnings.push(format!(
                     "the residuals carry the {} terms ({}): score test chi2 = {:.1} on {} dof, p = {:.1e}; rerun with --terms paper,{} (or --terms auto)",
@@ -891,20 +1128,27 @@ pub fn calibrate_observed(
     calibrate_terms(rows, s, set, tr, progress)
 }
 
+/// Every k-th row of a long log (at most about [`extended::SCORE_ROWS`]), for the score tests.
+fn score_sample(rows: &LogRows) -> Vec<Measurement> {
+    let stride = rows.len().div_ceil(extended::SCORE_ROWS).max(1);
+    rows.iter().step_by(stride).collect()
+}
+
 /// A fit with terms beyond the paper's five: the joint fit, then the five-term
 /// report of the rows with the extra terms taken out, overlaid with the joint
 /// fit's figures.
 fn calibrate_terms(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
     set: TermSet,
     mut tr: extended::TermsReport,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
     let start = crate::terms::TermValues::from_rig(&s.initial);
-    let fit = extended::fit_terms(rows, s, set, &start, true)?;
+    let rows = rows.to_vec();
+    let fit = extended::fit_terms(&rows, s, set, &start, true)?;
     progress(fit.iterations, f64::NAN);
-    let fixed_rows = extended::corrected_rows(rows, &fit.values);
+    let fixed_rows = LogRows::from(&extended::corrected_rows(&rows, &fit.values)[..]);
     let s5 = CalibrationSettings {
         initial: fit.values.rig_params(),
         terms: TermChoice::default(),
@@ -913,7 +1157,7 @@ fn calibrate_terms(
         ..s.clone()
     };
     let mut rep = calibrate_paper(&fixed_rows, &s5, progress)?;
-    for (r, m) in rep.residuals.iter_mut().zip(rows) {
+    for (r, m) in rep.residuals.iter_mut().zip(&rows) {
         r.cmd = m.cmd;
     }
     rep.iterations += fit.iterations;
@@ -924,7 +1168,7 @@ fn calibrate_terms(
 
 /// The paper's five-term fit (today's path, untouched by the term library).
 fn calibrate_paper(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
@@ -948,6 +1192,7 @@ fn calibrate_paper(
         loss: Loss::Squared,
         scale: [1.0; 3],
         cache: std::sync::Mutex::new(None),
+        trials: std::sync::Mutex::new(Trials::default()),
     };
     // Stage 1: plain least squares (weighted by sigmas where given).
     let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
@@ -980,7 +1225,7 @@ fn calibrate_paper(
 /// A squared-loss fit that flagged outliers: fits Huber from its optimum and
 /// puts the robust figures beside the squared ones in the outlier warning.
 fn robust_comparison(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
     rep: &mut CalibrationReport,
 ) -> Result<(), CalibrationError> {
@@ -1059,4 +1304,122 @@ pub fn cramer_rao_std(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{arcsec_to_rad, Attitude, JointAngles};
+
+    /// Rows of a rig off by a few arc-seconds from `truth`, some with large errors.
+    fn rows(n: usize, sigma: bool) -> LogRows {
+        let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+        (0..n)
+            .map(|i| {
+                let x = i as f64;
+                let cmd =
+                    JointAngles::from_deg((x * 0.37) % 10.0, (x * 0.73) % 10.0, (x * 1.1) % 20.0);
+                let a = ModelKind::Exact.attitude(&truth, &cmd);
+                let e = arcsec_to_rad(((i * 7919) % 17) as f64 - 8.0)
+                    * if i % 50 == 0 { 30.0 } else { 1.0 };
+                Measurement {
+                    line: i + 2,
+                    cmd,
+                    att: Attitude::new(a.yaw + e, a.roll - 0.5 * e, a.pitch + 0.25 * e),
+                    sigma: sigma.then_some([arcsec_to_rad(1.0 + (i % 3) as f64); 3]),
+                }
+            })
+            .collect()
+    }
+
+    /// The cost-only pass that decides a rejected trial gives the bits of the full
+    /// sums' cost (a second formulation: the attitude without its Jacobian, and no
+    /// normal equations), under every loss, with and without sigmas.
+    #[test]
+    fn the_cost_pass_gives_the_full_sums_cost_exactly() {
+        for sigma in [false, true] {
+            let rows = rows(9_001, sigma);
+            for loss in Loss::ALL {
+                let pr = LogProblem {
+                    rows: &rows,
+                    model: ModelKind::Exact,
+                    free: vec![0, 1, 2, 3, 4],
+                    base: [0.0; 5],
+                    axis_weight: [3.0e10, 1.0e10, 2.0e10],
+                    loss: *loss,
+                    scale: [1.1, 0.9, 1.3],
+                    cache: std::sync::Mutex::new(None),
+                    trials: std::sync::Mutex::new(Trials::default()),
+                };
+                for k in 0..5 {
+                    let p =
+                        RigParams::from_arcsec(24.0 + k as f64, -17.0, 11.5, -9.5, 6.0 * k as f64);
+                    let full = pr.sums(&p);
+                    let want: f64 = full.cost.iter().sum();
+                    assert_eq!(
+                        pr.cost(&p).to_bits(),
+                        want.to_bits(),
+                        "{loss} sigma {sigma}"
+                    );
+                }
+            }
+        }
+    }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The histogram selection gives what sorting a copy gives: any values, ties,
+        /// signed zeros, and buckets too large for one level.
+        #[test]
+        fn mad_without_a_copy_is_the_mad_of_a_copy(
+            v in prop::collection::vec(prop_oneof![
+                -1e3f64..1e3,
+                prop::sample::select(vec![0.0, -0.0, 1.0, -2.5, 1e-300, 3.0]),
+                (0u64..50).prop_map(|k| 1.0 + k as f64 * f64::EPSILON),
+            ], 1..9000),
+        ) {
+            let mut c = v.clone();
+            let want = mad_scale(&mut c);
+            prop_assert_eq!(mad_scale_of(v.len(), |i| v[i]).to_bits(), want.to_bits());
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            for k in [0, v.len() / 3, v.len() / 2, v.len() - 1] {
+                prop_assert_eq!(kth_smallest(v.len(), k, |i| v[i]).to_bits(), sorted[k].to_bits());
+            }
+        }
+    }
+
+    /// Values packed closer than one bucket (every level of the histogram is used).
+    #[test]
+    fn kth_smallest_resolves_values_a_few_ulps_apart() {
+        let v: Vec<f64> = (0..20_000u64)
+            .map(|i| f64::from_bits(1.0f64.to_bits() + (i * 7919) % 13))
+            .collect();
+        let mut sorted = v.clone();
+        sorted.sort_by(f64::total_cmp);
+        for k in [0, 1, 9_999, 10_000, 19_999] {
+            assert_eq!(kth_smallest(v.len(), k, |i| v[i]), sorted[k]);
+        }
+        let mut c = v.clone();
+        assert_eq!(mad_scale_of(v.len(), |i| v[i]), mad_scale(&mut c));
+    }
+
+    /// A fit that forms the cost first gives the solver the numbers it would have
+    /// had from the full normal equations: the same report as a fit that never does.
+    #[test]
+    fn forming_the_cost_first_changes_nothing() {
+        let rows = rows(5_000, false);
+        for loss in Loss::ALL {
+            let s = CalibrationSettings {
+                loss: *loss,
+                ..Default::default()
+            };
+            let with = calibrate_rows(&rows, &s).unwrap();
+            NEVER_COST_FIRST.with(|f| f.set(true));
+            let without = calibrate_rows(&rows, &s).unwrap();
+            NEVER_COST_FIRST.with(|f| f.set(false));
+            assert_eq!(with.to_json(), without.to_json(), "{loss}");
+        }
+    }
 }
