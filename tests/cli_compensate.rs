@@ -401,3 +401,59 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
         assert_fails(&o, 2, &["grid_spacing_deg"], &out);
     }
 }
+
+#[test]
+fn grid_coordinates_are_written_as_the_decimals_they_stand_for() {
+    let tmp = tempfile::tempdir().unwrap();
+    let table = tmp.path().join("t.csv");
+    let cal = root().join("tests/data/calibration.json");
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--out",
+            table.to_str().unwrap(),
+            "--c-header",
+            "--grid-spacing-deg",
+            "0.5",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The nodes are k * 0.5 deg, k = 0..=20: written as "0", "0.5", ..., "3.5", ..., "10".
+    let want: Vec<String> = (0..=20).map(|k| format!("{}", k as f64 * 0.5)).collect();
+    let csv = std::fs::read_to_string(&table).unwrap();
+    let mut rows = csv.lines().filter(|l| !l.starts_with('#')).skip(1);
+    let seen: Vec<(String, String)> = rows
+        .by_ref()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[1].to_string())
+        })
+        .collect();
+    assert_eq!(seen.len(), 21 * 21);
+    for (p, t) in &seen {
+        assert!(want.contains(p) && want.contains(t), "{p}, {t}");
+    }
+    assert!(!csv.contains("3.4999999"), "float noise in the CSV");
+    let side = json(&table.with_extension("json"));
+    for key in ["psi_deg", "theta_deg"] {
+        let v: Vec<f64> = side["grid"][key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let exact: Vec<f64> = (0..=20).map(|k| k as f64 * 0.5).collect();
+        assert_eq!(v, exact, "{key}");
+    }
+    let h = std::fs::read_to_string(table.with_extension("h")).unwrap();
+    let psi = h
+        .lines()
+        .find(|l| l.contains("dockcal_psi_deg[DOCKCAL_N_PSI] ="))
+        .unwrap();
+    assert!(psi.contains(", 3.5, ") && !psi.contains("3.4999"), "{psi}");
+    // The decimal coordinates read back as the same table.
+    let o = dockcal(&root(), &["check-table", table.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

@@ -7,7 +7,7 @@
 //! that the keys come out as they did. The files are read and written by
 //! `crate::io::table`.
 
-use super::table::{CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_COLUMNS};
+use super::table::{decimal_deg, CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_COLUMNS};
 use super::verify::{AxisStats, Binding, Verification};
 use super::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
 use crate::model::{Joint, ModelKind};
@@ -192,7 +192,7 @@ impl From<&Verification> for VerifiedBounds {
 }
 
 fn deg2(iv: &Interval) -> [f64; 2] {
-    [iv.lo.to_degrees(), iv.hi.to_degrees()]
+    [decimal_deg(iv.lo), decimal_deg(iv.hi)]
 }
 
 impl TableSidecar {
@@ -218,8 +218,8 @@ impl TableSidecar {
             table: table_file.to_string(),
             grid: SidecarGrid {
                 axes: vec![Joint::Psi, Joint::Theta],
-                psi_deg: nodes.xs().iter().map(|v| v.to_degrees()).collect(),
-                theta_deg: nodes.ys().iter().map(|v| v.to_degrees()).collect(),
+                psi_deg: nodes.xs().iter().map(|&v| decimal_deg(v)).collect(),
+                theta_deg: nodes.ys().iter().map(|&v| decimal_deg(v)).collect(),
             },
             units,
             interpolation: INTERPOLATION.into(),

@@ -27,6 +27,29 @@ pub const PREDICTED_COLUMNS: [&str; 3] = [
     "pred_dpitch_arcsec",
 ];
 
+/// A node coordinate (rad) in degrees as the decimal it stands for: `3.5`, not the
+/// `3.4999999999999996` that `to_degrees` gives for `3.5f64.to_radians()`.
+///
+/// The value is rounded to 1e-10 deg when that moves it by float noise only (a few
+/// ulps); a coordinate that is no such decimal (a third of a degree) is kept as it is.
+/// Either way the result reads back to the same node within 1e-12 deg.
+///
+/// ```
+/// use dockcal::compensate::table::decimal_deg;
+/// assert_eq!(3.5f64.to_radians().to_degrees(), 3.4999999999999996);
+/// assert_eq!(decimal_deg(3.5f64.to_radians()), 3.5);
+/// assert_eq!(decimal_deg((10.0f64 / 3.0).to_radians()), (10.0f64 / 3.0).to_radians().to_degrees());
+/// ```
+pub fn decimal_deg(rad: f64) -> f64 {
+    let d = rad.to_degrees();
+    let r = (d * 1e10).round() / 1e10;
+    if (r - d).abs() <= 8.0 * f64::EPSILON * d.abs().max(1.0) {
+        r
+    } else {
+        d
+    }
+}
+
 /// Offsets over a grid of (ψ, θ) nodes (rad): one finite offset per node, always.
 ///
 /// ```

@@ -250,8 +250,8 @@ fn bindings(
                     k,
                     Binding {
                         joint,
-                        psi_deg: d.psi.to_degrees(),
-                        theta_deg: d.theta.to_degrees(),
+                        psi_deg: super::table::decimal_deg(d.psi),
+                        theta_deg: super::table::decimal_deg(d.theta),
                     },
                 ));
             }

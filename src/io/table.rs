@@ -9,7 +9,7 @@ use super::output::{OutputError, OutputSet};
 use super::{
     format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
 };
-use crate::compensate::table::{PREDICTED_COLUMNS, TABLE_COLUMNS};
+use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, TableSidecar};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
@@ -36,8 +36,8 @@ pub fn to_csv(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<
         .enumerate()
         .map(|(k, ((p, t), o))| {
             let mut r = vec![
-                p.to_degrees(),
-                t.to_degrees(),
+                decimal_deg(p),
+                decimal_deg(t),
                 o[0].to_degrees(),
                 o[1].to_degrees(),
                 o[2].to_degrees(),
@@ -178,15 +178,22 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     };
+    // Node coordinates as the decimals they stand for (`3.5`); offsets in full precision.
+    let coords = |v: &[f64]| {
+        v.iter()
+            .map(|x| c_double(decimal_deg(*x)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let _ = writeln!(
         s,
         "static const double dockcal_psi_deg[DOCKCAL_N_PSI] = {{{}}};",
-        arr(table.grid().xs())
+        coords(table.grid().xs())
     );
     let _ = writeln!(
         s,
         "static const double dockcal_theta_deg[DOCKCAL_N_THETA] = {{{}}};",
-        arr(table.grid().ys())
+        coords(table.grid().ys())
     );
     let _ = writeln!(s, "/* [psi][theta][dpsi, dtheta, dphi] */");
     let _ = writeln!(
@@ -209,6 +216,16 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     s.push_str(C_INTERP);
     let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
     s
+}
+
+/// A C double literal with the shortest round-trip digits: `3.5`, `10.0`, `1e-5`.
+fn c_double(x: f64) -> String {
+    let s = format!("{x:?}");
+    if s.contains(['.', 'e', 'E']) || s.contains("inf") || s.contains("NaN") {
+        s
+    } else {
+        format!("{s}.0")
+    }
 }
 
 const C_INTERP: &str = r#"static inline int dockcal_cell_(const double *a, int n, double x, double *t) {
