@@ -169,6 +169,9 @@ pub(crate) struct LpInput<'a> {
     pub objective: Objective,
     pub program: Program,
     pub max_iter: u32,
+    /// Clarabel's absolute duality-gap tolerance (arcsec): a thousandth of the
+    /// compensation's tolerance, far below anything the stages compare.
+    pub gap_tol: f64,
     /// Per point and axis, the largest |error| allowed (arcsec): no axis worse. `None`: no caps.
     pub caps: Option<&'a [[f64; 3]]>,
 }
@@ -442,6 +445,8 @@ fn solver_settings(inp: &LpInput<'_>) -> Result<DefaultSettings<f64>, Compensate
     DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(inp.max_iter)
+        .tol_gap_abs(inp.gap_tol)
+        .tol_gap_rel(1e-6)
         .presolve_enable(true)
         .build()
         .map_err(|e| CompensateError::SolverSetup {
@@ -554,6 +559,7 @@ mod tests {
                 objective: Objective::Axis,
                 program,
                 max_iter,
+                gap_tol: 1e-6,
                 caps: None,
             };
             match solve(&inp) {

@@ -38,8 +38,10 @@ pub mod table;
 pub mod verify;
 
 pub use lp::{SolveStage, SolveStatus};
-pub use sidecar::{CalibrationSummary, TableSidecar, VerifiedBounds, VerifyReport};
-pub use table::{CompensationTable, TableLimits};
+pub use sidecar::{
+    CalibrationSummary, SidecarPhiTable, TableSidecar, VerifiedBounds, VerifyReport,
+};
+pub use table::{CompensationTable, PhiTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
 
 use crate::grid::Grid2;
@@ -582,6 +584,13 @@ pub enum CompensateError {
     /// A sidecar whose grid is not the table's.
     #[error("the sidecar's grid does not match the table")]
     SidecarGrid,
+    /// A φ table that is not one: fewer than 2 nodes, nodes not increasing, or a value
+    /// that is not finite.
+    #[error("the phi table {message}")]
+    PhiTable {
+        /// What is wrong.
+        message: String,
+    },
     /// A node's command outside the joint range.
     #[error("the command {command_deg:.6} deg at node ({:.4}, {:.4}) deg leaves the {joint} joint range [{}, {}] deg", node_deg[0], node_deg[1], range_deg[0], range_deg[1])]
     JointRange {
@@ -608,6 +617,7 @@ impl CompensateError {
     pub fn sidecar_key(&self) -> &'static str {
         match self {
             CompensateError::SidecarGrid => "grid",
+            CompensateError::PhiTable { .. } => "phi_table",
             CompensateError::OffsetLimit { .. } => "limits.offset_limit_deg",
             CompensateError::Smoothness { .. } => "limits.smoothness_limit_deg",
             CompensateError::JointRange { joint, .. } => match joint {
@@ -774,20 +784,54 @@ impl<'a> Context<'a> {
         o
     }
 
-    /// (worst bound, mean cost) over the points, rad.
-    fn worst(&self, u: &[[f64; 3]]) -> (f64, f64) {
-        let f = self.figures(u);
-        (f.worst, f.mean)
-    }
-
     /// The exact figures of the offsets `u` at the points.
     fn figures(&self, u: &[[f64; 3]]) -> Figures {
+        self.figures_at(u, None)
+    }
+
+    /// The exact figures of the table (offsets `u`, φ table `phi`) over the φ slices
+    /// ([`CompensationTable::phi_slices`]): the worst over the slices, the mean over
+    /// all, and the errors slice after slice.
+    fn figures_table(&self, u: &[[f64; 3]], phi: Option<&PhiTable>) -> Figures {
+        let Some(pt) = phi else {
+            return self.figures(u);
+        };
+        let slices: Vec<Figures> = pt
+            .nodes()
+            .iter()
+            .zip(pt.values())
+            .map(|(&f, &b)| self.figures_at(u, Some((f, b))))
+            .collect();
+        let n = slices.len() as f64;
+        Figures {
+            worst: slices.iter().fold(0.0f64, |m, f| m.max(f.worst)),
+            mean: slices.iter().map(|f| f.mean).sum::<f64>() / n,
+            axis_worst: std::array::from_fn(|a| {
+                slices.iter().fold(0.0f64, |m, f| m.max(f.axis_worst[a]))
+            }),
+            errors: slices.into_iter().flat_map(|f| f.errors).collect(),
+        }
+    }
+
+    /// The exact figures of the offsets `u` at the points, at the evaluation φ or at
+    /// `slice` = (desired φ, φ-table shift).
+    fn figures_at(&self, u: &[[f64; 3]], slice: Option<(f64, f64)>) -> Figures {
+        let ideal = RigParams::ideal();
         let per: Vec<([f64; 3], f64, f64)> = self
             .points
             .par_iter()
             .map(|(s, st, desired)| {
                 let o = self.interp(u, st);
-                let c = JointAngles::new(s.psi + o[0], s.theta + o[1], s.phi + o[2]);
+                let (phi, shift, desired) = match slice {
+                    None => (s.phi, 0.0, *desired),
+                    Some((f, b)) => (
+                        f,
+                        b,
+                        ModelKind::Exact.attitude(&ideal, &JointAngles::new(s.psi, s.theta, f)),
+                    ),
+                };
+                let desired = &desired;
+                let c = JointAngles::new(s.psi + o[0], s.theta + o[1], phi + o[2] + shift);
                 let att = self.model.attitude(self.params, &c);
                 let e = att.minus(desired);
                 let (bound, cost) = match self.objective {
@@ -866,8 +910,8 @@ pub fn evaluate_table(
     let evaluation = refine(&s.node_grid(&rig.envelope), s.evaluation_density);
     let phi0 = rig.envelope.phi.lo;
     let ctx = Context::new(params, model, s, table.grid(), &evaluation, phi0);
-    let (w, m) = ctx.worst(table.offsets());
-    (rad_to_arcsec(w), rad_to_arcsec(m))
+    let f = ctx.figures_table(table.offsets(), table.phi_table());
+    (rad_to_arcsec(f.worst), rad_to_arcsec(f.mean))
 }
 
 /// Bounds of each node offset: joint range ∩ offset limit ∩ trust region.
@@ -921,6 +965,66 @@ fn edges(g: &Grid2) -> Vec<(usize, usize)> {
         }
     }
     e
+}
+
+/// The φ table of the (ψ, θ) offsets `u`, given the exact pitch error `pitch` (rad) at
+/// each evaluation point with no φ shift and, unless worse is allowed, the uncompensated
+/// errors `before`.
+///
+/// The pitch error at a desired φ is `pitch + dφ(φ)`, the same shift at every (ψ, θ).
+/// The target shift c is the one that centres the pitch errors (the lowest worst pitch),
+/// moved into what keeps every axis no worse and the offset limit. At each φ the shift is
+/// c clamped into what the joint range allows there, φ + dφ(ψ, θ) + dφ(φ) ∈ range at every
+/// node: [lo − φ − min dφ(ψ, θ), hi − φ − max dφ(ψ, θ)], which holds 0 because the
+/// (ψ, θ) offsets keep the whole envelope in range on their own. That clamp is piecewise
+/// linear in φ with kinks where the range stops binding; the table's nodes are the
+/// envelope's ends and those kinks, so linear interpolation gives it exactly: every
+/// desired φ at which the shift c is reachable at every node gets it.
+fn phi_table(
+    u: &[[f64; 3]],
+    pitch: &[f64],
+    before: Option<&[[f64; 3]]>,
+    rig: &Rig,
+    limit: f64,
+) -> Result<PhiTable, CompensateError> {
+    let span = |v: &mut dyn Iterator<Item = f64>| {
+        v.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+            (l.min(x), h.max(x))
+        })
+    };
+    let (amin, amax) = span(&mut u.iter().map(|o| o[2]));
+    let (pmin, pmax) = span(&mut pitch.iter().copied());
+    let mut c = -0.5 * (pmin + pmax);
+    if let Some(b) = before {
+        // |pitch_j + c| ≤ |before_j| + ε at every point, ε inside the promise.
+        let eps = arcsec_to_rad(CAP_MARGIN_ARCSEC);
+        let (lo, hi) = b
+            .iter()
+            .zip(pitch)
+            .fold((f64::NEG_INFINITY, f64::INFINITY), |(lo, hi), (b, &p)| {
+                (lo.max(-b[2].abs() - eps - p), hi.min(b[2].abs() + eps - p))
+            });
+        c = if lo <= hi { c.clamp(lo, hi) } else { 0.0 };
+    }
+    c = c.clamp(-limit - amin, limit - amax);
+    let (range, env) = (rig.joint_range.phi, rig.envelope.phi);
+    let at = |f: f64| {
+        c.clamp(
+            range.lo - f - amin,
+            (range.hi - f - amax).max(range.lo - f - amin),
+        )
+    };
+    let gap = 1e-9;
+    let mut nodes = vec![env.lo];
+    for kink in [range.lo - amin - c, range.hi - amax - c] {
+        if kink > env.lo + gap && kink < env.hi - gap && !nodes.contains(&kink) {
+            nodes.push(kink);
+        }
+    }
+    nodes.push(env.hi.max(env.lo + gap));
+    nodes.sort_by(|a, b| a.total_cmp(b));
+    let values = nodes.iter().map(|&f| at(f)).collect();
+    PhiTable::new(nodes, values)
 }
 
 /// Finds the compensation table for a calibrated rig over a problem's envelope.
@@ -1092,6 +1196,7 @@ impl Scp<'_> {
             objective: self.s.objective,
             program,
             max_iter: self.s.clarabel_max_iter,
+            gap_tol: 1e-3 * self.s.tolerance_arcsec,
             caps: caps.as_deref(),
         })
     }
@@ -1161,19 +1266,27 @@ impl Scp<'_> {
         let trust = it.trust.max(self.s.trust_region_deg.to_radians() / 4.0);
         let w = self.s.axis_weights;
         let axis_sum = |f: &Figures| (0..3).map(|a| w[a] * f.axis_worst[a]).sum::<f64>();
-        let hold = self.hold(it, first);
-        let (out, fig) = self.solve_kept(Program::AxisWorst { hold }, it, trust, 1)?;
-        let ok = fig.worst <= first + tol
-            && axis_sum(&fig) <= axis_sum(&it.fig)
-            && self.keeps_promise(&fig.errors);
-        self.record(1, &out, SolveStage::AxisWorst, fig.worst, ok);
-        if ok {
-            it.u = out.u;
-            it.fig = fig;
+        // A stage whose goal is already within the tolerance of its lower bound (0) cannot
+        // gain more than the tolerance: it is not solved (with the shipped joint range the
+        // first stage usually leaves every axis below the tolerance).
+        if it.fig.axis_worst.iter().any(|&e| e > tol) {
+            let hold = self.hold(it, first);
+            let (out, fig) = self.solve_kept(Program::AxisWorst { hold }, it, trust, 1)?;
+            let ok = fig.worst <= first + tol
+                && axis_sum(&fig) <= axis_sum(&it.fig)
+                && self.keeps_promise(&fig.errors);
+            self.record(1, &out, SolveStage::AxisWorst, fig.worst, ok);
+            if ok {
+                it.u = out.u;
+                it.fig = fig;
+            }
         }
         let held: [f64; 3] = it.fig.axis_worst;
         let axis_hold = held.map(|v| rad_to_arcsec(v) + 0.1 * self.s.tolerance_arcsec);
         for i in 1..=3 {
+            if it.fig.mean <= tol {
+                break;
+            }
             let hold = self.hold(it, first);
             let (out, fig) =
                 self.solve_kept(Program::Interior { hold, axis_hold }, it, trust, i)?;
@@ -1246,17 +1359,21 @@ fn compensate_unchecked(
     let first = it.fig.worst;
     let first_axis = it.fig.axis_worst;
     scp.later_stages(&mut it, first)?;
+    let pitch: Vec<f64> = it.fig.errors.iter().map(|e| e[2]).collect();
+    let limit = s.offset_limit_deg.to_radians();
+    let phi = phi_table(&it.u, &pitch, scp.before.as_deref(), rig, limit)?;
+    let fin = scp.ctx.figures_table(&it.u, Some(&phi));
     let solves = scp.solves;
     Ok(Compensation {
-        table: CompensationTable::new(nodes.clone(), it.u)?,
+        table: CompensationTable::new(nodes.clone(), it.u)?.with_phi_table(phi),
         evaluation,
         worst_before_arcsec: rad_to_arcsec(fig0.worst),
         worst_first_stage_arcsec: rad_to_arcsec(first),
-        worst_after_arcsec: rad_to_arcsec(it.fig.worst),
+        worst_after_arcsec: rad_to_arcsec(fin.worst),
         axis_worst_before_arcsec: fig0.axis_worst.map(rad_to_arcsec),
         axis_worst_first_stage_arcsec: first_axis.map(rad_to_arcsec),
-        axis_worst_after_arcsec: it.fig.axis_worst.map(rad_to_arcsec),
-        mean_after_arcsec: rad_to_arcsec(it.fig.mean),
+        axis_worst_after_arcsec: fin.axis_worst.map(rad_to_arcsec),
+        mean_after_arcsec: rad_to_arcsec(fin.mean),
         mean_before_arcsec: rad_to_arcsec(fig0.mean),
         linearised_worst_arcsec: rad_to_arcsec(it.lin_worst),
         solves,

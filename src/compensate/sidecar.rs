@@ -21,7 +21,24 @@ pub const INTERPOLATION: &str =
 /// How an offset is applied (the sidecar's `sign_convention`).
 pub const SIGN_CONVENTION: &str = "command = desired + offset, per joint";
 /// Why φ is not a grid axis (the sidecar's `phi`).
-pub const PHI_NOTE: &str = "the phi offset is tabulated on the (psi, theta) nodes: under the model yaw and roll do not depend on phi and pitch only shifts with it, so the offset does not depend on phi";
+pub const PHI_NOTE: &str = "the commanded phi is phi + dphi(psi, theta) + dphi(phi): dphi(psi, theta) is this table's dphi_deg column, dphi(phi) the phi table (phi_table): under the model yaw and roll do not depend on phi and pitch only shifts with it";
+
+/// How the φ table is read: its interpolation rule.
+pub const PHI_INTERPOLATION: &str = "dphi(phi) linear in phi between the phi table's nodes, the end value beyond them; added to the bilinear dphi(psi, theta)";
+
+/// The φ table that goes with a table: its file (`TABLE.phi.csv`, header
+/// `phi_deg,dphi_deg`), the SHA-256 of its bytes, its rule and nodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SidecarPhiTable {
+    /// The file name.
+    pub file: String,
+    /// SHA-256 of the file's bytes (hex).
+    pub sha256: String,
+    /// The interpolation rule ([`PHI_INTERPOLATION`]).
+    pub interpolation: String,
+    /// The φ nodes (deg).
+    pub phi_deg: Vec<f64>,
+}
 
 /// The JSON sidecar of a table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,6 +60,9 @@ pub struct TableSidecar {
     pub sign_convention: String,
     /// Why φ is not a grid axis.
     pub phi: String,
+    /// The φ table, for a table that has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi_table: Option<SidecarPhiTable>,
     /// Limits the table was built within.
     pub limits: SidecarLimits,
     /// The calibration it came from.
@@ -225,6 +245,7 @@ impl TableSidecar {
             interpolation: INTERPOLATION.into(),
             sign_convention: SIGN_CONVENTION.into(),
             phi: PHI_NOTE.into(),
+            phi_table: None,
             limits: SidecarLimits {
                 offset_limit_deg: s.offset_limit_deg,
                 smoothness_limit_deg: s.smoothness_limit_deg,
@@ -267,7 +288,45 @@ impl TableSidecar {
             offset_limit: self.limits.offset_limit_deg.to_radians(),
         })?;
         table.check_smoothness(self.limits.smoothness_limit_deg.to_radians())?;
+        self.check_phi(table)?;
         self.check_joint_range(table)
+    }
+
+    /// The φ table's part of [`TableSidecar::check`]: present when the sidecar names one,
+    /// on the recorded nodes, and every command φ + dφ(ψ, θ) + dφ(φ) at the nodes (where
+    /// its extremes are) inside the joint range.
+    fn check_phi(&self, table: &CompensationTable) -> Result<(), CompensateError> {
+        let fail = |m: String| Err(CompensateError::PhiTable { message: m });
+        let (recorded, pt) = match (&self.phi_table, table.phi_table()) {
+            (None, _) => return Ok(()),
+            (Some(_), None) => return fail("named by the sidecar is not with the table".into()),
+            (Some(r), Some(p)) => (r, p),
+        };
+        let same = recorded.phi_deg.len() == pt.nodes().len()
+            && pt
+                .nodes()
+                .iter()
+                .zip(&recorded.phi_deg)
+                .all(|(x, y)| (x.to_degrees() - y).abs() < 1e-9);
+        if !same {
+            return fail("has other nodes than the sidecar records".into());
+        }
+        let r = self.limits.joint_range_phi_deg;
+        for (node, ((p, t), o)) in table.grid().nodes().zip(table.offsets()).enumerate() {
+            for (&f, &b) in pt.nodes().iter().zip(pt.values()) {
+                let d = (f + o[2] + b).to_degrees();
+                if d < r[0] - 1e-9 || d > r[1] + 1e-9 {
+                    return Err(CompensateError::JointRange {
+                        joint: Joint::Phi,
+                        command_deg: d,
+                        node,
+                        node_deg: [p.to_degrees(), t.to_degrees()],
+                        range_deg: r,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     fn check_joint_range(&self, table: &CompensationTable) -> Result<(), CompensateError> {

@@ -3,10 +3,16 @@
 //! with bilinear interpolation.
 //!
 //! Under the model the yaw γ and roll α of the rig do not depend on φ, and
-//! the pitch β only shifts with it (β = φ + Δφ + β̄(ψ, θ)). So the φ offsets
-//! are tabulated on the same (ψ, θ) nodes: a φ axis would add nothing. The
-//! table records its axes by name so that a third axis can be added without
-//! changing the file's shape for existing readers.
+//! the pitch β only shifts with it (β = φ + Δφ + β̄(ψ, θ)). So the offsets
+//! are a (ψ, θ) table (dψ, dθ, dφ(ψ, θ)) plus a 1-D [`PhiTable`] dφ(φ):
+//! the commanded φ is φ + dφ(ψ, θ) + dφ(φ), linear in φ between its nodes.
+//! The φ table is what lets the φ offset follow φ where the joint range
+//! binds (a rig with no margin): it is `TABLE.phi.csv` beside `TABLE.csv`.
+//!
+//! Where terms make yaw or roll depend on φ, a 3-D table (ψ, θ, φ nodes,
+//! trilinear) would take the place of the pair: a third kind of
+//! [`CompensationTable::phi_table`] dependence, read and written beside
+//! these, with the same command rule (`command = desired + offset`).
 
 //!
 //! The files (CSV, sidecar JSON, C header) are read and written by
@@ -50,7 +56,81 @@ pub fn decimal_deg(rad: f64) -> f64 {
     }
 }
 
-/// Offsets over a grid of (ψ, θ) nodes (rad): one finite offset per node, always.
+/// The φ-dependent part of the φ offset: dφ(φ) at increasing φ nodes (rad), linear
+/// between them and constant beyond the ends.
+///
+/// ```
+/// use dockcal::compensate::PhiTable;
+/// let t = PhiTable::new(vec![0.0, 0.002, 0.2], vec![0.0, -0.002, -0.002]).unwrap();
+/// assert_eq!(t.at(0.001), -0.001);
+/// assert_eq!(t.at(0.1), -0.002);
+/// assert_eq!(t.at(-1.0), 0.0);
+/// assert!(PhiTable::new(vec![0.0, 0.0], vec![0.0, 0.0]).is_err());
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhiTable {
+    phi: Vec<f64>,
+    dphi: Vec<f64>,
+}
+
+impl PhiTable {
+    /// A φ table: two or more strictly increasing finite nodes, one finite value each.
+    pub fn new(phi: Vec<f64>, dphi: Vec<f64>) -> Result<Self, CompensateError> {
+        let fail = |m: &str| {
+            Err(CompensateError::PhiTable {
+                message: m.to_string(),
+            })
+        };
+        if phi.len() < 2 {
+            return fail(&format!("needs at least 2 phi nodes, has {}", phi.len()));
+        }
+        if phi.len() != dphi.len() {
+            return fail("has a different number of nodes and values");
+        }
+        if phi.iter().chain(&dphi).any(|v| !v.is_finite()) {
+            return fail("has a value that is not finite");
+        }
+        if phi.windows(2).any(|w| w[1] <= w[0]) {
+            return fail("needs strictly increasing phi nodes");
+        }
+        Ok(Self { phi, dphi })
+    }
+
+    /// No φ dependence over [lo, hi] (rad): zero at both ends.
+    pub fn zero(lo: f64, hi: f64) -> Self {
+        Self {
+            phi: vec![lo, hi.max(lo + 1e-9)],
+            dphi: vec![0.0; 2],
+        }
+    }
+
+    /// The φ nodes (rad).
+    pub fn nodes(&self) -> &[f64] {
+        &self.phi
+    }
+
+    /// The values dφ at the nodes (rad).
+    pub fn values(&self) -> &[f64] {
+        &self.dphi
+    }
+
+    /// dφ(φ) (rad): linear between the nodes, the end value beyond them.
+    pub fn at(&self, phi: f64) -> f64 {
+        let n = self.phi.len();
+        if phi <= self.phi[0] {
+            return self.dphi[0];
+        }
+        if phi >= self.phi[n - 1] {
+            return self.dphi[n - 1];
+        }
+        let i = self.phi.partition_point(|&x| x <= phi).clamp(1, n - 1) - 1;
+        let t = (phi - self.phi[i]) / (self.phi[i + 1] - self.phi[i]);
+        self.dphi[i] + t * (self.dphi[i + 1] - self.dphi[i])
+    }
+}
+
+/// Offsets over a grid of (ψ, θ) nodes (rad): one finite offset per node, always,
+/// and optionally the φ table dφ(φ) added to the φ offset.
 ///
 /// ```
 /// use approx::assert_relative_eq;
@@ -69,6 +149,8 @@ pub struct CompensationTable {
     grid: Grid2,
     /// Offsets (dψ, dθ, dφ) at each node, x-major (rad).
     offsets: Vec<[f64; 3]>,
+    /// dφ(φ), added to the φ offset (`None`: a table without one, as written before).
+    phi: Option<PhiTable>,
 }
 
 /// Limits a table must respect.
@@ -102,7 +184,40 @@ impl CompensationTable {
         {
             return Err(CompensateError::OffsetNotFinite { node });
         }
-        Ok(Self { grid, offsets })
+        Ok(Self {
+            grid,
+            offsets,
+            phi: None,
+        })
+    }
+
+    /// The table with the φ table `phi` added to its φ offset.
+    ///
+    /// ```
+    /// use dockcal::compensate::{CompensationTable, PhiTable};
+    /// use dockcal::model::JointAngles;
+    /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+    /// let t = CompensationTable::new(g, vec![[0.0, 0.0, 1e-4]; 4]).unwrap()
+    ///     .with_phi_table(PhiTable::new(vec![0.0, 0.1], vec![0.0, 2e-4]).unwrap());
+    /// // φ + dφ(ψ, θ) + dφ(φ) = 0.05 + 1e-4 + 1e-4.
+    /// let c = t.command(&JointAngles::new(0.05, 0.05, 0.05));
+    /// assert!((c.phi - (0.05 + 2e-4)).abs() < 1e-15);
+    /// ```
+    pub fn with_phi_table(mut self, phi: PhiTable) -> Self {
+        self.phi = Some(phi);
+        self
+    }
+
+    /// The φ table, if the table has one.
+    pub fn phi_table(&self) -> Option<&PhiTable> {
+        self.phi.as_ref()
+    }
+
+    /// The φ values at which the table's figures are to be evaluated (rad): the φ table's
+    /// nodes (the pitch error is affine in dφ(φ), which is linear between them, so its
+    /// worst over φ sits at a node), or `fallback` for a table without one.
+    pub fn phi_slices(&self, fallback: f64) -> Vec<f64> {
+        self.phi.as_ref().map_or(vec![fallback], |p| p.phi.clone())
     }
 
     /// The nodes (ψ, θ) (rad).
@@ -121,6 +236,7 @@ impl CompensationTable {
         Self {
             grid,
             offsets: vec![[0.0; 3]; n],
+            phi: None,
         }
     }
 
@@ -135,18 +251,32 @@ impl CompensationTable {
         o
     }
 
-    /// The command for a desired setpoint: desired + offset.
+    /// The command for a desired setpoint: desired + offset, the φ offset being
+    /// dφ(ψ, θ) + dφ(φ) when the table has a φ table.
     pub fn command(&self, desired: &JointAngles) -> JointAngles {
         let o = self.offset_at(desired.psi, desired.theta);
-        JointAngles::new(desired.psi + o[0], desired.theta + o[1], desired.phi + o[2])
+        let b = self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi));
+        JointAngles::new(
+            desired.psi + o[0],
+            desired.theta + o[1],
+            desired.phi + o[2] + b,
+        )
     }
 
-    /// The largest |offset| on any joint (rad).
+    /// The largest |offset| on any joint (rad); for φ the total dφ(ψ, θ) + dφ(φ).
     pub fn max_abs_offset(&self) -> f64 {
-        self.offsets
-            .iter()
-            .flatten()
-            .fold(0.0f64, |a, v| a.max(v.abs()))
+        (0..self.offsets.len())
+            .flat_map(|k| (0..3).map(move |c| (k, c)))
+            .fold(0.0f64, |a, (k, c)| a.max(self.total_abs(k, c)))
+    }
+
+    /// The largest |offset| of joint `c` at node `k` over the φ table's values (rad).
+    fn total_abs(&self, k: usize, c: usize) -> f64 {
+        let o = self.offsets[k][c];
+        match (&self.phi, c) {
+            (Some(p), 2) => p.dphi.iter().fold(0.0f64, |m, b| m.max((o + b).abs())),
+            _ => o.abs(),
+        }
     }
 
     /// The largest difference of an offset between neighbouring nodes (rad).
@@ -227,7 +357,7 @@ impl CompensationTable {
             .offsets
             .iter()
             .enumerate()
-            .flat_map(|(k, o)| (0..3).map(move |c| (o[c].abs(), k, c)))
+            .flat_map(|(k, _)| (0..3).map(move |c| (self.total_abs(k, c), k, c)))
             .fold(None, |b: Option<(f64, usize, usize)>, x| match b {
                 Some(b) if b.0 >= x.0 => Some(b),
                 _ => Some(x),

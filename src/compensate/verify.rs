@@ -103,6 +103,9 @@ pub struct Binding {
     pub psi_deg: f64,
     /// Desired θ (deg).
     pub theta_deg: f64,
+    /// Desired φ (deg), for a table with a φ table (whose points are at its φ nodes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi_deg: Option<f64>,
 }
 
 /// The verification of a table.
@@ -113,6 +116,10 @@ pub struct Verification {
     pub grid: Grid2,
     /// Points per axis.
     pub points: [usize; 2],
+    /// The desired φ of each slice of points (deg): the φ table's nodes, or the
+    /// envelope's lowest φ for a table without one. The error vectors hold the
+    /// slices one after the other, each over `grid` ([`Verification::slice`]).
+    pub phi_deg: Vec<f64>,
     /// Without the table.
     pub before: AxisStats,
     /// With the table.
@@ -141,6 +148,27 @@ pub struct Verification {
     pub max_offset_deg: f64,
     /// Largest neighbour difference in the table (deg).
     pub max_step_deg: f64,
+}
+
+impl Verification {
+    /// The errors (before, after) of slice `k` (φ = `phi_deg[k]`), over `grid`.
+    ///
+    /// ```
+    /// use dockcal::compensate::*;
+    /// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+    /// let t = CompensationTable::zero(CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() }.node_grid(&pr.rig.envelope));
+    /// let rig = dockcal::RigParams::from_arcsec(0.0, 0.0, 10.0, 0.0, 0.0);
+    /// let v = verify(&t, &rig, None, &pr.rig.envelope, &pr.rig.joint_range, &VerifySettings::default()).unwrap();
+    /// assert_eq!(v.phi_deg, vec![0.0]);
+    /// assert_eq!(v.slice(0).1.len(), v.grid.len());
+    /// ```
+    pub fn slice(&self, k: usize) -> (&[[f64; 3]], &[[f64; 3]]) {
+        let n = self.grid.len();
+        (
+            &self.before_errors[k * n..(k + 1) * n],
+            &self.after_errors[k * n..(k + 1) * n],
+        )
+    }
 }
 
 fn errors_over(
@@ -189,10 +217,10 @@ pub fn verify(
         s.confidence_samples,
     )?;
     let grid = refine(table.grid(), s.density.max(4));
-    let phi = envelope.phi.lo;
-    let pts: Vec<JointAngles> = grid
-        .nodes()
-        .map(|(p, t)| JointAngles::new(p, t, phi))
+    let phi = table.phi_slices(envelope.phi.lo);
+    let pts: Vec<JointAngles> = phi
+        .iter()
+        .flat_map(|&f| grid.nodes().map(move |(p, t)| JointAngles::new(p, t, f)))
         .collect();
     let model = ModelKind::Exact;
     let before_errors = errors_over(None, params, model, &pts);
@@ -207,6 +235,7 @@ pub fn verify(
     let conf = covariance.map(|cov| confidence95(table, params, &cov, &pts, s));
     Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
+        phi_deg: phi.iter().map(|&f| super::table::decimal_deg(f)).collect(),
         before: AxisStats::of(&before_errors),
         after: AxisStats::of(&after_errors),
         worse: worse_of(&before_errors, &after_errors),
@@ -239,7 +268,12 @@ fn bindings(
             let hit = match joint {
                 Joint::Psi => on_edge(c.psi, range.psi.lo, range.psi.hi),
                 Joint::Theta => on_edge(c.theta, range.theta.lo, range.theta.hi),
-                // φ spans the envelope: the offset binds when either end of it meets the range.
+                // With a φ table the points are at its φ nodes: the command itself.
+                Joint::Phi if table.phi_table().is_some() => {
+                    on_edge(c.phi, range.phi.lo, range.phi.hi)
+                }
+                // Without one φ spans the envelope: the offset binds when either end of
+                // it meets the range.
                 Joint::Phi => {
                     (envelope.phi.lo + o[2] - range.phi.lo).abs() < eps
                         || (envelope.phi.hi + o[2] - range.phi.hi).abs() < eps
@@ -252,6 +286,7 @@ fn bindings(
                         joint,
                         psi_deg: super::table::decimal_deg(d.psi),
                         theta_deg: super::table::decimal_deg(d.theta),
+                        phi_deg: table.phi_table().map(|_| super::table::decimal_deg(d.phi)),
                     },
                 ));
             }

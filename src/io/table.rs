@@ -9,8 +9,9 @@ use super::output::{OutputError, OutputSet};
 use super::{
     format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
 };
+use crate::compensate::sidecar::{SidecarPhiTable, PHI_INTERPOLATION};
 use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_COLUMNS};
-use crate::compensate::{CompensationTable, TableSidecar};
+use crate::compensate::{CompensationTable, PhiTable, TableSidecar};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
 use std::path::{Path, PathBuf};
@@ -70,7 +71,152 @@ pub fn write_csv(
 /// assert!(e.contains("not a full grid"), "{e}");
 /// ```
 pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
-    table_from_bytes(path, &read_bytes(path)?)
+    let table = table_from_bytes(path, &read_bytes(path)?)?;
+    let phi = phi_path(path);
+    if super::is_stdin(path) || !phi.exists() {
+        return Ok(table);
+    }
+    Ok(table.with_phi_table(phi_from_bytes(&phi, &read_bytes(&phi)?)?))
+}
+
+/// The φ table that goes with a table: `T.phi.csv` beside `T.csv`.
+///
+/// ```
+/// use std::path::Path;
+/// assert_eq!(dockcal::io::table::phi_path(Path::new("o/t.csv")), Path::new("o/t.phi.csv"));
+/// ```
+pub fn phi_path(path: &Path) -> PathBuf {
+    path.with_extension("phi.csv")
+}
+
+/// The CSV header of a φ table.
+pub const PHI_COLUMNS: [&str; 2] = ["phi_deg", "dphi_deg"];
+
+/// A φ table as CSV text: `phi_deg,dphi_deg`, after `#` comment lines.
+///
+/// ```
+/// let t = dockcal::compensate::PhiTable::new(vec![0.0, 3.5f64.to_radians()], vec![0.0, -1e-3f64.to_radians()]).unwrap();
+/// let csv = dockcal::io::table::phi_to_csv(&t, &[]);
+/// assert_eq!(csv, "phi_deg,dphi_deg\n0,0\n3.5,-0.001\n");
+/// ```
+pub fn phi_to_csv(phi: &PhiTable, comments: &[&str]) -> String {
+    let rows: Vec<Vec<f64>> = phi
+        .nodes()
+        .iter()
+        .zip(phi.values())
+        .map(|(&f, &b)| vec![decimal_deg(f), b.to_degrees()])
+        .collect();
+    format_csv(comments, &PHI_COLUMNS, &rows)
+}
+
+/// Reads a φ table from CSV text (`path` names it in errors): increasing φ nodes,
+/// finite values.
+///
+/// ```
+/// use std::path::Path;
+/// let t = dockcal::io::table::phi_from_bytes(Path::new("t.phi.csv"), b"phi_deg,dphi_deg\n0,0\n10,-0.003\n").unwrap();
+/// assert_eq!(t.nodes().len(), 2);
+/// let e = dockcal::io::table::phi_from_bytes(Path::new("t.phi.csv"), b"phi_deg,dphi_deg\n1,0\n0,0\n").unwrap_err();
+/// assert!(e.to_string().starts_with("t.phi.csv:3:"), "{e}");
+/// ```
+pub fn phi_from_bytes(path: &Path, bytes: &[u8]) -> Result<PhiTable, IoError> {
+    let rows = numeric_csv_from_bytes(path, bytes, &PHI_COLUMNS)?;
+    let err = |line: usize, message: String| IoError::Value {
+        path: path.to_path_buf(),
+        line,
+        key: "phi_deg".into(),
+        message,
+    };
+    if let Some(w) = rows.windows(2).find(|w| w[1].values[0] <= w[0].values[0]) {
+        return Err(err(
+            w[1].line,
+            format!(
+                "phi {} deg after {} deg: the phi nodes must increase",
+                w[1].values[0], w[0].values[0]
+            ),
+        ));
+    }
+    PhiTable::new(
+        rows.iter().map(|r| r.values[0].to_radians()).collect(),
+        rows.iter().map(|r| r.values[1].to_radians()).collect(),
+    )
+    .map_err(|e| err(rows[0].line, e.to_string()))
+}
+
+/// SHA-256 of `bytes`, as lowercase hex (FIPS 180-4).
+///
+/// ```
+/// assert_eq!(dockcal::io::table::sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+/// ```
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    const K: [u32; 64] = [
+        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4,
+        0xab1c5ed5, 0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe,
+        0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f,
+        0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7,
+        0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc,
+        0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b,
+        0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116,
+        0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
+        0xc67178f2,
+    ];
+    let mut h: [u32; 8] = [
+        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab,
+        0x5be0cd19,
+    ];
+    let mut msg = bytes.to_vec();
+    msg.push(0x80);
+    while msg.len() % 64 != 56 {
+        msg.push(0);
+    }
+    msg.extend_from_slice(&((bytes.len() as u64).wrapping_mul(8)).to_be_bytes());
+    for block in msg.chunks(64) {
+        let mut w = [0u32; 64];
+        for i in 0..16 {
+            w[i] = u32::from_be_bytes([
+                block[4 * i],
+                block[4 * i + 1],
+                block[4 * i + 2],
+                block[4 * i + 3],
+            ]);
+        }
+        for i in 16..64 {
+            let s0 = w[i - 15].rotate_right(7) ^ w[i - 15].rotate_right(18) ^ (w[i - 15] >> 3);
+            let s1 = w[i - 2].rotate_right(17) ^ w[i - 2].rotate_right(19) ^ (w[i - 2] >> 10);
+            w[i] = w[i - 16]
+                .wrapping_add(s0)
+                .wrapping_add(w[i - 7])
+                .wrapping_add(s1);
+        }
+        let mut v = h;
+        for i in 0..64 {
+            let s1 = v[4].rotate_right(6) ^ v[4].rotate_right(11) ^ v[4].rotate_right(25);
+            let ch = (v[4] & v[5]) ^ (!v[4] & v[6]);
+            let t1 = v[7]
+                .wrapping_add(s1)
+                .wrapping_add(ch)
+                .wrapping_add(K[i])
+                .wrapping_add(w[i]);
+            let s0 = v[0].rotate_right(2) ^ v[0].rotate_right(13) ^ v[0].rotate_right(22);
+            let maj = (v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]);
+            let t2 = s0.wrapping_add(maj);
+            v = [
+                t1.wrapping_add(t2),
+                v[0],
+                v[1],
+                v[2],
+                v[3].wrapping_add(t1),
+                v[4],
+                v[5],
+                v[6],
+            ];
+        }
+        for (x, y) in h.iter_mut().zip(v) {
+            *x = x.wrapping_add(y);
+        }
+    }
+    h.iter().map(|x| format!("{x:08x}")).collect()
 }
 
 /// [`read_csv`] of text already read (`path` names it in errors).
@@ -161,7 +307,7 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     let _ = writeln!(s, "/* dockcal compensation table. {comment}");
     let _ = writeln!(
         s,
-        " * command = desired + offset; offsets interpolated bilinearly in (psi, theta),"
+        " * command = desired + offset; offsets interpolated bilinearly in (psi, theta),\n * plus dphi(phi) for phi when the table has a phi table (dockcal_command_deg),"
     );
     let _ = writeln!(
         s,
@@ -214,6 +360,24 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     }
     let _ = writeln!(s, "}};\n");
     s.push_str(C_INTERP);
+    if let Some(p) = table.phi_table() {
+        let _ = writeln!(
+            s,
+            "\n/* The phi table: dphi(phi), linear in phi between its nodes, the end value beyond them.\n * commanded phi = phi + dphi(psi, theta) (out[2] of dockcal_offset_deg) + dockcal_phi_offset_deg(phi). */"
+        );
+        let _ = writeln!(s, "#define DOCKCAL_N_PHI {}", p.nodes().len());
+        let _ = writeln!(
+            s,
+            "static const double dockcal_phi_deg[DOCKCAL_N_PHI] = {{{}}};",
+            coords(p.nodes())
+        );
+        let _ = writeln!(
+            s,
+            "static const double dockcal_dphi_deg[DOCKCAL_N_PHI] = {{{}}};",
+            arr(p.values())
+        );
+        s.push_str(C_PHI_INTERP);
+    }
     let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
     s
 }
@@ -227,6 +391,24 @@ fn c_double(x: f64) -> String {
         format!("{s}.0")
     }
 }
+
+const C_PHI_INTERP: &str = r#"
+/* dphi(phi) (deg) for a desired phi (deg). */
+static inline double dockcal_phi_offset_deg(double phi_deg) {
+  double t;
+  int i = dockcal_cell_(dockcal_phi_deg, DOCKCAL_N_PHI, phi_deg, &t);
+  return (1.0 - t) * dockcal_dphi_deg[i] + t * dockcal_dphi_deg[i + 1];
+}
+
+/* The command (deg) for a desired setpoint (deg): out = {psi, theta, phi} commanded. */
+static inline void dockcal_command_deg(double psi_deg, double theta_deg, double phi_deg, double out[3]) {
+  double o[3];
+  dockcal_offset_deg(psi_deg, theta_deg, o);
+  out[0] = psi_deg + o[0];
+  out[1] = theta_deg + o[1];
+  out[2] = phi_deg + o[2] + dockcal_phi_offset_deg(phi_deg);
+}
+"#;
 
 const C_INTERP: &str = r#"static inline int dockcal_cell_(const double *a, int n, double x, double *t) {
   int i = 0;
@@ -336,11 +518,74 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
         .map(|t| sidecar_from_text(&side_path, t))
         .transpose()?;
     stamp.check_set(path, sidecar.as_ref())?;
+    let table = match check_phi_file(path, &stamp, sidecar.as_ref())? {
+        Some(phi) => table.with_phi_table(phi),
+        None => table,
+    };
     let (Some(sidecar), Some(text)) = (sidecar, text) else {
         return Ok((table, None));
     };
     check_loaded(path, &table, &lines, &side_path, &text, &sidecar)?;
     Ok((table, Some(sidecar)))
+}
+
+/// The φ table of a table being checked (`T.phi.csv`), as one set with it: present when
+/// the table names it (`# run_files:`) or the sidecar records it, with the table's run
+/// id, and with the SHA-256 the sidecar records.
+fn check_phi_file(
+    path: &Path,
+    stamp: &RunStamp,
+    sidecar: Option<&TableSidecar>,
+) -> Result<Option<PhiTable>, IoError> {
+    if super::is_stdin(path) {
+        return Ok(None);
+    }
+    let p = phi_path(path);
+    let (id, line) = match &stamp.run_id {
+        Some((id, line)) => (Some(id.as_str()), *line),
+        None => (None, 1),
+    };
+    let fail = |message: String| IoError::Value {
+        path: path.to_path_buf(),
+        line,
+        key: "run_id".into(),
+        message,
+    };
+    let recorded = sidecar.and_then(|s| s.phi_table.as_ref());
+    if !p.exists() {
+        if stamp.companions.iter().any(|c| c == "phi") || recorded.is_some() {
+            return Err(fail(format!(
+                "{} is missing: the table was written with it (run {}); the set is incomplete",
+                p.display(),
+                id.unwrap_or("?")
+            )));
+        }
+        return Ok(None);
+    }
+    let bytes = read_bytes(&p)?;
+    let theirs = RunStamp::parse(&String::from_utf8_lossy(&bytes)).run_id;
+    if theirs.as_ref().map(|t| t.0.as_str()) != id {
+        return Err(fail(mismatch(
+            &p,
+            theirs.as_ref().map(|t| t.0.as_str()),
+            id,
+        )));
+    }
+    if let Some(r) = recorded {
+        let h = sha256_hex(&bytes);
+        if h != r.sha256 {
+            return Err(IoError::Value {
+                path: p.clone(),
+                line: 1,
+                key: "sha256".into(),
+                message: format!(
+                    "its SHA-256 is {h}, but the sidecar records {} for it: the files are not one set; rerun `dockcal compensate`",
+                    r.sha256
+                ),
+            });
+        }
+    }
+    Ok(Some(phi_from_bytes(&p, &bytes)?))
 }
 
 /// Reads a sidecar from `text` and checks `table` (read from `path`) against it:
@@ -531,19 +776,20 @@ pub struct TableFiles<'a> {
 
 impl TableFiles<'_> {
     /// The files, in the order they are renamed into place: the sidecar, the
-    /// C header (if asked), and the table last, so that a table is never newer
-    /// than its companions.
+    /// C header (if asked), the φ table (written when the table has one), and
+    /// the table last, so that a table is never newer than its companions.
     ///
     /// ```
     /// use std::path::Path;
     /// let f = dockcal::io::table::TableFiles { path: Path::new("o/t.csv"), made_by: "", calibration: Path::new("c.json"), c_header: true };
-    /// assert_eq!(f.paths(), [Path::new("o/t.json"), Path::new("o/t.h"), Path::new("o/t.csv")]);
+    /// assert_eq!(f.paths(), [Path::new("o/t.json"), Path::new("o/t.h"), Path::new("o/t.phi.csv"), Path::new("o/t.csv")]);
     /// ```
     pub fn paths(&self) -> Vec<PathBuf> {
         let mut v = vec![self.path.with_extension("json")];
         if self.c_header {
             v.push(self.path.with_extension("h"));
         }
+        v.push(phi_path(self.path));
         v.push(self.path.to_path_buf());
         v
     }
@@ -578,18 +824,45 @@ impl TableFiles<'_> {
             .enumerate()
             .map(|(a, n)| (*n, predicted.iter().map(|e| rad_to_arcsec(e[a])).collect()))
             .collect();
-        let companions = if self.c_header { "json,h" } else { "json" };
+        let mut companions = vec!["json"];
+        if self.c_header {
+            companions.push("h");
+        }
+        let phi_file = phi_path(self.path);
+        let phi_name = phi_file
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        let phi_csv = table.phi_table().map(|p| {
+            let head = [
+                format!("# dockcal phi table of {}", self.path.display()),
+                format!("{RUN_ID_TAG} {run_id}"),
+                format!("# {PHI_INTERPOLATION}"),
+            ];
+            phi_to_csv(p, &head.iter().map(String::as_str).collect::<Vec<_>>())
+        });
+        if phi_csv.is_some() {
+            companions.push("phi");
+        }
         let comments = [
             format!("# dockcal compensation table, made by: dockcal {}", self.made_by),
             format!("{RUN_ID_TAG} {run_id}"),
-            format!("{RUN_FILES_TAG} {companions}"),
+            format!("{RUN_FILES_TAG} {}", companions.join(",")),
             "# command = desired + offset; offsets interpolated bilinearly in (psi, theta), clamped at the grid's edges".to_string(),
-            "# the phi offset does not depend on phi: under the model yaw and roll do not depend on phi and pitch only shifts with it".to_string(),
+            format!("# the commanded phi is phi + dphi_deg here + dphi(phi) from {phi_name} (linear in phi): under the model yaw and roll do not depend on phi and pitch only shifts with it"),
             format!("# calibration: {}", self.calibration.display()),
         ];
         let c: Vec<&str> = comments.iter().map(String::as_str).collect();
         let mut sidecar = sidecar.clone();
         sidecar.run_id = Some(run_id.clone());
+        sidecar.phi_table = match (&phi_csv, table.phi_table()) {
+            (Some(text), Some(p)) => Some(SidecarPhiTable {
+                file: phi_name.clone(),
+                sha256: sha256_hex(text.as_bytes()),
+                interpolation: PHI_INTERPOLATION.into(),
+                phi_deg: p.nodes().iter().map(|&f| decimal_deg(f)).collect(),
+            }),
+            _ => None,
+        };
         set.stage(
             &self.path.with_extension("json"),
             sidecar_json(&sidecar).into_bytes(),
@@ -602,6 +875,9 @@ impl TableFiles<'_> {
                 1,
             );
             set.stage(&self.path.with_extension("h"), h.into_bytes())?;
+        }
+        if let Some(text) = phi_csv {
+            set.stage(&phi_file, text.into_bytes())?;
         }
         set.stage(self.path, to_csv(table, &c, &extra).into_bytes())
     }

@@ -130,8 +130,22 @@ pub fn print_verification(v: &Verification, lead: bool) {
         }
     }
     println!(
-        "model-only (how well the table matches the fitted model), exact model on {} x {} points:",
-        v.points[0], v.points[1]
+        "model-only (how well the table matches the fitted model), exact model on {} x {} points{}:",
+        v.points[0],
+        v.points[1],
+        if v.phi_deg.len() > 1 {
+            format!(
+                " at each of {} phi ({} deg)",
+                v.phi_deg.len(),
+                v.phi_deg
+                    .iter()
+                    .map(|f| format!("{f:.6}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        } else {
+            String::new()
+        }
     );
     println!(
         "{}",
@@ -195,16 +209,20 @@ fn print_binding(v: &Verification) {
 /// colour scale (the larger of the two), and after on its own scale, labelled as such.
 pub fn write_heatmaps(set: &mut OutputSet, v: &Verification, path: &Path) -> Result<()> {
     let g = grid_deg(&v.grid);
+    // With a φ table the points come in φ slices: show the one with the largest error after.
+    let worst_of = |e: &[[f64; 3]]| e.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    let k = (0..v.phi_deg.len())
+        .max_by(|&i, &j| worst_of(v.slice(i).1).total_cmp(&worst_of(v.slice(j).1)))
+        .unwrap_or(0);
+    let (before, after) = v.slice(k);
+    let phi = v.phi_deg.get(k).copied().unwrap_or(0.0);
     let to_as =
         |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
     let amax = |d: &[f64]| d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let data: Vec<(String, Vec<f64>, bool)> = Axis::ALL
         .iter()
         .flat_map(|a| {
-            let (b, af) = (
-                to_as(&v.before_errors, a.index()),
-                to_as(&v.after_errors, a.index()),
-            );
+            let (b, af) = (to_as(before, a.index()), to_as(after, a.index()));
             [
                 (format!("{a} error before (arcsec)"), b, true),
                 (
@@ -228,7 +246,7 @@ pub fn write_heatmaps(set: &mut OutputSet, v: &Verification, path: &Path) -> Res
         })
         .collect();
     let svg = scaled_heatmaps_svg(
-        "Attitude error over the envelope: before and after on one scale, and after on its own",
+        &format!("Attitude error over the envelope at phi = {phi} deg: before and after on one scale, and after on its own"),
         "psi (deg)",
         "theta (deg)",
         &g,
@@ -384,8 +402,9 @@ pub fn run(a: Args) -> Result<()> {
     set.commit()?;
     print_verification(&verification, false);
     println!(
-        "wrote {} and {}{}",
+        "wrote {}, {} and {}{}",
         a.out.display(),
+        dockcal::io::table::phi_path(&a.out).display(),
         a.out.with_extension("json").display(),
         if a.settings.c_header {
             format!(" and {}", a.out.with_extension("h").display())
@@ -469,11 +488,16 @@ fn measured_check(
 
 pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let (jp, sp) = (a.out.join("verify.json"), a.out.join("verify_heatmaps.svg"));
-    let side = (a.table.with_extension("json"), a.table.with_extension("h"));
+    let side = (
+        a.table.with_extension("json"),
+        a.table.with_extension("h"),
+        dockcal::io::table::phi_path(&a.table),
+    );
     let mut inputs = vec![
         a.table.as_path(),
         &side.0,
         &side.1,
+        &side.2,
         &a.calibration,
         &a.problem,
     ];
@@ -531,5 +555,22 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
         t.max_step().to_degrees(),
         if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }
     );
+    if let Some(p) = t.phi_table() {
+        println!(
+            "  phi table {}: {} phi nodes, {:.6}..{:.6} deg, dphi {:.6}..{:.6} deg (linear in phi)",
+            dockcal::io::table::phi_path(&a.table).display(),
+            p.nodes().len(),
+            p.nodes()[0].to_degrees(),
+            p.nodes()[p.nodes().len() - 1].to_degrees(),
+            p.values()
+                .iter()
+                .fold(f64::INFINITY, |m, x| m.min(*x))
+                .to_degrees(),
+            p.values()
+                .iter()
+                .fold(f64::NEG_INFINITY, |m, x| m.max(*x))
+                .to_degrees(),
+        );
+    }
     Ok(())
 }
