@@ -1,7 +1,7 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, compensate, dynamics, calibrate-1m, calibrate-huber-1m,
+//! Names: model, sweep, compensate (compensate-21 or compensate-41 for one size), dynamics, calibrate-1m, calibrate-huber-1m,
 //! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
 //! only when named).
 
@@ -185,13 +185,24 @@ fn bench_calibrate_huber() {
     );
 }
 
-fn bench_compensate() {
+fn bench_compensate(want: &dyn Fn(&str) -> bool) {
     let pr = problem();
     let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
-    for (spacing, name) in [
-        (0.5, "compensate: 21 x 21 nodes, 41 x 41 points"),
-        (0.25, "compensate: 41 x 41 nodes, 81 x 81 points"),
+    for (spacing, key, name) in [
+        (
+            0.5,
+            "compensate-21",
+            "compensate: 21 x 21 nodes, 41 x 41 points",
+        ),
+        (
+            0.25,
+            "compensate-41",
+            "compensate: 41 x 41 nodes, 81 x 81 points",
+        ),
     ] {
+        if !want(key) {
+            continue;
+        }
         let s = dockcal::compensate::CompensationSettings {
             grid_spacing_deg: spacing,
             ..Default::default()
@@ -242,8 +253,8 @@ fn main() {
     if want("sweep") {
         bench_sweep();
     }
-    if want("compensate") {
-        bench_compensate();
+    if want("compensate") || want("compensate-21") || want("compensate-41") {
+        bench_compensate(&want);
     }
     if want("dynamics") {
         bench_dynamics();

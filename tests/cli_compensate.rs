@@ -457,3 +457,93 @@ fn grid_coordinates_are_written_as_the_decimals_they_stand_for() {
     let o = dockcal(&root(), &["check-table", table.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+#[test]
+fn the_phi_table_is_one_set_with_its_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cal = root().join("tests/data/calibration.json");
+    // No margin: the joint range is the envelope, so the phi table does the phi work.
+    let problem = write_problem(tmp.path(), "p.toml", |t| {
+        t.replace("[-0.5, 10.5]", "[0.0, 10.0]")
+    });
+    let run = |dir: &str| {
+        let table = tmp.path().join(dir).join("t.csv");
+        let o = dockcal(
+            &root(),
+            &[
+                "compensate",
+                cal.to_str().unwrap(),
+                "--problem",
+                problem.to_str().unwrap(),
+                "--out",
+                table.to_str().unwrap(),
+                "--c-header",
+                "--grid-spacing-deg",
+                "2.0",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        table
+    };
+    let (a, b) = (run("a"), run("b"));
+    let phi = a.with_extension("phi.csv");
+    let text = std::fs::read_to_string(&phi).unwrap();
+    assert!(text.lines().any(|l| l == "phi_deg,dphi_deg"), "{text}");
+    let side = json(&a.with_extension("json"));
+    assert_eq!(side["phi_table"]["file"], "t.phi.csv");
+    assert_eq!(side["phi_table"]["sha256"].as_str().unwrap().len(), 64);
+    assert!(side["phi_table"]["interpolation"]
+        .as_str()
+        .unwrap()
+        .contains("linear in phi"));
+    let h = std::fs::read_to_string(a.with_extension("h")).unwrap();
+    assert!(h.contains("dockcal_phi_offset_deg") && h.contains("DOCKCAL_N_PHI"));
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("phi table"), "{}", stdout(&o));
+    // A phi table from another run: refused, naming both.
+    std::fs::copy(b.with_extension("phi.csv"), &phi).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv carries run id") && stderr(&o).contains("not one set"),
+        "{}",
+        stderr(&o)
+    );
+    // The same run's phi table, edited: the sidecar's hash refuses it.
+    let edited = text.replacen("\n10,", "\n10,1", 1);
+    assert_ne!(edited, text);
+    std::fs::write(&phi, edited).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("SHA-256"), "{}", stderr(&o));
+    // Missing: the set is incomplete, for check-table and verify alike.
+    std::fs::remove_file(&phi).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv is missing"),
+        "{}",
+        stderr(&o)
+    );
+    let o = dockcal(
+        &root(),
+        &[
+            "verify",
+            "--table",
+            a.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--problem",
+            problem.to_str().unwrap(),
+            "--out",
+            tmp.path().join("v").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv is missing"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -260,6 +260,8 @@ fn check_table_refuses_a_set_mixed_by_a_kill_between_renames() {
     let mut side: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("t.json")).unwrap()).unwrap();
     side.as_object_mut().unwrap().remove("run_id");
+    // Nor a phi table: those came after run ids.
+    side.as_object_mut().unwrap().remove("phi_table");
     std::fs::write(mixed.join("t.json"), side.to_string()).unwrap();
     let o = check(tmp.path(), &mixed.join("t.csv"));
     assert!(o.status.success(), "{}", stderr(&o));

@@ -49,7 +49,11 @@ fn interpolate(table: &CompensationTable, psi: f64, theta: f64) -> [f64; 3] {
 /// against the ideal rig at the desired setpoint.
 fn error_at(table: &CompensationTable, params: &RigParams, d: JointAngles) -> [f64; 3] {
     let o = interpolate(table, d.psi, d.theta);
-    let c = JointAngles::new(d.psi + o[0], d.theta + o[1], d.phi + o[2]);
+    let c = JointAngles::new(
+        d.psi + o[0],
+        d.theta + o[1],
+        d.phi + o[2] + phi_shift(table, d.phi),
+    );
     let a = ModelKind::Exact.attitude(params, &c);
     let i = ModelKind::Exact.attitude(&RigParams::ideal(), &d);
     [
@@ -59,8 +63,25 @@ fn error_at(table: &CompensationTable, params: &RigParams, d: JointAngles) -> [f
     ]
 }
 
+/// The φ table's dφ(φ) (rad), linear between its nodes and the end value beyond, written
+/// here from its documented rule; 0 without one.
+fn phi_shift(table: &CompensationTable, phi: f64) -> f64 {
+    let Some(p) = table.phi_table() else {
+        return 0.0;
+    };
+    let (f, v) = (p.nodes(), p.values());
+    if phi <= f[0] {
+        return v[0];
+    }
+    let k = (0..f.len() - 1).find(|&k| phi <= f[k + 1]);
+    k.map_or(v[v.len() - 1], |k| {
+        v[k] + (phi - f[k]) / (f[k + 1] - f[k]) * (v[k + 1] - v[k])
+    })
+}
+
 /// The errors (arcsec) at `per_cell` points per node interval of the table's grid along
-/// each axis, edges included, at φ = the envelope's lower end.
+/// each axis, edges included, at each φ node of the table's φ table (at φ = the
+/// envelope's lower end for a table without one), one φ after the other.
 fn errors_on_grid(
     table: &CompensationTable,
     params: &RigParams,
@@ -74,10 +95,15 @@ fn errors_on_grid(
             .collect()
     };
     let (ps, ts) = (line(table.grid().xs()), line(table.grid().ys()));
+    let phis = table
+        .phi_table()
+        .map_or(vec![env.phi.lo], |p| p.nodes().to_vec());
     let mut e = Vec::new();
-    for &p in &ps {
-        for &t in &ts {
-            e.push(error_at(table, params, JointAngles::new(p, t, env.phi.lo)));
+    for &f in &phis {
+        for &p in &ps {
+            for &t in &ts {
+                e.push(error_at(table, params, JointAngles::new(p, t, f)));
+            }
         }
     }
     e
@@ -251,8 +277,12 @@ fn constrained_case(objective: Objective) {
     // At the program's own points; between them the verification reports what is left
     // (`Verification::worse`), which the no-margin case shows is about 0.01″.
     for d in [s_density()] {
+        // No table, at the same φ slices as the table (the zero φ table on its φ nodes).
+        let phis = kept.table.phi_table().unwrap().nodes().to_vec();
+        let zeros = vec![0.0; phis.len()];
         let b = errors_on_grid(
-            &CompensationTable::zero(kept.table.grid().clone()),
+            &CompensationTable::zero(kept.table.grid().clone())
+                .with_phi_table(dockcal::compensate::PhiTable::new(phis, zeros).unwrap()),
             &rig,
             &env,
             d,

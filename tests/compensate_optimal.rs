@@ -410,24 +410,30 @@ fn check(rig: Rig, objective: Objective) {
         "stage 1: {} vs {w1}",
         r.worst_first_stage_arcsec
     );
+    // The (ψ, θ) table is the optimum of the program at the envelope's lowest φ with no
+    // φ shift: measured here, by the test's own evaluator, on the library's offsets.
+    let t: &CompensationTable = &r.table;
+    let u: Vec<f64> = t.offsets().iter().flatten().copied().collect();
+    let (lw, lax, lm) = figures(&sm, &u);
+    assert!(lw <= w1 + tol + 1e-6, "stage 1 held: {lw} vs {w1}");
     assert!(
-        r.worst_after_arcsec <= w1 + tol + 1e-6,
-        "stage 1 held: {} vs {w1}",
+        (sum(lax) - sum(ax2)).abs() < 1e-3,
+        "stage 2: {lax:?} vs {ax2:?}"
+    );
+    assert!((lm - m3).abs() < 1e-3, "stage 3: {lm} vs {m3}");
+    // The φ table only ever lowers the figures (over its φ slices) below those at the
+    // lowest φ with no shift.
+    assert!(
+        r.worst_after_arcsec <= lw + 1e-6,
+        "{} vs {lw}",
         r.worst_after_arcsec
     );
     assert!(
-        (sum(r.axis_worst_after_arcsec) - sum(ax2)).abs() < 1e-3,
-        "stage 2: {:?} vs {ax2:?}",
-        r.axis_worst_after_arcsec
-    );
-    assert!(
-        (r.mean_after_arcsec - m3).abs() < 1e-3,
-        "stage 3: {} vs {m3}",
+        r.mean_after_arcsec <= lm + 1e-6,
+        "{} vs {lm}",
         r.mean_after_arcsec
     );
     // And the promise itself, measured here at the library's table on the test's points.
-    let t: &CompensationTable = &r.table;
-    let u: Vec<f64> = t.offsets().iter().flatten().copied().collect();
     for (x, b) in sm.errors(&u).iter().zip(&before) {
         for a in 0..3 {
             assert!(

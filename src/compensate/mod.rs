@@ -1083,6 +1083,8 @@ struct Scp<'a> {
     ctx: Context<'a>,
     nodes: &'a Grid2,
     edges: Vec<(usize, usize)>,
+    /// The edges whose smoothness rows are in the programs (constraint generation).
+    smooth_on: Vec<bool>,
     rig: &'a Rig,
     s: &'a CompensationSettings,
     progress: &'a mut dyn FnMut(&SolveRecord),
@@ -1166,9 +1168,12 @@ impl Scp<'_> {
         })
     }
 
-    /// Solves one program around the iterate, within its trust region.
+    /// Solves one program around the iterate, within its trust region. The smoothness rows
+    /// of an edge enter only once a solution broke its limit (constraint generation, like the
+    /// no-axis-worse rows: a solution that keeps every edge's limit without the rows of some
+    /// is the optimum with them all); the extra solves' iterations and time are added up.
     fn solve(
-        &self,
+        &mut self,
         program: Program,
         it: &Iterate,
         trust: f64,
@@ -1185,20 +1190,46 @@ impl Scp<'_> {
             limit,
             trust,
         )?;
-        lp::solve(&LpInput {
-            n_nodes: self.nodes.len(),
-            points: &lin,
-            lower: &lo,
-            upper: &hi,
-            edges: &self.edges,
-            smooth: self.s.smoothness_limit_deg.to_radians(),
-            weights: self.s.axis_weights,
-            objective: self.s.objective,
-            program,
-            max_iter: self.s.clarabel_max_iter,
-            gap_tol: 1e-3 * self.s.tolerance_arcsec,
-            caps: caps.as_deref(),
-        })
+        let smooth = self.s.smoothness_limit_deg.to_radians();
+        let mut spent = (0u32, 0.0f64);
+        loop {
+            let edges: Vec<(usize, usize)> = self
+                .edges
+                .iter()
+                .zip(&self.smooth_on)
+                .filter(|e| *e.1)
+                .map(|e| *e.0)
+                .collect();
+            let mut out = lp::solve(&LpInput {
+                n_nodes: self.nodes.len(),
+                points: &lin,
+                lower: &lo,
+                upper: &hi,
+                edges: &edges,
+                smooth,
+                weights: self.s.axis_weights,
+                objective: self.s.objective,
+                program,
+                max_iter: self.s.clarabel_max_iter,
+                gap_tol: 1e-3 * self.s.tolerance_arcsec,
+                caps: caps.as_deref(),
+            })?;
+            out.iterations += spent.0;
+            out.solve_time += spent.1;
+            let mut added = false;
+            for (&(k1, k2), on) in self.edges.iter().zip(self.smooth_on.iter_mut()) {
+                let broken =
+                    (0..3).any(|c| (out.u[k1][c] - out.u[k2][c]).abs() > smooth * (1.0 + 1e-9));
+                if !*on && broken {
+                    *on = true;
+                    added = true;
+                }
+            }
+            if !added {
+                return Ok(out);
+            }
+            spent = (out.iterations, out.solve_time);
+        }
     }
 
     fn record(&mut self, iteration: usize, out: &LpOutput, stage: SolveStage, w: f64, ok: bool) {
@@ -1347,6 +1378,7 @@ fn compensate_unchecked(
     let mut scp = Scp {
         ctx,
         nodes: &nodes,
+        smooth_on: vec![false; edges(&nodes).len()],
         edges: edges(&nodes),
         rig,
         s,

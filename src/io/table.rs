@@ -361,25 +361,30 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     let _ = writeln!(s, "}};\n");
     s.push_str(C_INTERP);
     if let Some(p) = table.phi_table() {
-        let _ = writeln!(
-            s,
-            "\n/* The phi table: dphi(phi), linear in phi between its nodes, the end value beyond them.\n * commanded phi = phi + dphi(psi, theta) (out[2] of dockcal_offset_deg) + dockcal_phi_offset_deg(phi). */"
-        );
-        let _ = writeln!(s, "#define DOCKCAL_N_PHI {}", p.nodes().len());
-        let _ = writeln!(
-            s,
-            "static const double dockcal_phi_deg[DOCKCAL_N_PHI] = {{{}}};",
-            coords(p.nodes())
-        );
-        let _ = writeln!(
-            s,
-            "static const double dockcal_dphi_deg[DOCKCAL_N_PHI] = {{{}}};",
-            arr(p.values())
-        );
-        s.push_str(C_PHI_INTERP);
+        c_phi_table(&mut s, p, &coords(p.nodes()), &arr(p.values()));
     }
     let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
     s
+}
+
+/// The C header's φ table: the rule, the arrays (`nodes` and `values` already formatted)
+/// and the interpolation.
+fn c_phi_table(s: &mut String, p: &PhiTable, nodes: &str, values: &str) {
+    use std::fmt::Write;
+    let _ = writeln!(
+        s,
+        "\n/* The phi table: dphi(phi), linear in phi between its nodes, the end value beyond them.\n * commanded phi = phi + dphi(psi, theta) (out[2] of dockcal_offset_deg) + dockcal_phi_offset_deg(phi). */"
+    );
+    let _ = writeln!(s, "#define DOCKCAL_N_PHI {}", p.nodes().len());
+    let _ = writeln!(
+        s,
+        "static const double dockcal_phi_deg[DOCKCAL_N_PHI] = {{{nodes}}};"
+    );
+    let _ = writeln!(
+        s,
+        "static const double dockcal_dphi_deg[DOCKCAL_N_PHI] = {{{values}}};"
+    );
+    s.push_str(C_PHI_INTERP);
 }
 
 /// A C double literal with the shortest round-trip digits: `3.5`, `10.0`, `1e-5`.
