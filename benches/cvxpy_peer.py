@@ -15,7 +15,13 @@ axis's worst case holding it; the mean holding both) within the joint range
 [-0.5, 10.5] deg, the offset limit 0.5 deg and the smoothness limit 0.05 deg, in
 arc-seconds. It prints the wall time of building and solving all three stages.
 No-axis-worse rows are left out (with the shipped joint range they never bind and
-dockcal does not add them either).
+dockcal does not add them either). The peer solves all three stages; dockcal skips a
+later stage whose goal is already within the tolerance (1e-3") of its lower bound 0,
+which with the shipped range is every later stage, and adds the smoothness rows only
+where a solution breaks them (never here): the same optimum within the tolerance.
+For the ratio, run both back to back (one side-by-side run):
+
+    python3 benches/cvxpy_peer.py && cargo bench --bench pipeline -- compensate-41
 """
 import os
 import subprocess

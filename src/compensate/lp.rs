@@ -447,6 +447,10 @@ fn solver_settings(inp: &LpInput<'_>) -> Result<DefaultSettings<f64>, Compensate
         .max_iter(inp.max_iter)
         .tol_gap_abs(inp.gap_tol)
         .tol_gap_rel(1e-6)
+        // The KKT solves need not be refined to 1e-13: the programs are in arcsec and
+        // compared at 1e-3 of the tolerance. Fewer refinement steps, same statuses.
+        .iterative_refinement_reltol(1e-10)
+        .iterative_refinement_abstol(1e-10)
         .presolve_enable(true)
         .build()
         .map_err(|e| CompensateError::SolverSetup {
