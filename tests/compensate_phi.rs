@@ -168,12 +168,10 @@ fn phi_table_figures_agree_with_an_independent_evaluator() {
         }
         // The library's worst cases (over its evaluation points and φ slices) bound what
         // this evaluator finds at random poses, up to the interpolation between points.
-        for k in 0..3 {
+        for (k, (w, lib)) in worst.iter().zip(c.axis_worst_after_arcsec).enumerate() {
             assert!(
-                worst[k] <= c.axis_worst_after_arcsec[k] + 0.05,
-                "no margin {no_margin}, axis {k}: {} vs {}",
-                worst[k],
-                c.axis_worst_after_arcsec[k]
+                *w <= lib + 0.05,
+                "no margin {no_margin}, axis {k}: {w} vs {lib}"
             );
         }
     }
