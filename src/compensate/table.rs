@@ -34,7 +34,7 @@ pub const PREDICTED_COLUMNS: [&str; 3] = [
 ];
 
 /// A node coordinate (rad) in degrees as the decimal it stands for: `3.5`, not the
-/// `3.4999999999999996` that `to_degrees` gives for `3.5f64.to_radians()`.
+/// `3.4999999999999996` that `to_degrees` gives for the 8th of 21 nodes over 0–10°.
 ///
 /// The value is rounded to 1e-10 deg when that moves it by float noise only (a few
 /// ulps); a coordinate that is no such decimal (a third of a degree) is kept as it is.
@@ -42,8 +42,9 @@ pub const PREDICTED_COLUMNS: [&str; 3] = [
 ///
 /// ```
 /// use dockcal::compensate::table::decimal_deg;
-/// assert_eq!(3.5f64.to_radians().to_degrees(), 3.4999999999999996);
-/// assert_eq!(decimal_deg(3.5f64.to_radians()), 3.5);
+/// let node = 10f64.to_radians() * 7.0 / 20.0;
+/// assert_eq!(node.to_degrees(), 3.4999999999999996);
+/// assert_eq!(decimal_deg(node), 3.5);
 /// assert_eq!(decimal_deg((10.0f64 / 3.0).to_radians()), (10.0f64 / 3.0).to_radians().to_degrees());
 /// ```
 pub fn decimal_deg(rad: f64) -> f64 {
