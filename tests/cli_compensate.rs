@@ -401,3 +401,149 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
         assert_fails(&o, 2, &["grid_spacing_deg"], &out);
     }
 }
+
+#[test]
+fn grid_coordinates_are_written_as_the_decimals_they_stand_for() {
+    let tmp = tempfile::tempdir().unwrap();
+    let table = tmp.path().join("t.csv");
+    let cal = root().join("tests/data/calibration.json");
+    let o = dockcal(
+        &root(),
+        &[
+            "compensate",
+            cal.to_str().unwrap(),
+            "--out",
+            table.to_str().unwrap(),
+            "--c-header",
+            "--grid-spacing-deg",
+            "0.5",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The nodes are k * 0.5 deg, k = 0..=20: written as "0", "0.5", ..., "3.5", ..., "10".
+    let want: Vec<String> = (0..=20).map(|k| format!("{}", k as f64 * 0.5)).collect();
+    let csv = std::fs::read_to_string(&table).unwrap();
+    let mut rows = csv.lines().filter(|l| !l.starts_with('#')).skip(1);
+    let seen: Vec<(String, String)> = rows
+        .by_ref()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[1].to_string())
+        })
+        .collect();
+    assert_eq!(seen.len(), 21 * 21);
+    for (p, t) in &seen {
+        assert!(want.contains(p) && want.contains(t), "{p}, {t}");
+    }
+    assert!(!csv.contains("3.4999999"), "float noise in the CSV");
+    let side = json(&table.with_extension("json"));
+    for key in ["psi_deg", "theta_deg"] {
+        let v: Vec<f64> = side["grid"][key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let exact: Vec<f64> = (0..=20).map(|k| k as f64 * 0.5).collect();
+        assert_eq!(v, exact, "{key}");
+    }
+    let h = std::fs::read_to_string(table.with_extension("h")).unwrap();
+    let psi = h
+        .lines()
+        .find(|l| l.contains("dockcal_psi_deg[DOCKCAL_N_PSI] ="))
+        .unwrap();
+    assert!(psi.contains(", 3.5, ") && !psi.contains("3.4999"), "{psi}");
+    // The decimal coordinates read back as the same table.
+    let o = dockcal(&root(), &["check-table", table.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn the_phi_table_is_one_set_with_its_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cal = root().join("tests/data/calibration.json");
+    // No margin: the joint range is the envelope, so the phi table does the phi work.
+    let problem = write_problem(tmp.path(), "p.toml", |t| {
+        t.replace("[-0.5, 10.5]", "[0.0, 10.0]")
+    });
+    let run = |dir: &str| {
+        let table = tmp.path().join(dir).join("t.csv");
+        let o = dockcal(
+            &root(),
+            &[
+                "compensate",
+                cal.to_str().unwrap(),
+                "--problem",
+                problem.to_str().unwrap(),
+                "--out",
+                table.to_str().unwrap(),
+                "--c-header",
+                "--grid-spacing-deg",
+                "2.0",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        table
+    };
+    let (a, b) = (run("a"), run("b"));
+    let phi = a.with_extension("phi.csv");
+    let text = std::fs::read_to_string(&phi).unwrap();
+    assert!(text.lines().any(|l| l == "phi_deg,dphi_deg"), "{text}");
+    let side = json(&a.with_extension("json"));
+    assert_eq!(side["phi_table"]["file"], "t.phi.csv");
+    assert_eq!(side["phi_table"]["sha256"].as_str().unwrap().len(), 64);
+    assert!(side["phi_table"]["interpolation"]
+        .as_str()
+        .unwrap()
+        .contains("linear in phi"));
+    let h = std::fs::read_to_string(a.with_extension("h")).unwrap();
+    assert!(h.contains("dockcal_phi_offset_deg") && h.contains("DOCKCAL_N_PHI"));
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("phi table"), "{}", stdout(&o));
+    // A phi table from another run: refused, naming both.
+    std::fs::copy(b.with_extension("phi.csv"), &phi).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv carries run id") && stderr(&o).contains("not one set"),
+        "{}",
+        stderr(&o)
+    );
+    // The same run's phi table, edited: the sidecar's hash refuses it.
+    let edited = text.replacen("\n10,", "\n10,1", 1);
+    assert_ne!(edited, text);
+    std::fs::write(&phi, edited).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("SHA-256"), "{}", stderr(&o));
+    // Missing: the set is incomplete, for check-table and verify alike.
+    std::fs::remove_file(&phi).unwrap();
+    let o = dockcal(&root(), &["check-table", a.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv is missing"),
+        "{}",
+        stderr(&o)
+    );
+    let o = dockcal(
+        &root(),
+        &[
+            "verify",
+            "--table",
+            a.to_str().unwrap(),
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--problem",
+            problem.to_str().unwrap(),
+            "--out",
+            tmp.path().join("v").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("t.phi.csv is missing"),
+        "{}",
+        stderr(&o)
+    );
+}

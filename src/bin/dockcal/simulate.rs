@@ -143,7 +143,7 @@ fn applied_table(path: &std::path::Path) -> Result<Applied> {
 }
 
 /// The joint errors of a log measured with `table` applied: the controller adds the
-/// table's offset at each desired setpoint, on top of `other` (the capture dynamics').
+/// table's offset at each desired setpoint (and the φ table's), on top of `other` (the capture dynamics').
 fn with_table(
     table: Option<&Applied>,
     poses: &[JointAngles],
@@ -151,9 +151,11 @@ fn with_table(
 ) -> Vec<[f64; 3]> {
     if let Some(t) = table {
         for (e, p) in other.iter_mut().zip(poses) {
-            let o = t.table.offset_at(p.psi, p.theta);
+            // The whole command rule, the φ table's dφ(φ) included.
+            let c = t.table.command(p).to_array();
+            let d = p.to_array();
             for k in 0..3 {
-                e[k] += o[k];
+                e[k] += c[k] - d[k];
             }
         }
     }
