@@ -14,6 +14,7 @@
 //!    δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties), [`compensate`]
 //!    (Clarabel minimax offsets, the controller's table, verification),
 //!    [`analysis`] (the paper's worst-case attitude error analysis),
+//!    [`plan`] (optimal experimental design of the poses to measure),
 //!    [`dynamics`] (the capture simulation of the paper's Sections 2–3) and
 //!    [`simulate`] (synthetic logs of known truth);
 //! 3. [`io`], which only converts between files and the types above, and
@@ -38,6 +39,7 @@ pub mod analysis;
 pub mod calibrate;
 pub mod compensate;
 pub mod dynamics;
+pub mod plan;
 pub mod simulate;
 
 pub mod io;
