@@ -27,6 +27,11 @@ pub enum PoseSet {
         /// Number of poses.
         n: usize,
     },
+    /// The given commanded poses (ψ, θ, φ) (rad), in order, such as a plan's (`dockcal plan`).
+    Listed {
+        /// (ψ, θ, φ) per row (rad).
+        poses: Vec<[f64; 3]>,
+    },
 }
 
 /// A synthetic log's recipe.
@@ -80,8 +85,8 @@ pub enum SimulateError {
     /// No random poses asked for.
     #[error("random poses: n must be at least 1")]
     NoRandomPoses,
-    /// An empty list of groups.
-    #[error("no groups given")]
+    /// An empty list of groups or poses.
+    #[error("no groups or poses given")]
     NoGroups,
     /// A noise σ is negative or not finite.
     #[error("noise sigmas must be finite and non-negative")]
@@ -127,6 +132,7 @@ impl SimulationSpec {
             PoseSet::Grid { n } if *n < 2 => return Err(SimulateError::GridTooSmall),
             PoseSet::Random { n } if *n == 0 => return Err(SimulateError::NoRandomPoses),
             PoseSet::Groups { points } if points.is_empty() => return Err(SimulateError::NoGroups),
+            PoseSet::Listed { poses } if poses.is_empty() => return Err(SimulateError::NoGroups),
             _ => {}
         }
         if self.noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
@@ -261,6 +267,10 @@ pub fn poses(set: &PoseSet, envelope: &JointBox, rng: &mut impl Rng) -> Vec<Join
         PoseSet::Groups { points } => points
             .iter()
             .map(|&(p, t)| JointAngles::new(p, t, 0.0))
+            .collect(),
+        PoseSet::Listed { poses } => poses
+            .iter()
+            .map(|&[p, t, f]| JointAngles::new(p, t, f))
             .collect(),
         PoseSet::Random { n } => (0..*n)
             .map(|_| {

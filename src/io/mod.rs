@@ -7,6 +7,7 @@
 pub mod log;
 pub mod output;
 pub mod paper;
+pub mod poses;
 pub mod problem;
 pub mod records;
 pub mod residuals;

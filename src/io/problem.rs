@@ -15,6 +15,7 @@
 use super::{line_col, IoError};
 use crate::compensate::CompensationSettings;
 use crate::dynamics::CaptureSettings;
+use crate::plan::PlanSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -40,6 +41,7 @@ struct RawProblem {
     compensation: Option<Spanned<CompensationSettings>>,
     capture: Option<Spanned<CaptureSettings>>,
     instrument: Option<RawInstrument>,
+    plan: Option<Spanned<PlanSettings>>,
 }
 
 #[derive(Deserialize)]
@@ -140,6 +142,8 @@ pub struct Problem {
     /// The attitude instrument's stated noise per axis, yaw, roll, pitch (rad)
     /// (`[instrument]`, `noise_arcsec`); `None` where absent.
     pub instrument_noise: Option<[f64; 3]>,
+    /// Planner settings (`[plan]`; defaults where absent).
+    pub plan: PlanSettings,
 }
 
 struct Checker<'a> {
@@ -602,6 +606,7 @@ impl Problem {
         let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let instrument_noise = c.instrument(&raw.instrument)?;
+        let plan = c.section("plan", &raw.plan, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Problem {
             path: path.to_path_buf(),
@@ -611,6 +616,7 @@ impl Problem {
             compensation,
             capture,
             instrument_noise,
+            plan,
         })
     }
 }

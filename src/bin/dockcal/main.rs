@@ -6,6 +6,7 @@ mod calibrate;
 mod compensate;
 mod dynamics;
 mod errors;
+mod plan;
 mod run;
 mod simulate;
 
@@ -40,6 +41,8 @@ enum Command {
     Run(run::Args),
     /// The capture dynamics of the paper's Sections 2-3 for the 24 groups (the role of Table 2).
     Dynamics(dynamics::Args),
+    /// Plan the poses that calibrate the rig best (optimal experimental design), ordered for rig time.
+    Plan(plan::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -182,6 +185,15 @@ fn exit_code(e: &anyhow::Error) -> u8 {
                 _ => return EXIT_BAD_INPUT,
             }
         }
+        if let Some(c) = cause.downcast_ref::<dockcal::plan::PlanError>() {
+            use dockcal::plan::PlanError;
+            return match c {
+                PlanError::Solver { .. }
+                | PlanError::SolverSetup(_)
+                | PlanError::NotConverged { .. } => 1,
+                _ => EXIT_BAD_INPUT,
+            };
+        }
         if let Some(o) = cause.downcast_ref::<dockcal::io::output::OutputError>() {
             return if o.is_bad_input() { EXIT_BAD_INPUT } else { 1 };
         }
@@ -220,6 +232,7 @@ fn main() -> ExitCode {
         Command::CheckTable(a) => compensate::run_check(a).map(|()| 0),
         Command::Run(a) => run::run(a),
         Command::Dynamics(a) => dynamics::run(a),
+        Command::Plan(a) => plan::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

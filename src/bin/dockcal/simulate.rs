@@ -25,6 +25,10 @@ pub struct Args {
     /// Which poses the log visits.
     #[arg(long, value_enum, default_value = "grid")]
     poses: Poses,
+    /// Visit the poses of a poses file instead (`dockcal plan`'s POSES.csv:
+    /// psi_cmd_deg,theta_cmd_deg,phi_cmd_deg, each inside the joint range).
+    #[arg(long, conflicts_with_all = ["poses", "grid_points", "random_poses"])]
+    poses_file: Option<PathBuf>,
     /// Points per axis of the grid.
     #[arg(long, default_value_t = 11)]
     grid_points: usize,
@@ -75,10 +79,24 @@ fn truth_path(a: &Args) -> PathBuf {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let mut set = crate::outputs(&[&a.problem], &[&truth_path(&a), &a.out])?;
+    let mut inputs = vec![a.problem.as_path()];
+    inputs.extend(a.poses_file.as_deref());
+    let mut set = crate::outputs(&inputs, &[&truth_path(&a), &a.out])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
-    let (spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    let listed = match &a.poses_file {
+        Some(p) => Some(dockcal::io::poses::read_poses(
+            p,
+            Some(&problem.rig.joint_range),
+        )?),
+        None => None,
+    };
+    let (mut spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    if let Some(l) = listed {
+        spec.poses = PoseSet::Listed {
+            poses: l.iter().map(|p| p.to_array()).collect(),
+        };
+    }
     let t = spec.truth.to_arcsec();
     write(&a, &spec, noise, t, &problem, set)
 }
