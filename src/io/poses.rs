@@ -99,7 +99,11 @@ pub fn read_poses(path: &Path, range: Option<&JointBox>) -> Result<Vec<JointAngl
     for r in &rows {
         let p = JointAngles::from_deg(r.values[0], r.values[1], r.values[2]);
         if let Err(e) = p.check_domain() {
-            let k = if p.psi.abs() >= std::f64::consts::FRAC_PI_2 { 0 } else { 1 };
+            let k = if p.psi.abs() >= std::f64::consts::FRAC_PI_2 {
+                0
+            } else {
+                1
+            };
             return Err(refuse(r.line, k, e.to_string()));
         }
         if let Some(b) = range {
@@ -110,7 +114,9 @@ pub fn read_poses(path: &Path, range: Option<&JointBox>) -> Result<Vec<JointAngl
                     return Err(refuse(
                         r.line,
                         k,
-                        format!("{v} is outside the joint range (expected within [{lo}, {hi}] deg)"),
+                        format!(
+                            "{v} is outside the joint range (expected within [{lo}, {hi}] deg)"
+                        ),
                     ));
                 }
             }
@@ -146,17 +152,38 @@ mod tests {
     fn out_of_range_pose_names_line_and_column() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("p.csv");
-        std::fs::write(&p, "# c\nphi_cmd_deg, psi_cmd_deg,theta_cmd_deg\n1,2,3\n1, 20,3\n").unwrap();
-        let iv = crate::rig::Interval { lo: 0.0, hi: 10f64.to_radians() };
-        let b = JointBox { psi: iv, theta: iv, phi: iv };
+        std::fs::write(
+            &p,
+            "# c\nphi_cmd_deg, psi_cmd_deg,theta_cmd_deg\n1,2,3\n1, 20,3\n",
+        )
+        .unwrap();
+        let iv = crate::rig::Interval {
+            lo: 0.0,
+            hi: 10f64.to_radians(),
+        };
+        let b = JointBox {
+            psi: iv,
+            theta: iv,
+            phi: iv,
+        };
         let e = read_poses(&p, Some(&b)).unwrap_err().to_string();
-        assert!(e.contains("p.csv:4:4: `psi_cmd_deg`: 20 is outside the joint range"), "{e}");
+        assert!(
+            e.contains("p.csv:4:4: `psi_cmd_deg`: 20 is outside the joint range"),
+            "{e}"
+        );
     }
 
     #[test]
     fn written_poses_read_back_inside_the_range() {
-        let iv = crate::rig::Interval { lo: (-0.5f64).to_radians(), hi: 10.5f64.to_radians() };
-        let b = JointBox { psi: iv, theta: iv, phi: iv };
+        let iv = crate::rig::Interval {
+            lo: (-0.5f64).to_radians(),
+            hi: 10.5f64.to_radians(),
+        };
+        let b = JointBox {
+            psi: iv,
+            theta: iv,
+            phi: iv,
+        };
         let poses: Vec<JointAngles> = (0..23)
             .map(|k| {
                 let x = iv.lo + (iv.hi - iv.lo) * k as f64 / 22.0;

@@ -807,7 +807,10 @@ impl PlanReport {
             criterion: p.criterion,
             relaxed: p.relaxed.clone(),
             efficiency: p.efficiency,
-            efficiency_bound: p.relaxed.efficiency_bound.map(|b| (b * p.efficiency).min(1.0)),
+            efficiency_bound: p
+                .relaxed
+                .efficiency_bound
+                .map(|b| (b * p.efficiency).min(1.0)),
             design_poses: req.poses,
             check_poses: p.stops.iter().filter(|s| s.check).count(),
             repeats: req.repeats,

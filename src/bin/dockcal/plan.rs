@@ -151,7 +151,10 @@ fn method_line(p: &Plan) -> String {
         .efficiency_bound
         .map(|b| format!(", certified efficiency >= {b:.5}"))
         .unwrap_or_default();
-    format!("relaxed design: {how}{bound}, support {} candidates", r.support)
+    format!(
+        "relaxed design: {how}{bound}, support {} candidates",
+        r.support
+    )
 }
 
 fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
@@ -192,7 +195,11 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         };
         println!("  {:<44}{cells}", format!("{label} ({rows} rows)"));
     };
-    row("this plan", r.rows, &Some(r.predicted.iter().map(|t| t.sd).collect()));
+    row(
+        "this plan",
+        r.rows,
+        &Some(r.predicted.iter().map(|t| t.sd).collect()),
+    );
     for c in &r.comparisons {
         row(&c.design, c.rows, &c.sd);
     }
