@@ -138,7 +138,8 @@ fn best_exchange(
         })
         .min_by(|a, b| a.2.total_cmp(&b.2))?;
     // From a singular design (loss +∞) any finite loss improves.
-    let improves = best.2.is_finite() && (now.is_infinite() || best.2 < now - 1e-12 * now.abs().max(1.0));
+    let improves =
+        best.2.is_finite() && (now.is_infinite() || best.2 < now - 1e-12 * now.abs().max(1.0));
     (improves && best.1 != usize::MAX).then_some(best)
 }
 

@@ -1,0 +1,251 @@
+//! `dockcal plan` and `simulate --poses-file`, end to end with the real binary.
+
+mod common;
+
+use common::{assert_fails, dockcal, root, stderr, stdout, write_problem};
+use dockcal::io::poses::read_plan_json;
+
+fn problem_path() -> String {
+    root().join("problems/paper-rig.toml").display().to_string()
+}
+
+#[test]
+fn plan_writes_poses_and_json_that_read_back_and_simulate() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let pr = problem_path();
+    let o = dockcal(
+        d,
+        &[
+            "plan",
+            "--problem",
+            &pr,
+            "--poses",
+            "10",
+            "--check-poses",
+            "3",
+            "--repeats",
+            "2",
+            "--out",
+            "p.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    for needle in [
+        "predicted sd",
+        "the paper's 24 groups",
+        "a grid over the envelope",
+        "rig time",
+        "efficiency",
+    ] {
+        assert!(out.contains(needle), "stdout lacks {needle:?}: {out}");
+    }
+    let method = if cfg!(feature = "sdp") {
+        "Clarabel"
+    } else {
+        "multiplicative algorithm"
+    };
+    assert!(out.contains(method), "{out}");
+    let csv = std::fs::read_to_string(d.join("p.csv")).unwrap();
+    let data: Vec<&str> = csv.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(data[0], "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg");
+    assert_eq!(data.len() - 1, (10 + 3) * 2);
+    // Repeats are consecutive rows.
+    for pair in data[1..].chunks(2) {
+        assert_eq!(pair[0], pair[1]);
+    }
+    // The JSON reads back into the report and re-serialises to the same value.
+    let rep = read_plan_json(&d.join("p.json")).unwrap();
+    assert_eq!(rep.rows, 26);
+    assert_eq!((rep.design_poses, rep.check_poses, rep.repeats), (10, 3, 2));
+    assert_eq!(rep.predicted.len(), 5);
+    assert!(rep.travel_time_s <= rep.travel_time_before_2opt_s + 1e-9);
+    let text = std::fs::read_to_string(d.join("p.json")).unwrap();
+    let a: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(a, serde_json::to_value(&rep).unwrap());
+    assert!(a["predicted"][0]["sd"].as_f64().unwrap() > 0.0);
+    assert!(a.get("travel_time_s").is_some() && a.get("correlations_above_0_9").is_some());
+
+    // simulate --poses-file visits exactly those poses.
+    let o = dockcal(
+        d,
+        &[
+            "simulate",
+            "--problem",
+            &pr,
+            "--poses-file",
+            "p.csv",
+            "--out",
+            "log.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = std::fs::read_to_string(d.join("log.csv")).unwrap();
+    let rows: Vec<&str> = log
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .collect();
+    assert_eq!(rows.len(), 26);
+    for (r, p) in rows.iter().zip(&data[1..]) {
+        let cmd: Vec<f64> = r.split(',').take(3).map(|x| x.parse().unwrap()).collect();
+        let want: Vec<f64> = p.split(',').map(|x| x.parse().unwrap()).collect();
+        for (x, y) in cmd.iter().zip(&want) {
+            assert!((x - y).abs() < 1e-9, "{r} vs {p}");
+        }
+    }
+    // And the log calibrates.
+    let o = dockcal(
+        d,
+        &[
+            "calibrate",
+            "log.csv",
+            "--problem",
+            &pr,
+            "--out",
+            "cal.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A prior calibration linearises the design there.
+    let o = dockcal(
+        d,
+        &[
+            "plan",
+            "--problem",
+            &pr,
+            "--prior",
+            "cal.json",
+            "--out",
+            "q.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn bad_requests_exit_2_and_write_nothing() {
+    let pr = problem_path();
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["--poses", "4"],
+            vec!["4 poses cannot determine 5 terms"],
+        ),
+        (
+            vec!["--terms", "paper,mount"],
+            vec!["not available in this build of the planner yet"],
+        ),
+        (
+            vec!["--terms", "scale"],
+            vec!["`scale` is not available in this build of the planner yet"],
+        ),
+        (vec!["--terms", "wobble"], vec!["unknown term family"]),
+        (vec!["--repeats", "0"], vec!["repeats must be at least 1"]),
+        (vec!["--prior", "missing.json"], vec!["missing.json"]),
+    ];
+    for (extra, needles) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let target = out.join("p.csv");
+        let t = target.display().to_string();
+        let mut args = vec!["plan", "--problem", pr.as_str(), "--out", t.as_str()];
+        args.extend(extra);
+        let o = dockcal(dir.path(), &args);
+        assert_fails(&o, 2, &needles, &out);
+    }
+}
+
+#[cfg(not(feature = "sdp"))]
+#[test]
+fn e_without_the_sdp_feature_names_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let t = out.join("p.csv").display().to_string();
+    let pr = problem_path();
+    let o = dockcal(
+        dir.path(),
+        &["plan", "--problem", &pr, "--criterion", "e", "--out", &t],
+    );
+    assert_fails(&o, 2, &["E criterion", "--features sdp"], &out);
+}
+
+#[cfg(feature = "sdp")]
+#[test]
+fn e_with_the_sdp_feature_plans() {
+    let dir = tempfile::tempdir().unwrap();
+    let pr = problem_path();
+    let o = dockcal(
+        dir.path(),
+        &[
+            "plan",
+            "--problem",
+            &pr,
+            "--criterion",
+            "e",
+            "--out",
+            "p.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rep = read_plan_json(&dir.path().join("p.json")).unwrap();
+    assert_eq!(rep.relaxed.solver_status.as_deref(), Some("Solved"));
+}
+
+#[test]
+fn a_bad_plan_setting_names_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write_problem(dir.path(), "p.toml", |t| {
+        format!("{t}\n[plan]\ncandidate_spacing_deg = 0.5\njoint_speed_deg_per_s = -1.0\n")
+    });
+    let text = std::fs::read_to_string(&p).unwrap();
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("joint_speed"))
+        .unwrap()
+        + 1;
+    let out = dir.path().join("out");
+    let t = out.join("p.csv").display().to_string();
+    let o = dockcal(
+        dir.path(),
+        &["plan", "--problem", p.to_str().unwrap(), "--out", &t],
+    );
+    assert_fails(
+        &o,
+        2,
+        &[&format!("p.toml:{line}"), "joint_speed_deg_per_s"],
+        &out,
+    );
+}
+
+#[test]
+fn a_pose_outside_the_joint_range_is_refused_with_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("p.csv"),
+        "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg\n1,2,3\n1,2,11\n",
+    )
+    .unwrap();
+    let out = d.join("out");
+    let t = out.join("log.csv").display().to_string();
+    let pr = problem_path();
+    let o = dockcal(
+        d,
+        &[
+            "simulate",
+            "--problem",
+            &pr,
+            "--poses-file",
+            "p.csv",
+            "--out",
+            &t,
+        ],
+    );
+    assert_fails(
+        &o,
+        2,
+        &["p.csv:3:5", "`phi_cmd_deg`", "outside the joint range"],
+        &out,
+    );
+}
