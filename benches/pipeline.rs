@@ -1,7 +1,7 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, compensate, dynamics, calibrate-1m, calibrate-huber-1m,
+//! Names: model, sweep, compensate, dynamics, plan, calibrate-1m, calibrate-huber-1m,
 //! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
 //! only when named).
 
@@ -229,6 +229,36 @@ fn bench_dynamics() {
     println!("    {steps} accepted steps, {events} events over the 24 groups, {complete} complete");
 }
 
+/// `dockcal plan`'s work: 24 poses from the 0.5° candidate grid over the paper rig's joint range
+/// (12,167 candidates), D and A, by the default method of this build.
+fn bench_plan() {
+    use dockcal::plan::{plan, Criterion, PaperTerms, PlanRequest};
+    let pr = problem();
+    let noise = pr
+        .instrument_noise
+        .unwrap()
+        .map(dockcal::model::rad_to_arcsec);
+    for c in [Criterion::D, Criterion::A] {
+        let req = PlanRequest {
+            poses: 24,
+            criterion: c,
+            noise_arcsec: noise,
+            ..Default::default()
+        };
+        let mut method = None;
+        time(
+            &format!("plan {c}: 24 poses from 12,167 candidates"),
+            5,
+            || {
+                let p = plan(&PaperTerms::at_zero(), &pr.rig.joint_range, &req, &pr.plan).unwrap();
+                method = Some(p.relaxed.method);
+                p
+            },
+        );
+        println!("    relaxed by {}", method.unwrap());
+    }
+}
+
 fn main() {
     let filter: Vec<String> = std::env::args()
         .skip(1)
@@ -247,6 +277,9 @@ fn main() {
     }
     if want("dynamics") {
         bench_dynamics();
+    }
+    if want("plan") {
+        bench_plan();
     }
     if want("calibrate-1m") {
         bench_calibrate();

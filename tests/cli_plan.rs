@@ -196,7 +196,10 @@ fn e_with_the_sdp_feature_plans() {
 fn a_bad_plan_setting_names_its_line() {
     let dir = tempfile::tempdir().unwrap();
     let p = write_problem(dir.path(), "p.toml", |t| {
-        format!("{t}\n[plan]\ncandidate_spacing_deg = 0.5\njoint_speed_deg_per_s = -1.0\n")
+        t.replace(
+            "joint_speed_deg_per_s = 1.0",
+            "joint_speed_deg_per_s = -1.0",
+        )
     });
     let text = std::fs::read_to_string(&p).unwrap();
     let line = text

@@ -1,5 +1,5 @@
 //! Optimal experimental design: the poses that calibrate the rig best, in the
-//! fewest rig hours (`dockcal plan`, docs/MODEL.md §9).
+//! fewest rig hours (`dockcal plan`, docs/MODEL.md §11).
 //!
 //! Each candidate pose `i` of a grid over the joint range carries the
 //! information `Mᵢ = Jᵢᵀ Σ⁻¹ Jᵢ` of one measurement, where `Jᵢ` is the 3 × k

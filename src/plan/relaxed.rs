@@ -6,7 +6,7 @@
 //! `i` — `d_i = tr(M⁻¹ Mᵢ)` for D, `φ_i = tr(M⁻² Mᵢ)` for A — a design is
 //! optimal iff `max g_i = t` with `t = m` (D) or `t = tr M⁻¹` (A), and in general
 //! its efficiency against the optimum is at least `m / max d_i` (D) and
-//! `tr M⁻¹ / max φ_i` (A) (docs/MODEL.md §9.2). The algorithm stops when
+//! `tr M⁻¹ / max φ_i` (A) (docs/MODEL.md §11.2). The algorithm stops when
 //! `max g_i ≤ t (1 + ε)` over every candidate.
 
 use super::{Criterion, Infos, Method, PlanError, PlanSettings, RelaxedSummary};

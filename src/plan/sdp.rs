@@ -1,6 +1,6 @@
 //! The relaxed design by Clarabel's PSD cone (feature `sdp`).
 //!
-//! Variables: the weights `w ≥ 0`, `Σ w = 1`, and per criterion (docs/MODEL.md §9.3)
+//! Variables: the weights `w ≥ 0`, `Σ w = 1`, and per criterion (docs/MODEL.md §11.3)
 //!
 //! - D: a lower-triangular `Δ` and `u ∈ ℝᵏ`: `[[M(w), Δ], [Δᵀ, diag Δ]] ⪰ 0` and
 //!   `(u_j, 1, Δ_jj)` in the exponential cone (`u_j ≤ log Δ_jj`), maximise `Σ u_j`
