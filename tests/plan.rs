@@ -437,7 +437,7 @@ fn monte_carlo_sd_matches_the_prediction() {
         ..Default::default()
     };
     let runs = 500;
-    let mut est = vec![Vec::with_capacity(runs); 5];
+    let mut est: Vec<Vec<f64>> = vec![Vec::new(); 5];
     for seed in 0..runs as u64 {
         let spec = SimulationSpec {
             poses: PoseSet::Listed {

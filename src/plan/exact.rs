@@ -60,7 +60,7 @@ fn flat_loss(c: Criterion, m: &mut [f64], k: usize) -> f64 {
         for p in 0..j {
             d -= m[j * k + p] * m[j * k + p];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return f64::INFINITY;
         }
         let d = d.sqrt();
