@@ -711,7 +711,7 @@ mod tests {
             format!(
                 "p.toml:{line}:2: unknown field `inertiaa`, expected one of `rig`, `envelope`, \
                  `joint_range`, `groups`, `friction`, `contact`, `inertia`, `paper`, \
-                 `compensation`, `capture`, `instrument`"
+                 `compensation`, `capture`, `instrument`, `plan`"
             )
         );
         let t: String = paper_text()
