@@ -74,6 +74,11 @@ fn flat_loss(c: Criterion, m: &mut [f64], k: usize) -> f64 {
         }
     }
     if c == Criterion::D {
+        // One logarithm of the product (the diagonal's sum of logs where it would leave f64's range).
+        let prod: f64 = (0..k).map(|j| m[j * k + j]).product();
+        if prod.is_normal() {
+            return -2.0 * prod.ln();
+        }
         return -2.0 * (0..k).map(|j| m[j * k + j].ln()).sum::<f64>();
     }
     // Column e of L⁻¹ by forward substitution (only rows ≥ e are nonzero).
