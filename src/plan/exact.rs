@@ -108,11 +108,15 @@ fn any_loss(c: Criterion, m: &[f64], k: usize, buf: &mut [f64]) -> f64 {
 
 /// The best single exchange of a design `counts` (candidate, count): the
 /// pose to remove, the candidate to add, and the loss after, if it improves.
+/// With `forced = Some(r)` only entry r is removed and the best swap is
+/// returned even if it does not improve; a candidate at `cap` is never added.
 fn best_exchange(
     infos: &Infos,
     counts: &[(usize, u32)],
     pool: &[usize],
     c: Criterion,
+    cap: u32,
+    forced: Option<usize>,
 ) -> Option<(usize, usize, f64)> {
     use rayon::prelude::*;
     let k = infos.k;
@@ -123,12 +127,13 @@ fn best_exchange(
     let best = counts
         .par_iter()
         .enumerate()
+        .filter(|(r, _)| forced.is_none_or(|f| f == *r))
         .map(|(r, &(i, _))| {
             let out: Vec<f64> = flat.iter().zip(infos.get(i)).map(|(a, b)| a - b).collect();
             let (mut trial, mut buf) = (vec![0.0; k * k], vec![0.0; k * k]);
             let mut best = (usize::MAX, f64::INFINITY);
             for &a in pool {
-                if a == i {
+                if a == i || counts.iter().any(|&(j, n)| j == a && n >= cap) {
                     continue;
                 }
                 for ((t, o), x) in trial.iter_mut().zip(&out).zip(infos.get(a)) {
@@ -145,7 +150,7 @@ fn best_exchange(
     // From a singular design (loss +∞) any finite loss improves.
     let improves =
         best.2.is_finite() && (now.is_infinite() || best.2 < now - 1e-12 * now.abs().max(1.0));
-    (improves && best.1 != usize::MAX).then_some(best)
+    ((improves || forced.is_some()) && best.1 != usize::MAX).then_some(best)
 }
 
 /// `Σ nᵢ Mᵢ` of a design of counts.
@@ -174,7 +179,9 @@ fn pool(infos: &Infos, w: &[f64], c: Criterion) -> Vec<usize> {
     }
 }
 
-/// Rounds weights `w` to `n` poses and improves them by exchange steps.
+/// Rounds weights `w` to `n` poses and improves them by exchange steps. No
+/// pose carries more than ⌈n / k⌉ of the n: the optima here are not unique,
+/// and a design on fewer than k distinct poses leans wholly on the model.
 pub fn round_and_exchange(
     infos: &Infos,
     w: &[f64],
@@ -184,8 +191,16 @@ pub fn round_and_exchange(
 ) -> Result<Vec<(usize, u32)>, PlanError> {
     let mut counts = efficient_rounding(w, n);
     let pool = pool(infos, w, c);
-    for _ in 0..s.exchange_steps {
-        let Some((r, add, _v)) = best_exchange(infos, &counts, &pool, c) else {
+    let cap = n.div_ceil(infos.k) as u32;
+    let mut steps = 0;
+    loop {
+        // First bring every pose down to the cap, then improve while steps remain.
+        let forced = counts.iter().position(|&(_, x)| x > cap);
+        if forced.is_none() && steps >= s.exchange_steps {
+            break;
+        }
+        steps += 1;
+        let Some((r, add, _)) = best_exchange(infos, &counts, &pool, c, cap, forced) else {
             break;
         };
         counts[r].1 -= 1;
