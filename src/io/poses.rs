@@ -126,14 +126,29 @@ pub fn read_poses(path: &Path, range: Option<&JointBox>) -> Result<Vec<JointAngl
     Ok(out)
 }
 
-/// A plan report as pretty JSON text.
+/// A plan report as pretty JSON text; [`read_plan_json`] reads it back.
+///
+/// ```
+/// use dockcal::plan::{plan, PaperTerms, PlanReport, PlanRequest, PlanSettings};
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let range = JointBox { psi: iv, theta: iv, phi: iv };
+/// let req = PlanRequest { poses: 6, ..PlanRequest::default() };
+/// let t = PaperTerms::at_zero();
+/// let p = plan(&t, &range, &req, &PlanSettings { candidate_spacing_deg: 5.0, ..Default::default() }).unwrap();
+/// let r = PlanReport::new(&p, &req, &t, &[]);
+/// let dir = tempfile::tempdir().unwrap();
+/// let f = dir.path().join("p.json");
+/// std::fs::write(&f, dockcal::io::poses::plan_json(&r)).unwrap();
+/// assert_eq!(dockcal::io::poses::read_plan_json(&f).unwrap(), r);
+/// ```
 pub fn plan_json(report: &PlanReport) -> String {
     let mut s = serde_json::to_string_pretty(report).expect("a plan report serialises");
     s.push('\n');
     s
 }
 
-/// Reads a plan's JSON back.
+/// Reads a plan's JSON back (see [`plan_json`]); a malformed one is `file:line:col`.
 pub fn read_plan_json(path: &Path) -> Result<PlanReport, IoError> {
     let text = read_text(path)?;
     serde_json::from_str(&text).map_err(|e| IoError::Syntax {

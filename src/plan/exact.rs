@@ -179,6 +179,19 @@ fn pool(infos: &Infos, w: &[f64], c: Criterion) -> Vec<usize> {
     }
 }
 
+/// ```
+/// use dockcal::plan::{candidates, exact, relaxed, Criterion, Infos, PaperTerms, PlanSettings};
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let (c, _) = candidates(&JointBox { psi: iv, theta: iv, phi: iv }, 5.0);
+/// let infos = Infos::new(&PaperTerms::at_zero(), &c, [1.0; 3]);
+/// let s = PlanSettings::default();
+/// let (w, _) = relaxed::solve(&infos, Criterion::A, &s).unwrap();
+/// let counts = exact::round_and_exchange(&infos, &w, 10, Criterion::A, &s).unwrap();
+/// assert_eq!(counts.iter().map(|&(_, n)| n).sum::<u32>(), 10);
+/// assert!(counts.iter().all(|&(_, n)| n <= 2)); // at most ⌈10 / 5⌉ per pose
+/// ```
+///
 /// Rounds weights `w` to `n` poses and improves them by exchange steps. No
 /// pose carries more than ⌈n / k⌉ of the n: the optima here are not unique,
 /// and a design on fewer than k distinct poses leans wholly on the model.

@@ -363,7 +363,7 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// Every row's commanded pose, in order (a stop's rows consecutive).
+    /// Every row's commanded pose, in order (a stop's rows consecutive); see [`plan`].
     pub fn rows(&self) -> Vec<JointAngles> {
         self.stops
             .iter()
@@ -371,7 +371,7 @@ impl Plan {
             .collect()
     }
 
-    /// The predicted standard deviation of every term (its unit).
+    /// The predicted standard deviation of every term (its unit); see [`plan`].
     pub fn sd(&self) -> Vec<f64> {
         (0..self.covariance.nrows())
             .map(|i| self.covariance[(i, i)].sqrt())
@@ -429,6 +429,13 @@ pub struct Infos {
 
 impl Infos {
     /// The information `Jᵀ Σ⁻¹ J` of one measurement at each pose.
+    ///
+    /// ```
+    /// use dockcal::plan::{Infos, PaperTerms};
+    /// let i = Infos::new(&PaperTerms::at_zero(), &[dockcal::model::JointAngles::default()], [1.0, 1.0, 2.0]);
+    /// // At the zero pose a φ bias moves the pitch only, measured with σ = 2″.
+    /// assert!((i.get(0)[4 * 5 + 4] - 0.25).abs() < 1e-12);
+    /// ```
     pub fn new(terms: &dyn DesignTerms, poses: &[JointAngles], noise_arcsec: [f64; 3]) -> Self {
         use rayon::prelude::*;
         let k = terms.names().len();
@@ -484,6 +491,14 @@ impl Infos {
 
 /// A criterion's loss at information `m` (smaller is better): −log det, tr M⁻¹
 /// or −λ_min; `None` when `m` is singular (for D and A).
+///
+/// ```
+/// use dockcal::plan::{loss, Criterion};
+/// let m = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 4.0]));
+/// assert!((loss(Criterion::D, &m).unwrap() + 8f64.ln()).abs() < 1e-12);
+/// assert!((loss(Criterion::A, &m).unwrap() - 0.75).abs() < 1e-12);
+/// assert!((loss(Criterion::E, &m).unwrap() + 2.0).abs() < 1e-12);
+/// ```
 pub fn loss(c: Criterion, m: &DMatrix<f64>) -> Option<f64> {
     match c {
         Criterion::D => {
@@ -499,6 +514,11 @@ pub fn loss(c: Criterion, m: &DMatrix<f64>) -> Option<f64> {
 }
 
 /// The smallest eigenvalue of a symmetric matrix.
+///
+/// ```
+/// let m = nalgebra::DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 2.0]);
+/// assert!((dockcal::plan::min_eigenvalue(&m) - 1.0).abs() < 1e-12);
+/// ```
 pub fn min_eigenvalue(m: &DMatrix<f64>) -> f64 {
     SymmetricEigen::new(m.clone())
         .eigenvalues
@@ -551,6 +571,13 @@ pub fn predicted_covariance(
 }
 
 /// Pairs of terms whose predicted |correlation| exceeds `threshold`: (i, j, ρ).
+///
+/// ```
+/// let c = nalgebra::DMatrix::from_row_slice(2, 2, &[4.0, -3.8, -3.8, 4.0]);
+/// let p = dockcal::plan::correlated_pairs(&c, 0.9);
+/// assert_eq!((p[0].0, p[0].1), (0, 1));
+/// assert!((p[0].2 + 0.95).abs() < 1e-12);
+/// ```
 pub fn correlated_pairs(cov: &DMatrix<f64>, threshold: f64) -> Vec<(usize, usize, f64)> {
     let k = cov.nrows();
     let mut out = Vec::new();
@@ -781,6 +808,18 @@ pub struct Comparison {
 
 impl PlanReport {
     /// The report of a plan, with comparison designs `(name, poses)` measured `repeats` times each.
+    ///
+    /// ```
+    /// use dockcal::plan::{plan, PaperTerms, PlanReport, PlanRequest, PlanSettings};
+    /// use dockcal::rig::{Interval, JointBox};
+    /// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+    /// let range = JointBox { psi: iv, theta: iv, phi: iv };
+    /// let req = PlanRequest { poses: 6, ..PlanRequest::default() };
+    /// let t = PaperTerms::at_zero();
+    /// let p = plan(&t, &range, &req, &PlanSettings { candidate_spacing_deg: 5.0, ..Default::default() }).unwrap();
+    /// let r = PlanReport::new(&p, &req, &t, &[("grid".into(), dockcal::plan::grid_poses(&range, 6))]);
+    /// assert_eq!((r.rows, r.predicted.len(), r.comparisons[0].rows), (6, 5, 6));
+    /// ```
     pub fn new(
         p: &Plan,
         req: &PlanRequest,

@@ -179,6 +179,17 @@ pub(crate) fn certify(
 
 /// Solves the relaxed D or A design to `max gᵢ ≤ t (1 + ε)`; returns the weights over
 /// every candidate (summing to 1) and the summary.
+///
+/// ```
+/// use dockcal::plan::{candidates, relaxed, Criterion, Infos, PaperTerms, PlanSettings};
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let (c, _) = candidates(&JointBox { psi: iv, theta: iv, phi: iv }, 5.0);
+/// let infos = Infos::new(&PaperTerms::at_zero(), &c, [1.0; 3]);
+/// let (w, s) = relaxed::solve(&infos, Criterion::D, &PlanSettings::default()).unwrap();
+/// assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+/// assert!(s.efficiency_bound.unwrap() >= 1.0 / (1.0 + 1e-4));
+/// ```
 pub fn solve(
     infos: &Infos,
     c: Criterion,

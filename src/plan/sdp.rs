@@ -157,6 +157,16 @@ fn program(infos: &Infos, c: Criterion) -> Program {
 /// Solves the relaxed design for criterion `c` with Clarabel; the weights are
 /// clipped at 0 and renormalised, and the D and A designs certified by the
 /// equivalence theorem as the multiplicative algorithm's are.
+///
+/// ```
+/// use dockcal::plan::{candidates, sdp, Criterion, Infos, PaperTerms};
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let (c, _) = candidates(&JointBox { psi: iv, theta: iv, phi: iv }, 5.0);
+/// let infos = Infos::new(&PaperTerms::at_zero(), &c, [1.0; 3]);
+/// let (_, s) = sdp::solve(&infos, Criterion::E).unwrap();
+/// assert_eq!(s.solver_status.as_deref(), Some("Solved"));
+/// ```
 pub fn solve(infos: &Infos, c: Criterion) -> Result<(Vec<f64>, RelaxedSummary), PlanError> {
     let n = infos.len();
     let p = program(infos, c);

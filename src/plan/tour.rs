@@ -21,6 +21,12 @@ pub fn move_time(a: &JointAngles, b: &JointAngles, speed: f64) -> f64 {
 }
 
 /// The travel time (s) of visiting `poses` in order.
+///
+/// ```
+/// use dockcal::model::JointAngles;
+/// let p = [JointAngles::from_deg(0.0, 0.0, 0.0), JointAngles::from_deg(2.0, 0.0, 0.0), JointAngles::from_deg(2.0, 3.0, 0.0)];
+/// assert!((dockcal::plan::tour::path_time(&p, 1f64.to_radians()) - 5.0).abs() < 1e-9);
+/// ```
 pub fn path_time(poses: &[JointAngles], speed: f64) -> f64 {
     poses
         .windows(2)
@@ -30,6 +36,13 @@ pub fn path_time(poses: &[JointAngles], speed: f64) -> f64 {
 
 /// An order of `poses` (indices) by nearest neighbour then 2-opt, and the
 /// nearest-neighbour order's travel time (s) before 2-opt.
+///
+/// ```
+/// use dockcal::model::JointAngles;
+/// let p: Vec<_> = [5.0, 1.0, 3.0, 0.0].iter().map(|&x| JointAngles::from_deg(x, 0.0, 0.0)).collect();
+/// let (order, _) = dockcal::plan::tour::order(&p, 1f64.to_radians());
+/// assert_eq!(order, vec![3, 1, 2, 0]);
+/// ```
 pub fn order(poses: &[JointAngles], speed: f64) -> (Vec<usize>, f64) {
     let n = poses.len();
     if n == 0 {
