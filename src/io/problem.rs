@@ -15,6 +15,7 @@
 use super::{line_col, IoError};
 use crate::compensate::CompensationSettings;
 use crate::dynamics::CaptureSettings;
+use crate::plan::PlanSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -40,6 +41,7 @@ struct RawProblem {
     compensation: Option<Spanned<CompensationSettings>>,
     capture: Option<Spanned<CaptureSettings>>,
     instrument: Option<RawInstrument>,
+    plan: Option<Spanned<PlanSettings>>,
 }
 
 #[derive(Deserialize)]
@@ -146,6 +148,8 @@ pub struct Problem {
     pub notes: Vec<String>,
     /// What the desired attitude is referred to (`[rig] reference`, `"rig"` where absent).
     pub reference: crate::terms::Reference,
+    /// Planner settings (`[plan]`; defaults where absent).
+    pub plan: PlanSettings,
 }
 
 struct Checker<'a> {
@@ -661,6 +665,7 @@ impl Problem {
         let capture = c.section("capture", &raw.capture, |v| v.validate())?;
         let instrument_noise = c.instrument(&raw.instrument)?;
         let reference = c.reference(&raw.rig)?;
+        let plan = c.section("plan", &raw.plan, |v| v.validate())?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut notes = Vec::new();
         let mut table =
@@ -677,6 +682,7 @@ impl Problem {
             instrument_noise,
             notes,
             reference,
+            plan,
         })
     }
 }
@@ -838,7 +844,7 @@ mod tests {
             format!(
                 "p.toml:{line}:2: unknown field `inertiaa`, expected one of `rig`, `envelope`, \
                  `joint_range`, `groups`, `friction`, `contact`, `inertia`, `paper`, \
-                 `compensation`, `capture`, `instrument`"
+                 `compensation`, `capture`, `instrument`, `plan`"
             )
         );
         let t: String = paper_text()

@@ -6,6 +6,7 @@ mod calibrate;
 mod compensate;
 mod dynamics;
 mod errors;
+mod plan;
 mod report;
 mod run;
 mod simulate;
@@ -84,6 +85,8 @@ enum Command {
     Dynamics(dynamics::Args),
     /// Write the HTML report of an output folder (DIR/report.html).
     Report(report::Args),
+    /// Plan the poses that calibrate the rig best (optimal experimental design), ordered for rig time.
+    Plan(plan::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -231,6 +234,15 @@ fn exit_code(e: &anyhow::Error) -> u8 {
                 _ => return EXIT_BAD_INPUT,
             }
         }
+        if let Some(c) = cause.downcast_ref::<dockcal::plan::PlanError>() {
+            use dockcal::plan::PlanError;
+            return match c {
+                PlanError::Solver { .. }
+                | PlanError::SolverSetup(_)
+                | PlanError::NotConverged { .. } => 1,
+                _ => EXIT_BAD_INPUT,
+            };
+        }
         if let Some(o) = cause.downcast_ref::<dockcal::io::output::OutputError>() {
             return if o.is_bad_input() { EXIT_BAD_INPUT } else { 1 };
         }
@@ -271,6 +283,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Dynamics(a) => dynamics::run(a),
         Command::Report(a) => report::run(a).map(|()| 0),
+        Command::Plan(a) => plan::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

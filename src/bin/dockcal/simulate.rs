@@ -29,6 +29,10 @@ pub struct Args {
     /// Which poses the log visits.
     #[arg(long, value_enum, default_value = "grid")]
     poses: Poses,
+    /// Visit the poses of a poses file instead (`dockcal plan`'s POSES.csv:
+    /// psi_cmd_deg,theta_cmd_deg,phi_cmd_deg, each inside the joint range).
+    #[arg(long, conflicts_with_all = ["poses", "grid_points", "random_poses"])]
+    poses_file: Option<PathBuf>,
     /// Points per axis of the grid.
     #[arg(long, default_value_t = 11)]
     grid_points: usize,
@@ -91,11 +95,24 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(t) = &a.table {
         inputs.extend([t.clone(), t.with_extension("json"), t.with_extension("h")]);
     }
+    inputs.extend(a.poses_file.clone());
     let refs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
     let mut set = crate::outputs(&refs, &[&truth_path(&a), &a.out])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
-    let (spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    let listed = match &a.poses_file {
+        Some(p) => Some(dockcal::io::poses::read_poses(
+            p,
+            Some(&problem.rig.joint_range),
+        )?),
+        None => None,
+    };
+    let (mut spec, noise) = spec(&a, &problem).map_err(|e| crate::usage(format!("{e:#}")))?;
+    if let Some(l) = listed {
+        spec.poses = PoseSet::Listed {
+            poses: l.iter().map(|p| p.to_array()).collect(),
+        };
+    }
     let table = a.table.as_deref().map(applied_table).transpose()?;
     let t = spec.truth.to_arcsec();
     write(&a, &spec, noise, t, &problem, table.as_ref(), set)
