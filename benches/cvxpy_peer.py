@@ -34,6 +34,8 @@ if sys.prefix != VENV:
     py = os.path.join(VENV, "bin", "python")
     if not os.path.exists(py):
         subprocess.check_call([sys.executable, "-m", "venv", VENV])
+    # The venv is shared with scipy_peer.py: install what this script needs if missing.
+    if subprocess.call([py, "-c", "import cvxpy, clarabel, numpy, scipy"], stderr=subprocess.DEVNULL) != 0:
         subprocess.check_call([py, "-m", "pip", "install", "-q", "cvxpy", "clarabel", "numpy", "scipy"])
     os.execv(py, [py] + sys.argv)
 

@@ -25,6 +25,8 @@ def ensure_venv():
     if sys.executable != py:
         if not os.path.exists(py):
             subprocess.check_call([sys.executable, "-m", "venv", VENV])
+        # The venv is shared with cvxpy_peer.py: install what this script needs if missing.
+        if subprocess.call([py, "-c", "import numpy, scipy"], stderr=subprocess.DEVNULL) != 0:
             subprocess.check_call([py, "-m", "pip", "install", "-q", "numpy", "scipy"])
         os.execv(py, [py] + sys.argv)
 
