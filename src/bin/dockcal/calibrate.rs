@@ -255,6 +255,7 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
     let settings = fa
         .settings(ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
+    let reading = crate::spinner("reading the log");
     let log_data = read_log_rows(
         log,
         LogOptions {
@@ -262,7 +263,9 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
             force_units: fa.force_units,
             memory_limit: None,
         },
-    )?;
+    );
+    reading.finish_and_clear();
+    let log_data = log_data?;
     for w in &log_data.warnings {
         eprintln!("warning: {w}");
     }
