@@ -33,10 +33,15 @@
 //! ```
 
 pub mod exact;
+pub mod library;
 pub mod relaxed;
 #[cfg(feature = "sdp")]
 pub mod sdp;
+pub mod separate;
 pub mod tour;
+
+pub use library::LibraryTerms;
+pub use separate::Inseparable;
 
 use crate::model::{JointAngles, ModelKind, RigParams, PARAM_NAMES};
 use crate::rig::JointBox;
@@ -188,7 +193,7 @@ pub enum PlanError {
     #[error("{0} candidates: more than 2000000 (raise [plan] candidate_spacing_deg)")]
     TooManyCandidates(usize),
     /// The joint range's candidates cannot determine the terms.
-    #[error("the joint range cannot determine the terms {0} (no design has a nonsingular information matrix)")]
+    #[error("the joint range cannot determine the terms: a flat direction of the information mixes {0} (no design over this range separates them; widen the range or drop a family with --terms)")]
     Unidentifiable(String),
     /// A formulation needs the `sdp` feature.
     #[error("{0} needs Clarabel's PSD cone: build with `--features sdp` (a system OpenBLAS/LAPACK: Debian libopenblas-dev libgfortran-12-dev)")]
@@ -354,6 +359,12 @@ pub struct Plan {
     pub stops: Vec<Stop>,
     /// The predicted covariance of the terms from every row of the plan (units²).
     pub covariance: DMatrix<f64>,
+    /// The relaxed optimum's covariance for as many rows (units²).
+    pub relaxed_covariance: DMatrix<f64>,
+    /// The covariance with every candidate measured once (units²).
+    pub candidates_covariance: DMatrix<f64>,
+    /// The pairs the joint range cannot separate ([`separate::inseparable`]).
+    pub inseparable: Vec<Inseparable>,
     /// Joint travel between the stops (s).
     pub travel_s: f64,
     /// Travel, settling and measuring (s).
@@ -655,9 +666,14 @@ pub fn plan(
     }
     let infos = Infos::new(terms, &cands, req.noise_arcsec);
     let uniform = vec![1.0; cands.len()];
-    if infos.sum(uniform.iter().enumerate()).cholesky().is_none() {
-        return Err(PlanError::Unidentifiable(names.join(", ")));
+    let m_all = infos.sum(uniform.iter().enumerate());
+    if let Some(flat) = separate::flat_direction(&names, &m_all) {
+        return Err(PlanError::Unidentifiable(flat.join(", ")));
     }
+    let candidates_covariance = m_all
+        .cholesky()
+        .ok_or_else(|| PlanError::Unidentifiable(names.join(", ")))?
+        .inverse();
     let (w, relaxed) = solve_relaxed(&infos, req, s)?;
     let counts = exact::round_and_exchange(&infos, &w, req.poses, req.criterion, s)?;
     let m_relaxed = infos.sum(w.iter().enumerate());
@@ -691,7 +707,22 @@ pub fn plan(
         .collect();
     let covariance = predicted_covariance(terms, &all, req.noise_arcsec)
         .ok_or(PlanError::SingularDesign(req.poses))?;
+    let relaxed_covariance = m_relaxed
+        .cholesky()
+        .ok_or(PlanError::SingularDesign(req.poses))?
+        .inverse()
+        / all.len() as f64;
+    let inseparable = separate::inseparable(
+        &names,
+        &covariance,
+        &relaxed_covariance,
+        &candidates_covariance,
+        range,
+    );
     Ok(Plan {
+        relaxed_covariance,
+        candidates_covariance,
+        inseparable,
         criterion: req.criterion,
         terms: names,
         units: terms.units(),
@@ -760,6 +791,10 @@ pub struct PlanReport {
     pub predicted: Vec<TermSd>,
     /// Pairs of terms whose predicted |correlation| exceeds 0.9.
     pub correlations_above_0_9: Vec<Correlation>,
+    /// The pairs the joint range cannot separate (|ρ| > 0.95 in the plan, the
+    /// relaxed optimum and with every candidate), each with a reason.
+    #[serde(default)]
+    pub inseparable: Vec<Inseparable>,
     /// The same terms' sd from comparison designs (an N-pose grid, the paper's groups).
     pub comparisons: Vec<Comparison>,
     /// Joint travel between stops (s).
@@ -873,6 +908,7 @@ impl PlanReport {
                     rho,
                 })
                 .collect(),
+            inseparable: p.inseparable.clone(),
             comparisons,
             travel_time_s: p.travel_s,
             travel_time_before_2opt_s: p.travel_before_2opt_s,

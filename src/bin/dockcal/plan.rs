@@ -3,14 +3,12 @@
 use anyhow::Result;
 use dockcal::io::poses::{plan_json, poses_csv};
 use dockcal::io::Problem;
-use dockcal::model::{rad_to_arcsec, JointAngles, ModelKind};
+use dockcal::model::{rad_to_arcsec, JointAngles};
 use dockcal::plan::{
-    grid_poses, plan, Criterion, DesignTerms, Method, PaperTerms, Plan, PlanReport, PlanRequest,
+    grid_poses, plan, Criterion, DesignTerms, LibraryTerms, Method, Plan, PlanReport, PlanRequest,
 };
+use dockcal::terms::{TermSet, TermValues};
 use std::path::PathBuf;
-
-/// The term families the term library knows; the planner designs for `paper` only yet.
-const PENDING_FAMILIES: [&str; 3] = ["mount", "target", "scale"];
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -20,8 +18,9 @@ pub struct Args {
     /// Design poses N (at least the number of terms).
     #[arg(long, default_value_t = 24)]
     poses: usize,
-    /// Term families to design for, comma-separated (this build: paper).
-    #[arg(long, default_value = "paper", value_delimiter = ',')]
+    /// Term families to design for, comma-separated (paper, mount, target, scale), or
+    /// `auto`: every family `run --terms auto` may add.
+    #[arg(long, default_value = "auto", value_delimiter = ',')]
     terms: Vec<String>,
     /// The criterion: d (log det), a (trace of the inverse), e (smallest eigenvalue; feature `sdp`).
     #[arg(long, default_value = "d")]
@@ -47,30 +46,16 @@ pub struct Args {
     json_out: Option<PathBuf>,
 }
 
-/// The terms `--terms` names, or why not.
-fn terms(a: &Args, prior: dockcal::RigParams) -> Result<PaperTerms> {
-    let mut paper = false;
-    for t in &a.terms {
-        match t.trim() {
-            "paper" => paper = true,
-            f if PENDING_FAMILIES.contains(&f) => {
-                return Err(crate::usage(format!(
-                    "--terms {f}: the term family `{f}` is not available in this build of the planner yet (available: paper)"
-                )))
-            }
-            f => {
-                return Err(crate::usage(format!(
-                    "--terms `{f}`: unknown term family (expected paper, mount, target or scale)"
-                )))
-            }
-        }
+/// The families `--terms` names (`auto`: every family `run --terms auto` may add), or why not.
+fn term_set(a: &Args) -> Result<(TermSet, bool)> {
+    let given = a.terms.join(",");
+    if given.trim() == "auto" {
+        return Ok((TermSet::all(), true));
     }
-    if !paper {
-        return Err(crate::usage("--terms: name at least one family (paper)"));
-    }
-    Ok(PaperTerms {
-        prior,
-        model: ModelKind::Exact,
+    given.parse::<TermSet>().map(|s| (s, false)).map_err(|e| {
+        crate::usage(format!(
+            "{e} (expected paper, mount, target, scale or auto)"
+        ))
     })
 }
 
@@ -84,13 +69,22 @@ pub fn run(a: Args) -> Result<u8> {
     let mut set = crate::outputs(&inputs, &[&a.out, &json_path])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
+    let (families, auto) = term_set(&a)?;
     let prior = match &a.prior {
         Some(p) => crate::compensate::read_calibration(p)?
             .parameters
-            .rig_params(),
-        None => dockcal::RigParams::ideal(),
+            .term_values(),
+        None => TermValues::default(),
     };
-    let terms = terms(&a, prior)?;
+    let terms = LibraryTerms {
+        set: families,
+        prior,
+    };
+    if auto {
+        println!("terms: designing for {families} (--terms auto: every family `run --terms auto` may fit; name fewer with --terms)");
+    } else {
+        println!("terms: designing for {families}");
+    }
     let noise_arcsec = problem
         .instrument_noise
         .map(|n| n.map(rad_to_arcsec))
@@ -209,6 +203,15 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         for c in &r.correlations_above_0_9 {
             println!("predicted correlation {} / {}: {:+.3}", c.a, c.b, c.rho);
         }
+    }
+    if r.inseparable.is_empty() {
+        println!("pairs the joint range cannot separate (|rho| > 0.95 in every design): none");
+    }
+    for x in &r.inseparable {
+        println!(
+            "cannot separate {} / {}: rho {:+.3} here, {:+.3} in the relaxed optimum, {:+.3} with every candidate: {}",
+            x.a, x.b, x.rho, x.rho_relaxed, x.rho_all_candidates, x.reason
+        );
     }
     println!(
         "rig time: {:.0} s travel (nearest neighbour {:.0} s before 2-opt), {:.0} s in all with settling and measuring ({:.2} h)",
