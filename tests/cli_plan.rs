@@ -22,6 +22,8 @@ fn plan_writes_poses_and_json_that_read_back_and_simulate() {
             &pr,
             "--poses",
             "10",
+            "--terms",
+            "paper",
             "--check-poses",
             "3",
             "--repeats",
@@ -129,18 +131,18 @@ fn bad_requests_exit_2_and_write_nothing() {
     let pr = problem_path();
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
         (
-            vec!["--poses", "4"],
+            vec!["--poses", "4", "--terms", "paper"],
             vec!["4 poses cannot determine 5 terms"],
         ),
         (
-            vec!["--terms", "paper,mount"],
-            vec!["not available in this build of the planner yet"],
+            vec!["--poses", "9", "--terms", "paper,mount,scale"],
+            vec!["9 poses cannot determine 10 terms"],
         ),
         (
-            vec!["--terms", "scale"],
-            vec!["`scale` is not available in this build of the planner yet"],
+            vec!["--poses", "11"],
+            vec!["11 poses cannot determine 12 terms"],
         ),
-        (vec!["--terms", "wobble"], vec!["unknown term family"]),
+        (vec!["--terms", "wobble"], vec!["--terms", "wobble"]),
         (vec!["--repeats", "0"], vec!["repeats must be at least 1"]),
         (vec!["--prior", "missing.json"], vec!["missing.json"]),
     ];
@@ -250,5 +252,106 @@ fn a_pose_outside_the_joint_range_is_refused_with_line_and_column() {
         2,
         &["p.csv:3:5", "`phi_cmd_deg`", "outside the joint range"],
         &out,
+    );
+}
+
+/// The default designs for every family `run --terms auto` may fit, says so,
+/// and names the pairs the joint range cannot separate, in the JSON too.
+#[test]
+fn the_default_designs_for_every_family_and_names_inseparable_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let pr = problem_path();
+    let o = dockcal(d, &["plan", "--problem", &pr, "--out", "p.csv"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("designing for paper,mount,target,scale (--terms auto"),
+        "{out}"
+    );
+    for needle in ["scale_phi_ppm", "target_z_arcsec", "cannot separate"] {
+        assert!(out.contains(needle), "stdout lacks {needle:?}: {out}");
+    }
+    let rep = read_plan_json(&d.join("p.json")).unwrap();
+    assert_eq!(rep.predicted.len(), 12);
+    let ppm: Vec<&str> = rep
+        .predicted
+        .iter()
+        .filter(|t| t.unit == "ppm")
+        .map(|t| t.term.as_str())
+        .collect();
+    assert_eq!(ppm, ["scale_psi", "scale_theta", "scale_phi"]);
+    assert!(!rep.inseparable.is_empty());
+    for x in &rep.inseparable {
+        assert!(x.rho.abs() > 0.95 && x.rho_all_candidates.abs() > 0.95);
+        assert!(x.reason.contains(&x.a) && x.reason.contains(&x.b), "{x:?}");
+        let c = rep
+            .correlations_above_0_9
+            .iter()
+            .find(|c| c.a == x.a && c.b == x.b)
+            .expect("an inseparable pair is among the correlations above 0.9");
+        assert_eq!(c.rho, x.rho);
+    }
+    // The JSON text round-trips through serde unchanged.
+    let text = std::fs::read_to_string(d.join("p.json")).unwrap();
+    let again = dockcal::io::poses::plan_json(&rep);
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&text).unwrap(),
+        serde_json::from_str::<serde_json::Value>(&again).unwrap()
+    );
+}
+
+/// A prior with extra terms is read and linearised at (its term values change the design's Jacobian).
+#[test]
+fn a_prior_with_extra_terms_is_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let pr = problem_path();
+    let o = dockcal(
+        d,
+        &[
+            "simulate",
+            "--problem",
+            &pr,
+            "--phi-levels",
+            "3",
+            "--out",
+            "log.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(
+        d,
+        &[
+            "calibrate",
+            "log.csv",
+            "--problem",
+            &pr,
+            "--terms",
+            "paper,scale",
+            "--out",
+            "cal.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(
+        d,
+        &[
+            "plan",
+            "--problem",
+            &pr,
+            "--terms",
+            "paper,scale",
+            "--prior",
+            "cal.json",
+            "--out",
+            "p.csv",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("designing for paper,scale"),
+        "{}",
+        stdout(&o)
     );
 }
