@@ -556,3 +556,217 @@ fn clarabel_plans_meet_the_target() {
         assert!(sd[0].max(sd[1]) <= 0.65 * paper_worst, "{c}: {sd:?}");
     }
 }
+
+// ---- The term library: paper, mount, scale ----
+
+use dockcal::plan::LibraryTerms;
+use dockcal::terms::{measured_attitude, Term, TermChoice, TermSet, TermValues};
+
+fn pms() -> TermSet {
+    "paper,mount,scale".parse().unwrap()
+}
+
+/// ∂(attitude, arcsec)/∂(term, its unit) at zero errors by central differences of `measured_attitude`.
+fn fd_library_jacobian(set: TermSet, pose: &JointAngles) -> Vec<[f64; 3]> {
+    let h = 1e-6;
+    set.terms()
+        .iter()
+        .map(|&t| {
+            let (mut up, mut dn) = (TermValues::default(), TermValues::default());
+            up.set(t, h);
+            dn.set(t, -h);
+            let a = measured_attitude(&up, pose).to_array();
+            let b = measured_attitude(&dn, pose).to_array();
+            // h of the term in its unit: arcsec of an angle, ppm of a scale.
+            let h_unit = t.to_unit(h);
+            [0, 1, 2].map(|r| rad_to_arcsec(a[r] - b[r]) / (2.0 * h_unit))
+        })
+        .collect()
+}
+
+fn fd_library_information(set: TermSet, poses: &[JointAngles], noise: [f64; 3]) -> DMatrix<f64> {
+    let k = set.terms().len();
+    let mut m = DMatrix::zeros(k, k);
+    for p in poses {
+        let j = fd_library_jacobian(set, p);
+        for a in 0..k {
+            for b in 0..k {
+                m[(a, b)] += (0..3)
+                    .map(|r| j[a][r] * j[b][r] / (noise[r] * noise[r]))
+                    .sum::<f64>();
+            }
+        }
+    }
+    m
+}
+
+fn rho(c: &DMatrix<f64>, i: usize, j: usize) -> f64 {
+    c[(i, j)] / (c[(i, i)] * c[(j, j)]).sqrt()
+}
+
+fn pms_plan(pr: &Problem) -> dockcal::plan::Plan {
+    let req = PlanRequest {
+        poses: 24,
+        noise_arcsec: noise(pr),
+        method: Method::Multiplicative,
+        ..Default::default()
+    };
+    plan(
+        &LibraryTerms::at_zero(pms()),
+        &pr.rig.joint_range,
+        &req,
+        &pr.plan,
+    )
+    .unwrap()
+}
+
+/// The planned covariance of paper, mount and scale terms is the inverse of the
+/// information from a finite-difference Jacobian of `measured_attitude` at the planned rows.
+#[test]
+fn extended_covariance_matches_finite_differences() {
+    let pr = problem();
+    let p = pms_plan(&pr);
+    assert_eq!(p.terms.len(), 10);
+    assert_eq!(p.units[9], "ppm");
+    let fd = fd_library_information(pms(), &p.rows(), noise(&pr))
+        .try_inverse()
+        .unwrap();
+    for a in 0..10 {
+        for b in 0..10 {
+            let scale = (fd[(a, a)] * fd[(b, b)]).sqrt();
+            assert!(
+                (p.covariance[(a, b)] - fd[(a, b)]).abs() < 1e-5 * scale,
+                "{} / {}: {} vs {}",
+                p.terms[a],
+                p.terms[b],
+                p.covariance[(a, b)],
+                fd[(a, b)]
+            );
+        }
+    }
+}
+
+/// No pair has |ρ| > 0.95 in the plan unless the joint range cannot separate
+/// it: every such pair is reported, with |ρ| > 0.95 also when every candidate
+/// is measured (computed here from finite differences), and a reason.
+#[test]
+fn pairs_above_0_95_are_only_those_the_range_cannot_separate() {
+    let pr = problem();
+    let p = pms_plan(&pr);
+    let (cands, _) = candidates(&pr.rig.joint_range, pr.plan.candidate_spacing_deg);
+    let all = fd_library_information(pms(), &cands, noise(&pr))
+        .try_inverse()
+        .unwrap();
+    let mut reported: Vec<(String, String)> = Vec::new();
+    for x in &p.inseparable {
+        let (i, j) = (
+            p.terms.iter().position(|t| *t == x.a).unwrap(),
+            p.terms.iter().position(|t| *t == x.b).unwrap(),
+        );
+        assert!(
+            rho(&all, i, j).abs() > 0.95,
+            "{} / {} reported inseparable, but rho = {} over every candidate",
+            x.a,
+            x.b,
+            rho(&all, i, j)
+        );
+        assert!(x.reason.contains(&x.a) && x.reason.contains(&x.b));
+        reported.push((x.a.clone(), x.b.clone()));
+    }
+    for i in 0..10 {
+        for j in i + 1..10 {
+            let r = rho(&p.covariance, i, j);
+            if r.abs() > 0.95 {
+                assert!(
+                    reported.contains(&(p.terms[i].clone(), p.terms[j].clone())),
+                    "{} / {}: rho {r} in the plan, not reported as inseparable",
+                    p.terms[i],
+                    p.terms[j]
+                );
+            }
+        }
+    }
+    // The two the chain's structure predicts: a mount tilt and the joint zero
+    // error about the same axis, with only φ (and ψ) turns between them.
+    for pair in [("bias_psi", "mount_y"), ("bias_theta", "mount_x")] {
+        assert!(
+            reported.contains(&(pair.0.to_string(), pair.1.to_string())),
+            "{pair:?} not reported: {reported:?}"
+        );
+    }
+    eprintln!("inseparable: {reported:?}");
+}
+
+/// A joint range with φ fixed at 0 cannot separate the φ joint's scale error
+/// from anything (it acts as zero): the plan is refused and names it.
+#[test]
+fn a_flat_direction_is_refused_naming_the_terms() {
+    let pr = problem();
+    let mut range = pr.rig.joint_range;
+    range.phi.lo = 0.0;
+    range.phi.hi = 0.0;
+    let req = PlanRequest {
+        poses: 24,
+        method: Method::Multiplicative,
+        ..Default::default()
+    };
+    let e = plan(&LibraryTerms::at_zero(pms()), &range, &req, &pr.plan).unwrap_err();
+    match &e {
+        PlanError::Unidentifiable(s) => assert!(s.contains("scale_phi"), "{e}"),
+        _ => panic!("{e}"),
+    }
+}
+
+/// 500 simulated logs at the planned poses of paper, mount and scale terms,
+/// each fitted by the calibrate stage over the same terms: the empirical sd of
+/// every term lies within 10 % of the predicted.
+#[test]
+#[ignore = "about 20 s or more on the loaded 2-core machine; run with --ignored (README)"]
+fn monte_carlo_extended_sd_matches_the_prediction() {
+    let pr = problem();
+    let noise = noise(&pr);
+    let p = pms_plan(&pr);
+    let poses: Vec<[f64; 3]> = p.rows().iter().map(|r| r.to_array()).collect();
+    let settings = CalibrationSettings {
+        instrument_noise: Some(noise.map(arcsec_to_rad)),
+        terms: TermChoice::Set(pms()),
+        ..Default::default()
+    };
+    let terms: Vec<Term> = pms().terms();
+    let runs = 500;
+    let mut est: Vec<Vec<f64>> = vec![Vec::new(); terms.len()];
+    for seed in 0..runs as u64 {
+        let spec = SimulationSpec {
+            poses: PoseSet::Listed {
+                poses: poses.clone(),
+            },
+            noise: noise.map(arcsec_to_rad),
+            seed: 5000 + seed,
+            ..Default::default()
+        };
+        let log = simulate(&spec, &pr.rig.envelope).unwrap();
+        let rep = calibrate(&log.rows, &settings).unwrap();
+        let v = rep.parameters.term_values();
+        for (k, t) in terms.iter().enumerate() {
+            est[k].push(t.to_unit(v.get(*t)));
+        }
+    }
+    let predicted = p.sd();
+    for k in 0..terms.len() {
+        let mean = est[k].iter().sum::<f64>() / runs as f64;
+        let sd =
+            (est[k].iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (runs - 1) as f64).sqrt();
+        eprintln!(
+            "{}: empirical sd {sd:.4}, predicted {:.4}, ratio {:.3}",
+            p.terms[k],
+            predicted[k],
+            sd / predicted[k]
+        );
+        assert!(
+            (sd / predicted[k] - 1.0).abs() <= 0.10,
+            "{}: empirical {sd} vs predicted {}",
+            p.terms[k],
+            predicted[k]
+        );
+    }
+}
