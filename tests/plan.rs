@@ -721,7 +721,6 @@ fn a_flat_direction_is_refused_naming_the_terms() {
 /// each fitted by the calibrate stage over the same terms: the empirical sd of
 /// every term lies within 10 % of the predicted.
 #[test]
-#[ignore = "about 20 s or more on the loaded 2-core machine; run with --ignored (README)"]
 fn monte_carlo_extended_sd_matches_the_prediction() {
     let pr = problem();
     let noise = noise(&pr);
