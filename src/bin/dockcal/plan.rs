@@ -205,7 +205,7 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         }
     }
     if r.inseparable.is_empty() {
-        println!("pairs the joint range cannot separate (|rho| > 0.95 in every design): none");
+        println!("pairs the joint range cannot separate (|rho| > 0.95 here, in the relaxed optimum and with every candidate): none");
     }
     for x in &r.inseparable {
         println!(
