@@ -40,6 +40,12 @@ impl LibraryTerms {
     }
 
     /// The active terms, in column order.
+    ///
+    /// ```
+    /// use dockcal::terms::Term;
+    /// let t = dockcal::plan::LibraryTerms::at_zero("scale".parse().unwrap());
+    /// assert_eq!(t.terms()[5], Term::ScalePsi);
+    /// ```
     pub fn terms(&self) -> Vec<Term> {
         self.set.terms()
     }

@@ -647,6 +647,27 @@ fn solve_relaxed(
     relaxed::solve(infos, req.criterion, s)
 }
 
+/// Every candidate's information, and the covariance with every candidate
+/// measured once; a flat direction there is refused naming its terms.
+fn candidate_infos(
+    terms: &dyn DesignTerms,
+    cands: &[JointAngles],
+    req: &PlanRequest,
+    names: &[String],
+) -> Result<(Infos, DMatrix<f64>), PlanError> {
+    let infos = Infos::new(terms, cands, req.noise_arcsec);
+    let uniform = vec![1.0; cands.len()];
+    let m_all = infos.sum(uniform.iter().enumerate());
+    if let Some(flat) = separate::flat_direction(names, &m_all) {
+        return Err(PlanError::Unidentifiable(flat.join(", ")));
+    }
+    let cov = m_all
+        .cholesky()
+        .ok_or_else(|| PlanError::Unidentifiable(names.join(", ")))?
+        .inverse();
+    Ok((infos, cov))
+}
+
 /// Plans `req.poses` poses (plus check poses, times repeats) over `range` for `terms`.
 ///
 /// The N design poses come from the relaxed optimum, rounded and improved by
@@ -664,16 +685,7 @@ pub fn plan(
     if cands.len() > 2_000_000 {
         return Err(PlanError::TooManyCandidates(cands.len()));
     }
-    let infos = Infos::new(terms, &cands, req.noise_arcsec);
-    let uniform = vec![1.0; cands.len()];
-    let m_all = infos.sum(uniform.iter().enumerate());
-    if let Some(flat) = separate::flat_direction(&names, &m_all) {
-        return Err(PlanError::Unidentifiable(flat.join(", ")));
-    }
-    let candidates_covariance = m_all
-        .cholesky()
-        .ok_or_else(|| PlanError::Unidentifiable(names.join(", ")))?
-        .inverse();
+    let (infos, candidates_covariance) = candidate_infos(terms, &cands, req, &names)?;
     let (w, relaxed) = solve_relaxed(&infos, req, s)?;
     let counts = exact::round_and_exchange(&infos, &w, req.poses, req.criterion, s)?;
     let m_relaxed = infos.sum(w.iter().enumerate());

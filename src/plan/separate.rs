@@ -28,12 +28,31 @@ pub struct Inseparable {
 }
 
 /// ρ between terms `i` and `j` of a covariance.
+///
+/// ```
+/// let c = nalgebra::DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 1.0]);
+/// assert!((dockcal::plan::separate::rho(&c, 0, 1) - 0.5).abs() < 1e-12);
+/// ```
 pub fn rho(cov: &DMatrix<f64>, i: usize, j: usize) -> f64 {
     cov[(i, j)] / (cov[(i, i)] * cov[(j, j)]).sqrt()
 }
 
 /// The pairs correlated above [`INSEPARABLE_RHO`] in all three covariances
 /// (the plan, the relaxed optimum, every candidate), with a reason each.
+///
+/// ```
+/// use dockcal::plan::separate::inseparable;
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 0.1 };
+/// let range = JointBox { psi: iv, theta: iv, phi: iv };
+/// let c = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, -0.99, -0.99, 1.0]);
+/// let names = ["bias_theta".to_string(), "mount_x".to_string()];
+/// let p = inseparable(&names, &c, &c, &c, &range);
+/// assert_eq!(p.len(), 1);
+/// assert!(p[0].reason.contains("x axis"));
+/// // Separated in one of the three: not reported.
+/// assert!(inseparable(&names, &c, &c, &nalgebra::DMatrix::identity(2, 2), &range).is_empty());
+/// ```
 pub fn inseparable(
     names: &[String],
     plan: &DMatrix<f64>,
@@ -64,6 +83,13 @@ pub fn inseparable(
 /// The terms a nearly flat direction of information `m` mixes (components
 /// above 0.3 of the unit eigenvector, correlation-scaled), when its smallest
 /// scaled eigenvalue is below `1e-10` of the largest.
+///
+/// ```
+/// let m = nalgebra::DMatrix::from_row_slice(3, 3, &[1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0]);
+/// let names = ["a".to_string(), "b".to_string(), "c".to_string()];
+/// assert_eq!(dockcal::plan::separate::flat_direction(&names, &m).unwrap(), ["b", "c"]);
+/// assert!(dockcal::plan::separate::flat_direction(&names, &nalgebra::DMatrix::identity(3, 3)).is_none());
+/// ```
 pub fn flat_direction(names: &[String], m: &DMatrix<f64>) -> Option<Vec<String>> {
     let k = m.nrows();
     let d: Vec<f64> = (0..k).map(|i| m[(i, i)].max(1e-300).sqrt()).collect();
@@ -126,6 +152,15 @@ fn span_deg(range: &JointBox, joint: usize) -> (f64, f64) {
 }
 
 /// A plain-word reason why terms `a` and `b` are not separated over `range`.
+///
+/// ```
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let range = JointBox { psi: iv, theta: iv, phi: iv };
+/// let r = dockcal::plan::separate::reason("bias_psi", "mount_y", &range);
+/// assert!(r.contains("y axis") && r.contains("φ (0.0 to 10.0 deg)"));
+/// assert!(dockcal::plan::separate::reason("bias_psi", "scale_psi", &range).contains("scale error"));
+/// ```
 pub fn reason(a: &str, b: &str, range: &JointBox) -> String {
     let (ta, tb) = match (a.parse::<Term>(), b.parse::<Term>()) {
         (Ok(x), Ok(y)) => (x, y),
