@@ -200,7 +200,7 @@ pub fn solve(
         active: (0..n).collect(),
         w: vec![1.0 / n as f64; n],
     };
-    let singular = || PlanError::Unidentifiable("(the design became singular)".into());
+    let singular = || PlanError::Unidentifiable("terms the relaxed design left singular".into());
     let limit = 1.0 + s.tolerance;
     let mut ratio = f64::INFINITY;
     for it in 1..=s.max_iterations {
