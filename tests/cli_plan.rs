@@ -43,12 +43,8 @@ fn plan_writes_poses_and_json_that_read_back_and_simulate() {
     ] {
         assert!(out.contains(needle), "stdout lacks {needle:?}: {out}");
     }
-    let method = if cfg!(feature = "sdp") {
-        "Clarabel"
-    } else {
-        "multiplicative algorithm"
-    };
-    assert!(out.contains(method), "{out}");
+    // D and A are solved by the certified multiplicative algorithm in every build.
+    assert!(out.contains("multiplicative algorithm"), "{out}");
     let csv = std::fs::read_to_string(d.join("p.csv")).unwrap();
     let data: Vec<&str> = csv.lines().filter(|l| !l.starts_with('#')).collect();
     assert_eq!(data[0], "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg");
@@ -183,6 +179,8 @@ fn e_with_the_sdp_feature_plans() {
             "plan",
             "--problem",
             &pr,
+            "--terms",
+            "paper",
             "--criterion",
             "e",
             "--out",

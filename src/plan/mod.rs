@@ -72,7 +72,10 @@ crate::named_enum! {
     /// How the relaxed design is solved.
     #[derive(Default)]
     pub enum Method ("method") {
-        /// Clarabel with the `sdp` feature, else the multiplicative algorithm.
+        /// The multiplicative algorithm for D and A (certified, in every build);
+        /// Clarabel for E (feature `sdp`). With every term family the information
+        /// matrix spans many orders of magnitude, where Clarabel's PSD solves end
+        /// in `NumericalError`; `--method clarabel` asks for it anyway.
         #[default]
         Auto = "auto",
         /// The multiplicative algorithm with vertex-direction steps, certified by
@@ -631,7 +634,7 @@ fn solve_relaxed(
     s: &PlanSettings,
 ) -> Result<(Vec<f64>, RelaxedSummary), PlanError> {
     let clarabel = match req.method {
-        Method::Auto => cfg!(feature = "sdp"),
+        Method::Auto => req.criterion == Criterion::E,
         Method::Multiplicative => false,
         Method::Clarabel => true,
     };
@@ -639,7 +642,11 @@ fn solve_relaxed(
         #[cfg(feature = "sdp")]
         return sdp::solve(infos, req.criterion);
         #[cfg(not(feature = "sdp"))]
-        return Err(PlanError::NeedsSdp("--method clarabel"));
+        return Err(PlanError::NeedsSdp(if req.method == Method::Clarabel {
+            "--method clarabel"
+        } else {
+            "the E criterion"
+        }));
     }
     if req.criterion == Criterion::E {
         return Err(PlanError::NeedsSdp("the E criterion"));
