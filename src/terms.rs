@@ -566,6 +566,142 @@ pub fn measured_attitude_jacobian(
     (read_off(&e), jac)
 }
 
+/// The measured chain with everything that does not depend on the row worked
+/// out once: the mountings M and T, the yaw axis n and the pieces of
+/// ∂Rot(n, P)/∂δ (as [`crate::model::PreparedModel`] does for the paper's five
+/// terms). [`PreparedTerms::attitude_jacobian`] gives what
+/// [`measured_attitude_jacobian`] gives, to rounding, at a fraction of its cost.
+///
+/// ```
+/// use dockcal::terms::{measured_attitude_jacobian, PreparedTerms, Term, TermValues};
+/// let mut v = TermValues::default();
+/// v.set(Term::MountX, 1e-4);
+/// v.set(Term::ScaleTheta, 2e-4);
+/// let j = dockcal::JointAngles::from_deg(3.0, 7.0, -2.0);
+/// let (a, jac) = PreparedTerms::new(&v).attitude_jacobian(&j);
+/// let (b, jb) = measured_attitude_jacobian(&v, &j);
+/// assert!((a.roll - b.roll).abs() < 1e-15);
+/// assert!((jac - jb).abs().max() < 1e-12);
+/// ```
+#[derive(Debug, Clone)]
+pub struct PreparedTerms {
+    v: TermValues,
+    n: Vector3<f64>,
+    /// `[n]×` and `n nᵀ`, for Rodrigues' formula.
+    k: Matrix3<f64>,
+    nnt: Matrix3<f64>,
+    /// `[w]×` and `w nᵀ + n wᵀ − 2 (w·n) I` for w = ∂n/∂δ₁, ∂n/∂δ₂.
+    dk: [Matrix3<f64>; 2],
+    ds: [Matrix3<f64>; 2],
+    m: Matrix3<f64>,
+    t: Matrix3<f64>,
+}
+
+impl PreparedTerms {
+    /// Prepares the chain at `v`.
+    pub fn new(v: &TermValues) -> Self {
+        let rp = v.rig_params();
+        let n = rp.yaw_axis();
+        let (s1, c1) = rp.delta1.sin_cos();
+        let (s2, c2) = rp.delta2.sin_cos();
+        let dn = [
+            Vector3::new(0.0, -s1 * c1 / n.y, -c1),
+            Vector3::new(-c2, -s2 * c2 / n.y, 0.0),
+        ];
+        let sym = |w: &Vector3<f64>| {
+            w * n.transpose() + n * w.transpose() - Matrix3::identity() * (2.0 * w.dot(&n))
+        };
+        Self {
+            v: *v,
+            n,
+            k: skew(&n),
+            nnt: n * n.transpose(),
+            dk: [skew(&dn[0]), skew(&dn[1])],
+            ds: [sym(&dn[0]), sym(&dn[1])],
+            m: v.mount(),
+            t: v.target(),
+        }
+    }
+
+    /// The values the chain was prepared at.
+    pub fn values(&self) -> &TermValues {
+        &self.v
+    }
+
+    /// `M · Rz(Φ)`, `M · Rz(Φ) · Rot(n, P)`, `Rx(Θ)` and the sine and cosine of P.
+    #[inline(always)]
+    fn joints(&self, j: &JointAngles) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>, f64, f64) {
+        let [p, t, f] = self.v.actual_joints(j);
+        let (sp, cp) = p.sin_cos();
+        let rn = Matrix3::identity() * cp + self.k * sp + self.nnt * (1.0 - cp);
+        let m_rz = self.m * rot_z(f);
+        let a = m_rz * rn;
+        (m_rz, a, rot_x(t), sp, cp)
+    }
+
+    /// A measured attitude with the chain's extra terms taken out (as [`remove_extra`]).
+    pub fn remove_extra(&self, j: &JointAngles, att: &Attitude) -> (JointAngles, Attitude) {
+        let c = j.to_array();
+        let k = |t: Term| 1.0 + self.v.get(t);
+        let j2 = JointAngles::new(
+            c[0] * k(Term::ScalePsi),
+            c[1] * k(Term::ScaleTheta),
+            c[2] * k(Term::ScalePhi),
+        );
+        let e = self.m.transpose() * att.rotation() * self.t.transpose();
+        (j2, read_off(&e))
+    }
+
+    /// The measured attitude at commanded joints `j` (as [`measured_attitude`]).
+    pub fn attitude(&self, j: &JointAngles) -> Attitude {
+        let (_, a, rx, _, _) = self.joints(j);
+        read_off(&(a * rx * self.t))
+    }
+
+    /// The measured attitude and its Jacobian (as [`measured_attitude_jacobian`]).
+    ///
+    /// A term whose ∂E is A·[k]×·B (A, B rotations, A·B = E) has
+    /// ∂E = [A·k]×·E: only the axis A·k, in the instrument's frame, is formed
+    /// per term, and for the mount terms and Δφ it does not depend on the row.
+    pub fn attitude_jacobian(&self, j: &JointAngles) -> (Attitude, SMatrix<f64, 3, N_TERMS>) {
+        let (m_rz, a, rx, sp, cp) = self.joints(j);
+        let a_rx = a * rx;
+        let e = a_rx * self.t;
+        let rx_t = rx * self.t;
+        let (e0, e1, ec) = (e.row(0), e.row(1), e.column(1).into_owned());
+        // Row 3 and column 2 of [w]×·E.
+        let spatial = |w: Vector3<f64>| -> (RowVector3<f64>, Vector3<f64>) {
+            (e1 * w.x - e0 * w.y, w.cross(&ec))
+        };
+        let d = |i: usize| self.dk[i] * sp + self.ds[i] * (1.0 - cp);
+        let parts = [
+            general_parts(&m_rz, &d(0), &rx_t),
+            general_parts(&m_rz, &d(1), &rx_t),
+            spatial(m_rz * self.n),
+            spatial(a.column(0).into_owned()),
+            spatial(self.m.column(2).into_owned()),
+            spatial(Vector3::x()),
+            spatial(self.m.column(1).into_owned()),
+            spatial(a_rx.column(1).into_owned()),
+            spatial(e.column(2).into_owned()),
+        ];
+        let mut jac = SMatrix::<f64, 3, N_TERMS>::zeros();
+        for (col, part) in parts.into_iter().enumerate() {
+            let d = read_off_parts(&e, part);
+            for r in 0..3 {
+                jac[(r, col)] = d[r];
+            }
+        }
+        let cmd = j.to_array();
+        for k in 0..3 {
+            for r in 0..3 {
+                jac[(r, 9 + k)] = jac[(r, 2 + k)] * cmd[k];
+            }
+        }
+        (read_off(&e), jac)
+    }
+}
+
 /// The chain of a rig whose axes are the reference: the measured chain
 /// without the instrument's and the target's mounting (`Rz(Φ) · Rot(n, P) · Rx(Θ)`,
 /// the joints' scale errors in), read off as (γ, α, β).
@@ -666,6 +802,44 @@ mod tests {
                         "({r},{c}): {} vs {}", jac[(r, c)], jb.params[(r, c)]);
                 }
             }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// The prepared chain against the term-by-term formulation and against
+        /// central differences of the plain chain.
+        #[test]
+        fn prepared_jacobian_matches_the_direct_one_and_differences(
+            psi in -30.0f64..30.0, theta in -30.0f64..30.0, phi in -30.0f64..30.0,
+            x in proptest::array::uniform12(-3000.0f64..3000.0),
+            a in proptest::array::uniform3(-0.01f64..0.01),
+        ) {
+            let v = values(&x);
+            let j = JointAngles::from_deg(psi, theta, phi);
+            let pt = PreparedTerms::new(&v);
+            let (att, jac) = pt.attitude_jacobian(&j);
+            let (b, jb) = measured_attitude_jacobian(&v, &j);
+            let plain = measured_attitude(&v, &j);
+            for r in 0..3 {
+                prop_assert!(att.minus(&b)[r].abs() < 1e-15);
+                prop_assert!(pt.attitude(&j).minus(&plain)[r].abs() < 1e-15);
+            }
+            prop_assert!((jac - jb).abs().max() < 1e-12, "{jac} vs {jb}");
+            let h = 1e-6;
+            for c in 0..N_TERMS {
+                let (mut up, mut dn) = (v, v);
+                up.0[c] += h;
+                dn.0[c] -= h;
+                let d = measured_attitude(&up, &j).minus(&measured_attitude(&dn, &j));
+                for r in 0..3 {
+                    prop_assert!((jac[(r, c)] - d[r] / (2.0 * h)).abs() < 1e-7);
+                }
+            }
+            // Taking the extra terms out: as the unprepared function does, bit for bit.
+            let meas = Attitude { yaw: plain.yaw + a[0], roll: plain.roll + a[1], pitch: plain.pitch + a[2] };
+            prop_assert_eq!(pt.remove_extra(&j, &meas), remove_extra(&v, &j, &meas));
         }
     }
 

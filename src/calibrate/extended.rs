@@ -14,10 +14,7 @@ use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations};
 use super::{CalibrationError, CalibrationReport, CalibrationSettings, FitStage, Loss};
 use crate::model::{rad_to_arcsec, Param};
 use crate::rig::{Measurement, ParamEstimate, TermEstimate};
-use crate::terms::{
-    measured_attitude, measured_attitude_jacobian, remove_extra, Term, TermFamily, TermSet,
-    TermValues, N_TERMS,
-};
+use crate::terms::{PreparedTerms, Term, TermFamily, TermSet, TermValues, N_TERMS};
 use argmin::core::{Executor, State};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
@@ -274,12 +271,13 @@ impl TermProblem<'_> {
 
     fn sums(&self, v: &TermValues) -> TermSums {
         let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
         self.rows
             .par_chunks(4096)
             .map(|chunk| {
                 let mut s = TermSums::zero();
                 for m in chunk {
-                    let (att, jac) = measured_attitude_jacobian(v, &m.cmd);
+                    let (att, jac) = pt.attitude_jacobian(&m.cmd);
                     let r = m.att.minus(&att);
                     let sw = self.sqrt_w(m);
                     for k in 0..3 {
@@ -309,11 +307,12 @@ impl TermProblem<'_> {
 
     /// Normalised residuals per axis at `v`.
     fn normalised(&self, v: &TermValues) -> [Vec<f64>; 3] {
+        let pt = PreparedTerms::new(v);
         let per: Vec<[f64; 3]> = self
             .rows
             .par_iter()
             .map(|m| {
-                let r = m.att.minus(&measured_attitude(v, &m.cmd));
+                let r = m.att.minus(&pt.attitude(&m.cmd));
                 let sw = self.sqrt_w(m);
                 [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
             })
@@ -532,9 +531,10 @@ pub const TRIM_SCALES: f64 = 5.0;
 
 /// The rows whose residuals at `v` lie within [`TRIM_SCALES`] robust scales on every axis.
 fn trimmed(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+    let pt = PreparedTerms::new(v);
     let res: Vec<[f64; 3]> = rows
         .par_iter()
-        .map(|m| m.att.minus(&measured_attitude(v, &m.cmd)))
+        .map(|m| m.att.minus(&pt.attitude(&m.cmd)))
         .collect();
     let mad: [f64; 3] = std::array::from_fn(|a| {
         let mut u: Vec<f64> = res.iter().map(|r| r[a]).collect();
@@ -747,9 +747,10 @@ fn forward_scores(
 
 /// The rows with the fitted extra terms taken out, for the five-term report.
 pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+    let pt = PreparedTerms::new(v);
     rows.par_iter()
         .map(|m| {
-            let (cmd, att) = remove_extra(v, &m.cmd, &m.att);
+            let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
             Measurement { cmd, att, ..*m }
         })
         .collect()
