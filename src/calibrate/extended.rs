@@ -216,7 +216,34 @@ struct TermProblem<'a> {
     axis_weight: [f64; 3],
     loss: Loss,
     scale: [f64; 3],
+    /// What the solver's run has seen, to form only the cost at a trial it will
+    /// reject (as the paper-terms fit does: `Trials` in `calibrate/mod.rs`).
+    trials: std::sync::Mutex<TermTrials>,
+    /// The last full sums and what they were formed at, so that the passes at the
+    /// solution (the residual variances, the final information) are not repeated.
+    cache: std::sync::Mutex<Option<(SumsKey, TermSums)>>,
 }
+
+/// The solver's run as [`TermProblem::normal_equations`] sees it.
+#[derive(Debug, Clone, Copy, Default)]
+struct TermTrials {
+    /// The cost at the solver's current point (`None` before its first evaluation).
+    current: Option<f64>,
+    /// Whether to form the cost first at the next trial.
+    cost_first: bool,
+}
+
+/// Everything [`TermProblem::sums`] depends on besides the rows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SumsKey {
+    values: [f64; N_TERMS],
+    axis_weight: [f64; 3],
+    loss: Loss,
+    scale: [f64; 3],
+}
+
+/// Rows per chunk of the sums, folded in chunk order.
+const CHUNK: usize = 4096;
 
 /// Sums over rows of the full 12-term normal equations, per axis, and the objective.
 #[derive(Clone, Copy)]
@@ -243,6 +270,23 @@ impl TermSums {
         }
         self
     }
+    /// Adds `jwᵀ·lw` to the upper triangle of `a` (mirrored once the sums are done).
+    #[inline(always)]
+    fn add_outer(&mut self, jw: &SMatrix<f64, 3, N_TERMS>, lw: &SMatrix<f64, 3, N_TERMS>) {
+        // Column-major 3 × 12: term r's three axes are jw[3r..3r + 3].
+        let (j, l) = (jw.as_slice(), lw.as_slice());
+        for (c, (col, lc)) in self
+            .a
+            .as_mut_slice()
+            .chunks_exact_mut(N_TERMS)
+            .zip(l.chunks_exact(3))
+            .enumerate()
+        {
+            for (x, jr) in col[..=c].iter_mut().zip(j.chunks_exact(3)) {
+                *x += jr[0] * lc[0] + jr[1] * lc[1] + jr[2] * lc[2];
+            }
+        }
+    }
     fn add(mut self, o: Self) -> Self {
         self.a += o.a;
         self.g += o.g;
@@ -253,7 +297,60 @@ impl TermSums {
     }
 }
 
-impl TermProblem<'_> {
+impl<'a> TermProblem<'a> {
+    /// The squared-loss problem over `free` from `base`.
+    fn new(
+        rows: &'a [Measurement],
+        free: Vec<Term>,
+        base: TermValues,
+        axis_weight: [f64; 3],
+    ) -> Self {
+        Self {
+            rows,
+            free,
+            base,
+            axis_weight,
+            loss: Loss::Squared,
+            scale: [1.0; 3],
+            trials: Default::default(),
+            cache: Default::default(),
+        }
+    }
+
+    fn key(&self, v: &TermValues) -> SumsKey {
+        SumsKey {
+            values: v.0,
+            axis_weight: self.axis_weight,
+            loss: self.loss,
+            scale: self.scale,
+        }
+    }
+
+    /// The objective per axis at `v`, in a pass without the Jacobian: the same
+    /// numbers as [`TermProblem::sums`]' `cost`, bit for bit (same attitude, same
+    /// order of the sums).
+    fn costs(&self, v: &TermValues) -> [f64; 3] {
+        let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
+        self.rows
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut cost = [0.0; 3];
+                for m in chunk {
+                    let r = m.att.minus(&pt.attitude(&m.cmd));
+                    let sw = self.sqrt_w(m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
+                    }
+                }
+                cost
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold([0.0; 3], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+    }
+
     fn values(&self, p: &DVector<f64>) -> TermValues {
         let mut v = self.base;
         for (k, t) in self.free.iter().enumerate() {
@@ -270,31 +367,51 @@ impl TermProblem<'_> {
     }
 
     fn sums(&self, v: &TermValues) -> TermSums {
+        let key = self.key(v);
+        if let Some((k, s)) = self.cache.lock().ok().and_then(|g| *g) {
+            if k == key {
+                return s;
+            }
+        }
+        let s = self.full_sums(v);
+        if let Ok(mut g) = self.cache.lock() {
+            *g = Some((key, s));
+        }
+        s
+    }
+
+    /// The objective per axis at `v`: from the last sums if they were formed there, else [`TermProblem::costs`].
+    fn cost_at(&self, v: &TermValues) -> [f64; 3] {
+        let key = self.key(v);
+        match self.cache.lock().ok().and_then(|g| *g) {
+            Some((k, s)) if k == key => s.cost,
+            _ => self.costs(v),
+        }
+    }
+
+    fn full_sums(&self, v: &TermValues) -> TermSums {
         let tuning = self.loss.tuning();
         let pt = PreparedTerms::new(v);
         self.rows
-            .par_chunks(4096)
+            .par_chunks(CHUNK)
             .map(|chunk| {
                 let mut s = TermSums::zero();
                 for m in chunk {
                     let (att, jac) = pt.attitude_jacobian(&m.cmd);
                     let r = m.att.minus(&att);
                     let sw = self.sqrt_w(m);
+                    // Row k of `jw` is axis k's weighted Jacobian, of `lw` the same times its weight.
+                    let (mut jw, mut lw) = (jac, jac);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
                         s.cost[k] += 0.5 * rho;
                         let jr: SVector<f64, N_TERMS> = jac.row(k).transpose() * sw[k];
-                        // The upper triangle only; mirrored once the sums are done.
-                        let a = s.a.as_mut_slice();
-                        for c in 0..N_TERMS {
-                            let wc = omega * jr[c];
-                            for r in 0..=c {
-                                a[r + N_TERMS * c] += jr[r] * wc;
-                            }
-                        }
+                        jw.set_row(k, &jr.transpose());
+                        lw.set_row(k, &(jr * omega).transpose());
                         s.g += jr * (omega * u);
                     }
+                    s.add_outer(&jw, &lw);
                 }
                 s
             })
@@ -333,8 +450,36 @@ impl TermProblem<'_> {
 }
 
 impl LeastSquares for TermProblem<'_> {
+    /// Levenberg–Marquardt uses nothing of a rejected trial but its cost, so
+    /// where a rejection is likely (after one, and at the start of the
+    /// re-weighted stage) the cost is formed first and the normal equations only
+    /// when the trial will be accepted. The solver sees the same numbers either way.
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
-        Ok(self.restrict(&self.sums(&self.values(p))))
+        let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
+        let v = self.values(p);
+        if let (Some(cur), true) = (trials.current, trials.cost_first) {
+            let cost: f64 = self.costs(&v).iter().sum();
+            if !(cost.is_finite() && cur - cost >= 0.0) {
+                let n = self.free.len();
+                return Ok(NormalEquations {
+                    jtwj: DMatrix::zeros(n, n),
+                    jtwr: DVector::zeros(n),
+                    cost,
+                });
+            }
+        }
+        let ne = self.restrict(&self.sums(&v));
+        let accepted = trials
+            .current
+            .is_none_or(|cur| super::lm::all_finite(&ne) && cur - ne.cost >= 0.0);
+        if accepted {
+            trials.current = Some(ne.cost);
+        }
+        trials.cost_first = !accepted;
+        if let Ok(mut t) = self.trials.lock() {
+            *t = trials;
+        }
+        Ok(ne)
     }
 }
 
@@ -361,6 +506,11 @@ fn solve<'a>(
     stage: FitStage,
 ) -> Result<(TermProblem<'a>, DVector<f64>, u64), CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
+    let mut problem = problem;
+    problem.trials = std::sync::Mutex::new(TermTrials {
+        current: None,
+        cost_first: stage == FitStage::AxisWeights,
+    });
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
@@ -413,10 +563,9 @@ fn reweight_stage<'a>(
     s: &CalibrationSettings,
 ) -> Result<Solved<'a>, CalibrationError> {
     let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
-    let sums = problem.sums(&problem.values(&p));
-    let var: [f64; 3] = std::array::from_fn(|a| {
-        2.0 * sums.cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0)
-    });
+    let cost = problem.cost_at(&problem.values(&p));
+    let var: [f64; 3] =
+        std::array::from_fn(|a| 2.0 * cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
     let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
     if vmax <= 0.0 {
         return Ok((problem, p, iterations));
@@ -471,17 +620,11 @@ pub(super) fn fit_terms(
     let (base, free) = layout(s, set, start)?;
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
     let absolute = has_sigma || s.instrument_noise.is_some();
-    let problem = TermProblem {
-        rows,
-        free: free.clone(),
-        base,
-        axis_weight: match (has_sigma, s.instrument_noise) {
-            (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
-            _ => [1.0; 3],
-        },
-        loss: Loss::Squared,
-        scale: [1.0; 3],
+    let axis_weight = match (has_sigma, s.instrument_noise) {
+        (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
+        _ => [1.0; 3],
     };
+    let problem = TermProblem::new(rows, free.clone(), base, axis_weight);
     let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
     let mut solved = solve(problem, x0, s, FitStage::Plain)?;
     if !absolute {
@@ -665,14 +808,7 @@ pub(super) fn score_tests(
 /// 1.4826·MAD of the residuals.
 fn score_sums(rows: &[Measurement], s: &CalibrationSettings, v: &TermValues) -> TermSums {
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
-    let mut problem = TermProblem {
-        rows,
-        free: Term::ALL.to_vec(),
-        base: *v,
-        axis_weight: [1.0; 3],
-        loss: Loss::Squared,
-        scale: [1.0; 3],
-    };
+    let mut problem = TermProblem::new(rows, Term::ALL.to_vec(), *v, [1.0; 3]);
     if !has_sigma {
         problem.axis_weight = match s.instrument_noise {
             Some(n) => n.map(|x| 1.0 / (x * x)),
