@@ -330,6 +330,8 @@ impl<'a> TermProblem<'a> {
     /// numbers as [`TermProblem::sums`]' `cost`, bit for bit (same attitude, same
     /// order of the sums).
     fn costs(&self, v: &TermValues) -> [f64; 3] {
+        #[cfg(test)]
+        tests::COST_PASSES.with(|c| c.set(c.get() + 1));
         let tuning = self.loss.tuning();
         let pt = PreparedTerms::new(v);
         self.rows
@@ -368,6 +370,10 @@ impl<'a> TermProblem<'a> {
 
     fn sums(&self, v: &TermValues) -> TermSums {
         let key = self.key(v);
+        #[cfg(test)]
+        if tests::PLAIN_PASSES.with(|f| f.get()) {
+            return self.full_sums(v);
+        }
         if let Some((k, s)) = self.cache.lock().ok().and_then(|g| *g) {
             if k == key {
                 return s;
@@ -385,6 +391,8 @@ impl<'a> TermProblem<'a> {
         let key = self.key(v);
         match self.cache.lock().ok().and_then(|g| *g) {
             Some((k, s)) if k == key => s.cost,
+            #[cfg(test)]
+            _ if tests::PLAIN_PASSES.with(|f| f.get()) => self.full_sums(v).cost,
             _ => self.costs(v),
         }
     }
@@ -456,6 +464,10 @@ impl LeastSquares for TermProblem<'_> {
     /// when the trial will be accepted. The solver sees the same numbers either way.
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
         let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
+        #[cfg(test)]
+        if tests::PLAIN_PASSES.with(|f| f.get()) {
+            trials.cost_first = false;
+        }
         let v = self.values(p);
         if let (Some(cur), true) = (trials.current, trials.cost_first) {
             let cost: f64 = self.costs(&v).iter().sum();
@@ -1012,5 +1024,136 @@ fn write_estimates(
             })
         };
         rep.parameters.set_extra(*t, e);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::JointAngles;
+    use crate::terms::{measured_attitude, measured_attitude_jacobian};
+    use rand::{Rng, SeedableRng};
+
+    thread_local! {
+        /// Tests: every trial's full normal equations, no sums reused (on this thread).
+        pub(super) static PLAIN_PASSES: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+        /// Tests: cost-only passes so far (on this thread).
+        pub(super) static COST_PASSES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+
+    fn truth() -> TermValues {
+        let a = [
+            24.0, -17.5, 22.0, -15.0, 12.0, 20.0, -10.0, 8.0, -12.0, -100.0, 200.0, 50.0,
+        ];
+        TermValues(std::array::from_fn(|k| Term::ALL[k].from_unit(a[k])))
+    }
+
+    /// Random poses over ±10°, the truth's measured attitude plus 1″ noise.
+    fn rows(n: usize, seed: u64) -> Vec<Measurement> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let v = truth();
+        let noise = crate::model::arcsec_to_rad(1.0);
+        (0..n)
+            .map(|i| {
+                let cmd = JointAngles::from_deg(
+                    rng.random_range(-10.0..10.0),
+                    rng.random_range(0.0..10.0),
+                    rng.random_range(-10.0..10.0),
+                );
+                let mut att = measured_attitude(&v, &cmd);
+                att.yaw += noise * rng.random_range(-1.7..1.7);
+                att.roll += noise * rng.random_range(-1.7..1.7);
+                att.pitch += noise * rng.random_range(-1.7..1.7);
+                Measurement {
+                    line: i + 1,
+                    cmd,
+                    att,
+                    sigma: None,
+                }
+            })
+            .collect()
+    }
+
+    /// The sums against JᵀWJ, JᵀWr and ½ rᵀWr of the stacked 3n × 12 Jacobian,
+    /// built from the unprepared chain, with a robust loss' weights.
+    #[test]
+    fn sums_are_the_stacked_normal_equations() {
+        let rows = rows(300, 1);
+        let mut v = truth();
+        v.0[5] *= 1.5;
+        v.0[10] *= 0.5;
+        let mut p = TermProblem::new(&rows, Term::ALL.to_vec(), v, [2.0, 0.5, 1.0]);
+        p.loss = Loss::Huber;
+        p.scale = [3e-6, 4e-6, 5e-6];
+        let got = p.sums(&v);
+        let (n, tuning) = (rows.len(), Loss::Huber.tuning());
+        let mut j = DMatrix::zeros(3 * n, N_TERMS);
+        let (mut u, mut w, mut cost) = (DVector::zeros(3 * n), DVector::zeros(3 * n), 0.0);
+        for (i, m) in rows.iter().enumerate() {
+            let (att, jac) = measured_attitude_jacobian(&v, &m.cmd);
+            let r = m.att.minus(&att);
+            for k in 0..3 {
+                let sw = p.axis_weight[k].sqrt();
+                u[3 * i + k] = r[k] * sw;
+                let (rho, omega) = Loss::Huber.rho_weight(u[3 * i + k], tuning * p.scale[k]);
+                cost += 0.5 * rho;
+                w[3 * i + k] = omega;
+                for c in 0..N_TERMS {
+                    j[(3 * i + k, c)] = jac[(k, c)] * sw;
+                }
+            }
+        }
+        let wj = DMatrix::from_fn(3 * n, N_TERMS, |r, c| w[r] * j[(r, c)]);
+        let a = j.transpose() * &wj;
+        let g = wj.transpose() * &u;
+        let rel = |x: f64, y: f64, s: f64| (x - y).abs() / s;
+        let amax = a.amax();
+        for r in 0..N_TERMS {
+            for c in 0..N_TERMS {
+                assert!(rel(got.a[(r, c)], a[(r, c)], amax) < 1e-12, "a({r},{c})");
+            }
+            assert!(rel(got.g[r], g[r], g.amax()) < 1e-10, "g({r})");
+        }
+        let total: f64 = got.cost.iter().sum();
+        assert!(rel(total, cost, cost) < 1e-12, "{total} vs {cost}");
+        assert!(
+            w.iter().any(|x| *x < 1.0),
+            "the loss must down-weight some residuals"
+        );
+        // The cost-only pass gives the sums' cost bit for bit.
+        assert_eq!(p.costs(&v), got.cost);
+    }
+
+    /// Cost-first trials and reused sums change no bit of a fit (every stage:
+    /// plain, axis weights, robust).
+    #[test]
+    fn cost_first_trials_and_reused_sums_change_nothing() {
+        let rows = rows(2000, 2);
+        let s = CalibrationSettings {
+            loss: Loss::Huber,
+            ..CalibrationSettings::default()
+        };
+        let start = TermValues::default();
+        COST_PASSES.with(|c| c.set(0));
+        let fast = fit_terms(&rows, &s, TermSet::all(), &start, true).unwrap();
+        assert!(
+            COST_PASSES.with(|c| c.get()) > 0,
+            "no trial was formed cost first"
+        );
+        PLAIN_PASSES.with(|f| f.set(true));
+        let plain = fit_terms(&rows, &s, TermSet::all(), &start, true);
+        PLAIN_PASSES.with(|f| f.set(false));
+        let plain = plain.unwrap();
+        assert_eq!(fast.values, plain.values);
+        assert_eq!(fast.info, plain.info);
+        assert_eq!(fast.m2ll.to_bits(), plain.m2ll.to_bits());
+        assert_eq!(fast.cov_scale.to_bits(), plain.cov_scale.to_bits());
+        assert_eq!(fast.iterations, plain.iterations);
+        // And the fit finds the truth (within 4σ, σ from the fit's own covariance).
+        let cov = fast.info.clone().cholesky().unwrap().inverse() * fast.cov_scale;
+        for (i, t) in fast.free.iter().enumerate() {
+            let z = (fast.values.get(*t) - truth().get(*t)) / cov[(i, i)].sqrt();
+            assert!(z.abs() < 4.0, "{t}: z = {z}");
+        }
     }
 }
