@@ -1,7 +1,7 @@
 //! Release-mode benchmarks of dockcal's stages: `cargo bench --bench pipeline [-- NAME]`.
 //!
 //! Each case prints its wall time (best and median of several runs).
-//! Names: model, sweep, compensate (compensate-21 or compensate-41 for one size), dynamics, plan, calibrate-1m, calibrate-huber-1m,
+//! Names: model, sweep, compensate (compensate-21 or compensate-41 for one size), dynamics, plan, calibrate-1m, calibrate-terms-1m, calibrate-huber-1m,
 //! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
 //! only when named).
 
@@ -10,6 +10,7 @@ use dockcal::io::log::{read_log_rows, write_log, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, Param, RigParams};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
+use dockcal::terms::Term;
 use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -177,6 +178,50 @@ fn bench_calibrate_10m() {
 
 /// The robust fit's outlier pass on a large log with many outliers: it must be
 /// linear in the rows (a lookup per residual in the outlier list took 61 s at 320k rows).
+/// 1,000,000 random poses of a rig with a tilted instrument (mount_x = 20")
+/// and a θ gear scale error (scale_theta = 200 ppm): the five-term fit against
+/// `--terms paper,mount,target,scale` on the same rows (issue 9: under 2x),
+/// each with the peak resident set it reached.
+fn bench_calibrate_terms() {
+    let pr = problem();
+    let mut extra_terms = [0.0; 7];
+    extra_terms[Term::MountX.index() - 5] = Term::MountX.from_unit(20.0);
+    extra_terms[Term::ScaleTheta.index() - 5] = Term::ScaleTheta.from_unit(200.0);
+    let spec = SimulationSpec {
+        poses: PoseSet::Random { n: 1_000_000 },
+        extra_terms,
+        seed: 9,
+        ..Default::default()
+    };
+    let log = simulate(&spec, &pr.rig.envelope).unwrap();
+    let rows = dockcal::rig::LogRows::from(&log.rows[..]);
+    drop(log);
+    let mut best = Vec::new();
+    for terms in ["paper", "paper,mount,target,scale"] {
+        let s = CalibrationSettings {
+            terms: terms.parse().unwrap(),
+            ..Default::default()
+        };
+        reset_peak_rss();
+        let d = time(&format!("calibrate-terms-1m: --terms {terms}"), 3, || {
+            calibrate_rows(&rows, &s).unwrap()
+        });
+        let rep = calibrate_rows(&rows, &s).unwrap();
+        println!(
+            "    {} iterations, delta1 = {:.4} +- {:.4} arcsec, peak RSS {} MB",
+            rep.iterations,
+            rep.parameters[Param::Delta1].value_arcsec,
+            rep.parameters[Param::Delta1].std_arcsec.unwrap(),
+            peak_rss_kb().map_or("?".into(), |k| (k / 1024).to_string())
+        );
+        best.push(d);
+    }
+    println!(
+        "    every term / paper's five: {:.2}x",
+        best[1].as_secs_f64() / best[0].as_secs_f64()
+    );
+}
+
 fn bench_calibrate_huber() {
     let pr = problem();
     let spec = SimulationSpec {
@@ -317,6 +362,9 @@ fn main() {
     }
     if want("calibrate-1m") {
         bench_calibrate();
+    }
+    if want("calibrate-terms-1m") {
+        bench_calibrate_terms();
     }
     if want("calibrate-huber-1m") {
         bench_calibrate_huber();

@@ -893,15 +893,25 @@ fn forward_scores(
     out
 }
 
-/// The rows with the fitted extra terms taken out, for the five-term report.
-pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+/// The rows with the fitted extra terms taken out, for the five-term report:
+/// formed a block at a time straight into compact rows, so that no second full
+/// copy of the log is made.
+pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> crate::rig::LogRows {
     let pt = PreparedTerms::new(v);
-    rows.par_iter()
-        .map(|m| {
-            let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
-            Measurement { cmd, att, ..*m }
-        })
-        .collect()
+    let mut out = crate::rig::LogRows::new();
+    let mut block = Vec::with_capacity(CHUNK.min(rows.len()) * 16);
+    for part in rows.chunks(CHUNK * 16) {
+        part.par_iter()
+            .map(|m| {
+                let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
+                Measurement { cmd, att, ..*m }
+            })
+            .collect_into_vec(&mut block);
+        for m in block.drain(..) {
+            out.push(m);
+        }
+    }
+    out
 }
 
 /// Puts the joint fit's estimates, standard deviations, correlations and

@@ -1148,7 +1148,7 @@ fn calibrate_terms(
     let rows = rows.to_vec();
     let fit = extended::fit_terms(&rows, s, set, &start, true)?;
     progress(fit.iterations, f64::NAN);
-    let fixed_rows = LogRows::from(&extended::corrected_rows(&rows, &fit.values)[..]);
+    let fixed_rows = extended::corrected_rows(&rows, &fit.values);
     let s5 = CalibrationSettings {
         initial: fit.values.rig_params(),
         terms: TermChoice::default(),
