@@ -14,10 +14,7 @@ use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations};
 use super::{CalibrationError, CalibrationReport, CalibrationSettings, FitStage, Loss};
 use crate::model::{rad_to_arcsec, Param};
 use crate::rig::{Measurement, ParamEstimate, TermEstimate};
-use crate::terms::{
-    measured_attitude, measured_attitude_jacobian, remove_extra, Term, TermFamily, TermSet,
-    TermValues, N_TERMS,
-};
+use crate::terms::{PreparedTerms, Term, TermFamily, TermSet, TermValues, N_TERMS};
 use argmin::core::{Executor, State};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
@@ -219,7 +216,34 @@ struct TermProblem<'a> {
     axis_weight: [f64; 3],
     loss: Loss,
     scale: [f64; 3],
+    /// What the solver's run has seen, to form only the cost at a trial it will
+    /// reject (as the paper-terms fit does: `Trials` in `calibrate/mod.rs`).
+    trials: std::sync::Mutex<TermTrials>,
+    /// The last full sums and what they were formed at, so that the passes at the
+    /// solution (the residual variances, the final information) are not repeated.
+    cache: std::sync::Mutex<Option<(SumsKey, TermSums)>>,
 }
+
+/// The solver's run as [`TermProblem::normal_equations`] sees it.
+#[derive(Debug, Clone, Copy, Default)]
+struct TermTrials {
+    /// The cost at the solver's current point (`None` before its first evaluation).
+    current: Option<f64>,
+    /// Whether to form the cost first at the next trial.
+    cost_first: bool,
+}
+
+/// Everything [`TermProblem::sums`] depends on besides the rows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SumsKey {
+    values: [f64; N_TERMS],
+    axis_weight: [f64; 3],
+    loss: Loss,
+    scale: [f64; 3],
+}
+
+/// Rows per chunk of the sums, folded in chunk order.
+const CHUNK: usize = 4096;
 
 /// Sums over rows of the full 12-term normal equations, per axis, and the objective.
 #[derive(Clone, Copy)]
@@ -246,6 +270,23 @@ impl TermSums {
         }
         self
     }
+    /// Adds `jwᵀ·lw` to the upper triangle of `a` (mirrored once the sums are done).
+    #[inline(always)]
+    fn add_outer(&mut self, jw: &SMatrix<f64, 3, N_TERMS>, lw: &SMatrix<f64, 3, N_TERMS>) {
+        // Column-major 3 × 12: term r's three axes are jw[3r..3r + 3].
+        let (j, l) = (jw.as_slice(), lw.as_slice());
+        for (c, (col, lc)) in self
+            .a
+            .as_mut_slice()
+            .chunks_exact_mut(N_TERMS)
+            .zip(l.chunks_exact(3))
+            .enumerate()
+        {
+            for (x, jr) in col[..=c].iter_mut().zip(j.chunks_exact(3)) {
+                *x += jr[0] * lc[0] + jr[1] * lc[1] + jr[2] * lc[2];
+            }
+        }
+    }
     fn add(mut self, o: Self) -> Self {
         self.a += o.a;
         self.g += o.g;
@@ -256,7 +297,62 @@ impl TermSums {
     }
 }
 
-impl TermProblem<'_> {
+impl<'a> TermProblem<'a> {
+    /// The squared-loss problem over `free` from `base`.
+    fn new(
+        rows: &'a [Measurement],
+        free: Vec<Term>,
+        base: TermValues,
+        axis_weight: [f64; 3],
+    ) -> Self {
+        Self {
+            rows,
+            free,
+            base,
+            axis_weight,
+            loss: Loss::Squared,
+            scale: [1.0; 3],
+            trials: Default::default(),
+            cache: Default::default(),
+        }
+    }
+
+    fn key(&self, v: &TermValues) -> SumsKey {
+        SumsKey {
+            values: v.0,
+            axis_weight: self.axis_weight,
+            loss: self.loss,
+            scale: self.scale,
+        }
+    }
+
+    /// The objective per axis at `v`, in a pass without the Jacobian: the same
+    /// numbers as [`TermProblem::sums`]' `cost`, bit for bit (same attitude, same
+    /// order of the sums).
+    fn costs(&self, v: &TermValues) -> [f64; 3] {
+        #[cfg(test)]
+        tests::COST_PASSES.with(|c| c.set(c.get() + 1));
+        let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
+        self.rows
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut cost = [0.0; 3];
+                for m in chunk {
+                    let r = m.att.minus(&pt.attitude(&m.cmd));
+                    let sw = self.sqrt_w(m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
+                    }
+                }
+                cost
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold([0.0; 3], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+    }
+
     fn values(&self, p: &DVector<f64>) -> TermValues {
         let mut v = self.base;
         for (k, t) in self.free.iter().enumerate() {
@@ -273,30 +369,57 @@ impl TermProblem<'_> {
     }
 
     fn sums(&self, v: &TermValues) -> TermSums {
+        let key = self.key(v);
+        #[cfg(test)]
+        if tests::PLAIN_PASSES.with(|f| f.get()) {
+            return self.full_sums(v);
+        }
+        if let Some((k, s)) = self.cache.lock().ok().and_then(|g| *g) {
+            if k == key {
+                return s;
+            }
+        }
+        let s = self.full_sums(v);
+        if let Ok(mut g) = self.cache.lock() {
+            *g = Some((key, s));
+        }
+        s
+    }
+
+    /// The objective per axis at `v`: from the last sums if they were formed there, else [`TermProblem::costs`].
+    fn cost_at(&self, v: &TermValues) -> [f64; 3] {
+        let key = self.key(v);
+        match self.cache.lock().ok().and_then(|g| *g) {
+            Some((k, s)) if k == key => s.cost,
+            #[cfg(test)]
+            _ if tests::PLAIN_PASSES.with(|f| f.get()) => self.full_sums(v).cost,
+            _ => self.costs(v),
+        }
+    }
+
+    fn full_sums(&self, v: &TermValues) -> TermSums {
         let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
         self.rows
-            .par_chunks(4096)
+            .par_chunks(CHUNK)
             .map(|chunk| {
                 let mut s = TermSums::zero();
                 for m in chunk {
-                    let (att, jac) = measured_attitude_jacobian(v, &m.cmd);
+                    let (att, jac) = pt.attitude_jacobian(&m.cmd);
                     let r = m.att.minus(&att);
                     let sw = self.sqrt_w(m);
+                    // Row k of `jw` is axis k's weighted Jacobian, of `lw` the same times its weight.
+                    let (mut jw, mut lw) = (jac, jac);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
                         s.cost[k] += 0.5 * rho;
                         let jr: SVector<f64, N_TERMS> = jac.row(k).transpose() * sw[k];
-                        // The upper triangle only; mirrored once the sums are done.
-                        let a = s.a.as_mut_slice();
-                        for c in 0..N_TERMS {
-                            let wc = omega * jr[c];
-                            for r in 0..=c {
-                                a[r + N_TERMS * c] += jr[r] * wc;
-                            }
-                        }
+                        jw.set_row(k, &jr.transpose());
+                        lw.set_row(k, &(jr * omega).transpose());
                         s.g += jr * (omega * u);
                     }
+                    s.add_outer(&jw, &lw);
                 }
                 s
             })
@@ -309,11 +432,12 @@ impl TermProblem<'_> {
 
     /// Normalised residuals per axis at `v`.
     fn normalised(&self, v: &TermValues) -> [Vec<f64>; 3] {
+        let pt = PreparedTerms::new(v);
         let per: Vec<[f64; 3]> = self
             .rows
             .par_iter()
             .map(|m| {
-                let r = m.att.minus(&measured_attitude(v, &m.cmd));
+                let r = m.att.minus(&pt.attitude(&m.cmd));
                 let sw = self.sqrt_w(m);
                 [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
             })
@@ -334,8 +458,40 @@ impl TermProblem<'_> {
 }
 
 impl LeastSquares for TermProblem<'_> {
+    /// Levenberg–Marquardt uses nothing of a rejected trial but its cost, so
+    /// where a rejection is likely (after one, and at the start of the
+    /// re-weighted stage) the cost is formed first and the normal equations only
+    /// when the trial will be accepted. The solver sees the same numbers either way.
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
-        Ok(self.restrict(&self.sums(&self.values(p))))
+        let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
+        #[cfg(test)]
+        if tests::PLAIN_PASSES.with(|f| f.get()) {
+            trials.cost_first = false;
+        }
+        let v = self.values(p);
+        if let (Some(cur), true) = (trials.current, trials.cost_first) {
+            let cost: f64 = self.costs(&v).iter().sum();
+            if !(cost.is_finite() && cur - cost >= 0.0) {
+                let n = self.free.len();
+                return Ok(NormalEquations {
+                    jtwj: DMatrix::zeros(n, n),
+                    jtwr: DVector::zeros(n),
+                    cost,
+                });
+            }
+        }
+        let ne = self.restrict(&self.sums(&v));
+        let accepted = trials
+            .current
+            .is_none_or(|cur| super::lm::all_finite(&ne) && cur - ne.cost >= 0.0);
+        if accepted {
+            trials.current = Some(ne.cost);
+        }
+        trials.cost_first = !accepted;
+        if let Ok(mut t) = self.trials.lock() {
+            *t = trials;
+        }
+        Ok(ne)
     }
 }
 
@@ -362,6 +518,11 @@ fn solve<'a>(
     stage: FitStage,
 ) -> Result<(TermProblem<'a>, DVector<f64>, u64), CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
+    let mut problem = problem;
+    problem.trials = std::sync::Mutex::new(TermTrials {
+        current: None,
+        cost_first: stage == FitStage::AxisWeights,
+    });
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
@@ -414,10 +575,9 @@ fn reweight_stage<'a>(
     s: &CalibrationSettings,
 ) -> Result<Solved<'a>, CalibrationError> {
     let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
-    let sums = problem.sums(&problem.values(&p));
-    let var: [f64; 3] = std::array::from_fn(|a| {
-        2.0 * sums.cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0)
-    });
+    let cost = problem.cost_at(&problem.values(&p));
+    let var: [f64; 3] =
+        std::array::from_fn(|a| 2.0 * cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
     let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
     if vmax <= 0.0 {
         return Ok((problem, p, iterations));
@@ -472,17 +632,11 @@ pub(super) fn fit_terms(
     let (base, free) = layout(s, set, start)?;
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
     let absolute = has_sigma || s.instrument_noise.is_some();
-    let problem = TermProblem {
-        rows,
-        free: free.clone(),
-        base,
-        axis_weight: match (has_sigma, s.instrument_noise) {
-            (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
-            _ => [1.0; 3],
-        },
-        loss: Loss::Squared,
-        scale: [1.0; 3],
+    let axis_weight = match (has_sigma, s.instrument_noise) {
+        (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
+        _ => [1.0; 3],
     };
+    let problem = TermProblem::new(rows, free.clone(), base, axis_weight);
     let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
     let mut solved = solve(problem, x0, s, FitStage::Plain)?;
     if !absolute {
@@ -532,9 +686,10 @@ pub const TRIM_SCALES: f64 = 5.0;
 
 /// The rows whose residuals at `v` lie within [`TRIM_SCALES`] robust scales on every axis.
 fn trimmed(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+    let pt = PreparedTerms::new(v);
     let res: Vec<[f64; 3]> = rows
         .par_iter()
-        .map(|m| m.att.minus(&measured_attitude(v, &m.cmd)))
+        .map(|m| m.att.minus(&pt.attitude(&m.cmd)))
         .collect();
     let mad: [f64; 3] = std::array::from_fn(|a| {
         let mut u: Vec<f64> = res.iter().map(|r| r[a]).collect();
@@ -665,14 +820,7 @@ pub(super) fn score_tests(
 /// 1.4826·MAD of the residuals.
 fn score_sums(rows: &[Measurement], s: &CalibrationSettings, v: &TermValues) -> TermSums {
     let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
-    let mut problem = TermProblem {
-        rows,
-        free: Term::ALL.to_vec(),
-        base: *v,
-        axis_weight: [1.0; 3],
-        loss: Loss::Squared,
-        scale: [1.0; 3],
-    };
+    let mut problem = TermProblem::new(rows, Term::ALL.to_vec(), *v, [1.0; 3]);
     if !has_sigma {
         problem.axis_weight = match s.instrument_noise {
             Some(n) => n.map(|x| 1.0 / (x * x)),
@@ -745,14 +893,25 @@ fn forward_scores(
     out
 }
 
-/// The rows with the fitted extra terms taken out, for the five-term report.
-pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
-    rows.par_iter()
-        .map(|m| {
-            let (cmd, att) = remove_extra(v, &m.cmd, &m.att);
-            Measurement { cmd, att, ..*m }
-        })
-        .collect()
+/// The rows with the fitted extra terms taken out, for the five-term report:
+/// formed a block at a time straight into compact rows, so that no second full
+/// copy of the log is made.
+pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> crate::rig::LogRows {
+    let pt = PreparedTerms::new(v);
+    let mut out = crate::rig::LogRows::new();
+    let mut block = Vec::with_capacity(CHUNK.min(rows.len()) * 16);
+    for part in rows.chunks(CHUNK * 16) {
+        part.par_iter()
+            .map(|m| {
+                let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
+                Measurement { cmd, att, ..*m }
+            })
+            .collect_into_vec(&mut block);
+        for m in block.drain(..) {
+            out.push(m);
+        }
+    }
+    out
 }
 
 /// Puts the joint fit's estimates, standard deviations, correlations and
@@ -875,5 +1034,136 @@ fn write_estimates(
             })
         };
         rep.parameters.set_extra(*t, e);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::JointAngles;
+    use crate::terms::{measured_attitude, measured_attitude_jacobian};
+    use rand::{Rng, SeedableRng};
+
+    thread_local! {
+        /// Tests: every trial's full normal equations, no sums reused (on this thread).
+        pub(super) static PLAIN_PASSES: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+        /// Tests: cost-only passes so far (on this thread).
+        pub(super) static COST_PASSES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+
+    fn truth() -> TermValues {
+        let a = [
+            24.0, -17.5, 22.0, -15.0, 12.0, 20.0, -10.0, 8.0, -12.0, -100.0, 200.0, 50.0,
+        ];
+        TermValues(std::array::from_fn(|k| Term::ALL[k].from_unit(a[k])))
+    }
+
+    /// Random poses over ±10°, the truth's measured attitude plus 1″ noise.
+    fn rows(n: usize, seed: u64) -> Vec<Measurement> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let v = truth();
+        let noise = crate::model::arcsec_to_rad(1.0);
+        (0..n)
+            .map(|i| {
+                let cmd = JointAngles::from_deg(
+                    rng.random_range(-10.0..10.0),
+                    rng.random_range(0.0..10.0),
+                    rng.random_range(-10.0..10.0),
+                );
+                let mut att = measured_attitude(&v, &cmd);
+                att.yaw += noise * rng.random_range(-1.7..1.7);
+                att.roll += noise * rng.random_range(-1.7..1.7);
+                att.pitch += noise * rng.random_range(-1.7..1.7);
+                Measurement {
+                    line: i + 1,
+                    cmd,
+                    att,
+                    sigma: None,
+                }
+            })
+            .collect()
+    }
+
+    /// The sums against JᵀWJ, JᵀWr and ½ rᵀWr of the stacked 3n × 12 Jacobian,
+    /// built from the unprepared chain, with a robust loss' weights.
+    #[test]
+    fn sums_are_the_stacked_normal_equations() {
+        let rows = rows(300, 1);
+        let mut v = truth();
+        v.0[5] *= 1.5;
+        v.0[10] *= 0.5;
+        let mut p = TermProblem::new(&rows, Term::ALL.to_vec(), v, [2.0, 0.5, 1.0]);
+        p.loss = Loss::Huber;
+        p.scale = [3e-6, 4e-6, 5e-6];
+        let got = p.sums(&v);
+        let (n, tuning) = (rows.len(), Loss::Huber.tuning());
+        let mut j = DMatrix::zeros(3 * n, N_TERMS);
+        let (mut u, mut w, mut cost) = (DVector::zeros(3 * n), DVector::zeros(3 * n), 0.0);
+        for (i, m) in rows.iter().enumerate() {
+            let (att, jac) = measured_attitude_jacobian(&v, &m.cmd);
+            let r = m.att.minus(&att);
+            for k in 0..3 {
+                let sw = p.axis_weight[k].sqrt();
+                u[3 * i + k] = r[k] * sw;
+                let (rho, omega) = Loss::Huber.rho_weight(u[3 * i + k], tuning * p.scale[k]);
+                cost += 0.5 * rho;
+                w[3 * i + k] = omega;
+                for c in 0..N_TERMS {
+                    j[(3 * i + k, c)] = jac[(k, c)] * sw;
+                }
+            }
+        }
+        let wj = DMatrix::from_fn(3 * n, N_TERMS, |r, c| w[r] * j[(r, c)]);
+        let a = j.transpose() * &wj;
+        let g = wj.transpose() * &u;
+        let rel = |x: f64, y: f64, s: f64| (x - y).abs() / s;
+        let amax = a.amax();
+        for r in 0..N_TERMS {
+            for c in 0..N_TERMS {
+                assert!(rel(got.a[(r, c)], a[(r, c)], amax) < 1e-12, "a({r},{c})");
+            }
+            assert!(rel(got.g[r], g[r], g.amax()) < 1e-10, "g({r})");
+        }
+        let total: f64 = got.cost.iter().sum();
+        assert!(rel(total, cost, cost) < 1e-12, "{total} vs {cost}");
+        assert!(
+            w.iter().any(|x| *x < 1.0),
+            "the loss must down-weight some residuals"
+        );
+        // The cost-only pass gives the sums' cost bit for bit.
+        assert_eq!(p.costs(&v), got.cost);
+    }
+
+    /// Cost-first trials and reused sums change no bit of a fit (every stage:
+    /// plain, axis weights, robust).
+    #[test]
+    fn cost_first_trials_and_reused_sums_change_nothing() {
+        let rows = rows(2000, 2);
+        let s = CalibrationSettings {
+            loss: Loss::Huber,
+            ..CalibrationSettings::default()
+        };
+        let start = TermValues::default();
+        COST_PASSES.with(|c| c.set(0));
+        let fast = fit_terms(&rows, &s, TermSet::all(), &start, true).unwrap();
+        assert!(
+            COST_PASSES.with(|c| c.get()) > 0,
+            "no trial was formed cost first"
+        );
+        PLAIN_PASSES.with(|f| f.set(true));
+        let plain = fit_terms(&rows, &s, TermSet::all(), &start, true);
+        PLAIN_PASSES.with(|f| f.set(false));
+        let plain = plain.unwrap();
+        assert_eq!(fast.values, plain.values);
+        assert_eq!(fast.info, plain.info);
+        assert_eq!(fast.m2ll.to_bits(), plain.m2ll.to_bits());
+        assert_eq!(fast.cov_scale.to_bits(), plain.cov_scale.to_bits());
+        assert_eq!(fast.iterations, plain.iterations);
+        // And the fit finds the truth (within 4σ, σ from the fit's own covariance).
+        let cov = fast.info.clone().cholesky().unwrap().inverse() * fast.cov_scale;
+        for (i, t) in fast.free.iter().enumerate() {
+            let z = (fast.values.get(*t) - truth().get(*t)) / cov[(i, i)].sqrt();
+            assert!(z.abs() < 4.0, "{t}: z = {z}");
+        }
     }
 }
