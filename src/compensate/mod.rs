@@ -39,7 +39,7 @@ pub mod verify;
 
 pub use lp::{SolveStage, SolveStatus};
 pub use sidecar::{
-    CalibrationSummary, SidecarPhiTable, TableSidecar, VerifiedBounds, VerifyReport,
+    CalibrationSummary, SidecarPhiTable, SidecarTerms, TableSidecar, VerifiedBounds, VerifyReport,
 };
 pub use table::{CompensationTable, PhiTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
@@ -183,6 +183,13 @@ pub struct CompensationSettings {
     /// By default, per point and axis, the compensated |error| stays within
     /// [`NO_WORSE_ARCSEC`] of the uncompensated one.
     pub allow_worse: bool,
+    /// The calibrated joints' scale errors k = [k_ψ, k_θ, k_φ] (plain ratios) the
+    /// rig model applies: the actual joint is c + Δ + k·c for a command c
+    /// (`docs/MODEL.md` §11.5). Not read from problem files (a calibration's
+    /// value, not a setting): the caller sets it from the calibration; zero
+    /// is the paper's rig.
+    #[serde(skip)]
+    pub joint_scale: [f64; 3],
 }
 
 impl Default for CompensationSettings {
@@ -201,6 +208,7 @@ impl Default for CompensationSettings {
             clarabel_max_iter: 200,
             confidence_samples: 200,
             allow_worse: false,
+            joint_scale: [0.0; 3],
         }
     }
 }
@@ -447,6 +455,7 @@ impl CompensationSettings {
             density: self.verification_density,
             confidence_samples: self.confidence_samples,
             seed: 1,
+            joint_scale: self.joint_scale,
         }
     }
 }
@@ -504,6 +513,12 @@ pub enum CompensateError {
     UnusableParams {
         /// δ₁, δ₂, Δψ, Δθ, Δφ (arcsec).
         arcsec: [f64; 5],
+    },
+    /// The joints' scale errors are not finite or beyond [`MAX_JOINT_SCALE`].
+    #[error("compensation settings: the joints' scale errors {ppm:?} (ppm) are not finite or beyond 10000 ppm")]
+    UnusableScale {
+        /// k_ψ, k_θ, k_φ (ppm).
+        ppm: [f64; 3],
     },
     /// The joint range and the offset limit leave no room at a node, found before any solve.
     #[error("infeasible constraints (joint range and offset limit): at node ({:.4}, {:.4}) deg the {joint} offset must lie in [{lo_deg:.6}, {hi_deg:.6}] deg", node_deg[0], node_deg[1])]
@@ -663,9 +678,64 @@ pub fn attitude_error(
     cmd: &JointAngles,
     desired: &JointAngles,
 ) -> [f64; 3] {
+    scaled_attitude_error(model, params, &[0.0; 3], cmd, desired)
+}
+
+/// [`attitude_error`] of a rig whose joints also have the scale errors `k`
+/// (plain ratios): the actual joint is c + Δ + k·c, so the rig commanded at
+/// `cmd` is the paper's rig commanded at c·(1 + k).
+///
+/// ```
+/// use dockcal::compensate::scaled_attitude_error;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::terms::{measured_attitude, Term, TermValues};
+/// let rig = RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0);
+/// let k = [0.0, 200e-6, 0.0];
+/// let c = JointAngles::from_deg(3.0, 8.0, 2.0);
+/// let d = JointAngles::from_deg(3.0, 8.0, 2.0);
+/// let mut v = TermValues::from_rig(&rig);
+/// v.set(Term::ScaleTheta, 200e-6);
+/// let want = measured_attitude(&v, &c).minus(&measured_attitude(&TermValues::from_rig(&RigParams::ideal()), &d));
+/// let got = scaled_attitude_error(ModelKind::Exact, &rig, &k, &c, &d);
+/// assert!((0..3).all(|a| (got[a] - want[a]).abs() < 1e-14));
+/// ```
+pub fn scaled_attitude_error(
+    model: ModelKind,
+    params: &RigParams,
+    k: &[f64; 3],
+    cmd: &JointAngles,
+    desired: &JointAngles,
+) -> [f64; 3] {
     model
-        .attitude(params, cmd)
+        .attitude(params, &scale_joints(cmd, k))
         .minus(&ModelKind::Exact.attitude(&RigParams::ideal(), desired))
+}
+
+/// The joints' scale errors [k_ψ, k_θ, k_φ] (plain ratios) of a calibration's
+/// parameters, zero for a term it lacks: what
+/// [`CompensationSettings::joint_scale`] and [`VerifySettings::joint_scale`] take.
+///
+/// ```
+/// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
+/// use dockcal::terms::Term;
+/// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 0.0, std_arcsec: None, fixed: false });
+/// p.set_extra(Term::ScaleTheta, Some(TermEstimate { value: 200.0, std: None, fixed: false }));
+/// assert_eq!(dockcal::compensate::joint_scale(&p), [0.0, 2e-4, 0.0]);
+/// ```
+pub fn joint_scale(p: &crate::rig::Parameters) -> [f64; 3] {
+    use crate::terms::Term;
+    let v = p.term_values();
+    [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t))
+}
+
+/// The command c·(1 + k): what the paper's model must be evaluated at for a rig
+/// whose joints have the scale errors `k`.
+fn scale_joints(c: &JointAngles, k: &[f64; 3]) -> JointAngles {
+    JointAngles::new(
+        c.psi * (1.0 + k[0]),
+        c.theta * (1.0 + k[1]),
+        c.phi * (1.0 + k[2]),
+    )
 }
 
 /// The rotation angle (rad) between two attitudes, accurate for small angles.
@@ -738,6 +808,8 @@ pub struct Compensation {
 struct Context<'a> {
     params: &'a RigParams,
     model: ModelKind,
+    /// The joints' scale errors k.
+    scale: [f64; 3],
     points: Vec<(JointAngles, crate::grid::Stencil, Attitude)>,
     weights: [f64; 3],
     objective: Objective,
@@ -768,6 +840,7 @@ impl<'a> Context<'a> {
         Self {
             params,
             model,
+            scale: s.joint_scale,
             points,
             weights: s.axis_weights,
             objective: s.objective,
@@ -832,7 +905,7 @@ impl<'a> Context<'a> {
                 };
                 let desired = &desired;
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], phi + o[2] + shift);
-                let att = self.model.attitude(self.params, &c);
+                let att = self.model.attitude(self.params, &scale_joints(&c, &self.scale));
                 let e = att.minus(desired);
                 let (bound, cost) = match self.objective {
                     Objective::Axis => {
@@ -867,7 +940,12 @@ impl<'a> Context<'a> {
             .map(|(s, st, desired)| {
                 let o = self.interp(u, st);
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], s.phi + o[2]);
-                let (att, jac) = self.model.attitude_jacobian(self.params, &c);
+                let (att, jac) = self
+                    .model
+                    .attitude_jacobian(self.params, &scale_joints(&c, &self.scale));
+                // The chain rule through c·(1 + k).
+                let k = self.scale;
+                let jac_c = jac.joints * Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
                 let (sb, cb) = desired.pitch.sin_cos();
                 let (sa, ca) = desired.roll.sin_cos();
                 // δR·Rᵀ = [ω]× with ω = dβ·z + dα·Rz(β)x + dγ·Rz(β)Rx(α)y.
@@ -877,7 +955,7 @@ impl<'a> Context<'a> {
                 PointLin {
                     stencil: *st,
                     e0: att.minus(desired),
-                    jac: jac.joints,
+                    jac: jac_c,
                     du0: o,
                     rot,
                 }
@@ -980,12 +1058,18 @@ fn edges(g: &Grid2) -> Vec<(usize, usize)> {
 /// linear in φ with kinks where the range stops binding; the table's nodes are the
 /// envelope's ends and those kinks, so linear interpolation gives it exactly: every
 /// desired φ at which the shift c is reachable at every node gets it.
+///
+/// With a φ scale error k_φ the pitch error at a desired φ is
+/// `pitch + k_φ·(φ − φ₀) + (1 + k_φ)·dφ(φ)` (φ₀ the envelope's low end, where
+/// `pitch` was evaluated), so the target shift is c − k_φ·(φ − φ₀)/(1 + k_φ),
+/// linear in φ; its kinks against the range move accordingly.
 fn phi_table(
     u: &[[f64; 3]],
     pitch: &[f64],
     before: Option<&[[f64; 3]]>,
     rig: &Rig,
     limit: f64,
+    kphi: f64,
 ) -> Result<PhiTable, CompensateError> {
     let span = |v: &mut dyn Iterator<Item = f64>| {
         v.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
@@ -1008,15 +1092,25 @@ fn phi_table(
     }
     c = c.clamp(-limit - amin, limit - amax);
     let (range, env) = (rig.joint_range.phi, rig.envelope.phi);
+    let slope = -kphi / (1.0 + kphi);
+    let target = |f: f64| (c + slope * (f - env.lo)).clamp(-limit - amin, limit - amax);
     let at = |f: f64| {
-        c.clamp(
+        target(f).clamp(
             range.lo - f - amin,
             (range.hi - f - amax).max(range.lo - f - amin),
         )
     };
     let gap = 1e-9;
     let mut nodes = vec![env.lo];
-    for kink in [range.lo - amin - c, range.hi - amax - c] {
+    // Where c + slope·(f − φ₀) + f meets lo − amin or hi − amax; and where the
+    // target meets the offset limit.
+    let meet = |edge: f64| (edge - c + slope * env.lo) / (1.0 + slope);
+    let mut kinks = vec![meet(range.lo - amin), meet(range.hi - amax)];
+    if slope != 0.0 {
+        kinks.push((-limit - amin - c) / slope + env.lo);
+        kinks.push((limit - amax - c) / slope + env.lo);
+    }
+    for kink in kinks {
         if kink > env.lo + gap && kink < env.hi - gap && !nodes.contains(&kink) {
             nodes.push(kink);
         }
@@ -1043,6 +1137,19 @@ fn check_params(params: &RigParams) -> Result<(), CompensateError> {
     if p.iter().any(|v| !v.is_finite()) || p[0].sin().powi(2) + p[1].sin().powi(2) >= 1.0 {
         return Err(CompensateError::UnusableParams {
             arcsec: params.to_arcsec(),
+        });
+    }
+    Ok(())
+}
+
+/// The largest |scale error| a compensation accepts (1 %: 10⁴ ppm).
+pub const MAX_JOINT_SCALE: f64 = 0.01;
+
+/// Refuses scale errors that are not finite or beyond [`MAX_JOINT_SCALE`].
+fn check_scale(k: &[f64; 3]) -> Result<(), CompensateError> {
+    if k.iter().any(|v| !v.is_finite() || v.abs() > MAX_JOINT_SCALE) {
+        return Err(CompensateError::UnusableScale {
+            ppm: k.map(|v| v * 1e6),
         });
     }
     Ok(())
@@ -1362,6 +1469,7 @@ fn compensate_unchecked(
     progress: &mut dyn FnMut(&SolveRecord),
 ) -> Result<Compensation, CompensateError> {
     check_params(params)?;
+    check_scale(&s.joint_scale)?;
     let nodes = s.node_grid(&rig.envelope);
     let evaluation = refine(&nodes, s.evaluation_density);
     let ctx = Context::new(params, model, s, &nodes, &evaluation, rig.envelope.phi.lo);
@@ -1393,7 +1501,14 @@ fn compensate_unchecked(
     scp.later_stages(&mut it, first)?;
     let pitch: Vec<f64> = it.fig.errors.iter().map(|e| e[2]).collect();
     let limit = s.offset_limit_deg.to_radians();
-    let phi = phi_table(&it.u, &pitch, scp.before.as_deref(), rig, limit)?;
+    let phi = phi_table(
+        &it.u,
+        &pitch,
+        scp.before.as_deref(),
+        rig,
+        limit,
+        s.joint_scale[2],
+    )?;
     let fin = scp.ctx.figures_table(&it.u, Some(&phi));
     let solves = scp.solves;
     Ok(Compensation {
@@ -1433,12 +1548,34 @@ pub fn predicted_node_errors(
     model: ModelKind,
     phi: f64,
 ) -> Vec<[f64; 3]> {
+    scaled_predicted_node_errors(table, params, &[0.0; 3], model, phi)
+}
+
+/// [`predicted_node_errors`] of a rig whose joints also have the scale errors `k`.
+///
+/// ```
+/// use dockcal::compensate::{scaled_predicted_node_errors, CompensationTable};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+/// // A 100 ppm ψ scale error at ψ = 0.1 rad is 10 µrad of yaw there.
+/// let t = CompensationTable::zero(g);
+/// let e = scaled_predicted_node_errors(&t, &RigParams::ideal(), &[1e-4, 0.0, 0.0], ModelKind::Exact, 0.0);
+/// assert!(e[0].iter().all(|x| x.abs() < 1e-15));
+/// assert!((e[3][0] - 1e-5).abs() < 1e-8, "{:?}", e[3]);
+/// ```
+pub fn scaled_predicted_node_errors(
+    table: &CompensationTable,
+    params: &RigParams,
+    k: &[f64; 3],
+    model: ModelKind,
+    phi: f64,
+) -> Vec<[f64; 3]> {
     table
         .grid()
         .nodes()
         .map(|(p, t)| {
             let d = JointAngles::new(p, t, phi);
-            attitude_error(model, params, &table.command(&d), &d)
+            scaled_attitude_error(model, params, k, &table.command(&d), &d)
         })
         .collect()
 }
@@ -1479,8 +1616,9 @@ pub fn baseline(
     rig: &Rig,
 ) -> Result<Baseline, CompensateError> {
     let s = &c.settings;
-    let (table, clipped) = newton_baseline(
+    let (table, clipped) = newton_scaled(
         params,
+        &s.joint_scale,
         model,
         c.table.grid(),
         &rig.joint_range,
@@ -1542,6 +1680,19 @@ pub fn newton_baseline(
     range: &JointBox,
     phi_env: &Interval,
 ) -> Result<(CompensationTable, usize), CompensateError> {
+    newton_scaled(params, &[0.0; 3], model, nodes, range, phi_env)
+}
+
+/// [`newton_baseline`] of a rig whose joints also have the scale errors `k`.
+fn newton_scaled(
+    params: &RigParams,
+    k: &[f64; 3],
+    model: ModelKind,
+    nodes: &Grid2,
+    range: &JointBox,
+    phi_env: &Interval,
+) -> Result<(CompensationTable, usize), CompensateError> {
+    let scale = Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
     let phi = phi_env.lo;
     let ideal = RigParams::ideal();
     let results: Vec<([f64; 3], bool)> = nodes
@@ -1553,10 +1704,9 @@ pub fn newton_baseline(
             let target = ModelKind::Exact.attitude(&ideal, &d);
             let mut c = d;
             for _ in 0..20 {
-                let (att, jac) = model.attitude_jacobian(params, &c);
+                let (att, jac) = model.attitude_jacobian(params, &scale_joints(&c, k));
                 let r = att.minus(&target);
-                let step = jac
-                    .joints
+                let step = (jac.joints * scale)
                     .lu()
                     .solve(&Vector3::new(r[0], r[1], r[2]))
                     .unwrap_or_else(Vector3::zeros);

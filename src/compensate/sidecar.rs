@@ -12,6 +12,7 @@ use super::verify::{AxisStats, Binding, Verification};
 use super::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
 use crate::model::{Joint, ModelKind};
 use crate::rig::{CalibrationStatus, Interval, JointBox, Parameters};
+use crate::terms::{Reference, Term, TermFamily};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -67,10 +68,78 @@ pub struct TableSidecar {
     pub limits: SidecarLimits,
     /// The calibration it came from.
     pub calibration: CalibrationSummary,
+    /// The reference and which of the calibration's terms beyond the paper's
+    /// five the table compensates; `None` in sidecars written before them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub terms: Option<SidecarTerms>,
     /// Solver status and figures.
     pub solver: SolverSummary,
     /// Verified bounds.
     pub verified: VerifiedBounds,
+}
+
+/// What the desired attitude is referred to, and how the table treats each
+/// term of the calibration beyond the paper's five (`docs/MODEL.md` §11.5).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SidecarTerms {
+    /// The problem's `[rig] reference`.
+    pub reference: Reference,
+    /// Rig-error terms the table compensates (the joints' scale errors), with
+    /// the paper's five.
+    #[serde(default)]
+    pub compensated: Vec<Term>,
+    /// Measurement-chain terms under the reference: estimated and removed by
+    /// the calibration, not compensated.
+    #[serde(default)]
+    pub measurement_chain: Vec<Term>,
+    /// Rig-error terms the table leaves in (the instrument's mounting under
+    /// `reference = "instrument"`, accepted only when negligible).
+    #[serde(default)]
+    pub not_compensated: Vec<Term>,
+}
+
+impl SidecarTerms {
+    /// How the table made from `parameters` treats their nonzero terms beyond
+    /// the paper's five under `reference`.
+    ///
+    /// ```
+    /// use dockcal::compensate::SidecarTerms;
+    /// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
+    /// use dockcal::terms::{Reference, Term};
+    /// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 1.0, std_arcsec: None, fixed: false });
+    /// let e = Some(TermEstimate { value: 20.0, std: None, fixed: false });
+    /// p.set_extra(Term::ScaleTheta, e);
+    /// p.set_extra(Term::MountX, e);
+    /// p.set_extra(Term::TargetY, e);
+    /// let t = SidecarTerms::of(&p, Reference::Rig);
+    /// assert_eq!(t.compensated, vec![Term::ScaleTheta]);
+    /// assert_eq!(t.measurement_chain, vec![Term::MountX, Term::TargetY]);
+    /// let t = SidecarTerms::of(&p, Reference::Instrument);
+    /// assert_eq!((t.not_compensated, t.measurement_chain.clone()), (vec![Term::MountX], vec![Term::TargetY]));
+    /// assert_eq!(serde_json::from_str::<SidecarTerms>(&serde_json::to_string(&t).unwrap()).unwrap(), t);
+    /// ```
+    pub fn of(parameters: &Parameters, reference: Reference) -> Self {
+        let mut t = SidecarTerms {
+            reference,
+            compensated: Vec::new(),
+            measurement_chain: Vec::new(),
+            not_compensated: Vec::new(),
+        };
+        for (term, e) in parameters.extras() {
+            if e.value == 0.0 {
+                continue;
+            }
+            let f = term.family();
+            if !reference.is_rig_error(f) {
+                t.measurement_chain.push(term);
+            } else if f == TermFamily::Scale {
+                t.compensated.push(term);
+            } else {
+                t.not_compensated.push(term);
+            }
+        }
+        t
+    }
 }
 
 /// Node axes of a table.
@@ -254,6 +323,7 @@ impl TableSidecar {
                 joint_range_phi_deg: deg2(&joint_range.phi),
             },
             calibration,
+            terms: None,
             solver: SolverSummary {
                 baseline_mean_arcsec: baseline.mean_arcsec,
                 baseline_notes: baseline.notes.clone(),

@@ -2,7 +2,7 @@
 //! a grid denser than the nodes, with a confidence bound over the
 //! calibration's uncertainty, and against measured logs.
 
-use super::{attitude_error, refine, CompensationTable};
+use super::{refine, scaled_attitude_error, CompensationTable};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
@@ -23,6 +23,10 @@ pub struct VerifySettings {
     pub confidence_samples: usize,
     /// Seed of the parameter samples.
     pub seed: u64,
+    /// The calibrated joints' scale errors k (plain ratios), as in
+    /// [`super::CompensationSettings::joint_scale`]; held at their estimate in
+    /// the confidence draws.
+    pub joint_scale: [f64; 3],
 }
 
 impl Default for VerifySettings {
@@ -31,6 +35,7 @@ impl Default for VerifySettings {
             density: 4,
             confidence_samples: 200,
             seed: 1,
+            joint_scale: [0.0; 3],
         }
     }
 }
@@ -174,13 +179,14 @@ impl Verification {
 fn errors_over(
     table: Option<&CompensationTable>,
     params: &RigParams,
+    k: &[f64; 3],
     model: ModelKind,
     pts: &[JointAngles],
 ) -> Vec<[f64; 3]> {
     pts.par_iter()
         .map(|d| {
             let c = table.map_or(*d, |t| t.command(d));
-            attitude_error(model, params, &c, d)
+            scaled_attitude_error(model, params, k, &c, d)
         })
         .collect()
 }
@@ -223,8 +229,9 @@ pub fn verify(
         .flat_map(|&f| grid.nodes().map(move |(p, t)| JointAngles::new(p, t, f)))
         .collect();
     let model = ModelKind::Exact;
-    let before_errors = errors_over(None, params, model, &pts);
-    let after_errors = errors_over(Some(table), params, model, &pts);
+    let k = &s.joint_scale;
+    let before_errors = errors_over(None, params, k, model, &pts);
+    let after_errors = errors_over(Some(table), params, k, model, &pts);
     let (at, binding): (Vec<usize>, Vec<Binding>) =
         bindings(table, &pts, envelope, range).into_iter().unzip();
     let binding_floor_arcsec = std::array::from_fn(|a| {
@@ -324,8 +331,8 @@ fn confidence95(
         .par_iter()
         .map(|q| {
             (
-                worst(errors_over(None, q, ModelKind::Exact, pts)),
-                worst(errors_over(Some(table), q, ModelKind::Exact, pts)),
+                worst(errors_over(None, q, &s.joint_scale, ModelKind::Exact, pts)),
+                worst(errors_over(Some(table), q, &s.joint_scale, ModelKind::Exact, pts)),
             )
         })
         .collect();
@@ -376,11 +383,14 @@ pub struct MeasuredCheck {
 /// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
 /// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
 /// let m = Measurement { line: 0, cmd: d, att: ModelKind::Exact.attitude(&RigParams::ideal(), &d), sigma: None };
-/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[m]).measured_after.max_worst(), 0.0);
+/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[0.0; 3], &[m]).measured_after.max_worst(), 0.0);
 /// ```
+///
+/// `joint_scale` is the calibrated joints' scale errors k (plain ratios).
 pub fn check_measured(
     table: &CompensationTable,
     params: &RigParams,
+    joint_scale: &[f64; 3],
     rows: &[Measurement],
 ) -> MeasuredCheck {
     let model = ModelKind::Exact;
@@ -389,8 +399,8 @@ pub fn check_measured(
         .iter()
         .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
         .collect();
-    let before = errors_over(None, params, model, &pts);
-    let after = errors_over(Some(table), params, model, &pts);
+    let before = errors_over(None, params, joint_scale, model, &pts);
+    let after = errors_over(Some(table), params, joint_scale, model, &pts);
     let rms = |p: &[[f64; 3]]| -> [f64; 3] {
         let n = p.len().max(1) as f64;
         std::array::from_fn(|a| {

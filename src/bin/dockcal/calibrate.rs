@@ -197,16 +197,21 @@ impl FitArgs {
 pub const NEGLIGIBLE_ARCSEC: f64 = 0.01;
 
 /// Refuses (exit 2) a calibration holding rig-error terms the compensation
-/// table cannot correct (the joints' scale errors; the instrument's mounting
-/// under `[rig] reference = "instrument"`) unless their effect over the
-/// envelope is below [`NEGLIGIBLE_ARCSEC`]: a table that ignored them would
-/// claim a cut it does not deliver.
+/// table cannot correct (the instrument's mounting under `[rig] reference =
+/// "instrument"`, which makes yaw and roll depend on φ; the joints' scale
+/// errors are compensated) unless their effect over the envelope is below
+/// [`NEGLIGIBLE_ARCSEC`]: a table that ignored them would claim a cut it does
+/// not deliver.
 pub fn check_compensable(cal: &CalibrationReport, problem: &Problem) -> Result<()> {
     let reference = problem.reference;
     let uncorrected: Vec<Term> = cal
         .parameters
         .extras()
-        .filter(|(t, e)| e.value != 0.0 && reference.is_rig_error(t.family()))
+        .filter(|(t, e)| {
+            e.value != 0.0
+                && reference.is_rig_error(t.family())
+                && t.family() != dockcal::terms::TermFamily::Scale
+        })
         .map(|(t, _)| t)
         .collect();
     if uncorrected.is_empty() {
@@ -242,7 +247,7 @@ pub fn check_compensable(cal: &CalibrationReport, problem: &Problem) -> Result<(
         })
         .collect();
     Err(crate::usage(format!(
-        "the calibration holds rig-error terms the compensation table cannot correct ({}; reference = \"{reference}\"): they move the attitude by up to {worst:.3} arcsec over the envelope, so a table of the paper's terms would not deliver the cut it claims; correct them at the rig (encoder scale, instrument mounting), or calibrate without them (--terms paper) knowing the table leaves them in",
+        "the calibration holds rig-error terms the compensation table cannot correct ({}; reference = \"{reference}\"): under this reference the instrument's mounting makes yaw and roll depend on phi, which a (psi, theta) table cannot follow; they move the attitude by up to {worst:.3} arcsec over the envelope, so the table would not deliver the cut it claims; correct the mounting at the rig, use reference = \"rig\", or calibrate without them (--terms paper) knowing the table leaves them in",
         names.join(", ")
     )))
 }

@@ -4,7 +4,8 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::verify::check_measured;
 use dockcal::compensate::{
-    baseline, compensate_observed, predicted_node_errors, verify, CalibrationSummary, Compensation,
+    baseline, compensate_observed, scaled_predicted_node_errors, verify, CalibrationSummary,
+    Compensation, SidecarTerms,
     CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifiedBounds,
     VerifyReport,
 };
@@ -344,7 +345,8 @@ pub fn make_table(
     set: &mut OutputSet,
 ) -> Result<Verification> {
     crate::calibrate::check_compensable(cal, problem)?;
-    let s = settings(problem, sa)?;
+    let mut s = settings(problem, sa)?;
+    s.joint_scale = dockcal::compensate::joint_scale(&cal.parameters);
     let pb = crate::spinner("compensating (Clarabel) and verifying");
     let mut progress = |r: &SolveRecord| {
         if sa.show_solves {
@@ -370,7 +372,7 @@ pub fn make_table(
     }
     print_compensation(&result, &base);
     let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
-    let sidecar = TableSidecar::new(
+    let mut sidecar = TableSidecar::new(
         &file.unwrap_or_default(),
         &result,
         &base,
@@ -378,8 +380,14 @@ pub fn make_table(
         &verification,
         &rig.joint_range,
     );
-    let predicted =
-        predicted_node_errors(&result.table, &cal.params, cal.model, rig.envelope.phi.lo);
+    sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
+    let predicted = scaled_predicted_node_errors(
+        &result.table,
+        &cal.params,
+        &s.joint_scale,
+        cal.model,
+        rig.envelope.phi.lo,
+    );
     let command = command_line();
     table_files(out, cal_path, &command, sa).stage(set, &result.table, &predicted, &sidecar)?;
     Ok(verification)
@@ -445,7 +453,8 @@ fn measured_check(
     cal: &CalibrationReport,
 ) -> Result<dockcal::compensate::verify::MeasuredCheck> {
     let rows = read_log(log, LogOptions::default())?;
-    let m = check_measured(table, &cal.params, &rows.rows);
+    let k = dockcal::compensate::joint_scale(&cal.parameters);
+    let m = check_measured(table, &cal.params, &k, &rows.rows);
     println!("measured log {} ({} rows):", log.display(), m.n_rows);
     println!(
         "{}",
@@ -529,13 +538,15 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let (table, _) = check_table(&a.table)?;
     let cal = read_calibration(&a.calibration)?;
     problem.compensation.validate().map_err(crate::usage)?;
+    let mut vs = problem.compensation.verify_settings();
+    vs.joint_scale = dockcal::compensate::joint_scale(&cal.parameters);
     let v = verify(
         &table,
         &cal.params,
         Some(cal.covariance_rad2()),
         &problem.rig.envelope,
         &problem.rig.joint_range,
-        &problem.compensation.verify_settings(),
+        &vs,
     )
     .with_context(|| format!("{}: cannot verify this table", a.table.display()))?;
     print_verification(&v, true);
