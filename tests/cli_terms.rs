@@ -1,7 +1,8 @@
 //! The term library through the real binary: `simulate --truth` with every
 //! term, `calibrate --terms`, the default fit's warning, `--fix` in ppm, the
 //! closed form's refusal, `[rig] reference`, and `compensate` refusing the
-//! rig-error terms its table cannot correct.
+//! rig-error terms its table cannot correct (the instrument's mounting under
+//! `reference = "instrument"`) while taking the joints' scale errors.
 
 mod common;
 use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
@@ -225,7 +226,7 @@ fn fix_takes_ppm_for_scale_terms_and_bad_terms_are_usage_errors() {
 }
 
 #[test]
-fn compensate_refuses_the_terms_its_table_cannot_correct() {
+fn compensate_refuses_only_the_terms_its_table_cannot_correct() {
     let tmp = tempfile::tempdir().unwrap();
     let rig = write_problem(tmp.path(), "rig.toml", |t| t);
     let inst = write_problem(tmp.path(), "inst.toml", |t| {
@@ -247,7 +248,8 @@ fn compensate_refuses_the_terms_its_table_cannot_correct() {
             ],
         )
     };
-    // A scale error: a rig error under either reference, and the table does not model it.
+    // A scale error: a rig error under either reference, and the table compensates it
+    // (tests/compensate_terms.rs checks the cut on the true rig).
     let log = simulate(tmp.path(), "k", "scale_theta=200");
     let cal = tmp.path().join("k.json");
     let o = calibrate(
@@ -259,12 +261,8 @@ fn compensate_refuses_the_terms_its_table_cannot_correct() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(json(&cal)["terms"]["reference"], "rig");
     let out = tmp.path().join("k-out");
-    assert_fails(
-        &compensate(&cal, &rig, &out),
-        2,
-        &["cannot correct", "scale_theta = "],
-        &out,
-    );
+    let o = compensate(&cal, &rig, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
 
     // The instrument's mounting: removed under reference = "rig", a rig error under "instrument".
     let log = simulate(tmp.path(), "m", "mount_x=20,mount_y=-15");

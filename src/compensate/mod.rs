@@ -905,7 +905,9 @@ impl<'a> Context<'a> {
                 };
                 let desired = &desired;
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], phi + o[2] + shift);
-                let att = self.model.attitude(self.params, &scale_joints(&c, &self.scale));
+                let att = self
+                    .model
+                    .attitude(self.params, &scale_joints(&c, &self.scale));
                 let e = att.minus(desired);
                 let (bound, cost) = match self.objective {
                     Objective::Axis => {
@@ -945,7 +947,8 @@ impl<'a> Context<'a> {
                     .attitude_jacobian(self.params, &scale_joints(&c, &self.scale));
                 // The chain rule through c·(1 + k).
                 let k = self.scale;
-                let jac_c = jac.joints * Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
+                let jac_c = jac.joints
+                    * Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
                 let (sb, cb) = desired.pitch.sin_cos();
                 let (sa, ca) = desired.roll.sin_cos();
                 // δR·Rᵀ = [ω]× with ω = dβ·z + dα·Rz(β)x + dγ·Rz(β)Rx(α)y.
@@ -1147,7 +1150,9 @@ pub const MAX_JOINT_SCALE: f64 = 0.01;
 
 /// Refuses scale errors that are not finite or beyond [`MAX_JOINT_SCALE`].
 fn check_scale(k: &[f64; 3]) -> Result<(), CompensateError> {
-    if k.iter().any(|v| !v.is_finite() || v.abs() > MAX_JOINT_SCALE) {
+    if k.iter()
+        .any(|v| !v.is_finite() || v.abs() > MAX_JOINT_SCALE)
+    {
         return Err(CompensateError::UnusableScale {
             ppm: k.map(|v| v * 1e6),
         });

@@ -332,7 +332,13 @@ fn confidence95(
         .map(|q| {
             (
                 worst(errors_over(None, q, &s.joint_scale, ModelKind::Exact, pts)),
-                worst(errors_over(Some(table), q, &s.joint_scale, ModelKind::Exact, pts)),
+                worst(errors_over(
+                    Some(table),
+                    q,
+                    &s.joint_scale,
+                    ModelKind::Exact,
+                    pts,
+                )),
             )
         })
         .collect();

@@ -5,9 +5,8 @@ use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::verify::check_measured;
 use dockcal::compensate::{
     baseline, compensate_observed, scaled_predicted_node_errors, verify, CalibrationSummary,
-    Compensation, SidecarTerms,
-    CompensationSettings, Objective, SolveRecord, TableSidecar, Verification, VerifiedBounds,
-    VerifyReport,
+    Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar,
+    Verification, VerifiedBounds, VerifyReport,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
