@@ -287,3 +287,24 @@ fn an_old_sidecar_without_terms_still_reads() {
     let old: TableSidecar = serde_json::from_value(v).unwrap();
     assert!(old.terms.is_none());
 }
+
+#[test]
+fn every_joint_scale_is_compensated_phi_included() {
+    // A φ scale error makes the pitch error grow along φ: the φ table follows it.
+    let (before, after, side) = case(
+        "kall",
+        "scale_psi=150,scale_theta=200,scale_phi=-300",
+        "paper,scale",
+    );
+    assert!(
+        max3(after) * 10.0 <= max3(before),
+        "before {before:?}, after {after:?}"
+    );
+    let terms = side.terms.expect("the sidecar records the terms");
+    assert_eq!(
+        terms.compensated,
+        vec![Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi]
+    );
+    let phi = side.phi_table.expect("a phi table");
+    assert!(phi.phi_deg.len() >= 2);
+}
