@@ -1736,3 +1736,48 @@ fn newton_scaled(
     let table = CompensationTable::new(nodes.clone(), results.into_iter().map(|r| r.0).collect())?;
     Ok((table, clipped))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The linearisation's Jacobian with scale terms against central finite
+    /// differences of the exact error (the chain rule through c·(1 + k)).
+    #[test]
+    fn scaled_jacobian_matches_finite_differences() {
+        let params = RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0);
+        let s = CompensationSettings {
+            joint_scale: [3e-3, -4e-3, 5e-3],
+            ..Default::default()
+        };
+        let nodes = Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+        let eval = Grid2::new(vec![0.02, 0.07], vec![0.04, 0.13]).unwrap();
+        let ctx = Context::new(&params, ModelKind::Exact, &s, &nodes, &eval, 0.15);
+        let u = vec![[1e-3, -2e-3, 3e-3]; 4];
+        let lin = ctx.linearise(&u);
+        let (d, _, _) = ctx.points[3];
+        let err = |o: [f64; 3]| {
+            let c = JointAngles::new(d.psi + o[0], d.theta + o[1], d.phi + o[2]);
+            scaled_attitude_error(ModelKind::Exact, &params, &s.joint_scale, &c, &d)
+        };
+        assert!(
+            (0..3).all(|a| (lin[3].e0[a] - err(u[0])[a]).abs() < 1e-15),
+            "the error at the point"
+        );
+        let h = 1e-6;
+        for j in 0..3 {
+            let (mut p, mut m) = (u[0], u[0]);
+            p[j] += h;
+            m[j] -= h;
+            let (ep, em) = (err(p), err(m));
+            for a in 0..3 {
+                let fd = (ep[a] - em[a]) / (2.0 * h);
+                assert!(
+                    (lin[3].jac[(a, j)] - fd).abs() < 1e-7,
+                    "d e{a}/d u{j}: {} vs {fd}",
+                    lin[3].jac[(a, j)]
+                );
+            }
+        }
+    }
+}
