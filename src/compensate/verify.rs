@@ -389,11 +389,33 @@ pub struct MeasuredCheck {
 /// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
 /// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
 /// let m = Measurement { line: 0, cmd: d, att: ModelKind::Exact.attitude(&RigParams::ideal(), &d), sigma: None };
-/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[0.0; 3], &[m]).measured_after.max_worst(), 0.0);
+/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[m]).measured_after.max_worst(), 0.0);
 /// ```
-///
-/// `joint_scale` is the calibrated joints' scale errors k (plain ratios).
 pub fn check_measured(
+    table: &CompensationTable,
+    params: &RigParams,
+    rows: &[Measurement],
+) -> MeasuredCheck {
+    check_measured_scaled(table, params, &[0.0; 3], rows)
+}
+
+/// [`check_measured`] for a rig whose joints also have the scale errors
+/// `joint_scale` (plain ratios): the predictions apply them.
+///
+/// ```
+/// use dockcal::compensate::{verify::check_measured_scaled, CompensationTable};
+/// use dockcal::rig::Measurement;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
+/// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
+/// // Measured on a rig with a 100 ppm ψ scale error: the scaled prediction matches it.
+/// let att = ModelKind::Exact.attitude(&RigParams::ideal(), &JointAngles::new(d.psi * (1.0 + 1e-4), d.theta, d.phi));
+/// let m = Measurement { line: 0, cmd: d, att, sigma: None };
+/// let c = check_measured_scaled(&t, &RigParams::ideal(), &[1e-4, 0.0, 0.0], &[m]);
+/// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
+/// assert!(c.measured_after.max_worst() > 1.0);
+/// ```
+pub fn check_measured_scaled(
     table: &CompensationTable,
     params: &RigParams,
     joint_scale: &[f64; 3],

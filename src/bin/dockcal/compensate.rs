@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::verify::check_measured;
+use dockcal::compensate::verify::check_measured_scaled;
 use dockcal::compensate::{
     baseline, compensate_observed, scaled_predicted_node_errors, verify, CalibrationSummary,
     Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar,
@@ -453,7 +453,7 @@ fn measured_check(
 ) -> Result<dockcal::compensate::verify::MeasuredCheck> {
     let rows = read_log(log, LogOptions::default())?;
     let k = dockcal::compensate::joint_scale(&cal.parameters);
-    let m = check_measured(table, &cal.params, &k, &rows.rows);
+    let m = check_measured_scaled(table, &cal.params, &k, &rows.rows);
     println!("measured log {} ({} rows):", log.display(), m.n_rows);
     println!(
         "{}",
