@@ -1562,11 +1562,11 @@ pub fn predicted_node_errors(
 /// use dockcal::compensate::{scaled_predicted_node_errors, CompensationTable};
 /// use dockcal::model::{ModelKind, RigParams};
 /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
-/// // A 100 ppm ψ scale error at ψ = 0.1 rad is 10 µrad of yaw there.
+/// // A 100 ppm ψ scale error at ψ = 0.1 rad is about 10 µrad of yaw there (÷ cos θ).
 /// let t = CompensationTable::zero(g);
 /// let e = scaled_predicted_node_errors(&t, &RigParams::ideal(), &[1e-4, 0.0, 0.0], ModelKind::Exact, 0.0);
 /// assert!(e[0].iter().all(|x| x.abs() < 1e-15));
-/// assert!((e[3][0] - 1e-5).abs() < 1e-8, "{:?}", e[3]);
+/// assert!((e[3][0] - 1e-5 / 0.1f64.cos()).abs() < 1e-7, "{:?}", e[3]);
 /// ```
 pub fn scaled_predicted_node_errors(
     table: &CompensationTable,

@@ -115,7 +115,7 @@ impl SidecarTerms {
     /// assert_eq!(t.compensated, vec![Term::ScaleTheta]);
     /// assert_eq!(t.measurement_chain, vec![Term::MountX, Term::TargetY]);
     /// let t = SidecarTerms::of(&p, Reference::Instrument);
-    /// assert_eq!((t.not_compensated, t.measurement_chain.clone()), (vec![Term::MountX], vec![Term::TargetY]));
+    /// assert_eq!((t.not_compensated.clone(), t.measurement_chain.clone()), (vec![Term::MountX], vec![Term::TargetY]));
     /// assert_eq!(serde_json::from_str::<SidecarTerms>(&serde_json::to_string(&t).unwrap()).unwrap(), t);
     /// ```
     pub fn of(parameters: &Parameters, reference: Reference) -> Self {
