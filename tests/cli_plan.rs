@@ -353,3 +353,25 @@ fn a_prior_with_extra_terms_is_accepted() {
         stdout(&o)
     );
 }
+
+/// With no `--problem`, the planner uses the built-in paper rig: it works in an
+/// empty folder, and every planned pose lies inside the paper rig's joint range.
+#[test]
+fn plan_in_an_empty_folder_uses_the_built_in_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dockcal(dir.path(), &["plan", "--terms", "paper", "--out", "p.csv"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("p.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 24);
+    // problems/paper-rig.toml's joint range: -0.5 to 10.5 deg on every joint.
+    assert!(rows
+        .iter()
+        .flatten()
+        .all(|v| (-0.5 - 1e-9..=10.5 + 1e-9).contains(v)));
+}

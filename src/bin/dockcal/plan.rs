@@ -12,8 +12,9 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Problem file (joint range, instrument noise, `[plan]` settings).
-    #[arg(long, default_value = "problems/paper-rig.toml")]
+    /// Problem file (joint range, instrument noise, `[plan]` settings); `paper-rig` (the
+    /// default) is the built-in one.
+    #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Design poses N (at least the number of terms).
     #[arg(long, default_value_t = 24)]
