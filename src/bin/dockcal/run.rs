@@ -64,7 +64,7 @@ fn run_input(path: &Path) -> RunInput {
     };
     RunInput {
         path: path.display().to_string(),
-        sha256: bytes.as_deref().map(dockcal::report::sha256_hex),
+        sha256: bytes.as_deref().map(dockcal::io::table::sha256_hex),
         bytes: bytes.map(|b| b.len() as u64),
     }
 }
