@@ -299,21 +299,11 @@ impl LogRows {
     #[inline]
     pub fn get(&self, i: usize) -> Measurement {
         let (cmd, att) = self.poses[i];
-        let line = match &self.lines {
-            Lines::Consecutive { first } => first + i,
-            Lines::Narrow(v) => v[i] as usize,
-            Lines::Wide(v) => v[i],
-        };
-        let sigma = match &self.sigma {
-            Sigmas::None => None,
-            Sigmas::All(v) => Some(v[i]),
-            Sigmas::Mixed(v) => v[i],
-        };
         Measurement {
-            line,
+            line: self.line(i),
             cmd,
             att,
-            sigma,
+            sigma: self.sigma(i),
         }
     }
 
@@ -349,6 +339,67 @@ impl LogRows {
     /// ```
     pub fn has_sigmas(&self) -> bool {
         !self.is_empty() && self.get(0).sigma.is_some()
+    }
+
+    /// Moves `other`'s rows to the end of these, as pushing them one by one
+    /// would: the poses (and sigmas, when both give them) by one copy, and the
+    /// lines by one too when `other`'s run on from these.
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = |line| Measurement { line, cmd: Default::default(), att: Default::default(), sigma: None };
+    /// let mut a = LogRows::from(&[m(2), m(3)][..]);
+    /// a.append(LogRows::from(&[m(4), m(9)][..]));
+    /// assert_eq!(a, LogRows::from(&[m(2), m(3), m(4), m(9)][..]));
+    /// ```
+    pub fn append(&mut self, other: LogRows) {
+        let n = self.len();
+        let runs_on = match (&self.lines, &other.lines) {
+            (Lines::Consecutive { first }, Lines::Consecutive { first: next }) => {
+                n == 0 || first.checked_add(n) == Some(*next)
+            }
+            _ => false,
+        };
+        if runs_on {
+            if let (0, Lines::Consecutive { first }) = (n, &other.lines) {
+                self.lines = Lines::Consecutive { first: *first };
+            }
+        } else {
+            for i in 0..other.len() {
+                self.push_line(n + i, other.line(i));
+            }
+        }
+        match (&mut self.sigma, &other.sigma) {
+            (Sigmas::None, Sigmas::None) => {}
+            (Sigmas::All(v), Sigmas::All(w)) => v.extend_from_slice(w),
+            (Sigmas::None, Sigmas::All(w)) if n == 0 => self.sigma = Sigmas::All(w.clone()),
+            _ => {
+                for i in 0..other.len() {
+                    self.push_sigma(n + i, other.sigma(i));
+                }
+            }
+        }
+        self.poses.extend_from_slice(&other.poses);
+    }
+
+    /// Row `i`'s line.
+    #[inline]
+    fn line(&self, i: usize) -> usize {
+        match &self.lines {
+            Lines::Consecutive { first } => first + i,
+            Lines::Narrow(v) => v[i] as usize,
+            Lines::Wide(v) => v[i],
+        }
+    }
+
+    /// Row `i`'s sigmas.
+    #[inline]
+    fn sigma(&self, i: usize) -> Option<[f64; 3]> {
+        match &self.sigma {
+            Sigmas::None => None,
+            Sigmas::All(v) => Some(v[i]),
+            Sigmas::Mixed(v) => v[i],
+        }
     }
 
     /// The rows as [`Measurement`]s.
@@ -721,6 +772,43 @@ mod tests {
             prop_assert_eq!(rows.has_sigmas(), want.first().is_some_and(|m| m.sigma.is_some()));
             let pushed: LogRows = want.iter().copied().collect();
             prop_assert_eq!(&pushed, &rows);
+        }
+
+        /// Appending the rows in pieces (cut anywhere) gives the rows pushed one by
+        /// one: the same rows, and the same storage (consecutive lines stay so).
+        #[test]
+        fn appending_pieces_is_pushing_the_rows(
+            steps in prop::collection::vec((0usize..3, any::<bool>()), 0..120),
+            cuts in prop::collection::vec(0usize..120, 0..6),
+            start in prop::sample::select(vec![0usize, 5, u32::MAX as usize - 30]),
+            sigma_mode in 0u8..3,
+        ) {
+            let mut line = start;
+            let mut want = Vec::new();
+            for (k, (gap, s)) in steps.iter().enumerate() {
+                line += if *gap == 2 { 9 } else { 0 };
+                let sigma = match sigma_mode { 0 => false, 1 => true, _ => *s };
+                want.push(row(k as u64, line, sigma));
+                line += 1;
+            }
+            let mut cuts: Vec<usize> = cuts.into_iter().map(|c| c.min(want.len())).collect();
+            cuts.push(0);
+            cuts.push(want.len());
+            cuts.sort_unstable();
+            let mut rows = LogRows::new();
+            for w in cuts.windows(2) {
+                rows.append(LogRows::from(&want[w[0]..w[1]]));
+            }
+            prop_assert_eq!(rows.to_vec(), want.clone());
+            let pushed = LogRows::from(&want[..]);
+            prop_assert_eq!(
+                std::mem::discriminant(&rows.lines),
+                std::mem::discriminant(&pushed.lines)
+            );
+            prop_assert_eq!(
+                std::mem::discriminant(&rows.sigma),
+                std::mem::discriminant(&pushed.sigma)
+            );
         }
     }
 

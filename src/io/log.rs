@@ -257,7 +257,7 @@ fn parse_field(bytes: &[u8], pos: &CsvPos<'_>) -> Result<f64, IoError> {
 /// The commanded joints and the measured attitude of a row, in radians.
 fn parse_angles(
     path: &Path,
-    rec: &csv::ByteRecord,
+    rec: &[&[u8]],
     line: usize,
     cols: &[Column],
 ) -> Result<(JointAngles, Attitude), IoError> {
@@ -268,7 +268,7 @@ fn parse_angles(
             line,
             column: &c.name,
         };
-        let x = parse_field(&rec[c.index], &pos)?;
+        let x = parse_field(rec[c.index], &pos)?;
         v[k] = if c.radians { x } else { x.to_radians() };
     }
     for (k, limit) in [
@@ -284,7 +284,7 @@ fn parse_angles(
                 line,
                 column: &cols[k].name,
             };
-            let f = super::echo(&String::from_utf8_lossy(&rec[cols[k].index]));
+            let f = super::echo(&String::from_utf8_lossy(rec[cols[k].index]));
             return Err(pos.error(format!(
                 "`{f}` is out of range (allowed |value| <= {limit} deg)"
             )));
@@ -309,7 +309,7 @@ fn parse_angles(
 /// A row's three standard deviations in radians, from arcsec; each must be positive.
 fn parse_sigma(
     path: &Path,
-    rec: &csv::ByteRecord,
+    rec: &[&[u8]],
     line: usize,
     idx: &[usize],
 ) -> Result<[f64; 3], IoError> {
@@ -320,10 +320,10 @@ fn parse_sigma(
             line,
             column: SIGMA_COLUMNS[k],
         };
-        let x = parse_field(&rec[i], &pos)?;
+        let x = parse_field(rec[i], &pos)?;
         let (lo, hi) = SIGMA_RANGE_ARCSEC;
         if !(lo..=hi).contains(&x) {
-            let f = super::echo(&String::from_utf8_lossy(&rec[i]));
+            let f = super::echo(&String::from_utf8_lossy(rec[i]));
             return Err(pos.error(format!(
                 "`{f}` is not a usable standard deviation (allowed [{lo:e}, {hi:e}] arcsec)"
             )));
@@ -336,7 +336,7 @@ fn parse_sigma(
 /// One row of the log as a measurement, or why not.
 fn parse_row(
     path: &Path,
-    rec: &csv::ByteRecord,
+    rec: &[&[u8]],
     line: usize,
     layout: &Layout,
 ) -> Result<Measurement, IoError> {
@@ -363,42 +363,39 @@ fn shift_line(e: &mut IoError, offset: usize) {
     }
 }
 
-/// The rows and errors of one block, lines numbered from 1 within the block.
+/// The rows and errors of one block.
 #[derive(Debug)]
 struct BlockRows {
-    rows: Vec<Measurement>,
+    rows: LogRows,
     errs: Vec<IoError>,
-    /// The block's `\n` count, to number the next block's lines.
-    newlines: usize,
 }
 
-/// Parses one block of whole records with `splitter`; stops at the first
-/// error unless `keep_going`.
+/// Parses one block of whole records with `splitter`, its lines numbered
+/// from `offset + 1`; stops at the first error unless `keep_going`.
 fn parse_block(
     path: &Path,
     bytes: &[u8],
+    offset: usize,
     layout: &Layout,
     keep_going: bool,
     splitter: Splitter,
 ) -> BlockRows {
-    let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
-    let mut rows = Vec::with_capacity(newlines + 1);
+    let mut rows = LogRows::new();
+    // A row takes at least a dozen bytes; most, thirty or more.
+    let _ = rows.try_reserve(bytes.len() / 32 + 1);
     let mut errs = Vec::new();
-    let done = records::for_each_record(path, bytes, splitter, |line, rec| {
-        match parse_row(path, rec, line, layout) {
+    let done = records::for_each_fields(path, bytes, splitter, |line, rec| {
+        match parse_row(path, rec, offset + line, layout) {
             Ok(m) => rows.push(m),
             Err(e) => errs.push(e),
         }
         keep_going || errs.is_empty()
     });
-    if let Err(e) = done {
+    if let Err(mut e) = done {
+        shift_line(&mut e, offset);
         errs.push(e);
     }
-    BlockRows {
-        rows,
-        errs,
-        newlines,
-    }
+    BlockRows { rows, errs }
 }
 
 /// Reads an input in blocks that each end at a record end (a line end
@@ -457,8 +454,8 @@ impl<'a, R: Read> BlockReader<'a, R> {
         Ok(got)
     }
 
-    /// The next block, or `None` at the end of the input.
-    fn next_block(&mut self) -> Result<Option<Vec<u8>>, IoError> {
+    /// The next block and the line before its first, or `None` at the end of the input.
+    fn next_block(&mut self) -> Result<Option<(usize, Vec<u8>)>, IoError> {
         let read_err = |source| IoError::Read {
             path: self.path.to_path_buf(),
             source,
@@ -478,15 +475,16 @@ impl<'a, R: Read> BlockReader<'a, R> {
             }
             if let Some(k) = whole {
                 self.carry = buf.split_off(k);
-                self.lines += buf.iter().filter(|&&b| b == b'\n').count();
-                return Ok(Some(buf));
+                let first = self.lines;
+                self.lines += memchr::memchr_iter(b'\n', &buf).count();
+                return Ok(Some((first, buf)));
             }
         }
-        Ok((!buf.is_empty()).then_some(buf))
+        Ok((!buf.is_empty()).then_some((self.lines, buf)))
     }
 
     /// Up to `n` next blocks (none at the end of the input).
-    fn next_batch(&mut self, n: usize) -> Result<Vec<Vec<u8>>, IoError> {
+    fn next_batch(&mut self, n: usize) -> Result<Vec<(usize, Vec<u8>)>, IoError> {
         let mut blocks = Vec::with_capacity(n);
         while blocks.len() < n {
             match self.next_block()? {
@@ -501,65 +499,109 @@ impl<'a, R: Read> BlockReader<'a, R> {
 /// The rows of a log and the rows skipped.
 type Rows = (LogRows, Vec<IoError>);
 
-/// Reads and parses the rows after the header (whose line is `header_line`).
+/// Reads and parses the rows after the header: each batch of blocks is
+/// parsed in parallel (and its rows appended) on a second thread while this
+/// one reads the next batch.
 fn read_rows<R: Read>(
     path: &Path,
     blocks: &mut BlockReader<'_, R>,
     layout: &Layout,
-    header_line: usize,
     opts: LogOptions,
     size_hint: u64,
 ) -> Result<Rows, IoError> {
-    let (mut rows, mut skipped) = (LogRows::new(), Vec::new());
-    let mut offset = header_line;
-    let row_bytes = LogRows::row_bytes(layout.sigma.is_some()) as u64;
-    let limit = opts
-        .memory_limit
-        .or_else(|| available_memory().map(|m| m.saturating_sub(PROCESS_RESERVE)))
-        .unwrap_or(u64::MAX);
-    loop {
-        let batch = blocks.next_batch(BATCH)?;
-        if batch.is_empty() {
-            return Ok((rows, skipped));
+    let mut acc = (LogRows::new(), Vec::new());
+    let budget = Budget {
+        limit: opts
+            .memory_limit
+            .or_else(|| available_memory().map(|m| m.saturating_sub(PROCESS_RESERVE)))
+            .unwrap_or(u64::MAX),
+        size_hint,
+        row_bytes: LogRows::row_bytes(layout.sigma.is_some()) as u64,
+    };
+    let mut batch = blocks.next_batch(BATCH)?;
+    while !batch.is_empty() {
+        let (absorbed, next) = std::thread::scope(|sc| {
+            let parse = sc.spawn(|| {
+                let parsed: Vec<BlockRows> = batch
+                    .par_iter()
+                    .map(|(first, b)| {
+                        parse_block(
+                            path,
+                            b,
+                            *first,
+                            layout,
+                            opts.skip_bad_rows,
+                            Splitter::for_text(b),
+                        )
+                    })
+                    .collect();
+                absorb(path, &mut acc, parsed, &batch, opts, &budget)
+            });
+            let next = blocks.next_batch(BATCH);
+            let absorbed = parse
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p));
+            (absorbed, next)
+        });
+        absorbed?;
+        batch = next?;
+    }
+    Ok(acc)
+}
+
+/// The memory the rows may take.
+struct Budget {
+    /// Bytes the rows may take.
+    limit: u64,
+    /// The input's size (bytes; 0 when unknown).
+    size_hint: u64,
+    /// Bytes a row takes.
+    row_bytes: u64,
+}
+
+/// Appends a parsed batch (of blocks `batch`) to the rows and the rows skipped;
+/// at the first batch reserves room for the whole input. An error when the
+/// rows would pass the budget, or a row is bad and not to be skipped.
+fn absorb(
+    path: &Path,
+    (rows, skipped): &mut Rows,
+    parsed: Vec<BlockRows>,
+    batch: &[(usize, Vec<u8>)],
+    opts: LogOptions,
+    budget: &Budget,
+) -> Result<(), IoError> {
+    let Budget {
+        limit,
+        size_hint,
+        row_bytes,
+    } = *budget;
+    if rows.is_empty() {
+        let per_byte = parsed[0].rows.len() as f64 / batch[0].1.len().max(1) as f64;
+        let est = (size_hint as f64 * per_byte * 1.02) as usize;
+        if rows_memory(est as u64, row_bytes) > limit {
+            return Err(too_large(path, est as u64, limit, true, row_bytes));
         }
-        let parsed: Vec<BlockRows> = batch
-            .par_iter()
-            .map(|b| parse_block(path, b, layout, opts.skip_bad_rows, Splitter::for_text(b)))
-            .collect();
-        if rows.is_empty() {
-            let per_byte = parsed[0].rows.len() as f64 / batch[0].len().max(1) as f64;
-            let est = (size_hint as f64 * per_byte * 1.02) as usize;
-            if rows_memory(est as u64, row_bytes) > limit {
-                return Err(too_large(path, est as u64, limit, true, row_bytes));
-            }
-            if rows
-                .try_reserve(est.min(size_hint as usize / 8 + 16))
-                .is_err()
-            {
-                return Err(too_large(path, est as u64, limit, true, row_bytes));
-            }
-        }
-        let after: usize = rows.len() + parsed.iter().map(|b| b.rows.len()).sum::<usize>();
-        if rows_memory(after as u64, row_bytes) > limit {
-            return Err(too_large(path, after as u64, limit, false, row_bytes));
-        }
-        for b in parsed {
-            for mut e in b.errs {
-                shift_line(&mut e, offset);
-                if !opts.skip_bad_rows {
-                    return Err(e);
-                }
-                skipped.push(e);
-            }
-            for m in b.rows {
-                rows.push(Measurement {
-                    line: m.line + offset,
-                    ..m
-                });
-            }
-            offset += b.newlines;
+        if rows
+            .try_reserve(est.min(size_hint as usize / 8 + 16))
+            .is_err()
+        {
+            return Err(too_large(path, est as u64, limit, true, row_bytes));
         }
     }
+    let after: usize = rows.len() + parsed.iter().map(|b| b.rows.len()).sum::<usize>();
+    if rows_memory(after as u64, row_bytes) > limit {
+        return Err(too_large(path, after as u64, limit, false, row_bytes));
+    }
+    for b in parsed {
+        for e in b.errs {
+            if !opts.skip_bad_rows {
+                return Err(e);
+            }
+            skipped.push(e);
+        }
+        rows.append(b.rows);
+    }
+    Ok(())
 }
 
 /// The error for a log without usable rows.
@@ -794,7 +836,7 @@ fn read_rows_from(
     };
     let layout = locate(path, &header)?;
     let mut blocks = BlockReader::new(reader, block, path, header.line);
-    let (rows, skipped) = read_rows(path, &mut blocks, &layout, header.line, opts, size_hint)?;
+    let (rows, skipped) = read_rows(path, &mut blocks, &layout, opts, size_hint)?;
     if rows.is_empty() {
         return Err(no_rows(path, header.line, &skipped));
     }
@@ -1158,11 +1200,11 @@ mod tests {
             let want_rows: Vec<Measurement> = r.rows.iter()
                 .map(|m| Measurement { line: m.line - r.header_line, ..*m })
                 .collect();
-            let csv = parse_block(Path::new("g.csv"), body, &layout, true, Splitter::Csv);
-            prop_assert_eq!(&csv.rows, &want_rows);
+            let csv = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Csv);
+            prop_assert_eq!(&csv.rows.to_vec(), &want_rows);
             prop_assert_eq!(lines_of(&csv.errs), shift(&r.bad));
             if !body.contains(&b'"') {
-                let plain = parse_block(Path::new("g.csv"), body, &layout, true, Splitter::Plain);
+                let plain = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Plain);
                 prop_assert_eq!(&plain.rows, &csv.rows);
                 let msgs = |e: &[IoError]| e.iter().map(|e| e.to_string()).collect::<Vec<_>>();
                 prop_assert_eq!(msgs(&plain.errs), msgs(&csv.errs));

@@ -180,6 +180,57 @@ fn for_each_plain(bytes: &[u8], mut row: impl FnMut(usize, &csv::ByteRecord) -> 
     }
 }
 
+/// Calls `row` with the 1-based line (within `bytes`) and the trimmed fields
+/// of each record of `bytes`, as [`for_each_record`] does, until `row` returns
+/// false; with [`Splitter::Plain`] the fields are borrowed from `bytes` (split
+/// at each `\n` and each comma, both found by `memchr`), else from the csv
+/// crate's records.
+pub(crate) fn for_each_fields(
+    path: &Path,
+    bytes: &[u8],
+    splitter: Splitter,
+    mut row: impl FnMut(usize, &[&[u8]]) -> bool,
+) -> Result<(), IoError> {
+    match splitter {
+        Splitter::Plain => {
+            for_each_plain_fields(bytes, row);
+            Ok(())
+        }
+        Splitter::Csv => for_each_csv(path, bytes, |line, rec| {
+            let fields: Vec<&[u8]> = rec.iter().collect();
+            row(line, &fields)
+        }),
+    }
+}
+
+/// [`for_each_fields`] for text without quotes.
+fn for_each_plain_fields(bytes: &[u8], mut row: impl FnMut(usize, &[&[u8]]) -> bool) {
+    let mut fields: Vec<&[u8]> = Vec::with_capacity(16);
+    let mut ends = memchr::memchr_iter(b'\n', bytes);
+    let (mut start, mut line) = (0, 0);
+    loop {
+        let end = ends.next().unwrap_or(bytes.len());
+        let text = &bytes[start..end];
+        line += 1;
+        if classify(text) == LineKind::Data {
+            fields.clear();
+            let mut from = 0;
+            for c in memchr::memchr_iter(b',', text) {
+                fields.push(text[from..c].trim_ascii());
+                from = c + 1;
+            }
+            fields.push(text[from..].trim_ascii());
+            if !row(line, &fields) {
+                return;
+            }
+        }
+        if end == bytes.len() {
+            return;
+        }
+        start = end + 1;
+    }
+}
+
 /// `bytes` with every comment and blank line emptied (its `\n` kept), so that
 /// the csv crate sees only records, on their own lines.
 fn without_comments(bytes: &[u8]) -> Vec<u8> {
