@@ -341,6 +341,20 @@ impl LogRows {
         !self.is_empty() && self.get(0).sigma.is_some()
     }
 
+    /// Row `i`'s commanded joints (panics past the end).
+    ///
+    /// ```
+    /// use dockcal::model::JointAngles;
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let cmd = JointAngles::from_deg(1.0, 2.0, 3.0);
+    /// let m = Measurement { line: 3, cmd, att: Default::default(), sigma: None };
+    /// assert_eq!(LogRows::from(&[m][..]).cmd(0), cmd);
+    /// ```
+    #[inline]
+    pub fn cmd(&self, i: usize) -> JointAngles {
+        self.poses[i].0
+    }
+
     /// Moves `other`'s rows to the end of these, as pushing them one by one
     /// would: the poses (and sigmas, when both give them) by one copy, and the
     /// lines by one too when `other`'s run on from these.

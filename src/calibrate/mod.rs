@@ -789,11 +789,58 @@ fn total_key(x: f64) -> u64 {
 }
 
 /// The `k`-th smallest (from 0, by [`f64::total_cmp`]) of `f(0)`, …, `f(n − 1)`, the
-/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy, without the copy: a
-/// histogram of the next 16 bits of the values' [`total_key`]s finds the bucket that
-/// holds it, and once a bucket holds at most a 32nd of the values they are copied
-/// and selected.
+/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy, without a copy of
+/// them all: a sorted sample of every (n / 16384)-th value brackets it (six
+/// sample standard errors either side of its quantile), one parallel pass counts
+/// the values below the bracket and copies those inside, and the copy is
+/// selected; when the bracket misses (a log in an adverse order), by
+/// [`kth_smallest_hist`]. The same value either way, whatever the threads do.
 fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    const SAMPLE: usize = 1 << 14;
+    if n <= 4 * SAMPLE {
+        let mut v: Vec<f64> = (0..n).map(&f).collect();
+        return *v.select_nth_unstable_by(k, f64::total_cmp).1;
+    }
+    let stride = n / SAMPLE;
+    let mut sample: Vec<u64> = (0..SAMPLE).map(|i| total_key(f(i * stride))).collect();
+    sample.sort_unstable();
+    let at = ((k as f64 / n as f64) * SAMPLE as f64) as usize;
+    let half = 6 * (SAMPLE as f64).sqrt() as usize;
+    let lo = if at < half { 0 } else { sample[at - half] };
+    let hi = sample.get(at + half).copied().unwrap_or(u64::MAX);
+    let (below, mut inside) = (0..n)
+        .into_par_iter()
+        .with_min_len(CHUNK)
+        .fold(
+            || (0usize, Vec::new()),
+            |(mut below, mut inside), i| {
+                let x = f(i);
+                let key = total_key(x);
+                if key < lo {
+                    below += 1;
+                } else if key <= hi {
+                    inside.push(x);
+                }
+                (below, inside)
+            },
+        )
+        .reduce(
+            || (0usize, Vec::new()),
+            |(a, mut u), (b, v)| {
+                u.extend_from_slice(&v);
+                (a + b, u)
+            },
+        );
+    if below <= k && k - below < inside.len() {
+        return *inside.select_nth_unstable_by(k - below, f64::total_cmp).1;
+    }
+    kth_smallest_hist(n, k, f)
+}
+
+/// [`kth_smallest`] by histograms: a histogram of the next 16 bits of the values'
+/// [`total_key`]s finds the bucket that holds the `k`-th, and once a bucket holds
+/// at most a 32nd of the values they are copied and selected.
+fn kth_smallest_hist(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
     let limit = (n / 32).max(4096);
     let (mut prefix, mut bits, mut k) = (0u64, 0u32, k);
     loop {
@@ -1386,7 +1433,39 @@ mod tests {
             sorted.sort_by(f64::total_cmp);
             for k in [0, v.len() / 3, v.len() / 2, v.len() - 1] {
                 prop_assert_eq!(kth_smallest(v.len(), k, |i| v[i]).to_bits(), sorted[k].to_bits());
+                prop_assert_eq!(kth_smallest_hist(v.len(), k, |i| v[i]).to_bits(), sorted[k].to_bits());
             }
+        }
+    }
+
+    /// Past the copied sizes, the sampled bracket (and, where the order of the values
+    /// defeats the sample, the histograms) gives the order statistic of a sorted copy.
+    #[test]
+    fn the_sampled_bracket_finds_the_order_statistic_in_any_order() {
+        let n = 300_007usize;
+        let shuffled: Vec<f64> = (0..n as u64)
+            .map(|i| ((i * 2_654_435_761) % 1_000_003) as f64 * 1e-3 - 400.0)
+            .collect();
+        // Sorted values every sample hits at the same place, and many ties.
+        let sorted_in: Vec<f64> = (0..n).map(|i| (i / 3) as f64).collect();
+        let adverse: Vec<f64> = (0..n)
+            .map(|i| if i % 18 == 0 { 0.0 } else { i as f64 })
+            .collect();
+        for v in [shuffled, sorted_in, adverse] {
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            for k in [0, 1, n / 4, n / 2, n / 2 + 1, n - 2, n - 1] {
+                assert_eq!(
+                    kth_smallest(n, k, |i| v[i]).to_bits(),
+                    sorted[k].to_bits(),
+                    "k {k}"
+                );
+            }
+            let mut c = v.clone();
+            assert_eq!(
+                mad_scale_of(n, |i| v[i]).to_bits(),
+                mad_scale(&mut c).to_bits()
+            );
         }
     }
 

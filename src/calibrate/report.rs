@@ -678,9 +678,6 @@ struct RowStats {
 }
 
 impl RowStats {
-    fn iter(&self) -> impl Iterator<Item = RowStat> + '_ {
-        self.u.iter().zip(&self.h).map(|(&u, &h)| RowStat { u, h })
-    }
     fn par_iter(&self) -> impl IndexedParallelIterator<Item = RowStat> + '_ {
         self.u
             .par_iter()
@@ -690,16 +687,45 @@ impl RowStats {
     fn len(&self) -> usize {
         self.u.len()
     }
+
+    /// Per axis, over the residuals that `keep(flag, axis)` keeps: Σu², their
+    /// count and Σh; summed in parallel, in fixed chunks.
+    fn kept_sums(&self, flags: &[u8], keep: impl Fn(u8, usize) -> bool + Sync) -> [[f64; 3]; 3] {
+        let add = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
+            std::array::from_fn(|q| std::array::from_fn(|ax| a[q][ax] + b[q][ax]))
+        };
+        super::fold_chunks(
+            self.len(),
+            |range| {
+                let mut acc = [[0.0f64; 3]; 3];
+                for i in range {
+                    let (u, h, f) = (self.u[i], self.h[i], flags[i]);
+                    for ax in 0..3 {
+                        if keep(f, ax) {
+                            acc[0][ax] += u[ax] * u[ax];
+                            acc[1][ax] += 1.0;
+                            acc[2][ax] += h[ax] as f64;
+                        }
+                    }
+                }
+                acc
+            },
+            [[0.0; 3]; 3],
+            add,
+        )
+    }
 }
 
 /// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
-/// (upper triangles until [`SandwichSums::finish`]), Σψ′ and Σψ′².
+/// (upper triangles until [`SandwichSums::finish`]), Σψ′ and Σψ′²; and,
+/// for every loss, the raw residuals' sum of squares per axis (rad²).
 #[derive(Clone, Copy)]
 struct SandwichSums {
     a: SMatrix<f64, 5, 5>,
     b: SMatrix<f64, 5, 5>,
     s1: f64,
     s2: f64,
+    rss: [f64; 3],
 }
 
 impl SandwichSums {
@@ -709,6 +735,7 @@ impl SandwichSums {
             b: SMatrix::zeros(),
             s1: 0.0,
             s2: 0.0,
+            rss: [0.0; 3],
         }
     }
     fn add(self, o: Self) -> Self {
@@ -717,6 +744,7 @@ impl SandwichSums {
             b: self.b + o.b,
             s1: self.s1 + o.s1,
             s2: self.s2 + o.s2,
+            rss: std::array::from_fn(|ax| self.rss[ax] + o.rss[ax]),
         }
     }
     fn finish(mut self) -> Self {
@@ -728,13 +756,14 @@ impl SandwichSums {
 
 /// Stage 3, the residual pass: normalised residuals and, with a covariance,
 /// leverages (robustly weighted) of every row; under a robust loss, in the
-/// same pass over the model, the sandwich's sums (stage 3b).
+/// same pass over the model, the sandwich's sums (stage 3b); and the raw
+/// residuals' sum of squares per axis.
 /// The allocation is tried first, so that a log too large for memory is an
 /// error ([`CalibrationError::OutOfMemory`]) rather than an abort.
 fn residual_pass(
     inp: &Inputs<'_, '_>,
     ainv5: Option<&SMatrix<f64, 5, 5>>,
-) -> Result<(RowStats, Option<SandwichSums>), CalibrationError> {
+) -> Result<(RowStats, Option<SandwichSums>, [f64; 3]), CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
     let robust = ainv5.is_some() && pr.loss != Loss::Squared;
@@ -761,6 +790,7 @@ fn residual_pass(
                 let sw = pr.sqrt_w(&m);
                 for ax in 0..3 {
                     su[ax] = r[ax] * sw[ax];
+                    acc.rss[ax] += r[ax] * r[ax];
                     let Some(ai) = ainv5 else { continue };
                     let jr: SVector<f64, 5> = j.row(ax).transpose() * sw[ax];
                     let c = tuning * pr.scale[ax];
@@ -781,21 +811,15 @@ fn residual_pass(
         .collect::<Vec<_>>()
         .into_iter()
         .fold(SandwichSums::zero(), SandwichSums::add);
-    Ok((RowStats { u, h }, robust.then(|| sw_sums.finish())))
+    let rss = sw_sums.rss;
+    Ok((RowStats { u, h }, robust.then(|| sw_sums.finish()), rss))
 }
 
-/// The RMS of the raw residuals (arcsec, u / √w) and the robust scale of the
-/// normalised ones, per axis.
-fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3]) {
+/// The RMS of the raw residuals (arcsec, from their sum of squares `rss`) and
+/// the robust scale of the normalised ones, per axis.
+fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats, rss: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     let n = inp.rows.len() as f64;
-    let rms: [f64; 3] = std::array::from_fn(|ax| {
-        let s: f64 = stats
-            .iter()
-            .zip(inp.rows.iter())
-            .map(|(s, m)| (s.u[ax] / inp.problem.sqrt_w(&m)[ax]).powi(2))
-            .sum();
-        rad_to_arcsec((s / n).sqrt())
-    });
+    let rms: [f64; 3] = std::array::from_fn(|ax| rad_to_arcsec((rss[ax] / n).sqrt()));
     let robust_scale: [f64; 3] =
         std::array::from_fn(|ax| super::mad_scale_of(stats.len(), |i| stats.u[i][ax]));
     (rms, robust_scale)
@@ -848,16 +872,7 @@ impl Studentizer {
 
     /// Re-estimates the scales and bounds from the residuals not in `flags`.
     fn refit(&mut self, stats: &RowStats, flags: &[u8], s: &CalibrationSettings, m: f64) {
-        let (mut ss, mut n, mut tr) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
-        for (st, &f) in stats.iter().zip(flags) {
-            for ax in 0..3 {
-                if f & (1 << ax) == 0 {
-                    ss[ax] += st.u[ax] * st.u[ax];
-                    n[ax] += 1.0;
-                    tr[ax] += st.h[ax] as f64;
-                }
-            }
-        }
+        let [ss, n, tr] = stats.kept_sums(flags, |f, ax| f & (1 << ax) == 0);
         self.ss = ss;
         self.nu = std::array::from_fn(|ax| (n[ax] - tr[ax]).max(1.0));
         let absolute = self.absolute;
@@ -908,7 +923,7 @@ fn find_outliers(
     } else {
         let z = bonferroni_bound(m, None);
         stats
-            .iter()
+            .par_iter()
             .map(|r| {
                 (0..3).fold(0u8, |acc, ax| {
                     let lim = z * robust_scale[ax] * (1.0 - r.h[ax] as f64).max(1e-6).sqrt();
@@ -927,8 +942,22 @@ fn find_outliers(
         }
         flags = next;
     }
+    let flagged: Vec<usize> = flags
+        .par_iter()
+        .enumerate()
+        .filter(|(_, &f)| f != 0)
+        .map(|(i, _)| i)
+        .collect();
     let mut outliers = Vec::new();
-    for ((r, row), &flag) in stats.iter().zip(inp.rows.iter()).zip(&flags) {
+    for i in flagged {
+        let (r, row, flag) = (
+            RowStat {
+                u: stats.u[i],
+                h: stats.h[i],
+            },
+            inp.rows.get(i),
+            flags[i],
+        );
         for (ax, axis) in Axis::ALL.iter().enumerate() {
             if flag & (1 << ax) != 0 {
                 outliers.push(Outlier {
@@ -1004,16 +1033,7 @@ fn axis_chi2(
     flags: &[u8],
     robust: bool,
 ) -> (Vec<AxisChi2>, Vec<String>) {
-    let (mut ss, mut n, mut tr) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
-    for (st, &f) in stats.iter().zip(flags) {
-        for ax in 0..3 {
-            if !(robust && f & (1 << ax) != 0) {
-                ss[ax] += st.u[ax] * st.u[ax];
-                n[ax] += 1.0;
-                tr[ax] += st.h[ax] as f64;
-            }
-        }
-    }
+    let [ss, n, tr] = stats.kept_sums(flags, |f, ax| !(robust && f & (1 << ax) != 0));
     let source = match inp.noise {
         NoiseSource::Instrument => "the instrument's stated noise",
         _ => "the log's sigmas",
@@ -1054,53 +1074,117 @@ fn axis_chi2(
 fn weighted_ss(inp: &Inputs<'_, '_>, stats: &RowStats, flags: &[u8], robust: bool) -> f64 {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
-    stats
-        .iter()
-        .zip(flags)
-        .map(|(s, &flag)| {
-            (0..3)
-                .filter(|&ax| !(robust && flag & (1 << ax) != 0))
-                .map(|ax| {
-                    let (_, omega) = pr.loss.rho_weight(s.u[ax], tuning * pr.scale[ax]);
-                    omega * s.u[ax] * s.u[ax]
-                })
-                .sum::<f64>()
-        })
-        .sum()
+    super::fold_chunks(
+        stats.len(),
+        |range| {
+            let mut acc = 0.0;
+            for i in range {
+                let (u, flag) = (stats.u[i], flags[i]);
+                for ax in (0..3).filter(|&ax| !(robust && flag & (1 << ax) != 0)) {
+                    let (_, omega) = pr.loss.rho_weight(u[ax], tuning * pr.scale[ax]);
+                    acc += omega * u[ax] * u[ax];
+                }
+            }
+            acc
+        },
+        0.0,
+        |a, b| a + b,
+    )
+}
+
+/// The sums of one group of repeats: its count, Σu and Σu² per axis.
+#[derive(Clone, Copy, Default)]
+struct Group {
+    n: f64,
+    s1: [f64; 3],
+    s2: [f64; 3],
+}
+
+impl Group {
+    fn add(&mut self, u: &[f64; 3]) {
+        self.n += 1.0;
+        for ax in 0..3 {
+            self.s1[ax] += u[ax];
+            self.s2[ax] += u[ax] * u[ax];
+        }
+    }
+    fn merge(&mut self, o: &Group) {
+        self.n += o.n;
+        for ax in 0..3 {
+            self.s1[ax] += o.s1[ax];
+            self.s2[ax] += o.s2[ax];
+        }
+    }
+    /// Adds the closed group's pure-error and lack-of-fit sums of squares.
+    fn close(&self, pe: &mut [f64; 3], lof: &mut [f64; 3]) {
+        if self.n > 0.0 {
+            for ax in 0..3 {
+                pe[ax] += self.s2[ax] - self.s1[ax] * self.s1[ax] / self.n;
+                lof[ax] += self.s1[ax] * self.s1[ax] / self.n;
+            }
+        }
+    }
+}
+
+/// One chunk of rows seen for [`repeat_sums`]: the rows before its first group
+/// start (the end of a group begun earlier), the groups begun and closed in it,
+/// and the group still open at its end.
+#[derive(Clone, Copy, Default)]
+struct GroupChunk {
+    head: Group,
+    starts: f64,
+    pe: [f64; 3],
+    lof: [f64; 3],
+    tail: Group,
 }
 
 /// Sums over groups of repeats (consecutive rows at one commanded setpoint):
-/// pure-error and lack-of-fit sums of squares per axis, and the number of groups.
+/// pure-error and lack-of-fit sums of squares per axis, and the number of
+/// groups. A row starts a group when its setpoint is not the row before's, so
+/// fixed chunks of rows are summed in parallel and joined in order.
 fn repeat_sums(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3], f64) {
-    let (mut ss_pe, mut ss_lof) = ([0.0f64; 3], [0.0f64; 3]);
-    let mut n_groups = 0.0;
-    let mut cur: (f64, [f64; 3], [f64; 3]) = (0.0, [0.0; 3], [0.0; 3]);
-    // Each group's sums fold into the pure-error and lack-of-fit sums as it closes.
-    let close = |g: &(f64, [f64; 3], [f64; 3]), pe: &mut [f64; 3], lof: &mut [f64; 3]| {
-        if g.0 > 0.0 {
-            for ax in 0..3 {
-                pe[ax] += g.2[ax] - g.1[ax] * g.1[ax] / g.0;
-                lof[ax] += g.1[ax] * g.1[ax] / g.0;
+    let rows = inp.rows;
+    let chunks: Vec<GroupChunk> = (0..stats.len().div_ceil(super::CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let range = c * super::CHUNK..((c + 1) * super::CHUNK).min(stats.len());
+            let mut g = GroupChunk::default();
+            let mut prev = range.start.checked_sub(1).map(|i| rows.cmd(i).to_array());
+            for i in range {
+                let cmd = rows.cmd(i).to_array();
+                if prev != Some(cmd) {
+                    if g.starts > 0.0 {
+                        g.tail.close(&mut g.pe, &mut g.lof);
+                    }
+                    g.tail = Group::default();
+                    g.starts += 1.0;
+                    prev = Some(cmd);
+                }
+                if g.starts > 0.0 {
+                    g.tail.add(&stats.u[i]);
+                } else {
+                    g.head.add(&stats.u[i]);
+                }
             }
-        }
-    };
-    let mut prev: Option<[f64; 3]> = None;
-    for (st, row) in stats.iter().zip(inp.rows.iter()) {
-        let c = row.cmd.to_array();
-        if prev != Some(c) {
-            close(&cur, &mut ss_pe, &mut ss_lof);
-            cur = (0.0, [0.0; 3], [0.0; 3]);
-            n_groups += 1.0;
-            prev = Some(c);
-        }
-        cur.0 += 1.0;
-        for ax in 0..3 {
-            cur.1[ax] += st.u[ax];
-            cur.2[ax] += st.u[ax] * st.u[ax];
+            g
+        })
+        .collect();
+    let (mut pe, mut lof, mut n_groups) = ([0.0f64; 3], [0.0f64; 3], 0.0);
+    let mut open = Group::default();
+    for g in &chunks {
+        open.merge(&g.head);
+        if g.starts > 0.0 {
+            open.close(&mut pe, &mut lof);
+            for ax in 0..3 {
+                pe[ax] += g.pe[ax];
+                lof[ax] += g.lof[ax];
+            }
+            open = g.tail;
+            n_groups += g.starts;
         }
     }
-    close(&cur, &mut ss_pe, &mut ss_lof);
-    (ss_pe, ss_lof, n_groups)
+    open.close(&mut pe, &mut lof);
+    (pe, lof, n_groups)
 }
 
 /// Stage 6, lack of fit from repeats: an F test per axis, with a warning for
@@ -1266,8 +1350,8 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     let determined = ident.undetermined.is_empty();
     let ainv = inverse_normal(&inp.normal.jtwj, determined);
     let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
-    let (stats, sandwich_sums) = residual_pass(&inp, ainv5.as_ref())?;
-    let (rms, robust_scale) = residual_scales(&inp, &stats);
+    let (stats, sandwich_sums, rss) = residual_pass(&inp, ainv5.as_ref())?;
+    let (rms, robust_scale) = residual_scales(&inp, &stats, rss);
     let m = inp.n_residuals as f64;
     let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
     let robust = inp.problem.loss != Loss::Squared;
