@@ -291,6 +291,10 @@ impl Attitude {
 /// assert_relative_eq!(dockcal::model::wrap_pi(3.0 * std::f64::consts::FRAC_PI_2), -std::f64::consts::FRAC_PI_2);
 /// ```
 pub fn wrap_pi(a: f64) -> f64 {
+    // Already wrapped (nearly always): no division.
+    if a > -std::f64::consts::PI && a <= std::f64::consts::PI {
+        return a;
+    }
     let t = std::f64::consts::TAU;
     let r = a.rem_euclid(t);
     if r > std::f64::consts::PI {
@@ -1048,6 +1052,24 @@ mod tests {
         for (x, y) in a0.to_array().iter().zip(a1.to_array()) {
             assert_relative_eq!(*x, y, epsilon = 1e-15);
         }
+    }
+
+    #[test]
+    fn wrap_pi_agrees_with_the_angle_of_its_sine_and_cosine() {
+        for k in -4000..=4000 {
+            let a = k as f64 * 2.5e-3 + 1e-7;
+            let w = wrap_pi(a);
+            assert!(
+                w > -std::f64::consts::PI && w <= std::f64::consts::PI,
+                "{a}"
+            );
+            assert!((w - a.sin().atan2(a.cos())).abs() < 1e-14, "{a}");
+            if a.abs() < std::f64::consts::PI {
+                assert_eq!(w, a);
+            }
+        }
+        assert_eq!(wrap_pi(-std::f64::consts::PI), std::f64::consts::PI);
+        assert_eq!(wrap_pi(std::f64::consts::PI), std::f64::consts::PI);
     }
 
     #[test]

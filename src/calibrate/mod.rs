@@ -1178,7 +1178,10 @@ pub fn calibrate_rows_observed(
 /// Every k-th row of a long log (at most about [`extended::SCORE_ROWS`]), for the score tests.
 fn score_sample(rows: &LogRows) -> Vec<Measurement> {
     let stride = rows.len().div_ceil(extended::SCORE_ROWS).max(1);
-    rows.iter().step_by(stride).collect()
+    (0..rows.len())
+        .step_by(stride)
+        .map(|i| rows.get(i))
+        .collect()
 }
 
 /// A fit with terms beyond the paper's five: the joint fit, then the five-term

@@ -136,8 +136,9 @@ pub const SIGMA_COLUMNS: [&str; 3] = [
 
 /// The size of the blocks parsed in parallel.
 const BLOCK: usize = 1 << 20;
-/// How many blocks are read before they are parsed in parallel.
-const BATCH: usize = 16;
+/// How many blocks are read (while the batch before is parsed) before they
+/// are parsed in parallel.
+const BATCH: usize = 8;
 
 /// One angle column of the log.
 #[derive(Debug)]
@@ -518,7 +519,8 @@ fn read_rows<R: Read>(
         size_hint,
         row_bytes: LogRows::row_bytes(layout.sigma.is_some()) as u64,
     };
-    let mut batch = blocks.next_batch(BATCH)?;
+    // A short first batch, so that parsing starts early.
+    let mut batch = blocks.next_batch(2)?;
     while !batch.is_empty() {
         let (absorbed, next) = std::thread::scope(|sc| {
             let parse = sc.spawn(|| {
