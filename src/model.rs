@@ -291,11 +291,19 @@ impl Attitude {
 /// assert_relative_eq!(dockcal::model::wrap_pi(3.0 * std::f64::consts::FRAC_PI_2), -std::f64::consts::FRAC_PI_2);
 /// ```
 pub fn wrap_pi(a: f64) -> f64 {
-    // Already wrapped (nearly always): no division.
-    if a > -std::f64::consts::PI && a <= std::f64::consts::PI {
+    let (pi, t) = (std::f64::consts::PI, std::f64::consts::TAU);
+    // Within one turn (nearly always) `a % t` is `a`: the remainder's steps
+    // without the division, the same bits.
+    if (0.0..=pi).contains(&a) {
         return a;
     }
-    let t = std::f64::consts::TAU;
+    if a > pi && a < t {
+        return a - t;
+    }
+    if a < 0.0 && a > -t {
+        let r = a + t;
+        return if r > pi { r - t } else { r };
+    }
     let r = a.rem_euclid(t);
     if r > std::f64::consts::PI {
         r - t
@@ -1056,20 +1064,46 @@ mod tests {
 
     #[test]
     fn wrap_pi_agrees_with_the_angle_of_its_sine_and_cosine() {
-        for k in -4000..=4000 {
-            let a = k as f64 * 2.5e-3 + 1e-7;
-            let w = wrap_pi(a);
-            assert!(
-                w > -std::f64::consts::PI && w <= std::f64::consts::PI,
-                "{a}"
-            );
-            assert!((w - a.sin().atan2(a.cos())).abs() < 1e-14, "{a}");
-            if a.abs() < std::f64::consts::PI {
-                assert_eq!(w, a);
+        use std::f64::consts::{PI, TAU};
+        // The remainder's formulation, bit for bit.
+        let by_rem = |a: f64| {
+            let r = a.rem_euclid(TAU);
+            if r > PI {
+                r - TAU
+            } else {
+                r
+            }
+        };
+        let special = [
+            0.0,
+            -0.0,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+            1e-300,
+            -1e-300,
+            3.0 * PI,
+            -7.5,
+        ];
+        for k in -8000..=8000 {
+            for a in [k as f64 * 2.5e-3 + 1e-7, k as f64 * 1.6e-3 * PI] {
+                let w = wrap_pi(a);
+                assert!(w > -PI && w <= PI, "{a}");
+                // The same angle (atan2 may land on the other side of the cut at ±π).
+                let d = (w - a.sin().atan2(a.cos())).abs();
+                assert!(d < 1e-13 || (d - TAU).abs() < 1e-13, "{a}");
+                assert_eq!(w.to_bits(), by_rem(a).to_bits(), "{a}");
             }
         }
-        assert_eq!(wrap_pi(-std::f64::consts::PI), std::f64::consts::PI);
-        assert_eq!(wrap_pi(std::f64::consts::PI), std::f64::consts::PI);
+        for a in special
+            .iter()
+            .flat_map(|&a| [a, f64::from_bits(a.to_bits() + 1)])
+        {
+            assert_eq!(wrap_pi(a).to_bits(), by_rem(a).to_bits(), "{a}");
+        }
+        assert_eq!(wrap_pi(-PI), PI);
+        assert_eq!(wrap_pi(PI), PI);
     }
 
     #[test]

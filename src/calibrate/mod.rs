@@ -97,6 +97,14 @@ impl Loss {
             }
         }
     }
+    /// Whether the solver steps by the objective's Gauss–Newton Hessian Σψ′·J̃J̃ᵀ
+    /// rather than the IRLS matrix Σω·J̃J̃ᵀ: for Huber's loss, whose ψ′ (0 or 1)
+    /// is never negative, it converges in a step or two where IRLS takes five
+    /// or more (linearly). The minimiser, and the matrix the report uses (the
+    /// IRLS one, at the solution), are the same either way.
+    fn newton(&self) -> bool {
+        *self == Loss::Huber
+    }
     /// ψ′(u), the derivative of the influence function ψ(u) = ω(u)·u (½ρ′):
     /// what the sandwich covariance's "bread" weights each residual by.
     fn psi_slope(&self, u: f64, c: f64) -> f64 {
@@ -457,6 +465,9 @@ struct LogProblem<'a> {
     cache: std::sync::Mutex<Option<SumsCache>>,
     /// What the solver's run has seen, to form only the cost at a trial it will reject.
     trials: std::sync::Mutex<Trials>,
+    /// Where the solver steps by the Hessian ([`Loss::newton`]): the IRLS matrix
+    /// at the last point it accepted, for the report.
+    irls: std::sync::Mutex<Option<(DVector<f64>, DMatrix<f64>)>>,
 }
 
 #[cfg(test)]
@@ -481,12 +492,15 @@ struct Trials {
     cost_first: bool,
 }
 
-/// Sums over rows, per attitude axis: the full 5×5 normal equations and the objective.
+/// Sums over rows, per attitude axis: the full 5×5 normal equations (IRLS
+/// weights ω), the objective, and under Huber's loss the Gauss–Newton
+/// Hessian Σψ′·J̃J̃ᵀ of the objective (see [`Loss::newton`]).
 #[derive(Clone, Copy)]
 struct Sums {
     a: [SMatrix<f64, 5, 5>; 3],
     g: [SVector<f64, 5>; 3],
     cost: [f64; 3],
+    hessian: [SMatrix<f64, 5, 5>; 3],
 }
 
 impl Sums {
@@ -495,6 +509,7 @@ impl Sums {
             a: [SMatrix::zeros(); 3],
             g: [SVector::zeros(); 3],
             cost: [0.0; 3],
+            hessian: [SMatrix::zeros(); 3],
         }
     }
     fn add(mut self, o: Sums) -> Sums {
@@ -502,6 +517,7 @@ impl Sums {
             self.a[k] += o.a[k];
             self.g[k] += o.g[k];
             self.cost[k] += o.cost[k];
+            self.hessian[k] += o.hessian[k];
         }
         self
     }
@@ -512,6 +528,7 @@ impl Sums {
             s.a[k] *= f[k];
             s.g[k] *= f[k];
             s.cost[k] *= f[k];
+            s.hessian[k] *= f[k];
         }
         s
     }
@@ -592,6 +609,7 @@ impl LogProblem<'_> {
 
     fn sums(&self, p: &RigParams) -> Sums {
         let tuning = self.loss.tuning();
+        let newton = self.loss.newton();
         let p = &self.model.prepare(p);
         let mut sums = fold_chunks(
             self.rows.len(),
@@ -610,6 +628,9 @@ impl LogProblem<'_> {
                         for (g, x) in s.g[k].iter_mut().zip(&jr) {
                             *g += x * (omega * u);
                         }
+                        if newton {
+                            add_outer_upper(&mut s.hessian[k], &jr, self.loss.psi_slope(u, c));
+                        }
                     }
                 }
                 s
@@ -617,7 +638,7 @@ impl LogProblem<'_> {
             Sums::zero(),
             Sums::add,
         );
-        for a in &mut sums.a {
+        for a in sums.a.iter_mut().chain(&mut sums.hessian) {
             mirror_upper(a);
         }
         sums
@@ -722,12 +743,15 @@ impl LeastSquares for LogProblem<'_> {
                 });
             }
         }
-        let ne = self.full_normal_equations(p);
+        let (ne, irls) = self.full_normal_equations(p);
         let accepted = trials
             .current
             .is_none_or(|cur| lm::all_finite(&ne) && cur - ne.cost >= 0.0);
         if accepted {
             trials.current = Some(ne.cost);
+            if let (Some(m), Ok(mut g)) = (irls, self.irls.lock()) {
+                *g = Some((p.clone(), m));
+            }
         }
         trials.cost_first = !accepted;
         if let Ok(mut t) = self.trials.lock() {
@@ -738,18 +762,30 @@ impl LeastSquares for LogProblem<'_> {
 }
 
 impl LogProblem<'_> {
-    /// The normal equations at free parameters `p`.
-    fn full_normal_equations(&self, p: &DVector<f64>) -> NormalEquations {
+    /// The normal equations at free parameters `p`; where the solver steps by
+    /// the Hessian ([`Loss::newton`]) their matrix is it, and the IRLS matrix
+    /// comes beside.
+    fn full_normal_equations(&self, p: &DVector<f64>) -> (NormalEquations, Option<DMatrix<f64>>) {
         let s = self.sums_at(p);
         let n = self.free.len();
-        let a = s.a[0] + s.a[1] + s.a[2];
+        let pick = |m: [SMatrix<f64, 5, 5>; 3]| {
+            let a = m[0] + m[1] + m[2];
+            DMatrix::from_fn(n, n, |i, j| a[(self.free[i], self.free[j])])
+        };
         let g = s.g[0] + s.g[1] + s.g[2];
-        let jtwj = DMatrix::from_fn(n, n, |i, j| a[(self.free[i], self.free[j])]);
-        let jtwr = DVector::from_fn(n, |i, _| g[self.free[i]]);
-        NormalEquations {
+        let irls = pick(s.a);
+        let hessian = self.loss.newton().then(|| pick(s.hessian));
+        // The Hessian only while it keeps every direction (ψ′ = 0 on most rows
+        // would leave it near singular): else IRLS.
+        let hessian = hessian.filter(|h| (0..n).all(|i| h[(i, i)] >= 1e-3 * irls[(i, i)]));
+        let ne = |jtwj| NormalEquations {
             jtwj,
-            jtwr,
+            jtwr: DVector::from_fn(n, |i, _| g[self.free[i]]),
             cost: s.cost.iter().sum(),
+        };
+        match hessian {
+            Some(h) => (ne(h), Some(irls)),
+            None => (ne(irls), None),
         }
     }
 }
@@ -921,7 +957,7 @@ fn run_lm<'a>(
         .cloned()
         .ok_or_else(|| fail("no solution".into()))?;
     observer(iterations, state.get_cost());
-    let normal = res
+    let mut normal = res
         .solver()
         .normal_equations()
         .cloned()
@@ -930,6 +966,12 @@ fn run_lm<'a>(
         .problem
         .take_problem()
         .ok_or_else(|| fail("the problem was lost".into()))?;
+    // The solver stepped by the Hessian: the report takes the IRLS matrix.
+    if let Some((q, irls)) = problem.irls.lock().ok().and_then(|mut g| g.take()) {
+        if q == p {
+            normal.jtwj = irls;
+        }
+    }
     Ok(LmRun {
         p,
         iterations,
@@ -1062,8 +1104,9 @@ fn robust_rounds<'a>(
     run.problem.loss = s.loss;
     for _ in 0..2 {
         let problem = &mut run.problem;
-        let mut u = problem.normalised_residuals(&problem.params(&run.p));
-        let mad: [f64; 3] = std::array::from_fn(|a| mad_scale(&mut u[a]).max(1e-12));
+        let u = problem.normalised_residuals(&problem.params(&run.p));
+        let mad: [f64; 3] =
+            std::array::from_fn(|a| mad_scale_of(u[a].len(), |i| u[a][i]).max(1e-12));
         if absolute {
             // The sigmas (or the instrument's noise) weight the rows; the MAD only sets
             // where the loss turns robust.
@@ -1243,6 +1286,7 @@ fn calibrate_paper(
         scale: [1.0; 3],
         cache: std::sync::Mutex::new(None),
         trials: std::sync::Mutex::new(Trials::default()),
+        irls: std::sync::Mutex::new(None),
     };
     // Stage 1: plain least squares (weighted by sigmas where given).
     let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
@@ -1400,6 +1444,7 @@ mod tests {
                     scale: [1.1, 0.9, 1.3],
                     cache: std::sync::Mutex::new(None),
                     trials: std::sync::Mutex::new(Trials::default()),
+                    irls: std::sync::Mutex::new(None),
                 };
                 for k in 0..5 {
                     let p =

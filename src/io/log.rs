@@ -15,7 +15,8 @@
 //! included.
 //!
 //! The input is read once, front to back (a pipe works), in blocks of
-//! 1 MiB parsed in parallel. Each block ends at a line end outside quotes;
+//! 1 MiB parsed in parallel, a batch of them while the next batch is read;
+//! each block's rows go compactly into its own [`LogRows`], appended in order. Each block ends at a line end outside quotes;
 //! a block without any `"` is split by a fast comma splitter, one with a
 //! `"` by the csv crate. The two follow the same rules (a property test
 //! checks that they give the same rows and errors).
@@ -734,7 +735,8 @@ fn too_large(path: &Path, rows: u64, limit: u64, whole: bool, row_bytes: u64) ->
 /// `_deg` columns whose values all look like radians are an error unless
 /// `opts.force_units` (then a warning). A log whose rows would not fit in the
 /// memory available (`opts.memory_limit`, or [`available_memory`]) is an error
-/// once its first 16 MiB are read, before the rest is.
+/// once its first 2 MiB are parsed (while at most the next 8 MiB are read),
+/// before the rest is.
 ///
 /// ```
 /// use dockcal::io::log::{read_log, LogOptions};
