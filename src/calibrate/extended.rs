@@ -10,11 +10,12 @@
 //! ([`crate::terms::remove_extra`]), whose standard deviations, correlations
 //! and identifiability are then replaced by those of the joint fit.
 
-use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations};
+use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations, Termination};
+use super::report::NoiseSource;
 use super::{CalibrationError, CalibrationReport, CalibrationSettings, FitStage, Loss};
 use crate::model::{rad_to_arcsec, Param};
-use crate::rig::{Measurement, ParamEstimate, TermEstimate};
-use crate::terms::{PreparedTerms, Term, TermFamily, TermSet, TermValues, N_TERMS};
+use crate::rig::{LogRows, Measurement, ParamEstimate, TermEstimate};
+use crate::terms::{PreparedTerms, Term, TermChoice, TermFamily, TermSet, TermValues, N_TERMS};
 use argmin::core::{Executor, State};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
@@ -210,12 +211,14 @@ pub fn separation_advice(a: Term, b: Term) -> String {
 
 /// The joint least-squares problem over the active terms.
 struct TermProblem<'a> {
-    rows: &'a [Measurement],
+    rows: &'a LogRows,
     free: Vec<Term>,
     base: TermValues,
     axis_weight: [f64; 3],
     loss: Loss,
     scale: [f64; 3],
+    /// Whether the weights are absolute (sigmas, or the instrument's stated noise).
+    absolute: bool,
     /// What the solver's run has seen, to form only the cost at a trial it will
     /// reject (as the paper-terms fit does: `Trials` in `calibrate/mod.rs`).
     trials: std::sync::Mutex<TermTrials>,
@@ -245,53 +248,66 @@ struct SumsKey {
 /// Rows per chunk of the sums, folded in chunk order.
 const CHUNK: usize = 4096;
 
-/// Sums over rows of the full 12-term normal equations, per axis, and the objective.
+/// Sums over rows of the full 12-term normal equations and the objective, per axis.
 #[derive(Clone, Copy)]
 struct TermSums {
-    a: SMatrix<f64, N_TERMS, N_TERMS>,
-    g: SVector<f64, N_TERMS>,
+    a: [SMatrix<f64, N_TERMS, N_TERMS>; 3],
+    g: [SVector<f64, N_TERMS>; 3],
     cost: [f64; 3],
 }
 
 impl TermSums {
     fn zero() -> Self {
         Self {
-            a: SMatrix::zeros(),
-            g: SVector::zeros(),
+            a: [SMatrix::zeros(); 3],
+            g: [SVector::zeros(); 3],
             cost: [0.0; 3],
         }
     }
-    /// The lower triangle of `a` filled from the upper.
+    /// The lower triangles of `a` filled from the upper.
     fn mirrored(mut self) -> Self {
-        for c in 0..N_TERMS {
-            for r in 0..c {
-                self.a[(c, r)] = self.a[(r, c)];
+        for a in &mut self.a {
+            for c in 0..N_TERMS {
+                for r in 0..c {
+                    a[(c, r)] = a[(r, c)];
+                }
             }
         }
         self
     }
-    /// Adds `jwᵀ·lw` to the upper triangle of `a` (mirrored once the sums are done).
+    /// Adds w·x·xᵀ to the upper triangle of axis `k`'s `a` (mirrored once the sums are done).
     #[inline(always)]
-    fn add_outer(&mut self, jw: &SMatrix<f64, 3, N_TERMS>, lw: &SMatrix<f64, 3, N_TERMS>) {
-        // Column-major 3 × 12: term r's three axes are jw[3r..3r + 3].
-        let (j, l) = (jw.as_slice(), lw.as_slice());
-        for (c, (col, lc)) in self
-            .a
-            .as_mut_slice()
-            .chunks_exact_mut(N_TERMS)
-            .zip(l.chunks_exact(3))
-            .enumerate()
-        {
-            for (x, jr) in col[..=c].iter_mut().zip(j.chunks_exact(3)) {
-                *x += jr[0] * lc[0] + jr[1] * lc[1] + jr[2] * lc[2];
+    fn add_outer(&mut self, k: usize, x: &[f64; N_TERMS], w: f64) {
+        let a = self.a[k].as_mut_slice();
+        for (c, col) in a.chunks_exact_mut(N_TERMS).enumerate() {
+            let wc = w * x[c];
+            for (y, xr) in col[..=c].iter_mut().zip(x) {
+                *y += xr * wc;
             }
         }
     }
     fn add(mut self, o: Self) -> Self {
-        self.a += o.a;
-        self.g += o.g;
         for k in 0..3 {
+            self.a[k] += o.a[k];
+            self.g[k] += o.g[k];
             self.cost[k] += o.cost[k];
+        }
+        self
+    }
+    /// JᵀWJ over the three axes.
+    fn total_a(&self) -> SMatrix<f64, N_TERMS, N_TERMS> {
+        self.a[0] + self.a[1] + self.a[2]
+    }
+    /// JᵀWr over the three axes.
+    fn total_g(&self) -> SVector<f64, N_TERMS> {
+        self.g[0] + self.g[1] + self.g[2]
+    }
+    /// The sums with every axis' weight multiplied by `f[k]` (valid for the squared loss).
+    fn reweighted(mut self, f: [f64; 3]) -> Self {
+        for k in 0..3 {
+            self.a[k] *= f[k];
+            self.g[k] *= f[k];
+            self.cost[k] *= f[k];
         }
         self
     }
@@ -299,12 +315,7 @@ impl TermSums {
 
 impl<'a> TermProblem<'a> {
     /// The squared-loss problem over `free` from `base`.
-    fn new(
-        rows: &'a [Measurement],
-        free: Vec<Term>,
-        base: TermValues,
-        axis_weight: [f64; 3],
-    ) -> Self {
+    fn new(rows: &'a LogRows, free: Vec<Term>, base: TermValues, axis_weight: [f64; 3]) -> Self {
         Self {
             rows,
             free,
@@ -312,6 +323,7 @@ impl<'a> TermProblem<'a> {
             axis_weight,
             loss: Loss::Squared,
             scale: [1.0; 3],
+            absolute: rows.has_sigmas(),
             trials: Default::default(),
             cache: Default::default(),
         }
@@ -334,23 +346,54 @@ impl<'a> TermProblem<'a> {
         tests::COST_PASSES.with(|c| c.set(c.get() + 1));
         let tuning = self.loss.tuning();
         let pt = PreparedTerms::new(v);
-        self.rows
-            .par_chunks(CHUNK)
-            .map(|chunk| {
+        super::fold_chunks(
+            self.rows.len(),
+            |chunk| {
                 let mut cost = [0.0; 3];
-                for m in chunk {
+                for m in chunk.map(|i| self.rows.get(i)) {
                     let r = m.att.minus(&pt.attitude(&m.cmd));
-                    let sw = self.sqrt_w(m);
+                    let sw = self.sqrt_w(&m);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
                     }
                 }
                 cost
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold([0.0; 3], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+            },
+            [0.0; 3],
+            |a, b| std::array::from_fn(|k| a[k] + b[k]),
+        )
+    }
+
+    /// ξ = Σψ′(u) / Σψ(u)² over every residual at `v`: the factor that makes
+    /// the drop in the robust deviance 2·Σ½ρ(u) a χ² statistic (the ρ-test of
+    /// an M-estimator, with the scale held), 1/σ² under the squared loss.
+    fn xi(&self, v: &TermValues) -> f64 {
+        let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
+        let [d, p2] = super::fold_chunks(
+            self.rows.len(),
+            |chunk| {
+                let mut acc = [0.0; 2];
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let r = m.att.minus(&pt.attitude(&m.cmd));
+                    let sw = self.sqrt_w(&m);
+                    for k in 0..3 {
+                        let (u, c) = (r[k] * sw[k], tuning * self.scale[k]);
+                        acc[0] += self.loss.psi_slope(u, c);
+                        acc[1] += (self.loss.rho_weight(u, c).1 * u).powi(2);
+                    }
+                }
+                acc
+            },
+            [0.0; 2],
+            |a, b| [a[0] + b[0], a[1] + b[1]],
+        );
+        if p2 > 0.0 && d > 0.0 {
+            d / p2
+        } else {
+            1.0
+        }
     }
 
     fn values(&self, p: &DVector<f64>) -> TermValues {
@@ -368,29 +411,53 @@ impl<'a> TermProblem<'a> {
         }
     }
 
+    /// The full sums at `v`, from the cache when they were formed there (and then kept).
     fn sums(&self, v: &TermValues) -> TermSums {
-        let key = self.key(v);
-        #[cfg(test)]
-        if tests::PLAIN_PASSES.with(|f| f.get()) {
-            return self.full_sums(v);
-        }
-        if let Some((k, s)) = self.cache.lock().ok().and_then(|g| *g) {
-            if k == key {
-                return s;
-            }
-        }
-        let s = self.full_sums(v);
-        if let Ok(mut g) = self.cache.lock() {
-            *g = Some((key, s));
-        }
+        let s = self.sums_once(v);
+        self.keep(v, s);
         s
+    }
+
+    /// The full sums at `v`, from the cache when they were formed there, without keeping them.
+    fn sums_once(&self, v: &TermValues) -> TermSums {
+        self.cached(v).unwrap_or_else(|| self.full_sums(v))
+    }
+
+    /// The kept sums when they were formed at `v`, re-weighted when only the
+    /// axis weights changed since (squared loss, no sigmas: the weights then
+    /// scale each axis' sums).
+    fn cached(&self, v: &TermValues) -> Option<TermSums> {
+        let key = self.key(v);
+        let (k, s) = self.cache.lock().ok().and_then(|g| *g)?;
+        let reweightable = self.loss == Loss::Squared && !self.rows.has_sigmas();
+        if k.values != key.values || k.loss != key.loss || k.scale != key.scale {
+            return None;
+        }
+        if k.axis_weight == key.axis_weight {
+            #[cfg(test)]
+            if tests::PLAIN_PASSES.with(|f| f.get()) {
+                return None;
+            }
+            return Some(s);
+        }
+        reweightable.then(|| {
+            s.reweighted(std::array::from_fn(|a| {
+                key.axis_weight[a] / k.axis_weight[a]
+            }))
+        })
+    }
+
+    /// Keeps `s`, the sums at `v`, for the next stage or the passes at the solution.
+    fn keep(&self, v: &TermValues, s: TermSums) {
+        if let Ok(mut g) = self.cache.lock() {
+            *g = Some((self.key(v), s));
+        }
     }
 
     /// The objective per axis at `v`: from the last sums if they were formed there, else [`TermProblem::costs`].
     fn cost_at(&self, v: &TermValues) -> [f64; 3] {
-        let key = self.key(v);
-        match self.cache.lock().ok().and_then(|g| *g) {
-            Some((k, s)) if k == key => s.cost,
+        match self.cached(v) {
+            Some(s) => s.cost,
             #[cfg(test)]
             _ if tests::PLAIN_PASSES.with(|f| f.get()) => self.full_sums(v).cost,
             _ => self.costs(v),
@@ -400,45 +467,43 @@ impl<'a> TermProblem<'a> {
     fn full_sums(&self, v: &TermValues) -> TermSums {
         let tuning = self.loss.tuning();
         let pt = PreparedTerms::new(v);
-        self.rows
-            .par_chunks(CHUNK)
-            .map(|chunk| {
+        super::fold_chunks(
+            self.rows.len(),
+            |chunk| {
                 let mut s = TermSums::zero();
-                for m in chunk {
+                for m in chunk.map(|i| self.rows.get(i)) {
                     let (att, jac) = pt.attitude_jacobian(&m.cmd);
                     let r = m.att.minus(&att);
-                    let sw = self.sqrt_w(m);
-                    // Row k of `jw` is axis k's weighted Jacobian, of `lw` the same times its weight.
-                    let (mut jw, mut lw) = (jac, jac);
+                    let sw = self.sqrt_w(&m);
                     for k in 0..3 {
                         let u = r[k] * sw[k];
                         let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
                         s.cost[k] += 0.5 * rho;
-                        let jr: SVector<f64, N_TERMS> = jac.row(k).transpose() * sw[k];
-                        jw.set_row(k, &jr.transpose());
-                        lw.set_row(k, &(jr * omega).transpose());
-                        s.g += jr * (omega * u);
+                        let jr: [f64; N_TERMS] = std::array::from_fn(|c| jac[(k, c)] * sw[k]);
+                        s.add_outer(k, &jr, omega);
+                        for (g, x) in s.g[k].iter_mut().zip(&jr) {
+                            *g += x * (omega * u);
+                        }
                     }
-                    s.add_outer(&jw, &lw);
                 }
                 s
-            })
+            },
             // Folded in chunk order: the same bits on any number of threads.
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold(TermSums::zero(), TermSums::add)
-            .mirrored()
+            TermSums::zero(),
+            TermSums::add,
+        )
+        .mirrored()
     }
 
     /// Normalised residuals per axis at `v`.
     fn normalised(&self, v: &TermValues) -> [Vec<f64>; 3] {
         let pt = PreparedTerms::new(v);
-        let per: Vec<[f64; 3]> = self
-            .rows
-            .par_iter()
-            .map(|m| {
+        let per: Vec<[f64; 3]> = (0..self.rows.len())
+            .into_par_iter()
+            .map(|i| {
+                let m = self.rows.get(i);
                 let r = m.att.minus(&pt.attitude(&m.cmd));
-                let sw = self.sqrt_w(m);
+                let sw = self.sqrt_w(&m);
                 [r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]]
             })
             .collect();
@@ -449,9 +514,10 @@ impl<'a> TermProblem<'a> {
     fn restrict(&self, s: &TermSums) -> NormalEquations {
         let n = self.free.len();
         let idx: Vec<usize> = self.free.iter().map(|t| t.index()).collect();
+        let (a, g) = (s.total_a(), s.total_g());
         NormalEquations {
-            jtwj: DMatrix::from_fn(n, n, |i, j| s.a[(idx[i], idx[j])]),
-            jtwr: DVector::from_fn(n, |i, _| s.g[idx[i]]),
+            jtwj: DMatrix::from_fn(n, n, |i, j| a[(idx[i], idx[j])]),
+            jtwr: DVector::from_fn(n, |i, _| g[idx[i]]),
             cost: s.cost.iter().sum(),
         }
     }
@@ -480,12 +546,16 @@ impl LeastSquares for TermProblem<'_> {
                 });
             }
         }
-        let ne = self.restrict(&self.sums(&v));
+        // Only an accepted point's sums are kept: the solution is the last one
+        // accepted, and its sums serve the passes after the solver's run.
+        let sums = self.sums_once(&v);
+        let ne = self.restrict(&sums);
         let accepted = trials
             .current
             .is_none_or(|cur| super::lm::all_finite(&ne) && cur - ne.cost >= 0.0);
         if accepted {
             trials.current = Some(ne.cost);
+            self.keep(&v, sums);
         }
         trials.cost_first = !accepted;
         if let Ok(mut t) = self.trials.lock() {
@@ -493,6 +563,17 @@ impl LeastSquares for TermProblem<'_> {
         }
         Ok(ne)
     }
+}
+
+/// The weights and the loss a fit ended with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct FitState {
+    /// Weight per axis (1/σ²) where the rows give no sigmas.
+    pub axis_weight: [f64; 3],
+    /// The loss.
+    pub loss: Loss,
+    /// The loss' per-axis scales (normalised units).
+    pub scale: [f64; 3],
 }
 
 /// A joint fit over a set of terms.
@@ -507,27 +588,50 @@ pub(super) struct TermFit {
     pub cov_scale: f64,
     /// −2 log L up to a constant (per-axis variances profiled out unless absolute).
     pub m2ll: f64,
+    /// 2 × the objective at the solution: χ² under the squared loss, the
+    /// robust deviance Σρ(u) under another.
+    pub deviance: f64,
     /// Solver iterations over all stages.
     pub iterations: u64,
+    /// Why the last solver run stopped.
+    pub termination: Termination,
+    /// The weights and the loss at the end.
+    pub state: FitState,
+    /// The full 12-term normal equations at the solution.
+    sums: TermSums,
 }
 
+/// A solved problem: the problem, the free terms' values, the iterations so
+/// far, why the last run stopped.
+struct Solved<'a> {
+    problem: TermProblem<'a>,
+    p: DVector<f64>,
+    iterations: u64,
+    termination: Termination,
+}
+
+/// One Levenberg–Marquardt run from `start`; `cost_first` when its first
+/// trial is likely to be rejected (it starts at or next to its optimum).
 fn solve<'a>(
     problem: TermProblem<'a>,
     start: DVector<f64>,
     s: &CalibrationSettings,
     stage: FitStage,
-) -> Result<(TermProblem<'a>, DVector<f64>, u64), CalibrationError> {
+    cost_first: bool,
+) -> Result<Solved<'a>, CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
     let mut problem = problem;
     problem.trials = std::sync::Mutex::new(TermTrials {
         current: None,
-        cost_first: stage == FitStage::AxisWeights,
+        cost_first,
     });
     let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
         .map_err(|e| fail(e.to_string()))?;
-    let iters = res.state().get_iter();
+    let iterations = res.state().get_iter();
+    let termination =
+        Termination::from_argmin(res.state().get_termination_reason(), res.solver().exit());
     let p = res
         .state()
         .get_param()
@@ -537,7 +641,26 @@ fn solve<'a>(
         .problem
         .take_problem()
         .ok_or_else(|| fail("the problem was lost".into()))?;
-    Ok((problem, p, iters))
+    Ok(Solved {
+        problem,
+        p,
+        iterations,
+        termination,
+    })
+}
+
+/// [`solve`] as the next stage of `prev`, the iterations added up.
+fn next_stage<'a>(
+    prev: Solved<'a>,
+    s: &CalibrationSettings,
+    stage: FitStage,
+    cost_first: bool,
+) -> Result<Solved<'a>, CalibrationError> {
+    let next = solve(prev.problem, prev.p, s, stage, cost_first)?;
+    Ok(Solved {
+        iterations: prev.iterations + next.iterations,
+        ..next
+    })
 }
 
 /// The starting values (terms outside `set` zero, fixed ones at their value) and the free terms.
@@ -566,36 +689,60 @@ fn layout(
     Ok((base, free))
 }
 
-/// A solved problem: the problem, the free terms' values, the iterations so far.
-type Solved<'a> = (TermProblem<'a>, DVector<f64>, u64);
+/// The problem over `set` from `start` with the weights and loss of `state`, and its start.
+fn problem_at<'a>(
+    rows: &'a LogRows,
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    state: FitState,
+) -> Result<(TermProblem<'a>, DVector<f64>), CalibrationError> {
+    let (base, free) = layout(s, set, start)?;
+    let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
+    let mut problem = TermProblem::new(rows, free, base, state.axis_weight);
+    problem.absolute = absolute_noise(rows, s);
+    problem.loss = state.loss;
+    problem.scale = state.scale;
+    Ok((problem, x0))
+}
 
 /// Stage 2 (noise not stated): each axis weighted by its residual variance, fitted again.
 fn reweight_stage<'a>(
-    (mut problem, p, iterations): Solved<'a>,
+    mut solved: Solved<'a>,
     s: &CalibrationSettings,
 ) -> Result<Solved<'a>, CalibrationError> {
+    if !reweight(&mut solved) {
+        return Ok(solved);
+    }
+    next_stage(solved, s, FitStage::AxisWeights, true)
+}
+
+/// Weights each axis by its residual variance at the solution; false when the residuals vanish.
+fn reweight(solved: &mut Solved<'_>) -> bool {
+    let problem = &mut solved.problem;
     let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
-    let cost = problem.cost_at(&problem.values(&p));
+    let cost = problem.cost_at(&problem.values(&solved.p));
     let var: [f64; 3] =
         std::array::from_fn(|a| 2.0 * cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
     let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
     if vmax <= 0.0 {
-        return Ok((problem, p, iterations));
+        return false;
     }
     problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
-    let (pr, q, it) = solve(problem, p, s, FitStage::AxisWeights)?;
-    Ok((pr, q, iterations + it))
+    true
 }
 
-/// Stage 3 (robust loss): MAD scales and the loss' weights, twice.
+/// Stage 3 (robust loss): MAD scales and the loss' weights, `rounds` times.
 fn robust_stage<'a>(
-    (mut problem, mut p, mut iterations): Solved<'a>,
+    mut solved: Solved<'a>,
     s: &CalibrationSettings,
     absolute: bool,
+    rounds: usize,
 ) -> Result<Solved<'a>, CalibrationError> {
-    problem.loss = s.loss;
-    for _ in 0..2 {
-        let mut u = problem.normalised(&problem.values(&p));
+    solved.problem.loss = s.loss;
+    for _ in 0..rounds {
+        let problem = &mut solved.problem;
+        let mut u = problem.normalised(&problem.values(&solved.p));
         let mad: [f64; 3] = std::array::from_fn(|a| super::mad_scale(&mut u[a]).max(1e-12));
         if absolute {
             problem.scale = mad;
@@ -604,49 +751,92 @@ fn robust_stage<'a>(
                 std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
             problem.scale = [1.0; 3];
         }
-        let (pr, q, it) = solve(problem, p, s, FitStage::Robust)?;
-        (problem, p, iterations) = (pr, q, iterations + it);
+        solved = next_stage(solved, s, FitStage::Robust, false)?;
     }
-    Ok((problem, p, iterations))
+    Ok(solved)
 }
 
-/// Fits the free terms of `set` (the settings' fixed terms held) from `start`.
-pub(super) fn fit_terms(
-    rows: &[Measurement],
+/// Whether the rows' noise is absolute (sigmas, or the instrument's stated noise).
+fn absolute_noise(rows: &LogRows, s: &CalibrationSettings) -> bool {
+    rows.has_sigmas() || s.instrument_noise.is_some()
+}
+
+/// The fit from `start` on every row: plain least squares, the axes
+/// re-weighted (noise not stated), the robust rounds (`robust`).
+fn cold_fit<'a>(
+    rows: &'a LogRows,
     s: &CalibrationSettings,
     set: TermSet,
     start: &TermValues,
     robust: bool,
-) -> Result<TermFit, CalibrationError> {
-    // A long log starts from the fit of every k-th row: the solver's iterations
-    // from zero then run on a sample, and the whole log needs only a few.
-    let warm;
-    let start = if rows.len() > 4 * WARM_ROWS {
-        let stride = rows.len().div_ceil(WARM_ROWS);
-        let sample: Vec<Measurement> = rows.iter().step_by(stride).copied().collect();
-        warm = fit_terms(&sample, s, set, start, false)?.values;
-        &warm
-    } else {
-        start
-    };
-    let (base, free) = layout(s, set, start)?;
-    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
-    let absolute = has_sigma || s.instrument_noise.is_some();
-    let axis_weight = match (has_sigma, s.instrument_noise) {
+) -> Result<Solved<'a>, CalibrationError> {
+    let absolute = absolute_noise(rows, s);
+    let axis_weight = match (rows.has_sigmas(), s.instrument_noise) {
         (false, Some(n)) => n.map(|v| 1.0 / (v * v)),
         _ => [1.0; 3],
     };
-    let problem = TermProblem::new(rows, free.clone(), base, axis_weight);
-    let x0 = DVector::from_fn(free.len(), |i, _| base.get(free[i]));
-    let mut solved = solve(problem, x0, s, FitStage::Plain)?;
+    let state = FitState {
+        axis_weight,
+        loss: Loss::Squared,
+        scale: [1.0; 3],
+    };
+    let (problem, x0) = problem_at(rows, s, set, start, state)?;
+    let mut solved = solve(problem, x0, s, FitStage::Plain, false)?;
     if !absolute {
         solved = reweight_stage(solved, s)?;
     }
     if robust && s.loss != Loss::Squared {
-        solved = robust_stage(solved, s, absolute)?;
+        solved = robust_stage(solved, s, absolute, 2)?;
     }
-    let (problem, p, iterations) = solved;
-    let (n, k) = (rows.len() as f64, free.len() as f64);
+    Ok(solved)
+}
+
+/// The fit of a long log: every stage of [`cold_fit`] on every k-th row
+/// ([`WARM_ROWS`] of them), then on every row only the last, from the
+/// sample's estimate and with its axis weights (the robust loss' scale, or
+/// the axes' variances, taken again from every row's residuals): two or three
+/// passes over the log.
+fn warm_fit<'a>(
+    rows: &'a LogRows,
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    robust: bool,
+) -> Result<Solved<'a>, CalibrationError> {
+    let stride = rows.len().div_ceil(WARM_ROWS);
+    let sample: LogRows = rows.iter().step_by(stride).collect();
+    let warm = finish(cold_fit(&sample, s, set, start, robust)?);
+    let (problem, x0) = problem_at(rows, s, set, &warm.values, warm.state)?;
+    let solved = Solved {
+        problem,
+        p: x0,
+        iterations: warm.iterations,
+        termination: warm.termination,
+    };
+    let absolute = absolute_noise(rows, s);
+    if warm.state.loss != Loss::Squared {
+        return robust_stage(solved, s, absolute, 1);
+    }
+    let mut solved = next_stage(solved, s, FitStage::Plain, false)?;
+    if !absolute {
+        // The full log's residual variances weight the axes of the final normal
+        // equations (the kept sums re-weighted, no pass); the optimum they would
+        // move to is a negligible fraction of σ from this one.
+        reweight(&mut solved);
+    }
+    Ok(solved)
+}
+
+/// The fit's figures at the solution (from the last accepted trial's sums).
+fn finish(solved: Solved<'_>) -> TermFit {
+    let Solved {
+        problem,
+        p,
+        iterations,
+        termination,
+    } = solved;
+    let absolute = problem.absolute;
+    let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
     let values = problem.values(&p);
     let sums = problem.sums(&values);
     let info = problem.restrict(&sums).jtwj;
@@ -669,27 +859,67 @@ pub(super) fn fit_terms(
             })
             .sum()
     };
-    Ok(TermFit {
+    TermFit {
         values,
-        free,
+        free: problem.free.clone(),
         info,
         cov_scale,
         m2ll,
+        deviance: chi2,
         iterations,
-    })
+        termination,
+        state: FitState {
+            axis_weight: problem.axis_weight,
+            loss: problem.loss,
+            scale: problem.scale,
+        },
+        sums,
+    }
+}
+
+/// Fits the free terms of `set` (the settings' fixed terms held) from `start`.
+pub(super) fn fit_terms(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    robust: bool,
+) -> Result<TermFit, CalibrationError> {
+    let solved = if rows.len() >= 4 * WARM_ROWS {
+        warm_fit(rows, s, set, start, robust)?
+    } else {
+        cold_fit(rows, s, set, start, robust)?
+    };
+    Ok(finish(solved))
+}
+
+/// Fits `set` from `start` with the weights, the loss and its scales of
+/// `state` held: the fits `--terms auto` compares under a robust loss.
+fn fit_held(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    set: TermSet,
+    start: &TermValues,
+    state: FitState,
+) -> Result<TermFit, CalibrationError> {
+    let (problem, x0) = problem_at(rows, s, set, start, state)?;
+    Ok(finish(solve(problem, x0, s, FitStage::Robust, false)?))
 }
 
 /// Residuals beyond this many robust scales (1.4826·MAD, per axis) leave a row
-/// out of the choice of terms and the score tests: gross outliers are not a
-/// family of terms.
+/// out of the choice of terms under the squared loss and out of the score
+/// tests: gross outliers are not a family of terms.
 pub const TRIM_SCALES: f64 = 5.0;
 
 /// The rows whose residuals at `v` lie within [`TRIM_SCALES`] robust scales on every axis.
-fn trimmed(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
+fn trimmed(rows: &LogRows, v: &TermValues) -> LogRows {
     let pt = PreparedTerms::new(v);
-    let res: Vec<[f64; 3]> = rows
-        .par_iter()
-        .map(|m| m.att.minus(&pt.attitude(&m.cmd)))
+    let res: Vec<[f64; 3]> = (0..rows.len())
+        .into_par_iter()
+        .map(|i| {
+            let m = rows.get(i);
+            m.att.minus(&pt.attitude(&m.cmd))
+        })
         .collect();
     let mad: [f64; 3] = std::array::from_fn(|a| {
         let mut u: Vec<f64> = res.iter().map(|r| r[a]).collect();
@@ -698,7 +928,7 @@ fn trimmed(rows: &[Measurement], v: &TermValues) -> Vec<Measurement> {
     rows.iter()
         .zip(&res)
         .filter(|(_, r)| (0..3).all(|a| r[a].abs() <= TRIM_SCALES * mad[a] || mad[a] == 0.0))
-        .map(|(m, _)| *m)
+        .map(|(m, _)| m)
         .collect()
 }
 
@@ -726,18 +956,80 @@ fn identifiable(fit: &TermFit) -> bool {
     sv.last().is_some_and(|s| *s > IDENTIFIABLE * smax)
 }
 
+/// What `--terms auto` chose, and how.
+pub(super) struct Selection {
+    /// The families.
+    pub set: TermSet,
+    /// Every candidate family and its test.
+    pub candidates: Vec<CandidateTest>,
+    /// The chosen families' fit: where the calibration starts.
+    pub values: TermValues,
+    /// How (`terms.selection`): `bic` or `robust_bic`.
+    pub how: &'static str,
+}
+
 /// `--terms auto`: starts from the paper's terms and adds, one family at a time,
 /// the identifiable candidate with the lowest BIC while it lowers the BIC.
+///
+/// Under the squared loss (`bic`) the fits are least squares on the rows within
+/// [`TRIM_SCALES`] robust scales of the paper-terms fit, −2 log L with each
+/// axis' variance profiled out. Under a robust loss (`robust_bic`) every row
+/// stays in: the paper-terms fit is the robust one, its weights and the loss'
+/// MAD scales are held for every candidate's fit, and the likelihood ratio is
+/// the drop in the robust deviance Σρ(u) times ξ = Σψ′/Σψ² at the paper-terms
+/// fit (the ρ-test of an M-estimator; χ² when the family is absent).
 pub(super) fn select(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
-) -> Result<(TermSet, Vec<CandidateTest>), CalibrationError> {
-    let mut cur = TermSet::paper();
-    let first = fit_terms(rows, s, cur, &TermValues::from_rig(&s.initial), false)?;
-    let kept = trimmed(rows, &first.values);
-    let rows = &kept[..];
+) -> Result<Selection, CalibrationError> {
+    let start = TermValues::from_rig(&s.initial);
+    if s.loss == Loss::Squared {
+        let first = fit_terms(rows, s, TermSet::paper(), &start, false)?;
+        let kept = trimmed(rows, &first.values);
+        let n_res = (3 * kept.len()) as f64;
+        let fit = |set: TermSet, v: &TermValues| fit_terms(&kept, s, set, v, false);
+        let cur = fit(TermSet::paper(), &first.values)?;
+        let lr = |a: &TermFit, b: &TermFit| a.m2ll - b.m2ll;
+        let (set, candidates, values) = forward_bic(s, n_res, cur, &fit, &lr)?;
+        return Ok(Selection {
+            set,
+            candidates,
+            values,
+            how: "bic",
+        });
+    }
+    let first = fit_terms(rows, s, TermSet::paper(), &start, true)?;
+    let state = first.state;
+    let (problem, _) = problem_at(rows, s, TermSet::paper(), &first.values, state)?;
+    let xi = problem.xi(&first.values);
     let n_res = (3 * rows.len()) as f64;
-    let mut cur_fit = fit_terms(rows, s, cur, &first.values, false)?;
+    let fit = |set: TermSet, v: &TermValues| fit_held(rows, s, set, v, state);
+    let lr = |a: &TermFit, b: &TermFit| xi * (a.deviance - b.deviance);
+    let (set, candidates, values) = forward_bic(s, n_res, first, &fit, &lr)?;
+    Ok(Selection {
+        set,
+        candidates,
+        values,
+        how: "robust_bic",
+    })
+}
+
+/// The fit of a set of terms from a start, as [`select`] compares them.
+type FitFn<'a> = dyn Fn(TermSet, &TermValues) -> Result<TermFit, CalibrationError> + 'a;
+
+/// The forward selection from the paper's terms (`cur`, their fit): each
+/// round fits every candidate family beside the chosen ones from the chosen
+/// ones' estimate, and takes the identifiable one with the lowest BIC while
+/// it lowers the BIC. `lr(a, b)` is the likelihood-ratio statistic of fit
+/// `b` over fit `a`; `n_res` the residuals in the BIC's penalty.
+fn forward_bic(
+    s: &CalibrationSettings,
+    n_res: f64,
+    mut cur_fit: TermFit,
+    fit: &FitFn<'_>,
+    lr: &dyn Fn(&TermFit, &TermFit) -> f64,
+) -> Result<(TermSet, Vec<CandidateTest>, TermValues), CalibrationError> {
+    let mut cur = TermSet::paper();
     let mut tests: Vec<CandidateTest> = Vec::new();
     loop {
         let mut best: Option<(TermFamily, TermFit, CandidateTest)> = None;
@@ -751,29 +1043,29 @@ pub(super) fn select(
                 .iter()
                 .filter(|t| s.fixed_term(**t).is_none())
                 .count();
-            let fit = fit_terms(rows, s, cur.with(*f), &cur_fit.values, false)?;
-            let lr = cur_fit.m2ll - fit.m2ll;
+            let next = fit(cur.with(*f), &cur_fit.values)?;
+            let stat = lr(&cur_fit, &next);
             let t = CandidateTest {
                 family: *f,
                 added: false,
-                delta_bic: -lr + dof as f64 * n_res.ln(),
-                lr_statistic: lr,
+                delta_bic: -stat + dof as f64 * n_res.ln(),
+                lr_statistic: stat,
                 dof,
-                identifiable: identifiable(&fit),
+                identifiable: identifiable(&next),
             };
             let better = best.as_ref().is_none_or(|b| t.delta_bic < b.2.delta_bic);
             if dof > 0 && t.identifiable && t.delta_bic < 0.0 && better {
-                best = Some((*f, fit, t.clone()));
+                best = Some((*f, next, t.clone()));
             }
             judged.push(t);
         }
         match best {
-            Some((f, fit, mut t)) => {
+            Some((f, next, mut t)) => {
                 t.added = true;
                 tests.retain(|x| x.family != f);
                 tests.push(t);
                 cur = cur.with(f);
-                cur_fit = fit;
+                cur_fit = next;
             }
             None => {
                 tests.extend(judged);
@@ -782,7 +1074,7 @@ pub(super) fn select(
         }
     }
     tests.sort_by_key(|t| t.family);
-    Ok((cur, tests))
+    Ok((cur, tests, cur_fit.values))
 }
 
 /// The score test of every candidate family at a paper-terms estimate: the
@@ -796,9 +1088,10 @@ pub(super) fn score_tests(
     // On long logs every k-th row: the test's power is ample, and the paper-terms
     // fit keeps its speed.
     let stride = rows.len().div_ceil(SCORE_ROWS).max(1);
-    let sample: Vec<Measurement> = rows.iter().step_by(stride).copied().collect();
+    let sample: LogRows = rows.iter().step_by(stride).copied().collect();
     let kept = trimmed(&sample, &v);
     let sums = score_sums(&kept, s, &v);
+    let (sa, sg) = (sums.total_a(), sums.total_g());
     let paper_free: Vec<usize> = Param::ALL
         .iter()
         .filter(|p| s.fixed[p.index()].is_none())
@@ -808,8 +1101,8 @@ pub(super) fn score_tests(
     let statistic = |extra: &[usize]| -> Option<f64> {
         let idx: Vec<usize> = paper_free.iter().chain(extra).copied().collect();
         let n = idx.len();
-        let a = DMatrix::from_fn(n, n, |i, j| sums.a[(idx[i], idx[j])]);
-        let g = DVector::from_fn(n, |i, _| sums.g[idx[i]]);
+        let a = DMatrix::from_fn(n, n, |i, j| sa[(idx[i], idx[j])]);
+        let g = DVector::from_fn(n, |i, _| sg[idx[i]]);
         let ai = a.cholesky()?.inverse();
         Some((g.transpose() * ai * &g)[(0, 0)].max(0.0))
     };
@@ -818,8 +1111,8 @@ pub(super) fn score_tests(
 
 /// The full 12-term sums at `v`, each axis weighted by its noise: stated, or
 /// 1.4826·MAD of the residuals.
-fn score_sums(rows: &[Measurement], s: &CalibrationSettings, v: &TermValues) -> TermSums {
-    let has_sigma = rows.first().is_some_and(|m| m.sigma.is_some());
+fn score_sums(rows: &LogRows, s: &CalibrationSettings, v: &TermValues) -> TermSums {
+    let has_sigma = rows.has_sigmas();
     let mut problem = TermProblem::new(rows, Term::ALL.to_vec(), *v, [1.0; 3]);
     if !has_sigma {
         problem.axis_weight = match s.instrument_noise {
@@ -894,24 +1187,95 @@ fn forward_scores(
 }
 
 /// The rows with the fitted extra terms taken out, for the five-term report:
-/// formed a block at a time straight into compact rows, so that no second full
-/// copy of the log is made.
-pub(super) fn corrected_rows(rows: &[Measurement], v: &TermValues) -> crate::rig::LogRows {
+/// formed a block at a time straight into compact rows.
+fn corrected_rows(rows: &LogRows, v: &TermValues) -> Result<LogRows, CalibrationError> {
     let pt = PreparedTerms::new(v);
-    let mut out = crate::rig::LogRows::new();
-    let mut block = Vec::with_capacity(CHUNK.min(rows.len()) * 16);
-    for part in rows.chunks(CHUNK * 16) {
-        part.par_iter()
-            .map(|m| {
+    let mut out = LogRows::new();
+    out.try_reserve(rows.len())
+        .map_err(|_| CalibrationError::OutOfMemory {
+            rows: rows.len(),
+            bytes: rows.len() * LogRows::row_bytes(rows.has_sigmas()),
+        })?;
+    let step = CHUNK * 16;
+    let mut block = Vec::with_capacity(step.min(rows.len()));
+    for first in (0..rows.len()).step_by(step) {
+        (first..(first + step).min(rows.len()))
+            .into_par_iter()
+            .map(|i| {
+                let m = rows.get(i);
                 let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
-                Measurement { cmd, att, ..*m }
+                Measurement { cmd, att, ..m }
             })
             .collect_into_vec(&mut block);
         for m in block.drain(..) {
             out.push(m);
         }
     }
-    out
+    Ok(out)
+}
+
+/// The five-term report of a joint fit: the report's passes (residuals,
+/// leverages, outliers, the statistics) on the rows with the fitted extra
+/// terms taken out, at the joint estimate, with the joint fit's weights and
+/// loss and the paper terms' block of its normal equations; no five-term fit
+/// is run. [`overlay`] then puts in the joint fit's σ, correlations and
+/// identifiability.
+pub(super) fn paper_report(
+    rows: &LogRows,
+    fit: &TermFit,
+    s: &CalibrationSettings,
+) -> Result<CalibrationReport, CalibrationError> {
+    let fixed_rows = corrected_rows(rows, &fit.values)?;
+    let s5 = CalibrationSettings {
+        initial: fit.values.rig_params(),
+        terms: TermChoice::default(),
+        fixed_extra: [None; 7],
+        score_tests: false,
+        ..s.clone()
+    };
+    let super::Setup {
+        base,
+        free,
+        has_sigma,
+    } = super::setup(&fixed_rows, &s5)?;
+    let problem = super::LogProblem {
+        rows: &fixed_rows,
+        model: s.model,
+        free: free.clone(),
+        base,
+        axis_weight: fit.state.axis_weight,
+        loss: fit.state.loss,
+        scale: fit.state.scale,
+        cache: std::sync::Mutex::new(None),
+        trials: std::sync::Mutex::new(Default::default()),
+    };
+    // Paper terms come first in the term order: Term::ALL[p] is Param::ALL[p].
+    let (a, g) = (fit.sums.total_a(), fit.sums.total_g());
+    let normal = NormalEquations {
+        jtwj: DMatrix::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])]),
+        jtwr: DVector::from_fn(free.len(), |i, _| g[free[i]]),
+        cost: fit.sums.cost.iter().sum(),
+    };
+    let mut rep = super::report::build(super::report::Inputs {
+        rows: &fixed_rows,
+        settings: &s5,
+        problem: &problem,
+        estimate: fit.values.rig_params(),
+        normal: &normal,
+        free: &free,
+        has_sigma,
+        noise: NoiseSource::of(has_sigma, s.instrument_noise.is_some()),
+        iterations: fit.iterations,
+        termination: fit.termination,
+        n_residuals: 3 * rows.len(),
+    })?;
+    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
+        super::robust_comparison(&fixed_rows, &s5, &mut rep)?;
+    }
+    for (r, m) in rep.residuals.iter_mut().zip(rows.iter()) {
+        r.cmd = m.cmd;
+    }
+    Ok(rep)
 }
 
 /// Puts the joint fit's estimates, standard deviations, correlations and
@@ -1059,7 +1423,7 @@ mod tests {
     }
 
     /// Random poses over ±10°, the truth's measured attitude plus 1″ noise.
-    fn rows(n: usize, seed: u64) -> Vec<Measurement> {
+    fn rows(n: usize, seed: u64) -> LogRows {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let v = truth();
         let noise = crate::model::arcsec_to_rad(1.0);
@@ -1096,6 +1460,7 @@ mod tests {
         p.loss = Loss::Huber;
         p.scale = [3e-6, 4e-6, 5e-6];
         let got = p.sums(&v);
+        let (got_a, got_g) = (got.total_a(), got.total_g());
         let (n, tuning) = (rows.len(), Loss::Huber.tuning());
         let mut j = DMatrix::zeros(3 * n, N_TERMS);
         let (mut u, mut w, mut cost) = (DVector::zeros(3 * n), DVector::zeros(3 * n), 0.0);
@@ -1120,9 +1485,9 @@ mod tests {
         let amax = a.amax();
         for r in 0..N_TERMS {
             for c in 0..N_TERMS {
-                assert!(rel(got.a[(r, c)], a[(r, c)], amax) < 1e-12, "a({r},{c})");
+                assert!(rel(got_a[(r, c)], a[(r, c)], amax) < 1e-12, "a({r},{c})");
             }
-            assert!(rel(got.g[r], g[r], g.amax()) < 1e-10, "g({r})");
+            assert!(rel(got_g[r], g[r], g.amax()) < 1e-10, "g({r})");
         }
         let total: f64 = got.cost.iter().sum();
         assert!(rel(total, cost, cost) < 1e-12, "{total} vs {cost}");
@@ -1164,6 +1529,64 @@ mod tests {
         for (i, t) in fast.free.iter().enumerate() {
             let z = (fast.values.get(*t) - truth().get(*t)) / cov[(i, i)].sqrt();
             assert!(z.abs() < 4.0, "{t}: z = {z}");
+        }
+    }
+
+    /// Sums kept at one set of axis weights and re-weighted to another are the
+    /// sums formed directly at the other (to rounding).
+    #[test]
+    fn reweighted_sums_are_the_sums_at_the_new_weights() {
+        let rows = rows(500, 3);
+        let v = truth();
+        let mut p = TermProblem::new(&rows, Term::ALL.to_vec(), v, [1.0; 3]);
+        let kept = p.sums(&v);
+        p.axis_weight = [4.0, 0.25, 9.0];
+        let got = p.cached(&v).expect("re-weighted from the kept sums");
+        let direct = p.full_sums(&v);
+        for k in 0..3 {
+            let amax = direct.a[k].amax();
+            assert!((got.a[k] - direct.a[k]).amax() < 1e-12 * amax, "axis {k}");
+            assert!((got.g[k] - direct.g[k]).amax() < 1e-12 * direct.g[k].amax());
+            assert!((got.cost[k] - direct.cost[k]).abs() < 1e-12 * direct.cost[k]);
+            assert!(
+                (kept.cost[k] * p.axis_weight[k] - direct.cost[k]).abs() < 1e-12 * direct.cost[k]
+            );
+        }
+        // Not under a robust loss: its weights are not a scale of the sums.
+        p.loss = Loss::Huber;
+        assert!(p.cached(&v).is_none());
+    }
+
+    /// A long log's fit (a sample's fit, then the last stage on every row)
+    /// against the fit of every stage on every row: the same estimate to a
+    /// small fraction of σ, the same σ.
+    #[test]
+    fn the_warm_start_of_a_long_log_gives_the_fit_of_every_row() {
+        let rows = rows(4 * WARM_ROWS, 4);
+        for loss in [Loss::Squared, Loss::Huber] {
+            let s = CalibrationSettings {
+                loss,
+                ..CalibrationSettings::default()
+            };
+            let start = TermValues::default();
+            let warm = fit_terms(&rows, &s, TermSet::all(), &start, true).unwrap();
+            let cold = finish(cold_fit(&rows, &s, TermSet::all(), &start, true).unwrap());
+            let sd = |f: &TermFit| -> Vec<f64> {
+                let c = f.info.clone().cholesky().unwrap().inverse() * f.cov_scale;
+                (0..f.free.len()).map(|i| c[(i, i)].sqrt()).collect()
+            };
+            let (sw, sc) = (sd(&warm), sd(&cold));
+            for (i, t) in cold.free.iter().enumerate() {
+                let dz = (warm.values.get(*t) - cold.values.get(*t)) / sc[i];
+                assert!(dz.abs() < 0.02, "{loss}: {t} moved {dz} sigma");
+                assert!(
+                    (sw[i] / sc[i] - 1.0).abs() < 2e-3,
+                    "{loss}: {t} sd {} vs {}",
+                    sw[i],
+                    sc[i]
+                );
+            }
+            assert!(warm.iterations < cold.iterations + 20);
         }
     }
 }

@@ -1097,12 +1097,14 @@ pub fn calibrate_rows_observed(
         return calibrate_paper(rows, s, progress);
     }
     s.validate()?;
-    let (set, candidates, selection) = match s.terms {
+    let start = crate::terms::TermValues::from_rig(&s.initial);
+    let (set, candidates, selection, start) = match s.terms {
         TermChoice::Auto => {
-            let (set, c) = extended::select(&rows.to_vec(), s)?;
-            (set, c, "bic")
+            // The chosen families' fit starts the calibration.
+            let c = extended::select(rows, s)?;
+            (c.set, c.candidates, c.how, c.values)
         }
-        TermChoice::Set(set) => (set, Vec::new(), "given"),
+        TermChoice::Set(set) => (set, Vec::new(), "given", start),
     };
     let mut tr = extended::TermsReport::new(set, selection);
     tr.candidates = candidates;
@@ -1125,7 +1127,7 @@ pub fn calibrate_rows_observed(
         rep.terms = Some(tr);
         return Ok(rep);
     }
-    calibrate_terms(rows, s, set, tr, progress)
+    calibrate_terms(rows, s, set, &start, tr, progress)
 }
 
 /// Every k-th row of a long log (at most about [`extended::SCORE_ROWS`]), for the score tests.
@@ -1134,33 +1136,20 @@ fn score_sample(rows: &LogRows) -> Vec<Measurement> {
     rows.iter().step_by(stride).collect()
 }
 
-/// A fit with terms beyond the paper's five: the joint fit, then the five-term
-/// report of the rows with the extra terms taken out, overlaid with the joint
-/// fit's figures.
+/// A fit with terms beyond the paper's five from `start`: the joint fit, then
+/// the five-term report's passes at its estimate on the rows with the extra
+/// terms taken out, overlaid with the joint fit's figures.
 fn calibrate_terms(
     rows: &LogRows,
     s: &CalibrationSettings,
     set: TermSet,
+    start: &crate::terms::TermValues,
     mut tr: extended::TermsReport,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
-    let start = crate::terms::TermValues::from_rig(&s.initial);
-    let rows = rows.to_vec();
-    let fit = extended::fit_terms(&rows, s, set, &start, true)?;
-    progress(fit.iterations, f64::NAN);
-    let fixed_rows = extended::corrected_rows(&rows, &fit.values);
-    let s5 = CalibrationSettings {
-        initial: fit.values.rig_params(),
-        terms: TermChoice::default(),
-        fixed_extra: [None; 7],
-        score_tests: false,
-        ..s.clone()
-    };
-    let mut rep = calibrate_paper(&fixed_rows, &s5, progress)?;
-    for (r, m) in rep.residuals.iter_mut().zip(&rows) {
-        r.cmd = m.cmd;
-    }
-    rep.iterations += fit.iterations;
+    let fit = extended::fit_terms(rows, s, set, start, true)?;
+    progress(fit.iterations, fit.deviance / 2.0);
+    let mut rep = extended::paper_report(rows, &fit, s)?;
     extended::overlay(&mut rep, &fit, s, &mut tr);
     rep.terms = Some(tr);
     Ok(rep)
