@@ -391,3 +391,80 @@ fn outliers_are_not_a_family_of_terms() {
     }
     assert!(added.len() <= 1, "{added:?}");
 }
+
+/// `rows` with 2 % of them (every 50th) given 60″ errors on every axis.
+fn with_outliers(mut rows: Vec<Measurement>, seed: u64) -> Vec<Measurement> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let big = Normal::new(0.0, arcsec_to_rad(60.0)).unwrap();
+    for m in rows.iter_mut().step_by(50) {
+        m.att.yaw += big.sample(&mut rng);
+        m.att.roll += big.sample(&mut rng);
+        m.att.pitch += big.sample(&mut rng);
+    }
+    rows
+}
+
+#[test]
+fn auto_under_huber_judges_by_the_robust_deviance_and_outliers_add_nothing() {
+    // A clean five-term log with 2 % outliers of 60″, `--terms auto --loss huber`:
+    // every row stays in, the families are judged by the robust fit's deviance.
+    use dockcal::calibrate::Loss;
+    let s = CalibrationSettings {
+        loss: Loss::Huber,
+        score_tests: false,
+        ..settings(TermChoice::Auto)
+    };
+    let (mut added, mut lr, mut dof) = (Vec::new(), 0.0, 0usize);
+    for seed in 0..40 {
+        let rows = with_outliers(log(&paper_truth(), 1.0, 19_000 + seed), seed);
+        let tr = calibrate(&rows, &s).unwrap().terms.unwrap();
+        assert_eq!(tr.selection, "robust_bic");
+        if !tr.families.is_paper() {
+            added.push((seed, tr.families));
+        }
+        for c in &tr.candidates {
+            lr += c.lr_statistic;
+            dof += c.dof;
+        }
+    }
+    assert!(
+        added.len() <= 2,
+        "added in more than 5 % of 40 seeds: {added:?}"
+    );
+    // With no family present the statistic is χ² on the family's dof: its mean
+    // over every candidate of every seed is near the dof (here 120 draws).
+    let ratio = lr / dof as f64;
+    println!(
+        "robust_bic: added in {} of 40 seeds, mean LR / dof = {ratio:.3}",
+        added.len()
+    );
+    assert!((0.6..1.5).contains(&ratio), "mean LR / dof = {ratio}");
+}
+
+#[test]
+fn auto_under_huber_still_finds_the_mount_among_outliers() {
+    use dockcal::calibrate::Loss;
+    let truth = with(
+        paper_truth(),
+        &[(Term::MountX, 20.0), (Term::MountY, -15.0)],
+    );
+    let s = CalibrationSettings {
+        loss: Loss::Huber,
+        ..settings(TermChoice::Auto)
+    };
+    for seed in 0..10 {
+        let rows = with_outliers(log(&truth, 1.0, 29_000 + seed), 100 + seed);
+        let rep = calibrate(&rows, &s).unwrap();
+        let tr = rep.terms.as_ref().unwrap();
+        assert_eq!(
+            tr.families,
+            TermSet::paper().with(TermFamily::Mount),
+            "seed {seed}: {tr}"
+        );
+        for t in [Term::MountX, Term::MountY] {
+            let (v, sd) = estimate(&rep, t);
+            let z = (v - t.to_unit(truth.get(t))) / sd.unwrap();
+            assert!(z.abs() < 3.5, "seed {seed}: {t} z = {z}");
+        }
+    }
+}
