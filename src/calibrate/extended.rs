@@ -220,20 +220,11 @@ struct TermProblem<'a> {
     /// Whether the weights are absolute (sigmas, or the instrument's stated noise).
     absolute: bool,
     /// What the solver's run has seen, to form only the cost at a trial it will
-    /// reject (as the paper-terms fit does: `Trials` in `calibrate/mod.rs`).
-    trials: std::sync::Mutex<TermTrials>,
+    /// reject (the paper-terms fit's [`super::Trials`]).
+    trials: std::sync::Mutex<super::Trials>,
     /// The last full sums and what they were formed at, so that the passes at the
     /// solution (the residual variances, the final information) are not repeated.
     cache: std::sync::Mutex<Option<(SumsKey, TermSums)>>,
-}
-
-/// The solver's run as [`TermProblem::normal_equations`] sees it.
-#[derive(Debug, Clone, Copy, Default)]
-struct TermTrials {
-    /// The cost at the solver's current point (`None` before its first evaluation).
-    current: Option<f64>,
-    /// Whether to form the cost first at the next trial.
-    cost_first: bool,
 }
 
 /// Everything [`TermProblem::sums`] depends on besides the rows.
@@ -621,7 +612,7 @@ fn solve<'a>(
 ) -> Result<Solved<'a>, CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
     let mut problem = problem;
-    problem.trials = std::sync::Mutex::new(TermTrials {
+    problem.trials = std::sync::Mutex::new(super::Trials {
         current: None,
         cost_first,
     });
@@ -983,6 +974,7 @@ pub(super) fn select(
     s: &CalibrationSettings,
 ) -> Result<Selection, CalibrationError> {
     let start = TermValues::from_rig(&s.initial);
+    let s = &selection_settings(s, rows.len());
     if s.loss == Loss::Squared {
         let first = fit_terms(rows, s, TermSet::paper(), &start, false)?;
         let kept = trimmed(rows, &first.values);
@@ -1012,6 +1004,22 @@ pub(super) fn select(
         values,
         how: "robust_bic",
     })
+}
+
+/// How close to its optimum a fit that [`select`] compares must come: its
+/// last step below this many standard errors over √(3N) (about 0.004σ of each
+/// term), its last decrease of the objective below this over 3N. The deviance
+/// is then within about 1e−5 of its minimum; the LR needs 0.01.
+const SELECTION_TOLERANCE: f64 = 0.003;
+
+/// The settings for [`select`]'s fits: the solver's tolerances loosened to
+/// [`SELECTION_TOLERANCE`] (never tightened). The final fit keeps the given ones.
+fn selection_settings(s: &CalibrationSettings, rows: usize) -> CalibrationSettings {
+    let m = (3 * rows.max(1)) as f64;
+    let mut t = s.clone();
+    t.lm.step_tol = t.lm.step_tol.max(SELECTION_TOLERANCE / m.sqrt());
+    t.lm.cost_rtol = t.lm.cost_rtol.max(SELECTION_TOLERANCE / m);
+    t
 }
 
 /// The fit of a set of terms from a start, as [`select`] compares them.
