@@ -5,10 +5,11 @@
 //! out (`docs/MODEL.md` §11).
 //!
 //! The five-term path is untouched: a fit with extra terms is a joint fit of
-//! every active term by Levenberg–Marquardt here, followed by today's
-//! five-term report on the rows with the extra terms taken out
-//! ([`crate::terms::remove_extra`]), whose standard deviations, correlations
-//! and identifiability are then replaced by those of the joint fit.
+//! every active term by Levenberg–Marquardt here, over the compact rows,
+//! followed by the five-term report's passes at the joint estimate on the rows
+//! with the extra terms taken out ([`crate::terms::remove_extra`]), whose
+//! standard deviations, correlations and identifiability are then replaced by
+//! those of the joint fit (`paper_report`, `overlay`).
 
 use super::lm::{LeastSquares, LevenbergMarquardt, NormalEquations, Termination};
 use super::report::NoiseSource;
@@ -26,7 +27,7 @@ use std::fmt;
 /// Significance level of the score test of a left-out family.
 pub const SCORE_TEST_ALPHA: f64 = 0.001;
 
-/// Rows of the sample whose fit starts the fit of a log of more than four times as many.
+/// Rows of the sample whose fit starts the fit of a log of at least four times as many.
 pub const WARM_ROWS: usize = 25_000;
 
 /// At most about this many rows (every k-th of a longer log) enter the score tests.
@@ -87,7 +88,10 @@ pub struct StrongCorrelation {
 pub struct TermsReport {
     /// The families fitted.
     pub families: TermSet,
-    /// How they were chosen: `given` (`--terms LIST`) or `bic` (`--terms auto`).
+    /// How they were chosen: `given` (`--terms LIST`); under `--terms auto`
+    /// `bic` (squared loss: least squares on the rows within 5 robust scales) or
+    /// `robust_bic` (a robust loss: its deviance, weights and MAD scales held;
+    /// docs/MODEL.md §11.4).
     pub selection: String,
     /// Under `--terms auto`: every candidate family and its test.
     #[serde(default)]
