@@ -30,6 +30,10 @@ pub const SCORE_TEST_ALPHA: f64 = 0.001;
 /// Rows of the sample whose fit starts the fit of a log of at least four times as many.
 pub const WARM_ROWS: usize = 25_000;
 
+/// The initial damping (relative) of the long log's last stage, which starts
+/// at the sample's optimum.
+const WARM_LAMBDA: f64 = 1e-12;
+
 /// At most about this many rows (every k-th of a longer log) enter the score tests.
 pub const SCORE_ROWS: usize = 50_000;
 
@@ -809,10 +813,15 @@ fn warm_fit<'a>(
         termination: warm.termination,
     };
     let absolute = absolute_noise(rows, s);
+    // From the sample's optimum a Gauss–Newton step is the step: the damping
+    // starts at a negligible λ (it grows as usual if a step is rejected), so
+    // that one step, not two, reaches the full log's optimum.
+    let mut sg = s.clone();
+    sg.lm.initial_lambda = sg.lm.initial_lambda.min(WARM_LAMBDA);
     if warm.state.loss != Loss::Squared {
-        return robust_stage(solved, s, absolute, 1);
+        return robust_stage(solved, &sg, absolute, 1);
     }
-    let mut solved = next_stage(solved, s, FitStage::Plain, false)?;
+    let mut solved = next_stage(solved, &sg, FitStage::Plain, false)?;
     if !absolute {
         // The full log's residual variances weight the axes of the final normal
         // equations (the kept sums re-weighted, no pass); the optimum they would
