@@ -1269,6 +1269,7 @@ pub(super) fn paper_report(
         scale: fit.state.scale,
         cache: std::sync::Mutex::new(None),
         trials: std::sync::Mutex::new(Default::default()),
+        irls: std::sync::Mutex::new(None),
     };
     // Paper terms come first in the term order: Term::ALL[p] is Param::ALL[p].
     let (a, g) = (fit.sums.total_a(), fit.sums.total_g());
