@@ -5,11 +5,11 @@
 //! the error is linearised around the current offsets U⁰:
 //! `e_j(U) = e⁰_j + J_j (Σ_k w_jk U_k − Σ_k w_jk U⁰_k)`, with `J_j` the
 //! calibrated model's joint Jacobian at the current command and `w_jk` the
-//! bilinear weights. Inside the programs angles are arc-seconds, so that
+//! bilinear (or, for a 3-D table, trilinear) weights. Inside the programs angles are arc-seconds, so that
 //! Clarabel's tolerances mean something at the scale of the errors.
 
+use super::table::Weights;
 use super::{CompensateError, Objective};
-use crate::grid::Stencil;
 use crate::model::ARCSEC_PER_RAD;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -110,8 +110,8 @@ impl From<SolverStatus> for SolveStatus {
 /// The linearisation at one evaluation point.
 #[derive(Debug, Clone)]
 pub(crate) struct PointLin {
-    /// Bilinear stencil of the point over the nodes.
-    pub stencil: Stencil,
+    /// Interpolation weights of the point over the nodes (bilinear, or trilinear for a 3-D table).
+    pub weights: Weights,
     /// Error at the current offsets (rad), [γ, α, β].
     pub e0: [f64; 3],
     /// ∂(γ, α, β)/∂(ψ, θ, φ) of the calibrated rig at the current command.
@@ -294,8 +294,8 @@ fn error_terms(p: &PointLin, a: usize) -> (f64, Vec<(usize, f64)>) {
     for c in 0..3 {
         konst -= p.jac[(a, c)] * p.du0[c];
     }
-    let mut terms = Vec::with_capacity(12);
-    for &(k, w) in &p.stencil {
+    let mut terms = Vec::with_capacity(3 * p.weights.as_slice().len());
+    for &(k, w) in p.weights.as_slice() {
         for c in 0..3 {
             terms.push((3 * k + c, p.jac[(a, c)] * w));
         }
@@ -539,7 +539,7 @@ mod tests {
     #[test]
     fn clarabel_failure_surfaces_as_an_error() {
         let point = |x: f64| PointLin {
-            stencil: [(0, 1.0 - x), (1, x), (2, 0.0), (3, 0.0)],
+            weights: [(0, 1.0 - x), (1, x), (2, 0.0), (3, 0.0)].into(),
             e0: [1e-4, -5e-5, 2e-5],
             jac: Matrix3::identity(),
             du0: [0.0; 3],

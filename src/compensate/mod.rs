@@ -39,7 +39,8 @@ pub mod verify;
 
 pub use lp::{SolveStage, SolveStatus};
 pub use sidecar::{
-    CalibrationSummary, SidecarPhiTable, SidecarTerms, TableSidecar, VerifiedBounds, VerifyReport,
+    CalibrationSummary, SidecarPhiTable, SidecarTerms, TableKind, TableSidecar, VerifiedBounds,
+    VerifyReport,
 };
 pub use table::{CompensationTable, PhiTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};
@@ -50,11 +51,13 @@ use crate::model::{
 };
 use crate::rig::Rig;
 use crate::rig::{Interval, JointBox};
+use crate::terms::{PreparedTerms, Reference, Term, TermValues};
 use lp::{LpInput, LpOutput, PointLin, Program};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::fmt;
+use table::Weights;
 
 crate::named_enum! {
     /// What the compensation minimises.
@@ -93,6 +96,8 @@ crate::named_enum! {
         ClarabelMaxIter = "clarabel_max_iter",
         /// `confidence_samples`.
         ConfidenceSamples = "confidence_samples",
+        /// `phi_spacing_deg` (the φ nodes of a 3-D table).
+        PhiSpacingDeg = "phi_spacing_deg",
     }
 }
 
@@ -190,6 +195,16 @@ pub struct CompensationSettings {
     /// is the paper's rig.
     #[serde(skip)]
     pub joint_scale: [f64; 3],
+    /// φ node spacing of a 3-D table (deg), rounded so the nodes span the envelope's φ
+    /// exactly: 5° gives 3 φ nodes over the paper's 0–10°. Used only where the table is 3-D.
+    pub phi_spacing_deg: f64,
+    /// The instrument's mounting [mount_x, mount_y] (rad) when it is a rig error
+    /// (`reference = "instrument"`): the rig model is then `M · (the rig's chain)`
+    /// with M = Rx(mount_x)·Ry(mount_y), yaw and roll depend on φ, and the table is
+    /// 3-D. Zero (the default) gives the (ψ, θ) table and its φ table. Not read from
+    /// problem files: [`CompensationSettings::for_calibration`] sets it.
+    #[serde(skip)]
+    pub mount: [f64; 2],
 }
 
 impl Default for CompensationSettings {
@@ -209,6 +224,8 @@ impl Default for CompensationSettings {
             confidence_samples: 200,
             allow_worse: false,
             joint_scale: [0.0; 3],
+            phi_spacing_deg: 5.0,
+            mount: [0.0; 2],
         }
     }
 }
@@ -263,6 +280,15 @@ impl CompensationSettings {
                 deg(5.0),
             ),
             (Setting::TrustRegionDeg, self.trust_region_deg, deg(5.0)),
+            (
+                Setting::PhiSpacingDeg,
+                self.phi_spacing_deg,
+                Within {
+                    lo: 0.1,
+                    hi: 360.0,
+                    why: "finer than 0.1 deg multiplies the program without changing the table",
+                },
+            ),
             (
                 Setting::ToleranceArcsec,
                 self.tolerance_arcsec,
@@ -383,7 +409,12 @@ impl CompensationSettings {
     pub fn check_size(&self, envelope: &JointBox) -> Result<(), CompensateError> {
         let [nx, ny] = self.node_counts(envelope)?;
         let pts = |n: usize, d: usize| ((n - 1) * d + 1) as f64;
-        let m = pts(nx, self.evaluation_density) * pts(ny, self.evaluation_density);
+        let nf = if self.is_3d() {
+            pts(self.phi_nodes(envelope).len(), self.evaluation_density)
+        } else {
+            1.0
+        };
+        let m = pts(nx, self.evaluation_density) * pts(ny, self.evaluation_density) * nf;
         if m > limits::MAX_EVALUATION_POINTS as f64 {
             return Err(CompensateError::TooLarge {
                 what: format!(
@@ -406,6 +437,79 @@ impl CompensationSettings {
             .unwrap_or([limits::MAX_NODES_PER_AXIS; 2]);
         Grid2::new(envelope.psi.linspace(nx), envelope.theta.linspace(ny))
             .expect("a validated envelope spans a non-empty interval")
+    }
+
+    /// Whether these settings make a 3-D table: the instrument's mounting is a rig error
+    /// with a nonzero value ([`CompensationSettings::mount`]).
+    pub fn is_3d(&self) -> bool {
+        self.mount != [0.0; 2]
+    }
+
+    /// The φ nodes of a 3-D table over an envelope (rad): `phi_spacing_deg` rounded so
+    /// they span it exactly, at least 2 and at most [`limits::MAX_NODES_PER_AXIS`].
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationSettings;
+    /// use dockcal::rig::{Interval, JointBox};
+    /// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+    /// let env = JointBox { psi: iv, theta: iv, phi: iv };
+    /// assert_eq!(CompensationSettings::default().phi_nodes(&env).len(), 3);
+    /// ```
+    pub fn phi_nodes(&self, envelope: &JointBox) -> Vec<f64> {
+        let iv = envelope.phi;
+        let cells = ((iv.hi - iv.lo).to_degrees() / self.phi_spacing_deg).ceil();
+        let n = if cells.is_finite() {
+            (cells as usize).clamp(1, limits::MAX_NODES_PER_AXIS - 1) + 1
+        } else {
+            2
+        };
+        let f = iv.linspace(n);
+        if f.windows(2).all(|w| w[1] > w[0]) {
+            f
+        } else {
+            vec![iv.lo, iv.lo + 1e-9]
+        }
+    }
+
+    /// These settings for a calibration's parameters under `reference`: the terms
+    /// beyond the paper's five that are rig errors there and that the table corrects,
+    /// the joints' scale errors ([`CompensationSettings::joint_scale`]) and, under
+    /// `reference = "instrument"`, the instrument's mounting ([`CompensationSettings::mount`],
+    /// which makes the table 3-D). The target's mounting is never a rig error.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationSettings;
+    /// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
+    /// use dockcal::terms::{Reference, Term};
+    /// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 1.0, std_arcsec: None, fixed: false });
+    /// p.set_extra(Term::MountX, Some(TermEstimate { value: 20.0, std: None, fixed: false }));
+    /// let s = CompensationSettings::default();
+    /// assert!(!s.clone().for_calibration(&p, Reference::Rig).is_3d());
+    /// let s = s.for_calibration(&p, Reference::Instrument);
+    /// assert!(s.is_3d() && (s.mount[0] - 20f64.to_radians() / 3600.0).abs() < 1e-15);
+    /// ```
+    pub fn for_calibration(mut self, p: &crate::rig::Parameters, reference: Reference) -> Self {
+        self.joint_scale = joint_scale(p);
+        self.mount = if reference.is_rig_error(crate::terms::TermFamily::Mount) {
+            let v = p.term_values();
+            [v.get(Term::MountX), v.get(Term::MountY)]
+        } else {
+            [0.0; 2]
+        };
+        self
+    }
+
+    /// The shape of the table these settings make over an envelope: a zero table on
+    /// its nodes ((ψ, θ), or (ψ, θ, φ) when [`CompensationSettings::is_3d`]).
+    pub fn table_shape(&self, envelope: &JointBox) -> CompensationTable {
+        let g = self.node_grid(envelope);
+        if !self.is_3d() {
+            return CompensationTable::zero(g);
+        }
+        let f = self.phi_nodes(envelope);
+        let n = g.len() * f.len();
+        CompensationTable::new_3d(g, f, vec![[0.0; 3]; n])
+            .expect("valid nodes and finite zeros make a table")
     }
 }
 
@@ -456,6 +560,7 @@ impl CompensationSettings {
             confidence_samples: self.confidence_samples,
             seed: 1,
             joint_scale: self.joint_scale,
+            mount: self.mount,
         }
     }
 }
@@ -520,11 +625,19 @@ pub enum CompensateError {
         /// k_ψ, k_θ, k_φ (ppm).
         ppm: [f64; 3],
     },
+    /// The instrument's mounting terms are not finite or beyond [`MAX_MOUNT`].
+    #[error("compensation settings: the instrument's mounting {arcsec:?} (arcsec) is not finite or beyond 0.01 rad")]
+    UnusableMount {
+        /// mount_x, mount_y (arcsec).
+        arcsec: [f64; 2],
+    },
     /// The joint range and the offset limit leave no room at a node, found before any solve.
-    #[error("infeasible constraints (joint range and offset limit): at node ({:.4}, {:.4}) deg the {joint} offset must lie in [{lo_deg:.6}, {hi_deg:.6}] deg", node_deg[0], node_deg[1])]
+    #[error("infeasible constraints (joint range and offset limit): at node {} deg the {joint} offset must lie in [{lo_deg:.6}, {hi_deg:.6}] deg", table::node_text(node_deg, phi_deg))]
     Infeasible {
         /// The node (ψ, θ) (deg).
         node_deg: [f64; 2],
+        /// The node's φ (deg), for a 3-D table.
+        phi_deg: Option<f64>,
         /// The joint.
         joint: Joint,
         /// The offset's lower bound there (deg).
@@ -565,7 +678,7 @@ pub enum CompensateError {
         node: usize,
     },
     /// An offset beyond the offset limit.
-    #[error("the {joint} offset {offset_deg:.6} deg at node ({:.4}, {:.4}) deg exceeds the offset limit {limit_deg:.6} deg", node_deg[0], node_deg[1])]
+    #[error("the {joint} offset {offset_deg:.6} deg at node {} deg exceeds the offset limit {limit_deg:.6} deg", table::node_text(node_deg, phi_deg))]
     OffsetLimit {
         /// The |offset| (deg).
         offset_deg: f64,
@@ -575,12 +688,14 @@ pub enum CompensateError {
         node: usize,
         /// The node (ψ, θ) (deg).
         node_deg: [f64; 2],
+        /// The node's φ (deg), for a 3-D table.
+        phi_deg: Option<f64>,
         /// The joint.
         joint: Joint,
     },
     /// Neighbouring offsets further apart than the smoothness limit.
     #[error(
-        "the {joint} offsets at nodes ({:.4}, {:.4}) and ({:.4}, {:.4}) deg differ by {step_deg:.6} deg, beyond the smoothness limit {limit_deg:.6} deg", node_deg[0], node_deg[1], neighbour_deg[0], neighbour_deg[1]
+        "the {joint} offsets at nodes {} and {} deg differ by {step_deg:.6} deg, beyond the smoothness limit {limit_deg:.6} deg", table::node_text(node_deg, phi_deg), table::node_text(neighbour_deg, neighbour_phi_deg)
     )]
     Smoothness {
         /// The neighbour difference (deg).
@@ -593,6 +708,10 @@ pub enum CompensateError {
         node_deg: [f64; 2],
         /// Its neighbour (ψ, θ) (deg).
         neighbour_deg: [f64; 2],
+        /// The node's φ (deg), for a 3-D table.
+        phi_deg: Option<f64>,
+        /// The neighbour's φ (deg), for a 3-D table.
+        neighbour_phi_deg: Option<f64>,
         /// The joint.
         joint: Joint,
     },
@@ -607,7 +726,7 @@ pub enum CompensateError {
         message: String,
     },
     /// A node's command outside the joint range.
-    #[error("the command {command_deg:.6} deg at node ({:.4}, {:.4}) deg leaves the {joint} joint range [{}, {}] deg", node_deg[0], node_deg[1], range_deg[0], range_deg[1])]
+    #[error("the command {command_deg:.6} deg at node {} deg leaves the {joint} joint range [{}, {}] deg", table::node_text(node_deg, phi_deg), range_deg[0], range_deg[1])]
     JointRange {
         /// The joint.
         joint: Joint,
@@ -617,6 +736,8 @@ pub enum CompensateError {
         node: usize,
         /// The node (ψ, θ) (deg).
         node_deg: [f64; 2],
+        /// The node's φ (deg), for a 3-D table.
+        phi_deg: Option<f64>,
         /// The joint range (deg).
         range_deg: [f64; 2],
     },
@@ -711,6 +832,103 @@ pub fn scaled_attitude_error(
         .minus(&ModelKind::Exact.attitude(&RigParams::ideal(), desired))
 }
 
+/// [`scaled_attitude_error`] of a rig whose attitude is also seen through the
+/// instrument's mounting M = Rx(mount[0])·Ry(mount[1]) (rad), a rig error under
+/// `reference = "instrument"`: the error of `M · (the rig's chain)` commanded at `cmd`
+/// against the ideal rig at `desired`. A zero mount is [`scaled_attitude_error`]
+/// itself; with a mount the chain is the term library's exact measured chain
+/// (`terms::measured_attitude` without the target's mounting), whatever `model`.
+///
+/// ```
+/// use dockcal::compensate::mounted_attitude_error;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// let d = JointAngles::from_deg(3.0, 4.0, 5.0);
+/// let m = [1e-4, 0.0];
+/// let e = mounted_attitude_error(ModelKind::Exact, &RigParams::ideal(), &[0.0; 3], &m, &d, &d);
+/// // Rx(mount_x) on the left of Rz(φ)·…: at small angles roll gets mount_x·cos φ, yaw −mount_x·sin φ (÷ cos α).
+/// assert!((e[1] - 1e-4 * 5f64.to_radians().cos()).abs() < 1e-7, "{e:?}");
+/// ```
+pub fn mounted_attitude_error(
+    model: ModelKind,
+    params: &RigParams,
+    k: &[f64; 3],
+    mount: &[f64; 2],
+    cmd: &JointAngles,
+    desired: &JointAngles,
+) -> [f64; 3] {
+    if *mount == [0.0; 2] {
+        return scaled_attitude_error(model, params, k, cmd, desired);
+    }
+    crate::terms::measured_attitude(&chain_values(params, k, mount), cmd)
+        .minus(&ModelKind::Exact.attitude(&RigParams::ideal(), desired))
+}
+
+/// The term values of a rig with the paper's five, the joints' scale errors and the
+/// instrument's mounting (no target mounting).
+fn chain_values(params: &RigParams, k: &[f64; 3], mount: &[f64; 2]) -> TermValues {
+    let mut v = TermValues::from_rig(params);
+    v.set(Term::MountX, mount[0]);
+    v.set(Term::MountY, mount[1]);
+    for (t, x) in [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi]
+        .into_iter()
+        .zip(k)
+    {
+        v.set(t, *x);
+    }
+    v
+}
+
+/// The rig a compensation corrects, evaluated at commanded joints: the paper's model
+/// with the joints' scale errors or, with the instrument's mounting, the measured chain.
+struct Chain<'a> {
+    params: &'a RigParams,
+    model: ModelKind,
+    scale: [f64; 3],
+    mounted: Option<PreparedTerms>,
+}
+
+impl<'a> Chain<'a> {
+    fn new(params: &'a RigParams, model: ModelKind, scale: [f64; 3], mount: [f64; 2]) -> Self {
+        Self {
+            params,
+            model,
+            scale,
+            mounted: (mount != [0.0; 2])
+                .then(|| PreparedTerms::new(&chain_values(params, &scale, &mount))),
+        }
+    }
+
+    /// The attitude at the command `c`.
+    fn attitude(&self, c: &JointAngles) -> Attitude {
+        match &self.mounted {
+            None => self
+                .model
+                .attitude(self.params, &scale_joints(c, &self.scale)),
+            Some(p) => p.attitude(c),
+        }
+    }
+
+    /// The attitude and ∂(γ, α, β)/∂(commanded ψ, θ, φ) at the command `c`.
+    fn attitude_jacobian(&self, c: &JointAngles) -> (Attitude, Matrix3<f64>) {
+        let k = self.scale;
+        let d = Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
+        match &self.mounted {
+            None => {
+                let (att, jac) = self
+                    .model
+                    .attitude_jacobian(self.params, &scale_joints(c, &self.scale));
+                // The chain rule through c·(1 + k).
+                (att, jac.joints * d)
+            }
+            Some(p) => {
+                let (att, j) = p.attitude_jacobian(c);
+                // Columns of the joint zero errors are ∂/∂(actual joint); actual = c + Δ + k·c.
+                (att, j.fixed_columns::<3>(2).into_owned() * d)
+            }
+        }
+    }
+}
+
 /// The joints' scale errors [k_ψ, k_θ, k_φ] (plain ratios) of a calibration's
 /// parameters, zero for a term it lacks: what
 /// [`CompensationSettings::joint_scale`] and [`VerifySettings::joint_scale`] take.
@@ -776,8 +994,10 @@ pub struct SolveRecord {
 pub struct Compensation {
     /// The table.
     pub table: CompensationTable,
-    /// The evaluation points.
+    /// The evaluation points (ψ, θ).
     pub evaluation: Grid2,
+    /// The evaluation points' φ of a 3-D table (each with every (ψ, θ) of `evaluation`).
+    pub evaluation_phi: Option<Vec<f64>>,
     /// Worst case at the evaluation points without compensation (arcsec; weighted axis or angle).
     pub worst_before_arcsec: f64,
     /// Worst case after the first stage (arcsec).
@@ -806,13 +1026,22 @@ pub struct Compensation {
 }
 
 struct Context<'a> {
-    params: &'a RigParams,
-    model: ModelKind,
-    /// The joints' scale errors k.
-    scale: [f64; 3],
-    points: Vec<(JointAngles, crate::grid::Stencil, Attitude)>,
+    chain: Chain<'a>,
+    points: Vec<(JointAngles, Weights, Attitude)>,
     weights: [f64; 3],
     objective: Objective,
+}
+
+/// Points `density` times denser than the nodes `a`, nodes and ends included.
+fn refine_1d(a: &[f64], density: usize) -> Vec<f64> {
+    let mut v = Vec::with_capacity((a.len() - 1) * density + 1);
+    for w in a.windows(2) {
+        for s in 0..density {
+            v.push(w[0] + (w[1] - w[0]) * s as f64 / density as f64);
+        }
+    }
+    v.push(a[a.len() - 1]);
+    v
 }
 
 impl<'a> Context<'a> {
@@ -825,31 +1054,65 @@ impl<'a> Context<'a> {
         evaluation: &Grid2,
         phi0: f64,
     ) -> Self {
-        let ideal = RigParams::ideal();
-        let points = evaluation
+        let pts: Vec<JointAngles> = evaluation
             .nodes()
-            .map(|(p, t)| {
-                let d = JointAngles::new(p, t, phi0);
-                (
-                    d,
-                    nodes.stencil(p, t),
-                    ModelKind::Exact.attitude(&ideal, &d),
-                )
-            })
+            .map(|(p, t)| JointAngles::new(p, t, phi0))
             .collect();
-        Self {
+        Self::over(
             params,
             model,
-            scale: s.joint_scale,
+            s,
+            &CompensationTable::zero(nodes.clone()),
+            pts,
+        )
+    }
+
+    /// The evaluation points of a table of `shape` ((ψ, θ) or 3-D), with the
+    /// compensation's evaluation density: a (ψ, θ) table's at φ = `phi0` over `evaluation`,
+    /// a 3-D table's over `evaluation` × its φ nodes refined.
+    fn for_shape(
+        params: &'a RigParams,
+        model: ModelKind,
+        s: &CompensationSettings,
+        shape: &CompensationTable,
+        evaluation: &Grid2,
+        phi0: f64,
+    ) -> Self {
+        let Some(f) = shape.phi_nodes() else {
+            return Self::new(params, model, s, shape.grid(), evaluation, phi0);
+        };
+        let fs = refine_1d(f, s.evaluation_density);
+        let pts = evaluation
+            .nodes()
+            .flat_map(|(p, t)| fs.iter().map(move |&f| JointAngles::new(p, t, f)))
+            .collect();
+        Self::over(params, model, s, shape, pts)
+    }
+
+    /// The points `pts`, their weights over the nodes of `shape`, and the ideal attitudes.
+    fn over(
+        params: &'a RigParams,
+        model: ModelKind,
+        s: &CompensationSettings,
+        shape: &CompensationTable,
+        pts: Vec<JointAngles>,
+    ) -> Self {
+        let ideal = RigParams::ideal();
+        let points = pts
+            .into_iter()
+            .map(|d| (d, shape.weights(&d), ModelKind::Exact.attitude(&ideal, &d)))
+            .collect();
+        Self {
+            chain: Chain::new(params, model, s.joint_scale, s.mount),
             points,
             weights: s.axis_weights,
             objective: s.objective,
         }
     }
 
-    fn interp(&self, u: &[[f64; 3]], s: &crate::grid::Stencil) -> [f64; 3] {
+    fn interp(&self, u: &[[f64; 3]], s: &Weights) -> [f64; 3] {
         let mut o = [0.0; 3];
-        for &(k, w) in s {
+        for &(k, w) in s.as_slice() {
             for c in 0..3 {
                 o[c] += w * u[k][c];
             }
@@ -905,9 +1168,7 @@ impl<'a> Context<'a> {
                 };
                 let desired = &desired;
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], phi + o[2] + shift);
-                let att = self
-                    .model
-                    .attitude(self.params, &scale_joints(&c, &self.scale));
+                let att = self.chain.attitude(&c);
                 let e = att.minus(desired);
                 let (bound, cost) = match self.objective {
                     Objective::Axis => {
@@ -942,13 +1203,7 @@ impl<'a> Context<'a> {
             .map(|(s, st, desired)| {
                 let o = self.interp(u, st);
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], s.phi + o[2]);
-                let (att, jac) = self
-                    .model
-                    .attitude_jacobian(self.params, &scale_joints(&c, &self.scale));
-                // The chain rule through c·(1 + k).
-                let k = self.scale;
-                let jac_c = jac.joints
-                    * Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
+                let (att, jac_c) = self.chain.attitude_jacobian(&c);
                 let (sb, cb) = desired.pitch.sin_cos();
                 let (sa, ca) = desired.roll.sin_cos();
                 // δR·Rᵀ = [ω]× with ω = dβ·z + dα·Rz(β)x + dγ·Rz(β)Rx(α)y.
@@ -956,7 +1211,7 @@ impl<'a> Context<'a> {
                 let ey = Vector3::new(-sb * ca, cb * ca, sa);
                 let rot = Matrix3::from_columns(&[ey, ex, Vector3::z()]);
                 PointLin {
-                    stencil: *st,
+                    weights: *st,
                     e0: att.minus(desired),
                     jac: jac_c,
                     du0: o,
@@ -988,16 +1243,24 @@ pub fn evaluate_table(
     rig: &Rig,
     s: &CompensationSettings,
 ) -> (f64, f64) {
-    let evaluation = refine(&s.node_grid(&rig.envelope), s.evaluation_density);
     let phi0 = rig.envelope.phi.lo;
-    let ctx = Context::new(params, model, s, table.grid(), &evaluation, phi0);
+    let ctx = if table.is_3d() {
+        let evaluation = refine(table.grid(), s.evaluation_density);
+        Context::for_shape(params, model, s, table, &evaluation, phi0)
+    } else {
+        let evaluation = refine(&s.node_grid(&rig.envelope), s.evaluation_density);
+        Context::new(params, model, s, table.grid(), &evaluation, phi0)
+    };
     let f = ctx.figures_table(table.offsets(), table.phi_table());
     (rad_to_arcsec(f.worst), rad_to_arcsec(f.mean))
 }
 
-/// Bounds of each node offset: joint range ∩ offset limit ∩ trust region.
+/// Bounds of each node offset: joint range ∩ offset limit ∩ trust region. A 3-D
+/// table's node (ψ, θ, φ) keeps its own command in range (the trilinear command's
+/// extremes over a cell are at its nodes); a (ψ, θ) node's φ offset serves every φ of
+/// the envelope.
 fn node_bounds(
-    nodes: &Grid2,
+    nodes: &[(f64, f64, Option<f64>)],
     u: &[[f64; 3]],
     range: &JointBox,
     phi_env: &Interval,
@@ -1006,12 +1269,15 @@ fn node_bounds(
 ) -> Result<(Vec<f64>, Vec<f64>), CompensateError> {
     let n = nodes.len();
     let (mut lo, mut hi) = (vec![0.0; 3 * n], vec![0.0; 3 * n]);
-    for (k, (p, t)) in nodes.nodes().enumerate() {
+    for (k, &(p, t, f)) in nodes.iter().enumerate() {
         // φ: every desired φ in the envelope must stay in range: φ + dφ ∈ range.
         let per = [
             (range.psi.lo - p, range.psi.hi - p),
             (range.theta.lo - t, range.theta.hi - t),
-            (range.phi.lo - phi_env.lo, range.phi.hi - phi_env.hi),
+            match f {
+                Some(f) => (range.phi.lo - f, range.phi.hi - f),
+                None => (range.phi.lo - phi_env.lo, range.phi.hi - phi_env.hi),
+            },
         ];
         for (c, joint) in Joint::ALL.iter().enumerate() {
             debug_assert_eq!(joint.index(), c);
@@ -1020,6 +1286,7 @@ fn node_bounds(
             if l > h + 1e-15 {
                 return Err(CompensateError::Infeasible {
                     node_deg: [p.to_degrees(), t.to_degrees()],
+                    phi_deg: f.map(f64::to_degrees),
                     joint: *joint,
                     lo_deg: l.to_degrees(),
                     hi_deg: h.to_degrees(),
@@ -1030,22 +1297,6 @@ fn node_bounds(
         }
     }
     Ok((lo, hi))
-}
-
-fn edges(g: &Grid2) -> Vec<(usize, usize)> {
-    let (nx, ny) = (g.xs().len(), g.ys().len());
-    let mut e = Vec::new();
-    for i in 0..nx {
-        for j in 0..ny {
-            if i + 1 < nx {
-                e.push((g.index(i, j), g.index(i + 1, j)));
-            }
-            if j + 1 < ny {
-                e.push((g.index(i, j), g.index(i, j + 1)));
-            }
-        }
-    }
-    e
 }
 
 /// The φ table of the (ψ, θ) offsets `u`, given the exact pitch error `pitch` (rad) at
@@ -1148,6 +1399,19 @@ fn check_params(params: &RigParams) -> Result<(), CompensateError> {
 /// The largest |scale error| a compensation accepts (1 %: 10⁴ ppm).
 pub const MAX_JOINT_SCALE: f64 = 0.01;
 
+/// The largest |mount term| a compensation accepts (0.01 rad, about 34′).
+pub const MAX_MOUNT: f64 = 0.01;
+
+/// Refuses mount terms that are not finite or beyond [`MAX_MOUNT`].
+fn check_mount(m: &[f64; 2]) -> Result<(), CompensateError> {
+    if m.iter().any(|v| !v.is_finite() || v.abs() > MAX_MOUNT) {
+        return Err(CompensateError::UnusableMount {
+            arcsec: m.map(rad_to_arcsec),
+        });
+    }
+    Ok(())
+}
+
 /// Refuses scale errors that are not finite or beyond [`MAX_JOINT_SCALE`].
 fn check_scale(k: &[f64; 3]) -> Result<(), CompensateError> {
     if k.iter()
@@ -1193,7 +1457,8 @@ pub const NO_WORSE_ARCSEC: f64 = 0.01;
 /// The sequential convex programming: the problem's fixed parts, and the solves so far.
 struct Scp<'a> {
     ctx: Context<'a>,
-    nodes: &'a Grid2,
+    /// The table's nodes (ψ, θ, φ of a 3-D table).
+    nodes: Vec<(f64, f64, Option<f64>)>,
     edges: Vec<(usize, usize)>,
     /// The edges whose smoothness rows are in the programs (constraint generation).
     smooth_on: Vec<bool>,
@@ -1295,7 +1560,7 @@ impl Scp<'_> {
         let lin = self.ctx.linearise(&it.u);
         let caps = self.caps(&it.fig.errors);
         let (lo, hi) = node_bounds(
-            self.nodes,
+            &self.nodes,
             &it.u,
             &r.joint_range,
             &r.envelope.phi,
@@ -1475,10 +1740,12 @@ fn compensate_unchecked(
 ) -> Result<Compensation, CompensateError> {
     check_params(params)?;
     check_scale(&s.joint_scale)?;
-    let nodes = s.node_grid(&rig.envelope);
+    check_mount(&s.mount)?;
+    let shape = s.table_shape(&rig.envelope);
+    let nodes = shape.grid().clone();
     let evaluation = refine(&nodes, s.evaluation_density);
-    let ctx = Context::new(params, model, s, &nodes, &evaluation, rig.envelope.phi.lo);
-    let u = vec![[0.0; 3]; nodes.len()];
+    let ctx = Context::for_shape(params, model, s, &shape, &evaluation, rig.envelope.phi.lo);
+    let u = vec![[0.0; 3]; shape.offsets().len()];
     let fig0 = ctx.figures(&u);
     let before = (!s.allow_worse).then(|| fig0.errors.clone());
     let mut it = Iterate {
@@ -1488,36 +1755,50 @@ fn compensate_unchecked(
         lin_worst: fig0.worst,
         converged: false,
     };
+    let edges = shape.neighbours();
     let mut scp = Scp {
+        active: vec![false; ctx.points.len()],
         ctx,
-        nodes: &nodes,
-        smooth_on: vec![false; edges(&nodes).len()],
-        edges: edges(&nodes),
+        nodes: shape.nodes(),
+        smooth_on: vec![false; edges.len()],
+        edges,
         rig,
         s,
         progress,
         solves: Vec::new(),
-        active: vec![false; evaluation.len()],
         before,
     };
     scp.first_stage(&mut it)?;
     let first = it.fig.worst;
     let first_axis = it.fig.axis_worst;
     scp.later_stages(&mut it, first)?;
-    let pitch: Vec<f64> = it.fig.errors.iter().map(|e| e[2]).collect();
-    let limit = s.offset_limit_deg.to_radians();
-    let phi = phi_table(
-        &it.u,
-        &pitch,
-        scp.before.as_deref(),
-        rig,
-        limit,
-        s.joint_scale[2],
-    )?;
-    let fin = scp.ctx.figures_table(&it.u, Some(&phi));
+    let (table, fin) = if let Some(f) = shape.phi_nodes() {
+        // A 3-D table's φ offsets follow φ at its own nodes: no φ table.
+        let fin = scp.ctx.figures(&it.u);
+        (CompensationTable::new_3d(nodes, f.to_vec(), it.u)?, fin)
+    } else {
+        let pitch: Vec<f64> = it.fig.errors.iter().map(|e| e[2]).collect();
+        let limit = s.offset_limit_deg.to_radians();
+        let phi = phi_table(
+            &it.u,
+            &pitch,
+            scp.before.as_deref(),
+            rig,
+            limit,
+            s.joint_scale[2],
+        )?;
+        let fin = scp.ctx.figures_table(&it.u, Some(&phi));
+        (
+            CompensationTable::new(nodes, it.u)?.with_phi_table(phi),
+            fin,
+        )
+    };
     let solves = scp.solves;
     Ok(Compensation {
-        table: CompensationTable::new(nodes.clone(), it.u)?.with_phi_table(phi),
+        evaluation_phi: table
+            .phi_nodes()
+            .map(|f| refine_1d(f, s.evaluation_density)),
+        table,
         evaluation,
         worst_before_arcsec: rad_to_arcsec(fig0.worst),
         worst_first_stage_arcsec: rad_to_arcsec(first),
@@ -1575,12 +1856,36 @@ pub fn scaled_predicted_node_errors(
     model: ModelKind,
     phi: f64,
 ) -> Vec<[f64; 3]> {
+    mounted_predicted_node_errors(table, params, k, &[0.0; 2], model, phi)
+}
+
+/// [`scaled_predicted_node_errors`] of a rig also seen through the instrument's mounting
+/// `mount` ([`mounted_attitude_error`]); a 3-D table's nodes are at their own φ.
+///
+/// ```
+/// use dockcal::compensate::{mounted_predicted_node_errors, CompensationTable};
+/// use dockcal::model::{ModelKind, RigParams};
+/// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+/// let t = CompensationTable::new_3d(g, vec![0.0, 0.1], vec![[0.0; 3]; 8]).unwrap();
+/// let e = mounted_predicted_node_errors(&t, &RigParams::ideal(), &[0.0; 3], &[1e-4, 0.0], ModelKind::Exact, 0.0);
+/// // Roll mount_x·cos φ: at the φ = 0 node 1e-4, at the φ = 0.1 node 1e-4·cos 0.1 (to first order).
+/// assert_eq!(e.len(), 8);
+/// assert!((e[0][1] - 1e-4).abs() < 1e-8 && (e[1][1] - 1e-4 * 0.1f64.cos()).abs() < 1e-7, "{e:?}");
+/// ```
+pub fn mounted_predicted_node_errors(
+    table: &CompensationTable,
+    params: &RigParams,
+    k: &[f64; 3],
+    mount: &[f64; 2],
+    model: ModelKind,
+    phi: f64,
+) -> Vec<[f64; 3]> {
     table
-        .grid()
         .nodes()
-        .map(|(p, t)| {
-            let d = JointAngles::new(p, t, phi);
-            scaled_attitude_error(model, params, k, &table.command(&d), &d)
+        .into_iter()
+        .map(|(p, t, f)| {
+            let d = JointAngles::new(p, t, f.unwrap_or(phi));
+            mounted_attitude_error(model, params, k, mount, &table.command(&d), &d)
         })
         .collect()
 }
@@ -1621,14 +1926,8 @@ pub fn baseline(
     rig: &Rig,
 ) -> Result<Baseline, CompensateError> {
     let s = &c.settings;
-    let (table, clipped) = newton_scaled(
-        params,
-        &s.joint_scale,
-        model,
-        c.table.grid(),
-        &rig.joint_range,
-        &rig.envelope.phi,
-    )?;
+    let chain = Chain::new(params, model, s.joint_scale, s.mount);
+    let (table, clipped) = newton_chain(&chain, &c.table, &rig.joint_range, &rig.envelope.phi)?;
     let (worst_arcsec, mean_arcsec) = evaluate_table(&table, params, model, rig, s);
     let mut notes = Vec::new();
     if clipped > 0 {
@@ -1685,33 +1984,35 @@ pub fn newton_baseline(
     range: &JointBox,
     phi_env: &Interval,
 ) -> Result<(CompensationTable, usize), CompensateError> {
-    newton_scaled(params, &[0.0; 3], model, nodes, range, phi_env)
+    let chain = Chain::new(params, model, [0.0; 3], [0.0; 2]);
+    newton_chain(
+        &chain,
+        &CompensationTable::zero(nodes.clone()),
+        range,
+        phi_env,
+    )
 }
 
-/// [`newton_baseline`] of a rig whose joints also have the scale errors `k`.
-fn newton_scaled(
-    params: &RigParams,
-    k: &[f64; 3],
-    model: ModelKind,
-    nodes: &Grid2,
+/// [`newton_baseline`] of the rig `chain` on the nodes of `shape` ((ψ, θ) or 3-D).
+fn newton_chain(
+    chain: &Chain<'_>,
+    shape: &CompensationTable,
     range: &JointBox,
     phi_env: &Interval,
 ) -> Result<(CompensationTable, usize), CompensateError> {
-    let scale = Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
-    let phi = phi_env.lo;
     let ideal = RigParams::ideal();
-    let results: Vec<([f64; 3], bool)> = nodes
+    let results: Vec<([f64; 3], bool)> = shape
         .nodes()
-        .collect::<Vec<_>>()
         .par_iter()
-        .map(|&(p, t)| {
+        .map(|&(p, t, f)| {
+            let phi = f.unwrap_or(phi_env.lo);
             let d = JointAngles::new(p, t, phi);
             let target = ModelKind::Exact.attitude(&ideal, &d);
             let mut c = d;
             for _ in 0..20 {
-                let (att, jac) = model.attitude_jacobian(params, &scale_joints(&c, k));
+                let (att, jac) = chain.attitude_jacobian(&c);
                 let r = att.minus(&target);
-                let step = (jac.joints * scale)
+                let step = jac
                     .lu()
                     .solve(&Vector3::new(r[0], r[1], r[2]))
                     .unwrap_or_else(Vector3::zeros);
@@ -1721,8 +2022,12 @@ fn newton_scaled(
                 }
             }
             let clip = |x: f64, iv: &Interval| x.clamp(iv.lo, iv.hi);
-            // The φ offset serves every desired φ in the envelope: keep both ends in range.
-            let dphi = (c.phi - phi).clamp(range.phi.lo - phi_env.lo, range.phi.hi - phi_env.hi);
+            // The φ offset of a (ψ, θ) node serves every desired φ in the envelope: keep both
+            // ends in range; a 3-D node's serves its own φ.
+            let dphi = match f {
+                None => (c.phi - phi).clamp(range.phi.lo - phi_env.lo, range.phi.hi - phi_env.hi),
+                Some(_) => clip(c.phi, &range.phi) - phi,
+            };
             let cc = JointAngles::new(
                 clip(c.psi, &range.psi),
                 clip(c.theta, &range.theta),
@@ -1733,7 +2038,11 @@ fn newton_scaled(
         })
         .collect();
     let clipped = results.iter().filter(|r| r.1).count();
-    let table = CompensationTable::new(nodes.clone(), results.into_iter().map(|r| r.0).collect())?;
+    let offsets = results.into_iter().map(|r| r.0).collect();
+    let table = match shape.phi_nodes() {
+        Some(f) => CompensationTable::new_3d(shape.grid().clone(), f.to_vec(), offsets)?,
+        None => CompensationTable::new(shape.grid().clone(), offsets)?,
+    };
     Ok((table, clipped))
 }
 

@@ -7,7 +7,9 @@
 //! that the keys come out as they did. The files are read and written by
 //! `crate::io::table`.
 
-use super::table::{decimal_deg, CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_COLUMNS};
+use super::table::{
+    decimal_deg, CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS,
+};
 use super::verify::{AxisStats, Binding, Verification};
 use super::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
 use crate::model::{Joint, ModelKind};
@@ -23,6 +25,23 @@ pub const INTERPOLATION: &str =
 pub const SIGN_CONVENTION: &str = "command = desired + offset, per joint";
 /// Why φ is not a grid axis (the sidecar's `phi`).
 pub const PHI_NOTE: &str = "the commanded phi is phi + dphi(psi, theta) + dphi(phi): dphi(psi, theta) is this table's dphi_deg column, dphi(phi) the phi table (phi_table): under the model yaw and roll do not depend on phi and pitch only shifts with it";
+
+/// How offsets between the nodes of a 3-D table are found (its sidecar's `interpolation`).
+pub const INTERPOLATION_3D: &str =
+    "trilinear in (psi, theta, phi) between the nodes; clamped to the nearest edge outside the grid";
+/// Why φ is a grid axis of a 3-D table (its sidecar's `phi`).
+pub const PHI_NOTE_3D: &str = "phi is a grid axis: the instrument's mounting is a rig error under reference = \"instrument\" and makes yaw and roll depend on phi, so the offsets (dpsi, dtheta, dphi) are tabled over (psi, theta, phi); there is no phi table";
+
+crate::named_enum! {
+    /// Which table a sidecar describes (its `kind`; absent in the sidecars of (ψ, θ)
+    /// tables, written before 3-D tables, and still so).
+    pub enum TableKind ("table kind") {
+        /// Offsets over (ψ, θ), bilinear, with the φ table `TABLE.phi.csv`.
+        PsiTheta = "psi_theta",
+        /// Offsets over (ψ, θ, φ), trilinear: the 3-D table.
+        PsiThetaPhi = "psi_theta_phi",
+    }
+}
 
 /// How the φ table is read: its interpolation rule.
 pub const PHI_INTERPOLATION: &str = "dphi(phi) linear in phi between the phi table's nodes, the end value beyond them; added to the bilinear dphi(psi, theta)";
@@ -51,6 +70,10 @@ pub struct TableSidecar {
     pub run_id: Option<String>,
     /// The CSV file it describes (its file name).
     pub table: String,
+    /// The table's kind: [`TableKind::PsiThetaPhi`] for a 3-D table; absent for a
+    /// (ψ, θ) table.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<TableKind>,
     /// Node axes.
     pub grid: SidecarGrid,
     /// Units of every column.
@@ -84,7 +107,8 @@ pub struct TableSidecar {
 pub struct SidecarTerms {
     /// The problem's `[rig] reference`.
     pub reference: Reference,
-    /// Rig-error terms the table compensates (the joints' scale errors), with
+    /// Rig-error terms the table compensates (the joints' scale errors, and the
+    /// instrument's mounting under `reference = "instrument"`, with a 3-D table), with
     /// the paper's five.
     #[serde(default)]
     pub compensated: Vec<Term>,
@@ -92,8 +116,8 @@ pub struct SidecarTerms {
     /// the calibration, not compensated.
     #[serde(default)]
     pub measurement_chain: Vec<Term>,
-    /// Rig-error terms the table leaves in (the instrument's mounting under
-    /// `reference = "instrument"`, accepted only when negligible).
+    /// Rig-error terms the table leaves in (none since the 3-D table: kept so that
+    /// sidecars that list some still read).
     #[serde(default)]
     pub not_compensated: Vec<Term>,
 }
@@ -115,7 +139,8 @@ impl SidecarTerms {
     /// assert_eq!(t.compensated, vec![Term::ScaleTheta]);
     /// assert_eq!(t.measurement_chain, vec![Term::MountX, Term::TargetY]);
     /// let t = SidecarTerms::of(&p, Reference::Instrument);
-    /// assert_eq!((t.not_compensated.clone(), t.measurement_chain.clone()), (vec![Term::MountX], vec![Term::TargetY]));
+    /// assert_eq!((t.compensated.clone(), t.measurement_chain.clone()), (vec![Term::MountX, Term::ScaleTheta], vec![Term::TargetY]));
+    /// assert!(t.not_compensated.is_empty());
     /// assert_eq!(serde_json::from_str::<SidecarTerms>(&serde_json::to_string(&t).unwrap()).unwrap(), t);
     /// ```
     pub fn of(parameters: &Parameters, reference: Reference) -> Self {
@@ -132,7 +157,7 @@ impl SidecarTerms {
             let f = term.family();
             if !reference.is_rig_error(f) {
                 t.measurement_chain.push(term);
-            } else if f == TermFamily::Scale {
+            } else if matches!(f, TermFamily::Scale | TermFamily::Mount) {
                 t.compensated.push(term);
             } else {
                 t.not_compensated.push(term);
@@ -151,6 +176,9 @@ pub struct SidecarGrid {
     pub psi_deg: Vec<f64>,
     /// θ nodes (deg).
     pub theta_deg: Vec<f64>,
+    /// φ nodes of a 3-D table (deg).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi_deg: Option<Vec<f64>>,
 }
 
 /// Limits recorded in the sidecar.
@@ -296,7 +324,13 @@ impl TableSidecar {
     ) -> Self {
         let s = &c.settings;
         let nodes = c.table.grid();
-        let units = TABLE_COLUMNS
+        let d3 = c.table.phi_nodes();
+        let columns: &[&str] = if d3.is_some() {
+            &TABLE_3D_COLUMNS
+        } else {
+            &TABLE_COLUMNS
+        };
+        let units = columns
             .iter()
             .map(|k| (k, "deg"))
             .chain(PREDICTED_COLUMNS.iter().map(|k| (k, "arcsec")))
@@ -305,15 +339,25 @@ impl TableSidecar {
         Self {
             run_id: None,
             table: table_file.to_string(),
+            kind: d3.map(|_| TableKind::PsiThetaPhi),
             grid: SidecarGrid {
-                axes: vec![Joint::Psi, Joint::Theta],
+                axes: match d3 {
+                    Some(_) => Joint::ALL.to_vec(),
+                    None => vec![Joint::Psi, Joint::Theta],
+                },
                 psi_deg: nodes.xs().iter().map(|&v| decimal_deg(v)).collect(),
                 theta_deg: nodes.ys().iter().map(|&v| decimal_deg(v)).collect(),
+                phi_deg: d3.map(|f| f.iter().map(|&v| decimal_deg(v)).collect()),
             },
             units,
-            interpolation: INTERPOLATION.into(),
+            interpolation: if d3.is_some() {
+                INTERPOLATION_3D
+            } else {
+                INTERPOLATION
+            }
+            .into(),
             sign_convention: SIGN_CONVENTION.into(),
-            phi: PHI_NOTE.into(),
+            phi: if d3.is_some() { PHI_NOTE_3D } else { PHI_NOTE }.into(),
             phi_table: None,
             limits: SidecarLimits {
                 offset_limit_deg: s.offset_limit_deg,
@@ -351,7 +395,12 @@ impl TableSidecar {
                     .all(|(x, y)| (x.to_degrees() - y).abs() < 1e-9)
         };
         let g = table.grid();
-        if !same(g.xs(), &self.grid.psi_deg) || !same(g.ys(), &self.grid.theta_deg) {
+        let same_phi = match (table.phi_nodes(), &self.grid.phi_deg) {
+            (None, None) => true,
+            (Some(a), Some(b)) => same(a, b),
+            _ => false,
+        };
+        if !same(g.xs(), &self.grid.psi_deg) || !same(g.ys(), &self.grid.theta_deg) || !same_phi {
             return Err(CompensateError::SidecarGrid);
         }
         table.check_limits(&TableLimits {
@@ -391,6 +440,7 @@ impl TableSidecar {
                         command_deg: d,
                         node,
                         node_deg: [p.to_degrees(), t.to_degrees()],
+                        phi_deg: None,
                         range_deg: r,
                     });
                 }
@@ -399,13 +449,18 @@ impl TableSidecar {
         Ok(())
     }
 
+    /// Every node's command within the ψ and θ joint ranges, and for a 3-D table (whose
+    /// trilinear command has its extremes at the nodes) within the φ range too.
     fn check_joint_range(&self, table: &CompensationTable) -> Result<(), CompensateError> {
         let jr = [
             self.limits.joint_range_psi_deg,
             self.limits.joint_range_theta_deg,
+            self.limits.joint_range_phi_deg,
         ];
-        for (node, ((p, t), o)) in table.grid().nodes().zip(table.offsets()).enumerate() {
-            for (joint, x) in [(Joint::Psi, p + o[0]), (Joint::Theta, t + o[1])] {
+        for (node, ((p, t, f), o)) in table.nodes().into_iter().zip(table.offsets()).enumerate() {
+            let mut joints = vec![(Joint::Psi, p + o[0]), (Joint::Theta, t + o[1])];
+            joints.extend(f.map(|f| (Joint::Phi, f + o[2])));
+            for (joint, x) in joints {
                 let (d, r) = (x.to_degrees(), jr[joint.index()]);
                 if d < r[0] - 1e-9 || d > r[1] + 1e-9 {
                     return Err(CompensateError::JointRange {
@@ -413,6 +468,7 @@ impl TableSidecar {
                         command_deg: d,
                         node,
                         node_deg: [p.to_degrees(), t.to_degrees()],
+                        phi_deg: f.map(f64::to_degrees),
                         range_deg: r,
                     });
                 }

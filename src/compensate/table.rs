@@ -9,10 +9,11 @@
 //! The φ table is what lets the φ offset follow φ where the joint range
 //! binds (a rig with no margin): it is `TABLE.phi.csv` beside `TABLE.csv`.
 //!
-//! Where terms make yaw or roll depend on φ, a 3-D table (ψ, θ, φ nodes,
-//! trilinear) would take the place of the pair: a third kind of
-//! [`CompensationTable::phi_table`] dependence, read and written beside
-//! these, with the same command rule (`command = desired + offset`).
+//! Where the calibration's rig-error terms make yaw or roll depend on φ (the
+//! instrument's mounting under `reference = "instrument"`), the table is 3-D
+//! instead ([`CompensationTable::new_3d`]): offsets (dψ, dθ, dφ) on a full
+//! (ψ, θ, φ) grid of nodes, trilinear between them, with the same command rule
+//! (`command = desired + offset`) and no φ table.
 
 //!
 //! The files (CSV, sidecar JSON, C header) are read and written by
@@ -25,6 +26,54 @@ use serde::{Deserialize, Serialize};
 
 /// The CSV header of a table (extra columns may follow).
 pub const TABLE_COLUMNS: [&str; 5] = ["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"];
+
+/// The CSV header of a 3-D table (extra columns may follow).
+pub const TABLE_3D_COLUMNS: [&str; 6] = [
+    "psi_deg",
+    "theta_deg",
+    "phi_deg",
+    "dpsi_deg",
+    "dtheta_deg",
+    "dphi_deg",
+];
+
+/// The interpolation weights of a point over a table's nodes: the 4 of a bilinear
+/// stencil or the 8 of a trilinear one (index into [`CompensationTable::offsets`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weights {
+    len: usize,
+    w: [(usize, f64); 8],
+}
+
+impl Weights {
+    /// The nodes and weights.
+    pub fn as_slice(&self) -> &[(usize, f64)] {
+        &self.w[..self.len]
+    }
+}
+
+impl From<crate::grid::Stencil> for Weights {
+    fn from(s: crate::grid::Stencil) -> Self {
+        let mut w = [(0, 0.0); 8];
+        w[..4].copy_from_slice(&s);
+        Self { len: 4, w }
+    }
+}
+
+/// The cell `i` with `a[i] ≤ x ≤ a[i+1]` and the fraction of the way, clamped into [0, 1].
+fn cell(a: &[f64], x: f64) -> (usize, f64) {
+    let n = a.len();
+    let i = a.partition_point(|&v| v <= x).clamp(1, n - 1) - 1;
+    (i, ((x - a[i]) / (a[i + 1] - a[i])).clamp(0.0, 1.0))
+}
+
+/// A node's coordinates (deg) as error messages give them: `(ψ, θ)` or `(ψ, θ, φ)`.
+pub fn node_text(node_deg: &[f64; 2], phi_deg: &Option<f64>) -> String {
+    match phi_deg {
+        Some(f) => format!("({:.4}, {:.4}, {:.4})", node_deg[0], node_deg[1], f),
+        None => format!("({:.4}, {:.4})", node_deg[0], node_deg[1]),
+    }
+}
 
 /// The extra CSV columns a compensation writes: the predicted residual per axis at each node.
 pub const PREDICTED_COLUMNS: [&str; 3] = [
@@ -152,6 +201,9 @@ pub struct CompensationTable {
     offsets: Vec<[f64; 3]>,
     /// dφ(φ), added to the φ offset (`None`: a table without one, as written before).
     phi: Option<PhiTable>,
+    /// The φ nodes of a 3-D table (rad): the offsets are then per (ψ, θ, φ) node,
+    /// index `grid().index(i, j) * n_φ + l`, trilinear between them.
+    phi_nodes: Option<Vec<f64>>,
 }
 
 /// Limits a table must respect.
@@ -189,7 +241,93 @@ impl CompensationTable {
             grid,
             offsets,
             phi: None,
+            phi_nodes: None,
         })
+    }
+
+    /// A 3-D table over `grid` × `phi_nodes` (two or more strictly increasing φ nodes,
+    /// rad); `offsets` one finite entry per node, index `grid.index(i, j) * n_φ + l`.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationTable;
+    /// use dockcal::model::JointAngles;
+    /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap();
+    /// // dψ = 1e-4·φ/0.1 at every (ψ, θ): trilinear gives it exactly.
+    /// let off: Vec<[f64; 3]> = (0..8).map(|k| [if k % 2 == 1 { 1e-4 } else { 0.0 }, 0.0, 0.0]).collect();
+    /// let t = CompensationTable::new_3d(g, vec![0.0, 0.1], off).unwrap();
+    /// let c = t.command(&JointAngles::new(0.05, 0.02, 0.025));
+    /// assert!((c.psi - (0.05 + 0.25e-4)).abs() < 1e-15);
+    /// assert!(CompensationTable::new_3d(t.grid().clone(), vec![0.0], vec![[0.0; 3]; 4]).is_err());
+    /// ```
+    pub fn new_3d(
+        grid: Grid2,
+        phi_nodes: Vec<f64>,
+        offsets: Vec<[f64; 3]>,
+    ) -> Result<Self, CompensateError> {
+        PhiTable::new(phi_nodes.clone(), vec![0.0; phi_nodes.len()])?;
+        let n = grid.len() * phi_nodes.len();
+        if offsets.len() != n {
+            return Err(CompensateError::TableSize {
+                offsets: offsets.len(),
+                nodes: n,
+            });
+        }
+        if let Some(node) = offsets
+            .iter()
+            .position(|o| o.iter().any(|v| !v.is_finite()))
+        {
+            return Err(CompensateError::OffsetNotFinite { node });
+        }
+        Ok(Self {
+            grid,
+            offsets,
+            phi: None,
+            phi_nodes: Some(phi_nodes),
+        })
+    }
+
+    /// The φ nodes of a 3-D table (rad); `None` for a (ψ, θ) table.
+    pub fn phi_nodes(&self) -> Option<&[f64]> {
+        self.phi_nodes.as_deref()
+    }
+
+    /// Whether the table is 3-D (a (ψ, θ, φ) grid of nodes, trilinear).
+    pub fn is_3d(&self) -> bool {
+        self.phi_nodes.is_some()
+    }
+
+    /// The number of φ nodes per (ψ, θ) (1 for a (ψ, θ) table).
+    fn n_phi(&self) -> usize {
+        self.phi_nodes.as_ref().map_or(1, Vec::len)
+    }
+
+    /// Every node (ψ, θ, φ) (rad) in the order of [`CompensationTable::offsets`]; φ is
+    /// `None` for a (ψ, θ) table.
+    pub fn nodes(&self) -> Vec<(f64, f64, Option<f64>)> {
+        self.grid
+            .nodes()
+            .flat_map(|(p, t)| match &self.phi_nodes {
+                Some(f) => f.iter().map(|&f| (p, t, Some(f))).collect::<Vec<_>>(),
+                None => vec![(p, t, None)],
+            })
+            .collect()
+    }
+
+    /// The interpolation weights at a desired setpoint: bilinear in (ψ, θ), or trilinear
+    /// in (ψ, θ, φ) for a 3-D table; clamped at the grid's edges.
+    pub fn weights(&self, desired: &JointAngles) -> Weights {
+        let st = self.grid.stencil(desired.psi, desired.theta);
+        let Some(f) = &self.phi_nodes else {
+            return st.into();
+        };
+        let (l, t) = cell(f, desired.phi);
+        let n = f.len();
+        let mut w = [(0, 0.0); 8];
+        for (m, &(k, wk)) in st.iter().enumerate() {
+            w[2 * m] = (k * n + l, wk * (1.0 - t));
+            w[2 * m + 1] = (k * n + l + 1, wk * t);
+        }
+        Weights { len: 8, w }
     }
 
     /// The table with the φ table `phi` added to its φ offset.
@@ -217,7 +355,12 @@ impl CompensationTable {
     /// The φ values at which the table's figures are to be evaluated (rad): the φ table's
     /// nodes (the pitch error is affine in dφ(φ), which is linear between them, so its
     /// worst over φ sits at a node), or `fallback` for a table without one.
+    ///
+    /// A 3-D table gives its φ nodes (verification refines them).
     pub fn phi_slices(&self, fallback: f64) -> Vec<f64> {
+        if let Some(f) = &self.phi_nodes {
+            return f.clone();
+        }
         self.phi.as_ref().map_or(vec![fallback], |p| p.phi.clone())
     }
 
@@ -238,11 +381,30 @@ impl CompensationTable {
             grid,
             offsets: vec![[0.0; 3]; n],
             phi: None,
+            phi_nodes: None,
         }
     }
 
-    /// The interpolated offset (dψ, dθ, dφ) at a desired setpoint (rad).
+    /// The total interpolated offset (dψ, dθ, dφ) at a desired setpoint (rad): the
+    /// command less the desired setpoint, the φ table's dφ(φ) included.
+    pub fn offset_for(&self, desired: &JointAngles) -> [f64; 3] {
+        let mut o = [0.0; 3];
+        for &(k, w) in self.weights(desired).as_slice() {
+            for c in 0..3 {
+                o[c] += w * self.offsets[k][c];
+            }
+        }
+        o[2] += self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi));
+        o
+    }
+
+    /// The interpolated (ψ, θ) offset (dψ, dθ, dφ) at a desired setpoint (rad), without
+    /// the φ table; a 3-D table's at its lowest φ node ([`CompensationTable::offset_for`]
+    /// gives any table's whole offset).
     pub fn offset_at(&self, psi: f64, theta: f64) -> [f64; 3] {
+        if let Some(f) = &self.phi_nodes {
+            return self.offset_for(&JointAngles::new(psi, theta, f[0]));
+        }
         let mut o = [0.0; 3];
         for (k, w) in self.grid.stencil(psi, theta) {
             for c in 0..3 {
@@ -254,14 +416,10 @@ impl CompensationTable {
 
     /// The command for a desired setpoint: desired + offset, the φ offset being
     /// dφ(ψ, θ) + dφ(φ) when the table has a φ table.
+    /// For a 3-D table the offset is trilinear in (ψ, θ, φ).
     pub fn command(&self, desired: &JointAngles) -> JointAngles {
-        let o = self.offset_at(desired.psi, desired.theta);
-        let b = self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi));
-        JointAngles::new(
-            desired.psi + o[0],
-            desired.theta + o[1],
-            desired.phi + o[2] + b,
-        )
+        let o = self.offset_for(desired);
+        JointAngles::new(desired.psi + o[0], desired.theta + o[1], desired.phi + o[2])
     }
 
     /// The largest |offset| on any joint (rad); for φ the total dφ(ψ, θ) + dφ(φ).
@@ -287,34 +445,55 @@ impl CompensationTable {
 
     /// The largest neighbour difference (rad), its node, neighbour and joint index.
     fn largest_step(&self) -> Option<(f64, usize, usize, usize)> {
-        let (nx, ny) = (self.grid.xs().len(), self.grid.ys().len());
         let mut best: Option<(f64, usize, usize, usize)> = None;
-        for i in 0..nx {
-            for j in 0..ny {
-                let k = self.grid.index(i, j);
-                for (di, dj) in [(1, 0), (0, 1)] {
-                    if i + di < nx && j + dj < ny {
-                        let k2 = self.grid.index(i + di, j + dj);
-                        for c in 0..3 {
-                            let d = (self.offsets[k][c] - self.offsets[k2][c]).abs();
-                            if best.is_none_or(|b| d > b.0) {
-                                best = Some((d, k, k2, c));
-                            }
-                        }
-                    }
+        for (k, k2) in self.neighbours() {
+            for c in 0..3 {
+                let d = (self.offsets[k][c] - self.offsets[k2][c]).abs();
+                if best.is_none_or(|b| d > b.0) {
+                    best = Some((d, k, k2, c));
                 }
             }
         }
         best
     }
 
-    /// The node (ψ, θ) of index `k` (deg).
+    /// Every pair of neighbouring nodes (index into the offsets): along ψ, θ and, for a
+    /// 3-D table, φ.
+    pub fn neighbours(&self) -> Vec<(usize, usize)> {
+        let (nx, ny, nf) = (self.grid.xs().len(), self.grid.ys().len(), self.n_phi());
+        let at = |i: usize, j: usize, l: usize| self.grid.index(i, j) * nf + l;
+        let mut e = Vec::new();
+        for i in 0..nx {
+            for j in 0..ny {
+                for l in 0..nf {
+                    if i + 1 < nx {
+                        e.push((at(i, j, l), at(i + 1, j, l)));
+                    }
+                    if j + 1 < ny {
+                        e.push((at(i, j, l), at(i, j + 1, l)));
+                    }
+                    if l + 1 < nf {
+                        e.push((at(i, j, l), at(i, j, l + 1)));
+                    }
+                }
+            }
+        }
+        e
+    }
+
+    /// The node (ψ, θ) of offset index `k` (deg).
     fn node_deg(&self, k: usize) -> [f64; 2] {
         let ny = self.grid.ys().len();
+        let k = k / self.n_phi();
         [
             self.grid.xs()[k / ny].to_degrees(),
             self.grid.ys()[k % ny].to_degrees(),
         ]
+    }
+
+    /// The φ (deg) of offset index `k` of a 3-D table; `None` for a (ψ, θ) table.
+    pub fn node_phi_deg(&self, k: usize) -> Option<f64> {
+        self.phi_nodes.as_ref().map(|f| f[k % f.len()].to_degrees())
     }
 
     /// Checks the neighbour differences against a smoothness limit (rad), naming the
@@ -336,6 +515,8 @@ impl CompensationTable {
                     node: k,
                     node_deg: self.node_deg(k),
                     neighbour_deg: self.node_deg(k2),
+                    phi_deg: self.node_phi_deg(k),
+                    neighbour_phi_deg: self.node_phi_deg(k2),
                     joint: Joint::ALL[c],
                 })
             }
@@ -370,6 +551,7 @@ impl CompensationTable {
                     limit_deg: limits.offset_limit.to_degrees(),
                     node: k,
                     node_deg: self.node_deg(k),
+                    phi_deg: self.node_phi_deg(k),
                     joint: Joint::ALL[c],
                 })
             }

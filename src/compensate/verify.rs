@@ -2,7 +2,7 @@
 //! a grid denser than the nodes, with a confidence bound over the
 //! calibration's uncertainty, and against measured logs.
 
-use super::{refine, scaled_attitude_error, CompensationTable};
+use super::{mounted_attitude_error, refine, refine_1d, CompensationTable};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
@@ -27,6 +27,9 @@ pub struct VerifySettings {
     /// [`super::CompensationSettings::joint_scale`]; held at their estimate in
     /// the confidence draws.
     pub joint_scale: [f64; 3],
+    /// The instrument's mounting [mount_x, mount_y] (rad) when it is a rig error, as in
+    /// [`super::CompensationSettings::mount`]; held at its estimate in the confidence draws.
+    pub mount: [f64; 2],
 }
 
 impl Default for VerifySettings {
@@ -36,6 +39,7 @@ impl Default for VerifySettings {
             confidence_samples: 200,
             seed: 1,
             joint_scale: [0.0; 3],
+            mount: [0.0; 2],
         }
     }
 }
@@ -121,8 +125,8 @@ pub struct Verification {
     pub grid: Grid2,
     /// Points per axis.
     pub points: [usize; 2],
-    /// The desired φ of each slice of points (deg): the φ table's nodes, or the
-    /// envelope's lowest φ for a table without one. The error vectors hold the
+    /// The desired φ of each slice of points (deg): the φ table's nodes, a 3-D table's
+    /// φ nodes refined as (ψ, θ) are, or the envelope's lowest φ for a table without one. The error vectors hold the
     /// slices one after the other, each over `grid` ([`Verification::slice`]).
     pub phi_deg: Vec<f64>,
     /// Without the table.
@@ -176,17 +180,21 @@ impl Verification {
     }
 }
 
+/// The rig-error terms beyond the paper's five a verification applies: the joints'
+/// scale errors and the instrument's mounting.
+type Extra<'a> = (&'a [f64; 3], &'a [f64; 2]);
+
 fn errors_over(
     table: Option<&CompensationTable>,
     params: &RigParams,
-    k: &[f64; 3],
+    (k, mount): Extra<'_>,
     model: ModelKind,
     pts: &[JointAngles],
 ) -> Vec<[f64; 3]> {
     pts.par_iter()
         .map(|d| {
             let c = table.map_or(*d, |t| t.command(d));
-            scaled_attitude_error(model, params, k, &c, d)
+            mounted_attitude_error(model, params, k, mount, &c, d)
         })
         .collect()
 }
@@ -217,19 +225,25 @@ pub fn verify(
     s: &VerifySettings,
 ) -> Result<Verification, super::CompensateError> {
     let g = table.grid();
+    let density = s.density.max(4);
+    // A 3-D table's φ slices count as nodes of the (ψ, θ) grid for the size check.
+    let nf = table.phi_nodes().map_or(1, |f| (f.len() - 1) * density + 1);
     super::check_verification_size(
-        [g.xs().len(), g.ys().len()],
-        s.density.max(4),
+        [g.xs().len(), (g.ys().len() - 1) * nf + 1],
+        density,
         s.confidence_samples,
     )?;
-    let grid = refine(table.grid(), s.density.max(4));
-    let phi = table.phi_slices(envelope.phi.lo);
+    let grid = refine(table.grid(), density);
+    let phi = match table.phi_nodes() {
+        Some(f) => refine_1d(f, density),
+        None => table.phi_slices(envelope.phi.lo),
+    };
     let pts: Vec<JointAngles> = phi
         .iter()
         .flat_map(|&f| grid.nodes().map(move |(p, t)| JointAngles::new(p, t, f)))
         .collect();
     let model = ModelKind::Exact;
-    let k = &s.joint_scale;
+    let k = (&s.joint_scale, &s.mount);
     let before_errors = errors_over(None, params, k, model, &pts);
     let after_errors = errors_over(Some(table), params, k, model, &pts);
     let (at, binding): (Vec<usize>, Vec<Binding>) =
@@ -271,14 +285,14 @@ fn bindings(
     for (k, d) in pts.iter().enumerate() {
         let c = table.command(d);
         let o = table.offset_at(d.psi, d.theta);
+        let sliced = table.phi_table().is_some() || table.is_3d();
         for joint in Joint::ALL.iter().copied() {
             let hit = match joint {
                 Joint::Psi => on_edge(c.psi, range.psi.lo, range.psi.hi),
                 Joint::Theta => on_edge(c.theta, range.theta.lo, range.theta.hi),
-                // With a φ table the points are at its φ nodes: the command itself.
-                Joint::Phi if table.phi_table().is_some() => {
-                    on_edge(c.phi, range.phi.lo, range.phi.hi)
-                }
+                // With a φ table the points are at its φ nodes, with a 3-D table at φ
+                // slices: the command itself.
+                Joint::Phi if sliced => on_edge(c.phi, range.phi.lo, range.phi.hi),
                 // Without one φ spans the envelope: the offset binds when either end of
                 // it meets the range.
                 Joint::Phi => {
@@ -293,7 +307,7 @@ fn bindings(
                         joint,
                         psi_deg: super::table::decimal_deg(d.psi),
                         theta_deg: super::table::decimal_deg(d.theta),
-                        phi_deg: table.phi_table().map(|_| super::table::decimal_deg(d.phi)),
+                        phi_deg: sliced.then(|| super::table::decimal_deg(d.phi)),
                     },
                 ));
             }
@@ -324,6 +338,7 @@ fn confidence95(
             RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
         })
         .collect();
+    let extra = (&s.joint_scale, &s.mount);
     let worst = |e: Vec<[f64; 3]>| -> [f64; 3] {
         std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
     };
@@ -331,14 +346,8 @@ fn confidence95(
         .par_iter()
         .map(|q| {
             (
-                worst(errors_over(None, q, &s.joint_scale, ModelKind::Exact, pts)),
-                worst(errors_over(
-                    Some(table),
-                    q,
-                    &s.joint_scale,
-                    ModelKind::Exact,
-                    pts,
-                )),
+                worst(errors_over(None, q, extra, ModelKind::Exact, pts)),
+                worst(errors_over(Some(table), q, extra, ModelKind::Exact, pts)),
             )
         })
         .collect();
@@ -421,14 +430,40 @@ pub fn check_measured_scaled(
     joint_scale: &[f64; 3],
     rows: &[Measurement],
 ) -> MeasuredCheck {
+    check_measured_mounted(table, params, joint_scale, &[0.0; 2], rows)
+}
+
+/// [`check_measured_scaled`] for a rig also seen through the instrument's mounting
+/// `mount` (rad; a rig error under `reference = "instrument"`): the predictions apply it.
+///
+/// ```
+/// use dockcal::compensate::{verify::check_measured_mounted, CompensationTable};
+/// use dockcal::rig::Measurement;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::terms::{measured_attitude, Term, TermValues};
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
+/// let d = JointAngles::from_deg(5.0, 5.0, 3.0);
+/// let mut v = TermValues::default();
+/// v.set(Term::MountX, 1e-4);
+/// let m = Measurement { line: 0, cmd: d, att: measured_attitude(&v, &d), sigma: None };
+/// let c = check_measured_mounted(&t, &RigParams::ideal(), &[0.0; 3], &[1e-4, 0.0], &[m]);
+/// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
+/// ```
+pub fn check_measured_mounted(
+    table: &CompensationTable,
+    params: &RigParams,
+    joint_scale: &[f64; 3],
+    mount: &[f64; 2],
+    rows: &[Measurement],
+) -> MeasuredCheck {
     let model = ModelKind::Exact;
     let pts: Vec<JointAngles> = rows.iter().map(|m| m.cmd).collect();
     let measured: Vec<[f64; 3]> = rows
         .iter()
         .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
         .collect();
-    let before = errors_over(None, params, joint_scale, model, &pts);
-    let after = errors_over(Some(table), params, joint_scale, model, &pts);
+    let before = errors_over(None, params, (joint_scale, mount), model, &pts);
+    let after = errors_over(Some(table), params, (joint_scale, mount), model, &pts);
     let rms = |p: &[[f64; 3]]| -> [f64; 3] {
         let n = p.len().max(1) as f64;
         std::array::from_fn(|a| {

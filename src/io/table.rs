@@ -9,8 +9,9 @@ use super::output::{OutputError, OutputSet};
 use super::{
     format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
 };
+use crate::compensate::sidecar::INTERPOLATION_3D;
 use crate::compensate::sidecar::{SidecarPhiTable, PHI_INTERPOLATION};
-use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_COLUMNS};
+use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS};
 use crate::compensate::{CompensationTable, PhiTable, TableSidecar};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
@@ -27,7 +28,22 @@ use std::path::{Path, PathBuf};
 /// assert_eq!(csv.lines().nth(1), Some("psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg,n"));
 /// assert_eq!(csv.lines().nth(3), Some("0,2,0,0,0.5,2"));
 /// ```
+///
+/// A 3-D table's header is `psi_deg,theta_deg,phi_deg,dpsi_deg,dtheta_deg,dphi_deg`, one
+/// row per (ψ, θ, φ) node, φ fastest.
+///
+/// ```
+/// use dockcal::compensate::CompensationTable;
+/// let g = dockcal::grid::Grid2::new(vec![0.0, 1f64.to_radians()], vec![0.0, 2f64.to_radians()]).unwrap();
+/// let t = CompensationTable::new_3d(g, vec![0.0, 5f64.to_radians()], vec![[0.0, 0.0, 0.5f64.to_radians()]; 8]).unwrap();
+/// let csv = dockcal::io::table::to_csv(&t, &[], &[]);
+/// assert_eq!(csv.lines().next(), Some("psi_deg,theta_deg,phi_deg,dpsi_deg,dtheta_deg,dphi_deg"));
+/// assert_eq!(csv.lines().nth(2), Some("0,0,5,0,0,0.5"));
+/// ```
 pub fn to_csv(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f64>)]) -> String {
+    if table.is_3d() {
+        return to_csv_3d(table, comments, extra);
+    }
     let mut header: Vec<&str> = TABLE_COLUMNS.to_vec();
     header.extend(extra.iter().map(|e| e.0));
     let rows: Vec<Vec<f64>> = table
@@ -39,6 +55,31 @@ pub fn to_csv(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<
             let mut r = vec![
                 decimal_deg(p),
                 decimal_deg(t),
+                o[0].to_degrees(),
+                o[1].to_degrees(),
+                o[2].to_degrees(),
+            ];
+            r.extend(extra.iter().map(|e| e.1[k]));
+            r
+        })
+        .collect();
+    format_csv(comments, &header, &rows)
+}
+
+/// [`to_csv`] of a 3-D table.
+fn to_csv_3d(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f64>)]) -> String {
+    let mut header: Vec<&str> = TABLE_3D_COLUMNS.to_vec();
+    header.extend(extra.iter().map(|e| e.0));
+    let rows: Vec<Vec<f64>> = table
+        .nodes()
+        .into_iter()
+        .zip(table.offsets())
+        .enumerate()
+        .map(|(k, ((p, t, f), o))| {
+            let mut r = vec![
+                decimal_deg(p),
+                decimal_deg(t),
+                decimal_deg(f.unwrap_or(0.0)),
                 o[0].to_degrees(),
                 o[1].to_degrees(),
                 o[2].to_degrees(),
@@ -73,7 +114,8 @@ pub fn write_csv(
 pub fn read_csv(path: &Path) -> Result<CompensationTable, IoError> {
     let table = table_from_bytes(path, &read_bytes(path)?)?;
     let phi = phi_path(path);
-    if super::is_stdin(path) || !phi.exists() {
+    // A 3-D table has no φ table: a `.phi.csv` beside it is not its own.
+    if super::is_stdin(path) || !phi.exists() || table.is_3d() {
         return Ok(table);
     }
     Ok(table.with_phi_table(phi_from_bytes(&phi, &read_bytes(&phi)?)?))
@@ -229,11 +271,27 @@ pub fn table_from_bytes(path: &Path, bytes: &[u8]) -> Result<CompensationTable, 
     table_lines_from_bytes(path, bytes).map(|t| t.0)
 }
 
+/// Whether a table's CSV text is a 3-D table's: its header (the first line that is
+/// neither blank nor a `#` comment) has a `phi_deg` column.
+fn is_3d_csv(bytes: &[u8]) -> bool {
+    String::from_utf8_lossy(bytes)
+        .lines()
+        .map(|l| l.trim_start_matches('\u{feff}').trim())
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .is_some_and(|h| {
+            h.split(',')
+                .any(|c| c.trim().trim_matches('"') == "phi_deg")
+        })
+}
+
 /// [`table_from_bytes`], with the file's line of each node (x-major).
 fn table_lines_from_bytes(
     path: &Path,
     bytes: &[u8],
 ) -> Result<(CompensationTable, Vec<usize>), IoError> {
+    if is_3d_csv(bytes) {
+        return table_3d_from_bytes(path, bytes);
+    }
     let rows = numeric_csv_from_bytes(path, bytes, &TABLE_COLUMNS)?;
     let err = |line: usize, key: &str, message: String| IoError::Value {
         path: path.to_path_buf(),
@@ -291,6 +349,73 @@ fn table_lines_from_bytes(
     Ok((table, lines))
 }
 
+/// A 3-D table from its CSV text, with the file's line of each node (in the order of
+/// the offsets): a full (ψ, θ, φ) grid, each node once, finite values.
+fn table_3d_from_bytes(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(CompensationTable, Vec<usize>), IoError> {
+    let rows = numeric_csv_from_bytes(path, bytes, &TABLE_3D_COLUMNS)?;
+    let err = |line: usize, key: &str, message: String| IoError::Value {
+        path: path.to_path_buf(),
+        line,
+        key: key.to_string(),
+        message,
+    };
+    let axis = |k: usize| {
+        let mut v: Vec<f64> = rows.iter().map(|r| r.values[k]).collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        v.dedup();
+        v
+    };
+    let (ps, ts, fs) = (axis(0), axis(1), axis(2));
+    if ps.len() * ts.len() * fs.len() != rows.len() || ps.len() < 2 || ts.len() < 2 || fs.len() < 2
+    {
+        return Err(err(
+            rows[0].line,
+            "psi_deg",
+            format!(
+                "not a full grid: {} rows for {} psi values x {} theta values x {} phi values (every psi with every theta and every phi, once each, at least 2 x 2 x 2)",
+                rows.len(),
+                ps.len(),
+                ts.len(),
+                fs.len()
+            ),
+        ));
+    }
+    let rad = |v: &[f64]| v.iter().map(|x| x.to_radians()).collect::<Vec<_>>();
+    let grid =
+        Grid2::new(rad(&ps), rad(&ts)).map_err(|m| err(rows[0].line, "psi_deg", m.to_string()))?;
+    let nf = fs.len();
+    let mut offsets = vec![None; grid.len() * nf];
+    let mut lines = vec![0; grid.len() * nf];
+    for r in &rows {
+        let at = |a: &[f64], x: f64| a.iter().position(|&v| v == x).unwrap_or(0);
+        let (i, j, l) = (
+            at(&ps, r.values[0]),
+            at(&ts, r.values[1]),
+            at(&fs, r.values[2]),
+        );
+        let k = grid.index(i, j) * nf + l;
+        if offsets[k].is_some() {
+            return Err(err(
+                r.line,
+                "psi_deg",
+                format!(
+                    "node ({}, {}, {}) deg appears twice",
+                    r.values[0], r.values[1], r.values[2]
+                ),
+            ));
+        }
+        lines[k] = r.line;
+        offsets[k] = Some([3, 4, 5].map(|c| r.values[c].to_radians()));
+    }
+    let offsets: Vec<[f64; 3]> = offsets.into_iter().map(|o| o.unwrap_or([0.0; 3])).collect();
+    let table = CompensationTable::new_3d(grid, rad(&fs), offsets)
+        .map_err(|e| err(rows[0].line, "phi_deg", e.to_string()))?;
+    Ok((table, lines))
+}
+
 /// The table as a C header for an embedded controller: the node axes, the
 /// offsets, and an inline bilinear interpolation `dockcal_offset_deg`.
 ///
@@ -302,6 +427,9 @@ fn table_lines_from_bytes(
 /// ```
 pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     use std::fmt::Write;
+    if table.is_3d() {
+        return to_c_header_3d(table, comment);
+    }
     let (nx, ny) = (table.grid().xs().len(), table.grid().ys().len());
     let mut s = String::new();
     let _ = writeln!(s, "/* dockcal compensation table. {comment}");
@@ -359,6 +487,7 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
         let _ = writeln!(s, "}}{}", if i + 1 < nx { "," } else { "" });
     }
     let _ = writeln!(s, "}};\n");
+    s.push_str(C_CELL);
     s.push_str(C_INTERP);
     if let Some(p) = table.phi_table() {
         c_phi_table(&mut s, p, &coords(p.nodes()), &arr(p.values()));
@@ -366,6 +495,102 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
     s
 }
+
+/// [`to_c_header`] of a 3-D table: the three node axes, the offsets
+/// `[psi][theta][phi][3]` and an inline trilinear interpolation.
+fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
+    use std::fmt::Write;
+    let g = table.grid();
+    let f = table.phi_nodes().unwrap_or(&[]);
+    let (nx, ny, nf) = (g.xs().len(), g.ys().len(), f.len());
+    let mut s = String::new();
+    let _ = writeln!(s, "/* dockcal compensation table (3-D). {comment}");
+    let _ = writeln!(
+        s,
+        " * command = desired + offset; offsets {INTERPOLATION_3D}\n * (dockcal_offset_deg, dockcal_command_deg). There is no phi table. All angles in degrees. */"
+    );
+    let _ = writeln!(s, "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n");
+    let _ = writeln!(
+        s,
+        "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n#define DOCKCAL_N_PHI {nf}\n"
+    );
+    let coords = |v: &[f64]| {
+        v.iter()
+            .map(|x| c_double(decimal_deg(*x)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    for (name, n, v) in [
+        ("psi", "PSI", g.xs()),
+        ("theta", "THETA", g.ys()),
+        ("phi", "PHI", f),
+    ] {
+        let _ = writeln!(
+            s,
+            "static const double dockcal_{name}_deg[DOCKCAL_N_{n}] = {{{}}};",
+            coords(v)
+        );
+    }
+    let _ = writeln!(s, "/* [psi][theta][phi][dpsi, dtheta, dphi] */");
+    let _ = writeln!(
+        s,
+        "static const double dockcal_offset_table_deg[DOCKCAL_N_PSI][DOCKCAL_N_THETA][DOCKCAL_N_PHI][3] = {{"
+    );
+    for i in 0..nx {
+        let _ = writeln!(s, "  {{");
+        for j in 0..ny {
+            let cells: Vec<String> = (0..nf)
+                .map(|l| {
+                    let o = table.offsets()[g.index(i, j) * nf + l];
+                    let v: Vec<String> = o
+                        .iter()
+                        .map(|x| format!("{:.17e}", x.to_degrees()))
+                        .collect();
+                    format!("{{{}}}", v.join(", "))
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "    {{{}}}{}",
+                cells.join(", "),
+                if j + 1 < ny { "," } else { "" }
+            );
+        }
+        let _ = writeln!(s, "  }}{}", if i + 1 < nx { "," } else { "" });
+    }
+    let _ = writeln!(s, "}};\n");
+    s.push_str(C_CELL);
+    s.push_str(C_INTERP_3D);
+    let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
+    s
+}
+
+const C_INTERP_3D: &str = r#"
+/* The offsets (deg) for a desired setpoint (deg), trilinear: out = {dpsi, dtheta, dphi}. */
+static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double phi_deg, double out[3]) {
+  double tx, ty, tz;
+  int i = dockcal_cell_(dockcal_psi_deg, DOCKCAL_N_PSI, psi_deg, &tx);
+  int j = dockcal_cell_(dockcal_theta_deg, DOCKCAL_N_THETA, theta_deg, &ty);
+  int l = dockcal_cell_(dockcal_phi_deg, DOCKCAL_N_PHI, phi_deg, &tz);
+  for (int c = 0; c < 3; c++) {
+    out[c] = 0.0;
+    for (int a = 0; a < 2; a++)
+      for (int b = 0; b < 2; b++)
+        for (int d = 0; d < 2; d++)
+          out[c] += (a ? tx : 1.0 - tx) * (b ? ty : 1.0 - ty) * (d ? tz : 1.0 - tz)
+                  * dockcal_offset_table_deg[i + a][j + b][l + d][c];
+  }
+}
+
+/* The command (deg) for a desired setpoint (deg): out = {psi, theta, phi} commanded. */
+static inline void dockcal_command_deg(double psi_deg, double theta_deg, double phi_deg, double out[3]) {
+  double o[3];
+  dockcal_offset_deg(psi_deg, theta_deg, phi_deg, o);
+  out[0] = psi_deg + o[0];
+  out[1] = theta_deg + o[1];
+  out[2] = phi_deg + o[2];
+}
+"#;
 
 /// The C header's φ table: the rule, the arrays (`nodes` and `values` already formatted)
 /// and the interpolation.
@@ -415,7 +640,7 @@ static inline void dockcal_command_deg(double psi_deg, double theta_deg, double 
 }
 "#;
 
-const C_INTERP: &str = r#"static inline int dockcal_cell_(const double *a, int n, double x, double *t) {
+const C_CELL: &str = r#"static inline int dockcal_cell_(const double *a, int n, double x, double *t) {
   int i = 0;
   while (i < n - 2 && x >= a[i + 1]) i++;
   *t = (x - a[i]) / (a[i + 1] - a[i]);
@@ -423,6 +648,9 @@ const C_INTERP: &str = r#"static inline int dockcal_cell_(const double *a, int n
   if (*t > 1.0) *t = 1.0;
   return i;
 }
+"#;
+
+const C_INTERP: &str = r#"
 
 /* The offsets (deg) for a desired setpoint (deg): out = {dpsi, dtheta, dphi}. */
 static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double out[3]) {
@@ -523,9 +751,15 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
         .map(|t| sidecar_from_text(&side_path, t))
         .transpose()?;
     stamp.check_set(path, sidecar.as_ref())?;
-    let table = match check_phi_file(path, &stamp, sidecar.as_ref())? {
-        Some(phi) => table.with_phi_table(phi),
-        None => table,
+    // A 3-D table has no φ table; a `.phi.csv` left beside it by an earlier run is not its own.
+    let table = match (table.is_3d(), || {
+        check_phi_file(path, &stamp, sidecar.as_ref())
+    }) {
+        (true, _) => table,
+        (false, check) => match check()? {
+            Some(phi) => table.with_phi_table(phi),
+            None => table,
+        },
     };
     let (Some(sidecar), Some(text)) = (sidecar, text) else {
         return Ok((table, None));
@@ -837,6 +1071,9 @@ impl TableFiles<'_> {
         let phi_name = phi_file
             .file_name()
             .map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        if table.is_3d() {
+            return self.stage_3d(set, table, &extra, sidecar, companions);
+        }
         let phi_csv = table.phi_table().map(|p| {
             let head = [
                 format!("# dockcal phi table of {}", self.path.display()),
@@ -873,18 +1110,60 @@ impl TableFiles<'_> {
             sidecar_json(&sidecar).into_bytes(),
         )?;
         if self.c_header {
-            let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
-            let h = h.replacen(
-                "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n",
-                &format!("#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n\n/* the run that wrote this header, its table and sidecar */\n{HEADER_RUN_ID}\"{run_id}\"\n"),
-                1,
-            );
-            set.stage(&self.path.with_extension("h"), h.into_bytes())?;
+            set.stage(
+                &self.path.with_extension("h"),
+                self.header(table, &run_id).into_bytes(),
+            )?;
         }
         if let Some(text) = phi_csv {
             set.stage(&phi_file, text.into_bytes())?;
         }
         set.stage(self.path, to_csv(table, &c, &extra).into_bytes())
+    }
+
+    /// [`TableFiles::stage`] of a 3-D table: no φ table.
+    fn stage_3d(
+        &self,
+        set: &mut OutputSet,
+        table: &CompensationTable,
+        extra: &[(&str, Vec<f64>)],
+        sidecar: &TableSidecar,
+        companions: Vec<&str>,
+    ) -> Result<(), OutputError> {
+        let run_id = set.run_id().to_string();
+        let comments = [
+            format!("# dockcal compensation table (3-D), made by: dockcal {}", self.made_by),
+            format!("{RUN_ID_TAG} {run_id}"),
+            format!("{RUN_FILES_TAG} {}", companions.join(",")),
+            format!("# command = desired + offset; offsets {INTERPOLATION_3D}"),
+            "# phi is a grid axis: the instrument's mounting (reference = \"instrument\") makes yaw and roll depend on phi; there is no phi table".to_string(),
+            format!("# calibration: {}", self.calibration.display()),
+        ];
+        let c: Vec<&str> = comments.iter().map(String::as_str).collect();
+        let mut sidecar = sidecar.clone();
+        sidecar.run_id = Some(run_id.clone());
+        sidecar.phi_table = None;
+        set.stage(
+            &self.path.with_extension("json"),
+            sidecar_json(&sidecar).into_bytes(),
+        )?;
+        if self.c_header {
+            set.stage(
+                &self.path.with_extension("h"),
+                self.header(table, &run_id).into_bytes(),
+            )?;
+        }
+        set.stage(self.path, to_csv(table, &c, extra).into_bytes())
+    }
+
+    /// The C header, carrying the run id.
+    fn header(&self, table: &CompensationTable, run_id: &str) -> String {
+        let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
+        h.replacen(
+            "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n",
+            &format!("#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n\n/* the run that wrote this header, its table and sidecar */\n{HEADER_RUN_ID}\"{run_id}\"\n"),
+            1,
+        )
     }
 
     /// Writes the table, its sidecar and (if asked) the C header as one set,

@@ -6,7 +6,7 @@ use dockcal::io::log::{read_log_rows, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
 use dockcal::plot::{residuals_svg, ResidualPanel};
-use dockcal::terms::{measured_attitude, Term, TermChoice, TermUnit};
+use dockcal::terms::{Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone)]
@@ -190,66 +190,6 @@ impl FitArgs {
         s.validate()?;
         Ok(s)
     }
-}
-
-/// The largest effect (arcsec) a rig-error term may have over the envelope and
-/// still be left out of the compensation table.
-pub const NEGLIGIBLE_ARCSEC: f64 = 0.01;
-
-/// Refuses (exit 2) a calibration holding rig-error terms the compensation
-/// table cannot correct (the instrument's mounting under `[rig] reference =
-/// "instrument"`, which makes yaw and roll depend on φ; the joints' scale
-/// errors are compensated) unless their effect over the envelope is below
-/// [`NEGLIGIBLE_ARCSEC`]: a table that ignored them would claim a cut it does
-/// not deliver.
-pub fn check_compensable(cal: &CalibrationReport, problem: &Problem) -> Result<()> {
-    let reference = problem.reference;
-    let uncorrected: Vec<Term> = cal
-        .parameters
-        .extras()
-        .filter(|(t, e)| {
-            e.value != 0.0
-                && reference.is_rig_error(t.family())
-                && t.family() != dockcal::terms::TermFamily::Scale
-        })
-        .map(|(t, _)| t)
-        .collect();
-    if uncorrected.is_empty() {
-        return Ok(());
-    }
-    // Their effect: the attitude with them against without, over a grid of the envelope.
-    let all = cal.parameters.term_values();
-    let mut without = all;
-    for t in &uncorrected {
-        without.set(*t, 0.0);
-    }
-    let env = problem.rig.envelope;
-    let grid = |iv: dockcal::rig::Interval| iv.linspace(11);
-    let mut worst = 0.0f64;
-    for p in grid(env.psi) {
-        for t in grid(env.theta) {
-            for f in grid(env.phi) {
-                let j = dockcal::JointAngles::new(p, t, f);
-                let d = measured_attitude(&all, &j).minus(&measured_attitude(&without, &j));
-                worst = d.iter().fold(worst, |w, x| w.max(x.abs()));
-            }
-        }
-    }
-    let worst = dockcal::model::rad_to_arcsec(worst);
-    if worst < NEGLIGIBLE_ARCSEC {
-        return Ok(());
-    }
-    let names: Vec<String> = uncorrected
-        .iter()
-        .map(|t| {
-            let e = cal.parameters.extra(*t).map_or(0.0, |e| e.value);
-            format!("{t} = {e:.3} {}", t.unit().suffix())
-        })
-        .collect();
-    Err(crate::usage(format!(
-        "the calibration holds rig-error terms the compensation table cannot correct ({}; reference = \"{reference}\"): under this reference the instrument's mounting makes yaw and roll depend on phi, which a (psi, theta) table cannot follow; they move the attitude by up to {worst:.3} arcsec over the envelope, so the table would not deliver the cut it claims; correct the mounting at the rig, use reference = \"rig\", or calibrate without them (--terms paper) knowing the table leaves them in",
-        names.join(", ")
-    )))
 }
 
 /// Exit code when the log cannot determine the parameters.

@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::verify::check_measured_scaled;
+use dockcal::compensate::verify::check_measured_mounted;
 use dockcal::compensate::{
-    baseline, compensate_observed, scaled_predicted_node_errors, verify, CalibrationSummary,
+    baseline, compensate_observed, mounted_predicted_node_errors, verify, CalibrationSummary,
     Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar,
     Verification, VerifiedBounds, VerifyReport,
 };
@@ -279,13 +279,21 @@ fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
         "rotation angle"
     };
     let nodes = c.table.grid();
+    let phi = |n: Option<usize>| n.map_or(String::new(), |n| format!(" x {n}"));
     println!(
-        "compensation ({} objective, {} x {} nodes, {} x {} evaluation points):",
+        "compensation ({} objective, {}{} x {}{} nodes, {} x {}{} evaluation points):",
         s.objective,
+        if c.table.is_3d() {
+            "3-D table (psi, theta, phi), "
+        } else {
+            ""
+        },
         nodes.xs().len(),
         nodes.ys().len(),
+        phi(c.table.phi_nodes().map(<[f64]>::len)),
         c.evaluation.xs().len(),
-        c.evaluation.ys().len()
+        c.evaluation.ys().len(),
+        phi(c.evaluation_phi.as_ref().map(Vec::len)),
     );
     println!(
         "  model-only worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
@@ -343,9 +351,9 @@ pub fn make_table(
     out: &Path,
     set: &mut OutputSet,
 ) -> Result<Verification> {
-    crate::calibrate::check_compensable(cal, problem)?;
-    let mut s = settings(problem, sa)?;
-    s.joint_scale = dockcal::compensate::joint_scale(&cal.parameters);
+    // The rig-error terms beyond the paper's five that the table corrects: the joints'
+    // scale errors and, under reference = "instrument", the mounting (a 3-D table).
+    let s = settings(problem, sa)?.for_calibration(&cal.parameters, problem.reference);
     let pb = crate::spinner("compensating (Clarabel) and verifying");
     let mut progress = |r: &SolveRecord| {
         if sa.show_solves {
@@ -380,10 +388,11 @@ pub fn make_table(
         &rig.joint_range,
     );
     sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
-    let predicted = scaled_predicted_node_errors(
+    let predicted = mounted_predicted_node_errors(
         &result.table,
         &cal.params,
         &s.joint_scale,
+        &s.mount,
         cal.model,
         rig.envelope.phi.lo,
     );
@@ -411,16 +420,26 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     set.commit()?;
     print_verification(&verification, false);
+    let table_3d = settings(&problem, &a.settings)?
+        .for_calibration(&cal.parameters, problem.reference)
+        .is_3d();
+    let mut wrote = vec![a.out.display().to_string()];
+    if !table_3d {
+        wrote.push(dockcal::io::table::phi_path(&a.out).display().to_string());
+    }
+    wrote.push(a.out.with_extension("json").display().to_string());
+    if a.settings.c_header {
+        wrote.push(a.out.with_extension("h").display().to_string());
+    }
+    let last = wrote.pop().unwrap_or_default();
     println!(
-        "wrote {}, {} and {}{}",
-        a.out.display(),
-        dockcal::io::table::phi_path(&a.out).display(),
-        a.out.with_extension("json").display(),
-        if a.settings.c_header {
-            format!(" and {}", a.out.with_extension("h").display())
+        "wrote {}{} and {last}",
+        if table_3d {
+            "the 3-D table (no phi table) "
         } else {
-            String::new()
-        }
+            ""
+        },
+        wrote.join(", ")
     );
     Ok(())
 }
@@ -450,10 +469,10 @@ fn measured_check(
     log: &Path,
     table: &dockcal::compensate::CompensationTable,
     cal: &CalibrationReport,
+    vs: &dockcal::compensate::VerifySettings,
 ) -> Result<dockcal::compensate::verify::MeasuredCheck> {
     let rows = read_log(log, LogOptions::default())?;
-    let k = dockcal::compensate::joint_scale(&cal.parameters);
-    let m = check_measured_scaled(table, &cal.params, &k, &rows.rows);
+    let m = check_measured_mounted(table, &cal.params, &vs.joint_scale, &vs.mount, &rows.rows);
     println!("measured log {} ({} rows):", log.display(), m.n_rows);
     println!(
         "{}",
@@ -537,8 +556,17 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let (table, _) = check_table(&a.table)?;
     let cal = read_calibration(&a.calibration)?;
     problem.compensation.validate().map_err(crate::usage)?;
-    let mut vs = problem.compensation.verify_settings();
-    vs.joint_scale = dockcal::compensate::joint_scale(&cal.parameters);
+    let vs = problem
+        .compensation
+        .clone()
+        .for_calibration(&cal.parameters, problem.reference)
+        .verify_settings();
+    if vs.mount != [0.0; 2] && !table.is_3d() {
+        eprintln!(
+            "warning: {}: the calibration's instrument mounting is a rig error under reference = \"instrument\", but this is a (psi, theta) table: it cannot follow the mounting's phi dependence; rerun `dockcal compensate` for a 3-D table",
+            a.table.display()
+        );
+    }
     let v = verify(
         &table,
         &cal.params,
@@ -556,7 +584,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         measured: None,
     };
     if let Some(log) = &a.log {
-        report.measured = Some(measured_check(log, &table, &cal)?);
+        report.measured = Some(measured_check(log, &table, &cal, &vs)?);
     }
     set.stage(&jp, serde_json::to_string_pretty(&report)?.into_bytes())?;
     write_heatmaps(&mut set, &v, &sp)?;
@@ -586,6 +614,14 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
         t.max_step().to_degrees(),
         if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }
     );
+    if let Some(f) = t.phi_nodes() {
+        println!(
+            "  3-D table: {} phi nodes, {:.4}..{:.4} deg, offsets trilinear in (psi, theta, phi); no phi table",
+            f.len(),
+            f[0].to_degrees(),
+            f[f.len() - 1].to_degrees()
+        );
+    }
     if let Some(p) = t.phi_table() {
         println!(
             "  phi table {}: {} phi nodes, {:.6}..{:.6} deg, dphi {:.6}..{:.6} deg (linear in phi)",

@@ -127,7 +127,11 @@ pub struct Applied {
 
 fn applied_table(path: &std::path::Path) -> Result<Applied> {
     let (table, sidecar) = check_table(path)?;
-    let rule = dockcal::compensate::sidecar::INTERPOLATION;
+    let rule = if table.is_3d() {
+        dockcal::compensate::sidecar::INTERPOLATION_3D
+    } else {
+        dockcal::compensate::sidecar::INTERPOLATION
+    };
     let note = match &sidecar {
         Some(s) if s.interpolation != rule || s.sign_convention != dockcal::compensate::sidecar::SIGN_CONVENTION => {
             return Err(crate::usage(format!(
