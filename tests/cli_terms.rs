@@ -1,8 +1,8 @@
 //! The term library through the real binary: `simulate --truth` with every
 //! term, `calibrate --terms`, the default fit's warning, `--fix` in ppm, the
-//! closed form's refusal, `[rig] reference`, and `compensate` refusing the
-//! rig-error terms its table cannot correct (the instrument's mounting under
-//! `reference = "instrument"`) while taking the joints' scale errors.
+//! closed form's refusal, `[rig] reference`, and `compensate` taking the joints'
+//! scale errors and, under `reference = "instrument"`, the instrument's mounting
+//! (with a 3-D table: tests/compensate_3d.rs).
 
 mod common;
 use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
@@ -226,7 +226,7 @@ fn fix_takes_ppm_for_scale_terms_and_bad_terms_are_usage_errors() {
 }
 
 #[test]
-fn compensate_refuses_only_the_terms_its_table_cannot_correct() {
+fn compensate_takes_the_rig_error_terms_of_either_reference() {
     let tmp = tempfile::tempdir().unwrap();
     let rig = write_problem(tmp.path(), "rig.toml", |t| t);
     let inst = write_problem(tmp.path(), "inst.toml", |t| {
@@ -281,12 +281,14 @@ fn compensate_refuses_only_the_terms_its_table_cannot_correct() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(json(&cal)["terms"]["reference"], "instrument");
     let out = tmp.path().join("m-inst");
-    assert_fails(
-        &compensate(&cal, &inst, &out),
-        2,
-        &["mount_x = ", "reference = \"instrument\""],
-        &out,
+    let o = compensate(&cal, &inst, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let head = std::fs::read_to_string(out.join("t.csv")).unwrap();
+    assert!(
+        head.contains("\npsi_deg,theta_deg,phi_deg,dpsi_deg,dtheta_deg,dphi_deg,"),
+        "a 3-D table"
     );
+    assert!(!out.join("t.phi.csv").exists());
     let out = tmp.path().join("m-rig");
     let o = compensate(&cal, &rig, &out);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -4,6 +4,10 @@
 //! the node offsets, with the errors linearised by finite differences of the exact
 //! model through the test's own bilinear interpolation, re-linearised until it
 //! settles, and solved with Clarabel directly (no trust region, no sparse assembly).
+//!
+//! The 3-D table (the instrument's mounting a rig error, `reference = "instrument"`)
+//! is checked the same way: offsets on (ψ, θ, φ) nodes, trilinear, written here, and
+//! the rig's attitude through the term library's measured chain with the mount.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -15,6 +19,7 @@ use dockcal::compensate::{
 use dockcal::io::Problem;
 use dockcal::model::{JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
 use dockcal::rig::Rig;
+use dockcal::terms::{measured_attitude, Term, TermValues};
 
 /// The margin the library's program gives the uncompensated error (arcsec): its
 /// caps are |ē| + this, half the promise.
@@ -25,11 +30,14 @@ fn problem() -> Problem {
         .unwrap()
 }
 
-/// The small problem of the test: 3 × 3 nodes, 5 × 5 points.
+/// The small problem of the test: 3 × 3 nodes, 5 × 5 points; or, with a mount,
+/// 3 × 3 × 2 nodes and 5 × 5 × 3 points.
 struct Small {
     psi: Vec<f64>,
     theta: Vec<f64>,
-    points: Vec<(f64, f64)>,
+    /// The φ nodes of a 3-D table; empty for a (ψ, θ) table.
+    phi: Vec<f64>,
+    points: Vec<(f64, f64, f64)>,
     params: RigParams,
     rig: Rig,
     s: CompensationSettings,
@@ -37,6 +45,10 @@ struct Small {
 
 impl Small {
     fn new(rig: Rig, objective: Objective) -> Self {
+        Self::with_mount(rig, objective, [0.0; 2])
+    }
+
+    fn with_mount(rig: Rig, objective: Objective, mount: [f64; 2]) -> Self {
         let lin = |lo: f64, hi: f64, n: usize| -> Vec<f64> {
             (0..n)
                 .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
@@ -45,43 +57,87 @@ impl Small {
         let e = rig.envelope;
         let (psi, theta) = (lin(e.psi.lo, e.psi.hi, 3), lin(e.theta.lo, e.theta.hi, 3));
         let (pp, tp) = (lin(e.psi.lo, e.psi.hi, 5), lin(e.theta.lo, e.theta.hi, 5));
+        let d3 = mount != [0.0; 2];
+        let (phi, fp) = if d3 {
+            (lin(e.phi.lo, e.phi.hi, 2), lin(e.phi.lo, e.phi.hi, 3))
+        } else {
+            (Vec::new(), vec![e.phi.lo])
+        };
         let points = pp
             .iter()
             .flat_map(|&p| tp.iter().map(move |&t| (p, t)))
+            .flat_map(|(p, t)| fp.iter().map(move |&f| (p, t, f)))
             .collect();
         Self {
             psi,
             theta,
+            phi,
             points,
             params: RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0),
             rig,
             s: CompensationSettings {
                 grid_spacing_deg: 5.0,
+                phi_spacing_deg: 10.0,
                 objective,
+                mount,
                 ..Default::default()
             },
         }
     }
 
-    fn n(&self) -> usize {
-        3 * self.psi.len() * self.theta.len()
+    fn nf(&self) -> usize {
+        self.phi.len().max(1)
     }
 
-    /// Bilinear interpolation of node offsets `u` (x-major, 3 per node), written here.
-    fn offset(&self, u: &[f64], p: f64, t: f64) -> [f64; 3] {
+    fn n(&self) -> usize {
+        3 * self.psi.len() * self.theta.len() * self.nf()
+    }
+
+    /// The offset index of node (i, j, l), component c.
+    fn at(&self, i: usize, j: usize, l: usize, c: usize) -> usize {
+        3 * ((i * self.theta.len() + j) * self.nf() + l) + c
+    }
+
+    /// Bilinear (or, with φ nodes, trilinear) interpolation of node offsets `u`
+    /// (x-major, φ fastest, 3 per node), written here.
+    fn offset(&self, u: &[f64], p: f64, t: f64, f: f64) -> [f64; 3] {
         let cell = |a: &[f64], x: f64| {
+            if a.len() < 2 {
+                return (0, 0.0);
+            }
             let i = (0..a.len() - 1).rev().find(|&i| x >= a[i]).unwrap_or(0);
             (i, ((x - a[i]) / (a[i + 1] - a[i])).clamp(0.0, 1.0))
         };
-        let ((i, tx), (j, ty)) = (cell(&self.psi, p), cell(&self.theta, t));
-        let ny = self.theta.len();
-        let at = |i: usize, j: usize, c: usize| u[3 * (i * ny + j) + c];
+        let ((i, tx), (j, ty), (l, tz)) =
+            (cell(&self.psi, p), cell(&self.theta, t), cell(&self.phi, f));
+        let dl: &[(usize, f64)] = if self.phi.is_empty() {
+            &[(0, 1.0)]
+        } else {
+            &[(0, 1.0 - tz), (1, tz)]
+        };
         std::array::from_fn(|c| {
-            (1.0 - tx) * (1.0 - ty) * at(i, j, c)
-                + tx * (1.0 - ty) * at(i + 1, j, c)
-                + (1.0 - tx) * ty * at(i, j + 1, c)
-                + tx * ty * at(i + 1, j + 1, c)
+            let mut o = 0.0;
+            for (di, wi) in [(0, 1.0 - tx), (1, tx)] {
+                for (dj, wj) in [(0, 1.0 - ty), (1, ty)] {
+                    for &(d, wl) in dl {
+                        o += wi * wj * wl * u[self.at(i + di, j + dj, l + d, c)];
+                    }
+                }
+            }
+            o
         })
+    }
+
+    /// The rig's attitude at a command: the paper's model, or with a mount the term
+    /// library's measured chain M·(the rig's chain).
+    fn attitude(&self, c: &JointAngles) -> dockcal::model::Attitude {
+        if self.phi.is_empty() {
+            return ModelKind::Exact.attitude(&self.params, c);
+        }
+        let mut v = TermValues::from_rig(&self.params);
+        v.set(Term::MountX, self.s.mount[0]);
+        v.set(Term::MountY, self.s.mount[1]);
+        measured_attitude(&v, c)
     }
 
     /// Per point: the axis errors [yaw, roll, pitch] and the small rotation vector from
@@ -89,11 +145,11 @@ impl Small {
     fn errors(&self, u: &[f64]) -> Vec<([f64; 3], [f64; 3])> {
         self.points
             .iter()
-            .map(|&(p, t)| {
-                let d = JointAngles::new(p, t, self.rig.envelope.phi.lo);
-                let o = self.offset(u, p, t);
+            .map(|&(p, t, f)| {
+                let d = JointAngles::new(p, t, f);
+                let o = self.offset(u, p, t, f);
                 let c = JointAngles::new(p + o[0], t + o[1], d.phi + o[2]);
-                let a = ModelKind::Exact.attitude(&self.params, &c);
+                let a = self.attitude(&c);
                 let i = ModelKind::Exact.attitude(&RigParams::ideal(), &d);
                 let r = i.rotation().transpose() * a.rotation();
                 // vee((R − Rᵀ)/2) = sin(angle)·axis: the rotation vector to third order.
@@ -117,12 +173,20 @@ impl Small {
         let mut b = Vec::new();
         for &p in &self.psi {
             for &t in &self.theta {
-                for (lo, hi) in [
-                    (r.psi.lo - p, r.psi.hi - p),
-                    (r.theta.lo - t, r.theta.hi - t),
-                    (r.phi.lo - e.phi.lo, r.phi.hi - e.phi.hi),
-                ] {
-                    b.push((lo.max(-lim), hi.min(lim)));
+                for l in 0..self.nf() {
+                    // A 3-D node keeps its own φ command in range; a (ψ, θ) node's φ offset
+                    // serves the whole envelope.
+                    let phi = match self.phi.get(l) {
+                        Some(&f) => (r.phi.lo - f, r.phi.hi - f),
+                        None => (r.phi.lo - e.phi.lo, r.phi.hi - e.phi.hi),
+                    };
+                    for (lo, hi) in [
+                        (r.psi.lo - p, r.psi.hi - p),
+                        (r.theta.lo - t, r.theta.hi - t),
+                        phi,
+                    ] {
+                        b.push((lo.max(-lim), hi.min(lim)));
+                    }
                 }
             }
         }
@@ -223,17 +287,19 @@ fn dense_program(
         row(vec![(k, 1.0)], hi * ARCSEC_PER_RAD - u, &mut dense, &mut b);
         row(vec![(k, -1.0)], u - lo * ARCSEC_PER_RAD, &mut dense, &mut b);
     }
-    let ny = sm.theta.len();
+    let (ny, nf) = (sm.theta.len(), sm.nf());
     let smooth = sm.s.smoothness_limit_deg * 3600.0;
     for i in 0..sm.psi.len() {
         for j in 0..ny {
-            for (i2, j2) in [(i + 1, j), (i, j + 1)] {
-                if i2 < sm.psi.len() && j2 < ny {
-                    for c in 0..3 {
-                        let (k1, k2) = (3 * (i * ny + j) + c, 3 * (i2 * ny + j2) + c);
-                        let d = (u0[k1] - u0[k2]) * ARCSEC_PER_RAD;
-                        row(vec![(k1, 1.0), (k2, -1.0)], smooth - d, &mut dense, &mut b);
-                        row(vec![(k1, -1.0), (k2, 1.0)], smooth + d, &mut dense, &mut b);
+            for l in 0..nf {
+                for (i2, j2, l2) in [(i + 1, j, l), (i, j + 1, l), (i, j, l + 1)] {
+                    if i2 < sm.psi.len() && j2 < ny && l2 < nf {
+                        for c in 0..3 {
+                            let (k1, k2) = (sm.at(i, j, l, c), sm.at(i2, j2, l2, c));
+                            let d = (u0[k1] - u0[k2]) * ARCSEC_PER_RAD;
+                            row(vec![(k1, 1.0), (k2, -1.0)], smooth - d, &mut dense, &mut b);
+                            row(vec![(k1, -1.0), (k2, 1.0)], smooth + d, &mut dense, &mut b);
+                        }
                     }
                 }
             }
@@ -367,7 +433,11 @@ fn settle(sm: &Small, u0: Vec<f64>, goal: Goal, before: &[([f64; 3], [f64; 3])])
 }
 
 fn check(rig: Rig, objective: Objective) {
-    let sm = Small::new(rig, objective);
+    check_small(Small::new(rig, objective));
+}
+
+fn check_small(sm: Small) {
+    let objective = sm.s.objective;
     let tol = sm.s.tolerance_arcsec;
     let before = sm.errors(&vec![0.0; sm.n()]);
     let u1 = settle(&sm, vec![0.0; sm.n()], Goal::Worst, &before);
@@ -395,6 +465,8 @@ fn check(rig: Rig, objective: Objective) {
 
     let r = compensate(&sm.params, ModelKind::Exact, &sm.rig, &sm.s).unwrap();
     assert_eq!(r.table.grid().len(), 9);
+    assert_eq!(3 * r.table.offsets().len(), sm.n());
+    assert_eq!(r.table.is_3d(), !sm.phi.is_empty());
     let sum = |a: [f64; 3]| {
         a.iter()
             .zip(sm.s.axis_weights)
@@ -459,5 +531,21 @@ fn the_table_is_the_optimum_of_its_constrained_problem_no_margin() {
         let mut rig = problem().rig;
         rig.joint_range = rig.envelope;
         check(rig, objective);
+    }
+}
+
+/// The 3-D table: the instrument's mounting (20″, −15″) a rig error, offsets on
+/// 3 × 3 × 2 nodes, both objectives, on the shipped and the no-margin range.
+#[test]
+fn the_3d_table_is_the_optimum_of_its_constrained_problem() {
+    let mount = [20.0, -15.0].map(dockcal::model::arcsec_to_rad);
+    for no_margin in [false, true] {
+        for objective in [Objective::Axis, Objective::Angle] {
+            let mut rig = problem().rig;
+            if no_margin {
+                rig.joint_range = rig.envelope;
+            }
+            check_small(Small::with_mount(rig, objective, mount));
+        }
     }
 }
