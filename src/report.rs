@@ -389,10 +389,11 @@ fn compensation_section(f: &ReportFiles) -> String {
         Some(s) => {
             let g = &s["grid"];
             h.push_str(&format!(
-                "<p>Table <code>{}</code>: {} × {} nodes over ψ × θ, objective <code>{}</code>, largest offset {}°, largest neighbour step {}°; {}; {}.</p>\n",
+                "<p>Table <code>{}</code>: {} × {} nodes over ψ × θ{}, objective <code>{}</code>, largest offset {}°, largest neighbour step {}°; {}; {}.</p>\n",
                 escape(s["table"].as_str().unwrap_or("?")),
                 g["psi_deg"].as_array().map_or(0, Vec::len),
                 g["theta_deg"].as_array().map_or(0, Vec::len),
+                nodes_3d(s),
                 escape(s["solver"]["objective"].as_str().unwrap_or("?")),
                 num(&s["verified"]["max_offset_deg"], 5),
                 num(&s["verified"]["max_step_deg"], 5),
@@ -419,6 +420,25 @@ fn compensation_section(f: &ReportFiles) -> String {
     ));
     h.push_str("</section>\n");
     h
+}
+
+/// A 3-D table's φ nodes and why it is 3-D, for the table's line (empty for a (ψ, θ) table).
+fn nodes_3d(s: &Value) -> String {
+    let Some(f) = s["grid"]["phi_deg"].as_array() else {
+        return String::new();
+    };
+    let terms: Vec<&str> = s["terms"]["compensated"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_str)
+        .collect();
+    format!(
+        " × {} φ (a 3-D table, trilinear: under <code>reference = \"{}\"</code> the compensated terms {} make yaw and roll depend on φ)",
+        f.len(),
+        escape(s["terms"]["reference"].as_str().unwrap_or("instrument")),
+        escape(&terms.join(", "))
+    )
 }
 
 /// Where the joint range binds, and the floor it leaves there.

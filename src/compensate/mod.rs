@@ -1772,27 +1772,7 @@ fn compensate_unchecked(
     let first = it.fig.worst;
     let first_axis = it.fig.axis_worst;
     scp.later_stages(&mut it, first)?;
-    let (table, fin) = if let Some(f) = shape.phi_nodes() {
-        // A 3-D table's φ offsets follow φ at its own nodes: no φ table.
-        let fin = scp.ctx.figures(&it.u);
-        (CompensationTable::new_3d(nodes, f.to_vec(), it.u)?, fin)
-    } else {
-        let pitch: Vec<f64> = it.fig.errors.iter().map(|e| e[2]).collect();
-        let limit = s.offset_limit_deg.to_radians();
-        let phi = phi_table(
-            &it.u,
-            &pitch,
-            scp.before.as_deref(),
-            rig,
-            limit,
-            s.joint_scale[2],
-        )?;
-        let fin = scp.ctx.figures_table(&it.u, Some(&phi));
-        (
-            CompensationTable::new(nodes, it.u)?.with_phi_table(phi),
-            fin,
-        )
-    };
+    let (table, fin) = finish_table(&scp, &shape, it.u.clone(), &it.fig)?;
     let solves = scp.solves;
     Ok(Compensation {
         evaluation_phi: table
@@ -1813,6 +1793,34 @@ fn compensate_unchecked(
         converged: it.converged,
         settings: s.clone(),
     })
+}
+
+/// The table of the stages' offsets `u` on the nodes of `shape`, and its exact figures: a
+/// 3-D table as it is (its φ offsets follow φ at its own nodes), a (ψ, θ) table with its φ
+/// table made from the exact pitch errors `fig`.
+fn finish_table(
+    scp: &Scp<'_>,
+    shape: &CompensationTable,
+    u: Vec<[f64; 3]>,
+    fig: &Figures,
+) -> Result<(CompensationTable, Figures), CompensateError> {
+    let nodes = shape.grid().clone();
+    if let Some(f) = shape.phi_nodes() {
+        let fin = scp.ctx.figures(&u);
+        return Ok((CompensationTable::new_3d(nodes, f.to_vec(), u)?, fin));
+    }
+    let s = scp.s;
+    let pitch: Vec<f64> = fig.errors.iter().map(|e| e[2]).collect();
+    let phi = phi_table(
+        &u,
+        &pitch,
+        scp.before.as_deref(),
+        scp.rig,
+        s.offset_limit_deg.to_radians(),
+        s.joint_scale[2],
+    )?;
+    let fin = scp.ctx.figures_table(&u, Some(&phi));
+    Ok((CompensationTable::new(nodes, u)?.with_phi_table(phi), fin))
 }
 
 /// The predicted error [γ, α, β] (rad) of the rig `params` at each node of `table`
