@@ -388,14 +388,21 @@ impl CompensationTable {
     /// The total interpolated offset (dψ, dθ, dφ) at a desired setpoint (rad): the
     /// command less the desired setpoint, the φ table's dφ(φ) included.
     pub fn offset_for(&self, desired: &JointAngles) -> [f64; 3] {
+        let (mut o, b) = self.offset_parts(desired);
+        o[2] += b;
+        o
+    }
+
+    /// The interpolated node offset at a desired setpoint and the φ table's dφ(φ) (0
+    /// without one), apart.
+    fn offset_parts(&self, desired: &JointAngles) -> ([f64; 3], f64) {
         let mut o = [0.0; 3];
         for &(k, w) in self.weights(desired).as_slice() {
             for c in 0..3 {
                 o[c] += w * self.offsets[k][c];
             }
         }
-        o[2] += self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi));
-        o
+        (o, self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi)))
     }
 
     /// The interpolated (ψ, θ) offset (dψ, dθ, dφ) at a desired setpoint (rad), without
@@ -418,8 +425,12 @@ impl CompensationTable {
     /// dφ(ψ, θ) + dφ(φ) when the table has a φ table.
     /// For a 3-D table the offset is trilinear in (ψ, θ, φ).
     pub fn command(&self, desired: &JointAngles) -> JointAngles {
-        let o = self.offset_for(desired);
-        JointAngles::new(desired.psi + o[0], desired.theta + o[1], desired.phi + o[2])
+        let (o, b) = self.offset_parts(desired);
+        JointAngles::new(
+            desired.psi + o[0],
+            desired.theta + o[1],
+            desired.phi + o[2] + b,
+        )
     }
 
     /// The largest |offset| on any joint (rad); for φ the total dφ(ψ, θ) + dφ(φ).

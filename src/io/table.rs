@@ -651,7 +651,6 @@ const C_CELL: &str = r#"static inline int dockcal_cell_(const double *a, int n, 
 "#;
 
 const C_INTERP: &str = r#"
-
 /* The offsets (deg) for a desired setpoint (deg): out = {dpsi, dtheta, dphi}. */
 static inline void dockcal_offset_deg(double psi_deg, double theta_deg, double out[3]) {
   double tx, ty;
