@@ -865,7 +865,7 @@ pub fn mounted_attitude_error(
 
 /// The term values of a rig with the paper's five, the joints' scale errors and the
 /// instrument's mounting (no target mounting).
-fn chain_values(params: &RigParams, k: &[f64; 3], mount: &[f64; 2]) -> TermValues {
+pub(crate) fn chain_values(params: &RigParams, k: &[f64; 3], mount: &[f64; 2]) -> TermValues {
     let mut v = TermValues::from_rig(params);
     v.set(Term::MountX, mount[0]);
     v.set(Term::MountY, mount[1]);

@@ -397,10 +397,19 @@ impl CompensationTable {
     /// without one), apart.
     fn offset_parts(&self, desired: &JointAngles) -> ([f64; 3], f64) {
         let mut o = [0.0; 3];
-        for &(k, w) in self.weights(desired).as_slice() {
+        let mut add = |&(k, w): &(usize, f64)| {
             for c in 0..3 {
                 o[c] += w * self.offsets[k][c];
             }
+        };
+        if self.phi_nodes.is_some() {
+            self.weights(desired).as_slice().iter().for_each(&mut add);
+        } else {
+            // A (ψ, θ) table: its bilinear stencil as it is (the verification's hot path).
+            self.grid
+                .stencil(desired.psi, desired.theta)
+                .iter()
+                .for_each(&mut add);
         }
         (o, self.phi.as_ref().map_or(0.0, |p| p.at(desired.phi)))
     }

@@ -44,6 +44,41 @@ impl Default for VerifySettings {
     }
 }
 
+/// The covariance of a calibration's fitted terms (code units: rad for angles, plain
+/// ratios for scale terms), in the order of `terms`: what the confidence draws of
+/// [`verify_terms`] sample from. Rows of fixed terms are zero.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TermCovariance {
+    /// The terms, in the order of the rows and columns.
+    pub terms: Vec<crate::terms::Term>,
+    /// The covariance (code units²).
+    pub cov: Vec<Vec<f64>>,
+}
+
+impl TermCovariance {
+    /// The paper's five from a 5 × 5 covariance (rad², order of [`crate::model::Param::ALL`]).
+    pub fn paper(cov: &[[f64; 5]; 5]) -> Self {
+        Self {
+            terms: crate::terms::Term::ALL[..5].to_vec(),
+            cov: cov.iter().map(|r| r.to_vec()).collect(),
+        }
+    }
+
+    /// Whether it draws a term beyond the paper's five that the verified rig has: a scale
+    /// term, or a mount term when `mounted` (the mount is a rig error).
+    fn draws_extra(&self, mounted: bool) -> bool {
+        use crate::terms::TermFamily;
+        self.terms.iter().enumerate().any(|(i, t)| {
+            let rig = match t.family() {
+                TermFamily::Scale => true,
+                TermFamily::Mount => mounted,
+                _ => false,
+            };
+            rig && self.cov[i][i] > 0.0
+        })
+    }
+}
+
 /// Worst |error|, RMS and mean |error| per axis (arcsec).
 ///
 /// The fields are in alphabetical order, the order of the keys in the files written so far.
@@ -224,6 +259,42 @@ pub fn verify(
     range: &JointBox,
     s: &VerifySettings,
 ) -> Result<Verification, super::CompensateError> {
+    let cov = covariance.map(|c| TermCovariance::paper(&c));
+    verify_terms(table, params, cov.as_ref(), envelope, range, s)
+}
+
+/// [`verify`] with the covariance of every fitted term: the confidence draws sample the
+/// paper's five and the rig-error terms beyond them that the verified rig has (the
+/// joints' scale errors; the instrument's mounting when [`VerifySettings::mount`] is
+/// nonzero, a rig error) from it, jointly. Other terms' rows (target, and mount under
+/// `reference = "rig"`) are measurement-chain terms and are not drawn. Without such an
+/// extra term the draws are [`verify`]'s, sample for sample.
+///
+/// ```
+/// use dockcal::compensate::verify::{verify_terms, TermCovariance};
+/// use dockcal::compensate::{CompensationSettings, CompensationTable, VerifySettings};
+/// use dockcal::terms::Term;
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let t = CompensationTable::zero(CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() }.node_grid(&pr.rig.envelope));
+/// let rig = dockcal::RigParams::ideal();
+/// let s = VerifySettings { confidence_samples: 50, ..Default::default() };
+/// // An ideal rig whose only uncertainty is a 100 ppm σ on the θ scale: θ·k_θ of roll at 10°.
+/// let mut cov = TermCovariance { terms: vec![Term::ScaleTheta], cov: vec![vec![1e-8]] };
+/// let v = verify_terms(&t, &rig, Some(&cov), &pr.rig.envelope, &pr.rig.joint_range, &s).unwrap();
+/// let roll = v.confidence95_before_arcsec.unwrap()[1];
+/// assert!(roll > 1.0 && roll < 3.0 * 7.2, "{roll}");
+/// cov.cov[0][0] = 0.0;
+/// let v = verify_terms(&t, &rig, Some(&cov), &pr.rig.envelope, &pr.rig.joint_range, &s).unwrap();
+/// assert_eq!(v.confidence95_before_arcsec.unwrap()[1], 0.0);
+/// ```
+pub fn verify_terms(
+    table: &CompensationTable,
+    params: &RigParams,
+    covariance: Option<&TermCovariance>,
+    envelope: &JointBox,
+    range: &JointBox,
+    s: &VerifySettings,
+) -> Result<Verification, super::CompensateError> {
     let g = table.grid();
     let density = s.density.max(4);
     // A 3-D table's φ slices count as nodes of the (ψ, θ) grid for the size check.
@@ -253,7 +324,7 @@ pub fn verify(
             m.max(rad_to_arcsec(after_errors[k][a].abs()))
         })
     });
-    let conf = covariance.map(|cov| confidence95(table, params, &cov, &pts, s));
+    let conf = covariance.map(|cov| confidence95(table, params, cov, &pts, s));
     Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
         phi_deg: phi.iter().map(|&f| super::table::decimal_deg(f)).collect(),
@@ -316,35 +387,81 @@ fn bindings(
     binding
 }
 
-/// Per axis, the 95th percentiles over rigs drawn from N(params, cov) of the worst
+/// A rig of the confidence draws: the paper's five, the joints' scale errors and the mount.
+type Drawn = (RigParams, [f64; 3], [f64; 2]);
+
+/// `samples` rigs drawn from N(estimate, cov), seeded: with only the paper's five (or no
+/// extra term the rig has) exactly the draws of a 5 × 5 covariance, else jointly over the
+/// terms of `cov` the rig has.
+fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Drawn> {
+    let mounted = s.mount != [0.0; 2];
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+    if !cov.draws_extra(mounted) {
+        let at = |t: usize| cov.terms.iter().position(|x| x.index() == t);
+        let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| match (at(i), at(j)) {
+            (Some(a), Some(b)) => cov.cov[a][b],
+            _ => 0.0,
+        });
+        let eig = SymmetricEigen::new(c);
+        let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        let l = eig.eigenvectors * sq;
+        return (0..s.confidence_samples)
+            .map(|_| {
+                let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+                let d = l * z;
+                let p = params.to_array();
+                let q = RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]));
+                (q, s.joint_scale, s.mount)
+            })
+            .collect();
+    }
+    let n = cov.terms.len();
+    let c = nalgebra::DMatrix::from_fn(n, n, |i, j| cov.cov[i][j]);
+    let eig = c.symmetric_eigen();
+    let l = &eig.eigenvectors
+        * nalgebra::DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+    let base = super::chain_values(params, &s.joint_scale, &s.mount);
+    (0..s.confidence_samples)
+        .map(|_| {
+            let z = nalgebra::DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng));
+            let d = &l * z;
+            let mut v = base;
+            for (k, t) in cov.terms.iter().enumerate() {
+                use crate::terms::TermFamily;
+                let drawn = match t.family() {
+                    TermFamily::Paper | TermFamily::Scale => true,
+                    TermFamily::Mount => mounted,
+                    TermFamily::Target => false,
+                };
+                if drawn {
+                    v.set(*t, v.get(*t) + d[k]);
+                }
+            }
+            use crate::terms::Term;
+            let k = [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t));
+            let m = [v.get(Term::MountX), v.get(Term::MountY)];
+            (v.rig_params(), k, if mounted { m } else { [0.0; 2] })
+        })
+        .collect()
+}
+
+/// Per axis, the 95th percentiles over rigs drawn from N(estimate, cov) of the worst
 /// |error| at `pts` (arcsec), without and with the table. The draws are seeded.
 fn confidence95(
     table: &CompensationTable,
     params: &RigParams,
-    cov: &[[f64; 5]; 5],
+    cov: &TermCovariance,
     pts: &[JointAngles],
     s: &VerifySettings,
 ) -> ([f64; 3], [f64; 3]) {
-    let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
-    let eig = SymmetricEigen::new(c);
-    let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-    let l = eig.eigenvectors * sq;
-    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    let samples: Vec<RigParams> = (0..s.confidence_samples)
-        .map(|_| {
-            let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-            let d = l * z;
-            let p = params.to_array();
-            RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
-        })
-        .collect();
-    let extra = (&s.joint_scale, &s.mount);
+    let samples = draws(params, cov, s);
     let worst = |e: Vec<[f64; 3]>| -> [f64; 3] {
         std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
     };
     let worsts: Vec<([f64; 3], [f64; 3])> = samples
         .par_iter()
-        .map(|q| {
+        .map(|(q, k, m)| {
+            let extra = (k, m);
             (
                 worst(errors_over(None, q, extra, ModelKind::Exact, pts)),
                 worst(errors_over(Some(table), q, extra, ModelKind::Exact, pts)),

@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::verify::check_measured_mounted;
+use dockcal::compensate::verify::{check_measured_mounted, verify_terms, TermCovariance};
 use dockcal::compensate::{
-    baseline, compensate_observed, mounted_predicted_node_errors, verify, CalibrationSummary,
+    baseline, compensate_observed, mounted_predicted_node_errors, CalibrationSummary,
     Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar,
     Verification, VerifiedBounds, VerifyReport,
 };
@@ -70,6 +70,46 @@ pub fn read_calibration(path: &Path) -> Result<CalibrationReport> {
         )));
     }
     Ok(rep)
+}
+
+/// The covariance of every term the calibration fitted (code units), from its terms'
+/// correlations and the estimates' σ: the confidence draws of the verification sample
+/// the rig-error terms beyond the paper's five from it too. A calibration without a
+/// terms section (or with only the paper's five) gives its 5 × 5 covariance.
+pub fn term_covariance(cal: &CalibrationReport) -> TermCovariance {
+    let paper = TermCovariance::paper(&cal.covariance_rad2());
+    let Some(t) = &cal.terms else {
+        return paper;
+    };
+    let n = t.term_order.len();
+    if n <= 5 || t.correlation.len() != n || t.correlation.iter().any(|r| r.len() != n) {
+        return paper;
+    }
+    let sd: Vec<f64> = t
+        .term_order
+        .iter()
+        .map(|&term| match term.param() {
+            Some(p) => cal.parameters[p]
+                .std_arcsec
+                .map_or(0.0, dockcal::model::arcsec_to_rad),
+            None => cal
+                .parameters
+                .extra(term)
+                .and_then(|e| e.std)
+                .map_or(0.0, |s| term.from_unit(s)),
+        })
+        .collect();
+    let cov = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| t.correlation[i][j].unwrap_or(0.0) * sd[i] * sd[j])
+                .collect()
+        })
+        .collect();
+    TermCovariance {
+        terms: t.term_order.clone(),
+        cov,
+    }
 }
 
 /// The compensation settings: the problem file's, overridden by the options, validated.
@@ -364,11 +404,11 @@ pub fn make_table(
     let result = compensate_observed(&cal.params, cal.model, rig, &s, &mut progress)
         .with_context(|| format!("compensating {}", cal_path.display()))?;
     let base = baseline(&result, &cal.params, cal.model, rig)?;
-    let cov = Some(cal.covariance_rad2());
-    let verification = verify(
+    let cov = term_covariance(cal);
+    let verification = verify_terms(
         &result.table,
         &cal.params,
-        cov,
+        Some(&cov),
         &rig.envelope,
         &rig.joint_range,
         &s.verify_settings(),
@@ -567,10 +607,10 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
             a.table.display()
         );
     }
-    let v = verify(
+    let v = verify_terms(
         &table,
         &cal.params,
-        Some(cal.covariance_rad2()),
+        Some(&term_covariance(&cal)),
         &problem.rig.envelope,
         &problem.rig.joint_range,
         &vs,
