@@ -578,3 +578,73 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn run_writes_the_3d_table_and_verify_and_report_read_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let problem = write_problem(dir, "inst.toml", |t| {
+        t.replace(
+            "name = \"paper-rig\"\n",
+            "name = \"paper-rig\"\nreference = \"instrument\"\n",
+        )
+    });
+    let log = dir.join("log.csv");
+    simulate(dir, &problem, &log, "0.5", None);
+    let out = dir.join("out");
+    let said = run_ok(
+        dir,
+        &[
+            "run",
+            log.to_str().unwrap(),
+            "--problem",
+            problem.to_str().unwrap(),
+            "--terms",
+            "paper,mount",
+            "--grid-spacing-deg",
+            "2.5",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(said.contains("3-D table"), "{said}");
+    let table = out.join("compensation.csv");
+    assert!(!out.join("compensation.phi.csv").exists());
+    let rule = Trilinear::read(&table);
+    assert_eq!(rule.axes[2], [0.0, 5.0, 10.0]);
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("3 φ (a 3-D table, trilinear"),
+        "the report names the 3-D table"
+    );
+    // verify --log on a log measured with the table: verify.json reads back.
+    let measured = dir.join("measured.csv");
+    simulate(dir, &problem, &measured, "0.5", Some(&table));
+    let vdir = dir.join("v");
+    run_ok(
+        dir,
+        &[
+            "verify",
+            "--table",
+            table.to_str().unwrap(),
+            "--calibration",
+            out.join("calibration.json").to_str().unwrap(),
+            "--problem",
+            problem.to_str().unwrap(),
+            "--log",
+            measured.to_str().unwrap(),
+            "--out",
+            vdir.to_str().unwrap(),
+        ],
+    );
+    let text = std::fs::read_to_string(vdir.join("verify.json")).unwrap();
+    let rep: dockcal::compensate::VerifyReport = serde_json::from_str(&text).unwrap();
+    assert_eq!(serde_json::to_string_pretty(&rep).unwrap(), text);
+    let m = rep.measured.expect("the measured check");
+    assert!(!m.table_seems_not_applied);
+    // The prediction with the mount matches the measurement to the noise.
+    assert!(
+        m.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 0.8),
+        "{m:?}"
+    );
+}

@@ -24,11 +24,11 @@ pub struct VerifySettings {
     /// Seed of the parameter samples.
     pub seed: u64,
     /// The calibrated joints' scale errors k (plain ratios), as in
-    /// [`super::CompensationSettings::joint_scale`]; held at their estimate in
-    /// the confidence draws.
+    /// [`super::CompensationSettings::joint_scale`]; drawn in the confidence draws
+    /// only by [`verify_terms`] with their covariance, else held at their estimate.
     pub joint_scale: [f64; 3],
     /// The instrument's mounting [mount_x, mount_y] (rad) when it is a rig error, as in
-    /// [`super::CompensationSettings::mount`]; held at its estimate in the confidence draws.
+    /// [`super::CompensationSettings::mount`]; drawn like the scale terms.
     pub mount: [f64; 2],
 }
 

@@ -4,9 +4,9 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::verify::{check_measured_mounted, verify_terms, TermCovariance};
 use dockcal::compensate::{
-    baseline, compensate_observed, mounted_predicted_node_errors, CalibrationSummary,
-    Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar,
-    Verification, VerifiedBounds, VerifyReport,
+    baseline, compensate_observed, mounted_predicted_node_errors, CalibrationSummary, Compensation,
+    CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar, Verification,
+    VerifiedBounds, VerifyReport,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
