@@ -501,6 +501,18 @@ impl CompensationSettings {
 
     /// The shape of the table these settings make over an envelope: a zero table on
     /// its nodes ((ψ, θ), or (ψ, θ, φ) when [`CompensationSettings::is_3d`]).
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationSettings;
+    /// use dockcal::rig::{Interval, JointBox};
+    /// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+    /// let env = JointBox { psi: iv, theta: iv, phi: iv };
+    /// let s = CompensationSettings { grid_spacing_deg: 5.0, mount: [1e-4, 0.0], ..Default::default() };
+    /// let t = s.table_shape(&env);
+    /// assert!(t.is_3d() && t.offsets().len() == 3 * 3 * 3);
+    /// let t = CompensationSettings { mount: [0.0; 2], ..s }.table_shape(&env);
+    /// assert!(!t.is_3d() && t.offsets().len() == 9);
+    /// ```
     pub fn table_shape(&self, envelope: &JointBox) -> CompensationTable {
         let g = self.node_grid(envelope);
         if !self.is_3d() {

@@ -47,6 +47,14 @@ pub struct Weights {
 
 impl Weights {
     /// The nodes and weights.
+    ///
+    /// ```
+    /// use dockcal::compensate::table::Weights;
+    /// let g = dockcal::grid::Grid2::new(vec![0.0, 1.0], vec![0.0, 1.0]).unwrap();
+    /// let w = Weights::from(g.stencil(0.25, 0.5));
+    /// assert_eq!(w.as_slice().len(), 4);
+    /// assert!((w.as_slice().iter().map(|x| x.1).sum::<f64>() - 1.0).abs() < 1e-15);
+    /// ```
     pub fn as_slice(&self) -> &[(usize, f64)] {
         &self.w[..self.len]
     }
@@ -68,6 +76,12 @@ fn cell(a: &[f64], x: f64) -> (usize, f64) {
 }
 
 /// A node's coordinates (deg) as error messages give them: `(ψ, θ)` or `(ψ, θ, φ)`.
+///
+/// ```
+/// use dockcal::compensate::table::node_text;
+/// assert_eq!(node_text(&[1.0, 2.5], &None), "(1.0000, 2.5000)");
+/// assert_eq!(node_text(&[1.0, 2.5], &Some(10.0)), "(1.0000, 2.5000, 10.0000)");
+/// ```
 pub fn node_text(node_deg: &[f64; 2], phi_deg: &Option<f64>) -> String {
     match phi_deg {
         Some(f) => format!("({:.4}, {:.4}, {:.4})", node_deg[0], node_deg[1], f),
@@ -303,6 +317,22 @@ impl CompensationTable {
 
     /// Every node (ψ, θ, φ) (rad) in the order of [`CompensationTable::offsets`]; φ is
     /// `None` for a (ψ, θ) table.
+    ///
+    /// ```
+    /// use dockcal::compensate::CompensationTable;
+    /// use dockcal::model::JointAngles;
+    /// let g = dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.2]).unwrap();
+    /// let t = CompensationTable::new_3d(g, vec![0.0, 0.1, 0.3], vec![[0.0; 3]; 12]).unwrap();
+    /// assert_eq!(t.nodes()[4], (0.0, 0.2, Some(0.1)));
+    /// assert_eq!(t.node_phi_deg(5), Some(0.3f64.to_degrees()));
+    /// // Neighbours along ψ, θ and φ: 6 + 6 + 8 pairs.
+    /// assert_eq!(t.neighbours().len(), 20);
+    /// // The trilinear weights at a point inside the last φ cell sum to 1 over 8 nodes.
+    /// let w = t.weights(&JointAngles::new(0.05, 0.1, 0.2));
+    /// assert_eq!(w.as_slice().len(), 8);
+    /// assert!((w.as_slice().iter().map(|x| x.1).sum::<f64>() - 1.0).abs() < 1e-15);
+    /// assert_eq!(t.offset_for(&JointAngles::new(0.05, 0.1, 0.2)), [0.0; 3]);
+    /// ```
     pub fn nodes(&self) -> Vec<(f64, f64, Option<f64>)> {
         self.grid
             .nodes()
@@ -330,7 +360,8 @@ impl CompensationTable {
         Weights { len: 8, w }
     }
 
-    /// The table with the φ table `phi` added to its φ offset.
+    /// The table with the φ table `phi` added to its φ offset (a 3-D table, whose φ
+    /// offsets follow φ at its own nodes, takes none: it is returned as it is).
     ///
     /// ```
     /// use dockcal::compensate::{CompensationTable, PhiTable};
@@ -343,7 +374,9 @@ impl CompensationTable {
     /// assert!((c.phi - (0.05 + 2e-4)).abs() < 1e-15);
     /// ```
     pub fn with_phi_table(mut self, phi: PhiTable) -> Self {
-        self.phi = Some(phi);
+        if self.phi_nodes.is_none() {
+            self.phi = Some(phi);
+        }
         self
     }
 

@@ -57,6 +57,15 @@ pub struct TermCovariance {
 
 impl TermCovariance {
     /// The paper's five from a 5 × 5 covariance (rad², order of [`crate::model::Param::ALL`]).
+    ///
+    /// ```
+    /// use dockcal::compensate::verify::TermCovariance;
+    /// let mut c = [[0.0; 5]; 5];
+    /// c[2][2] = 1e-10;
+    /// let t = TermCovariance::paper(&c);
+    /// assert_eq!(t.terms[2], dockcal::terms::Term::BiasPsi);
+    /// assert_eq!(t.cov[2][2], 1e-10);
+    /// ```
     pub fn paper(cov: &[[f64; 5]; 5]) -> Self {
         Self {
             terms: crate::terms::Term::ALL[..5].to_vec(),
