@@ -2,7 +2,7 @@
 //! a grid denser than the nodes, with a confidence bound over the
 //! calibration's uncertainty, and against measured logs.
 
-use super::{refine, scaled_attitude_error, CompensationTable};
+use super::{mounted_attitude_error, refine, refine_1d, CompensationTable};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
@@ -24,9 +24,12 @@ pub struct VerifySettings {
     /// Seed of the parameter samples.
     pub seed: u64,
     /// The calibrated joints' scale errors k (plain ratios), as in
-    /// [`super::CompensationSettings::joint_scale`]; held at their estimate in
-    /// the confidence draws.
+    /// [`super::CompensationSettings::joint_scale`]; drawn in the confidence draws
+    /// only by [`verify_terms`] with their covariance, else held at their estimate.
     pub joint_scale: [f64; 3],
+    /// The instrument's mounting [mount_x, mount_y] (rad) when it is a rig error, as in
+    /// [`super::CompensationSettings::mount`]; drawn like the scale terms.
+    pub mount: [f64; 2],
 }
 
 impl Default for VerifySettings {
@@ -36,7 +39,52 @@ impl Default for VerifySettings {
             confidence_samples: 200,
             seed: 1,
             joint_scale: [0.0; 3],
+            mount: [0.0; 2],
         }
+    }
+}
+
+/// The covariance of a calibration's fitted terms (code units: rad for angles, plain
+/// ratios for scale terms), in the order of `terms`: what the confidence draws of
+/// [`verify_terms`] sample from. Rows of fixed terms are zero.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TermCovariance {
+    /// The terms, in the order of the rows and columns.
+    pub terms: Vec<crate::terms::Term>,
+    /// The covariance (code units²).
+    pub cov: Vec<Vec<f64>>,
+}
+
+impl TermCovariance {
+    /// The paper's five from a 5 × 5 covariance (rad², order of [`crate::model::Param::ALL`]).
+    ///
+    /// ```
+    /// use dockcal::compensate::verify::TermCovariance;
+    /// let mut c = [[0.0; 5]; 5];
+    /// c[2][2] = 1e-10;
+    /// let t = TermCovariance::paper(&c);
+    /// assert_eq!(t.terms[2], dockcal::terms::Term::BiasPsi);
+    /// assert_eq!(t.cov[2][2], 1e-10);
+    /// ```
+    pub fn paper(cov: &[[f64; 5]; 5]) -> Self {
+        Self {
+            terms: crate::terms::Term::ALL[..5].to_vec(),
+            cov: cov.iter().map(|r| r.to_vec()).collect(),
+        }
+    }
+
+    /// Whether it draws a term beyond the paper's five that the verified rig has: a scale
+    /// term, or a mount term when `mounted` (the mount is a rig error).
+    fn draws_extra(&self, mounted: bool) -> bool {
+        use crate::terms::TermFamily;
+        self.terms.iter().enumerate().any(|(i, t)| {
+            let rig = match t.family() {
+                TermFamily::Scale => true,
+                TermFamily::Mount => mounted,
+                _ => false,
+            };
+            rig && self.cov[i][i] > 0.0
+        })
     }
 }
 
@@ -121,8 +169,8 @@ pub struct Verification {
     pub grid: Grid2,
     /// Points per axis.
     pub points: [usize; 2],
-    /// The desired φ of each slice of points (deg): the φ table's nodes, or the
-    /// envelope's lowest φ for a table without one. The error vectors hold the
+    /// The desired φ of each slice of points (deg): the φ table's nodes, a 3-D table's
+    /// φ nodes refined as (ψ, θ) are, or the envelope's lowest φ for a table without one. The error vectors hold the
     /// slices one after the other, each over `grid` ([`Verification::slice`]).
     pub phi_deg: Vec<f64>,
     /// Without the table.
@@ -176,17 +224,21 @@ impl Verification {
     }
 }
 
+/// The rig-error terms beyond the paper's five a verification applies: the joints'
+/// scale errors and the instrument's mounting.
+type Extra<'a> = (&'a [f64; 3], &'a [f64; 2]);
+
 fn errors_over(
     table: Option<&CompensationTable>,
     params: &RigParams,
-    k: &[f64; 3],
+    (k, mount): Extra<'_>,
     model: ModelKind,
     pts: &[JointAngles],
 ) -> Vec<[f64; 3]> {
     pts.par_iter()
         .map(|d| {
             let c = table.map_or(*d, |t| t.command(d));
-            scaled_attitude_error(model, params, k, &c, d)
+            mounted_attitude_error(model, params, k, mount, &c, d)
         })
         .collect()
 }
@@ -216,20 +268,62 @@ pub fn verify(
     range: &JointBox,
     s: &VerifySettings,
 ) -> Result<Verification, super::CompensateError> {
+    let cov = covariance.map(|c| TermCovariance::paper(&c));
+    verify_terms(table, params, cov.as_ref(), envelope, range, s)
+}
+
+/// [`verify`] with the covariance of every fitted term: the confidence draws sample the
+/// paper's five and the rig-error terms beyond them that the verified rig has (the
+/// joints' scale errors; the instrument's mounting when [`VerifySettings::mount`] is
+/// nonzero, a rig error) from it, jointly. Other terms' rows (target, and mount under
+/// `reference = "rig"`) are measurement-chain terms and are not drawn. Without such an
+/// extra term the draws are [`verify`]'s, sample for sample.
+///
+/// ```
+/// use dockcal::compensate::verify::{verify_terms, TermCovariance};
+/// use dockcal::compensate::{CompensationSettings, CompensationTable, VerifySettings};
+/// use dockcal::terms::Term;
+/// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
+/// let t = CompensationTable::zero(CompensationSettings { grid_spacing_deg: 5.0, ..Default::default() }.node_grid(&pr.rig.envelope));
+/// let rig = dockcal::RigParams::ideal();
+/// let s = VerifySettings { confidence_samples: 50, ..Default::default() };
+/// // An ideal rig whose only uncertainty is a 100 ppm σ on the θ scale: θ·k_θ of roll at 10°.
+/// let mut cov = TermCovariance { terms: vec![Term::ScaleTheta], cov: vec![vec![1e-8]] };
+/// let v = verify_terms(&t, &rig, Some(&cov), &pr.rig.envelope, &pr.rig.joint_range, &s).unwrap();
+/// let roll = v.confidence95_before_arcsec.unwrap()[1];
+/// assert!(roll > 1.0 && roll < 3.0 * 7.2, "{roll}");
+/// cov.cov[0][0] = 0.0;
+/// let v = verify_terms(&t, &rig, Some(&cov), &pr.rig.envelope, &pr.rig.joint_range, &s).unwrap();
+/// assert_eq!(v.confidence95_before_arcsec.unwrap()[1], 0.0);
+/// ```
+pub fn verify_terms(
+    table: &CompensationTable,
+    params: &RigParams,
+    covariance: Option<&TermCovariance>,
+    envelope: &JointBox,
+    range: &JointBox,
+    s: &VerifySettings,
+) -> Result<Verification, super::CompensateError> {
     let g = table.grid();
+    let density = s.density.max(4);
+    // A 3-D table's φ slices count as nodes of the (ψ, θ) grid for the size check.
+    let nf = table.phi_nodes().map_or(1, |f| (f.len() - 1) * density + 1);
     super::check_verification_size(
-        [g.xs().len(), g.ys().len()],
-        s.density.max(4),
+        [g.xs().len(), (g.ys().len() - 1) * nf + 1],
+        density,
         s.confidence_samples,
     )?;
-    let grid = refine(table.grid(), s.density.max(4));
-    let phi = table.phi_slices(envelope.phi.lo);
+    let grid = refine(table.grid(), density);
+    let phi = match table.phi_nodes() {
+        Some(f) => refine_1d(f, density),
+        None => table.phi_slices(envelope.phi.lo),
+    };
     let pts: Vec<JointAngles> = phi
         .iter()
         .flat_map(|&f| grid.nodes().map(move |(p, t)| JointAngles::new(p, t, f)))
         .collect();
     let model = ModelKind::Exact;
-    let k = &s.joint_scale;
+    let k = (&s.joint_scale, &s.mount);
     let before_errors = errors_over(None, params, k, model, &pts);
     let after_errors = errors_over(Some(table), params, k, model, &pts);
     let (at, binding): (Vec<usize>, Vec<Binding>) =
@@ -239,7 +333,7 @@ pub fn verify(
             m.max(rad_to_arcsec(after_errors[k][a].abs()))
         })
     });
-    let conf = covariance.map(|cov| confidence95(table, params, &cov, &pts, s));
+    let conf = covariance.map(|cov| confidence95(table, params, cov, &pts, s));
     Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
         phi_deg: phi.iter().map(|&f| super::table::decimal_deg(f)).collect(),
@@ -271,14 +365,14 @@ fn bindings(
     for (k, d) in pts.iter().enumerate() {
         let c = table.command(d);
         let o = table.offset_at(d.psi, d.theta);
+        let sliced = table.phi_table().is_some() || table.is_3d();
         for joint in Joint::ALL.iter().copied() {
             let hit = match joint {
                 Joint::Psi => on_edge(c.psi, range.psi.lo, range.psi.hi),
                 Joint::Theta => on_edge(c.theta, range.theta.lo, range.theta.hi),
-                // With a φ table the points are at its φ nodes: the command itself.
-                Joint::Phi if table.phi_table().is_some() => {
-                    on_edge(c.phi, range.phi.lo, range.phi.hi)
-                }
+                // With a φ table the points are at its φ nodes, with a 3-D table at φ
+                // slices: the command itself.
+                Joint::Phi if sliced => on_edge(c.phi, range.phi.lo, range.phi.hi),
                 // Without one φ spans the envelope: the offset binds when either end of
                 // it meets the range.
                 Joint::Phi => {
@@ -293,7 +387,7 @@ fn bindings(
                         joint,
                         psi_deg: super::table::decimal_deg(d.psi),
                         theta_deg: super::table::decimal_deg(d.theta),
-                        phi_deg: table.phi_table().map(|_| super::table::decimal_deg(d.phi)),
+                        phi_deg: sliced.then(|| super::table::decimal_deg(d.phi)),
                     },
                 ));
             }
@@ -302,43 +396,84 @@ fn bindings(
     binding
 }
 
-/// Per axis, the 95th percentiles over rigs drawn from N(params, cov) of the worst
+/// A rig of the confidence draws: the paper's five, the joints' scale errors and the mount.
+type Drawn = (RigParams, [f64; 3], [f64; 2]);
+
+/// `samples` rigs drawn from N(estimate, cov), seeded: with only the paper's five (or no
+/// extra term the rig has) exactly the draws of a 5 × 5 covariance, else jointly over the
+/// terms of `cov` the rig has.
+fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Drawn> {
+    let mounted = s.mount != [0.0; 2];
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+    if !cov.draws_extra(mounted) {
+        let at = |t: usize| cov.terms.iter().position(|x| x.index() == t);
+        let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| match (at(i), at(j)) {
+            (Some(a), Some(b)) => cov.cov[a][b],
+            _ => 0.0,
+        });
+        let eig = SymmetricEigen::new(c);
+        let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        let l = eig.eigenvectors * sq;
+        return (0..s.confidence_samples)
+            .map(|_| {
+                let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
+                let d = l * z;
+                let p = params.to_array();
+                let q = RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]));
+                (q, s.joint_scale, s.mount)
+            })
+            .collect();
+    }
+    let n = cov.terms.len();
+    let c = nalgebra::DMatrix::from_fn(n, n, |i, j| cov.cov[i][j]);
+    let eig = c.symmetric_eigen();
+    let l = &eig.eigenvectors
+        * nalgebra::DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
+    let base = super::chain_values(params, &s.joint_scale, &s.mount);
+    (0..s.confidence_samples)
+        .map(|_| {
+            let z = nalgebra::DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng));
+            let d = &l * z;
+            let mut v = base;
+            for (k, t) in cov.terms.iter().enumerate() {
+                use crate::terms::TermFamily;
+                let drawn = match t.family() {
+                    TermFamily::Paper | TermFamily::Scale => true,
+                    TermFamily::Mount => mounted,
+                    TermFamily::Target => false,
+                };
+                if drawn {
+                    v.set(*t, v.get(*t) + d[k]);
+                }
+            }
+            use crate::terms::Term;
+            let k = [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t));
+            let m = [v.get(Term::MountX), v.get(Term::MountY)];
+            (v.rig_params(), k, if mounted { m } else { [0.0; 2] })
+        })
+        .collect()
+}
+
+/// Per axis, the 95th percentiles over rigs drawn from N(estimate, cov) of the worst
 /// |error| at `pts` (arcsec), without and with the table. The draws are seeded.
 fn confidence95(
     table: &CompensationTable,
     params: &RigParams,
-    cov: &[[f64; 5]; 5],
+    cov: &TermCovariance,
     pts: &[JointAngles],
     s: &VerifySettings,
 ) -> ([f64; 3], [f64; 3]) {
-    let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| cov[i][j]);
-    let eig = SymmetricEigen::new(c);
-    let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-    let l = eig.eigenvectors * sq;
-    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    let samples: Vec<RigParams> = (0..s.confidence_samples)
-        .map(|_| {
-            let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-            let d = l * z;
-            let p = params.to_array();
-            RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]))
-        })
-        .collect();
+    let samples = draws(params, cov, s);
     let worst = |e: Vec<[f64; 3]>| -> [f64; 3] {
         std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
     };
     let worsts: Vec<([f64; 3], [f64; 3])> = samples
         .par_iter()
-        .map(|q| {
+        .map(|(q, k, m)| {
+            let extra = (k, m);
             (
-                worst(errors_over(None, q, &s.joint_scale, ModelKind::Exact, pts)),
-                worst(errors_over(
-                    Some(table),
-                    q,
-                    &s.joint_scale,
-                    ModelKind::Exact,
-                    pts,
-                )),
+                worst(errors_over(None, q, extra, ModelKind::Exact, pts)),
+                worst(errors_over(Some(table), q, extra, ModelKind::Exact, pts)),
             )
         })
         .collect();
@@ -421,14 +556,40 @@ pub fn check_measured_scaled(
     joint_scale: &[f64; 3],
     rows: &[Measurement],
 ) -> MeasuredCheck {
+    check_measured_mounted(table, params, joint_scale, &[0.0; 2], rows)
+}
+
+/// [`check_measured_scaled`] for a rig also seen through the instrument's mounting
+/// `mount` (rad; a rig error under `reference = "instrument"`): the predictions apply it.
+///
+/// ```
+/// use dockcal::compensate::{verify::check_measured_mounted, CompensationTable};
+/// use dockcal::rig::Measurement;
+/// use dockcal::model::{JointAngles, ModelKind, RigParams};
+/// use dockcal::terms::{measured_attitude, Term, TermValues};
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
+/// let d = JointAngles::from_deg(5.0, 5.0, 3.0);
+/// let mut v = TermValues::default();
+/// v.set(Term::MountX, 1e-4);
+/// let m = Measurement { line: 0, cmd: d, att: measured_attitude(&v, &d), sigma: None };
+/// let c = check_measured_mounted(&t, &RigParams::ideal(), &[0.0; 3], &[1e-4, 0.0], &[m]);
+/// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
+/// ```
+pub fn check_measured_mounted(
+    table: &CompensationTable,
+    params: &RigParams,
+    joint_scale: &[f64; 3],
+    mount: &[f64; 2],
+    rows: &[Measurement],
+) -> MeasuredCheck {
     let model = ModelKind::Exact;
     let pts: Vec<JointAngles> = rows.iter().map(|m| m.cmd).collect();
     let measured: Vec<[f64; 3]> = rows
         .iter()
         .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
         .collect();
-    let before = errors_over(None, params, joint_scale, model, &pts);
-    let after = errors_over(Some(table), params, joint_scale, model, &pts);
+    let before = errors_over(None, params, (joint_scale, mount), model, &pts);
+    let after = errors_over(Some(table), params, (joint_scale, mount), model, &pts);
     let rms = |p: &[[f64; 3]]| -> [f64; 3] {
         let n = p.len().max(1) as f64;
         std::array::from_fn(|a| {
