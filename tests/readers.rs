@@ -60,10 +60,10 @@ fn calibration_target(data: &[u8]) {
 fn table_target(data: &[u8]) {
     let cut = data.iter().position(|&b| b == 0).unwrap_or(data.len());
     let (table, side) = (&data[..cut], data.get(cut + 1..).unwrap_or(&[]));
-    if let Ok(t) = table_from_bytes(Path::new("t.csv"), table) {
-        if let Ok(text) = std::str::from_utf8(side) {
-            let _ = check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), text);
-        }
+    if let Ok(t) = table_from_bytes(Path::new("t.csv"), table)
+        && let Ok(text) = std::str::from_utf8(side)
+    {
+        let _ = check_against_sidecar(Path::new("t.csv"), &t, Path::new("t.json"), text);
     }
 }
 

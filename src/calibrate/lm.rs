@@ -320,15 +320,15 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             .clone()
             .ok_or_else(|| Error::msg("Levenberg-Marquardt: not initialised"))?;
         let iteration = state.get_iter() + 1;
-        if let Some(t0) = self.started {
-            if t0.elapsed().as_secs_f64() > self.settings.max_seconds {
-                let limit_s = self.settings.max_seconds;
-                return Err(LmError::WallClock {
-                    limit_s,
-                    iteration: iteration - 1,
-                }
-                .into());
+        if let Some(t0) = self.started
+            && t0.elapsed().as_secs_f64() > self.settings.max_seconds
+        {
+            let limit_s = self.settings.max_seconds;
+            return Err(LmError::WallClock {
+                limit_s,
+                iteration: iteration - 1,
             }
+            .into());
         }
         let n = p.len();
         let diag: Vec<f64> = (0..n).map(|i| cur.jtwj[(i, i)].max(1e-300)).collect();

@@ -281,10 +281,10 @@ impl CalibrationSettings {
         if self.max_iterations == 0 {
             return out(Setting::MaxIterations, 0.0, Range::AtLeastOne);
         }
-        if let Some(t) = self.outlier_threshold {
-            if !(t.is_finite() && t > 0.0) {
-                return out(Setting::OutlierThreshold, t, Range::PositiveFinite);
-            }
+        if let Some(t) = self.outlier_threshold
+            && !(t.is_finite() && t > 0.0)
+        {
+            return out(Setting::OutlierThreshold, t, Range::PositiveFinite);
         }
         if !(self.rank_tolerance > 0.0 && self.rank_tolerance < 1.0) {
             let t = self.rank_tolerance;
@@ -297,10 +297,10 @@ impl CalibrationSettings {
                 Range::AboveOne,
             );
         }
-        if let Some(noise) = self.instrument_noise {
-            if let Some(&v) = noise.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-                return out(Setting::InstrumentNoise, v, Range::PositiveFinite);
-            }
+        if let Some(noise) = self.instrument_noise
+            && let Some(&v) = noise.iter().find(|v| !(v.is_finite() && **v > 0.0))
+        {
+            return out(Setting::InstrumentNoise, v, Range::PositiveFinite);
         }
         for p in Param::ALL.iter().copied() {
             for (role, v) in [
@@ -676,24 +676,23 @@ impl LogProblem<'_> {
 
     /// The sums at free parameters `p`, from the cache when only the axis weights changed.
     fn sums_at(&self, p: &DVector<f64>) -> Sums {
-        if self.reweightable() {
-            if let Some(c) = self.cache.lock().ok().and_then(|g| g.clone()) {
-                if c.p == *p {
-                    return c.sums.reweighted(std::array::from_fn(|k| {
-                        self.axis_weight[k] / c.axis_weight[k]
-                    }));
-                }
-            }
+        if self.reweightable()
+            && let Some(c) = self.cache.lock().ok().and_then(|g| g.clone())
+            && c.p == *p
+        {
+            return c.sums.reweighted(std::array::from_fn(|k| {
+                self.axis_weight[k] / c.axis_weight[k]
+            }));
         }
         let s = self.sums(&self.params(p));
-        if self.reweightable() {
-            if let Ok(mut g) = self.cache.lock() {
-                *g = Some(SumsCache {
-                    p: p.clone(),
-                    axis_weight: self.axis_weight,
-                    sums: s,
-                });
-            }
+        if self.reweightable()
+            && let Ok(mut g) = self.cache.lock()
+        {
+            *g = Some(SumsCache {
+                p: p.clone(),
+                axis_weight: self.axis_weight,
+                sums: s,
+            });
         }
         s
     }
@@ -967,10 +966,10 @@ fn run_lm<'a>(
         .take_problem()
         .ok_or_else(|| fail("the problem was lost".into()))?;
     // The solver stepped by the Hessian: the report takes the IRLS matrix.
-    if let Some((q, irls)) = problem.irls.lock().ok().and_then(|mut g| g.take()) {
-        if q == p {
-            normal.jtwj = irls;
-        }
+    if let Some((q, irls)) = problem.irls.lock().ok().and_then(|mut g| g.take())
+        && q == p
+    {
+        normal.jtwj = irls;
     }
     Ok(LmRun {
         p,

@@ -945,7 +945,7 @@ fn find_outliers(
     let flagged: Vec<usize> = flags
         .par_iter()
         .enumerate()
-        .filter(|(_, &f)| f != 0)
+        .filter(|&(_, &f)| f != 0)
         .map(|(i, _)| i)
         .collect();
     let mut outliers = Vec::new();
@@ -1318,10 +1318,10 @@ fn covariance(
     wss: f64,
 ) -> (Option<DMatrix<f64>>, CovarianceMethod) {
     let (m, k) = (inp.n_residuals as f64, inp.free.len() as f64);
-    if inp.problem.loss != Loss::Squared {
-        if let Some(c) = ainv.and(sandwich_sums).and_then(|ss| sandwich(inp, ss)) {
-            return (Some(c), CovarianceMethod::Sandwich);
-        }
+    if inp.problem.loss != Loss::Squared
+        && let Some(c) = ainv.and(sandwich_sums).and_then(|ss| sandwich(inp, ss))
+    {
+        return (Some(c), CovarianceMethod::Sandwich);
     }
     if inp.noise.is_absolute() {
         (ainv.cloned(), CovarianceMethod::InverseNormal)

@@ -179,14 +179,14 @@ fn check_correlation(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErr
     check_shape(c, NAME, &r.correlation)?;
     for (i, row) in r.correlation.iter().enumerate() {
         for (j, v) in row.iter().enumerate() {
-            if let Some(v) = *v {
-                if v.abs() > 1.0 + 1e-9 {
-                    let at = [key(NAME), Seg::Index(i), Seg::Index(j)];
-                    return Err(c.err(
-                        &at,
-                        format!("{v} is not a correlation (expected within [-1, 1])"),
-                    ));
-                }
+            if let Some(v) = *v
+                && v.abs() > 1.0 + 1e-9
+            {
+                let at = [key(NAME), Seg::Index(i), Seg::Index(j)];
+                return Err(c.err(
+                    &at,
+                    format!("{v} is not a correlation (expected within [-1, 1])"),
+                ));
             }
         }
     }

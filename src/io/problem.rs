@@ -236,15 +236,14 @@ impl Checker<'_> {
         for (k, raw) in keys {
             if let (toml::Value::Array(a), Some(toml::Value::Array(b))) =
                 (raw, back.get(k.get_ref()))
+                && a.len() != b.len()
             {
-                if a.len() != b.len() {
-                    return Err(IoError::Value {
-                        path: self.path.to_path_buf(),
-                        line: line_col(self.text, k.span().start).0,
-                        key: format!("{section}.{}", k.get_ref()),
-                        message: format!("{} values, expected {}", a.len(), b.len()),
-                    });
-                }
+                return Err(IoError::Value {
+                    path: self.path.to_path_buf(),
+                    line: line_col(self.text, k.span().start).0,
+                    key: format!("{section}.{}", k.get_ref()),
+                    message: format!("{} values, expected {}", a.len(), b.len()),
+                });
             }
         }
         Ok(())

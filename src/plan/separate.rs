@@ -166,31 +166,31 @@ pub fn reason(a: &str, b: &str, range: &JointBox) -> String {
         (Ok(x), Ok(y)) => (x, y),
         _ => return generic(a, b),
     };
-    if let (Some((pa, xa)), Some((pb, xb))) = (place(ta), place(tb)) {
-        if xa == xb {
-            let (lo, hi) = (pa.min(pb), pa.max(pb));
-            // Joints strictly between: chain places 1 φ, 2 ψ, 3 θ.
-            let between: Vec<String> = (lo + 1..hi)
-                .map(|p| {
-                    let joint = [2, 0, 1][p - 1];
-                    let (l, h) = span_deg(range, joint);
-                    format!("{} ({l:.1} to {h:.1} deg)", JOINTS[joint])
-                })
-                .collect();
-            return format!(
+    if let (Some((pa, xa)), Some((pb, xb))) = (place(ta), place(tb))
+        && xa == xb
+    {
+        let (lo, hi) = (pa.min(pb), pa.max(pb));
+        // Joints strictly between: chain places 1 φ, 2 ψ, 3 θ.
+        let between: Vec<String> = (lo + 1..hi)
+            .map(|p| {
+                let joint = [2, 0, 1][p - 1];
+                let (l, h) = span_deg(range, joint);
+                format!("{} ({l:.1} to {h:.1} deg)", JOINTS[joint])
+            })
+            .collect();
+        return format!(
                 "{a} and {b} both turn the chain about its {xa} axis; only the joint turns between them in the chain, {}, tell them apart, and over this joint range they stay small",
                 between.join(" and ")
             );
-        }
     }
-    if let (Some(ja), Some(jb)) = (joint_of(ta), joint_of(tb)) {
-        if ja == jb {
-            let (l, h) = span_deg(range, ja);
-            return format!(
+    if let (Some(ja), Some(jb)) = (joint_of(ta), joint_of(tb))
+        && ja == jb
+    {
+        let (l, h) = span_deg(range, ja);
+        return format!(
                 "{a} and {b} both offset the {} joint: a scale error is a zero error growing with the angle, and the range {l:.1} to {h:.1} deg does not come near enough to 0 to tell them apart",
                 JOINTS[ja]
             );
-        }
     }
     generic(a, b)
 }
