@@ -582,12 +582,7 @@ fn next_section(f: &ReportFiles) -> String {
     };
     let measured = f.verify.as_ref().is_some_and(|v| !v["measured"].is_null());
     let mut h = String::from("<section id=\"next\"><h2>What to do next</h2>\n<ol>\n");
-    h.push_str(&format!(
-        "<li>Load <code>{}</code> into the rig controller: for a desired setpoint, command desired + offset, the offsets interpolated bilinearly in (ψ, θ) between the nodes (its sidecar <code>{}</code> gives the grid, units and limits; <code>dockcal check-table {}</code> validates it).</li>\n",
-        escape(&table),
-        escape(&table.replace(".csv", ".json")),
-        escape(&table)
-    ));
+    h.push_str(&load_step(f, &table));
     h.push_str("<li>Measure a log with the table applied: the commanded columns hold the desired setpoints, not the commands sent.</li>\n");
     h.push_str(&format!(
         "<li>Check it: <pre>dockcal verify --table {} --calibration {}/calibration.json --log MEASURED.csv --out {}\ndockcal report {}</pre>{}</li>\n",
@@ -599,4 +594,38 @@ fn next_section(f: &ReportFiles) -> String {
     ));
     h.push_str("<li>Attach this file to the test record: it holds everything above and loads nothing from elsewhere.</li>\n</ol>\n</section>\n");
     h
+}
+
+/// `file` in the folder of `table`.
+fn beside(table: &str, file: &str) -> String {
+    match std::path::Path::new(table).parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.join(file).display().to_string(),
+        _ => file.to_owned(),
+    }
+}
+
+/// The first next step: the files to load and their command rule, as the sidecar states it.
+fn load_step(f: &ReportFiles, table: &str) -> String {
+    let side = f.sidecar.as_ref();
+    let text = |v: Option<&Value>| v.and_then(Value::as_str).map(str::to_owned);
+    let rule = text(side.map(|s| &s["interpolation"]))
+        .unwrap_or_else(|| "bilinear in (ψ, θ) between the nodes".into());
+    let phi = side
+        .and_then(|s| s.get("phi_table"))
+        .filter(|p| !p.is_null())
+        .map(|p| {
+            format!(
+                " and its φ table <code>{}</code> ({})",
+                escape(&beside(table, &text(p.get("file")).unwrap_or_default())),
+                escape(&text(p.get("interpolation")).unwrap_or_default())
+            )
+        })
+        .unwrap_or_default();
+    format!(
+        "<li>Load <code>{}</code>{phi} into the rig controller: for a desired setpoint, command desired + offset, the offsets {} (its sidecar <code>{}</code> gives the grid, units and limits; <code>dockcal check-table {}</code> validates the set).</li>\n",
+        escape(table),
+        escape(&rule),
+        escape(&table.replace(".csv", ".json")),
+        escape(table)
+    )
 }

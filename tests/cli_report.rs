@@ -74,6 +74,13 @@ fn run_writes_a_self_contained_report_with_every_section() {
     let run = json(&out.join("run.json"));
     assert!(html.contains(run["log"]["sha256"].as_str().unwrap()));
     assert!(html.contains("dockcal verify --table out/compensation.csv"));
+    // The load step names the φ table written beside the table, with the sidecar's rules.
+    let side = json(&out.join("compensation.json"));
+    assert_eq!(side["phi_table"]["file"], "compensation.phi.csv");
+    assert!(out.join("compensation.phi.csv").is_file());
+    assert!(html.contains("its φ table <code>out/compensation.phi.csv</code>"));
+    let rule = side["interpolation"].as_str().unwrap();
+    assert!(html.contains(&dockcal::report::escape(rule)), "{rule}");
 }
 
 #[test]
