@@ -586,11 +586,27 @@ impl PreparedModel {
         )
     }
 
-    /// `M = Rot(n, P) · Rx(T)` (see [`inner_chain`]).
+    /// `M = Rot(n, P) · Rx(T)` (see [`inner_chain`]), entry by entry without
+    /// the terms that are exact zeros (`[n]×`'s diagonal, the identity's and
+    /// Rx's zeros): the same values as the matrix products (up to the sign of
+    /// an exact zero), in about half the operations.
     #[inline(always)]
     fn inner_chain(&self, sp: f64, cp: f64, st: f64, ct: f64) -> Matrix3<f64> {
-        let rn = Matrix3::identity() * cp + self.k * sp + self.nnt * (1.0 - cp);
-        rn * Matrix3::new(1.0, 0.0, 0.0, 0.0, ct, -st, 0.0, st, ct)
+        let omc = 1.0 - cp;
+        let (k, s) = (&self.k, &self.nnt);
+        let rn = |r: usize, c: usize| {
+            let rot = if r == c { cp } else { k[(r, c)] * sp };
+            rot + s[(r, c)] * omc
+        };
+        // Rx(T) keeps column 1 and mixes columns 2 and 3.
+        let col = |r: usize| {
+            let (a, b) = (rn(r, 1), rn(r, 2));
+            (rn(r, 0), a * ct + b * st, -(a * st) + b * ct)
+        };
+        let (m00, m01, m02) = col(0);
+        let (m10, m11, m12) = col(1);
+        let (m20, m21, m22) = col(2);
+        Matrix3::new(m00, m01, m02, m10, m11, m12, m20, m21, m22)
     }
 
     /// Exact attitude and ∂/∂(δ₁, δ₂, P, T, Φ): [`exact_with_jacobian`] with
