@@ -326,9 +326,9 @@ fn decimal_digits(field: &[u8], mut s: &[u8], mut w: u64) -> Option<u64> {
                 let keep = !0u64 << (8 * (8 - k));
                 (u64::from_le_bytes(*last) & keep) | (0x3030_3030_3030_3030 & !keep)
             }
-            None => s
-                .iter()
-                .fold(0x3030_3030_3030_3030u64, |v, &b| (v >> 8) | (b as u64) << 56),
+            None => s.iter().fold(0x3030_3030_3030_3030u64, |v, &b| {
+                (v >> 8) | (b as u64) << 56
+            }),
         };
         w = w * TEN_TO[k] + eight_digits(v)?;
     }
@@ -1404,13 +1404,31 @@ mod tests {
     #[test]
     fn plain_parse_defers_what_it_cannot_read_exactly() {
         for text in [
-            "", "-", "+", ".", "-.", "1.2.3", "1e3", "1 ", " 1", "9007199254740993",
-            "0.12345678901234567890", "12345678901234567890", "1,5", "1234567:", "12345678.1234567/",
-            "1.2345678-", "-+1", "1/345678.0",
+            "",
+            "-",
+            "+",
+            ".",
+            "-.",
+            "1.2.3",
+            "1e3",
+            "1 ",
+            " 1",
+            "9007199254740993",
+            "0.12345678901234567890",
+            "12345678901234567890",
+            "1,5",
+            "1234567:",
+            "12345678.1234567/",
+            "1.2345678-",
+            "-+1",
+            "1/345678.0",
         ] {
             assert_eq!(parse_plain(text.as_bytes()), None, "{text}");
         }
-        assert_eq!(parse_plain(b"-0.0").map(f64::to_bits), Some((-0.0f64).to_bits()));
+        assert_eq!(
+            parse_plain(b"-0.0").map(f64::to_bits),
+            Some((-0.0f64).to_bits())
+        );
         assert_eq!(parse_plain(b"4.024857"), Some(4.024857));
         assert_eq!(parse_plain(b".5"), Some(0.5));
         assert_eq!(parse_plain(b"5."), Some(5.0));
