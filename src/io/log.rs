@@ -733,22 +733,27 @@ fn radian_check(cols: &[Column], rows: &LogRows) -> Option<(String, String)> {
     if deg_cols.is_empty() {
         return None;
     }
+    let row_max = |i: usize| {
+        let m = rows.get(i);
+        let v = [
+            m.cmd.psi,
+            m.cmd.theta,
+            m.cmd.phi,
+            m.att.yaw,
+            m.att.roll,
+            m.att.pitch,
+        ];
+        deg_cols
+            .iter()
+            .fold(0.0f64, |a, &k| a.max(v[k].to_degrees().abs()))
+    };
+    // A real log has a value above the radian-like bound within its first rows: stop there.
+    if (0..rows.len()).into_par_iter().any(|i| row_max(i) > 0.2) {
+        return None;
+    }
     let max_deg = (0..rows.len())
         .into_par_iter()
-        .map(|i| {
-            let m = rows.get(i);
-            let v = [
-                m.cmd.psi,
-                m.cmd.theta,
-                m.cmd.phi,
-                m.att.yaw,
-                m.att.roll,
-                m.att.pitch,
-            ];
-            deg_cols
-                .iter()
-                .fold(0.0f64, |a, &k| a.max(v[k].to_degrees().abs()))
-        })
+        .map(row_max)
         .reduce(|| 0.0, f64::max);
     if !(max_deg > 0.0 && max_deg <= 0.2) {
         return None;
