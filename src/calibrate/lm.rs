@@ -28,6 +28,10 @@ crate::named_enum! {
         StepBelowTolerance = "step below tolerance",
         /// The last accepted step decreased the cost by a negligible fraction.
         CostChangeBelowTolerance = "cost change below tolerance",
+        /// The last step, a nearly undamped Gauss–Newton step of at most the final-step
+        /// tolerance ([`LevenbergMarquardt::with_final_step`]), was taken without
+        /// evaluating its end.
+        FinalStep = "final Gauss-Newton step",
         /// The damping grew past its limit without a decrease of the cost.
         DampingAtLimit = "no further decrease (damping at its limit)",
         /// argmin's `TargetCostReached`.
@@ -230,6 +234,10 @@ pub struct LevenbergMarquardt {
     lambda: f64,
     nu: f64,
     current: Option<NormalEquations>,
+    /// The point of `current`.
+    current_at: Option<DVector<f64>>,
+    /// [`LevenbergMarquardt::with_final_step`]'s tolerance (0: off).
+    final_step_tol: f64,
     exit: Option<Termination>,
     rejected: u64,
     started: Option<std::time::Instant>,
@@ -249,10 +257,36 @@ impl LevenbergMarquardt {
             lambda: 0.0,
             nu: 2.0,
             current: None,
+            current_at: None,
+            final_step_tol: 0.0,
             exit: None,
             rejected: 0,
             started: None,
         }
+    }
+
+    /// Ends the run with a last step taken without evaluating its end, when that
+    /// step is nearly undamped (λ ≤ 1e-3) and every component is at most `tol`
+    /// in the units of [`LmSettings::step_tol`]. Where the model is this close
+    /// to linear over the step, its end is the optimum to a negligible fraction of
+    /// the standard errors, and the pass that would only confirm it is saved; the
+    /// normal equations are then those at the step's start
+    /// ([`LevenbergMarquardt::normal_equations_at`]).
+    ///
+    /// ```
+    /// use dockcal::calibrate::lm::LevenbergMarquardt;
+    /// let lm = LevenbergMarquardt::default().with_final_step(1e-4);
+    /// assert!(lm.normal_equations_at().is_none());
+    /// ```
+    pub fn with_final_step(mut self, tol: f64) -> Self {
+        self.final_step_tol = tol.max(0.0);
+        self
+    }
+
+    /// The point at which [`LevenbergMarquardt::normal_equations`] were formed:
+    /// the solution, or the start of a final step.
+    pub fn normal_equations_at(&self) -> Option<&DVector<f64>> {
+        self.current_at.as_ref()
     }
 
     /// The normal equations at the current (best) point.
@@ -274,6 +308,23 @@ impl LevenbergMarquardt {
     pub fn rejected_steps(&self) -> u64 {
         self.rejected
     }
+}
+
+/// The damped step at `cur` (λ relative to each diagonal entry), and its largest
+/// component in the units of [`LmSettings::step_tol`].
+fn damped_step(cur: &NormalEquations, lambda: f64) -> Option<(DVector<f64>, f64)> {
+    let n = cur.jtwr.len();
+    let diag: Vec<f64> = (0..n).map(|i| cur.jtwj[(i, i)].max(1e-300)).collect();
+    let mut a = cur.jtwj.clone();
+    for (i, d) in diag.iter().enumerate() {
+        a[(i, i)] += lambda * d;
+    }
+    let step = solve_damped(&a, &cur.jtwr)?;
+    let scale = cur.cost.max(1e-300).sqrt();
+    let step_se = (0..n)
+        .map(|i| step[i].abs() * diag[i].sqrt() / scale)
+        .fold(0.0f64, f64::max);
+    Some((step, step_se))
 }
 
 type LmState = IterState<DVector<f64>, DVector<f64>, (), DMatrix<f64>, (), f64>;
@@ -303,6 +354,7 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
         let cost = ne.cost;
         let grad = ne.jtwr.clone();
         self.current = Some(ne);
+        self.current_at = Some(p.clone());
         Ok((state.param(p).cost(cost).gradient(grad), None))
     }
 
@@ -330,28 +382,24 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             }
             .into());
         }
-        let n = p.len();
-        let diag: Vec<f64> = (0..n).map(|i| cur.jtwj[(i, i)].max(1e-300)).collect();
-        let mut a = cur.jtwj.clone();
-        for (i, d) in diag.iter().enumerate() {
-            a[(i, i)] += self.lambda * d;
-        }
-        let step = solve_damped(&a, &cur.jtwr).ok_or(LmError::Singular { iteration })?;
+        let (step, step_se) =
+            damped_step(&cur, self.lambda).ok_or(LmError::Singular { iteration })?;
         // A step too small to matter (a negligible fraction of the residual norm along
         // every parameter) means the current point is the optimum: stop without a pass.
-        let scale = cur.cost.max(1e-300).sqrt();
-        let step_se = (0..n)
-            .map(|i| step[i].abs() * diag[i].sqrt() / scale)
-            .fold(0.0f64, f64::max);
         if step_se <= self.settings.step_tol || step.amax() < 1e-15 {
             self.exit = Some(Termination::StepBelowTolerance);
             let cost = cur.cost;
             return Ok((state.param(p).cost(cost), None));
         }
         let trial = &p + &step;
-        let ne = problem.problem("normal_equations_count", |o| o.normal_equations(&trial))?;
         // Predicted decrease of the quadratic model: δᵀg − ½ δᵀAδ.
         let predicted = step.dot(&cur.jtwr) - 0.5 * step.dot(&(&cur.jtwj * &step));
+        if step_se <= self.final_step_tol && self.lambda <= 1e-3 {
+            self.exit = Some(Termination::FinalStep);
+            let cost = cur.cost - predicted.max(0.0);
+            return Ok((state.param(trial).cost(cost), None));
+        }
+        let ne = problem.problem("normal_equations_count", |o| o.normal_equations(&trial))?;
         let actual = cur.cost - ne.cost;
         let kv = argmin::kv!("lambda" => self.lambda; "cost_decrease" => actual;);
         // A trial point where anything overflows is rejected like one that raises the cost.
@@ -369,6 +417,7 @@ impl<O: LeastSquares> Solver<O, LmState> for LevenbergMarquardt {
             let cost = ne.cost;
             let grad = ne.jtwr.clone();
             self.current = Some(ne);
+            self.current_at = Some(trial.clone());
             Ok((state.param(trial).cost(cost).gradient(grad), Some(kv)))
         } else {
             self.rejected += 1;
@@ -426,6 +475,99 @@ mod tests {
             (p[0] - 1.0).abs() < 1e-8 && (p[1] - 1.0).abs() < 1e-8,
             "{p}"
         );
+    }
+
+    /// A nearly linear least squares with noise, counting its evaluations:
+    /// r = y − (a + b·t + ε·b²·t) (ε small: a weak nonlinearity like the rig's).
+    struct NearlyLinear {
+        evals: std::cell::Cell<usize>,
+    }
+    impl NearlyLinear {
+        const EPS: f64 = 1e-2;
+        fn data() -> Vec<(f64, f64)> {
+            (0..50)
+                .map(|i| {
+                    let t = i as f64 / 10.0;
+                    (t, 2.0 + 0.5 * t + 0.01 * ((i * 7919) % 13) as f64 - 0.06)
+                })
+                .collect()
+        }
+    }
+    impl LeastSquares for NearlyLinear {
+        fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, Error> {
+            self.evals.set(self.evals.get() + 1);
+            let (a, b) = (p[0], p[1]);
+            let mut ne = NormalEquations {
+                jtwj: DMatrix::zeros(2, 2),
+                jtwr: DVector::zeros(2),
+                cost: 0.0,
+            };
+            for (t, y) in Self::data() {
+                let r = y - (a + b * t + Self::EPS * b * b * t);
+                let j = DVector::from_vec(vec![1.0, t * (1.0 + 2.0 * Self::EPS * b)]);
+                ne.jtwj += &j * j.transpose();
+                ne.jtwr += &j * r;
+                ne.cost += 0.5 * r * r;
+            }
+            Ok(ne)
+        }
+    }
+
+    #[test]
+    fn a_final_step_saves_the_confirming_evaluation_and_lands_on_the_optimum() {
+        let fit = |lm: LevenbergMarquardt| {
+            let problem = NearlyLinear {
+                evals: std::cell::Cell::new(0),
+            };
+            let mut res = Executor::new(problem, lm)
+                .configure(|s| s.param(DVector::from_vec(vec![0.0, 0.0])).max_iters(50))
+                .run()
+                .unwrap();
+            let p = res.state().get_param().unwrap().clone();
+            let at = res.solver().normal_equations_at().unwrap().clone();
+            let evals = res.problem.take_problem().unwrap().evals.get();
+            (p, at, evals, res.solver().exit())
+        };
+        let (p0, at0, n0, e0) = fit(LevenbergMarquardt::default());
+        let (p1, at1, n1, e1) = fit(LevenbergMarquardt::default().with_final_step(2e-3));
+        assert_eq!(e0, Some(Termination::StepBelowTolerance));
+        assert_eq!(
+            at0, p0,
+            "without a final step the equations are the solution's"
+        );
+        assert_eq!(e1, Some(Termination::FinalStep));
+        assert_eq!(n1 + 1, n0, "one evaluation fewer");
+        assert_ne!(at1, p1, "the final step's end was not evaluated");
+        // The optimum by the stationarity of the gradient, solved in closed form
+        // for a = ȳ − b·t̄·(1 + εb) and b by bisection on the other normal equation.
+        let d = NearlyLinear::data();
+        let n = d.len() as f64;
+        let g = |b: f64| {
+            let k = b * (1.0 + NearlyLinear::EPS * b);
+            let (tm, ym) = (
+                d.iter().map(|x| x.0).sum::<f64>() / n,
+                d.iter().map(|x| x.1).sum::<f64>() / n,
+            );
+            let a = ym - k * tm;
+            d.iter().map(|&(t, y)| (y - a - k * t) * t).sum::<f64>()
+        };
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if g(lo) * g(mid) <= 0.0 {
+                hi = mid
+            } else {
+                lo = mid
+            }
+        }
+        let b = 0.5 * (lo + hi);
+        assert!(
+            (p1[1] - b).abs() < 1e-9 && (p0[1] - b).abs() < 1e-9,
+            "{} {} {b}",
+            p1[1],
+            p0[1]
+        );
+        assert!((p1 - p0).amax() < 1e-9);
     }
 
     #[test]

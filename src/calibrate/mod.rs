@@ -927,6 +927,8 @@ struct LmRun<'a> {
     iterations: u64,
     termination: Termination,
     normal: NormalEquations,
+    /// Where `normal` was formed: `p`, or the start of a final step.
+    normal_at: DVector<f64>,
     /// The problem, handed back for the next stage.
     problem: LogProblem<'a>,
 }
@@ -944,7 +946,15 @@ fn run_lm<'a>(
         current: None,
         cost_first: stage == FitStage::AxisWeights,
     });
-    let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
+    // The plain and axis-weight stages may end with an unevaluated final step
+    // (the report's pass evaluates its end); the robust rounds, whose weights
+    // follow the residuals, evaluate every step.
+    let final_step = match stage {
+        FitStage::Plain | FitStage::AxisWeights => FINAL_STEP_TOL,
+        _ => 0.0,
+    };
+    let lm = LevenbergMarquardt::new(s.lm).with_final_step(final_step);
+    let mut res = Executor::new(problem, lm)
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
         .map_err(|e| fail(e.to_string()))?;
@@ -961,6 +971,11 @@ fn run_lm<'a>(
         .normal_equations()
         .cloned()
         .ok_or_else(|| fail("no normal equations at the solution".into()))?;
+    let normal_at = res
+        .solver()
+        .normal_equations_at()
+        .cloned()
+        .unwrap_or_else(|| p.clone());
     let problem = res
         .problem
         .take_problem()
@@ -976,9 +991,15 @@ fn run_lm<'a>(
         iterations,
         termination,
         normal,
+        normal_at,
         problem,
     })
 }
+
+/// The final-step tolerance of the plain and axis-weight stages (in the units of
+/// `lm.step_tol`): a step this small is, on this rig's nearly linear model, its
+/// own end's optimum to far below 1e-3 σ.
+const FINAL_STEP_TOL: f64 = 2e-3;
 
 /// Fits the rig parameters to `rows` and reports estimates, uncertainties,
 /// identifiability, residuals and outliers.
@@ -1070,7 +1091,8 @@ fn reweight_axes<'a>(
 ) -> Result<LmRun<'a>, CalibrationError> {
     let (n, k) = (run.problem.rows.len() as f64, run.problem.free.len() as f64);
     // The per-axis objective at the solution is ½ Σ u² (unit weights): no pass needed.
-    let sums = run.problem.sums_at(&run.p);
+    // (At the start of stage 1's final step, whose sums are cached.)
+    let sums = run.problem.sums_at(&run.normal_at);
     let var: [f64; 3] = std::array::from_fn(|a| {
         2.0 * sums.cost[a] / run.problem.axis_weight[a] / (n - k / 3.0).max(1.0)
     });
@@ -1079,7 +1101,7 @@ fn reweight_axes<'a>(
         return Ok(run);
     }
     let LmRun {
-        p,
+        normal_at: p,
         iterations,
         mut problem,
         ..

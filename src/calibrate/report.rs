@@ -1695,6 +1695,7 @@ mod tests {
         for t in [
             T::StepBelowTolerance,
             T::CostChangeBelowTolerance,
+            T::FinalStep,
             T::DampingAtLimit,
         ] {
             assert_eq!(Status::of(true, t), Status::Converged);
