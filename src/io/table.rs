@@ -284,6 +284,14 @@ fn is_3d_csv(bytes: &[u8]) -> bool {
         })
 }
 
+/// The distinct values of column `k` of a table's rows, ascending: a node axis.
+fn node_values(rows: &[super::CsvRow], k: usize) -> Vec<f64> {
+    let mut v: Vec<f64> = rows.iter().map(|r| r.values[k]).collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v.dedup();
+    v
+}
+
 /// [`table_from_bytes`], with the file's line of each node (x-major).
 fn table_lines_from_bytes(
     path: &Path,
@@ -299,12 +307,7 @@ fn table_lines_from_bytes(
         key: key.to_string(),
         message,
     };
-    let axis = |k: usize| {
-        let mut v: Vec<f64> = rows.iter().map(|r| r.values[k]).collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.dedup();
-        v
-    };
+    let axis = |k: usize| node_values(&rows, k);
     let (ps, ts) = (axis(0), axis(1));
     if ps.len() * ts.len() != rows.len() || ps.len() < 2 || ts.len() < 2 {
         return Err(err(
@@ -362,12 +365,7 @@ fn table_3d_from_bytes(
         key: key.to_string(),
         message,
     };
-    let axis = |k: usize| {
-        let mut v: Vec<f64> = rows.iter().map(|r| r.values[k]).collect();
-        v.sort_by(|a, b| a.total_cmp(b));
-        v.dedup();
-        v
-    };
+    let axis = |k: usize| node_values(&rows, k);
     let (ps, ts, fs) = (axis(0), axis(1), axis(2));
     if ps.len() * ts.len() * fs.len() != rows.len() || ps.len() < 2 || ts.len() < 2 || fs.len() < 2
     {
