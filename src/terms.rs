@@ -550,9 +550,20 @@ pub fn measured_attitude_jacobian(
         skew_parts(&(m_rz_rn_rx * ty), &y, &tz),
         skew_parts(&e, &z, &Matrix3::identity()),
     ];
+    (read_off(&e), jacobian_of_parts(&e, parts, j))
+}
+
+/// The Jacobian over every term from the nine angle terms' parts of ∂E (in
+/// term order): each part read off, and the scale columns k·c chained from the
+/// joints' bias columns (∂/∂k = c · ∂/∂Δ).
+fn jacobian_of_parts(
+    e: &Matrix3<f64>,
+    parts: [(RowVector3<f64>, Vector3<f64>); 9],
+    j: &JointAngles,
+) -> SMatrix<f64, 3, N_TERMS> {
     let mut jac = SMatrix::<f64, 3, N_TERMS>::zeros();
     for (col, part) in parts.into_iter().enumerate() {
-        let d = read_off_parts(&e, part);
+        let d = read_off_parts(e, part);
         for r in 0..3 {
             jac[(r, col)] = d[r];
         }
@@ -563,7 +574,7 @@ pub fn measured_attitude_jacobian(
             jac[(r, 9 + k)] = jac[(r, 2 + k)] * cmd[k];
         }
     }
-    (read_off(&e), jac)
+    jac
 }
 
 /// The measured chain with everything that does not depend on the row worked
@@ -685,20 +696,7 @@ impl PreparedTerms {
             spatial(a_rx.column(1).into_owned()),
             spatial(e.column(2).into_owned()),
         ];
-        let mut jac = SMatrix::<f64, 3, N_TERMS>::zeros();
-        for (col, part) in parts.into_iter().enumerate() {
-            let d = read_off_parts(&e, part);
-            for r in 0..3 {
-                jac[(r, col)] = d[r];
-            }
-        }
-        let cmd = j.to_array();
-        for k in 0..3 {
-            for r in 0..3 {
-                jac[(r, 9 + k)] = jac[(r, 2 + k)] * cmd[k];
-            }
-        }
-        (read_off(&e), jac)
+        (read_off(&e), jacobian_of_parts(&e, parts, j))
     }
 }
 
