@@ -804,13 +804,24 @@ fn mad_scale(v: &mut [f64]) -> f64 {
 
 /// [`mad_scale`] of the values `f(0)`, …, `f(n − 1)`, without a copy of them
 /// (the same value: the same order statistics, by [`kth_smallest`]).
+#[cfg(test)]
 fn mad_scale_of(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    mad_scales_of(n, |i| [f(i)])[0]
+}
+
+/// [`mad_scale_of`] of each of `A` series at once, `f(i)[a]` the `i`-th value of
+/// series `a`: two passes over the values in all, whatever `A`.
+fn mad_scales_of<const A: usize>(n: usize, f: impl Fn(usize) -> [f64; A] + Sync) -> [f64; A] {
     if n == 0 {
-        return 0.0;
+        return [0.0; A];
     }
     let mid = n / 2;
-    let med = kth_smallest(n, mid, &f);
-    1.4826 * kth_smallest(n, mid, |i| (f(i) - med).abs())
+    let med = kth_smallest_each(n, mid, &f);
+    let dev = |i| {
+        let x = f(i);
+        std::array::from_fn(|a| (x[a] - med[a]).abs())
+    };
+    kth_smallest_each(n, mid, dev).map(|m| 1.4826 * m)
 }
 
 /// The key whose unsigned order is [`f64::total_cmp`]'s.
@@ -824,52 +835,101 @@ fn total_key(x: f64) -> u64 {
 }
 
 /// The `k`-th smallest (from 0, by [`f64::total_cmp`]) of `f(0)`, …, `f(n − 1)`, the
-/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy, without a copy of
-/// them all: a sorted sample of every (n / 16384)-th value brackets it (six
-/// sample standard errors either side of its quantile), one parallel pass counts
-/// the values below the bracket and copies those inside, and the copy is
-/// selected; when the bracket misses (a log in an adverse order), by
-/// [`kth_smallest_hist`]. The same value either way, whatever the threads do.
+/// value `select_nth_unstable_by(k, total_cmp)` gives on a copy (see [`kth_smallest_each`]).
+#[cfg(test)]
 fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    kth_smallest_each(n, k, |i| [f(i)])[0]
+}
+
+/// The `k`-th smallest (from 0, by [`f64::total_cmp`]) of each of `A` series,
+/// `f(i)[a]` the `i`-th value of series `a`: for each, the value
+/// `select_nth_unstable_by(k, total_cmp)` gives on a copy, without a copy of
+/// them all. A sorted sample of every (n / 16384)-th value brackets it (six
+/// sample standard errors either side of its quantile), one parallel pass counts
+/// the values below each series' bracket and copies those inside, and the copies
+/// are selected; where a bracket misses (a log in an adverse order), by
+/// [`kth_smallest_hist`]. The same value either way, whatever the threads do.
+fn kth_smallest_each<const A: usize>(
+    n: usize,
+    k: usize,
+    f: impl Fn(usize) -> [f64; A] + Sync,
+) -> [f64; A] {
     const SAMPLE: usize = 1 << 14;
     if n <= 4 * SAMPLE {
-        let mut v: Vec<f64> = (0..n).map(&f).collect();
-        return *v.select_nth_unstable_by(k, f64::total_cmp).1;
+        let all: Vec<[f64; A]> = (0..n).map(&f).collect();
+        return std::array::from_fn(|a| {
+            let mut v: Vec<f64> = all.iter().map(|x| x[a]).collect();
+            *v.select_nth_unstable_by(k, f64::total_cmp).1
+        });
     }
-    let stride = n / SAMPLE;
-    let mut sample: Vec<u64> = (0..SAMPLE).map(|i| total_key(f(i * stride))).collect();
-    sample.sort_unstable();
-    let at = ((k as f64 / n as f64) * SAMPLE as f64) as usize;
-    let half = 6 * (SAMPLE as f64).sqrt() as usize;
-    let lo = if at < half { 0 } else { sample[at - half] };
-    let hi = sample.get(at + half).copied().unwrap_or(u64::MAX);
-    let (below, mut inside) = (0..n)
+    let bracket = sample_brackets(n, k, SAMPLE, &f);
+    let (below, mut inside) = count_in_brackets(n, &bracket, &f);
+    std::array::from_fn(|a| {
+        if below[a] <= k && k - below[a] < inside[a].len() {
+            *inside[a]
+                .select_nth_unstable_by(k - below[a], f64::total_cmp)
+                .1
+        } else {
+            kth_smallest_hist(n, k, |i| f(i)[a])
+        }
+    })
+}
+
+/// Each series' bracket `[lo, hi]` of [`total_key`]s around its `k`-th smallest
+/// of `n`, from a sorted sample of `sample` values every `n / sample` rows.
+fn sample_brackets<const A: usize>(
+    n: usize,
+    k: usize,
+    sample: usize,
+    f: impl Fn(usize) -> [f64; A],
+) -> [(u64, u64); A] {
+    let stride = n / sample;
+    let mut keys: [Vec<u64>; A] = std::array::from_fn(|_| Vec::with_capacity(sample));
+    for i in 0..sample {
+        let x = f(i * stride);
+        for (ks, v) in keys.iter_mut().zip(x) {
+            ks.push(total_key(v));
+        }
+    }
+    let at = ((k as f64 / n as f64) * sample as f64) as usize;
+    let half = 6 * (sample as f64).sqrt() as usize;
+    keys.map(|mut ks| {
+        ks.sort_unstable();
+        let lo = if at < half { 0 } else { ks[at - half] };
+        (lo, ks.get(at + half).copied().unwrap_or(u64::MAX))
+    })
+}
+
+/// Per series, how many values fall below its bracket, and a copy of those inside.
+fn count_in_brackets<const A: usize>(
+    n: usize,
+    bracket: &[(u64, u64); A],
+    f: impl Fn(usize) -> [f64; A] + Sync,
+) -> ([usize; A], [Vec<f64>; A]) {
+    let empty = || ([0usize; A], std::array::from_fn(|_| Vec::new()));
+    (0..n.div_ceil(CHUNK))
         .into_par_iter()
-        .with_min_len(CHUNK)
-        .fold(
-            || (0usize, Vec::new()),
-            |(mut below, mut inside), i| {
+        .fold(empty, |(mut below, mut inside), c| {
+            for i in c * CHUNK..n.min((c + 1) * CHUNK) {
                 let x = f(i);
-                let key = total_key(x);
-                if key < lo {
-                    below += 1;
-                } else if key <= hi {
-                    inside.push(x);
+                for a in 0..A {
+                    let key = total_key(x[a]);
+                    if key < bracket[a].0 {
+                        below[a] += 1;
+                    } else if key <= bracket[a].1 {
+                        inside[a].push(x[a]);
+                    }
                 }
-                (below, inside)
-            },
-        )
-        .reduce(
-            || (0usize, Vec::new()),
-            |(a, mut u), (b, v)| {
-                u.extend_from_slice(&v);
-                (a + b, u)
-            },
-        );
-    if below <= k && k - below < inside.len() {
-        return *inside.select_nth_unstable_by(k - below, f64::total_cmp).1;
-    }
-    kth_smallest_hist(n, k, f)
+            }
+            (below, inside)
+        })
+        .reduce(empty, |(mut b, mut u), (c, v)| {
+            for a in 0..A {
+                b[a] += c[a];
+                u[a].extend_from_slice(&v[a]);
+            }
+            (b, u)
+        })
 }
 
 /// [`kth_smallest`] by histograms: a histogram of the next 16 bits of the values'
@@ -1126,8 +1186,7 @@ fn robust_rounds<'a>(
     for _ in 0..2 {
         let problem = &mut run.problem;
         let u = problem.normalised_residuals(&problem.params(&run.p));
-        let mad: [f64; 3] =
-            std::array::from_fn(|a| mad_scale_of(u[a].len(), |i| u[a][i]).max(1e-12));
+        let mad = mad_scales_of(u[0].len(), |i| [u[0][i], u[1][i], u[2][i]]).map(|m| m.max(1e-12));
         if absolute {
             // The sigmas (or the instrument's noise) weight the rows; the MAD only sets
             // where the loss turns robust.
@@ -1523,6 +1582,39 @@ mod tests {
             assert_eq!(
                 mad_scale_of(n, |i| v[i]).to_bits(),
                 mad_scale(&mut c).to_bits()
+            );
+        }
+    }
+
+    /// Three series at once, one of them in an order that defeats the sample: each
+    /// series' order statistics and MAD are those of its own sorted copy.
+    #[test]
+    fn three_series_at_once_match_each_alone() {
+        let n = 200_003usize;
+        let series = |i: usize| {
+            let i64_ = i as u64;
+            [
+                ((i64_ * 2_654_435_761) % 1_000_003) as f64 * 1e-3 - 400.0,
+                if i.is_multiple_of(12) { 0.0 } else { i as f64 },
+                ((i64_ * 40_503) % 65_537) as f64 * -0.5,
+            ]
+        };
+        let mut want: [Vec<f64>; 3] =
+            std::array::from_fn(|a| (0..n).map(|i| series(i)[a]).collect());
+        for k in [0, n / 2, n - 1] {
+            let got = kth_smallest_each(n, k, series);
+            for a in 0..3 {
+                let mut c = want[a].clone();
+                let w = *c.select_nth_unstable_by(k, f64::total_cmp).1;
+                assert_eq!(got[a].to_bits(), w.to_bits(), "series {a}, k {k}");
+            }
+        }
+        let got = mad_scales_of(n, series);
+        for a in 0..3 {
+            assert_eq!(
+                got[a].to_bits(),
+                mad_scale(&mut want[a]).to_bits(),
+                "series {a}"
             );
         }
     }

@@ -820,8 +820,7 @@ fn residual_pass(
 fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats, rss: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     let n = inp.rows.len() as f64;
     let rms: [f64; 3] = std::array::from_fn(|ax| rad_to_arcsec((rss[ax] / n).sqrt()));
-    let robust_scale: [f64; 3] =
-        std::array::from_fn(|ax| super::mad_scale_of(stats.len(), |i| stats.u[i][ax]));
+    let robust_scale = super::mad_scales_of(stats.len(), |i| stats.u[i]);
     (rms, robust_scale)
 }
 
