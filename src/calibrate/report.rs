@@ -931,8 +931,9 @@ fn find_outliers(
             })
             .collect()
     };
-    for _ in 0..20 {
-        if !st.absolute {
+    for round in 0..20 {
+        // The first round's flags are the refit's above when none were set.
+        if !st.absolute && (round > 0 || flags.iter().any(|&f| f != 0)) {
             st.refit(stats, &flags, inp.settings, m);
         }
         let next = st.flags(stats, &flags);
