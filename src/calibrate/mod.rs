@@ -474,6 +474,9 @@ struct LogProblem<'a> {
 thread_local! {
     /// Tests: never form the cost first (on this thread).
     static NEVER_COST_FIRST: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// Tests: the final-step tolerance of the stages that take one, and whether a
+    /// long log starts from its sample's fit (on this thread).
+    static FIT_OVERRIDE: std::cell::Cell<Option<(f64, bool)>> = const { std::cell::Cell::new(None) };
 }
 
 /// The solver's run as [`LogProblem::normal_equations`] sees it. Levenberg–Marquardt
@@ -993,26 +996,33 @@ struct LmRun<'a> {
     problem: LogProblem<'a>,
 }
 
+/// One stage's Levenberg–Marquardt run from `start`. With `final_steps`, the
+/// plain and axis-weight stages may end with an unevaluated final step
+/// ([`FINAL_STEP_TOL`]; the report's pass evaluates its end and confirms it);
+/// the robust rounds, whose weights follow the residuals, evaluate every step.
 fn run_lm<'a>(
     problem: LogProblem<'a>,
     start: DVector<f64>,
     s: &CalibrationSettings,
     stage: FitStage,
+    final_steps: bool,
     observer: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
+    let final_step = match stage {
+        FitStage::Plain | FitStage::AxisWeights if final_steps => FINAL_STEP_TOL,
+        _ => 0.0,
+    };
+    #[cfg(test)]
+    let final_step = match FIT_OVERRIDE.with(|o| o.get()) {
+        Some((tol, _)) if final_step > 0.0 => tol,
+        _ => final_step,
+    };
     let fail = |message: String| CalibrationError::Solver { stage, message };
     let mut problem = problem;
     problem.trials = std::sync::Mutex::new(Trials {
         current: None,
         cost_first: stage == FitStage::AxisWeights,
     });
-    // The plain and axis-weight stages may end with an unevaluated final step
-    // (the report's pass evaluates its end); the robust rounds, whose weights
-    // follow the residuals, evaluate every step.
-    let final_step = match stage {
-        FitStage::Plain | FitStage::AxisWeights => FINAL_STEP_TOL,
-        _ => 0.0,
-    };
     let lm = LevenbergMarquardt::new(s.lm).with_final_step(final_step);
     let mut res = Executor::new(problem, lm)
         .configure(|st| st.param(start).max_iters(s.max_iterations))
@@ -1057,9 +1067,16 @@ fn run_lm<'a>(
 }
 
 /// The final-step tolerance of the plain and axis-weight stages (in the units of
-/// `lm.step_tol`): a step this small is, on this rig's nearly linear model, its
-/// own end's optimum to far below 1e-3 σ.
-const FINAL_STEP_TOL: f64 = 2e-3;
+/// `lm.step_tol`, about (step / σ) / √(3·rows)): on this rig's nearly linear
+/// model such a step lands within about 1e-4 σ of its end's optimum, and the
+/// report's pass confirms it ([`FINAL_STEP_CHECK`]). It admits the one step
+/// from a long log's sample optimum ([`warm_start`]), about 2e-2.
+const FINAL_STEP_TOL: f64 = 5e-2;
+
+/// The largest Gauss–Newton step (in standard errors) left at the end of an
+/// unevaluated final step, as the report's pass finds it, for the fit to stand;
+/// above it the fit goes on from there with every step evaluated.
+const FINAL_STEP_CHECK: f64 = 1e-3;
 
 /// Fits the rig parameters to `rows` and reports estimates, uncertainties,
 /// identifiability, residuals and outliers.
@@ -1147,6 +1164,7 @@ fn setup(rows: &LogRows, s: &CalibrationSettings) -> Result<Setup, CalibrationEr
 fn reweight_axes<'a>(
     run: LmRun<'a>,
     s: &CalibrationSettings,
+    final_steps: bool,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<LmRun<'a>, CalibrationError> {
     let (n, k) = (run.problem.rows.len() as f64, run.problem.free.len() as f64);
@@ -1167,7 +1185,7 @@ fn reweight_axes<'a>(
         ..
     } = run;
     problem.axis_weight = var.map(|v| 1.0 / v.max(vmax * 1e-6).max(1e-300));
-    let next = run_lm(problem, p, s, FitStage::AxisWeights, progress)?;
+    let next = run_lm(problem, p, s, FitStage::AxisWeights, final_steps, progress)?;
     Ok(LmRun {
         iterations: iterations + next.iterations,
         ..next
@@ -1203,7 +1221,7 @@ fn robust_rounds<'a>(
             problem,
             ..
         } = run;
-        let next = run_lm(problem, p, s, FitStage::Robust, progress)?;
+        let next = run_lm(problem, p, s, FitStage::Robust, false, progress)?;
         run = LmRun {
             iterations: iterations + next.iterations,
             ..next
@@ -1334,18 +1352,46 @@ fn calibrate_paper(
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
-    let Setup {
-        base,
-        free,
-        has_sigma,
-    } = setup(rows, s)?;
-    let start = DVector::from_fn(free.len(), |i, _| base[free[i]]);
-    let noise = NoiseSource::of(has_sigma, s.instrument_noise.is_some());
-    let problem = LogProblem {
+    let setup = setup(rows, s)?;
+    let noise = NoiseSource::of(setup.has_sigma, s.instrument_noise.is_some());
+    let cold = DVector::from_fn(setup.free.len(), |i, _| setup.base[setup.free[i]]);
+    let (start, warm_iterations) = warm_start(rows, s, &setup, noise, cold, progress);
+    let problem = log_problem(rows, s, &setup, noise);
+    let mut run = fit_stages(problem, start, s, noise, true, progress)?;
+    run.iterations += warm_iterations;
+    let (mut rep, remaining) = report::build_checked(report_inputs(rows, s, &setup, noise, &run))?;
+    // An unevaluated final step is confirmed by the report's pass at its end; where
+    // the model was not linear enough over it, the fit goes on from there.
+    if run.termination == Termination::FinalStep && remaining.is_some_and(|r| r > FINAL_STEP_CHECK)
+    {
+        // Every stage again from its end (the axes' variances too), every step evaluated.
+        let problem = log_problem(rows, s, &setup, noise);
+        let next = fit_stages(problem, run.p.clone(), s, noise, false, progress)?;
+        run = LmRun {
+            iterations: run.iterations + next.iterations,
+            ..next
+        };
+        rep = report::build(report_inputs(rows, s, &setup, noise, &run))?;
+    }
+    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
+        robust_comparison(rows, s, &mut rep)?;
+    }
+    Ok(rep)
+}
+
+/// The squared-loss problem of `rows` under the setup, unit axis weights
+/// unless the instrument's stated noise weights them.
+fn log_problem<'a>(
+    rows: &'a LogRows,
+    s: &CalibrationSettings,
+    setup: &Setup,
+    noise: NoiseSource,
+) -> LogProblem<'a> {
+    LogProblem {
         rows,
         model: s.model,
-        free: free.clone(),
-        base,
+        free: setup.free.clone(),
+        base: setup.base,
         // The instrument's stated noise weights every row as absolute.
         axis_weight: match (noise, s.instrument_noise) {
             (NoiseSource::Instrument, Some(n)) => n.map(|v| 1.0 / (v * v)),
@@ -1356,33 +1402,84 @@ fn calibrate_paper(
         cache: std::sync::Mutex::new(None),
         trials: std::sync::Mutex::new(Trials::default()),
         irls: std::sync::Mutex::new(None),
-    };
-    // Stage 1: plain least squares (weighted by sigmas where given).
-    let mut run = run_lm(problem, start, s, FitStage::Plain, progress)?;
+    }
+}
+
+/// The fit's stages from `start`: plain least squares (weighted by sigmas
+/// where given), the axes re-weighted by their residual variances where the
+/// noise is not known, and the robust rounds under a robust loss; with
+/// `final_steps`, the first two may end with an unevaluated final step ([`run_lm`]).
+fn fit_stages<'a>(
+    problem: LogProblem<'a>,
+    start: DVector<f64>,
+    s: &CalibrationSettings,
+    noise: NoiseSource,
+    final_steps: bool,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<LmRun<'a>, CalibrationError> {
+    let mut run = run_lm(problem, start, s, FitStage::Plain, final_steps, progress)?;
     if !noise.is_absolute() {
-        run = reweight_axes(run, s, progress)?;
+        run = reweight_axes(run, s, final_steps, progress)?;
     }
     if s.loss != Loss::Squared {
         run = robust_rounds(run, s, noise.is_absolute(), progress)?;
     }
-    let estimate = run.problem.params(&run.p);
-    let mut rep = report::build(report::Inputs {
+    Ok(run)
+}
+
+/// A long log's start (at least four times [`extended::WARM_ROWS`] rows): the
+/// plain fit of every k-th row ([`extended::WARM_ROWS`] of them), whose optimum
+/// is a few standard errors of the full log's from it, so that the full log's
+/// plain stage is one Gauss–Newton step. `cold` (and no iterations) for a
+/// shorter log, or where the sample cannot be fitted.
+fn warm_start(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    setup: &Setup,
+    noise: NoiseSource,
+    cold: DVector<f64>,
+    progress: &mut dyn FnMut(u64, f64),
+) -> (DVector<f64>, u64) {
+    if rows.len() < 4 * extended::WARM_ROWS || setup.free.is_empty() {
+        return (cold, 0);
+    }
+    #[cfg(test)]
+    if FIT_OVERRIDE
+        .with(|o| o.get())
+        .is_some_and(|(_, warm)| !warm)
+    {
+        return (cold, 0);
+    }
+    let stride = rows.len().div_ceil(extended::WARM_ROWS);
+    let sample: LogRows = rows.iter().step_by(stride).collect();
+    let problem = log_problem(&sample, s, setup, noise);
+    match run_lm(problem, cold.clone(), s, FitStage::Plain, true, progress) {
+        Ok(run) if run.p.iter().all(|v| v.is_finite()) => (run.p, run.iterations),
+        _ => (cold, 0),
+    }
+}
+
+/// The report's inputs for a run of the paper's five terms.
+fn report_inputs<'r>(
+    rows: &'r LogRows,
+    s: &'r CalibrationSettings,
+    setup: &'r Setup,
+    noise: NoiseSource,
+    run: &'r LmRun<'_>,
+) -> report::Inputs<'r, 'r> {
+    report::Inputs {
         rows,
         settings: s,
         problem: &run.problem,
-        estimate,
+        estimate: run.problem.params(&run.p),
         normal: &run.normal,
-        free: &free,
-        has_sigma,
+        free: &setup.free,
+        has_sigma: setup.has_sigma,
         noise,
         iterations: run.iterations,
         termination: run.termination,
         n_residuals: 3 * rows.len(),
-    })?;
-    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
-        robust_comparison(rows, s, &mut rep)?;
     }
-    Ok(rep)
 }
 
 /// A squared-loss fit that flagged outliers: fits Huber from its optimum and
@@ -1493,6 +1590,92 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    /// Rows of a rig at `truth` over 0–10° in each joint, with 1″ noise per axis
+    /// (a Box–Muller normal from a 64-bit LCG seeded by `seed`).
+    fn noisy_rows(n: usize, truth: &RigParams, seed: u64) -> LogRows {
+        let mut x = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let mut uniform = move || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let mut normal = move || {
+            let (a, b) = (uniform(), uniform());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        (0..n)
+            .map(|i| {
+                let cmd = JointAngles::from_deg(
+                    10.0 * ((i as f64 * 0.618_034) % 1.0),
+                    10.0 * ((i as f64 * 0.414_214) % 1.0),
+                    10.0 * ((i as f64 * 0.732_051) % 1.0),
+                );
+                let a = ModelKind::Exact.attitude(truth, &cmd);
+                let e: [f64; 3] = std::array::from_fn(|_| arcsec_to_rad(normal()));
+                Measurement {
+                    line: i + 2,
+                    cmd,
+                    att: Attitude::new(a.yaw + e[0], a.roll + e[1], a.pitch + e[2]),
+                    sigma: None,
+                }
+            })
+            .collect()
+    }
+
+    /// The fit of `rows` with [`FIT_OVERRIDE`] set to `o` on this thread.
+    fn fit_with(rows: &LogRows, o: Option<(f64, bool)>) -> CalibrationReport {
+        FIT_OVERRIDE.with(|c| c.set(o));
+        let rep = calibrate_rows(rows, &CalibrationSettings::default());
+        FIT_OVERRIDE.with(|c| c.set(None));
+        rep.unwrap()
+    }
+
+    /// `a`'s estimates against `b`'s, in `b`'s standard errors, and the
+    /// largest relative difference of their standard errors.
+    fn apart(a: &CalibrationReport, b: &CalibrationReport) -> (f64, f64) {
+        let pairs = a.parameters.iter().zip(b.parameters.iter());
+        pairs.fold((0.0f64, 0.0f64), |(dz, ds), ((_, x), (_, y))| {
+            let (sx, sy) = (x.std_arcsec.unwrap(), y.std_arcsec.unwrap());
+            (
+                dz.max((x.value_arcsec - y.value_arcsec).abs() / sy),
+                ds.max((sx / sy - 1.0).abs()),
+            )
+        })
+    }
+
+    /// A long log's fit (its sample's optimum, then one unevaluated Gauss–Newton
+    /// step on every row, confirmed by the report's pass) against the fit from
+    /// the cold start with every step evaluated: the same estimates to 2e-3 σ and
+    /// the same σ to 1e-3.
+    #[test]
+    fn a_long_log_from_its_sample_in_one_final_step_gives_the_fit_of_every_step() {
+        let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+        let rows = noisy_rows(4 * extended::WARM_ROWS, &truth, 7);
+        let fast = fit_with(&rows, None);
+        let every = fit_with(&rows, Some((0.0, false)));
+        assert_eq!(fast.termination, Termination::FinalStep);
+        assert_ne!(every.termination, Termination::FinalStep);
+        let (dz, ds) = apart(&fast, &every);
+        assert!(dz < 2e-3 && ds < 1e-3, "{dz} sigma apart, sd {ds}");
+    }
+
+    /// A final step taken where the model is not linear over it (every step
+    /// final, from a start 5′ off) is caught by the report's pass, and the fit
+    /// goes on to the optimum the fit with every step evaluated finds.
+    #[test]
+    fn a_final_step_that_lands_off_the_optimum_is_refitted() {
+        let truth = RigParams::from_arcsec(300.0, -200.0, 150.0, -100.0, 80.0);
+        let rows = noisy_rows(121, &truth, 3);
+        let caught = fit_with(&rows, Some((1e9, false)));
+        let every = fit_with(&rows, Some((0.0, false)));
+        assert_ne!(caught.termination, Termination::FinalStep);
+        let (dz, ds) = apart(&caught, &every);
+        assert!(dz < 2e-3 && ds < 1e-3, "{dz} sigma apart, sd {ds}");
     }
 
     /// The cost-only pass that decides a rejected trial gives the bits of the full

@@ -9,7 +9,7 @@
 use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, AxisValues, ModelKind, Param, RigParams};
 use crate::rig::{CalibrationStatus as Status, LogRows, ParamEstimate, Parameters};
-use nalgebra::{DMatrix, SMatrix, SVector, SymmetricEigen};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
 use rayon::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor, Normal, StudentsT};
@@ -718,7 +718,8 @@ impl RowStats {
 
 /// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
 /// (upper triangles until [`SandwichSums::finish`]), Σψ′ and Σψ′²; and,
-/// for every loss, the raw residuals' sum of squares per axis (rad²).
+/// for every loss, the raw residuals' sum of squares per axis (rad²), and the
+/// objective's gradient Σω·u·J̃ and ½Σu² (the weighted residuals' half sum of squares).
 #[derive(Clone, Copy)]
 struct SandwichSums {
     a: SMatrix<f64, 5, 5>,
@@ -726,6 +727,8 @@ struct SandwichSums {
     s1: f64,
     s2: f64,
     rss: [f64; 3],
+    g: [f64; 5],
+    half_wss: f64,
 }
 
 impl SandwichSums {
@@ -736,6 +739,8 @@ impl SandwichSums {
             s1: 0.0,
             s2: 0.0,
             rss: [0.0; 3],
+            g: [0.0; 5],
+            half_wss: 0.0,
         }
     }
     fn add(self, o: Self) -> Self {
@@ -745,6 +750,8 @@ impl SandwichSums {
             s1: self.s1 + o.s1,
             s2: self.s2 + o.s2,
             rss: std::array::from_fn(|ax| self.rss[ax] + o.rss[ax]),
+            g: std::array::from_fn(|i| self.g[i] + o.g[i]),
+            half_wss: self.half_wss + o.half_wss,
         }
     }
     fn finish(mut self) -> Self {
@@ -763,7 +770,7 @@ impl SandwichSums {
 fn residual_pass(
     inp: &Inputs<'_, '_>,
     ainv5: Option<&SMatrix<f64, 5, 5>>,
-) -> Result<(RowStats, Option<SandwichSums>, [f64; 3]), CalibrationError> {
+) -> Result<(RowStats, Option<SandwichSums>, SandwichSums), CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
     let robust = ainv5.is_some() && pr.loss != Loss::Squared;
@@ -796,6 +803,10 @@ fn residual_pass(
                     let c = tuning * pr.scale[ax];
                     let (_, omega) = pr.loss.rho_weight(su[ax], c);
                     sh[ax] = (omega * jr.dot(&(ai * jr))) as f32;
+                    acc.half_wss += 0.5 * su[ax] * su[ax];
+                    for (g, x) in acc.g.iter_mut().zip(jr.iter()) {
+                        *g += x * (omega * su[ax]);
+                    }
                     if robust {
                         let d = pr.loss.psi_slope(su[ax], c);
                         let x: [f64; 5] = jr.into();
@@ -811,8 +822,7 @@ fn residual_pass(
         .collect::<Vec<_>>()
         .into_iter()
         .fold(SandwichSums::zero(), SandwichSums::add);
-    let rss = sw_sums.rss;
-    Ok((RowStats { u, h }, robust.then(|| sw_sums.finish()), rss))
+    Ok((RowStats { u, h }, robust.then(|| sw_sums.finish()), sw_sums))
 }
 
 /// The RMS of the raw residuals (arcsec, from their sum of squares `rss`) and
@@ -1345,13 +1355,25 @@ fn reported_robust_scale(inp: &Inputs<'_, '_>, scale: [f64; 3]) -> [f64; 3] {
 
 /// Builds the report of a finished fit, stage by stage.
 pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, CalibrationError> {
+    Ok(build_checked(inp)?.0)
+}
+
+/// [`build`], and how far the estimate is from the optimum of the normal
+/// equations formed at it in the report's residual pass: the largest component
+/// of the Gauss–Newton step from it, in standard errors (None when the fit is
+/// undetermined). A fit that ended with an unevaluated final step is confirmed
+/// by it.
+pub(super) fn build_checked(
+    inp: Inputs<'_, '_>,
+) -> Result<(CalibrationReport, Option<f64>), CalibrationError> {
     let k = inp.free.len() as f64;
     let ident = identifiability(&inp);
     let determined = ident.undetermined.is_empty();
     let ainv = inverse_normal(&inp.normal.jtwj, determined);
     let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
-    let (stats, sandwich_sums, rss) = residual_pass(&inp, ainv5.as_ref())?;
-    let (rms, robust_scale) = residual_scales(&inp, &stats, rss);
+    let (stats, sandwich_sums, pass_sums) = residual_pass(&inp, ainv5.as_ref())?;
+    let remaining = ainv.as_ref().map(|ai| remaining_step(&inp, ai, &pass_sums));
+    let (rms, robust_scale) = residual_scales(&inp, &stats, pass_sums.rss);
     let m = inp.n_residuals as f64;
     let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
     let robust = inp.problem.loss != Loss::Squared;
@@ -1380,7 +1402,7 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
     };
     let robust_scale = reported_robust_scale(&inp, robust_scale);
     let absolute_std = inp.noise.is_absolute() && method != CovarianceMethod::Sandwich;
-    Ok(CalibrationReport {
+    let report = CalibrationReport {
         parameters,
         correlation,
         covariance_arcsec2: covariance,
@@ -1417,7 +1439,21 @@ pub(super) fn build(inp: Inputs<'_, '_>) -> Result<CalibrationReport, Calibratio
         terms: None,
         residuals,
         params: inp.estimate,
-    })
+    };
+    Ok((report, remaining))
+}
+
+/// The largest component, in standard errors (the residual variance's), of the
+/// Gauss–Newton step (JᵀWJ)⁻¹·g from the estimate, `ainv` the inverse and `g`
+/// the gradient of the residual pass, over the free parameters.
+fn remaining_step(inp: &Inputs<'_, '_>, ainv: &DMatrix<f64>, sums: &SandwichSums) -> f64 {
+    let g = DVector::from_iterator(inp.free.len(), inp.free.iter().map(|&i| sums.g[i]));
+    let step = ainv * g;
+    let dof = (inp.n_residuals as f64 - inp.free.len() as f64).max(1.0);
+    let s2 = 2.0 * sums.half_wss / dof;
+    (0..step.len())
+        .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
+        .fold(0.0, f64::max)
 }
 
 /// The two-sided 95 % interval half-width factor for `dof` degrees of freedom (Student t).
