@@ -916,7 +916,7 @@ fn fit_held(
 pub const TRIM_SCALES: f64 = 5.0;
 
 /// The rows whose residuals at `v` lie within [`TRIM_SCALES`] robust scales on every axis.
-fn trimmed(rows: &LogRows, v: &TermValues) -> LogRows {
+fn trimmed(rows: &LogRows, v: &TermValues) -> (LogRows, Vec<[f64; 3]>) {
     let pt = PreparedTerms::new(v);
     let res: Vec<[f64; 3]> = (0..rows.len())
         .into_par_iter()
@@ -929,11 +929,15 @@ fn trimmed(rows: &LogRows, v: &TermValues) -> LogRows {
         let mut u: Vec<f64> = res.iter().map(|r| r[a]).collect();
         super::mad_scale(&mut u)
     });
-    rows.iter()
+    let keep = |r: &[f64; 3]| (0..3).all(|a| r[a].abs() <= TRIM_SCALES * mad[a] || mad[a] == 0.0);
+    let kept = rows
+        .iter()
         .zip(&res)
-        .filter(|(_, r)| (0..3).all(|a| r[a].abs() <= TRIM_SCALES * mad[a] || mad[a] == 0.0))
+        .filter(|(_, r)| keep(r))
         .map(|(m, _)| m)
-        .collect()
+        .collect();
+    let kept_res = res.into_iter().filter(keep).collect();
+    (kept, kept_res)
 }
 
 /// The singular values (largest first) of the column-scaled Jacobian, from JᵀWJ.
@@ -990,7 +994,7 @@ pub(super) fn select(
     let s = &selection_settings(s, rows.len());
     if s.loss == Loss::Squared {
         let first = fit_terms(rows, s, TermSet::paper(), &start, false)?;
-        let kept = trimmed(rows, &first.values);
+        let (kept, _) = trimmed(rows, &first.values);
         let n_res = (3 * kept.len()) as f64;
         let fit = |set: TermSet, v: &TermValues| fit_terms(&kept, s, set, v, false);
         let cur = fit(TermSet::paper(), &first.values)?;
@@ -1101,7 +1105,7 @@ fn forward_bic(
 /// The score test of every candidate family at a paper-terms estimate: the
 /// gradient of the log-likelihood in the left-out terms, against its variance.
 pub(super) fn score_tests(
-    rows: &[Measurement],
+    rows: &LogRows,
     s: &CalibrationSettings,
     rep: &CalibrationReport,
 ) -> Vec<ScoreTest> {
@@ -1109,9 +1113,9 @@ pub(super) fn score_tests(
     // On long logs every k-th row: the test's power is ample, and the paper-terms
     // fit keeps its speed.
     let stride = rows.len().div_ceil(SCORE_ROWS).max(1);
-    let sample: LogRows = rows.iter().step_by(stride).copied().collect();
-    let kept = trimmed(&sample, &v);
-    let sums = score_sums(&kept, s, &v);
+    let sample: LogRows = rows.iter().step_by(stride).collect();
+    let (kept, residuals) = trimmed(&sample, &v);
+    let sums = score_sums(&kept, &residuals, s, &v);
     let (sa, sg) = (sums.total_a(), sums.total_g());
     let paper_free: Vec<usize> = Param::ALL
         .iter()
@@ -1131,17 +1135,22 @@ pub(super) fn score_tests(
 }
 
 /// The full 12-term sums at `v`, each axis weighted by its noise: stated, or
-/// 1.4826·MAD of the residuals.
-fn score_sums(rows: &LogRows, s: &CalibrationSettings, v: &TermValues) -> TermSums {
+/// 1.4826·MAD of the rows' `residuals` (rad) at `v`.
+fn score_sums(
+    rows: &LogRows,
+    residuals: &[[f64; 3]],
+    s: &CalibrationSettings,
+    v: &TermValues,
+) -> TermSums {
     let has_sigma = rows.has_sigmas();
     let mut problem = TermProblem::new(rows, Term::ALL.to_vec(), *v, [1.0; 3]);
     if !has_sigma {
         problem.axis_weight = match s.instrument_noise {
             Some(n) => n.map(|x| 1.0 / (x * x)),
-            None => {
-                let mut u = problem.normalised(v);
-                std::array::from_fn(|a| 1.0 / super::mad_scale(&mut u[a]).max(1e-15).powi(2))
-            }
+            None => std::array::from_fn(|a| {
+                let mut u: Vec<f64> = residuals.iter().map(|r| r[a]).collect();
+                1.0 / super::mad_scale(&mut u).max(1e-15).powi(2)
+            }),
         };
     }
     problem.sums(v)

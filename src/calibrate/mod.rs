@@ -848,7 +848,7 @@ fn kth_smallest(n: usize, k: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
 /// `f(i)[a]` the `i`-th value of series `a`: for each, the value
 /// `select_nth_unstable_by(k, total_cmp)` gives on a copy, without a copy of
 /// them all. A sorted sample of every (n / 16384)-th value brackets it (six
-/// sample standard errors either side of its quantile), one parallel pass counts
+/// standard deviations of its binomial sample rank either side), one parallel pass counts
 /// the values below each series' bracket and copies those inside, and the copies
 /// are selected; where a bracket misses (a log in an adverse order), by
 /// [`kth_smallest_hist`]. The same value either way, whatever the threads do.
@@ -894,8 +894,10 @@ fn sample_brackets<const A: usize>(
             ks.push(total_key(v));
         }
     }
-    let at = ((k as f64 / n as f64) * sample as f64) as usize;
-    let half = 6 * (sample as f64).sqrt() as usize;
+    let q = k as f64 / n as f64;
+    let at = (q * sample as f64) as usize;
+    // Six standard deviations of the sample rank of the wanted value (binomial).
+    let half = (6.0 * (sample as f64 * q * (1.0 - q)).sqrt()).ceil() as usize + 1;
     keys.map(|mut ks| {
         ks.sort_unstable();
         let lo = if at < half { 0 } else { ks[at - half] };
@@ -1299,7 +1301,7 @@ pub fn calibrate_rows_observed(
     if set.is_paper() && s.fixed_extra.iter().all(Option::is_none) {
         let mut rep = calibrate_paper(rows, s, progress)?;
         if s.score_tests && rep.is_determined() {
-            tr.score_tests = extended::score_tests(&score_sample(rows), s, &rep);
+            tr.score_tests = extended::score_tests(rows, s, &rep);
             for t in tr.score_tests.iter().filter(|t| t.significant) {
                 rep.warnings.push(format!(
                     "the residuals carry the {} terms ({}): score test chi2 = {:.1} on {} dof, p = {:.1e}; rerun with --terms paper,{} (or --terms auto)",
@@ -1316,15 +1318,6 @@ pub fn calibrate_rows_observed(
         return Ok(rep);
     }
     calibrate_terms(rows, s, set, &start, tr, progress)
-}
-
-/// Every k-th row of a long log (at most about [`extended::SCORE_ROWS`]), for the score tests.
-fn score_sample(rows: &LogRows) -> Vec<Measurement> {
-    let stride = rows.len().div_ceil(extended::SCORE_ROWS).max(1);
-    (0..rows.len())
-        .step_by(stride)
-        .map(|i| rows.get(i))
-        .collect()
 }
 
 /// A fit with terms beyond the paper's five from `start`: the joint fit, then

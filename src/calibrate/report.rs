@@ -717,11 +717,13 @@ impl RowStats {
 }
 
 /// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
-/// (upper triangles until [`SandwichSums::finish`]), Σψ′ and Σψ′²; and,
-/// for every loss, the raw residuals' sum of squares per axis (rad²), and the
-/// objective's gradient Σω·u·J̃ and ½Σu² (the weighted residuals' half sum of squares).
+/// (upper triangles until [`PassSums::finish`]), Σψ′ and Σψ′²; and,
+/// for every loss, the raw residuals' sum of squares per axis (rad²); and,
+/// with a covariance, the objective's gradient Σω·u·J̃, ½Σu² (the normalised
+/// residuals' half sum of squares, row by row), and per axis Σu² and Σh (as
+/// [`RowStats::kept_sums`] forms them over every row: the same bits).
 #[derive(Clone, Copy)]
-struct SandwichSums {
+struct PassSums {
     a: SMatrix<f64, 5, 5>,
     b: SMatrix<f64, 5, 5>,
     s1: f64,
@@ -729,9 +731,11 @@ struct SandwichSums {
     rss: [f64; 3],
     g: [f64; 5],
     half_wss: f64,
+    uu: [f64; 3],
+    hh: [f64; 3],
 }
 
-impl SandwichSums {
+impl PassSums {
     fn zero() -> Self {
         Self {
             a: SMatrix::zeros(),
@@ -741,6 +745,8 @@ impl SandwichSums {
             rss: [0.0; 3],
             g: [0.0; 5],
             half_wss: 0.0,
+            uu: [0.0; 3],
+            hh: [0.0; 3],
         }
     }
     fn add(self, o: Self) -> Self {
@@ -752,6 +758,8 @@ impl SandwichSums {
             rss: std::array::from_fn(|ax| self.rss[ax] + o.rss[ax]),
             g: std::array::from_fn(|i| self.g[i] + o.g[i]),
             half_wss: self.half_wss + o.half_wss,
+            uu: std::array::from_fn(|ax| self.uu[ax] + o.uu[ax]),
+            hh: std::array::from_fn(|ax| self.hh[ax] + o.hh[ax]),
         }
     }
     fn finish(mut self) -> Self {
@@ -770,7 +778,7 @@ impl SandwichSums {
 fn residual_pass(
     inp: &Inputs<'_, '_>,
     ainv5: Option<&SMatrix<f64, 5, 5>>,
-) -> Result<(RowStats, Option<SandwichSums>, SandwichSums), CalibrationError> {
+) -> Result<(RowStats, Option<PassSums>, PassSums), CalibrationError> {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
     let robust = ainv5.is_some() && pr.loss != Loss::Squared;
@@ -782,15 +790,16 @@ fn residual_pass(
             bytes: n * (std::mem::size_of::<[f64; 3]>() + std::mem::size_of::<[f32; 3]>()),
         });
     }
-    u.resize(n, [0.0; 3]);
-    h.resize(n, [0.0; 3]);
+    // Zeroed in parallel: the fresh pages are faulted in on both threads.
+    u.par_extend(rayon::iter::repeat_n([0.0; 3], n));
+    h.par_extend(rayon::iter::repeat_n([0.0; 3], n));
     let pm = &pr.model.prepare(&inp.estimate);
     let sw_sums = u
         .par_chunks_mut(super::CHUNK)
         .zip(h.par_chunks_mut(super::CHUNK))
         .enumerate()
         .map(|(c, (us, hs))| {
-            let mut acc = SandwichSums::zero();
+            let mut acc = PassSums::zero();
             for (k, (su, sh)) in us.iter_mut().zip(hs).enumerate() {
                 let m = inp.rows.get(c * super::CHUNK + k);
                 let (r, j) = pr.residual(pm, &m);
@@ -804,6 +813,8 @@ fn residual_pass(
                     let (_, omega) = pr.loss.rho_weight(su[ax], c);
                     sh[ax] = (omega * jr.dot(&(ai * jr))) as f32;
                     acc.half_wss += 0.5 * su[ax] * su[ax];
+                    acc.uu[ax] += su[ax] * su[ax];
+                    acc.hh[ax] += sh[ax] as f64;
                     for (g, x) in acc.g.iter_mut().zip(jr.iter()) {
                         *g += x * (omega * su[ax]);
                     }
@@ -821,7 +832,7 @@ fn residual_pass(
         })
         .collect::<Vec<_>>()
         .into_iter()
-        .fold(SandwichSums::zero(), SandwichSums::add);
+        .fold(PassSums::zero(), PassSums::add);
     Ok((RowStats { u, h }, robust.then(|| sw_sums.finish()), sw_sums))
 }
 
@@ -881,7 +892,12 @@ impl Studentizer {
 
     /// Re-estimates the scales and bounds from the residuals not in `flags`.
     fn refit(&mut self, stats: &RowStats, flags: &[u8], s: &CalibrationSettings, m: f64) {
-        let [ss, n, tr] = stats.kept_sums(flags, |f, ax| f & (1 << ax) == 0);
+        let sums = stats.kept_sums(flags, |f, ax| f & (1 << ax) == 0);
+        self.fit_sums(sums, s, m);
+    }
+
+    /// Sets the scales and bounds from the kept residuals' sums `[Σu², count, Σh]`.
+    fn fit_sums(&mut self, [ss, n, tr]: [[f64; 3]; 3], s: &CalibrationSettings, m: f64) {
         self.ss = ss;
         self.nu = std::array::from_fn(|ax| (n[ax] - tr[ax]).max(1.0));
         let absolute = self.absolute;
@@ -917,6 +933,7 @@ fn find_outliers(
     inp: &Inputs<'_, '_>,
     stats: &RowStats,
     robust_scale: &[f64; 3],
+    every_row: Option<[[f64; 3]; 3]>,
 ) -> (Vec<Outlier>, Vec<u8>, Studentizer) {
     let m = inp.n_residuals as f64;
     let mut st = Studentizer {
@@ -926,7 +943,11 @@ fn find_outliers(
         bound: [0.0; 3],
     };
     let none = vec![0u8; stats.len()];
-    st.refit(stats, &none, inp.settings, m);
+    // The sums over every row, from the residual pass when it formed them.
+    match every_row {
+        Some(sums) => st.fit_sums(sums, inp.settings, m),
+        None => st.refit(stats, &none, inp.settings, m),
+    }
     let mut flags = if st.absolute || inp.problem.loss == Loss::Squared {
         none
     } else {
@@ -1018,7 +1039,7 @@ fn residual_rows(
 /// K²·m/(m−k)·A⁻¹BA⁻¹ with A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ over the
 /// normalised residuals u and rows J̃ = √w·J, and Huber's small-sample factor
 /// K = 1 + (k/m)·var(ψ′)/mean(ψ′)². `None` when A is not positive definite.
-fn sandwich(inp: &Inputs<'_, '_>, sums: &SandwichSums) -> Option<DMatrix<f64>> {
+fn sandwich(inp: &Inputs<'_, '_>, sums: &PassSums) -> Option<DMatrix<f64>> {
     type M5 = SMatrix<f64, 5, 5>;
     let (a, b, s1, s2) = (sums.a, sums.b, sums.s1, sums.s2);
     let k = inp.free.len();
@@ -1324,7 +1345,7 @@ fn fit_warnings(inp: &Inputs<'_, '_>, ident: &Identifiability, n_outliers: usize
 fn covariance(
     inp: &Inputs<'_, '_>,
     ainv: Option<&DMatrix<f64>>,
-    sandwich_sums: Option<&SandwichSums>,
+    sandwich_sums: Option<&PassSums>,
     wss: f64,
 ) -> (Option<DMatrix<f64>>, CovarianceMethod) {
     let (m, k) = (inp.n_residuals as f64, inp.free.len() as f64);
@@ -1375,9 +1396,17 @@ pub(super) fn build_checked(
     let remaining = ainv.as_ref().map(|ai| remaining_step(&inp, ai, &pass_sums));
     let (rms, robust_scale) = residual_scales(&inp, &stats, pass_sums.rss);
     let m = inp.n_residuals as f64;
-    let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale);
+    let n = inp.rows.len() as f64;
+    let every_row = ainv
+        .is_some()
+        .then_some([pass_sums.uu, [n; 3], pass_sums.hh]);
+    let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale, every_row);
     let robust = inp.problem.loss != Loss::Squared;
-    let wss = weighted_ss(&inp, &stats, &flags, robust);
+    // Under the squared loss every residual counts with weight 1: the pass's own sum.
+    let wss = match (robust, ainv.is_some()) {
+        (false, true) => 2.0 * pass_sums.half_wss,
+        _ => weighted_ss(&inp, &stats, &flags, robust),
+    };
     let used = m - if robust { outliers.len() as f64 } else { 0.0 };
     let (cov, method) = covariance(&inp, ainv.as_ref(), sandwich_sums.as_ref(), wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(&inp, &stats);
@@ -1446,7 +1475,7 @@ pub(super) fn build_checked(
 /// The largest component, in standard errors (the residual variance's), of the
 /// Gauss–Newton step (JᵀWJ)⁻¹·g from the estimate, `ainv` the inverse and `g`
 /// the gradient of the residual pass, over the free parameters.
-fn remaining_step(inp: &Inputs<'_, '_>, ainv: &DMatrix<f64>, sums: &SandwichSums) -> f64 {
+fn remaining_step(inp: &Inputs<'_, '_>, ainv: &DMatrix<f64>, sums: &PassSums) -> f64 {
     let g = DVector::from_iterator(inp.free.len(), inp.free.iter().map(|&i| sums.g[i]));
     let step = ainv * g;
     let dof = (inp.n_residuals as f64 - inp.free.len() as f64).max(1.0);
