@@ -1396,17 +1396,9 @@ pub(super) fn build_checked(
     let remaining = ainv.as_ref().map(|ai| remaining_step(&inp, ai, &pass_sums));
     let (rms, robust_scale) = residual_scales(&inp, &stats, pass_sums.rss);
     let m = inp.n_residuals as f64;
-    let n = inp.rows.len() as f64;
-    let every_row = ainv
-        .is_some()
-        .then_some([pass_sums.uu, [n; 3], pass_sums.hh]);
-    let (outliers, flags, studentizer) = find_outliers(&inp, &stats, &robust_scale, every_row);
+    let pass = ainv.is_some().then_some(&pass_sums);
+    let (outliers, flags, studentizer, wss) = outliers_and_wss(&inp, &stats, &robust_scale, pass);
     let robust = inp.problem.loss != Loss::Squared;
-    // Under the squared loss every residual counts with weight 1: the pass's own sum.
-    let wss = match (robust, ainv.is_some()) {
-        (false, true) => 2.0 * pass_sums.half_wss,
-        _ => weighted_ss(&inp, &stats, &flags, robust),
-    };
     let used = m - if robust { outliers.len() as f64 } else { 0.0 };
     let (cov, method) = covariance(&inp, ainv.as_ref(), sandwich_sums.as_ref(), wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(&inp, &stats);
@@ -1470,6 +1462,27 @@ pub(super) fn build_checked(
         params: inp.estimate,
     };
     Ok((report, remaining))
+}
+
+/// Stage 4 and the weighted sum of squares the covariance is scaled by: from
+/// the residual pass's sums (`pass`, where it formed them: a determined fit)
+/// the studentizer's first scales and, under the squared loss, the sum itself.
+fn outliers_and_wss(
+    inp: &Inputs<'_, '_>,
+    stats: &RowStats,
+    robust_scale: &[f64; 3],
+    pass: Option<&PassSums>,
+) -> (Vec<Outlier>, Vec<u8>, Studentizer, f64) {
+    let n = inp.rows.len() as f64;
+    let every_row = pass.map(|p| [p.uu, [n; 3], p.hh]);
+    let (outliers, flags, studentizer) = find_outliers(inp, stats, robust_scale, every_row);
+    let robust = inp.problem.loss != Loss::Squared;
+    // Under the squared loss every residual counts with weight 1: the pass's own sum.
+    let wss = match (robust, pass) {
+        (false, Some(p)) => 2.0 * p.half_wss,
+        _ => weighted_ss(inp, stats, &flags, robust),
+    };
+    (outliers, flags, studentizer, wss)
 }
 
 /// The largest component, in standard errors (the residual variance's), of the
