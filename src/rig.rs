@@ -319,6 +319,37 @@ impl LogRows {
         (0..self.len()).map(|i| self.get(i))
     }
 
+    /// The rows with each pose (commanded angles, measured attitude) mapped by
+    /// `f`, in parallel; lines and sigmas kept. An error when the memory for the
+    /// new rows cannot be had.
+    ///
+    /// ```
+    /// use dockcal::model::{Attitude, JointAngles};
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = Measurement { line: 3, cmd: JointAngles::from_deg(1.0, 2.0, 3.0), att: Attitude::new(0.1, 0.2, 0.3), sigma: None };
+    /// let r = LogRows::from(&[m][..]);
+    /// let shifted = r.map_poses(|c, a| (*c, Attitude::new(a.yaw + 1.0, a.roll, a.pitch))).unwrap();
+    /// assert_eq!(shifted.get(0).line, 3);
+    /// assert!((shifted.get(0).att.yaw - 1.1).abs() < 1e-15);
+    /// ```
+    pub fn map_poses(
+        &self,
+        f: impl Fn(&JointAngles, &Attitude) -> (JointAngles, Attitude) + Sync,
+    ) -> Result<LogRows, std::collections::TryReserveError> {
+        use rayon::prelude::*;
+        let mut poses = Vec::new();
+        poses.try_reserve_exact(self.poses.len())?;
+        self.poses
+            .par_iter()
+            .map(|(c, a)| f(c, a))
+            .collect_into_vec(&mut poses);
+        Ok(LogRows {
+            poses,
+            lines: self.lines.clone(),
+            sigma: self.sigma.clone(),
+        })
+    }
+
     /// How many rows give sigmas.
     ///
     /// ```

@@ -244,9 +244,6 @@ struct SumsKey {
     scale: [f64; 3],
 }
 
-/// Rows per chunk of the sums, folded in chunk order.
-const CHUNK: usize = 4096;
-
 /// Sums over rows of the full 12-term normal equations and the objective, per axis.
 #[derive(Clone, Copy)]
 struct TermSums {
@@ -1216,32 +1213,15 @@ fn forward_scores(
     out
 }
 
-/// The rows with the fitted extra terms taken out, for the five-term report:
+/// mapped in parallel into compact rows (the same lines and sigmas).
 /// formed a block at a time straight into compact rows.
 fn corrected_rows(rows: &LogRows, v: &TermValues) -> Result<LogRows, CalibrationError> {
     let pt = PreparedTerms::new(v);
-    let mut out = LogRows::new();
-    out.try_reserve(rows.len())
+    rows.map_poses(|cmd, att| pt.remove_extra(cmd, att))
         .map_err(|_| CalibrationError::OutOfMemory {
             rows: rows.len(),
             bytes: rows.len() * LogRows::row_bytes(rows.has_sigmas()),
-        })?;
-    let step = CHUNK * 16;
-    let mut block = Vec::with_capacity(step.min(rows.len()));
-    for first in (0..rows.len()).step_by(step) {
-        (first..(first + step).min(rows.len()))
-            .into_par_iter()
-            .map(|i| {
-                let m = rows.get(i);
-                let (cmd, att) = pt.remove_extra(&m.cmd, &m.att);
-                Measurement { cmd, att, ..m }
-            })
-            .collect_into_vec(&mut block);
-        for m in block.drain(..) {
-            out.push(m);
-        }
-    }
-    Ok(out)
+        })
 }
 
 /// The five-term report of a joint fit: the report's passes (residuals,
