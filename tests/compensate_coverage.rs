@@ -184,7 +184,11 @@ fn the_95_percent_bound_covers_the_true_rig_with_the_mount_drawn() {
             "name = \"paper-rig\"\nreference = \"instrument\"\n",
         )
     });
-    let n = 40;
+    // DOCKCAL_COVERAGE_SEEDS=N runs N seeds instead of 40 (the bound then scales).
+    let n: u64 = std::env::var("DOCKCAL_COVERAGE_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(40);
     let mut covered = [[0usize; 3]; 2];
     let mut ratio = [0.0f64; 3];
     for seed in 1..=n {
@@ -199,9 +203,18 @@ fn the_95_percent_bound_covers_the_true_rig_with_the_mount_drawn() {
         "covered of {n}: before {:?}, after {:?}; mean bound / true after {ratio:?}",
         covered[0], covered[1]
     );
-    // 95 % nominal: with 40 seeds, 34 or more (binomial: below 34 has probability < 1 %).
+    // 95 % nominal: at least the count below which a binomial(n, 0.95) falls with
+    // probability under 1 % (34 of 40), by the normal approximation with continuity.
+    let (nf, p) = (n as f64, 0.95);
+    let least = (nf * p - 2.326 * (nf * p * (1.0 - p)).sqrt() - 0.5).floor() as usize;
     for a in 0..3 {
-        assert!(covered[0][a] >= 34, "before, axis {a}: {covered:?}");
-        assert!(covered[1][a] >= 34, "after, axis {a}: {covered:?}");
+        assert!(
+            covered[0][a] >= least,
+            "before, axis {a}: {covered:?} (least {least})"
+        );
+        assert!(
+            covered[1][a] >= least,
+            "after, axis {a}: {covered:?} (least {least})"
+        );
     }
 }

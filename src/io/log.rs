@@ -604,8 +604,8 @@ impl<'a, R: Read> BlockReader<'a, R> {
 type Rows = (LogRows, Vec<IoError>);
 
 /// Reads and parses the rows after the header: each batch of blocks is
-/// parsed in parallel (and its rows appended) on a second thread while this
-/// one reads the next batch.
+/// parsed in parallel on a second thread while this one appends the batch
+/// before it and reads the next.
 fn read_rows<R: Read>(
     path: &Path,
     blocks: &mut BlockReader<'_, R>,
@@ -624,32 +624,39 @@ fn read_rows<R: Read>(
     };
     // A short first batch, so that parsing starts early.
     let mut batch = blocks.next_batch(2)?;
+    // The batch parsed but not yet appended, and its first block's length.
+    let mut pending: Option<(Vec<BlockRows>, usize)> = None;
     while !batch.is_empty() {
-        let (absorbed, next) = std::thread::scope(|sc| {
+        let first_bytes = batch[0].1.len();
+        let (parsed, appended, next) = std::thread::scope(|sc| {
             let parse = sc.spawn(|| {
-                let parsed: Vec<BlockRows> = batch
+                batch
                     .par_iter()
                     .map(|(first, b)| {
-                        parse_block(
-                            path,
-                            b,
-                            *first,
-                            layout,
-                            opts.skip_bad_rows,
-                            Splitter::for_text(b),
-                        )
+                        let split = Splitter::for_text(b);
+                        parse_block(path, b, *first, layout, opts.skip_bad_rows, split)
                     })
-                    .collect();
-                absorb(path, &mut acc, parsed, &batch, opts, &budget)
+                    .collect::<Vec<BlockRows>>()
             });
-            let next = blocks.next_batch(BATCH);
-            let absorbed = parse
+            let appended = match pending.take() {
+                Some((p, bytes)) => absorb(path, &mut acc, p, bytes, opts, &budget),
+                None => Ok(()),
+            };
+            let next = match appended {
+                Ok(()) => blocks.next_batch(BATCH),
+                Err(_) => Ok(Vec::new()),
+            };
+            let parsed = parse
                 .join()
                 .unwrap_or_else(|p| std::panic::resume_unwind(p));
-            (absorbed, next)
+            (parsed, appended, next)
         });
-        absorbed?;
+        appended?;
+        pending = Some((parsed, first_bytes));
         batch = next?;
+    }
+    if let Some((p, bytes)) = pending {
+        absorb(path, &mut acc, p, bytes, opts, &budget)?;
     }
     Ok(acc)
 }
@@ -664,14 +671,14 @@ struct Budget {
     row_bytes: u64,
 }
 
-/// Appends a parsed batch (of blocks `batch`) to the rows and the rows skipped;
-/// at the first batch reserves room for the whole input. An error when the
+/// Appends a parsed batch (whose first block had `first_bytes` bytes) to the
+/// rows and the rows skipped; at the first batch reserves room for the whole input. An error when the
 /// rows would pass the budget, or a row is bad and not to be skipped.
 fn absorb(
     path: &Path,
     (rows, skipped): &mut Rows,
     parsed: Vec<BlockRows>,
-    batch: &[(usize, Vec<u8>)],
+    first_bytes: usize,
     opts: LogOptions,
     budget: &Budget,
 ) -> Result<(), IoError> {
@@ -681,7 +688,7 @@ fn absorb(
         row_bytes,
     } = *budget;
     if rows.is_empty() {
-        let per_byte = parsed[0].rows.len() as f64 / batch[0].1.len().max(1) as f64;
+        let per_byte = parsed[0].rows.len() as f64 / first_bytes.max(1) as f64;
         let est = (size_hint as f64 * per_byte * 1.02) as usize;
         if rows_memory(est as u64, row_bytes) > limit {
             return Err(too_large(path, est as u64, limit, true, row_bytes));
