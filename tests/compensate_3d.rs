@@ -8,7 +8,7 @@
 //! and the closed loop goes through the real binary (`simulate --table`).
 
 mod common;
-use common::{dockcal, stderr, stdout, write_problem};
+use common::{dockcal, instrument_problem, run_ok, stderr, write_problem};
 use dockcal::compensate::{CompensationTable, TableKind, TableSidecar};
 use dockcal::model::JointAngles;
 use dockcal::terms::{measured_attitude, Term, TermValues};
@@ -158,12 +158,6 @@ fn max3(v: [f64; 3]) -> f64 {
     v.iter().fold(0.0f64, |m, x| m.max(*x))
 }
 
-fn run_ok(dir: &Path, args: &[&str]) -> String {
-    let o = dockcal(dir, args);
-    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
-    stdout(&o)
-}
-
 /// Simulates the truth on 11 × 11 × 5-φ poses with `noise` (arcsec), `table` applied if given.
 fn simulate(dir: &Path, problem: &Path, out: &Path, noise: &str, table: Option<&Path>) {
     let mut args = vec![
@@ -190,12 +184,7 @@ fn simulate(dir: &Path, problem: &Path, out: &Path, noise: &str, table: Option<&
 /// The instrument-referenced problem, a calibration with the mount terms, and its 3-D
 /// table (1° nodes); returns (problem, calibration, table).
 fn make_3d(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    let problem = write_problem(dir, "inst.toml", |t| {
-        t.replace(
-            "name = \"paper-rig\"\n",
-            "name = \"paper-rig\"\nreference = \"instrument\"\n",
-        )
-    });
+    let problem = instrument_problem(dir, "inst.toml");
     let log = dir.join("cal-log.csv");
     simulate(dir, &problem, &log, "0.1", None);
     let cal = dir.join("cal.json");
@@ -375,12 +364,7 @@ fn small_3d(dir: &Path) -> (CompensationTable, PathBuf) {
 
 /// A small 3-D table through the binary: 5° nodes.
 fn make_small(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    let problem = write_problem(dir, "inst.toml", |t| {
-        t.replace(
-            "name = \"paper-rig\"\n",
-            "name = \"paper-rig\"\nreference = \"instrument\"\n",
-        )
-    });
+    let problem = instrument_problem(dir, "inst.toml");
     let log = dir.join("log.csv");
     simulate(dir, &problem, &log, "0.5", None);
     let cal = dir.join("cal.json");
@@ -583,12 +567,7 @@ proptest! {
 fn run_writes_the_3d_table_and_verify_and_report_read_it() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let problem = write_problem(dir, "inst.toml", |t| {
-        t.replace(
-            "name = \"paper-rig\"\n",
-            "name = \"paper-rig\"\nreference = \"instrument\"\n",
-        )
-    });
+    let problem = instrument_problem(dir, "inst.toml");
     let log = dir.join("log.csv");
     simulate(dir, &problem, &log, "0.5", None);
     let out = dir.join("out");

@@ -12,18 +12,13 @@
 //! Slow (about 20 s): `cargo test --release --test compensate_coverage -- --ignored`.
 
 mod common;
-use common::{dockcal, stderr, write_problem};
+use common::{instrument_problem, run_ok};
 use dockcal::model::JointAngles;
 use dockcal::terms::{measured_attitude, Term, TermValues};
 use std::path::Path;
 
 const TRUTH: &str =
     "delta1=24,delta2=-17.5,bias_psi=22,bias_theta=-15,bias_phi=12,mount_x=20,mount_y=-15";
-
-fn run_ok(dir: &Path, args: &[&str]) {
-    let o = dockcal(dir, args);
-    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
-}
 
 fn truth_values() -> TermValues {
     let mut v = TermValues::default();
@@ -178,12 +173,7 @@ fn one_seed(dir: &Path, problem: &Path, seed: u64) -> [[f64; 3]; 4] {
 fn the_95_percent_bound_covers_the_true_rig_with_the_mount_drawn() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let problem = write_problem(dir, "inst.toml", |t| {
-        t.replace(
-            "name = \"paper-rig\"\n",
-            "name = \"paper-rig\"\nreference = \"instrument\"\n",
-        )
-    });
+    let problem = instrument_problem(dir, "inst.toml");
     // DOCKCAL_COVERAGE_SEEDS=N runs N seeds instead of 40 (the bound then scales).
     let n: u64 = std::env::var("DOCKCAL_COVERAGE_SEEDS")
         .ok()

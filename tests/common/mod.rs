@@ -70,3 +70,23 @@ pub fn write_problem(dir: &Path, name: &str, edit: impl Fn(String) -> String) ->
     std::fs::write(&p, edit(text)).unwrap();
     p
 }
+
+/// Runs `dockcal` with `args` in `cwd`, asserts it succeeded, and returns its stdout.
+pub fn run_ok(cwd: &Path, args: &[&str]) -> String {
+    let o = dockcal(cwd, args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    stdout(&o)
+}
+
+/// [`write_problem`] of the paper rig under `reference = "instrument"` (the mount
+/// terms then compensated, by the 3-D table).
+pub fn instrument_problem(dir: &Path, name: &str) -> PathBuf {
+    write_problem(dir, name, |t| {
+        let edited = t.replace(
+            "name = \"paper-rig\"\n",
+            "name = \"paper-rig\"\nreference = \"instrument\"\n",
+        );
+        assert_ne!(edited, t, "the paper-rig problem names itself");
+        edited
+    })
+}
