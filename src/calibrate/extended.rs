@@ -27,6 +27,15 @@ use std::fmt;
 /// Significance level of the score test of a left-out family.
 pub const SCORE_TEST_ALPHA: f64 = 0.001;
 
+/// The final-step tolerance of the long log's last plain stage, in the units of
+/// `lm.step_tol` (|δᵢ|·√(JᵀWJ)ᵢᵢ / √cost): ten times the five-term fit's,
+/// because the step from the sample's optimum is measured against the
+/// conditional standard errors, which the strongly correlated terms make
+/// small: about 0.1 on the 100k and 1M logs (the five-term fit's about 2e-2)
+/// for a step of a few σ, after which the step left is below 1e-5σ. The
+/// confirming pass ([`FINAL_STEP_CHECK`](super::FINAL_STEP_CHECK)) guards it.
+const FINAL_STEP_TOL: f64 = 0.5;
+
 /// Rows of the sample whose fit starts the fit of a log of at least four times as many.
 pub const WARM_ROWS: usize = 25_000;
 
@@ -491,6 +500,46 @@ impl<'a> TermProblem<'a> {
         .mirrored()
     }
 
+    /// The gradient Σ J̃ᵀω·ũ and the objective per axis at `v`, in a pass with
+    /// the Jacobian but no outer products: what confirms an unevaluated final
+    /// step ([`confirm_final_step`]). The same `g` and `cost` as
+    /// [`TermProblem::full_sums`], bit for bit (same attitude, same products,
+    /// same order of the sums).
+    fn gradient(&self, v: &TermValues) -> ([SVector<f64, N_TERMS>; 3], [f64; 3]) {
+        #[cfg(test)]
+        tests::GRADIENT_PASSES.with(|c| c.set(c.get() + 1));
+        let tuning = self.loss.tuning();
+        let pt = PreparedTerms::new(v);
+        let zero = || ([SVector::zeros(); 3], [0.0; 3]);
+        super::fold_chunks(
+            self.rows.len(),
+            |chunk| {
+                let (mut g, mut cost) = zero();
+                for m in chunk.map(|i| self.rows.get(i)) {
+                    let (att, jac) = pt.attitude_jacobian(&m.cmd);
+                    let r = m.att.minus(&att);
+                    let sw = self.sqrt_w(&m);
+                    for k in 0..3 {
+                        let u = r[k] * sw[k];
+                        let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
+                        cost[k] += 0.5 * rho;
+                        for (c, gc) in g[k].iter_mut().enumerate() {
+                            *gc += (jac[(k, c)] * sw[k]) * (omega * u);
+                        }
+                    }
+                }
+                (g, cost)
+            },
+            zero(),
+            |a, b| {
+                (
+                    std::array::from_fn(|k| a.0[k] + b.0[k]),
+                    std::array::from_fn(|k| a.1[k] + b.1[k]),
+                )
+            },
+        )
+    }
+
     /// Normalised residuals per axis at `v`.
     fn normalised(&self, v: &TermValues) -> [Vec<f64>; 3] {
         let pt = PreparedTerms::new(v);
@@ -615,13 +664,27 @@ fn solve<'a>(
     stage: FitStage,
     cost_first: bool,
 ) -> Result<Solved<'a>, CalibrationError> {
+    solve_to(problem, start, s, stage, cost_first, 0.0)
+}
+
+/// [`solve`], the run ending with an unevaluated final Gauss–Newton step
+/// ([`LevenbergMarquardt::with_final_step`]) below `final_step` (0: every step evaluated).
+fn solve_to<'a>(
+    problem: TermProblem<'a>,
+    start: DVector<f64>,
+    s: &CalibrationSettings,
+    stage: FitStage,
+    cost_first: bool,
+    final_step: f64,
+) -> Result<Solved<'a>, CalibrationError> {
     let fail = |message: String| CalibrationError::Solver { stage, message };
     let mut problem = problem;
     problem.trials = std::sync::Mutex::new(super::Trials {
         current: None,
         cost_first,
     });
-    let mut res = Executor::new(problem, LevenbergMarquardt::new(s.lm))
+    let lm = LevenbergMarquardt::new(s.lm).with_final_step(final_step);
+    let mut res = Executor::new(problem, lm)
         .configure(|st| st.param(start).max_iters(s.max_iterations))
         .run()
         .map_err(|e| fail(e.to_string()))?;
@@ -790,8 +853,9 @@ fn cold_fit<'a>(
 /// The fit of a long log: every stage of [`cold_fit`] on every k-th row
 /// ([`WARM_ROWS`] of them), then on every row only the last, from the
 /// sample's estimate and with its axis weights (the robust loss' scale, or
-/// the axes' variances, taken again from every row's residuals): two or three
-/// passes over the log.
+/// the axes' variances, taken again from every row's residuals). Under the
+/// squared loss that stage is one pass with the full sums and a final step
+/// confirmed by a pass forming only the gradient ([`last_plain_stage`]).
 fn warm_fit<'a>(
     rows: &'a LogRows,
     s: &CalibrationSettings,
@@ -818,7 +882,7 @@ fn warm_fit<'a>(
     if warm.state.loss != Loss::Squared {
         return robust_stage(solved, &sg, absolute, 1);
     }
-    let mut solved = next_stage(solved, &sg, FitStage::Plain, false)?;
+    let mut solved = last_plain_stage(solved, &sg)?;
     if !absolute {
         // The full log's residual variances weight the axes of the final normal
         // equations (the kept sums re-weighted, no pass); the optimum they would
@@ -828,7 +892,90 @@ fn warm_fit<'a>(
     Ok(solved)
 }
 
-/// The fit's figures at the solution (from the last accepted trial's sums).
+/// The long log's last stage under the squared loss, from the sample's
+/// optimum: one pass with the full sums at the start, the Gauss–Newton step
+/// taken unevaluated when it is nearly undamped and small (the five-term fit's
+/// final step, below [`FINAL_STEP_TOL`]) and then confirmed by one pass forming only the
+/// gradient ([`confirm_final_step`]); where the step left is larger, the stage
+/// goes on from the step's end with every step evaluated.
+fn last_plain_stage<'a>(
+    solved: Solved<'a>,
+    s: &CalibrationSettings,
+) -> Result<Solved<'a>, CalibrationError> {
+    let (tol, check) = final_step_tolerances();
+    let iterations = solved.iterations;
+    let next = solve_to(solved.problem, solved.p, s, FitStage::Plain, false, tol)?;
+    let solved = Solved {
+        iterations: iterations + next.iterations,
+        ..next
+    };
+    if solved.termination != Termination::FinalStep || confirm_final_step(&solved, check) {
+        return Ok(solved);
+    }
+    next_stage(solved, s, FitStage::Plain, false)
+}
+
+/// The final-step tolerance (`lm.step_tol`'s units) and the confirmation's
+/// (standard errors, the five-term fit's) of [`last_plain_stage`].
+fn final_step_tolerances() -> (f64, f64) {
+    #[cfg(test)]
+    if let Some(o) = tests::FINAL_STEP_OVERRIDE.with(|c| c.get()) {
+        return o;
+    }
+    (FINAL_STEP_TOL, super::FINAL_STEP_CHECK)
+}
+
+/// Confirms the unevaluated final step to `solved.p`: one pass at its end
+/// forms the gradient and the objective ([`TermProblem::gradient`]), and the
+/// Gauss–Newton step left there, (JᵀWJ)⁻¹g with JᵀWJ formed at the step's
+/// start (the last accepted point, whose sums are kept), must be at most `check` standard errors (the residual variance's
+/// where the noise is not stated) in every free term. Then the sums at the end
+/// (JᵀWJ of the start, about 1e−8 relative from the end's; the end's gradient
+/// and objective, exact) are kept for the passes after the fit (the axis
+/// weights, [`finish`]); otherwise false and nothing kept.
+fn confirm_final_step(solved: &Solved<'_>, check: f64) -> bool {
+    let problem = &solved.problem;
+    // The final step starts at the last accepted point, whose sums are the kept ones.
+    let kept = problem.cache.lock().ok().and_then(|g| *g);
+    let same = |k: &SumsKey| {
+        (k.axis_weight, k.loss, k.scale) == (problem.axis_weight, problem.loss, problem.scale)
+    };
+    let Some((_, at_start)) = kept.filter(|(k, _)| same(k)) else {
+        return false;
+    };
+    let end = problem.values(&solved.p);
+    let (g, cost) = problem.gradient(&end);
+    let sums = TermSums {
+        a: at_start.a,
+        g,
+        cost,
+    };
+    let ne = problem.restrict(&sums);
+    let Some(chol) = ne.jtwj.clone().cholesky() else {
+        return false;
+    };
+    let ainv = chol.inverse();
+    let step = &ainv * &ne.jtwr;
+    let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
+    let s2 = if problem.absolute {
+        1.0
+    } else {
+        2.0 * ne.cost / (3.0 * n - k).max(1.0)
+    };
+    let left = (0..step.len())
+        .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
+        .fold(0.0, f64::max);
+    #[cfg(test)]
+    tests::STEP_LEFT.with(|c| c.set(Some(left)));
+    if !(left <= check) {
+        return false;
+    }
+    problem.keep(&end, sums);
+    true
+}
+
+/// The fit's figures at the solution (from the last accepted trial's sums, or
+/// those [`confirm_final_step`] kept at a final step's end).
 fn finish(solved: Solved<'_>) -> TermFit {
     let Solved {
         problem,
@@ -1424,6 +1571,12 @@ mod tests {
         pub(super) static PLAIN_PASSES: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
         /// Tests: cost-only passes so far (on this thread).
         pub(super) static COST_PASSES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+        /// Tests: gradient-only passes so far (on this thread).
+        pub(super) static GRADIENT_PASSES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+        /// Tests: the long log's final-step tolerance and its confirmation's (on this thread).
+        pub(super) static FINAL_STEP_OVERRIDE: std::cell::Cell<Option<(f64, f64)>> = const { std::cell::Cell::new(None) };
+        /// Tests: the step the last confirmation found left, in standard errors (on this thread).
+        pub(super) static STEP_LEFT: std::cell::Cell<Option<f64>> = const { std::cell::Cell::new(None) };
     }
 
     fn truth() -> TermValues {
@@ -1599,5 +1752,102 @@ mod tests {
             }
             assert!(warm.iterations < cold.iterations + 20);
         }
+    }
+
+    /// The σ of every free term from a fit's own covariance.
+    fn sds(f: &TermFit) -> Vec<f64> {
+        let c = f.info.clone().cholesky().unwrap().inverse() * f.cov_scale;
+        (0..f.free.len()).map(|i| c[(i, i)].sqrt()).collect()
+    }
+
+    /// The long log's fit with `FINAL_STEP_OVERRIDE` set to `o`, the gradient
+    /// passes it made and the step its confirmation found left.
+    fn long_fit(
+        rows: &LogRows,
+        s: &CalibrationSettings,
+        o: Option<(f64, f64)>,
+    ) -> (TermFit, usize, Option<f64>) {
+        FINAL_STEP_OVERRIDE.with(|c| c.set(o));
+        GRADIENT_PASSES.with(|c| c.set(0));
+        STEP_LEFT.with(|c| c.set(None));
+        let fit = fit_terms(rows, s, TermSet::all(), &TermValues::default(), true);
+        FINAL_STEP_OVERRIDE.with(|c| c.set(None));
+        let passes = GRADIENT_PASSES.with(|c| c.get());
+        (fit.unwrap(), passes, STEP_LEFT.with(|c| c.get()))
+    }
+
+    /// The long log's last plain stage ends with an unevaluated final step,
+    /// confirmed by one gradient pass, and gives the fit with every step
+    /// evaluated: estimates within 2e-3σ, σ within 1e-3, and the objective
+    /// reported (−2 log L, χ²) the one at the final point, as a separate cost
+    /// pass there finds it. Noise not stated (the axes re-weighted after the
+    /// stage) and stated (absolute).
+    #[test]
+    fn the_final_step_of_a_long_log_is_confirmed_and_gives_the_fit_of_every_step() {
+        let rows = rows(4 * WARM_ROWS, 5);
+        for noise in [None, Some([crate::model::arcsec_to_rad(1.0); 3])] {
+            let s = CalibrationSettings {
+                instrument_noise: noise,
+                ..CalibrationSettings::default()
+            };
+            let (fast, passes, left) = long_fit(&rows, &s, None);
+            assert_eq!(fast.termination, Termination::FinalStep, "{noise:?}");
+            assert_eq!(passes, 1, "one confirming pass");
+            let left = left.expect("the step was confirmed");
+            assert!(left <= super::super::FINAL_STEP_CHECK, "{left}");
+            let (every, passes, _) = long_fit(&rows, &s, Some((0.0, 0.0)));
+            assert_ne!(every.termination, Termination::FinalStep);
+            assert_eq!(passes, 0);
+            let (sf, se) = (sds(&fast), sds(&every));
+            for (i, t) in every.free.iter().enumerate() {
+                let dz = (fast.values.get(*t) - every.values.get(*t)) / se[i];
+                assert!(dz.abs() < 2e-3, "{noise:?}: {t} moved {dz} sigma");
+                let rel = sf[i] / se[i] - 1.0;
+                assert!(rel.abs() < 1e-3, "{noise:?}: {t} sd {rel:e} relative");
+            }
+            assert!((fast.m2ll - every.m2ll).abs() < 1e-3, "{noise:?}");
+            // The objective reported is the final point's, not the quadratic model's.
+            let (p, _) = problem_at(&rows, &s, TermSet::all(), &fast.values, fast.state).unwrap();
+            let chi2 = 2.0 * p.costs(&fast.values).iter().sum::<f64>();
+            assert!((fast.deviance - chi2).abs() < 1e-12 * chi2, "{noise:?}");
+        }
+    }
+
+    /// A confirmation that finds the step left above its tolerance (forced:
+    /// half the step a first run found left) makes the stage go on with every
+    /// step evaluated, to the fit with every step evaluated.
+    #[test]
+    fn a_final_step_that_fails_its_confirmation_goes_on() {
+        let rows = rows(4 * WARM_ROWS, 6);
+        let s = CalibrationSettings::default();
+        let (_, _, left) = long_fit(&rows, &s, None);
+        let left = left.expect("a final step was taken");
+        assert!(left > 0.0);
+        let tol = FINAL_STEP_TOL;
+        let (caught, passes, found) = long_fit(&rows, &s, Some((tol, 0.5 * left)));
+        assert_eq!(passes, 1);
+        assert_eq!(found, Some(left), "the same step, the same pass");
+        assert_ne!(caught.termination, Termination::FinalStep);
+        let (every, _, _) = long_fit(&rows, &s, Some((0.0, 0.0)));
+        let se = sds(&every);
+        for (i, t) in every.free.iter().enumerate() {
+            let dz = (caught.values.get(*t) - every.values.get(*t)) / se[i];
+            assert!(dz.abs() < 2e-3, "{t} moved {dz} sigma");
+        }
+    }
+
+    /// The gradient pass gives the full sums' gradient and objective bit for bit.
+    #[test]
+    fn the_gradient_pass_is_the_full_sums_gradient() {
+        let rows = rows(700, 7);
+        let mut v = truth();
+        v.0[3] *= 1.2;
+        let mut p = TermProblem::new(&rows, Term::ALL.to_vec(), v, [2.0, 0.5, 1.0]);
+        p.loss = Loss::Huber;
+        p.scale = [3e-6, 4e-6, 5e-6];
+        let full = p.full_sums(&v);
+        let (g, cost) = p.gradient(&v);
+        assert_eq!(cost, full.cost);
+        assert_eq!(g, full.g);
     }
 }
