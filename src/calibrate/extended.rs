@@ -962,12 +962,17 @@ fn confirm_final_step(solved: &Solved<'_>, check: f64) -> bool {
     } else {
         2.0 * ne.cost / (3.0 * n - k).max(1.0)
     };
-    let left = (0..step.len())
+    let z: Vec<f64> = (0..step.len())
         .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
-        .fold(0.0, f64::max);
+        .collect();
+    // A step left that is not a number (the gradient overflowed) fails.
+    let left = match z.iter().any(|x| x.is_nan()) {
+        true => f64::NAN,
+        false => z.iter().fold(0.0, |a: f64, &b| a.max(b)),
+    };
     #[cfg(test)]
     tests::STEP_LEFT.with(|c| c.set(Some(left)));
-    if !(left <= check) {
+    if left.is_nan() || left > check {
         return false;
     }
     problem.keep(&end, sums);
