@@ -1355,7 +1355,8 @@ fn calibrate_paper(
     let (mut rep, remaining) = report::build_checked(report_inputs(rows, s, &setup, noise, &run))?;
     // An unevaluated final step is confirmed by the report's pass at its end; where
     // the model was not linear enough over it, the fit goes on from there.
-    if run.termination == Termination::FinalStep && remaining.is_some_and(|r| r > FINAL_STEP_CHECK)
+    if run.termination == Termination::FinalStep
+        && remaining.is_some_and(|r| r.is_nan() || r > FINAL_STEP_CHECK)
     {
         // Every stage again from its end (the axes' variances too), every step evaluated.
         let problem = log_problem(rows, s, &setup, noise);
