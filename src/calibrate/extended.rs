@@ -1256,9 +1256,9 @@ fn forward_bic(
 pub(super) fn score_tests(
     rows: &LogRows,
     s: &CalibrationSettings,
-    rep: &CalibrationReport,
+    params: &crate::model::RigParams,
 ) -> Vec<ScoreTest> {
-    let v = TermValues::from_rig(&rep.params);
+    let v = TermValues::from_rig(params);
     // On long logs every k-th row: the test's power is ample, and the paper-terms
     // fit keeps its speed.
     let stride = rows.len().div_ceil(SCORE_ROWS).max(1);

@@ -1299,20 +1299,18 @@ pub fn calibrate_rows_observed(
     let mut tr = extended::TermsReport::new(set, selection);
     tr.candidates = candidates;
     if set.is_paper() && s.fixed_extra.iter().all(Option::is_none) {
-        let mut rep = calibrate_paper(rows, s, progress)?;
-        if s.score_tests && rep.is_determined() {
-            tr.score_tests = extended::score_tests(rows, s, &rep);
-            for t in tr.score_tests.iter().filter(|t| t.significant) {
-                rep.warnings.push(format!(
-                    "the residuals carry the {} terms ({}): score test chi2 = {:.1} on {} dof, p = {:.1e}; rerun with --terms paper,{} (or --terms auto)",
-                    t.family,
-                    t.family.terms().iter().map(|x| x.name()).collect::<Vec<_>>().join(", "),
-                    t.statistic,
-                    t.dof,
-                    t.p_value,
-                    t.family
-                ));
-            }
+        let (mut rep, tests) = calibrate_paper_scored(rows, s, s.score_tests, progress)?;
+        tr.score_tests = tests;
+        for t in tr.score_tests.iter().filter(|t| t.significant) {
+            rep.warnings.push(format!(
+                "the residuals carry the {} terms ({}): score test chi2 = {:.1} on {} dof, p = {:.1e}; rerun with --terms paper,{} (or --terms auto)",
+                t.family,
+                t.family.terms().iter().map(|x| x.name()).collect::<Vec<_>>().join(", "),
+                t.statistic,
+                t.dof,
+                t.p_value,
+                t.family
+            ));
         }
         rep.terms = Some(tr);
         return Ok(rep);
@@ -1345,6 +1343,18 @@ fn calibrate_paper(
     s: &CalibrationSettings,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
+    Ok(calibrate_paper_scored(rows, s, false, progress)?.0)
+}
+
+/// [`calibrate_paper`], and with `scores` the score tests of the left-out
+/// terms at the estimate (none when the fit is undetermined), run beside the
+/// report's passes.
+fn calibrate_paper_scored(
+    rows: &LogRows,
+    s: &CalibrationSettings,
+    scores: bool,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<(CalibrationReport, Vec<extended::ScoreTest>), CalibrationError> {
     let setup = setup(rows, s)?;
     let noise = NoiseSource::of(setup.has_sigma, s.instrument_noise.is_some());
     let cold = DVector::from_fn(setup.free.len(), |i, _| setup.base[setup.free[i]]);
@@ -1352,7 +1362,16 @@ fn calibrate_paper(
     let problem = log_problem(rows, s, &setup, noise);
     let mut run = fit_stages(problem, start, s, noise, true, progress)?;
     run.iterations += warm_iterations;
-    let (mut rep, remaining) = report::build_checked(report_inputs(rows, s, &setup, noise, &run))?;
+    let score = |p: &RigParams| match scores {
+        true => extended::score_tests(rows, s, p),
+        false => Vec::new(),
+    };
+    let estimate = run.problem.params(&run.p);
+    let (built, mut tests) = rayon::join(
+        || report::build_checked(report_inputs(rows, s, &setup, noise, &run)),
+        || score(&estimate),
+    );
+    let (mut rep, remaining) = built?;
     // An unevaluated final step is confirmed by the report's pass at its end; where
     // the model was not linear enough over it, the fit goes on from there.
     if run.termination == Termination::FinalStep
@@ -1366,11 +1385,15 @@ fn calibrate_paper(
             ..next
         };
         rep = report::build(report_inputs(rows, s, &setup, noise, &run))?;
+        tests = score(&rep.params);
+    }
+    if !rep.is_determined() {
+        tests.clear();
     }
     if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
         robust_comparison(rows, s, &mut rep)?;
     }
-    Ok(rep)
+    Ok((rep, tests))
 }
 
 /// The squared-loss problem of `rows` under the setup, unit axis weights
