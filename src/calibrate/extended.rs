@@ -470,6 +470,24 @@ impl<'a> TermProblem<'a> {
     }
 
     fn full_sums(&self, v: &TermValues) -> TermSums {
+        self.sums_pass(v, true).mirrored()
+    }
+
+    /// The gradient Σ J̃ᵀω·ũ and the objective per axis at `v`, in a pass with
+    /// the Jacobian but no outer products: what confirms an unevaluated final
+    /// step ([`confirm_final_step`]). The same `g` and `cost` as
+    /// [`TermProblem::full_sums`], bit for bit (the same pass without its outer products).
+    fn gradient(&self, v: &TermValues) -> ([SVector<f64, N_TERMS>; 3], [f64; 3]) {
+        #[cfg(test)]
+        tests::GRADIENT_PASSES.with(|c| c.set(c.get() + 1));
+        let s = self.sums_pass(v, false);
+        (s.g, s.cost)
+    }
+
+    /// One pass of the term model over the rows at `v`: the objective and the
+    /// gradient per axis, and with `outer` the upper triangles of JᵀWJ (zero
+    /// without).
+    fn sums_pass(&self, v: &TermValues, outer: bool) -> TermSums {
         let tuning = self.loss.tuning();
         let pt = PreparedTerms::new(v);
         super::fold_chunks(
@@ -485,7 +503,9 @@ impl<'a> TermProblem<'a> {
                         let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
                         s.cost[k] += 0.5 * rho;
                         let jr: [f64; N_TERMS] = std::array::from_fn(|c| jac[(k, c)] * sw[k]);
-                        s.add_outer(k, &jr, omega);
+                        if outer {
+                            s.add_outer(k, &jr, omega);
+                        }
                         for (g, x) in s.g[k].iter_mut().zip(&jr) {
                             *g += x * (omega * u);
                         }
@@ -496,47 +516,6 @@ impl<'a> TermProblem<'a> {
             // Folded in chunk order: the same bits on any number of threads.
             TermSums::zero(),
             TermSums::add,
-        )
-        .mirrored()
-    }
-
-    /// The gradient Σ J̃ᵀω·ũ and the objective per axis at `v`, in a pass with
-    /// the Jacobian but no outer products: what confirms an unevaluated final
-    /// step ([`confirm_final_step`]). The same `g` and `cost` as
-    /// [`TermProblem::full_sums`], bit for bit (same attitude, same products,
-    /// same order of the sums).
-    fn gradient(&self, v: &TermValues) -> ([SVector<f64, N_TERMS>; 3], [f64; 3]) {
-        #[cfg(test)]
-        tests::GRADIENT_PASSES.with(|c| c.set(c.get() + 1));
-        let tuning = self.loss.tuning();
-        let pt = PreparedTerms::new(v);
-        let zero = || ([SVector::zeros(); 3], [0.0; 3]);
-        super::fold_chunks(
-            self.rows.len(),
-            |chunk| {
-                let (mut g, mut cost) = zero();
-                for m in chunk.map(|i| self.rows.get(i)) {
-                    let (att, jac) = pt.attitude_jacobian(&m.cmd);
-                    let r = m.att.minus(&att);
-                    let sw = self.sqrt_w(&m);
-                    for k in 0..3 {
-                        let u = r[k] * sw[k];
-                        let (rho, omega) = self.loss.rho_weight(u, tuning * self.scale[k]);
-                        cost[k] += 0.5 * rho;
-                        for (c, gc) in g[k].iter_mut().enumerate() {
-                            *gc += (jac[(k, c)] * sw[k]) * (omega * u);
-                        }
-                    }
-                }
-                (g, cost)
-            },
-            zero(),
-            |a, b| {
-                (
-                    std::array::from_fn(|k| a.0[k] + b.0[k]),
-                    std::array::from_fn(|k| a.1[k] + b.1[k]),
-                )
-            },
         )
     }
 
@@ -955,21 +934,14 @@ fn confirm_final_step(solved: &Solved<'_>, check: f64) -> bool {
         return false;
     };
     let ainv = chol.inverse();
-    let step = &ainv * &ne.jtwr;
     let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
     let s2 = if problem.absolute {
         1.0
     } else {
         2.0 * ne.cost / (3.0 * n - k).max(1.0)
     };
-    let z: Vec<f64> = (0..step.len())
-        .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
-        .collect();
     // A step left that is not a number (the gradient overflowed) fails.
-    let left = match z.iter().any(|x| x.is_nan()) {
-        true => f64::NAN,
-        false => z.iter().fold(0.0, |a: f64, &b| a.max(b)),
-    };
+    let left = super::step_in_sigmas(&ainv, &ne.jtwr, s2);
     #[cfg(test)]
     tests::STEP_LEFT.with(|c| c.set(Some(left)));
     if left.is_nan() || left > check {

@@ -577,6 +577,24 @@ fn add_outer_upper(a: &mut SMatrix<f64, 5, 5>, x: &[f64; 5], w: f64) {
     }
 }
 
+/// The largest component, in standard errors, of the Gauss–Newton step
+/// `ainv · g` (`ainv` the inverse of JᵀWJ, `g` the gradient JᵀWr, `s2` the
+/// variance scale of the covariance `ainv · s2`): how far a point is from the
+/// optimum of its normal equations. Not a number when any component is (a
+/// final step whose confirmation must then fail; `f64::max` would drop it).
+fn step_in_sigmas(ainv: &DMatrix<f64>, g: &DVector<f64>, s2: f64) -> f64 {
+    let step = ainv * g;
+    (0..step.len())
+        .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
+        .fold(0.0, |a: f64, b| {
+            if a.is_nan() || b.is_nan() {
+                f64::NAN
+            } else {
+                a.max(b)
+            }
+        })
+}
+
 /// Copies the upper triangle of `a` onto its lower one.
 fn mirror_upper(a: &mut SMatrix<f64, 5, 5>) {
     for j in 0..5 {

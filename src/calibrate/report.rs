@@ -1490,19 +1490,8 @@ fn outliers_and_wss(
 /// the gradient of the residual pass, over the free parameters.
 fn remaining_step(inp: &Inputs<'_, '_>, ainv: &DMatrix<f64>, sums: &PassSums) -> f64 {
     let g = DVector::from_iterator(inp.free.len(), inp.free.iter().map(|&i| sums.g[i]));
-    let step = ainv * g;
     let dof = (inp.n_residuals as f64 - inp.free.len() as f64).max(1.0);
-    let s2 = 2.0 * sums.half_wss / dof;
-    // Not a number anywhere makes the whole not a number (f64::max would drop it).
-    (0..step.len())
-        .map(|i| step[i].abs() / (ainv[(i, i)] * s2).sqrt().max(1e-300))
-        .fold(0.0, |a: f64, b| {
-            if a.is_nan() || b.is_nan() {
-                f64::NAN
-            } else {
-                a.max(b)
-            }
-        })
+    super::step_in_sigmas(ainv, &g, 2.0 * sums.half_wss / dof)
 }
 
 /// The two-sided 95 % interval half-width factor for `dof` degrees of freedom (Student t).
