@@ -837,14 +837,13 @@ fn cold_fit<'a>(
 /// confirmed by a pass forming only the gradient ([`last_plain_stage`]).
 fn warm_fit<'a>(
     rows: &'a LogRows,
+    sample: &LogRows,
     s: &CalibrationSettings,
     set: TermSet,
     start: &TermValues,
     robust: bool,
 ) -> Result<Solved<'a>, CalibrationError> {
-    let stride = rows.len().div_ceil(WARM_ROWS);
-    let sample: LogRows = rows.iter().step_by(stride).collect();
-    let warm = finish(cold_fit(&sample, s, set, start, robust)?);
+    let warm = finish(cold_fit(sample, s, set, start, robust)?);
     let (problem, x0) = problem_at(rows, s, set, &warm.values, warm.state)?;
     let solved = Solved {
         problem,
@@ -1010,12 +1009,20 @@ pub(super) fn fit_terms(
     start: &TermValues,
     robust: bool,
 ) -> Result<TermFit, CalibrationError> {
-    let solved = if rows.len() >= 4 * WARM_ROWS {
-        warm_fit(rows, s, set, start, robust)?
-    } else {
-        cold_fit(rows, s, set, start, robust)?
+    let solved = match warm_sample(rows) {
+        Some(sample) => warm_fit(rows, &sample, s, set, start, robust)?,
+        None => cold_fit(rows, s, set, start, robust)?,
     };
     Ok(finish(solved))
+}
+
+/// The sample whose fit starts a long log's: every k-th row, [`WARM_ROWS`] of
+/// them, of a log of at least four times as many (None for a shorter log).
+pub(super) fn warm_sample(rows: &LogRows) -> Option<LogRows> {
+    (rows.len() >= 4 * WARM_ROWS).then(|| {
+        let stride = rows.len().div_ceil(WARM_ROWS);
+        rows.iter().step_by(stride).collect()
+    })
 }
 
 /// Fits `set` from `start` with the weights, the loss and its scales of

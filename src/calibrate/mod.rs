@@ -1475,7 +1475,7 @@ fn warm_start(
     cold: DVector<f64>,
     progress: &mut dyn FnMut(u64, f64),
 ) -> (DVector<f64>, u64) {
-    if rows.len() < 4 * extended::WARM_ROWS || setup.free.is_empty() {
+    if setup.free.is_empty() {
         return (cold, 0);
     }
     #[cfg(test)]
@@ -1485,8 +1485,9 @@ fn warm_start(
     {
         return (cold, 0);
     }
-    let stride = rows.len().div_ceil(extended::WARM_ROWS);
-    let sample: LogRows = rows.iter().step_by(stride).collect();
+    let Some(sample) = extended::warm_sample(rows) else {
+        return (cold, 0);
+    };
     let problem = log_problem(&sample, s, setup, noise);
     match run_lm(problem, cold.clone(), s, FitStage::Plain, true, progress) {
         Ok(run) if run.p.iter().all(|v| v.is_finite()) => (run.p, run.iterations),
