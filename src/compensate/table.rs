@@ -227,6 +227,23 @@ pub struct TableLimits {
     pub offset_limit: f64,
 }
 
+/// One finite offset per node: `nodes` of them.
+fn check_offsets(offsets: &[[f64; 3]], nodes: usize) -> Result<(), CompensateError> {
+    if offsets.len() != nodes {
+        return Err(CompensateError::TableSize {
+            offsets: offsets.len(),
+            nodes,
+        });
+    }
+    match offsets
+        .iter()
+        .position(|o| o.iter().any(|v| !v.is_finite()))
+    {
+        Some(node) => Err(CompensateError::OffsetNotFinite { node }),
+        None => Ok(()),
+    }
+}
+
 impl CompensationTable {
     /// A table over `grid`; `offsets` must have one finite entry per node (x-major).
     ///
@@ -239,18 +256,7 @@ impl CompensationTable {
     /// assert_eq!(e, CompensateError::OffsetNotFinite { node: 0 });
     /// ```
     pub fn new(grid: Grid2, offsets: Vec<[f64; 3]>) -> Result<Self, CompensateError> {
-        if offsets.len() != grid.len() {
-            return Err(CompensateError::TableSize {
-                offsets: offsets.len(),
-                nodes: grid.len(),
-            });
-        }
-        if let Some(node) = offsets
-            .iter()
-            .position(|o| o.iter().any(|v| !v.is_finite()))
-        {
-            return Err(CompensateError::OffsetNotFinite { node });
-        }
+        check_offsets(&offsets, grid.len())?;
         Ok(Self {
             grid,
             offsets,
@@ -279,19 +285,7 @@ impl CompensationTable {
         offsets: Vec<[f64; 3]>,
     ) -> Result<Self, CompensateError> {
         PhiTable::new(phi_nodes.clone(), vec![0.0; phi_nodes.len()])?;
-        let n = grid.len() * phi_nodes.len();
-        if offsets.len() != n {
-            return Err(CompensateError::TableSize {
-                offsets: offsets.len(),
-                nodes: n,
-            });
-        }
-        if let Some(node) = offsets
-            .iter()
-            .position(|o| o.iter().any(|v| !v.is_finite()))
-        {
-            return Err(CompensateError::OffsetNotFinite { node });
-        }
+        check_offsets(&offsets, grid.len() * phi_nodes.len())?;
         Ok(Self {
             grid,
             offsets,

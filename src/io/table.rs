@@ -444,28 +444,15 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
         s,
         "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n"
     );
-    let arr = |v: &[f64]| {
-        v.iter()
-            .map(|x| format!("{:.17e}", x.to_degrees()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    // Node coordinates as the decimals they stand for (`3.5`); offsets in full precision.
-    let coords = |v: &[f64]| {
-        v.iter()
-            .map(|x| c_double(decimal_deg(*x)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
     let _ = writeln!(
         s,
         "static const double dockcal_psi_deg[DOCKCAL_N_PSI] = {{{}}};",
-        coords(table.grid().xs())
+        c_nodes_deg(table.grid().xs())
     );
     let _ = writeln!(
         s,
         "static const double dockcal_theta_deg[DOCKCAL_N_THETA] = {{{}}};",
-        coords(table.grid().ys())
+        c_nodes_deg(table.grid().ys())
     );
     let _ = writeln!(s, "/* [psi][theta][dpsi, dtheta, dphi] */");
     let _ = writeln!(
@@ -478,7 +465,7 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
             let _ = write!(
                 s,
                 "{{{}}}{}",
-                arr(&table.offsets()[table.grid().index(i, j)]),
+                c_values_deg(&table.offsets()[table.grid().index(i, j)]),
                 if j + 1 < ny { ", " } else { "" }
             );
         }
@@ -488,7 +475,12 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
     s.push_str(C_CELL);
     s.push_str(C_INTERP);
     if let Some(p) = table.phi_table() {
-        c_phi_table(&mut s, p, &coords(p.nodes()), &arr(p.values()));
+        c_phi_table(
+            &mut s,
+            p,
+            &c_nodes_deg(p.nodes()),
+            &c_values_deg(p.values()),
+        );
     }
     let _ = writeln!(s, "\n#endif /* DOCKCAL_TABLE_H */");
     s
@@ -512,12 +504,6 @@ fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
         s,
         "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n#define DOCKCAL_N_PHI {nf}\n"
     );
-    let coords = |v: &[f64]| {
-        v.iter()
-            .map(|x| c_double(decimal_deg(*x)))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
     for (name, n, v) in [
         ("psi", "PSI", g.xs()),
         ("theta", "THETA", g.ys()),
@@ -526,7 +512,7 @@ fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
         let _ = writeln!(
             s,
             "static const double dockcal_{name}_deg[DOCKCAL_N_{n}] = {{{}}};",
-            coords(v)
+            c_nodes_deg(v)
         );
     }
     let _ = writeln!(s, "/* [psi][theta][phi][dpsi, dtheta, dphi] */");
@@ -540,11 +526,7 @@ fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
             let cells: Vec<String> = (0..nf)
                 .map(|l| {
                     let o = table.offsets()[g.index(i, j) * nf + l];
-                    let v: Vec<String> = o
-                        .iter()
-                        .map(|x| format!("{:.17e}", x.to_degrees()))
-                        .collect();
-                    format!("{{{}}}", v.join(", "))
+                    format!("{{{}}}", c_values_deg(&o))
                 })
                 .collect();
             let _ = writeln!(
@@ -589,6 +571,21 @@ static inline void dockcal_command_deg(double psi_deg, double theta_deg, double 
   out[2] = phi_deg + o[2];
 }
 "#;
+
+/// Angles (rad) as a C list of degrees in full precision: the offsets and values.
+fn c_values_deg(v: &[f64]) -> String {
+    let parts: Vec<String> = v
+        .iter()
+        .map(|x| format!("{:.17e}", x.to_degrees()))
+        .collect();
+    parts.join(", ")
+}
+
+/// Node coordinates (rad) as a C list of the degree decimals they stand for (`3.5`).
+fn c_nodes_deg(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| c_double(decimal_deg(*x))).collect();
+    parts.join(", ")
+}
 
 /// The C header's φ table: the rule, the arrays (`nodes` and `values` already formatted)
 /// and the interpolation.
