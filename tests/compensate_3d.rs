@@ -8,7 +8,7 @@
 //! and the closed loop goes through the real binary (`simulate --table`).
 
 mod common;
-use common::{dockcal, instrument_problem, run_ok, stderr, write_problem};
+use common::{bracket, dockcal, instrument_problem, run_ok, stderr, write_problem};
 use dockcal::compensate::{CompensationTable, TableKind, TableSidecar};
 use dockcal::model::JointAngles;
 use dockcal::terms::{measured_attitude, Term, TermValues};
@@ -41,15 +41,6 @@ fn rows(path: &Path) -> (Vec<String>, Vec<(usize, Vec<f64>)>) {
         })
         .collect();
     (header, data)
-}
-
-fn bracket(xs: &[f64], x: f64) -> (usize, f64) {
-    let x = x.clamp(xs[0], xs[xs.len() - 1]);
-    let mut i = 0;
-    while i + 2 < xs.len() && x > xs[i + 1] {
-        i += 1;
-    }
-    (i, (x - xs[i]) / (xs[i + 1] - xs[i]))
 }
 
 /// The 3-D table's command rule, written here from the sidecar's words: offsets
@@ -129,29 +120,8 @@ fn truth_values() -> TermValues {
 /// Worst |Δγ|, |Δα|, |Δβ| (arcsec) of the true rig (M in, no T) over the envelope
 /// (0–10° on each joint, points between the nodes), through `rule` or at the setpoint.
 fn worst_on_true_rig(truth: &TermValues, rule: Option<&Trilinear>) -> [f64; 3] {
-    let ideal = TermValues::default();
-    let mut worst = [0.0f64; 3];
-    let (n, nf) = (23, 9);
-    for a in 0..n {
-        for b in 0..n {
-            for c in 0..nf {
-                let d = [
-                    10.0 * a as f64 / (n - 1) as f64,
-                    10.0 * b as f64 / (n - 1) as f64,
-                    10.0 * c as f64 / (nf - 1) as f64,
-                ];
-                let cmd = rule.map_or(d, |r| r.command(d));
-                let e =
-                    measured_attitude(truth, &JointAngles::from_deg(cmd[0], cmd[1], cmd[2])).minus(
-                        &measured_attitude(&ideal, &JointAngles::from_deg(d[0], d[1], d[2])),
-                    );
-                for k in 0..3 {
-                    worst[k] = worst[k].max(e[k].abs().to_degrees() * 3600.0);
-                }
-            }
-        }
-    }
-    worst
+    let command = rule.map(|r| move |d| r.command(d));
+    common::worst_on_true_rig(truth, (23, 9), command.as_ref().map(|c| c as _))
 }
 
 fn max3(v: [f64; 3]) -> f64 {

@@ -13,8 +13,7 @@
 
 mod common;
 use common::{instrument_problem, run_ok};
-use dockcal::model::JointAngles;
-use dockcal::terms::{measured_attitude, Term, TermValues};
+use dockcal::terms::{Term, TermValues};
 use std::path::Path;
 
 const TRUTH: &str =
@@ -82,27 +81,10 @@ fn command(table: &Path) -> impl Fn([f64; 3]) -> [f64; 3] {
     }
 }
 
-/// The true rig's worst |error| per axis (arcsec) at the verification's points of a
+/// The true rig's worst |error| (arcsec) per axis against the ideal one over a
 /// 2.5° × 2.5° × 5° table (17 × 17 × 9 over 0–10°), with or without the table.
 fn true_worst(truth: &TermValues, rule: Option<&dyn Fn([f64; 3]) -> [f64; 3]>) -> [f64; 3] {
-    let ideal = TermValues::default();
-    let mut w = [0.0f64; 3];
-    for a in 0..17 {
-        for b in 0..17 {
-            for c in 0..9 {
-                let d = [a as f64 * 0.625, b as f64 * 0.625, c as f64 * 1.25];
-                let cmd = rule.map_or(d, |r| r(d));
-                let e =
-                    measured_attitude(truth, &JointAngles::from_deg(cmd[0], cmd[1], cmd[2])).minus(
-                        &measured_attitude(&ideal, &JointAngles::from_deg(d[0], d[1], d[2])),
-                    );
-                for k in 0..3 {
-                    w[k] = w[k].max(e[k].abs().to_degrees() * 3600.0);
-                }
-            }
-        }
-    }
-    w
+    common::worst_on_true_rig(truth, (17, 9), rule)
 }
 
 /// (the true rig's worst before and after, the 95 % bounds before and after) of one seed.

@@ -10,10 +10,9 @@
 //! (ψ, θ), φ table linear in φ).
 
 mod common;
-use common::{dockcal, stderr, write_problem};
+use common::{bracket, dockcal, stderr, write_problem};
 use dockcal::compensate::TableSidecar;
-use dockcal::model::JointAngles;
-use dockcal::terms::{measured_attitude, Reference, Term, TermValues};
+use dockcal::terms::{Reference, Term, TermValues};
 use std::path::Path;
 
 const TRUTH: &str = "delta1=24,delta2=-17.5,bias_psi=22,bias_theta=-15,bias_phi=12";
@@ -78,15 +77,6 @@ struct Rule {
     phi: Vec<(f64, f64)>,
 }
 
-fn bracket(xs: &[f64], x: f64) -> (usize, f64) {
-    let x = x.clamp(xs[0], xs[xs.len() - 1]);
-    let mut i = 0;
-    while i + 2 < xs.len() && x > xs[i + 1] {
-        i += 1;
-    }
-    (i, (x - xs[i]) / (xs[i + 1] - xs[i]))
-}
-
 impl Rule {
     fn read(table: &Path) -> Rule {
         let (h, data) = rows(table);
@@ -147,29 +137,8 @@ impl Rule {
 /// (0–10° on each joint, points between the nodes), commanded through `rule`
 /// or, with `None`, at the desired setpoint.
 fn worst_on_true_rig(truth: &TermValues, rule: Option<&Rule>) -> [f64; 3] {
-    let ideal = TermValues::default();
-    let mut worst = [0.0f64; 3];
-    let n = 23;
-    for a in 0..n {
-        for b in 0..n {
-            for c in 0..7 {
-                let d = [
-                    10.0 * a as f64 / (n - 1) as f64,
-                    10.0 * b as f64 / (n - 1) as f64,
-                    10.0 * c as f64 / 6.0,
-                ];
-                let cmd = rule.map_or(d, |r| r.command(d));
-                let e =
-                    measured_attitude(truth, &JointAngles::from_deg(cmd[0], cmd[1], cmd[2])).minus(
-                        &measured_attitude(&ideal, &JointAngles::from_deg(d[0], d[1], d[2])),
-                    );
-                for k in 0..3 {
-                    worst[k] = worst[k].max(e[k].abs().to_degrees() * 3600.0);
-                }
-            }
-        }
-    }
-    worst
+    let command = rule.map(|r| move |d| r.command(d));
+    common::worst_on_true_rig(truth, (23, 7), command.as_ref().map(|c| c as _))
 }
 
 /// Simulates, calibrates with `terms`, compensates; returns the true rig's worst

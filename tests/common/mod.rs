@@ -90,3 +90,48 @@ pub fn instrument_problem(dir: &Path, name: &str) -> PathBuf {
         edited
     })
 }
+
+/// Where `x` falls among the increasing nodes `xs` (clamped to them): the cell's
+/// first node and the fraction across it, for the tests' own interpolation rules.
+pub fn bracket(xs: &[f64], x: f64) -> (usize, f64) {
+    let x = x.clamp(xs[0], xs[xs.len() - 1]);
+    let mut i = 0;
+    while i + 2 < xs.len() && x > xs[i + 1] {
+        i += 1;
+    }
+    (i, (x - xs[i]) / (xs[i + 1] - xs[i]))
+}
+
+/// Worst |Δγ|, |Δα|, |Δβ| (arcsec) of the true rig `truth` against the ideal one
+/// over an `n` × `n` × `nf` grid of 0–10° in each joint (desired ψ, θ, φ in
+/// degrees), commanded through `rule` or, with `None`, at the desired setpoint.
+pub fn worst_on_true_rig(
+    truth: &dockcal::terms::TermValues,
+    (n, nf): (usize, usize),
+    rule: Option<&dyn Fn([f64; 3]) -> [f64; 3]>,
+) -> [f64; 3] {
+    use dockcal::model::JointAngles;
+    use dockcal::terms::{measured_attitude, TermValues};
+    let ideal = TermValues::default();
+    let mut worst = [0.0f64; 3];
+    for a in 0..n {
+        for b in 0..n {
+            for c in 0..nf {
+                let d = [
+                    10.0 * a as f64 / (n - 1) as f64,
+                    10.0 * b as f64 / (n - 1) as f64,
+                    10.0 * c as f64 / (nf - 1) as f64,
+                ];
+                let cmd = rule.map_or(d, |r| r(d));
+                let e =
+                    measured_attitude(truth, &JointAngles::from_deg(cmd[0], cmd[1], cmd[2])).minus(
+                        &measured_attitude(&ideal, &JointAngles::from_deg(d[0], d[1], d[2])),
+                    );
+                for k in 0..3 {
+                    worst[k] = worst[k].max(e[k].abs().to_degrees() * 3600.0);
+                }
+            }
+        }
+    }
+    worst
+}
