@@ -151,12 +151,20 @@ fn simulate(dir: &Path, problem: &Path, out: &Path, noise: &str, table: Option<&
     run_ok(dir, &args);
 }
 
-/// The instrument-referenced problem, a calibration with the mount terms, and its 3-D
-/// table (1° nodes); returns (problem, calibration, table).
-fn make_3d(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+/// The instrument-referenced problem, a calibration with the mount terms of a log
+/// `log` simulated with `noise` (arcsec), and its table at `spacing` (deg) with
+/// `extra` arguments to `compensate`; returns (problem, calibration, table,
+/// compensate's stdout).
+fn calibrated_table(
+    dir: &Path,
+    log: &str,
+    noise: &str,
+    spacing: &str,
+    extra: &[&str],
+) -> (PathBuf, PathBuf, PathBuf, String) {
     let problem = instrument_problem(dir, "inst.toml");
-    let log = dir.join("cal-log.csv");
-    simulate(dir, &problem, &log, "0.1", None);
+    let log = dir.join(log);
+    simulate(dir, &problem, &log, noise, None);
     let cal = dir.join("cal.json");
     run_ok(
         dir,
@@ -172,20 +180,25 @@ fn make_3d(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
         ],
     );
     let table = dir.join("t.csv");
-    let out = run_ok(
-        dir,
-        &[
-            "compensate",
-            cal.to_str().unwrap(),
-            "--problem",
-            problem.to_str().unwrap(),
-            "--grid-spacing-deg",
-            "1.0",
-            "--c-header",
-            "--out",
-            table.to_str().unwrap(),
-        ],
-    );
+    let mut args = vec![
+        "compensate",
+        cal.to_str().unwrap(),
+        "--problem",
+        problem.to_str().unwrap(),
+        "--grid-spacing-deg",
+        spacing,
+        "--out",
+        table.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let out = run_ok(dir, &args);
+    (problem, cal, table, out)
+}
+
+/// [`calibrated_table`] at 1° nodes with the C header, from a 0.1″-noise log: a 3-D table.
+fn make_3d(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let (problem, cal, table, out) =
+        calibrated_table(dir, "cal-log.csv", "0.1", "1.0", &["--c-header"]);
     assert!(out.contains("3-D table"), "{out}");
     (problem, cal, table)
 }
@@ -334,37 +347,7 @@ fn small_3d(dir: &Path) -> (CompensationTable, PathBuf) {
 
 /// A small 3-D table through the binary: 5° nodes.
 fn make_small(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
-    let problem = instrument_problem(dir, "inst.toml");
-    let log = dir.join("log.csv");
-    simulate(dir, &problem, &log, "0.5", None);
-    let cal = dir.join("cal.json");
-    run_ok(
-        dir,
-        &[
-            "calibrate",
-            log.to_str().unwrap(),
-            "--terms",
-            "paper,mount",
-            "--problem",
-            problem.to_str().unwrap(),
-            "--out",
-            cal.to_str().unwrap(),
-        ],
-    );
-    let table = dir.join("t.csv");
-    run_ok(
-        dir,
-        &[
-            "compensate",
-            cal.to_str().unwrap(),
-            "--problem",
-            problem.to_str().unwrap(),
-            "--grid-spacing-deg",
-            "5",
-            "--out",
-            table.to_str().unwrap(),
-        ],
-    );
+    let (problem, cal, table, _) = calibrated_table(dir, "log.csv", "0.5", "5", &[]);
     (problem, cal, table)
 }
 
