@@ -3,7 +3,7 @@
 //! non-regular file, multi-file sets all or none with one run id, and no
 //! temporaries left by errors, signals or a killed run.
 
-mod common;
+use crate::common;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

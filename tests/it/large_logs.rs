@@ -1,7 +1,7 @@
 //! Logs of many rows: the compact row storage and the fixed-chunk sums behind
 //! the memory bound of `dockcal calibrate` (README, Speed).
 
-mod common;
+use crate::common;
 
 use common::{dockcal, root, stderr};
 use dockcal::calibrate::{calibrate, calibrate_rows, CalibrationSettings, Loss};

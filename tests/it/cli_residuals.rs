@@ -1,7 +1,7 @@
 //! `dockcal calibrate --residuals/--plot/--noise-arcsec/--problem` and `run`'s
 //! robust default, through the real binary.
 
-mod common;
+use crate::common;
 
 use common::{assert_fails, dockcal, root, stderr, stdout, write_problem};
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! pass over each reader, and the issue-13 parsing cases, each checked for the
 //! file:line it names.
 
-mod common;
+use crate::common;
 use common::*;
 use dockcal::calibrate::CalibrationReport;
 use dockcal::io::log::{read_log_blocks, read_log_reader, LogOptions};

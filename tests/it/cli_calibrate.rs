@@ -1,6 +1,6 @@
 //! End-to-end tests of `dockcal simulate` and `dockcal calibrate` on the real binary.
 
-mod common;
+use crate::common;
 use common::*;
 use std::path::{Path, PathBuf};
 

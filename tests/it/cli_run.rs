@@ -1,7 +1,7 @@
 //! End-to-end tests of `dockcal run` on the real binary: defaults that work in any folder,
 //! the output folder as one set, the files it lists.
 
-mod common;
+use crate::common;
 use common::*;
 use dockcal::report::RunRecord;
 use std::path::Path;

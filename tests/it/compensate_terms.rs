@@ -9,7 +9,7 @@
 //! command rule is rewritten here from the sidecar's stated rule (bilinear in
 //! (ψ, θ), φ table linear in φ).
 
-mod common;
+use crate::common;
 use common::{bracket, dockcal, stderr, write_problem};
 use dockcal::compensate::TableSidecar;
 use dockcal::terms::{Reference, Term, TermValues};

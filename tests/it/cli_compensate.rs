@@ -1,6 +1,6 @@
 //! End-to-end tests of `dockcal compensate`, `verify`, `check-table` and `run` on the real binary.
 
-mod common;
+use crate::common;
 use common::*;
 use std::path::Path;
 

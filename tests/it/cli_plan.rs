@@ -1,6 +1,6 @@
 //! `dockcal plan` and `simulate --poses-file`, end to end with the real binary.
 
-mod common;
+use crate::common;
 
 use common::{assert_fails, dockcal, root, stderr, stdout, write_problem};
 use dockcal::io::poses::read_plan_json;

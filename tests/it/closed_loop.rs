@@ -5,7 +5,7 @@
 
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 use common::*;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::model::{rad_to_arcsec, ModelKind, RigParams};

@@ -1,6 +1,6 @@
 //! End-to-end tests of `dockcal errors` on the real binary.
 
-mod common;
+use crate::common;
 use common::*;
 
 #[test]

@@ -7,7 +7,7 @@
 //! chain with the truth's terms (the instrument's mounting M in, no target mounting),
 //! and the closed loop goes through the real binary (`simulate --table`).
 
-mod common;
+use crate::common;
 use common::{bracket, dockcal, instrument_problem, run_ok, stderr, write_problem};
 use dockcal::compensate::{CompensationTable, TableKind, TableSidecar};
 use dockcal::model::JointAngles;

@@ -4,7 +4,7 @@
 //! rendered DOM. CI installs Chromium and sets `DOCKCAL_REQUIRE_CHROMIUM=1`, so that there
 //! the render cannot be skipped.
 
-mod common;
+use crate::common;
 use common::*;
 use std::path::Path;
 

@@ -11,7 +11,7 @@
 //!
 //! Slow (about 20 s): `cargo test --release --test compensate_coverage -- --ignored`.
 
-mod common;
+use crate::common;
 use common::{instrument_problem, run_ok};
 use dockcal::terms::{Term, TermValues};
 use std::path::Path;

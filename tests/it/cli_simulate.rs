@@ -1,7 +1,7 @@
 //! `dockcal simulate` end to end: the shipped sample is what its recipe makes, and the truth
 //! JSON reads back as the library's `TruthRecord`.
 
-mod common;
+use crate::common;
 use common::{dockcal, root, stderr};
 use dockcal::simulate::TruthRecord;
 

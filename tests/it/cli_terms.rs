@@ -4,7 +4,7 @@
 //! scale errors and, under `reference = "instrument"`, the instrument's mounting
 //! (with a 3-D table: tests/compensate_3d.rs).
 
-mod common;
+use crate::common;
 use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
 use dockcal::calibrate::CalibrationReport;
 use serde_json::Value;

@@ -1,6 +1,6 @@
 //! End-to-end tests of `dockcal dynamics` and `dockcal simulate --dynamics`.
 
-mod common;
+use crate::common;
 use common::*;
 
 #[test]
