@@ -5,7 +5,7 @@
 //! instrument's stated noise.
 //!
 //! The full runs are `#[ignore]`d (README, "Calibration Monte Carlo"):
-//! `cargo test --release --test calibrate_honesty -- --ignored --nocapture`.
+//! `cargo test --release --test it -- --ignored --nocapture calibrate_honesty::`.
 //! The quick versions run with every `cargo test` on fewer logs and wider bands.
 
 use dockcal::calibrate::{

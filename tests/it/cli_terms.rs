@@ -2,7 +2,7 @@
 //! term, `calibrate --terms`, the default fit's warning, `--fix` in ppm, the
 //! closed form's refusal, `[rig] reference`, and `compensate` taking the joints'
 //! scale errors and, under `reference = "instrument"`, the instrument's mounting
-//! (with a 3-D table: tests/compensate_3d.rs).
+//! (with a 3-D table: tests/it/compensate_3d.rs).
 
 use crate::common;
 use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
@@ -249,7 +249,7 @@ fn compensate_takes_the_rig_error_terms_of_either_reference() {
         )
     };
     // A scale error: a rig error under either reference, and the table compensates it
-    // (tests/compensate_terms.rs checks the cut on the true rig).
+    // (tests/it/compensate_terms.rs checks the cut on the true rig).
     let log = simulate(tmp.path(), "k", "scale_theta=200");
     let cal = tmp.path().join("k.json");
     let o = calibrate(

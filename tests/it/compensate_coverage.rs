@@ -9,7 +9,7 @@
 //! drawing the paper's five alone (the mount held) overstates it several times over,
 //! since bias_psi and mount_y are correlated at −0.99 on this design.
 //!
-//! Slow (about 20 s): `cargo test --release --test compensate_coverage -- --ignored`.
+//! Slow (about 20 s): `cargo test --release --test it -- --ignored compensate_coverage::`.
 
 use crate::common;
 use common::{instrument_problem, run_ok};

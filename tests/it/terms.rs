@@ -356,7 +356,7 @@ fn monte_carlo_with_every_term_fast() {
 }
 
 /// The full Monte Carlo (README, "Tests"):
-/// `cargo test --release --test terms -- --ignored --nocapture monte_carlo_with_every_term_500`.
+/// `cargo test --release --test it -- --ignored --nocapture terms::monte_carlo_with_every_term_500`.
 #[test]
 #[ignore]
 fn monte_carlo_with_every_term_500() {
