@@ -10,6 +10,7 @@ mod common;
 
 mod calibrate_fit;
 mod calibrate_honesty;
+mod calibrate_robust;
 mod cli_calibrate;
 mod cli_compensate;
 mod cli_dynamics;
