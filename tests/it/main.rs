@@ -35,4 +35,5 @@ mod layers;
 mod model_reference;
 mod plan;
 mod readers;
+mod report_figures;
 mod terms;
