@@ -127,12 +127,12 @@ impl Model {
             let jac = self.jacobian(rows, &x);
             let k = x.len();
             let (mut a, mut g) = (DMatrix::zeros(k, k), DVector::zeros(k));
-            for i in 0..rows.len() {
-                for ax in 0..3 {
-                    let w = weight(ax, r[ax][i]);
+            for (ax, r_ax) in r.iter().enumerate() {
+                for (i, &ri) in r_ax.iter().enumerate() {
+                    let w = weight(ax, ri);
                     let row = jac.row(3 * i + ax);
                     a += w * row.transpose() * row;
-                    g += w * r[ax][i] * row.transpose();
+                    g += w * ri * row.transpose();
                 }
             }
             let step = a.cholesky().expect("a determined fit").solve(&g);
@@ -229,7 +229,10 @@ fn check(terms: &[Term], choice: TermChoice, mount: bool, loss: Loss) {
         gap[1] = gap[1].max((unit(rounds[2][k]) - want).abs());
     }
     // The test discriminates: one round and three rounds are both far outside the tolerance.
-    assert!(gap[0] > 1e-4 && gap[1] > 1e-5, "{loss}: rounds too close: {gap:?}");
+    assert!(
+        gap[0] > 1e-4 && gap[1] > 1e-5,
+        "{loss}: rounds too close: {gap:?}"
+    );
 }
 
 #[test]
