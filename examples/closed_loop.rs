@@ -8,9 +8,9 @@
 //! The command-line version (README, "The loop closed"):
 //! `dockcal simulate` → `calibrate` → `compensate` → `simulate --table` → `verify --log`.
 use dockcal::calibrate::{calibrate, CalibrationSettings};
-use dockcal::compensate::{compensate, verify::check_measured};
+use dockcal::compensate::{compensate, verify::check_measured, ErrorModel};
 use dockcal::io::Problem;
-use dockcal::model::arcsec_to_rad;
+use dockcal::model::{arcsec_to_rad, ModelKind};
 use dockcal::simulate::{simulate, simulate_with, PoseSet, SimulationSpec};
 
 fn main() {
@@ -41,8 +41,9 @@ fn main() {
     })
     .expect("simulation");
     // 4. Verify against the measurement.
-    let before = check_measured(&comp.table, &cal.params, &without.rows);
-    let after = check_measured(&comp.table, &cal.params, &with.rows);
+    let rig = ErrorModel::new(cal.params, ModelKind::Exact);
+    let before = check_measured(&comp.table, &rig, &without.rows);
+    let after = check_measured(&comp.table, &rig, &with.rows);
     for (k, axis) in ["yaw", "roll", "pitch"].iter().enumerate() {
         println!(
             "{axis:<5}: measured worst without the table {:>8.4}\", with it {:>7.4}\" ({:.0}x cut; predicted with it {:.5}\")",

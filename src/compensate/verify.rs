@@ -2,7 +2,7 @@
 //! a grid denser than the nodes, with a confidence bound over the
 //! calibration's uncertainty, and against measured logs.
 
-use super::{mounted_attitude_error, refine, refine_1d, CompensationTable};
+use super::{attitude_error, refine, refine_1d, CompensationTable, ErrorModel};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
@@ -30,6 +30,22 @@ pub struct VerifySettings {
     /// The instrument's mounting [mount_x, mount_y] (rad) when it is a rig error, as in
     /// [`super::CompensationSettings::mount`]; drawn like the scale terms.
     pub mount: [f64; 2],
+}
+
+impl VerifySettings {
+    /// The rig a verification checks: the paper's five `params` under the exact model,
+    /// with these settings' joint scale errors and mount.
+    ///
+    /// ```
+    /// use dockcal::compensate::VerifySettings;
+    /// let s = VerifySettings { mount: [1e-4, 0.0], ..Default::default() };
+    /// assert_eq!(s.error_model(&dockcal::RigParams::ideal()).mount, [1e-4, 0.0]);
+    /// ```
+    pub fn error_model(&self, params: &RigParams) -> ErrorModel {
+        ErrorModel::new(*params, ModelKind::Exact)
+            .with_joint_scale(self.joint_scale)
+            .with_mount(self.mount)
+    }
 }
 
 impl Default for VerifySettings {
@@ -224,21 +240,16 @@ impl Verification {
     }
 }
 
-/// The rig-error terms beyond the paper's five a verification applies: the joints'
-/// scale errors and the instrument's mounting.
-type Extra<'a> = (&'a [f64; 3], &'a [f64; 2]);
-
+/// The errors of `rig` at the desired points `pts`, commanded through `table` (or at them).
 fn errors_over(
     table: Option<&CompensationTable>,
-    params: &RigParams,
-    (k, mount): Extra<'_>,
-    model: ModelKind,
+    rig: &ErrorModel,
     pts: &[JointAngles],
 ) -> Vec<[f64; 3]> {
     pts.par_iter()
         .map(|d| {
             let c = table.map_or(*d, |t| t.command(d));
-            mounted_attitude_error(model, params, k, mount, &c, d)
+            attitude_error(rig, &c, d)
         })
         .collect()
 }
@@ -322,10 +333,9 @@ pub fn verify_terms(
         .iter()
         .flat_map(|&f| grid.nodes().map(move |(p, t)| JointAngles::new(p, t, f)))
         .collect();
-    let model = ModelKind::Exact;
-    let k = (&s.joint_scale, &s.mount);
-    let before_errors = errors_over(None, params, k, model, &pts);
-    let after_errors = errors_over(Some(table), params, k, model, &pts);
+    let rig = s.error_model(params);
+    let before_errors = errors_over(None, &rig, &pts);
+    let after_errors = errors_over(Some(table), &rig, &pts);
     let (at, binding): (Vec<usize>, Vec<Binding>) =
         bindings(table, &pts, envelope, range).into_iter().unzip();
     let binding_floor_arcsec = std::array::from_fn(|a| {
@@ -396,13 +406,10 @@ fn bindings(
     binding
 }
 
-/// A rig of the confidence draws: the paper's five, the joints' scale errors and the mount.
-type Drawn = (RigParams, [f64; 3], [f64; 2]);
-
 /// `samples` rigs drawn from N(estimate, cov), seeded: with only the paper's five (or no
 /// extra term the rig has) exactly the draws of a 5 × 5 covariance, else jointly over the
 /// terms of `cov` the rig has.
-fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Drawn> {
+fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<ErrorModel> {
     let mounted = s.mount != [0.0; 2];
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
     if !cov.draws_extra(mounted) {
@@ -419,8 +426,7 @@ fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Dr
                 let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
                 let d = l * z;
                 let p = params.to_array();
-                let q = RigParams::from_array(std::array::from_fn(|i| p[i] + d[i]));
-                (q, s.joint_scale, s.mount)
+                s.error_model(&RigParams::from_array(std::array::from_fn(|i| p[i] + d[i])))
             })
             .collect();
     }
@@ -429,7 +435,7 @@ fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Dr
     let eig = c.symmetric_eigen();
     let l = &eig.eigenvectors
         * nalgebra::DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-    let base = super::chain_values(params, &s.joint_scale, &s.mount);
+    let base = s.error_model(params).term_values();
     (0..s.confidence_samples)
         .map(|_| {
             let z = nalgebra::DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng));
@@ -449,7 +455,9 @@ fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<Dr
             use crate::terms::Term;
             let k = [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t));
             let m = [v.get(Term::MountX), v.get(Term::MountY)];
-            (v.rig_params(), k, if mounted { m } else { [0.0; 2] })
+            ErrorModel::new(v.rig_params(), ModelKind::Exact)
+                .with_joint_scale(k)
+                .with_mount(if mounted { m } else { [0.0; 2] })
         })
         .collect()
 }
@@ -469,11 +477,10 @@ fn confidence95(
     };
     let worsts: Vec<([f64; 3], [f64; 3])> = samples
         .par_iter()
-        .map(|(q, k, m)| {
-            let extra = (k, m);
+        .map(|q| {
             (
-                worst(errors_over(None, q, extra, ModelKind::Exact, pts)),
-                worst(errors_over(Some(table), q, extra, ModelKind::Exact, pts)),
+                worst(errors_over(None, q, pts)),
+                worst(errors_over(Some(table), q, pts)),
             )
         })
         .collect();
@@ -515,71 +522,36 @@ pub struct MeasuredCheck {
     pub table_seems_not_applied: bool,
 }
 
-/// Compares a measured log (commanded columns = desired setpoints, table applied) with predictions.
+/// Compares a measured log (commanded columns = desired setpoints, table applied) with
+/// the predictions of the calibrated rig `rig` (its joint scale errors and mount applied).
 ///
 /// ```
-/// use dockcal::compensate::{verify::check_measured, CompensationTable};
-/// use dockcal::rig::Measurement;
-/// use dockcal::model::{JointAngles, ModelKind, RigParams};
-/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
-/// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
-/// let m = Measurement { line: 0, cmd: d, att: ModelKind::Exact.attitude(&RigParams::ideal(), &d), sigma: None };
-/// assert_eq!(check_measured(&t, &RigParams::ideal(), &[m]).measured_after.max_worst(), 0.0);
-/// ```
-pub fn check_measured(
-    table: &CompensationTable,
-    params: &RigParams,
-    rows: &[Measurement],
-) -> MeasuredCheck {
-    check_measured_scaled(table, params, &[0.0; 3], rows)
-}
-
-/// [`check_measured`] for a rig whose joints also have the scale errors
-/// `joint_scale` (plain ratios): the predictions apply them.
-///
-/// ```
-/// use dockcal::compensate::{verify::check_measured_scaled, CompensationTable};
-/// use dockcal::rig::Measurement;
-/// use dockcal::model::{JointAngles, ModelKind, RigParams};
-/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
-/// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
-/// // Measured on a rig with a 100 ppm ψ scale error: the scaled prediction matches it.
-/// let att = ModelKind::Exact.attitude(&RigParams::ideal(), &JointAngles::new(d.psi * (1.0 + 1e-4), d.theta, d.phi));
-/// let m = Measurement { line: 0, cmd: d, att, sigma: None };
-/// let c = check_measured_scaled(&t, &RigParams::ideal(), &[1e-4, 0.0, 0.0], &[m]);
-/// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
-/// assert!(c.measured_after.max_worst() > 1.0);
-/// ```
-pub fn check_measured_scaled(
-    table: &CompensationTable,
-    params: &RigParams,
-    joint_scale: &[f64; 3],
-    rows: &[Measurement],
-) -> MeasuredCheck {
-    check_measured_mounted(table, params, joint_scale, &[0.0; 2], rows)
-}
-
-/// [`check_measured_scaled`] for a rig also seen through the instrument's mounting
-/// `mount` (rad; a rig error under `reference = "instrument"`): the predictions apply it.
-///
-/// ```
-/// use dockcal::compensate::{verify::check_measured_mounted, CompensationTable};
+/// use dockcal::compensate::{verify::check_measured, CompensationTable, ErrorModel};
 /// use dockcal::rig::Measurement;
 /// use dockcal::model::{JointAngles, ModelKind, RigParams};
 /// use dockcal::terms::{measured_attitude, Term, TermValues};
 /// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.2], vec![0.0, 0.2]).unwrap());
+/// let ideal = ErrorModel::new(RigParams::ideal(), ModelKind::Exact);
+/// let d = JointAngles::from_deg(5.0, 5.0, 0.0);
+/// let m = Measurement { line: 0, cmd: d, att: ModelKind::Exact.attitude(&RigParams::ideal(), &d), sigma: None };
+/// assert_eq!(check_measured(&t, &ideal, &[m]).measured_after.max_worst(), 0.0);
+/// // Measured on a rig with a 100 ppm ψ scale error: the scaled prediction matches it.
+/// let att = ModelKind::Exact.attitude(&RigParams::ideal(), &JointAngles::new(d.psi * (1.0 + 1e-4), d.theta, d.phi));
+/// let m = Measurement { line: 0, cmd: d, att, sigma: None };
+/// let c = check_measured(&t, &ideal.with_joint_scale([1e-4, 0.0, 0.0]), &[m]);
+/// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
+/// assert!(c.measured_after.max_worst() > 1.0);
+/// // Seen through the instrument's mounting (a rig error under `reference = "instrument"`).
 /// let d = JointAngles::from_deg(5.0, 5.0, 3.0);
 /// let mut v = TermValues::default();
 /// v.set(Term::MountX, 1e-4);
 /// let m = Measurement { line: 0, cmd: d, att: measured_attitude(&v, &d), sigma: None };
-/// let c = check_measured_mounted(&t, &RigParams::ideal(), &[0.0; 3], &[1e-4, 0.0], &[m]);
+/// let c = check_measured(&t, &ideal.with_mount([1e-4, 0.0]), &[m]);
 /// assert!(c.rms_vs_predicted_after_arcsec.iter().all(|x| *x < 1e-9));
 /// ```
-pub fn check_measured_mounted(
+pub fn check_measured(
     table: &CompensationTable,
-    params: &RigParams,
-    joint_scale: &[f64; 3],
-    mount: &[f64; 2],
+    rig: &ErrorModel,
     rows: &[Measurement],
 ) -> MeasuredCheck {
     let model = ModelKind::Exact;
@@ -588,8 +560,8 @@ pub fn check_measured_mounted(
         .iter()
         .map(|m| m.att.minus(&model.attitude(&RigParams::ideal(), &m.cmd)))
         .collect();
-    let before = errors_over(None, params, (joint_scale, mount), model, &pts);
-    let after = errors_over(Some(table), params, (joint_scale, mount), model, &pts);
+    let before = errors_over(None, rig, &pts);
+    let after = errors_over(Some(table), rig, &pts);
     let rms = |p: &[[f64; 3]]| -> [f64; 3] {
         let n = p.len().max(1) as f64;
         std::array::from_fn(|a| {

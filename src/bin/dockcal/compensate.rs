@@ -2,11 +2,11 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::verify::{check_measured_mounted, verify_terms, TermCovariance};
+use dockcal::compensate::verify::{check_measured, verify_terms, TermCovariance};
 use dockcal::compensate::{
-    baseline, compensate_observed, mounted_predicted_node_errors, CalibrationSummary, Compensation,
-    CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar, Verification,
-    VerifiedBounds, VerifyReport,
+    baseline, compensate_observed, predicted_node_errors, CalibrationSummary, Compensation,
+    CompensationSettings, ErrorModel, Objective, SidecarTerms, SolveRecord, TableSidecar,
+    Verification, VerifiedBounds, VerifyReport,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
@@ -428,12 +428,9 @@ pub fn make_table(
         &rig.joint_range,
     );
     sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
-    let predicted = mounted_predicted_node_errors(
+    let predicted = predicted_node_errors(
         &result.table,
-        &cal.params,
-        &s.joint_scale,
-        &s.mount,
-        cal.model,
+        &ErrorModel::from_settings(&cal.params, cal.model, &s),
         rig.envelope.phi.lo,
     );
     let command = command_line();
@@ -512,7 +509,7 @@ fn measured_check(
     vs: &dockcal::compensate::VerifySettings,
 ) -> Result<dockcal::compensate::verify::MeasuredCheck> {
     let rows = read_log(log, LogOptions::default())?;
-    let m = check_measured_mounted(table, &cal.params, &vs.joint_scale, &vs.mount, &rows.rows);
+    let m = check_measured(table, &vs.error_model(&cal.params), &rows.rows);
     println!("measured log {} ({} rows):", log.display(), m.n_rows);
     println!(
         "{}",
