@@ -181,7 +181,7 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     );
     assert!(vout.join("verify_heatmaps.svg").exists());
     // The file reads back as the library's type, with the measured check in it.
-    let report: dockcal::compensate::VerifyReport =
+    let report: dockcal::io::sidecar::VerifyReport =
         serde_json::from_str(&std::fs::read_to_string(vout.join("verify.json")).unwrap()).unwrap();
     let m = report.measured.unwrap();
     assert_eq!(m.measured_after.worst_arcsec[0], measured);

@@ -93,7 +93,7 @@ fn run_works_in_an_empty_folder_on_the_built_in_problem_and_sample() {
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains(id.as_str()));
     // verify.json is a verify report, with the bounds the sidecar carries.
-    let v: dockcal::compensate::VerifyReport =
+    let v: dockcal::io::sidecar::VerifyReport =
         serde_json::from_str(&std::fs::read_to_string(out.join("verify.json")).unwrap()).unwrap();
     assert_eq!(
         serde_json::to_value(&v.model).unwrap(),

@@ -100,7 +100,7 @@ fn a_log_measured_with_the_table_has_its_worst_case_cut_tenfold() {
         text.contains("measured, with table") && text.contains("predicted vs measured"),
         "{text}"
     );
-    let v: dockcal::compensate::VerifyReport =
+    let v: dockcal::io::sidecar::VerifyReport =
         serde_json::from_str(&std::fs::read_to_string(d.join("v/verify.json")).unwrap()).unwrap();
     let m = v.measured.expect("the measured check");
     assert!(!m.table_seems_not_applied);

@@ -782,7 +782,8 @@ fn old_sidecars_read_and_write_back_unchanged() {
 /// a table that breaks its limits is refused naming the key.
 #[test]
 fn new_sidecars_round_trip_and_police_their_table() {
-    use dockcal::compensate::{baseline, CalibrationSummary, TableSidecar};
+    use dockcal::compensate::baseline;
+    use dockcal::io::sidecar::{CalibrationSummary, TableSidecar};
     use dockcal::rig::{CalibrationStatus, ParamEstimate, Parameters};
     let mut pr = problem();
     pr.rig.joint_range = pr.rig.envelope;

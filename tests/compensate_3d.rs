@@ -9,7 +9,8 @@
 
 mod common;
 use common::{bracket, dockcal, instrument_problem, run_ok, stderr, write_problem};
-use dockcal::compensate::{CompensationTable, TableKind, TableSidecar};
+use dockcal::compensate::CompensationTable;
+use dockcal::io::sidecar::{TableKind, TableSidecar};
 use dockcal::model::JointAngles;
 use dockcal::terms::{measured_attitude, Term, TermValues};
 use proptest::prelude::*;
@@ -570,7 +571,7 @@ fn run_writes_the_3d_table_and_verify_and_report_read_it() {
         ],
     );
     let text = std::fs::read_to_string(vdir.join("verify.json")).unwrap();
-    let rep: dockcal::compensate::VerifyReport = serde_json::from_str(&text).unwrap();
+    let rep: dockcal::io::sidecar::VerifyReport = serde_json::from_str(&text).unwrap();
     assert_eq!(serde_json::to_string_pretty(&rep).unwrap(), text);
     let m = rep.measured.expect("the measured check");
     assert!(!m.table_seems_not_applied);

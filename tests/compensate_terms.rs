@@ -11,7 +11,7 @@
 
 mod common;
 use common::{bracket, dockcal, stderr, write_problem};
-use dockcal::compensate::TableSidecar;
+use dockcal::io::sidecar::TableSidecar;
 use dockcal::terms::{Reference, Term, TermValues};
 use std::path::Path;
 

@@ -41,7 +41,6 @@ mod error_model;
 mod lp;
 mod scp;
 mod settings;
-pub mod sidecar;
 mod solve;
 pub mod table;
 pub mod verify;
@@ -60,10 +59,6 @@ pub use error_model::{
 };
 pub use lp::{SolveStage, SolveStatus};
 pub use scp::NO_WORSE_ARCSEC;
-pub use sidecar::{
-    CalibrationSummary, SidecarPhiTable, SidecarTerms, TableKind, TableSidecar, VerifiedBounds,
-    VerifyReport,
-};
 pub use solve::{compensate, compensate_observed, Compensation, SolveRecord};
 pub use table::{CompensationTable, PhiTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};

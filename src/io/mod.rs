@@ -12,6 +12,7 @@ pub mod poses;
 pub mod problem;
 pub mod records;
 pub mod residuals;
+pub mod sidecar;
 pub mod table;
 
 use std::fmt;
@@ -20,6 +21,10 @@ use std::path::{Path, PathBuf};
 pub(crate) use crate::text::line_col;
 pub use problem::Problem;
 use records::{Header, HeaderSearch, Splitter};
+pub use sidecar::{
+    CalibrationSummary, SidecarPhiTable, SidecarTerms, TableKind, TableSidecar, VerifiedBounds,
+    VerifyReport,
+};
 
 /// What went wrong reading or writing a file.
 #[derive(Debug, thiserror::Error)]

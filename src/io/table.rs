@@ -6,13 +6,13 @@
 //! errors that name the file, the line and the key.
 
 use super::output::{OutputError, OutputSet};
+use super::sidecar::INTERPOLATION_3D;
+use super::sidecar::{SidecarPhiTable, TableSidecar, PHI_INTERPOLATION};
 use super::{
     format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
 };
-use crate::compensate::sidecar::INTERPOLATION_3D;
-use crate::compensate::sidecar::{SidecarPhiTable, PHI_INTERPOLATION};
 use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS};
-use crate::compensate::{CompensationTable, PhiTable, TableSidecar};
+use crate::compensate::{CompensationTable, PhiTable};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
 use std::path::{Path, PathBuf};
@@ -692,6 +692,7 @@ pub fn sidecar_json(sidecar: &TableSidecar) -> String {
 ///
 /// ```
 /// use dockcal::compensate::*;
+/// use dockcal::io::sidecar::{CalibrationSummary, TableSidecar};
 /// use dockcal::rig::{CalibrationStatus, ParamEstimate, Parameters};
 /// use dockcal::model::{ModelKind, RigParams};
 /// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();

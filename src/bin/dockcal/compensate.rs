@@ -4,13 +4,15 @@ use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::verify::{check_measured, verify_terms, TermCovariance};
 use dockcal::compensate::{
-    baseline, compensate_observed, predicted_node_errors, CalibrationSummary, Compensation,
-    CompensationSettings, ErrorModel, Objective, SidecarTerms, SolveRecord, TableSidecar,
-    Verification, VerifiedBounds, VerifyReport,
+    baseline, compensate_observed, predicted_node_errors, Compensation, CompensationSettings,
+    ErrorModel, Objective, SolveRecord, Verification,
 };
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::output::OutputSet;
+use dockcal::io::sidecar::{
+    CalibrationSummary, SidecarTerms, TableSidecar, VerifiedBounds, VerifyReport,
+};
 use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{IoError, Problem};
 use dockcal::model::{rad_to_arcsec, Axis};

@@ -7,8 +7,8 @@ use crate::compensate::{
 };
 use anyhow::Result;
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::{VerifiedBounds, VerifyReport};
 use dockcal::io::output::OutputSet;
+use dockcal::io::sidecar::{VerifiedBounds, VerifyReport};
 use dockcal::io::{builtin, Problem};
 use dockcal::model::Axis;
 use dockcal::report::{RunInput, RunRecord};

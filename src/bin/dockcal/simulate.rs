@@ -128,18 +128,18 @@ pub struct Applied {
 fn applied_table(path: &std::path::Path) -> Result<Applied> {
     let (table, sidecar) = check_table(path)?;
     let rule = if table.is_3d() {
-        dockcal::compensate::sidecar::INTERPOLATION_3D
+        dockcal::io::sidecar::INTERPOLATION_3D
     } else {
-        dockcal::compensate::sidecar::INTERPOLATION
+        dockcal::io::sidecar::INTERPOLATION
     };
     let note = match &sidecar {
-        Some(s) if s.interpolation != rule || s.sign_convention != dockcal::compensate::sidecar::SIGN_CONVENTION => {
+        Some(s) if s.interpolation != rule || s.sign_convention != dockcal::io::sidecar::SIGN_CONVENTION => {
             return Err(crate::usage(format!(
                 "{}: its sidecar says `interpolation`: \"{}\", `sign_convention`: \"{}\"; dockcal applies only \"{rule}\" and \"{}\"",
                 path.display(),
                 s.interpolation,
                 s.sign_convention,
-                dockcal::compensate::sidecar::SIGN_CONVENTION
+                dockcal::io::sidecar::SIGN_CONVENTION
             )))
         }
         Some(s) => format!(

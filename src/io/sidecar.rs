@@ -5,13 +5,13 @@
 //! Every part is a typed struct. Where the sidecars written so far held
 //! objects built as JSON values, the fields are in alphabetical order, so
 //! that the keys come out as they did. The files are read and written by
-//! `crate::io::table`.
+//! [`super::table`]; the types come from the stage ([`crate::compensate`]).
 
-use super::table::{
+use crate::compensate::table::{
     decimal_deg, CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS,
 };
-use super::verify::{AxisStats, Binding, Verification};
-use super::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
+use crate::compensate::verify::{AxisStats, Binding, MeasuredCheck, Verification, Worse};
+use crate::compensate::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
 use crate::model::{Joint, ModelKind};
 use crate::rig::{CalibrationStatus, Interval, JointBox, Parameters};
 use crate::terms::{Reference, Term, TermFamily};
@@ -127,7 +127,7 @@ impl SidecarTerms {
     /// the paper's five under `reference`.
     ///
     /// ```
-    /// use dockcal::compensate::SidecarTerms;
+    /// use dockcal::io::sidecar::SidecarTerms;
     /// use dockcal::rig::{ParamEstimate, Parameters, TermEstimate};
     /// use dockcal::terms::{Reference, Term};
     /// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 1.0, std_arcsec: None, fixed: false });
@@ -251,7 +251,7 @@ pub struct VerifiedBounds {
     pub confidence95_before_arcsec: Option<[f64; 3]>,
     /// Per axis, where the table makes the error worse than none (beyond 0.01″).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub worse: Option<[super::verify::Worse; 3]>,
+    pub worse: Option<[Worse; 3]>,
     /// Per axis, the worst |error| with the table where the joint range binds (arcsec).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub binding_floor_arcsec: Option<[f64; 3]>,
@@ -267,7 +267,8 @@ pub struct VerifiedBounds {
 /// calibrated model predicts, and, with a measured log, the measured check.
 ///
 /// ```
-/// use dockcal::compensate::{newton_baseline, verify, VerifySettings, VerifyReport, VerifiedBounds};
+/// use dockcal::compensate::{newton_baseline, verify, VerifySettings};
+/// use dockcal::io::sidecar::{VerifiedBounds, VerifyReport};
 /// use dockcal::model::{ModelKind, RigParams};
 /// let pr = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap();
 /// let rig = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
@@ -288,7 +289,7 @@ pub struct VerifyReport {
     pub model: VerifiedBounds,
     /// The measured check, with `--log`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub measured: Option<super::verify::MeasuredCheck>,
+    pub measured: Option<MeasuredCheck>,
 }
 
 impl From<&Verification> for VerifiedBounds {
