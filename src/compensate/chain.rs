@@ -59,3 +59,44 @@ impl Chain {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compensate::attitude_error;
+    use crate::model::{ModelKind, RigParams};
+
+    /// The chain's attitude is the error model's (through the prepared chain with a
+    /// mount), and its Jacobian matches central finite differences of that attitude.
+    #[test]
+    fn the_mounted_chain_and_its_jacobian_match_the_error_model() {
+        let params = RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0);
+        let rig = ErrorModel::new(params, ModelKind::Exact)
+            .with_joint_scale([3e-3, -4e-3, 5e-3])
+            .with_mount([2e-4, -1e-4]);
+        let chain = Chain::new(&rig);
+        let ideal = JointAngles::default();
+        let c = JointAngles::new(0.07, 0.12, 0.15);
+        let ideal_att = ModelKind::Exact.attitude(&RigParams::ideal(), &ideal);
+        let err = |c: &JointAngles| chain.attitude(c).minus(&ideal_att);
+        let want = attitude_error(&rig, &c, &ideal);
+        assert!((0..3).all(|a| (err(&c)[a] - want[a]).abs() < 1e-15));
+        let (_, jac) = chain.attitude_jacobian(&c);
+        let h = 1e-6;
+        for j in 0..3 {
+            let (mut p, mut m) = ([c.psi, c.theta, c.phi], [c.psi, c.theta, c.phi]);
+            p[j] += h;
+            m[j] -= h;
+            let ep = err(&JointAngles::new(p[0], p[1], p[2]));
+            let em = err(&JointAngles::new(m[0], m[1], m[2]));
+            for a in 0..3 {
+                let fd = (ep[a] - em[a]) / (2.0 * h);
+                assert!(
+                    (jac[(a, j)] - fd).abs() < 1e-7,
+                    "d{a}/d{j}: {} vs {fd}",
+                    jac[(a, j)]
+                );
+            }
+        }
+    }
+}

@@ -18,7 +18,7 @@ pub enum CompensateError {
         /// What it may be.
         allowed: Allowed,
     },
-    /// A program or verification beyond [`limits`], refused before any work.
+    /// A program or verification beyond [`super::limits`], refused before any work.
     #[error("{what}: {count} is above the limit of {limit}; {hint}")]
     TooLarge {
         /// What was counted.
@@ -38,13 +38,13 @@ pub enum CompensateError {
         /// δ₁, δ₂, Δψ, Δθ, Δφ (arcsec).
         arcsec: [f64; 5],
     },
-    /// The joints' scale errors are not finite or beyond [`MAX_JOINT_SCALE`].
+    /// The joints' scale errors are not finite or beyond [`super::MAX_JOINT_SCALE`].
     #[error("compensation settings: the joints' scale errors {ppm:?} (ppm) are not finite or beyond 10000 ppm")]
     UnusableScale {
         /// k_ψ, k_θ, k_φ (ppm).
         ppm: [f64; 3],
     },
-    /// The instrument's mounting terms are not finite or beyond [`MAX_MOUNT`].
+    /// The instrument's mounting terms are not finite or beyond [`super::MAX_MOUNT`].
     #[error("compensation settings: the instrument's mounting {arcsec:?} (arcsec) is not finite or beyond 0.01 rad")]
     UnusableMount {
         /// mount_x, mount_y (arcsec).
