@@ -13,6 +13,7 @@ pub mod problem;
 pub mod records;
 pub mod residuals;
 pub mod table;
+pub mod tpoint;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
