@@ -756,11 +756,20 @@ mod tests {
         assert!((az.to_degrees() - 181.5).abs() < 1e-12 && (el.to_degrees() - 45.0).abs() < 1e-12);
     }
 
+    const OBS: &str = "01 00 00 +10 00 00 01 00 10 +10 00 05 02 00.0";
+    const HEAD: &str = "Cap\n:EQUAT\n+39 00 26 2024 7 14\n";
+
+    fn check_errors(cases: &[(String, &str)]) {
+        for (text, want) in cases {
+            let e = err(text);
+            assert!(e.starts_with(want), "{text:?}:\n got  {e}\n want {want}");
+        }
+    }
+
     #[test]
-    fn malformed_files_name_their_line_and_column() {
-        let obs = "01 00 00 +10 00 00 01 00 10 +10 00 05 02 00.0";
-        let head = "Cap\n:EQUAT\n+39 00 26 2024 7 14\n";
-        for (text, want) in [
+    fn truncated_and_unknown_mount_files_name_their_line() {
+        let (obs, head) = (OBS, HEAD);
+        check_errors(&[
             // Truncated observation, and a truncated last line.
             (
                 format!("{head}{obs}\n01 00 00 +10 00\n"),
@@ -783,6 +792,13 @@ mod tests {
                 format!("Cap\n+39 00 26 2024 7 14\n{obs}\n"),
                 "m.dat:2: no mount type",
             ),
+        ]);
+    }
+
+    #[test]
+    fn bad_positions_and_fields_name_their_line_and_column() {
+        let (obs, head) = (OBS, HEAD);
+        check_errors(&[
             // Positions out of range: catalogue Dec, RA hours, RA minutes, telescope Dec, LST.
             (
                 format!("{head}01 00 00 +95 00 00 01 00 10 +10 00 05 02 00.0\n"),
@@ -835,10 +851,7 @@ mod tests {
                 "m.dat:3: no observation after the site line",
             ),
             ("Cap\n:EQUAT\n".to_string(), "m.dat:2: no site line"),
-        ] {
-            let e = err(&text);
-            assert!(e.starts_with(want), "{text:?}:\n got  {e}\n want {want}");
-        }
+        ]);
     }
 
     #[test]
