@@ -10,12 +10,15 @@
 //! catalogue RA h m s   catalogue Dec ±d m s   telescope RA h m s   telescope Dec ±d m s   sidereal time h m.m
 //! ```
 //!
-//! On an `:ALTAZ` mount the telescope's pair is its azimuth and elevation (`d m s`
-//! each). A German equatorial mount's flipped side ("pier west", through the pole) is
+//! On an `:ALTAZ` mount the telescope's pair is read as its azimuth and elevation
+//! (`d m s` each): a layout no real file here confirms. A German equatorial mount's flipped side ("pier west", through the pole) is
 //! written with a telescope Dec beyond ±90° and its RA 12 h from the sky's: see
 //! [`Observation::observed`]. The conventions are those of `celestial-pointing`
 //! 0.1.1-alpha.2's parser, against which `tests/data/tpoint/peer-parse.json` checks
-//! this reader observation by observation; notes in `/work/brief/tpoint-notes.md`.
+//! this reader observation by observation (`tests/data/tpoint/SOURCE.md`).
+//!
+//! Stricter than that parser: a mount option is required, unknown options, extra
+//! fields and out-of-range values are refused rather than guessed at.
 //!
 //! Everything inside is in radians. A malformed file is refused with its line, the
 //! column of the field and what was expected.
@@ -214,6 +217,13 @@ pub struct Observation {
 
 impl Observation {
     /// The pier side of an equatorial observation (`None` on an altazimuth mount).
+    ///
+    /// ```
+    /// use dockcal::io::tpoint::{parse_tpoint, PierSide};
+    /// let text = ":EQUAT\n+39 00 26 2024 7 14\n01 00 00 +10 00 00 01 00 10 +10 00 05 02 00.0\n";
+    /// let f = parse_tpoint(std::path::Path::new("t.dat"), text).unwrap();
+    /// assert_eq!(f.observations[0].pier_side(), Some(PierSide::East));
+    /// ```
     pub fn pier_side(&self) -> Option<PierSide> {
         match self.telescope {
             MountPosition::Equatorial { dec, .. } if dec.abs() > PI / 2.0 => Some(PierSide::West),
@@ -247,6 +257,14 @@ impl Observation {
     }
 
     /// The catalogue hour angle, sidereal time − RA, wrapped to [−π, π) (rad).
+    ///
+    /// ```
+    /// use dockcal::io::tpoint::parse_tpoint;
+    /// let text = ":EQUAT\n+39 00 26 2024 7 14\n23 00 00 +10 00 00 23 00 10 +10 00 05 01 00.0\n";
+    /// let f = parse_tpoint(std::path::Path::new("t.dat"), text).unwrap();
+    /// // 1 h − 23 h = −22 h, wrapped to +2 h.
+    /// assert!((f.observations[0].catalogue_ha().to_degrees() - 30.0).abs() < 1e-12);
+    /// ```
     pub fn catalogue_ha(&self) -> f64 {
         wrap_pi(self.sidereal_time - self.catalogue_ra)
     }
