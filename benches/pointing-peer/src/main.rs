@@ -39,7 +39,10 @@ fn main() -> ExitCode {
         }
     }
     let doc = json!({ "peer": CRATE, "mode": mode, "files": out });
-    println!("{}", serde_json::to_string_pretty(&doc).expect("JSON of plain values"));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&doc).expect("JSON of plain values")
+    );
     ExitCode::SUCCESS
 }
 
@@ -151,8 +154,14 @@ fn fit_dump(name: &str, indat: &IndatFile) -> Result<Value, String> {
             .collect::<serde_json::Map<_, _>>()
             .into()
     };
-    let east = active.iter().filter(|o| o.pier_side == PierSide::East).count();
-    let west = active.iter().filter(|o| o.pier_side == PierSide::West).count();
+    let east = active
+        .iter()
+        .filter(|o| o.pier_side == PierSide::East)
+        .count();
+    let west = active
+        .iter()
+        .filter(|o| o.pier_side == PierSide::West)
+        .count();
     let max_dh = (0..active.len())
         .map(|i| raw[2 * i].abs())
         .fold(0.0, f64::max);
