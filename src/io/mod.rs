@@ -14,6 +14,7 @@ pub mod records;
 pub mod residuals;
 pub mod sidecar;
 pub mod table;
+pub mod tpoint;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
