@@ -9,7 +9,8 @@
 //! 1. the rig, at the bottom: [`model`] (the kinematics: exact chain, the
 //!    paper's closed form, Jacobians, rotations, units), [`rig`] (joint boxes,
 //!    constants, measurements, kinematic errors), [`grid`] (bilinear grids),
-//!    [`names`] (named enums) and [`text`] (line:col positions in text and JSON),
+//!    [`names`] (named enums), [`text`] (line:col positions in text and JSON)
+//!    and [`settings`] (what a setting may be, its check and its error),
 //!    with [`terms`] (the term library: instrument and target mounting, joint
 //!    scale, the measured chain) between `model` and `rig`;
 //! 2. the stages, each with its own settings type: [`calibrate`] (the fit of
@@ -32,6 +33,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod names;
+pub mod settings;
 pub mod text;
 
 pub mod grid;

@@ -15,7 +15,7 @@ pub struct UnknownName {
 }
 
 /// Defines an enum whose variants have names: `ALL`, `name()`, `Display`,
-/// `FromStr` (with optional aliases), `Serialize`/`Deserialize` by name and,
+/// `NAMES`, `FromStr` (with optional aliases), `Serialize`/`Deserialize` by name and,
 /// with the `cli` feature, `clap::ValueEnum`.
 ///
 /// ```
@@ -30,6 +30,7 @@ pub struct UnknownName {
 /// }
 /// assert_eq!("verde".parse::<Colour>().unwrap(), Colour::Green);
 /// assert_eq!(Colour::Red.to_string(), "red");
+/// assert_eq!(Colour::NAMES, &["red", "green"]);
 /// assert_eq!(serde_json::to_string(&Colour::Green).unwrap(), "\"green\"");
 /// let e = "blue".parse::<Colour>().unwrap_err().to_string();
 /// assert!(e.contains("unknown colour `blue`") && e.contains("red, green"), "{e}");
@@ -51,6 +52,9 @@ macro_rules! named_enum {
         impl $name {
             /// Every value, in declaration order.
             pub const ALL: &'static [$name] = &[$($name::$variant),+];
+
+            /// Every value's name, in declaration order (aliases aside).
+            pub const NAMES: &'static [&'static str] = &[$($text),+];
 
             /// The value's name, as written in files and on the command line.
             pub const fn name(&self) -> &'static str {
@@ -140,6 +144,7 @@ mod tests {
             assert_eq!(serde_json::from_str::<Dir>(&j).unwrap(), *d);
         }
         assert_eq!("u".parse::<Dir>().unwrap(), Dir::Up);
+        assert_eq!(Dir::NAMES, ["up", "down"]);
         let e = serde_json::from_str::<Dir>("\"left\"")
             .unwrap_err()
             .to_string();

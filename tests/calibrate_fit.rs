@@ -528,7 +528,8 @@ fn iteration_limit_is_status_max_iterations() {
 
 #[test]
 fn bad_settings_say_which_value_and_range() {
-    use dockcal::calibrate::{CalibrationError as E, FitStage, Range, Setting, ValueRole};
+    use dockcal::calibrate::{CalibrationError as E, FitStage};
+    use dockcal::settings::{Allowed, Value};
     let rows = single_psi_log();
     let err = |s: CalibrationSettings| calibrate(&rows, &s).unwrap_err();
     let d = CalibrationSettings::default;
@@ -538,46 +539,51 @@ fn bad_settings_say_which_value_and_range() {
                 max_iterations: 0,
                 ..d()
             },
-            Setting::MaxIterations,
-            0.0,
-            Range::AtLeastOne,
+            "max_iterations",
+            Value::Integer(0),
+            Allowed::AtLeast(1),
         ),
         (
             CalibrationSettings {
                 outlier_threshold: Some(-2.0),
                 ..d()
             },
-            Setting::OutlierThreshold,
-            -2.0,
-            Range::PositiveFinite,
+            "outlier_threshold",
+            Value::Number(-2.0),
+            Allowed::Positive,
         ),
         (
             CalibrationSettings {
                 rank_tolerance: 1.0,
                 ..d()
             },
-            Setting::RankTolerance,
-            1.0,
-            Range::OpenUnitInterval,
+            "rank_tolerance",
+            Value::Number(1.0),
+            Allowed::Open(0.0, 1.0),
         ),
         (
             CalibrationSettings {
                 condition_warning: 0.5,
                 ..d()
             },
-            Setting::ConditionWarning,
-            0.5,
-            Range::AboveOne,
+            "condition_warning",
+            Value::Number(0.5),
+            Allowed::Above(1.0),
+        ),
+        (
+            CalibrationSettings {
+                instrument_noise: Some([1e-5, 0.0, 1e-5]),
+                ..d()
+            },
+            "noise_arcsec",
+            Value::List(vec![dockcal::model::rad_to_arcsec(1e-5), 0.0, dockcal::model::rad_to_arcsec(1e-5)]),
+            Allowed::List(dockcal::settings::Length::Exactly(3), &Allowed::Positive),
         ),
     ];
-    for (s, setting, value, expected) in cases {
+    for (s, key, value, allowed) in cases {
         match err(s) {
-            E::OutOfRange {
-                setting: a,
-                value: v,
-                expected: r,
-            } => {
-                assert_eq!((a, v, r), (setting, value, expected));
+            E::Setting(e) => {
+                assert_eq!((e.key.as_str(), e.value, e.allowed), (key, value, allowed));
             }
             other => panic!("{other:?}"),
         }
@@ -586,26 +592,26 @@ fn bad_settings_say_which_value_and_range() {
     s.lm.max_lambda = f64::INFINITY;
     let e = err(s);
     assert!(
-        matches!(
-            e,
-            E::OutOfRange {
-                setting: Setting::LmMaxLambda,
-                ..
-            }
-        ),
+        matches!(&e, E::Setting(s) if s.section == "calibration" && s.key == "lm.max_lambda"),
         "{e:?}"
     );
     assert_eq!(
         e.to_string(),
-        "calibration settings: lm.max_lambda = inf must be positive and finite"
+        "calibration.lm.max_lambda = inf must be positive and finite"
     );
     let mut s = d();
     s.initial.bias_theta = f64::NAN;
     match err(s) {
-        E::NotFinite { param, role, value } => {
-            assert_eq!((param, role), (Param::BiasTheta, ValueRole::Initial));
-            assert!(value.is_nan());
+        E::Setting(e) => {
+            assert_eq!((e.key.as_str(), e.allowed), ("initial.bias_theta", Allowed::Finite));
+            assert_eq!(e.to_string(), "calibration.initial.bias_theta = NaN must be a finite number");
         }
+        other => panic!("{other:?}"),
+    }
+    let mut s = d();
+    s.fixed_extra[0] = Some(f64::INFINITY);
+    match err(s) {
+        E::Setting(e) => assert_eq!(e.key, format!("fixed.{}", dockcal::terms::Term::ALL[5])),
         other => panic!("{other:?}"),
     }
     let mut mixed = rows.clone();

@@ -7,12 +7,13 @@
 
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::compensate::{
-    compensate, evaluate_table, newton_baseline, verify, Allowed, CompensateError,
-    CompensationSettings, CompensationTable, Objective, Setting, SolveStage, VerifySettings,
+    compensate, evaluate_table, newton_baseline, verify, CompensateError,
+    CompensationSettings, CompensationTable, Objective, SolveStage, VerifySettings,
 };
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
 use dockcal::rig::JointBox;
+use dockcal::settings::{Allowed, SettingError, Validate, Value};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 
 fn problem() -> Problem {
@@ -553,7 +554,7 @@ fn too_few_clarabel_iterations_are_refused_up_front() {
     };
     let e = compensate(&rig, ModelKind::Exact, &pr.rig, &s).unwrap_err();
     assert!(
-        matches!(e, CompensateError::Setting { setting: Setting::ClarabelMaxIter, value, .. } if value == 2.0),
+        matches!(&e, CompensateError::Setting(s) if s.key == "clarabel_max_iter" && s.value == Value::Integer(2)),
         "{e}"
     );
     assert!(e.to_string().contains("fewer cannot finish"), "{e}");
@@ -563,11 +564,13 @@ fn too_few_clarabel_iterations_are_refused_up_front() {
     };
     assert_eq!(
         compensate(&rig, ModelKind::Exact, &pr.rig, &bad).unwrap_err(),
-        CompensateError::Setting {
-            setting: Setting::EvaluationDensity,
-            value: 1.0,
-            allowed: Allowed::AtLeast(2)
-        }
+        CompensateError::Setting(SettingError {
+            section: "compensation".into(),
+            key: "evaluation_density".into(),
+            value: Value::Integer(1),
+            allowed: Allowed::Closed(2.0, 16.0),
+            reason: Some("denser points add rows, not accuracy".into()),
+        })
     );
 }
 
@@ -587,10 +590,10 @@ fn sizes_and_extremes_are_refused_before_any_work() {
             |s| s.grid_spacing_deg = 0.02,
             "table nodes per axis: 501 is above the limit of 101",
         ),
-        (|s| s.grid_spacing_deg = 1e-300, "grid_spacing_deg = 0.000"),
+        (|s| s.grid_spacing_deg = 1e-300, "grid_spacing_deg = 1e-300"),
         (
             |s| s.evaluation_density = usize::MAX,
-            "evaluation_density = 18446744073709552000 must be within [2, 16]",
+            "evaluation_density = 18446744073709551615 must be within [2, 16]",
         ),
         (
             |s| s.verification_density = 1000,
@@ -598,15 +601,15 @@ fn sizes_and_extremes_are_refused_before_any_work() {
         ),
         (
             |s| s.confidence_samples = usize::MAX,
-            "confidence_samples = 18446744073709552000 must be within [20, 100000]",
+            "confidence_samples = 18446744073709551615 must be within [20, 100000]",
         ),
         (
             |s| s.axis_weights = [1e-300, 1.0, 1.0],
-            "axis_weights = 0.000",
+            "axis_weights = [1e-300, 1, 1]",
         ),
         (
             |s| s.axis_weights = [1.0, 1e9, 1.0],
-            "axis_weights = 1000000000 must be within [0.001, 1000]",
+            "axis_weights = [1, 1e9, 1] must be a list of 3 values, each within [0.001, 1000]",
         ),
         (
             |s| {
@@ -638,92 +641,88 @@ fn sizes_and_extremes_are_refused_before_any_work() {
 #[test]
 fn every_bad_setting_is_named() {
     type Break = fn(&mut CompensationSettings);
-    let cases: [(Break, Setting, f64, &str); 11] = [
+    let angle = "(an angle on the rig's scale)";
+    let cases: [(Break, &str, Value, String); 11] = [
         (
             |s| s.grid_spacing_deg = 0.0,
-            Setting::GridSpacingDeg,
-            0.0,
-            "within [0.01, 90] (finer than 0.01 deg is below any controller's resolution)",
+            "grid_spacing_deg",
+            Value::Number(0.0),
+            "within [0.01, 90] (finer than 0.01 deg is below any controller's resolution)".into(),
         ),
         (
             |s| s.evaluation_density = 1,
-            Setting::EvaluationDensity,
-            1.0,
-            "at least 2",
+            "evaluation_density",
+            Value::Integer(1),
+            "within [2, 16] (denser points add rows, not accuracy)".into(),
         ),
         (
             |s| s.verification_density = 3,
-            Setting::VerificationDensity,
-            3.0,
-            "at least 4",
+            "verification_density",
+            Value::Integer(3),
+            "within [4, 64] (the verification grid must stay bounded)".into(),
         ),
         (
             |s| s.offset_limit_deg = -0.5,
-            Setting::OffsetLimitDeg,
-            -0.5,
-            "within [0.000001, 5] (an angle on the rig's scale)",
+            "offset_limit_deg",
+            Value::Number(-0.5),
+            format!("within [1e-6, 5] {angle}"),
         ),
         (
             |s| s.smoothness_limit_deg = f64::INFINITY,
-            Setting::SmoothnessLimitDeg,
-            f64::INFINITY,
-            "within [0.000001, 5] (an angle on the rig's scale)",
+            "smoothness_limit_deg",
+            Value::Number(f64::INFINITY),
+            format!("within [1e-6, 5] {angle}"),
         ),
         (
             |s| s.axis_weights[2] = -1.0,
-            Setting::AxisWeights,
-            -1.0,
-            "positive",
+            "axis_weights",
+            Value::List(vec![1.0, 1.0, -1.0]),
+            "a list of 3 values, each within [0.001, 1000] (weights beyond 1e-3..1e3 make the solver's tolerances meaningless)".into(),
         ),
         (
             |s| s.trust_region_deg = -1.0,
-            Setting::TrustRegionDeg,
-            -1.0,
-            "within [0.000001, 5] (an angle on the rig's scale)",
+            "trust_region_deg",
+            Value::Number(-1.0),
+            format!("within [1e-6, 5] {angle}"),
         ),
         (
             |s| s.max_iterations = 0,
-            Setting::MaxIterations,
-            0.0,
-            "at least 1",
+            "max_iterations",
+            Value::Integer(0),
+            "within [1, 1000] (each iteration is a solve)".into(),
         ),
         (
             |s| s.tolerance_arcsec = 0.0,
-            Setting::ToleranceArcsec,
-            0.0,
-            "within [0.000001, 1] (below 1e-6 arcsec is under the solver's accuracy)",
+            "tolerance_arcsec",
+            Value::Number(0.0),
+            "within [1e-6, 1] (below 1e-6 arcsec is under the solver's accuracy)".into(),
         ),
         (
             |s| s.clarabel_max_iter = 0,
-            Setting::ClarabelMaxIter,
-            0.0,
-            "within [25, 10000] (Clarabel takes 10-40 iterations on these programs; fewer cannot finish)",
+            "clarabel_max_iter",
+            Value::Integer(0),
+            "within [25, 10000] (Clarabel takes 10-40 iterations on these programs; fewer cannot finish)".into(),
         ),
         (
             |s| s.confidence_samples = 19,
-            Setting::ConfidenceSamples,
-            19.0,
-            "at least 20",
+            "confidence_samples",
+            Value::Integer(19),
+            "within [20, 100000] (the verification's work must stay bounded)".into(),
         ),
     ];
     assert!(CompensationSettings::default().validate().is_ok());
-    for (brk, setting, value, allowed) in cases {
+    for (brk, key, value, allowed) in cases {
         let mut s = CompensationSettings::default();
         brk(&mut s);
         let e = s.validate().unwrap_err();
-        match &e {
-            CompensateError::Setting {
-                setting: got,
-                value: v,
-                ..
-            } => {
-                assert_eq!((*got, *v), (setting, value), "{e}");
-            }
-            other => panic!("{other:?}"),
-        }
+        assert_eq!(
+            (e.section.as_str(), e.key.as_str(), &e.value),
+            ("compensation", key, &value),
+            "{e}"
+        );
         assert_eq!(
             e.to_string(),
-            format!("compensation.{setting} = {value} must be {allowed}")
+            format!("compensation.{key} = {value} must be {allowed}")
         );
     }
     // A NaN is no number in range either.

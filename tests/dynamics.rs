@@ -482,9 +482,11 @@ fn unbounded_settings_are_refused_up_front() {
             "interpolation_grid_points",
         ),
     ] {
-        let e = s.validate().unwrap_err().to_string();
+        let e = dockcal::settings::Validate::validate(&s).unwrap_err();
+        assert_eq!((e.section.as_str(), e.key.as_str()), ("capture", key));
+        let e = e.to_string();
         assert!(
-            e.starts_with(&format!("capture.{key} = ")) && e.contains("allowed ["),
+            e.starts_with(&format!("capture.{key} = ")) && e.contains(" must be within ["),
             "{e}"
         );
     }

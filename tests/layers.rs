@@ -10,7 +10,7 @@ use std::path::Path;
 /// (and itself).
 fn layer(module: &str) -> Option<u8> {
     Some(match module {
-        "names" | "text" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
+        "names" | "settings" | "text" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
         "model" | "grid" => 1,
         "terms" => 2,
         "rig" => 3,

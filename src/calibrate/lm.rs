@@ -10,7 +10,7 @@ use argmin::core::{
 };
 use nalgebra::{DMatrix, DVector};
 
-use super::{CalibrationError, Range, Setting};
+use crate::settings::{check, Allowed, SettingError, Validate};
 
 crate::named_enum! {
     /// Why a Levenberg–Marquardt run stopped: argmin's own reasons and this
@@ -123,23 +123,25 @@ impl Default for LmSettings {
     }
 }
 
-impl LmSettings {
-    /// Checks that every setting is positive and finite.
-    pub fn validate(&self) -> Result<(), CalibrationError> {
-        for (setting, value) in [
-            (Setting::LmInitialLambda, self.initial_lambda),
-            (Setting::LmCostRtol, self.cost_rtol),
-            (Setting::LmStepTol, self.step_tol),
-            (Setting::LmMaxLambda, self.max_lambda),
-            (Setting::LmMaxSeconds, self.max_seconds),
+impl Validate for LmSettings {
+    /// Checks that every setting is positive and finite (keys `lm.*` of the
+    /// calibration's settings).
+    ///
+    /// ```
+    /// use dockcal::calibrate::lm::LmSettings;
+    /// use dockcal::settings::Validate;
+    /// let e = LmSettings { max_lambda: f64::INFINITY, ..Default::default() }.validate().unwrap_err();
+    /// assert_eq!(e.to_string(), "calibration.lm.max_lambda = inf must be positive and finite");
+    /// ```
+    fn validate(&self) -> Result<(), SettingError> {
+        for (key, value) in [
+            ("lm.initial_lambda", self.initial_lambda),
+            ("lm.cost_rtol", self.cost_rtol),
+            ("lm.step_tol", self.step_tol),
+            ("lm.max_lambda", self.max_lambda),
+            ("lm.max_seconds", self.max_seconds),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(CalibrationError::OutOfRange {
-                    setting,
-                    value,
-                    expected: Range::PositiveFinite,
-                });
-            }
+            check(super::settings::SECTION, key, value, Allowed::Positive)?;
         }
         Ok(())
     }
@@ -577,14 +579,12 @@ mod tests {
             step_tol: -1.0,
             ..Default::default()
         };
-        match s.validate() {
-            Err(CalibrationError::OutOfRange {
-                setting: Setting::LmStepTol,
-                value,
-                expected: Range::PositiveFinite,
-            }) => assert_eq!(value, -1.0),
-            other => panic!("{other:?}"),
-        }
+        let e = s.validate().unwrap_err();
+        assert_eq!(
+            (e.section.as_str(), e.key.as_str(), e.allowed),
+            ("calibration", "lm.step_tol", Allowed::Positive)
+        );
+        assert_eq!(e.value, (-1.0).into());
     }
 
     #[test]

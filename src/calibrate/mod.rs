@@ -34,7 +34,7 @@ mod report;
 mod settings;
 pub mod validate;
 
-pub use settings::{CalibrationSettings, FitStage, Loss, Range, Setting, ValueRole};
+pub use settings::{CalibrationSettings, FitStage, Loss};
 
 pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
@@ -47,7 +47,8 @@ pub use report::{
 
 use crate::model::{ModelKind, Param, PreparedModel, RigParams};
 use crate::rig::{LogRows, Measurement};
-use crate::terms::{Term, TermChoice, TermSet};
+use crate::settings::Validate;
+use crate::terms::{TermChoice, TermSet};
 use argmin::core::{Executor, State};
 use lm::{LeastSquares, LevenbergMarquardt, LmSettings, NormalEquations};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -56,26 +57,9 @@ use rayon::prelude::*;
 /// What can stop a calibration.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
-    /// A numeric setting lies outside its range.
-    #[error("calibration settings: {setting} = {value} must be {expected}")]
-    OutOfRange {
-        /// The setting.
-        setting: Setting,
-        /// Its value.
-        value: f64,
-        /// Where it must lie.
-        expected: Range,
-    },
-    /// A parameter's fixed or initial value is NaN or infinite.
-    #[error("calibration settings: the {role} value of {param} is {value}, not a finite number")]
-    NotFinite {
-        /// The parameter.
-        param: Param,
-        /// Which of its values.
-        role: ValueRole,
-        /// The value (rad).
-        value: f64,
-    },
+    /// A setting refused (section `calibration`, or `instrument` for the stated noise).
+    #[error(transparent)]
+    Setting(#[from] crate::settings::SettingError),
     /// Some rows of the log give sigmas and some do not.
     #[error("calibration settings: some rows give sigmas and some do not ({with} with, {without} without)")]
     MixedSigmas {
@@ -95,14 +79,6 @@ pub enum CalibrationError {
     /// Every parameter is fixed.
     #[error("every parameter is fixed: nothing to fit")]
     NothingToFit,
-    /// A fixed term's value is NaN or infinite.
-    #[error("calibration settings: the fixed value of {term} is {value}, not a finite number")]
-    TermNotFinite {
-        /// The term.
-        term: Term,
-        /// The value.
-        value: f64,
-    },
     /// Terms beyond the paper's five asked of the closed form.
     #[error("--model closed fits the paper's five terms only; the terms {terms} need --model exact (the measured chain)")]
     ClosedFormTerms {

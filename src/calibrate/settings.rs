@@ -1,9 +1,12 @@
 //! The settings of a calibration and their validation.
 
-use super::{CalibrationError, LmSettings};
-use crate::model::{ModelKind, Param, RigParams};
+use super::LmSettings;
+use crate::model::{rad_to_arcsec, ModelKind, Param, RigParams};
+use crate::settings::{check, Allowed, Length, SettingError, Validate};
 use crate::terms::{Term, TermChoice, TermSet};
-use std::fmt;
+
+/// The section a calibration's settings are named in ([`SettingError::section`]).
+pub(crate) const SECTION: &str = "calibration";
 
 crate::named_enum! {
     /// The loss on the normalised residuals.
@@ -80,66 +83,6 @@ impl Loss {
 }
 
 crate::named_enum! {
-    /// A numeric calibration setting, by the name it has in the settings.
-    pub enum Setting ("setting") {
-        /// [`CalibrationSettings::max_iterations`].
-        MaxIterations = "max_iterations",
-        /// [`CalibrationSettings::outlier_threshold`].
-        OutlierThreshold = "outlier_threshold",
-        /// [`CalibrationSettings::rank_tolerance`].
-        RankTolerance = "rank_tolerance",
-        /// [`CalibrationSettings::condition_warning`].
-        ConditionWarning = "condition_warning",
-        /// [`LmSettings::initial_lambda`].
-        LmInitialLambda = "lm.initial_lambda",
-        /// [`LmSettings::cost_rtol`].
-        LmCostRtol = "lm.cost_rtol",
-        /// [`LmSettings::step_tol`].
-        LmStepTol = "lm.step_tol",
-        /// [`LmSettings::max_lambda`].
-        LmMaxLambda = "lm.max_lambda",
-        /// [`CalibrationSettings::instrument_noise`].
-        InstrumentNoise = "instrument.noise_arcsec",
-        /// [`LmSettings::max_seconds`].
-        LmMaxSeconds = "lm.max_seconds",
-    }
-}
-
-/// The range a setting must lie in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Range {
-    /// An integer ≥ 1.
-    AtLeastOne,
-    /// A finite number > 0.
-    PositiveFinite,
-    /// The open interval (0, 1).
-    OpenUnitInterval,
-    /// A number > 1.
-    AboveOne,
-}
-
-impl fmt::Display for Range {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Range::AtLeastOne => "at least 1",
-            Range::PositiveFinite => "positive and finite",
-            Range::OpenUnitInterval => "in (0, 1)",
-            Range::AboveOne => "above 1",
-        })
-    }
-}
-
-crate::named_enum! {
-    /// Which value of a parameter a setting gives.
-    pub enum ValueRole ("value role") {
-        /// The value it is held at ([`CalibrationSettings::fixed`]).
-        Fixed = "fixed",
-        /// The starting point ([`CalibrationSettings::initial`]).
-        Initial = "initial",
-    }
-}
-
-crate::named_enum! {
     /// The stages of a fit, each a Levenberg–Marquardt run.
     pub enum FitStage ("fit stage") {
         /// Least squares with equal weights, or the log's sigmas.
@@ -211,68 +154,48 @@ impl Default for CalibrationSettings {
     }
 }
 
-impl CalibrationSettings {
-    /// Checks the settings.
+impl Validate for CalibrationSettings {
+    /// Checks the settings: the error names the setting (section `calibration`, or
+    /// `instrument` for the stated noise), its value and what it may be.
     ///
     /// ```
-    /// use dockcal::calibrate::{CalibrationError, CalibrationSettings, Range, Setting};
+    /// use dockcal::calibrate::CalibrationSettings;
+    /// use dockcal::settings::{Allowed, Validate};
     /// let s = CalibrationSettings { rank_tolerance: 2.0, ..Default::default() };
-    /// match s.validate() {
-    ///     Err(CalibrationError::OutOfRange { setting, value, expected }) => {
-    ///         assert_eq!((setting, value, expected), (Setting::RankTolerance, 2.0, Range::OpenUnitInterval));
-    ///     }
-    ///     other => panic!("{other:?}"),
-    /// }
+    /// let e = s.validate().unwrap_err();
+    /// assert_eq!((e.key.as_str(), e.allowed), ("rank_tolerance", Allowed::Open(0.0, 1.0)));
+    /// assert_eq!(e.to_string(), "calibration.rank_tolerance = 2 must be within (0, 1)");
     /// ```
-    pub fn validate(&self) -> Result<(), CalibrationError> {
-        let out = |setting, value, expected| {
-            Err(CalibrationError::OutOfRange {
-                setting,
-                value,
-                expected,
-            })
-        };
-        if self.max_iterations == 0 {
-            return out(Setting::MaxIterations, 0.0, Range::AtLeastOne);
+    fn validate(&self) -> Result<(), SettingError> {
+        check(SECTION, "max_iterations", self.max_iterations, Allowed::AtLeast(1))?;
+        if let Some(t) = self.outlier_threshold {
+            check(SECTION, "outlier_threshold", t, Allowed::Positive)?;
         }
-        if let Some(t) = self.outlier_threshold
-            && !(t.is_finite() && t > 0.0)
-        {
-            return out(Setting::OutlierThreshold, t, Range::PositiveFinite);
-        }
-        if !(self.rank_tolerance > 0.0 && self.rank_tolerance < 1.0) {
-            let t = self.rank_tolerance;
-            return out(Setting::RankTolerance, t, Range::OpenUnitInterval);
-        }
-        if self.condition_warning.is_nan() || self.condition_warning <= 1.0 {
-            return out(
-                Setting::ConditionWarning,
-                self.condition_warning,
-                Range::AboveOne,
-            );
-        }
-        if let Some(noise) = self.instrument_noise
-            && let Some(&v) = noise.iter().find(|v| !(v.is_finite() && **v > 0.0))
-        {
-            return out(Setting::InstrumentNoise, v, Range::PositiveFinite);
+        let rank = Allowed::Open(0.0, 1.0);
+        check(SECTION, "rank_tolerance", self.rank_tolerance, rank)?;
+        let cw = self.condition_warning;
+        check(SECTION, "condition_warning", cw, Allowed::Above(1.0))?;
+        if let Some(noise) = self.instrument_noise {
+            let each = Allowed::List(Length::Exactly(3), &Allowed::Positive);
+            check("instrument", "noise_arcsec", noise.map(rad_to_arcsec), each)?;
         }
         for p in Param::ALL.iter().copied() {
-            for (role, v) in [
-                (ValueRole::Fixed, self.fixed[p.index()]),
-                (ValueRole::Initial, Some(self.initial.to_array()[p.index()])),
-            ] {
-                if let Some(value) = v.filter(|v| !v.is_finite()) {
-                    return Err(CalibrationError::NotFinite {
-                        param: p,
-                        role,
-                        value,
-                    });
-                }
+            if let Some(v) = self.fixed[p.index()] {
+                check(SECTION, &format!("fixed.{p}"), v, Allowed::Finite)?;
+            }
+            let v = self.initial.to_array()[p.index()];
+            check(SECTION, &format!("initial.{p}"), v, Allowed::Finite)?;
+        }
+        for t in Term::ALL.iter().filter(|t| t.param().is_none()) {
+            if let Some(v) = self.fixed_extra[t.index() - 5] {
+                check(SECTION, &format!("fixed.{t}"), v, Allowed::Finite)?;
             }
         }
         self.lm.validate()
     }
+}
 
+impl CalibrationSettings {
     /// Holds parameter `param` at `value_rad`, which must be finite.
     ///
     /// ```
@@ -280,16 +203,11 @@ impl CalibrationSettings {
     /// let mut s = dockcal::calibrate::CalibrationSettings::default();
     /// s.fix(Param::BiasPhi, 0.0).unwrap();
     /// assert_eq!(s.fixed[Param::BiasPhi.index()], Some(0.0));
-    /// assert!(s.fix(Param::Delta1, f64::NAN).is_err());
+    /// let e = s.fix(Param::Delta1, f64::NAN).unwrap_err();
+    /// assert_eq!(e.to_string(), "calibration.fixed.delta1 = NaN must be a finite number");
     /// ```
-    pub fn fix(&mut self, param: Param, value_rad: f64) -> Result<(), CalibrationError> {
-        if !value_rad.is_finite() {
-            return Err(CalibrationError::NotFinite {
-                param,
-                role: ValueRole::Fixed,
-                value: value_rad,
-            });
-        }
+    pub fn fix(&mut self, param: Param, value_rad: f64) -> Result<(), SettingError> {
+        check(SECTION, &format!("fixed.{param}"), value_rad, Allowed::Finite)?;
         self.fixed[param.index()] = Some(value_rad);
         Ok(())
     }
@@ -304,13 +222,11 @@ impl CalibrationSettings {
     /// assert_eq!(s.fixed_term(Term::ScaleTheta), Some(2e-4));
     /// assert_eq!(s.fixed[0], Some(1e-5));
     /// ```
-    pub fn fix_term(&mut self, term: Term, value: f64) -> Result<(), CalibrationError> {
+    pub fn fix_term(&mut self, term: Term, value: f64) -> Result<(), SettingError> {
         if let Some(p) = term.param() {
             return self.fix(p, value);
         }
-        if !value.is_finite() {
-            return Err(CalibrationError::TermNotFinite { term, value });
-        }
+        check(SECTION, &format!("fixed.{term}"), value, Allowed::Finite)?;
         self.fixed_extra[term.index() - 5] = Some(value);
         Ok(())
     }

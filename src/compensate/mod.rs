@@ -38,9 +38,7 @@ pub mod sidecar;
 pub mod table;
 pub mod verify;
 
-pub use settings::{
-    check_verification_size, limits, Allowed, CompensationSettings, Objective, Setting,
-};
+pub use settings::{check_verification_size, limits, CompensationSettings, Objective};
 
 pub use lp::{SolveStage, SolveStatus};
 pub use sidecar::{
@@ -55,6 +53,7 @@ use crate::model::{
     arcsec_to_rad, rad_to_arcsec, Attitude, Joint, JointAngles, ModelKind, RigParams,
 };
 use crate::rig::Rig;
+use crate::settings::Validate;
 use crate::rig::{Interval, JointBox};
 use crate::terms::{PreparedTerms, Term, TermValues};
 use lp::{LpInput, LpOutput, PointLin, Program};
@@ -87,16 +86,9 @@ pub fn refine(grid: &Grid2, density: usize) -> Grid2 {
 /// What can stop a compensation, or make a table or its sidecar unusable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CompensateError {
-    /// A setting outside its allowed range.
-    #[error("compensation.{setting} = {value} must be {allowed}")]
-    Setting {
-        /// The setting.
-        setting: Setting,
-        /// Its value.
-        value: f64,
-        /// What it may be.
-        allowed: Allowed,
-    },
+    /// A setting outside its allowed range (section `compensation`).
+    #[error(transparent)]
+    Setting(#[from] crate::settings::SettingError),
     /// A program or verification beyond [`limits`], refused before any work.
     #[error("{what}: {count} is above the limit of {limit}; {hint}")]
     TooLarge {

@@ -6,8 +6,11 @@ use super::{CompensateError, VerifySettings};
 use crate::grid::Grid2;
 use crate::rig::{Interval, JointBox};
 use crate::terms::{Reference, Term};
+use crate::settings::{check_because, Allowed, SettingError, Validate};
 use serde::{Deserialize, Serialize};
-use std::fmt;
+
+/// The section of a problem file the settings are read from ([`SettingError::section`]).
+const SECTION: &str = "compensation";
 
 crate::named_enum! {
     /// What the compensation minimises.
@@ -18,74 +21,6 @@ crate::named_enum! {
         Axis = "axis",
         /// The worst rotation angle between actual and desired attitude (an SOCP).
         Angle = "angle",
-    }
-}
-
-crate::named_enum! {
-    /// A setting of `[compensation]`, by its key.
-    pub enum Setting ("compensation setting") {
-        /// `grid_spacing_deg`.
-        GridSpacingDeg = "grid_spacing_deg",
-        /// `evaluation_density`.
-        EvaluationDensity = "evaluation_density",
-        /// `verification_density`.
-        VerificationDensity = "verification_density",
-        /// `offset_limit_deg`.
-        OffsetLimitDeg = "offset_limit_deg",
-        /// `smoothness_limit_deg`.
-        SmoothnessLimitDeg = "smoothness_limit_deg",
-        /// `axis_weights` (each of the three).
-        AxisWeights = "axis_weights",
-        /// `trust_region_deg`.
-        TrustRegionDeg = "trust_region_deg",
-        /// `max_iterations`.
-        MaxIterations = "max_iterations",
-        /// `tolerance_arcsec`.
-        ToleranceArcsec = "tolerance_arcsec",
-        /// `clarabel_max_iter`.
-        ClarabelMaxIter = "clarabel_max_iter",
-        /// `confidence_samples`.
-        ConfidenceSamples = "confidence_samples",
-        /// `phi_spacing_deg` (the φ nodes of a 3-D table).
-        PhiSpacingDeg = "phi_spacing_deg",
-    }
-}
-
-/// The values a setting allows.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Allowed {
-    /// A finite number above zero.
-    Positive,
-    /// A count of at least this.
-    AtLeast(usize),
-    /// A finite number in `[lo, hi]`, for the reason given.
-    Within {
-        /// Smallest allowed.
-        lo: f64,
-        /// Largest allowed.
-        hi: f64,
-        /// Why the range is what it is.
-        why: &'static str,
-    },
-}
-
-impl fmt::Display for Allowed {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Allowed::Positive => f.write_str("positive"),
-            Allowed::AtLeast(n) => write!(f, "at least {n}"),
-            Allowed::Within { lo, hi, why } => write!(f, "within [{lo}, {hi}] ({why})"),
-        }
-    }
-}
-
-impl Allowed {
-    fn admits(self, v: f64) -> bool {
-        match self {
-            Allowed::Positive => v.is_finite() && v > 0.0,
-            Allowed::AtLeast(n) => v >= n as f64,
-            Allowed::Within { lo, hi, .. } => v.is_finite() && (lo..=hi).contains(&v),
-        }
     }
 }
 
@@ -121,6 +56,7 @@ pub struct CompensationSettings {
     /// Largest difference of an offset between neighbouring nodes (deg).
     pub smoothness_limit_deg: f64,
     /// Weights of the yaw, roll and pitch errors (axis objective).
+    #[serde(deserialize_with = "crate::settings::exact_list")]
     pub axis_weights: [f64; 3],
     /// What to minimise.
     pub objective: Objective,
@@ -180,145 +116,102 @@ impl Default for CompensationSettings {
     }
 }
 
-impl CompensationSettings {
+impl Validate for CompensationSettings {
     /// Checks every setting; the error names the setting, its value and the allowed range.
     ///
     /// ```
-    /// use dockcal::compensate::{Allowed, CompensateError, CompensationSettings, Setting};
+    /// use dockcal::compensate::CompensationSettings;
+    /// use dockcal::settings::{Allowed, Validate};
     /// let s = CompensationSettings { evaluation_density: 1, ..Default::default() };
     /// let e = s.validate().unwrap_err();
-    /// assert!(matches!(e, CompensateError::Setting { setting: Setting::EvaluationDensity, allowed: Allowed::AtLeast(2), .. }));
-    /// assert_eq!(e.to_string(), "compensation.evaluation_density = 1 must be at least 2");
+    /// assert_eq!((e.key.as_str(), e.allowed), ("evaluation_density", Allowed::Closed(2.0, 16.0)));
+    /// assert_eq!(
+    ///     e.to_string(),
+    ///     "compensation.evaluation_density = 1 must be within [2, 16] (denser points add rows, not accuracy)"
+    /// );
     /// ```
-    pub fn validate(&self) -> Result<(), CompensateError> {
-        match self
-            .checks()
-            .into_iter()
-            .find(|(_, v, allowed)| !allowed.admits(*v))
-        {
-            Some((setting, value, allowed)) => Err(CompensateError::Setting {
-                setting,
-                value,
-                allowed,
-            }),
-            None => Ok(()),
-        }
+    fn validate(&self) -> Result<(), SettingError> {
+        use Allowed::Closed;
+        let c = |key, value: f64, allowed, why| check_because(SECTION, key, value, allowed, why);
+        let angle = "an angle on the rig's scale";
+        c(
+            "grid_spacing_deg",
+            self.grid_spacing_deg,
+            Closed(0.01, 90.0),
+            "finer than 0.01 deg is below any controller's resolution",
+        )?;
+        c("offset_limit_deg", self.offset_limit_deg, Closed(1e-6, 5.0), angle)?;
+        c(
+            "smoothness_limit_deg",
+            self.smoothness_limit_deg,
+            Closed(1e-6, 5.0),
+            angle,
+        )?;
+        c("trust_region_deg", self.trust_region_deg, Closed(1e-6, 5.0), angle)?;
+        c(
+            "phi_spacing_deg",
+            self.phi_spacing_deg,
+            Closed(0.1, 360.0),
+            "finer than 0.1 deg multiplies the program without changing the table",
+        )?;
+        c(
+            "tolerance_arcsec",
+            self.tolerance_arcsec,
+            Closed(1e-6, 1.0),
+            "below 1e-6 arcsec is under the solver's accuracy",
+        )?;
+        self.validate_counts()
     }
+}
 
-    /// Every setting's value and what it allows, in the order they are checked.
-    fn checks(&self) -> Vec<(Setting, f64, Allowed)> {
-        use Allowed::Within;
-        let deg = |hi| Within {
-            lo: 1e-6,
-            hi,
-            why: "an angle on the rig's scale",
-        };
-        let mut v = vec![
-            (
-                Setting::GridSpacingDeg,
-                self.grid_spacing_deg,
-                Within {
-                    lo: 0.01,
-                    hi: 90.0,
-                    why: "finer than 0.01 deg is below any controller's resolution",
-                },
-            ),
-            (Setting::OffsetLimitDeg, self.offset_limit_deg, deg(5.0)),
-            (
-                Setting::SmoothnessLimitDeg,
-                self.smoothness_limit_deg,
-                deg(5.0),
-            ),
-            (Setting::TrustRegionDeg, self.trust_region_deg, deg(5.0)),
-            (
-                Setting::PhiSpacingDeg,
-                self.phi_spacing_deg,
-                Within {
-                    lo: 0.1,
-                    hi: 360.0,
-                    why: "finer than 0.1 deg multiplies the program without changing the table",
-                },
-            ),
-            (
-                Setting::ToleranceArcsec,
-                self.tolerance_arcsec,
-                Within {
-                    lo: 1e-6,
-                    hi: 1.0,
-                    why: "below 1e-6 arcsec is under the solver's accuracy",
-                },
-            ),
-        ];
-        v.extend(self.count_checks());
-        v
-    }
-
+impl CompensationSettings {
     /// The checks of the counts and weights.
-    fn count_checks(&self) -> Vec<(Setting, f64, Allowed)> {
-        use Allowed::{AtLeast, Positive, Within};
-        let count = |lo, hi, why| Within { lo, hi, why };
-        let weight = Within {
-            lo: 1e-3,
-            hi: 1e3,
-            why: "weights beyond 1e-3..1e3 make the solver's tolerances meaningless",
-        };
-        vec![
-            (
-                Setting::EvaluationDensity,
-                self.evaluation_density as f64,
-                AtLeast(2),
-            ),
-            (
-                Setting::EvaluationDensity,
-                self.evaluation_density as f64,
-                count(2.0, 16.0, "denser points add rows, not accuracy"),
-            ),
-            (
-                Setting::VerificationDensity,
-                self.verification_density as f64,
-                AtLeast(4),
-            ),
-            (
-                Setting::VerificationDensity,
-                self.verification_density as f64,
-                count(4.0, 64.0, "the verification grid must stay bounded"),
-            ),
-            (Setting::AxisWeights, self.axis_weights[0], Positive),
-            (Setting::AxisWeights, self.axis_weights[1], Positive),
-            (Setting::AxisWeights, self.axis_weights[2], Positive),
-            (Setting::AxisWeights, self.axis_weights[0], weight),
-            (Setting::AxisWeights, self.axis_weights[1], weight),
-            (Setting::AxisWeights, self.axis_weights[2], weight),
-            (
-                Setting::MaxIterations,
-                self.max_iterations as f64,
-                AtLeast(1),
-            ),
-            (
-                Setting::MaxIterations,
-                self.max_iterations as f64,
-                count(1.0, 1000.0, "each iteration is a solve"),
-            ),
-            (
-                Setting::ClarabelMaxIter,
-                f64::from(self.clarabel_max_iter),
-                count(
-                    25.0,
-                    10_000.0,
-                    "Clarabel takes 10-40 iterations on these programs; fewer cannot finish",
-                ),
-            ),
-            (
-                Setting::ConfidenceSamples,
-                self.confidence_samples as f64,
-                AtLeast(20),
-            ),
-            (
-                Setting::ConfidenceSamples,
-                self.confidence_samples as f64,
-                count(20.0, 100_000.0, "the verification's work must stay bounded"),
-            ),
-        ]
+    fn validate_counts(&self) -> Result<(), SettingError> {
+        use crate::settings::Length::Exactly;
+        use Allowed::{Closed, List};
+        let c = |key, value: usize, lo, hi, why| check_because(SECTION, key, value, Closed(lo, hi), why);
+        c(
+            "evaluation_density",
+            self.evaluation_density,
+            2.0,
+            16.0,
+            "denser points add rows, not accuracy",
+        )?;
+        c(
+            "verification_density",
+            self.verification_density,
+            4.0,
+            64.0,
+            "the verification grid must stay bounded",
+        )?;
+        check_because(
+            SECTION,
+            "axis_weights",
+            self.axis_weights,
+            List(Exactly(3), &Closed(1e-3, 1e3)),
+            "weights beyond 1e-3..1e3 make the solver's tolerances meaningless",
+        )?;
+        c(
+            "max_iterations",
+            self.max_iterations,
+            1.0,
+            1000.0,
+            "each iteration is a solve",
+        )?;
+        c(
+            "clarabel_max_iter",
+            self.clarabel_max_iter as usize,
+            25.0,
+            10_000.0,
+            "Clarabel takes 10-40 iterations on these programs; fewer cannot finish",
+        )?;
+        c(
+            "confidence_samples",
+            self.confidence_samples,
+            20.0,
+            100_000.0,
+            "the verification's work must stay bounded",
+        )
     }
 
     /// The nodes per axis over an envelope, or an error naming the limit it breaks.

@@ -49,11 +49,10 @@ pub use readings::{
     assumption_variants, reading_variants, readings, sensitivity, Reading, ReadingSummary,
     Sensitivity,
 };
-pub use settings::{
-    setting_range, Allowed, CaptureSettings, FrictionModel, MAX_MISALIGNMENT_DEG, SETTING_RANGES,
-};
+pub use settings::{CaptureSettings, FrictionModel, MAX_MISALIGNMENT_DEG};
 
 use crate::rig::{Contact, Friction, Rig};
+use crate::settings::Validate;
 use ode::{integrate, OdeError, OdeSettings, OdeStats};
 use rigid::Inertias;
 use serde::{Deserialize, Serialize};
@@ -62,15 +61,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CaptureError {
     /// A `[capture]` setting is out of its range (bad input).
-    #[error("{}", settings::setting_message(setting, *value, *allowed))]
-    Setting {
-        /// The setting's key in `[capture]`.
-        setting: &'static str,
-        /// The offending value (for the misalignment, the offending component).
-        value: f64,
-        /// The range it must lie in.
-        allowed: Allowed,
-    },
+    #[error(transparent)]
+    Setting(#[from] crate::settings::SettingError),
     /// The envelope does not make an interpolation grid (bad input).
     #[error("interpolation grid of the captures")]
     Grid(#[from] crate::grid::GridError),

@@ -66,6 +66,18 @@ pub enum IoError {
         /// Whether the estimate is for the whole file (from its size).
         whole: bool,
     },
+    /// A setting out of range, at the line and column of its key.
+    #[error("{path}:{line}:{column}: {error}")]
+    Setting {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the key.
+        line: usize,
+        /// 1-based column (characters) of the key.
+        column: usize,
+        /// The setting, its value and what it may be.
+        error: crate::settings::SettingError,
+    },
     /// A value is out of range or inconsistent.
     #[error("{path}:{line}: `{key}`: {message}")]
     Value {

@@ -1,9 +1,9 @@
 //! Problem files: a rig's envelope, joint range, constants and settings, in TOML.
 //!
-//! The file is read into raw structs that remember where each value sits,
-//! then validated into a [`Problem`] in radians and SI units. An unknown
-//! key, a malformed value, or a value out of range is an [`IoError`]
-//! naming the file, the line and the key.
+//! The file is read into raw structs, then validated into a [`Problem`] in
+//! radians and SI units. An unknown key or a malformed value is an
+//! [`IoError::Syntax`]; a value out of range an [`IoError::Setting`], at the
+//! line and column of the key its [`SettingError`] names.
 //!
 //! ```
 //! let p = dockcal::io::Problem::load(std::path::Path::new(concat!(
@@ -17,14 +17,12 @@ use crate::compensate::CompensationSettings;
 use crate::dynamics::CaptureSettings;
 use crate::plan::PlanSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
-use serde::Deserialize;
-use std::collections::BTreeMap;
+use crate::settings::{check_because, Allowed, Length, SettingError, Validate, Value};
+use crate::terms::Reference;
+use serde::de::{IgnoredAny, MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer};
 use std::path::{Path, PathBuf};
 use toml::Spanned;
-
-type Num = Spanned<f64>;
-/// An interval `[lo, hi]`, read as a list so that a list of another length is refused, not truncated.
-type Pair = Spanned<Vec<f64>>;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -38,84 +36,85 @@ struct RawProblem {
     inertia: RawInertia,
     #[serde(default)]
     paper: RawPaper,
-    compensation: Option<Spanned<CompensationSettings>>,
-    capture: Option<Spanned<CaptureSettings>>,
+    compensation: Option<CompensationSettings>,
+    capture: Option<CaptureSettings>,
     instrument: Option<RawInstrument>,
-    plan: Option<Spanned<PlanSettings>>,
+    plan: Option<PlanSettings>,
 }
 
+/// Lists are read as lists, so that one of another length is refused, not truncated.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawInstrument {
-    noise_arcsec: Spanned<[f64; 3]>,
+    noise_arcsec: Vec<f64>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRig {
     name: String,
-    nonorthogonality_tolerance_arcsec: Num,
-    reference: Option<Spanned<String>>,
+    nonorthogonality_tolerance_arcsec: f64,
+    reference: Option<String>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawBox {
-    psi_deg: Pair,
-    theta_deg: Pair,
-    phi_deg: Pair,
+    psi_deg: Vec<f64>,
+    theta_deg: Vec<f64>,
+    phi_deg: Vec<f64>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawGroups {
-    psi_deg: Spanned<Vec<f64>>,
-    theta_deg: Spanned<Vec<f64>>,
+    psi_deg: Vec<f64>,
+    theta_deg: Vec<f64>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFriction {
-    mu: Num,
-    load_n: Num,
-    ball_radius_m: Num,
-    mandrel_radius_m: Num,
-    alpha1_deg: Num,
+    mu: f64,
+    load_n: f64,
+    ball_radius_m: f64,
+    mandrel_radius_m: f64,
+    alpha1_deg: f64,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawContact {
     /// Refused: k's unit is unsaid.
-    stiffness: Option<Num>,
-    stiffness_n_per_m_n: Option<Num>,
-    stiffness_n_per_mm_n: Option<Num>,
-    stiffness_from: Option<Spanned<String>>,
-    hertz: Option<Spanned<RawHertz>>,
-    damping: Num,
-    exponent: Num,
-    jaw_speed_m_per_s: Num,
-    groove_angle_deg: Num,
-    jaw_arm_m: Num,
+    stiffness: Option<f64>,
+    stiffness_n_per_m_n: Option<f64>,
+    stiffness_n_per_mm_n: Option<f64>,
+    stiffness_from: Option<String>,
+    hertz: Option<RawHertz>,
+    damping: f64,
+    exponent: f64,
+    jaw_speed_m_per_s: f64,
+    groove_angle_deg: f64,
+    jaw_arm_m: f64,
 }
 
 /// `[contact.hertz]`: Eqs. 7–9's materials and radii.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawHertz {
-    youngs_modulus_1_pa: Num,
-    poisson_ratio_1: Num,
-    radius_1_m: Num,
-    youngs_modulus_2_pa: Num,
-    poisson_ratio_2: Num,
-    radius_2_m: Option<Num>,
+    youngs_modulus_1_pa: f64,
+    poisson_ratio_1: f64,
+    radius_1_m: f64,
+    youngs_modulus_2_pa: f64,
+    poisson_ratio_2: f64,
+    radius_2_m: Option<f64>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawInertia {
-    jz_kg_m2: Num,
-    mandrel_kg_m2: Spanned<[f64; 3]>,
+    jz_kg_m2: f64,
+    mandrel_kg_m2: Vec<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -147,10 +146,71 @@ pub struct Problem {
     /// the built-in copy).
     pub notes: Vec<String>,
     /// What the desired attitude is referred to (`[rig] reference`, `"rig"` where absent).
-    pub reference: crate::terms::Reference,
+    pub reference: Reference,
     /// Planner settings (`[plan]`; defaults where absent).
     pub plan: PlanSettings,
 }
+
+/// The keys of a TOML document at every depth, each with its span: where a key
+/// named by its path sits.
+#[derive(Debug, Default)]
+struct KeySpans(Vec<(Spanned<String>, KeySpans)>);
+
+impl KeySpans {
+    /// The byte offset of the deepest key of `path` the document has (`None` when
+    /// it lacks the first).
+    fn locate(&self, path: &[&str]) -> Option<usize> {
+        let (first, rest) = path.split_first()?;
+        let (k, inner) = self.0.iter().find(|(k, _)| k.get_ref() == first)?;
+        inner.locate(rest).or(Some(k.span().start))
+    }
+}
+
+impl<'de> Deserialize<'de> for KeySpans {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(KeySpansVisitor)
+    }
+}
+
+/// Reads a table's keys with their spans and every other value as no keys.
+struct KeySpansVisitor;
+
+impl<'de> Visitor<'de> for KeySpansVisitor {
+    type Value = KeySpans;
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a TOML value")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<KeySpans, A::Error> {
+        let mut keys = Vec::new();
+        while let Some(k) = map.next_key::<Spanned<String>>()? {
+            keys.push((k, map.next_value::<KeySpans>()?));
+        }
+        Ok(KeySpans(keys))
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<KeySpans, A::Error> {
+        while seq.next_element::<IgnoredAny>()?.is_some() {}
+        Ok(KeySpans::default())
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<KeySpans, E> {
+        Ok(KeySpans::default())
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<KeySpans, E> {
+        Ok(KeySpans::default())
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<KeySpans, E> {
+        Ok(KeySpans::default())
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<KeySpans, E> {
+        Ok(KeySpans::default())
+    }
+    fn visit_str<E>(self, _: &str) -> Result<KeySpans, E> {
+        Ok(KeySpans::default())
+    }
+}
+
+/// The angle a joint's interval must lie within, each end (deg).
+const TILT_LIMIT: &Allowed = &Allowed::Open(-90.0, 90.0);
+const PHI_LIMIT: &Allowed = &Allowed::Open(-180.0, 180.0);
 
 struct Checker<'a> {
     path: &'a Path,
@@ -158,144 +218,96 @@ struct Checker<'a> {
 }
 
 impl Checker<'_> {
-    fn err<T>(&self, key: &str, v: &Spanned<T>, message: String) -> IoError {
-        IoError::Value {
+    /// Line and column of the key `section.key` (both dotted paths) in the file:
+    /// of its deepest part the file has, else 1:1.
+    fn position(&self, section: &str, key: &str) -> (usize, usize) {
+        let path: Vec<&str> = section
+            .split('.')
+            .chain(key.split('.'))
+            .filter(|s| !s.is_empty())
+            .collect();
+        let off = toml::from_str::<KeySpans>(self.text)
+            .ok()
+            .and_then(|k| k.locate(&path))
+            .unwrap_or(0);
+        line_col(self.text, off)
+    }
+
+    /// A refused setting as the file's error, at the key the error names.
+    fn refused(&self, error: SettingError) -> IoError {
+        let (line, column) = self.position(&error.section, &error.key);
+        IoError::Setting {
             path: self.path.to_path_buf(),
-            line: line_col(self.text, v.span().start).0,
-            key: key.to_string(),
-            message,
+            line,
+            column,
+            error,
         }
     }
 
-    /// `v` within `[lo, hi]` (or `(lo, hi]` etc. as `open_lo`/`open_hi` say).
-    fn num(
-        &self,
-        key: &str,
-        v: &Num,
-        lo: f64,
-        hi: f64,
-        open_lo: bool,
-        open_hi: bool,
-    ) -> Result<f64, IoError> {
-        let x = *v.get_ref();
-        let ok_lo = if open_lo { x > lo } else { x >= lo };
-        let ok_hi = if open_hi { x < hi } else { x <= hi };
-        if x.is_finite() && ok_lo && ok_hi {
-            Ok(x)
+    /// Another fault of key `section.key`, at its line and column.
+    fn fault(&self, section: &str, key: &str, message: &str) -> IoError {
+        let (line, column) = self.position(section, key);
+        let name = if key.is_empty() {
+            section.to_string()
         } else {
-            let range = format!(
-                "{}{lo}, {hi}{}",
-                if open_lo { "(" } else { "[" },
-                if open_hi { ")" } else { "]" }
-            );
-            Err(self.err(key, v, format!("{x} is out of range (allowed {range})")))
+            format!("{section}.{key}")
+        };
+        IoError::Syntax {
+            path: self.path.to_path_buf(),
+            line,
+            column,
+            message: format!("`{name}`: {message}"),
         }
     }
 
-    /// An optional section: its defaults when absent, else its value once
-    /// `validate` accepts it. A refusal names the line of the key the
-    /// message names (`section.key` or the bare key), else the section's.
-    fn section<T: Clone + Default + serde::Serialize, E: std::fmt::Display>(
+    /// `value` if `allowed` admits it, else the refusal at its key.
+    fn check<V: Into<Value> + Clone>(
         &self,
+        section: &str,
         key: &str,
-        v: &Option<Spanned<T>>,
-        validate: impl Fn(&T) -> Result<(), E>,
-    ) -> Result<T, IoError> {
-        let Some(sp) = v else {
-            return Ok(T::default());
-        };
-        self.array_lengths(key, sp.get_ref())?;
-        if let Err(e) = validate(sp.get_ref()) {
-            let message = e.to_string();
-            let line = self
-                .key_line(key, &message)
-                .unwrap_or_else(|| line_col(self.text, sp.span().start).0);
-            return Err(IoError::Value {
-                path: self.path.to_path_buf(),
-                line,
-                key: key.to_string(),
-                message,
-            });
-        }
-        Ok(sp.get_ref().clone())
+        value: V,
+        allowed: Allowed,
+    ) -> Result<V, IoError> {
+        self.check_because(section, key, value, allowed, None)
     }
 
-    /// Refuses a list in table `section` whose length is not the one its setting
-    /// holds (serde would drop the extra values of a fixed-size array silently),
-    /// naming the key's own line.
-    fn array_lengths<T: serde::Serialize>(&self, section: &str, parsed: &T) -> Result<(), IoError> {
-        type Keys = BTreeMap<Spanned<String>, toml::Value>;
-        let Ok(tables) = toml::from_str::<BTreeMap<String, Keys>>(self.text) else {
-            return Ok(());
+    /// [`Checker::check`] with a reason.
+    fn check_because<V: Into<Value> + Clone>(
+        &self,
+        section: &str,
+        key: &str,
+        value: V,
+        allowed: Allowed,
+        reason: Option<&str>,
+    ) -> Result<V, IoError> {
+        let r = match reason {
+            Some(why) => check_because(section, key, value.clone(), allowed, why),
+            None => crate::settings::check(section, key, value.clone(), allowed),
         };
-        let (Some(keys), Ok(toml::Value::Table(back))) =
-            (tables.get(section), toml::Value::try_from(parsed))
-        else {
-            return Ok(());
-        };
-        for (k, raw) in keys {
-            if let (toml::Value::Array(a), Some(toml::Value::Array(b))) =
-                (raw, back.get(k.get_ref()))
-                && a.len() != b.len()
-            {
-                return Err(IoError::Value {
-                    path: self.path.to_path_buf(),
-                    line: line_col(self.text, k.span().start).0,
-                    key: format!("{section}.{}", k.get_ref()),
-                    message: format!("{} values, expected {}", a.len(), b.len()),
-                });
-            }
-        }
-        Ok(())
+        r.map(|()| value).map_err(|e| self.refused(e))
     }
 
-    /// The line of the key of table `section` that `message` names, if any:
-    /// `section.key` first, else the bare key as a whole word.
-    fn key_line(&self, section: &str, message: &str) -> Option<usize> {
-        type Keys = BTreeMap<Spanned<String>, toml::Value>;
-        let tables: BTreeMap<String, Keys> = toml::from_str(self.text).ok()?;
-        let keys = tables.get(section)?;
-        let qualified = |k: &str| message.contains(&format!("{section}.{k}"));
-        let word = |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_');
-        let bare = |k: &str| {
-            message.match_indices(k).any(|(i, _)| {
-                !word(message[..i].chars().next_back())
-                    && !word(message[i + k.len()..].chars().next())
-            })
-        };
-        keys.keys()
-            .find(|k| qualified(k.get_ref()))
-            .or_else(|| keys.keys().find(|k| bare(k.get_ref())))
-            .map(|k| line_col(self.text, k.span().start).0)
+    /// An optional settings section: its defaults when absent, else its value once
+    /// it validates (a refusal at the key its error names).
+    fn settings<T: Validate + Default>(&self, v: Option<T>) -> Result<T, IoError> {
+        let v = v.unwrap_or_default();
+        v.validate().map_err(|e| self.refused(e))?;
+        Ok(v)
     }
 
-    fn positive(&self, key: &str, v: &Num) -> Result<f64, IoError> {
-        self.num(key, v, 0.0, f64::INFINITY, true, true)
-    }
-
-    fn interval(&self, key: &str, v: &Pair, limit_deg: f64) -> Result<Interval, IoError> {
-        let [lo, hi] = v.get_ref()[..] else {
-            let n = v.get_ref().len();
-            return Err(self.err(key, v, format!("{n} values, expected 2 ([lo, hi])")));
-        };
-        if !(lo.is_finite() && hi.is_finite() && lo < hi && lo > -limit_deg && hi < limit_deg) {
-            return Err(self.err(
-                key,
-                v,
-                format!("[{lo}, {hi}] must be an interval [lo, hi] with -{limit_deg} < lo < hi < {limit_deg}"),
-            ));
-        }
+    fn interval(&self, section: &str, key: &str, v: &[f64], limit: &'static Allowed) -> Result<Interval, IoError> {
+        self.check(section, key, v, Allowed::Interval(limit))?;
         Ok(Interval {
-            lo: lo.to_radians(),
-            hi: hi.to_radians(),
+            lo: v[0].to_radians(),
+            hi: v[1].to_radians(),
         })
     }
 
     fn joint_box(&self, section: &str, b: &RawBox) -> Result<JointBox, IoError> {
         Ok(JointBox {
-            psi: self.interval(&format!("{section}.psi_deg"), &b.psi_deg, 90.0)?,
-            theta: self.interval(&format!("{section}.theta_deg"), &b.theta_deg, 90.0)?,
-            phi: self.interval(&format!("{section}.phi_deg"), &b.phi_deg, 180.0)?,
+            psi: self.interval(section, "psi_deg", &b.psi_deg, TILT_LIMIT)?,
+            theta: self.interval(section, "theta_deg", &b.theta_deg, TILT_LIMIT)?,
+            phi: self.interval(section, "phi_deg", &b.phi_deg, PHI_LIMIT)?,
         })
     }
 
@@ -303,53 +315,29 @@ impl Checker<'_> {
     fn boxes(&self, env: &RawBox, range: &RawBox) -> Result<(JointBox, JointBox), IoError> {
         let envelope = self.joint_box("envelope", env)?;
         let joint_range = self.joint_box("joint_range", range)?;
-        let raw_range = [
-            ("joint_range.psi_deg", &range.psi_deg),
-            ("joint_range.theta_deg", &range.theta_deg),
-            ("joint_range.phi_deg", &range.phi_deg),
-        ];
-        for ((e, r), (key, raw_v)) in envelope
-            .axes()
-            .iter()
-            .zip(joint_range.axes())
-            .zip(raw_range)
+        for ((key, e), r) in [
+            ("psi_deg", &env.psi_deg),
+            ("theta_deg", &env.theta_deg),
+            ("phi_deg", &env.phi_deg),
+        ]
+        .into_iter()
+        .zip([&range.psi_deg, &range.theta_deg, &range.phi_deg])
         {
-            if r.lo > e.lo + 1e-12 || r.hi < e.hi - 1e-12 {
-                return Err(self.err(
-                    key,
-                    raw_v,
-                    format!(
-                        "the joint range must contain the envelope [{}, {}] deg",
-                        e.lo.to_degrees(),
-                        e.hi.to_degrees()
-                    ),
-                ));
-            }
+            let within = Allowed::Containing(e[0], e[1]);
+            let why = Some("the joint range must contain the envelope");
+            self.check_because("joint_range", key, &r[..], within, why)?;
         }
         Ok((envelope, joint_range))
     }
 
     /// `[groups]`: every (ψ, θ) pair of the two lists, in radians.
     fn groups(&self, g: &RawGroups) -> Result<Vec<(f64, f64)>, IoError> {
-        for (key, v) in [
-            ("groups.psi_deg", &g.psi_deg),
-            ("groups.theta_deg", &g.theta_deg),
-        ] {
-            if v.get_ref().is_empty()
-                || v.get_ref()
-                    .iter()
-                    .any(|x| !x.is_finite() || x.abs() >= 90.0)
-            {
-                return Err(self.err(
-                    key,
-                    v,
-                    "expected a non-empty list of angles with |angle| < 90 deg".into(),
-                ));
-            }
-        }
+        let angles = Allowed::List(Length::AtLeast(1), TILT_LIMIT);
+        self.check("groups", "psi_deg", &g.psi_deg[..], angles)?;
+        self.check("groups", "theta_deg", &g.theta_deg[..], angles)?;
         let mut groups = Vec::new();
-        for &psi in g.psi_deg.get_ref() {
-            for &theta in g.theta_deg.get_ref() {
+        for &psi in &g.psi_deg {
+            for &theta in &g.theta_deg {
                 groups.push((psi.to_radians(), theta.to_radians()));
             }
         }
@@ -358,58 +346,41 @@ impl Checker<'_> {
 
     /// `[friction]`.
     fn friction(&self, f: &RawFriction) -> Result<Friction, IoError> {
-        let ball = self.positive("friction.ball_radius_m", &f.ball_radius_m)?;
+        use Allowed::{Closed, ClosedOpen, Open, OpenClosed, Positive};
+        let s = "friction";
+        let ball = self.check(s, "ball_radius_m", f.ball_radius_m, Positive)?;
+        let below_ball = Some("below ball_radius_m");
         Ok(Friction {
-            mu: self.num("friction.mu", &f.mu, 0.0, 2.0, false, false)?,
-            load_n: self.num(
-                "friction.load_n",
-                &f.load_n,
-                0.0,
-                f64::INFINITY,
-                false,
-                true,
-            )?,
+            mu: self.check(s, "mu", f.mu, Closed(0.0, 2.0))?,
+            load_n: self.check(s, "load_n", f.load_n, ClosedOpen(0.0, f64::INFINITY))?,
             ball_radius_m: ball,
-            mandrel_radius_m: self.num(
-                "friction.mandrel_radius_m",
-                &f.mandrel_radius_m,
-                0.0,
-                ball,
-                true,
-                true,
+            mandrel_radius_m: self.check_because(
+                s,
+                "mandrel_radius_m",
+                f.mandrel_radius_m,
+                Open(0.0, ball),
+                below_ball,
             )?,
             alpha1: self
-                .num("friction.alpha1_deg", &f.alpha1_deg, 0.0, 90.0, true, false)?
+                .check(s, "alpha1_deg", f.alpha1_deg, OpenClosed(0.0, 90.0))?
                 .to_radians(),
         })
     }
 
     /// `[contact]`.
     fn contact(&self, k: &RawContact) -> Result<Contact, IoError> {
-        let exponent = self.num("contact.exponent", &k.exponent, 1.0, 3.0, false, false)?;
+        use Allowed::Closed;
+        let s = "contact";
+        let exponent = self.check(s, "exponent", k.exponent, Closed(1.0, 3.0))?;
         Ok(Contact {
             stiffness: self.stiffness(k, exponent)?,
-            damping: self.num("contact.damping", &k.damping, 0.0, 1e5, false, false)?,
+            damping: self.check(s, "damping", k.damping, Closed(0.0, 1e5))?,
             exponent,
-            jaw_speed_m_per_s: self.num(
-                "contact.jaw_speed_m_per_s",
-                &k.jaw_speed_m_per_s,
-                1e-4,
-                1.0,
-                false,
-                false,
-            )?,
+            jaw_speed_m_per_s: self.check(s, "jaw_speed_m_per_s", k.jaw_speed_m_per_s, Closed(1e-4, 1.0))?,
             groove_angle: self
-                .num(
-                    "contact.groove_angle_deg",
-                    &k.groove_angle_deg,
-                    2.0,
-                    178.0,
-                    false,
-                    false,
-                )?
+                .check(s, "groove_angle_deg", k.groove_angle_deg, Closed(2.0, 178.0))?
                 .to_radians(),
-            jaw_arm_m: self.num("contact.jaw_arm_m", &k.jaw_arm_m, 1e-3, 10.0, false, false)?,
+            jaw_arm_m: self.check(s, "jaw_arm_m", k.jaw_arm_m, Closed(1e-3, 10.0))?,
         })
     }
 
@@ -417,167 +388,116 @@ impl Checker<'_> {
     /// (× 1000ⁿ) and `stiffness_from = "hertz"` with `[contact.hertz]` (n = 1.5 only).
     /// Between 1 and 1e12 N/m^n: stiffer contact needs steps too small to integrate.
     fn stiffness(&self, k: &RawContact, n: f64) -> Result<f64, IoError> {
-        if let Some(v) = &k.stiffness {
-            return Err(self.err(
-                "contact.stiffness",
-                v,
+        if k.stiffness.is_some() {
+            return Err(self.fault(
+                "contact",
+                "stiffness",
                 "k's unit is unsaid: write `stiffness_n_per_m_n` (N/m^n), `stiffness_n_per_mm_n` \
-                 (N/mm^n) or `stiffness_from = \"hertz\"` with [contact.hertz]"
-                    .into(),
+                 (N/mm^n) or `stiffness_from = \"hertz\"` with [contact.hertz]",
             ));
         }
         let (lo, hi) = (1.0, 1e12);
-        let given = [
-            k.stiffness_n_per_m_n.is_some(),
-            k.stiffness_n_per_mm_n.is_some(),
-            k.stiffness_from.is_some(),
-        ];
-        if given.iter().filter(|g| **g).count() != 1 {
-            return Err(IoError::Value {
-                path: self.path.to_path_buf(),
-                line: self.key_line("contact", "stiffness_n_per_m_n stiffness_n_per_mm_n stiffness_from")
-                    .or_else(|| self.key_line("contact", "damping"))
-                    .unwrap_or(1),
-                key: "contact".into(),
-                message: "give exactly one of `stiffness_n_per_m_n`, `stiffness_n_per_mm_n`, `stiffness_from`".into(),
-            });
+        let why = Some("k between 1 and 1e12 N/m^n");
+        let given: Vec<&str> = [
+            ("stiffness_n_per_m_n", k.stiffness_n_per_m_n.is_some()),
+            ("stiffness_n_per_mm_n", k.stiffness_n_per_mm_n.is_some()),
+            ("stiffness_from", k.stiffness_from.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(key, g)| g.then_some(key))
+        .collect();
+        if given.len() != 1 {
+            // At the second key given, or the section when none is.
+            return Err(self.fault(
+                "contact",
+                given.get(1).copied().unwrap_or(""),
+                "give exactly one of `stiffness_n_per_m_n`, `stiffness_n_per_mm_n`, `stiffness_from`",
+            ));
         }
-        if let Some(v) = &k.stiffness_n_per_m_n {
-            return self.num("contact.stiffness_n_per_m_n", v, lo, hi, false, false);
+        if let Some(v) = k.stiffness_n_per_m_n {
+            return self.check_because("contact", "stiffness_n_per_m_n", v, Allowed::Closed(lo, hi), why);
         }
-        if let Some(v) = &k.stiffness_n_per_mm_n {
+        if let Some(v) = k.stiffness_n_per_mm_n {
             let scale = 1000f64.powf(n);
-            return Ok(scale
-                * self.num(
-                    "contact.stiffness_n_per_mm_n",
-                    v,
-                    lo / scale,
-                    hi / scale,
-                    false,
-                    false,
-                )?);
+            let allowed = Allowed::Closed(lo / scale, hi / scale);
+            return Ok(scale * self.check_because("contact", "stiffness_n_per_mm_n", v, allowed, why)?);
         }
-        let from = k.stiffness_from.as_ref().expect("one of the three");
-        if from.get_ref() != "hertz" {
-            return Err(self.err(
-                "contact.stiffness_from",
-                from,
-                format!(
-                    "`{}`: expected \"hertz\"",
-                    from.get_ref().chars().take(80).collect::<String>()
-                ),
-            ));
+        self.hertz_stiffness(k, n)
+    }
+
+    /// k from `stiffness_from = "hertz"` and `[contact.hertz]`.
+    fn hertz_stiffness(&self, k: &RawContact, n: f64) -> Result<f64, IoError> {
+        let from = k.stiffness_from.as_deref().unwrap_or_default();
+        if from != "hertz" {
+            self.check("contact", "stiffness_from", from, Allowed::OneOf(&["hertz"]))?;
         }
+        let fault = |m: &str| self.fault("contact", "stiffness_from", m);
         let Some(h) = &k.hertz else {
-            return Err(self.err(
-                "contact.stiffness_from",
-                from,
-                "\"hertz\" needs a [contact.hertz] section with the materials and radii".into(),
-            ));
+            return Err(fault("\"hertz\" needs a [contact.hertz] section with the materials and radii"));
         };
         if n != 1.5 {
-            return Err(self.err(
-                "contact.stiffness_from",
-                from,
-                format!("Hertz contact has exponent 1.5, not {n}"),
-            ));
+            return Err(fault(&format!("Hertz contact has exponent 1.5, not {n}")));
         }
-        let hz = self.hertz(h.get_ref())?;
-        let kv = hz.stiffness();
-        if !(lo..=hi).contains(&kv) {
-            return Err(self.err(
-                "contact.hertz",
-                h,
-                format!("gives k = {kv:e} N/m^1.5, outside [{lo}, {hi:e}]"),
-            ));
-        }
-        Ok(kv)
+        let kv = self.hertz(h)?.stiffness();
+        let why = Some("the stiffness k (N/m^1.5) its materials and radii give");
+        self.check_because("contact", "hertz", kv, Allowed::Closed(1.0, 1e12), why)
     }
 
     /// `[contact.hertz]`.
     fn hertz(&self, h: &RawHertz) -> Result<crate::dynamics::HertzContact, IoError> {
-        let modulus = |key: &str, v: &Num| self.num(key, v, 1e5, 1e13, false, false);
-        let poisson = |key: &str, v: &Num| self.num(key, v, 0.0, 0.5, false, true);
-        let radius = |key: &str, v: &Num| self.num(key, v, 1e-6, 100.0, false, false);
+        let s = "contact.hertz";
+        let modulus = |key: &str, v: f64| self.check(s, key, v, Allowed::Closed(1e5, 1e13));
+        let poisson = |key: &str, v: f64| self.check(s, key, v, Allowed::ClosedOpen(0.0, 0.5));
+        let radius = |key: &str, v: f64| self.check(s, key, v, Allowed::Closed(1e-6, 100.0));
         Ok(crate::dynamics::HertzContact {
-            youngs_modulus_1_pa: modulus(
-                "contact.hertz.youngs_modulus_1_pa",
-                &h.youngs_modulus_1_pa,
-            )?,
-            poisson_ratio_1: poisson("contact.hertz.poisson_ratio_1", &h.poisson_ratio_1)?,
-            radius_1_m: radius("contact.hertz.radius_1_m", &h.radius_1_m)?,
-            youngs_modulus_2_pa: modulus(
-                "contact.hertz.youngs_modulus_2_pa",
-                &h.youngs_modulus_2_pa,
-            )?,
-            poisson_ratio_2: poisson("contact.hertz.poisson_ratio_2", &h.poisson_ratio_2)?,
-            radius_2_m: h
-                .radius_2_m
-                .as_ref()
-                .map(|v| radius("contact.hertz.radius_2_m", v))
-                .transpose()?,
+            youngs_modulus_1_pa: modulus("youngs_modulus_1_pa", h.youngs_modulus_1_pa)?,
+            poisson_ratio_1: poisson("poisson_ratio_1", h.poisson_ratio_1)?,
+            radius_1_m: radius("radius_1_m", h.radius_1_m)?,
+            youngs_modulus_2_pa: modulus("youngs_modulus_2_pa", h.youngs_modulus_2_pa)?,
+            poisson_ratio_2: poisson("poisson_ratio_2", h.poisson_ratio_2)?,
+            radius_2_m: h.radius_2_m.map(|v| radius("radius_2_m", v)).transpose()?,
         })
     }
 
     /// `[inertia]`.
     fn inertia(&self, i: &RawInertia) -> Result<Inertia, IoError> {
-        let m = i.mandrel_kg_m2.get_ref();
-        if m.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-            return Err(self.err(
-                "inertia.mandrel_kg_m2",
-                &i.mandrel_kg_m2,
-                "expected three positive inertias [A, B, C]".into(),
-            ));
-        }
+        let abc = Allowed::List(Length::Exactly(3), &Allowed::Positive);
+        let why = Some("the mandrel's inertias [A, B, C] (kg m^2)");
+        let m = self.check_because("inertia", "mandrel_kg_m2", &i.mandrel_kg_m2[..], abc, why)?;
         Ok(Inertia {
-            jz: self.positive("inertia.jz_kg_m2", &i.jz_kg_m2)?,
-            mandrel: *m,
+            jz: self.check("inertia", "jz_kg_m2", i.jz_kg_m2, Allowed::Positive)?,
+            mandrel: [m[0], m[1], m[2]],
         })
     }
 
     /// `[instrument]`: the stated noise per axis, each in (0, 3600] arcsec.
     fn instrument(&self, raw: &Option<RawInstrument>) -> Result<Option<[f64; 3]>, IoError> {
         let Some(i) = raw else { return Ok(None) };
-        let v = &i.noise_arcsec;
-        let n = *v.get_ref();
-        if let Some(bad) = n
-            .iter()
-            .find(|x| !(x.is_finite() && **x > 0.0 && **x <= 3600.0))
-        {
-            return Err(self.err(
-                "instrument.noise_arcsec",
-                v,
-                format!("{bad} is out of range (each of [yaw, roll, pitch] must be in (0, 3600] arcsec)"),
-            ));
-        }
-        Ok(Some(n.map(crate::model::arcsec_to_rad)))
+        let each = Allowed::List(Length::Exactly(3), &Allowed::OpenClosed(0.0, 3600.0));
+        let why = Some("yaw, roll, pitch (arcsec)");
+        let n = self.check_because("instrument", "noise_arcsec", &i.noise_arcsec[..], each, why)?;
+        Ok(Some([n[0], n[1], n[2]].map(crate::model::arcsec_to_rad)))
     }
 
     /// `[rig] reference`: `"rig"` (default) or `"instrument"`.
-    fn reference(&self, raw: &RawRig) -> Result<crate::terms::Reference, IoError> {
+    fn reference(&self, raw: &RawRig) -> Result<Reference, IoError> {
         let Some(v) = &raw.reference else {
             return Ok(Default::default());
         };
-        v.get_ref().parse().map_err(|e: crate::names::UnknownName| {
-            let (line, column) = line_col(self.text, v.span().start);
-            IoError::Syntax {
-                path: self.path.to_path_buf(),
-                line,
-                column,
-                message: format!("`rig.reference`: {e}"),
-            }
-        })
+        let names = Allowed::OneOf(Reference::NAMES);
+        Ok(self
+            .check("rig", "reference", v.as_str(), names)?
+            .parse()
+            .expect("a name of Reference::NAMES parses"))
     }
 
     /// `[rig]` with the sections that describe the rig.
     fn rig(&self, raw: &RawProblem) -> Result<Rig, IoError> {
-        let tolerance_arcsec = self.num(
-            "rig.nonorthogonality_tolerance_arcsec",
-            &raw.rig.nonorthogonality_tolerance_arcsec,
-            0.0,
-            3600.0,
-            false,
-            false,
+        let tolerance_arcsec = self.check(
+            "rig",
+            "nonorthogonality_tolerance_arcsec",
+            raw.rig.nonorthogonality_tolerance_arcsec,
+            Allowed::Closed(0.0, 3600.0),
         )?;
         let (envelope, joint_range) = self.boxes(&raw.envelope, &raw.joint_range)?;
         Ok(Rig {
@@ -654,17 +574,17 @@ impl Problem {
     /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml")).unwrap();
     /// let bad = text.replace("mu = 0.4", "mu = 3.0");
     /// let e = dockcal::io::Problem::parse(std::path::Path::new("rig.toml"), &bad).unwrap_err().to_string();
-    /// assert!(e.starts_with("rig.toml:") && e.contains("`friction.mu`"), "{e}");
+    /// assert!(e.starts_with("rig.toml:") && e.ends_with(": friction.mu = 3 must be within [0, 2]"), "{e}");
     /// ```
     pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
         let raw = deserialize(path, text)?;
         let c = Checker { path, text };
         let rig = c.rig(&raw)?;
-        let compensation = c.section("compensation", &raw.compensation, |v| v.validate())?;
-        let capture = c.section("capture", &raw.capture, |v| v.validate())?;
+        let compensation = c.settings(raw.compensation)?;
+        let capture = c.settings(raw.capture)?;
         let instrument_noise = c.instrument(&raw.instrument)?;
         let reference = c.reference(&raw.rig)?;
-        let plan = c.section("plan", &raw.plan, |v| v.validate())?;
+        let plan = c.settings(raw.plan)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut notes = Vec::new();
         let mut table =
@@ -762,10 +682,9 @@ mod tests {
             .position(|l| l.starts_with("reference"))
             .unwrap()
             + 1;
-        assert!(e.starts_with(&format!("p.toml:{line}:13:")), "{e}");
-        assert!(
-            e.contains("unknown reference `cube` (expected rig, instrument)"),
-            "{e}"
+        assert_eq!(
+            e,
+            format!("p.toml:{line}:1: rig.reference = \"cube\" must be one of rig, instrument")
         );
     }
 
@@ -795,8 +714,10 @@ mod tests {
         let t = paper_text().replace("mu = 0.4", "mu = -0.4");
         let line = t.lines().position(|l| l.starts_with("mu =")).unwrap() + 1;
         let e = parse(&t).unwrap_err().to_string();
-        assert!(e.contains(&format!("p.toml:{line}: `friction.mu`")), "{e}");
-        assert!(e.contains("allowed [0, 2]"), "{e}");
+        assert_eq!(
+            e,
+            format!("p.toml:{line}:1: friction.mu = -0.4 must be within [0, 2]")
+        );
     }
 
     #[test]
@@ -824,8 +745,7 @@ mod tests {
         let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limit_deg = -0.5");
         let e = parse(&t).unwrap_err().to_string();
         assert!(
-            e.contains("`compensation`")
-                && e.contains("offset_limit_deg = -0.5 must be within [0.000001, 5]"),
+            e.contains("compensation.offset_limit_deg = -0.5 must be within [1e-6, 5]"),
             "{e}"
         );
         let t = paper_text().replace("offset_limit_deg = 0.5", "offset_limt_deg = 0.5");
@@ -861,62 +781,53 @@ mod tests {
     }
 
     #[test]
-    fn a_refused_setting_names_its_own_line() {
-        for (old, new, key) in [
+    fn a_refused_setting_names_its_own_line_and_column() {
+        for (old, new, section, key, column) in [
             (
                 "offset_limit_deg = 0.5",
                 "offset_limit_deg = -0.5",
                 "compensation",
+                "offset_limit_deg",
+                1,
             ),
-            ("rtol = 1e-8", "rtol = -1.0", "capture"),
+            ("rtol = 1e-8", "  rtol = -1.0", "capture", "rtol", 3),
+            ("exponent = 1.5", "exponent = 0.5", "contact", "exponent", 1),
         ] {
             let t = paper_text().replace(old, new);
             let line = t.lines().position(|l| l.starts_with(new)).unwrap() + 1;
             let e = parse(&t).unwrap_err();
-            let IoError::Value {
-                line: got, key: k, ..
+            let IoError::Setting {
+                line: got,
+                column: c,
+                error,
+                ..
             } = &e
             else {
                 panic!("{e}");
             };
-            assert_eq!((*got, k.as_str()), (line, key), "{e}");
+            assert_eq!((*got, *c), (line, column), "{e}");
+            assert_eq!((error.section.as_str(), error.key.as_str()), (section, key));
         }
     }
 
     #[test]
-    fn section_takes_any_displayable_error() {
-        #[derive(Debug)]
-        struct Refused;
-        impl std::fmt::Display for Refused {
-            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("not this one")
-            }
-        }
-        let text = "[capture]\nrtol = 1.0\n";
+    fn key_spans_find_keys_at_every_depth_by_their_own_spans() {
+        let text = "a = 1\n[s]\nx = [1, 2]\n  y.z = \"v\"\n[s.t]\nk = 1.5\n";
+        let keys: KeySpans = toml::from_str(text).unwrap();
+        let at = |path: &[&str]| keys.locate(path).map(|o| line_col(text, o));
+        assert_eq!(at(&["a"]), Some((1, 1)));
+        assert_eq!(at(&["s", "x"]), Some((3, 1)));
+        assert_eq!(at(&["s", "y", "z"]), Some((4, 5)));
+        assert_eq!(at(&["s", "t", "k"]), Some((6, 1)));
+        // A key the file lacks: its deepest part that it has; none at all: None.
+        assert_eq!(at(&["s", "nope"]), Some((2, 2)));
+        assert_eq!(at(&["nope"]), None);
+        // A key named like another's value is not found by it.
         let c = Checker {
-            path: Path::new("s.toml"),
-            text,
+            path: Path::new("k.toml"),
+            text: "[s]\nu = \"w\"\nw = 2\n",
         };
-        #[derive(Deserialize)]
-        struct Raw {
-            capture: Option<Spanned<CaptureSettings>>,
-        }
-        let raw: Raw = toml::from_str(text).unwrap();
-        let e = c
-            .section("capture", &raw.capture, |_| Err(Refused))
-            .unwrap_err();
-        // No key named: the section's line.
-        assert_eq!(e.to_string(), "s.toml:1: `capture`: not this one");
-        let e = c
-            .section("capture", &raw.capture, |_| {
-                Err(String::from("capture.rtol is wrong"))
-            })
-            .unwrap_err();
-        assert_eq!(e.to_string(), "s.toml:2: `capture`: capture.rtol is wrong");
-        let none: Option<Spanned<CaptureSettings>> = None;
-        assert_eq!(
-            c.section("capture", &none, |_| Err(Refused)).unwrap(),
-            CaptureSettings::default()
-        );
+        assert_eq!(c.position("s", "w"), (3, 1));
+        assert_eq!(c.position("s", ""), (1, 2));
     }
 }

@@ -45,6 +45,7 @@ pub use separate::Inseparable;
 
 use crate::model::{JointAngles, ModelKind, RigParams, PARAM_NAMES};
 use crate::rig::JointBox;
+use crate::settings::{check, Allowed, SettingError, Validate};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
@@ -86,6 +87,9 @@ crate::named_enum! {
     }
 }
 
+/// The section of a problem file the planner's settings are read from.
+const SECTION: &str = "plan";
+
 /// Planner settings; problem files set them in `[plan]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -120,64 +124,36 @@ impl Default for PlanSettings {
     }
 }
 
-impl PlanSettings {
-    /// Checks the settings.
+impl Validate for PlanSettings {
+    /// Checks the settings (section `plan`).
     ///
     /// ```
+    /// use dockcal::settings::Validate;
     /// let s = dockcal::plan::PlanSettings { candidate_spacing_deg: 0.0, ..Default::default() };
-    /// assert!(s.validate().unwrap_err().to_string().contains("candidate_spacing_deg"));
+    /// let e = s.validate().unwrap_err();
+    /// assert_eq!(e.to_string(), "plan.candidate_spacing_deg = 0 must be within [0.01, 90]");
     /// ```
-    pub fn validate(&self) -> Result<(), PlanError> {
-        let bad = |key: &'static str, value: f64, expected: &'static str| {
-            Err(PlanError::Setting {
-                key,
-                value,
-                expected,
-            })
-        };
-        let s = self.candidate_spacing_deg;
-        if !(s.is_finite() && (0.01..=90.0).contains(&s)) {
-            return bad("candidate_spacing_deg", s, "[0.01, 90]");
-        }
+    fn validate(&self) -> Result<(), SettingError> {
+        use Allowed::{Closed, OpenClosed};
+        let c = |key, value: f64, allowed| check(SECTION, key, value, allowed);
+        c("candidate_spacing_deg", self.candidate_spacing_deg, Closed(0.01, 90.0))?;
         let v = self.joint_speed_deg_per_s;
-        if !(v.is_finite() && v > 0.0 && v <= 1e4) {
-            return bad("joint_speed_deg_per_s", v, "(0, 10000]");
-        }
-        for (key, t) in [("settle_s", self.settle_s), ("measure_s", self.measure_s)] {
-            if !(t.is_finite() && (0.0..=1e6).contains(&t)) {
-                return bad(key, t, "[0, 1000000]");
-            }
-        }
-        if !(self.tolerance.is_finite() && self.tolerance > 0.0 && self.tolerance <= 1.0) {
-            return bad("tolerance", self.tolerance, "(0, 1]");
-        }
-        if self.max_iterations == 0 || self.max_iterations > 10_000_000 {
-            return bad(
-                "max_iterations",
-                self.max_iterations as f64,
-                "[1, 10000000]",
-            );
-        }
-        if self.exchange_steps > 100_000 {
-            return bad("exchange_steps", self.exchange_steps as f64, "[0, 100000]");
-        }
-        Ok(())
+        c("joint_speed_deg_per_s", v, OpenClosed(0.0, 1e4))?;
+        c("settle_s", self.settle_s, Closed(0.0, 1e6))?;
+        c("measure_s", self.measure_s, Closed(0.0, 1e6))?;
+        c("tolerance", self.tolerance, OpenClosed(0.0, 1.0))?;
+        let n = self.max_iterations;
+        check(SECTION, "max_iterations", n, Closed(1.0, 1e7))?;
+        check(SECTION, "exchange_steps", self.exchange_steps, Closed(0.0, 1e5))
     }
 }
 
 /// What can go wrong planning.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
-    /// A setting out of range.
-    #[error("plan setting {key} = {value} is out of range (allowed {expected})")]
-    Setting {
-        /// The setting's key (`[plan]` in a problem file).
-        key: &'static str,
-        /// Its value.
-        value: f64,
-        /// The allowed range.
-        expected: &'static str,
-    },
+    /// A setting out of range (section `plan`).
+    #[error(transparent)]
+    Setting(#[from] SettingError),
     /// Fewer poses than terms: the information matrix would be singular.
     #[error("{poses} poses cannot determine {terms} terms: plan at least {terms} poses")]
     TooFewPoses {

@@ -9,6 +9,7 @@ use dockcal::compensate::{
     VerifiedBounds, VerifyReport,
 };
 use dockcal::grid::Grid2;
+use dockcal::settings::Validate;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::output::OutputSet;
 use dockcal::io::table::{check_table, TableFiles};
