@@ -266,15 +266,15 @@ fn bad_options_are_usage_errors() {
         ),
         (
             &["--max-iterations", "0"],
-            &["error: calibration settings: max_iterations = 0 must be at least 1"],
+            &["error: calibration.max_iterations = 0 must be at least 1"],
         ),
         (
             &["--outlier-threshold=-1"],
-            &["error: calibration settings: outlier_threshold = -1 must be positive and finite"],
+            &["error: calibration.outlier_threshold = -1 must be positive and finite"],
         ),
         (
             &["--outlier-threshold", "NaN"],
-            &["error: calibration settings: outlier_threshold = NaN must be positive and finite"],
+            &["error: calibration.outlier_threshold = NaN must be positive and finite"],
         ),
         (
             &["--model", "linear"],

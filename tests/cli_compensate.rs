@@ -339,7 +339,7 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
         (
             "axis_weights = [1.0, 1.0, 1.0]",
             "axis_weights = [1e-300, 1.0, 1.0]",
-            &["p.toml:", "axis_weights", "must be within [0.001, 1000]"],
+            &["p.toml:", "axis_weights = [1e-300, 1, 1] must be a list of 3 values, each within [0.001, 1000]"],
         ),
         (
             "confidence_samples = 200",

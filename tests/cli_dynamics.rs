@@ -78,9 +78,8 @@ fn dynamics_rejects_bad_capture_settings() {
         &o,
         2,
         &[
-            &format!("p.toml:{line}"),
-            "`capture`",
-            "max_closing_travel_m = 1e308 is out of range (allowed [1e-5, 0.05]",
+            &format!("p.toml:{line}:1: "),
+            "capture.max_closing_travel_m = 1e308 must be within [1e-5, 0.05] (at most 50 mm",
         ],
         &out,
     );

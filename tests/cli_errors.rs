@@ -142,9 +142,108 @@ fn unknown_key_and_out_of_range_value() {
     assert_fails(
         &errors_with(tmp.path(), &p, &out),
         2,
-        &["range.toml:", "`contact.exponent`", "allowed [1, 3]"],
+        &["range.toml:", "contact.exponent = 7.5 must be within [1, 3]"],
         &out,
     );
+}
+
+/// A value out of range in each section of a problem file: exit 2, nothing written,
+/// and the error names the file, the line and column of the key, the value and what
+/// is allowed.
+#[test]
+fn a_bad_value_in_each_section_names_its_key_line_column_value_and_range() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let hertz = |t: String| {
+        t.replace("stiffness_n_per_mm_n = 1.0e5", "stiffness_from = \"hertz\"")
+            .replace("# [contact.hertz]", "[contact.hertz]")
+            .replace("# youngs_modulus_1_pa", "youngs_modulus_1_pa")
+            .replace("# poisson_ratio_1", "poisson_ratio_1")
+            .replace("# radius_1_m", "radius_1_m")
+            .replace("# youngs_modulus_2_pa", "youngs_modulus_2_pa")
+            .replace("# poisson_ratio_2 = 0.3", "poisson_ratio_2 = 0.7")
+    };
+    let cases: Vec<(Box<dyn Fn(String) -> String>, &str, &str)> = vec![
+        (
+            Box::new(|t| t.replace("_arcsec = 30.0", "_arcsec = 4000.0")),
+            "nonorthogonality_tolerance_arcsec",
+            "rig.nonorthogonality_tolerance_arcsec = 4000 must be within [0, 3600]",
+        ),
+        (
+            Box::new(|t| t.replace("name = \"paper-rig\"", "name = \"paper-rig\"\nreference = \"cube\"")),
+            "reference",
+            "rig.reference = \"cube\" must be one of rig, instrument",
+        ),
+        (
+            Box::new(|t| t.replace("psi_deg = [0.0, 10.0]", "psi_deg = [10.0, 0.0]")),
+            "psi_deg = [10.0",
+            "envelope.psi_deg = [10, 0] must be an interval [lo, hi] with lo < hi, each within (-90, 90)",
+        ),
+        (
+            Box::new(|t| t.replace("phi_deg = [-0.5, 10.5]", "phi_deg = [0.5, 10.5]")),
+            "phi_deg = [0.5",
+            "joint_range.phi_deg = [0.5, 10.5] must be an interval [lo, hi] containing [0, 10] \
+             (the joint range must contain the envelope)",
+        ),
+        (
+            Box::new(|t| t.replace("theta_deg = [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]", "theta_deg = [0.0, 95.0]")),
+            "theta_deg = [0.0, 95",
+            "groups.theta_deg = [0, 95] must be a list of at least 1 value, each within (-90, 90)",
+        ),
+        (
+            Box::new(|t| t.replace("mandrel_radius_m = 0.014", "mandrel_radius_m = 0.05")),
+            "mandrel_radius_m",
+            "friction.mandrel_radius_m = 0.05 must be within (0, 0.04) (below ball_radius_m)",
+        ),
+        (
+            Box::new(|t| t.replace("jaw_arm_m = 0.260", "jaw_arm_m = 20.0")),
+            "jaw_arm_m",
+            "contact.jaw_arm_m = 20 must be within [0.001, 10]",
+        ),
+        (
+            Box::new(hertz),
+            "poisson_ratio_2",
+            "contact.hertz.poisson_ratio_2 = 0.7 must be within [0, 0.5)",
+        ),
+        (
+            Box::new(|t| t.replace("jz_kg_m2 = 3.95", "  jz_kg_m2 = -1.0")),
+            "  jz_kg_m2",
+            "inertia.jz_kg_m2 = -1 must be positive and finite",
+        ),
+        (
+            Box::new(|t| t.replace("smoothness_limit_deg = 0.05", "smoothness_limit_deg = 9.0")),
+            "smoothness_limit_deg",
+            "compensation.smoothness_limit_deg = 9 must be within [1e-6, 5] (an angle on the rig's scale)",
+        ),
+        (
+            Box::new(|t| t.replace("settle_time_s = 20.0", "settle_time_s = 1e4")),
+            "settle_time_s",
+            "capture.settle_time_s = 10000 must be within [0.1, 600] (bounds the simulated time)",
+        ),
+        (
+            Box::new(|t| t.replace("noise_arcsec = [1.0, 1.0, 1.5]", "noise_arcsec = [1.0, 0.0, 1.5]")),
+            "noise_arcsec",
+            "instrument.noise_arcsec = [1, 0, 1.5] must be a list of 3 values, each within (0, 3600] \
+             (yaw, roll, pitch in arcsec)",
+        ),
+        (
+            Box::new(|t| t.replace("measure_s = 1.0", "measure_s = -1.0")),
+            "measure_s",
+            "plan.measure_s = -1 must be within [0, 1000000]",
+        ),
+    ];
+    for (edit, key_line, want) in cases {
+        let p = write_problem(tmp.path(), "p.toml", &edit);
+        let text = std::fs::read_to_string(&p).unwrap();
+        let line = text.lines().position(|l| l.starts_with(key_line)).unwrap() + 1;
+        let column = key_line.len() - key_line.trim_start().len() + 1;
+        assert_fails(
+            &errors_with(tmp.path(), &p, &out),
+            2,
+            &[&format!("p.toml:{line}:{column}: {want}\n")],
+            &out,
+        );
+    }
 }
 
 #[test]

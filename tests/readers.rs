@@ -292,7 +292,7 @@ fn problem_file_faults_name_the_key_line() {
     assert_eq!(
         e,
         format!(
-            "p.toml:{}: `envelope.psi_deg`: 3 values, expected 2 ([lo, hi])",
+            "p.toml:{}:1: envelope.psi_deg = [0, 10, 20] must be an interval [lo, hi] with lo < hi, each within (-90, 90)",
             line_of("psi_deg = [0.0, 10.0]")
         )
     );
@@ -305,10 +305,35 @@ fn problem_file_faults_name_the_key_line() {
     assert_eq!(
         e,
         format!(
-            "p.toml:{}: `compensation.axis_weights`: 4 values, expected 3",
+            "p.toml:{}:16: `compensation.axis_weights`: invalid length 4, expected a list of 3 values",
             line_of("axis_weights")
         )
     );
+    // Every fixed-length list of the file: refused at its key, not truncated.
+    for (old, new, want) in [
+        (
+            "noise_arcsec = [1.0, 1.0, 1.5]",
+            "noise_arcsec = [1.0, 1.0, 1.5, 2.0]",
+            "1: instrument.noise_arcsec = [1, 1, 1.5, 2] must be a list of 3 values, \
+             each within (0, 3600] (yaw, roll, pitch in arcsec)",
+        ),
+        (
+            "mandrel_kg_m2 = [37.78, 3.75, 37.78]",
+            "mandrel_kg_m2 = [37.78, 3.75]",
+            "1: inertia.mandrel_kg_m2 = [37.78, 3.75] must be a list of 3 values, \
+             each positive and finite (the mandrel's inertias A, B, C in kg m^2)",
+        ),
+        (
+            "initial_misalignment_deg = [0.5, 0.5, 0.0]",
+            "initial_misalignment_deg = [0.5, 0.5, 0.0, 0.0]",
+            "28: `capture.initial_misalignment_deg`: invalid length 4, expected a list of 3 values",
+        ),
+    ] {
+        let bad = text.replace(old, new);
+        let e = Problem::parse(p, &bad).unwrap_err().to_string();
+        let line = bad.lines().position(|l| l.starts_with(new)).unwrap() + 1;
+        assert_eq!(e, format!("p.toml:{line}:{want}"));
+    }
     // A non-UTF-8 byte in a comment: its line and column.
     let mut bytes = text.clone().into_bytes();
     let at = text.find("\n#").unwrap() + 3;

@@ -19,10 +19,9 @@ use crate::plan::PlanSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
 use crate::settings::{check_because, Allowed, Length, SettingError, Validate, Value};
 use crate::terms::Reference;
-use serde::de::{IgnoredAny, MapAccess, SeqAccess, Visitor};
-use serde::{Deserialize, Deserializer};
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use toml::Spanned;
+use toml_edit::{ImDocument, TableLike};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -151,61 +150,26 @@ pub struct Problem {
     pub plan: PlanSettings,
 }
 
-/// The keys of a TOML document at every depth, each with its span: where a key
-/// named by its path sits.
-#[derive(Debug, Default)]
-struct KeySpans(Vec<(Spanned<String>, KeySpans)>);
-
-impl KeySpans {
-    /// The byte offset of the deepest key of `path` the document has (`None` when
-    /// it lacks the first).
-    fn locate(&self, path: &[&str]) -> Option<usize> {
-        let (first, rest) = path.split_first()?;
-        let (k, inner) = self.0.iter().find(|(k, _)| k.get_ref() == first)?;
-        inner.locate(rest).or(Some(k.span().start))
-    }
+/// The byte offset of the deepest key of `path` that table `t` of a TOML document
+/// has, by the document's own spans (`None` when it lacks the first).
+fn locate(t: &dyn TableLike, path: &[&str]) -> Option<usize> {
+    let (first, rest) = path.split_first()?;
+    let (k, item) = t.get_key_value(first)?;
+    let inner = item.as_table_like().and_then(|t| locate(t, rest));
+    inner.or_else(|| k.span().map(|s| s.start))
 }
 
-impl<'de> Deserialize<'de> for KeySpans {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_any(KeySpansVisitor)
-    }
-}
-
-/// Reads a table's keys with their spans and every other value as no keys.
-struct KeySpansVisitor;
-
-impl<'de> Visitor<'de> for KeySpansVisitor {
-    type Value = KeySpans;
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a TOML value")
-    }
-    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<KeySpans, A::Error> {
-        let mut keys = Vec::new();
-        while let Some(k) = map.next_key::<Spanned<String>>()? {
-            keys.push((k, map.next_value::<KeySpans>()?));
-        }
-        Ok(KeySpans(keys))
-    }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<KeySpans, A::Error> {
-        while seq.next_element::<IgnoredAny>()?.is_some() {}
-        Ok(KeySpans::default())
-    }
-    fn visit_bool<E>(self, _: bool) -> Result<KeySpans, E> {
-        Ok(KeySpans::default())
-    }
-    fn visit_i64<E>(self, _: i64) -> Result<KeySpans, E> {
-        Ok(KeySpans::default())
-    }
-    fn visit_u64<E>(self, _: u64) -> Result<KeySpans, E> {
-        Ok(KeySpans::default())
-    }
-    fn visit_f64<E>(self, _: f64) -> Result<KeySpans, E> {
-        Ok(KeySpans::default())
-    }
-    fn visit_str<E>(self, _: &str) -> Result<KeySpans, E> {
-        Ok(KeySpans::default())
-    }
+/// The path of the key of table `t` whose value (not a table) spans byte `off`.
+fn key_at(t: &dyn TableLike, off: usize) -> Option<Vec<String>> {
+    t.iter().find_map(|(name, item)| {
+        let mut path = match item.as_table_like() {
+            Some(inner) => key_at(inner, off)?,
+            None if item.span()?.contains(&off) => Vec::new(),
+            None => return None,
+        };
+        path.insert(0, name.to_string());
+        Some(path)
+    })
 }
 
 /// The angle a joint's interval must lie within, each end (deg).
@@ -226,9 +190,9 @@ impl Checker<'_> {
             .chain(key.split('.'))
             .filter(|s| !s.is_empty())
             .collect();
-        let off = toml::from_str::<KeySpans>(self.text)
+        let off = ImDocument::parse(self.text)
             .ok()
-            .and_then(|k| k.locate(&path))
+            .and_then(|d| locate(d.as_table(), &path))
             .unwrap_or(0);
         line_col(self.text, off)
     }
@@ -462,7 +426,7 @@ impl Checker<'_> {
     /// `[inertia]`.
     fn inertia(&self, i: &RawInertia) -> Result<Inertia, IoError> {
         let abc = Allowed::List(Length::Exactly(3), &Allowed::Positive);
-        let why = Some("the mandrel's inertias [A, B, C] (kg m^2)");
+        let why = Some("the mandrel's inertias A, B, C in kg m^2");
         let m = self.check_because("inertia", "mandrel_kg_m2", &i.mandrel_kg_m2[..], abc, why)?;
         Ok(Inertia {
             jz: self.check("inertia", "jz_kg_m2", i.jz_kg_m2, Allowed::Positive)?,
@@ -474,7 +438,7 @@ impl Checker<'_> {
     fn instrument(&self, raw: &Option<RawInstrument>) -> Result<Option<[f64; 3]>, IoError> {
         let Some(i) = raw else { return Ok(None) };
         let each = Allowed::List(Length::Exactly(3), &Allowed::OpenClosed(0.0, 3600.0));
-        let why = Some("yaw, roll, pitch (arcsec)");
+        let why = Some("yaw, roll, pitch in arcsec");
         let n = self.check_because("instrument", "noise_arcsec", &i.noise_arcsec[..], each, why)?;
         Ok(Some([n[0], n[1], n[2]].map(crate::model::arcsec_to_rad)))
     }
@@ -513,15 +477,24 @@ impl Checker<'_> {
     }
 }
 
-/// The text as raw sections, or the TOML error at its line and column.
+/// The text as raw sections, or the TOML error at its line and column, naming the
+/// key whose value it is in (if it is in one).
 fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
     toml::from_str(text).map_err(|e| {
-        let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
+        let span = e.span();
+        let (line, column) = span.clone().map_or((1, 1), |s| line_col(text, s.start));
+        let message = e.message().trim();
+        let doc = ImDocument::parse(text).ok();
+        let key = span.zip(doc.as_ref()).and_then(|(s, d)| key_at(d.as_table(), s.start));
+        let message = match key {
+            Some(key) => format!("`{}`: {message}", key.join(".")),
+            None => message.to_string(),
+        };
         IoError::Syntax {
             path: path.to_path_buf(),
             line,
             column,
-            message: e.message().trim().to_string(),
+            message,
         }
     })
 }
@@ -811,10 +784,11 @@ mod tests {
     }
 
     #[test]
-    fn key_spans_find_keys_at_every_depth_by_their_own_spans() {
+    fn keys_are_found_at_every_depth_by_their_own_spans() {
         let text = "a = 1\n[s]\nx = [1, 2]\n  y.z = \"v\"\n[s.t]\nk = 1.5\n";
-        let keys: KeySpans = toml::from_str(text).unwrap();
-        let at = |path: &[&str]| keys.locate(path).map(|o| line_col(text, o));
+        let doc = ImDocument::parse(text).unwrap();
+        let keys = doc.as_table();
+        let at = |path: &[&str]| locate(keys, path).map(|o| line_col(text, o));
         assert_eq!(at(&["a"]), Some((1, 1)));
         assert_eq!(at(&["s", "x"]), Some((3, 1)));
         assert_eq!(at(&["s", "y", "z"]), Some((4, 5)));
@@ -822,6 +796,11 @@ mod tests {
         // A key the file lacks: its deepest part that it has; none at all: None.
         assert_eq!(at(&["s", "nope"]), Some((2, 2)));
         assert_eq!(at(&["nope"]), None);
+        // The key a value belongs to, by the value's span.
+        let off = text.find("[1, 2]").unwrap() + 3;
+        assert_eq!(key_at(keys, off).unwrap(), ["s", "x"]);
+        assert_eq!(key_at(keys, text.find("1.5").unwrap()).unwrap(), ["s", "t", "k"]);
+        assert_eq!(key_at(keys, text.find("[s.t]").unwrap()), None);
         // A key named like another's value is not found by it.
         let c = Checker {
             path: Path::new("k.toml"),
