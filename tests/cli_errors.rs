@@ -229,7 +229,7 @@ fn a_bad_value_in_each_section_names_its_key_line_column_value_and_range() {
         (
             Box::new(|t| t.replace("measure_s = 1.0", "measure_s = -1.0")),
             "measure_s",
-            "plan.measure_s = -1 must be within [0, 1000000]",
+            "plan.measure_s = -1 must be within [0, 1e6]",
         ),
     ];
     for (edit, key_line, want) in cases {
@@ -278,7 +278,7 @@ fn angles_outside_the_domain_are_rejected() {
     assert_fails(
         &errors_with(tmp.path(), &p, &out),
         2,
-        &["q.toml:", "envelope.theta_deg", "< 90"],
+        &["q.toml:", "envelope.theta_deg = [0, 95]", "within (-90, 90)"],
         &out,
     );
 }
