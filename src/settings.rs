@@ -18,7 +18,7 @@
 //!     }
 //! }
 //! let e = Pump { rate: 2.0, stages: 9 }.validate().unwrap_err();
-//! assert_eq!((e.section.as_str(), e.key.as_str()), ("pump", "stages"));
+//! assert_eq!((e.section, e.key.as_str()), ("pump", "stages"));
 //! assert_eq!(e.to_string(), "pump.stages = 9 must be within [1, 8]");
 //! ```
 
@@ -282,7 +282,7 @@ impl From<&str> for Value {
 pub struct SettingError {
     /// Where the setting lives: a problem file's table (`compensation`, `contact.hertz`)
     /// or the stage's settings (`calibration`).
-    pub section: String,
+    pub section: &'static str,
     /// The setting's key in its section (`grid_spacing_deg`, `lm.step_tol`).
     pub key: String,
     /// The value as given.
@@ -290,7 +290,7 @@ pub struct SettingError {
     /// What the value may be.
     pub allowed: Allowed,
     /// Why the range is what it is, or what the value means.
-    pub reason: Option<String>,
+    pub reason: Option<&'static str>,
 }
 
 impl fmt::Display for SettingError {
@@ -315,7 +315,7 @@ impl fmt::Display for SettingError {
 /// assert_eq!(e.to_string(), "plan.tolerance = 0 must be within (0, 1]");
 /// ```
 pub fn check(
-    section: &str,
+    section: &'static str,
     key: &str,
     value: impl Into<Value>,
     allowed: Allowed,
@@ -325,7 +325,7 @@ pub fn check(
         return Ok(());
     }
     Err(SettingError {
-        section: section.to_string(),
+        section,
         key: key.to_string(),
         value,
         allowed,
@@ -338,17 +338,17 @@ pub fn check(
 /// ```
 /// use dockcal::settings::{check_because, Allowed};
 /// let e = check_because("compensation", "max_iterations", 0usize, Allowed::Closed(1.0, 1000.0), "each iteration is a solve");
-/// assert_eq!(e.unwrap_err().reason.as_deref(), Some("each iteration is a solve"));
+/// assert_eq!(e.unwrap_err().reason, Some("each iteration is a solve"));
 /// ```
 pub fn check_because(
-    section: &str,
+    section: &'static str,
     key: &str,
     value: impl Into<Value>,
     allowed: Allowed,
-    reason: &str,
+    reason: &'static str,
 ) -> Result<(), SettingError> {
     check(section, key, value, allowed).map_err(|mut e| {
-        e.reason = Some(reason.to_string());
+        e.reason = Some(reason);
         e
     })
 }
@@ -448,10 +448,7 @@ mod tests {
             groups.to_string(),
             "a list of at least 1 value, each within (-90, 90)"
         );
-        assert_eq!(
-            c.to_string(),
-            "an interval [lo, hi] containing [0, 10]"
-        );
+        assert_eq!(c.to_string(), "an interval [lo, hi] containing [0, 10]");
     }
 
     #[test]
@@ -476,9 +473,15 @@ mod tests {
     }
 
     #[test]
+    fn an_error_is_small_enough_to_return_by_value() {
+        // Clippy's `result_large_err` bound: every stage returns it, or wraps it.
+        assert!(std::mem::size_of::<SettingError>() < 128);
+    }
+
+    #[test]
     fn an_error_without_a_section_names_the_key_alone() {
         let mut e = check("s", "k", 0.0, Allowed::Positive).unwrap_err();
-        e.section.clear();
+        e.section = "";
         assert_eq!(e.to_string(), "k = 0 must be positive and finite");
     }
 }

@@ -576,7 +576,11 @@ fn bad_settings_say_which_value_and_range() {
                 ..d()
             },
             "noise_arcsec",
-            Value::List(vec![dockcal::model::rad_to_arcsec(1e-5), 0.0, dockcal::model::rad_to_arcsec(1e-5)]),
+            Value::List(vec![
+                dockcal::model::rad_to_arcsec(1e-5),
+                0.0,
+                dockcal::model::rad_to_arcsec(1e-5),
+            ]),
             Allowed::List(dockcal::settings::Length::Exactly(3), &Allowed::Positive),
         ),
     ];
@@ -603,8 +607,14 @@ fn bad_settings_say_which_value_and_range() {
     s.initial.bias_theta = f64::NAN;
     match err(s) {
         E::Setting(e) => {
-            assert_eq!((e.key.as_str(), e.allowed), ("initial.bias_theta", Allowed::Finite));
-            assert_eq!(e.to_string(), "calibration.initial.bias_theta = NaN must be a finite number");
+            assert_eq!(
+                (e.key.as_str(), e.allowed),
+                ("initial.bias_theta", Allowed::Finite)
+            );
+            assert_eq!(
+                e.to_string(),
+                "calibration.initial.bias_theta = NaN must be a finite number"
+            );
         }
         other => panic!("{other:?}"),
     }

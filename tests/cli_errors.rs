@@ -142,7 +142,10 @@ fn unknown_key_and_out_of_range_value() {
     assert_fails(
         &errors_with(tmp.path(), &p, &out),
         2,
-        &["range.toml:", "contact.exponent = 7.5 must be within [1, 3]"],
+        &[
+            "range.toml:",
+            "contact.exponent = 7.5 must be within [1, 3]",
+        ],
         &out,
     );
 }
@@ -163,7 +166,8 @@ fn a_bad_value_in_each_section_names_its_key_line_column_value_and_range() {
             .replace("# youngs_modulus_2_pa", "youngs_modulus_2_pa")
             .replace("# poisson_ratio_2 = 0.3", "poisson_ratio_2 = 0.7")
     };
-    let cases: Vec<(Box<dyn Fn(String) -> String>, &str, &str)> = vec![
+    type Edit = Box<dyn Fn(String) -> String>;
+    let cases: Vec<(Edit, &str, &str)> = vec![
         (
             Box::new(|t| t.replace("_arcsec = 30.0", "_arcsec = 4000.0")),
             "nonorthogonality_tolerance_arcsec",
@@ -278,7 +282,11 @@ fn angles_outside_the_domain_are_rejected() {
     assert_fails(
         &errors_with(tmp.path(), &p, &out),
         2,
-        &["q.toml:", "envelope.theta_deg = [0, 95]", "within (-90, 90)"],
+        &[
+            "q.toml:",
+            "envelope.theta_deg = [0, 95]",
+            "within (-90, 90)",
+        ],
         &out,
     );
 }

@@ -7,8 +7,8 @@
 
 use dockcal::calibrate::{calibrate, CalibrationSettings};
 use dockcal::compensate::{
-    compensate, evaluate_table, newton_baseline, verify, CompensateError,
-    CompensationSettings, CompensationTable, Objective, SolveStage, VerifySettings,
+    compensate, evaluate_table, newton_baseline, verify, CompensateError, CompensationSettings,
+    CompensationTable, Objective, SolveStage, VerifySettings,
 };
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, RigParams, ARCSEC_PER_RAD};
@@ -565,11 +565,11 @@ fn too_few_clarabel_iterations_are_refused_up_front() {
     assert_eq!(
         compensate(&rig, ModelKind::Exact, &pr.rig, &bad).unwrap_err(),
         CompensateError::Setting(SettingError {
-            section: "compensation".into(),
+            section: "compensation",
             key: "evaluation_density".into(),
             value: Value::Integer(1),
             allowed: Allowed::Closed(2.0, 16.0),
-            reason: Some("denser points add rows, not accuracy".into()),
+            reason: Some("denser points add rows, not accuracy"),
         })
     );
 }
@@ -716,7 +716,7 @@ fn every_bad_setting_is_named() {
         brk(&mut s);
         let e = s.validate().unwrap_err();
         assert_eq!(
-            (e.section.as_str(), e.key.as_str(), &e.value),
+            (e.section, e.key.as_str(), &e.value),
             ("compensation", key, &value),
             "{e}"
         );

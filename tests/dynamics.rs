@@ -483,7 +483,7 @@ fn unbounded_settings_are_refused_up_front() {
         ),
     ] {
         let e = dockcal::settings::Validate::validate(&s).unwrap_err();
-        assert_eq!((e.section.as_str(), e.key.as_str()), ("capture", key));
+        assert_eq!((e.section, e.key.as_str()), ("capture", key));
         let e = e.to_string();
         assert!(
             e.starts_with(&format!("capture.{key} = ")) && e.contains(" must be within ["),

@@ -200,7 +200,10 @@ fn too_few_poses_zero_repeats_and_bad_settings_are_refused() {
     };
     match plan(&t, r, &PlanRequest::default(), &bad) {
         Err(PlanError::Setting(e)) => {
-            assert_eq!((e.section.as_str(), e.key.as_str()), ("plan", "joint_speed_deg_per_s"));
+            assert_eq!(
+                (e.section, e.key.as_str()),
+                ("plan", "joint_speed_deg_per_s")
+            );
             assert_eq!(
                 e.to_string(),
                 "plan.joint_speed_deg_per_s = 0 must be within (0, 10000]"

@@ -581,7 +581,7 @@ mod tests {
         };
         let e = s.validate().unwrap_err();
         assert_eq!(
-            (e.section.as_str(), e.key.as_str(), e.allowed),
+            (e.section, e.key.as_str(), e.allowed),
             ("calibration", "lm.step_tol", Allowed::Positive)
         );
         assert_eq!(e.value, (-1.0).into());

@@ -167,7 +167,12 @@ impl Validate for CalibrationSettings {
     /// assert_eq!(e.to_string(), "calibration.rank_tolerance = 2 must be within (0, 1)");
     /// ```
     fn validate(&self) -> Result<(), SettingError> {
-        check(SECTION, "max_iterations", self.max_iterations, Allowed::AtLeast(1))?;
+        check(
+            SECTION,
+            "max_iterations",
+            self.max_iterations,
+            Allowed::AtLeast(1),
+        )?;
         if let Some(t) = self.outlier_threshold {
             check(SECTION, "outlier_threshold", t, Allowed::Positive)?;
         }
@@ -207,7 +212,12 @@ impl CalibrationSettings {
     /// assert_eq!(e.to_string(), "calibration.fixed.delta1 = NaN must be a finite number");
     /// ```
     pub fn fix(&mut self, param: Param, value_rad: f64) -> Result<(), SettingError> {
-        check(SECTION, &format!("fixed.{param}"), value_rad, Allowed::Finite)?;
+        check(
+            SECTION,
+            &format!("fixed.{param}"),
+            value_rad,
+            Allowed::Finite,
+        )?;
         self.fixed[param.index()] = Some(value_rad);
         Ok(())
     }

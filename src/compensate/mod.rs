@@ -53,8 +53,8 @@ use crate::model::{
     arcsec_to_rad, rad_to_arcsec, Attitude, Joint, JointAngles, ModelKind, RigParams,
 };
 use crate::rig::Rig;
-use crate::settings::Validate;
 use crate::rig::{Interval, JointBox};
+use crate::settings::Validate;
 use crate::terms::{PreparedTerms, Term, TermValues};
 use lp::{LpInput, LpOutput, PointLin, Program};
 use nalgebra::{Matrix3, Vector3};

@@ -5,8 +5,8 @@ use super::table::CompensationTable;
 use super::{CompensateError, VerifySettings};
 use crate::grid::Grid2;
 use crate::rig::{Interval, JointBox};
-use crate::terms::{Reference, Term};
 use crate::settings::{check_because, Allowed, SettingError, Validate};
+use crate::terms::{Reference, Term};
 use serde::{Deserialize, Serialize};
 
 /// The section of a problem file the settings are read from ([`SettingError::section`]).
@@ -140,14 +140,24 @@ impl Validate for CompensationSettings {
             Closed(0.01, 90.0),
             "finer than 0.01 deg is below any controller's resolution",
         )?;
-        c("offset_limit_deg", self.offset_limit_deg, Closed(1e-6, 5.0), angle)?;
+        c(
+            "offset_limit_deg",
+            self.offset_limit_deg,
+            Closed(1e-6, 5.0),
+            angle,
+        )?;
         c(
             "smoothness_limit_deg",
             self.smoothness_limit_deg,
             Closed(1e-6, 5.0),
             angle,
         )?;
-        c("trust_region_deg", self.trust_region_deg, Closed(1e-6, 5.0), angle)?;
+        c(
+            "trust_region_deg",
+            self.trust_region_deg,
+            Closed(1e-6, 5.0),
+            angle,
+        )?;
         c(
             "phi_spacing_deg",
             self.phi_spacing_deg,
@@ -169,7 +179,9 @@ impl CompensationSettings {
     fn validate_counts(&self) -> Result<(), SettingError> {
         use crate::settings::Length::Exactly;
         use Allowed::{Closed, List};
-        let c = |key, value: usize, lo, hi, why| check_because(SECTION, key, value, Closed(lo, hi), why);
+        let c = |key, value: usize, lo, hi, why| {
+            check_because(SECTION, key, value, Closed(lo, hi), why)
+        };
         c(
             "evaluation_density",
             self.evaluation_density,

@@ -90,7 +90,8 @@ impl Validate for CaptureSettings {
     /// ```
     fn validate(&self) -> Result<(), SettingError> {
         use Allowed::Closed;
-        let c = |key, value: f64, lo, hi, why| check_because(SECTION, key, value, Closed(lo, hi), why);
+        let c =
+            |key, value: f64, lo, hi, why| check_because(SECTION, key, value, Closed(lo, hi), why);
         check(
             SECTION,
             "initial_misalignment_deg",
@@ -119,12 +120,24 @@ impl Validate for CaptureSettings {
             1e-2,
             "below 1e-7 the friction is too stiff for an explicit integrator, above 1e-2 it is not Coulomb",
         )?;
-        c("settle_time_s", self.settle_time_s, 0.1, 600.0, "bounds the simulated time")?;
+        c(
+            "settle_time_s",
+            self.settle_time_s,
+            0.1,
+            600.0,
+            "bounds the simulated time",
+        )?;
         let rtol = "tighter than 1e-13 is below double precision's reach";
         c("rtol", self.rtol, 1e-13, 1e-3, rtol)?;
         c("atol", self.atol, 1e-16, 1e-6, "in rad and rad/s")?;
         let dt = self.sample_interval_s;
-        c("sample_interval_s", dt, 1e-3, 10.0, "bounds the recorded history")?;
+        c(
+            "sample_interval_s",
+            dt,
+            1e-3,
+            10.0,
+            "bounds the recorded history",
+        )?;
         check_because(
             SECTION,
             "interpolation_grid_points",

@@ -75,8 +75,8 @@ pub enum IoError {
         line: usize,
         /// 1-based column (characters) of the key.
         column: usize,
-        /// The setting, its value and what it may be.
-        error: crate::settings::SettingError,
+        /// The setting, its value and what it may be (boxed: the variant stays small).
+        error: Box<crate::settings::SettingError>,
     },
     /// A value is out of range or inconsistent.
     #[error("{path}:{line}: `{key}`: {message}")]

@@ -17,7 +17,7 @@ use crate::compensate::CompensationSettings;
 use crate::dynamics::CaptureSettings;
 use crate::plan::PlanSettings;
 use crate::rig::{Contact, Friction, Inertia, Interval, JointBox, Rig};
-use crate::settings::{check_because, Allowed, Length, SettingError, Validate, Value};
+use crate::settings::{check, Allowed, Length, SettingError, Validate, Value};
 use crate::terms::Reference;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -199,12 +199,12 @@ impl Checker<'_> {
 
     /// A refused setting as the file's error, at the key the error names.
     fn refused(&self, error: SettingError) -> IoError {
-        let (line, column) = self.position(&error.section, &error.key);
+        let (line, column) = self.position(error.section, &error.key);
         IoError::Setting {
             path: self.path.to_path_buf(),
             line,
             column,
-            error,
+            error: Box::new(error),
         }
     }
 
@@ -227,7 +227,7 @@ impl Checker<'_> {
     /// `value` if `allowed` admits it, else the refusal at its key.
     fn check<V: Into<Value> + Clone>(
         &self,
-        section: &str,
+        section: &'static str,
         key: &str,
         value: V,
         allowed: Allowed,
@@ -238,17 +238,18 @@ impl Checker<'_> {
     /// [`Checker::check`] with a reason.
     fn check_because<V: Into<Value> + Clone>(
         &self,
-        section: &str,
+        section: &'static str,
         key: &str,
         value: V,
         allowed: Allowed,
-        reason: Option<&str>,
+        reason: Option<&'static str>,
     ) -> Result<V, IoError> {
-        let r = match reason {
-            Some(why) => check_because(section, key, value.clone(), allowed, why),
-            None => crate::settings::check(section, key, value.clone(), allowed),
-        };
-        r.map(|()| value).map_err(|e| self.refused(e))
+        check(section, key, value.clone(), allowed)
+            .map(|()| value)
+            .map_err(|mut e| {
+                e.reason = reason;
+                self.refused(e)
+            })
     }
 
     /// An optional settings section: its defaults when absent, else its value once
@@ -259,7 +260,13 @@ impl Checker<'_> {
         Ok(v)
     }
 
-    fn interval(&self, section: &str, key: &str, v: &[f64], limit: &'static Allowed) -> Result<Interval, IoError> {
+    fn interval(
+        &self,
+        section: &'static str,
+        key: &str,
+        v: &[f64],
+        limit: &'static Allowed,
+    ) -> Result<Interval, IoError> {
         self.check(section, key, v, Allowed::Interval(limit))?;
         Ok(Interval {
             lo: v[0].to_radians(),
@@ -267,7 +274,7 @@ impl Checker<'_> {
         })
     }
 
-    fn joint_box(&self, section: &str, b: &RawBox) -> Result<JointBox, IoError> {
+    fn joint_box(&self, section: &'static str, b: &RawBox) -> Result<JointBox, IoError> {
         Ok(JointBox {
             psi: self.interval(section, "psi_deg", &b.psi_deg, TILT_LIMIT)?,
             theta: self.interval(section, "theta_deg", &b.theta_deg, TILT_LIMIT)?,
@@ -340,9 +347,19 @@ impl Checker<'_> {
             stiffness: self.stiffness(k, exponent)?,
             damping: self.check(s, "damping", k.damping, Closed(0.0, 1e5))?,
             exponent,
-            jaw_speed_m_per_s: self.check(s, "jaw_speed_m_per_s", k.jaw_speed_m_per_s, Closed(1e-4, 1.0))?,
+            jaw_speed_m_per_s: self.check(
+                s,
+                "jaw_speed_m_per_s",
+                k.jaw_speed_m_per_s,
+                Closed(1e-4, 1.0),
+            )?,
             groove_angle: self
-                .check(s, "groove_angle_deg", k.groove_angle_deg, Closed(2.0, 178.0))?
+                .check(
+                    s,
+                    "groove_angle_deg",
+                    k.groove_angle_deg,
+                    Closed(2.0, 178.0),
+                )?
                 .to_radians(),
             jaw_arm_m: self.check(s, "jaw_arm_m", k.jaw_arm_m, Closed(1e-3, 10.0))?,
         })
@@ -379,12 +396,20 @@ impl Checker<'_> {
             ));
         }
         if let Some(v) = k.stiffness_n_per_m_n {
-            return self.check_because("contact", "stiffness_n_per_m_n", v, Allowed::Closed(lo, hi), why);
+            return self.check_because(
+                "contact",
+                "stiffness_n_per_m_n",
+                v,
+                Allowed::Closed(lo, hi),
+                why,
+            );
         }
         if let Some(v) = k.stiffness_n_per_mm_n {
             let scale = 1000f64.powf(n);
             let allowed = Allowed::Closed(lo / scale, hi / scale);
-            return Ok(scale * self.check_because("contact", "stiffness_n_per_mm_n", v, allowed, why)?);
+            return Ok(
+                scale * self.check_because("contact", "stiffness_n_per_mm_n", v, allowed, why)?
+            );
         }
         self.hertz_stiffness(k, n)
     }
@@ -393,11 +418,18 @@ impl Checker<'_> {
     fn hertz_stiffness(&self, k: &RawContact, n: f64) -> Result<f64, IoError> {
         let from = k.stiffness_from.as_deref().unwrap_or_default();
         if from != "hertz" {
-            self.check("contact", "stiffness_from", from, Allowed::OneOf(&["hertz"]))?;
+            self.check(
+                "contact",
+                "stiffness_from",
+                from,
+                Allowed::OneOf(&["hertz"]),
+            )?;
         }
         let fault = |m: &str| self.fault("contact", "stiffness_from", m);
         let Some(h) = &k.hertz else {
-            return Err(fault("\"hertz\" needs a [contact.hertz] section with the materials and radii"));
+            return Err(fault(
+                "\"hertz\" needs a [contact.hertz] section with the materials and radii",
+            ));
         };
         if n != 1.5 {
             return Err(fault(&format!("Hertz contact has exponent 1.5, not {n}")));
@@ -485,7 +517,9 @@ fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
         let (line, column) = span.clone().map_or((1, 1), |s| line_col(text, s.start));
         let message = e.message().trim();
         let doc = ImDocument::parse(text).ok();
-        let key = span.zip(doc.as_ref()).and_then(|(s, d)| key_at(d.as_table(), s.start));
+        let key = span
+            .zip(doc.as_ref())
+            .and_then(|(s, d)| key_at(d.as_table(), s.start));
         let message = match key {
             Some(key) => format!("`{}`: {message}", key.join(".")),
             None => message.to_string(),
@@ -779,7 +813,7 @@ mod tests {
                 panic!("{e}");
             };
             assert_eq!((*got, *c), (line, column), "{e}");
-            assert_eq!((error.section.as_str(), error.key.as_str()), (section, key));
+            assert_eq!((error.section, error.key.as_str()), (section, key));
         }
     }
 
@@ -799,7 +833,10 @@ mod tests {
         // The key a value belongs to, by the value's span.
         let off = text.find("[1, 2]").unwrap() + 3;
         assert_eq!(key_at(keys, off).unwrap(), ["s", "x"]);
-        assert_eq!(key_at(keys, text.find("1.5").unwrap()).unwrap(), ["s", "t", "k"]);
+        assert_eq!(
+            key_at(keys, text.find("1.5").unwrap()).unwrap(),
+            ["s", "t", "k"]
+        );
         assert_eq!(key_at(keys, text.find("[s.t]").unwrap()), None);
         // A key named like another's value is not found by it.
         let c = Checker {

@@ -136,7 +136,11 @@ impl Validate for PlanSettings {
     fn validate(&self) -> Result<(), SettingError> {
         use Allowed::{Closed, OpenClosed};
         let c = |key, value: f64, allowed| check(SECTION, key, value, allowed);
-        c("candidate_spacing_deg", self.candidate_spacing_deg, Closed(0.01, 90.0))?;
+        c(
+            "candidate_spacing_deg",
+            self.candidate_spacing_deg,
+            Closed(0.01, 90.0),
+        )?;
         let v = self.joint_speed_deg_per_s;
         c("joint_speed_deg_per_s", v, OpenClosed(0.0, 1e4))?;
         c("settle_s", self.settle_s, Closed(0.0, 1e6))?;
@@ -144,7 +148,12 @@ impl Validate for PlanSettings {
         c("tolerance", self.tolerance, OpenClosed(0.0, 1.0))?;
         let n = self.max_iterations;
         check(SECTION, "max_iterations", n, Closed(1.0, 1e7))?;
-        check(SECTION, "exchange_steps", self.exchange_steps, Closed(0.0, 1e5))
+        check(
+            SECTION,
+            "exchange_steps",
+            self.exchange_steps,
+            Closed(0.0, 1e5),
+        )
     }
 }
 

@@ -5,8 +5,8 @@ use dockcal::calibrate::{calibrate_rows_observed, CalibrationReport, Calibration
 use dockcal::io::log::{read_log_rows, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
-use dockcal::settings::Validate;
 use dockcal::plot::{residuals_svg, ResidualPanel};
+use dockcal::settings::Validate;
 use dockcal::terms::{Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 

@@ -9,13 +9,13 @@ use dockcal::compensate::{
     VerifiedBounds, VerifyReport,
 };
 use dockcal::grid::Grid2;
-use dockcal::settings::Validate;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::output::OutputSet;
 use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{IoError, Problem};
 use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
+use dockcal::settings::Validate;
 use std::path::{Path, PathBuf};
 
 /// Options that override the problem file's `[compensation]` settings.

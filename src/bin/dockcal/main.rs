@@ -247,7 +247,9 @@ fn exit_code(e: &anyhow::Error) -> u8 {
             return if o.is_bad_input() { EXIT_BAD_INPUT } else { 1 };
         }
         if cause.downcast_ref::<dockcal::io::IoError>().is_some()
-            || cause.downcast_ref::<dockcal::settings::SettingError>().is_some()
+            || cause
+                .downcast_ref::<dockcal::settings::SettingError>()
+                .is_some()
             || cause.downcast_ref::<Usage>().is_some()
             || cause
                 .downcast_ref::<dockcal::model::DomainError>()
