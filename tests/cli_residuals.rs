@@ -199,9 +199,8 @@ fn bad_noise_is_a_usage_error_naming_what_was_expected() {
         &o,
         2,
         &[
-            &format!("p.toml:{line}"),
-            "instrument.noise_arcsec",
-            "-1 is out of range",
+            &format!("p.toml:{line}:1: "),
+            "instrument.noise_arcsec = [1, -1, 1.5] must be a list of 3 values, each within (0, 3600]",
         ],
         d,
     );
