@@ -148,16 +148,15 @@ impl Allowed {
 
 impl fmt::Display for Allowed {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let n = Num;
         match *self {
             Allowed::AtLeast(k) => write!(f, "at least {k}"),
             Allowed::Finite => f.write_str("a finite number"),
             Allowed::Positive => f.write_str("positive and finite"),
-            Allowed::Above(a) => write!(f, "above {}", n.f(a)),
-            Allowed::Closed(a, b) => write!(f, "within [{}, {}]", n.f(a), n.f(b)),
-            Allowed::Open(a, b) => write!(f, "within ({}, {})", n.f(a), n.f(b)),
-            Allowed::OpenClosed(a, b) => write!(f, "within ({}, {}]", n.f(a), n.f(b)),
-            Allowed::ClosedOpen(a, b) => write!(f, "within [{}, {})", n.f(a), n.f(b)),
+            Allowed::Above(a) => write!(f, "above {}", num(a)),
+            Allowed::Closed(a, b) => write!(f, "within [{}, {}]", num(a), num(b)),
+            Allowed::Open(a, b) => write!(f, "within ({}, {})", num(a), num(b)),
+            Allowed::OpenClosed(a, b) => write!(f, "within ({}, {}]", num(a), num(b)),
+            Allowed::ClosedOpen(a, b) => write!(f, "within [{}, {})", num(a), num(b)),
             Allowed::OneOf(names) => write!(f, "one of {}", names.join(", ")),
             Allowed::List(len, each) => write!(f, "a list of {len}, each {each}"),
             Allowed::Interval(each) => {
@@ -166,23 +165,19 @@ impl fmt::Display for Allowed {
             Allowed::Containing(a, b) => write!(
                 f,
                 "an interval [lo, hi] containing [{}, {}]",
-                n.f(a),
-                n.f(b)
+                num(a),
+                num(b)
             ),
         }
     }
 }
 
-/// Numbers as a person writes them: plain for ordinary sizes, else in exponent form.
-struct Num;
-
-impl Num {
-    fn f(&self, v: f64) -> String {
-        if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
-            format!("{v:e}")
-        } else {
-            format!("{v}")
-        }
+/// A number as a person writes it: plain for ordinary sizes, else in exponent form.
+fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 
@@ -213,10 +208,10 @@ const ECHO_CHARS: usize = 80;
 impl fmt::Display for Value {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Value::Number(x) => f.write_str(&Num.f(*x)),
+            Value::Number(x) => f.write_str(&num(*x)),
             Value::Integer(i) => write!(f, "{i}"),
             Value::List(v) => {
-                let items: Vec<String> = v.iter().map(|x| Num.f(*x)).collect();
+                let items: Vec<String> = v.iter().map(|x| num(*x)).collect();
                 write!(f, "[{}]", items.join(", "))
             }
             Value::Text(t) if t.chars().count() > ECHO_CHARS => {

@@ -818,6 +818,44 @@ mod tests {
     }
 
     #[test]
+    fn stiffness_faults_name_their_key() {
+        let mm = "stiffness_n_per_mm_n = 1.0e5";
+        let line_of =
+            |t: &str, start: &str| t.lines().position(|l| l.starts_with(start)).unwrap() + 1;
+        // Two given: at the second.
+        let t = paper_text().replace(mm, &format!("stiffness_n_per_m_n = 1e9\n{mm}"));
+        let e = parse(&t).unwrap_err().to_string();
+        let want = format!(
+            "p.toml:{}:1: `contact.stiffness_n_per_mm_n`: give exactly one of",
+            line_of(&t, mm)
+        );
+        assert!(e.starts_with(&want), "{e}");
+        // None given: at the section.
+        let t = paper_text().replace(mm, "");
+        let e = parse(&t).unwrap_err().to_string();
+        let want = format!(
+            "p.toml:{}:2: `contact`: give exactly one of",
+            line_of(&t, "[contact]")
+        );
+        assert!(e.starts_with(&want), "{e}");
+        // Hertz without its section, and a source that is not Hertz.
+        let t = paper_text().replace(mm, "stiffness_from = \"hertz\"");
+        let e = parse(&t).unwrap_err().to_string();
+        let line = line_of(&t, "stiffness_from");
+        assert!(
+            e.starts_with(&format!(
+                "p.toml:{line}:1: `contact.stiffness_from`: \"hertz\" needs"
+            )),
+            "{e}"
+        );
+        let t = paper_text().replace(mm, "stiffness_from = \"cube\"");
+        let e = parse(&t).unwrap_err().to_string();
+        let want =
+            format!("p.toml:{line}:1: contact.stiffness_from = \"cube\" must be one of hertz");
+        assert_eq!(e, want);
+    }
+
+    #[test]
     fn keys_are_found_at_every_depth_by_their_own_spans() {
         let text = "a = 1\n[s]\nx = [1, 2]\n  y.z = \"v\"\n[s.t]\nk = 1.5\n";
         let doc = ImDocument::parse(text).unwrap();
