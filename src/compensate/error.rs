@@ -1,23 +1,15 @@
 //! What can stop a compensation, or make a table or its sidecar unusable.
 
 use super::lp::{SolveStage, SolveStatus};
-use super::settings::{Allowed, Setting};
 use super::table;
 use crate::model::Joint;
 
 /// What can stop a compensation, or make a table or its sidecar unusable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CompensateError {
-    /// A setting outside its allowed range.
-    #[error("compensation.{setting} = {value} must be {allowed}")]
-    Setting {
-        /// The setting.
-        setting: Setting,
-        /// Its value.
-        value: f64,
-        /// What it may be.
-        allowed: Allowed,
-    },
+    /// A setting outside its allowed range (section `compensation`).
+    #[error(transparent)]
+    Setting(#[from] crate::settings::SettingError),
     /// A program or verification beyond [`super::limits`], refused before any work.
     #[error("{what}: {count} is above the limit of {limit}; {hint}")]
     TooLarge {

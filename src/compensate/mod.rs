@@ -45,9 +45,7 @@ mod solve;
 pub mod table;
 pub mod verify;
 
-pub use settings::{
-    check_verification_size, limits, Allowed, CompensationSettings, Objective, Setting,
-};
+pub use settings::{check_verification_size, limits, CompensationSettings, Objective};
 
 pub use baseline::{baseline, newton_baseline, Baseline};
 pub(crate) use context::refine_1d;

@@ -12,6 +12,7 @@ use super::CompensateError;
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, ModelKind, RigParams};
 use crate::rig::Rig;
+use crate::settings::Validate;
 use serde::{Deserialize, Serialize};
 
 /// One solve's figures.

@@ -72,6 +72,18 @@ pub enum IoError {
         /// Whether the estimate is for the whole file (from its size).
         whole: bool,
     },
+    /// A setting out of range, at the line and column of its key.
+    #[error("{path}:{line}:{column}: {error}")]
+    Setting {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the key.
+        line: usize,
+        /// 1-based column (characters) of the key.
+        column: usize,
+        /// The setting, its value and what it may be (boxed: the variant stays small).
+        error: Box<crate::settings::SettingError>,
+    },
     /// A value is out of range or inconsistent.
     #[error("{path}:{line}: `{key}`: {message}")]
     Value {

@@ -6,6 +6,7 @@ use dockcal::io::log::{read_log_rows, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
 use dockcal::plot::{residuals_svg, ResidualPanel};
+use dockcal::settings::Validate;
 use dockcal::terms::{Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 

@@ -17,6 +17,7 @@ use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::{IoError, Problem};
 use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
+use dockcal::settings::Validate;
 use std::path::{Path, PathBuf};
 
 /// Options that override the problem file's `[compensation]` settings.
