@@ -265,30 +265,11 @@ impl Default for OutputSet {
     }
 }
 
-/// The UTC calendar date and time of `secs` seconds since 1970 (proleptic Gregorian).
-fn civil(secs: u64) -> [u64; 6] {
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Howard Hinnant's days-to-civil, for days since 1970-01-01.
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    [
-        y as u64,
-        m as u64,
-        d as u64,
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60,
-    ]
-}
+/// ISO 8601 UTC to the second, `2026-12-13T20:31:28Z`.
+const ISO_UTC: &[time::format_description::BorrowedFormatItem<'_>] =
+    time::macros::format_description!("[year]-[month]-[day]T[hour]:[minute]:[second]Z");
 
-/// A time as ISO 8601 UTC, `2026-12-13T20:31:28Z`.
+/// A time as ISO 8601 UTC, `2026-12-13T20:31:28Z` (by the `time` crate).
 ///
 /// ```
 /// use std::time::{Duration, UNIX_EPOCH};
@@ -296,11 +277,13 @@ fn civil(secs: u64) -> [u64; 6] {
 /// assert_eq!(dockcal::io::output::utc_iso(t), "2026-12-05T19:51:28Z");
 /// ```
 pub fn utc_iso(t: std::time::SystemTime) -> String {
-    let s = t
+    // Whole seconds, UTC; a time before 1970 (a clock set wrong) reads as 1970.
+    let secs = t
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let [y, mo, d, h, mi, se] = civil(s);
-    format!("{y:04}-{mo:02}-{d:02}T{h:02}:{mi:02}:{se:02}Z")
+    let at = time::OffsetDateTime::UNIX_EPOCH + time::Duration::seconds(secs as i64);
+    at.format(ISO_UTC)
+        .unwrap_or_else(|_| "1970-01-01T00:00:00Z".to_string())
 }
 
 /// A fresh run id: the UTC time to the second and a short hash (8 hex digits) of the
@@ -803,6 +786,25 @@ mod tests {
             .collect();
         v.sort();
         v
+    }
+
+    #[test]
+    fn utc_iso_agrees_with_gnu_date_at_leap_days_and_ends_of_centuries() {
+        // Values from `date -u -d @SECS +%FT%TZ` (GNU coreutils), not from this code.
+        use std::time::{Duration, UNIX_EPOCH};
+        for (secs, want) in [
+            (0, "1970-01-01T00:00:00Z"),
+            (951_782_400, "2000-02-29T00:00:00Z"),
+            (1_709_164_800, "2024-02-29T00:00:00Z"),
+            (4_102_444_799, "2099-12-31T23:59:59Z"),
+        ] {
+            assert_eq!(utc_iso(UNIX_EPOCH + Duration::from_secs(secs)), want);
+        }
+        // Before 1970 (a clock set wrong): the epoch, not a panic.
+        assert_eq!(
+            utc_iso(UNIX_EPOCH - Duration::from_secs(5)),
+            "1970-01-01T00:00:00Z"
+        );
     }
 
     #[test]

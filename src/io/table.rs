@@ -185,80 +185,17 @@ pub fn phi_from_bytes(path: &Path, bytes: &[u8]) -> Result<PhiTable, IoError> {
     .map_err(|e| err(rows[0].line, e.to_string()))
 }
 
-/// SHA-256 of `bytes`, as lowercase hex (FIPS 180-4).
+/// SHA-256 of `bytes`, as lowercase hex (FIPS 180-4, by the `sha2` crate).
 ///
 /// ```
 /// assert_eq!(dockcal::io::table::sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
 /// ```
 pub fn sha256_hex(bytes: &[u8]) -> String {
-    const K: [u32; 64] = [
-        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4,
-        0xab1c5ed5, 0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe,
-        0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f,
-        0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7,
-        0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc,
-        0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b,
-        0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116,
-        0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
-        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
-        0xc67178f2,
-    ];
-    let mut h: [u32; 8] = [
-        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab,
-        0x5be0cd19,
-    ];
-    let mut msg = bytes.to_vec();
-    msg.push(0x80);
-    while msg.len() % 64 != 56 {
-        msg.push(0);
-    }
-    msg.extend_from_slice(&((bytes.len() as u64).wrapping_mul(8)).to_be_bytes());
-    for block in msg.chunks(64) {
-        let mut w = [0u32; 64];
-        for i in 0..16 {
-            w[i] = u32::from_be_bytes([
-                block[4 * i],
-                block[4 * i + 1],
-                block[4 * i + 2],
-                block[4 * i + 3],
-            ]);
-        }
-        for i in 16..64 {
-            let s0 = w[i - 15].rotate_right(7) ^ w[i - 15].rotate_right(18) ^ (w[i - 15] >> 3);
-            let s1 = w[i - 2].rotate_right(17) ^ w[i - 2].rotate_right(19) ^ (w[i - 2] >> 10);
-            w[i] = w[i - 16]
-                .wrapping_add(s0)
-                .wrapping_add(w[i - 7])
-                .wrapping_add(s1);
-        }
-        let mut v = h;
-        for i in 0..64 {
-            let s1 = v[4].rotate_right(6) ^ v[4].rotate_right(11) ^ v[4].rotate_right(25);
-            let ch = (v[4] & v[5]) ^ (!v[4] & v[6]);
-            let t1 = v[7]
-                .wrapping_add(s1)
-                .wrapping_add(ch)
-                .wrapping_add(K[i])
-                .wrapping_add(w[i]);
-            let s0 = v[0].rotate_right(2) ^ v[0].rotate_right(13) ^ v[0].rotate_right(22);
-            let maj = (v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]);
-            let t2 = s0.wrapping_add(maj);
-            v = [
-                t1.wrapping_add(t2),
-                v[0],
-                v[1],
-                v[2],
-                v[3].wrapping_add(t1),
-                v[4],
-                v[5],
-                v[6],
-            ];
-        }
-        for (x, y) in h.iter_mut().zip(v) {
-            *x = x.wrapping_add(y);
-        }
-    }
-    h.iter().map(|x| format!("{x:08x}")).collect()
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// [`read_csv`] of text already read (`path` names it in errors).
@@ -424,10 +361,40 @@ fn table_3d_from_bytes(
 /// assert!(h.contains("#define DOCKCAL_N_PSI 2") && h.contains("dockcal_offset_deg"));
 /// ```
 pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
+    c_header(
+        table,
+        &CHeader {
+            comment,
+            run_id: None,
+        },
+    )
+}
+
+/// What a C header states of where it comes from, beside the table itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CHeader<'a> {
+    /// The header's opening comment (who made it).
+    pub comment: &'a str,
+    /// The run that wrote the header, its table and sidecar: written as
+    /// `#define DOCKCAL_RUN_ID "..."` right after the include guard.
+    pub run_id: Option<&'a str>,
+}
+
+/// The C header of `table` ([`to_c_header`]), with the run id of `info` when it has one.
+///
+/// ```
+/// use dockcal::compensate::CompensationTable;
+/// use dockcal::io::table::{c_header, CHeader};
+/// let t = CompensationTable::zero(dockcal::grid::Grid2::new(vec![0.0, 0.1], vec![0.0, 0.1]).unwrap());
+/// let h = c_header(&t, &CHeader { comment: "example", run_id: Some("20261213T203128Z-1a2b3c4d") });
+/// assert!(h.contains("#define DOCKCAL_TABLE_H\n\n/* the run that wrote this header, its table and sidecar */\n#define DOCKCAL_RUN_ID \"20261213T203128Z-1a2b3c4d\"\n\n#define DOCKCAL_N_PSI 2"));
+/// ```
+pub fn c_header(table: &CompensationTable, info: &CHeader<'_>) -> String {
     use std::fmt::Write;
     if table.is_3d() {
-        return to_c_header_3d(table, comment);
+        return to_c_header_3d(table, info);
     }
+    let comment = info.comment;
     let (nx, ny) = (table.grid().xs().len(), table.grid().ys().len());
     let mut s = String::new();
     let _ = writeln!(s, "/* dockcal compensation table. {comment}");
@@ -439,7 +406,7 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
         s,
         " * clamped at the grid's edges. All angles in degrees. */"
     );
-    let _ = writeln!(s, "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n");
+    c_guard(&mut s, info.run_id);
     let _ = writeln!(
         s,
         "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n"
@@ -488,8 +455,9 @@ pub fn to_c_header(table: &CompensationTable, comment: &str) -> String {
 
 /// [`to_c_header`] of a 3-D table: the three node axes, the offsets
 /// `[psi][theta][phi][3]` and an inline trilinear interpolation.
-fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
+fn to_c_header_3d(table: &CompensationTable, info: &CHeader<'_>) -> String {
     use std::fmt::Write;
+    let comment = info.comment;
     let g = table.grid();
     let f = table.phi_nodes().unwrap_or(&[]);
     let (nx, ny, nf) = (g.xs().len(), g.ys().len(), f.len());
@@ -499,7 +467,7 @@ fn to_c_header_3d(table: &CompensationTable, comment: &str) -> String {
         s,
         " * command = desired + offset; offsets {INTERPOLATION_3D}\n * (dockcal_offset_deg, dockcal_command_deg). There is no phi table. All angles in degrees. */"
     );
-    let _ = writeln!(s, "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n");
+    c_guard(&mut s, info.run_id);
     let _ = writeln!(
         s,
         "#define DOCKCAL_N_PSI {nx}\n#define DOCKCAL_N_THETA {ny}\n#define DOCKCAL_N_PHI {nf}\n"
@@ -573,6 +541,16 @@ static inline void dockcal_command_deg(double psi_deg, double theta_deg, double 
 "#;
 
 /// Angles (rad) as a C list of degrees in full precision: the offsets and values.
+/// The include guard's opening, then the run id when there is one, then a blank line.
+fn c_guard(s: &mut String, run_id: Option<&str>) {
+    s.push_str("#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n");
+    if let Some(id) = run_id {
+        s.push_str("\n/* the run that wrote this header, its table and sidecar */\n");
+        s.push_str(&format!("{HEADER_RUN_ID}\"{id}\"\n"));
+    }
+    s.push('\n');
+}
+
 fn c_values_deg(v: &[f64]) -> String {
     let parts: Vec<String> = v
         .iter()
@@ -1152,11 +1130,13 @@ impl TableFiles<'_> {
 
     /// The C header, carrying the run id.
     fn header(&self, table: &CompensationTable, run_id: &str) -> String {
-        let h = to_c_header(table, &format!("Made by: dockcal {}", self.made_by));
-        h.replacen(
-            "#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n",
-            &format!("#ifndef DOCKCAL_TABLE_H\n#define DOCKCAL_TABLE_H\n\n/* the run that wrote this header, its table and sidecar */\n{HEADER_RUN_ID}\"{run_id}\"\n"),
-            1,
+        let comment = format!("Made by: dockcal {}", self.made_by);
+        c_header(
+            table,
+            &CHeader {
+                comment: &comment,
+                run_id: Some(run_id),
+            },
         )
     }
 
