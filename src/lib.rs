@@ -19,10 +19,15 @@
 //!    [`plan`] (optimal experimental design of the poses to measure),
 //!    [`dynamics`] (the capture simulation of the paper's Sections 2–3) and
 //!    [`simulate`] (synthetic logs of known truth);
-//! 3. [`io`], which only converts between files and the types above,
-//!    `plot` (SVG figures, feature `plot`) and `report` (the run's HTML
-//!    report, feature `plot`);
-//! 4. the `dockcal` binary (feature `cli`), which parses arguments and formats.
+//! 3. [`io`], which only converts between files and the types above
+//!    (calibration.json and verify.json with their provenance, tables,
+//!    sidecars, logs), and `plot` (SVG figures, feature `plot`);
+//! 4. [`pipeline`], the main job as one typed sequence (calibrate →
+//!    compensate → verify → [`pipeline::RunArtifacts`], with the run's
+//!    provenance), over the stages and `io`'s types but reading and writing no
+//!    file; and `report` (the run's HTML report, feature `plot`), which renders
+//!    the typed results `io` reads back;
+//! 5. the `dockcal` binary (feature `cli`), which parses arguments and formats.
 //!
 //! `tests/layers.rs` checks the imports against this order.
 //!
@@ -49,6 +54,8 @@ pub mod simulate;
 pub mod io;
 #[cfg(feature = "plot")]
 pub mod plot;
+
+pub mod pipeline;
 #[cfg(feature = "plot")]
 pub mod report;
 

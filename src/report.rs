@@ -1,27 +1,21 @@
 //! The run report: one self-contained HTML file for the test record.
 //!
-//! [`render`] turns the files of an output folder (`run.json`,
-//! `calibration.json`, the table's sidecar, `verify.json` and the SVG
-//! figures, read by the caller) into one HTML page: inline CSS and SVG, no
-//! script, no external reference at all, so it opens offline and can be
-//! attached to a test record. Each part is optional: a folder written by
+//! [`render`] turns the files of an output folder, read back into their
+//! types by `io` (`run.json` as [`RunRecord`], `calibration.json` as
+//! [`CalibrationFile`], the table's sidecar as [`TableSidecar`], `verify.json`
+//! as [`VerifyFile`]) and the SVG figures, into one HTML page: inline CSS and
+//! SVG, no script, no external reference at all, so it opens offline and can
+//! be attached to a test record. Each part is optional: a folder written by
 //! `compensate` and `verify` alone gets the sections it has, and says which
-//! are missing. [`RunRecord`] is `run.json`, the run's own record (its
-//! inputs hashed with [`crate::io::table::sha256_hex`]).
+//! are missing; its inputs are traced by the provenance `calibration.json`
+//! and `verify.json` carry. [`RunRecord`] is `run.json`, the run's own record.
 
+use crate::compensate::{AxisStats, TableSidecar, VerifiedBounds};
+use crate::io::provenance::Provenance;
+pub use crate::io::provenance::RunInput;
+use crate::io::results::{CalibrationFile, VerifyFile};
+use crate::model::{Joint, Param};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
-
-/// An input of a run as `run.json` records it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunInput {
-    /// The path given (`builtin:...` for a file compiled into dockcal).
-    pub path: String,
-    /// SHA-256 of its bytes (hex); `None` for the standard input.
-    pub sha256: Option<String>,
-    /// Its size (bytes); `None` for the standard input.
-    pub bytes: Option<u64>,
-}
 
 /// `run.json`: what a `dockcal run` did, and the files it wrote.
 ///
@@ -30,6 +24,7 @@ pub struct RunInput {
 /// let r = RunRecord {
 ///     run_id: "20261213T203128Z-1a2b3c4d".into(),
 ///     dockcal_version: "0.1.0".into(),
+///     git_commit: Some("unknown".into()),
 ///     command: "dockcal run".into(),
 ///     finished_utc: "2026-12-13T20:31:30Z".into(),
 ///     log: RunInput { path: "builtin:data/sample-rig-log.csv".into(), sha256: Some("ab".into()), bytes: Some(2) },
@@ -47,6 +42,10 @@ pub struct RunRecord {
     pub run_id: String,
     /// The dockcal version that ran.
     pub dockcal_version: String,
+    /// The git commit it was built from (`unknown` outside a git checkout; `null` in
+    /// records of earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub git_commit: Option<String>,
     /// The command line.
     pub command: String,
     /// When the run finished computing (UTC, ISO 8601).
@@ -62,7 +61,8 @@ pub struct RunRecord {
     pub notes: Vec<String>,
 }
 
-/// The files of an output folder the report is made from (each `None` when absent).
+/// The files of an output folder the report is made from, read back into their
+/// types (each `None` when absent).
 #[derive(Debug, Clone, Default)]
 pub struct ReportFiles {
     /// The folder, as the user named it.
@@ -70,11 +70,11 @@ pub struct ReportFiles {
     /// `run.json`.
     pub run: Option<RunRecord>,
     /// `calibration.json`.
-    pub calibration: Option<Value>,
+    pub calibration: Option<CalibrationFile>,
     /// The table's sidecar, `compensation.json`.
-    pub sidecar: Option<Value>,
+    pub sidecar: Option<TableSidecar>,
     /// `verify.json`.
-    pub verify: Option<Value>,
+    pub verify: Option<VerifyFile>,
     /// `residuals.svg`.
     pub residuals_svg: Option<String>,
     /// `verify_heatmaps.svg`.
@@ -129,17 +129,14 @@ pub fn inline_svg(svg: &str) -> String {
     s
 }
 
-fn num(v: &Value, digits: usize) -> String {
-    v.as_f64()
-        .map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
+/// `x` to `digits` decimals, `–` when there is none.
+fn num(x: Option<f64>, digits: usize) -> String {
+    x.map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
 }
 
-fn axis3(v: &Value) -> [Value; 3] {
-    match v {
-        Value::Array(a) if a.len() == 3 => [a[0].clone(), a[1].clone(), a[2].clone()],
-        Value::Object(o) => ["yaw", "roll", "pitch"].map(|k| o.get(k).cloned().unwrap_or_default()),
-        _ => [Value::Null, Value::Null, Value::Null],
-    }
+/// The three axes of an optional per-axis array.
+fn axis3(v: Option<[f64; 3]>) -> [Option<f64>; 3] {
+    v.map_or([None; 3], |a| a.map(Some))
 }
 
 const AXES: [&str; 3] = ["yaw γ", "roll α", "pitch β"];
@@ -196,11 +193,11 @@ pub fn render(f: &ReportFiles) -> String {
 }
 
 /// The 95 % bounds on the real rig, before and after, from `verify.json` or the sidecar.
-fn bounds(f: &ReportFiles) -> Option<&Value> {
+fn bounds(f: &ReportFiles) -> Option<&VerifiedBounds> {
     f.verify
         .as_ref()
-        .map(|v| &v["model"])
-        .or_else(|| f.sidecar.as_ref().map(|s| &s["verified"]))
+        .map(|v| &v.report.model)
+        .or_else(|| f.sidecar.as_ref().map(|s| &s.verified))
 }
 
 fn summary_section(f: &ReportFiles) -> String {
@@ -208,8 +205,8 @@ fn summary_section(f: &ReportFiles) -> String {
         return String::new();
     };
     let (before, after) = (
-        axis3(&b["confidence95_before_arcsec"]),
-        axis3(&b["confidence95_worst_arcsec"]),
+        axis3(b.confidence95_before_arcsec),
+        axis3(b.confidence95_worst_arcsec),
     );
     let mut h = String::from("<p class=\"big\">Expected on the real rig (worst |error| over the envelope, 95 % confidence over the calibration's uncertainty): ");
     let parts: Vec<String> = (0..3)
@@ -217,8 +214,8 @@ fn summary_section(f: &ReportFiles) -> String {
             format!(
                 "{} {}″ → <b>{}″</b>",
                 AXES[k],
-                num(&before[k], 2),
-                num(&after[k], 2)
+                num(before[k], 2),
+                num(after[k], 2)
             )
         })
         .collect();
@@ -248,38 +245,34 @@ fn missing(what: &str, file: &str) -> String {
 
 fn calibration_section(f: &ReportFiles) -> String {
     let mut h = String::from("<section id=\"calibration\"><h2>Calibration</h2>\n");
-    let Some(c) = &f.calibration else {
+    let Some(c) = f.calibration.as_ref().map(|c| &c.report) else {
         h.push_str(&missing("calibration", "calibration.json"));
         h.push_str("</section>\n");
         return h;
     };
     h.push_str(&format!(
         "<p>{} rows, model <code>{}</code>, loss <code>{}</code>, status <b>{}</b>, condition number {}.</p>\n",
-        num(&c["n_rows"], 0),
-        escape(c["model"].as_str().unwrap_or("?")),
-        escape(c["loss"].as_str().unwrap_or("?")),
-        escape(c["status"].as_str().unwrap_or("?")),
-        num(&c["identifiability"]["condition_number"], 1)
+        c.n_rows,
+        escape(c.model.name()),
+        escape(c.loss.name()),
+        escape(c.status.name()),
+        num(c.identifiability.condition_number, 1)
     ));
     h.push_str(&terms_table(c));
     h.push_str(&correlation_table(c));
-    let rms = axis3(&c["residual_rms_arcsec"]);
+    let rms = &c.residual_rms_arcsec;
     h.push_str(&format!(
-        "<p>Residual RMS: yaw {}″, roll {}″, pitch {}″; {} outliers flagged.</p>\n",
-        num(&rms[0], 3),
-        num(&rms[1], 3),
-        num(&rms[2], 3),
-        c["outliers"].as_array().map_or(0, Vec::len)
+        "<p>Residual RMS: yaw {:.3}″, roll {:.3}″, pitch {:.3}″; {} outliers flagged.</p>\n",
+        rms.yaw,
+        rms.roll,
+        rms.pitch,
+        c.outliers.len()
     ));
-    let warnings = c["warnings"].as_array().cloned().unwrap_or_default();
-    if warnings.is_empty() {
+    if c.warnings.is_empty() {
         h.push_str("<p class=\"ok\">No calibration warnings.</p>\n");
     }
-    for w in warnings {
-        h.push_str(&format!(
-            "<p class=\"warn\">warning: {}</p>\n",
-            escape(w.as_str().unwrap_or(""))
-        ));
+    for w in &c.warnings {
+        h.push_str(&format!("<p class=\"warn\">warning: {}</p>\n", escape(w)));
     }
     h.push_str(&figure(
         f.residuals_svg.as_deref(),
@@ -290,48 +283,40 @@ fn calibration_section(f: &ReportFiles) -> String {
     h
 }
 
-const TERMS: [(&str, &str); 5] = [
-    ("delta1", "δ₁ (yaw axis tilt)"),
-    ("delta2", "δ₂ (yaw axis tilt)"),
-    ("bias_psi", "Δψ (yaw joint zero)"),
-    ("bias_theta", "Δθ (tilt joint zero)"),
-    ("bias_phi", "Δφ (third joint zero)"),
+/// The paper's five, with the report's labels.
+const TERMS: [(Param, &str); 5] = [
+    (Param::Delta1, "δ₁ (yaw axis tilt)"),
+    (Param::Delta2, "δ₂ (yaw axis tilt)"),
+    (Param::BiasPsi, "Δψ (yaw joint zero)"),
+    (Param::BiasTheta, "Δθ (tilt joint zero)"),
+    (Param::BiasPhi, "Δφ (third joint zero)"),
 ];
 
-fn terms_table(c: &Value) -> String {
+fn terms_table(c: &crate::calibrate::CalibrationReport) -> String {
     let mut h = String::from("<table><tr><th class=\"l\">term</th><th>estimate (″)</th><th>± 1σ (″)</th><th class=\"l\"></th></tr>\n");
-    for (k, label) in TERMS {
-        let p = &c["parameters"][k];
+    for (param, label) in TERMS {
+        let p = &c.parameters[param];
         h.push_str(&format!(
-            "<tr><td class=\"l\">{label}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td></tr>\n",
-            num(&p["value_arcsec"], 3),
-            num(&p["std_arcsec"], 3),
-            if p["fixed"].as_bool() == Some(true) {
-                "fixed"
-            } else {
-                ""
-            }
+            "<tr><td class=\"l\">{label}</td><td>{:.3}</td><td>{}</td><td class=\"l\">{}</td></tr>\n",
+            p.value_arcsec,
+            num(p.std_arcsec, 3),
+            if p.fixed { "fixed" } else { "" }
         ));
     }
     h.push_str("</table>\n");
     h
 }
 
-fn correlation_table(c: &Value) -> String {
-    let Some(rows) = c["correlation"].as_array() else {
-        return String::new();
-    };
+fn correlation_table(c: &crate::calibrate::CalibrationReport) -> String {
     let mut h = String::from("<p>Correlations of the estimates:</p><table><tr><th></th>");
-    for (k, _) in TERMS {
-        h.push_str(&format!("<th>{k}</th>"));
+    for (p, _) in TERMS {
+        h.push_str(&format!("<th>{}</th>", p.name()));
     }
     h.push_str("</tr>\n");
-    for ((k, _), row) in TERMS.iter().zip(rows) {
-        h.push_str(&format!("<tr><th class=\"l\">{k}</th>"));
-        for v in row.as_array().into_iter().flatten() {
-            let strong = v
-                .as_f64()
-                .is_some_and(|x| x.abs() > 0.9 && x.abs() < 0.999_999);
+    for ((p, _), row) in TERMS.iter().zip(&c.correlation) {
+        h.push_str(&format!("<tr><th class=\"l\">{}</th>", p.name()));
+        for v in row {
+            let strong = v.is_some_and(|x| x.abs() > 0.9 && x.abs() < 0.999_999);
             h.push_str(&format!(
                 "<td{}>{}</td>",
                 if strong {
@@ -339,7 +324,7 @@ fn correlation_table(c: &Value) -> String {
                 } else {
                     ""
                 },
-                num(v, 3)
+                num(*v, 3)
             ));
         }
         h.push_str("</tr>\n");
@@ -348,69 +333,70 @@ fn correlation_table(c: &Value) -> String {
     h
 }
 
-fn stats_rows(rows: &[(&str, &Value)]) -> String {
+fn stats_rows(rows: &[(&str, &AxisStats)]) -> String {
     let mut h = String::from("<table><tr><th class=\"l\"></th><th>worst yaw (″)</th><th>worst roll (″)</th><th>worst pitch (″)</th><th>RMS yaw</th><th>RMS roll</th><th>RMS pitch</th></tr>\n");
     for (label, s) in rows {
-        let (w, r) = (axis3(&s["worst_arcsec"]), axis3(&s["rms_arcsec"]));
         h.push_str(&format!("<tr><td class=\"l\">{label}</td>"));
-        for x in w.iter().chain(&r) {
-            h.push_str(&format!("<td>{}</td>", num(x, 4)));
+        for x in s.worst_arcsec.iter().chain(&s.rms_arcsec) {
+            h.push_str(&format!("<td>{x:.4}</td>"));
         }
         h.push_str("</tr>\n");
     }
     h.push_str("</table>\n");
+    h
+}
+
+/// The 95 % bounds per axis, before and after, and how much the table cuts them.
+fn bounds_table(b: &VerifiedBounds) -> String {
+    let (before, after) = (
+        axis3(b.confidence95_before_arcsec),
+        axis3(b.confidence95_worst_arcsec),
+    );
+    let mut h = String::from("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty.</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
+    for k in 0..3 {
+        let cut = match (before[k], after[k]) {
+            (Some(b), Some(a)) if a > 0.0 => format!("{:.1}×", b / a),
+            _ => "–".into(),
+        };
+        h.push_str(&format!(
+            "<tr><td class=\"l\">{}</td><td>{}</td><td><b>{}</b></td><td>{cut}</td></tr>\n",
+            AXES[k],
+            num(before[k], 3),
+            num(after[k], 3)
+        ));
+    }
+    h.push_str("</table>\n");
+    h
+}
+
+/// The table's line: its nodes, objective, limits and rules; then the baseline's notes.
+fn sidecar_lines(s: &TableSidecar) -> String {
+    let mut h = format!(
+        "<p>Table <code>{}</code>: {} × {} nodes over ψ × θ{}, objective <code>{}</code>, largest offset {:.5}°, largest neighbour step {:.5}°; {}; {}.</p>\n",
+        escape(&s.table),
+        s.grid.psi_deg.len(),
+        s.grid.theta_deg.len(),
+        nodes_3d(s),
+        escape(s.solver.objective.name()),
+        s.verified.max_offset_deg,
+        s.verified.max_step_deg,
+        escape(&s.sign_convention),
+        escape(&s.interpolation)
+    );
+    for n in &s.solver.baseline_notes {
+        h.push_str(&format!("<p class=\"warn\">baseline: {}</p>\n", escape(n)));
+    }
     h
 }
 
 fn compensation_section(f: &ReportFiles) -> String {
     let mut h = String::from("<section id=\"compensation\"><h2>Compensation</h2>\n");
     if let Some(b) = bounds(f) {
-        let (before, after) = (
-            axis3(&b["confidence95_before_arcsec"]),
-            axis3(&b["confidence95_worst_arcsec"]),
-        );
-        h.push_str("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty.</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
-        for k in 0..3 {
-            let cut = match (before[k].as_f64(), after[k].as_f64()) {
-                (Some(b), Some(a)) if a > 0.0 => format!("{:.1}×", b / a),
-                _ => "–".into(),
-            };
-            h.push_str(&format!(
-                "<tr><td class=\"l\">{}</td><td>{}</td><td><b>{}</b></td><td>{cut}</td></tr>\n",
-                AXES[k],
-                num(&before[k], 3),
-                num(&after[k], 3)
-            ));
-        }
-        h.push_str("</table>\n");
+        h.push_str(&bounds_table(b));
         h.push_str(&binding(b));
     }
     match &f.sidecar {
-        Some(s) => {
-            let g = &s["grid"];
-            h.push_str(&format!(
-                "<p>Table <code>{}</code>: {} × {} nodes over ψ × θ{}, objective <code>{}</code>, largest offset {}°, largest neighbour step {}°; {}; {}.</p>\n",
-                escape(s["table"].as_str().unwrap_or("?")),
-                g["psi_deg"].as_array().map_or(0, Vec::len),
-                g["theta_deg"].as_array().map_or(0, Vec::len),
-                nodes_3d(s),
-                escape(s["solver"]["objective"].as_str().unwrap_or("?")),
-                num(&s["verified"]["max_offset_deg"], 5),
-                num(&s["verified"]["max_step_deg"], 5),
-                escape(s["sign_convention"].as_str().unwrap_or("")),
-                escape(s["interpolation"].as_str().unwrap_or(""))
-            ));
-            for n in s["solver"]["baseline_notes"]
-                .as_array()
-                .into_iter()
-                .flatten()
-            {
-                h.push_str(&format!(
-                    "<p class=\"warn\">baseline: {}</p>\n",
-                    escape(n.as_str().unwrap_or(""))
-                ));
-            }
-        }
+        Some(s) => h.push_str(&sidecar_lines(s)),
         None => h.push_str(&missing("table sidecar", "compensation.json")),
     }
     h.push_str(&figure(
@@ -423,54 +409,50 @@ fn compensation_section(f: &ReportFiles) -> String {
 }
 
 /// A 3-D table's φ nodes and why it is 3-D, for the table's line (empty for a (ψ, θ) table).
-fn nodes_3d(s: &Value) -> String {
-    let Some(f) = s["grid"]["phi_deg"].as_array() else {
+fn nodes_3d(s: &TableSidecar) -> String {
+    let Some(f) = &s.grid.phi_deg else {
         return String::new();
     };
-    let terms: Vec<&str> = s["terms"]["compensated"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(Value::as_str)
+    let terms: Vec<&str> = s
+        .terms
+        .iter()
+        .flat_map(|t| &t.compensated)
+        .map(|t| t.name())
         .collect();
     format!(
         " × {} φ (a 3-D table, trilinear: under <code>reference = \"{}\"</code> the compensated terms {} make yaw and roll depend on φ)",
         f.len(),
-        escape(s["terms"]["reference"].as_str().unwrap_or("instrument")),
+        escape(s.terms.as_ref().map_or("instrument", |t| t.reference.name())),
         escape(&terms.join(", "))
     )
 }
 
 /// Where the joint range binds, and the floor it leaves there.
-fn binding(b: &Value) -> String {
-    let pts = b["binding"].as_array().cloned().unwrap_or_default();
-    if pts.is_empty() {
+fn binding(b: &VerifiedBounds) -> String {
+    if b.binding.is_empty() {
         return "<p class=\"ok\">The joint range binds nowhere: every command stays inside it.</p>\n".into();
     }
     let mut h = String::new();
-    for joint in ["psi", "theta", "phi"] {
-        let at: Vec<&Value> = pts
-            .iter()
-            .filter(|p| p["joint"].as_str() == Some(joint))
-            .collect();
+    for &joint in Joint::ALL {
+        let at: Vec<_> = b.binding.iter().filter(|p| p.joint == joint).collect();
         if at.is_empty() {
             continue;
         }
-        let span = |k: &str| {
+        let span = |f: fn(&crate::compensate::verify::Binding) -> f64| {
             at.iter()
-                .filter_map(|p| p[k].as_f64())
+                .map(|p| f(p))
                 .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
         };
-        let (p, t) = (span("psi_deg"), span("theta_deg"));
+        let (p, t) = (span(|b| b.psi_deg), span(|b| b.theta_deg));
         h.push_str(&format!(
             "<p class=\"warn\">The {joint} joint range binds at {} points (ψ {:.2}…{:.2}°, θ {:.2}…{:.2}°).</p>\n",
             at.len(), p.0, p.1, t.0, t.1
         ));
     }
-    let fl = axis3(&b["binding_floor_arcsec"]);
+    let fl = axis3(b.binding_floor_arcsec);
     h.push_str(&format!(
         "<p>Floor the joint range leaves there (model-only worst with the table): yaw {}″, roll {}″, pitch {}″.</p>\n",
-        num(&fl[0], 4), num(&fl[1], 4), num(&fl[2], 4)
+        num(fl[0], 4), num(fl[1], 4), num(fl[2], 4)
     ));
     h
 }
@@ -482,26 +464,21 @@ fn verification_section(f: &ReportFiles) -> String {
         h.push_str("</section>\n");
         return h;
     };
-    let pts = axis3(&b["points"]);
     h.push_str(&format!(
         "<p>Model-only (how well the table matches the fitted model), the exact model on {} × {} points:</p>\n",
-        num(&pts[0], 0),
-        num(&pts[1], 0)
+        b.points[0], b.points[1]
     ));
     h.push_str(&stats_rows(&[
-        ("before (no table)", &b["before"]),
-        ("after (table)", &b["after"]),
+        ("before (no table)", &b.before),
+        ("after (table)", &b.after),
     ]));
-    let worse = b["worse"].as_array().cloned().unwrap_or_default();
     let mut any = false;
-    for (k, w) in worse.iter().enumerate().take(3) {
-        if w["points"].as_u64().unwrap_or(0) > 0 {
+    for (k, w) in b.worse.iter().flatten().enumerate() {
+        if w.points > 0 {
             any = true;
             h.push_str(&format!(
-                "<p class=\"warn\">The table makes {} worse than no table (by more than 0.01″) at {} points, by up to {}″.</p>\n",
-                AXES[k],
-                w["points"],
-                num(&w["max_arcsec"], 4)
+                "<p class=\"warn\">The table makes {} worse than no table (by more than 0.01″) at {} points, by up to {:.4}″.</p>\n",
+                AXES[k], w.points, w.max_arcsec
             ));
         }
     }
@@ -516,25 +493,74 @@ fn verification_section(f: &ReportFiles) -> String {
 }
 
 fn measured(f: &ReportFiles) -> String {
-    let Some(m) = f
-        .verify
-        .as_ref()
-        .map(|v| &v["measured"])
-        .filter(|m| !m.is_null())
-    else {
+    let Some(m) = f.verify.as_ref().and_then(|v| v.report.measured.as_ref()) else {
         return "<p>No measured log yet: the figures above are predictions. Measure with the table applied and run <code>dockcal verify --log</code> (below).</p>\n".into();
     };
     let mut h = format!(
         "<h3>Measured with the table applied ({} rows)</h3>\n",
-        num(&m["n_rows"], 0)
+        m.n_rows
     );
     h.push_str(&stats_rows(&[
-        ("predicted, no table", &m["predicted_before"]),
-        ("predicted, with table", &m["predicted_after"]),
-        ("measured, with table", &m["measured_after"]),
+        ("predicted, no table", &m.predicted_before),
+        ("predicted, with table", &m.predicted_after),
+        ("measured, with table", &m.measured_after),
     ]));
-    if m["table_seems_not_applied"].as_bool() == Some(true) {
+    if m.table_seems_not_applied {
         h.push_str("<p class=\"warn\">The measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?</p>\n");
+    }
+    h
+}
+
+/// A table row of an input file: its role, path, SHA-256 and size.
+fn input_row(label: &str, i: &RunInput) -> String {
+    format!(
+        "<tr><td class=\"l\">{label}</td><td class=\"l\"><code>{}</code></td><td class=\"l\"><code>{}</code></td><td>{}</td></tr>\n",
+        escape(&i.path),
+        escape(i.sha256.as_deref().unwrap_or(if i.path == "-" {
+            "(standard input: not hashed)"
+        } else {
+            "(not read: not hashed)"
+        })),
+        i.bytes.map_or("–".into(), |b| b.to_string())
+    )
+}
+
+const INPUTS_HEAD: &str = "<table><tr><th class=\"l\"></th><th class=\"l\">file</th><th class=\"l\">SHA-256</th><th>bytes</th></tr>\n";
+
+/// What a result file's provenance says: its inputs, the command, the program and the run.
+fn provenance_block(file: &str, p: &Provenance) -> String {
+    let mut h = format!("<h3><code>{}</code></h3>\n{INPUTS_HEAD}", escape(file));
+    for (label, i) in [
+        ("rig log", &p.log),
+        ("problem", &p.problem),
+        ("calibration", &p.calibration),
+        ("table", &p.table),
+        ("measured log", &p.measured_log),
+    ] {
+        if let Some(i) = i {
+            h.push_str(&input_row(label, i));
+        }
+    }
+    h.push_str("</table>\n");
+    h.push_str(&format!(
+        "<p>Command: <code>{}</code><br>dockcal {} (commit <code>{}</code>) · run <code>{}</code> · written {} UTC</p>\n",
+        escape(&p.command),
+        escape(&p.dockcal_version),
+        escape(&p.git_commit),
+        escape(&p.run_id),
+        escape(&p.written_utc)
+    ));
+    h
+}
+
+/// The inputs as the result files' own provenance records them (a folder written step by step).
+fn result_provenance(f: &ReportFiles) -> String {
+    let mut h = String::new();
+    if let Some(p) = f.calibration.as_ref().and_then(|c| c.provenance.as_ref()) {
+        h.push_str(&provenance_block("calibration.json", p));
+    }
+    if let Some(p) = f.verify.as_ref().and_then(|v| v.provenance.as_ref()) {
+        h.push_str(&provenance_block("verify.json", p));
     }
     h
 }
@@ -543,23 +569,25 @@ fn inputs_section(f: &ReportFiles) -> String {
     let mut h = String::from("<section id=\"inputs\"><h2>Inputs</h2>\n");
     let Some(r) = &f.run else {
         h.push_str(&missing("run record", "run.json"));
+        let traced = result_provenance(f);
+        if traced.is_empty() {
+            h.push_str("<p class=\"warn\">No provenance: the result files here do not record their inputs (written before dockcal recorded them).</p>\n");
+        } else {
+            h.push_str("<p>The result files record their own inputs:</p>\n");
+            h.push_str(&traced);
+        }
         h.push_str("</section>\n");
         return h;
     };
-    h.push_str("<table><tr><th class=\"l\"></th><th class=\"l\">file</th><th class=\"l\">SHA-256</th><th>bytes</th></tr>\n");
-    for (label, i) in [("rig log", &r.log), ("problem", &r.problem)] {
-        h.push_str(&format!(
-            "<tr><td class=\"l\">{label}</td><td class=\"l\"><code>{}</code></td><td class=\"l\"><code>{}</code></td><td>{}</td></tr>\n",
-            escape(&i.path),
-            escape(i.sha256.as_deref().unwrap_or("(standard input: not hashed)")),
-            i.bytes.map_or("–".into(), |b| b.to_string())
-        ));
-    }
+    h.push_str(INPUTS_HEAD);
+    h.push_str(&input_row("rig log", &r.log));
+    h.push_str(&input_row("problem", &r.problem));
     h.push_str("</table>\n");
     h.push_str(&format!(
-        "<p>Command: <code>{}</code><br>dockcal {} · run <code>{}</code></p>\n<p>Files written:</p><ul>\n",
+        "<p>Command: <code>{}</code><br>dockcal {}{} · run <code>{}</code></p>\n<p>Files written:</p><ul>\n",
         escape(&r.command),
         escape(&r.dockcal_version),
+        r.git_commit.as_deref().map_or(String::new(), |c| format!(" (commit <code>{}</code>)", escape(c))),
         escape(&r.run_id)
     ));
     for file in &r.files {
@@ -580,7 +608,10 @@ fn next_section(f: &ReportFiles) -> String {
     } else {
         f.table.clone()
     };
-    let measured = f.verify.as_ref().is_some_and(|v| !v["measured"].is_null());
+    let measured = f
+        .verify
+        .as_ref()
+        .is_some_and(|v| v.report.measured.is_some());
     let mut h = String::from("<section id=\"next\"><h2>What to do next</h2>\n<ol>\n");
     h.push_str(&load_step(f, &table));
     h.push_str("<li>Measure a log with the table applied: the commanded columns hold the desired setpoints, not the commands sent.</li>\n");
@@ -607,17 +638,17 @@ fn beside(table: &str, file: &str) -> String {
 /// The first next step: the files to load and their command rule, as the sidecar states it.
 fn load_step(f: &ReportFiles, table: &str) -> String {
     let side = f.sidecar.as_ref();
-    let text = |v: Option<&Value>| v.and_then(Value::as_str).map(str::to_owned);
-    let rule = text(side.map(|s| &s["interpolation"]))
-        .unwrap_or_else(|| "bilinear in (ψ, θ) between the nodes".into());
+    let rule = side.map_or_else(
+        || "bilinear in (ψ, θ) between the nodes".to_string(),
+        |s| s.interpolation.clone(),
+    );
     let phi = side
-        .and_then(|s| s.get("phi_table"))
-        .filter(|p| !p.is_null())
+        .and_then(|s| s.phi_table.as_ref())
         .map(|p| {
             format!(
                 " and its φ table <code>{}</code> ({})",
-                escape(&beside(table, &text(p.get("file")).unwrap_or_default())),
-                escape(&text(p.get("interpolation")).unwrap_or_default())
+                escape(&beside(table, &p.file)),
+                escape(&p.interpolation)
             )
         })
         .unwrap_or_default();

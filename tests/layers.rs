@@ -1,5 +1,7 @@
 //! The library's layers run one way (README, "Layout"): the rig at the bottom,
-//! the stages above it, `io` and `plot` above those, the binary on top. This
+//! the stages above it, `io` and `plot` above those, then `pipeline` (the
+//! stages in sequence, over `io`'s types) and `report` (which renders what `io`
+//! reads back and what the pipeline made), the binary on top. This
 //! test reads every source file's `crate::` paths (outside doc comments and
 //! `#[cfg(test)]` modules) and fails on any that points up or sideways.
 
@@ -15,7 +17,9 @@ fn layer(module: &str) -> Option<u8> {
         "terms" => 2,
         "rig" => 3,
         "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 4,
-        "io" | "plot" | "report" => 5,
+        "io" | "plot" => 5,
+        "pipeline" => 6,
+        "report" => 7,
         _ => return None,
     })
 }

@@ -10,8 +10,10 @@ pub mod output;
 pub mod paper;
 pub mod poses;
 pub mod problem;
+pub mod provenance;
 pub mod records;
 pub mod residuals;
+pub mod results;
 pub mod table;
 
 use std::fmt;

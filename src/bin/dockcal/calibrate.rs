@@ -1,8 +1,11 @@
 //! `dockcal calibrate`: fit the rig's parameters to a log.
 
 use anyhow::{Context, Result};
-use dockcal::calibrate::{calibrate_rows_observed, CalibrationReport, CalibrationSettings, Loss};
-use dockcal::io::log::{read_log_rows, LogOptions};
+use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
+use dockcal::io::log::{read_log_rows, LogOptions, RigLog};
+use dockcal::io::provenance::{Provenance, RunInput};
+use dockcal::io::results::CalibrationFile;
+use dockcal::rig::LogRows;
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
 use dockcal::plot::{residuals_svg, ResidualPanel};
@@ -195,11 +198,9 @@ impl FitArgs {
 /// Exit code when the log cannot determine the parameters.
 pub const EXIT_UNDETERMINED: u8 = 3;
 
-/// Reads, fits, prints; returns the report (undetermined reports are returned too).
-pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationReport> {
-    let settings = fa
-        .settings(ctx)
-        .map_err(|e| crate::usage(format!("{e:#}")))?;
+/// Reads the log's rows (a spinner while it does), printing its warnings, the ignored
+/// columns (`--verbose`) and the rows skipped (`--skip-bad-rows`).
+pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
     let reading = crate::spinner("reading the log");
     let log_data = read_log_rows(
         log,
@@ -228,22 +229,21 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
             }
         }
     }
-    let mut stage = 0;
-    let verbose = fa.verbose;
-    let mut progress = |iters: u64, cost: f64| {
-        stage += 1;
-        if verbose {
-            eprintln!("  solver stage {stage}: {iters} iterations, cost {cost:.6e}");
-        }
-    };
-    let pb = if verbose {
-        indicatif::ProgressBar::hidden()
-    } else {
-        crate::spinner("calibrating")
-    };
-    let rep = calibrate_rows_observed(&log_data.rows, &settings, &mut progress);
-    pb.finish_and_clear();
-    let mut rep = rep.with_context(|| format!("calibrating {}", log.display()))?;
+    Ok(log_data)
+}
+
+/// Reads, fits, prints; returns the report (undetermined reports are returned too).
+pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationReport> {
+    let settings = fa
+        .settings(ctx)
+        .map_err(|e| crate::usage(format!("{e:#}")))?;
+    let log_data = read_rows(log, fa)?;
+    let mut observer = crate::run::Cli::fitting(fa.verbose);
+    let rep = dockcal::pipeline::calibrate(&log_data.rows, &settings, &mut observer);
+    observer.finish();
+    let mut rep = rep
+        .map_err(crate::run::pipeline_error)
+        .with_context(|| format!("calibrating {}", log.display()))?;
     rep.source_log = Some(log.display().to_string());
     if !log_data.skipped.is_empty() {
         rep.warnings
@@ -325,7 +325,18 @@ pub fn run(a: Args) -> Result<u8> {
         );
         return Ok(EXIT_UNDETERMINED);
     }
-    out.stage(&a.out, rep.to_json().into_bytes())?;
+    let mut provenance = Provenance::new(
+        out.run_id(),
+        &format!("dockcal {}", crate::compensate::command_line()),
+    );
+    provenance.log = Some(RunInput::of_file(&a.log));
+    provenance.problem = problem.as_ref().map(|p| RunInput::of_file(&p.path));
+    let file = CalibrationFile {
+        report: rep,
+        provenance: Some(provenance),
+    };
+    out.stage(&a.out, file.to_json().into_bytes())?;
+    let rep = file.report;
     if let Some(p) = &a.residuals {
         let csv = dockcal::io::residuals::residuals_csv(&rep.residuals);
         out.stage(p, csv.into_bytes())?;

@@ -2,17 +2,19 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::verify::{check_measured_mounted, verify_terms, TermCovariance};
+use dockcal::compensate::verify::{check_measured_mounted, verify_terms};
 use dockcal::compensate::{
-    baseline, compensate_observed, mounted_predicted_node_errors, CalibrationSummary, Compensation,
-    CompensationSettings, Objective, SidecarTerms, SolveRecord, TableSidecar, Verification,
-    VerifiedBounds, VerifyReport,
+    CalibrationSummary, Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord,
+    TableSidecar, Verification, VerifiedBounds, VerifyReport,
 };
+use dockcal::pipeline::TableArtifacts;
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::output::OutputSet;
 use dockcal::io::table::{check_table, TableFiles};
-use dockcal::io::{IoError, Problem};
+use dockcal::io::provenance::{Provenance, RunInput};
+use dockcal::io::results::{CalibrationFile, VerifyFile};
+use dockcal::io::Problem;
 use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
 use std::path::{Path, PathBuf};
@@ -34,7 +36,7 @@ pub struct SettingsArgs {
     c_header: bool,
     /// Print every Clarabel solve.
     #[arg(long)]
-    show_solves: bool,
+    pub show_solves: bool,
 }
 
 #[derive(clap::Args)]
@@ -51,65 +53,22 @@ pub struct Args {
     settings: SettingsArgs,
 }
 
-/// Reads a calibration JSON, naming the file, line and column of a bad one.
-pub fn read_calibration(path: &Path) -> Result<CalibrationReport> {
-    let text = std::fs::read_to_string(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let rep = CalibrationReport::from_json(&text).map_err(|e| IoError::Syntax {
-        path: path.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        message: format!("not a dockcal calibration: {e}"),
-    })?;
-    if !rep.is_determined() {
+/// Reads a calibration JSON with its provenance, naming the file, line and column of a
+/// bad one; an undetermined calibration is refused.
+pub fn read_calibration_file(path: &Path) -> Result<CalibrationFile> {
+    let file = CalibrationFile::read(path)?;
+    if !file.report.is_determined() {
         return Err(crate::usage(format!(
             "{}: the calibration is undetermined; it cannot be compensated",
             path.display()
         )));
     }
-    Ok(rep)
+    Ok(file)
 }
 
-/// The covariance of every term the calibration fitted (code units), from its terms'
-/// correlations and the estimates' σ: the confidence draws of the verification sample
-/// the rig-error terms beyond the paper's five from it too. A calibration without a
-/// terms section (or with only the paper's five) gives its 5 × 5 covariance.
-pub fn term_covariance(cal: &CalibrationReport) -> TermCovariance {
-    let paper = TermCovariance::paper(&cal.covariance_rad2());
-    let Some(t) = &cal.terms else {
-        return paper;
-    };
-    let n = t.term_order.len();
-    if n <= 5 || t.correlation.len() != n || t.correlation.iter().any(|r| r.len() != n) {
-        return paper;
-    }
-    let sd: Vec<f64> = t
-        .term_order
-        .iter()
-        .map(|&term| match term.param() {
-            Some(p) => cal.parameters[p]
-                .std_arcsec
-                .map_or(0.0, dockcal::model::arcsec_to_rad),
-            None => cal
-                .parameters
-                .extra(term)
-                .and_then(|e| e.std)
-                .map_or(0.0, |s| term.from_unit(s)),
-        })
-        .collect();
-    let cov = (0..n)
-        .map(|i| {
-            (0..n)
-                .map(|j| t.correlation[i][j].unwrap_or(0.0) * sd[i] * sd[j])
-                .collect()
-        })
-        .collect();
-    TermCovariance {
-        terms: t.term_order.clone(),
-        cov,
-    }
+/// Reads a calibration JSON ([`read_calibration_file`]), without its provenance.
+pub fn read_calibration(path: &Path) -> Result<CalibrationReport> {
+    Ok(read_calibration_file(path)?.report)
 }
 
 /// The compensation settings: the problem file's, overridden by the options, validated.
@@ -298,7 +257,7 @@ pub fn write_heatmaps(set: &mut OutputSet, v: &Verification, path: &Path) -> Res
     Ok(())
 }
 
-fn print_solve(r: &SolveRecord) {
+pub fn print_solve(r: &SolveRecord) {
     eprintln!(
         "  Clarabel {:<10} step {}: {:<12} {:>3} iterations {:>7.3} s, exact worst {:.6}\" ({})",
         r.stage.name(),
@@ -311,7 +270,7 @@ fn print_solve(r: &SolveRecord) {
     );
 }
 
-fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
+pub fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
     let s = &c.settings;
     let unit = if s.objective == Objective::Axis {
         "weighted axis error"
@@ -381,8 +340,40 @@ pub fn command_line() -> String {
     std::env::args().skip(1).collect::<Vec<_>>().join(" ")
 }
 
-/// Compensates, compares with the baseline, verifies, and stages the table, its sidecar and
-/// optionally a C header in `set` (declared there by the caller). Returns the verification.
+/// Stages the table of `t`, its sidecar and optionally a C header in `set` (declared
+/// there by the caller).
+pub fn stage_table(
+    set: &mut OutputSet,
+    cal_path: &Path,
+    cal: &CalibrationReport,
+    t: &TableArtifacts,
+    problem: &Problem,
+    sa: &SettingsArgs,
+    out: &Path,
+) -> Result<()> {
+    let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
+    let mut sidecar = TableSidecar::new(
+        &file.unwrap_or_default(),
+        &t.compensation,
+        &t.baseline,
+        calibration_summary(cal_path, cal),
+        &t.verification,
+        &problem.rig.joint_range,
+    );
+    sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
+    let command = command_line();
+    table_files(out, cal_path, &command, sa).stage(
+        set,
+        &t.compensation.table,
+        &t.predicted,
+        &sidecar,
+    )?;
+    Ok(())
+}
+
+/// Compensates, compares with the baseline, verifies (the pipeline's table step), prints
+/// the figures, and stages the table, its sidecar and optionally a C header in `set`
+/// (declared there by the caller). Returns the verification.
 pub fn make_table(
     cal_path: &Path,
     cal: &CalibrationReport,
@@ -391,54 +382,18 @@ pub fn make_table(
     out: &Path,
     set: &mut OutputSet,
 ) -> Result<Verification> {
-    // The rig-error terms beyond the paper's five that the table corrects: the joints'
-    // scale errors and, under reference = "instrument", the mounting (a 3-D table).
-    let s = settings(problem, sa)?.for_calibration(&cal.parameters, problem.reference);
-    let pb = crate::spinner("compensating (Clarabel) and verifying");
-    let mut progress = |r: &SolveRecord| {
-        if sa.show_solves {
-            pb.suspend(|| print_solve(r));
-        }
-    };
-    let rig = &problem.rig;
-    let result = compensate_observed(&cal.params, cal.model, rig, &s, &mut progress)
-        .with_context(|| format!("compensating {}", cal_path.display()))?;
-    let base = baseline(&result, &cal.params, cal.model, rig)?;
-    let cov = term_covariance(cal);
-    let verification = verify_terms(
-        &result.table,
-        &cal.params,
-        Some(&cov),
-        &rig.envelope,
-        &rig.joint_range,
-        &s.verify_settings(),
-    )?;
-    pb.finish_and_clear();
-    for l in headline(&verification) {
+    let s = settings(problem, sa)?;
+    let mut observer = crate::run::Cli::compensating(sa.show_solves);
+    let t = dockcal::pipeline::compensate(cal, problem, &s, &mut observer).map_err(|e| {
+        crate::run::pipeline_error(e).context(format!("compensating {}", cal_path.display()))
+    })?;
+    drop(observer);
+    for l in headline(&t.verification) {
         println!("{l}");
     }
-    print_compensation(&result, &base);
-    let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
-    let mut sidecar = TableSidecar::new(
-        &file.unwrap_or_default(),
-        &result,
-        &base,
-        calibration_summary(cal_path, cal),
-        &verification,
-        &rig.joint_range,
-    );
-    sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
-    let predicted = mounted_predicted_node_errors(
-        &result.table,
-        &cal.params,
-        &s.joint_scale,
-        &s.mount,
-        cal.model,
-        rig.envelope.phi.lo,
-    );
-    let command = command_line();
-    table_files(out, cal_path, &command, sa).stage(set, &result.table, &predicted, &sidecar)?;
-    Ok(verification)
+    print_compensation(&t.compensation, &t.baseline);
+    stage_table(set, cal_path, cal, &t, problem, sa, out)?;
+    Ok(t.verification)
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -594,7 +549,8 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let (table, _) = check_table(&a.table)?;
-    let cal = read_calibration(&a.calibration)?;
+    let cal_file = read_calibration_file(&a.calibration)?;
+    let cal = &cal_file.report;
     problem.compensation.validate().map_err(crate::usage)?;
     let vs = problem
         .compensation
@@ -610,7 +566,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let v = verify_terms(
         &table,
         &cal.params,
-        Some(&term_covariance(&cal)),
+        Some(&dockcal::pipeline::term_covariance(cal)),
         &problem.rig.envelope,
         &problem.rig.joint_range,
         &vs,
@@ -624,9 +580,20 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         measured: None,
     };
     if let Some(log) = &a.log {
-        report.measured = Some(measured_check(log, &table, &cal, &vs)?);
+        report.measured = Some(measured_check(log, &table, cal, &vs)?);
     }
-    set.stage(&jp, serde_json::to_string_pretty(&report)?.into_bytes())?;
+    let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {}", command_line()));
+    // The calibration's own log: what the table traces back to.
+    provenance.log = cal_file.provenance.as_ref().and_then(|p| p.log.clone());
+    provenance.problem = Some(RunInput::of_file(&problem.path));
+    provenance.calibration = Some(RunInput::of_file(&a.calibration));
+    provenance.table = Some(RunInput::of_file(&a.table));
+    provenance.measured_log = a.log.as_deref().map(RunInput::of_file);
+    let file = VerifyFile {
+        report,
+        provenance: Some(provenance),
+    };
+    set.stage(&jp, file.to_json().into_bytes())?;
     write_heatmaps(&mut set, &v, &sp)?;
     set.commit()?;
     println!("wrote {} and {}", jp.display(), sp.display());

@@ -2,6 +2,8 @@
 
 use anyhow::Result;
 use dockcal::io::output::OutputSet;
+use dockcal::io::results::{CalibrationFile, VerifyFile};
+use dockcal::io::table::sidecar_from_text;
 use dockcal::report::{render, ReportFiles, RunRecord};
 use std::path::{Path, PathBuf};
 
@@ -35,8 +37,8 @@ fn names(table: &str) -> [(&'static str, String); 6] {
     ]
 }
 
-/// Gathers the report's files, each from `get` (`None`: absent); a file that is there but
-/// is not what it should be is an error naming it.
+/// Gathers the report's files, each from `get` (`None`: absent), read back into its
+/// type through `io`; a file that is there but does not parse is an error naming it.
 fn gather(
     dir: &Path,
     table: &str,
@@ -53,17 +55,6 @@ fn gather(
         let p = dir.join(&name);
         let Some(bytes) = get(&p) else { continue };
         let text = dockcal::io::utf8_text(&p, bytes)?;
-        let json = || -> Result<serde_json::Value> {
-            serde_json::from_str(&text).map_err(|e| {
-                dockcal::io::IoError::Syntax {
-                    path: p.clone(),
-                    line: e.line(),
-                    column: e.column(),
-                    message: format!("not JSON: {e}"),
-                }
-                .into()
-            })
-        };
         match what {
             "run" if f.run.is_none() => {
                 f.run =
@@ -76,9 +67,9 @@ fn gather(
                         })?,
                     )
             }
-            "calibration" => f.calibration = Some(json()?),
-            "sidecar" => f.sidecar = Some(json()?),
-            "verify" => f.verify = Some(json()?),
+            "calibration" => f.calibration = Some(CalibrationFile::from_text(&p, &text)?),
+            "sidecar" => f.sidecar = Some(sidecar_from_text(&p, &text)?),
+            "verify" => f.verify = Some(VerifyFile::from_text(&p, &text)?),
             "residuals" => f.residuals_svg = Some(text),
             "heatmaps" => f.heatmaps_svg = Some(text),
             _ => {}

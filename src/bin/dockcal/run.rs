@@ -1,18 +1,128 @@
 //! `dockcal run`: calibrate, compensate and verify in one go, into one folder.
 
-use crate::calibrate::{fit, residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
+use crate::calibrate::{read_rows, residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
 use crate::compensate::{
-    command_line, headline, make_table, print_verification, settings, table_files, write_heatmaps,
-    SettingsArgs,
+    command_line, headline, print_compensation, print_solve, print_verification, settings,
+    stage_table, table_files, write_heatmaps, SettingsArgs,
 };
 use anyhow::Result;
 use dockcal::calibrate::CalibrationReport;
-use dockcal::compensate::{VerifiedBounds, VerifyReport};
+use dockcal::compensate::{SolveRecord, VerifiedBounds, VerifyReport};
 use dockcal::io::output::OutputSet;
+use dockcal::io::provenance::{Provenance, RunInput, GIT_COMMIT};
+use dockcal::io::results::{CalibrationFile, VerifyFile};
 use dockcal::io::{builtin, Problem};
 use dockcal::model::Axis;
-use dockcal::report::{RunInput, RunRecord};
+use dockcal::pipeline::{Inputs, Observer, PipelineError, RunArtifacts};
+use dockcal::report::RunRecord;
 use std::path::{Path, PathBuf};
+
+/// The binary's observer of the pipeline: the solver's stages under `--verbose`, the
+/// spinners, each Clarabel solve under `--show-solves`, and under `run` the
+/// calibration's report as soon as it is done.
+pub struct Cli {
+    verbose: bool,
+    show_solves: bool,
+    /// `run`: print the calibration when it is done (with the loss note when `Some(true)`).
+    run_loss_note: Option<bool>,
+    stage: u32,
+    spinner: Option<indicatif::ProgressBar>,
+}
+
+impl Cli {
+    /// An observer of a fit (a spinner unless `verbose`, which lists the solver's stages).
+    pub fn fitting(verbose: bool) -> Self {
+        Self {
+            verbose,
+            show_solves: false,
+            run_loss_note: None,
+            stage: 0,
+            spinner: Some(if verbose {
+                indicatif::ProgressBar::hidden()
+            } else {
+                crate::spinner("calibrating")
+            }),
+        }
+    }
+
+    /// An observer of a compensation (`show_solves`: print every Clarabel solve).
+    pub fn compensating(show_solves: bool) -> Self {
+        Self {
+            verbose: false,
+            show_solves,
+            run_loss_note: None,
+            stage: 0,
+            spinner: None,
+        }
+    }
+
+    /// Clears the spinner, if one is drawn.
+    pub fn finish(&mut self) {
+        if let Some(pb) = self.spinner.take() {
+            pb.finish_and_clear();
+        }
+    }
+}
+
+impl Observer for Cli {
+    fn solver_stage(&mut self, iterations: u64, cost: f64) {
+        self.stage += 1;
+        if self.verbose {
+            eprintln!(
+                "  solver stage {}: {iterations} iterations, cost {cost:.6e}",
+                self.stage
+            );
+        }
+    }
+
+    fn calibrated(&mut self, report: &CalibrationReport) {
+        self.finish();
+        let Some(loss_note) = self.run_loss_note else {
+            return;
+        };
+        if loss_note {
+            println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
+        }
+        print!("{report}");
+        if report.is_determined() {
+            println!("\n== compensate");
+        }
+    }
+
+    fn compensating(&mut self) {
+        self.spinner = Some(crate::spinner("compensating (Clarabel) and verifying"));
+    }
+
+    fn solve(&mut self, record: &SolveRecord) {
+        if !self.show_solves {
+            return;
+        }
+        match &self.spinner {
+            Some(pb) => pb.suspend(|| print_solve(record)),
+            None => print_solve(record),
+        }
+    }
+
+    fn verified(&mut self) {
+        self.finish();
+    }
+}
+
+impl Drop for Cli {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+/// The error of a pipeline as the binary reports it: the stage's own error (whose kind
+/// decides the exit code).
+pub fn pipeline_error(e: PipelineError) -> anyhow::Error {
+    match e {
+        PipelineError::Calibrate(c) => c.into(),
+        PipelineError::Compensate(c) => c.into(),
+        e @ PipelineError::Undetermined(_) => e.into(),
+    }
+}
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -52,20 +162,6 @@ impl RunFiles {
             report: out.join("report.html"),
             record: out.join("run.json"),
         }
-    }
-}
-
-/// An input as `run.json` records it: its path and the SHA-256 of its bytes.
-fn run_input(path: &Path) -> RunInput {
-    let bytes = if dockcal::io::is_stdin(path) {
-        None
-    } else {
-        dockcal::io::read_bytes(path).ok()
-    };
-    RunInput {
-        path: path.display().to_string(),
-        sha256: bytes.as_deref().map(dockcal::io::table::sha256_hex),
-        bytes: bytes.map(|b| b.len() as u64),
     }
 }
 
@@ -187,60 +283,123 @@ pub fn run(a: Args) -> Result<u8> {
         notes.push(n);
     }
     println!("== calibrate {}", log.display());
-    let mut rep = fit(&log, &a.fit, &fit_context(&problem))?;
-    if let Some(t) = rep.terms.as_mut() {
-        t.reference = Some(problem.reference);
-    }
-    if a.fit.loss.is_none() {
-        println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
-    }
-    print!("{rep}");
-    if !rep.is_determined() {
-        eprintln!(
-            "error: {}: the log cannot determine the parameters; nothing written",
-            log.display()
-        );
-        return Ok(EXIT_UNDETERMINED);
-    }
-    set.stage(&f.cal, rep.to_json().into_bytes())?;
-    set.stage(&f.residuals, residual_plot(&rep)?.into_bytes())?;
-    println!("\n== compensate");
-    let v = make_table(&f.cal, &rep, &problem, &a.comp, &f.table, &mut set)?;
-    println!("\n== verify");
-    print_verification(&v, false);
-    write_heatmaps(&mut set, &v, &f.heatmaps)?;
-    let verify = VerifyReport {
-        table: f.table.display().to_string(),
-        calibration: f.cal.display().to_string(),
-        model: VerifiedBounds::from(&v),
-        measured: None,
+    let data = read_rows(&log, &a.fit)?;
+    let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {command}"));
+    provenance.log = Some(RunInput::of_file(&log));
+    provenance.problem = Some(RunInput::of_file(&problem.path));
+    let inputs = Inputs {
+        problem: &problem,
+        log: &data.rows,
+        skipped_rows: data.skipped.len(),
+        provenance,
     };
-    set.stage(
-        &f.verify,
-        serde_json::to_string_pretty(&verify)?.into_bytes(),
-    )?;
+    let pipeline = dockcal::pipeline::Settings {
+        calibration: a
+            .fit
+            .settings(&fit_context(&problem))
+            .map_err(|e| crate::usage(format!("{e:#}")))?,
+        compensation: Some(settings(&problem, &a.comp)?),
+    };
+    let mut observer = Cli::fitting(a.fit.verbose);
+    observer.run_loss_note = Some(a.fit.loss.is_none());
+    observer.show_solves = a.comp.show_solves;
+    let art = match dockcal::pipeline::run(inputs, &pipeline, &mut observer) {
+        Ok(art) => art,
+        Err(PipelineError::Undetermined(_)) => {
+            eprintln!(
+                "error: {}: the log cannot determine the parameters; nothing written",
+                log.display()
+            );
+            return Ok(EXIT_UNDETERMINED);
+        }
+        Err(e) => {
+            let e = pipeline_error(e);
+            return Err(match e.downcast_ref::<dockcal::calibrate::CalibrationError>() {
+                Some(_) => e.context(format!("calibrating {}", log.display())),
+                None => e.context(format!("compensating {}", f.cal.display())),
+            });
+        }
+    };
+    drop(observer);
+    stage_files(&mut set, &f, &art, &problem, &a)?;
+    let v = art.verification();
     let record = RunRecord {
         run_id: set.run_id().to_string(),
-        dockcal_version: env!("CARGO_PKG_VERSION").to_string(),
+        dockcal_version: dockcal::io::provenance::VERSION.to_string(),
+        git_commit: Some(GIT_COMMIT.to_string()),
         command: format!("dockcal {command}"),
         finished_utc: dockcal::io::output::utc_iso(std::time::SystemTime::now()),
-        log: run_input(&log),
-        problem: run_input(&problem.path),
+        log: art.provenance.log.clone().unwrap_or_else(|| RunInput::of_file(&log)),
+        problem: art
+            .provenance
+            .problem
+            .clone()
+            .unwrap_or_else(|| RunInput::of_file(&problem.path)),
         files: written_files(
             &f,
             &table_files(&f.table, &f.cal, &command, &a.comp).paths(),
         ),
         notes,
     };
-    let small = report_residual_plot(&rep)?;
+    let small = report_residual_plot(&art.calibration)?;
     crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
     set.stage(
         &f.record,
         serde_json::to_string_pretty(&record)?.into_bytes(),
     )?;
     let written = set.commit()?;
-    summary(&v, &written);
+    summary(v, &written);
     Ok(0)
+}
+
+/// Prints the table's and the verification's figures, and stages every result file of
+/// the run but the report and `run.json`: calibration.json (with the run's provenance),
+/// the residual plot, the table set, the heatmaps and verify.json (whose provenance
+/// adds the hashes of the calibration and the table as staged).
+fn stage_files(
+    set: &mut OutputSet,
+    f: &RunFiles,
+    art: &RunArtifacts,
+    problem: &Problem,
+    a: &Args,
+) -> Result<()> {
+    let cal = CalibrationFile {
+        report: art.calibration.clone(),
+        provenance: Some(art.provenance.clone()),
+    };
+    set.stage(&f.cal, cal.to_json().into_bytes())?;
+    set.stage(&f.residuals, residual_plot(&art.calibration)?.into_bytes())?;
+    for l in headline(art.verification()) {
+        println!("{l}");
+    }
+    print_compensation(&art.table.compensation, &art.table.baseline);
+    stage_table(
+        set,
+        &f.cal,
+        &art.calibration,
+        &art.table,
+        problem,
+        &a.comp,
+        &f.table,
+    )?;
+    println!("\n== verify");
+    print_verification(art.verification(), false);
+    write_heatmaps(set, art.verification(), &f.heatmaps)?;
+    let mut provenance = art.provenance.clone();
+    let staged = |p: &Path| set.staged(p).map(|b| RunInput::of_bytes(p, b));
+    provenance.calibration = staged(&f.cal);
+    provenance.table = staged(&f.table);
+    let verify = VerifyFile {
+        report: VerifyReport {
+            table: f.table.display().to_string(),
+            calibration: f.cal.display().to_string(),
+            model: VerifiedBounds::from(art.verification()),
+            measured: None,
+        },
+        provenance: Some(provenance),
+    };
+    set.stage(&f.verify, verify.to_json().into_bytes())?;
+    Ok(())
 }
 
 /// Rows of the residual plot the report draws, at most (every k-th row, outliers always), so

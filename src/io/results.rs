@@ -1,0 +1,149 @@
+//! The stages' result files as typed values, read back as they were written:
+//! `calibration.json` ([`CalibrationFile`]) and `verify.json` ([`VerifyFile`]),
+//! each the stage's report with its [`Provenance`] beside it (the key
+//! `provenance`, after the report's own keys). A file written before
+//! provenance existed reads with `provenance: None`.
+
+use super::provenance::Provenance;
+use super::IoError;
+use crate::calibrate::CalibrationReport;
+use crate::compensate::VerifyReport;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A report with its provenance after its own keys, as written.
+#[derive(Serialize)]
+struct WithProvenance<'a, T> {
+    #[serde(flatten)]
+    body: &'a T,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    provenance: Option<&'a Provenance>,
+}
+
+/// The `provenance` key of a result file alone.
+#[derive(Deserialize)]
+struct ProvenanceKey {
+    #[serde(default)]
+    provenance: Option<Provenance>,
+}
+
+fn to_json<T: Serialize>(body: &T, provenance: Option<&Provenance>) -> String {
+    serde_json::to_string_pretty(&WithProvenance { body, provenance })
+        .expect("a report serialises")
+}
+
+fn syntax(path: &Path, line: usize, column: usize, message: String) -> IoError {
+    IoError::Syntax {
+        path: path.to_path_buf(),
+        line,
+        column,
+        message,
+    }
+}
+
+/// The provenance of the result file `text` (`what`: its kind, for the error).
+fn provenance_of(path: &Path, text: &str, what: &str) -> Result<Option<Provenance>, IoError> {
+    serde_json::from_str::<ProvenanceKey>(text)
+        .map(|k| k.provenance)
+        .map_err(|e| {
+            syntax(
+                path,
+                e.line(),
+                e.column(),
+                format!("not a dockcal {what}: provenance: {e}"),
+            )
+        })
+}
+
+fn read_text(path: &Path) -> Result<String, IoError> {
+    super::utf8_text(path, super::read_bytes(path)?)
+}
+
+/// `calibration.json`: the calibration and where it comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationFile {
+    /// The calibration.
+    pub report: CalibrationReport,
+    /// Its provenance (`None` in files of earlier versions).
+    pub provenance: Option<Provenance>,
+}
+
+impl CalibrationFile {
+    /// The JSON text: the report's keys, then `provenance`.
+    pub fn to_json(&self) -> String {
+        to_json(&self.report, self.provenance.as_ref())
+    }
+
+    /// Reads the text of `path` back ([`CalibrationReport::from_json`], which
+    /// checks it), naming the file, line and column of what is wrong.
+    ///
+    /// ```
+    /// use dockcal::io::results::CalibrationFile;
+    /// let p = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/calibration.json"));
+    /// let mut f = CalibrationFile::read(p).unwrap();
+    /// f.provenance = Some(dockcal::io::provenance::Provenance::new("id-1", "dockcal calibrate"));
+    /// let back = CalibrationFile::from_text(p, &f.to_json()).unwrap();
+    /// assert_eq!(back, f);
+    /// let e = CalibrationFile::from_text(p, "{\n  \"parameters\": 3\n}").unwrap_err();
+    /// assert!(e.to_string().contains("calibration.json:2:"), "{e}");
+    /// ```
+    pub fn from_text(path: &Path, text: &str) -> Result<Self, IoError> {
+        let report = CalibrationReport::from_json(text).map_err(|e| {
+            syntax(
+                path,
+                e.line(),
+                e.column(),
+                format!("not a dockcal calibration: {e}"),
+            )
+        })?;
+        let provenance = provenance_of(path, text, "calibration")?;
+        Ok(Self { report, provenance })
+    }
+
+    /// Reads `path` ([`CalibrationFile::from_text`]).
+    pub fn read(path: &Path) -> Result<Self, IoError> {
+        Self::from_text(path, &read_text(path)?)
+    }
+}
+
+/// `verify.json`: the verification and where it comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VerifyFile {
+    /// The verification.
+    pub report: VerifyReport,
+    /// Its provenance (`None` in files of earlier versions).
+    pub provenance: Option<Provenance>,
+}
+
+impl VerifyFile {
+    /// The JSON text: the report's keys, then `provenance`.
+    pub fn to_json(&self) -> String {
+        to_json(&self.report, self.provenance.as_ref())
+    }
+
+    /// Reads the text of `path` back, naming the file, line and column of what is wrong.
+    ///
+    /// ```
+    /// use dockcal::io::results::VerifyFile;
+    /// let p = std::path::Path::new("verify.json");
+    /// let e = VerifyFile::from_text(p, "{\n  \"table\": 1\n}").unwrap_err();
+    /// assert!(e.to_string().starts_with("verify.json:2:"), "{e}");
+    /// ```
+    pub fn from_text(path: &Path, text: &str) -> Result<Self, IoError> {
+        let report: VerifyReport = serde_json::from_str(text).map_err(|e| {
+            syntax(
+                path,
+                e.line(),
+                e.column(),
+                format!("not a dockcal verification: {e}"),
+            )
+        })?;
+        let provenance = provenance_of(path, text, "verification")?;
+        Ok(Self { report, provenance })
+    }
+
+    /// Reads `path` ([`VerifyFile::from_text`]).
+    pub fn read(path: &Path) -> Result<Self, IoError> {
+        Self::from_text(path, &read_text(path)?)
+    }
+}
