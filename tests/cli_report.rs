@@ -151,6 +151,162 @@ fn report_renders_any_output_folder_and_refuses_what_is_not_one() {
     assert!(!d.join("bad/report.html").exists());
 }
 
+/// SHA-256 of a file's bytes, as lowercase hex.
+fn sha256_of(p: &Path) -> String {
+    use sha2::Digest;
+    let d = sha2::Sha256::digest(std::fs::read(p).unwrap());
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[test]
+fn a_step_by_step_folder_is_traced_by_its_files_own_provenance() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let log = root().join("data/sample-rig-log.csv");
+    let log = log.to_str().unwrap();
+    let problem = root().join("problems/paper-rig.toml");
+    let problem = problem.to_str().unwrap();
+    for args in [
+        vec![
+            "calibrate",
+            log,
+            "--problem",
+            problem,
+            "--out",
+            "s/calibration.json",
+        ],
+        vec![
+            "compensate",
+            "s/calibration.json",
+            "--out",
+            "s/compensation.csv",
+            "--problem",
+            problem,
+        ],
+        vec![
+            "verify",
+            "--table",
+            "s/compensation.csv",
+            "--calibration",
+            "s/calibration.json",
+            "--problem",
+            problem,
+            "--out",
+            "s",
+        ],
+        vec!["report", "s"],
+    ] {
+        let o = dockcal(d, &args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    }
+    let s = d.join("s");
+    // Every JSON the steps wrote reads back into its type through io.
+    let cal = dockcal::io::results::CalibrationFile::read(&s.join("calibration.json")).unwrap();
+    let ver = dockcal::io::results::VerifyFile::read(&s.join("verify.json")).unwrap();
+    dockcal::io::table::read_sidecar(&s.join("compensation.json")).unwrap();
+    let (cp, vp) = (cal.provenance.unwrap(), ver.provenance.unwrap());
+    // The hashes are those of the files' bytes, computed here.
+    let log_sha = sha256_of(Path::new(log));
+    assert_eq!(
+        cp.log.as_ref().unwrap().sha256.as_deref(),
+        Some(log_sha.as_str())
+    );
+    assert_eq!(
+        cp.problem.unwrap().sha256,
+        Some(sha256_of(Path::new(problem)))
+    );
+    assert!(
+        cp.command.starts_with("dockcal calibrate "),
+        "{}",
+        cp.command
+    );
+    // verify.json traces the table and the calibration it read, and through the
+    // calibration the log.
+    assert_eq!(vp.log, cp.log);
+    assert_eq!(
+        vp.calibration.unwrap().sha256,
+        Some(sha256_of(&s.join("calibration.json")))
+    );
+    assert_eq!(
+        vp.table.unwrap().sha256,
+        Some(sha256_of(&s.join("compensation.csv")))
+    );
+    assert!(vp.measured_log.is_none());
+    let table_id = dockcal::io::table::RunStamp::parse(
+        &std::fs::read_to_string(s.join("compensation.csv")).unwrap(),
+    )
+    .run_id;
+    assert_ne!(
+        table_id.map(|t| t.0),
+        Some(vp.run_id.clone()),
+        "verify is a run of its own"
+    );
+    let commit = &cp.git_commit;
+    assert!(commit == "unknown" || commit.len() == 40, "{commit}");
+    // The page shows them: no run.json here, but the inputs are traced.
+    let html = std::fs::read_to_string(s.join("report.html")).unwrap();
+    assert!(html.contains("The result files record their own inputs"));
+    assert!(html.contains(&log_sha), "the log's hash");
+    assert!(html.contains(&format!("run <code>{}</code>", cp.run_id)));
+    assert!(html.contains(&format!("commit <code>{commit}</code>")));
+    // The verification's point counts are the file's (typed: never a "–" for a renamed key).
+    let pts = ver.report.model.points;
+    assert!(html.contains(&format!("exact model on {} × {} points", pts[0], pts[1])));
+}
+
+#[test]
+fn report_refuses_a_json_of_the_wrong_shape_naming_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = dockcal(d, &["run", "--out", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Valid JSON, not the file it should be: each is refused with exit 2, naming it and
+    // its line, and no report is written.
+    for (file, from, to, line) in [
+        (
+            "verify.json",
+            "\"model\": {",
+            "\"model\": \"x\", \"was\": {",
+            4,
+        ),
+        ("calibration.json", "\"n_rows\": ", "\"n_rows\": -", 0),
+        (
+            "compensation.json",
+            "\"table\": ",
+            "\"table\": 7, \"was\": ",
+            0,
+        ),
+        (
+            "calibration.json",
+            "\"provenance\": {",
+            "\"provenance\": 3, \"was\": {",
+            0,
+        ),
+    ] {
+        let bad = d.join(format!("bad-{file}"));
+        let _ = std::fs::remove_dir_all(&bad);
+        std::fs::create_dir(&bad).unwrap();
+        for f in ["calibration.json", "compensation.json", "verify.json"] {
+            std::fs::copy(d.join("r").join(f), bad.join(f)).unwrap();
+        }
+        let text = std::fs::read_to_string(bad.join(file)).unwrap();
+        assert!(text.contains(from), "{file}: {from}");
+        std::fs::write(bad.join(file), text.replacen(from, to, 1)).unwrap();
+        let o = dockcal(d, &["report", bad.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{file}: {}", stderr(&o));
+        let named = format!("{}:", bad.join(file).display());
+        assert!(stderr(&o).contains(&named), "{file}: {}", stderr(&o));
+        if line > 0 {
+            assert!(
+                stderr(&o).contains(&format!("{named}{line}:")),
+                "{}",
+                stderr(&o)
+            );
+        }
+        assert!(!bad.join("report.html").exists(), "{file}");
+    }
+}
+
 #[test]
 fn the_report_renders_in_headless_chromium() {
     let chromium = Path::new("/usr/bin/chromium");

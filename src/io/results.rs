@@ -28,8 +28,7 @@ struct ProvenanceKey {
 }
 
 fn to_json<T: Serialize>(body: &T, provenance: Option<&Provenance>) -> String {
-    serde_json::to_string_pretty(&WithProvenance { body, provenance })
-        .expect("a report serialises")
+    serde_json::to_string_pretty(&WithProvenance { body, provenance }).expect("a report serialises")
 }
 
 fn syntax(path: &Path, line: usize, column: usize, message: String) -> IoError {

@@ -5,10 +5,10 @@ use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log_rows, LogOptions, RigLog};
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::CalibrationFile;
-use dockcal::rig::LogRows;
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
 use dockcal::plot::{residuals_svg, ResidualPanel};
+use dockcal::rig::LogRows;
 use dockcal::terms::{Term, TermChoice, TermUnit};
 use std::path::{Path, PathBuf};
 

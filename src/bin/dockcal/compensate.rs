@@ -7,15 +7,15 @@ use dockcal::compensate::{
     CalibrationSummary, Compensation, CompensationSettings, Objective, SidecarTerms, SolveRecord,
     TableSidecar, Verification, VerifiedBounds, VerifyReport,
 };
-use dockcal::pipeline::TableArtifacts;
 use dockcal::grid::Grid2;
 use dockcal::io::log::{read_log, LogOptions};
 use dockcal::io::output::OutputSet;
-use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::{CalibrationFile, VerifyFile};
+use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::Problem;
 use dockcal::model::{rad_to_arcsec, Axis};
+use dockcal::pipeline::TableArtifacts;
 use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
 use std::path::{Path, PathBuf};
 

@@ -314,10 +314,12 @@ pub fn run(a: Args) -> Result<u8> {
         }
         Err(e) => {
             let e = pipeline_error(e);
-            return Err(match e.downcast_ref::<dockcal::calibrate::CalibrationError>() {
-                Some(_) => e.context(format!("calibrating {}", log.display())),
-                None => e.context(format!("compensating {}", f.cal.display())),
-            });
+            return Err(
+                match e.downcast_ref::<dockcal::calibrate::CalibrationError>() {
+                    Some(_) => e.context(format!("calibrating {}", log.display())),
+                    None => e.context(format!("compensating {}", f.cal.display())),
+                },
+            );
         }
     };
     drop(observer);
@@ -329,7 +331,11 @@ pub fn run(a: Args) -> Result<u8> {
         git_commit: Some(GIT_COMMIT.to_string()),
         command: format!("dockcal {command}"),
         finished_utc: dockcal::io::output::utc_iso(std::time::SystemTime::now()),
-        log: art.provenance.log.clone().unwrap_or_else(|| RunInput::of_file(&log)),
+        log: art
+            .provenance
+            .log
+            .clone()
+            .unwrap_or_else(|| RunInput::of_file(&log)),
         problem: art
             .provenance
             .problem
