@@ -323,3 +323,100 @@ pub fn run(
         provenance,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::{simulate, SimulationSpec};
+
+    fn problem() -> Problem {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml");
+        Problem::load(std::path::Path::new(p)).unwrap()
+    }
+
+    /// The pipeline is the stages called one after the other, by hand here.
+    #[test]
+    fn run_is_the_stages_in_sequence() {
+        let problem = problem();
+        let log = simulate(&SimulationSpec::default(), &problem.rig.envelope).unwrap();
+        let rows = LogRows::from(&log.rows[..]);
+        let comp = CompensationSettings {
+            grid_spacing_deg: 5.0,
+            ..problem.compensation.clone()
+        };
+        let settings = Settings {
+            compensation: Some(comp.clone()),
+            ..Default::default()
+        };
+        let mut prov = Provenance::new("id", "test");
+        prov.log = Some(crate::io::provenance::RunInput::of_bytes(
+            std::path::Path::new("sim.csv"),
+            b"x",
+        ));
+        let inputs = Inputs {
+            problem: &problem,
+            log: &rows,
+            skipped_rows: 2,
+            provenance: prov.clone(),
+        };
+        let a = run(inputs, &settings, &mut Quiet).unwrap();
+        let mut fit = settings.calibration.clone();
+        fit.instrument_noise = problem.instrument_noise;
+        let cal = crate::calibrate::calibrate_rows(&rows, &fit).unwrap();
+        assert_eq!(a.calibration.parameters, cal.parameters);
+        assert_eq!(a.calibration.source_log.as_deref(), Some("sim.csv"));
+        assert!(a
+            .calibration
+            .warnings
+            .contains(&"2 bad rows were skipped".to_string()));
+        let s = comp.for_calibration(&cal.parameters, problem.reference);
+        let c = crate::compensate::compensate(&cal.params, cal.model, &problem.rig, &s).unwrap();
+        assert_eq!(a.table.compensation.table.offsets(), c.table.offsets());
+        let v = verify_terms(
+            &c.table,
+            &cal.params,
+            Some(&term_covariance(&cal)),
+            &problem.rig.envelope,
+            &problem.rig.joint_range,
+            &s.verify_settings(),
+        )
+        .unwrap();
+        assert_eq!(
+            a.verification().confidence95_worst_arcsec,
+            v.confidence95_worst_arcsec
+        );
+        assert_eq!(a.provenance, prov);
+    }
+
+    /// A log that cannot determine the parameters stops before the table, with its report.
+    #[test]
+    fn an_undetermined_calibration_makes_no_table() {
+        let problem = problem();
+        let mut log = simulate(&SimulationSpec::default(), &problem.rig.envelope).unwrap();
+        // Every row at one pose: the five parameters are not separable.
+        let first = log.rows[0];
+        log.rows.fill(first);
+        let rows = LogRows::from(&log.rows[..]);
+        let inputs = Inputs {
+            problem: &problem,
+            log: &rows,
+            skipped_rows: 0,
+            provenance: Provenance::new("id", "test"),
+        };
+        struct Seen(bool);
+        impl Observer for Seen {
+            fn calibrated(&mut self, _: &CalibrationReport) {
+                self.0 = true;
+            }
+            fn compensating(&mut self) {
+                panic!("no table for an undetermined calibration");
+            }
+        }
+        let mut seen = Seen(false);
+        match run(inputs, &Settings::default(), &mut seen) {
+            Err(PipelineError::Undetermined(rep)) => assert!(!rep.is_determined()),
+            other => panic!("{:?}", other.map(|a| a.calibration.parameters)),
+        }
+        assert!(seen.0);
+    }
+}
