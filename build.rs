@@ -16,11 +16,14 @@ fn main() {
     println!("cargo:rustc-env=DOCKCAL_GIT_COMMIT={commit}");
     // Rebuild when HEAD moves: HEAD itself, and the branch it names (in a
     // worktree both live outside the source folder).
-    let mut watch = vec!["HEAD".to_string()];
+    // Only files that exist: a missing one would rerun this script on every build.
+    let mut watch = vec!["HEAD".to_string(), "packed-refs".to_string()];
     watch.extend(git(&["symbolic-ref", "-q", "HEAD"]));
-    for name in watch {
-        if let Some(p) = git(&["rev-parse", "--git-path", &name]) {
-            println!("cargo:rerun-if-changed={p}");
+    for name in watch.iter().filter(|_| own) {
+        if let Some(p) = git(&["rev-parse", "--git-path", name]) {
+            if std::path::Path::new(&p).exists() {
+                println!("cargo:rerun-if-changed={p}");
+            }
         }
     }
     println!("cargo:rerun-if-changed=build.rs");
