@@ -20,10 +20,10 @@ fn main() {
     let mut watch = vec!["HEAD".to_string(), "packed-refs".to_string()];
     watch.extend(git(&["symbolic-ref", "-q", "HEAD"]));
     for name in watch.iter().filter(|_| own) {
-        if let Some(p) = git(&["rev-parse", "--git-path", name]) {
-            if std::path::Path::new(&p).exists() {
-                println!("cargo:rerun-if-changed={p}");
-            }
+        if let Some(p) = git(&["rev-parse", "--git-path", name])
+            && std::path::Path::new(&p).exists()
+        {
+            println!("cargo:rerun-if-changed={p}");
         }
     }
     println!("cargo:rerun-if-changed=build.rs");

@@ -44,8 +44,8 @@ impl RunInput {
     }
 
     /// The record of the file at `path` (read again here; a built-in file by
-    /// its compiled-in bytes). The standard input, or a file that cannot be
-    /// read, is recorded by its path alone.
+    /// its compiled-in bytes). The standard input, a FIFO or another file that
+    /// is not regular, or one that cannot be read, is recorded by its path alone.
     ///
     /// ```
     /// let i = dockcal::io::provenance::RunInput::of_file(std::path::Path::new("-"));
@@ -54,11 +54,11 @@ impl RunInput {
     /// assert_eq!(p.sha256.map(|h| h.len()), Some(64));
     /// ```
     pub fn of_file(path: &Path) -> Self {
-        let bytes = if super::is_stdin(path) {
-            None
-        } else {
-            super::read_bytes(path).ok()
-        };
+        // Only a regular file (or a built-in one) is read again: a second read of the
+        // standard input or a FIFO would wait for bytes that never come.
+        let regular = super::builtin::lookup(path).is_some()
+            || (!super::is_stdin(path) && std::fs::metadata(path).is_ok_and(|m| m.is_file()));
+        let bytes = regular.then(|| super::read_bytes(path).ok()).flatten();
         match bytes {
             Some(b) => Self::of_bytes(path, &b),
             None => Self {
@@ -150,5 +150,7 @@ mod tests {
         assert_eq!(i.bytes, Some(3));
         let missing = RunInput::of_file(&dir.path().join("none.csv"));
         assert_eq!((missing.sha256, missing.bytes), (None, None));
+        // A folder is not read.
+        assert_eq!(RunInput::of_file(dir.path()).sha256, None);
     }
 }
