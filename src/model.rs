@@ -552,6 +552,24 @@ impl PreparedModel {
         &self.p
     }
 
+    /// The yaw axis `n`.
+    pub fn yaw_axis(&self) -> &Vector3<f64> {
+        &self.n
+    }
+
+    /// `Rot(n, P)` by Rodrigues' formula from the sine and cosine of P.
+    #[inline(always)]
+    pub fn yaw_rotation(&self, sp: f64, cp: f64) -> Matrix3<f64> {
+        Matrix3::identity() * cp + self.k * sp + self.nnt * (1.0 - cp)
+    }
+
+    /// `∂Rot(n, P)/∂δᵢ` (i = 0: δ₁, 1: δ₂) from the sine and cosine of P:
+    /// `sin P · [v]× + (1 − cos P) · (v nᵀ + n vᵀ − 2 (v·n) I)`, v = ∂n/∂δᵢ.
+    #[inline(always)]
+    pub fn yaw_rotation_delta(&self, i: usize, sp: f64, cp: f64) -> Matrix3<f64> {
+        self.dk[i] * sp + self.ds[i] * (1.0 - cp)
+    }
+
     /// The attitude at commanded joints `j` (as [`ModelKind::attitude`]).
     pub fn attitude(&self, j: &JointAngles) -> Attitude {
         match self.kind {
@@ -715,7 +733,14 @@ pub fn rot_z(t: f64) -> Matrix3<f64> {
     Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 }
 
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+/// The skew matrix `[v]×` (`[v]× · w = v × w`).
+///
+/// ```
+/// use nalgebra::Vector3;
+/// let (v, w) = (Vector3::new(1.0, 2.0, 3.0), Vector3::new(-2.0, 0.5, 4.0));
+/// assert_eq!(dockcal::model::skew(&v) * w, v.cross(&w));
+/// ```
+pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 

@@ -26,7 +26,10 @@
 //! assert!((measured_attitude(&v, &j).roll - b.roll).abs() > 1e-6);
 //! ```
 
-use crate::model::{read_off, rot_axis, rot_x, rot_y, rot_z, Attitude, JointAngles, RigParams};
+use crate::model::{
+    read_off, rot_axis, rot_x, rot_y, rot_z, skew, Attitude, JointAngles, ModelKind, PreparedModel,
+    RigParams,
+};
 use nalgebra::{Matrix3, RowVector3, SMatrix, Vector3};
 use std::fmt;
 
@@ -456,10 +459,6 @@ pub fn measured_attitude(v: &TermValues, j: &JointAngles) -> Attitude {
     read_off(&measured_chain(v, j))
 }
 
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
-
 /// The parts of ∂E that the read-off needs, for ∂E = A·[k]×·B: E's third row
 /// and second column, as (row 3 of ∂E, column 2 of ∂E).
 #[inline(always)]
@@ -597,13 +596,9 @@ fn jacobian_of_parts(
 #[derive(Debug, Clone)]
 pub struct PreparedTerms {
     v: TermValues,
-    n: Vector3<f64>,
-    /// `[n]×` and `n nᵀ`, for Rodrigues' formula.
-    k: Matrix3<f64>,
-    nnt: Matrix3<f64>,
-    /// `[w]×` and `w nᵀ + n wᵀ − 2 (w·n) I` for w = ∂n/∂δ₁, ∂n/∂δ₂.
-    dk: [Matrix3<f64>; 2],
-    ds: [Matrix3<f64>; 2],
+    /// The paper's chain at the five paper terms: the yaw axis n, `[n]×`,
+    /// `n nᵀ` and the pieces of ∂Rot(n, P)/∂δ, worked out once for both.
+    paper: PreparedModel,
     m: Matrix3<f64>,
     t: Matrix3<f64>,
 }
@@ -611,27 +606,17 @@ pub struct PreparedTerms {
 impl PreparedTerms {
     /// Prepares the chain at `v`.
     pub fn new(v: &TermValues) -> Self {
-        let rp = v.rig_params();
-        let n = rp.yaw_axis();
-        let (s1, c1) = rp.delta1.sin_cos();
-        let (s2, c2) = rp.delta2.sin_cos();
-        let dn = [
-            Vector3::new(0.0, -s1 * c1 / n.y, -c1),
-            Vector3::new(-c2, -s2 * c2 / n.y, 0.0),
-        ];
-        let sym = |w: &Vector3<f64>| {
-            w * n.transpose() + n * w.transpose() - Matrix3::identity() * (2.0 * w.dot(&n))
-        };
         Self {
             v: *v,
-            n,
-            k: skew(&n),
-            nnt: n * n.transpose(),
-            dk: [skew(&dn[0]), skew(&dn[1])],
-            ds: [sym(&dn[0]), sym(&dn[1])],
+            paper: ModelKind::Exact.prepare(&v.rig_params()),
             m: v.mount(),
             t: v.target(),
         }
+    }
+
+    /// The paper's chain of the five paper terms (the exact model).
+    pub fn paper(&self) -> &PreparedModel {
+        &self.paper
     }
 
     /// The values the chain was prepared at.
@@ -644,7 +629,7 @@ impl PreparedTerms {
     fn joints(&self, j: &JointAngles) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>, f64, f64) {
         let [p, t, f] = self.v.actual_joints(j);
         let (sp, cp) = p.sin_cos();
-        let rn = Matrix3::identity() * cp + self.k * sp + self.nnt * (1.0 - cp);
+        let rn = self.paper.yaw_rotation(sp, cp);
         let m_rz = self.m * rot_z(f);
         let a = m_rz * rn;
         (m_rz, a, rot_x(t), sp, cp)
@@ -684,11 +669,11 @@ impl PreparedTerms {
         let spatial = |w: Vector3<f64>| -> (RowVector3<f64>, Vector3<f64>) {
             (e1 * w.x - e0 * w.y, w.cross(&ec))
         };
-        let d = |i: usize| self.dk[i] * sp + self.ds[i] * (1.0 - cp);
+        let d = |i: usize| self.paper.yaw_rotation_delta(i, sp, cp);
         let parts = [
             general_parts(&m_rz, &d(0), &rx_t),
             general_parts(&m_rz, &d(1), &rx_t),
-            spatial(m_rz * self.n),
+            spatial(m_rz * self.paper.yaw_axis()),
             spatial(a.column(0).into_owned()),
             spatial(self.m.column(2).into_owned()),
             spatial(Vector3::x()),
