@@ -5,7 +5,7 @@
 //! calibrate-10m (10,000,000 rows, a 750 MB log written to a temp file and removed;
 //! only when named).
 
-use dockcal::calibrate::{calibrate_rows, CalibrationSettings, Loss};
+use dockcal::calibrate::{calibrate, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log_rows, write_log, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, Param, RigParams};
@@ -112,13 +112,13 @@ fn bench_calibrate() {
     });
     let log = read_log_rows(&path, LogOptions::default()).unwrap();
     let fit = time("calibrate-1m: fit + covariance", 5, || {
-        calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap()
+        calibrate(&log.rows, &CalibrationSettings::default()).unwrap()
     });
     println!(
         "    read + fit + covariance: {:.3} s",
         (read + fit).as_secs_f64()
     );
-    let rep = calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap();
+    let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
     println!(
         "    {} iterations, delta1 = {:.4} +- {:.4} arcsec",
         rep.iterations,
@@ -159,7 +159,7 @@ fn bench_calibrate_10m() {
     std::fs::remove_file(&path).unwrap();
     let log = log.unwrap();
     let t1 = Instant::now();
-    let rep = calibrate_rows(&log.rows, &CalibrationSettings::default()).unwrap();
+    let rep = calibrate(&log.rows, &CalibrationSettings::default()).unwrap();
     let fit = t1.elapsed();
     println!(
         "calibrate-10m: peak RSS of the read and the fit {} MB (target 1000 MB)",
@@ -204,9 +204,9 @@ fn bench_calibrate_terms() {
         };
         reset_peak_rss();
         let d = time(&format!("calibrate-terms-1m: --terms {terms}"), 3, || {
-            calibrate_rows(&rows, &s).unwrap()
+            calibrate(&rows, &s).unwrap()
         });
-        let rep = calibrate_rows(&rows, &s).unwrap();
+        let rep = calibrate(&rows, &s).unwrap();
         println!(
             "    {} iterations, delta1 = {:.4} +- {:.4} arcsec, peak RSS {} MB",
             rep.iterations,
@@ -240,9 +240,9 @@ fn bench_calibrate_huber() {
     time(
         "calibrate-huber-1m: Huber fit, 5 % outliers of 60\"",
         3,
-        || calibrate_rows(&rows, &s).unwrap(),
+        || calibrate(&rows, &s).unwrap(),
     );
-    let rep = calibrate_rows(&rows, &s).unwrap();
+    let rep = calibrate(&rows, &s).unwrap();
     println!(
         "    {} iterations, {} residuals flagged, {} outlier rows simulated, delta1 = {:.4} +- {:.4} arcsec",
         rep.iterations,

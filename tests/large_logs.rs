@@ -4,7 +4,7 @@
 mod common;
 
 use common::{dockcal, root, stderr};
-use dockcal::calibrate::{calibrate, calibrate_rows, CalibrationSettings, Loss};
+use dockcal::calibrate::{calibrate, CalibrationSettings, Loss};
 use dockcal::model::{arcsec_to_rad, Attitude, JointAngles, ModelKind, RigParams};
 use dockcal::rig::{JointBox, LogRows, Measurement};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
@@ -46,7 +46,7 @@ fn a_fit_is_the_same_on_any_number_of_threads() {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| calibrate_rows(&rows, &s).unwrap())
+                .install(|| calibrate(&rows, &s).unwrap())
         };
         let one = fit(1);
         for threads in [2, 3] {
@@ -74,7 +74,7 @@ fn compact_rows_with_gaps_and_sigmas_report_outliers_at_their_lines() {
     let bad = 4_321;
     rows[bad].att.roll += 30.0 * rows[bad].sigma.unwrap()[1];
     let s = CalibrationSettings::default();
-    let compact = calibrate_rows(&LogRows::from(&rows[..]), &s).unwrap();
+    let compact = calibrate(&LogRows::from(&rows[..]), &s).unwrap();
     assert!(compact.chi2.is_some(), "the sigmas weight the fit");
     assert!(compact
         .outliers

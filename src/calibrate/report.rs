@@ -6,7 +6,8 @@
 //! the residual pass, outliers, the covariance's scale, lack of fit, χ²,
 //! warnings, assembly. Each is a function of its own below.
 
-use super::{CalibrationError, CalibrationSettings, LogProblem, Loss, Termination};
+use super::problem::{PaperRows, Problem, RowModel};
+use super::{CalibrationError, CalibrationSettings, Loss, Termination};
 use crate::model::{arcsec_to_rad, rad_to_arcsec, Axis, AxisValues, ModelKind, Param, RigParams};
 use crate::rig::{CalibrationStatus as Status, LogRows, ParamEstimate, Parameters};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector, SymmetricEigen};
@@ -518,7 +519,7 @@ impl CalibrationReport {
 pub(super) struct Inputs<'a, 'b> {
     pub rows: &'a LogRows,
     pub settings: &'a CalibrationSettings,
-    pub problem: &'a LogProblem<'b>,
+    pub problem: &'a Problem<'b, PaperRows, 5>,
     pub estimate: RigParams,
     pub normal: &'a super::NormalEquations,
     pub free: &'a [usize],
@@ -694,7 +695,7 @@ impl RowStats {
         let add = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
             std::array::from_fn(|q| std::array::from_fn(|ax| a[q][ax] + b[q][ax]))
         };
-        super::fold_chunks(
+        super::problem::fold_chunks(
             self.len(),
             |range| {
                 let mut acc = [[0.0f64; 3]; 3];
@@ -763,8 +764,8 @@ impl PassSums {
         }
     }
     fn finish(mut self) -> Self {
-        super::mirror_upper(&mut self.a);
-        super::mirror_upper(&mut self.b);
+        super::problem::mirror_upper(&mut self.a);
+        super::problem::mirror_upper(&mut self.b);
         self
     }
 }
@@ -793,15 +794,15 @@ fn residual_pass(
     // Zeroed in parallel: the fresh pages are faulted in on both threads.
     u.par_extend(rayon::iter::repeat_n([0.0; 3], n));
     h.par_extend(rayon::iter::repeat_n([0.0; 3], n));
-    let pm = &pr.model.prepare(&inp.estimate);
+    let pm = &pr.model.prepare(&inp.estimate.to_array());
     let sw_sums = u
-        .par_chunks_mut(super::CHUNK)
-        .zip(h.par_chunks_mut(super::CHUNK))
+        .par_chunks_mut(super::problem::CHUNK)
+        .zip(h.par_chunks_mut(super::problem::CHUNK))
         .enumerate()
         .map(|(c, (us, hs))| {
             let mut acc = PassSums::zero();
             for (k, (su, sh)) in us.iter_mut().zip(hs).enumerate() {
-                let m = inp.rows.get(c * super::CHUNK + k);
+                let m = inp.rows.get(c * super::problem::CHUNK + k);
                 let (r, j) = pr.residual(pm, &m);
                 let sw = pr.sqrt_w(&m);
                 for ax in 0..3 {
@@ -821,8 +822,8 @@ fn residual_pass(
                     if robust {
                         let d = pr.loss.psi_slope(su[ax], c);
                         let x: [f64; 5] = jr.into();
-                        super::add_outer_upper(&mut acc.a, &x, d);
-                        super::add_outer_upper(&mut acc.b, &x, (omega * su[ax]).powi(2));
+                        super::problem::add_outer_upper(&mut acc.a, &x, d);
+                        super::problem::add_outer_upper(&mut acc.b, &x, (omega * su[ax]).powi(2));
                         acc.s1 += d;
                         acc.s2 += d * d;
                     }
@@ -841,7 +842,7 @@ fn residual_pass(
 fn residual_scales(inp: &Inputs<'_, '_>, stats: &RowStats, rss: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     let n = inp.rows.len() as f64;
     let rms: [f64; 3] = std::array::from_fn(|ax| rad_to_arcsec((rss[ax] / n).sqrt()));
-    let robust_scale = super::mad_scales_of(stats.len(), |i| stats.u[i]);
+    let robust_scale = super::mad::mad_scales_of(stats.len(), |i| stats.u[i]);
     (rms, robust_scale)
 }
 
@@ -1105,7 +1106,7 @@ fn axis_chi2(
 fn weighted_ss(inp: &Inputs<'_, '_>, stats: &RowStats, flags: &[u8], robust: bool) -> f64 {
     let pr = inp.problem;
     let tuning = pr.loss.tuning();
-    super::fold_chunks(
+    super::problem::fold_chunks(
         stats.len(),
         |range| {
             let mut acc = 0.0;
@@ -1175,10 +1176,11 @@ struct GroupChunk {
 /// fixed chunks of rows are summed in parallel and joined in order.
 fn repeat_sums(inp: &Inputs<'_, '_>, stats: &RowStats) -> ([f64; 3], [f64; 3], f64) {
     let rows = inp.rows;
-    let chunks: Vec<GroupChunk> = (0..stats.len().div_ceil(super::CHUNK))
+    let chunks: Vec<GroupChunk> = (0..stats.len().div_ceil(super::problem::CHUNK))
         .into_par_iter()
         .map(|c| {
-            let range = c * super::CHUNK..((c + 1) * super::CHUNK).min(stats.len());
+            let range =
+                c * super::problem::CHUNK..((c + 1) * super::problem::CHUNK).min(stats.len());
             let mut g = GroupChunk::default();
             let mut prev = range.start.checked_sub(1).map(|i| rows.cmd(i).to_array());
             for i in range {
@@ -1491,7 +1493,7 @@ fn outliers_and_wss(
 fn remaining_step(inp: &Inputs<'_, '_>, ainv: &DMatrix<f64>, sums: &PassSums) -> f64 {
     let g = DVector::from_iterator(inp.free.len(), inp.free.iter().map(|&i| sums.g[i]));
     let dof = (inp.n_residuals as f64 - inp.free.len() as f64).max(1.0);
-    super::step_in_sigmas(ainv, &g, 2.0 * sums.half_wss / dof)
+    super::covariance::step_in_sigmas(ainv, &g, 2.0 * sums.half_wss / dof)
 }
 
 /// The two-sided 95 % interval half-width factor for `dof` degrees of freedom (Student t).

@@ -1,7 +1,7 @@
 //! `dockcal calibrate`: fit the rig's parameters to a log.
 
 use anyhow::{Context, Result};
-use dockcal::calibrate::{calibrate_rows_observed, CalibrationReport, CalibrationSettings, Loss};
+use dockcal::calibrate::{Calibration, CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log_rows, LogOptions};
 use dockcal::io::Problem;
 use dockcal::model::ModelKind;
@@ -241,7 +241,9 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
     } else {
         crate::spinner("calibrating")
     };
-    let rep = calibrate_rows_observed(&log_data.rows, &settings, &mut progress);
+    let rep = Calibration::new(&settings)
+        .observer(&mut progress)
+        .fit(&log_data.rows);
     pb.finish_and_clear();
     let mut rep = rep.with_context(|| format!("calibrating {}", log.display()))?;
     rep.source_log = Some(log.display().to_string());
