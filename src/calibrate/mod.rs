@@ -32,12 +32,13 @@ mod covariance;
 pub mod extended;
 pub mod lm;
 mod mad;
+mod passes;
 mod problem;
 mod report;
 mod schedule;
 mod settings;
 mod term_fit;
-pub mod validate;
+mod terms_report;
 
 pub use settings::{CalibrationSettings, FitStage, Loss, Range, Setting, ValueRole};
 
@@ -424,7 +425,7 @@ fn calibrate_paper_scored(
     };
     let estimate = RigParams::from_array(run.values());
     let (built, mut tests) = rayon::join(
-        || report::build_checked(report_inputs(rows, s, &setup, noise, &run)),
+        || passes::build_checked(report_inputs(rows, s, &setup, noise, &run)),
         || score(&estimate),
     );
     let (mut rep, remaining) = built?;
@@ -439,7 +440,7 @@ fn calibrate_paper_scored(
             iterations: run.iterations + next.iterations,
             ..next
         };
-        rep = report::build(report_inputs(rows, s, &setup, noise, &run))?;
+        rep = passes::build(report_inputs(rows, s, &setup, noise, &run))?;
         tests = score(&rep.params);
     }
     if !rep.is_determined() {
@@ -458,8 +459,8 @@ fn report_inputs<'r>(
     setup: &'r Setup,
     noise: NoiseSource,
     run: &'r LmRun<'_, PaperRows, 5>,
-) -> report::Inputs<'r, 'r> {
-    report::Inputs {
+) -> passes::Inputs<'r, 'r> {
+    passes::Inputs {
         rows,
         settings: s,
         problem: &run.problem,

@@ -5,6 +5,7 @@
 //! and then renamed, so a failed run never leaves a half-written file.
 
 pub mod builtin;
+pub mod calibration;
 pub mod log;
 pub mod output;
 pub mod paper;

@@ -87,7 +87,7 @@ fn parse_angle(v: &str) -> Result<f64> {
         .parse()
         .with_context(|| format!("`{v}` is not a number"))?;
     anyhow::ensure!(x.is_finite(), "`{v}` is not finite");
-    let max = dockcal::calibrate::validate::MAX_PARAM_ARCSEC;
+    let max = dockcal::io::calibration::MAX_PARAM_ARCSEC;
     let arcsec = dockcal::model::rad_to_arcsec(x * scale);
     anyhow::ensure!(
         arcsec.abs() <= max,

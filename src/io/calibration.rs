@@ -1,6 +1,6 @@
 //! Checks a calibration read from JSON before any stage uses it.
 //!
-//! [`CalibrationReport::from_json`](super::CalibrationReport::from_json) calls
+//! [`CalibrationReport::from_json`] calls
 //! [`check`] after serde has read the text, so a file that parses but is not a
 //! calibration a stage may use is refused with the JSON key and its own
 //! line:column:
@@ -16,7 +16,7 @@
 //!   marked undetermined is never usable; one with undetermined directions is
 //!   never marked usable).
 
-use super::report::{CalibrationReport, ReportError};
+use crate::calibrate::{CalibrationReport, ReportError};
 use crate::model::Param;
 use crate::rig::CalibrationStatus;
 use crate::text::{key, line_col, locate, path_name, Seg};
@@ -226,6 +226,30 @@ pub fn check(r: &CalibrationReport, text: &str) -> Result<(), ReportError> {
     check_parameters(&c, r)?;
     check_covariance(&c, r)?;
     check_correlation(&c, r)
+}
+
+impl CalibrationReport {
+    /// Reads a report back from its JSON text, restoring [`CalibrationReport::params`].
+    ///
+    /// ```
+    /// use dockcal::calibrate::CalibrationReport;
+    /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/calibration.json")).unwrap();
+    /// let rep = CalibrationReport::from_json(&text).unwrap();
+    /// assert!(rep.params.delta1 != 0.0);
+    /// let e = CalibrationReport::from_json("{\n  \"parameters\": 3\n}").unwrap_err();
+    /// assert_eq!(e.line(), 2);
+    /// ```
+    pub fn from_json(text: &str) -> Result<Self, ReportError> {
+        let mut r: CalibrationReport = serde_json::from_str(text)?;
+        if r.parameter_order != Param::ALL {
+            return Err(ReportError::ParameterOrder {
+                found: r.parameter_order,
+            });
+        }
+        check(&r, text)?;
+        r.params = r.parameters.rig_params();
+        Ok(r)
+    }
 }
 
 #[cfg(test)]
