@@ -685,6 +685,94 @@ impl PreparedTerms {
     }
 }
 
+/// The rig's chain at term values, evaluated at commanded joints: what a
+/// compensation corrects and verifies against. Without the instrument's or
+/// the target's mounting it is the paper's model (`kind`: the exact chain or
+/// the closed form, prepared once) at the commands scaled by the joints'
+/// scale errors, c·(1 + k); with them, the measured chain ([`PreparedTerms`]).
+///
+/// ```
+/// use dockcal::model::{JointAngles, ModelKind};
+/// use dockcal::terms::{measured_attitude, PreparedChain, PreparedTerms, Term, TermValues};
+/// let mut v = TermValues::default();
+/// v.set(Term::Delta1, 1e-4);
+/// v.set(Term::ScalePsi, 2e-4);
+/// let j = JointAngles::from_deg(3.0, 7.0, -2.0);
+/// let paper = PreparedChain::new(ModelKind::Exact, &v);
+/// assert!(!paper.is_mounted());
+/// assert!((paper.attitude(&j).yaw - measured_attitude(&v, &j).yaw).abs() < 1e-15);
+/// v.set(Term::MountX, 1e-4);
+/// let mounted = PreparedChain::new(ModelKind::Exact, &v);
+/// assert!(mounted.is_mounted());
+/// let (a, jac) = mounted.joint_jacobian(&j);
+/// assert!((a.roll - measured_attitude(&v, &j).roll).abs() < 1e-15);
+/// // The scale error chains through the command: ∂/∂ψ_cmd = (1 + k_ψ)·∂/∂ψ.
+/// let (_, full) = PreparedTerms::new(&v).attitude_jacobian(&j);
+/// assert!((jac[(0, 0)] - full[(0, 2)] * (1.0 + 2e-4)).abs() < 1e-15);
+/// ```
+#[derive(Debug, Clone)]
+pub struct PreparedChain {
+    scale: [f64; 3],
+    paper: PreparedModel,
+    mounted: Option<PreparedTerms>,
+}
+
+impl PreparedChain {
+    /// The chain at `v` under the paper's model `kind` (the mounted chain is the exact one).
+    pub fn new(kind: ModelKind, v: &TermValues) -> Self {
+        let mounting = [Term::MountX, Term::MountY, Term::TargetY, Term::TargetZ];
+        Self {
+            scale: [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t)),
+            paper: kind.prepare(&v.rig_params()),
+            mounted: mounting
+                .iter()
+                .any(|t| v.get(*t) != 0.0)
+                .then(|| PreparedTerms::new(v)),
+        }
+    }
+
+    /// Whether the instrument's or the target's mounting is in the chain.
+    pub fn is_mounted(&self) -> bool {
+        self.mounted.is_some()
+    }
+
+    /// The command c·(1 + k) the paper's model is evaluated at.
+    fn scaled(&self, c: &JointAngles) -> JointAngles {
+        let k = &self.scale;
+        JointAngles::new(
+            c.psi * (1.0 + k[0]),
+            c.theta * (1.0 + k[1]),
+            c.phi * (1.0 + k[2]),
+        )
+    }
+
+    /// The attitude at the command `c`.
+    pub fn attitude(&self, c: &JointAngles) -> Attitude {
+        match &self.mounted {
+            None => self.paper.attitude(&self.scaled(c)),
+            Some(p) => p.attitude(c),
+        }
+    }
+
+    /// The attitude and ∂(γ, α, β)/∂(commanded ψ, θ, φ) at the command `c`.
+    pub fn joint_jacobian(&self, c: &JointAngles) -> (Attitude, Matrix3<f64>) {
+        let k = self.scale;
+        let d = Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
+        match &self.mounted {
+            None => {
+                let (att, jac) = self.paper.attitude_jacobian(&self.scaled(c));
+                // The chain rule through c·(1 + k).
+                (att, jac.joints * d)
+            }
+            Some(p) => {
+                let (att, j) = p.attitude_jacobian(c);
+                // Columns of the joint zero errors are ∂/∂(actual joint); actual = c + Δ + k·c.
+                (att, j.fixed_columns::<3>(2).into_owned() * d)
+            }
+        }
+    }
+}
+
 /// The chain of a rig whose axes are the reference: the measured chain
 /// without the instrument's and the target's mounting (`Rz(Φ) · Rot(n, P) · Rx(Θ)`,
 /// the joints' scale errors in), read off as (γ, α, β).
@@ -740,6 +828,44 @@ mod tests {
 
     fn values(x: &[f64; N_TERMS]) -> TermValues {
         TermValues(std::array::from_fn(|k| Term::ALL[k].from_unit(x[k])))
+    }
+
+    /// The prepared chain's joint Jacobian against central differences of its
+    /// own attitude, with and without the mounting, under both paper models.
+    #[test]
+    fn the_prepared_chain_joint_jacobian_is_its_attitude_s_derivative() {
+        let x = [
+            24.0, -17.5, 22.0, -15.0, 12.0, 0.0, 0.0, 0.0, 0.0, -100.0, 200.0, 50.0,
+        ];
+        for (kind, mount) in [
+            (ModelKind::Exact, 0.0),
+            (ModelKind::Closed, 0.0),
+            (ModelKind::Exact, 20.0),
+        ] {
+            let mut v = values(&x);
+            v.set(Term::MountX, Term::MountX.from_unit(mount));
+            let chain = PreparedChain::new(kind, &v);
+            assert_eq!(chain.is_mounted(), mount != 0.0);
+            let c = JointAngles::from_deg(3.0, 5.0, -4.0);
+            let (att, jac) = chain.joint_jacobian(&c);
+            assert_eq!(att, chain.attitude(&c));
+            let h = 1e-6;
+            for k in 0..3 {
+                let at = |d: f64| {
+                    let mut a = c.to_array();
+                    a[k] += d;
+                    chain.attitude(&JointAngles::new(a[0], a[1], a[2]))
+                };
+                let fd = at(h).minus(&at(-h));
+                for r in 0..3 {
+                    let want = fd[r] / (2.0 * h);
+                    assert!(
+                        (jac[(r, k)] - want).abs() < 1e-7,
+                        "{kind:?} {mount}: ({r},{k})"
+                    );
+                }
+            }
+        }
     }
 
     proptest! {

@@ -200,10 +200,11 @@ pub(super) fn fold_chunks<T: Send>(
 #[inline(always)]
 pub(super) fn add_outer_upper<const N: usize>(a: &mut SMatrix<f64, N, N>, x: &[f64; N], w: f64) {
     let wx: [f64; N] = std::array::from_fn(|i| w * x[i]);
-    let a = a.as_mut_slice();
-    for j in 0..N {
-        for i in 0..=j {
-            a[i + N * j] += wx[i] * x[j];
+    // Column by column (column-major storage), without index checks.
+    for (j, col) in a.as_mut_slice().chunks_exact_mut(N).enumerate() {
+        let xj = x[j];
+        for (y, wxi) in col[..=j].iter_mut().zip(&wx) {
+            *y += wxi * xj;
         }
     }
 }
@@ -354,11 +355,11 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 
     /// One pass of the model over the rows at `v`: the objective and the
-    /// gradient per axis, and with `outer` the upper triangles of JᵀWJ (and of
-    /// the Hessian where [`Problem::newton`]; zero without).
-    fn sums_pass(&self, v: &[f64; N], outer: bool) -> Sums<N> {
+    /// gradient per axis, with `OUTER` the upper triangles of JᵀWJ, and with
+    /// `HESSIAN` those of the Hessian (zero without).
+    /// (`OUTER` and `HESSIAN` are constants so that each pass is its own loop.)
+    fn sums_pass<const OUTER: bool, const HESSIAN: bool>(&self, v: &[f64; N]) -> Sums<N> {
         let tuning = self.loss.tuning();
-        let hessian = outer && self.with_hessian();
         let p = &self.model.prepare(v);
         fold_chunks(
             self.rows.len(),
@@ -373,13 +374,13 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
                         let (rho, omega) = self.loss.rho_weight(u, c);
                         s.cost[k] += 0.5 * rho;
                         let jr: [f64; N] = std::array::from_fn(|i| j[(k, i)] * sw[k]);
-                        if outer {
+                        if OUTER {
                             add_outer_upper(&mut s.a[k], &jr, omega);
                         }
                         for (g, x) in s.g[k].iter_mut().zip(&jr) {
                             *g += x * (omega * u);
                         }
-                        if hessian {
+                        if HESSIAN {
                             add_outer_upper(&mut s.hessian[k], &jr, self.loss.psi_slope(u, c));
                         }
                     }
@@ -393,7 +394,11 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
 
     /// The full sums at `v`, in one pass.
     pub fn full_sums(&self, v: &[f64; N]) -> Sums<N> {
-        self.sums_pass(v, true).mirrored()
+        match self.with_hessian() {
+            true => self.sums_pass::<true, true>(v),
+            false => self.sums_pass::<true, false>(v),
+        }
+        .mirrored()
     }
 
     /// The objective per axis at `v`, in a pass without the Jacobian: the same
@@ -427,7 +432,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// step): the same `g` and `cost` as [`Problem::full_sums`], bit for bit.
     pub fn gradient(&self, v: &[f64; N]) -> ([SVector<f64, N>; 3], [f64; 3]) {
         self.probe.gradient_passes.fetch_add(1, Ordering::Relaxed);
-        let s = self.sums_pass(v, false);
+        let s = self.sums_pass::<false, false>(v);
         (s.g, s.cost)
     }
 
