@@ -12,7 +12,7 @@
 //! the report between the steps and draws its spinners.
 
 use crate::calibrate::{
-    calibrate_rows_observed, CalibrationError, CalibrationReport, CalibrationSettings, Loss,
+    Calibration, CalibrationError, CalibrationReport, CalibrationSettings, Loss,
 };
 use crate::compensate::verify::{verify_terms, TermCovariance};
 use crate::compensate::{
@@ -156,7 +156,7 @@ pub fn calibrate(
     observer: &mut dyn Observer,
 ) -> Result<CalibrationReport, PipelineError> {
     let mut stage = |iterations: u64, cost: f64| observer.solver_stage(iterations, cost);
-    Ok(calibrate_rows_observed(log, settings, &mut stage)?)
+    Ok(Calibration::new(settings).observer(&mut stage).fit(log)?)
 }
 
 /// The covariance of every term the calibration fitted (code units), from its terms'
@@ -359,7 +359,7 @@ mod tests {
         let a = run(inputs, &settings, &mut Quiet).unwrap();
         let mut fit = settings.calibration.clone();
         fit.instrument_noise = problem.instrument_noise;
-        let cal = crate::calibrate::calibrate_rows(&rows, &fit).unwrap();
+        let cal = crate::calibrate::calibrate(&rows, &fit).unwrap();
         assert_eq!(a.calibration.parameters, cal.parameters);
         assert_eq!(a.calibration.source_log.as_deref(), Some("sim.csv"));
         assert!(a

@@ -26,7 +26,10 @@
 //! assert!((measured_attitude(&v, &j).roll - b.roll).abs() > 1e-6);
 //! ```
 
-use crate::model::{read_off, rot_axis, rot_x, rot_y, rot_z, Attitude, JointAngles, RigParams};
+use crate::model::{
+    read_off, rot_axis, rot_x, rot_y, rot_z, skew, Attitude, JointAngles, ModelKind, PreparedModel,
+    RigParams,
+};
 use nalgebra::{Matrix3, RowVector3, SMatrix, Vector3};
 use std::fmt;
 
@@ -456,10 +459,6 @@ pub fn measured_attitude(v: &TermValues, j: &JointAngles) -> Attitude {
     read_off(&measured_chain(v, j))
 }
 
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
-
 /// The parts of ∂E that the read-off needs, for ∂E = A·[k]×·B: E's third row
 /// and second column, as (row 3 of ∂E, column 2 of ∂E).
 #[inline(always)]
@@ -597,13 +596,9 @@ fn jacobian_of_parts(
 #[derive(Debug, Clone)]
 pub struct PreparedTerms {
     v: TermValues,
-    n: Vector3<f64>,
-    /// `[n]×` and `n nᵀ`, for Rodrigues' formula.
-    k: Matrix3<f64>,
-    nnt: Matrix3<f64>,
-    /// `[w]×` and `w nᵀ + n wᵀ − 2 (w·n) I` for w = ∂n/∂δ₁, ∂n/∂δ₂.
-    dk: [Matrix3<f64>; 2],
-    ds: [Matrix3<f64>; 2],
+    /// The paper's chain at the five paper terms: the yaw axis n, `[n]×`,
+    /// `n nᵀ` and the pieces of ∂Rot(n, P)/∂δ, worked out once for both.
+    paper: PreparedModel,
     m: Matrix3<f64>,
     t: Matrix3<f64>,
 }
@@ -611,27 +606,17 @@ pub struct PreparedTerms {
 impl PreparedTerms {
     /// Prepares the chain at `v`.
     pub fn new(v: &TermValues) -> Self {
-        let rp = v.rig_params();
-        let n = rp.yaw_axis();
-        let (s1, c1) = rp.delta1.sin_cos();
-        let (s2, c2) = rp.delta2.sin_cos();
-        let dn = [
-            Vector3::new(0.0, -s1 * c1 / n.y, -c1),
-            Vector3::new(-c2, -s2 * c2 / n.y, 0.0),
-        ];
-        let sym = |w: &Vector3<f64>| {
-            w * n.transpose() + n * w.transpose() - Matrix3::identity() * (2.0 * w.dot(&n))
-        };
         Self {
             v: *v,
-            n,
-            k: skew(&n),
-            nnt: n * n.transpose(),
-            dk: [skew(&dn[0]), skew(&dn[1])],
-            ds: [sym(&dn[0]), sym(&dn[1])],
+            paper: ModelKind::Exact.prepare(&v.rig_params()),
             m: v.mount(),
             t: v.target(),
         }
+    }
+
+    /// The paper's chain of the five paper terms (the exact model).
+    pub fn paper(&self) -> &PreparedModel {
+        &self.paper
     }
 
     /// The values the chain was prepared at.
@@ -644,7 +629,7 @@ impl PreparedTerms {
     fn joints(&self, j: &JointAngles) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>, f64, f64) {
         let [p, t, f] = self.v.actual_joints(j);
         let (sp, cp) = p.sin_cos();
-        let rn = Matrix3::identity() * cp + self.k * sp + self.nnt * (1.0 - cp);
+        let rn = self.paper.yaw_rotation(sp, cp);
         let m_rz = self.m * rot_z(f);
         let a = m_rz * rn;
         (m_rz, a, rot_x(t), sp, cp)
@@ -684,11 +669,11 @@ impl PreparedTerms {
         let spatial = |w: Vector3<f64>| -> (RowVector3<f64>, Vector3<f64>) {
             (e1 * w.x - e0 * w.y, w.cross(&ec))
         };
-        let d = |i: usize| self.dk[i] * sp + self.ds[i] * (1.0 - cp);
+        let d = |i: usize| self.paper.yaw_rotation_delta(i, sp, cp);
         let parts = [
             general_parts(&m_rz, &d(0), &rx_t),
             general_parts(&m_rz, &d(1), &rx_t),
-            spatial(m_rz * self.n),
+            spatial(m_rz * self.paper.yaw_axis()),
             spatial(a.column(0).into_owned()),
             spatial(self.m.column(2).into_owned()),
             spatial(Vector3::x()),
@@ -697,6 +682,94 @@ impl PreparedTerms {
             spatial(e.column(2).into_owned()),
         ];
         (read_off(&e), jacobian_of_parts(&e, parts, j))
+    }
+}
+
+/// The rig's chain at term values, evaluated at commanded joints: what a
+/// compensation corrects and verifies against. Without the instrument's or
+/// the target's mounting it is the paper's model (`kind`: the exact chain or
+/// the closed form, prepared once) at the commands scaled by the joints'
+/// scale errors, c·(1 + k); with them, the measured chain ([`PreparedTerms`]).
+///
+/// ```
+/// use dockcal::model::{JointAngles, ModelKind};
+/// use dockcal::terms::{measured_attitude, PreparedChain, PreparedTerms, Term, TermValues};
+/// let mut v = TermValues::default();
+/// v.set(Term::Delta1, 1e-4);
+/// v.set(Term::ScalePsi, 2e-4);
+/// let j = JointAngles::from_deg(3.0, 7.0, -2.0);
+/// let paper = PreparedChain::new(ModelKind::Exact, &v);
+/// assert!(!paper.is_mounted());
+/// assert!((paper.attitude(&j).yaw - measured_attitude(&v, &j).yaw).abs() < 1e-15);
+/// v.set(Term::MountX, 1e-4);
+/// let mounted = PreparedChain::new(ModelKind::Exact, &v);
+/// assert!(mounted.is_mounted());
+/// let (a, jac) = mounted.joint_jacobian(&j);
+/// assert!((a.roll - measured_attitude(&v, &j).roll).abs() < 1e-15);
+/// // The scale error chains through the command: ∂/∂ψ_cmd = (1 + k_ψ)·∂/∂ψ.
+/// let (_, full) = PreparedTerms::new(&v).attitude_jacobian(&j);
+/// assert!((jac[(0, 0)] - full[(0, 2)] * (1.0 + 2e-4)).abs() < 1e-15);
+/// ```
+#[derive(Debug, Clone)]
+pub struct PreparedChain {
+    scale: [f64; 3],
+    paper: PreparedModel,
+    mounted: Option<PreparedTerms>,
+}
+
+impl PreparedChain {
+    /// The chain at `v` under the paper's model `kind` (the mounted chain is the exact one).
+    pub fn new(kind: ModelKind, v: &TermValues) -> Self {
+        let mounting = [Term::MountX, Term::MountY, Term::TargetY, Term::TargetZ];
+        Self {
+            scale: [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t)),
+            paper: kind.prepare(&v.rig_params()),
+            mounted: mounting
+                .iter()
+                .any(|t| v.get(*t) != 0.0)
+                .then(|| PreparedTerms::new(v)),
+        }
+    }
+
+    /// Whether the instrument's or the target's mounting is in the chain.
+    pub fn is_mounted(&self) -> bool {
+        self.mounted.is_some()
+    }
+
+    /// The command c·(1 + k) the paper's model is evaluated at.
+    fn scaled(&self, c: &JointAngles) -> JointAngles {
+        let k = &self.scale;
+        JointAngles::new(
+            c.psi * (1.0 + k[0]),
+            c.theta * (1.0 + k[1]),
+            c.phi * (1.0 + k[2]),
+        )
+    }
+
+    /// The attitude at the command `c`.
+    pub fn attitude(&self, c: &JointAngles) -> Attitude {
+        match &self.mounted {
+            None => self.paper.attitude(&self.scaled(c)),
+            Some(p) => p.attitude(c),
+        }
+    }
+
+    /// The attitude and ∂(γ, α, β)/∂(commanded ψ, θ, φ) at the command `c`.
+    pub fn joint_jacobian(&self, c: &JointAngles) -> (Attitude, Matrix3<f64>) {
+        let k = self.scale;
+        let d = Matrix3::from_diagonal(&Vector3::new(1.0 + k[0], 1.0 + k[1], 1.0 + k[2]));
+        match &self.mounted {
+            None => {
+                let (att, jac) = self.paper.attitude_jacobian(&self.scaled(c));
+                // The chain rule through c·(1 + k).
+                (att, jac.joints * d)
+            }
+            Some(p) => {
+                let (att, j) = p.attitude_jacobian(c);
+                // Columns of the joint zero errors are ∂/∂(actual joint); actual = c + Δ + k·c.
+                (att, j.fixed_columns::<3>(2).into_owned() * d)
+            }
+        }
     }
 }
 
@@ -755,6 +828,44 @@ mod tests {
 
     fn values(x: &[f64; N_TERMS]) -> TermValues {
         TermValues(std::array::from_fn(|k| Term::ALL[k].from_unit(x[k])))
+    }
+
+    /// The prepared chain's joint Jacobian against central differences of its
+    /// own attitude, with and without the mounting, under both paper models.
+    #[test]
+    fn the_prepared_chain_joint_jacobian_is_its_attitude_s_derivative() {
+        let x = [
+            24.0, -17.5, 22.0, -15.0, 12.0, 0.0, 0.0, 0.0, 0.0, -100.0, 200.0, 50.0,
+        ];
+        for (kind, mount) in [
+            (ModelKind::Exact, 0.0),
+            (ModelKind::Closed, 0.0),
+            (ModelKind::Exact, 20.0),
+        ] {
+            let mut v = values(&x);
+            v.set(Term::MountX, Term::MountX.from_unit(mount));
+            let chain = PreparedChain::new(kind, &v);
+            assert_eq!(chain.is_mounted(), mount != 0.0);
+            let c = JointAngles::from_deg(3.0, 5.0, -4.0);
+            let (att, jac) = chain.joint_jacobian(&c);
+            assert_eq!(att, chain.attitude(&c));
+            let h = 1e-6;
+            for k in 0..3 {
+                let at = |d: f64| {
+                    let mut a = c.to_array();
+                    a[k] += d;
+                    chain.attitude(&JointAngles::new(a[0], a[1], a[2]))
+                };
+                let fd = at(h).minus(&at(-h));
+                for r in 0..3 {
+                    let want = fd[r] / (2.0 * h);
+                    assert!(
+                        (jac[(r, k)] - want).abs() < 1e-7,
+                        "{kind:?} {mount}: ({r},{k})"
+                    );
+                }
+            }
+        }
     }
 
     proptest! {

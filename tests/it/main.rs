@@ -33,6 +33,7 @@ mod dynamics;
 mod large_logs;
 mod layers;
 mod model_reference;
+mod pinned_fits;
 mod plan;
 mod readers;
 mod report_figures;
