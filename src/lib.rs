@@ -30,7 +30,7 @@
 //!    the typed results `io` reads back;
 //! 5. the `dockcal` binary (feature `cli`), which parses arguments and formats.
 //!
-//! `tests/layers.rs` checks the imports against this order.
+//! `tests/it/layers.rs` checks the imports against this order.
 //!
 //! Radians inside; degrees and arc-seconds only at the edges.
 #![warn(missing_docs)]

@@ -6,7 +6,6 @@
 
 use crate::common;
 use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
-use dockcal::calibrate::CalibrationReport;
 use serde_json::Value;
 use std::path::Path;
 
@@ -172,8 +171,13 @@ fn the_default_fit_warns_and_auto_finds_the_mount() {
     }
     // The JSON reads back, to the same JSON.
     let text = std::fs::read_to_string(&auto).unwrap();
-    let back = CalibrationReport::from_json(&text).unwrap();
-    assert_eq!(back.to_json(), text);
+    let file = dockcal::io::results::CalibrationFile::from_text(&auto, &text).unwrap();
+    assert_eq!(file.to_json(), text);
+    assert!(
+        file.provenance.is_some(),
+        "calibration.json carries its provenance"
+    );
+    let back = file.report;
     assert!(back
         .parameters
         .extra(dockcal::terms::Term::MountX)

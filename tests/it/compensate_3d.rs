@@ -571,8 +571,15 @@ fn run_writes_the_3d_table_and_verify_and_report_read_it() {
         ],
     );
     let text = std::fs::read_to_string(vdir.join("verify.json")).unwrap();
-    let rep: dockcal::io::sidecar::VerifyReport = serde_json::from_str(&text).unwrap();
-    assert_eq!(serde_json::to_string_pretty(&rep).unwrap(), text);
+    let file =
+        dockcal::io::results::VerifyFile::from_text(&vdir.join("verify.json"), &text).unwrap();
+    assert_eq!(file.to_json(), text);
+    let provenance = file.provenance.expect("verify.json carries its provenance");
+    assert!(
+        provenance.measured_log.is_some(),
+        "the measured log is named"
+    );
+    let rep = file.report;
     let m = rep.measured.expect("the measured check");
     assert!(!m.table_seems_not_applied);
     // The prediction with the mount matches the measurement to the noise.

@@ -40,10 +40,12 @@ fn module_of(rel: &Path) -> String {
 fn crate_uses(text: &str) -> Vec<(usize, String)> {
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
-        let t = line.trim_start();
-        if t.starts_with("#[cfg(test)]") {
+        // A test module starts at an unindented `#[cfg(test)]`; an indented one marks a
+        // single item (a test-only field or function), after which the code goes on.
+        if line.starts_with("#[cfg(test)]") {
             break;
         }
+        let t = line.trim_start();
         if t.starts_with("//") {
             continue;
         }
