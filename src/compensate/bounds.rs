@@ -1,11 +1,18 @@
 //! What the joints allow each node's offset: the bounds of the convex programs, and
 //! the φ table that serves every desired φ of a (ψ, θ) table.
 
-use super::scp::CAP_MARGIN_ARCSEC;
 use super::table::PhiTable;
 use super::CompensateError;
 use crate::model::{arcsec_to_rad, Joint};
 use crate::rig::{Interval, JointBox, Rig};
+
+/// The promise of [`super::CompensationSettings::allow_worse`] = false: per point and axis, the
+/// compensated |error| exceeds the uncompensated one by at most this (arcsec).
+pub const NO_WORSE_ARCSEC: f64 = 0.01;
+
+/// How far beyond the uncompensated error an axis may go at a point (arcsec): the
+/// promise (`NO_WORSE_ARCSEC`) less a margin for the linearisation.
+pub(super) const CAP_MARGIN_ARCSEC: f64 = 0.5 * NO_WORSE_ARCSEC;
 
 /// Bounds of each node offset: joint range ∩ offset limit ∩ trust region. A 3-D
 /// table's node (ψ, θ, φ) keeps its own command in range (the trilinear command's

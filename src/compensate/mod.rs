@@ -48,6 +48,7 @@ pub mod verify;
 pub use settings::{check_verification_size, limits, CompensationSettings, Objective};
 
 pub use baseline::{baseline, newton_baseline, Baseline};
+pub use bounds::NO_WORSE_ARCSEC;
 pub(crate) use context::refine_1d;
 pub use context::{evaluate_table, refine};
 pub use error::CompensateError;
@@ -56,7 +57,7 @@ pub use error_model::{
     MAX_JOINT_SCALE, MAX_MOUNT,
 };
 pub use lp::{SolveStage, SolveStatus};
-pub use scp::NO_WORSE_ARCSEC;
-pub use solve::{compensate, compensate_observed, Compensation, SolveRecord};
+pub use scp::SolveRecord;
+pub use solve::{compensate, compensate_observed, Compensation};
 pub use table::{CompensationTable, PhiTable, TableLimits};
 pub use verify::{verify, AxisStats, Verification, VerifySettings};

@@ -2,14 +2,14 @@
 //! region, accept a step when the exact model agrees, and add constraint rows only
 //! where a solution broke them.
 
-use super::bounds::node_bounds;
+use super::bounds::{node_bounds, CAP_MARGIN_ARCSEC, NO_WORSE_ARCSEC};
 use super::context::{Context, Figures};
-use super::lp::{self, LpInput, LpOutput, Program, SolveStage};
+use super::lp::{self, LpInput, LpOutput, Program, SolveStage, SolveStatus};
 use super::settings::CompensationSettings;
-use super::solve::SolveRecord;
 use super::CompensateError;
 use crate::model::{arcsec_to_rad, rad_to_arcsec};
 use crate::rig::Rig;
+use serde::{Deserialize, Serialize};
 
 /// Where the sequential convex programming stands: the offsets, their figures and the trust region.
 pub(super) struct Iterate {
@@ -20,13 +20,27 @@ pub(super) struct Iterate {
     pub(super) converged: bool,
 }
 
-/// How far beyond the uncompensated error an axis may go at a point (arcsec): the
-/// promise (`NO_WORSE_ARCSEC`) less a margin for the linearisation.
-pub(super) const CAP_MARGIN_ARCSEC: f64 = 0.5 * NO_WORSE_ARCSEC;
-
-/// The promise of [`super::CompensationSettings::allow_worse`] = false: per point and axis, the
-/// compensated |error| exceeds the uncompensated one by at most this (arcsec).
-pub const NO_WORSE_ARCSEC: f64 = 0.01;
+/// One solve's figures.
+///
+/// The fields are in alphabetical order, the order of the keys in the sidecars
+/// written so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SolveRecord {
+    /// Whether the step was accepted.
+    pub accepted: bool,
+    /// Clarabel's iterations.
+    pub clarabel_iterations: u32,
+    /// The exact (nonlinear) worst case at the program's solution (arcsec).
+    pub exact_worst_arcsec: f64,
+    /// SCP iteration.
+    pub iteration: usize,
+    /// Clarabel's solve time (s).
+    pub solve_time_s: f64,
+    /// Stage.
+    pub stage: SolveStage,
+    /// Clarabel's status.
+    pub status: SolveStatus,
+}
 
 /// The sequential convex programming: the problem's fixed parts, and the solves so far.
 pub(super) struct Scp<'a> {

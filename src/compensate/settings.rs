@@ -72,7 +72,7 @@ pub struct CompensationSettings {
     pub confidence_samples: usize,
     /// Allow an axis to get worse at a point for a lower worst case (the pure minimax).
     /// By default, per point and axis, the compensated |error| stays within
-    /// [`NO_WORSE_ARCSEC`] of the uncompensated one.
+    /// [`NO_WORSE_ARCSEC`](super::NO_WORSE_ARCSEC) of the uncompensated one.
     pub allow_worse: bool,
     /// The calibrated joints' scale errors k = [k_ψ, k_θ, k_φ] (plain ratios) the
     /// rig model applies: the actual joint is c + Δ + k·c for a command c

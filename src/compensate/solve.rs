@@ -4,8 +4,7 @@
 use super::bounds::phi_table;
 use super::context::{refine, refine_1d, Context, Figures};
 use super::error_model::ErrorModel;
-use super::lp::{SolveStage, SolveStatus};
-use super::scp::{Iterate, Scp};
+use super::scp::{Iterate, Scp, SolveRecord};
 use super::settings::CompensationSettings;
 use super::table::CompensationTable;
 use super::CompensateError;
@@ -13,29 +12,6 @@ use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, ModelKind, RigParams};
 use crate::rig::Rig;
 use crate::settings::Validate;
-use serde::{Deserialize, Serialize};
-
-/// One solve's figures.
-///
-/// The fields are in alphabetical order, the order of the keys in the sidecars
-/// written so far.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SolveRecord {
-    /// Whether the step was accepted.
-    pub accepted: bool,
-    /// Clarabel's iterations.
-    pub clarabel_iterations: u32,
-    /// The exact (nonlinear) worst case at the program's solution (arcsec).
-    pub exact_worst_arcsec: f64,
-    /// SCP iteration.
-    pub iteration: usize,
-    /// Clarabel's solve time (s).
-    pub solve_time_s: f64,
-    /// Stage.
-    pub stage: SolveStage,
-    /// Clarabel's status.
-    pub status: SolveStatus,
-}
 
 /// The result of a compensation.
 #[derive(Debug, Clone)]
