@@ -326,28 +326,7 @@ pub fn run(a: Args) -> Result<u8> {
     drop(observer);
     stage_files(&mut set, &f, &art, &problem, &a)?;
     let v = art.verification();
-    let record = RunRecord {
-        run_id: set.run_id().to_string(),
-        dockcal_version: dockcal::io::provenance::VERSION.to_string(),
-        git_commit: Some(GIT_COMMIT.to_string()),
-        command: format!("dockcal {command}"),
-        finished_utc: dockcal::io::output::utc_iso(std::time::SystemTime::now()),
-        log: art
-            .provenance
-            .log
-            .clone()
-            .unwrap_or_else(|| RunInput::of_file(&log)),
-        problem: art
-            .provenance
-            .problem
-            .clone()
-            .unwrap_or_else(|| RunInput::of_file(&problem.path)),
-        files: written_files(
-            &f,
-            &table_files(&f.table, &f.cal, &command, &a.comp).paths(),
-        ),
-        notes,
-    };
+    let record = run_record(&set, &f, &art, &problem, &a, &log, &command, notes);
     let small = report_residual_plot(&art.calibration)?;
     crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
     set.stage(
@@ -357,6 +336,40 @@ pub fn run(a: Args) -> Result<u8> {
     let written = set.commit()?;
     summary(v, &written);
     Ok(0)
+}
+
+/// `run.json`: the run's id, version, command, inputs (with their SHA-256) and every file
+/// the run writes.
+#[allow(clippy::too_many_arguments)]
+fn run_record(
+    set: &OutputSet,
+    f: &RunFiles,
+    art: &RunArtifacts,
+    problem: &Problem,
+    a: &Args,
+    log: &Path,
+    command: &str,
+    notes: Vec<String>,
+) -> RunRecord {
+    RunRecord {
+        run_id: set.run_id().to_string(),
+        dockcal_version: dockcal::io::provenance::VERSION.to_string(),
+        git_commit: Some(GIT_COMMIT.to_string()),
+        command: format!("dockcal {command}"),
+        finished_utc: dockcal::io::output::utc_iso(std::time::SystemTime::now()),
+        log: art
+            .provenance
+            .log
+            .clone()
+            .unwrap_or_else(|| RunInput::of_file(log)),
+        problem: art
+            .provenance
+            .problem
+            .clone()
+            .unwrap_or_else(|| RunInput::of_file(&problem.path)),
+        files: written_files(f, &table_files(&f.table, &f.cal, command, &a.comp).paths()),
+        notes,
+    }
 }
 
 /// Prints the table's and the verification's figures, and stages every result file of
