@@ -281,18 +281,23 @@ pub fn residual_panels(rep: &CalibrationReport) -> [[ResidualPanel; 3]; 3] {
 
 /// The residual plot (SVG text) of a report fitted with residual rows.
 pub fn residual_plot(rep: &CalibrationReport) -> Result<String> {
+    let thinned = if rep.residuals.len() > PLOT_ROWS {
+        format!(
+            " (every {}th row drawn)",
+            rep.residuals.len().div_ceil(PLOT_ROWS)
+        )
+    } else {
+        String::new()
+    };
+    residual_plot_titled(rep, &thinned)
+}
+
+/// The residual plot, its title naming the log's rows and loss, then `thinned` (what of the
+/// rows is drawn).
+pub fn residual_plot_titled(rep: &CalibrationReport, thinned: &str) -> Result<String> {
     let title = format!(
-        "calibration residuals, {} rows, loss {}{}",
-        rep.n_rows,
-        rep.loss,
-        if rep.residuals.len() > PLOT_ROWS {
-            format!(
-                " (every {}th row drawn)",
-                rep.residuals.len().div_ceil(PLOT_ROWS)
-            )
-        } else {
-            String::new()
-        }
+        "calibration residuals, {} rows, loss {}{thinned}",
+        rep.n_rows, rep.loss
     );
     Ok(residuals_svg(&title, &residual_panels(rep))?)
 }

@@ -1,6 +1,8 @@
 //! `dockcal run`: calibrate, compensate and verify in one go, into one folder.
 
-use crate::calibrate::{read_rows, residual_plot, FitArgs, FitContext, EXIT_UNDETERMINED};
+use crate::calibrate::{
+    read_rows, residual_plot, residual_plot_titled, FitArgs, FitContext, EXIT_UNDETERMINED,
+};
 use crate::compensate::{
     command_line, headline, print_compensation, print_solve, print_verification, settings,
     stage_table, table_files, write_heatmaps, SettingsArgs,
@@ -442,13 +444,8 @@ fn report_residual_plot(rep: &CalibrationReport) -> Result<Option<String>> {
         .filter(|(i, r)| i % k == 0 || r.outlier.iter().any(|o| *o))
         .map(|(_, r)| r.clone())
         .collect();
-    let svg = residual_plot(&small)?;
-    let head = format!("{} rows, loss {}", rep.n_rows, rep.loss);
-    Ok(Some(svg.replacen(
-        &head,
-        &format!("{head} (every {k}th row drawn, and every outlier)"),
-        1,
-    )))
+    let thinned = format!(" (every {k}th row drawn, and every outlier)");
+    Ok(Some(residual_plot_titled(&small, &thinned)?))
 }
 
 /// Every file a run writes, in the order they are renamed into place (`run.json` last, so
