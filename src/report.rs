@@ -13,54 +13,10 @@
 use crate::compensate::AxisStats;
 use crate::io::provenance::Provenance;
 pub use crate::io::provenance::RunInput;
+pub use crate::io::results::RunRecord;
 use crate::io::results::{CalibrationFile, VerifyFile};
 use crate::io::sidecar::{TableSidecar, VerifiedBounds};
 use crate::model::{Joint, Param};
-use serde::{Deserialize, Serialize};
-
-/// `run.json`: what a `dockcal run` did, and the files it wrote.
-///
-/// ```
-/// use dockcal::report::{RunInput, RunRecord};
-/// let r = RunRecord {
-///     run_id: "20261213T203128Z-1a2b3c4d".into(),
-///     dockcal_version: "0.1.0".into(),
-///     git_commit: Some("unknown".into()),
-///     command: "dockcal run".into(),
-///     finished_utc: "2026-12-13T20:31:30Z".into(),
-///     log: RunInput { path: "builtin:data/sample-rig-log.csv".into(), sha256: Some("ab".into()), bytes: Some(2) },
-///     problem: RunInput { path: "builtin:problems/paper-rig.toml".into(), sha256: None, bytes: None },
-///     files: vec!["out/calibration.json".into()],
-///     notes: vec![],
-/// };
-/// let back: RunRecord = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
-/// assert_eq!(back, r);
-/// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunRecord {
-    /// The run id, `YYYYMMDDTHHMMSSZ-HASH8` (UTC time, short hash), the same as the table's
-    /// `# run_id:` line and its sidecar's `run_id`.
-    pub run_id: String,
-    /// The dockcal version that ran.
-    pub dockcal_version: String,
-    /// The git commit it was built from (`unknown` outside a git checkout; `null` in
-    /// records of earlier versions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub git_commit: Option<String>,
-    /// The command line.
-    pub command: String,
-    /// When the run finished computing (UTC, ISO 8601).
-    pub finished_utc: String,
-    /// The rig log.
-    pub log: RunInput,
-    /// The problem file.
-    pub problem: RunInput,
-    /// Every file the run wrote (this one last).
-    pub files: Vec<String>,
-    /// What the run found worth telling (previous files removed, built-in tables used).
-    #[serde(default)]
-    pub notes: Vec<String>,
-}
 
 /// The files of an output folder the report is made from, read back into their
 /// types (each `None` when absent).

@@ -4,7 +4,7 @@
 //! `provenance`, after the report's own keys). A file written before
 //! provenance existed reads with `provenance: None`.
 
-use super::provenance::Provenance;
+use super::provenance::{Provenance, RunInput};
 use super::IoError;
 use crate::calibrate::CalibrationReport;
 use crate::io::sidecar::VerifyReport;
@@ -145,4 +145,49 @@ impl VerifyFile {
     pub fn read(path: &Path) -> Result<Self, IoError> {
         Self::from_text(path, &read_text(path)?)
     }
+}
+
+/// `run.json`: what a `dockcal run` did, and the files it wrote.
+///
+/// ```
+/// use dockcal::io::results::RunRecord;
+/// use dockcal::io::provenance::RunInput;
+/// let r = RunRecord {
+///     run_id: "20261213T203128Z-1a2b3c4d".into(),
+///     dockcal_version: "0.1.0".into(),
+///     git_commit: Some("unknown".into()),
+///     command: "dockcal run".into(),
+///     finished_utc: "2026-12-13T20:31:30Z".into(),
+///     log: RunInput { path: "builtin:data/sample-rig-log.csv".into(), sha256: Some("ab".into()), bytes: Some(2) },
+///     problem: RunInput { path: "builtin:problems/paper-rig.toml".into(), sha256: None, bytes: None },
+///     files: vec!["out/calibration.json".into()],
+///     notes: vec![],
+/// };
+/// let back: RunRecord = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+/// assert_eq!(back, r);
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The run id, `YYYYMMDDTHHMMSSZ-HASH8` (UTC time, short hash), the same as the table's
+    /// `# run_id:` line and its sidecar's `run_id`.
+    pub run_id: String,
+    /// The dockcal version that ran.
+    pub dockcal_version: String,
+    /// The git commit it was built from (`unknown` outside a git checkout; `null` in
+    /// records of earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub git_commit: Option<String>,
+    /// The command line.
+    pub command: String,
+    /// When the run finished computing (UTC, ISO 8601).
+    pub finished_utc: String,
+    /// The rig log.
+    pub log: RunInput,
+    /// The problem file.
+    pub problem: RunInput,
+    /// Every file the run wrote (this one last).
+    pub files: Vec<String>,
+    /// What the run found worth telling (previous files removed, built-in tables used).
+    #[serde(default)]
+    pub notes: Vec<String>,
 }
