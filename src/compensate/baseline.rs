@@ -1,7 +1,6 @@
 //! The Newton baseline: each node's command found by inverting the calibrated chain,
 //! clipped into the joint range, for comparison with the convex table.
 
-use super::chain::Chain;
 use super::context::evaluate_table;
 use super::error_model::ErrorModel;
 use super::solve::Compensation;
@@ -10,6 +9,7 @@ use super::CompensateError;
 use crate::grid::Grid2;
 use crate::model::{JointAngles, ModelKind, RigParams};
 use crate::rig::{Interval, JointBox, Rig};
+use crate::terms::PreparedChain;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -49,7 +49,7 @@ pub fn baseline(
     rig: &Rig,
 ) -> Result<Baseline, CompensateError> {
     let s = &c.settings;
-    let chain = Chain::new(&ErrorModel::from_settings(params, model, s));
+    let chain = ErrorModel::from_settings(params, model, s).chain();
     let (table, clipped) = newton_chain(&chain, &c.table, &rig.joint_range, &rig.envelope.phi)?;
     let (worst_arcsec, mean_arcsec) = evaluate_table(&table, params, model, rig, s);
     let mut notes = Vec::new();
@@ -107,7 +107,7 @@ pub fn newton_baseline(
     range: &JointBox,
     phi_env: &Interval,
 ) -> Result<(CompensationTable, usize), CompensateError> {
-    let chain = Chain::new(&ErrorModel::new(*params, model));
+    let chain = ErrorModel::new(*params, model).chain();
     newton_chain(
         &chain,
         &CompensationTable::zero(nodes.clone()),
@@ -118,7 +118,7 @@ pub fn newton_baseline(
 
 /// [`newton_baseline`] of the rig `chain` on the nodes of `shape` ((ψ, θ) or 3-D).
 fn newton_chain(
-    chain: &Chain,
+    chain: &PreparedChain,
     shape: &CompensationTable,
     range: &JointBox,
     phi_env: &Interval,
@@ -133,7 +133,7 @@ fn newton_chain(
             let target = ModelKind::Exact.attitude(&ideal, &d);
             let mut c = d;
             for _ in 0..20 {
-                let (att, jac) = chain.attitude_jacobian(&c);
+                let (att, jac) = chain.joint_jacobian(&c);
                 let r = att.minus(&target);
                 let step = jac
                     .lu()

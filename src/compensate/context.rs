@@ -2,7 +2,6 @@
 //! the worst case, the mean cost and each axis's worst error, and the linearisation
 //! the convex programs are built on.
 
-use super::chain::Chain;
 use super::error_model::{rotation_angle, ErrorModel};
 use super::lp::PointLin;
 use super::settings::{CompensationSettings, Objective};
@@ -10,6 +9,7 @@ use super::table::{CompensationTable, PhiTable, Weights};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Attitude, JointAngles, ModelKind, RigParams};
 use crate::rig::Rig;
+use crate::terms::PreparedChain;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
@@ -60,7 +60,7 @@ pub(super) struct Figures {
 }
 
 pub(super) struct Context {
-    chain: Chain,
+    chain: PreparedChain,
     pub(super) points: Vec<(JointAngles, Weights, Attitude)>,
     weights: [f64; 3],
     objective: Objective,
@@ -116,7 +116,7 @@ impl Context {
             .map(|d| (d, shape.weights(&d), ModelKind::Exact.attitude(&ideal, &d)))
             .collect();
         Self {
-            chain: Chain::new(rig),
+            chain: rig.chain(),
             points,
             weights: s.axis_weights,
             objective: s.objective,
@@ -216,7 +216,7 @@ impl Context {
             .map(|(s, st, desired)| {
                 let o = self.interp(u, st);
                 let c = JointAngles::new(s.psi + o[0], s.theta + o[1], s.phi + o[2]);
-                let (att, jac_c) = self.chain.attitude_jacobian(&c);
+                let (att, jac_c) = self.chain.joint_jacobian(&c);
                 let (sb, cb) = desired.pitch.sin_cos();
                 let (sa, ca) = desired.roll.sin_cos();
                 // δR·Rᵀ = [ω]× with ω = dβ·z + dα·Rz(β)x + dγ·Rz(β)Rx(α)y.

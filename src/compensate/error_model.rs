@@ -6,7 +6,7 @@ use super::settings::CompensationSettings;
 use super::table::CompensationTable;
 use super::CompensateError;
 use crate::model::{rad_to_arcsec, Attitude, JointAngles, ModelKind, RigParams};
-use crate::terms::{Term, TermValues};
+use crate::terms::{PreparedChain, Term, TermValues};
 
 /// The largest |scale error| a compensation accepts (1 %: 10⁴ ppm).
 pub const MAX_JOINT_SCALE: f64 = 0.01;
@@ -123,6 +123,12 @@ impl ErrorModel {
             v.set(t, *x);
         }
         v
+    }
+
+    /// The rig's chain at commanded joints, prepared once: [`ErrorModel::model`] at
+    /// c·(1 + k) without a mount, the exact measured chain with one.
+    pub(crate) fn chain(&self) -> PreparedChain {
+        PreparedChain::new(self.model, &self.term_values())
     }
 
     /// Refuses a rig a compensation cannot use: parameters not finite or with
@@ -271,4 +277,43 @@ pub(crate) fn scale_joints(c: &JointAngles, k: &[f64; 3]) -> JointAngles {
 /// ```
 pub fn rotation_angle(a: &Attitude, b: &Attitude) -> f64 {
     crate::model::rotation_distance(&a.rotation(), &b.rotation())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rig's prepared chain's attitude is the error model's (through the prepared chain with a
+    /// mount), and its Jacobian matches central finite differences of that attitude.
+    #[test]
+    fn the_mounted_chain_and_its_jacobian_match_the_error_model() {
+        let params = RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0);
+        let rig = ErrorModel::new(params, ModelKind::Exact)
+            .with_joint_scale([3e-3, -4e-3, 5e-3])
+            .with_mount([2e-4, -1e-4]);
+        let chain = rig.chain();
+        let ideal = JointAngles::default();
+        let c = JointAngles::new(0.07, 0.12, 0.15);
+        let ideal_att = ModelKind::Exact.attitude(&RigParams::ideal(), &ideal);
+        let err = |c: &JointAngles| chain.attitude(c).minus(&ideal_att);
+        let want = attitude_error(&rig, &c, &ideal);
+        assert!((0..3).all(|a| (err(&c)[a] - want[a]).abs() < 1e-15));
+        let (_, jac) = chain.joint_jacobian(&c);
+        let h = 1e-6;
+        for j in 0..3 {
+            let (mut p, mut m) = ([c.psi, c.theta, c.phi], [c.psi, c.theta, c.phi]);
+            p[j] += h;
+            m[j] -= h;
+            let ep = err(&JointAngles::new(p[0], p[1], p[2]));
+            let em = err(&JointAngles::new(m[0], m[1], m[2]));
+            for a in 0..3 {
+                let fd = (ep[a] - em[a]) / (2.0 * h);
+                assert!(
+                    (jac[(a, j)] - fd).abs() < 1e-7,
+                    "d{a}/d{j}: {} vs {fd}",
+                    jac[(a, j)]
+                );
+            }
+        }
+    }
 }

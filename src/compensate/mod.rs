@@ -34,7 +34,6 @@
 
 mod baseline;
 mod bounds;
-mod chain;
 mod context;
 mod error;
 mod error_model;
