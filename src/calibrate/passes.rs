@@ -139,17 +139,6 @@ fn single_psi_note(inp: &Inputs<'_, '_>) -> Option<String> {
     ))
 }
 
-/// Stage 2, covariance: (JᵀWJ)⁻¹ of the free parameters, when all are determined.
-fn inverse_normal(a: &DMatrix<f64>, determined: bool) -> Option<DMatrix<f64>> {
-    if !determined {
-        return None;
-    }
-    a.clone()
-        .cholesky()
-        .map(|c| c.inverse())
-        .or_else(|| a.clone().try_inverse())
-}
-
 /// (JᵀWJ)⁻¹ spread over all five parameters, zero for the fixed ones.
 fn spread5(ai: &DMatrix<f64>, free: &[usize]) -> SMatrix<f64, 5, 5> {
     let mut m = SMatrix::<f64, 5, 5>::zeros();
@@ -532,25 +521,18 @@ fn residual_rows(
         .collect()
 }
 
-/// Stage 3b (robust losses), the sandwich covariance of the free parameters:
-/// K²·m/(m−k)·A⁻¹BA⁻¹ with A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ over the
-/// normalised residuals u and rows J̃ = √w·J, and Huber's small-sample factor
-/// K = 1 + (k/m)·var(ψ′)/mean(ψ′)². `None` when A is not positive definite.
+/// Stage 3b (robust losses), the sandwich covariance of the free parameters
+/// from the residual pass's sums ([`super::covariance::sandwich`]).
 fn sandwich(inp: &Inputs<'_, '_>, sums: &PassSums) -> Option<DMatrix<f64>> {
-    type M5 = SMatrix<f64, 5, 5>;
-    let (a, b, s1, s2) = (sums.a, sums.b, sums.s1, sums.s2);
     let k = inp.free.len();
-    let pick = |m: &M5| DMatrix::from_fn(k, k, |i, j| m[(inp.free[i], inp.free[j])]);
-    let ainv = pick(&a).cholesky()?.inverse();
-    let m = inp.n_residuals as f64;
-    let mean = s1 / m;
-    if mean.is_nan() || mean <= 0.0 {
-        return None;
-    }
-    let var = (s2 / m - mean * mean).max(0.0);
-    let kf = 1.0 + (k as f64 / m) * var / (mean * mean);
-    let cov = &ainv * pick(&b) * &ainv * (kf * kf * m / (m - k as f64).max(1.0));
-    cov.iter().all(|v| v.is_finite()).then_some(cov)
+    let pick =
+        |m: &SMatrix<f64, 5, 5>| DMatrix::from_fn(k, k, |i, j| m[(inp.free[i], inp.free[j])]);
+    super::covariance::sandwich(
+        &pick(&sums.a),
+        &pick(&sums.b),
+        [sums.s1, sums.s2],
+        inp.n_residuals,
+    )
 }
 
 /// Stage 7b, χ² per axis against known noise, over the residuals used, with
@@ -855,9 +837,8 @@ fn covariance(
     if inp.noise.is_absolute() {
         (ainv.cloned(), CovarianceMethod::InverseNormal)
     } else {
-        let factor = wss / (m - k).max(1.0);
         (
-            ainv.map(|a| a * factor),
+            ainv.map(|a| super::covariance::scaled_by_residual_variance(a, wss, m, k)),
             CovarianceMethod::ScaledInverseNormal,
         )
     }
@@ -888,7 +869,9 @@ pub(super) fn build_checked(
     let k = inp.free.len() as f64;
     let ident = identifiability(&inp);
     let determined = ident.undetermined.is_empty();
-    let ainv = inverse_normal(&inp.normal.jtwj, determined);
+    let ainv = determined
+        .then(|| super::covariance::inverse_normal(&inp.normal.jtwj))
+        .flatten();
     let ainv5 = ainv.as_ref().map(|ai| spread5(ai, inp.free));
     let (stats, sandwich_sums, pass_sums) = residual_pass(&inp, ainv5.as_ref())?;
     let remaining = ainv.as_ref().map(|ai| remaining_step(&inp, ai, &pass_sums));
