@@ -17,25 +17,12 @@
 
 //!
 //! The files (CSV, sidecar JSON, C header) are read and written by
-//! `crate::io::table`; this module holds the types and their rules.
+//! `crate::io::table` (with the CSV columns); this module holds the types and their rules.
 
 use super::CompensateError;
 use crate::grid::Grid2;
 use crate::model::{Joint, JointAngles};
 use serde::{Deserialize, Serialize};
-
-/// The CSV header of a table (extra columns may follow).
-pub const TABLE_COLUMNS: [&str; 5] = ["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"];
-
-/// The CSV header of a 3-D table (extra columns may follow).
-pub const TABLE_3D_COLUMNS: [&str; 6] = [
-    "psi_deg",
-    "theta_deg",
-    "phi_deg",
-    "dpsi_deg",
-    "dtheta_deg",
-    "dphi_deg",
-];
 
 /// The interpolation weights of a point over a table's nodes: the 4 of a bilinear
 /// stencil or the 8 of a trilinear one (index into [`CompensationTable::offsets`]).
@@ -88,13 +75,6 @@ pub fn node_text(node_deg: &[f64; 2], phi_deg: &Option<f64>) -> String {
         None => format!("({:.4}, {:.4})", node_deg[0], node_deg[1]),
     }
 }
-
-/// The extra CSV columns a compensation writes: the predicted residual per axis at each node.
-pub const PREDICTED_COLUMNS: [&str; 3] = [
-    "pred_dyaw_arcsec",
-    "pred_droll_arcsec",
-    "pred_dpitch_arcsec",
-];
 
 /// A node coordinate (rad) in degrees as the decimal it stands for: `3.5`, not the
 /// `3.4999999999999996` that `to_degrees` gives for the 8th of 21 nodes over 0–10°.

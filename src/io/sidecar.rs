@@ -7,9 +7,8 @@
 //! that the keys come out as they did. The files are read and written by
 //! [`super::table`]; the types come from the stage ([`crate::compensate`]).
 
-use crate::compensate::table::{
-    decimal_deg, CompensationTable, TableLimits, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS,
-};
+use super::table::{PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS};
+use crate::compensate::table::{decimal_deg, CompensationTable, TableLimits};
 use crate::compensate::verify::{AxisStats, Binding, MeasuredCheck, Verification, Worse};
 use crate::compensate::{Baseline, CompensateError, Compensation, Objective, SolveRecord};
 use crate::model::{Joint, ModelKind};

@@ -11,11 +11,31 @@ use super::sidecar::{SidecarPhiTable, TableSidecar, PHI_INTERPOLATION};
 use super::{
     format_csv, line_col, numeric_csv_from_bytes, read_bytes, read_text, write_atomic, IoError,
 };
-use crate::compensate::table::{decimal_deg, PREDICTED_COLUMNS, TABLE_3D_COLUMNS, TABLE_COLUMNS};
+use crate::compensate::table::decimal_deg;
 use crate::compensate::{CompensationTable, PhiTable};
 use crate::grid::Grid2;
 use crate::model::rad_to_arcsec;
 use std::path::{Path, PathBuf};
+
+/// The CSV header of a table (extra columns may follow).
+pub const TABLE_COLUMNS: [&str; 5] = ["psi_deg", "theta_deg", "dpsi_deg", "dtheta_deg", "dphi_deg"];
+
+/// The CSV header of a 3-D table (extra columns may follow).
+pub const TABLE_3D_COLUMNS: [&str; 6] = [
+    "psi_deg",
+    "theta_deg",
+    "phi_deg",
+    "dpsi_deg",
+    "dtheta_deg",
+    "dphi_deg",
+];
+
+/// The extra CSV columns a compensation writes: the predicted residual per axis at each node.
+pub const PREDICTED_COLUMNS: [&str; 3] = [
+    "pred_dyaw_arcsec",
+    "pred_droll_arcsec",
+    "pred_dpitch_arcsec",
+];
 
 /// The table as CSV text: `psi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg`, then
 /// any `extra` columns (one value per node), after `#` comment lines.
