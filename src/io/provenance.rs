@@ -58,15 +58,44 @@ impl RunInput {
         // standard input or a FIFO would wait for bytes that never come.
         let regular = super::builtin::lookup(path).is_some()
             || (!super::is_stdin(path) && std::fs::metadata(path).is_ok_and(|m| m.is_file()));
-        let bytes = regular.then(|| super::read_bytes(path).ok()).flatten();
-        match bytes {
-            Some(b) => Self::of_bytes(path, &b),
-            None => Self {
-                path: path.display().to_string(),
-                sha256: None,
-                bytes: None,
-            },
+        let digest = match super::builtin::lookup(path) {
+            Some(text) => Some(Self::of_bytes(path, text.as_bytes())),
+            None => regular.then(|| Self::of_stream(path).ok()).flatten(),
+        };
+        digest.unwrap_or_else(|| Self {
+            path: path.display().to_string(),
+            sha256: None,
+            bytes: None,
+        })
+    }
+
+    /// The file hashed as it is read, a megabyte at a time: a log of gigabytes is
+    /// never held in memory a second time for its hash.
+    fn of_stream(path: &Path) -> std::io::Result<Self> {
+        use sha2::{Digest, Sha256};
+        use std::io::Read;
+        let mut file = std::fs::File::open(path)?;
+        let mut hasher = Sha256::new();
+        let mut buf = vec![0u8; 1 << 20];
+        let mut total = 0u64;
+        loop {
+            let n = file.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&buf[..n]);
+            total += n as u64;
         }
+        let hex = hasher
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        Ok(Self {
+            path: path.display().to_string(),
+            sha256: Some(hex),
+            bytes: Some(total),
+        })
     }
 }
 
@@ -152,5 +181,16 @@ mod tests {
         assert_eq!((missing.sha256, missing.bytes), (None, None));
         // A folder is not read.
         assert_eq!(RunInput::of_file(dir.path()).sha256, None);
+    }
+
+    #[test]
+    fn a_file_longer_than_the_read_buffer_hashes_as_its_bytes_do() {
+        // 2.5 MiB, so that the stream is hashed in three reads, the last a partial one;
+        // compared with the whole bytes hashed at once (the FIPS-checked function).
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("long.csv");
+        let bytes: Vec<u8> = (0..(5usize << 19)).map(|i| (i * 31 % 251) as u8).collect();
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(RunInput::of_file(&p), RunInput::of_bytes(&p, &bytes));
     }
 }

@@ -319,7 +319,13 @@ pub fn run(a: Args) -> Result<u8> {
         keep_residuals: a.residuals.is_some() || a.plot.is_some(),
         default_terms: TermChoice::default(),
     };
-    let mut rep = fit(&a.log, &a.fit, &ctx)?;
+    // The log's hash for the provenance is taken beside the fit, not after it.
+    let (rep, log_input) = std::thread::scope(|s| {
+        let hash = s.spawn(|| RunInput::of_file(&a.log));
+        let rep = fit(&a.log, &a.fit, &ctx);
+        (rep, hash.join())
+    });
+    let mut rep = rep?;
     if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
         t.reference = Some(p.reference);
     }
@@ -335,7 +341,7 @@ pub fn run(a: Args) -> Result<u8> {
         out.run_id(),
         &format!("dockcal {}", crate::compensate::command_line()),
     );
-    provenance.log = Some(RunInput::of_file(&a.log));
+    provenance.log = Some(log_input.unwrap_or_else(|_| RunInput::of_file(&a.log)));
     provenance.problem = problem.as_ref().map(|p| RunInput::of_file(&p.path));
     let file = CalibrationFile {
         report: rep,
