@@ -56,16 +56,33 @@ impl RunInput {
     pub fn of_file(path: &Path) -> Self {
         // Only a regular file (or a built-in one) is read again: a second read of the
         // standard input or a FIFO would wait for bytes that never come.
-        let regular = super::builtin::lookup(path).is_some()
-            || (!super::is_stdin(path) && std::fs::metadata(path).is_ok_and(|m| m.is_file()));
+        let regular =
+            || !super::is_stdin(path) && std::fs::metadata(path).is_ok_and(|m| m.is_file());
         let digest = match super::builtin::lookup(path) {
             Some(text) => Some(Self::of_bytes(path, text.as_bytes())),
-            None => regular.then(|| Self::of_stream(path).ok()).flatten(),
+            None => regular().then(|| Self::of_stream(path).ok()).flatten(),
         };
         digest.unwrap_or_else(|| Self {
             path: path.display().to_string(),
             sha256: None,
             bytes: None,
+        })
+    }
+
+    /// `work()`, with [`RunInput::of_file`] of `path` taken on a thread beside it (a
+    /// log's hash costs no wall time of its own while the log is read or fitted).
+    ///
+    /// ```
+    /// use dockcal::io::provenance::RunInput;
+    /// let p = dockcal::io::builtin::sample_log();
+    /// let (n, input) = RunInput::of_file_beside(&p, || 2 + 2);
+    /// assert_eq!((n, input), (4, RunInput::of_file(&p)));
+    /// ```
+    pub fn of_file_beside<T>(path: &Path, work: impl FnOnce() -> T) -> (T, Self) {
+        std::thread::scope(|s| {
+            let hash = s.spawn(|| Self::of_file(path));
+            let out = work();
+            (out, hash.join().unwrap_or_else(|_| Self::of_file(path)))
         })
     }
 
@@ -86,14 +103,9 @@ impl RunInput {
             hasher.update(&buf[..n]);
             total += n as u64;
         }
-        let hex = hasher
-            .finalize()
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
         Ok(Self {
             path: path.display().to_string(),
-            sha256: Some(hex),
+            sha256: Some(super::table::hex(&hasher.finalize())),
             bytes: Some(total),
         })
     }

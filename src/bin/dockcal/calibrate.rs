@@ -320,11 +320,7 @@ pub fn run(a: Args) -> Result<u8> {
         default_terms: TermChoice::default(),
     };
     // The log's hash for the provenance is taken beside the fit, not after it.
-    let (rep, log_input) = std::thread::scope(|s| {
-        let hash = s.spawn(|| RunInput::of_file(&a.log));
-        let rep = fit(&a.log, &a.fit, &ctx);
-        (rep, hash.join())
-    });
+    let (rep, log_input) = RunInput::of_file_beside(&a.log, || fit(&a.log, &a.fit, &ctx));
     let mut rep = rep?;
     if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
         t.reference = Some(p.reference);
@@ -341,7 +337,7 @@ pub fn run(a: Args) -> Result<u8> {
         out.run_id(),
         &format!("dockcal {}", crate::compensate::command_line()),
     );
-    provenance.log = Some(log_input.unwrap_or_else(|_| RunInput::of_file(&a.log)));
+    provenance.log = Some(log_input);
     provenance.problem = problem.as_ref().map(|p| RunInput::of_file(&p.path));
     let file = CalibrationFile {
         report: rep,

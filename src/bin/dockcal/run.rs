@@ -287,14 +287,10 @@ pub fn run(a: Args) -> Result<u8> {
     }
     println!("== calibrate {}", log.display());
     // The log's hash for the provenance is taken beside the read, not after it.
-    let (data, log_input) = std::thread::scope(|s| {
-        let hash = s.spawn(|| RunInput::of_file(&log));
-        let data = read_rows(&log, &a.fit);
-        (data, hash.join())
-    });
+    let (data, log_input) = RunInput::of_file_beside(&log, || read_rows(&log, &a.fit));
     let data = data?;
     let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {command}"));
-    provenance.log = Some(log_input.unwrap_or_else(|_| RunInput::of_file(&log)));
+    provenance.log = Some(log_input);
     provenance.problem = Some(RunInput::of_file(&problem.path));
     let inputs = Inputs {
         problem: &problem,

@@ -219,10 +219,12 @@ pub fn phi_from_bytes(path: &Path, bytes: &[u8]) -> Result<PhiTable, IoError> {
 /// ```
 pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::{Digest, Sha256};
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    hex(&Sha256::digest(bytes))
+}
+
+/// Lower-case hex of a digest's bytes.
+pub(crate) fn hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// [`read_csv`] of text already read (`path` names it in errors).
