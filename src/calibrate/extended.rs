@@ -4,27 +4,22 @@
 //! score (Lagrange-multiplier) test of the families a paper-terms fit left
 //! out (`docs/MODEL.md` §11).
 //!
-//! The five-term path is untouched: a fit with extra terms is a joint fit of
-//! every active term by Levenberg–Marquardt here, over the compact rows,
-//! followed by the five-term report's passes at the joint estimate on the rows
-//! with the extra terms taken out ([`crate::terms::remove_extra`]), whose
-//! standard deviations, correlations and identifiability are then replaced by
-//! those of the joint fit (`paper_report`, `overlay`).
+//! The fit itself is [`super::term_fit`]'s, and its report comes from the
+//! report's passes over its own problem ([`super::passes`]), as the paper's
+//! five terms' does.
 
 use super::covariance::scaled_singular_values;
-use super::lm::NormalEquations;
 use super::mad::mad_scale;
-use super::problem::{PaperRows, Probe, Problem, Sums, TermRows};
-use super::report::NoiseSource;
+use super::problem::{Probe, Problem, Sums, TermRows};
 use super::schedule::FitOptions;
 use super::term_fit::{fit_held, fit_terms, problem_at, xi, TermFit};
 pub use super::terms_report::{
     separation_advice, CandidateTest, ScoreTest, StrongCorrelation, TermsReport,
 };
-use super::{CalibrationError, CalibrationReport, CalibrationSettings, Loss};
-use crate::model::{rad_to_arcsec, Param};
-use crate::rig::{LogRows, ParamEstimate, TermEstimate};
-use crate::terms::{PreparedTerms, Term, TermChoice, TermFamily, TermSet, TermValues, N_TERMS};
+use super::{CalibrationError, CalibrationSettings, Loss};
+use crate::model::Param;
+use crate::rig::LogRows;
+use crate::terms::{PreparedTerms, TermFamily, TermSet, TermValues, N_TERMS};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
@@ -35,8 +30,7 @@ pub const SCORE_TEST_ALPHA: f64 = 0.001;
 /// At most about this many rows (every k-th of a longer log) enter the score tests.
 pub const SCORE_ROWS: usize = 50_000;
 
-/// |ρ| above which a pair of terms is reported as hard to separate.
-pub const STRONG_CORRELATION: f64 = 0.95;
+pub use super::table::STRONG_CORRELATION;
 
 /// Residuals beyond this many robust scales (1.4826·MAD, per axis) leave a row
 /// out of the choice of terms under the squared loss and out of the score
@@ -331,204 +325,4 @@ fn forward_scores(
     }
     out.sort_by_key(|t| t.family);
     out
-}
-
-/// mapped in parallel into compact rows (the same lines and sigmas).
-/// formed a block at a time straight into compact rows.
-fn corrected_rows(rows: &LogRows, v: &TermValues) -> Result<LogRows, CalibrationError> {
-    let pt = PreparedTerms::new(v);
-    rows.map_poses(|cmd, att| pt.remove_extra(cmd, att))
-        .map_err(|_| CalibrationError::OutOfMemory {
-            rows: rows.len(),
-            bytes: rows.len() * LogRows::row_bytes(rows.has_sigmas()),
-        })
-}
-
-/// The five-term report of a joint fit: the report's passes (residuals,
-/// leverages, outliers, the statistics) on the rows with the fitted extra
-/// terms taken out, at the joint estimate, with the joint fit's weights and
-/// loss and the paper terms' block of its normal equations; no five-term fit
-/// is run. [`overlay`] then puts in the joint fit's σ, correlations and
-/// identifiability.
-pub(super) fn paper_report(
-    rows: &LogRows,
-    fit: &TermFit,
-    s: &CalibrationSettings,
-    opts: &FitOptions,
-) -> Result<CalibrationReport, CalibrationError> {
-    let fixed_rows = corrected_rows(rows, &fit.values)?;
-    let s5 = CalibrationSettings {
-        initial: fit.values.rig_params(),
-        terms: TermChoice::default(),
-        fixed_extra: [None; 7],
-        score_tests: false,
-        ..s.clone()
-    };
-    let super::Setup {
-        base,
-        free,
-        has_sigma,
-    } = super::setup(&fixed_rows, &s5)?;
-    let model = PaperRows(s.model);
-    let mut problem = Problem::new(
-        &fixed_rows,
-        model,
-        free.clone(),
-        base,
-        [1.0; 3],
-        &opts.probe,
-    );
-    problem.axis_weight = fit.state.axis_weight;
-    problem.loss = fit.state.loss;
-    problem.scale = fit.state.scale;
-    // Paper terms come first in the term order: Term::ALL[p] is Param::ALL[p].
-    let (a, g) = (fit.sums.total_a(), fit.sums.total_g());
-    let normal = NormalEquations {
-        jtwj: DMatrix::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])]),
-        jtwr: DVector::from_fn(free.len(), |i, _| g[free[i]]),
-        cost: fit.sums.cost.iter().sum(),
-    };
-    let mut rep = super::passes::build(super::passes::Inputs {
-        rows: &fixed_rows,
-        settings: &s5,
-        problem: &problem,
-        estimate: fit.values.rig_params(),
-        normal: &normal,
-        free: &free,
-        has_sigma,
-        noise: NoiseSource::of(has_sigma, s.instrument_noise.is_some()),
-        iterations: fit.iterations,
-        termination: fit.termination,
-        n_residuals: 3 * rows.len(),
-    })?;
-    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
-        super::robust_comparison(&fixed_rows, &s5, &mut rep)?;
-    }
-    for (r, m) in rep.residuals.iter_mut().zip(rows.iter()) {
-        r.cmd = m.cmd;
-    }
-    Ok(rep)
-}
-
-/// Puts the joint fit's estimates, standard deviations, correlations and
-/// identifiability into the five-term report of the corrected rows.
-pub(super) fn overlay(
-    rep: &mut CalibrationReport,
-    fit: &TermFit,
-    s: &CalibrationSettings,
-    tr: &mut TermsReport,
-) {
-    let free = &fit.free;
-    let (sv, vectors, order) = scaled_singular_values(&fit.info);
-    let smax = sv.first().copied().unwrap_or(0.0);
-    let smin = sv.last().copied().unwrap_or(0.0);
-    let names: Vec<&str> = free.iter().map(|t| t.name()).collect();
-    for (pos, &i) in order.iter().enumerate() {
-        if sv[pos] < s.rank_tolerance * smax {
-            let v: Vec<f64> = vectors.column(i).iter().copied().collect();
-            rep.identifiability.undetermined.push(format!(
-                "the log cannot determine the combination {} (relative singular value {:.1e}): the data fit any value of it equally well; drop a family from --terms or vary the poses",
-                super::passes::combination(&v, &names),
-                sv[pos] / smax
-            ));
-        }
-    }
-    tr.singular_values = sv;
-    tr.condition_number = (smin > 0.0).then(|| smax / smin).filter(|c| c.is_finite());
-    if let Some(c) = tr.condition_number.filter(|c| *c > s.condition_warning) {
-        rep.warnings.push(format!(
-            "the {} free terms are poorly conditioned (condition number {c:.2e}): see the pairs named below",
-            free.len()
-        ));
-    }
-    let cov = fit
-        .info
-        .clone()
-        .cholesky()
-        .map(|c| c.inverse() * fit.cov_scale);
-    let Some(cov) = cov.filter(|_| rep.identifiability.undetermined.is_empty()) else {
-        return;
-    };
-    let sd: Vec<f64> = (0..free.len())
-        .map(|i| cov[(i, i)].max(0.0).sqrt())
-        .collect();
-    let pos = |t: Term| free.iter().position(|x| *x == t);
-    let order_terms: Vec<Term> = tr.families.terms();
-    tr.term_order = order_terms.clone();
-    tr.correlation = order_terms
-        .iter()
-        .map(|a| {
-            order_terms
-                .iter()
-                .map(|b| match (pos(*a), pos(*b)) {
-                    (Some(i), Some(j)) => Some(cov[(i, j)] / (sd[i] * sd[j])),
-                    _ => None,
-                })
-                .collect()
-        })
-        .collect();
-    for (i, a) in free.iter().enumerate() {
-        for (j, b) in free.iter().enumerate().skip(i + 1) {
-            let rho = cov[(i, j)] / (sd[i] * sd[j]);
-            if rho.abs() > STRONG_CORRELATION {
-                let advice = separation_advice(*a, *b);
-                rep.warnings.push(format!(
-                    "{a} and {b} are hard to separate in this log (correlation {rho:+.3}): {advice}"
-                ));
-                tr.strong_correlations.push(StrongCorrelation {
-                    a: *a,
-                    b: *b,
-                    rho,
-                    separate_by: advice,
-                });
-            }
-        }
-    }
-    write_estimates(rep, fit, &cov, &sd, s);
-}
-
-/// The estimates and their σ in the report's parameters, correlation and covariance.
-fn write_estimates(
-    rep: &mut CalibrationReport,
-    fit: &TermFit,
-    cov: &DMatrix<f64>,
-    sd: &[f64],
-    s: &CalibrationSettings,
-) {
-    let pos = |t: Term| fit.free.iter().position(|x| *x == t);
-    for p in Param::ALL {
-        let t = Term::ALL[p.index()];
-        let old = rep.parameters[*p];
-        rep.parameters.set(
-            *p,
-            ParamEstimate {
-                std_arcsec: pos(t).map(|i| rad_to_arcsec(sd[i])),
-                ..old
-            },
-        );
-        for q in Param::ALL {
-            let u = Term::ALL[q.index()];
-            if let (Some(i), Some(j)) = (pos(t), pos(u)) {
-                let (a, b) = (p.index(), q.index());
-                rep.correlation[a][b] = Some(cov[(i, j)] / (sd[i] * sd[j]));
-                rep.covariance_arcsec2[a][b] = Some(rad_to_arcsec(rad_to_arcsec(cov[(i, j)])));
-            }
-        }
-    }
-    for t in Term::extra() {
-        let e = if let Some(i) = pos(*t) {
-            Some(TermEstimate {
-                value: t.to_unit(fit.values.get(*t)),
-                std: Some(t.to_unit(sd[i])),
-                fixed: false,
-            })
-        } else {
-            s.fixed_term(*t).map(|v| TermEstimate {
-                value: t.to_unit(v),
-                std: None,
-                fixed: true,
-            })
-        };
-        rep.parameters.set_extra(*t, e);
-    }
 }

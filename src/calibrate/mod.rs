@@ -30,13 +30,16 @@
 
 mod covariance;
 pub mod extended;
+mod fit_checks;
 pub mod lm;
 mod mad;
+mod outliers;
 mod passes;
 mod problem;
 mod report;
 mod schedule;
 mod settings;
+mod table;
 mod term_fit;
 mod terms_report;
 
@@ -254,10 +257,21 @@ fn setup(rows: &LogRows, s: &CalibrationSettings) -> Result<Setup, CalibrationEr
     if free.is_empty() {
         return Err(CalibrationError::NothingToFit);
     }
-    if 3 * rows.len() <= free.len() {
+    let has_sigma = check_rows(rows, free.len())?;
+    Ok(Setup {
+        base,
+        free,
+        has_sigma,
+    })
+}
+
+/// Checks that `rows` can determine `free` parameters and give sigmas on all
+/// rows or none; whether they give them.
+fn check_rows(rows: &LogRows, free: usize) -> Result<bool, CalibrationError> {
+    if 3 * rows.len() <= free {
         return Err(CalibrationError::TooFewRows {
             rows: rows.len(),
-            free: free.len(),
+            free,
         });
     }
     let with = rows.with_sigmas();
@@ -267,11 +281,7 @@ fn setup(rows: &LogRows, s: &CalibrationSettings) -> Result<Setup, CalibrationEr
             without: rows.len() - with,
         });
     }
-    Ok(Setup {
-        base,
-        free,
-        has_sigma: with == rows.len(),
-    })
+    Ok(with == rows.len())
 }
 
 /// The fit of a log: the paper's five terms, or the term library's set
@@ -322,9 +332,9 @@ fn fit_log(
     calibrate_terms(rows, s, set, &start, tr, opts, progress)
 }
 
-/// A fit with terms beyond the paper's five from `start`: the joint fit, then
-/// the five-term report's passes at its estimate on the rows with the extra
-/// terms taken out, overlaid with the joint fit's figures.
+/// A fit with terms beyond the paper's five from `start`: the joint fit, and
+/// the report's passes over its own problem at its estimate (the same passes
+/// as the paper's five terms').
 fn calibrate_terms(
     rows: &LogRows,
     s: &CalibrationSettings,
@@ -334,10 +344,41 @@ fn calibrate_terms(
     opts: &FitOptions,
     progress: &mut dyn FnMut(u64, f64),
 ) -> Result<CalibrationReport, CalibrationError> {
+    let has_sigma = check_rows(rows, term_fit::free_terms(s, set)?.len())?;
     let fit = term_fit::fit_terms(rows, s, set, start, true, opts)?;
     progress(fit.iterations, fit.deviance / 2.0);
-    let mut rep = extended::paper_report(rows, &fit, s, opts)?;
-    extended::overlay(&mut rep, &fit, s, &mut tr);
+    let problem = term_fit::problem_at(rows, s, set, &fit.values, fit.state, &opts.probe)?;
+    let normal = problem.restrict(&fit.sums);
+    let built = passes::build_checked(passes::Inputs {
+        rows,
+        settings: s,
+        problem: &problem,
+        estimate: fit.values.0,
+        normal: &normal,
+        has_sigma,
+        noise: NoiseSource::of(has_sigma, s.instrument_noise.is_some()),
+        iterations: fit.iterations,
+        termination: fit.termination,
+        n_residuals: 3 * rows.len(),
+    })?;
+    let mut rep = built.report;
+    let (ident, cov) = (&rep.identifiability, built.covariance.as_ref());
+    table::term_table(&mut tr, ident, &problem.free, cov, &mut rep.warnings);
+    if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
+        let hs = huber_settings(s, &rep);
+        let quiet = &mut |_, _| {};
+        let tr = extended::TermsReport::new(set, "given");
+        let huber = calibrate_terms(
+            rows,
+            &hs,
+            set,
+            &fit.values,
+            tr,
+            &FitOptions::default(),
+            quiet,
+        )?;
+        robust_comparison(&mut rep, &huber);
+    }
     rep.terms = Some(tr);
     Ok(rep)
 }
@@ -404,7 +445,11 @@ fn calibrate_paper_scored(
         || passes::build_checked(report_inputs(rows, s, &setup, noise, &run)),
         || score(&estimate),
     );
-    let (mut rep, remaining) = built?;
+    let passes::Built {
+        report: mut rep,
+        remaining,
+        ..
+    } = built?;
     // An unevaluated final step is confirmed by the report's pass at its end; where
     // the model was not linear enough over it, the fit goes on from there.
     if run.termination == Termination::FinalStep
@@ -423,7 +468,9 @@ fn calibrate_paper_scored(
         tests.clear();
     }
     if s.loss == Loss::Squared && !rep.outliers.is_empty() && rep.is_determined() {
-        robust_comparison(rows, s, &mut rep)?;
+        let hs = huber_settings(s, &rep);
+        let huber = calibrate_paper(rows, &hs, &FitOptions::default(), &mut |_, _| {})?;
+        robust_comparison(&mut rep, &huber);
     }
     Ok((rep, tests))
 }
@@ -435,14 +482,13 @@ fn report_inputs<'r>(
     setup: &'r Setup,
     noise: NoiseSource,
     run: &'r LmRun<'_, PaperRows, 5>,
-) -> passes::Inputs<'r, 'r> {
+) -> passes::Inputs<'r, 'r, PaperRows, 5> {
     passes::Inputs {
         rows,
         settings: s,
         problem: &run.problem,
-        estimate: RigParams::from_array(run.values()),
+        estimate: run.values(),
         normal: &run.normal,
-        free: &setup.free,
         has_sigma: setup.has_sigma,
         noise,
         iterations: run.iterations,
@@ -451,20 +497,21 @@ fn report_inputs<'r>(
     }
 }
 
-/// A squared-loss fit that flagged outliers: fits Huber from its optimum and
-/// puts the robust figures beside the squared ones in the outlier warning.
-fn robust_comparison(
-    rows: &LogRows,
-    s: &CalibrationSettings,
-    rep: &mut CalibrationReport,
-) -> Result<(), CalibrationError> {
-    let hs = CalibrationSettings {
+/// The settings of the Huber fit that a squared-loss fit with outliers is
+/// compared with: from its optimum, no residual rows.
+fn huber_settings(s: &CalibrationSettings, rep: &CalibrationReport) -> CalibrationSettings {
+    CalibrationSettings {
         loss: Loss::Huber,
         initial: rep.params,
         keep_residuals: false,
         ..s.clone()
-    };
-    let huber = calibrate_paper(rows, &hs, &FitOptions::default(), &mut |_, _| {})?;
+    }
+}
+
+/// A squared-loss fit that flagged outliers: puts the robust figures of the
+/// Huber fit from its optimum (`huber`) beside the squared ones in the
+/// outlier warning.
+fn robust_comparison(rep: &mut CalibrationReport, huber: &CalibrationReport) {
     let figures: Vec<String> = Param::ALL
         .iter()
         .filter(|p| !rep.parameters[**p].fixed)
@@ -488,8 +535,7 @@ fn robust_comparison(
     {
         w.push_str(&note);
     }
-    rep.robust_comparison = Some(huber.parameters);
-    Ok(())
+    rep.robust_comparison = Some(huber.parameters.clone());
 }
 
 #[cfg(test)]

@@ -27,6 +27,8 @@ use std::sync::Mutex;
 pub(super) trait RowModel<const N: usize>: Sync {
     /// The model at one parameter vector, with what depends on it alone worked out once.
     type Prepared: Sync;
+    /// The name of parameter `i` (0 ≤ i < N), as reports write it.
+    fn name(i: usize) -> &'static str;
     /// Prepares the model at `v`.
     fn prepare(&self, v: &[f64; N]) -> Self::Prepared;
     /// The attitude at commanded joints `cmd`.
@@ -41,6 +43,9 @@ pub(super) struct PaperRows(pub ModelKind);
 
 impl RowModel<5> for PaperRows {
     type Prepared = PreparedModel;
+    fn name(i: usize) -> &'static str {
+        crate::model::Param::ALL[i].name()
+    }
     fn prepare(&self, v: &[f64; 5]) -> PreparedModel {
         self.0.prepare(&RigParams::from_array(*v))
     }
@@ -61,6 +66,9 @@ pub(super) struct TermRows;
 
 impl RowModel<N_TERMS> for TermRows {
     type Prepared = PreparedTerms;
+    fn name(i: usize) -> &'static str {
+        crate::terms::Term::ALL[i].name()
+    }
     fn prepare(&self, v: &[f64; N_TERMS]) -> PreparedTerms {
         PreparedTerms::new(&TermValues(*v))
     }
@@ -218,6 +226,15 @@ pub(super) fn mirror_upper<const N: usize>(a: &mut SMatrix<f64, N, N>) {
     }
 }
 
+/// √w per axis for a row: its sigmas', else the axis weights' `axis_weight`.
+#[inline(always)]
+pub(super) fn sqrt_weights(axis_weight: &[f64; 3], m: &Measurement) -> [f64; 3] {
+    match m.sigma {
+        Some(s) => [1.0 / s[0], 1.0 / s[1], 1.0 / s[2]],
+        None => axis_weight.map(f64::sqrt),
+    }
+}
+
 /// The weighted least-squares problem of one log over the `N` parameters of `M`.
 pub(super) struct Problem<'a, M, const N: usize> {
     pub rows: &'a LogRows,
@@ -313,10 +330,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// √w per axis for a row.
     #[inline(always)]
     pub fn sqrt_w(&self, m: &Measurement) -> [f64; 3] {
-        match m.sigma {
-            Some(s) => [1.0 / s[0], 1.0 / s[1], 1.0 / s[2]],
-            None => self.axis_weight.map(f64::sqrt),
-        }
+        sqrt_weights(&self.axis_weight, m)
     }
 
     /// Residuals y − f (rad) of a row at the prepared model, with the Jacobian.

@@ -27,12 +27,8 @@ pub(super) struct FitState {
 pub(super) struct TermFit {
     /// Every term's value at the solution.
     pub values: TermValues,
-    /// The free terms.
-    pub free: Vec<Term>,
     /// JᵀWJ of the free terms at the solution (final weights).
     pub info: DMatrix<f64>,
-    /// Factor by which (JᵀWJ)⁻¹ is scaled to the covariance.
-    pub cov_scale: f64,
     /// −2 log L up to a constant (per-axis variances profiled out unless absolute).
     pub m2ll: f64,
     /// 2 × the objective at the solution: χ² under the squared loss, the
@@ -66,6 +62,14 @@ fn layout(
             base.set(*t, v);
         }
     }
+    Ok((base, free_terms(s, set)?))
+}
+
+/// The terms of `set` the settings do not fix: the parameter mask.
+pub(super) fn free_terms(
+    s: &CalibrationSettings,
+    set: TermSet,
+) -> Result<Vec<Term>, CalibrationError> {
     let free: Vec<Term> = set
         .terms()
         .into_iter()
@@ -74,7 +78,7 @@ fn layout(
     if free.is_empty() {
         return Err(CalibrationError::NothingToFit);
     }
-    Ok((base, free))
+    Ok(free)
 }
 
 /// The problem over `set` from `start` (its mask: the set's terms not fixed)
@@ -125,16 +129,11 @@ fn cold_fit<'a>(
 fn finish(run: LmRun<'_, TermRows, N_TERMS>) -> TermFit {
     let problem = &run.problem;
     let absolute = problem.absolute;
-    let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
+    let n = problem.rows.len() as f64;
     let values = run.values();
     let sums = problem.sums(&values);
     let info = problem.restrict(&sums).jtwj;
     let chi2: f64 = 2.0 * sums.cost.iter().sum::<f64>();
-    let cov_scale = if absolute {
-        1.0
-    } else {
-        chi2 / (3.0 * n - k).max(1.0)
-    };
     // −2 log L: χ² with absolute noise; with the per-axis variances profiled out
     // Σ N·ln(RSS/N) (plain residuals, the weights undone).
     let m2ll = if absolute {
@@ -150,9 +149,7 @@ fn finish(run: LmRun<'_, TermRows, N_TERMS>) -> TermFit {
     };
     TermFit {
         values: TermValues(values),
-        free: problem.free.iter().map(|&i| Term::ALL[i]).collect(),
         info,
-        cov_scale,
         m2ll,
         deviance: chi2,
         iterations: run.iterations,
@@ -371,12 +368,12 @@ mod tests {
         assert_eq!(fast.values, plain.values);
         assert_eq!(fast.info, plain.info);
         assert_eq!(fast.m2ll.to_bits(), plain.m2ll.to_bits());
-        assert_eq!(fast.cov_scale.to_bits(), plain.cov_scale.to_bits());
+        assert_eq!(fast.deviance.to_bits(), plain.deviance.to_bits());
         assert_eq!(fast.iterations, plain.iterations);
         // And the fit finds the truth (within 4σ, σ from the fit's own covariance).
-        let cov = fast.info.clone().cholesky().unwrap().inverse() * fast.cov_scale;
-        for (i, t) in fast.free.iter().enumerate() {
-            let z = (fast.values.get(*t) - truth().get(*t)) / cov[(i, i)].sqrt();
+        let sd = sds(&fast, rows.len(), false);
+        for (i, t) in Term::ALL.iter().enumerate() {
+            let z = (fast.values.get(*t) - truth().get(*t)) / sd[i];
             assert!(z.abs() < 4.0, "{t}: z = {z}");
         }
     }
@@ -423,12 +420,9 @@ mod tests {
             let warm = fit_terms(&rows, &s, TermSet::all(), &start, true, &opts).unwrap();
             let cold = cold_fit(&rows, &s, TermSet::all(), &start, true, &opts.probe);
             let cold = finish(cold.unwrap());
-            let sd = |f: &TermFit| -> Vec<f64> {
-                let c = f.info.clone().cholesky().unwrap().inverse() * f.cov_scale;
-                (0..f.free.len()).map(|i| c[(i, i)].sqrt()).collect()
-            };
+            let sd = |f: &TermFit| sds(f, rows.len(), false);
             let (sw, sc) = (sd(&warm), sd(&cold));
-            for (i, t) in cold.free.iter().enumerate() {
+            for (i, t) in Term::ALL.iter().enumerate() {
                 let dz = (warm.values.get(*t) - cold.values.get(*t)) / sc[i];
                 assert!(dz.abs() < 0.02, "{loss}: {t} moved {dz} sigma");
                 assert!(
@@ -442,10 +436,16 @@ mod tests {
         }
     }
 
-    /// The σ of every free term from a fit's own covariance.
-    fn sds(f: &TermFit) -> Vec<f64> {
-        let c = f.info.clone().cholesky().unwrap().inverse() * f.cov_scale;
-        (0..f.free.len()).map(|i| c[(i, i)].sqrt()).collect()
+    /// The σ of every term of a fit of them all to `n` rows from its
+    /// (JᵀWJ)⁻¹, scaled by χ²/(3n − k) unless the noise is `absolute`.
+    fn sds(f: &TermFit, n: usize, absolute: bool) -> Vec<f64> {
+        let k = N_TERMS as f64;
+        let scale = match absolute {
+            true => 1.0,
+            false => f.deviance / (3.0 * n as f64 - k),
+        };
+        let c = f.info.clone().cholesky().unwrap().inverse() * scale;
+        (0..N_TERMS).map(|i| c[(i, i)].sqrt()).collect()
     }
 
     /// The long log's fit with the final step's tolerance and check `o`, the gradient
@@ -488,8 +488,9 @@ mod tests {
             let (every, passes, _) = long_fit(&rows, &s, Some((0.0, 0.0)));
             assert_ne!(every.termination, Termination::FinalStep);
             assert_eq!(passes, 0);
-            let (sf, se) = (sds(&fast), sds(&every));
-            for (i, t) in every.free.iter().enumerate() {
+            let sd = |f: &TermFit| sds(f, rows.len(), noise.is_some());
+            let (sf, se) = (sd(&fast), sd(&every));
+            for (i, t) in Term::ALL.iter().enumerate() {
                 let dz = (fast.values.get(*t) - every.values.get(*t)) / se[i];
                 assert!(dz.abs() < 2e-3, "{noise:?}: {t} moved {dz} sigma");
                 let rel = sf[i] / se[i] - 1.0;
@@ -521,8 +522,8 @@ mod tests {
         assert_eq!(found, Some(left), "the same step, the same pass");
         assert_ne!(caught.termination, Termination::FinalStep);
         let (every, _, _) = long_fit(&rows, &s, Some((0.0, 0.0)));
-        let se = sds(&every);
-        for (i, t) in every.free.iter().enumerate() {
+        let se = sds(&every, rows.len(), false);
+        for (i, t) in Term::ALL.iter().enumerate() {
             let dz = (caught.values.get(*t) - every.values.get(*t)) / se[i];
             assert!(dz.abs() < 2e-3, "{t} moved {dz} sigma");
         }
