@@ -161,8 +161,6 @@ pub(super) fn chi2_check(chi2: f64, dof: f64) -> (Chi2Check, Option<String>) {
     (check, warning)
 }
 
-/// A 5×5 matrix in the order of [`Param::ALL`], `None` off the free parameters.
-
 /// Stage 7b, χ² per axis against known noise, over the residuals used, with
 /// a warning naming each axis whose noise is not the stated one.
 pub(super) fn axis_chi2(

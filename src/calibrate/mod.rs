@@ -535,7 +535,7 @@ fn robust_comparison(rep: &mut CalibrationReport, huber: &CalibrationReport) {
     {
         w.push_str(&note);
     }
-    rep.robust_comparison = Some(huber.parameters.clone());
+    rep.robust_comparison = Some(huber.parameters);
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@
 
 mod common;
 
+mod calibrate_engine;
 mod calibrate_fit;
 mod calibrate_honesty;
 mod calibrate_robust;
