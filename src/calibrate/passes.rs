@@ -16,7 +16,7 @@ use super::table::{identifiability, parameter_table};
 use super::{CalibrationError, CalibrationSettings, Loss, Termination};
 use crate::model::{rad_to_arcsec, AxisValues, ModelKind, Param, RigParams};
 use crate::rig::{CalibrationStatus as Status, LogRows, Measurement};
-use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use nalgebra::{DMatrix, DVector, SMatrix};
 use rayon::prelude::*;
 
 /// A fit at its solution, as the report's passes take it.
@@ -83,6 +83,19 @@ fn spread<const N: usize>(ai: &DMatrix<f64>, free: &[usize]) -> SMatrix<f64, N, 
         }
     }
     m
+}
+
+/// xᵀAx of a symmetric `a` from its upper triangle: (N² + N)/2 products
+/// rather than the N² + N of A·x and a dot product (a row's leverage).
+#[inline(always)]
+fn quadratic_form<const N: usize>(a: &SMatrix<f64, N, N>, x: &[f64; N]) -> f64 {
+    let mut q = 0.0;
+    // Column by column (column-major storage): column j above the diagonal is a[..j].
+    for (j, col) in a.as_slice().chunks_exact(N).enumerate() {
+        let off: f64 = col[..j].iter().zip(x).map(|(a, x)| a * x).sum();
+        q += x[j] * (col[j] * x[j] + 2.0 * off);
+    }
+    q
 }
 
 /// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
@@ -158,19 +171,18 @@ fn residual_row<M: RowModel<N>, const N: usize>(
         su[ax] = r[ax] * sw[ax];
         acc.rss[ax] += r[ax] * r[ax];
         let Some(ai) = ainv else { continue };
-        let jr: SVector<f64, N> = j.row(ax).transpose() * sw[ax];
+        let x: [f64; N] = std::array::from_fn(|i| j[(ax, i)] * sw[ax]);
         let c = tuning * pr.scale[ax];
         let (_, omega) = pr.loss.rho_weight(su[ax], c);
-        sh[ax] = (omega * jr.dot(&(ai * jr))) as f32;
+        sh[ax] = (omega * quadratic_form(ai, &x)) as f32;
         acc.half_wss += 0.5 * su[ax] * su[ax];
         acc.uu[ax] += su[ax] * su[ax];
         acc.hh[ax] += sh[ax] as f64;
-        for (g, x) in acc.g.iter_mut().zip(jr.iter()) {
+        for (g, x) in acc.g.iter_mut().zip(&x) {
             *g += x * (omega * su[ax]);
         }
         if robust {
             let d = pr.loss.psi_slope(su[ax], c);
-            let x: [f64; N] = jr.into();
             super::problem::add_outer_upper(&mut acc.a, &x, d);
             super::problem::add_outer_upper(&mut acc.b, &x, (omega * su[ax]).powi(2));
             acc.s1 += d;
@@ -456,4 +468,24 @@ fn remaining_step<const N: usize>(
     let g = DVector::from_iterator(free.len(), free.iter().map(|&i| sums.g[i]));
     let dof = (ctx.n_residuals as f64 - free.len() as f64).max(1.0);
     super::covariance::step_in_sigmas(ainv, &g, 2.0 * sums.half_wss / dof)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The quadratic form from the upper triangle against xᵀ(Ax), formed in full.
+    #[test]
+    fn the_quadratic_form_is_x_a_x() {
+        let b = SMatrix::<f64, 7, 7>::from_fn(|i, j| ((3 * i + 5 * j) % 11) as f64 - 4.5);
+        let a = b * b.transpose();
+        let x: [f64; 7] = std::array::from_fn(|i| (i as f64 - 2.7) * 0.31);
+        let v = nalgebra::SVector::<f64, 7>::from(x);
+        let want = v.dot(&(a * v));
+        assert!((quadratic_form(&a, &x) - want).abs() < 1e-12 * want.abs().max(1.0));
+        assert!(
+            want.abs() > 1.0,
+            "a form that cannot be told from zero: {want}"
+        );
+    }
 }
