@@ -336,6 +336,53 @@ fn reported_robust_scale(ctx: &Context<'_>, scale: [f64; 3]) -> [f64; 3] {
     }
 }
 
+/// The instrument's stated noise (arcsec) where it weighted the fit.
+fn instrument_noise_arcsec(ctx: &Context<'_>) -> Option<AxisValues> {
+    let n = ctx
+        .settings
+        .instrument_noise
+        .filter(|_| ctx.noise == NoiseSource::Instrument)?;
+    Some(AxisValues::new(n.map(rad_to_arcsec)))
+}
+
+/// Stage 7's χ² checks against the stated noise, and their warnings.
+struct NoiseChecks {
+    chi2: Option<Chi2Check>,
+    per_axis: Vec<AxisChi2>,
+    warnings: Vec<String>,
+}
+
+/// Stage 7, χ² against the stated noise: over the `used` residuals (sigma
+/// columns; `wss` their weighted sum of squares) and per axis (any stated
+/// noise), from the rows' statistics and outlier flags.
+fn noise_checks(
+    ctx: &Context<'_>,
+    has_sigma: bool,
+    (stats, flags): (&RowStats, &[u8]),
+    wss: f64,
+    used: f64,
+) -> NoiseChecks {
+    let k = ctx.n_free as f64;
+    let mut warnings = Vec::new();
+    let chi2 = has_sigma.then(|| {
+        let (check, warning) = chi2_check(wss, (used - k).max(1.0));
+        warnings.extend(warning);
+        check
+    });
+    let per_axis = if ctx.noise.is_absolute() {
+        let (tests, w) = axis_chi2(ctx, stats, flags, ctx.loss != Loss::Squared);
+        warnings.extend(w);
+        tests
+    } else {
+        Vec::new()
+    };
+    NoiseChecks {
+        chi2,
+        per_axis,
+        warnings,
+    }
+}
+
 /// A report as [`build_checked`] builds it.
 pub(super) struct Built {
     pub report: CalibrationReport,
@@ -345,6 +392,22 @@ pub(super) struct Built {
     pub remaining: Option<f64>,
     /// The free parameters' covariance (rad², plain ratios; None when undetermined).
     pub covariance: Option<DMatrix<f64>>,
+}
+
+/// Stages 1 and 2: what the log determines, and (JᵀWJ)⁻¹ of the free
+/// parameters where it determines them all.
+fn identify<M: RowModel<N>, const N: usize>(
+    inp: &Inputs<'_, '_, M, N>,
+    ctx: &Context<'_>,
+) -> (Identifiability, Option<DMatrix<f64>>) {
+    let free = &inp.problem.free;
+    let names: Vec<&str> = free.iter().map(|&i| M::name(i)).collect();
+    let ident = identifiability(ctx, free, &names, &inp.normal.jtwj);
+    let ainv = ident.undetermined.is_empty();
+    let ainv = ainv
+        .then(|| super::covariance::inverse_normal(&inp.normal.jtwj))
+        .flatten();
+    (ident, ainv)
 }
 
 /// Builds the report of a finished fit, stage by stage.
@@ -362,17 +425,13 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
     let ctx = &inp.context();
     let free = &inp.problem.free;
     let k = free.len() as f64;
-    let names: Vec<&str> = free.iter().map(|&i| M::name(i)).collect();
-    let ident = identifiability(ctx, free, &names, &inp.normal.jtwj);
+    let (ident, ainv) = identify(&inp, ctx);
     let determined = ident.undetermined.is_empty();
-    let ainv = determined
-        .then(|| super::covariance::inverse_normal(&inp.normal.jtwj))
-        .flatten();
     let ainv_n = ainv.as_ref().map(|ai| spread::<N>(ai, free));
     let (stats, sandwich_sums, pass_sums) = residual_pass(&inp, ainv_n.as_ref())?;
     let remaining = ainv
         .as_ref()
-        .map(|ai| remaining_step(ctx, free, ai, &pass_sums));
+        .map(|a| remaining_step(ctx, free, a, &pass_sums));
     let (rms, robust_scale) = residual_scales(inp.rows.len(), &stats, pass_sums.rss);
     let m = inp.n_residuals as f64;
     let pass = ainv.is_some().then_some(&pass_sums);
@@ -382,28 +441,14 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
     let sandwich = sandwich_sums.and_then(|ss| sandwich(free, &ss, inp.n_residuals));
     let (cov, method) = covariance(ctx, ainv.as_ref(), sandwich, wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(ctx, &stats);
-    let chi2 = inp.has_sigma.then(|| {
-        let (check, warning) = chi2_check(wss, (used - k).max(1.0));
-        warnings.extend(warning);
-        check
-    });
-    let chi2_per_axis = if inp.noise.is_absolute() {
-        let (tests, w) = axis_chi2(ctx, &stats, &flags, robust);
-        warnings.extend(w);
-        tests
-    } else {
-        Vec::new()
-    };
+    let noise = noise_checks(ctx, inp.has_sigma, (&stats, &flags), wss, used);
+    warnings.extend(noise.warnings);
+    let (chi2, chi2_per_axis) = (noise.chi2, noise.per_axis);
     let (parameters, covariance, correlation) =
         parameter_table(inp.settings, &inp.estimate, free, cov.as_ref());
-    let n_outliers = outliers.len();
-    warnings.extend(fit_warnings(
-        ctx,
-        &inp.estimate,
-        &ident,
-        inp.termination,
-        n_outliers,
-    ));
+    let n_out = outliers.len();
+    let fw = fit_warnings(ctx, &inp.estimate, &ident, inp.termination, n_out);
+    warnings.extend(fw);
     let residuals = if inp.settings.keep_residuals {
         residual_rows(ctx, &stats, &flags, &studentizer)
     } else {
@@ -435,13 +480,7 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
         warnings,
         source_log: None,
         noise_source: Some(inp.noise),
-        instrument_noise_arcsec: (inp.noise == NoiseSource::Instrument)
-            .then(|| {
-                inp.settings
-                    .instrument_noise
-                    .map(|n| AxisValues::new(n.map(rad_to_arcsec)))
-            })
-            .flatten(),
+        instrument_noise_arcsec: instrument_noise_arcsec(ctx),
         covariance_method: Some(method),
         chi2_per_axis,
         robust_comparison: None,
