@@ -215,3 +215,31 @@ fn the_iterations_are_every_stage_added_up() {
     assert_eq!(rep.iterations, runs.iter().sum::<u64>(), "{runs:?}");
     assert!((rep.parameters[Param::Delta1].value_arcsec - 300.0).abs() < 1.0);
 }
+
+/// A squared-loss term fit that flags outliers is compared with the Huber fit
+/// of the same terms (from its optimum): the report's `robust_comparison`
+/// carries every fitted term, and its figures are those of a Huber term fit
+/// run on its own from the default start (within 1e-3 of their σ).
+#[test]
+fn a_term_fit_with_outliers_is_compared_with_its_huber_fit() {
+    let log = simulate(&spec(400, 1, 0.03, false, 41), &envelope()).unwrap();
+    let rep = Calibration::new(&all_terms(Loss::Squared))
+        .fit(&log.rows)
+        .unwrap();
+    assert!(!rep.outliers.is_empty());
+    let cmp = rep.robust_comparison.expect("a Huber comparison");
+    let huber = Calibration::new(&all_terms(Loss::Huber))
+        .fit(&log.rows)
+        .unwrap();
+    let want = estimates(&huber);
+    for (k, t) in Term::ALL.iter().enumerate() {
+        let got = match t.param() {
+            Some(p) => cmp[p].value_arcsec,
+            None => cmp.extra(*t).expect("every term compared").value,
+        };
+        let dz = (got - want[k].0).abs() / want[k].1;
+        assert!(dz < 1e-3, "{t}: {got} vs {} ({dz:.1e} σ)", want[k].0);
+    }
+    let w = rep.warnings.join("\n");
+    assert!(w.contains("the Huber fit gives (arcsec) delta1"), "{w}");
+}
