@@ -257,6 +257,8 @@ pub struct OutputSet {
     inputs: Vec<FileId>,
     targets: Vec<Target>,
     notes: Vec<String>,
+    /// Whether the commit removes the declared targets not staged.
+    replace: bool,
 }
 
 impl Default for OutputSet {
@@ -325,6 +327,7 @@ impl OutputSet {
             inputs: Vec::new(),
             targets: Vec::new(),
             notes: Vec::new(),
+            replace: false,
         }
     }
 
@@ -416,38 +419,42 @@ impl OutputSet {
         Ok(())
     }
 
-    /// Removes every declared target that exists now and has not been staged
-    /// (a previous run's files), so that a failure from here on leaves none of
-    /// them behind to be taken for this run's; returns the files removed. Only
-    /// regular files are declared, never an input, so nothing else is touched.
+    /// Makes the commit replace the whole previous set: every declared target
+    /// that is not staged (a previous run's file this run does not write) is
+    /// removed inside [`OutputSet::commit`], after every temporary is written
+    /// and every target checked again, just before the renames. A failure
+    /// before that leaves every previous file as it was. Only regular files
+    /// are declared, never an input, so nothing else is touched.
     ///
     /// ```
     /// let dir = tempfile::tempdir().unwrap();
-    /// let old = dir.path().join("table.csv");
+    /// let (old, new) = (dir.path().join("old.csv"), dir.path().join("new.csv"));
     /// std::fs::write(&old, "previous run").unwrap();
     /// let mut set = dockcal::io::output::OutputSet::new();
     /// set.declare(&old).unwrap();
-    /// assert_eq!(set.remove_existing().unwrap(), vec![old.clone()]);
-    /// assert!(!old.exists());
+    /// set.stage(&new, b"this run".to_vec()).unwrap();
+    /// set.replace_unstaged();
+    /// assert_eq!(set.unstaged_existing(), vec![old.clone()]);
+    /// assert!(old.exists()); // nothing changes before the commit
+    /// set.commit().unwrap();
+    /// assert!(!old.exists() && new.exists());
     /// ```
-    pub fn remove_existing(&mut self) -> Result<Vec<PathBuf>, OutputError> {
-        let mut removed = Vec::new();
-        for t in self.targets.iter().filter(|t| t.bytes.is_none()) {
-            let p = &t.id.shown;
-            check_target(p)?;
-            match std::fs::remove_file(p) {
-                Ok(()) => removed.push(p.clone()),
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(source) => {
-                    return Err(OutputError::Write {
-                        path: p.clone(),
-                        renamed: 0,
-                        source,
-                    })
-                }
-            }
-        }
-        Ok(removed)
+    pub fn replace_unstaged(&mut self) {
+        self.replace = true;
+    }
+
+    /// The declared targets that exist now and are not staged: those a commit
+    /// after [`OutputSet::replace_unstaged`] removes.
+    ///
+    /// ```
+    /// assert!(dockcal::io::output::OutputSet::new().unstaged_existing().is_empty());
+    /// ```
+    pub fn unstaged_existing(&self) -> Vec<PathBuf> {
+        self.targets
+            .iter()
+            .filter(|t| t.bytes.is_none() && std::fs::symlink_metadata(&t.id.shown).is_ok())
+            .map(|t| t.id.shown.clone())
+            .collect()
     }
 
     /// The content staged for `path`, if any (so that one output can be made from others
@@ -513,8 +520,17 @@ impl OutputSet {
             .collect();
         let mut made_dirs = Vec::new();
         let mut temps = Vec::new();
+        let old: Vec<&Path> = match self.replace {
+            true => self
+                .targets
+                .iter()
+                .filter(|t| t.bytes.is_none())
+                .map(|t| t.id.shown.as_path())
+                .collect(),
+            false => Vec::new(),
+        };
         let written = write_temps(&staged, &mut live, &mut made_dirs, &mut temps);
-        let result = written.and_then(|()| rename_all(&staged, &temps));
+        let result = written.and_then(|()| rename_all(&staged, &temps, &old));
         if result.is_err() {
             for t in &temps {
                 let _ = std::fs::remove_file(t);
@@ -603,10 +619,23 @@ fn write_temps(
 }
 
 /// Renames the temporaries into place, after rechecking every target (a
-/// folder or FIFO may have taken a target's place since it was declared).
-fn rename_all(staged: &[(&Path, &[u8])], temps: &[PathBuf]) -> Result<(), OutputError> {
-    for (path, _) in staged {
+/// folder or FIFO may have taken a target's place since it was declared)
+/// and removing the previous set's files this set does not write (`old`).
+fn rename_all(
+    staged: &[(&Path, &[u8])],
+    temps: &[PathBuf],
+    old: &[&Path],
+) -> Result<(), OutputError> {
+    for path in staged.iter().map(|s| s.0).chain(old.iter().copied()) {
         check_target(path)?;
+    }
+    for path in old {
+        match std::fs::remove_file(path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(werr(path, 0)(e));
+            }
+            _ => {}
+        }
     }
     for (k, ((path, _), tmp)) in staged.iter().zip(temps).enumerate() {
         std::fs::rename(tmp, path).map_err(werr(path, k))?;
@@ -644,7 +673,10 @@ fn check_name(path: &Path) -> Result<(), OutputError> {
         path: path.to_path_buf(),
         message,
     };
-    let Some(name) = path.file_name() else {
+    // `newdir/` or `x/.` names a folder: `file_name` would drop the slash and find one.
+    let text = path.as_os_str().as_encoded_bytes();
+    let folder_like = text.ends_with(b"/") || text.ends_with(b"/.") || text == b".";
+    let Some(name) = path.file_name().filter(|_| !folder_like) else {
         return Err(bad("expected a file name, not a folder".into()));
     };
     let n = name.len();

@@ -138,43 +138,157 @@ fn paper_rig_names_the_built_in_problem_and_a_copied_file_falls_back_to_its_tabl
     assert_eq!(strip(&here), strip(&there));
 }
 
+/// Every file below `dir` with its bytes, by name.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = walk(dir)
+        .iter()
+        .map(|p| {
+            let name = p.strip_prefix(dir).unwrap().display().to_string();
+            (name, std::fs::read(p).unwrap())
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Logs `run` refuses, each with the exit code and a part of its message: the
+/// previous set must stay exactly as it was after every one.
+fn bad_logs() -> Vec<(&'static str, String, i32, &'static str)> {
+    let head = "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n";
+    let sample = std::fs::read_to_string(root().join("data/sample-rig-log.csv")).unwrap();
+    let rows: Vec<&str> = sample
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .collect();
+    let with = |row: &str| format!("{head}{}\n{row}\n", rows[..20].join("\n"));
+    let mut radians =
+        String::from("psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
+    for i in 1..=30 {
+        let x = f64::from(i) * 0.005;
+        radians.push_str(&format!("{x},{x},{x},{x},{x},{x}\n"));
+    }
+    let mut psi0 = String::from(head);
+    for i in 1..=10 {
+        psi0.push_str(&format!("0,{i},0,0.001,{i}.001,0.002\n"));
+    }
+    vec![
+        ("header-only.csv", head.to_string(), 2, "header-only.csv"),
+        (
+            "binary.csv",
+            "\u{1}\u{2}PK\u{3}\u{0}\u{0}\u{ff}".into(),
+            2,
+            "binary.csv",
+        ),
+        (
+            "one-row.csv",
+            format!("{head}{}\n", rows[0]),
+            2,
+            "one-row.csv",
+        ),
+        ("nan.csv", with("1,2,3,NaN,2,3"), 2, "nan.csv:"),
+        ("inf.csv", with("1,2,3,inf,2,3"), 2, "inf.csv:"),
+        ("huge.csv", with("1,2,3,1e308,2,3"), 2, "1e308"),
+        (
+            "missing.csv",
+            "psi_cmd_deg,theta_cmd_deg,yaw_deg\n1,2,3\n".into(),
+            2,
+            "missing column",
+        ),
+        ("radians.csv", radians, 2, "radians"),
+        ("psi0only.csv", psi0, 3, "cannot determine"),
+    ]
+}
+
 #[test]
-fn a_failed_run_leaves_none_of_the_previous_runs_files() {
+fn a_failed_run_leaves_the_previous_set_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = dockcal(tmp.path(), &["run", "--c-header"]);
+    let o = dockcal(tmp.path(), &["run", "--c-header", "-q"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = tmp.path().join("out");
-    assert!(record(&out).files.iter().any(|f| f == "out/compensation.h"));
-    assert!(stdout(&o).contains("out/compensation.h"));
     // Something of the user's in the folder stays, even when a run.json names it.
     std::fs::write(out.join("notes.txt"), "mine").unwrap();
     let rec = std::fs::read_to_string(out.join("run.json")).unwrap();
     let rec = rec.replace("\"out/run.json\"", "\"out/run.json\", \"out/notes.txt\"");
     std::fs::write(out.join("run.json"), rec).unwrap();
-    // A log that leaves psi undetermined: exit 3.
-    let mut log =
-        String::from("psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
-    for i in 1..=10 {
-        log.push_str(&format!("0,{i},0,0.001,{i}.001,0.002\n"));
+    let before = snapshot(&out);
+    assert!(before.iter().any(|(n, _)| n == "compensation.h"));
+    for (name, text, code, needle) in bad_logs() {
+        std::fs::write(tmp.path().join(name), text).unwrap();
+        let o = dockcal(tmp.path(), &["run", name, "-q"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(code), "{name}: {err}");
+        assert!(err.contains(needle), "{name}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("removed"),
+            "{name}: {err}"
+        );
+        assert_eq!(snapshot(&out), before, "{name} changed the previous set");
     }
-    std::fs::write(tmp.path().join("psi0only.csv"), log).unwrap();
-    let o = dockcal(tmp.path(), &["run", "psi0only.csv"]);
-    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    // Late targets are checked first too: a residual file or plot named as a folder.
+    for bad in [["--residuals", "new/"], ["--plot", "new/"]] {
+        let o = dockcal(
+            tmp.path(),
+            &[
+                "calibrate",
+                "psi0only.csv",
+                bad[0],
+                bad[1],
+                "--out",
+                "out/calibration.json",
+            ],
+        );
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("new/: expected a file name, not a folder"),
+            "{}",
+            stderr(&o)
+        );
+        assert_eq!(snapshot(&out), before);
+    }
+    // A run that succeeds replaces the set whole: the header it no longer writes goes
+    // with the commit, and says so; the user's file stays.
+    let o = dockcal(tmp.path(), &["run", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(
-        err.contains("removed the previous run's files from out")
-            && err.contains("compensation.h")
+        err.contains("that this run does not write are removed with the commit of this run's set: compensation.h")
             && err.contains("out/notes.txt: left in place"),
         "{err}"
     );
-    assert_eq!(names(&out), vec!["notes.txt"]);
-    // A run refused before it starts (a bad setting) changes nothing.
-    let o = dockcal(tmp.path(), &["run"]);
-    assert!(o.status.success());
-    let before = names(&out);
+    let now: Vec<String> = snapshot(&out).into_iter().map(|(n, _)| n).collect();
+    assert!(!now.contains(&"compensation.h".to_string()) && now.contains(&"notes.txt".to_string()));
+    // Every file run.json lists is there, and every file there but the user's is listed.
+    let mut listed: Vec<String> = record(&out)
+        .files
+        .iter()
+        .map(|f| f.strip_prefix("out/").unwrap().to_string())
+        .collect();
+    listed.push("notes.txt".into());
+    listed.sort();
+    assert_eq!(now, listed);
+    // A run refused before it starts (a bad setting) changes nothing either.
+    let before = snapshot(&out);
     let o = dockcal(tmp.path(), &["run", "--grid-spacing-deg=0"]);
     assert_eq!(o.status.code(), Some(2));
-    assert_eq!(names(&out), before);
+    assert_eq!(snapshot(&out), before);
+}
+
+#[test]
+fn targets_named_as_folders_are_refused_before_the_fit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let log = root().join("data/sample-rig-log.csv");
+    let log = log.to_str().unwrap();
+    for args in [
+        vec!["calibrate", log, "--out", "new/"],
+        vec!["calibrate", log, "--out", "c.json", "--residuals", "new/"],
+        vec!["calibrate", log, "--out", "c.json", "--plot", "new/."],
+        vec!["simulate", "--out", "new/"],
+        vec!["plan", "--out", "new/"],
+    ] {
+        let o = dockcal(tmp.path(), &args);
+        assert_fails(&o, 2, &["expected a file name, not a folder"], tmp.path());
+    }
 }
 
 /// Runs the binary under a pseudo-terminal (util-linux `script`), returning what it showed.

@@ -169,12 +169,13 @@ impl RunFiles {
 }
 
 /// The names of the files a run may write: only these are removed as a previous run's.
-const RUN_FILE_NAMES: [&str; 9] = [
+const RUN_FILE_NAMES: [&str; 10] = [
     "calibration.json",
     "residuals.svg",
     "compensation.csv",
     "compensation.json",
     "compensation.h",
+    "compensation.phi.csv",
     "verify_heatmaps.svg",
     "verify.json",
     "report.html",
@@ -211,26 +212,29 @@ fn declare_previous(set: &mut OutputSet, out: &Path, record: &Path) -> Vec<Strin
     notes
 }
 
-/// Removes the previous run's files (and any of this run's targets already there), saying so.
-fn clear_previous(set: &mut OutputSet, out: &Path, notes: &mut Vec<String>) -> Result<()> {
-    let removed = set.remove_existing()?;
-    if !removed.is_empty() {
-        let names: Vec<String> = removed
-            .iter()
-            .map(|p| {
-                p.file_name()
-                    .map_or(String::new(), |n| n.to_string_lossy().into_owned())
-            })
-            .collect();
-        let n = format!(
-            "removed the previous run's files from {} before starting, so that a failed run leaves none to be taken for current: {}",
-            out.display(),
-            names.join(", ")
-        );
-        eprintln!("note: {n}");
-        notes.push(n);
+/// The note of the previous run's files the commit removes (those this run does not
+/// write; the others it replaces), printed and kept for `run.json`. The report and
+/// `run.json`, staged after it, are this run's.
+fn replaced_note(set: &OutputSet, f: &RunFiles, out: &Path, notes: &mut Vec<String>) {
+    let mut removed = set.unstaged_existing();
+    removed.retain(|p| p != &f.report && p != &f.record);
+    if removed.is_empty() {
+        return;
     }
-    Ok(())
+    let names: Vec<String> = removed
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .map_or(String::new(), |n| n.to_string_lossy().into_owned())
+        })
+        .collect();
+    let n = format!(
+        "the previous run's files in {} that this run does not write are removed with the commit of this run's set: {}",
+        out.display(),
+        names.join(", ")
+    );
+    eprintln!("note: {n}");
+    notes.push(n);
 }
 
 /// Checks every input and setting, declares every target, and clears the previous run.
@@ -259,7 +263,8 @@ fn prepare(
         eprintln!("note: {n}");
         notes.push(n);
     }
-    clear_previous(&mut set, &a.out, &mut notes)?;
+    // The previous set is replaced only by the commit of a whole new one.
+    set.replace_unstaged();
     Ok((set, problem, notes))
 }
 
@@ -330,6 +335,7 @@ pub fn run(a: Args) -> Result<u8> {
     drop(observer);
     stage_files(&mut set, &f, &art, &problem, &a)?;
     let v = art.verification();
+    replaced_note(&set, &f, &a.out, &mut notes);
     let record = run_record(&set, &f, &art, &problem, &a, &log, &command, notes);
     let small = report_residual_plot(&art.calibration)?;
     crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
@@ -371,7 +377,7 @@ fn run_record(
             .problem
             .clone()
             .unwrap_or_else(|| RunInput::of_file(&problem.path)),
-        files: written_files(f, &table_files(&f.table, &f.cal, command, &a.comp).paths()),
+        files: written_files(f, &staged_table_files(set, f, command, a)),
         notes,
     }
 }
@@ -448,6 +454,14 @@ fn report_residual_plot(rep: &CalibrationReport) -> Result<Option<String>> {
         .collect();
     let thinned = format!(" (every {k}th row drawn, and every outlier)");
     Ok(Some(residual_plot_titled(&small, &thinned)?))
+}
+
+/// The table's files this run stages (a 3-D table has no phi table; a table without
+/// one writes none).
+fn staged_table_files(set: &OutputSet, f: &RunFiles, command: &str, a: &Args) -> Vec<PathBuf> {
+    let mut v = table_files(&f.table, &f.cal, command, &a.comp).paths();
+    v.retain(|p| set.staged(p).is_some());
+    v
 }
 
 /// Every file a run writes, in the order they are renamed into place (`run.json` last, so
