@@ -3,6 +3,7 @@
 use crate::model::{JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
 use crate::rig::Measurement;
+use crate::settings::{check, check_because, Allowed, Length, SettingError, Value};
 use crate::terms::{Term, TermUnit, TermValues};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -106,6 +107,9 @@ impl Default for SimulationSpec {
 /// What can go wrong making a synthetic log.
 #[derive(Debug, thiserror::Error)]
 pub enum SimulateError {
+    /// A count, the noise or a truth value out of its range.
+    #[error(transparent)]
+    Setting(#[from] SettingError),
     /// `repeats` is 0.
     #[error("repeats must be at least 1")]
     NoRepeats,
@@ -118,21 +122,6 @@ pub enum SimulateError {
     /// An empty list of groups or poses.
     #[error("no groups or poses given")]
     NoGroups,
-    /// A noise σ is negative or not finite.
-    #[error("noise sigmas must be finite and non-negative")]
-    Noise,
-    /// Sigma columns asked for with a zero noise σ.
-    #[error("sigma columns need positive noise on every axis")]
-    SigmaColumnsNeedNoise,
-    /// The outlier fraction lies outside [0, 1].
-    #[error("outlier fraction {0} must lie in [0, 1]")]
-    OutlierFraction(f64),
-    /// The outlier σ is negative or not finite.
-    #[error("outlier sigma must be finite and non-negative")]
-    OutlierSigma,
-    /// A truth parameter is not finite.
-    #[error("truth parameters must be finite")]
-    Truth,
     /// Terms beyond the paper's five asked of the closed form.
     #[error("the closed form (--model closed) has the paper's five terms only; simulate mount, target and scale terms with --model exact")]
     ClosedFormTerms,
@@ -158,49 +147,147 @@ impl SimulationSpec {
     /// ```
     /// use dockcal::simulate::{SimulateError, SimulationSpec};
     /// let spec = SimulationSpec { outlier_fraction: 1.5, ..Default::default() };
-    /// assert!(matches!(spec.validate(), Err(SimulateError::OutlierFraction(f)) if f == 1.5));
+    /// let e = spec.validate().unwrap_err();
+    /// assert_eq!(e.to_string(), "simulate.outlier_fraction = 1.5 must be within [0, 1]");
+    /// let spec = SimulationSpec { repeats: usize::MAX, ..Default::default() };
+    /// assert!(matches!(spec.validate(), Err(SimulateError::Setting(e)) if e.key == "repeats"));
     /// ```
     pub fn validate(&self) -> Result<(), SimulateError> {
         if self.repeats == 0 {
             return Err(SimulateError::NoRepeats);
         }
-        match &self.poses {
+        if self.phi_levels == 0 {
+            return Err(SimulateError::NoPhiLevels);
+        }
+        let poses = match &self.poses {
             PoseSet::Grid { n } if *n < 2 => return Err(SimulateError::GridTooSmall),
             PoseSet::Random { n } if *n == 0 => return Err(SimulateError::NoRandomPoses),
             PoseSet::Groups { points } if points.is_empty() => return Err(SimulateError::NoGroups),
             PoseSet::Listed { poses } if poses.is_empty() => return Err(SimulateError::NoGroups),
-            _ => {}
-        }
-        if self.noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
-            return Err(SimulateError::Noise);
-        }
-        if self.with_sigmas && self.noise.iter().any(|s| *s <= 0.0) {
-            return Err(SimulateError::SigmaColumnsNeedNoise);
-        }
-        if !(0.0..=1.0).contains(&self.outlier_fraction) {
-            return Err(SimulateError::OutlierFraction(self.outlier_fraction));
-        }
-        if !(self.outlier_sigma.is_finite() && self.outlier_sigma >= 0.0) {
-            return Err(SimulateError::OutlierSigma);
-        }
-        if self
-            .truth
-            .to_array()
-            .iter()
-            .chain(&self.extra_terms)
-            .any(|v| !v.is_finite())
-        {
-            return Err(SimulateError::Truth);
-        }
+            PoseSet::Grid { n } => {
+                check_because(
+                    SECTION,
+                    "grid_points",
+                    *n,
+                    Allowed::Closed(2.0, MAX_GRID_POINTS),
+                    "the grid is N x N poses",
+                )?;
+                check_because(
+                    SECTION,
+                    "phi_levels",
+                    self.phi_levels,
+                    Allowed::Closed(1.0, MAX_GRID_POINTS),
+                    "the grid is repeated at each",
+                )?;
+                (*n as u128).pow(2) * self.phi_levels as u128
+            }
+            PoseSet::Random { n } => {
+                check_because(
+                    SECTION,
+                    "random_poses",
+                    *n,
+                    Allowed::Closed(1.0, MAX_ROWS),
+                    ROWS_WHY,
+                )?;
+                *n as u128
+            }
+            PoseSet::Groups { points } => points.len() as u128,
+            PoseSet::Listed { poses } => poses.len() as u128,
+        };
+        check_because(
+            SECTION,
+            "repeats",
+            self.repeats,
+            Allowed::Closed(1.0, MAX_REPEATS),
+            "rows measured at each pose",
+        )?;
+        let rows = poses.saturating_mul(self.repeats as u128);
+        let rows = Value::Integer(i128::try_from(rows).unwrap_or(i128::MAX));
+        check_because(
+            SECTION,
+            "rows (poses x phi levels x repeats)",
+            rows,
+            Allowed::Closed(1.0, MAX_ROWS),
+            ROWS_WHY,
+        )?;
+        self.validate_noise()?;
+        self.validate_truth()?;
         if self.model == ModelKind::Closed && self.extra_terms.iter().any(|v| *v != 0.0) {
             return Err(SimulateError::ClosedFormTerms);
         }
-        if self.phi_levels == 0 {
-            return Err(SimulateError::NoPhiLevels);
+        Ok(())
+    }
+
+    /// The noise and the outliers: what `calibrate` reads back.
+    fn validate_noise(&self) -> Result<(), SimulateError> {
+        let noise = self.noise.map(crate::model::rad_to_arcsec);
+        let each = &Allowed::Closed(0.0, MAX_NOISE_ARCSEC);
+        check_because(
+            SECTION,
+            "noise_arcsec",
+            noise,
+            Allowed::List(Length::Exactly(3), each),
+            NOISE_WHY,
+        )?;
+        for x in noise {
+            if x != 0.0 || self.with_sigmas {
+                let lowest = Allowed::Closed(MIN_NOISE_ARCSEC, MAX_NOISE_ARCSEC);
+                check_because(SECTION, "noise_arcsec", x, lowest, "0 for a noise-free log (not with sigma columns), else at least 1e-6: below, the weights 1/sigma^2 overflow the fit")?;
+            }
+        }
+        check(
+            SECTION,
+            "outlier_fraction",
+            self.outlier_fraction,
+            Allowed::Closed(0.0, 1.0),
+        )?;
+        let o = crate::model::rad_to_arcsec(self.outlier_sigma);
+        check_because(
+            SECTION,
+            "outlier_arcsec",
+            o,
+            Allowed::Closed(0.0, MAX_OUTLIER_ARCSEC),
+            "10 deg: a larger outlier leaves the roll's +-90 deg, which calibrate refuses",
+        )?;
+        Ok(())
+    }
+
+    /// Every true term within the bound a calibration file holds it to ([`Term::max_abs`]).
+    fn validate_truth(&self) -> Result<(), SimulateError> {
+        let values = self.term_values();
+        for &t in Term::ALL {
+            let (max, why) = t.max_abs();
+            check_because(
+                "truth",
+                t.name(),
+                t.to_unit(values.get(t)),
+                Allowed::Closed(-max, max),
+                why,
+            )?;
         }
         Ok(())
     }
 }
+
+/// The section of a refused setting of a simulation.
+const SECTION: &str = "simulate";
+/// Rows a simulated log may hold at most.
+const MAX_ROWS: f64 = 2e7;
+/// Why: what a log of so many rows costs downstream.
+const ROWS_WHY: &str =
+    "20 million rows are about 2 GB of log text and 2.2 GB for calibrate to hold (111 bytes a row)";
+/// Points per axis of a grid, and φ levels, at most.
+const MAX_GRID_POINTS: f64 = 1e4;
+/// Measurements per pose at most.
+const MAX_REPEATS: f64 = 1e6;
+/// The noise σ (arcsec): 0, or within [`MIN_NOISE_ARCSEC`, `MAX_NOISE_ARCSEC`].
+const MAX_NOISE_ARCSEC: f64 = 3600.0;
+/// See [`MAX_NOISE_ARCSEC`].
+const MIN_NOISE_ARCSEC: f64 = 1e-6;
+/// Why the noise is bounded so.
+const NOISE_WHY: &str = "yaw, roll, pitch; above 1 deg no instrument calibrates arc-second errors";
+/// An outlier's σ at most (arcsec, 10°).
+const MAX_OUTLIER_ARCSEC: f64 = 36000.0;
 
 /// A synthetic log: its rows and the lines (1-based, counting only data rows) that are outliers.
 #[derive(Debug, Clone)]

@@ -198,6 +198,27 @@ impl Term {
         }
     }
 
+    /// The largest |value| dockcal accepts for the term, in its unit, and why: a
+    /// calibration file, `simulate --truth` and a fit's start are bounded by it.
+    ///
+    /// ```
+    /// use dockcal::terms::Term;
+    /// assert_eq!(Term::Delta1.max_abs().0, 3600.0);
+    /// assert_eq!(Term::ScaleTheta.max_abs().0, 1e4);
+    /// ```
+    pub fn max_abs(self) -> (f64, &'static str) {
+        match self.unit() {
+            TermUnit::Arcsec => (
+                3600.0,
+                "1 deg: the rig's errors are arc-seconds and the chain is linearised in them",
+            ),
+            TermUnit::Ppm => (
+                1e4,
+                "1 %: an encoder's scale error is ppm; beyond this a joint is not calibrated but broken",
+            ),
+        }
+    }
+
     /// The terms beyond the paper's five, in order.
     pub fn extra() -> &'static [Term] {
         &Term::ALL[5..]

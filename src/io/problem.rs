@@ -466,11 +466,13 @@ impl Checker<'_> {
         })
     }
 
-    /// `[instrument]`: the stated noise per axis, each in (0, 3600] arcsec.
+    /// `[instrument]`: the stated noise per axis, each in [1e-6, 3600] arcsec (as a log's
+    /// sigma columns: below, the weights 1/σ² overflow the fit; above 1°, no instrument
+    /// calibrates arc-second errors).
     fn instrument(&self, raw: &Option<RawInstrument>) -> Result<Option<[f64; 3]>, IoError> {
         let Some(i) = raw else { return Ok(None) };
-        let each = Allowed::List(Length::Exactly(3), &Allowed::OpenClosed(0.0, 3600.0));
-        let why = Some("yaw, roll, pitch in arcsec");
+        let each = Allowed::List(Length::Exactly(3), &Allowed::Closed(1e-6, 3600.0));
+        let why = Some("yaw, roll, pitch in arcsec; below 1e-6 the weights 1/sigma^2 overflow the fit, above 1 deg no instrument calibrates arc-second errors");
         let n = self.check_because("instrument", "noise_arcsec", &i.noise_arcsec[..], each, why)?;
         Ok(Some([n[0], n[1], n[2]].map(crate::model::arcsec_to_rad)))
     }
@@ -591,7 +593,17 @@ impl Problem {
         let capture = c.settings(raw.capture)?;
         let instrument_noise = c.instrument(&raw.instrument)?;
         let reference = c.reference(&raw.rig)?;
-        let plan = c.settings(raw.plan)?;
+        let plan: PlanSettings = c.settings(raw.plan)?;
+        let finest = crate::plan::finest_spacing_deg(&rig.joint_range);
+        let why = Some("at most 200000 candidates over the joint range: each holds an information matrix the planner sweeps every iteration");
+        let spacing = Allowed::Closed(finest, 90.0);
+        c.check_because(
+            "plan",
+            "candidate_spacing_deg",
+            plan.candidate_spacing_deg,
+            spacing,
+            why,
+        )?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut notes = Vec::new();
         let mut table =

@@ -134,6 +134,7 @@ impl Validate for PlanSettings {
     /// assert_eq!(e.to_string(), "plan.candidate_spacing_deg = 0 must be within [0.01, 90]");
     /// ```
     fn validate(&self) -> Result<(), SettingError> {
+        use crate::settings::check_because;
         use Allowed::{Closed, OpenClosed};
         let c = |key, value: f64, allowed| check(SECTION, key, value, allowed);
         c(
@@ -142,7 +143,9 @@ impl Validate for PlanSettings {
             Closed(0.01, 90.0),
         )?;
         let v = self.joint_speed_deg_per_s;
-        c("joint_speed_deg_per_s", v, OpenClosed(0.0, 1e4))?;
+        let why =
+            "a rig's joints move at 0.001 deg/s at slowest; below, a plan's travel time is years";
+        check_because(SECTION, "joint_speed_deg_per_s", v, Closed(1e-3, 1e4), why)?;
         c("settle_s", self.settle_s, Closed(0.0, 1e6))?;
         c("measure_s", self.measure_s, Closed(0.0, 1e6))?;
         c("tolerance", self.tolerance, OpenClosed(0.0, 1.0))?;
@@ -177,9 +180,17 @@ pub enum PlanError {
     /// The noise is not positive and finite.
     #[error("the instrument noise must be positive and finite on every axis")]
     Noise,
-    /// The candidate grid would be too large.
-    #[error("{0} candidates: more than 2000000 (raise [plan] candidate_spacing_deg)")]
-    TooManyCandidates(usize),
+    /// The candidate grid would be too large ([`MAX_CANDIDATES`]).
+    #[error("plan.candidate_spacing_deg: the joint range at this spacing has {0:.0} candidates, more than 200000 (each holds an information matrix the relaxed design sweeps every iteration; raise [plan] candidate_spacing_deg)")]
+    TooManyCandidates(f64),
+    /// More check poses asked for than the candidates left beside the design.
+    #[error("--check-poses = {asked} must be at most {available}: the candidates the design leaves (lower it, or refine [plan] candidate_spacing_deg)")]
+    TooManyCheckPoses {
+        /// Check poses asked for.
+        asked: usize,
+        /// Candidates not in the design.
+        available: usize,
+    },
     /// The joint range's candidates cannot determine the terms.
     #[error("the joint range cannot determine the terms: a flat direction of the information mixes {0} (no design over this range separates them; widen the range or drop a family with --terms)")]
     Unidentifiable(String),
@@ -609,7 +620,117 @@ fn check_request(req: &PlanRequest, k: usize, s: &PlanSettings) -> Result<(), Pl
     {
         return Err(PlanError::Noise);
     }
+    check_counts(req, k)
+}
+
+/// Design poses N at most: the exchange steps and the tour's 2-opt grow as N², and
+/// 2,000 stops are already over 6 h of rig time at the default settling.
+pub const MAX_POSES: usize = 2000;
+/// Measurements per pose at most: 1,000 rows a stop are over 16 min of measuring at
+/// the default 1 s each.
+pub const MAX_REPEATS: usize = 1000;
+/// Candidates at most: each holds a k × k information matrix that the relaxed
+/// algorithm sweeps every iteration (200,000 plan in about a minute).
+pub const MAX_CANDIDATES: f64 = 2e5;
+
+/// The request's counts and noise within their bounds (before anything is allocated).
+fn check_counts(req: &PlanRequest, k: usize) -> Result<(), PlanError> {
+    use crate::settings::{check_because, Length};
+    let n = |x: usize| x as f64;
+    let counts = [
+        (
+            "--poses",
+            req.poses,
+            n(k),
+            n(MAX_POSES),
+            "the exchange steps and the tour grow as N^2; 2,000 stops are over 6 h of rig time",
+        ),
+        (
+            "--check-poses",
+            req.check_poses,
+            0.0,
+            n(MAX_POSES),
+            "space-filling poses beside the design, bounded as the design's",
+        ),
+        (
+            "--repeats",
+            req.repeats,
+            1.0,
+            n(MAX_REPEATS),
+            "rows at each stop; 1,000 are over 16 min of measuring at 1 s each",
+        ),
+    ];
+    for (key, value, lo, hi, why) in counts {
+        check_because("", key, value, Allowed::Closed(lo, hi), why)?;
+    }
+    let noise_why = "yaw, roll, pitch; below 1e-6 the information 1/sigma^2 overflows, above 1 deg no instrument calibrates arc-second errors";
+    let each = &Allowed::Closed(1e-6, 3600.0);
+    let noise = Allowed::List(Length::Exactly(3), each);
+    check_because(
+        "instrument",
+        "noise_arcsec",
+        req.noise_arcsec,
+        noise,
+        noise_why,
+    )?;
     Ok(())
+}
+
+/// The finest `candidate_spacing_deg` whose grid over `range` holds at most
+/// [`MAX_CANDIDATES`] candidates (deg, rounded up to 0.001 deg).
+///
+/// ```
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: 0.0, hi: 10f64.to_radians() };
+/// let range = JointBox { psi: iv, theta: iv, phi: iv };
+/// let s = dockcal::plan::finest_spacing_deg(&range);
+/// assert!(dockcal::plan::candidate_count(&range, s) <= dockcal::plan::MAX_CANDIDATES);
+/// assert!(dockcal::plan::candidate_count(&range, s - 0.01) > dockcal::plan::MAX_CANDIDATES);
+/// ```
+pub fn finest_spacing_deg(range: &JointBox) -> f64 {
+    let fits = |s: f64| candidate_count(range, s) <= MAX_CANDIDATES;
+    let (mut lo, mut hi) = (1e-3, 90.0);
+    if fits(lo) {
+        return lo;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if fits(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let mut s = (hi * 1000.0).ceil() / 1000.0;
+    while !fits(s) {
+        s += 1e-3;
+    }
+    s
+}
+
+/// How many candidates [`candidates`] makes over `range` at `spacing_deg`, counted
+/// before any is made (a float: a spacing far too fine is not an overflow).
+///
+/// ```
+/// use dockcal::rig::{Interval, JointBox};
+/// let iv = Interval { lo: (-0.5f64).to_radians(), hi: 10.5f64.to_radians() };
+/// let range = JointBox { psi: iv, theta: iv, phi: iv };
+/// assert_eq!(dockcal::plan::candidate_count(&range, 0.5), 23.0 * 23.0 * 23.0);
+/// assert_eq!(dockcal::plan::candidates(&range, 0.5).0.len(), 23 * 23 * 23);
+/// ```
+pub fn candidate_count(range: &JointBox, spacing_deg: f64) -> f64 {
+    range
+        .axes()
+        .iter()
+        .map(|iv| {
+            let width = (iv.hi - iv.lo).to_degrees();
+            if width <= 0.0 {
+                1.0
+            } else {
+                (width / spacing_deg).round().max(1.0) + 1.0
+            }
+        })
+        .product()
 }
 
 /// Solves the relaxed design by the method asked for.
@@ -673,10 +794,7 @@ pub fn plan(
 ) -> Result<Plan, PlanError> {
     let names = terms.names();
     check_request(req, names.len(), s)?;
-    let (cands, spacing_deg) = candidates(range, s.candidate_spacing_deg);
-    if cands.len() > 2_000_000 {
-        return Err(PlanError::TooManyCandidates(cands.len()));
-    }
+    let (cands, spacing_deg) = candidate_grid(range, s.candidate_spacing_deg)?;
     let (infos, candidates_covariance) = candidate_infos(terms, &cands, req, &names)?;
     let (w, relaxed) = solve_relaxed(&infos, req, s)?;
     let counts = exact::round_and_exchange(&infos, &w, req.poses, req.criterion, s)?;
@@ -685,7 +803,7 @@ pub fn plan(
     let m_exact = infos.sum(cw.iter().map(|(i, c)| (*i, c))) / req.poses as f64;
     let efficiency = efficiency(req.criterion, &m_exact, &m_relaxed);
     let design: Vec<usize> = counts.iter().map(|(i, _)| *i).collect();
-    let check = tour::space_filling(&cands, range, &design, req.check_poses);
+    let check = check_poses(&cands, range, &design, req.check_poses)?;
     let mut stops: Vec<Stop> = counts
         .iter()
         .map(|(i, c)| Stop {
@@ -740,6 +858,36 @@ pub fn plan(
         travel_s,
         travel_before_2opt_s: before,
     })
+}
+
+/// [`candidates`], refused before any is made when they would be more than [`MAX_CANDIDATES`].
+fn candidate_grid(
+    range: &JointBox,
+    spacing_deg: f64,
+) -> Result<(Vec<JointAngles>, [f64; 3]), PlanError> {
+    let count = candidate_count(range, spacing_deg);
+    if count > MAX_CANDIDATES {
+        return Err(PlanError::TooManyCandidates(count));
+    }
+    Ok(candidates(range, spacing_deg))
+}
+
+/// `k` space-filling check poses among the candidates not in the design: refused,
+/// not cut short, when fewer are left.
+fn check_poses(
+    cands: &[JointAngles],
+    range: &JointBox,
+    design: &[usize],
+    k: usize,
+) -> Result<Vec<usize>, PlanError> {
+    let available = cands.len() - design.len();
+    if k > available {
+        return Err(PlanError::TooManyCheckPoses {
+            asked: k,
+            available,
+        });
+    }
+    Ok(tour::space_filling(cands, range, design, k))
 }
 
 /// The poses of a near-square grid of at least `n` poses over the box's ψ and θ at its lowest φ

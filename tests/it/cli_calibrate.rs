@@ -695,7 +695,7 @@ fn simulate_writes_log_and_truth_and_rejects_bad_options() {
         ),
         (
             &["--outlier-fraction", "2"],
-            "error: outlier fraction 2 must lie in [0, 1]",
+            "error: --outlier-fraction = 2 must be within [0, 1]",
         ),
         (&["--repeats", "0"], "error: repeats must be at least 1"),
     ];

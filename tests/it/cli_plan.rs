@@ -141,6 +141,35 @@ fn bad_requests_exit_2_and_write_nothing() {
         (vec!["--terms", "wobble"], vec!["--terms", "wobble"]),
         (vec!["--repeats", "0"], vec!["repeats must be at least 1"]),
         (vec!["--prior", "missing.json"], vec!["missing.json"]),
+        // Every count bounded before anything is allocated, naming value and range.
+        (
+            vec!["--poses", "1000000000"],
+            vec!["--poses = 1000000000 must be within [12, 2000]", "rig time"],
+        ),
+        (
+            vec!["--repeats", "100000000"],
+            vec!["--repeats = 100000000 must be within [1, 1000]"],
+        ),
+        (
+            vec!["--repeats", "18446744073709551615"],
+            vec!["--repeats = 18446744073709551615 must be within [1, 1000]"],
+        ),
+        (
+            vec!["--check-poses", "18446744073709551615"],
+            vec!["--check-poses = 18446744073709551615 must be within [0, 2000]"],
+        ),
+        (
+            vec!["--check-poses", "100000000"],
+            vec!["--check-poses = 100000000 must be within [0, 2000]"],
+        ),
+        (
+            vec!["--terms", "paper,,mount"],
+            vec!["--terms `paper,,mount`: item 2 of 3 is empty"],
+        ),
+        (
+            vec!["--terms", "paper,"],
+            vec!["--terms `paper,`: item 2 of 2 is empty"],
+        ),
     ];
     for (extra, needles) in cases {
         let dir = tempfile::tempdir().unwrap();
@@ -217,6 +246,65 @@ fn a_bad_plan_setting_names_its_line() {
         &o,
         2,
         &[&format!("p.toml:{line}"), "joint_speed_deg_per_s"],
+        &out,
+    );
+}
+
+/// `[plan]` values that would allocate or run without bound are refused at their line,
+/// naming the value and the range; more check poses than candidates are refused, not cut.
+#[test]
+fn plan_settings_and_counts_are_bounded_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("candidate_spacing_deg = 0.5", "candidate_spacing_deg = 0.01", "plan.candidate_spacing_deg = 0.01 must be within ["),
+        ("candidate_spacing_deg = 0.5", "candidate_spacing_deg = 0.1", "plan.candidate_spacing_deg = 0.1 must be within ["),
+        ("joint_speed_deg_per_s = 1.0", "joint_speed_deg_per_s = 1e-300", "plan.joint_speed_deg_per_s = 1e-300 must be within [0.001, 10000]"),
+        ("noise_arcsec = [1.0, 1.0, 1.5]", "noise_arcsec = [1e-300, 1.0, 1.5]", "instrument.noise_arcsec = [1e-300, 1, 1.5] must be a list of 3 values, each within [1e-6, 3600]"),
+    ];
+    for (from, to, needle) in cases {
+        let p = write_problem(dir.path(), "p.toml", |t| {
+            let e = t.replace(from, to);
+            assert_ne!(e, t, "{from}");
+            e
+        });
+        let text = std::fs::read_to_string(&p).unwrap();
+        let key = to.split(' ').next().unwrap();
+        let line = text.lines().position(|l| l.starts_with(key)).unwrap() + 1;
+        let out = dir.path().join("out");
+        let t = out.join("p.csv").display().to_string();
+        let o = dockcal(
+            dir.path(),
+            &["plan", "--problem", p.to_str().unwrap(), "--out", &t],
+        );
+        assert_fails(&o, 2, &[&format!("p.toml:{line}"), needle], &out);
+    }
+    // A coarse grid has fewer candidates than the check poses asked for.
+    let p = write_problem(dir.path(), "coarse.toml", |t| {
+        t.replace("candidate_spacing_deg = 0.5", "candidate_spacing_deg = 5.0")
+    });
+    let out = dir.path().join("out");
+    let t = out.join("p.csv").display().to_string();
+    let args = [
+        "plan",
+        "--problem",
+        p.to_str().unwrap(),
+        "--terms",
+        "paper",
+        "--poses",
+        "8",
+        "--check-poses",
+        "2000",
+        "--out",
+        &t,
+    ];
+    let o = dockcal(dir.path(), &args);
+    assert_fails(
+        &o,
+        2,
+        &[
+            "--check-poses = 2000 must be at most",
+            "candidates the design leaves",
+        ],
         &out,
     );
 }

@@ -48,3 +48,68 @@ fn the_shipped_sample_matches_its_recipe() {
     assert_eq!(shipped_truth.n_rows, 600);
     assert_eq!(shipped_truth.outlier_rows.len(), 4);
 }
+
+/// Every count, the noise and every truth value are bounded before anything is made:
+/// exit 2, the value and its range named, nothing written.
+#[test]
+fn counts_noise_and_truths_are_bounded_before_anything_is_made() {
+    let max = "18446744073709551615";
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--repeats", max], "--repeats = 18446744073709551615 must be within [1, 1e6]"),
+        (vec!["--poses", "random", "--random-poses", max], "--random-poses = 18446744073709551615 must be within [1, 2e7]"),
+        (vec!["--grid-points", max], "--grid-points = 18446744073709551615 must be within [2, 10000]"),
+        (vec!["--phi-levels", max], "--phi-levels = 18446744073709551615 must be within [1, 10000]"),
+        (vec!["--poses", "random", "--random-poses", "100000000"], "--random-poses = 100000000 must be within [1, 2e7]"),
+        (vec!["--grid-points", "5000"], "rows (poses x phi levels x repeats) = 25000000 must be within [1, 2e7]"),
+        (vec!["--grid-points", "1000", "--repeats", "1000000"], "= 1000000000000 must be within [1, 2e7]"),
+        (vec!["--noise-arcsec", "1e308"], "--noise-arcsec = [1e308, 1e308, 1e308] must be a list of 3 values, each within [0, 3600]"),
+        (vec!["--noise-arcsec", "1e-300"], "--noise-arcsec = 1e-300 must be within [1e-6, 3600]"),
+        (vec!["--noise-arcsec", "0", "--sigmas"], "--noise-arcsec = 0 must be within [1e-6, 3600]"),
+        (vec!["--noise-arcsec", "1,1,1,1"], "takes one value or three"),
+        (vec!["--outlier-arcsec", "1e9"], "--outlier-arcsec = 1e9 must be within [0, 36000]"),
+        (vec!["--truth", "delta1=1e308"], "--truth delta1 = 1e308 must be within [-3600, 3600]"),
+        (vec!["--truth", "mount_x=1e9"], "--truth mount_x = 1e9 must be within [-3600, 3600]"),
+        (vec!["--truth", "scale_theta=1e12"], "--truth scale_theta = 1e12 must be within [-10000, 10000]"),
+    ];
+    for (extra, needle) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let mut args = vec!["simulate", "--out", "out/s.csv"];
+        args.extend(extra);
+        let o = dockcal(dir.path(), &args);
+        common::assert_fails(&o, 2, &[needle], dir.path());
+    }
+}
+
+/// At the bounds' edges the log is one `calibrate` reads: the truths and the noise
+/// `simulate` accepts never make a log the fit refuses.
+#[test]
+fn a_log_at_the_edges_of_the_bounds_calibrates() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let args = [
+        "simulate",
+        "--grid-points",
+        "5",
+        "--phi-levels",
+        "2",
+        "--noise-arcsec",
+        "1e-6",
+        "--sigmas",
+        "--truth",
+        "delta1=3600,delta2=-3600,mount_x=3600,scale_psi=10000",
+        "--out",
+        "s.csv",
+    ];
+    let o = dockcal(d, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(
+        d,
+        &["calibrate", "s.csv", "--terms", "paper", "--out", "c.json"],
+    );
+    // Read and fitted (the paper's terms cannot absorb the others: a poor fit, not a refusal).
+    assert!(
+        matches!(o.status.code(), Some(0) | Some(3)),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -206,7 +206,7 @@ fn too_few_poses_zero_repeats_and_bad_settings_are_refused() {
             );
             assert_eq!(
                 e.to_string(),
-                "plan.joint_speed_deg_per_s = 0 must be within (0, 10000]"
+                "plan.joint_speed_deg_per_s = 0 must be within [0.001, 10000] (a rig's joints move at 0.001 deg/s at slowest; below, a plan's travel time is years)"
             );
         }
         other => panic!("{other:?}"),

@@ -100,6 +100,16 @@ fn parse_angle(v: &str) -> Result<f64> {
     Ok(x * scale)
 }
 
+/// The instrument noise σ a fit accepts (arcsec), as the log's sigma columns: below
+/// 1e-6″ the weights 1/σ² leave f64's useful range; above 1° no instrument calibrates
+/// arc-second errors.
+pub const NOISE_MIN_ARCSEC: f64 = 1e-6;
+/// See [`NOISE_MIN_ARCSEC`].
+pub const NOISE_MAX_ARCSEC: f64 = 3600.0;
+/// Why the noise is bounded so.
+pub const NOISE_WHY: &str =
+    "below 1e-6 arcsec the weights 1/sigma^2 overflow the fit; above 1 deg no instrument calibrates arc-second errors";
+
 /// Parses `--noise-arcsec`: one value for all three axes or yaw,roll,pitch (rad out).
 fn parse_noise(v: &str) -> Result<[f64; 3]> {
     let parts: Vec<&str> = v.split(',').map(str::trim).collect();
@@ -110,8 +120,9 @@ fn parse_noise(v: &str) -> Result<[f64; 3]> {
                 .parse()
                 .with_context(|| format!("--noise-arcsec `{v}`: `{p}` is not a number"))?;
             anyhow::ensure!(
-                x.is_finite() && x > 0.0 && x <= 3600.0,
-                "--noise-arcsec `{v}`: {x} is out of range (expected (0, 3600] arcsec)"
+                x.is_finite() && (NOISE_MIN_ARCSEC..=NOISE_MAX_ARCSEC).contains(&x),
+                "--noise-arcsec `{v}`: {} is out of range (allowed [{NOISE_MIN_ARCSEC:e}, {NOISE_MAX_ARCSEC}] arcsec: {NOISE_WHY})",
+                dockcal::settings::Value::from(x)
             );
             Ok(dockcal::model::arcsec_to_rad(x))
         })
@@ -121,6 +132,19 @@ fn parse_noise(v: &str) -> Result<[f64; 3]> {
         [a, b, c] => Ok([a, b, c]),
         _ => anyhow::bail!("--noise-arcsec `{v}`: expected one value or three (yaw,roll,pitch)"),
     }
+}
+
+/// Refuses a comma-separated list with an empty item (`paper,,mount`, `paper,`), naming it.
+pub fn check_list(flag: &str, list: &str) -> Result<()> {
+    let items: Vec<&str> = list.split(',').collect();
+    if let Some(k) = items.iter().position(|x| x.trim().is_empty()) {
+        anyhow::bail!(
+            "{flag} `{list}`: item {} of {} is empty (expected names separated by single commas)",
+            k + 1,
+            items.len()
+        );
+    }
+    Ok(())
 }
 
 /// What the caller of [`fit`] adds to the options.
@@ -144,9 +168,10 @@ fn parse_term_value(t: Term, v: &str) -> Result<f64> {
     let x: f64 = num
         .parse()
         .with_context(|| format!("`{v}` is not a number (ppm)"))?;
+    let (max, why) = t.max_abs();
     anyhow::ensure!(
-        x.is_finite() && x.abs() <= 1e5,
-        "`{v}` is out of range (allowed |value| <= 100000 ppm)"
+        x.is_finite() && x.abs() <= max,
+        "`{v}` is out of range (allowed |value| <= {max} ppm: {why})"
     );
     Ok(t.from_unit(x))
 }
@@ -165,13 +190,17 @@ impl FitArgs {
             instrument_noise: noise,
             keep_residuals: ctx.keep_residuals,
             terms: match &self.terms {
-                Some(t) => t.parse()?,
+                Some(t) => {
+                    check_list("--terms", t)?;
+                    t.parse()?
+                }
                 // The closed form has the paper's terms only.
                 None if self.model == ModelKind::Closed => TermChoice::default(),
                 None => ctx.default_terms,
             },
             ..Default::default()
         };
+        let mut fixed: Vec<(Term, &str)> = Vec::new();
         for f in &self.fix {
             let (name, value) = f
                 .split_once('=')
@@ -181,6 +210,13 @@ impl FitArgs {
                 .parse()
                 .with_context(|| format!("--fix `{f}`"))?;
             let v = parse_term_value(term, value).with_context(|| format!("--fix {term}"))?;
+            if let Some(first) = fixed.iter().find(|(t, _)| *t == term) {
+                anyhow::bail!(
+                    "--fix {f}: {term} is already fixed by --fix {}; give each term once",
+                    first.1
+                );
+            }
+            fixed.push((term, f.as_str()));
             s.fix_term(term, v)?;
         }
         if self.model == ModelKind::Closed

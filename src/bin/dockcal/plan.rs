@@ -50,6 +50,7 @@ pub struct Args {
 /// The families `--terms` names (`auto`: every family `run --terms auto` may add), or why not.
 fn term_set(a: &Args) -> Result<(TermSet, bool)> {
     let given = a.terms.join(",");
+    crate::calibrate::check_list("--terms", &given).map_err(crate::usage)?;
     if given.trim() == "auto" {
         return Ok((TermSet::all(), true));
     }

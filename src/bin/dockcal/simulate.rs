@@ -226,8 +226,24 @@ fn spec(a: &Args, problem: &Problem) -> Result<(SimulationSpec, [f64; 3])> {
         }
     }
     spec.truth = dockcal::RigParams::from_array(t.map(arcsec_to_rad));
-    spec.validate()?;
+    spec.validate().map_err(as_flag)?;
     Ok((spec, noise))
+}
+
+/// A refused setting of the simulation named by the flag that gave it (`--repeats`,
+/// `--truth mount_x`), not by the library's key.
+fn as_flag(e: dockcal::simulate::SimulateError) -> dockcal::simulate::SimulateError {
+    use dockcal::simulate::SimulateError;
+    let SimulateError::Setting(mut s) = e else {
+        return e;
+    };
+    match s.section {
+        "simulate" if !s.key.contains(' ') => s.key = format!("--{}", s.key.replace('_', "-")),
+        "truth" => s.key = format!("--truth {}", s.key),
+        _ => return SimulateError::Setting(s),
+    }
+    s.section = "";
+    SimulateError::Setting(s)
 }
 
 fn write(
