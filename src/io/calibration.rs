@@ -5,13 +5,19 @@
 //! calibration a stage may use is refused with the JSON key and its own
 //! line:column:
 //!
-//! - every parameter value finite and within ±[`MAX_PARAM_ARCSEC`];
-//! - every σ finite and ≥ 0 (a free parameter of a determined calibration must
-//!   have one; a fixed parameter's σ is 0 or null);
+//! - every parameter value finite and within ±[`MAX_PARAM_ARCSEC`], every term
+//!   beyond the paper's five within its own bound ([`Term::max_abs`]: ±3600″
+//!   for mount and target terms, ±10,000 ppm for scale terms);
+//! - every σ finite, ≥ 0 and at most that bound (an uncertainty wider than
+//!   every value a term may take says nothing); a free parameter of a
+//!   determined calibration must have one; a fixed parameter's σ is 0 or null;
+//! - a `terms` section: every term of its families in `parameters` and no
+//!   other, `term_order` exactly those terms, `correlation` square of that
+//!   size with entries within [−1, 1] and 1 on the diagonal of free terms;
 //! - `parameter_order` the five parameters; `covariance_arcsec2` and
 //!   `correlation` 5 × 5; the covariance of the free parameters finite,
 //!   symmetric and positive semi-definite, zero (or null) in the rows and columns
-//!   of fixed ones; correlations within [−1, 1];
+//!   of fixed ones, variances at most `MAX_PARAM_ARCSEC²`; correlations within [−1, 1];
 //! - `status` consistent with `identifiability.undetermined` (a calibration
 //!   marked undetermined is never usable; one with undetermined directions is
 //!   never marked usable).
@@ -19,6 +25,7 @@
 use crate::calibrate::{CalibrationReport, ReportError};
 use crate::model::Param;
 use crate::rig::CalibrationStatus;
+use crate::terms::Term;
 use crate::text::{key, line_col, locate, path_name, Seg};
 
 /// The largest |value| of any parameter a calibration may carry (arc-seconds, 1°):
@@ -48,37 +55,161 @@ impl Ctx<'_> {
     }
 }
 
-/// Checks the parameters' values and σ.
+/// One estimate as the checks see it: the term, its value, σ and whether it was fixed.
+struct Estimate {
+    term: Term,
+    value: f64,
+    std: Option<f64>,
+    fixed: bool,
+}
+
+/// Checks one estimate's value and σ against the term's bound.
+fn check_estimate(c: &Ctx<'_>, e: &Estimate, determined: bool) -> Result<(), ReportError> {
+    let u = e.term.unit().suffix();
+    let at = |field: &str| vec![key("parameters"), key(e.term.name()), key(field)];
+    let (max, why) = e.term.max_abs();
+    let v = e.value;
+    let num = |x: f64| crate::settings::Value::from(x).to_string();
+    if !(v.is_finite() && v.abs() <= max) {
+        return Err(c.err(
+            &at(&format!("value_{u}")),
+            format!(
+                "{} is out of range (allowed [-{max}, {max}] {u}: {why})",
+                num(v)
+            ),
+        ));
+    }
+    match e.std {
+        Some(s) if !(s.is_finite() && (0.0..=max).contains(&s)) => Err(c.err(
+            &at(&format!("std_{u}")),
+            format!("{} is not a standard deviation usable here (allowed [0, {max}] {u}: a wider one says nothing of a term bounded by ±{max})", num(s)),
+        )),
+        Some(s) if e.fixed && s != 0.0 => Err(c.err(
+            &at(&format!("std_{u}")),
+            format!("{s}: a fixed parameter has no uncertainty (expected 0 or null)"),
+        )),
+        None if determined && !e.fixed => Err(c.err(
+            &at(&format!("std_{u}")),
+            "missing: a free parameter of a usable calibration needs its standard deviation",
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Checks the parameters' values and σ, the paper's five and every term beyond them.
 fn check_parameters(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportError> {
     let determined = r.status != CalibrationStatus::Undetermined;
-    for p in Param::ALL.iter().copied() {
+    let paper = Param::ALL.iter().map(|&p| {
         let e = &r.parameters[p];
-        let at = |field: &str| vec![key("parameters"), key(p.name()), key(field)];
-        let v = e.value_arcsec;
-        if !(v.is_finite() && v.abs() <= MAX_PARAM_ARCSEC) {
+        let term = Term::ALL[p.index()];
+        let (value, std, fixed) = (e.value_arcsec, e.std_arcsec, e.fixed);
+        Estimate {
+            term,
+            value,
+            std,
+            fixed,
+        }
+    });
+    let extra = r.parameters.extras().map(|(term, e)| {
+        let (value, std, fixed) = (e.value, e.std, e.fixed);
+        Estimate {
+            term,
+            value,
+            std,
+            fixed,
+        }
+    });
+    paper
+        .chain(extra)
+        .try_for_each(|e| check_estimate(c, &e, determined))
+}
+
+/// Checks the `terms` section against the parameters: the families' terms all
+/// estimated (and no other), `term_order` those terms, `correlation` of their size.
+fn check_terms(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportError> {
+    let Some(t) = &r.terms else {
+        return Ok(());
+    };
+    let want = t.families.terms();
+    for term in Term::extra() {
+        let has = r.parameters.extra(*term).is_some();
+        if want.contains(term) && !has {
             return Err(c.err(
-                &at("value_arcsec"),
-                format!("{v} is out of range (allowed [-{MAX_PARAM_ARCSEC}, {MAX_PARAM_ARCSEC}] arcsec)"),
+                &[key("parameters")],
+                format!(
+                    "missing `{term}`: terms.families is {} and every term of it needs an estimate",
+                    t.families
+                ),
             ));
         }
-        match e.std_arcsec {
-            Some(s) if !(s.is_finite() && s >= 0.0) => {
-                return Err(c.err(
-                    &at("std_arcsec"),
-                    format!("{s} is not a standard deviation (expected a finite number ≥ 0)"),
-                ))
+        if !want.contains(term) && has {
+            return Err(c.err(
+                &[key("parameters"), key(term.name())],
+                format!("`{term}` is not a term of terms.families ({})", t.families),
+            ));
+        }
+    }
+    let names = |v: &[Term]| v.iter().map(|x| x.name()).collect::<Vec<_>>().join(", ");
+    if !t.term_order.is_empty() && t.term_order != want {
+        return Err(c.err(
+            &[key("terms"), key("term_order")],
+            format!(
+                "[{}], expected [{}] (the terms of terms.families, in order)",
+                names(&t.term_order),
+                names(&want)
+            ),
+        ));
+    }
+    check_term_correlation(c, r, &t.correlation, &t.term_order)
+}
+
+/// `terms.correlation`: empty, or square over `order` with entries within [−1, 1] and 1
+/// on the diagonal of a free term.
+fn check_term_correlation(
+    c: &Ctx<'_>,
+    r: &CalibrationReport,
+    m: &[Vec<Option<f64>>],
+    order: &[Term],
+) -> Result<(), ReportError> {
+    let n = order.len();
+    let name = || [key("terms"), key("correlation")];
+    if m.is_empty() {
+        return Ok(());
+    }
+    if m.len() != n || m.iter().any(|row| row.len() != n) {
+        let shape = m.iter().map(Vec::len).max().unwrap_or(0);
+        return Err(c.err(
+            &name(),
+            format!(
+                "{} x {shape}, expected {n} x {n} (one row and column per term of term_order)",
+                m.len()
+            ),
+        ));
+    }
+    let fixed = |t: Term| match t.param() {
+        Some(p) => r.parameters[p].fixed,
+        None => r.parameters.extra(t).is_none_or(|e| e.fixed),
+    };
+    for (i, row) in m.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            let at = [
+                key("terms"),
+                key("correlation"),
+                Seg::Index(i),
+                Seg::Index(j),
+            ];
+            match *v {
+                Some(v) if v.is_nan() || v.abs() > 1.0 + 1e-9 => {
+                    return Err(c.err(
+                        &at,
+                        format!("{v} is not a correlation (expected within [-1, 1])"),
+                    ))
+                }
+                Some(v) if i == j && !fixed(order[i]) && (v - 1.0).abs() > 1e-9 => {
+                    return Err(c.err(&at, format!("{v}: a term's correlation with itself is 1")))
+                }
+                _ => {}
             }
-            Some(s) if e.fixed && s != 0.0 => {
-                return Err(c.err(
-                    &at("std_arcsec"),
-                    format!("{s}: a fixed parameter has no uncertainty (expected 0 or null)"),
-                ))
-            }
-            None if determined && !e.fixed => return Err(c.err(
-                &at("std_arcsec"),
-                "missing: a free parameter of a usable calibration needs its standard deviation",
-            )),
-            _ => {}
         }
     }
     Ok(())
@@ -138,11 +269,18 @@ fn check_covariance(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportErro
     let n = free.len();
     let a = nalgebra::DMatrix::from_fn(n, n, |i, j| m[free[i]][free[j]].unwrap_or(0.0));
     let scale = (0..n).fold(0.0f64, |s, i| s.max(a[(i, i)].abs()));
+    let max_var = MAX_PARAM_ARCSEC * MAX_PARAM_ARCSEC;
     for i in 0..n {
         if a[(i, i)] < 0.0 {
             return Err(c.err(
                 &at(free[i], free[i]),
                 format!("{}: a variance is never negative", a[(i, i)]),
+            ));
+        }
+        if a[(i, i)] > max_var {
+            return Err(c.err(
+                &at(free[i], free[i]),
+                format!("{:e}: out of range (allowed [0, {max_var}] arcsec², the square of the ±{MAX_PARAM_ARCSEC}″ a parameter may take: a wider variance says nothing)", a[(i, i)]),
             ));
         }
         for j in 0..i {
@@ -225,7 +363,8 @@ pub fn check(r: &CalibrationReport, text: &str) -> Result<(), ReportError> {
     check_status(&c, r)?;
     check_parameters(&c, r)?;
     check_covariance(&c, r)?;
-    check_correlation(&c, r)
+    check_correlation(&c, r)?;
+    check_terms(&c, r)
 }
 
 impl CalibrationReport {

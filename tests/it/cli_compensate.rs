@@ -319,6 +319,115 @@ fn bad_calibration_files_are_rejected() {
     );
 }
 
+/// An edit of a calibration JSON's value.
+type Edit = fn(&mut serde_json::Value);
+
+/// Edits of a calibration with scale terms, each with a part of the refusal it must get.
+fn calibration_edits() -> [(Edit, &'static str); 8] {
+    [
+        (|v| v["parameters"]["scale_theta"]["value_ppm"] = 1e6.into(), "`parameters.scale_theta.value_ppm`: 1e6 is out of range (allowed [-10000, 10000] ppm"),
+        (|v| v["parameters"]["scale_theta"]["std_ppm"] = (-1.0).into(), "`parameters.scale_theta.std_ppm`: -1 is not a standard deviation usable here (allowed [0, 10000] ppm"),
+        (|v| v["parameters"]["scale_phi"]["std_ppm"] = 1e300.into(), "`parameters.scale_phi.std_ppm`: 1e300 is not a standard deviation"),
+        (|v| { v["parameters"].as_object_mut().unwrap().remove("scale_psi"); }, "missing `scale_psi`: terms.families is paper,scale"),
+        (|v| { v["terms"]["term_order"].as_array_mut().unwrap().truncate(6); }, "`terms.term_order`: [delta1, delta2, bias_psi, bias_theta, bias_phi, scale_psi], expected"),
+        (|v| v["terms"]["correlation"] = serde_json::json!([[1.0]]), "`terms.correlation`: 1 x 1, expected 8 x 8"),
+        (|v| v["terms"]["correlation"][6][6] = 0.5.into(), "`terms.correlation[6][6]`: 0.5: a term's correlation with itself is 1"),
+        (|v| v["covariance_arcsec2"][0][0] = 1e300.into(), "`covariance_arcsec2[0][0]`: 1e300: out of range (allowed [0, 12960000] arcsec²"),
+    ]
+}
+
+/// A calibration with terms beyond the paper's five, edited one value at a time: every
+/// command that reads it (`compensate`, `verify`, `plan --prior`) refuses it with exit 2,
+/// naming the key, its line and the allowed range, and writes nothing.
+#[test]
+fn every_value_of_a_calibration_with_extra_terms_is_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let pr = root().join("problems/paper-rig.toml");
+    let pr = pr.to_str().unwrap();
+    run_ok(
+        d,
+        &[
+            "simulate",
+            "--problem",
+            pr,
+            "--phi-levels",
+            "3",
+            "--out",
+            "log.csv",
+        ],
+    );
+    run_ok(
+        d,
+        &[
+            "calibrate",
+            "log.csv",
+            "--problem",
+            pr,
+            "--terms",
+            "paper,scale",
+            "--out",
+            "cal.json",
+        ],
+    );
+    run_ok(
+        d,
+        &[
+            "compensate",
+            "cal.json",
+            "--problem",
+            pr,
+            "--grid-spacing-deg",
+            "2",
+            "--out",
+            "t/t.csv",
+        ],
+    );
+    let good = json(&d.join("cal.json"));
+    for (edit, needle) in calibration_edits() {
+        let mut v = good.clone();
+        edit(&mut v);
+        let bad = d.join("bad.json");
+        std::fs::write(&bad, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+        let out = d.join("out");
+        let t = out.join("t.csv").display().to_string();
+        let runs: [Vec<&str>; 3] = [
+            vec!["compensate", "bad.json", "--problem", pr, "--out", &t],
+            vec![
+                "verify",
+                "--table",
+                "t/t.csv",
+                "--calibration",
+                "bad.json",
+                "--problem",
+                pr,
+                "--out",
+                "out",
+            ],
+            vec![
+                "plan",
+                "--problem",
+                pr,
+                "--terms",
+                "paper,scale",
+                "--prior",
+                "bad.json",
+                "--out",
+                &t,
+            ],
+        ];
+        for args in runs {
+            let o = dockcal(d, &args);
+            assert_fails(
+                &o,
+                2,
+                &["bad.json:", "not a dockcal calibration", needle],
+                &out,
+            );
+        }
+    }
+}
+
 /// Settings that could only fail after work, or allocate without bound, are bad input:
 /// exit 2 at once, nothing written.
 #[test]

@@ -153,7 +153,11 @@ fn bad_noise_is_a_usage_error_naming_what_was_expected() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     for (v, needle) in [
-        ("0", "0 is out of range (expected (0, 3600] arcsec)"),
+        ("0", "0 is out of range (allowed [1e-6, 3600] arcsec"),
+        (
+            "1e-300",
+            "1e-300 is out of range (allowed [1e-6, 3600] arcsec",
+        ),
         ("1,2", "expected one value or three (yaw,roll,pitch)"),
         ("a", "`a` is not a number"),
         ("nan", "NaN is out of range"),
@@ -200,7 +204,7 @@ fn bad_noise_is_a_usage_error_naming_what_was_expected() {
         2,
         &[
             &format!("p.toml:{line}:1: "),
-            "instrument.noise_arcsec = [1, -1, 1.5] must be a list of 3 values, each within (0, 3600]",
+            "instrument.noise_arcsec = [1, -1, 1.5] must be a list of 3 values, each within [1e-6, 3600]",
         ],
         d,
     );

@@ -315,7 +315,8 @@ fn problem_file_faults_name_the_key_line() {
             "noise_arcsec = [1.0, 1.0, 1.5]",
             "noise_arcsec = [1.0, 1.0, 1.5, 2.0]",
             "1: instrument.noise_arcsec = [1, 1, 1.5, 2] must be a list of 3 values, \
-             each within (0, 3600] (yaw, roll, pitch in arcsec)",
+             each within [1e-6, 3600] (yaw, roll, pitch in arcsec; below 1e-6 the weights \
+             1/sigma^2 overflow the fit, above 1 deg no instrument calibrates arc-second errors)",
         ),
         (
             "mandrel_kg_m2 = [37.78, 3.75, 37.78]",
@@ -384,7 +385,7 @@ fn calibration_json_is_validated_naming_the_key_and_its_line() {
         (
             calibration_with("23.28962396391036", "1e6"),
             "parameters.delta1.value_arcsec",
-            "1000000 is out of range".into(),
+            "1e6 is out of range (allowed [-3600, 3600] arcsec".into(),
         ),
         (
             calibration_with("12.031549124681211", "1e300"),
