@@ -474,6 +474,115 @@ fn check_table_validates_a_3d_table_and_names_file_line_node_and_limit() {
         .unwrap()
         .phi_table()
         .is_none());
+    sidecar_rules_are_the_tables(dir, &table, &keep_side);
+    run_files_and_moved_nodes_are_checked(dir, &table, &keep);
+}
+
+/// A 3-D sidecar whose rules are not the table's (kind missing, another interpolation,
+/// the sign flipped) is refused by `check-table` and `verify`, naming the key's line.
+fn sidecar_rules_are_the_tables(dir: &Path, table: &Path, keep_side: &str) {
+    let side_path = table.with_extension("json");
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(Edit, &str, &str); 4] = [
+        (
+            |v| {
+                v.as_object_mut().unwrap().remove("kind");
+            },
+            "kind",
+            "missing, but the table is 3-D (psi, theta, phi) table: expected \"psi_theta_phi\"",
+        ),
+        (
+            |v| v["kind"] = "psi_theta".into(),
+            "kind",
+            "\"psi_theta\", but the table is 3-D",
+        ),
+        (
+            |v| v["interpolation"] = "nearest".into(),
+            "interpolation",
+            "\"nearest\": a 3-D (psi, theta, phi) table is read only as \"trilinear",
+        ),
+        (
+            |v| v["sign_convention"] = "command = desired - offset, per joint".into(),
+            "sign_convention",
+            "dockcal's tables are applied only as \"command = desired + offset, per joint\"",
+        ),
+    ];
+    let side_name = side_path.display().to_string();
+    for (edit, key, needle) in cases {
+        let mut v: serde_json::Value = serde_json::from_str(keep_side).unwrap();
+        edit(&mut v);
+        let text = serde_json::to_string_pretty(&v).unwrap();
+        std::fs::write(&side_path, &text).unwrap();
+        let line = text
+            .lines()
+            .position(|l| l.contains(&format!("\"{key}\"")))
+            .map_or(2, |k| k + 1);
+        let at = format!("{side_name}:{line}:");
+        check_fails(
+            dir,
+            table,
+            &[
+                if key == "kind" && needle.starts_with("missing") {
+                    side_name.as_str()
+                } else {
+                    at.as_str()
+                },
+                needle,
+            ],
+        );
+        let o = dockcal(
+            dir,
+            &[
+                "verify",
+                "--table",
+                table.to_str().unwrap(),
+                "--calibration",
+                "cal.json",
+                "--problem",
+                "inst.toml",
+                "--out",
+                "vout",
+            ],
+        );
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert!(!dir.join("vout").exists());
+    }
+    std::fs::write(&side_path, keep_side).unwrap();
+}
+
+/// A `# run_files:` line naming a phi table beside a 3-D table is refused at its line, and
+/// a node moved off the grid is named by its own line.
+fn run_files_and_moved_nodes_are_checked(dir: &Path, table: &Path, keep: &str) {
+    // The table names a phi table it cannot have.
+    let (files_line, _) = keep
+        .lines()
+        .enumerate()
+        .find(|(_, l)| l.starts_with("# run_files:"))
+        .unwrap();
+    edit_line(table, files_line + 1, |l| format!("{l},phi"));
+    let name = table.display().to_string();
+    check_fails(
+        dir,
+        table,
+        &[
+            &format!("{name}:{}:", files_line + 1),
+            "names a phi table",
+            "3-D table",
+        ],
+    );
+    std::fs::write(table, keep).unwrap();
+    // A node moved off the grid: not a full grid, at the moved node's own line.
+    let (_, data) = rows(table);
+    let (line, _) = data[5].clone();
+    edit_line(table, line, |l| {
+        let mut f: Vec<String> = l.split(',').map(String::from).collect();
+        f[0] = format!("{}", f[0].parse::<f64>().unwrap() + 0.25);
+        f.join(",")
+    });
+    check_fails(dir, table, &[&format!("{name}:{line}:"), "not a full grid"]);
+    std::fs::write(table, keep).unwrap();
+    run_ok(dir, &["check-table", table.to_str().unwrap()]);
 }
 
 proptest! {
@@ -543,6 +652,20 @@ fn run_writes_the_3d_table_and_verify_and_report_read_it() {
     assert!(said.contains("3-D table"), "{said}");
     let table = out.join("compensation.csv");
     assert!(!out.join("compensation.phi.csv").exists());
+    // run.json lists exactly the files the run wrote: no phi table for a 3-D run.
+    let rec: dockcal::report::RunRecord =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert!(
+        !rec.files.iter().any(|f| f.ends_with("phi.csv")),
+        "{:?}",
+        rec.files
+    );
+    for f in &rec.files {
+        assert!(
+            dir.join(f).is_file() || Path::new(f).is_file(),
+            "{f} listed, not written"
+        );
+    }
     let rule = Trilinear::read(&table);
     assert_eq!(rule.axes[2], [0.0, 5.0, 10.0]);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();

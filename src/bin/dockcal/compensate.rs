@@ -611,6 +611,9 @@ pub struct CheckArgs {
 
 pub fn run_check(a: CheckArgs) -> Result<()> {
     let (t, sidecar) = check_table(&a.table)?;
+    if dockcal::io::is_stdin(&a.table) {
+        eprintln!("note: the table was read from the standard input: its companions (sidecar, C header, phi table) are not checked");
+    }
     println!(
         "{}: valid table, {} x {} nodes, psi {:.4}..{:.4} deg, theta {:.4}..{:.4} deg, largest offset {:.6} deg, largest neighbour step {:.6} deg{}",
         a.table.display(),

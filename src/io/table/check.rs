@@ -46,11 +46,88 @@ pub fn check_table(path: &Path) -> Result<(CompensationTable, Option<TableSideca
             None => table,
         },
     };
+    if table.is_3d() {
+        stamp.check_no_phi_file(path)?;
+    }
     let (Some(sidecar), Some(text)) = (sidecar, text) else {
         return Ok((table, None));
     };
     check_loaded(path, &table, &lines, &side_path, &text, &sidecar)?;
     Ok((table, Some(sidecar)))
+}
+
+/// The sidecar's rules are the table's own: its `kind` (required of a 3-D table), its
+/// `interpolation` and `sign_convention` dockcal's for that kind, and no φ table for a
+/// 3-D one. A table read by other rules would be applied wrongly, so none is accepted.
+fn check_rules(
+    table: &CompensationTable,
+    side_path: &Path,
+    text: &str,
+    s: &TableSidecar,
+) -> Result<(), IoError> {
+    use crate::io::sidecar::{TableKind, INTERPOLATION, INTERPOLATION_3D, SIGN_CONVENTION};
+    let fail = |key: &str, message: String| IoError::Value {
+        path: side_path.to_path_buf(),
+        line: key_line(text, key),
+        key: key.into(),
+        message,
+    };
+    let (kind, rule) = if table.is_3d() {
+        (Some(TableKind::PsiThetaPhi), INTERPOLATION_3D)
+    } else {
+        (None, INTERPOLATION)
+    };
+    let kind_ok = match kind {
+        Some(k) => s.kind == Some(k),
+        None => s.kind.is_none_or(|k| k == TableKind::PsiTheta),
+    };
+    if !kind_ok {
+        let found = s.kind.map_or("missing".to_string(), |k| format!("\"{k}\""));
+        let want = kind.map_or("absent or \"psi_theta\"".to_string(), |k| {
+            format!("\"{k}\"")
+        });
+        return Err(fail(
+            "kind",
+            format!(
+                "{found}, but the table is {}: expected {want}",
+                table_kind_name(table)
+            ),
+        ));
+    }
+    if s.interpolation != rule {
+        return Err(fail(
+            "interpolation",
+            format!(
+                "\"{}\": a {} is read only as \"{rule}\"",
+                s.interpolation,
+                table_kind_name(table)
+            ),
+        ));
+    }
+    if s.sign_convention != SIGN_CONVENTION {
+        return Err(fail(
+            "sign_convention",
+            format!(
+                "\"{}\": dockcal's tables are applied only as \"{SIGN_CONVENTION}\"",
+                s.sign_convention
+            ),
+        ));
+    }
+    if table.is_3d() && s.phi_table.is_some() {
+        return Err(fail(
+            "phi_table",
+            "a 3-D table has no phi table (phi is a grid axis)".into(),
+        ));
+    }
+    Ok(())
+}
+
+fn table_kind_name(table: &CompensationTable) -> &'static str {
+    if table.is_3d() {
+        "3-D (psi, theta, phi) table"
+    } else {
+        "(psi, theta) table"
+    }
 }
 
 /// The φ table of a table being checked (`T.phi.csv`), as one set with it: present when
@@ -143,6 +220,7 @@ fn check_loaded(
     text: &str,
     sidecar: &TableSidecar,
 ) -> Result<(), IoError> {
+    check_rules(table, side_path, text, sidecar)?;
     sidecar.check(table).map_err(|e| match (e.node(), &e) {
         (Some(k), _) if lines.get(k).is_some_and(|&l| l > 0) => IoError::Value {
             path: path.to_path_buf(),
@@ -184,6 +262,8 @@ pub struct RunStamp {
     pub run_id: Option<(String, usize)>,
     /// The companions written with it (`json`, `h`).
     pub companions: Vec<String>,
+    /// The line of the `# run_files:` comment (0 when there is none).
+    pub files_line: usize,
 }
 
 /// The comment line that carries a table's run id.
@@ -214,6 +294,7 @@ impl RunStamp {
             if let Some(id) = line.strip_prefix(RUN_ID_TAG) {
                 stamp.run_id = Some((id.trim().to_string(), k + 1));
             } else if let Some(f) = line.strip_prefix(RUN_FILES_TAG) {
+                stamp.files_line = k + 1;
                 stamp.companions = f
                     .split(',')
                     .map(|x| x.trim().to_string())
@@ -224,9 +305,29 @@ impl RunStamp {
         stamp
     }
 
+    /// A 3-D table has no φ table: a `# run_files:` line naming one is not this table's.
+    fn check_no_phi_file(&self, path: &Path) -> Result<(), IoError> {
+        if !self.companions.iter().any(|c| c == "phi") {
+            return Ok(());
+        }
+        Err(IoError::Value {
+            path: path.to_path_buf(),
+            line: self.files_line,
+            key: "run_files".into(),
+            message: format!(
+                "names a phi table ({}), but this is a 3-D table: it has none (phi is a grid axis); the set is not dockcal's",
+                phi_path(path).display()
+            ),
+        })
+    }
+
     /// Checks the table's companions against this stamp: present when named,
     /// and carrying the same run id.
     fn check_set(&self, path: &Path, sidecar: Option<&TableSidecar>) -> Result<(), IoError> {
+        // A table on the standard input comes without its companions: none is looked for.
+        if crate::io::is_stdin(path) {
+            return Ok(());
+        }
         let (id, line) = match &self.run_id {
             Some((id, line)) => (Some(id.as_str()), *line),
             None => (None, 1),

@@ -258,6 +258,27 @@ fn node_values(rows: &[super::CsvRow], k: usize) -> Vec<f64> {
     v
 }
 
+/// The line of the row that breaks a grid of `axes` node columns: a node moved off
+/// its place adds one value to one axis (the rows are then as many as the grid
+/// without it), and is the one row with that value; else the first row.
+fn odd_row(rows: &[super::CsvRow], axes: usize) -> usize {
+    let lens: Vec<usize> = (0..axes).map(|k| node_values(rows, k).len()).collect();
+    for k in 0..axes {
+        let others: usize = (0..axes).filter(|&j| j != k).map(|j| lens[j]).product();
+        if lens[k] < 2 || (lens[k] - 1) * others != rows.len() {
+            continue;
+        }
+        let mut counts = std::collections::HashMap::<u64, usize>::new();
+        for r in rows {
+            *counts.entry(r.values[k].to_bits()).or_default() += 1;
+        }
+        if let Some(r) = rows.iter().find(|r| counts[&r.values[k].to_bits()] == 1) {
+            return r.line;
+        }
+    }
+    rows[0].line
+}
+
 /// [`table_from_bytes`], with the file's line of each node (x-major).
 fn table_lines_from_bytes(
     path: &Path,
@@ -277,7 +298,7 @@ fn table_lines_from_bytes(
     let (ps, ts) = (axis(0), axis(1));
     if ps.len() * ts.len() != rows.len() || ps.len() < 2 || ts.len() < 2 {
         return Err(err(
-            rows[0].line,
+            odd_row(&rows, 2),
             "psi_deg",
             format!(
                 "not a full grid: {} rows for {} psi values x {} theta values (every psi with every theta, once each, at least 2 x 2)",
@@ -336,7 +357,7 @@ fn table_3d_from_bytes(
     if ps.len() * ts.len() * fs.len() != rows.len() || ps.len() < 2 || ts.len() < 2 || fs.len() < 2
     {
         return Err(err(
-            rows[0].line,
+            odd_row(&rows, 3),
             "psi_deg",
             format!(
                 "not a full grid: {} rows for {} psi values x {} theta values x {} phi values (every psi with every theta and every phi, once each, at least 2 x 2 x 2)",
