@@ -223,19 +223,29 @@ impl CsvPos<'_> {
 pub const ECHO_CHARS: usize = 80;
 
 /// A field as an error message echoes it: at most [`ECHO_CHARS`] characters,
-/// then `…` and how many more there were.
+/// then `…` and how many more there were; control characters (a NUL byte, an
+/// escape) written out (`\0`, `\u{1b}`), so that none hides in a terminal.
 ///
 /// ```
 /// assert_eq!(dockcal::io::echo("1.5x"), "1.5x");
 /// let long = "9".repeat(100);
 /// assert_eq!(dockcal::io::echo(&long), format!("{}… (100 characters)", "9".repeat(80)));
+/// assert_eq!(dockcal::io::echo("yaw\0_deg\x1b"), "yaw\\0_deg\\u{1b}");
 /// ```
 pub fn echo(field: &str) -> String {
+    let shown = |s: &mut dyn Iterator<Item = char>| -> String {
+        s.map(|c| match c {
+            '\0' => "\\0".to_string(),
+            c if c.is_control() => format!("\\u{{{:x}}}", c as u32),
+            c => c.to_string(),
+        })
+        .collect()
+    };
     let n = field.chars().count();
     if n <= ECHO_CHARS {
-        return field.to_string();
+        return shown(&mut field.chars());
     }
-    let head: String = field.chars().take(ECHO_CHARS).collect();
+    let head = shown(&mut field.chars().take(ECHO_CHARS));
     format!("{head}… ({n} characters)")
 }
 

@@ -227,8 +227,9 @@ fn a_bad_value_in_each_section_names_its_key_line_column_value_and_range() {
         (
             Box::new(|t| t.replace("noise_arcsec = [1.0, 1.0, 1.5]", "noise_arcsec = [1.0, 0.0, 1.5]")),
             "noise_arcsec",
-            "instrument.noise_arcsec = [1, 0, 1.5] must be a list of 3 values, each within (0, 3600] \
-             (yaw, roll, pitch in arcsec)",
+            "instrument.noise_arcsec = [1, 0, 1.5] must be a list of 3 values, each within [1e-6, 3600] \
+             (yaw, roll, pitch in arcsec; below 1e-6 the weights 1/sigma^2 overflow the fit, \
+             above 1 deg no instrument calibrates arc-second errors)",
         ),
         (
             Box::new(|t| t.replace("measure_s = 1.0", "measure_s = -1.0")),
@@ -289,4 +290,94 @@ fn angles_outside_the_domain_are_rejected() {
         ],
         &out,
     );
+}
+
+/// The smaller bad inputs of issue 28: each exit 2 with a message that names it.
+#[test]
+fn small_bad_inputs_are_exit_2_and_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let out = d.join("out");
+    // `[paper] table2` removed: the analysis cannot run (bad input, not a crash).
+    let p = write_problem(d, "p.toml", |t| {
+        t.lines()
+            .filter(|l| !l.starts_with("table2"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    });
+    let o = dockcal(
+        d,
+        &["errors", "--problem", p.to_str().unwrap(), "--out", "out"],
+    );
+    assert_fails(&o, 2, &["[paper] table2 is not set"], &out);
+    // `--noise-arcsec 1e-300` would overflow the weights: refused with its range.
+    let log = root().join("data/sample-rig-log.csv");
+    let log = log.to_str().unwrap();
+    let c = out.join("c.json");
+    let c = c.to_str().unwrap();
+    let o = dockcal(
+        d,
+        &["calibrate", log, "--noise-arcsec", "1e-300", "--out", c],
+    );
+    assert_fails(
+        &o,
+        2,
+        &["1e-300 is out of range (allowed [1e-6, 3600] arcsec"],
+        &out,
+    );
+    // A term fixed twice, and lists with an empty item.
+    let o = dockcal(
+        d,
+        &[
+            "calibrate",
+            log,
+            "--fix",
+            "delta1=1",
+            "--fix",
+            "delta1=2",
+            "--out",
+            c,
+        ],
+    );
+    assert_fails(
+        &o,
+        2,
+        &["--fix delta1=2: delta1 is already fixed by --fix delta1=1"],
+        &out,
+    );
+    for terms in ["paper,,mount", "paper,", ",paper"] {
+        let o = dockcal(d, &["calibrate", log, "--terms", terms, "--out", c]);
+        assert_fails(&o, 2, &[&format!("--terms `{terms}`"), "is empty"], &out);
+    }
+    // A NUL byte in a header is shown, not hidden.
+    let sample = std::fs::read_to_string(log).unwrap();
+    let body: Vec<&str> = sample
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .collect();
+    let nul = format!(
+        "psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw\0_deg,roll_deg,pitch_deg\n{}\n",
+        body.join("\n")
+    );
+    std::fs::write(d.join("nul.csv"), nul).unwrap();
+    let o = dockcal(d, &["calibrate", "nul.csv", "--out", c]);
+    assert_fails(&o, 2, &["nul.csv:1", "yaw\\0_deg"], &out);
+    assert!(!stderr(&o).contains('\0'));
+}
+
+/// `check-table -` reads the table from the standard input, without companions.
+#[test]
+fn check_table_reads_a_table_on_standard_input() {
+    let table = "# run_id: a1\n# run_files: json\npsi_deg,theta_deg,dpsi_deg,dtheta_deg,dphi_deg\n0,0,0,0,0\n0,1,0,0,0\n1,0,0,0,0\n1,1,0.001,0,0\n";
+    let tmp = tempfile::tempdir().unwrap();
+    let o = dockcal_with_stdin(tmp.path(), &["check-table", "-"], table.as_bytes());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("-: valid table, 2 x 2 nodes"),
+        "{}",
+        stdout(&o)
+    );
+    assert!(stderr(&o).contains("companions (sidecar, C header, phi table) are not checked"));
+    assert!(walk(tmp.path()).is_empty());
 }

@@ -37,11 +37,11 @@ struct Tables {
 }
 
 fn read_tables(a: &Args, problem: &Problem) -> Result<Tables> {
-    let table2_path = problem.table2.clone().with_context(|| {
-        format!(
+    let table2_path = problem.table2.clone().ok_or_else(|| {
+        crate::usage(format!(
             "{}: [paper] table2 is not set: the analysis needs the paper's Table 2",
             a.problem.display()
-        )
+        ))
     })?;
     let table2 = paper::read_table2(&table2_path)?;
     let table3 = problem

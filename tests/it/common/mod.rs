@@ -18,6 +18,23 @@ pub fn dockcal(cwd: &Path, args: &[&str]) -> Output {
         .expect("the dockcal binary runs")
 }
 
+/// Runs `dockcal` with `args` in folder `cwd`, `input` on its standard input.
+pub fn dockcal_with_stdin(cwd: &Path, args: &[&str], input: &[u8]) -> Output {
+    use std::io::Write;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockcal"))
+        .args(args)
+        .current_dir(cwd)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the dockcal binary runs");
+    // A refusal before the input is read closes the pipe: not this helper's error.
+    let _ = child.stdin.take().map(|mut s| s.write_all(input));
+    child.wait_with_output().expect("the dockcal binary runs")
+}
+
 /// stderr as text.
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
