@@ -32,6 +32,7 @@
 //! assert!(p.efficiency > 0.9 && p.relaxed.efficiency_bound.unwrap() > 0.99);
 //! ```
 
+pub mod bounds;
 pub mod exact;
 pub mod library;
 pub mod relaxed;
@@ -40,6 +41,8 @@ pub mod sdp;
 pub mod separate;
 pub mod tour;
 
+pub use bounds::{candidate_count, finest_spacing_deg, MAX_CANDIDATES, MAX_POSES, MAX_REPEATS};
+use bounds::{candidate_grid, check_counts, check_poses};
 pub use library::LibraryTerms;
 pub use separate::Inseparable;
 
@@ -134,6 +137,7 @@ impl Validate for PlanSettings {
     /// assert_eq!(e.to_string(), "plan.candidate_spacing_deg = 0 must be within [0.01, 90]");
     /// ```
     fn validate(&self) -> Result<(), SettingError> {
+        use crate::settings::check_because;
         use Allowed::{Closed, OpenClosed};
         let c = |key, value: f64, allowed| check(SECTION, key, value, allowed);
         c(
@@ -142,7 +146,9 @@ impl Validate for PlanSettings {
             Closed(0.01, 90.0),
         )?;
         let v = self.joint_speed_deg_per_s;
-        c("joint_speed_deg_per_s", v, OpenClosed(0.0, 1e4))?;
+        let why =
+            "a rig's joints move at 0.001 deg/s at slowest; below, a plan's travel time is years";
+        check_because(SECTION, "joint_speed_deg_per_s", v, Closed(1e-3, 1e4), why)?;
         c("settle_s", self.settle_s, Closed(0.0, 1e6))?;
         c("measure_s", self.measure_s, Closed(0.0, 1e6))?;
         c("tolerance", self.tolerance, OpenClosed(0.0, 1.0))?;
@@ -177,9 +183,17 @@ pub enum PlanError {
     /// The noise is not positive and finite.
     #[error("the instrument noise must be positive and finite on every axis")]
     Noise,
-    /// The candidate grid would be too large.
-    #[error("{0} candidates: more than 2000000 (raise [plan] candidate_spacing_deg)")]
-    TooManyCandidates(usize),
+    /// The candidate grid would be too large ([`MAX_CANDIDATES`]).
+    #[error("plan.candidate_spacing_deg: the joint range at this spacing has {0:.0} candidates, more than 200000 (each holds an information matrix the relaxed design sweeps every iteration; raise [plan] candidate_spacing_deg)")]
+    TooManyCandidates(f64),
+    /// More check poses asked for than the candidates left beside the design.
+    #[error("--check-poses = {asked} must be at most {available}: the candidates the design leaves (lower it, or refine [plan] candidate_spacing_deg)")]
+    TooManyCheckPoses {
+        /// Check poses asked for.
+        asked: usize,
+        /// Candidates not in the design.
+        available: usize,
+    },
     /// The joint range's candidates cannot determine the terms.
     #[error("the joint range cannot determine the terms: a flat direction of the information mixes {0} (no design over this range separates them; widen the range or drop a family with --terms)")]
     Unidentifiable(String),
@@ -609,7 +623,7 @@ fn check_request(req: &PlanRequest, k: usize, s: &PlanSettings) -> Result<(), Pl
     {
         return Err(PlanError::Noise);
     }
-    Ok(())
+    check_counts(req, k)
 }
 
 /// Solves the relaxed design by the method asked for.
@@ -673,10 +687,7 @@ pub fn plan(
 ) -> Result<Plan, PlanError> {
     let names = terms.names();
     check_request(req, names.len(), s)?;
-    let (cands, spacing_deg) = candidates(range, s.candidate_spacing_deg);
-    if cands.len() > 2_000_000 {
-        return Err(PlanError::TooManyCandidates(cands.len()));
-    }
+    let (cands, spacing_deg) = candidate_grid(range, s.candidate_spacing_deg)?;
     let (infos, candidates_covariance) = candidate_infos(terms, &cands, req, &names)?;
     let (w, relaxed) = solve_relaxed(&infos, req, s)?;
     let counts = exact::round_and_exchange(&infos, &w, req.poses, req.criterion, s)?;
@@ -685,7 +696,7 @@ pub fn plan(
     let m_exact = infos.sum(cw.iter().map(|(i, c)| (*i, c))) / req.poses as f64;
     let efficiency = efficiency(req.criterion, &m_exact, &m_relaxed);
     let design: Vec<usize> = counts.iter().map(|(i, _)| *i).collect();
-    let check = tour::space_filling(&cands, range, &design, req.check_poses);
+    let check = check_poses(&cands, range, &design, req.check_poses)?;
     let mut stops: Vec<Stop> = counts
         .iter()
         .map(|(i, c)| Stop {
