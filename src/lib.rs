@@ -41,6 +41,7 @@ pub mod names;
 pub mod settings;
 pub mod text;
 
+pub mod chain;
 pub mod grid;
 pub mod model;
 pub mod rig;

@@ -14,7 +14,7 @@ fn layer(module: &str) -> Option<u8> {
     Some(match module {
         "names" | "settings" | "text" | "named_enum" | "__named_enum_clap" | "__clap" => 0,
         "model" | "grid" => 1,
-        "terms" => 2,
+        "terms" | "chain" => 2,
         "rig" => 3,
         "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 4,
         "io" | "plot" => 5,
