@@ -14,8 +14,9 @@ const NULL_TOLERANCE: f64 = 1e-8;
 pub struct AliasGroup {
     /// The terms' names, in the chain's order.
     pub terms: Vec<String>,
-    /// Each a combination (per term of `terms`, in the terms' own units: rad or
-    /// ratio) invisible to first order, the largest entry ±1.
+    /// Combinations (per term of `terms`, in the terms' own units: rad or ratio)
+    /// invisible to first order, a basis in reduced row-echelon form (each row's first
+    /// nonzero entry 1, at a term no other row has).
     pub combinations: Vec<Vec<f64>>,
 }
 
@@ -113,7 +114,10 @@ fn stacked(
 /// assert!(r.invisible.contains(&"tool_x".to_string()));
 /// // The HA zero and the base's turn about the pole are one.
 /// assert!(r.group_of("ha_bias").unwrap().terms.contains(&"base_z".to_string()));
-/// assert!(r.identifiable("base_x") && r.identifiable("dec_tilt1"));
+/// assert_eq!(r.group_of("ha_bias").unwrap().combinations[0][..2], [1.0, 0.0]);
+/// // A tilt of the polar axis toward the east is MA and NP together.
+/// let g = r.group_of("ha_tilt2").unwrap();
+/// assert_eq!(g.terms, ["ha_tilt2", "dec_tilt1", "base_x"]);
 /// ```
 pub fn aliases(
     c: &Chain,
@@ -155,6 +159,44 @@ pub fn aliases(
         groups,
         skipped,
     })
+}
+
+/// The rows in reduced row-echelon form (pivots in term order, each pivot 1, zeros above
+/// and below it), so that a group's combinations do not depend on the SVD's basis.
+fn reduced_echelon(mut rows: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
+    let cols = rows.first().map_or(0, Vec::len);
+    let mut r = 0;
+    for c in 0..cols {
+        if r == rows.len() {
+            break;
+        }
+        let Some(p) =
+            (r..rows.len()).max_by(|&a, &b| rows[a][c].abs().total_cmp(&rows[b][c].abs()))
+        else {
+            break;
+        };
+        let big = rows.iter().flatten().fold(0.0f64, |a, x| a.max(x.abs()));
+        if rows[p][c].abs() <= 1e-9 * big {
+            continue;
+        }
+        rows.swap(r, p);
+        let pivot = rows[r][c];
+        rows[r].iter_mut().for_each(|x| *x /= pivot);
+        for k in 0..rows.len() {
+            if k != r {
+                let f = rows[k][c];
+                let pr = rows[r].clone();
+                rows[k].iter_mut().zip(&pr).for_each(|(x, y)| *x -= f * y);
+            }
+        }
+        r += 1;
+    }
+    for row in &mut rows {
+        row.iter_mut()
+            .filter(|x| x.abs() < 1e-12)
+            .for_each(|x| *x = 0.0);
+    }
+    rows
 }
 
 /// The connected components of the null-space projector's support, each with its null
@@ -203,21 +245,17 @@ fn group(
         proj[(members[r], members[k])]
     });
     let eig = SymmetricEigen::new(block);
-    let combinations = (0..members.len())
+    let raw: Vec<Vec<f64>> = (0..members.len())
         .filter(|&k| eig.eigenvalues[k] > 0.5)
         .map(|k| {
-            let c: Vec<f64> = members
+            members
                 .iter()
                 .enumerate()
                 .map(|(r, &m)| eig.eigenvectors[(r, k)] / norms[visible[m]])
-                .collect();
-            let big =
-                c.iter()
-                    .cloned()
-                    .fold(0.0, |a: f64, x| if x.abs() > a.abs() { x } else { a });
-            c.iter().map(|x| x / big).collect()
+                .collect()
         })
         .collect();
+    let combinations = reduced_echelon(raw);
     AliasGroup {
         terms: members.iter().map(|&m| names[visible[m]].clone()).collect(),
         combinations,

@@ -11,6 +11,7 @@ mod common;
 mod calibrate_fit;
 mod calibrate_honesty;
 mod calibrate_robust;
+mod chain;
 mod cli_calibrate;
 mod cli_compensate;
 mod cli_dynamics;
