@@ -58,10 +58,13 @@ pub enum ChainError {
     #[error("joint name `{0}` must be letters, digits or `_`, starting with a letter")]
     BadName(String),
     /// A vector that must have length 1 does not (or is not finite).
-    #[error("{what} = {value:?} is not a unit vector (length {length}, expected 1 within 1e-9)")]
+    #[error("{}{key} = {value:?} is not a unit vector (length {length}, expected 1 within 1e-9)",
+        joint.as_ref().map(|j| format!("joint `{j}`: ")).unwrap_or_default())]
     NotUnit {
-        /// Which vector.
-        what: String,
+        /// The joint it belongs to (`None`: the tool's boresight).
+        joint: Option<String>,
+        /// Which vector: `axis`, `tilt_axes` or `boresight`.
+        key: &'static str,
         /// Its components.
         value: [f64; 3],
         /// Its length.
@@ -91,6 +94,9 @@ pub enum ChainError {
     /// A nominal frame rotation that is not finite.
     #[error("{0}: the nominal rotation must be finite")]
     Frame(&'static str),
+    /// A term named twice in a list of terms to fit.
+    #[error("term `{0}` is named twice (or by two names)")]
+    TermTwice(String),
     /// A term name the chain does not have.
     #[error("unknown chain term `{given}` (this chain's terms: {expected})")]
     UnknownTerm {
@@ -328,13 +334,14 @@ pub fn frame_rotation([x, y, z]: [f64; 3]) -> Matrix3<f64> {
     rot_x(x) * rot_y(y) * rot_z(z)
 }
 
-fn check_unit(what: String, v: &Vector3<f64>) -> Result<(), ChainError> {
+fn check_unit(joint: Option<&str>, key: &'static str, v: &Vector3<f64>) -> Result<(), ChainError> {
     let length = v.norm();
     if length.is_finite() && (length - 1.0).abs() <= UNIT_TOLERANCE {
         Ok(())
     } else {
         Err(ChainError::NotUnit {
-            what,
+            joint: joint.map(str::to_string),
+            key,
             value: [v.x, v.y, v.z],
             length,
         })
@@ -349,9 +356,9 @@ fn check_joint(j: &Joint) -> Result<(), ChainError> {
     if !good_name {
         return Err(ChainError::BadName(j.name.clone()));
     }
-    check_unit(format!("joint `{}` axis", j.name), &j.axis)?;
-    for (k, u) in j.tilt_axes.iter().enumerate() {
-        check_unit(format!("joint `{}` tilt axis {}", j.name, k + 1), u)?;
+    check_unit(Some(&j.name), "axis", &j.axis)?;
+    for u in &j.tilt_axes {
+        check_unit(Some(&j.name), "tilt_axes", u)?;
     }
     let [u1, u2] = j.tilt_axes;
     if [u1.dot(&j.axis), u2.dot(&j.axis), u1.dot(&u2)]
@@ -414,7 +421,7 @@ impl Chain {
             return Err(ChainError::Frame("[rig.tool]"));
         }
         let boresight = Vector3::from(boresight);
-        check_unit("[rig.tool] boresight".into(), &boresight)?;
+        check_unit(None, "boresight", &boresight)?;
         let (terms, names) = term_list(&joints);
         Ok(Chain {
             joints,

@@ -6,6 +6,7 @@
 
 pub mod builtin;
 pub mod calibration;
+pub mod chain;
 pub mod log;
 pub mod output;
 pub mod paper;

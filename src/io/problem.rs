@@ -54,6 +54,11 @@ struct RawRig {
     name: String,
     nonorthogonality_tolerance_arcsec: f64,
     reference: Option<String>,
+    /// The chain (`src/io/chain.rs`): `[[rig.joints]]`, `[rig.base]`, `[rig.tool]`, `terms`.
+    joints: Option<Vec<super::chain::RawJoint>>,
+    base: Option<super::chain::RawBase>,
+    tool: Option<super::chain::RawTool>,
+    terms: Option<Vec<String>>,
 }
 
 #[derive(Deserialize)]
@@ -509,6 +514,17 @@ impl Checker<'_> {
     }
 }
 
+impl RawRig {
+    fn chain_keys(&self) -> super::chain::RawChain<'_> {
+        super::chain::RawChain {
+            joints: self.joints.as_deref(),
+            base: self.base.as_ref(),
+            tool: self.tool.as_ref(),
+            terms: self.terms.as_deref(),
+        }
+    }
+}
+
 /// The text as raw sections, or the TOML error at its line and column, naming the
 /// key whose value it is in (if it is in one).
 fn deserialize(path: &Path, text: &str) -> Result<RawProblem, IoError> {
@@ -585,6 +601,7 @@ impl Problem {
     /// ```
     pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
         let raw = deserialize(path, text)?;
+        super::chain::paper_chain(path, text, &raw.rig.chain_keys())?;
         let c = Checker { path, text };
         let rig = c.rig(&raw)?;
         let compensation = c.settings(raw.compensation)?;

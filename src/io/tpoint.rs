@@ -641,6 +641,49 @@ pub fn parse_tpoint(path: &Path, text: &str) -> Result<TpointFile, TpointError> 
     })
 }
 
+impl TpointFile {
+    /// The observations as rows of a German equatorial mount's pointing log
+    /// ([`crate::chain::Chain::german_equatorial`]): commanded = the encoders' joint
+    /// angles (HA = sidereal time − telescope RA wrapped to [−π, π), Dec = the telescope
+    /// Dec as written, continuous through the pole), measured = the true place (HA =
+    /// sidereal time − catalogue RA, catalogue Dec). An `:ALTAZ` file is refused: the
+    /// layout of its observation lines is not verified on any real file.
+    ///
+    /// ```
+    /// use dockcal::io::tpoint::parse_tpoint;
+    /// let text = ":EQUAT\n+39 00 26 2024 7 14\n21 43 18.446 +72 29 08.368 09 28 59.9527 +109 20 06.469 16 23.130\n";
+    /// let f = parse_tpoint(std::path::Path::new("t.dat"), text).unwrap();
+    /// let r = &f.pointing_rows(std::path::Path::new("t.dat")).unwrap()[0];
+    /// // The flipped side: mechanical HA 12 h from the sky's, Dec beyond 90°.
+    /// assert!((r.commanded[1].to_degrees() - 109.33513027777778).abs() < 1e-9);
+    /// let sky_ha = r.commanded[0] - std::f64::consts::PI;
+    /// assert!((sky_ha - r.measured[0]).abs() < 0.1); // the mount is off by degrees
+    /// ```
+    pub fn pointing_rows(
+        &self,
+        path: &Path,
+    ) -> Result<Vec<super::chain::PointingRow>, TpointError> {
+        if self.mount == MountKind::Altaz {
+            return Err(TpointError::MountType {
+                path: path.to_path_buf(),
+                line: self.observations.first().map_or(1, |o| o.line),
+                message: ":ALTAZ files are not imported: the layout of an alt-az observation \
+                          line is not verified on any real file (only :EQUAT is)"
+                    .into(),
+            });
+        }
+        let rows = self.observations.iter().filter_map(|o| match o.telescope {
+            MountPosition::Equatorial { ra, dec } => Some(super::chain::PointingRow {
+                line: o.line,
+                commanded: vec![wrap_pi(o.sidereal_time - ra), dec],
+                measured: [o.catalogue_ha(), o.catalogue_dec],
+            }),
+            MountPosition::Altaz { .. } => None,
+        });
+        Ok(rows.collect())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -39,3 +39,4 @@ mod plan;
 mod readers;
 mod report_figures;
 mod terms;
+mod tpoint;

@@ -6,6 +6,7 @@ mod calibrate;
 mod compensate;
 mod dynamics;
 mod errors;
+mod import;
 mod plan;
 mod report;
 mod run;
@@ -87,6 +88,8 @@ enum Command {
     Report(report::Args),
     /// Plan the poses that calibrate the rig best (optimal experimental design), ordered for rig time.
     Plan(plan::Args),
+    /// Convert another tool's measurements into a dockcal log (`import tpoint FILE.dat`).
+    Import(import::Args),
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -287,6 +290,7 @@ fn main() -> ExitCode {
         Command::Dynamics(a) => dynamics::run(a),
         Command::Report(a) => report::run(a).map(|()| 0),
         Command::Plan(a) => plan::run(a),
+        Command::Import(a) => import::run(a).map(|()| 0),
     };
     match result {
         Ok(code) => ExitCode::from(code),
