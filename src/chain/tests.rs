@@ -45,6 +45,23 @@ fn fd_terms(c: &Chain, v: &ChainValues, f: impl Fn(&PreparedChain) -> Vec<f64>) 
 
 type DMatrixF = nalgebra::DMatrix<f64>;
 
+/// Central differences of `f` over the joint angles (angle differences wrapped).
+fn fd_joints(q: &[f64], f: impl Fn(&[f64]) -> Vec<f64>) -> DMatrixF {
+    let h = 1e-6;
+    let rows = f(q).len();
+    let mut out = nalgebra::DMatrix::zeros(rows, q.len());
+    for i in 0..q.len() {
+        let (mut up, mut dn) = (q.to_vec(), q.to_vec());
+        up[i] += h;
+        dn[i] -= h;
+        let (a, b) = (f(&up), f(&dn));
+        for r in 0..rows {
+            out[(r, i)] = crate::model::wrap_pi(a[r] - b[r]) / (2.0 * h);
+        }
+    }
+    out
+}
+
 fn check(analytic: &DMatrixF, numeric: &DMatrixF, what: &str) {
     let err = (analytic - numeric).abs().max();
     let scale = numeric.abs().max().max(1.0);
@@ -89,21 +106,11 @@ fn pointing_jacobians_match_central_differences() {
         );
         // Over the joint angles.
         let (_, jq) = p.pointing_joint_jacobian(&q).unwrap();
-        let h = 1e-6;
-        for i in 0..q.len() {
-            let (mut up, mut dn) = (q.clone(), q.clone());
-            up[i] += h;
-            dn[i] -= h;
-            let (a, b) = (p.pointing(&up).unwrap(), p.pointing(&dn).unwrap());
-            for r in 0..2 {
-                let fd = crate::model::wrap_pi(a[r] - b[r]) / (2.0 * h);
-                assert!(
-                    (jq[(r, i)] - fd).abs() < 1e-7,
-                    "joint {i} row {r}: {} vs {fd}",
-                    jq[(r, i)]
-                );
-            }
-        }
+        check(
+            &jq,
+            &fd_joints(&q, |q| p.pointing(q).unwrap().to_vec()),
+            "pointing joints",
+        );
     }
 }
 
@@ -116,22 +123,11 @@ fn attitude_joint_jacobian_matches_central_differences() {
         let q = random_joints(&c, &mut rng);
         let p = c.prepare(&v).unwrap();
         let (_, jq) = p.attitude_joint_jacobian(&q).unwrap();
-        let h = 1e-6;
-        for i in 0..q.len() {
-            let (mut up, mut dn) = (q.clone(), q.clone());
-            up[i] += h;
-            dn[i] -= h;
-            let (a, b) = (p.attitude(&up).unwrap(), p.attitude(&dn).unwrap());
-            let d = a.minus(&b);
-            for r in 0..3 {
-                let fd = d[r] / (2.0 * h);
-                assert!(
-                    (jq[(r, i)] - fd).abs() < 1e-7,
-                    "joint {i} axis {r}: {} vs {fd}",
-                    jq[(r, i)]
-                );
-            }
-        }
+        check(
+            &jq,
+            &fd_joints(&q, |q| p.attitude(q).unwrap().to_array().to_vec()),
+            "attitude joints",
+        );
     }
 }
 

@@ -435,12 +435,9 @@ pub fn chain_problem_text(name: &str, chain: &Chain, terms: &[&str], notes: &[St
         // Rx(a)·Ry(b)·Rz(c): b = asin(m₁₃), a = atan2(−m₂₃, m₃₃), c = atan2(−m₁₂, m₁₁).
         let b = m[(0, 2)].clamp(-1.0, 1.0).asin();
         let (a, c) = ((-m[(1, 2)]).atan2(m[(2, 2)]), (-m[(0, 1)]).atan2(m[(0, 0)]));
-        format!(
-            "[{}, {}, {}]",
-            a.to_degrees(),
-            b.to_degrees(),
-            c.to_degrees()
-        )
+        // `+ 0.0` writes a zero as `0`, not `-0`.
+        let deg = |x: f64| x.to_degrees() + 0.0;
+        format!("[{}, {}, {}]", deg(a), deg(b), deg(c))
     };
     s.push_str(&format!(
         "\n[rig.base]\nrotation_deg = {}\n",
@@ -570,4 +567,147 @@ pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>,
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ChainProblem, IoError> {
+        ChainProblem::parse(Path::new("m.toml"), text)
+    }
+
+    fn shipped() -> String {
+        std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/problems/german-equatorial.toml"
+        ))
+        .unwrap()
+    }
+
+    /// The error of `text` and the line of the first line containing `needle`.
+    fn fails_at(text: &str, needle: &str) -> (String, usize) {
+        let e = parse(text).unwrap_err().to_string();
+        let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;
+        (e, line)
+    }
+
+    #[test]
+    fn the_shipped_mount_is_the_german_equatorial_chain_and_writes_back() {
+        let p = parse(&shipped()).unwrap();
+        assert_eq!(p.chain, Chain::german_equatorial());
+        let signs: Vec<f64> = p.terms.iter().map(|t| t.sign).collect();
+        assert_eq!(signs, [1.0, 1.0, -1.0, -1.0, -1.0, -1.0]);
+        let text = chain_problem_text("m", &p.chain, &["IH", "ha_scale"], &["a note".into()]);
+        let back = parse(&text).unwrap();
+        assert_eq!(back.chain, p.chain);
+        assert_eq!(back.terms[1].index, p.chain.term_index("ha_scale").unwrap());
+        assert!(!text.contains("-0,") && !text.contains("-0]"), "{text}");
+    }
+
+    #[test]
+    fn faults_name_their_key_and_line() {
+        let text = shipped();
+        let cases = [
+            (
+                text.replace("axis = [0, -1, 0]", "axis = [0, 0, -1]")
+                    .replace("[[0, 0, 1], [1, 0, 0]]", "[[1, 0, 0], [0, 1, 0]]"),
+                "axis = [0, 0, -1]\nrange",
+                "parallel axes",
+            ),
+            (
+                text.replace("axis = [0, -1, 0]", "axis = [0, -1, 1]"),
+                "axis = [0, -1, 1]",
+                "not a unit vector",
+            ),
+            (
+                text.replace("\"NP\", \"MA\"", "\"NP\", \"TF\""),
+                "terms = [",
+                "cannot be expressed",
+            ),
+            (
+                text.replace("\"NP\", \"MA\"", "\"NP\", \"XX\""),
+                "terms = [",
+                "unknown chain term `XX`",
+            ),
+            (
+                text.replace("\"NP\", \"MA\"", "\"NP\", \"dec_bias\""),
+                "terms = [",
+                "named twice",
+            ),
+            (
+                text.replacen("range_deg = [-180, 180]", "range_deg = [10, -10]", 1),
+                "range_deg = [10, -10]",
+                "lo < hi",
+            ),
+            (
+                text.replace("boresight = [1, 0, 0]", "boresight = [1, 0]"),
+                "boresight =",
+                "three finite numbers",
+            ),
+            (
+                text.replace("pointing = \"ha_dec\"", "pointing = \"radec\""),
+                "pointing =",
+                "unknown pointing convention",
+            ),
+            (
+                text.replacen("name = \"dec\"", "name = \"ha\"", 1),
+                "name = \"ha\"\naxis = [0, -1",
+                "used twice",
+            ),
+        ];
+        for (bad, needle, message) in cases {
+            let first = needle.split('\n').next().unwrap();
+            let starts: Vec<usize> = bad.match_indices(needle).map(|(i, _)| i).collect();
+            let line = bad[..*starts.last().unwrap()].lines().count() + 1;
+            let e = parse(&bad).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("m.toml:{line}:")) && e.contains(message),
+                "{first}: {e}"
+            );
+        }
+        let (e, line) = fails_at(
+            &text.replace(
+                "tilt_axes = [[0, 0, 1], [1, 0, 0]]",
+                "tilt_axes = [[0, 1, 0], [1, 0, 0]]",
+            ),
+            "[[0, 1, 0], [1, 0, 0]]",
+        );
+        assert!(
+            e.starts_with(&format!("m.toml:{line}:")) && e.contains("perpendicular"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_paper_problem_takes_only_the_papers_chain() {
+        let paper = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/problems/paper-rig.toml"
+        ))
+        .unwrap();
+        let chain = "[[rig.joints]]\nname = \"phi\"\naxis = [0, 0, 1]\nrange_deg = [-180, 180]\n\
+            [[rig.joints]]\nname = \"psi\"\naxis = [0, 1, 0]\nrange_deg = [-90, 90]\ntilt_axes = [[0, 0, -1], [-1, 0, 0]]\n\
+            [[rig.joints]]\nname = \"theta\"\naxis = [1, 0, 0]\nrange_deg = [-90, 90]\n\
+            [rig.tool]\nboresight = [0, 0, 1]\n\n";
+        let with = paper.replacen(
+            "# The operating envelope",
+            &format!("{chain}# The operating envelope"),
+            1,
+        );
+        let path = Path::new("p.toml");
+        assert_eq!(
+            super::super::Problem::parse(path, &with).unwrap().rig,
+            super::super::Problem::parse(path, &paper).unwrap().rig
+        );
+        let other = with.replacen(
+            "axis = [1, 0, 0]",
+            "axis = [0, 0, 1]\ntilt_axes = [[1, 0, 0], [0, 1, 0]]",
+            1,
+        );
+        let e = super::super::Problem::parse(path, &other)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a chain other than the paper's"), "{e}");
+    }
 }

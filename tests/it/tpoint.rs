@@ -198,6 +198,18 @@ fn import_writes_a_log_and_problem_that_read_back() {
 }
 
 #[test]
+fn the_shipped_example_is_a_fresh_import() {
+    let (_dir, fresh) = imported("cgx-l-data.dat");
+    let dir = root().join("data/mount");
+    let p = ChainProblem::load(&dir.join("cgx-l.toml")).unwrap();
+    assert_eq!(p.chain, Chain::german_equatorial());
+    assert_eq!(
+        read_pointing_log(&dir.join("cgx-l-log.csv"), &p.chain).unwrap(),
+        fresh
+    );
+}
+
+#[test]
 fn the_linear_fit_here_reproduces_the_peers_own_figures() {
     // The harness itself: celestial-pointing's model written in this test, on the imported
     // log, gives the peer's coefficients, σ and RMS.
