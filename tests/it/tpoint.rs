@@ -102,8 +102,8 @@ fn exact_fit(log: &[PointingRow]) -> (Fit, ChainValues) {
             let (res, jac) = model
                 .sky_residual_jacobian(&p, &r.commanded, r.measured)
                 .unwrap();
-            for k in 0..2 {
-                rows.push((res[k], jac.row(k).iter().copied().collect()));
+            for (k, res) in res.into_iter().enumerate() {
+                rows.push((res, jac.row(k).iter().copied().collect()));
             }
         }
         let (step, sigma, _) = solve(&rows, 6);
