@@ -12,7 +12,9 @@
 //!    [`names`] (named enums), [`text`] (line:col positions in text and JSON)
 //!    and [`settings`] (what a setting may be, its check and its error),
 //!    with [`terms`] (the term library: instrument and target mounting, joint
-//!    scale, the measured chain) between `model` and `rig`;
+//!    scale, the measured chain) and [`chain`] (any rotary joint chain described
+//!    rather than coded: attitudes and pointing directions, their Jacobians, the
+//!    aliases found from the chain, TPOINT's terms) between `model` and `rig`;
 //! 2. the stages, each with its own settings type: [`calibrate`] (the fit of
 //!    δ₁, δ₂, Δψ, Δθ, Δφ to rig logs, with uncertainties), [`compensate`]
 //!    (Clarabel minimax offsets, the controller's table, verification),
