@@ -10,7 +10,7 @@
 //! ```
 
 use crate::model::{arcsec_to_rad, Attitude, JointAngles, Param, RigParams};
-use crate::terms::{Term, TermUnit, TermValues};
+use crate::terms::{Reference, Term, TermUnit, TermValues};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// A closed interval `[lo, hi]` (rad).
@@ -762,6 +762,121 @@ impl<'de> Deserialize<'de> for Parameters {
             );
         }
         Ok(out)
+    }
+}
+
+/// The largest |value| of any of the paper's five a calibration may carry (arc-seconds, 1°):
+/// the rig's errors are tens of arc-seconds, the fit starts from zero, and the
+/// closed form is first order in them (docs/MODEL.md §4); a degree is far beyond
+/// any rig this tool is for and far inside the region where the model still holds.
+pub const MAX_PARAM_ARCSEC: f64 = 3600.0;
+
+/// The largest |scale error| of a joint a rig may have (1 %: 10⁴ ppm).
+pub const MAX_JOINT_SCALE: f64 = 0.01;
+
+/// The largest |mount term| a rig may have when it is a rig error (0.01 rad, about 34′).
+pub const MAX_MOUNT: f64 = 0.01;
+
+/// Why calibrated values are not a rig this tool compensates: the one plausibility rule
+/// that `calibrate` (before it writes) and `compensate` (before it solves) share.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Implausible {
+    /// The paper's five are not finite or beyond ±[`MAX_PARAM_ARCSEC`].
+    #[error("the calibrated parameters {arcsec:?} (arcsec) are not a usable rig (not finite or beyond {MAX_PARAM_ARCSEC} arcsec)")]
+    Params {
+        /// δ₁, δ₂, Δψ, Δθ, Δφ (arcsec).
+        arcsec: [f64; 5],
+    },
+    /// The joints' scale errors are not finite or beyond ±[`MAX_JOINT_SCALE`].
+    #[error("the joints' scale errors {ppm:?} (ppm) are not finite or beyond 10000 ppm")]
+    Scale {
+        /// k_ψ, k_θ, k_φ (ppm).
+        ppm: [f64; 3],
+    },
+    /// The instrument's mounting is not finite or beyond ±[`MAX_MOUNT`].
+    #[error("the instrument's mounting {arcsec:?} (arcsec) is not finite or beyond 0.01 rad")]
+    Mount {
+        /// mount_x, mount_y (arcsec).
+        arcsec: [f64; 2],
+    },
+}
+
+/// Checks a rig: the paper's five `params` (rad), the joints' scale errors `joint_scale`
+/// [k_ψ, k_θ, k_φ] (plain ratios) and the instrument's mounting `mount` (rad).
+///
+/// ```
+/// use dockcal::model::RigParams;
+/// use dockcal::rig::{check_plausible, Implausible};
+/// assert!(check_plausible(&RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0), &[1e-4; 3], &[0.0; 2]).is_ok());
+/// let big = RigParams::from_arcsec(-11172.0, 0.0, 0.0, 0.0, 0.0);
+/// assert!(matches!(check_plausible(&big, &[0.0; 3], &[0.0; 2]), Err(Implausible::Params { .. })));
+/// assert!(matches!(check_plausible(&RigParams::ideal(), &[0.0, -0.98, 0.0], &[0.0; 2]), Err(Implausible::Scale { .. })));
+/// ```
+pub fn check_plausible(
+    params: &RigParams,
+    joint_scale: &[f64; 3],
+    mount: &[f64; 2],
+) -> Result<(), Implausible> {
+    let arcsec = params.to_arcsec();
+    if arcsec
+        .iter()
+        .any(|v| !(v.is_finite() && v.abs() <= MAX_PARAM_ARCSEC))
+    {
+        return Err(Implausible::Params { arcsec });
+    }
+    if joint_scale
+        .iter()
+        .any(|v| !(v.is_finite() && v.abs() <= MAX_JOINT_SCALE))
+    {
+        return Err(Implausible::Scale {
+            ppm: joint_scale.map(|v| v * 1e6),
+        });
+    }
+    if mount
+        .iter()
+        .any(|v| !(v.is_finite() && v.abs() <= MAX_MOUNT))
+    {
+        return Err(Implausible::Mount {
+            arcsec: mount.map(crate::model::rad_to_arcsec),
+        });
+    }
+    Ok(())
+}
+
+impl Parameters {
+    /// The joints' scale errors [k_ψ, k_θ, k_φ] (plain ratios; zero for terms not fitted).
+    pub fn joint_scale(&self) -> [f64; 3] {
+        let v = self.term_values();
+        [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t))
+    }
+
+    /// The instrument's mounting [mount_x, mount_y] (rad) as the rig error a compensation
+    /// corrects under `reference`: zero unless the mount terms are rig errors there.
+    pub fn rig_mount(&self, reference: Reference) -> [f64; 2] {
+        if !reference.is_rig_error(crate::terms::TermFamily::Mount) {
+            return [0.0; 2];
+        }
+        let v = self.term_values();
+        [v.get(Term::MountX), v.get(Term::MountY)]
+    }
+
+    /// [`check_plausible`] of the rig these values describe under `reference`: what
+    /// `compensate` refuses, checked where a calibration is made too.
+    ///
+    /// ```
+    /// use dockcal::rig::{Implausible, ParamEstimate, Parameters, TermEstimate};
+    /// use dockcal::terms::{Reference, Term};
+    /// let mut p = Parameters::from_fn(|_| ParamEstimate { value_arcsec: 10.0, std_arcsec: Some(1.0), fixed: false });
+    /// assert!(p.check_plausible(Reference::Rig).is_ok());
+    /// p.set_extra(Term::ScalePsi, Some(TermEstimate { value: -982461.0, std: Some(5.0), fixed: false }));
+    /// assert!(matches!(p.check_plausible(Reference::Rig), Err(Implausible::Scale { .. })));
+    /// ```
+    pub fn check_plausible(&self, reference: Reference) -> Result<(), Implausible> {
+        check_plausible(
+            &self.rig_params(),
+            &self.joint_scale(),
+            &self.rig_mount(reference),
+        )
     }
 }
 

@@ -5,14 +5,11 @@
 use super::settings::CompensationSettings;
 use super::table::CompensationTable;
 use super::CompensateError;
-use crate::model::{rad_to_arcsec, Attitude, JointAngles, ModelKind, RigParams};
+use crate::model::{Attitude, JointAngles, ModelKind, RigParams};
 use crate::terms::{PreparedChain, Term, TermValues};
 
-/// The largest |scale error| a compensation accepts (1 %: 10⁴ ppm).
-pub const MAX_JOINT_SCALE: f64 = 0.01;
-
-/// The largest |mount term| a compensation accepts (0.01 rad, about 34′).
-pub const MAX_MOUNT: f64 = 0.01;
+use crate::rig::Implausible;
+pub use crate::rig::{MAX_JOINT_SCALE, MAX_MOUNT};
 
 /// The calibrated rig whose error a table corrects: the paper's five `params` evaluated
 /// with `model`, the joints' scale errors `joint_scale` [k_ψ, k_θ, k_φ] (plain ratios:
@@ -131,9 +128,10 @@ impl ErrorModel {
         PreparedChain::new(self.model, &self.term_values())
     }
 
-    /// Refuses a rig a compensation cannot use: parameters not finite or with
-    /// sin²δ₁ + sin²δ₂ ≥ 1, scale errors not finite or beyond [`MAX_JOINT_SCALE`], mount
-    /// terms not finite or beyond [`MAX_MOUNT`].
+    /// Refuses a rig a compensation cannot use ([`crate::rig::check_plausible`], the rule
+    /// `calibrate` applies too): parameters not finite or beyond
+    /// ±[`crate::rig::MAX_PARAM_ARCSEC`], scale errors not finite or beyond
+    /// [`MAX_JOINT_SCALE`], mount terms not finite or beyond [`MAX_MOUNT`].
     ///
     /// ```
     /// use dockcal::compensate::{CompensateError, ErrorModel};
@@ -143,27 +141,13 @@ impl ErrorModel {
     /// assert!(matches!(rig.with_mount([0.1, 0.0]).check(), Err(CompensateError::UnusableMount { .. })));
     /// ```
     pub fn check(&self) -> Result<(), CompensateError> {
-        let p = self.params.to_array();
-        if p.iter().any(|v| !v.is_finite()) || p[0].sin().powi(2) + p[1].sin().powi(2) >= 1.0 {
-            return Err(CompensateError::UnusableParams {
-                arcsec: self.params.to_arcsec(),
-            });
-        }
-        let k = &self.joint_scale;
-        if k.iter()
-            .any(|v| !v.is_finite() || v.abs() > MAX_JOINT_SCALE)
-        {
-            return Err(CompensateError::UnusableScale {
-                ppm: k.map(|v| v * 1e6),
-            });
-        }
-        let m = &self.mount;
-        if m.iter().any(|v| !v.is_finite() || v.abs() > MAX_MOUNT) {
-            return Err(CompensateError::UnusableMount {
-                arcsec: m.map(rad_to_arcsec),
-            });
-        }
-        Ok(())
+        crate::rig::check_plausible(&self.params, &self.joint_scale, &self.mount).map_err(|e| {
+            match e {
+                Implausible::Params { arcsec } => CompensateError::UnusableParams { arcsec },
+                Implausible::Scale { ppm } => CompensateError::UnusableScale { ppm },
+                Implausible::Mount { arcsec } => CompensateError::UnusableMount { arcsec },
+            }
+        })
     }
 }
 
@@ -254,8 +238,7 @@ pub fn predicted_node_errors(
 /// assert_eq!(dockcal::compensate::joint_scale(&p), [0.0, 2e-4, 0.0]);
 /// ```
 pub fn joint_scale(p: &crate::rig::Parameters) -> [f64; 3] {
-    let v = p.term_values();
-    [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t))
+    p.joint_scale()
 }
 
 /// The command c·(1 + k): what the paper's model must be evaluated at for a rig

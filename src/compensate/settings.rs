@@ -6,7 +6,7 @@ use super::{CompensateError, VerifySettings};
 use crate::grid::Grid2;
 use crate::rig::{Interval, JointBox};
 use crate::settings::{check_because, Allowed, SettingError, Validate};
-use crate::terms::{Reference, Term};
+use crate::terms::Reference;
 use serde::{Deserialize, Serialize};
 
 /// The section of a problem file the settings are read from ([`SettingError::section`]).
@@ -345,12 +345,7 @@ impl CompensationSettings {
     /// ```
     pub fn for_calibration(mut self, p: &crate::rig::Parameters, reference: Reference) -> Self {
         self.joint_scale = joint_scale(p);
-        self.mount = if reference.is_rig_error(crate::terms::TermFamily::Mount) {
-            let v = p.term_values();
-            [v.get(Term::MountX), v.get(Term::MountY)]
-        } else {
-            [0.0; 2]
-        };
+        self.mount = p.rig_mount(reference);
         self
     }
 

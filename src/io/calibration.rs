@@ -22,10 +22,8 @@ use crate::rig::CalibrationStatus;
 use crate::text::{key, line_col, locate, path_name, Seg};
 
 /// The largest |value| of any parameter a calibration may carry (arc-seconds, 1°):
-/// the rig's errors are tens of arc-seconds, the fit starts from zero, and the
-/// closed form is first order in them (docs/MODEL.md §4); a degree is far beyond
-/// any rig this tool is for and far inside the region where the model still holds.
-pub const MAX_PARAM_ARCSEC: f64 = 3600.0;
+/// the plausibility rule's ([`crate::rig::check_plausible`]).
+pub use crate::rig::MAX_PARAM_ARCSEC;
 
 /// Relative tolerance of the symmetry and semi-definiteness checks.
 const REL_TOL: f64 = 1e-8;

@@ -333,6 +333,8 @@ pub fn run(a: Args) -> Result<u8> {
         );
         return Ok(EXIT_UNDETERMINED);
     }
+    let reference = problem.as_ref().map(|p| p.reference).unwrap_or_default();
+    crate::refuse_implausible(&a.log, &rep, reference)?;
     let mut provenance = Provenance::new(
         out.run_id(),
         &format!("dockcal {}", crate::compensate::command_line()),

@@ -156,6 +156,23 @@ pub fn problem_inputs(p: &dockcal::io::Problem) -> Vec<&Path> {
         .collect()
 }
 
+/// Refuses (exit 2) a calibration of `log` whose values its own `compensate` would
+/// refuse under `reference` (the shared rule, [`dockcal::rig::check_plausible`]).
+pub fn refuse_implausible(
+    log: &Path,
+    rep: &dockcal::calibrate::CalibrationReport,
+    reference: dockcal::terms::Reference,
+) -> anyhow::Result<()> {
+    rep.parameters.check_plausible(reference).map_err(|e| {
+        usage(format!(
+            "{}: the fitted rig is implausible: {e}; `compensate` would refuse it; no calibration written. \
+             A log whose measured and commanded columns are in different units (radians in `_deg` columns) \
+             fits like this: check the units; if they are right, the rig is beyond what dockcal compensates",
+            log.display()
+        ))
+    })
+}
+
 /// Blocks SIGINT and SIGTERM in every thread and handles them in one: a
 /// commit under way stops and removes its temporaries, then the process
 /// exits with 128 + the signal. Called first, before any thread starts.

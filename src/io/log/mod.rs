@@ -49,7 +49,7 @@ use units::radian_check;
 pub struct LogOptions {
     /// Skip rows that fail instead of stopping at the first.
     pub skip_bad_rows: bool,
-    /// Accept `_deg` columns whose values all look like radians (otherwise an error).
+    /// Accept `_deg` columns that look like radians, all of them or some (otherwise an error).
     pub force_units: bool,
     /// The memory the rows may take (bytes); `None`: what the machine has
     /// available ([`available_memory`]).
@@ -156,8 +156,9 @@ pub(super) fn no_rows(path: &Path, header_line: usize, skipped: &[IoError]) -> I
 /// once, front to back, so a pipe or a named FIFO works; `-` is the standard input.
 /// A measured yaw or pitch or a commanded φ beyond ±[`MAX_ANGLE_DEG`], a roll
 /// beyond ±[`MAX_ROLL_DEG`] and a sigma outside [`SIGMA_RANGE_ARCSEC`] are bad rows.
-/// `_deg` columns whose values all look like radians are an error unless
-/// `opts.force_units` (then a warning). A log whose rows would not fit in the
+/// `_deg` columns whose values all look like radians, or a mix of units (a `_deg`
+/// column that fits the ideal rig only when read as radians, checked column by column)
+/// are an error unless `opts.force_units` (then a warning). A log whose rows would not fit in the
 /// memory available (`opts.memory_limit`, or [`available_memory`]) is an error
 /// once its first 2 MiB are parsed (while at most the next 8 MiB are read),
 /// before the rest is.
@@ -269,13 +270,14 @@ fn read_rows_from(
         return Err(no_rows(path, header.line, &skipped));
     }
     let mut warnings = Vec::new();
-    if let Some((key, message)) = radian_check(&layout.cols, &rows) {
+    if let Some(r) = radian_check(&layout.cols, &rows) {
         if !opts.force_units {
-            return Err(header_error(path, &header, &key, message));
+            return Err(header_error(path, &header, &r.key, r.message));
         }
         warnings.push(format!(
-            "{}: {message} (accepted: --force-units)",
-            path.display()
+            "{}: {} (accepted: --force-units)",
+            path.display(),
+            r.message
         ));
     }
     Ok(RigLog {
