@@ -154,3 +154,131 @@ mod tests {
         );
     }
 }
+
+/// Per-axis values `[T; 3]` (yaw, roll, pitch) in JSON as `{"yaw": …, "roll": …,
+/// "pitch": …}`, for `#[serde(with = "crate::names::axes")]`;
+/// [`axes::option`] for an `Option<[T; 3]>`. Reading accepts the array form
+/// `[yaw, roll, pitch]` too, as files of dockcal 0.1 before named axes wrote it
+/// (accepted while such files are about; new files always name the axes).
+///
+/// ```
+/// #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+/// struct S {
+///     #[serde(with = "dockcal::names::axes")]
+///     worst_arcsec: [f64; 3],
+/// }
+/// let s = S { worst_arcsec: [1.0, 2.0, 3.0] };
+/// let text = serde_json::to_string(&s).unwrap();
+/// assert_eq!(text, r#"{"worst_arcsec":{"yaw":1.0,"roll":2.0,"pitch":3.0}}"#);
+/// assert_eq!(serde_json::from_str::<S>(&text).unwrap(), s);
+/// assert_eq!(serde_json::from_str::<S>(r#"{"worst_arcsec":[1,2,3]}"#).unwrap(), s);
+/// let e = serde_json::from_str::<S>(r#"{"worst_arcsec":{"yaw":1,"roll":2}}"#).unwrap_err();
+/// assert!(e.to_string().contains("missing field `pitch`"), "{e}");
+/// ```
+pub mod axes {
+    use serde::de::{self, Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
+    use serde::ser::{Serialize, SerializeStruct, Serializer};
+    use std::fmt;
+    use std::marker::PhantomData;
+
+    /// The axes' names, in the order of the arrays.
+    pub const NAMES: [&str; 3] = ["yaw", "roll", "pitch"];
+
+    /// Per-axis values that (de)serialise with named axes.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct Named<T>(pub [T; 3]);
+
+    impl<T: Serialize> Serialize for Named<T> {
+        fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            let mut st = s.serialize_struct("Axes", 3)?;
+            st.serialize_field("yaw", &self.0[0])?;
+            st.serialize_field("roll", &self.0[1])?;
+            st.serialize_field("pitch", &self.0[2])?;
+            st.end()
+        }
+    }
+
+    struct AxesVisitor<T>(PhantomData<T>);
+
+    impl<'de, T: Deserialize<'de>> Visitor<'de> for AxesVisitor<T> {
+        type Value = Named<T>;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("an object {\"yaw\": …, \"roll\": …, \"pitch\": …} (or the older array [yaw, roll, pitch])")
+        }
+
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            let mut v: [Option<T>; 3] = [None, None, None];
+            while let Some(k) = map.next_key::<String>()? {
+                let Some(i) = NAMES.iter().position(|n| *n == k) else {
+                    return Err(de::Error::unknown_field(&k, &NAMES));
+                };
+                if v[i].is_some() {
+                    return Err(de::Error::duplicate_field(NAMES[i]));
+                }
+                v[i] = Some(map.next_value()?);
+            }
+            let [a, b, c] = v;
+            let need = |x: Option<T>, i: usize| x.ok_or_else(|| de::Error::missing_field(NAMES[i]));
+            Ok(Named([need(a, 0)?, need(b, 1)?, need(c, 2)?]))
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let mut next = |i: usize| -> Result<T, A::Error> {
+                seq.next_element()?
+                    .ok_or_else(|| de::Error::invalid_length(i, &"three values (yaw, roll, pitch)"))
+            };
+            let v = [next(0)?, next(1)?, next(2)?];
+            if seq.next_element::<de::IgnoredAny>()?.is_some() {
+                return Err(de::Error::invalid_length(
+                    4,
+                    &"three values (yaw, roll, pitch)",
+                ));
+            }
+            Ok(Named(v))
+        }
+    }
+
+    impl<'de, T: Deserialize<'de>> Deserialize<'de> for Named<T> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            d.deserialize_any(AxesVisitor(PhantomData))
+        }
+    }
+
+    /// Writes `[yaw, roll, pitch]` as an object of named axes.
+    pub fn serialize<S: Serializer, T: Serialize + Copy>(
+        v: &[T; 3],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        Named(*v).serialize(s)
+    }
+
+    /// Reads an object of named axes, or the older array.
+    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>>(
+        d: D,
+    ) -> Result<[T; 3], D::Error> {
+        Named::deserialize(d).map(|n| n.0)
+    }
+
+    /// [`axes`](self) for an `Option<[T; 3]>` (`null` or absent is `None`; add
+    /// `#[serde(default)]` for absent).
+    pub mod option {
+        use super::Named;
+        use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+        /// Writes `Some` as an object of named axes, `None` as `null`.
+        pub fn serialize<S: Serializer, T: Serialize + Copy>(
+            v: &Option<[T; 3]>,
+            s: S,
+        ) -> Result<S::Ok, S::Error> {
+            v.map(Named).serialize(s)
+        }
+
+        /// Reads `null`, an object of named axes, or the older array.
+        pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>>(
+            d: D,
+        ) -> Result<Option<[T; 3]>, D::Error> {
+            Ok(Option::<Named<T>>::deserialize(d)?.map(|n| n.0))
+        }
+    }
+}

@@ -110,10 +110,13 @@ impl TermCovariance {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AxisStats {
     /// Mean |error| per axis (arcsec).
+    #[serde(with = "crate::names::axes")]
     pub mean_abs_arcsec: [f64; 3],
     /// RMS of Δγ, Δα, Δβ (arcsec).
+    #[serde(with = "crate::names::axes")]
     pub rms_arcsec: [f64; 3],
     /// Worst |Δγ|, |Δα|, |Δβ| (arcsec).
+    #[serde(with = "crate::names::axes")]
     pub worst_arcsec: [f64; 3],
 }
 
@@ -204,14 +207,18 @@ pub struct Verification {
     /// Per axis, the worst |error| with the table that holds with 95 % confidence over
     /// the calibration's uncertainty (arcsec): the error expected on the real rig;
     /// `None` without a covariance.
+    #[serde(default, with = "crate::names::axes::option")]
     pub confidence95_worst_arcsec: Option<[f64; 3]>,
     /// The same bound without the table (arcsec).
+    #[serde(default, with = "crate::names::axes::option")]
     pub confidence95_before_arcsec: Option<[f64; 3]>,
     /// Per axis, where the table makes the error larger than without it beyond
     /// [`super::NO_WORSE_ARCSEC`].
+    #[serde(with = "crate::names::axes")]
     pub worse: [Worse; 3],
     /// Per axis, the worst |error| with the table at the points where the joint range
     /// binds (arcsec): the floor the range leaves; 0 where it binds nowhere.
+    #[serde(with = "crate::names::axes")]
     pub binding_floor_arcsec: [f64; 3],
     /// Largest |offset| in the table (deg).
     pub max_offset_deg: f64,
@@ -511,10 +518,10 @@ pub struct MeasuredCheck {
     /// Measured with the table: measured attitude − ideal attitude at the desired setpoint.
     pub measured_after: AxisStats,
     /// RMS of measured − predicted with the table, per axis (arcsec).
-    #[serde(default)]
+    #[serde(default, with = "crate::names::axes")]
     pub rms_vs_predicted_after_arcsec: [f64; 3],
     /// RMS of measured − predicted without the table, per axis (arcsec).
-    #[serde(default)]
+    #[serde(default, with = "crate::names::axes")]
     pub rms_vs_predicted_before_arcsec: [f64; 3],
     /// Whether the measured errors match the uncompensated prediction better than the
     /// compensated one: the log looks as if no table was applied.

@@ -244,15 +244,28 @@ pub struct VerifiedBounds {
     pub binding: Vec<Binding>,
     /// Per axis, the 95 % confidence worst |error| with the table (arcsec): what to
     /// expect on the real rig.
+    #[serde(default, with = "crate::names::axes::option")]
     pub confidence95_worst_arcsec: Option<[f64; 3]>,
     /// The same bound without the table (arcsec).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "crate::names::axes::option"
+    )]
     pub confidence95_before_arcsec: Option<[f64; 3]>,
     /// Per axis, where the table makes the error worse than none (beyond 0.01″).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "crate::names::axes::option"
+    )]
     pub worse: Option<[Worse; 3]>,
     /// Per axis, the worst |error| with the table where the joint range binds (arcsec).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "crate::names::axes::option"
+    )]
     pub binding_floor_arcsec: Option<[f64; 3]>,
     /// Largest |offset| in the table (deg).
     pub max_offset_deg: f64,

@@ -790,6 +790,7 @@ pub struct PlanReport {
     /// The grid's spacing per joint ψ, θ, φ (deg).
     pub candidate_spacing_deg: [f64; 3],
     /// The instrument noise designed for, yaw, roll, pitch (arcsec).
+    #[serde(with = "crate::names::axes")]
     pub noise_arcsec: [f64; 3],
     /// The predicted sd of every term, from every row of the plan.
     pub predicted: Vec<TermSd>,

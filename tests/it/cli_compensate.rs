@@ -47,13 +47,9 @@ fn run_is_the_main_job_and_cuts_the_errors() {
         assert!(out.join(f).exists(), "{f}");
     }
     let side = json(&out.join("compensation.json"));
-    let before = side["verified"]["before"]["worst_arcsec"]
-        .as_array()
-        .unwrap();
-    let after = side["verified"]["after"]["worst_arcsec"]
-        .as_array()
-        .unwrap();
-    for k in 0..3 {
+    let before = &side["verified"]["before"]["worst_arcsec"];
+    let after = &side["verified"]["after"]["worst_arcsec"];
+    for k in ["yaw", "roll", "pitch"] {
         let (b, a) = (before[k].as_f64().unwrap(), after[k].as_f64().unwrap());
         assert!(a * 10.0 < b, "axis {k}: {b} -> {a}");
     }
@@ -62,7 +58,7 @@ fn run_is_the_main_job_and_cuts_the_errors() {
         "command = desired + offset, per joint"
     );
     assert!(side["interpolation"].as_str().unwrap().contains("bilinear"));
-    assert!(side["verified"]["confidence95_worst_arcsec"].is_array());
+    assert!(side["verified"]["confidence95_worst_arcsec"]["pitch"].is_f64());
     let csv = std::fs::read_to_string(out.join("compensation.csv")).unwrap();
     let header = csv.lines().find(|l| !l.starts_with('#')).unwrap();
     assert!(
@@ -173,8 +169,10 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
     assert!(text.contains("measured, with table"), "{text}");
     let v = json(&vout.join("verify.json"));
     let m = &v["measured"];
-    let before = m["predicted_before"]["worst_arcsec"][0].as_f64().unwrap();
-    let measured = m["measured_after"]["worst_arcsec"][0].as_f64().unwrap();
+    let before = m["predicted_before"]["worst_arcsec"]["yaw"]
+        .as_f64()
+        .unwrap();
+    let measured = m["measured_after"]["worst_arcsec"]["yaw"].as_f64().unwrap();
     assert!(
         measured * 3.0 < before,
         "measured yaw {measured} vs uncompensated {before}"

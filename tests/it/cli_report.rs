@@ -63,7 +63,7 @@ fn run_writes_a_self_contained_report_with_every_section() {
         );
     }
     let ver = json(&out.join("verify.json"));
-    for k in 0..3 {
+    for k in ["yaw", "roll", "pitch"] {
         let a = ver["model"]["confidence95_worst_arcsec"][k]
             .as_f64()
             .unwrap();
