@@ -504,3 +504,185 @@ fn check_table_reads_a_fifo_and_stdin() {
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success() && stdout(&o).contains("valid table"));
 }
+
+/// The sample log's rows with the columns `radians` (0..6, the header's order) written in
+/// radians while still named `_deg`.
+fn sample_in_units(radians: &[usize]) -> String {
+    let text = std::fs::read_to_string(root().join("data/sample-rig-log.csv")).unwrap();
+    let mut out = String::new();
+    for l in text.lines() {
+        if l.starts_with('#') || l.starts_with("psi") {
+            out.push_str(l);
+        } else {
+            let f: Vec<String> = l
+                .split(',')
+                .enumerate()
+                .map(|(k, v)| {
+                    let x: f64 = v.parse().unwrap();
+                    if radians.contains(&k) {
+                        format!("{:.12}", x.to_radians())
+                    } else {
+                        v.to_string()
+                    }
+                })
+                .collect();
+            out.push_str(&f.join(","));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[test]
+fn a_mix_of_radian_and_degree_columns_is_refused_naming_the_columns() {
+    // The case: the measured columns in radians, the commands in degrees.
+    let e = read(sample_in_units(&[3, 4, 5]).as_bytes())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("l.csv:3: `yaw_deg,roll_deg,pitch_deg`: "),
+        "{e}"
+    );
+    for needle in [
+        "look like radians",
+        "psi_cmd_deg",
+        "yaw_rad, roll_rad, pitch_rad",
+        "--force-units",
+    ] {
+        assert!(e.contains(needle), "{needle}: {e}");
+    }
+    // One column alone is found too, and only that one is named.
+    let e = read(sample_in_units(&[4]).as_bytes())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("l.csv:3: `roll_deg`: the columns roll_deg look"),
+        "{e}"
+    );
+    // A command column in radians.
+    let e = read(sample_in_units(&[0]).as_bytes())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("`psi_cmd_deg`"), "{e}");
+    // The same log in one unit throughout reads (degrees as written).
+    assert_eq!(
+        read(sample_in_units(&[]).as_bytes()).unwrap().rows.len(),
+        600
+    );
+    // Forced, it reads with a warning that names the columns.
+    let forced = read_log_reader(
+        Path::new("f.csv"),
+        sample_in_units(&[3, 4, 5]).as_bytes(),
+        LogOptions {
+            force_units: true,
+            ..LogOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        forced.warnings[0].contains("yaw_deg, roll_deg, pitch_deg"),
+        "{:?}",
+        forced.warnings
+    );
+}
+
+#[test]
+fn a_log_whose_columns_are_named_rad_and_deg_rightly_reads_as_one() {
+    // The measured columns in radians and named so: the same rows as the degree log.
+    let deg = read(sample_in_units(&[]).as_bytes()).unwrap();
+    let text = sample_in_units(&[3, 4, 5])
+        .replace("yaw_deg,roll_deg,pitch_deg", "yaw_rad,roll_rad,pitch_rad");
+    let rad = read(text.as_bytes()).unwrap();
+    assert!(rad.warnings.is_empty());
+    for (a, b) in deg.rows.iter().zip(&rad.rows) {
+        assert!((a.att.yaw - b.att.yaw).abs() < 1e-12 && (a.att.pitch - b.att.pitch).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn semicolon_and_upper_case_headers_get_a_hint_at_their_line_and_column() {
+    let e = read(
+        b"# x\npsi_cmd_deg;theta_cmd_deg;phi_cmd_deg;yaw_deg;roll_deg;pitch_deg\n1;2;3;4;5;6\n",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.starts_with("l.csv:2:12: the header is separated by `;` (6 fields)"),
+        "{e}"
+    );
+    assert!(e.contains("replace each `;` by `,`"), "{e}");
+    let e =
+        read(b"psi_cmd_deg,THETA_CMD_DEG,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n1,2,3,4,5,6\n")
+            .unwrap_err()
+            .to_string();
+    assert!(e.starts_with("l.csv:1:13: column `THETA_CMD_DEG`"), "{e}");
+    assert!(e.contains("lower-case (`theta_cmd_deg`)"), "{e}");
+    // An upper-case column the log does not need is only ignored.
+    let ok = read(
+        b"psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg,NOTE\n1,2,3,4,5,6,x\n",
+    )
+    .unwrap();
+    assert_eq!(ok.ignored_columns, vec!["NOTE"]);
+}
+
+#[test]
+fn verify_json_of_the_array_form_reads_as_the_named_one() {
+    use dockcal::io::results::VerifyFile;
+    // A verify.json as written now: named axes; the same with every per-axis object
+    // turned back into the array of earlier versions reads to the same report.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = dockcal(
+        tmp.path(),
+        &[
+            "run",
+            root().join("data/sample-rig-log.csv").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(out.join("verify.json")).unwrap();
+    let named: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert!(
+        named["model"]["after"]["worst_arcsec"]["pitch"].is_f64(),
+        "{text}"
+    );
+    fn to_arrays(v: &mut serde_json::Value) {
+        if let Some(m) = v.as_object_mut() {
+            let mut keys: Vec<&str> = m.keys().map(String::as_str).collect();
+            keys.sort_unstable();
+            if keys == ["pitch", "roll", "yaw"] {
+                *v = serde_json::Value::Array(vec![
+                    m["yaw"].clone(),
+                    m["roll"].clone(),
+                    m["pitch"].clone(),
+                ]);
+                return;
+            }
+            m.values_mut().for_each(to_arrays);
+        } else if let Some(a) = v.as_array_mut() {
+            a.iter_mut().for_each(to_arrays);
+        }
+    }
+    let mut old = named.clone();
+    to_arrays(&mut old);
+    let old_text = serde_json::to_string_pretty(&old).unwrap();
+    assert!(
+        old_text.contains("\"worst_arcsec\": [") && !old_text.contains("\"yaw\":"),
+        "{old_text}"
+    );
+    let p = Path::new("verify.json");
+    assert_eq!(
+        VerifyFile::from_text(p, &old_text).unwrap(),
+        VerifyFile::from_text(p, &text).unwrap()
+    );
+    // A named object missing an axis is refused at its line.
+    let bad = text.replacen("\"pitch\"", "\"pitch_x\"", 1);
+    let e = VerifyFile::from_text(p, &bad).unwrap_err().to_string();
+    assert!(
+        e.starts_with("verify.json:") && e.contains("pitch_x"),
+        "{e}"
+    );
+}

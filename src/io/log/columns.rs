@@ -90,12 +90,70 @@ pub(super) fn sigma_columns(path: &Path, header: &Header) -> Result<Option<Vec<u
     Ok(Some(sig.into_iter().flatten().collect()))
 }
 
+/// The 1-based character column where field `i` of the header starts (fields as
+/// trimmed, one comma between them).
+fn field_column(header: &Header, i: usize) -> usize {
+    1 + header.names[..i]
+        .iter()
+        .map(|n| n.chars().count() + 1)
+        .sum::<usize>()
+}
+
+/// A hint for a header whose angle columns are not found: one separated by `;`, or
+/// names that are the log's in another case. `None`: no hint, the plain error stands.
+fn header_hint(path: &Path, header: &Header) -> Option<IoError> {
+    let at = |i: usize, message: String| IoError::Syntax {
+        path: path.to_path_buf(),
+        line: header.line,
+        column: field_column(header, i),
+        message,
+    };
+    if let Some((i, n)) = header
+        .names
+        .iter()
+        .enumerate()
+        .find(|(_, n)| n.contains(';'))
+    {
+        let k = n.find(';').map_or(0, |b| n[..b].chars().count());
+        let fields = n.split(';').count();
+        return Some(IoError::Syntax {
+            path: path.to_path_buf(),
+            line: header.line,
+            column: field_column(header, i) + k,
+            message: format!(
+                "the header is separated by `;` ({fields} fields): a log is comma-separated CSV (`psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg`); replace each `;` by `,` (and a decimal comma by a point)"
+            ),
+        });
+    }
+    let known = LOG_QUANTITIES
+        .iter()
+        .flat_map(|q| [format!("{q}_deg"), format!("{q}_rad")])
+        .chain(SIGMA_COLUMNS.iter().map(|c| c.to_string()));
+    for want in known {
+        if let Some(i) = header
+            .names
+            .iter()
+            .position(|h| h != &want && h.eq_ignore_ascii_case(&want))
+        {
+            return Some(at(
+                i,
+                format!(
+                    "column `{}` is not a name dockcal knows: column names are lower-case (`{want}`)",
+                    crate::io::echo(&header.names[i])
+                ),
+            ));
+        }
+    }
+    None
+}
+
 /// Finds the log's columns in its header.
 pub(super) fn locate(path: &Path, header: &Header) -> Result<Layout, IoError> {
     let cols = LOG_QUANTITIES
         .iter()
         .map(|q| angle_column(path, header, q))
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| header_hint(path, header).unwrap_or(e))?;
     let sigma = sigma_columns(path, header)?;
     let mut used = vec![false; header.names.len()];
     for i in cols
