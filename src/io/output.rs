@@ -374,6 +374,10 @@ impl OutputSet {
     /// assert!(e.to_string().contains("character device"), "{e}");
     /// ```
     pub fn declare(&mut self, path: &Path) -> Result<(), OutputError> {
+        if let Some(stdout) = self.stdout_target(path)? {
+            self.targets.push(stdout);
+            return Ok(());
+        }
         check_name(path)?;
         let id = file_id(path);
         if let Some(i) = self.inputs.iter().find(|i| i.same(&id)) {
@@ -394,6 +398,46 @@ impl OutputSet {
         Ok(())
     }
 
+    /// `-` as a target: standard output, when it is the set's only target (`None`
+    /// for any other path). Refused when the set has other targets, and `-` as a
+    /// folder (`-/NAME`): a command that writes several files cannot write them there.
+    fn stdout_target(&self, path: &Path) -> Result<Option<Target>, OutputError> {
+        let stdout = Path::new("-");
+        let refuse = |message: &str| {
+            Err(OutputError::BadName {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{message}; `-` (standard output) is for a command that writes one file"
+                ),
+            })
+        };
+        let first_is_dash = path.components().next() == Some(Component::Normal("-".as_ref()));
+        if path != stdout {
+            if first_is_dash {
+                return refuse("`-` is a folder here (this command writes several files)");
+            }
+            if self.targets.iter().any(|t| t.id.shown == stdout) {
+                return refuse("this run writes more than one file, one of them to `-`");
+            }
+            return Ok(None);
+        }
+        if let Some(t) = self.targets.first() {
+            return refuse(&format!(
+                "this run writes more than one file (also {})",
+                t.id.shown.display()
+            ));
+        }
+        Ok(Some(Target {
+            // A canonical path no file has: standard output is never an input.
+            id: FileId {
+                shown: stdout.to_path_buf(),
+                canonical: PathBuf::from("<standard output>"),
+                inode: None,
+            },
+            bytes: None,
+        }))
+    }
+
     /// Stages a target's content (declaring it first if it was not). Nothing is
     /// written until [`OutputSet::commit`]. Staging a target again replaces its content.
     ///
@@ -405,7 +449,12 @@ impl OutputSet {
     /// ```
     pub fn stage(&mut self, path: &Path, bytes: Vec<u8>) -> Result<(), OutputError> {
         let id = file_id(path);
-        if let Some(t) = self.targets.iter_mut().find(|t| t.id.same(&id)) {
+        let stdout = path == Path::new("-");
+        if let Some(t) = self
+            .targets
+            .iter_mut()
+            .find(|t| t.id.same(&id) || (stdout && t.id.shown == path))
+        {
             t.bytes = Some(bytes);
             return Ok(());
         }
@@ -505,6 +554,11 @@ impl OutputSet {
     /// assert_eq!(std::fs::read_dir(dir.path().join("x")).unwrap().count(), 1);
     /// ```
     pub fn commit(self) -> Result<Vec<PathBuf>, OutputError> {
+        if let [t] = &self.targets[..]
+            && t.id.shown == Path::new("-")
+        {
+            return write_stdout(t.bytes.as_deref());
+        }
         let mut live = live();
         let staged: Vec<(&Path, &[u8])> = self
             .targets
@@ -526,6 +580,22 @@ impl OutputSet {
         live.clear();
         result.map(|()| staged.iter().map(|s| s.0.to_path_buf()).collect())
     }
+}
+
+/// Writes the content of the target `-` to standard output (nothing if it was not staged).
+fn write_stdout(bytes: Option<&[u8]>) -> Result<Vec<PathBuf>, OutputError> {
+    let Some(b) = bytes else {
+        return Ok(Vec::new());
+    };
+    let mut out = std::io::stdout().lock();
+    out.write_all(b)
+        .and_then(|()| out.flush())
+        .map_err(|source| OutputError::Write {
+            path: PathBuf::from("-"),
+            renamed: 0,
+            source,
+        })?;
+    Ok(vec![PathBuf::from("-")])
 }
 
 /// The temporaries of the commit under way (the lock is held for the whole commit).

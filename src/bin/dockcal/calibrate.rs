@@ -18,7 +18,7 @@ pub struct Args {
     /// The rig log (CSV).
     log: PathBuf,
     /// Where to write the calibration JSON.
-    #[arg(long, default_value = "out/calibration.json")]
+    #[arg(long, short, default_value = "out/calibration.json")]
     out: PathBuf,
     /// Problem file whose `[instrument]` section gives the stated noise (see --noise-arcsec).
     #[arg(long)]
@@ -214,7 +214,7 @@ pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
     reading.finish_and_clear();
     let log_data = log_data?;
     for w in &log_data.warnings {
-        eprintln!("warning: {w}");
+        crate::console::warn(w);
     }
     if fa.verbose && !log_data.ignored_columns.is_empty() {
         eprintln!("ignored columns: {}", log_data.ignored_columns.join(", "));
@@ -325,7 +325,7 @@ pub fn run(a: Args) -> Result<u8> {
     if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
         t.reference = Some(p.reference);
     }
-    print!("{rep}");
+    crate::console::calibration(&rep);
     if !rep.is_determined() {
         eprintln!(
             "error: {}: the log cannot determine the parameters (see NOT DETERMINED above); no calibration written",
@@ -345,7 +345,9 @@ pub fn run(a: Args) -> Result<u8> {
         report: rep,
         provenance: Some(provenance),
     };
-    out.stage(&a.out, file.to_json().into_bytes())?;
+    let json = file.to_json();
+    crate::console::document_text(json.clone());
+    out.stage(&a.out, json.into_bytes())?;
     let rep = file.report;
     if let Some(p) = &a.residuals {
         let csv = dockcal::io::residuals::residuals_csv(&rep.residuals);
@@ -356,7 +358,7 @@ pub fn run(a: Args) -> Result<u8> {
     }
     out.commit()?;
     for p in targets {
-        println!("wrote {}", p.display());
+        crate::outln!("wrote {}", p.display());
     }
     Ok(0)
 }

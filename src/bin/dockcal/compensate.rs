@@ -50,7 +50,7 @@ pub struct Args {
     #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// The table to write (CSV); its sidecar goes beside it as .json.
-    #[arg(long, default_value = "out/compensation.csv")]
+    #[arg(long, short, default_value = "out/compensation.csv")]
     out: PathBuf,
     #[command(flatten)]
     settings: SettingsArgs,
@@ -128,10 +128,10 @@ pub fn headline(v: &Verification) -> Vec<String> {
 pub fn print_verification(v: &Verification, lead: bool) {
     if lead {
         for l in headline(v) {
-            println!("{l}");
+            crate::outln!("{l}");
         }
     }
-    println!(
+    crate::outln!(
         "model-only (how well the table matches the fitted model), exact model on {} x {} points{}:",
         v.points[0],
         v.points[1],
@@ -149,7 +149,7 @@ pub fn print_verification(v: &Verification, lead: bool) {
             String::new()
         }
     );
-    println!(
+    crate::outln!(
         "{}",
         stats_line(
             "before (no table)",
@@ -157,7 +157,7 @@ pub fn print_verification(v: &Verification, lead: bool) {
             v.before.rms_arcsec
         )
     );
-    println!(
+    crate::outln!(
         "{}",
         stats_line("after (table)", v.after.worst_arcsec, v.after.rms_arcsec)
     );
@@ -165,19 +165,19 @@ pub fn print_verification(v: &Verification, lead: bool) {
     for ax in Axis::ALL {
         let w = v.worse[ax.index()];
         if w.points > 0 {
-            println!(
-                "  warning: the table makes {ax} worse than no table (by more than 0.01\") at {} of {} points, by up to {:.4}\"",
+            crate::console::warn(format_args!(
+                "the table makes {ax} worse than no table (by more than 0.01\") at {} of {} points, by up to {:.4}\"",
                 w.points,
                 v.before_errors.len(),
                 w.max_arcsec
-            );
+            ));
         }
     }
 }
 
 fn print_binding(v: &Verification) {
     if v.binding.is_empty() {
-        println!("  the joint range binds nowhere");
+        crate::outln!("  the joint range binds nowhere");
         return;
     }
     for &joint in dockcal::model::Joint::ALL.iter() {
@@ -191,7 +191,7 @@ fn print_binding(v: &Verification) {
                 .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
         };
         let (p, t) = (span(|b| b.psi_deg), span(|b| b.theta_deg));
-        println!(
+        crate::outln!(
             "  the {joint} joint range binds at {} points (psi {:.2}..{:.2} deg, theta {:.2}..{:.2} deg)",
             at.len(),
             p.0,
@@ -201,7 +201,7 @@ fn print_binding(v: &Verification) {
         );
     }
     let f = v.binding_floor_arcsec;
-    println!(
+    crate::outln!(
         "  floor the joint range leaves there (model-only worst with the table): yaw {:.4}\", roll {:.4}\", pitch {:.4}\"",
         f[0], f[1], f[2]
     );
@@ -282,7 +282,7 @@ pub fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
     };
     let nodes = c.table.grid();
     let phi = |n: Option<usize>| n.map_or(String::new(), |n| format!(" x {n}"));
-    println!(
+    crate::outln!(
         "compensation ({} objective, {}{} x {}{} nodes, {} x {}{} evaluation points):",
         s.objective,
         if c.table.is_3d() {
@@ -297,19 +297,19 @@ pub fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
         c.evaluation.ys().len(),
         phi(c.evaluation_phi.as_ref().map(Vec::len)),
     );
-    println!(
+    crate::outln!(
         "  model-only worst {unit}: before {:.4}\", convex table {:.6}\" (mean {:.6}\"), Newton baseline {:.6}\" (mean {:.6}\")",
         c.worst_before_arcsec, c.worst_after_arcsec, c.mean_after_arcsec, b.worst_arcsec, b.mean_arcsec
     );
     let total: f64 = c.solves.iter().map(|r| r.solve_time_s).sum();
     let iters: u32 = c.solves.iter().map(|r| r.clarabel_iterations).sum();
-    println!(
+    crate::outln!(
         "  {} Clarabel solves, {iters} iterations, {total:.3} s; converged: {}",
         c.solves.len(),
         c.converged
     );
     for n in &b.notes {
-        println!("  note: {n}");
+        crate::console::note(n);
     }
 }
 
@@ -364,6 +364,7 @@ pub fn stage_table(
         &problem.rig.joint_range,
     );
     sidecar.terms = Some(SidecarTerms::of(&cal.parameters, problem.reference));
+    crate::console::document(&sidecar);
     let command = command_line();
     table_files(out, cal_path, &command, sa).stage(
         set,
@@ -392,7 +393,7 @@ pub fn make_table(
     })?;
     drop(observer);
     for l in headline(&t.verification) {
-        println!("{l}");
+        crate::outln!("{l}");
     }
     print_compensation(&t.compensation, &t.baseline);
     stage_table(set, cal_path, cal, &t, problem, sa, out)?;
@@ -430,7 +431,7 @@ pub fn run(a: Args) -> Result<()> {
         wrote.push(a.out.with_extension("h").display().to_string());
     }
     let last = wrote.pop().unwrap_or_default();
-    println!(
+    crate::outln!(
         "wrote {}{} and {last}",
         if table_3d {
             "the 3-D table (no phi table) "
@@ -457,7 +458,7 @@ pub struct VerifyArgs {
     #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder for verify.json and verify_heatmaps.svg.
-    #[arg(long, default_value = "out")]
+    #[arg(long, short, default_value = "out")]
     out: PathBuf,
 }
 
@@ -471,8 +472,8 @@ fn measured_check(
 ) -> Result<dockcal::compensate::verify::MeasuredCheck> {
     let rows = read_log(log, LogOptions::default())?;
     let m = check_measured(table, &vs.error_model(&cal.params), &rows.rows);
-    println!("measured log {} ({} rows):", log.display(), m.n_rows);
-    println!(
+    crate::outln!("measured log {} ({} rows):", log.display(), m.n_rows);
+    crate::outln!(
         "{}",
         stats_line(
             "predicted, no table",
@@ -480,7 +481,7 @@ fn measured_check(
             m.predicted_before.rms_arcsec
         )
     );
-    println!(
+    crate::outln!(
         "{}",
         stats_line(
             "predicted, with table",
@@ -488,7 +489,7 @@ fn measured_check(
             m.predicted_after.rms_arcsec
         )
     );
-    println!(
+    crate::outln!(
         "{}",
         stats_line(
             "measured, with table",
@@ -496,7 +497,7 @@ fn measured_check(
             m.measured_after.rms_arcsec
         )
     );
-    println!(
+    crate::outln!(
         "  RMS of measured - predicted: with the table {:.4}\" {:.4}\" {:.4}\", without it {:.4}\" {:.4}\" {:.4}\"",
         m.rms_vs_predicted_after_arcsec[0],
         m.rms_vs_predicted_after_arcsec[1],
@@ -519,15 +520,15 @@ fn measured_check(
         m.predicted_after.worst_arcsec,
         m.measured_after.worst_arcsec,
     );
-    println!(
+    crate::outln!(
         "  worst case cut by the table (predicted without it / with it), predicted vs measured: yaw {} vs {}, roll {} vs {}, pitch {} vs {}",
         cut(pb[0], pa[0]), cut(pb[0], ma[0]), cut(pb[1], pa[1]), cut(pb[1], ma[1]), cut(pb[2], pa[2]), cut(pb[2], ma[2])
     );
     if m.table_seems_not_applied {
-        eprintln!(
-            "warning: {}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",
+        crate::console::warn(format_args!(
+            "{}: the measured errors match the uncompensated prediction better than the compensated one: was the table applied when this log was taken?",
             log.display()
-        );
+        ));
     }
     Ok(m)
 }
@@ -561,10 +562,10 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         .for_calibration(&cal.parameters, problem.reference)
         .verify_settings();
     if vs.mount != [0.0; 2] && !table.is_3d() {
-        eprintln!(
-            "warning: {}: the calibration's instrument mounting is a rig error under reference = \"instrument\", but this is a (psi, theta) table: it cannot follow the mounting's phi dependence; rerun `dockcal compensate` for a 3-D table",
+        crate::console::warn(format_args!(
+            "{}: the calibration's instrument mounting is a rig error under reference = \"instrument\", but this is a (psi, theta) table: it cannot follow the mounting's phi dependence; rerun `dockcal compensate` for a 3-D table",
             a.table.display()
-        );
+        ));
     }
     let v = verify_terms(
         &table,
@@ -596,10 +597,12 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         report,
         provenance: Some(provenance),
     };
-    set.stage(&jp, file.to_json().into_bytes())?;
+    let json = file.to_json();
+    crate::console::document_text(json.clone());
+    set.stage(&jp, json.into_bytes())?;
     write_heatmaps(&mut set, &v, &sp)?;
     set.commit()?;
-    println!("wrote {} and {}", jp.display(), sp.display());
+    crate::outln!("wrote {} and {}", jp.display(), sp.display());
     Ok(())
 }
 
@@ -611,7 +614,16 @@ pub struct CheckArgs {
 
 pub fn run_check(a: CheckArgs) -> Result<()> {
     let (t, sidecar) = check_table(&a.table)?;
-    println!(
+    crate::console::document(&serde_json::json!({
+        "table": a.table.display().to_string(),
+        "valid": true,
+        "nodes": [t.grid().xs().len(), t.grid().ys().len()],
+        "phi_nodes": t.phi_nodes().map(<[f64]>::len),
+        "largest_offset_deg": t.max_abs_offset().to_degrees(),
+        "largest_step_deg": t.max_step().to_degrees(),
+        "sidecar_agrees": sidecar.is_some().then_some(true),
+    }));
+    crate::outln!(
         "{}: valid table, {} x {} nodes, psi {:.4}..{:.4} deg, theta {:.4}..{:.4} deg, largest offset {:.6} deg, largest neighbour step {:.6} deg{}",
         a.table.display(),
         t.grid().xs().len(),
@@ -625,7 +637,7 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
         if sidecar.is_some() { "; sidecar agrees (grid, offset, smoothness and joint-range limits)" } else { "; no sidecar found" }
     );
     if let Some(f) = t.phi_nodes() {
-        println!(
+        crate::outln!(
             "  3-D table: {} phi nodes, {:.4}..{:.4} deg, offsets trilinear in (psi, theta, phi); no phi table",
             f.len(),
             f[0].to_degrees(),
@@ -633,7 +645,7 @@ pub fn run_check(a: CheckArgs) -> Result<()> {
         );
     }
     if let Some(p) = t.phi_table() {
-        println!(
+        crate::outln!(
             "  phi table {}: {} phi nodes, {:.6}..{:.6} deg, dphi {:.6}..{:.6} deg (linear in phi)",
             dockcal::io::table::phi_path(&a.table).display(),
             p.nodes().len(),

@@ -14,7 +14,7 @@ pub struct Args {
     #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder; results go to DIR/dynamics/.
-    #[arg(long, default_value = "out")]
+    #[arg(long, short, default_value = "out")]
     out: PathBuf,
     /// The group whose capture is plotted, as PSI,THETA (deg; `4,6` or `4 6`).
     #[arg(long, default_value = "2,8", value_delimiter = ',', num_args = 1..=2, value_name = "PSI,THETA")]
@@ -107,7 +107,11 @@ pub fn run(a: Args) -> Result<u8> {
     if a.readings {
         print_readings(&problem, paper2.as_deref())?;
     }
-    println!(
+    for p in [&tpath, &spath] {
+        crate::console::wrote(p.display());
+    }
+    crate::console::wrote(dir.join("groups").display());
+    crate::outln!(
         "wrote {}, {}, and {} group histories in {}",
         tpath.display(),
         spath.display(),
@@ -119,12 +123,12 @@ pub fn run(a: Args) -> Result<u8> {
         .filter(|g| !g.diagnostics.complete())
         .collect();
     for g in &incomplete {
-        eprintln!(
-            "warning: group psi1 = {:.1} deg, theta1 = {:.1} deg: incomplete capture ({}); its kinematic error is not a result",
+        crate::console::warn(format_args!(
+            "group psi1 = {:.1} deg, theta1 = {:.1} deg: incomplete capture ({}); its kinematic error is not a result",
             g.setpoint[0].to_degrees(),
             g.setpoint[1].to_degrees(),
             g.diagnostics.why_incomplete().unwrap_or_default()
-        );
+        ));
     }
     if incomplete.is_empty() || a.allow_incomplete {
         Ok(0)
@@ -144,10 +148,14 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
         crate::spinner("readings: running the captures with each reading of the paper's constants");
     let readings = dockcal::dynamics::readings(&problem.rig, &problem.capture);
     pb.finish_and_clear();
-    println!("\nreadings: the largest kinematic errors (deg) each reading of the paper's constants gives");
-    println!(
+    crate::outln!("\nreadings: the largest kinematic errors (deg) each reading of the paper's constants gives");
+    crate::outln!(
         "  {:<62} {:>9} {:>9} {:>12} {:>10}",
-        "reading", "|dpsi|", "|dtheta|", "dead band", "incomplete"
+        "reading",
+        "|dpsi|",
+        "|dtheta|",
+        "dead band",
+        "incomplete"
     );
     if let Some(t) = paper2 {
         let big = |f: fn(&KinematicError) -> f64| {
@@ -156,7 +164,7 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
                 .fold(0.0, f64::max)
                 .to_degrees()
         };
-        println!(
+        crate::outln!(
             "  {:<62} {:>9.5} {:>9.5}",
             "the paper's Table 2",
             big(|k| k.dpsi),
@@ -168,7 +176,7 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
         let band = s.largest_dead_band[0]
             .max(s.largest_dead_band[1])
             .to_degrees();
-        println!(
+        crate::outln!(
             "  {:<62} {:>9.5} {:>9.5} {:>12.2e} {:>7}/{}",
             r.label,
             s.largest[0].to_degrees(),
@@ -178,7 +186,7 @@ fn print_readings(problem: &Problem, paper2: Option<&[KinematicError]>) -> Resul
             s.groups
         );
     }
-    println!("  (dead band: the largest M_xi/K, the distance from the centre within which friction can hold the mechanism)");
+    crate::outln!("  (dead band: the largest M_xi/K, the distance from the centre within which friction can hold the mechanism)");
     Ok(())
 }
 
@@ -196,10 +204,10 @@ fn paper_at(paper2: Option<&[KinematicError]>, setpoint: [f64; 3]) -> [f64; 2] {
 
 /// The table of kinematic errors per group beside the paper's Table 2, and the largest.
 fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, secs: f64) {
-    println!(
+    crate::outln!(
         "kinematic errors after capture (deg): dockcal's capture model beside the paper's Table 2"
     );
-    println!(
+    crate::outln!(
         "{:>6} {:>6} | {:>10} {:>10} {:>11} | {:>9} {:>9} | {:>9} {:>9} {:>8} | {:>7} {:>6}",
         "psi",
         "theta",
@@ -221,7 +229,7 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
             .diagnostics
             .dead_band
             .map(|b| b.map_or(f64::INFINITY, f64::to_degrees));
-        println!(
+        crate::outln!(
             "{:>6.1} {:>6.1} | {:>10.5} {:>10.5} {:>11.2e} | {:>10.4} {:>9.4} | {:>9.2e} {:>9.2e} {:>8} | {:>7.2} {:>6}",
             g.setpoint[0].to_degrees(),
             g.setpoint[1].to_degrees(),
@@ -238,11 +246,13 @@ fn print_table(results: &[CaptureResult], paper2: Option<&[KinematicError]>, sec
         );
     }
     let l = largest_errors(results).map(f64::to_degrees);
-    println!(
+    crate::outln!(
         "largest |dpsi| {:.5}, |dtheta| {:.5}, |dphi| {:.2e} deg; 24 groups in {secs:.3} s",
-        l[0], l[1], l[2]
+        l[0],
+        l[1],
+        l[2]
     );
-    println!("note: the paper's Table 2 comes from a simulation whose contact geometry and set-up it does not give; dockcal's numbers follow the assumptions stated in the README and src/dynamics/mod.rs");
+    crate::console::note("the paper's Table 2 comes from a simulation whose contact geometry and set-up it does not give; dockcal's numbers follow the assumptions stated in the README and src/dynamics/mod.rs");
 }
 
 /// DIR/groups/group_psiP_thetaT.csv: one capture's time history.
@@ -405,12 +415,15 @@ fn print_sensitivity(problem: &Problem, base: &[CaptureResult]) -> Result<()> {
     let pb = crate::spinner("sensitivity: rerunning the captures with each assumption changed");
     let varied = sensitivity(&problem.rig, &problem.capture, base);
     pb.finish_and_clear();
-    println!("\nsensitivity: largest change of any group's kinematic error when one assumption changes (deg)");
+    crate::outln!("\nsensitivity: largest change of any group's kinematic error when one assumption changes (deg)");
     for v in varied? {
         let d = v.largest_change.map(f64::to_degrees);
-        println!(
+        crate::outln!(
             "  {:<30} dpsi {:.2e}  dtheta {:.2e}  dphi {:.2e}",
-            v.assumption, d[0], d[1], d[2]
+            v.assumption,
+            d[0],
+            d[1],
+            d[2]
         );
     }
     Ok(())

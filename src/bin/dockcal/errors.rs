@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(long, default_value = "paper-rig")]
     problem: PathBuf,
     /// Output folder.
-    #[arg(long, default_value = "out")]
+    #[arg(long, short, default_value = "out")]
     out: PathBuf,
     /// Points per axis of the dense envelope sweep.
     #[arg(long, default_value_t = 201, value_parser = clap::value_parser!(u32).range(2..=2001))]
@@ -91,8 +91,11 @@ pub fn run(a: Args) -> Result<()> {
     let out_svg = write_sweep_svg(&mut set, &a.out, &sweep, problem.rig.tolerance_arcsec())?;
     set.commit()?;
     print_sweep_worst(&sweep, n);
-    println!("sweep of {} points took {:.3} s", n * n, secs);
-    println!(
+    crate::outln!("sweep of {} points took {:.3} s", n * n, secs);
+    for p in [&out_groups, &out_fig7, &out_sweep, &out_svg] {
+        crate::console::wrote(p.display());
+    }
+    crate::outln!(
         "wrote {}, {}, {}, {}",
         out_groups.display(),
         out_fig7.display(),
@@ -116,10 +119,10 @@ fn group_row(g: &GroupWorstCase) -> Vec<f64> {
 }
 
 fn print_groups(groups: &[GroupWorstCase], d_arcsec: f64, with_table3: bool) {
-    println!(
+    crate::outln!(
         "Worst-case attitude errors at the paper's groups: Table 2 kinematic errors as biases, |delta1| = |delta2| = d = {d_arcsec}\" (deg)"
     );
-    println!(
+    crate::outln!(
         "{:>6} {:>6} | {:>10} {:>10} {:>10} | {:>10} {:>10} {:>10} | {:>8} {:>8}",
         "psi",
         "theta",
@@ -134,19 +137,21 @@ fn print_groups(groups: &[GroupWorstCase], d_arcsec: f64, with_table3: bool) {
     );
     for g in groups {
         let r = group_row(g);
-        println!(
+        crate::outln!(
             "{:>6.1} {:>6.1} | {:>10.6} {:>10.6} {:>10.6} | {:>11.6} {:>10.6} {:>10.6} | {:>10.4} {:>8.4}",
             r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9]
         );
     }
     let ge = largest_at_groups(groups).map(rad_to_arcsec);
-    println!(
+    crate::outln!(
         "largest at the groups (exact): |dyaw| = {:.3}\", |droll| = {:.3}\", |dpitch| = {:.3}\"",
-        ge[0], ge[1], ge[2]
+        ge[0],
+        ge[1],
+        ge[2]
     );
     if with_table3 {
-        println!(
-            "note: the paper's printed Table 3 disagrees with these numbers; its own Eq. 26 with Table 2 and d = 30\" cannot produce it (docs/MODEL.md, erratum 5). dockcal's numbers are the result."
+        crate::console::note(
+            "the paper's printed Table 3 disagrees with these numbers; its own Eq. 26 with Table 2 and d = 30\" cannot produce it (docs/MODEL.md, erratum 5). dockcal's numbers are the result."
         );
     }
 }
@@ -302,7 +307,7 @@ fn print_sweep_worst(sweep: &Sweep, n: usize) {
                 )
             })
             .collect();
-        println!(
+        crate::outln!(
             "largest over the envelope ({name}, {n}x{n} points): {}",
             s.join("; ")
         );

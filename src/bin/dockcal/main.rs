@@ -4,6 +4,7 @@
 
 mod calibrate;
 mod compensate;
+mod console;
 mod dynamics;
 mod errors;
 mod plan;
@@ -11,18 +12,34 @@ mod report;
 mod run;
 mod simulate;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use dockcal::io::output::OutputSet;
 use std::path::Path;
 use std::process::ExitCode;
 
+/// `--version`: the version and the git commit built from (`unknown` outside a checkout).
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (git ",
+    env!("DOCKCAL_GIT_COMMIT"),
+    ")"
+);
+
 /// Calibrate and compensate the attitude errors of a small-satellite docking test rig.
+///
+/// Results go to stdout; warnings, notes, progress and errors to stderr. Exit codes:
+/// 0 done, 1 a solver or system failure, 2 bad input (nothing written), 3 a log that
+/// cannot determine the parameters, 4 an incomplete capture (`dynamics`).
 #[derive(Parser)]
-#[command(name = "dockcal", version, about, long_about = None)]
+#[command(name = "dockcal", version = VERSION, about, long_about = None)]
 struct Cli {
     /// No progress bars (they go to stderr, and only when it is a terminal).
     #[arg(long, short, global = true)]
     quiet: bool,
+    /// Print the result as one JSON document on stdout (the subcommand's typed result)
+    /// instead of text; warnings and notes stay on stderr.
+    #[arg(long, global = true)]
+    json: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -87,6 +104,64 @@ enum Command {
     Report(report::Args),
     /// Plan the poses that calibrate the rig best (optimal experimental design), ordered for rig time.
     Plan(plan::Args),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff) on stdout: `dockcal man > dockcal.1`.
+    Man,
+}
+
+impl Command {
+    /// The subcommand's name, as typed.
+    fn name(&self) -> &'static str {
+        match self {
+            Command::Errors(_) => "errors",
+            Command::Simulate(_) => "simulate",
+            Command::Calibrate(_) => "calibrate",
+            Command::Compensate(_) => "compensate",
+            Command::Verify(_) => "verify",
+            Command::CheckTable(_) => "check-table",
+            Command::Run(_) => "run",
+            Command::Dynamics(_) => "dynamics",
+            Command::Report(_) => "report",
+            Command::Plan(_) => "plan",
+            Command::Completions { .. } => "completions",
+            Command::Man => "man",
+        }
+    }
+}
+
+/// `dockcal completions SHELL`: the completion script on stdout.
+fn completions(shell: clap_complete::Shell) -> anyhow::Result<u8> {
+    refuse_json("completions")?;
+    clap_complete::generate(
+        shell,
+        &mut Cli::command(),
+        "dockcal",
+        &mut std::io::stdout(),
+    );
+    Ok(0)
+}
+
+/// `dockcal man`: the man page (roff) on stdout.
+fn man() -> anyhow::Result<u8> {
+    refuse_json("man")?;
+    let mut page = Vec::new();
+    clap_mangen::Man::new(Cli::command()).render(&mut page)?;
+    out!("{}", String::from_utf8_lossy(&page));
+    Ok(0)
+}
+
+/// Refuses `--json` for a subcommand whose output is a script, not a result.
+fn refuse_json(command: &str) -> anyhow::Result<()> {
+    if console::json() {
+        return Err(usage(format!(
+            "--json: `{command}` prints a script, not a result; run it without --json"
+        )));
+    }
+    Ok(())
 }
 
 /// Exit code for bad input (the file, line and key are in the message).
@@ -113,6 +188,9 @@ pub fn usage(e: impl std::fmt::Display) -> anyhow::Error {
 /// when one would replace an input, another target or a non-regular file),
 /// and what declaring found (stale temporaries) printed.
 pub fn outputs(inputs: &[&Path], targets: &[&Path]) -> anyhow::Result<OutputSet> {
+    if targets.iter().any(|t| *t == Path::new("-")) {
+        console::take_stdout()?;
+    }
     let mut set = OutputSet::new();
     for i in inputs {
         set.input(i)?;
@@ -138,7 +216,7 @@ pub fn more_inputs<'a>(
 /// Prints what declaring a set's targets found.
 pub fn print_notes(set: &OutputSet) {
     for n in set.notes() {
-        eprintln!("note: {n}");
+        console::note(n);
     }
 }
 
@@ -146,7 +224,7 @@ pub fn print_notes(set: &OutputSet) {
 /// printing the notes reading it left (a missing table replaced by the built-in copy).
 pub fn problem_inputs(p: &dockcal::io::Problem) -> Vec<&Path> {
     for n in &p.notes {
-        eprintln!("note: {n}");
+        console::note(n);
     }
     p.table2
         .iter()
@@ -293,6 +371,8 @@ fn main() -> ExitCode {
     watch_signals();
     let cli = Cli::parse();
     QUIET.store(cli.quiet, std::sync::atomic::Ordering::Relaxed);
+    console::init(cli.json);
+    let name = cli.command.name();
     let result = match cli.command {
         Command::Errors(a) => errors::run(a).map(|()| 0),
         Command::Simulate(a) => simulate::run(a).map(|()| 0),
@@ -304,9 +384,14 @@ fn main() -> ExitCode {
         Command::Dynamics(a) => dynamics::run(a),
         Command::Report(a) => report::run(a).map(|()| 0),
         Command::Plan(a) => plan::run(a),
+        Command::Completions { shell } => completions(shell),
+        Command::Man => man(),
     };
     match result {
-        Ok(code) => ExitCode::from(code),
+        Ok(code) => {
+            console::finish(name, code);
+            ExitCode::from(code)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(exit_code(&e))

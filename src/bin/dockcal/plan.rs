@@ -40,7 +40,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     repeats: usize,
     /// The poses file to write.
-    #[arg(long, default_value = "out/poses.csv")]
+    #[arg(long, short, default_value = "out/poses.csv")]
     out: PathBuf,
     /// The plan's JSON (default: beside the poses file, `.json`).
     #[arg(long)]
@@ -82,9 +82,9 @@ pub fn run(a: Args) -> Result<u8> {
         prior,
     };
     if auto {
-        println!("terms: designing for {families} (--terms auto: every family `run --terms auto` may fit; name fewer with --terms)");
+        crate::outln!("terms: designing for {families} (--terms auto: every family `run --terms auto` may fit; name fewer with --terms)");
     } else {
-        println!("terms: designing for {families}");
+        crate::outln!("terms: designing for {families}");
     }
     let noise_arcsec = problem
         .instrument_noise
@@ -118,9 +118,11 @@ pub fn run(a: Args) -> Result<u8> {
         a.poses, report.check_poses, a.repeats
     );
     set.stage(&a.out, poses_csv(&[&header], &p.rows()).into_bytes())?;
-    set.stage(&json_path, plan_json(&report).into_bytes())?;
+    let json = plan_json(&report);
+    crate::console::document_text(json.clone());
+    set.stage(&json_path, json.into_bytes())?;
     set.commit()?;
-    println!(
+    crate::outln!(
         "wrote {} ({} rows) and {}",
         a.out.display(),
         report.rows,
@@ -153,7 +155,7 @@ fn method_line(p: &Plan) -> String {
 }
 
 fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
-    println!(
+    crate::outln!(
         "plan: {} {}-optimal poses + {} check poses, x{} repeats = {} rows at {} stops, from {} candidates ({:.3}/{:.3}/{:.3} deg grid)",
         r.design_poses,
         r.criterion.name().to_uppercase(),
@@ -166,8 +168,8 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         r.candidate_spacing_deg[1],
         r.candidate_spacing_deg[2]
     );
-    println!("{}", method_line(p));
-    println!(
+    crate::outln!("{}", method_line(p));
+    crate::outln!(
         "rounded to {} poses: efficiency {:.5} of the relaxed design{}",
         r.design_poses,
         r.efficiency,
@@ -182,13 +184,13 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         .zip(&units)
         .map(|(n, u)| format!("{:>18}", format!("{n}_{u}")))
         .collect();
-    println!("predicted sd:{:>34}{}", "", head.join(""));
+    crate::outln!("predicted sd:{:>34}{}", "", head.join(""));
     let row = |label: &str, rows: usize, sd: &Option<Vec<f64>>| {
         let cells = match sd {
             Some(v) => v.iter().map(|x| format!("{x:>18.3}")).collect::<String>(),
             None => format!("{:>18}", "undetermined"),
         };
-        println!("  {:<44}{cells}", format!("{label} ({rows} rows)"));
+        crate::outln!("  {:<44}{cells}", format!("{label} ({rows} rows)"));
     };
     row(
         "this plan",
@@ -199,22 +201,22 @@ fn print_plan(p: &Plan, r: &PlanReport, terms: &dyn DesignTerms) {
         row(&c.design, c.rows, &c.sd);
     }
     if r.correlations_above_0_9.is_empty() {
-        println!("predicted correlations above 0.9: none");
+        crate::outln!("predicted correlations above 0.9: none");
     } else {
         for c in &r.correlations_above_0_9 {
-            println!("predicted correlation {} / {}: {:+.3}", c.a, c.b, c.rho);
+            crate::outln!("predicted correlation {} / {}: {:+.3}", c.a, c.b, c.rho);
         }
     }
     if r.inseparable.is_empty() {
-        println!("pairs the joint range cannot separate (|rho| > 0.95 here, in the relaxed optimum and with every candidate): none");
+        crate::outln!("pairs the joint range cannot separate (|rho| > 0.95 here, in the relaxed optimum and with every candidate): none");
     }
     for x in &r.inseparable {
-        println!(
+        crate::outln!(
             "cannot separate {} / {}: rho {:+.3} here, {:+.3} in the relaxed optimum, {:+.3} with every candidate: {}",
             x.a, x.b, x.rho, x.rho_relaxed, x.rho_all_candidates, x.reason
         );
     }
-    println!(
+    crate::outln!(
         "rig time: {:.0} s travel (nearest neighbour {:.0} s before 2-opt), {:.0} s in all with settling and measuring ({:.2} h)",
         r.travel_time_s,
         r.travel_time_before_2opt_s,

@@ -12,7 +12,7 @@ pub struct Args {
     /// The output folder (of `dockcal run`, or of `compensate` and `verify`).
     dir: PathBuf,
     /// The report to write (default: DIR/report.html).
-    #[arg(long)]
+    #[arg(long, short)]
     out: Option<PathBuf>,
     /// The table in DIR whose sidecar the report shows (its name).
     #[arg(long, default_value = "compensation.csv")]
@@ -120,6 +120,7 @@ pub fn run(a: Args) -> Result<()> {
     let html = render(&f);
     set.stage(&out, html.into_bytes())?;
     set.commit()?;
-    println!("wrote {}", out.display());
+    crate::console::wrote(out.display());
+    crate::outln!("wrote {}", out.display());
     Ok(())
 }

@@ -84,11 +84,11 @@ impl Observer for Cli {
             return;
         };
         if loss_note {
-            println!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
+            crate::outln!("loss: huber, the default of `run` (robust to outliers; --loss squared for plain least squares)");
         }
-        print!("{report}");
+        crate::console::calibration(report);
         if report.is_determined() {
-            println!("\n== compensate");
+            crate::outln!("\n== compensate");
         }
     }
 
@@ -135,7 +135,7 @@ pub struct Args {
     #[arg(long, default_value = builtin::PAPER_RIG)]
     problem: PathBuf,
     /// Output folder.
-    #[arg(long, default_value = "out")]
+    #[arg(long, short, default_value = "out")]
     out: PathBuf,
     #[command(flatten)]
     fit: FitArgs,
@@ -227,7 +227,7 @@ fn clear_previous(set: &mut OutputSet, out: &Path, notes: &mut Vec<String>) -> R
             out.display(),
             names.join(", ")
         );
-        eprintln!("note: {n}");
+        crate::console::note(&n);
         notes.push(n);
     }
     Ok(())
@@ -256,7 +256,7 @@ fn prepare(
         .settings(&fit_context(&problem))
         .map_err(|e| crate::usage(format!("{e:#}")))?;
     for n in declare_previous(&mut set, &a.out, &f.record) {
-        eprintln!("note: {n}");
+        crate::console::note(&n);
         notes.push(n);
     }
     clear_previous(&mut set, &a.out, &mut notes)?;
@@ -282,10 +282,10 @@ pub fn run(a: Args) -> Result<u8> {
             "no log given: running on the built-in sample log ({}; the repository's data/sample-rig-log.csv)",
             log.display()
         );
-        println!("{n}");
+        crate::console::note(&n);
         notes.push(n);
     }
-    println!("== calibrate {}", log.display());
+    crate::outln!("== calibrate {}", log.display());
     // The log's hash for the provenance is taken beside the read, not after it.
     let (data, log_input) = RunInput::of_file_beside(&log, || read_rows(&log, &a.fit));
     let data = data?;
@@ -333,6 +333,7 @@ pub fn run(a: Args) -> Result<u8> {
     let record = run_record(&set, &f, &art, &problem, &a, &log, &command, notes);
     let small = report_residual_plot(&art.calibration)?;
     crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
+    crate::console::document(&record);
     set.stage(
         &f.record,
         serde_json::to_string_pretty(&record)?.into_bytes(),
@@ -394,7 +395,7 @@ fn stage_files(
     set.stage(&f.cal, cal.to_json().into_bytes())?;
     set.stage(&f.residuals, residual_plot(&art.calibration)?.into_bytes())?;
     for l in headline(art.verification()) {
-        println!("{l}");
+        crate::outln!("{l}");
     }
     print_compensation(&art.table.compensation, &art.table.baseline);
     stage_table(
@@ -406,7 +407,7 @@ fn stage_files(
         &a.comp,
         &f.table,
     )?;
-    println!("\n== verify");
+    crate::outln!("\n== verify");
     print_verification(art.verification(), false);
     write_heatmaps(set, art.verification(), &f.heatmaps)?;
     let mut provenance = art.provenance.clone();
@@ -466,14 +467,14 @@ fn written_files(f: &RunFiles, table: &[PathBuf]) -> Vec<String> {
 }
 
 fn summary(v: &dockcal::compensate::Verification, written: &[PathBuf]) {
-    println!();
+    crate::outln!();
     for l in headline(v) {
-        println!("{l}");
+        crate::outln!("{l}");
     }
-    println!("model-only worst-case attitude error over the envelope (how well the table matches the fitted model; arcsec), before -> after:");
+    crate::outln!("model-only worst-case attitude error over the envelope (how well the table matches the fitted model; arcsec), before -> after:");
     for ax in Axis::ALL {
         let k = ax.index();
-        println!(
+        crate::outln!(
             "  {:<5} {:>10.4} -> {:>10.6}",
             ax.name(),
             v.before.worst_arcsec[k],
@@ -481,8 +482,8 @@ fn summary(v: &dockcal::compensate::Verification, written: &[PathBuf]) {
         );
     }
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    println!("wrote {}", names.join(", "));
+    crate::outln!("wrote {}", names.join(", "));
     if let Some(r) = written.iter().find(|p| p.ends_with("report.html")) {
-        println!("open {} for the report", r.display());
+        crate::outln!("open {} for the report", r.display());
     }
 }

@@ -76,7 +76,7 @@ pub struct Args {
     #[arg(long, value_name = "TABLE.csv")]
     table: Option<PathBuf>,
     /// The log to write.
-    #[arg(long, default_value = "out/simulated-log.csv")]
+    #[arg(long, short, default_value = "out/simulated-log.csv")]
     out: PathBuf,
     /// The truth JSON to write (default: beside the log, `.truth.json`).
     #[arg(long)]
@@ -150,10 +150,10 @@ fn applied_table(path: &std::path::Path) -> Result<Applied> {
             rule
         ),
         None => {
-            eprintln!(
-                "note: {}: no sidecar beside it; applying it as dockcal writes tables: {rule}",
+            crate::console::note(format_args!(
+                "{}: no sidecar beside it; applying it as dockcal writes tables: {rule}",
                 path.display()
-            );
+            ));
             format!(
                 "# table applied: {} (no sidecar): command = desired + offset; {rule}; the commanded columns hold the desired setpoints",
                 path.display()
@@ -290,13 +290,14 @@ fn write(
         a.out.display().to_string(),
         a.dynamics,
     );
+    crate::console::document(&truth);
     set.stage(
         &truth_path,
         serde_json::to_string_pretty(&truth)?.into_bytes(),
     )?;
     set.stage(&a.out, text.into_bytes())?;
     set.commit()?;
-    println!(
+    crate::outln!(
         "wrote {} ({} rows) and {}",
         a.out.display(),
         log.rows.len(),
