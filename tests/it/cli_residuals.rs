@@ -104,10 +104,13 @@ fn stated_noise_tests_each_axis_and_the_problem_file_gives_it() {
     );
     // Under Huber the residuals flagged as outliers are left out of the χ², so the
     // ratio is that of the residuals kept (about 2, not 2.5).
+    // Warnings go to stderr, the results to stdout.
+    let err = stderr(&o);
     assert!(
-        out.contains("warning: the roll residuals are 2.")
-            && out.contains("times the instrument's stated noise"),
-        "{out}"
+        err.contains("warning: the roll residuals are 2.")
+            && err.contains("times the instrument's stated noise")
+            && !out.contains("warning:"),
+        "{err}"
     );
     assert!(
         !out.contains("the yaw residuals are") && !out.contains("the pitch residuals are"),
@@ -135,9 +138,9 @@ fn stated_noise_tests_each_axis_and_the_problem_file_gives_it() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        stdout(&o).contains("warning: the pitch residuals are"),
+        stderr(&o).contains("warning: the pitch residuals are"),
         "{}",
-        stdout(&o)
+        stderr(&o)
     );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("c2.json")).unwrap()).unwrap();
@@ -212,7 +215,8 @@ fn squared_outlier_warning_shows_the_huber_figures_and_run_defaults_to_huber() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let o = dockcal(d, &["calibrate", &sample(), "--out", "c.json"]);
-    let out = stdout(&o);
+    // A warning: on stderr.
+    let out = stderr(&o);
     assert!(
         out.contains("outliers under the squared loss")
             && out.contains("the Huber fit gives (arcsec) delta1"),

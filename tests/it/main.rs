@@ -13,6 +13,7 @@ mod calibrate_honesty;
 mod calibrate_robust;
 mod cli_calibrate;
 mod cli_compensate;
+mod cli_conventions;
 mod cli_dynamics;
 mod cli_errors;
 mod cli_outputs;

@@ -31,7 +31,7 @@ pub fn json() -> bool {
 pub fn take_stdout() -> Result<(), crate::Usage> {
     if json() {
         return Err(crate::Usage(
-            "--out - and --json both write to stdout; give one (or --out FILE)".into(),
+            "--out - (`-`: standard output) and --json both write to stdout; give one (or --out FILE)".into(),
         ));
     }
     STDOUT_TAKEN.store(true, Ordering::Relaxed);
