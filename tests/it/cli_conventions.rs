@@ -12,26 +12,8 @@ fn sample() -> String {
 /// The sample log with its measured columns (yaw, roll, pitch) in radians, still named
 /// `_deg`, the commands in degrees: the log.
 fn measured_in_radians(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(sample()).unwrap();
-    let mut out = String::new();
-    for l in text.lines() {
-        if l.starts_with('#') || l.starts_with("psi") {
-            out.push_str(l);
-        } else {
-            let f: Vec<String> = l
-                .split(',')
-                .enumerate()
-                .map(|(k, v)| match k {
-                    3..=5 => format!("{:.12}", v.parse::<f64>().unwrap().to_radians()),
-                    _ => v.to_string(),
-                })
-                .collect();
-            out.push_str(&f.join(","));
-        }
-        out.push('\n');
-    }
     let p = dir.join("mixed.csv");
-    std::fs::write(&p, out).unwrap();
+    std::fs::write(&p, sample_in_units(&[3, 4, 5])).unwrap();
     p
 }
 

@@ -18,8 +18,12 @@ fn errors_runs_on_the_paper_rig_and_matches_model_md() {
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let text = stdout(&o);
-    assert!(text.contains("erratum 5"), "{text}");
+    // The erratum is a note: on stderr.
+    let text = stderr(&o);
+    assert!(
+        text.contains("note: ") && text.contains("erratum 5"),
+        "{text}"
+    );
 
     let rows = dockcal::io::read_numeric_csv(
         &out.join("worst_case.csv"),

@@ -112,7 +112,8 @@ fn paper_rig_names_the_built_in_problem_and_a_copied_file_falls_back_to_its_tabl
     assert!(o.status.success(), "{}", stderr(&o));
     let o = dockcal(tmp.path(), &["errors", "--out", "e"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("note:"), "{}", stderr(&o));
+    // No note about the problem's tables (the erratum's note is the only one).
+    assert!(!stderr(&o).contains("[paper]"), "{}", stderr(&o));
     // A copied problem file whose [paper] paths lead nowhere falls back, with a note.
     let deep = tmp.path().join("a/b");
     std::fs::create_dir_all(&deep).unwrap();

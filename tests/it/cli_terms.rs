@@ -5,7 +5,7 @@
 //! (with a 3-D table: tests/it/compensate_3d.rs).
 
 use crate::common;
-use common::{assert_fails, dockcal, stderr, stdout, walk, write_problem};
+use common::{assert_fails, dockcal, stderr, walk, write_problem};
 use serde_json::Value;
 use std::path::Path;
 
@@ -120,8 +120,11 @@ fn the_default_fit_warns_and_auto_finds_the_mount() {
     let cal = tmp.path().join("c.json");
     let o = calibrate(tmp.path(), &log, cal.to_str().unwrap(), &[]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let out = stdout(&o);
-    assert!(out.contains("rerun with --terms paper,mount"), "{out}");
+    let out = stderr(&o);
+    assert!(
+        out.contains("warning: ") && out.contains("rerun with --terms paper,mount"),
+        "{out}"
+    );
     let j = json(&cal);
     assert!(j["warnings"]
         .as_array()

@@ -505,34 +505,6 @@ fn check_table_reads_a_fifo_and_stdin() {
     assert!(o.status.success() && stdout(&o).contains("valid table"));
 }
 
-/// The sample log's rows with the columns `radians` (0..6, the header's order) written in
-/// radians while still named `_deg`.
-fn sample_in_units(radians: &[usize]) -> String {
-    let text = std::fs::read_to_string(root().join("data/sample-rig-log.csv")).unwrap();
-    let mut out = String::new();
-    for l in text.lines() {
-        if l.starts_with('#') || l.starts_with("psi") {
-            out.push_str(l);
-        } else {
-            let f: Vec<String> = l
-                .split(',')
-                .enumerate()
-                .map(|(k, v)| {
-                    let x: f64 = v.parse().unwrap();
-                    if radians.contains(&k) {
-                        format!("{:.12}", x.to_radians())
-                    } else {
-                        v.to_string()
-                    }
-                })
-                .collect();
-            out.push_str(&f.join(","));
-        }
-        out.push('\n');
-    }
-    out
-}
-
 #[test]
 fn a_mix_of_radian_and_degree_columns_is_refused_naming_the_columns() {
     // The case: the measured columns in radians, the commands in degrees.

@@ -102,7 +102,7 @@ fn mixed_check(cols: &[Column], rows: &LogRows) -> Option<RadianColumns> {
         .map(|i| values(rows, i))
         .collect();
     let declared = median_miss_deg(&sample, &[false; 6]);
-    if !(declared > MISS_DEG) {
+    if declared.is_nan() || declared <= MISS_DEG {
         return None;
     }
     let mut flipped = [false; 6];
