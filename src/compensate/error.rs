@@ -22,26 +22,10 @@ pub enum CompensateError {
         /// What to change.
         hint: String,
     },
-    /// Calibrated parameters that are not a rig (not finite, or δ₁, δ₂ too large).
-    #[error(
-        "compensation settings: the calibrated parameters {arcsec:?} (arcsec) are not a usable rig"
-    )]
-    UnusableParams {
-        /// δ₁, δ₂, Δψ, Δθ, Δφ (arcsec).
-        arcsec: [f64; 5],
-    },
-    /// The joints' scale errors are not finite or beyond [`super::MAX_JOINT_SCALE`].
-    #[error("compensation settings: the joints' scale errors {ppm:?} (ppm) are not finite or beyond 10000 ppm")]
-    UnusableScale {
-        /// k_ψ, k_θ, k_φ (ppm).
-        ppm: [f64; 3],
-    },
-    /// The instrument's mounting terms are not finite or beyond [`super::MAX_MOUNT`].
-    #[error("compensation settings: the instrument's mounting {arcsec:?} (arcsec) is not finite or beyond 0.01 rad")]
-    UnusableMount {
-        /// mount_x, mount_y (arcsec).
-        arcsec: [f64; 2],
-    },
+    /// A rig the shared plausibility rule refuses ([`crate::rig::check_plausible`]):
+    /// parameters, scale errors or mount not finite or beyond their limits.
+    #[error("compensation settings: {0}")]
+    Unusable(#[from] crate::rig::Implausible),
     /// The joint range and the offset limit leave no room at a node, found before any solve.
     #[error("infeasible constraints (joint range and offset limit): at node {} deg the {joint} offset must lie in [{lo_deg:.6}, {hi_deg:.6}] deg", table::node_text(node_deg, phi_deg))]
     Infeasible {

@@ -8,7 +8,6 @@ use super::CompensateError;
 use crate::model::{Attitude, JointAngles, ModelKind, RigParams};
 use crate::terms::{PreparedChain, Term, TermValues};
 
-use crate::rig::Implausible;
 pub use crate::rig::{MAX_JOINT_SCALE, MAX_MOUNT};
 
 /// The calibrated rig whose error a table corrects: the paper's five `params` evaluated
@@ -136,18 +135,14 @@ impl ErrorModel {
     /// ```
     /// use dockcal::compensate::{CompensateError, ErrorModel};
     /// use dockcal::model::{ModelKind, RigParams};
+    /// use dockcal::rig::Implausible;
     /// let rig = ErrorModel::new(RigParams::ideal(), ModelKind::Exact);
     /// assert!(rig.check().is_ok());
-    /// assert!(matches!(rig.with_mount([0.1, 0.0]).check(), Err(CompensateError::UnusableMount { .. })));
+    /// assert!(matches!(rig.with_mount([0.1, 0.0]).check(), Err(CompensateError::Unusable(Implausible::Mount { .. }))));
     /// ```
     pub fn check(&self) -> Result<(), CompensateError> {
-        crate::rig::check_plausible(&self.params, &self.joint_scale, &self.mount).map_err(|e| {
-            match e {
-                Implausible::Params { arcsec } => CompensateError::UnusableParams { arcsec },
-                Implausible::Scale { ppm } => CompensateError::UnusableScale { ppm },
-                Implausible::Mount { arcsec } => CompensateError::UnusableMount { arcsec },
-            }
-        })
+        crate::rig::check_plausible(&self.params, &self.joint_scale, &self.mount)
+            .map_err(CompensateError::Unusable)
     }
 }
 

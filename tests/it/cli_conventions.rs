@@ -69,7 +69,7 @@ fn measured_radians_named_deg_are_refused_and_forced_they_write_no_calibration()
 fn the_plausibility_rule_is_the_one_compensate_applies() {
     use dockcal::compensate::{CompensateError, ErrorModel};
     use dockcal::model::{ModelKind, RigParams};
-    use dockcal::rig::{check_plausible, Implausible};
+    use dockcal::rig::check_plausible;
     // The edges of the rule, each side, in both users of it.
     let cases: [(RigParams, [f64; 3], [f64; 2], bool); 6] = [
         (
@@ -98,10 +98,8 @@ fn the_plausibility_rule_is_the_one_compensate_applies() {
         assert_eq!(rule.is_ok(), ok, "{p:?} {k:?} {m:?}");
         assert_eq!(comp.is_ok(), ok, "{p:?} {k:?} {m:?}");
         match (rule, comp) {
-            (Err(Implausible::Params { .. }), Err(CompensateError::UnusableParams { .. }))
-            | (Err(Implausible::Scale { .. }), Err(CompensateError::UnusableScale { .. }))
-            | (Err(Implausible::Mount { .. }), Err(CompensateError::UnusableMount { .. }))
-            | (Ok(()), Ok(())) => {}
+            (Err(r), Err(CompensateError::Unusable(c))) => assert_eq!(r, c),
+            (Ok(()), Ok(())) => {}
             (r, c) => panic!("{r:?} vs {c:?}"),
         }
     }
