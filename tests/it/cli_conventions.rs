@@ -98,7 +98,10 @@ fn the_plausibility_rule_is_the_one_compensate_applies() {
         assert_eq!(rule.is_ok(), ok, "{p:?} {k:?} {m:?}");
         assert_eq!(comp.is_ok(), ok, "{p:?} {k:?} {m:?}");
         match (rule, comp) {
-            (Err(r), Err(CompensateError::Unusable(c))) => assert_eq!(r, c),
+            // NaN is not equal to itself: compare what they say.
+            (Err(r), Err(CompensateError::Unusable(c))) => {
+                assert_eq!(format!("{r:?}"), format!("{c:?}"))
+            }
             (Ok(()), Ok(())) => {}
             (r, c) => panic!("{r:?} vs {c:?}"),
         }

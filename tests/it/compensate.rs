@@ -758,7 +758,8 @@ fn solve_records_write_the_names_of_their_stage_and_status() {
 }
 
 /// A sidecar written as before this version (`tests/data/sidecar-v0`) reads, checks
-/// against its table, and writes back the same JSON.
+/// against its table, and writes back the same JSON but for the per-axis arrays of
+/// `verified`, now objects of named axes.
 #[test]
 fn old_sidecars_read_and_write_back_unchanged() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sidecar-v0");
@@ -771,9 +772,21 @@ fn old_sidecars_read_and_write_back_unchanged() {
     );
     assert!(sidecar.verified.binding.is_empty());
     let text = std::fs::read_to_string(dir.join("compensation.json")).unwrap();
-    let old: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
     let new: serde_json::Value =
         serde_json::from_str(&dockcal::io::table::sidecar_json(&sidecar)).unwrap();
+    fn name_axes(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Array(a) if a.len() == 3 && a.iter().all(|x| x.is_number()) => {
+                let [y, r, p] = [a[0].clone(), a[1].clone(), a[2].clone()];
+                *v = serde_json::json!({"yaw": y, "roll": r, "pitch": p});
+            }
+            serde_json::Value::Object(m) => m.values_mut().for_each(name_axes),
+            _ => {}
+        }
+    }
+    assert!(old["verified"]["after"]["worst_arcsec"].is_array());
+    name_axes(&mut old["verified"]);
     assert_eq!(old, new);
 }
 
