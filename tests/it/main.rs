@@ -15,6 +15,7 @@ mod calibrate_robust;
 mod chain;
 mod cli_calibrate;
 mod cli_compensate;
+mod cli_conventions;
 mod cli_dynamics;
 mod cli_errors;
 mod cli_outputs;

@@ -91,7 +91,8 @@ fn tpoint(a: TpointArgs) -> Result<()> {
     }
     let written = set.commit().context("writing the imported log")?;
     for w in written {
-        println!("wrote {}", w.display());
+        crate::console::wrote(w.display());
+        crate::outln!("wrote {}", w.display());
     }
     Ok(())
 }
