@@ -210,7 +210,7 @@ impl Term {
         match self.unit() {
             TermUnit::Arcsec => (
                 3600.0,
-                "1 deg: the rig's errors are arc-seconds and the chain is linearised in them",
+                "1 deg: the rig's errors are arc-seconds, and the closed form and the table's checks assume small errors",
             ),
             TermUnit::Ppm => (
                 1e4,

@@ -699,7 +699,13 @@ fn rename_all(
     for path in staged.iter().map(|s| s.0).chain(old.iter().copied()) {
         check_target(path)?;
     }
-    for path in old {
+    // Replacing a previous set: its last file (the record naming the set) goes first,
+    // so that a kill between the renames leaves no record of files already gone.
+    let seal = match (old.is_empty(), staged.last()) {
+        (false, Some(&(last, _))) if staged.len() > 1 => Some(last),
+        _ => None,
+    };
+    for path in seal.into_iter().chain(old.iter().copied()) {
         match std::fs::remove_file(path) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
                 return Err(werr(path, 0)(e));

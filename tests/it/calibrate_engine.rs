@@ -179,6 +179,10 @@ fn robust_term_fit_sigmas_cover_quick() {
     let ok = |c: f64| (0.905..=0.99).contains(&c);
     assert!(per.iter().all(|&c| ok(c)), "per term {per:?}");
     assert!(ok(joint), "joint {joint}");
+    // The mean over the 12 terms has a far smaller sd (about 0.5 % if they were
+    // independent): σ 25 % too large (covering about 98.6 %) fails here.
+    let mean = per.iter().sum::<f64>() / per.len() as f64;
+    assert!((0.935..=0.965).contains(&mean), "mean {mean} of {per:?}");
 }
 
 #[test]

@@ -113,20 +113,17 @@ fn results_go_to_stdout_and_notes_and_warnings_to_stderr() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
     let args = ["run", &sample(), "-o", out.to_str().unwrap(), "-q"];
-    assert!(dockcal(tmp.path(), &args).status.success());
-    // A second run into the same folder has a note to tell (the previous files).
     let o = dockcal(tmp.path(), &args);
     assert!(o.status.success(), "{}", stderr(&o));
-    let (so, se) = (stdout(&o), stderr(&o));
-    assert!(se.contains("note: "), "{se}");
+    let so = stdout(&o);
     assert!(so.contains("== calibrate") && so.contains("wrote "), "{so}");
-    for l in so.lines() {
-        let t = l.trim_start();
-        assert!(
-            !t.starts_with("note:") && !t.starts_with("warning:"),
-            "on stdout: {l}"
-        );
-    }
+    no_notes_or_warnings(&so);
+    // `errors` has notes to tell (the paper's errata): on stderr, none on stdout.
+    let o = dockcal(tmp.path(), &["errors", "--sweep-points", "11", "-o", "e"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("note: "), "{}", stderr(&o));
+    assert!(stdout(&o).contains("wrote "), "{}", stdout(&o));
+    no_notes_or_warnings(&stdout(&o));
     // A calibration with warnings (the sample under an instrument noise it does not
     // have): the warnings on stderr, none on stdout.
     let o = dockcal(
@@ -144,6 +141,17 @@ fn results_go_to_stdout_and_notes_and_warnings_to_stderr() {
     assert!(stderr(&o).contains("warning: "), "{}", stderr(&o));
     assert!(!stdout(&o).contains("warning"), "{}", stdout(&o));
     assert!(stdout(&o).contains("parameters (arcsec"), "{}", stdout(&o));
+}
+
+/// Asserts that no line of `stdout` is a note or a warning.
+fn no_notes_or_warnings(stdout: &str) {
+    for l in stdout.lines() {
+        let t = l.trim_start();
+        assert!(
+            !t.starts_with("note:") && !t.starts_with("warning:"),
+            "on stdout: {l}"
+        );
+    }
 }
 
 /// Runs `args` under `--json` and returns the one JSON document its stdout holds.

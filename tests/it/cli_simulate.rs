@@ -81,7 +81,10 @@ fn counts_noise_and_truths_are_bounded_before_anything_is_made() {
 }
 
 /// At the bounds' edges the log is one `calibrate` reads: the truths and the noise
-/// `simulate` accepts never make a log the fit refuses.
+/// `simulate` accepts never make a log the fit refuses. (δ₁, δ₂ sit 0.01″ inside the
+/// ±3600″ edge, the scale 0.01 ppm inside ±10,000 ppm: a fit scatters by the noise
+/// around them, and a fitted rig beyond those edges is refused by the plausibility
+/// rule `compensate` shares.)
 #[test]
 fn a_log_at_the_edges_of_the_bounds_calibrates() {
     let dir = tempfile::tempdir().unwrap();
@@ -96,7 +99,7 @@ fn a_log_at_the_edges_of_the_bounds_calibrates() {
         "1e-6",
         "--sigmas",
         "--truth",
-        "delta1=3600,delta2=-3600,mount_x=3600,scale_psi=10000",
+        "delta1=3599.99,delta2=-3599.99,mount_x=3600,scale_psi=9999.99",
         "--out",
         "s.csv",
     ];
@@ -104,9 +107,16 @@ fn a_log_at_the_edges_of_the_bounds_calibrates() {
     assert!(o.status.success(), "{}", stderr(&o));
     let o = dockcal(
         d,
-        &["calibrate", "s.csv", "--terms", "paper", "--out", "c.json"],
+        &[
+            "calibrate",
+            "s.csv",
+            "--terms",
+            "paper,mount,scale",
+            "--out",
+            "c.json",
+        ],
     );
-    // Read and fitted (the paper's terms cannot absorb the others: a poor fit, not a refusal).
+    // Read and fitted with the terms the log carries.
     assert!(
         matches!(o.status.code(), Some(0) | Some(3)),
         "{}",

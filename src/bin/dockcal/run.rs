@@ -183,7 +183,7 @@ const RUN_FILE_NAMES: [&str; 10] = [
 ];
 
 /// Declares the previous run's files (those its `run.json` lists, in this folder) so that
-/// they are removed with this run's targets before the work starts.
+/// the commit of this run's complete set removes those it does not write.
 fn declare_previous(set: &mut OutputSet, out: &Path, record: &Path) -> Vec<String> {
     let mut notes = Vec::new();
     let Ok(text) = std::fs::read_to_string(record) else {
