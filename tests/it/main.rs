@@ -37,4 +37,5 @@ mod pinned_fits;
 mod plan;
 mod readers;
 mod report_figures;
+mod table_crate;
 mod terms;
