@@ -38,6 +38,28 @@ pub struct ReportFiles {
     pub heatmaps_svg: Option<String>,
     /// The table file's name, for the next steps.
     pub table: String,
+    /// The rig's name, for the title: the problem file's stem (`paper-rig`), as `run.json`
+    /// or a result file's provenance records it; `None` where none does.
+    pub rig: Option<String>,
+    /// What reading the folder found worth telling (a figure not read, and why): shown
+    /// where the figure would be.
+    pub notes: Vec<String>,
+}
+
+/// The rig's name a problem file's recorded path gives: its stem (`builtin:` dropped).
+///
+/// ```
+/// assert_eq!(dockcal::report::rig_name("builtin:problems/paper-rig.toml").as_deref(), Some("paper-rig"));
+/// assert_eq!(dockcal::report::rig_name("").as_deref(), None);
+/// ```
+pub fn rig_name(problem_path: &str) -> Option<String> {
+    let p = problem_path
+        .strip_prefix("builtin:")
+        .unwrap_or(problem_path);
+    std::path::Path::new(p)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
 }
 
 /// `s` with `&`, `<`, `>`, `"` and `'` escaped for HTML text and attributes.
@@ -86,25 +108,257 @@ pub fn inline_svg(svg: &str) -> String {
     s
 }
 
-/// `x` to `digits` decimals, `–` when there is none.
-fn num(x: Option<f64>, digits: usize) -> String {
-    x.map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
+/// The SVG elements dockcal's plots are made of: the only ones [`sanitize_svg`] keeps.
+const SVG_ELEMENTS: [&str; 11] = [
+    "svg", "g", "rect", "line", "polyline", "polygon", "path", "circle", "ellipse", "text", "tspan",
+];
+
+/// The presentation and geometry attributes [`sanitize_svg`] keeps (no `href`, no `on*`,
+/// no `style`: nothing that can run or load).
+const SVG_ATTRIBUTES: [&str; 35] = [
+    "width",
+    "height",
+    "viewBox",
+    "x",
+    "y",
+    "x1",
+    "y1",
+    "x2",
+    "y2",
+    "cx",
+    "cy",
+    "r",
+    "rx",
+    "ry",
+    "points",
+    "d",
+    "dx",
+    "dy",
+    "fill",
+    "stroke",
+    "stroke-width",
+    "opacity",
+    "fill-opacity",
+    "stroke-opacity",
+    "stroke-linecap",
+    "stroke-linejoin",
+    "stroke-dasharray",
+    "font-family",
+    "font-size",
+    "font-weight",
+    "font-style",
+    "text-anchor",
+    "dominant-baseline",
+    "transform",
+    "class",
+];
+
+/// Whether an attribute value is plain geometry, a colour or a font name: letters,
+/// digits, spaces and `.,-+#%()`, and never `url(…)`.
+fn plain_value(v: &str) -> bool {
+    v.chars()
+        .all(|c| c.is_ascii_alphanumeric() || " .,-+#%()".contains(c))
+        && !v.to_ascii_lowercase().contains("url")
 }
 
-/// The three axes of an optional per-axis array.
-fn axis3(v: Option<[f64; 3]>) -> [Option<f64>; 3] {
-    v.map_or([None; 3], |a| a.map(Some))
+/// Whether text content's `&`s all start a character reference.
+fn plain_text(t: &str) -> bool {
+    t.match_indices('&').all(|(k, _)| {
+        let r = &t[k + 1..];
+        let end = r.find(';').unwrap_or(usize::MAX);
+        end < 12 && {
+            let e = &r[..end];
+            ["amp", "lt", "gt", "quot", "apos"].contains(&e)
+                || e.strip_prefix("#x")
+                    .is_some_and(|h| !h.is_empty() && h.chars().all(|c| c.is_ascii_hexdigit()))
+                || e.strip_prefix('#')
+                    .is_some_and(|d| !d.is_empty() && d.chars().all(|c| c.is_ascii_digit()))
+        }
+    })
+}
+
+/// A name from a refused figure as the note shows it: letters, digits and `-` only, else
+/// `(a foreign name)` (nothing the figure holds reaches the page unchecked).
+fn shown(name: &str) -> String {
+    if !name.is_empty()
+        && name.len() <= 24
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-')
+    {
+        format!("`{name}`")
+    } else {
+        "(a foreign name)".into()
+    }
+}
+
+/// One start tag (`<name a="v" …>` or `…/>`, `rest` after its `<`): its name, the
+/// attributes kept, whether it closes itself, and the text after it.
+type StartTag<'a> = (&'a str, Vec<(&'a str, &'a str)>, bool, &'a str);
+
+fn start_tag(rest: &str) -> Result<StartTag<'_>, String> {
+    let name_end = rest
+        .find(|c: char| !(c.is_ascii_alphanumeric() || c == ':' || c == '-'))
+        .unwrap_or(rest.len());
+    let name = &rest[..name_end];
+    if !SVG_ELEMENTS.contains(&name) {
+        return Err(format!(
+            "it holds an element {}, which dockcal's plots do not use",
+            shown(name)
+        ));
+    }
+    let mut r = &rest[name_end..];
+    let mut attrs = Vec::new();
+    loop {
+        r = r.trim_start();
+        if let Some(t) = r.strip_prefix("/>") {
+            return Ok((name, attrs, true, t));
+        }
+        if let Some(t) = r.strip_prefix('>') {
+            return Ok((name, attrs, false, t));
+        }
+        let eq = r.find('=').ok_or("a tag that does not close")?;
+        let key = r[..eq].trim();
+        let q = r[eq + 1..].trim_start();
+        let quote = q
+            .chars()
+            .next()
+            .filter(|c| *c == '"' || *c == '\'')
+            .ok_or("an unquoted attribute")?;
+        let end = q[1..]
+            .find(quote)
+            .ok_or("an attribute that does not close")?;
+        let value = &q[1..1 + end];
+        r = &q[end + 2..];
+        if key == "xmlns" || key.starts_with("xmlns:") {
+            continue; // namespace names are URLs, though nothing loads from them: dropped.
+        }
+        if !SVG_ATTRIBUTES.contains(&key) {
+            return Err(format!(
+                "it holds an attribute {} (event handlers, links and styles are not inlined)",
+                shown(key)
+            ));
+        }
+        if !plain_value(value) {
+            return Err(format!(
+                "its attribute {} holds a value that is not plain geometry or colour (a url, or a character other than letters, digits, spaces and .,-+#%())",
+                shown(key)
+            ));
+        }
+        attrs.push((key, value));
+    }
+}
+
+/// An SVG document rebuilt from the elements and attributes dockcal's plots are made of,
+/// or why it cannot be: a `<script>`, an `on…` event attribute, an `href` or any other
+/// element or attribute, a value that is not plain geometry or colour (`url(…)`), a
+/// declaration or CDATA, or tags that do not nest. The XML prolog, comments and
+/// namespace attributes are dropped. What is returned holds nothing that runs or loads.
+///
+/// ```
+/// use dockcal::report::sanitize_svg;
+/// let s = sanitize_svg("<?xml version=\"1.0\"?>\n<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"2\"><!-- c --><rect x=\"0\"/><text x=\"1\">a &amp; b</text></svg>").unwrap();
+/// assert_eq!(s, "<svg width=\"2\"><rect x=\"0\"/><text x=\"1\">a &amp; b</text></svg>");
+/// for bad in ["<svg><script>alert(1)</script></svg>", "<svg onload=\"alert(1)\"></svg>",
+///             "<svg><image href=\"file:///etc/passwd\"/></svg>", "<svg><rect fill=\"url(http://x/y)\"/></svg>",
+///             "<svg><g></svg>", "<svg><![CDATA[x]]></svg>"] {
+///     assert!(sanitize_svg(bad).is_err(), "{bad}");
+/// }
+/// ```
+pub fn sanitize_svg(svg: &str) -> Result<String, String> {
+    let mut out = String::with_capacity(svg.len());
+    let mut open: Vec<&str> = Vec::new();
+    let mut done = false;
+    let mut rest = svg.trim_start_matches('\u{feff}');
+    loop {
+        let k = rest.find('<').unwrap_or(rest.len());
+        let text = &rest[..k];
+        if open.is_empty() {
+            if !text.trim().is_empty() {
+                return Err("it has text outside its <svg> element".into());
+            }
+        } else if plain_text(text) {
+            out.push_str(text);
+        } else {
+            return Err("its text holds an `&` that is not a character reference".into());
+        }
+        rest = &rest[k..];
+        if rest.is_empty() {
+            break;
+        }
+        if let Some(r) = rest.strip_prefix("<!--") {
+            rest = &r[r.find("-->").ok_or("a comment that does not close")? + 3..];
+        } else if let Some(r) = rest.strip_prefix("<?").filter(|_| out.is_empty()) {
+            rest = &r[r.find("?>").ok_or("a prolog that does not close")? + 2..];
+        } else if rest.starts_with("<!") || rest.starts_with("<?") {
+            return Err("it holds a declaration, CDATA or processing instruction".into());
+        } else if let Some(r) = rest.strip_prefix("</") {
+            let end = r.find('>').ok_or("a tag that does not close")?;
+            let name = r[..end].trim();
+            if open.pop() != Some(name) {
+                return Err(format!("its </{name}> closes no open <{name}>"));
+            }
+            out.push_str(&format!("</{name}>"));
+            done = open.is_empty();
+            rest = &r[end + 1..];
+        } else {
+            if done || (open.is_empty() && !rest.starts_with("<svg")) {
+                return Err("it is not one <svg> element".into());
+            }
+            let (name, attrs, closed, r) = start_tag(&rest[1..])?;
+            out.push('<');
+            out.push_str(name);
+            for (key, value) in attrs {
+                out.push_str(&format!(" {key}=\"{value}\""));
+            }
+            out.push_str(if closed { "/>" } else { ">" });
+            if !closed {
+                open.push(name);
+            }
+            done = open.is_empty();
+            rest = r;
+        }
+    }
+    if !done || !open.is_empty() {
+        return Err("its elements do not close".into());
+    }
+    Ok(out)
+}
+
+/// `x` to `digits` decimals, `none` (what stands for a missing value) when there is none.
+fn num(x: Option<f64>, digits: usize, none: &str) -> String {
+    x.map_or_else(|| none.to_string(), |x| format!("{x:.digits$}"))
+}
+
+/// `x` (arcsec) to 4 decimals, or to 2 significant digits when that would read 0.0000:
+/// a model-only residual of 2e-5″ is not zero.
+///
+/// ```
+/// assert_eq!(dockcal::report::arcsec_text(12.21704), "12.2170");
+/// assert_eq!(dockcal::report::arcsec_text(0.00002851), "2.9e-5");
+/// assert_eq!(dockcal::report::arcsec_text(0.0), "0");
+/// ```
+pub fn arcsec_text(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else if x.abs() < 0.001 {
+        format!("{x:.1e}")
+    } else {
+        format!("{x:.4}")
+    }
 }
 
 const AXES: [&str; 3] = ["yaw γ", "roll α", "pitch β"];
 
-const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}\
+const STYLE: &str = "body{font-family:sans-serif;font-size:16px;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}\
 h1{font-size:1.5em}h2{border-bottom:2px solid #369;padding-bottom:.2em;margin-top:1.6em}\
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:.25em .6em;text-align:right}\
 th{background:#eef}td.l,th.l{text-align:left}.warn{background:#fff3cd;border-left:4px solid #e0a800;padding:.4em .8em;margin:.3em 0}\
 .ok{background:#e8f5e9;border-left:4px solid #43a047;padding:.4em .8em;margin:.3em 0}\
 .big{font-size:1.25em}figure{margin:.5em 0;overflow-x:auto}figure svg{max-width:100%;height:auto}\
-code{background:#f4f4f4;padding:0 .2em}pre{background:#f4f4f4;padding:.6em;overflow-x:auto}";
+code{background:#f4f4f4;padding:0 .2em;overflow-wrap:anywhere}pre{background:#f4f4f4;padding:.6em;overflow-x:auto}\
+figcaption{font-size:14px;color:#444}.sub{font-size:14px;color:#555}\
+@media print{body{max-width:none;margin:0;font-size:11pt}section{break-before:page}h2,h3{break-after:avoid}\
+figure,table,.warn,.ok{break-inside:avoid}figure{overflow:visible}\
+pre{white-space:pre-wrap;overflow-wrap:anywhere;overflow:visible}}";
 
 /// Renders the report: one self-contained HTML page with the sections
 /// `calibration`, `compensation`, `verification`, `inputs` and `next` (their
@@ -117,20 +371,27 @@ code{background:#f4f4f4;padding:0 .2em}pre{background:#f4f4f4;padding:.6em;overf
 /// assert!(!html.contains("http"));
 /// ```
 pub fn render(f: &ReportFiles) -> String {
+    let mut f = f.clone();
+    if f.rig.is_none() {
+        f.rig = recorded_rig(&f);
+    }
+    let f = &f;
     let run_id = f
         .run
         .as_ref()
         .map_or("(no run.json: not made by `dockcal run`)", |r| {
             r.run_id.as_str()
         });
+    let name = f.rig.as_deref().unwrap_or("rig not recorded");
     let mut h = String::new();
     h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">");
     h.push_str(&format!(
-        "<title>dockcal report {}</title><style>{STYLE}</style></head><body>\n",
-        escape(run_id)
+        "<meta name=\"generator\" content=\"{GENERATOR}\"><title>{} · dockcal report</title><style>{STYLE}</style></head><body>\n",
+        escape(name)
     ));
     h.push_str(&format!(
-        "<h1>dockcal report: {}</h1><p>run <code>{}</code>{}</p>\n",
+        "<h1>{} · dockcal report</h1><p class=\"sub\">folder <code>{}</code> · run <code>{}</code>{}</p>\n",
+        escape(name),
         escape(&f.folder),
         escape(run_id),
         f.run.as_ref().map_or(String::new(), |r| format!(
@@ -149,6 +410,22 @@ pub fn render(f: &ReportFiles) -> String {
     h
 }
 
+/// What every report says it was made by (its `<meta name="generator">`): `dockcal report`
+/// replaces only a file that carries it.
+pub const GENERATOR: &str = "dockcal report";
+
+/// The rig's name as the folder's records give it (`run.json`, then the provenance).
+fn recorded_rig(f: &ReportFiles) -> Option<String> {
+    let from_prov =
+        |p: Option<&Provenance>| p.and_then(|p| p.problem.as_ref()).map(|i| i.path.clone());
+    f.run
+        .as_ref()
+        .map(|r| r.problem.path.clone())
+        .or_else(|| from_prov(f.calibration.as_ref().and_then(|c| c.provenance.as_ref())))
+        .or_else(|| from_prov(f.verify.as_ref().and_then(|v| v.provenance.as_ref())))
+        .and_then(|p| rig_name(&p))
+}
+
 /// The 95 % bounds on the real rig, before and after, from `verify.json` or the sidecar.
 fn bounds(f: &ReportFiles) -> Option<&VerifiedBounds> {
     f.verify
@@ -161,20 +438,23 @@ fn summary_section(f: &ReportFiles) -> String {
     let Some(b) = bounds(f) else {
         return String::new();
     };
-    let (before, after) = (
-        axis3(b.confidence95_before_arcsec),
-        axis3(b.confidence95_worst_arcsec),
-    );
+    let (Some(before), Some(after)) = (b.confidence95_before_arcsec, b.confidence95_worst_arcsec)
+    else {
+        let parts: Vec<String> = (0..3)
+            .map(|k| {
+                format!(
+                    "{} {}″ → <b>{}″</b>",
+                    AXES[k],
+                    arcsec_text(b.before.worst_arcsec[k]),
+                    arcsec_text(b.after.worst_arcsec[k])
+                )
+            })
+            .collect();
+        return format!("<p class=\"big\">Model-only worst |error| over the envelope (the calibration has no covariance, so there is no 95 % bound on the real rig): {}</p>\n", parts.join("; "));
+    };
     let mut h = String::from("<p class=\"big\">Expected on the real rig (worst |error| over the envelope, 95 % confidence over the calibration's uncertainty): ");
     let parts: Vec<String> = (0..3)
-        .map(|k| {
-            format!(
-                "{} {}″ → <b>{}″</b>",
-                AXES[k],
-                num(before[k], 2),
-                num(after[k], 2)
-            )
-        })
+        .map(|k| format!("{} {:.2}″ → <b>{:.2}″</b>", AXES[k], before[k], after[k]))
         .collect();
     h.push_str(&parts.join("; "));
     h.push_str("</p>\n");
@@ -184,15 +464,36 @@ fn summary_section(f: &ReportFiles) -> String {
 /// The largest figure the report inlines (bytes); a larger one is named, not inlined.
 pub const MAX_FIGURE_BYTES: usize = 2 << 20;
 
-/// A figure inlined, or a note where it is missing or too large to inline.
-fn figure(svg: Option<&str>, what: &str, file: &str) -> String {
+/// A figure inlined with its caption, or a note where it is missing, too large or not
+/// an SVG dockcal draws ([`sanitize_svg`]).
+fn figure(svg: Option<&str>, what: &str, file: &str, caption: &str) -> String {
     match svg {
-        Some(s) if s.len() <= MAX_FIGURE_BYTES => format!("<figure>{}</figure>\n", inline_svg(s)),
+        Some(s) if s.len() <= MAX_FIGURE_BYTES => match sanitize_svg(s) {
+            Ok(svg) => format!(
+                "<figure>{svg}<figcaption>{} (<code>{file}</code>).</figcaption></figure>\n",
+                escape(caption)
+            ),
+            Err(why) => format!(
+                "<p class=\"warn\">The {what} <code>{file}</code> is not inlined: {}.</p>\n",
+                escape(&why)
+            ),
+        },
         Some(s) => format!(
             "<p class=\"warn\">The {what} <code>{file}</code> ({:.1} MB) is too large to inline here; open it beside this report.</p>\n",
             s.len() as f64 / 1e6
         ),
         None => missing(what, file),
+    }
+}
+
+/// [`figure`], or the note that says why a figure that is there was not read.
+fn figure_of(f: &ReportFiles, svg: Option<&str>, what: &str, file: &str, caption: &str) -> String {
+    match f.notes.iter().find(|n| svg.is_none() && n.contains(file)) {
+        Some(n) => format!(
+            "<p class=\"warn\">The {what} is not inlined: {}.</p>\n",
+            escape(n)
+        ),
+        None => figure(svg, what, file, caption),
     }
 }
 
@@ -213,7 +514,7 @@ fn calibration_section(f: &ReportFiles) -> String {
         escape(c.model.name()),
         escape(c.loss.name()),
         escape(c.status.name()),
-        num(c.identifiability.condition_number, 1)
+        num(c.identifiability.condition_number, 1, "not computed")
     ));
     h.push_str(&terms_table(c));
     h.push_str(&correlation_table(c));
@@ -231,10 +532,12 @@ fn calibration_section(f: &ReportFiles) -> String {
     for w in &c.warnings {
         h.push_str(&format!("<p class=\"warn\">warning: {}</p>\n", escape(w)));
     }
-    h.push_str(&figure(
+    h.push_str(&figure_of(
+        f,
         f.residuals_svg.as_deref(),
         "residual plot",
         "residuals.svg",
+        "Calibration residuals per attitude axis against each commanded joint angle, on one shared scale; outliers in red",
     ));
     h.push_str("</section>\n");
     h
@@ -250,14 +553,20 @@ const TERMS: [(Param, &str); 5] = [
 ];
 
 fn terms_table(c: &crate::calibrate::CalibrationReport) -> String {
-    let mut h = String::from("<table><tr><th class=\"l\">term</th><th>estimate (″)</th><th>± 1σ (″)</th><th class=\"l\"></th></tr>\n");
+    let mut h = String::from(
+        "<table><tr><th class=\"l\">term</th><th>estimate (″)</th><th>± 1σ (″)</th></tr>\n",
+    );
     for (param, label) in TERMS {
         let p = &c.parameters[param];
+        let (label, none) = if p.fixed {
+            (format!("{label}, fixed"), "fixed: not estimated")
+        } else {
+            (label.to_string(), "not computed")
+        };
         h.push_str(&format!(
-            "<tr><td class=\"l\">{label}</td><td>{:.3}</td><td>{}</td><td class=\"l\">{}</td></tr>\n",
+            "<tr><td class=\"l\">{label}</td><td>{:.3}</td><td>{}</td></tr>\n",
             p.value_arcsec,
-            num(p.std_arcsec, 3),
-            if p.fixed { "fixed" } else { "" }
+            num(p.std_arcsec, 3, none),
         ));
     }
     h.push_str("</table>\n");
@@ -265,7 +574,9 @@ fn terms_table(c: &crate::calibrate::CalibrationReport) -> String {
 }
 
 fn correlation_table(c: &crate::calibrate::CalibrationReport) -> String {
-    let mut h = String::from("<p>Correlations of the estimates:</p><table><tr><th></th>");
+    let mut h = String::from(
+        "<p>Correlations of the estimates:</p><table><tr><th class=\"l\">correlation</th>",
+    );
     for (p, _) in TERMS {
         h.push_str(&format!("<th>{}</th>", p.name()));
     }
@@ -281,7 +592,7 @@ fn correlation_table(c: &crate::calibrate::CalibrationReport) -> String {
                 } else {
                     ""
                 },
-                num(*v, 3)
+                num(*v, 3, "none (fixed)")
             ));
         }
         h.push_str("</tr>\n");
@@ -291,11 +602,11 @@ fn correlation_table(c: &crate::calibrate::CalibrationReport) -> String {
 }
 
 fn stats_rows(rows: &[(&str, &AxisStats)]) -> String {
-    let mut h = String::from("<table><tr><th class=\"l\"></th><th>worst yaw (″)</th><th>worst roll (″)</th><th>worst pitch (″)</th><th>RMS yaw</th><th>RMS roll</th><th>RMS pitch</th></tr>\n");
+    let mut h = String::from("<table><tr><th class=\"l\">errors</th><th>worst yaw (″)</th><th>worst roll (″)</th><th>worst pitch (″)</th><th>RMS yaw (″)</th><th>RMS roll (″)</th><th>RMS pitch (″)</th></tr>\n");
     for (label, s) in rows {
         h.push_str(&format!("<tr><td class=\"l\">{label}</td>"));
         for x in s.worst_arcsec.iter().chain(&s.rms_arcsec) {
-            h.push_str(&format!("<td>{x:.4}</td>"));
+            h.push_str(&format!("<td>{}</td>", arcsec_text(*x)));
         }
         h.push_str("</tr>\n");
     }
@@ -305,21 +616,20 @@ fn stats_rows(rows: &[(&str, &AxisStats)]) -> String {
 
 /// The 95 % bounds per axis, before and after, and how much the table cuts them.
 fn bounds_table(b: &VerifiedBounds) -> String {
-    let (before, after) = (
-        axis3(b.confidence95_before_arcsec),
-        axis3(b.confidence95_worst_arcsec),
-    );
+    let (Some(before), Some(after)) = (b.confidence95_before_arcsec, b.confidence95_worst_arcsec)
+    else {
+        return "<p class=\"warn\">No 95 % bound on the real rig: the calibration has no covariance (the figures below are model-only).</p>\n".into();
+    };
     let mut h = String::from("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty.</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
     for k in 0..3 {
-        let cut = match (before[k], after[k]) {
-            (Some(b), Some(a)) if a > 0.0 => format!("{:.1}×", b / a),
-            _ => "–".into(),
+        let cut = if after[k] > 0.0 {
+            format!("{:.1}×", before[k] / after[k])
+        } else {
+            "to zero".into()
         };
         h.push_str(&format!(
-            "<tr><td class=\"l\">{}</td><td>{}</td><td><b>{}</b></td><td>{cut}</td></tr>\n",
-            AXES[k],
-            num(before[k], 3),
-            num(after[k], 3)
+            "<tr><td class=\"l\">{}</td><td>{:.3}</td><td><b>{:.3}</b></td><td>{cut}</td></tr>\n",
+            AXES[k], before[k], after[k]
         ));
     }
     h.push_str("</table>\n");
@@ -356,10 +666,12 @@ fn compensation_section(f: &ReportFiles) -> String {
         Some(s) => h.push_str(&sidecar_lines(s)),
         None => h.push_str(&missing("table sidecar", "compensation.json")),
     }
-    h.push_str(&figure(
+    h.push_str(&figure_of(
+        f,
         f.heatmaps_svg.as_deref(),
         "heatmaps",
         "verify_heatmaps.svg",
+        "|Attitude error| over the envelope per axis, before and after the table on one log colour scale; pale green where it is at or below the floor (the axis' 95 % bound on the real rig where the calibration has a covariance)",
     ));
     h.push_str("</section>\n");
     h
@@ -406,11 +718,12 @@ fn binding(b: &VerifiedBounds) -> String {
             at.len(), p.0, p.1, t.0, t.1
         ));
     }
-    let fl = axis3(b.binding_floor_arcsec);
-    h.push_str(&format!(
-        "<p>Floor the joint range leaves there (model-only worst with the table): yaw {}″, roll {}″, pitch {}″.</p>\n",
-        num(fl[0], 4), num(fl[1], 4), num(fl[2], 4)
-    ));
+    if let Some(fl) = b.binding_floor_arcsec {
+        h.push_str(&format!(
+            "<p>Floor the joint range leaves there (model-only worst with the table): yaw {}″, roll {}″, pitch {}″.</p>\n",
+            arcsec_text(fl[0]), arcsec_text(fl[1]), arcsec_text(fl[2])
+        ));
+    }
     h
 }
 
@@ -478,11 +791,11 @@ fn input_row(label: &str, i: &RunInput) -> String {
         } else {
             "(not read: not hashed)"
         })),
-        i.bytes.map_or("–".into(), |b| b.to_string())
+        i.bytes.map_or("not read".into(), |b| b.to_string())
     )
 }
 
-const INPUTS_HEAD: &str = "<table><tr><th class=\"l\"></th><th class=\"l\">file</th><th class=\"l\">SHA-256</th><th>bytes</th></tr>\n";
+const INPUTS_HEAD: &str = "<table><tr><th class=\"l\">input</th><th class=\"l\">file</th><th class=\"l\">SHA-256</th><th>bytes</th></tr>\n";
 
 /// What a result file's provenance says: its inputs, the command, the program and the run.
 fn provenance_block(file: &str, p: &Provenance) -> String {

@@ -193,12 +193,13 @@ fn compensate_writes_table_sidecar_and_c_header_and_verify_reads_them() {
         text.contains("model-only (how well the table matches the fitted model)"),
         "{text}"
     );
-    // The heatmaps: one scale for before and after, a colour bar, under 1 MB.
+    // The heatmaps: before and after per axis on one log scale with a floor, under 1 MB.
     let svg = std::fs::read_to_string(vout.join("verify_heatmaps.svg")).unwrap();
     assert!(svg.len() < 1_000_000, "{} bytes", svg.len());
     assert!(
-        svg.contains("yaw error after (arcsec, same scale)")
-            && svg.contains("yaw error after, own scale (arcsec)")
+        svg.contains("yaw before (no table): ")
+            && svg.contains("yaw after: ")
+            && svg.contains("before and after on one log scale"),
     );
     // The same rows measured without the table: verify says so.
     let rows = measured_rows(&truth, |d| *d);

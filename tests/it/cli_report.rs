@@ -356,6 +356,153 @@ fn the_report_renders_in_headless_chromium() {
     }
     // Both figures made it into the DOM as SVG elements.
     assert_eq!(dom.matches("<svg").count(), 2);
+    assert_no_blanks(&dom);
+    // Titled by the rig (the problem file's name), not the folder.
+    assert!(dom.contains("<title>paper-rig · dockcal report</title>"));
+}
+
+/// The text of every element `tag` (`<tag …>text</tag>`), inner tags removed, trimmed.
+fn texts_of(dom: &str, tag: &str) -> Vec<String> {
+    let (open, close) = (format!("<{tag}"), format!("</{tag}>"));
+    let mut out = Vec::new();
+    let mut rest = dom;
+    while let Some(k) = rest.find(&open) {
+        let after = &rest[k + open.len()..];
+        // `<th` is not `<thead`: the name must end there.
+        if !after.starts_with(['>', ' ']) {
+            rest = after;
+            continue;
+        }
+        let start = after.find('>').unwrap() + 1;
+        let end = after
+            .find(&close)
+            .unwrap_or_else(|| panic!("an unclosed <{tag}>"));
+        let mut text = String::new();
+        let mut in_tag = false;
+        for c in after[start..end].chars() {
+            match c {
+                '<' => in_tag = true,
+                '>' => in_tag = false,
+                c if !in_tag => text.push(c),
+                _ => {}
+            }
+        }
+        out.push(text.trim().to_string());
+        rest = &after[end..];
+    }
+    out
+}
+
+/// Every table cell and figure caption (the figures' own text included) holds a value:
+/// none is empty, "–", "?" or "NaN".
+fn assert_no_blanks(dom: &str) {
+    let mut seen = 0;
+    for tag in ["td", "th", "figcaption", "text"] {
+        for t in texts_of(dom, tag) {
+            seen += 1;
+            assert!(!t.is_empty(), "an empty <{tag}>");
+            for bad in ["–", "?", "NaN"] {
+                assert!(!t.contains(bad), "<{tag}> holds {bad:?}: {t}");
+            }
+        }
+    }
+    // The page has tables and captioned figures: the check saw them.
+    assert!(seen > 100, "{seen} cells and captions");
+    assert_eq!(texts_of(dom, "figcaption").len(), 2);
+}
+
+/// The page's fonts are 11 px or larger where they are drawn: each SVG is at most as wide
+/// as the page's column (1,100 px less its padding), so none is scaled down, and every
+/// font size in it and in the style sheet is at least 11 px.
+fn assert_fonts_at_least_11px(html: &str) {
+    for (k, _) in html.match_indices("<svg") {
+        let tag = &html[k..k + html[k..].find('>').unwrap()];
+        let w: f64 = tag
+            .split("width=\"")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(w <= 1068.0, "an SVG {w} px wide is scaled down: {tag}");
+    }
+    for part in html.split("font-size").skip(1) {
+        let v: String = part
+            .trim_start_matches(['=', ':', '"'])
+            .chars()
+            .take_while(|c| c.is_ascii_digit() || *c == '.')
+            .collect();
+        let unit = &part.trim_start_matches(['=', ':', '"'])[v.len()..];
+        let px = v.parse::<f64>().unwrap_or(0.0);
+        let px = if unit.starts_with("pt") {
+            px * 4.0 / 3.0
+        } else if unit.starts_with("em") {
+            px * 16.0
+        } else {
+            px
+        };
+        assert!(px >= 11.0, "font-size {v}{}", &unit[..unit.len().min(4)]);
+    }
+}
+
+#[test]
+fn the_sample_report_is_small_legible_printable_and_has_no_blanks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = dockcal(tmp.path(), &["run"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let html = std::fs::read_to_string(tmp.path().join("out/report.html")).unwrap();
+    assert!(html.len() <= 300_000, "{} bytes", html.len());
+    assert_no_blanks(&html);
+    assert_fonts_at_least_11px(&html);
+    // The verification's point counts are verify.json's own two.
+    let ver = json(&tmp.path().join("out/verify.json"));
+    let pts = ver["model"]["points"].as_array().unwrap();
+    assert_eq!(pts.len(), 2);
+    assert!(html.contains(&format!("exact model on {} × {} points", pts[0], pts[1])));
+    // The heatmaps: before and after per axis on one scale whose floor is the axis' 95 %
+    // bound, which the colour bar names.
+    let bound = ver["model"]["confidence95_worst_arcsec"][0]
+        .as_f64()
+        .unwrap();
+    assert!(
+        html.contains(&format!("the floor {bound:.3}″")),
+        "the yaw floor {bound:.3}"
+    );
+    assert_eq!(html.matches("after: ").count(), 3);
+    // Printed: a page per section, the command box wrapped, not cut.
+    let print = &html[html.find("@media print").expect("a print style sheet")..];
+    assert!(print.contains("section{break-before:page}"));
+    assert!(print.contains("pre{white-space:pre-wrap"));
+}
+
+#[test]
+fn a_second_run_into_the_same_folder_notes_each_replaced_file_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    for _ in 0..2 {
+        let o = dockcal(tmp.path(), &["run"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let run = json(&tmp.path().join("out/run.json"));
+    let notes: Vec<&str> = run["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert!(
+        !notes.iter().any(|n| n.contains("left in place")),
+        "{notes:?}"
+    );
+    let removed: Vec<&&str> = notes
+        .iter()
+        .filter(|n| n.contains("removed the previous run's files"))
+        .collect();
+    assert_eq!(removed.len(), 1, "{notes:?}");
+    assert!(removed[0].contains("compensation.phi.csv"), "{notes:?}");
+    let html = std::fs::read_to_string(tmp.path().join("out/report.html")).unwrap();
+    assert!(!html.contains("left in place"));
 }
 
 #[test]
@@ -381,16 +528,187 @@ fn the_report_of_a_long_log_stays_small() {
         .unwrap()
         .len();
     let html = std::fs::read_to_string(d.join("out/report.html")).unwrap();
-    assert!(
-        svg > 3 << 20,
-        "residuals.svg is {svg} bytes: the case is not tested"
-    );
+    // The residual plot of 20,000 rows is binned: small whatever the log's length.
+    assert!(svg < 200_000, "residuals.svg is {svg} bytes");
     assert_self_contained(&html);
-    assert!(html.contains("every 20th row drawn, and every outlier"));
-    // `report` over the folder cannot redraw the plot: it names it instead of inlining it.
+    assert!(html.len() <= 300_000, "{} bytes", html.len());
+    assert!(html.contains("inliers binned along x"));
+    // `report` over the folder inlines the same plot.
     let o = dockcal(d, &["report", "out", "--out", "again.html"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let again = std::fs::read_to_string(d.join("again.html")).unwrap();
     assert_self_contained(&again);
-    assert!(again.contains("<code>residuals.svg</code>") && again.contains("too large to inline"));
+    assert!(again.len() <= 300_000 && again.contains("inliers binned along x"));
+}
+
+/// The bytes of every file in `dir`, by name.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = walk(dir)
+        .into_iter()
+        .filter(|p| !p.is_symlink())
+        .map(|p| (p.display().to_string(), std::fs::read(&p).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn report_never_writes_over_a_file_of_the_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = dockcal(d, &["run", "--out", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::write(d.join("notes.txt"), "mine\n").unwrap();
+    let before = snapshot(d);
+    for target in [
+        "r/compensation.csv",
+        "r/compensation.phi.csv",
+        "r/compensation.json",
+        "r/calibration.json",
+        "r/verify.json",
+        "r/run.json",
+        "r/residuals.svg",
+        "notes.txt",
+    ] {
+        let o = dockcal(d, &["report", "r", "--out", target]);
+        assert_eq!(o.status.code(), Some(2), "{target}: {}", stderr(&o));
+        assert!(stderr(&o).contains(target), "{target}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+        assert_eq!(snapshot(d), before, "--out {target} changed a file");
+    }
+    // An earlier report is replaced (the default), and a new file written.
+    let o = dockcal(d, &["report", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = dockcal(d, &["report", "r", "--out", "r/copy.html"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(d.join("r/copy.html")).unwrap(),
+        std::fs::read(d.join("r/report.html")).unwrap()
+    );
+}
+
+#[test]
+fn report_inlines_only_svg_it_can_sanitise_and_follows_no_link() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = dockcal(d, &["run", "--out", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = d.join("r");
+    let svg = std::fs::read_to_string(r.join("residuals.svg")).unwrap();
+    let heat = std::fs::read_to_string(r.join("verify_heatmaps.svg")).unwrap();
+    let secret = d.join("secret.txt");
+    std::fs::write(&secret, "TOP-SECRET-LINE\n").unwrap();
+    let cases: [(&str, &str, String); 4] = [
+        (
+            "residuals.svg",
+            "<script",
+            svg.replacen("<rect", "<script>alert(1)</script><rect", 1),
+        ),
+        (
+            "verify_heatmaps.svg",
+            "onload=",
+            heat.replacen("<svg ", "<svg onload=\"alert(1)\" ", 1),
+        ),
+        (
+            "residuals.svg",
+            "file:",
+            svg.replacen("<rect", "<image href=\"file:///etc/passwd\"/><rect", 1),
+        ),
+        (
+            "verify_heatmaps.svg",
+            "url(",
+            heat.replacen("fill=\"#FFFFFF\"", "fill=\"url(http://example.com/x)\"", 1),
+        ),
+    ];
+    for (file, bad, text) in cases {
+        std::fs::write(r.join(file), &text).unwrap();
+        let o = dockcal(d, &["report", "r", "--out", "x.html"]);
+        assert!(o.status.success(), "{file} {bad}: {}", stderr(&o));
+        let html = std::fs::read_to_string(d.join("x.html")).unwrap();
+        assert_self_contained(&html);
+        assert!(
+            !html.to_ascii_lowercase().contains(bad),
+            "{file}: {bad} inlined"
+        );
+        assert!(
+            html.contains(&format!("<code>{file}</code> is not inlined")),
+            "{file}: no note"
+        );
+        std::fs::remove_file(d.join("x.html")).unwrap();
+    }
+    // A figure that is a symbolic link is not followed: the linked file's text stays out.
+    std::fs::remove_file(r.join("residuals.svg")).unwrap();
+    std::os::unix::fs::symlink(&secret, r.join("residuals.svg")).unwrap();
+    std::fs::write(r.join("verify_heatmaps.svg"), &heat).unwrap();
+    let o = dockcal(d, &["report", "r", "--out", "x.html"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let html = std::fs::read_to_string(d.join("x.html")).unwrap();
+    assert!(!html.contains("TOP-SECRET"));
+    assert!(html.contains("is a symbolic link: not followed"));
+    assert!(stderr(&o).contains("symbolic link"), "{}", stderr(&o));
+    // A linked JSON is refused, naming it.
+    std::fs::rename(r.join("verify.json"), d.join("verify.json")).unwrap();
+    std::os::unix::fs::symlink(d.join("verify.json"), r.join("verify.json")).unwrap();
+    let o = dockcal(d, &["report", "r", "--out", "y.html"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("r/verify.json: a symbolic link"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d.join("y.html").exists());
+}
+
+#[test]
+fn report_refuses_a_corrupt_or_missing_companion_naming_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let o = dockcal(d, &["run", "--out", "r"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = d.join("r");
+    let random: Vec<u8> = (0..4096u32)
+        .map(|k| (k.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    let cases: [(&str, Vec<u8>, Vec<&str>); 4] = [
+        ("calibration.json", b"{\"a\":1}".to_vec(), vec![]),
+        ("compensation.csv", random.clone(), vec![]),
+        (
+            "compensation.phi.csv",
+            b"phi_deg,dphi_deg\n5,0\n1,0\n".to_vec(),
+            vec![],
+        ),
+        ("compensation.json", b"{\"a\":1}".to_vec(), vec![]),
+    ];
+    for (file, bytes, extra) in cases {
+        let good = std::fs::read(r.join(file)).unwrap();
+        std::fs::write(r.join(file), &bytes).unwrap();
+        let before = snapshot(d);
+        let mut args = vec!["report", "r"];
+        args.extend(extra);
+        let o = dockcal(d, &args);
+        assert_eq!(o.status.code(), Some(2), "{file}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains(&format!("r/{file}")),
+            "{file}: {}",
+            stderr(&o)
+        );
+        assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+        assert_eq!(snapshot(d), before, "{file}: the folder changed");
+        std::fs::write(r.join(file), good).unwrap();
+    }
+    // A table named that is not there.
+    let before = snapshot(d);
+    let o = dockcal(d, &["report", "r", "--table", "nope.csv"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("nope.csv"), "{}", stderr(&o));
+    assert_eq!(snapshot(d), before);
+    // The sidecar without its table.
+    std::fs::rename(r.join("compensation.csv"), d.join("t.csv")).unwrap();
+    let o = dockcal(d, &["report", "r"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("r/compensation.csv: no such table"),
+        "{}",
+        stderr(&o)
+    );
 }

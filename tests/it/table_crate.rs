@@ -111,7 +111,7 @@ fn the_crate_commands_the_table_of_a_run_as_the_library_does() {
     let o = dockcal(tmp.path(), &["run"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let path = tmp.path().join("out/compensation.csv");
-    assert!(TableSet::read(&path).unwrap().table().is_3d() == false);
+    assert!(!TableSet::read(&path).unwrap().table().is_3d());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
     let pts = points(&mut rng, &[0.0, 5.0, 10.0]);
     let d = largest_difference_deg(&path, &pts);

@@ -18,7 +18,7 @@ use dockcal::io::table::{check_table, TableFiles};
 use dockcal::io::Problem;
 use dockcal::model::{rad_to_arcsec, Axis};
 use dockcal::pipeline::TableArtifacts;
-use dockcal::plot::{scaled_heatmaps_svg, ScaledPanel};
+use dockcal::plot::{floor_heatmaps_svg, FloorRow};
 use dockcal::settings::Validate;
 use std::path::{Path, PathBuf};
 
@@ -207,53 +207,48 @@ fn print_binding(v: &Verification) {
     );
 }
 
-/// Stages the before/after heatmaps of a verification in `set`: per axis, before and after on one
-/// colour scale (the larger of the two), and after on its own scale, labelled as such.
+/// Stages the before/after heatmaps of a verification in `set`: per axis, |error| before and
+/// after on one log scale whose floor is the axis' 95 % bound on the real rig (the no-worse
+/// tolerance without a covariance), at the φ slice with the largest error after.
 pub fn write_heatmaps(set: &mut OutputSet, v: &Verification, path: &Path) -> Result<()> {
     let g = grid_deg(&v.grid);
-    // With a φ table the points come in φ slices: show the one with the largest error after.
     let worst_of = |e: &[[f64; 3]]| e.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
     let k = (0..v.phi_deg.len())
         .max_by(|&i, &j| worst_of(v.slice(i).1).total_cmp(&worst_of(v.slice(j).1)))
         .unwrap_or(0);
     let (before, after) = v.slice(k);
     let phi = v.phi_deg.get(k).copied().unwrap_or(0.0);
-    let to_as =
-        |e: &[[f64; 3]], a: usize| -> Vec<f64> { e.iter().map(|x| rad_to_arcsec(x[a])).collect() };
-    let amax = |d: &[f64]| d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let data: Vec<(String, Vec<f64>, bool)> = Axis::ALL
+    let abs_as = |e: &[[f64; 3]], a: usize| -> Vec<f64> {
+        e.iter().map(|x| rad_to_arcsec(x[a]).abs()).collect()
+    };
+    let data: Vec<(Vec<f64>, Vec<f64>)> = Axis::ALL
         .iter()
-        .flat_map(|a| {
-            let (b, af) = (to_as(before, a.index()), to_as(after, a.index()));
-            [
-                (format!("{a} error before (arcsec)"), b, true),
-                (
-                    format!("{a} error after (arcsec, same scale)"),
-                    af.clone(),
-                    true,
-                ),
-                (format!("{a} error after, own scale (arcsec)"), af, false),
-            ]
+        .map(|a| (abs_as(before, a.index()), abs_as(after, a.index())))
+        .collect();
+    let (floors, what) = match v.confidence95_worst_arcsec {
+        Some(b) => (b, "the axis' 95 % bound on the real rig"),
+        None => (
+            [dockcal::compensate::NO_WORSE_ARCSEC; 3],
+            "the 0.01″ no-worse tolerance (no covariance: no 95 % bound)",
+        ),
+    };
+    let rows: Vec<FloorRow> = Axis::ALL
+        .iter()
+        .zip(&data)
+        .zip(floors)
+        .map(|((a, (b, af)), floor)| FloorRow {
+            axis: a.to_string(),
+            before: b,
+            after: af,
+            floor,
         })
         .collect();
-    let panels: Vec<ScaledPanel> = data
-        .chunks(3)
-        .flat_map(|row| {
-            let shared = amax(&row[0].1).max(amax(&row[1].1));
-            row.iter().map(move |(t, d, sh)| ScaledPanel {
-                title: t.clone(),
-                values: d,
-                scale: if *sh { shared } else { amax(d) },
-            })
-        })
-        .collect();
-    let svg = scaled_heatmaps_svg(
-        &format!("Attitude error over the envelope at phi = {phi} deg: before and after on one scale, and after on its own"),
+    let svg = floor_heatmaps_svg(
+        &format!("|attitude error| at phi = {phi} deg, before and after on one log scale; pale green: at or below the floor, {what}"),
         "psi (deg)",
         "theta (deg)",
         &g,
-        &panels,
-        3,
+        &rows,
     )
     .map_err(anyhow::Error::msg)?;
     set.stage(path, svg.into_bytes())?;

@@ -1,23 +1,32 @@
 //! `dockcal report DIR`: the HTML report of an output folder (and the one `run` writes).
+//!
+//! The report reads only the folder's own regular files (a symbolic link is never
+//! followed: a linked figure is skipped with a note, a linked JSON refused), checks
+//! every companion it shows (the table and its φ table included) and writes over no
+//! file but an earlier report.
 
 use anyhow::Result;
 use dockcal::io::output::OutputSet;
 use dockcal::io::results::{CalibrationFile, VerifyFile};
-use dockcal::io::table::sidecar_from_text;
-use dockcal::report::{render, ReportFiles, RunRecord};
+use dockcal::io::table::{check_against_sidecar, sidecar_from_text};
+use dockcal::report::{render, ReportFiles, RunRecord, GENERATOR, MAX_FIGURE_BYTES};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// The output folder (of `dockcal run`, or of `compensate` and `verify`).
     dir: PathBuf,
-    /// The report to write (default: DIR/report.html).
+    /// The report to write (default: DIR/report.html); an existing file is replaced only
+    /// if it is a dockcal report.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// The table in DIR whose sidecar the report shows (its name).
-    #[arg(long, default_value = "compensation.csv")]
-    table: String,
+    /// The table in DIR whose sidecar the report shows (its name; default compensation.csv).
+    #[arg(long)]
+    table: Option<String>,
 }
+
+/// The table a report shows by default.
+const DEFAULT_TABLE: &str = "compensation.csv";
 
 /// The files of `dir` a report reads: `(name, file)`.
 fn names(table: &str) -> [(&'static str, String); 6] {
@@ -37,13 +46,59 @@ fn names(table: &str) -> [(&'static str, String); 6] {
     ]
 }
 
-/// Gathers the report's files, each from `get` (`None`: absent), read back into its
-/// type through `io`; a file that is there but does not parse is an error naming it.
+/// What fetching one of the report's files found.
+pub enum Fetched {
+    /// Its bytes.
+    Bytes(Vec<u8>),
+    /// It is not there.
+    Absent,
+    /// It is there but not read (a figure that is a symbolic link, or too large): why.
+    Skipped(String),
+}
+
+/// Fetches a file of the folder from disk: a regular file only, never through a link.
+fn fetch(p: &Path) -> Result<Fetched> {
+    let meta = match std::fs::symlink_metadata(p) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Fetched::Absent),
+        Err(e) => return Err(crate::usage(format!("{}: {e}", p.display()))),
+        Ok(m) => m,
+    };
+    let figure = p.extension().is_some_and(|e| e == "svg");
+    if meta.file_type().is_symlink() {
+        if figure {
+            return Ok(Fetched::Skipped(format!(
+                "{} is a symbolic link: not followed, not inlined",
+                p.display()
+            )));
+        }
+        return Err(crate::usage(format!(
+            "{}: a symbolic link (the report reads only the folder's own files, never through a link)",
+            p.display()
+        )));
+    }
+    if !meta.is_file() {
+        return Err(crate::usage(format!(
+            "{}: not a regular file (expected a file dockcal writes)",
+            p.display()
+        )));
+    }
+    if figure && meta.len() > MAX_FIGURE_BYTES as u64 {
+        return Ok(Fetched::Skipped(format!(
+            "{} ({:.1} MB) is too large to inline here; open it beside this report",
+            p.display(),
+            meta.len() as f64 / 1e6
+        )));
+    }
+    Ok(Fetched::Bytes(dockcal::io::read_bytes(p)?))
+}
+
+/// Gathers the report's files, each from `get`, read back into its type through `io`; a
+/// file that is there but does not parse is an error naming it.
 fn gather(
     dir: &Path,
     table: &str,
     run: Option<&RunRecord>,
-    get: impl Fn(&Path) -> Option<Vec<u8>>,
+    get: impl Fn(&Path) -> Result<Fetched>,
 ) -> Result<ReportFiles> {
     let mut f = ReportFiles {
         folder: dir.display().to_string(),
@@ -53,20 +108,17 @@ fn gather(
     };
     for (what, name) in names(table) {
         let p = dir.join(&name);
-        let Some(bytes) = get(&p) else { continue };
+        let bytes = match get(&p)? {
+            Fetched::Bytes(b) => b,
+            Fetched::Absent => continue,
+            Fetched::Skipped(why) => {
+                f.notes.push(why);
+                continue;
+            }
+        };
         let text = dockcal::io::utf8_text(&p, bytes)?;
         match what {
-            "run" if f.run.is_none() => {
-                f.run =
-                    Some(
-                        serde_json::from_str(&text).map_err(|e| dockcal::io::IoError::Syntax {
-                            path: p.clone(),
-                            line: e.line(),
-                            column: e.column(),
-                            message: format!("not a dockcal run record: {e}"),
-                        })?,
-                    )
-            }
+            "run" if f.run.is_none() => f.run = Some(run_record(&p, &text)?),
             "calibration" => f.calibration = Some(CalibrationFile::from_text(&p, &text)?),
             "sidecar" => f.sidecar = Some(sidecar_from_text(&p, &text)?),
             "verify" => f.verify = Some(VerifyFile::from_text(&p, &text)?),
@@ -78,6 +130,18 @@ fn gather(
     Ok(f)
 }
 
+fn run_record(p: &Path, text: &str) -> Result<RunRecord> {
+    serde_json::from_str(text).map_err(|e| {
+        dockcal::io::IoError::Syntax {
+            path: p.to_path_buf(),
+            line: e.line(),
+            column: e.column(),
+            message: format!("not a dockcal run record: {e}"),
+        }
+        .into()
+    })
+}
+
 /// Stages `DIR/report.html` in a run's set, made from the files staged there (with
 /// `residuals`, a lighter residual plot, in place of `residuals.svg`).
 pub fn stage_report(
@@ -87,13 +151,74 @@ pub fn stage_report(
     run: &RunRecord,
     residuals: Option<String>,
 ) -> Result<()> {
-    let mut f = gather(dir, "compensation.csv", Some(run), |p| {
-        set.staged(p).map(<[u8]>::to_vec)
+    let mut f = gather(dir, DEFAULT_TABLE, Some(run), |p| {
+        Ok(set
+            .staged(p)
+            .map_or(Fetched::Absent, |b| Fetched::Bytes(b.to_vec())))
     })?;
     if residuals.is_some() {
         f.residuals_svg = residuals;
     }
     set.stage(path, render(&f).into_bytes())?;
+    Ok(())
+}
+
+/// Checks the table the report shows: when its sidecar is there, the table must be too,
+/// read as a table (its φ table with it) and match the sidecar; a `--table` named
+/// explicitly must be there.
+fn check_table(dir: &Path, table: &str, explicit: bool) -> Result<()> {
+    let path = dir.join(table);
+    let side = path.with_extension("json");
+    let side_there = std::fs::symlink_metadata(&side).is_ok();
+    match fetch(&path)? {
+        Fetched::Absent if explicit || side_there => Err(crate::usage(format!(
+            "{}: no such table in {} (expected the compensation table{})",
+            path.display(),
+            dir.display(),
+            if side_there {
+                format!(" that {} describes", side.display())
+            } else {
+                String::new()
+            }
+        ))),
+        Fetched::Absent | Fetched::Skipped(_) => Ok(()),
+        Fetched::Bytes(_) => {
+            let t = dockcal::io::table::read_csv(&path)?;
+            if side_there {
+                let text = dockcal::io::read_text(&side)?;
+                check_against_sidecar(&path, &t, &side, &text)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Refuses an `--out` that would replace a file other than an earlier report: the
+/// folder's inputs, the run's table, a user's file.
+fn check_out(out: &Path) -> Result<()> {
+    let Ok(meta) = std::fs::symlink_metadata(out) else {
+        return Ok(());
+    };
+    let head = if meta.is_file() {
+        use std::io::Read;
+        let mut b = Vec::new();
+        std::fs::File::open(out)
+            .and_then(|f| f.take(4096).read_to_end(&mut b))
+            .map_err(|e| crate::usage(format!("{}: {e}", out.display())))?;
+        String::from_utf8_lossy(&b).into_owned()
+    } else {
+        String::new()
+    };
+    let ours = head.starts_with("<!DOCTYPE html>")
+        && (head.contains(&format!(
+            "<meta name=\"generator\" content=\"{GENERATOR}\">"
+        )) || head.contains("<title>dockcal report"));
+    if meta.file_type().is_symlink() || !ours {
+        return Err(crate::usage(format!(
+            "{}: exists and is not a dockcal report: `report` writes over no other file (not the tables, results or inputs of a run); choose another --out",
+            out.display()
+        )));
+    }
     Ok(())
 }
 
@@ -105,17 +230,29 @@ pub fn run(a: Args) -> Result<()> {
             a.dir.display()
         ))
     );
+    let table = a.table.clone().unwrap_or_else(|| DEFAULT_TABLE.into());
     let out = a.out.clone().unwrap_or_else(|| a.dir.join("report.html"));
-    let inputs: Vec<PathBuf> = names(&a.table).iter().map(|(_, n)| a.dir.join(n)).collect();
+    let mut inputs: Vec<PathBuf> = names(&table).iter().map(|(_, n)| a.dir.join(n)).collect();
+    let table_path = a.dir.join(&table);
+    inputs.extend([
+        dockcal::io::table::phi_path(&table_path),
+        table_path.with_extension("h"),
+        table_path,
+    ]);
     let refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    check_out(&out)?;
     let mut set = crate::outputs(&refs, &[&out])?;
-    let f = gather(&a.dir, &a.table, None, |p| std::fs::read(p).ok())?;
+    let f = gather(&a.dir, &table, None, fetch)?;
     if f.calibration.is_none() && f.sidecar.is_none() && f.verify.is_none() {
         return Err(crate::usage(format!(
             "{}: holds none of calibration.json, {}, verify.json: not an output folder of dockcal",
             a.dir.display(),
-            Path::new(&a.table).with_extension("json").display()
+            Path::new(&table).with_extension("json").display()
         )));
+    }
+    check_table(&a.dir, &table, a.table.is_some())?;
+    for n in &f.notes {
+        eprintln!("note: {n}");
     }
     let html = render(&f);
     set.stage(&out, html.into_bytes())?;

@@ -169,11 +169,12 @@ impl RunFiles {
 }
 
 /// The names of the files a run may write: only these are removed as a previous run's.
-const RUN_FILE_NAMES: [&str; 9] = [
+const RUN_FILE_NAMES: [&str; 10] = [
     "calibration.json",
     "residuals.svg",
     "compensation.csv",
     "compensation.json",
+    "compensation.phi.csv",
     "compensation.h",
     "verify_heatmaps.svg",
     "verify.json",
