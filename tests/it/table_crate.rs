@@ -43,6 +43,16 @@ fn largest_difference_deg(table: &Path, pts: &[[f64; 3]]) -> f64 {
     worst
 }
 
+/// Within 1e-15°, and in fact to the bit: the crate does the library's arithmetic in the
+/// library's order, on the same parsed values.
+fn assert_same(largest_deg: f64) {
+    assert!(
+        largest_deg <= 1e-15,
+        "largest difference {largest_deg:e} deg"
+    );
+    assert_eq!(largest_deg, 0.0, "not bit for bit");
+}
+
 /// Strictly increasing random nodes over 0–10° (rad), uneven, `n` of them.
 fn nodes(rng: &mut impl Rng, n: usize) -> Vec<f64> {
     let mut v: Vec<f64> = (0..n - 2).map(|_| rng.random_range(0.1..9.9)).collect();
@@ -80,7 +90,7 @@ fn the_crate_commands_a_planar_table_with_its_phi_table_as_the_library_does() {
     let deg: Vec<f64> = ps.iter().map(|x| x.to_degrees()).collect();
     let pts = points(&mut rng, &deg);
     let d = largest_difference_deg(&path, &pts);
-    assert!(d <= 1e-15, "largest difference {d:e} deg");
+    assert_same(d);
 }
 
 #[test]
@@ -102,7 +112,7 @@ fn the_crate_commands_a_3d_table_as_the_library_does() {
     let deg: Vec<f64> = ps.iter().map(|x| x.to_degrees()).collect();
     let pts = points(&mut rng, &deg);
     let d = largest_difference_deg(&path, &pts);
-    assert!(d <= 1e-15, "largest difference {d:e} deg");
+    assert_same(d);
 }
 
 #[test]
@@ -115,7 +125,7 @@ fn the_crate_commands_the_table_of_a_run_as_the_library_does() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
     let pts = points(&mut rng, &[0.0, 5.0, 10.0]);
     let d = largest_difference_deg(&path, &pts);
-    assert!(d <= 1e-15, "largest difference {d:e} deg");
+    assert_same(d);
     // A file the crate cannot read is an error naming its file and line.
     let bad = tmp.path().join("bad.csv");
     let text = std::fs::read_to_string(&path).unwrap();
