@@ -192,28 +192,33 @@ fn on_a_terminal(dir: &Path, args: &str) -> String {
 #[test]
 fn progress_shows_on_a_terminal_unless_quiet_and_never_in_a_pipe() {
     let tmp = tempfile::tempdir().unwrap();
-    let shown = on_a_terminal(tmp.path(), "dynamics --sensitivity --out a");
-    assert!(shown.contains("/24 groups"), "{shown}");
+    // Four of the 24 groups (with the default plot group 2,8 and 4,6): the bars are
+    // the same, the captures six times fewer.
+    write_problem(tmp.path(), "g4.toml", |t| {
+        let edited = t.replace(
+            "psi_deg = [2.0, 4.0, 6.0, 10.0]\ntheta_deg = [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]\n",
+            "psi_deg = [2.0, 4.0]\ntheta_deg = [6.0, 8.0]\n",
+        );
+        assert_ne!(edited, t, "the paper-rig problem lists Table 1's groups");
+        edited
+    });
+    let shown = on_a_terminal(tmp.path(), "dynamics --problem g4.toml --sensitivity --out a");
+    assert!(shown.contains("/4 groups"), "{shown}");
     assert!(
         shown.contains("sensitivity: rerunning the captures"),
         "{shown}"
     );
-    let quiet = on_a_terminal(tmp.path(), "--quiet dynamics --out b");
+    let quiet = on_a_terminal(tmp.path(), "--quiet dynamics --problem g4.toml --out b");
     assert!(
-        !quiet.contains("/24 groups") && quiet.contains("wrote"),
+        !quiet.contains("/4 groups") && quiet.contains("wrote"),
         "{quiet}"
     );
     // Not a terminal: no bar in stderr.
-    let o = dockcal(
-        tmp.path(),
-        &["dynamics", "--out", "c", "--plot-group", "4,6"],
-    );
+    let g4 = ["dynamics", "--problem", "g4.toml", "--out", "c", "--plot-group"];
+    let o = dockcal(tmp.path(), &[&g4[..], &["4,6"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("groups"), "{}", stderr(&o));
-    let o = dockcal(
-        tmp.path(),
-        &["dynamics", "--out", "c", "--plot-group", "4", "6", "-q"],
-    );
+    let o = dockcal(tmp.path(), &[&g4[..], &["4", "6", "-q"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     let o = dockcal(tmp.path(), &["dynamics", "--out", "d", "--plot-group", "4"]);
     assert_fails(

@@ -232,9 +232,16 @@ fn fix_takes_ppm_for_scale_terms_and_bad_terms_are_usage_errors() {
 #[test]
 fn compensate_takes_the_rig_error_terms_of_either_reference() {
     let tmp = tempfile::tempdir().unwrap();
-    let rig = write_problem(tmp.path(), "rig.toml", |t| t);
+    // A 2.5° grid (5 × 5 nodes, × 3 φ nodes for the 3-D table): what is checked here is
+    // which terms each reference compensates and the table's form, not its resolution.
+    let coarse = |t: String| {
+        let edited = t.replace("grid_spacing_deg = 0.5 ", "grid_spacing_deg = 2.5 ");
+        assert_ne!(edited, t, "the paper-rig problem sets grid_spacing_deg");
+        edited
+    };
+    let rig = write_problem(tmp.path(), "rig.toml", coarse);
     let inst = write_problem(tmp.path(), "inst.toml", |t| {
-        t.replace(
+        coarse(t).replace(
             "name = \"paper-rig\"\n",
             "name = \"paper-rig\"\nreference = \"instrument\"\n",
         )

@@ -291,7 +291,8 @@ fn the_mount_under_the_instrument_reference_is_compensated_by_a_3d_table_in_the_
 fn the_rig_reference_still_writes_the_2d_pair_and_ignores_the_mount() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let (_, cal, _) = make_3d(dir);
+    // make_3d's calibration (the same log); its 3-D table, unused here, at 5° nodes.
+    let (_, cal, _, _) = calibrated_table(dir, "cal-log.csv", "0.1", "5", &[]);
     let rig = write_problem(dir, "rig.toml", |t| t);
     // The same calibration without its mount terms: under reference = "rig" the mount is a
     // measurement-chain term, so the tables must be the same.

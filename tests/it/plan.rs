@@ -11,7 +11,7 @@ use dockcal::plan::{
     PlanSettings,
 };
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, Matrix5};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
 
@@ -65,12 +65,18 @@ fn fd_information(poses: &[(JointAngles, f64)], noise: [f64; 3]) -> DMatrix<f64>
     m
 }
 
+#[cfg(feature = "sdp")]
 fn logdet(m: &DMatrix<f64>) -> f64 {
     m.clone().determinant().ln()
 }
 
+#[cfg(feature = "sdp")]
 fn trace_inv(m: &DMatrix<f64>) -> f64 {
     m.clone().try_inverse().unwrap().trace()
+}
+
+fn fixed5(m: &DMatrix<f64>) -> Matrix5<f64> {
+    m.fixed_view::<5, 5>(0, 0).into_owned()
 }
 
 #[test]
@@ -297,35 +303,33 @@ fn an_independent_exchange_respects_the_certificate() {
         ..PlanSettings::default()
     };
     let (cands, _) = candidates(&pr.rig.joint_range, s.candidate_spacing_deg);
-    let each: Vec<DMatrix<f64>> = cands
+    // Fixed-size 5 × 5 matrices: the exchange factors ~40,000 of them per sweep.
+    let each: Vec<Matrix5<f64>> = cands
         .iter()
-        .map(|c| fd_information(&[(*c, 1.0)], noise))
+        .map(|c| fixed5(&fd_information(&[(*c, 1.0)], noise)))
         .collect();
     let n = 24;
     for c in [Criterion::D, Criterion::A] {
-        // Larger is better here: log det or −tr M⁻¹, per pose.
-        let score = |m: &DMatrix<f64>| match c {
-            Criterion::D => logdet(&(m / n as f64)),
-            _ => -trace_inv(&(m / n as f64)),
+        // Larger is better here: log det or −tr M⁻¹, per pose; None when M is singular.
+        let score = |m: &Matrix5<f64>| {
+            let ch = (m / n as f64).cholesky()?;
+            Some(match c {
+                Criterion::D => 2.0 * ch.l_dirty().diagonal().map(f64::ln).sum(),
+                _ => -ch.inverse().trace(),
+            })
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut best = f64::NEG_INFINITY;
         for _ in 0..3 {
             let mut pick: Vec<usize> = (0..n).map(|_| rng.random_range(0..cands.len())).collect();
             loop {
-                let m: DMatrix<f64> = pick.iter().fold(DMatrix::zeros(5, 5), |a, &i| a + &each[i]);
-                let now = if m.clone().cholesky().is_some() {
-                    score(&m)
-                } else {
-                    f64::NEG_INFINITY
-                };
+                let m: Matrix5<f64> = pick.iter().map(|&i| each[i]).sum();
+                let now = score(&m).unwrap_or(f64::NEG_INFINITY);
                 let mut top = (now, usize::MAX, 0);
                 for r in 0..n {
-                    let out = &m - &each[pick[r]];
+                    let out = m - each[pick[r]];
                     for (a, ea) in each.iter().enumerate() {
-                        let t = &out + ea;
-                        if t.clone().cholesky().is_some() {
-                            let v = score(&t);
+                        if let Some(v) = score(&(out + ea)) {
                             if v > top.0 + 1e-12 {
                                 top = (v, r, a);
                             }
@@ -348,10 +352,11 @@ fn an_independent_exchange_respects_the_certificate() {
         };
         let p = plan(&PaperTerms::at_zero(), &pr.rig.joint_range, &req, &s).unwrap();
         let rows = p.rows();
-        let mine = score(&fd_information(
+        let mine = score(&fixed5(&fd_information(
             &rows.iter().map(|&r| (r, 1.0)).collect::<Vec<_>>(),
             noise,
-        ));
+        )))
+        .expect("the planner's design is nonsingular");
         assert!(
             mine >= best - 1e-4 * best.abs(),
             "{c}: planner {mine} vs exchange {best}"
