@@ -2,7 +2,9 @@
 //! self-contained (a static check that it references nothing outside itself), with every
 //! section, and, where Chromium is installed, rendered headless with the sections in the
 //! rendered DOM. CI installs Chromium and sets `DOCKCAL_REQUIRE_CHROMIUM=1`, so that there
-//! the render cannot be skipped.
+//! the render cannot be skipped. Tests of refusals, provenance and replaced files run at
+//! `--grid-spacing-deg 2.5` (for speed); those of the sample report's content and size keep
+//! the default grid.
 
 use crate::common;
 use common::*;
@@ -103,6 +105,8 @@ fn report_renders_any_output_folder_and_refuses_what_is_not_one() {
             "o/calibration.json",
             "--out",
             "o/compensation.csv",
+            "--grid-spacing-deg",
+            "2.5",
         ],
         // The sample log was not taken with the table: the report says so.
         vec![
@@ -182,6 +186,8 @@ fn a_step_by_step_folder_is_traced_by_its_files_own_provenance() {
             "s/compensation.csv",
             "--problem",
             problem,
+            "--grid-spacing-deg",
+            "2.5",
         ],
         vec![
             "verify",
@@ -258,7 +264,7 @@ fn a_step_by_step_folder_is_traced_by_its_files_own_provenance() {
 fn report_refuses_a_json_of_the_wrong_shape_naming_it() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    let o = dockcal(d, &["run", "--out", "r"]);
+    let o = dockcal(d, &["run", "--out", "r", "--grid-spacing-deg", "2.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     // Valid JSON, not the file it should be: each is refused with exit 2, naming it and
     // its line, and no report is written.
@@ -481,7 +487,7 @@ fn the_sample_report_is_small_legible_printable_and_has_no_blanks() {
 fn a_second_run_into_the_same_folder_notes_each_replaced_file_once() {
     let tmp = tempfile::tempdir().unwrap();
     for _ in 0..2 {
-        let o = dockcal(tmp.path(), &["run"]);
+        let o = dockcal(tmp.path(), &["run", "--grid-spacing-deg", "2.5"]);
         assert!(o.status.success(), "{}", stderr(&o));
     }
     let run = json(&tmp.path().join("out/run.json"));
@@ -556,7 +562,7 @@ fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
 fn report_never_writes_over_a_file_of_the_run() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    let o = dockcal(d, &["run", "--out", "r"]);
+    let o = dockcal(d, &["run", "--out", "r", "--grid-spacing-deg", "2.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::write(d.join("notes.txt"), "mine\n").unwrap();
     let before = snapshot(d);
@@ -591,7 +597,7 @@ fn report_never_writes_over_a_file_of_the_run() {
 fn report_inlines_only_svg_it_can_sanitise_and_follows_no_link() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    let o = dockcal(d, &["run", "--out", "r"]);
+    let o = dockcal(d, &["run", "--out", "r", "--grid-spacing-deg", "2.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r = d.join("r");
     let svg = std::fs::read_to_string(r.join("residuals.svg")).unwrap();
@@ -663,7 +669,7 @@ fn report_inlines_only_svg_it_can_sanitise_and_follows_no_link() {
 fn report_refuses_a_corrupt_or_missing_companion_naming_it() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    let o = dockcal(d, &["run", "--out", "r"]);
+    let o = dockcal(d, &["run", "--out", "r", "--grid-spacing-deg", "2.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let r = d.join("r");
     let random: Vec<u8> = (0..4096u32)

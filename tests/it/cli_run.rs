@@ -141,7 +141,10 @@ fn paper_rig_names_the_built_in_problem_and_a_copied_file_falls_back_to_its_tabl
 #[test]
 fn a_failed_run_leaves_none_of_the_previous_runs_files() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = dockcal(tmp.path(), &["run", "--c-header"]);
+    let o = dockcal(
+        tmp.path(),
+        &["run", "--c-header", "--grid-spacing-deg", "2.5"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let out = tmp.path().join("out");
     assert!(record(&out).files.iter().any(|f| f == "out/compensation.h"));
@@ -169,7 +172,7 @@ fn a_failed_run_leaves_none_of_the_previous_runs_files() {
     );
     assert_eq!(names(&out), vec!["notes.txt"]);
     // A run refused before it starts (a bad setting) changes nothing.
-    let o = dockcal(tmp.path(), &["run"]);
+    let o = dockcal(tmp.path(), &["run", "--grid-spacing-deg", "2.5"]);
     assert!(o.status.success());
     let before = names(&out);
     let o = dockcal(tmp.path(), &["run", "--grid-spacing-deg=0"]);
@@ -202,7 +205,10 @@ fn progress_shows_on_a_terminal_unless_quiet_and_never_in_a_pipe() {
         assert_ne!(edited, t, "the paper-rig problem lists Table 1's groups");
         edited
     });
-    let shown = on_a_terminal(tmp.path(), "dynamics --problem g4.toml --sensitivity --out a");
+    let shown = on_a_terminal(
+        tmp.path(),
+        "dynamics --problem g4.toml --sensitivity --out a",
+    );
     assert!(shown.contains("/4 groups"), "{shown}");
     assert!(
         shown.contains("sensitivity: rerunning the captures"),
@@ -214,7 +220,14 @@ fn progress_shows_on_a_terminal_unless_quiet_and_never_in_a_pipe() {
         "{quiet}"
     );
     // Not a terminal: no bar in stderr.
-    let g4 = ["dynamics", "--problem", "g4.toml", "--out", "c", "--plot-group"];
+    let g4 = [
+        "dynamics",
+        "--problem",
+        "g4.toml",
+        "--out",
+        "c",
+        "--plot-group",
+    ];
     let o = dockcal(tmp.path(), &[&g4[..], &["4,6"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("groups"), "{}", stderr(&o));

@@ -196,10 +196,11 @@ fn calibrated_table(
     (problem, cal, table, out)
 }
 
-/// [`calibrated_table`] at 1° nodes with the C header, from a 0.1″-noise log: a 3-D table.
+/// [`calibrated_table`] at 2.5° nodes with the C header, from a 0.1″-noise log: a 3-D
+/// table (coarse, for speed: the checks are of the form and the closed loop's tenfold cut).
 fn make_3d(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let (problem, cal, table, out) =
-        calibrated_table(dir, "cal-log.csv", "0.1", "1.0", &["--c-header"]);
+        calibrated_table(dir, "cal-log.csv", "0.1", "2.5", &["--c-header"]);
     assert!(out.contains("3-D table"), "{out}");
     (problem, cal, table)
 }
