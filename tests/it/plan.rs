@@ -315,7 +315,11 @@ fn an_independent_exchange_respects_the_certificate() {
             let ch = (m / n as f64).cholesky()?;
             Some(match c {
                 Criterion::D => 2.0 * ch.l_dirty().diagonal().map(f64::ln).sum(),
-                _ => -ch.inverse().trace(),
+                // tr M⁻¹ = ‖L⁻¹‖²_F for M = L Lᵀ.
+                _ => -ch
+                    .l()
+                    .solve_lower_triangular(&Matrix5::identity())?
+                    .norm_squared(),
             })
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
