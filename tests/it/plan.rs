@@ -333,10 +333,10 @@ fn an_independent_exchange_respects_the_certificate() {
                 for r in 0..n {
                     let out = m - each[pick[r]];
                     for (a, ea) in each.iter().enumerate() {
-                        if let Some(v) = score(&(out + ea)) {
-                            if v > top.0 + 1e-12 {
-                                top = (v, r, a);
-                            }
+                        if let Some(v) = score(&(out + ea))
+                            && v > top.0 + 1e-12
+                        {
+                            top = (v, r, a);
                         }
                     }
                 }
