@@ -40,5 +40,6 @@ mod pinned_fits;
 mod plan;
 mod readers;
 mod report_figures;
+mod table_crate;
 mod terms;
 mod tpoint;

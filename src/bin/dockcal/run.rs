@@ -174,6 +174,7 @@ const RUN_FILE_NAMES: [&str; 10] = [
     "residuals.svg",
     "compensation.csv",
     "compensation.json",
+    "compensation.phi.csv",
     "compensation.h",
     "compensation.phi.csv",
     "verify_heatmaps.svg",
