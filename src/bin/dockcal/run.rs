@@ -176,7 +176,6 @@ const RUN_FILE_NAMES: [&str; 10] = [
     "compensation.json",
     "compensation.phi.csv",
     "compensation.h",
-    "compensation.phi.csv",
     "verify_heatmaps.svg",
     "verify.json",
     "report.html",
