@@ -469,7 +469,7 @@ fn the_sample_report_is_small_legible_printable_and_has_no_blanks() {
     assert!(html.contains(&format!("exact model on {} × {} points", pts[0], pts[1])));
     // The heatmaps: before and after per axis on one scale whose floor is the axis' 95 %
     // bound, which the colour bar names.
-    let bound = ver["model"]["confidence95_worst_arcsec"][0]
+    let bound = ver["model"]["confidence95_worst_arcsec"]["yaw"]
         .as_f64()
         .unwrap();
     assert!(
@@ -501,12 +501,15 @@ fn a_second_run_into_the_same_folder_notes_each_replaced_file_once() {
         !notes.iter().any(|n| n.contains("left in place")),
         "{notes:?}"
     );
-    let removed: Vec<&&str> = notes
-        .iter()
-        .filter(|n| n.contains("removed the previous run's files"))
-        .collect();
-    assert_eq!(removed.len(), 1, "{notes:?}");
-    assert!(removed[0].contains("compensation.phi.csv"), "{notes:?}");
+    // Every file of the first run is written again: replaced, none removed, and no
+    // note says otherwise (the φ table was once noted both "left in place" and "removed").
+    assert!(
+        !notes
+            .iter()
+            .any(|n| n.contains("removed") || n.contains("compensation.phi.csv")),
+        "{notes:?}"
+    );
+    assert!(tmp.path().join("out/compensation.phi.csv").is_file());
     let html = std::fs::read_to_string(tmp.path().join("out/report.html")).unwrap();
     assert!(!html.contains("left in place"));
 }
