@@ -286,19 +286,26 @@ impl Reader<'_> {
 
 /// The chain of a problem file of the paper's kind: `None` without `[[rig.joints]]` (the
 /// paper's chain is the default); refused unless it is the paper's chain, which is all
-/// the paper rig's stages evaluate.
+/// the paper rig's stages evaluate, with each joint's `range_deg` the file's
+/// `[joint_range]`. `[rig] terms` is refused: such a file's fit takes `--terms`.
 pub(super) fn paper_chain(
     path: &Path,
     text: &str,
     raw: &RawChain,
+    joint_range: &crate::rig::JointBox,
 ) -> Result<Option<Chain>, IoError> {
     let r = Reader { path, text };
+    if raw.terms.is_some() {
+        return Err(r.fault(
+            &[Step::Key("rig"), Step::Key("terms")],
+            "rig.terms",
+            "not used by a problem file of the paper's kind (its fit takes `--terms`); \
+             list the terms to fit in a file of its own [rig] alone",
+        ));
+    }
     let Some(chain) = r.chain(raw)? else {
         return Ok(None);
     };
-    if let Some(names) = raw.terms {
-        r.terms(&chain, names)?;
-    }
     if !same_geometry(&chain, &Chain::paper()) {
         let at = [Step::Key("rig"), Step::Key("joints")];
         return Err(r.fault(
@@ -307,6 +314,31 @@ pub(super) fn paper_chain(
             "a chain other than the paper's (joints phi z, psi y, theta x): this problem file's \
              stages evaluate the paper's rig; describe another rig in a file of its own [rig] alone",
         ));
+    }
+    for (i, joint) in chain.joints().iter().enumerate() {
+        let want = match joint.name() {
+            "psi" => joint_range.psi,
+            "theta" => joint_range.theta,
+            _ => joint_range.phi,
+        };
+        let [lo, hi] = joint.range();
+        if (lo - want.lo).abs() > 1e-12 || (hi - want.hi).abs() > 1e-12 {
+            let at = [
+                Step::Key("rig"),
+                Step::Key("joints"),
+                Step::Index(i),
+                Step::Key("range_deg"),
+            ];
+            let m = format!(
+                "[{}, {}] but [joint_range] {}_deg is [{}, {}]: the two must agree",
+                lo.to_degrees(),
+                hi.to_degrees(),
+                joint.name(),
+                want.lo.to_degrees(),
+                want.hi.to_degrees()
+            );
+            return Err(r.fault(&at, &format!("rig.joints[{}].range_deg", i + 1), &m));
+        }
     }
     Ok(Some(chain))
 }
@@ -514,8 +546,8 @@ pub fn pointing_log_text(
 }
 
 /// Reads a pointing log of `chain` ([`pointing_columns`]; other columns ignored): every
-/// commanded angle within its joint's range, every latitude within ±90°, else an error
-/// at the row's line and the column's name.
+/// commanded angle within its joint's range, every longitude within ±360° and every
+/// latitude within ±90°, else an error at the value's line and column, naming the column.
 ///
 /// ```
 /// use dockcal::chain::Chain;
@@ -526,7 +558,7 @@ pub fn pointing_log_text(
 /// assert!((rows[0].measured[1].to_degrees() - 19.5).abs() < 1e-12);
 /// std::fs::write(&p, "ha_cmd_deg,dec_cmd_deg,ha_deg,dec_deg\n10,20,10.5,95\n").unwrap();
 /// let e = dockcal::io::chain::read_pointing_log(&p, &Chain::german_equatorial()).unwrap_err();
-/// assert!(e.to_string().contains(":2:") && e.to_string().contains("dec_deg"), "{e}");
+/// assert!(e.to_string().contains(":2:17:") && e.to_string().contains("dec_deg"), "{e}");
 /// ```
 pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>, IoError> {
     let cols = pointing_columns(chain).map_err(|e| IoError::Syntax {
@@ -537,13 +569,14 @@ pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>,
     })?;
     let names: Vec<&str> = cols.iter().map(String::as_str).collect();
     let n = chain.joints().len();
+    let bytes = super::read_bytes(path)?;
     let mut out = Vec::new();
-    for row in super::read_numeric_csv(path, &names)? {
+    for row in super::numeric_csv_from_bytes(path, &bytes, &names)? {
         let v: Vec<f64> = row.values.iter().map(|x| x.to_radians()).collect();
         let bad = |k: usize, expected: String| IoError::Syntax {
             path: path.to_path_buf(),
             line: row.line,
-            column: 1,
+            column: value_column(&bytes, row.line, names[k]),
             message: format!("{} = {}: expected {expected}", names[k], row.values[k]),
         };
         for (k, j) in chain.joints().iter().enumerate() {
@@ -557,6 +590,9 @@ pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>,
                 return Err(bad(k, want));
             }
         }
+        if v[n].abs() > std::f64::consts::TAU {
+            return Err(bad(n, "a longitude within [-360, 360] deg".into()));
+        }
         if v[n + 1].abs() > std::f64::consts::FRAC_PI_2 {
             return Err(bad(n + 1, "a latitude within [-90, 90] deg".into()));
         }
@@ -567,6 +603,21 @@ pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>,
         });
     }
     Ok(out)
+}
+
+/// The 1-based character column, on line `line` of `bytes`, of the value of the column
+/// named `name` (1 if the header is not found: the line alone then places the error).
+fn value_column(bytes: &[u8], line: usize, name: &str) -> usize {
+    let text = String::from_utf8_lossy(bytes);
+    let text = text.trim_start_matches('\u{feff}');
+    let header = text
+        .lines()
+        .find(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+        .unwrap_or("");
+    match header.split(',').position(|h| h.trim() == name) {
+        Some(field) => super::poses::column_of(text, line, field),
+        None => 1,
+    }
 }
 
 #[cfg(test)]
@@ -686,9 +737,9 @@ mod tests {
             "/problems/paper-rig.toml"
         ))
         .unwrap();
-        let chain = "[[rig.joints]]\nname = \"phi\"\naxis = [0, 0, 1]\nrange_deg = [-180, 180]\n\
-            [[rig.joints]]\nname = \"psi\"\naxis = [0, 1, 0]\nrange_deg = [-90, 90]\ntilt_axes = [[0, 0, -1], [-1, 0, 0]]\n\
-            [[rig.joints]]\nname = \"theta\"\naxis = [1, 0, 0]\nrange_deg = [-90, 90]\n\
+        let chain = "[[rig.joints]]\nname = \"phi\"\naxis = [0, 0, 1]\nrange_deg = [-0.5, 10.5]\n\
+            [[rig.joints]]\nname = \"psi\"\naxis = [0, 1, 0]\nrange_deg = [-0.5, 10.5]\ntilt_axes = [[0, 0, -1], [-1, 0, 0]]\n\
+            [[rig.joints]]\nname = \"theta\"\naxis = [1, 0, 0]\nrange_deg = [-0.5, 10.5]\n\
             [rig.tool]\nboresight = [0, 0, 1]\n\n";
         let with = paper.replacen(
             "# The operating envelope",
@@ -709,5 +760,76 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("a chain other than the paper's"), "{e}");
+        let line_of = |t: &str, l: &str| t.lines().position(|x| x == l).unwrap() + 1;
+        let wide = with.replacen(
+            "axis = [1, 0, 0]\nrange_deg = [-0.5, 10.5]",
+            "axis = [1, 0, 0]\nrange_deg = [-0.5, 12]",
+            1,
+        );
+        let e = super::super::Problem::parse(path, &wide)
+            .unwrap_err()
+            .to_string();
+        let line = line_of(&wide, "range_deg = [-0.5, 12]");
+        assert!(
+            e.starts_with(&format!("p.toml:{line}:"))
+                && e.contains("rig.joints[3].range_deg")
+                && e.contains("theta_deg is [-0.5, 10.5]"),
+            "{e}"
+        );
+        for text in [&paper, &with] {
+            let terms = text.replacen(
+                "name = \"paper-rig\"\n",
+                "name = \"paper-rig\"\nterms = [\"psi_bias\"]\n",
+                1,
+            );
+            let e = super::super::Problem::parse(path, &terms)
+                .unwrap_err()
+                .to_string();
+            let line = line_of(&terms, "terms = [\"psi_bias\"]");
+            assert!(
+                e.starts_with(&format!("p.toml:{line}:")) && e.contains("`rig.terms`: not used"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn pointing_log_errors_give_the_value_column_and_check_the_longitude() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("log.csv");
+        let c = Chain::german_equatorial();
+        let head = "# a comment\nha_cmd_deg, dec_cmd_deg,ha_deg,dec_deg\n";
+        let cases = [
+            (
+                "10,20,10.5,19.5\n10,20,400,19.5\n",
+                4,
+                7,
+                "ha_deg = 400: expected a longitude",
+            ),
+            ("10,20,10.5,19.5\n10,20,-361,19.5\n", 4, 7, "ha_deg = -361"),
+            (
+                "10,20, 10.5,95.25\n",
+                3,
+                13,
+                "dec_deg = 95.25: expected a latitude",
+            ),
+            (
+                "10,2000,10.5,19.5\n",
+                3,
+                4,
+                "dec_cmd_deg = 2000: expected within",
+            ),
+        ];
+        for (rows, line, column, message) in cases {
+            std::fs::write(&p, format!("{head}{rows}")).unwrap();
+            let e = read_pointing_log(&p, &c).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!(":{line}:{column}: ")) && e.contains(message),
+                "{rows}: {e}"
+            );
+        }
+        std::fs::write(&p, format!("{head}10,20,-359.5,19.5\n")).unwrap();
+        let rows = read_pointing_log(&p, &c).unwrap();
+        assert!((rows[0].measured[0].to_degrees() + 359.5).abs() < 1e-12);
     }
 }

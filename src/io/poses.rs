@@ -43,7 +43,7 @@ pub fn poses_csv(comments: &[&str], poses: &[JointAngles]) -> String {
 }
 
 /// The 1-based character column where field `field` of line `line` of `text` starts.
-fn column_of(text: &str, line: usize, field: usize) -> usize {
+pub(super) fn column_of(text: &str, line: usize, field: usize) -> usize {
     let Some(l) = text.lines().nth(line.saturating_sub(1)) else {
         return 1;
     };

@@ -603,9 +603,9 @@ impl Problem {
     /// ```
     pub fn parse(path: &Path, text: &str) -> Result<Problem, IoError> {
         let raw = deserialize(path, text)?;
-        super::chain::paper_chain(path, text, &raw.rig.chain_keys())?;
         let c = Checker { path, text };
         let rig = c.rig(&raw)?;
+        super::chain::paper_chain(path, text, &raw.rig.chain_keys(), &rig.joint_range)?;
         let compensation = c.settings(raw.compensation)?;
         let capture = c.settings(raw.capture)?;
         let instrument_noise = c.instrument(&raw.instrument)?;
