@@ -22,7 +22,7 @@ use crate::compensate::{
 use crate::io::provenance::Provenance;
 use crate::io::Problem;
 use crate::rig::LogRows;
-use crate::terms::TermChoice;
+use crate::terms::{Term, TermChoice};
 
 /// What can stop the pipeline.
 #[derive(Debug, thiserror::Error)]
@@ -37,6 +37,14 @@ pub enum PipelineError {
     /// The compensation, its baseline or its verification failed.
     #[error(transparent)]
     Compensate(#[from] CompensateError),
+    /// The calibration's `terms` section cannot give the covariance of its terms.
+    #[error("calibration {key}: {message}")]
+    TermCovariance {
+        /// The JSON key at fault.
+        key: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
 }
 
 /// The pipeline's settings: the calibration's, and the compensation's.
@@ -162,48 +170,77 @@ pub fn calibrate(
 /// The covariance of every term the calibration fitted (code units), from its terms'
 /// correlations and the estimates' σ: the confidence draws of the verification sample
 /// the rig-error terms beyond the paper's five from it too. A calibration without a
-/// terms section (or with only the paper's five) gives its 5 × 5 covariance.
+/// terms section (or with only the paper's five) gives its 5 × 5 covariance; one with
+/// terms beyond them but no usable `term_order` and `correlation` is an error (never
+/// the paper's covariance, which would drop the extra terms' uncertainty).
 ///
 /// ```
 /// let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/calibration.json")).unwrap();
 /// let cal = dockcal::calibrate::CalibrationReport::from_json(&text).unwrap();
-/// let c = dockcal::pipeline::term_covariance(&cal);
+/// let c = dockcal::pipeline::term_covariance(&cal).unwrap();
 /// assert_eq!(c.cov.len(), c.terms.len());
 /// assert!(c.cov[0][0] > 0.0);
 /// ```
-pub fn term_covariance(cal: &CalibrationReport) -> TermCovariance {
+pub fn term_covariance(cal: &CalibrationReport) -> Result<TermCovariance, PipelineError> {
     let paper = TermCovariance::paper(&cal.covariance_rad2());
     let Some(t) = &cal.terms else {
-        return paper;
+        return Ok(paper);
     };
-    let n = t.term_order.len();
-    if n <= 5 || t.correlation.len() != n || t.correlation.iter().any(|r| r.len() != n) {
-        return paper;
+    if t.families.terms().len() <= 5 {
+        return Ok(paper);
     }
-    let sd: Vec<f64> = t
+    let n = t.term_order.len();
+    let bad = |key, message: String| Err(PipelineError::TermCovariance { key, message });
+    if t.term_order != t.families.terms() {
+        return bad(
+            "terms.term_order",
+            format!("expected the terms of terms.families ({})", t.families),
+        );
+    }
+    if t.correlation.len() != n || t.correlation.iter().any(|r| r.len() != n) {
+        return bad(
+            "terms.correlation",
+            format!("expected {n} x {n} (one row and column per term of term_order)"),
+        );
+    }
+    let sd: Vec<Option<f64>> = t
         .term_order
         .iter()
-        .map(|&term| match term.param() {
-            Some(p) => cal.parameters[p]
-                .std_arcsec
-                .map_or(0.0, crate::model::arcsec_to_rad),
-            None => cal
-                .parameters
-                .extra(term)
-                .and_then(|e| e.std)
-                .map_or(0.0, |s| term.from_unit(s)),
-        })
+        .map(|&term| term_std(cal, term))
         .collect();
-    let cov = (0..n)
-        .map(|i| {
-            (0..n)
-                .map(|j| t.correlation[i][j].unwrap_or(0.0) * sd[i] * sd[j])
-                .collect()
-        })
-        .collect();
-    TermCovariance {
+    let mut cov = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..n {
+            let (Some(si), Some(sj)) = (sd[i], sd[j]) else {
+                continue;
+            };
+            let Some(rho) = t.correlation[i][j] else {
+                return bad(
+                    "terms.correlation",
+                    format!("[{i}][{j}] is null between two free terms"),
+                );
+            };
+            cov[i][j] = rho * si * sj;
+        }
+    }
+    Ok(TermCovariance {
         terms: t.term_order.clone(),
         cov,
+    })
+}
+
+/// A free term's σ (code units); `None` for a fixed one (no uncertainty).
+fn term_std(cal: &CalibrationReport, term: Term) -> Option<f64> {
+    match term.param() {
+        Some(p) => {
+            let e = &cal.parameters[p];
+            (!e.fixed).then(|| e.std_arcsec.map_or(0.0, crate::model::arcsec_to_rad))
+        }
+        None => cal
+            .parameters
+            .extra(term)
+            .filter(|e| !e.fixed)
+            .map(|e| e.std.map_or(0.0, |s| term.from_unit(s))),
     }
 }
 
@@ -240,7 +277,7 @@ pub fn compensate(
     let verification = verify_terms(
         &compensation.table,
         &cal.params,
-        Some(&term_covariance(cal)),
+        Some(&term_covariance(cal)?),
         &rig.envelope,
         &rig.joint_range,
         &s.verify_settings(),
@@ -372,7 +409,7 @@ mod tests {
         let v = verify_terms(
             &c.table,
             &cal.params,
-            Some(&term_covariance(&cal)),
+            Some(&term_covariance(&cal).unwrap()),
             &problem.rig.envelope,
             &problem.rig.joint_range,
             &s.verify_settings(),

@@ -148,6 +148,20 @@ fn check_terms(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportError> {
         }
     }
     let names = |v: &[Term]| v.iter().map(|x| x.name()).collect::<Vec<_>>().join(", ");
+    let determined = r.status != CalibrationStatus::Undetermined;
+    if determined && want.len() > 5 {
+        for (field, empty) in [
+            ("term_order", t.term_order.is_empty()),
+            ("correlation", t.correlation.is_empty()),
+        ] {
+            if empty {
+                return Err(c.err(
+                    &[key("terms"), key(field)],
+                    format!("missing or empty: a usable calibration with terms beyond the paper's ({}) gives their {}", t.families, field.replace('_', " ")),
+                ));
+            }
+        }
+    }
     if !t.term_order.is_empty() && t.term_order != want {
         return Err(c.err(
             &[key("terms"), key("term_order")],
@@ -161,8 +175,9 @@ fn check_terms(c: &Ctx<'_>, r: &CalibrationReport) -> Result<(), ReportError> {
     check_term_correlation(c, r, &t.correlation, &t.term_order)
 }
 
-/// `terms.correlation`: empty, or square over `order` with entries within [−1, 1] and 1
-/// on the diagonal of a free term.
+/// `terms.correlation`: square over `order`, entries within [−1, 1], non-null 1 on
+/// the diagonal of a free term and non-null between free terms, positive
+/// semi-definite over the free terms, and its paper block the covariance's.
 fn check_term_correlation(
     c: &Ctx<'_>,
     r: &CalibrationReport,
@@ -184,29 +199,120 @@ fn check_term_correlation(
             ),
         ));
     }
-    let fixed = |t: Term| match t.param() {
+    let free: Vec<usize> = (0..n).filter(|&i| !term_fixed(r, order[i])).collect();
+    check_term_entries(c, m, &free)?;
+    let a = nalgebra::DMatrix::from_fn(free.len(), free.len(), |i, j| {
+        m[free[i]][free[j]].unwrap_or(0.0)
+    });
+    if !free.is_empty() {
+        let min = a.symmetric_eigen().eigenvalues.min();
+        if min < -1e-9 {
+            return Err(c.err(
+                &name(),
+                format!("not positive semi-definite over the free terms (smallest eigenvalue {min:.3e}, expected >= -1e-9)"),
+            ));
+        }
+    }
+    check_paper_block(c, r, m, order)
+}
+
+/// Whether a term was held fixed by the fit (a term the calibration lacks counts as fixed).
+fn term_fixed(r: &CalibrationReport, t: Term) -> bool {
+    match t.param() {
         Some(p) => r.parameters[p].fixed,
         None => r.parameters.extra(t).is_none_or(|e| e.fixed),
+    }
+}
+
+/// The entries of `terms.correlation`: within [−1, 1]; between free terms non-null,
+/// 1 on the diagonal, symmetric.
+fn check_term_entries(
+    c: &Ctx<'_>,
+    m: &[Vec<Option<f64>>],
+    free: &[usize],
+) -> Result<(), ReportError> {
+    let at = |i: usize, j: usize| {
+        [
+            key("terms"),
+            key("correlation"),
+            Seg::Index(i),
+            Seg::Index(j),
+        ]
     };
     for (i, row) in m.iter().enumerate() {
         for (j, v) in row.iter().enumerate() {
-            let at = [
-                key("terms"),
-                key("correlation"),
-                Seg::Index(i),
-                Seg::Index(j),
-            ];
+            let both_free = free.contains(&i) && free.contains(&j);
             match *v {
                 Some(v) if v.is_nan() || v.abs() > 1.0 + 1e-9 => {
                     return Err(c.err(
-                        &at,
+                        &at(i, j),
                         format!("{v} is not a correlation (expected within [-1, 1])"),
                     ))
                 }
-                Some(v) if i == j && !fixed(order[i]) && (v - 1.0).abs() > 1e-9 => {
-                    return Err(c.err(&at, format!("{v}: a term's correlation with itself is 1")))
+                Some(v) if i == j && both_free && (v - 1.0).abs() > 1e-9 => {
+                    return Err(c.err(
+                        &at(i, j),
+                        format!("{v}: a term's correlation with itself is 1"),
+                    ))
+                }
+                Some(v) if both_free && (v - m[j][i].unwrap_or(f64::NAN)).abs() > 1e-9 => {
+                    return Err(c.err(
+                        &at(i, j),
+                        format!(
+                            "{v} but [{j}][{i}] is {:?}: the correlation must be symmetric",
+                            m[j][i]
+                        ),
+                    ))
+                }
+                None if both_free => {
+                    return Err(c.err(
+                        &at(i, j),
+                        "null: expected a number (the correlation of two free terms)",
+                    ))
                 }
                 _ => {}
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The paper's block of `terms.correlation`, scaled by the parameters' σ, is
+/// `covariance_arcsec2` (relative 1e-6 of σᵢσⱼ) wherever both parameters are free.
+fn check_paper_block(
+    c: &Ctx<'_>,
+    r: &CalibrationReport,
+    m: &[Vec<Option<f64>>],
+    order: &[Term],
+) -> Result<(), ReportError> {
+    let paper: Vec<(usize, Param)> = order
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| t.param().map(|p| (i, p)))
+        .filter(|(_, p)| !r.parameters[*p].fixed)
+        .collect();
+    for &(i, p) in &paper {
+        for &(j, q) in &paper {
+            let sd = |p: Param| r.parameters[p].std_arcsec;
+            let (Some(rho), Some(cov), Some(si), Some(sj)) = (
+                m[i][j],
+                r.covariance_arcsec2[p.index()][q.index()],
+                sd(p),
+                sd(q),
+            ) else {
+                continue;
+            };
+            let scale = si * sj;
+            if (rho * scale - cov).abs() > 1e-6 * scale.max(f64::MIN_POSITIVE) {
+                return Err(c.err(
+                    &[key("terms"), key("correlation"), Seg::Index(i), Seg::Index(j)],
+                    format!(
+                        "{rho} × σ {si} × σ {sj} = {} arcsec², but covariance_arcsec2[{}][{}] is {cov}: the two must agree (relative 1e-6)",
+                        rho * scale,
+                        p.index(),
+                        q.index()
+                    ),
+                ));
             }
         }
     }

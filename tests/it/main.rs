@@ -25,6 +25,7 @@ mod cli_residuals;
 mod cli_run;
 mod cli_simulate;
 mod cli_terms;
+mod cli_validation;
 mod closed_loop;
 mod compensate;
 mod compensate_3d;

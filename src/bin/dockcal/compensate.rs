@@ -570,7 +570,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let v = verify_terms(
         &table,
         &cal.params,
-        Some(&dockcal::pipeline::term_covariance(cal)),
+        Some(&dockcal::pipeline::term_covariance(cal).map_err(crate::run::pipeline_error)?),
         &problem.rig.envelope,
         &problem.rig.joint_range,
         &vs,

@@ -350,6 +350,10 @@ fn exit_code(e: &anyhow::Error) -> u8 {
                 .downcast_ref::<dockcal::settings::SettingError>()
                 .is_some()
             || cause.downcast_ref::<Usage>().is_some()
+            || matches!(
+                cause.downcast_ref::<dockcal::pipeline::PipelineError>(),
+                Some(dockcal::pipeline::PipelineError::TermCovariance { .. })
+            )
             || cause
                 .downcast_ref::<dockcal::model::DomainError>()
                 .is_some()

@@ -123,7 +123,7 @@ pub fn pipeline_error(e: PipelineError) -> anyhow::Error {
     match e {
         PipelineError::Calibrate(c) => c.into(),
         PipelineError::Compensate(c) => c.into(),
-        e @ PipelineError::Undetermined(_) => e.into(),
+        e @ (PipelineError::Undetermined(_) | PipelineError::TermCovariance { .. }) => e.into(),
     }
 }
 
