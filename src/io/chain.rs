@@ -558,7 +558,7 @@ pub fn pointing_log_text(
 /// assert!((rows[0].measured[1].to_degrees() - 19.5).abs() < 1e-12);
 /// std::fs::write(&p, "ha_cmd_deg,dec_cmd_deg,ha_deg,dec_deg\n10,20,10.5,95\n").unwrap();
 /// let e = dockcal::io::chain::read_pointing_log(&p, &Chain::german_equatorial()).unwrap_err();
-/// assert!(e.to_string().contains(":2:17:") && e.to_string().contains("dec_deg"), "{e}");
+/// assert!(e.to_string().contains(":2:12:") && e.to_string().contains("dec_deg"), "{e}");
 /// ```
 pub fn read_pointing_log(path: &Path, chain: &Chain) -> Result<Vec<PointingRow>, IoError> {
     let cols = pointing_columns(chain).map_err(|e| IoError::Syntax {
