@@ -13,7 +13,10 @@
 //!   determined calibration must have one; a fixed parameter's σ is 0 or null;
 //! - a `terms` section: every term of its families in `parameters` and no
 //!   other, `term_order` exactly those terms, `correlation` square of that
-//!   size with entries within [−1, 1] and 1 on the diagonal of free terms;
+//!   size with entries within [−1, 1], a non-null 1 on the diagonal of free
+//!   terms, non-null and symmetric between free terms, positive semi-definite
+//!   over them, its paper block times the σ `covariance_arcsec2` (relative
+//!   1e-6); both required when a usable calibration has terms beyond the paper's;
 //! - `parameter_order` the five parameters; `covariance_arcsec2` and
 //!   `correlation` 5 × 5; the covariance of the free parameters finite,
 //!   symmetric and positive semi-definite, zero (or null) in the rows and columns
