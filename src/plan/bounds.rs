@@ -14,7 +14,7 @@ pub const MAX_POSES: usize = 2000;
 /// the default 1 s each.
 pub const MAX_REPEATS: usize = 1000;
 /// Candidates at most: each holds a k × k information matrix that the relaxed
-/// algorithm sweeps every iteration (200,000 plan in about a minute).
+/// algorithm sweeps every iteration (about 175,000, a 0.2° spacing, plan in 23 s).
 pub const MAX_CANDIDATES: f64 = 2e5;
 
 /// The request's counts and noise within their bounds (before anything is allocated).
