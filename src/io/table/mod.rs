@@ -68,34 +68,10 @@ pub const PREDICTED_COLUMNS: [&str; 3] = [
 /// assert_eq!(csv.lines().nth(2), Some("0,0,5,0,0,0.5"));
 /// ```
 pub fn to_csv(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f64>)]) -> String {
-    if table.is_3d() {
-        return to_csv_3d(table, comments, extra);
-    }
-    let mut header: Vec<&str> = TABLE_COLUMNS.to_vec();
-    header.extend(extra.iter().map(|e| e.0));
-    let rows: Vec<Vec<f64>> = table
-        .grid()
-        .nodes()
-        .zip(table.offsets())
-        .enumerate()
-        .map(|(k, ((p, t), o))| {
-            let mut r = vec![
-                decimal_deg(p),
-                decimal_deg(t),
-                o[0].to_degrees(),
-                o[1].to_degrees(),
-                o[2].to_degrees(),
-            ];
-            r.extend(extra.iter().map(|e| e.1[k]));
-            r
-        })
-        .collect();
-    format_csv(comments, &header, &rows)
-}
-
-/// [`to_csv`] of a 3-D table.
-fn to_csv_3d(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f64>)]) -> String {
-    let mut header: Vec<&str> = TABLE_3D_COLUMNS.to_vec();
+    let mut header: Vec<&str> = match table.is_3d() {
+        true => TABLE_3D_COLUMNS.to_vec(),
+        false => TABLE_COLUMNS.to_vec(),
+    };
     header.extend(extra.iter().map(|e| e.0));
     let rows: Vec<Vec<f64>> = table
         .nodes()
@@ -103,14 +79,9 @@ fn to_csv_3d(table: &CompensationTable, comments: &[&str], extra: &[(&str, Vec<f
         .zip(table.offsets())
         .enumerate()
         .map(|(k, ((p, t, f), o))| {
-            let mut r = vec![
-                decimal_deg(p),
-                decimal_deg(t),
-                decimal_deg(f.unwrap_or(0.0)),
-                o[0].to_degrees(),
-                o[1].to_degrees(),
-                o[2].to_degrees(),
-            ];
+            let mut r = vec![decimal_deg(p), decimal_deg(t)];
+            r.extend(f.map(decimal_deg));
+            r.extend(o.iter().map(|x| x.to_degrees()));
             r.extend(extra.iter().map(|e| e.1[k]));
             r
         })
