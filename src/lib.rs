@@ -21,14 +21,16 @@
 //!    [`analysis`] (the paper's worst-case attitude error analysis),
 //!    [`plan`] (optimal experimental design of the poses to measure),
 //!    [`dynamics`] (the capture simulation of the paper's Sections 2–3) and
-//!    [`simulate`] (synthetic logs of known truth);
+//!    [`simulate`] (synthetic logs of known truth), and [`drift`] (the drift
+//!    test between two calibrations of one rig);
 //! 3. [`io`], which only converts between files and the types above
 //!    (calibration.json and verify.json with their provenance, tables,
 //!    sidecars, logs), and `plot` (SVG figures, feature `plot`);
 //! 4. [`pipeline`], the main job as one typed sequence (calibrate →
 //!    compensate → verify → [`pipeline::RunArtifacts`], with the run's
 //!    provenance), over the stages and `io`'s types but reading and writing no
-//!    file; and `report` (the run's HTML report, feature `plot`), which renders
+//!    file; `record` (the rig's record in SQLite, feature `record`), over `io`'s
+//!    types and [`drift`]; and `report` (the run's HTML report, feature `plot`), which renders
 //!    the typed results `io` reads back;
 //! 5. the `dockcal` binary (feature `cli`), which parses arguments and formats.
 //!
@@ -52,6 +54,7 @@ pub mod terms;
 pub mod analysis;
 pub mod calibrate;
 pub mod compensate;
+pub mod drift;
 pub mod dynamics;
 pub mod plan;
 pub mod simulate;
@@ -61,6 +64,8 @@ pub mod io;
 pub mod plot;
 
 pub mod pipeline;
+#[cfg(feature = "record")]
+pub mod record;
 #[cfg(feature = "plot")]
 pub mod report;
 

@@ -45,13 +45,20 @@ struct RawProblem {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawInstrument {
-    noise_arcsec: Vec<f64>,
+    noise_arcsec: Option<Vec<f64>>,
+    /// The instrument's identity, for the rig's record (`dockcal history`).
+    id: Option<String>,
+    serial: Option<String>,
+    /// The instrument's own calibration certificate (its reference).
+    certificate: Option<String>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRig {
     name: String,
+    /// The rig's identity in its record (`dockcal history --rig ID`); default: `name`.
+    id: Option<String>,
     nonorthogonality_tolerance_arcsec: f64,
     reference: Option<String>,
     /// The chain (`src/io/chain.rs`): `[[rig.joints]]`, `[rig.base]`, `[rig.tool]`, `terms`.
@@ -153,6 +160,22 @@ pub struct Problem {
     pub reference: Reference,
     /// Planner settings (`[plan]`; defaults where absent).
     pub plan: PlanSettings,
+    /// Who is who, for the rig's record: `[rig] id` and `[instrument] id`, `serial`,
+    /// `certificate`.
+    pub identity: Identity,
+}
+
+/// The identities a problem file gives for the rig's record.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Identity {
+    /// `[rig] id`, else `[rig] name`.
+    pub rig_id: String,
+    /// `[instrument] id`.
+    pub instrument_id: Option<String>,
+    /// `[instrument] serial`.
+    pub instrument_serial: Option<String>,
+    /// `[instrument] certificate`: the instrument's own calibration reference.
+    pub instrument_certificate: Option<String>,
 }
 
 /// The byte offset of the deepest key of `path` that table `t` of a TOML document
@@ -476,9 +499,12 @@ impl Checker<'_> {
     /// calibrates arc-second errors).
     fn instrument(&self, raw: &Option<RawInstrument>) -> Result<Option<[f64; 3]>, IoError> {
         let Some(i) = raw else { return Ok(None) };
+        let Some(noise) = &i.noise_arcsec else {
+            return Ok(None);
+        };
         let each = Allowed::List(Length::Exactly(3), &Allowed::Closed(1e-6, 3600.0));
         let why = Some("yaw, roll, pitch in arcsec; below 1e-6 the weights 1/sigma^2 overflow the fit, above 1 deg no instrument calibrates arc-second errors");
-        let n = self.check_because("instrument", "noise_arcsec", &i.noise_arcsec[..], each, why)?;
+        let n = self.check_because("instrument", "noise_arcsec", &noise[..], each, why)?;
         Ok(Some([n[0], n[1], n[2]].map(crate::model::arcsec_to_rad)))
     }
 
@@ -627,6 +653,13 @@ impl Problem {
             |key: &str, p: Option<String>| p.map(|p| paper_table(path, base, key, &p, &mut notes));
         let table2 = table("table2", raw.paper.table2);
         let table3 = table("table3", raw.paper.table3);
+        let ins = raw.instrument.as_ref();
+        let identity = Identity {
+            rig_id: raw.rig.id.clone().unwrap_or_else(|| raw.rig.name.clone()),
+            instrument_id: ins.and_then(|i| i.id.clone()),
+            instrument_serial: ins.and_then(|i| i.serial.clone()),
+            instrument_certificate: ins.and_then(|i| i.certificate.clone()),
+        };
         Ok(Problem {
             path: path.to_path_buf(),
             rig,
@@ -638,6 +671,7 @@ impl Problem {
             notes,
             reference,
             plan,
+            identity,
         })
     }
 }

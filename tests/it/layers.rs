@@ -16,9 +16,9 @@ fn layer(module: &str) -> Option<u8> {
         "model" | "grid" => 1,
         "terms" | "chain" => 2,
         "rig" => 3,
-        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" => 4,
+        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" | "drift" => 4,
         "io" | "plot" => 5,
-        "pipeline" => 6,
+        "pipeline" | "record" => 6,
         "report" => 7,
         _ => return None,
     })

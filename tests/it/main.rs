@@ -40,6 +40,7 @@ mod model_reference;
 mod pinned_fits;
 mod plan;
 mod readers;
+mod record;
 mod report_figures;
 mod table_crate;
 mod terms;

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
 use dockcal::io::log::{read_log_rows, LogOptions, RigLog};
+use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::CalibrationFile;
 use dockcal::io::Problem;
@@ -31,6 +32,12 @@ pub struct Args {
     plot: Option<PathBuf>,
     #[command(flatten)]
     pub fit: FitArgs,
+    /// Record the calibration in the rig's record database (see --db; needs --problem,
+    /// whose `[rig] id` names the rig).
+    #[arg(long)]
+    record: bool,
+    #[command(flatten)]
+    rec: crate::history::RecordArgs,
 }
 
 /// The fit's options, shared with `dockcal run`.
@@ -348,6 +355,7 @@ pub fn run(a: Args) -> Result<u8> {
         .collect();
     let mut out = crate::outputs(&inputs, &targets)?;
     let problem = a.problem.as_deref().map(Problem::load).transpose()?;
+    let db = record_db(&a, &out)?;
     let instrument_noise = problem.as_ref().and_then(|p| p.instrument_noise);
     let ctx = FitContext {
         default_loss: Loss::Squared,
@@ -392,9 +400,45 @@ pub fn run(a: Args) -> Result<u8> {
     if let Some(p) = &a.plot {
         out.stage(p, residual_plot(&rep)?.into_bytes())?;
     }
-    out.commit()?;
+    let paths: Vec<PathBuf> = targets.iter().map(|p| p.to_path_buf()).collect();
+    let hashes = crate::history::staged_hashes(&out, &paths);
+    let written = out.commit()?;
     for p in targets {
         crate::outln!("wrote {}", p.display());
     }
+    if let (Some(db), Some(problem)) = (db, &problem) {
+        let prov = file.provenance.as_ref();
+        let r = crate::history::Recording {
+            kind: "calibrate",
+            run_id: prov.map_or(String::new(), |p| p.run_id.clone()),
+            command: prov.map_or(String::new(), |p| p.command.clone()),
+            identity: crate::run::identity(problem),
+            args: &a.rec,
+            log: prov.and_then(|p| p.log.clone()),
+            problem: prov.and_then(|p| p.problem.clone()),
+            log_path: &a.log,
+        };
+        crate::history::record(&db, r, &rep, None, None, hashes, &written)?;
+    }
     Ok(0)
+}
+
+/// `--record`'s database, checked before the fit (`None` without `--record`).
+fn record_db(a: &Args, out: &OutputSet) -> Result<Option<PathBuf>> {
+    if !a.record {
+        return Ok(None);
+    }
+    if a.problem.is_none() {
+        return Err(crate::usage(
+            "--record needs --problem: the problem file's `[rig] id` (else its name) names the rig in the record",
+        ));
+    }
+    let dir = a.out.parent().unwrap_or(Path::new("."));
+    let db = a.rec.db_path(if a.out == Path::new("-") {
+        Path::new(".")
+    } else {
+        dir
+    });
+    crate::history::check_db(&db, out)?;
+    Ok(Some(db))
 }

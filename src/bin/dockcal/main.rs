@@ -7,6 +7,7 @@ mod compensate;
 mod console;
 mod dynamics;
 mod errors;
+mod history;
 mod import;
 mod plan;
 mod report;
@@ -105,6 +106,8 @@ enum Command {
     Report(report::Args),
     /// Plan the poses that calibrate the rig best (optimal experimental design), ordered for rig time.
     Plan(plan::Args),
+    /// The rig's record: list, show, compare (the drift test), trend, deploy, export.
+    History(history::Args),
     /// Convert another tool's measurements into a dockcal log (`import tpoint FILE.dat`).
     Import(import::Args),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
@@ -130,6 +133,7 @@ impl Command {
             Command::Dynamics(_) => "dynamics",
             Command::Report(_) => "report",
             Command::Plan(_) => "plan",
+            Command::History(_) => "history",
             Command::Import(_) => "import",
             Command::Completions { .. } => "completions",
             Command::Man => "man",
@@ -392,6 +396,7 @@ fn main() -> ExitCode {
         Command::Dynamics(a) => dynamics::run(a),
         Command::Report(a) => report::run(a).map(|()| 0),
         Command::Plan(a) => plan::run(a),
+        Command::History(a) => history::run(a).map(|()| 0),
         Command::Import(a) => import::run(a).map(|()| 0),
         Command::Completions { shell } => completions(shell),
         Command::Man => man(),

@@ -141,6 +141,11 @@ pub struct Args {
     fit: FitArgs,
     #[command(flatten)]
     comp: SettingsArgs,
+    /// Do not record the run in the rig's record database (see --db).
+    #[arg(long)]
+    no_record: bool,
+    #[command(flatten)]
+    rec: crate::history::RecordArgs,
 }
 
 /// The files of a run's folder.
@@ -282,6 +287,13 @@ pub fn run(a: Args) -> Result<u8> {
     let f = RunFiles::new(&a.out);
     let command = command_line();
     let (mut set, problem, mut notes) = prepare(&a, &log, &f, &command)?;
+    // Beside the output folder (not in it: the folder holds the run's set alone), so
+    // that runs into several folders of one place share one record.
+    let beside = a.out.parent().filter(|p| !p.as_os_str().is_empty());
+    let db = (!a.no_record).then(|| a.rec.db_path(beside.unwrap_or(Path::new("."))));
+    if let Some(db) = &db {
+        crate::history::check_db(db, &set)?;
+    }
     if a.log.is_none() {
         let n = format!(
             "no log given: running on the built-in sample log ({}; the repository's data/sample-rig-log.csv)",
@@ -344,9 +356,112 @@ pub fn run(a: Args) -> Result<u8> {
         &f.record,
         serde_json::to_string_pretty(&record)?.into_bytes(),
     )?;
+    let paths: Vec<PathBuf> = record.files.iter().map(PathBuf::from).collect();
+    let hashes = crate::history::staged_hashes(&set, &paths);
+    // As found: the table on the controller (on record) against this calibration, before
+    // the commit, which may replace that very table.
+    let found = db.as_deref().and_then(|db| as_found(db, &problem, &art));
     let written = set.commit()?;
     summary(v, &written);
+    if let Some(db) = &db {
+        let r = crate::history::Recording {
+            kind: "run",
+            run_id: record.run_id.clone(),
+            command: record.command.clone(),
+            identity: identity(&problem),
+            args: &a.rec,
+            log: Some(record.log.clone()),
+            problem: Some(record.problem.clone()),
+            log_path: &log,
+        };
+        let figures = serde_json::to_value(VerifiedBounds::from(v)).ok();
+        crate::history::record(db, r, &art.calibration, figures, found, hashes, &written)?;
+    }
     Ok(0)
+}
+
+/// As found and as left: the rig's deployed table (the latest `history deploy` of this
+/// rig in `db`) verified against this run's calibration (the error the rig had with the
+/// table it was using), beside this run's own table (as left, predicted). Skipped, with
+/// a note, when there is no database or deployment, or the table is no longer at its
+/// recorded path with its recorded SHA-256.
+fn as_found(db: &Path, problem: &Problem, art: &RunArtifacts) -> Option<serde_json::Value> {
+    use dockcal::record::Store;
+    std::fs::symlink_metadata(db).ok()?;
+    let store = Store::open(db).ok()?;
+    let dep = store.deployed(&problem.identity.rig_id).ok()??;
+    let rec = store.get(&dep.run_id).ok()?;
+    let t = rec
+        .files
+        .iter()
+        .find(|f| f.path.ends_with(".csv") && !f.path.ends_with(".phi.csv"))?;
+    let path = Path::new(&t.path);
+    if RunInput::of_file(path).sha256 != t.sha256 {
+        crate::console::note(format_args!(
+            "no as-found figures: the deployed table of run {} is no longer at {} as recorded (missing, or its SHA-256 differs)",
+            dep.run_id, t.path
+        ));
+        return None;
+    }
+    let (table, _) = dockcal::io::table::check_table(path).ok()?;
+    let cal = &art.calibration;
+    let vs = problem
+        .compensation
+        .clone()
+        .for_calibration(&cal.parameters, problem.reference)
+        .verify_settings();
+    let cov = dockcal::pipeline::term_covariance(cal).ok();
+    let found = dockcal::compensate::verify::verify_terms(
+        &table,
+        &cal.params,
+        cov.as_ref(),
+        &problem.rig.envelope,
+        &problem.rig.joint_range,
+        &vs,
+    );
+    let found = match found {
+        Ok(v) => VerifiedBounds::from(&v),
+        Err(e) => {
+            crate::console::note(format_args!("no as-found figures: {}: {e}", t.path));
+            return None;
+        }
+    };
+    let left = VerifiedBounds::from(art.verification());
+    crate::outln!(
+        "\n== as found (the deployed table of run {}, {}) -> as left (this run's table, predicted)",
+        dep.run_id,
+        t.path
+    );
+    for ax in Axis::ALL {
+        let k = ax.index();
+        crate::outln!(
+            "  {:<5} worst |error| {:>10.4} -> {:>10.4} arcsec",
+            ax.name(),
+            found.after.worst_arcsec[k],
+            left.after.worst_arcsec[k]
+        );
+    }
+    serde_json::to_value(serde_json::json!({
+        "deployed_run": dep.run_id,
+        "deployed_utc": dep.deployed_utc,
+        "table": t.path,
+        "table_sha256": t.sha256,
+        "as_found": found,
+        "as_left_predicted": left,
+    }))
+    .ok()
+}
+
+/// The record's identities from the problem file.
+pub fn identity(problem: &Problem) -> dockcal::record::Identity {
+    let i = &problem.identity;
+    dockcal::record::Identity {
+        rig_id: i.rig_id.clone(),
+        instrument_id: i.instrument_id.clone(),
+        instrument_serial: i.instrument_serial.clone(),
+        instrument_certificate: i.instrument_certificate.clone(),
+        operator: None,
+    }
 }
 
 /// `run.json`: the run's id, version, command, inputs (with their SHA-256) and every file

@@ -1,0 +1,208 @@
+//! The rig's record: every calibration kept in an SQLite database (README,
+//! "The rig's record").
+//!
+//! A [`Record`] is what one command (`run`, `calibrate --record`) made of one rig:
+//! who (rig, instrument, operator), when and in what conditions it was measured,
+//! from what (the log's and problem's SHA-256, the version and git commit), what
+//! it found (every estimate with the full covariance, the terms and loss), what it
+//! wrote (each committed file with its SHA-256) and the verification's figures.
+//! [`Store`] keeps records in one database file (`store.rs`: schema versions and
+//! migrations, WAL, a busy timeout, one transaction a record). The drift test
+//! between two records is [`crate::drift`]'s.
+//!
+//! This module converts between the database and these types, and builds a
+//! record from the typed results ([`content`]); it computes nothing of its own.
+
+pub mod content;
+mod store;
+
+pub use store::{Deployment, Store, CURRENT_VERSION, SCHEMA_V1};
+
+use crate::drift::Estimates;
+use crate::io::provenance::RunInput;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The environment variable that names the database when `--db` is not given.
+pub const DB_ENV: &str = "DOCKCAL_DB";
+
+/// A test hook, documented as one (README, "The rig's record"): when set to a number of
+/// milliseconds, [`Store::insert`] sleeps that long inside the record's open transaction,
+/// after its first rows, so that a test can kill the process mid-record. Never set it
+/// in production.
+pub const TEST_PAUSE_ENV: &str = "DOCKCAL_TEST_PAUSE_IN_RECORD_MS";
+
+/// The record's errors.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file at the database path is not a dockcal record (another program's file,
+    /// or another program's SQLite database).
+    #[error("{path}: not a dockcal record database ({why}); it was not changed")]
+    Foreign {
+        /// The database path.
+        path: PathBuf,
+        /// What was found.
+        why: String,
+    },
+    /// The database cannot be read as SQLite (corrupt).
+    #[error("{path}: the record database cannot be read ({source}); it was not changed")]
+    Corrupt {
+        /// The database path.
+        path: PathBuf,
+        /// SQLite's error.
+        source: rusqlite::Error,
+    },
+    /// Written by a newer dockcal.
+    #[error("{path}: record schema version {found}, newer than this dockcal's {known}; use a newer dockcal")]
+    Newer {
+        /// The database path.
+        path: PathBuf,
+        /// The file's version.
+        found: i64,
+        /// This build's version.
+        known: i64,
+    },
+    /// A failure of SQLite while reading or writing (a full disk, a lock held too long).
+    #[error("{path}: {what}: {source}")]
+    Sqlite {
+        /// The database path.
+        path: PathBuf,
+        /// What was being done.
+        what: String,
+        /// SQLite's error.
+        source: rusqlite::Error,
+    },
+    /// A run id or term the database does not hold, or a request it cannot answer.
+    #[error("{path}: {what}")]
+    NotFound {
+        /// The database path.
+        path: PathBuf,
+        /// What is missing.
+        what: String,
+    },
+    /// A JSON column that does not read back.
+    #[error("{path}: run {run_id}: the stored {column} does not read back: {source}")]
+    Json {
+        /// The database path.
+        path: PathBuf,
+        /// The run.
+        run_id: String,
+        /// The column.
+        column: String,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+    /// The database path cannot be inspected.
+    #[error("{path}: {source}")]
+    Io {
+        /// The database path.
+        path: PathBuf,
+        /// The system's error.
+        source: std::io::Error,
+    },
+}
+
+impl RecordError {
+    /// Whether the error is the user's input (exit 2) rather than a system failure.
+    ///
+    /// ```
+    /// let e = dockcal::record::RecordError::NotFound { path: "d.db".into(), what: "no run x".into() };
+    /// assert!(e.is_bad_input());
+    /// ```
+    pub fn is_bad_input(&self) -> bool {
+        !matches!(self, RecordError::Sqlite { .. } | RecordError::Io { .. })
+    }
+}
+
+/// Who: the rig, the instrument (and its own calibration reference) and the operator.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Identity {
+    /// The rig (`[rig] id`, else its name).
+    pub rig_id: String,
+    /// The instrument (`[instrument] id`).
+    pub instrument_id: Option<String>,
+    /// Its serial number (`[instrument] serial`).
+    pub instrument_serial: Option<String>,
+    /// Its calibration certificate (`[instrument] certificate`).
+    pub instrument_certificate: Option<String>,
+    /// The operator (`--operator`).
+    pub operator: Option<String>,
+}
+
+/// One record: what one command made of one rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// The run id (the same as the outputs' `run_id`).
+    pub run_id: String,
+    /// The command that recorded it: `run`, `calibrate`.
+    pub kind: String,
+    /// Who.
+    pub identity: Identity,
+    /// When the log was measured (its `# date:` line or `--measured`), as written.
+    pub measured: Option<String>,
+    /// The conditions (its `# conditions:` lines or `--conditions`).
+    pub conditions: Option<String>,
+    /// When the record was made (UTC, ISO 8601).
+    pub recorded_utc: String,
+    /// The command line.
+    pub command: String,
+    /// The dockcal version.
+    pub dockcal_version: String,
+    /// The git commit it was built from.
+    pub git_commit: String,
+    /// The log, with its SHA-256.
+    pub log: Option<RunInput>,
+    /// The problem file, with its SHA-256.
+    pub problem: Option<RunInput>,
+    /// The model fitted (`exact`, `closed`).
+    pub model: Option<String>,
+    /// The loss.
+    pub loss: Option<String>,
+    /// The term families fitted (`paper,mount`).
+    pub terms: Option<String>,
+    /// Every estimate with the full covariance.
+    pub estimates: Option<Estimates>,
+    /// Every file the command committed, with its SHA-256.
+    pub files: Vec<RunInput>,
+    /// The verification's figures (verify.json's `model` bounds), when there was one.
+    pub verification: Option<serde_json::Value>,
+    /// As found: the deployed table evaluated against this calibration, when one was
+    /// deployed (schema version 2).
+    #[serde(default)]
+    pub as_found: Option<serde_json::Value>,
+    /// The drift test against the rig's previous record, when there was one (schema
+    /// version 2).
+    #[serde(default)]
+    pub drift: Option<serde_json::Value>,
+}
+
+/// The short form `history list` prints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// The run id.
+    pub run_id: String,
+    /// `run`, `calibrate`.
+    pub kind: String,
+    /// The rig.
+    pub rig_id: String,
+    /// When recorded.
+    pub recorded_utc: String,
+    /// When measured.
+    pub measured: Option<String>,
+    /// The operator.
+    pub operator: Option<String>,
+    /// Whether a table of this record is deployed now (the rig's latest deployment).
+    pub deployed: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_reads_back_from_json() {
+        let r = content::tests::sample_record("20261224T000000Z-00000001", "rig-a", 1.0);
+        let back: Record = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back, r);
+    }
+}
