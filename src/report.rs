@@ -744,10 +744,13 @@ fn verification_section(f: &ReportFiles) -> String {
     ]));
     let mut any = false;
     for (k, w) in b.worse.iter().flatten().enumerate() {
-        if w.points > 0 {
+        if w.any() {
             any = true;
+            let at = w.at_deg.map_or(String::new(), |[p, t, f]| {
+                format!(" (the worst found over the envelope, at ψ = {p:.4}°, θ = {t:.4}°, φ = {f:.4}°)")
+            });
             h.push_str(&format!(
-                "<p class=\"warn\">The table makes {} worse than no table (by more than 0.01″) at {} points, by up to {:.4}″.</p>\n",
+                "<p class=\"warn\">The table makes {} worse than no table (by more than 0.01″) at {} verification points, by up to {:.4}″{at}.</p>\n",
                 AXES[k], w.points, w.max_arcsec
             ));
         }

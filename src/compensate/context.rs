@@ -123,6 +123,16 @@ impl Context {
         }
     }
 
+    /// Adds the desired points `pts` (their weights over the nodes of `shape`, their
+    /// ideal attitudes) to the evaluation points.
+    pub(super) fn add_points(&mut self, shape: &CompensationTable, pts: &[JointAngles]) {
+        let ideal = RigParams::ideal();
+        self.points.extend(
+            pts.iter()
+                .map(|d| (*d, shape.weights(d), ModelKind::Exact.attitude(&ideal, d))),
+        );
+    }
+
     fn interp(&self, u: &[[f64; 3]], s: &Weights) -> [f64; 3] {
         let mut o = [0.0; 3];
         for &(k, w) in s.as_slice() {
@@ -223,12 +233,20 @@ impl Context {
                 let ex = Vector3::new(cb, sb, 0.0);
                 let ey = Vector3::new(-sb * ca, cb * ca, sa);
                 let rot = Matrix3::from_columns(&[ey, ex, Vector3::z()]);
+                let e0 = att.minus(desired);
+                let angle_gap = match self.objective {
+                    Objective::Angle => {
+                        rotation_angle(&att, desired) - (rot * Vector3::from(e0)).norm()
+                    }
+                    Objective::Axis => 0.0,
+                };
                 PointLin {
                     weights: *st,
-                    e0: att.minus(desired),
+                    e0,
                     jac: jac_c,
                     du0: o,
                     rot,
+                    angle_gap,
                 }
             })
             .collect()

@@ -50,6 +50,20 @@ pub enum CompensateError {
         /// The constraints at fault, where known.
         family: String,
     },
+    /// A table that makes an axis worse than no table beyond the promise somewhere in the
+    /// envelope (found between the evaluation points), still after the repair rounds
+    /// that add such points to the programs; `allow_worse` accepts it.
+    #[error("the table makes {axis} worse than no table by {by_arcsec:.4}\" (more than 0.01\") at psi {:.4}, theta {:.4}, phi {:.4} deg, between the evaluation points, after {rounds} repair rounds; allow_worse (--allow-worse) accepts it", at_deg[0], at_deg[1], at_deg[2])]
+    MadeWorse {
+        /// The axis.
+        axis: crate::model::Axis,
+        /// By how much (arcsec).
+        by_arcsec: f64,
+        /// Where, desired (ψ, θ, φ) (deg).
+        at_deg: [f64; 3],
+        /// The repair rounds run.
+        rounds: usize,
+    },
     /// Clarabel refused to set a program up.
     #[error("Clarabel failed in the {}: {message}", stage.describe())]
     SolverSetup {

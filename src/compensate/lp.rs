@@ -120,6 +120,11 @@ pub(crate) struct PointLin {
     pub du0: [f64; 3],
     /// Maps an attitude error [dγ, dα, dβ] to the small rotation vector between actual and desired.
     pub rot: Matrix3<f64>,
+    /// The exact rotation angle at the current offsets less the linearised one, ‖rot·e0‖
+    /// (rad): second order in the error (up to about 0.01″ at 40″), it is taken off the
+    /// later stages' holds on the angle so that the current offsets, which keep the exact
+    /// angle within the hold, keep the linearised one within it too.
+    pub angle_gap: f64,
 }
 
 /// Which program to solve.
@@ -379,6 +384,15 @@ fn push_axis_rows(rows: &mut Rows, inp: &LpInput<'_>, lay: &Layout) {
     }
 }
 
+/// The hold (arcsec) on the linearised rotation angle ‖R·e‖ at point `p` that stands for
+/// the hold `hold` on its exact angle: less the exact angle's excess over the linearised
+/// one at the current offsets. Holding the linearised angle at `hold` itself made the
+/// current offsets infeasible wherever that excess was above the tenth of the tolerance
+/// the hold leaves (PrimalInfeasible in the second stage with no margin).
+fn angle_hold(hold: f64, p: &PointLin) -> f64 {
+    hold - p.angle_gap * ARCSEC_PER_RAD
+}
+
 /// The second-order cones ‖R·e‖ ≤ t of the angle objective, one per point.
 fn push_angle_cones(
     rows: &mut Rows,
@@ -390,7 +404,7 @@ fn push_angle_cones(
     for (j, p) in inp.points.iter().enumerate() {
         // s = (t, ω) with ω = R·(konst + terms·U): rows give b − A x = s.
         match inp.program {
-            Program::AxisWorst { hold } => rows.push([], hold),
+            Program::AxisWorst { hold } => rows.push([], angle_hold(hold, p)),
             _ => rows.push([(lay.bound_var(j, 0), -1.0)], 0.0),
         }
         let lin: Vec<(f64, Vec<(usize, f64)>)> = (0..3).map(|a| error_terms(p, a)).collect();
@@ -429,7 +443,7 @@ fn constraints(inp: &LpInput<'_>, lay: &Layout) -> (Rows, Vec<SupportedConeT<f64
                 let cap = inp.caps.map_or(f64::INFINITY, |c| c[j][a]);
                 hold.min(w * axis_hold[a]).min(w * cap)
             } else {
-                hold
+                angle_hold(hold, &inp.points[v - lay.nu])
             };
             rows.push([(v, 1.0)], bound);
         }
@@ -544,6 +558,7 @@ mod tests {
             jac: Matrix3::identity(),
             du0: [0.0; 3],
             rot: Matrix3::identity(),
+            angle_gap: 0.0,
         };
         let points: Vec<PointLin> = (0..5).map(|k| point(k as f64 / 4.0)).collect();
         let (lo, hi) = (vec![-1e-3; 12], vec![1e-3; 12]);

@@ -43,6 +43,7 @@ mod settings;
 mod solve;
 pub mod table;
 pub mod verify;
+pub mod worst;
 
 pub use settings::{check_verification_size, limits, CompensationSettings, Objective};
 

@@ -74,6 +74,11 @@ pub struct CompensationSettings {
     /// By default, per point and axis, the compensated |error| stays within
     /// [`NO_WORSE_ARCSEC`](super::NO_WORSE_ARCSEC) of the uncompensated one.
     pub allow_worse: bool,
+    /// Unless worse is allowed: the rounds that add the points between the evaluation
+    /// points where the table makes an axis worse (found by search) and solve again; a
+    /// table still worse after them is refused. 0: search and report only (the table is
+    /// kept to the promise at its evaluation points alone, and never refused).
+    pub repair_rounds: usize,
     /// The calibrated joints' scale errors k = [k_ψ, k_θ, k_φ] (plain ratios) the
     /// rig model applies: the actual joint is c + Δ + k·c for a command c
     /// (`docs/MODEL.md` §11.5). Not read from problem files (a calibration's
@@ -109,6 +114,7 @@ impl Default for CompensationSettings {
             clarabel_max_iter: 200,
             confidence_samples: 200,
             allow_worse: false,
+            repair_rounds: 3,
             joint_scale: [0.0; 3],
             phi_spacing_deg: 5.0,
             mount: [0.0; 2],
@@ -209,6 +215,13 @@ impl CompensationSettings {
             1.0,
             1000.0,
             "each iteration is a solve",
+        )?;
+        c(
+            "repair_rounds",
+            self.repair_rounds,
+            0.0,
+            10.0,
+            "each round solves the stages again",
         )?;
         c(
             "clarabel_max_iter",

@@ -145,13 +145,38 @@ impl AxisStats {
 /// Where the table makes an axis worse than no table (beyond [`super::NO_WORSE_ARCSEC`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Worse {
-    /// Points where it is worse.
+    /// Verification points where it is worse.
     pub points: usize,
-    /// By how much at most (arcsec); 0 at none.
+    /// By how much at most over the whole envelope (arcsec): the largest worsening at the
+    /// points or found between them ([`super::worst`]); 0 where it is within the promise
+    /// everywhere found.
     pub max_arcsec: f64,
+    /// Where that largest worsening is, desired (ψ, θ, φ) in degrees; absent where the
+    /// axis is within the promise everywhere found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at_deg: Option<[f64; 3]>,
 }
 
-fn worse_of(before: &[[f64; 3]], after: &[[f64; 3]]) -> [Worse; 3] {
+impl Worse {
+    /// Whether the axis is worse than no table beyond the promise anywhere found.
+    ///
+    /// ```
+    /// use dockcal::compensate::verify::Worse;
+    /// assert!(!Worse::default().any());
+    /// assert!(Worse { points: 0, max_arcsec: 0.0144, at_deg: Some([1.7, 0.0, 0.0]) }.any());
+    /// ```
+    pub fn any(&self) -> bool {
+        self.points > 0 || self.max_arcsec > super::NO_WORSE_ARCSEC
+    }
+}
+
+/// Per axis, the verification points worse than no table beyond the promise, and the
+/// true worst worsening `worst` found over the envelope.
+fn worse_of(
+    before: &[[f64; 3]],
+    after: &[[f64; 3]],
+    worst: &[super::worst::WorstWorsening; 3],
+) -> [Worse; 3] {
     let lim = crate::model::arcsec_to_rad(super::NO_WORSE_ARCSEC);
     std::array::from_fn(|a| {
         let mut w = Worse::default();
@@ -161,6 +186,11 @@ fn worse_of(before: &[[f64; 3]], after: &[[f64; 3]]) -> [Worse; 3] {
                 w.points += 1;
                 w.max_arcsec = w.max_arcsec.max(rad_to_arcsec(d));
             }
+        }
+        if worst[a].by > lim && rad_to_arcsec(worst[a].by) >= w.max_arcsec {
+            let at = worst[a].at;
+            w.max_arcsec = rad_to_arcsec(worst[a].by);
+            w.at_deg = Some([at.psi, at.theta, at.phi].map(super::table::decimal_deg));
         }
         w
     })
@@ -213,7 +243,7 @@ pub struct Verification {
     #[serde(default, with = "crate::names::axes::option")]
     pub confidence95_before_arcsec: Option<[f64; 3]>,
     /// Per axis, where the table makes the error larger than without it beyond
-    /// [`super::NO_WORSE_ARCSEC`].
+    /// [`super::NO_WORSE_ARCSEC`]: at the points, and the worst found between them.
     #[serde(with = "crate::names::axes")]
     pub worse: [Worse; 3],
     /// Per axis, the worst |error| with the table at the points where the joint range
@@ -351,12 +381,13 @@ pub fn verify_terms(
         })
     });
     let conf = covariance.map(|cov| confidence95(table, params, cov, &pts, s));
+    let worst = super::worst::worst_over(table, &rig, &grid, &phi, &before_errors, &after_errors);
     Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
         phi_deg: phi.iter().map(|&f| super::table::decimal_deg(f)).collect(),
         before: AxisStats::of(&before_errors),
         after: AxisStats::of(&after_errors),
-        worse: worse_of(&before_errors, &after_errors),
+        worse: worse_of(&before_errors, &after_errors, &worst),
         grid,
         before_errors,
         after_errors,

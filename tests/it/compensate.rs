@@ -24,6 +24,9 @@ fn problem() -> Problem {
 fn coarse() -> CompensationSettings {
     CompensationSettings {
         grid_spacing_deg: 1.0,
+        // The evaluator here reads the figures at the evaluation points alone: no points
+        // added between them (tests/it/compensate_margin.rs covers those rounds).
+        repair_rounds: 0,
         ..Default::default()
     }
 }

@@ -80,6 +80,9 @@ impl Small {
                 phi_spacing_deg: 10.0,
                 objective,
                 mount,
+                // The formulation here imposes the promise at its points only, as the
+                // library's program does without the rounds that add points between them.
+                repair_rounds: 0,
                 ..Default::default()
             },
         }

@@ -136,6 +136,8 @@ fn phi_table_figures_agree_with_an_independent_evaluator() {
         }
         let s = CompensationSettings {
             grid_spacing_deg: 2.0,
+            // The figures at the evaluation points alone: no points added between them.
+            repair_rounds: 0,
             ..Default::default()
         };
         let c = compensate(&p, ModelKind::Exact, &pr.rig, &s).unwrap();

@@ -30,6 +30,7 @@ mod closed_loop;
 mod compensate;
 mod compensate_3d;
 mod compensate_coverage;
+mod compensate_margin;
 mod compensate_optimal;
 mod compensate_phi;
 mod compensate_terms;

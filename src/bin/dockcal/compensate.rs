@@ -164,15 +164,23 @@ pub fn print_verification(v: &Verification, lead: bool) {
     print_binding(v);
     for ax in Axis::ALL {
         let w = v.worse[ax.index()];
-        if w.points > 0 {
+        if w.any() {
             crate::console::warn(format_args!(
-                "the table makes {ax} worse than no table (by more than 0.01\") at {} of {} points, by up to {:.4}\"",
+                "the table makes {ax} worse than no table (by more than 0.01\") at {} of {} points, by up to {:.4}\"{}",
                 w.points,
                 v.before_errors.len(),
-                w.max_arcsec
+                w.max_arcsec,
+                worst_at(&w)
             ));
         }
     }
+}
+
+/// Where an axis's worst worsening is, found between the verification points.
+fn worst_at(w: &dockcal::compensate::verify::Worse) -> String {
+    w.at_deg.map_or(String::new(), |[p, t, f]| {
+        format!(" (the worst found over the envelope, at psi {p:.4}, theta {t:.4}, phi {f:.4} deg)")
+    })
 }
 
 fn print_binding(v: &Verification) {

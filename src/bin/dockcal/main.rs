@@ -315,7 +315,8 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(c) = cause.downcast_ref::<dockcal::compensate::CompensateError>() {
             return match c {
                 dockcal::compensate::CompensateError::Solver { .. }
-                | dockcal::compensate::CompensateError::SolverSetup { .. } => 1,
+                | dockcal::compensate::CompensateError::SolverSetup { .. }
+                | dockcal::compensate::CompensateError::MadeWorse { .. } => 1,
                 _ => EXIT_BAD_INPUT,
             };
         }
