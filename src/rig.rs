@@ -398,6 +398,43 @@ impl LogRows {
     /// assert_eq!(a, LogRows::from(&[m(2), m(3), m(4), m(9)][..]));
     /// ```
     pub fn append(&mut self, other: LogRows) {
+        self.extend_rows(&other);
+    }
+
+    /// [`LogRows::append`], leaving `other` empty with its memory kept, so that
+    /// a reader that parses block after block into it allocates its rows once.
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = |line| Measurement { line, cmd: Default::default(), att: Default::default(), sigma: None };
+    /// let (mut a, mut b) = (LogRows::from(&[m(2)][..]), LogRows::from(&[m(3), m(7)][..]));
+    /// a.append_from(&mut b);
+    /// assert_eq!((a, b.is_empty()), (LogRows::from(&[m(2), m(3), m(7)][..]), true));
+    /// b.push(m(9));
+    /// assert_eq!(b, LogRows::from(&[m(9)][..]));
+    /// ```
+    pub fn append_from(&mut self, other: &mut LogRows) {
+        self.extend_rows(other);
+        other.clear();
+    }
+
+    /// No rows, the poses' memory kept.
+    ///
+    /// ```
+    /// use dockcal::rig::{LogRows, Measurement};
+    /// let m = Measurement { line: 4, cmd: Default::default(), att: Default::default(), sigma: Some([1e-6; 3]) };
+    /// let mut r = LogRows::from(&[m][..]);
+    /// r.clear();
+    /// assert!(r.is_empty() && !r.has_sigmas());
+    /// ```
+    pub fn clear(&mut self) {
+        self.poses.clear();
+        self.lines = Lines::default();
+        self.sigma = Sigmas::None;
+    }
+
+    /// Appends a copy of `other`'s rows.
+    fn extend_rows(&mut self, other: &LogRows) {
         let n = self.len();
         let runs_on = match (&self.lines, &other.lines) {
             (Lines::Consecutive { first }, Lines::Consecutive { first: next }) => {

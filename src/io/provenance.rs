@@ -69,45 +69,62 @@ impl RunInput {
         })
     }
 
-    /// `work()`, with [`RunInput::of_file`] of `path` taken on a thread beside it (a
-    /// log's hash costs no wall time of its own while the log is read or fitted).
-    ///
-    /// ```
-    /// use dockcal::io::provenance::RunInput;
-    /// let p = dockcal::io::builtin::sample_log();
-    /// let (n, input) = RunInput::of_file_beside(&p, || 2 + 2);
-    /// assert_eq!((n, input), (4, RunInput::of_file(&p)));
-    /// ```
-    pub fn of_file_beside<T>(path: &Path, work: impl FnOnce() -> T) -> (T, Self) {
-        std::thread::scope(|s| {
-            let hash = s.spawn(|| Self::of_file(path));
-            let out = work();
-            (out, hash.join().unwrap_or_else(|_| Self::of_file(path)))
-        })
-    }
-
     /// The file hashed as it is read, a megabyte at a time: a log of gigabytes is
     /// never held in memory a second time for its hash.
     fn of_stream(path: &Path) -> std::io::Result<Self> {
-        use sha2::{Digest, Sha256};
-        use std::io::Read;
-        let mut file = std::fs::File::open(path)?;
-        let mut hasher = Sha256::new();
-        let mut buf = vec![0u8; 1 << 20];
-        let mut total = 0u64;
-        loop {
-            let n = file.read(&mut buf)?;
-            if n == 0 {
-                break;
-            }
-            hasher.update(&buf[..n]);
-            total += n as u64;
+        let file = std::fs::File::open(path)?;
+        let mut hashing = Hashing::new(std::io::BufReader::with_capacity(1 << 20, file));
+        std::io::copy(&mut hashing, &mut std::io::sink())?;
+        Ok(hashing.input(path))
+    }
+}
+
+/// A reader that hashes the bytes read through it, so that a file is hashed
+/// as it is read for its own use (the log reader) and not read again.
+///
+/// ```
+/// use std::io::Read;
+/// let mut h = dockcal::io::provenance::Hashing::new(&b"abc"[..]);
+/// let mut s = String::new();
+/// h.read_to_string(&mut s).unwrap();
+/// let p = std::path::Path::new("x.csv");
+/// assert_eq!(h.input(p), dockcal::io::provenance::RunInput::of_bytes(p, b"abc"));
+/// ```
+pub struct Hashing<R> {
+    inner: R,
+    hasher: sha2::Sha256,
+    bytes: u64,
+}
+
+impl<R> Hashing<R> {
+    /// Hashes what is read from `inner`.
+    pub fn new(inner: R) -> Self {
+        use sha2::Digest;
+        Self {
+            inner,
+            hasher: sha2::Sha256::new(),
+            bytes: 0,
         }
-        Ok(Self {
+    }
+
+    /// The record of the bytes read so far, as from `path`.
+    pub fn input(self, path: &Path) -> RunInput {
+        use sha2::Digest;
+        RunInput {
             path: path.display().to_string(),
-            sha256: Some(super::table::hex(&hasher.finalize())),
-            bytes: Some(total),
-        })
+            sha256: Some(super::table::hex(&self.hasher.finalize())),
+            bytes: Some(self.bytes),
+        }
+    }
+}
+
+impl<R: std::io::Read> std::io::Read for Hashing<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        use sha2::Digest;
+        let n = self.inner.read(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
     }
 }
 

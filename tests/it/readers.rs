@@ -659,3 +659,38 @@ fn verify_json_of_the_array_form_reads_as_the_named_one() {
         "{e}"
     );
 }
+
+/// The log reader's own hash of a log of many 1 MiB blocks (comments, CRLF and a
+/// skipped line between them) is the SHA-256 of the file's bytes computed here, and
+/// its rows are those of the plain reader: reading the blocks into reused memory
+/// changes nothing.
+#[test]
+fn the_traced_reader_hashes_every_byte_and_reads_the_same_rows() {
+    use dockcal::io::log::{read_log, read_log_rows, read_log_rows_traced};
+    use sha2::Digest;
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("many-blocks.csv");
+    let mut text = String::from("# a comment\r\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\r\n");
+    for i in 0..80_000u32 {
+        let x = f64::from(i % 7_919) * 1e-3;
+        text.push_str(&format!("{x},{:.6},1.5,{x},{:.6},1.5\r\n", x / 2.0, x / 2.0));
+        if i % 25_000 == 24_999 {
+            text.push_str("# between blocks\r\n\r\n");
+        }
+    }
+    assert!(text.len() > 3 << 20, "{} bytes: fewer than four blocks", text.len());
+    std::fs::write(&p, &text).unwrap();
+    let opts = LogOptions::default();
+    let (log, input) = read_log_rows_traced(&p, opts).unwrap();
+    let want: String = sha2::Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert_eq!(input.sha256.as_deref(), Some(want.as_str()));
+    assert_eq!(input.bytes, Some(text.len() as u64));
+    assert_eq!(log.rows, read_log_rows(&p, opts).unwrap().rows);
+    let rows = read_log(&p, opts).unwrap().rows;
+    assert_eq!(rows.len(), 80_000);
+    assert_eq!((rows[0].line, rows[25_000].line), (3, 25_005));
+    assert_eq!(log.rows.to_vec(), rows);
+}

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
-use dockcal::io::log::{read_log_rows, LogOptions, RigLog};
+use dockcal::io::log::{read_log_rows_traced, LogOptions, RigLog};
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::CalibrationFile;
 use dockcal::io::Problem;
@@ -237,9 +237,9 @@ pub const EXIT_UNDETERMINED: u8 = 3;
 
 /// Reads the log's rows (a spinner while it does), printing its warnings, the ignored
 /// columns (`--verbose`) and the rows skipped (`--skip-bad-rows`).
-pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
+pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<(RigLog<LogRows>, RunInput)> {
     let reading = crate::spinner("reading the log");
-    let log_data = read_log_rows(
+    let log_data = read_log_rows_traced(
         log,
         LogOptions {
             skip_bad_rows: fa.skip_bad_rows,
@@ -248,7 +248,7 @@ pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
         },
     );
     reading.finish_and_clear();
-    let log_data = log_data?;
+    let (log_data, input) = log_data?;
     for w in &log_data.warnings {
         crate::console::warn(w);
     }
@@ -266,15 +266,15 @@ pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
             }
         }
     }
-    Ok(log_data)
+    Ok((log_data, input))
 }
 
 /// Reads, fits, prints; returns the report (undetermined reports are returned too).
-pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationReport> {
+pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<(CalibrationReport, RunInput)> {
     let settings = fa
         .settings(ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
-    let log_data = read_rows(log, fa)?;
+    let (log_data, input) = read_rows(log, fa)?;
     let mut observer = crate::run::Cli::fitting(fa.verbose);
     let rep = dockcal::pipeline::calibrate(&log_data.rows, &settings, &mut observer);
     observer.finish();
@@ -286,7 +286,7 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
         rep.warnings
             .push(format!("{} bad rows were skipped", log_data.skipped.len()));
     }
-    Ok(rep)
+    Ok((rep, input))
 }
 
 /// At most this many rows are drawn per panel (every k-th row), outliers always.
@@ -355,9 +355,8 @@ pub fn run(a: Args) -> Result<u8> {
         keep_residuals: a.residuals.is_some() || a.plot.is_some(),
         default_terms: TermChoice::default(),
     };
-    // The log's hash for the provenance is taken beside the fit, not after it.
-    let (rep, log_input) = RunInput::of_file_beside(&a.log, || fit(&a.log, &a.fit, &ctx));
-    let mut rep = rep?;
+    // The log's hash for the provenance is taken as it is read.
+    let (mut rep, log_input) = fit(&a.log, &a.fit, &ctx)?;
     if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
         t.reference = Some(p.reference);
     }

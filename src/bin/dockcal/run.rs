@@ -291,9 +291,8 @@ pub fn run(a: Args) -> Result<u8> {
         notes.push(n);
     }
     crate::outln!("== calibrate {}", log.display());
-    // The log's hash for the provenance is taken beside the read, not after it.
-    let (data, log_input) = RunInput::of_file_beside(&log, || read_rows(&log, &a.fit));
-    let data = data?;
+    // The log's hash for the provenance is taken as it is read.
+    let (data, log_input) = read_rows(&log, &a.fit)?;
     let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {command}"));
     provenance.log = Some(log_input);
     provenance.problem = Some(RunInput::of_file(&problem.path));

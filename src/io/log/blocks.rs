@@ -25,6 +25,9 @@ pub(super) struct BlockReader<'a, R> {
     input: R,
     /// Bytes read past the last whole record.
     carry: Vec<u8>,
+    /// Blocks already parsed, whose memory the next blocks reuse (fresh memory
+    /// costs a page fault per 4 KiB).
+    spare: Vec<Vec<u8>>,
     eof: bool,
     block: usize,
     /// The input, for errors.
@@ -38,6 +41,7 @@ impl<'a, R: Read> BlockReader<'a, R> {
         Self {
             input,
             carry: Vec::new(),
+            spare: Vec::new(),
             eof: false,
             block: block.max(1),
             path,
@@ -81,7 +85,9 @@ impl<'a, R: Read> BlockReader<'a, R> {
             path: self.path.to_path_buf(),
             source,
         };
-        let mut buf = std::mem::take(&mut self.carry);
+        let mut buf = self.spare.pop().unwrap_or_default();
+        buf.clear();
+        buf.append(&mut self.carry);
         while !self.eof {
             let start = buf.len();
             buf.resize(start + self.block, 0);
@@ -95,13 +101,19 @@ impl<'a, R: Read> BlockReader<'a, R> {
                 break;
             }
             if let Some(k) = whole {
-                self.carry = buf.split_off(k);
+                self.carry.extend_from_slice(&buf[k..]);
+                buf.truncate(k);
                 let first = self.lines;
                 self.lines += memchr::memchr_iter(b'\n', &buf).count();
                 return Ok(Some((first, buf)));
             }
         }
         Ok((!buf.is_empty()).then_some((self.lines, buf)))
+    }
+
+    /// Gives back blocks that were parsed, for their memory.
+    fn recycle(&mut self, blocks: Vec<(usize, Vec<u8>)>) {
+        self.spare.extend(blocks.into_iter().map(|(_, b)| b));
     }
 
     /// Up to `n` next blocks (none at the end of the input).
@@ -122,7 +134,8 @@ pub(super) type Rows = (LogRows, Vec<IoError>);
 
 /// Reads and parses the rows after the header: each batch of blocks is
 /// parsed in parallel on a second thread while this one appends the batch
-/// before it and reads the next.
+/// before it and reads the next. The blocks' bytes and rows are reused from
+/// batch to batch.
 pub(super) fn read_rows<R: Read>(
     path: &Path,
     blocks: &mut BlockReader<'_, R>,
@@ -143,20 +156,26 @@ pub(super) fn read_rows<R: Read>(
     let mut batch = blocks.next_batch(2)?;
     // The batch parsed but not yet appended, and its first block's length.
     let mut pending: Option<(Vec<BlockRows>, usize)> = None;
+    // Rows of blocks already appended, emptied for the next blocks.
+    let mut spare: Vec<LogRows> = Vec::new();
     while !batch.is_empty() {
         let first_bytes = batch[0].1.len();
+        let into: Vec<LogRows> = (0..batch.len())
+            .map(|_| spare.pop().unwrap_or_default())
+            .collect();
         let (parsed, appended, next) = std::thread::scope(|sc| {
             let parse = sc.spawn(|| {
                 batch
                     .par_iter()
-                    .map(|(first, b)| {
+                    .zip(into)
+                    .map(|((first, b), rows)| {
                         let split = Splitter::for_text(b);
-                        parse_block(path, b, *first, layout, opts.skip_bad_rows, split)
+                        parse_block(path, b, *first, layout, opts.skip_bad_rows, split, rows)
                     })
                     .collect::<Vec<BlockRows>>()
             });
             let appended = match pending.take() {
-                Some((p, bytes)) => absorb(path, &mut acc, p, bytes, opts, &budget),
+                Some((p, bytes)) => absorb(path, &mut acc, p, bytes, opts, &budget, &mut spare),
                 None => Ok(()),
             };
             let next = match appended {
@@ -170,10 +189,10 @@ pub(super) fn read_rows<R: Read>(
         });
         appended?;
         pending = Some((parsed, first_bytes));
-        batch = next?;
+        blocks.recycle(std::mem::replace(&mut batch, next?));
     }
     if let Some((p, bytes)) = pending {
-        absorb(path, &mut acc, p, bytes, opts, &budget)?;
+        absorb(path, &mut acc, p, bytes, opts, &budget, &mut spare)?;
     }
     Ok(acc)
 }
@@ -189,8 +208,9 @@ pub(super) struct Budget {
 }
 
 /// Appends a parsed batch (whose first block had `first_bytes` bytes) to the
-/// rows and the rows skipped; at the first batch reserves room for the whole input. An error when the
-/// rows would pass the budget, or a row is bad and not to be skipped.
+/// rows and the rows skipped, the blocks' emptied rows to `spare`; at the first
+/// batch reserves room for the whole input. An error when the rows would pass
+/// the budget, or a row is bad and not to be skipped.
 pub(super) fn absorb(
     path: &Path,
     (rows, skipped): &mut Rows,
@@ -198,6 +218,7 @@ pub(super) fn absorb(
     first_bytes: usize,
     opts: LogOptions,
     budget: &Budget,
+    spare: &mut Vec<LogRows>,
 ) -> Result<(), IoError> {
     let Budget {
         limit,
@@ -228,7 +249,9 @@ pub(super) fn absorb(
             }
             skipped.push(e);
         }
-        rows.append(b.rows);
+        let mut block = b.rows;
+        rows.append_from(&mut block);
+        spare.push(block);
     }
     Ok(())
 }

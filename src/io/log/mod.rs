@@ -35,6 +35,7 @@ pub use columns::{LOG_QUANTITIES, SIGMA_COLUMNS};
 pub use memory::available_memory;
 pub use write::{log_text, write_log};
 
+use super::provenance::{Hashing, RunInput};
 use super::records::{self, HeaderSearch};
 use super::IoError;
 use crate::rig::{LogRows, Measurement};
@@ -190,23 +191,57 @@ pub fn read_log(path: &Path, opts: LogOptions) -> Result<RigLog, IoError> {
 /// assert_eq!(log.rows.get(1).line, 4);
 /// ```
 pub fn read_log_rows(path: &Path, opts: LogOptions) -> Result<RigLog<LogRows>, IoError> {
+    Ok(read_log_rows_as(path, opts, false)?.0)
+}
+
+/// [`read_log_rows`] and the log's record for the provenance, the same as
+/// [`RunInput::of_file`] gives, but hashed as the log is read: a log is read once.
+///
+/// ```
+/// use dockcal::io::log::{read_log_rows_traced, LogOptions};
+/// use dockcal::io::provenance::RunInput;
+/// let dir = tempfile::tempdir().unwrap();
+/// let p = dir.path().join("log.csv");
+/// std::fs::write(&p, "# c\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n1,2,3,4,5,6\n").unwrap();
+/// let (log, input) = read_log_rows_traced(&p, LogOptions::default()).unwrap();
+/// assert_eq!((log.rows.len(), input), (1, RunInput::of_file(&p)));
+/// ```
+pub fn read_log_rows_traced(
+    path: &Path,
+    opts: LogOptions,
+) -> Result<(RigLog<LogRows>, RunInput), IoError> {
+    let (log, input) = read_log_rows_as(path, opts, true)?;
+    Ok((log, input.unwrap_or_else(|| RunInput::of_file(path))))
+}
+
+/// [`read_log_rows`]; with `hash`, a regular file's record (the standard input,
+/// a FIFO or a built-in log: `None`).
+fn read_log_rows_as(
+    path: &Path,
+    opts: LogOptions,
+    hash: bool,
+) -> Result<(RigLog<LogRows>, Option<RunInput>), IoError> {
     if super::is_stdin(path) {
-        return read_rows_from(path, std::io::stdin().lock(), 0, opts, BLOCK);
+        let log = read_rows_from(path, std::io::stdin().lock(), 0, opts, BLOCK)?;
+        return Ok((log, None));
     }
     if let Some(text) = super::builtin::lookup(path) {
-        return read_rows_from(path, text.as_bytes(), text.len() as u64, opts, BLOCK);
+        let log = read_rows_from(path, text.as_bytes(), text.len() as u64, opts, BLOCK)?;
+        return Ok((log, None));
     }
     let file = std::fs::File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
         source,
     })?;
     // Only a regular file's length is its size (a FIFO or a device says 0 or anything).
-    let size = file
-        .metadata()
-        .ok()
-        .filter(|m| m.is_file())
-        .map_or(0, |m| m.len());
-    read_rows_from(path, file, size, opts, BLOCK)
+    let regular = file.metadata().ok().filter(|m| m.is_file());
+    let size = regular.as_ref().map_or(0, |m| m.len());
+    if !(hash && regular.is_some()) {
+        return Ok((read_rows_from(path, file, size, opts, BLOCK)?, None));
+    }
+    let mut hashing = Hashing::new(file);
+    let log = read_rows_from(path, &mut hashing, size, opts, BLOCK)?;
+    Ok((log, Some(hashing.input(path))))
 }
 
 /// [`read_log`] from any input read once, front to back (`path` names it in errors).

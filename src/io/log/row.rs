@@ -126,8 +126,9 @@ pub(super) struct BlockRows {
     pub(super) errs: Vec<IoError>,
 }
 
-/// Parses one block of whole records with `splitter`, its lines numbered
-/// from `offset + 1`; stops at the first error unless `keep_going`.
+/// Parses one block of whole records with `splitter` into `rows` (empty; its
+/// memory is reused), its lines numbered from `offset + 1`; stops at the first
+/// error unless `keep_going`.
 pub(super) fn parse_block(
     path: &Path,
     bytes: &[u8],
@@ -135,8 +136,9 @@ pub(super) fn parse_block(
     layout: &Layout,
     keep_going: bool,
     splitter: Splitter,
+    mut rows: LogRows,
 ) -> BlockRows {
-    let mut rows = LogRows::new();
+    debug_assert!(rows.is_empty());
     // A row takes at least a dozen bytes; most, thirty or more.
     let _ = rows.try_reserve(bytes.len() / 32 + 1);
     let mut errs = Vec::new();

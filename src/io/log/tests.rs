@@ -286,11 +286,11 @@ proptest! {
         let want_rows: Vec<Measurement> = r.rows.iter()
             .map(|m| Measurement { line: m.line - r.header_line, ..*m })
             .collect();
-        let csv = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Csv);
+        let csv = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Csv, Default::default());
         prop_assert_eq!(&csv.rows.to_vec(), &want_rows);
         prop_assert_eq!(lines_of(&csv.errs), shift(&r.bad));
         if !body.contains(&b'"') {
-            let plain = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Plain);
+            let plain = parse_block(Path::new("g.csv"), body, 0, &layout, true, Splitter::Plain, Default::default());
             prop_assert_eq!(&plain.rows, &csv.rows);
             let msgs = |e: &[IoError]| e.iter().map(|e| e.to_string()).collect::<Vec<_>>();
             prop_assert_eq!(msgs(&plain.errs), msgs(&csv.errs));
