@@ -35,6 +35,7 @@ pub mod lm;
 mod mad;
 mod outliers;
 mod passes;
+mod pointing;
 mod problem;
 mod report;
 mod schedule;
@@ -49,6 +50,9 @@ pub use crate::model::AxisValues;
 pub use crate::rig::{CalibrationStatus as Status, ParamEstimate, Parameters};
 pub use covariance::cramer_rao_std;
 pub use lm::Termination;
+pub use pointing::{
+    calibrate_pointing, select_pointing_terms, PointingCalibration, PointingEstimate, ScoreTest,
+};
 pub use report::CovarianceMethod;
 pub use report::{
     t95, AxisChi2, CalibrationReport, Chi2Check, Identifiability, LackOfFit, NoiseSource, Outlier,
@@ -103,6 +107,9 @@ pub enum CalibrationError {
         /// Bytes asked for.
         bytes: usize,
     },
+    /// A pointing log's fit refused (its chain, loss or terms), with the reason.
+    #[error("pointing calibration: {0}")]
+    Pointing(String),
     /// The solver failed in one stage of the fit.
     #[error("the least-squares solver failed in the {stage} stage: {message}")]
     Solver {

@@ -37,6 +37,71 @@ pub(super) trait RowModel<const N: usize>: Sync {
     fn attitude_jacobian(p: &Self::Prepared, cmd: &JointAngles) -> (Attitude, SMatrix<f64, 3, N>);
 }
 
+/// A log's rows as a [`Residuals`] model reads them: `D` measured components a row
+/// (3 for an attitude, 2 for a pointing direction).
+pub(super) trait RowSet<const D: usize>: Sync {
+    /// One row.
+    type Row;
+    /// How many rows.
+    fn len(&self) -> usize;
+    /// Row `i`.
+    fn row(&self, i: usize) -> Self::Row;
+    /// Whether the rows give their sigmas (absolute weights).
+    fn has_sigmas(&self) -> bool;
+    /// √w per component for a row: its sigmas', else the weights' `axis_weight`.
+    fn sqrt_weights(axis_weight: &[f64; D], row: &Self::Row) -> [f64; D];
+}
+
+impl RowSet<3> for LogRows {
+    type Row = Measurement;
+    #[inline(always)]
+    fn len(&self) -> usize {
+        LogRows::len(self)
+    }
+    #[inline(always)]
+    fn row(&self, i: usize) -> Measurement {
+        self.get(i)
+    }
+    fn has_sigmas(&self) -> bool {
+        LogRows::has_sigmas(self)
+    }
+    #[inline(always)]
+    fn sqrt_weights(axis_weight: &[f64; 3], m: &Measurement) -> [f64; 3] {
+        sqrt_weights(axis_weight, m)
+    }
+}
+
+/// The residual model of one row of `R` over `N` parameters, `D` components a row:
+/// what [`Problem`] evaluates. Every attitude [`RowModel`] is one (`D = 3`, rows
+/// [`LogRows`], residual y − f); a pointing log's chain model is another (`D = 2`).
+pub(super) trait Residuals<const N: usize, const D: usize, R: RowSet<D>>: Sync {
+    /// The model at one parameter vector, with what depends on it alone worked out once.
+    type Ready: Sync;
+    /// Prepares the model at `v`.
+    fn ready(&self, v: &[f64; N]) -> Self::Ready;
+    /// The residual (measured − model) of a row.
+    fn residual(p: &Self::Ready, row: &R::Row) -> [f64; D];
+    /// The residual and the model's Jacobian (∂ model/∂ parameters) of a row.
+    fn residual_jacobian(p: &Self::Ready, row: &R::Row) -> ([f64; D], SMatrix<f64, D, N>);
+}
+
+impl<T: RowModel<N>, const N: usize> Residuals<N, 3, LogRows> for T {
+    type Ready = T::Prepared;
+    #[inline(always)]
+    fn ready(&self, v: &[f64; N]) -> T::Prepared {
+        self.prepare(v)
+    }
+    #[inline(always)]
+    fn residual(p: &T::Prepared, m: &Measurement) -> [f64; 3] {
+        m.att.minus(&T::attitude(p, &m.cmd))
+    }
+    #[inline(always)]
+    fn residual_jacobian(p: &T::Prepared, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, N>) {
+        let (att, jac) = T::attitude_jacobian(p, &m.cmd);
+        (m.att.minus(&att), jac)
+    }
+}
+
 /// The paper's five terms (δ₁, δ₂, Δψ, Δθ, Δφ) under the exact chain or the closed form.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct PaperRows(pub ModelKind);
@@ -117,29 +182,29 @@ pub(super) struct Trials {
     pub cost_first: bool,
 }
 
-/// Sums over rows, per attitude axis: the full N×N normal equations (IRLS
-/// weights ω; upper triangles until [`Sums::mirrored`]), the objective, and
-/// where the solver steps by it the Gauss–Newton Hessian Σψ′·J̃J̃ᵀ of the
-/// objective (see [`Loss::newton`]).
+/// Sums over rows, per measured component (attitude axis, or pointing angle):
+/// the full N×N normal equations (IRLS weights ω; upper triangles until
+/// [`Sums::mirrored`]), the objective, and where the solver steps by it the
+/// Gauss–Newton Hessian Σψ′·J̃J̃ᵀ of the objective (see [`Loss::newton`]).
 #[derive(Clone, Copy, PartialEq)]
-pub(super) struct Sums<const N: usize> {
-    pub a: [SMatrix<f64, N, N>; 3],
-    pub g: [SVector<f64, N>; 3],
-    pub cost: [f64; 3],
-    pub hessian: [SMatrix<f64, N, N>; 3],
+pub(super) struct Sums<const N: usize, const D: usize = 3> {
+    pub a: [SMatrix<f64, N, N>; D],
+    pub g: [SVector<f64, N>; D],
+    pub cost: [f64; D],
+    pub hessian: [SMatrix<f64, N, N>; D],
 }
 
-impl<const N: usize> Sums<N> {
+impl<const N: usize, const D: usize> Sums<N, D> {
     fn zero() -> Self {
         Self {
-            a: [SMatrix::zeros(); 3],
-            g: [SVector::zeros(); 3],
-            cost: [0.0; 3],
-            hessian: [SMatrix::zeros(); 3],
+            a: [SMatrix::zeros(); D],
+            g: [SVector::zeros(); D],
+            cost: [0.0; D],
+            hessian: [SMatrix::zeros(); D],
         }
     }
     fn add(mut self, o: Self) -> Self {
-        for k in 0..3 {
+        for k in 0..D {
             self.a[k] += o.a[k];
             self.g[k] += o.g[k];
             self.cost[k] += o.cost[k];
@@ -155,8 +220,8 @@ impl<const N: usize> Sums<N> {
         self
     }
     /// The sums with every axis' weight multiplied by `f[k]` (valid for the squared loss).
-    pub fn reweighted(mut self, f: [f64; 3]) -> Self {
-        for k in 0..3 {
+    pub fn reweighted(mut self, f: [f64; D]) -> Self {
+        for k in 0..D {
             self.a[k] *= f[k];
             self.g[k] *= f[k];
             self.cost[k] *= f[k];
@@ -164,23 +229,27 @@ impl<const N: usize> Sums<N> {
         }
         self
     }
-    /// JᵀWJ over the three axes.
+    /// JᵀWJ over the components (the first plus the others, in order).
     pub fn total_a(&self) -> SMatrix<f64, N, N> {
-        self.a[0] + self.a[1] + self.a[2]
+        self.a[1..].iter().fold(self.a[0], |t, a| t + a)
     }
-    /// JᵀWr over the three axes.
+    /// JᵀWr over the components.
     pub fn total_g(&self) -> SVector<f64, N> {
-        self.g[0] + self.g[1] + self.g[2]
+        self.g[1..].iter().fold(self.g[0], |t, g| t + g)
+    }
+    /// The Hessian over the components.
+    fn total_hessian(&self) -> SMatrix<f64, N, N> {
+        self.hessian[1..].iter().fold(self.hessian[0], |t, h| t + h)
     }
 }
 
 /// Everything [`Problem::sums`] depends on besides the rows.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct SumsKey<const N: usize> {
+struct SumsKey<const N: usize, const D: usize> {
     values: [f64; N],
-    axis_weight: [f64; 3],
+    axis_weight: [f64; D],
     loss: Loss,
-    scale: [f64; 3],
+    scale: [f64; D],
 }
 
 /// Rows per chunk of the parallel passes (the sums are folded in chunk order).
@@ -235,42 +304,45 @@ pub(super) fn sqrt_weights(axis_weight: &[f64; 3], m: &Measurement) -> [f64; 3] 
     }
 }
 
-/// The weighted least-squares problem of one log over the `N` parameters of `M`.
-pub(super) struct Problem<'a, M, const N: usize> {
-    pub rows: &'a LogRows,
+/// The weighted least-squares problem of one log (rows `R`, `D` components a
+/// row) over the `N` parameters of `M`.
+pub(super) struct Problem<'a, M, const N: usize, const D: usize = 3, R = LogRows> {
+    pub rows: &'a R,
     pub model: M,
     /// The parameter mask: indices of the free parameters; the others are held at `base`.
     pub free: Vec<usize>,
     /// Every parameter's value, the free ones where the fit starts.
     pub base: [f64; N],
     /// The noise model: weight per axis (1/σ²) where the rows give no sigmas.
-    pub axis_weight: [f64; 3],
+    pub axis_weight: [f64; D],
     /// Whether the weights are absolute (sigmas, or the instrument's stated noise).
     pub absolute: bool,
     /// The robust loss and its per-axis scales (in normalised units).
     pub loss: Loss,
-    pub scale: [f64; 3],
+    pub scale: [f64; D],
     /// Whether the solver may step by the Hessian where the loss has one
     /// ([`Loss::newton`]); the IRLS matrix at the solution is kept for the report.
     pub newton: bool,
     /// Test switches and counts.
     pub probe: &'a Probe,
     /// The last accepted (or explicitly formed) sums and what they were formed at.
-    cache: Mutex<Option<(SumsKey<N>, Sums<N>)>>,
+    cache: Mutex<Option<(SumsKey<N, D>, Sums<N, D>)>>,
     trials: Mutex<Trials>,
     /// Where the solver steps by the Hessian: the IRLS matrix at the last point
     /// it accepted, for the report.
     irls: Mutex<Option<(DVector<f64>, DMatrix<f64>)>>,
 }
 
-impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
+impl<'a, M: Residuals<N, D, R>, const N: usize, const D: usize, R: RowSet<D>>
+    Problem<'a, M, N, D, R>
+{
     /// The squared-loss problem over the free parameters `free` from `base`.
     pub fn new(
-        rows: &'a LogRows,
+        rows: &'a R,
         model: M,
         free: Vec<usize>,
         base: [f64; N],
-        axis_weight: [f64; 3],
+        axis_weight: [f64; D],
         probe: &'a Probe,
     ) -> Self {
         Self {
@@ -281,7 +353,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
             axis_weight,
             absolute: rows.has_sigmas(),
             loss: Loss::Squared,
-            scale: [1.0; 3],
+            scale: [1.0; D],
             newton: false,
             probe,
             cache: Mutex::new(None),
@@ -291,7 +363,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 
     /// The same problem (model, mask, noise, loss) on other rows, with nothing kept.
-    pub fn with_rows<'b>(&self, rows: &'b LogRows) -> Problem<'b, M, N>
+    pub fn with_rows<'b>(&self, rows: &'b R) -> Problem<'b, M, N, D, R>
     where
         'a: 'b,
         M: Clone,
@@ -329,15 +401,14 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
 
     /// √w per axis for a row.
     #[inline(always)]
-    pub fn sqrt_w(&self, m: &Measurement) -> [f64; 3] {
-        sqrt_weights(&self.axis_weight, m)
+    pub fn sqrt_w(&self, m: &R::Row) -> [f64; D] {
+        R::sqrt_weights(&self.axis_weight, m)
     }
 
     /// Residuals y − f (rad) of a row at the prepared model, with the Jacobian.
     #[inline(always)]
-    pub fn residual(&self, pm: &M::Prepared, m: &Measurement) -> ([f64; 3], SMatrix<f64, 3, N>) {
-        let (att, jac) = M::attitude_jacobian(pm, &m.cmd);
-        (m.att.minus(&att), jac)
+    pub fn residual(&self, pm: &M::Ready, m: &R::Row) -> ([f64; D], SMatrix<f64, D, N>) {
+        M::residual_jacobian(pm, m)
     }
 
     /// A fresh solver run: no trial seen, the first formed cost first or not.
@@ -354,7 +425,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
         (q == *p).then_some(irls)
     }
 
-    fn key(&self, v: &[f64; N]) -> SumsKey<N> {
+    fn key(&self, v: &[f64; N]) -> SumsKey<N, D> {
         SumsKey {
             values: *v,
             axis_weight: self.axis_weight,
@@ -372,17 +443,17 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// gradient per axis, with `OUTER` the upper triangles of JᵀWJ, and with
     /// `HESSIAN` those of the Hessian (zero without).
     /// (`OUTER` and `HESSIAN` are constants so that each pass is its own loop.)
-    fn sums_pass<const OUTER: bool, const HESSIAN: bool>(&self, v: &[f64; N]) -> Sums<N> {
+    fn sums_pass<const OUTER: bool, const HESSIAN: bool>(&self, v: &[f64; N]) -> Sums<N, D> {
         let tuning = self.loss.tuning();
-        let p = &self.model.prepare(v);
+        let p = &self.model.ready(v);
         fold_chunks(
             self.rows.len(),
             |chunk| {
                 let mut s = Sums::zero();
-                for m in chunk.map(|i| self.rows.get(i)) {
+                for m in chunk.map(|i| self.rows.row(i)) {
                     let (r, j) = self.residual(p, &m);
                     let sw = self.sqrt_w(&m);
-                    for k in 0..3 {
+                    for k in 0..D {
                         let u = r[k] * sw[k];
                         let c = tuning * self.scale[k];
                         let (rho, omega) = self.loss.rho_weight(u, c);
@@ -407,7 +478,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 
     /// The full sums at `v`, in one pass.
-    pub fn full_sums(&self, v: &[f64; N]) -> Sums<N> {
+    pub fn full_sums(&self, v: &[f64; N]) -> Sums<N, D> {
         match self.with_hessian() {
             true => self.sums_pass::<true, true>(v),
             false => self.sums_pass::<true, false>(v),
@@ -418,25 +489,25 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// The objective per axis at `v`, in a pass without the Jacobian: the same
     /// numbers as [`Problem::full_sums`]' `cost`, bit for bit (the same attitude,
     /// the same order of the sums).
-    pub fn costs(&self, v: &[f64; N]) -> [f64; 3] {
+    pub fn costs(&self, v: &[f64; N]) -> [f64; D] {
         self.probe.cost_passes.fetch_add(1, Ordering::Relaxed);
         let tuning = self.loss.tuning();
-        let pm = &self.model.prepare(v);
+        let pm = &self.model.ready(v);
         fold_chunks(
             self.rows.len(),
             |chunk| {
-                let mut cost = [0.0f64; 3];
-                for m in chunk.map(|i| self.rows.get(i)) {
-                    let r = m.att.minus(&M::attitude(pm, &m.cmd));
+                let mut cost = [0.0f64; D];
+                for m in chunk.map(|i| self.rows.row(i)) {
+                    let r = M::residual(pm, &m);
                     let sw = self.sqrt_w(&m);
-                    for k in 0..3 {
+                    for k in 0..D {
                         let u = r[k] * sw[k];
                         cost[k] += 0.5 * self.loss.rho_weight(u, tuning * self.scale[k]).0;
                     }
                 }
                 cost
             },
-            [0.0; 3],
+            [0.0; D],
             |a, b| std::array::from_fn(|k| a[k] + b[k]),
         )
     }
@@ -444,14 +515,14 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// The gradient Σ J̃ᵀω·ũ and the objective per axis at `v`, in a pass with
     /// the Jacobian but no outer products (what confirms an unevaluated final
     /// step): the same `g` and `cost` as [`Problem::full_sums`], bit for bit.
-    pub fn gradient(&self, v: &[f64; N]) -> ([SVector<f64, N>; 3], [f64; 3]) {
+    pub fn gradient(&self, v: &[f64; N]) -> ([SVector<f64, N>; D], [f64; D]) {
         self.probe.gradient_passes.fetch_add(1, Ordering::Relaxed);
         let s = self.sums_pass::<false, false>(v);
         (s.g, s.cost)
     }
 
     /// The full sums at `v`, from the cache when they were formed there (and then kept).
-    pub fn sums(&self, v: &[f64; N]) -> Sums<N> {
+    pub fn sums(&self, v: &[f64; N]) -> Sums<N, D> {
         let s = self.cached(v).unwrap_or_else(|| self.full_sums(v));
         self.keep(v, s);
         s
@@ -460,7 +531,7 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     /// The kept sums when they were formed at `v`, re-weighted when only the
     /// axis weights changed since (squared loss, no sigmas: the weights then
     /// scale each axis' sums).
-    pub fn cached(&self, v: &[f64; N]) -> Option<Sums<N>> {
+    pub fn cached(&self, v: &[f64; N]) -> Option<Sums<N, D>> {
         let key = self.key(v);
         let (k, s) = self.cache.lock().ok().and_then(|g| *g)?;
         let reweightable = self.loss == Loss::Squared && !self.rows.has_sigmas();
@@ -478,20 +549,20 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 
     /// Keeps `s`, the sums at `v`, for the next stage or the passes at the solution.
-    pub fn keep(&self, v: &[f64; N], s: Sums<N>) {
+    pub fn keep(&self, v: &[f64; N], s: Sums<N, D>) {
         if let Ok(mut g) = self.cache.lock() {
             *g = Some((self.key(v), s));
         }
     }
 
     /// The sums kept last and the weights they were formed with, if they are the current ones.
-    pub fn kept_at_current_weights(&self) -> Option<Sums<N>> {
+    pub fn kept_at_current_weights(&self) -> Option<Sums<N, D>> {
         let (k, s) = self.cache.lock().ok().and_then(|g| *g)?;
         ((k.axis_weight, k.loss, k.scale) == (self.axis_weight, self.loss, self.scale)).then_some(s)
     }
 
     /// The objective per axis at `v`: from the kept sums if they were formed there, else a cost pass.
-    pub fn cost_at(&self, v: &[f64; N]) -> [f64; 3] {
+    pub fn cost_at(&self, v: &[f64; N]) -> [f64; D] {
         match self.cached(v) {
             Some(s) => s.cost,
             _ if self.probe.plain_passes => self.full_sums(v).cost,
@@ -500,28 +571,22 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 
     /// Normalised residuals u = r·√w per axis, at `v`.
-    pub fn normalised_residuals(&self, v: &[f64; N]) -> [Vec<f64>; 3] {
-        let pm = &self.model.prepare(v);
-        let n = self.rows.len();
-        let mut u: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
-        let [u0, u1, u2] = &mut u;
-        u0.par_chunks_mut(CHUNK)
-            .zip(u1.par_chunks_mut(CHUNK))
-            .zip(u2.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(c, ((a, b), d))| {
-                for (k, ((a, b), d)) in a.iter_mut().zip(b).zip(d).enumerate() {
-                    let m = self.rows.get(c * CHUNK + k);
-                    let r = m.att.minus(&M::attitude(pm, &m.cmd));
-                    let sw = self.sqrt_w(&m);
-                    (*a, *b, *d) = (r[0] * sw[0], r[1] * sw[1], r[2] * sw[2]);
-                }
-            });
-        u
+    pub fn normalised_residuals(&self, v: &[f64; N]) -> [Vec<f64>; D] {
+        let pm = &self.model.ready(v);
+        let rows: Vec<[f64; D]> = (0..self.rows.len())
+            .into_par_iter()
+            .with_min_len(CHUNK)
+            .map(|i| {
+                let m = self.rows.row(i);
+                let (r, sw) = (M::residual(pm, &m), self.sqrt_w(&m));
+                std::array::from_fn(|k| r[k] * sw[k])
+            })
+            .collect();
+        std::array::from_fn(|k| rows.iter().map(|u| u[k]).collect())
     }
 
     /// The normal equations of the free parameters from the sums (the IRLS matrix).
-    pub fn restrict(&self, s: &Sums<N>) -> NormalEquations {
+    pub fn restrict(&self, s: &Sums<N, D>) -> NormalEquations {
         let n = self.free.len();
         let (a, g) = (s.total_a(), s.total_g());
         NormalEquations {
@@ -533,13 +598,13 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
 
     /// The normal equations from the sums; where the solver steps by the
     /// Hessian their matrix is it, and the IRLS matrix comes beside.
-    fn solver_equations(&self, s: &Sums<N>) -> (NormalEquations, Option<DMatrix<f64>>) {
+    fn solver_equations(&self, s: &Sums<N, D>) -> (NormalEquations, Option<DMatrix<f64>>) {
         let mut ne = self.restrict(s);
         if !self.with_hessian() {
             return (ne, None);
         }
         let n = self.free.len();
-        let h = s.hessian[0] + s.hessian[1] + s.hessian[2];
+        let h = s.total_hessian();
         let h = DMatrix::from_fn(n, n, |i, j| h[(self.free[i], self.free[j])]);
         // The Hessian only while it keeps every direction (ψ′ = 0 on most rows
         // would leave it near singular): else IRLS.
@@ -551,7 +616,9 @@ impl<'a, M: RowModel<N>, const N: usize> Problem<'a, M, N> {
     }
 }
 
-impl<M: RowModel<N>, const N: usize> LeastSquares for Problem<'_, M, N> {
+impl<M: Residuals<N, D, R>, const N: usize, const D: usize, R: RowSet<D>> LeastSquares
+    for Problem<'_, M, N, D, R>
+{
     fn normal_equations(&self, p: &DVector<f64>) -> Result<NormalEquations, argmin::core::Error> {
         let mut trials = self.trials.lock().map(|t| *t).unwrap_or_default();
         if self.probe.plain_passes {

@@ -23,7 +23,7 @@
 
 use super::lm::{LevenbergMarquardt, NormalEquations, Termination};
 use super::mad::mad_scales_of;
-use super::problem::{Problem, RowModel};
+use super::problem::{Problem, Residuals, RowModel, RowSet};
 use super::{covariance, CalibrationError, CalibrationSettings, FitStage, Loss};
 use crate::rig::LogRows;
 use argmin::core::{Executor, State};
@@ -121,7 +121,7 @@ impl FitOptions {
 }
 
 /// One Levenberg–Marquardt run's outcome (or a schedule's: the iterations added up).
-pub(super) struct LmRun<'a, M, const N: usize> {
+pub(super) struct LmRun<'a, M, const N: usize, const D: usize = 3, R = LogRows> {
     /// The free parameters at the solution.
     pub p: DVector<f64>,
     pub iterations: u64,
@@ -132,10 +132,10 @@ pub(super) struct LmRun<'a, M, const N: usize> {
     /// Where `normal` was formed: `p`, or the start of a final step.
     pub normal_at: DVector<f64>,
     /// The problem, handed back for the next stage.
-    pub problem: Problem<'a, M, N>,
+    pub problem: Problem<'a, M, N, D, R>,
 }
 
-impl<M: RowModel<N>, const N: usize> LmRun<'_, M, N> {
+impl<M: Residuals<N, D, R>, const N: usize, const D: usize, R: RowSet<D>> LmRun<'_, M, N, D, R> {
     /// Every parameter's value at the solution.
     pub fn values(&self) -> [f64; N] {
         self.problem.values(&self.p)
@@ -146,14 +146,18 @@ impl<M: RowModel<N>, const N: usize> LmRun<'_, M, N> {
 /// unevaluated final step below `final_step` (0: every step evaluated). The
 /// re-weighted stage forms its first trials' cost first: it starts next to its
 /// optimum. Calls `observer(iterations, cost)` at the end.
-pub(super) fn run_stage<'a, M: RowModel<N>, const N: usize>(
-    mut problem: Problem<'a, M, N>,
+pub(super) fn run_stage<'a, M, const N: usize, const D: usize, R>(
+    mut problem: Problem<'a, M, N, D, R>,
     start: DVector<f64>,
     s: &CalibrationSettings,
     stage: FitStage,
     final_step: f64,
     observer: &mut dyn FnMut(u64, f64),
-) -> Result<LmRun<'a, M, N>, CalibrationError> {
+) -> Result<LmRun<'a, M, N, D, R>, CalibrationError>
+where
+    M: Residuals<N, D, R>,
+    R: RowSet<D>,
+{
     let fail = |message: String| CalibrationError::Solver { stage, message };
     problem.start_run(stage == FitStage::AxisWeights);
     let lm = LevenbergMarquardt::new(s.lm).with_final_step(final_step);
@@ -200,14 +204,19 @@ pub(super) fn run_stage<'a, M: RowModel<N>, const N: usize>(
 /// Weights each axis by its residual variance at `v` (the objective there
 /// from the kept sums, or a cost pass); false, and nothing changed, when the
 /// residuals vanish.
-pub(super) fn set_axis_weights<M: RowModel<N>, const N: usize>(
-    problem: &mut Problem<'_, M, N>,
+pub(super) fn set_axis_weights<M, const N: usize, const D: usize, R>(
+    problem: &mut Problem<'_, M, N, D, R>,
     v: &[f64; N],
-) -> bool {
+) -> bool
+where
+    M: Residuals<N, D, R>,
+    R: RowSet<D>,
+{
     let (n, k) = (problem.rows.len() as f64, problem.free.len() as f64);
     let cost = problem.cost_at(v);
-    let var: [f64; 3] =
-        std::array::from_fn(|a| 2.0 * cost[a] / problem.axis_weight[a] / (n - k / 3.0).max(1.0));
+    let d = D as f64;
+    let var: [f64; D] =
+        std::array::from_fn(|a| 2.0 * cost[a] / problem.axis_weight[a] / (n - k / d).max(1.0));
     let vmax = var.iter().fold(0.0f64, |a, &b| a.max(b));
     if vmax <= 0.0 {
         return false;
@@ -219,12 +228,16 @@ pub(super) fn set_axis_weights<M: RowModel<N>, const N: usize>(
 /// Stage 2 (noise not stated): weights each axis by its residual variance at
 /// `run`'s normal equations (the start of a final step) and fits again from
 /// there; `run` itself when the residuals vanish.
-fn reweight_axes<'a, M: RowModel<N>, const N: usize>(
-    mut run: LmRun<'a, M, N>,
+pub(super) fn reweight_axes<'a, M, const N: usize, const D: usize, R>(
+    mut run: LmRun<'a, M, N, D, R>,
     s: &CalibrationSettings,
     final_step: f64,
     progress: &mut dyn FnMut(u64, f64),
-) -> Result<LmRun<'a, M, N>, CalibrationError> {
+) -> Result<LmRun<'a, M, N, D, R>, CalibrationError>
+where
+    M: Residuals<N, D, R>,
+    R: RowSet<D>,
+{
     let at = run.problem.values(&run.normal_at);
     if !set_axis_weights(&mut run.problem, &at) {
         return Ok(run);

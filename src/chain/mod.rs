@@ -33,7 +33,7 @@ pub mod tpoint;
 
 pub use alias::{aliases, AliasGroup, AliasReport};
 pub use eval::PreparedChain;
-pub use pointing::PointingRows;
+pub use pointing::{PointingRow, PointingRows};
 
 use crate::model::{rot_x, rot_y, rot_z};
 use nalgebra::{Matrix3, Vector3};

@@ -6,6 +6,23 @@
 use super::{Chain, ChainError, ChainValues, Pointing, PreparedChain};
 use nalgebra::DMatrix;
 
+/// One row of a pointing log: the commanded joint angles (rad, base to tool) and the
+/// measured direction's two angles (rad), with the row's line in its file.
+///
+/// ```
+/// let r = dockcal::chain::PointingRow { line: 2, commanded: vec![0.1, 0.2], measured: [0.1, 0.2] };
+/// assert_eq!(r.commanded.len(), 2);
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointingRow {
+    /// 1-based line in the file the row came from.
+    pub line: usize,
+    /// Commanded joint angles (rad), in the chain's order.
+    pub commanded: Vec<f64>,
+    /// The measured direction (longitude, latitude), rad.
+    pub measured: [f64; 2],
+}
+
 /// A pointing log's row model: the free terms (indices into [`Chain::terms`]) and the
 /// values of the others.
 ///

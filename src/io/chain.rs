@@ -486,17 +486,8 @@ pub fn chain_problem_text(name: &str, chain: &Chain, terms: &[&str], notes: &[St
     s
 }
 
-/// One row of a pointing log: the commanded joint angles (rad, base to tool) and the
-/// measured direction's two angles (rad), with the row's line in its file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PointingRow {
-    /// 1-based line in the file the row came from.
-    pub line: usize,
-    /// Commanded joint angles (rad), in the chain's order.
-    pub commanded: Vec<f64>,
-    /// The measured direction (longitude, latitude), rad.
-    pub measured: [f64; 2],
-}
+/// One row of a pointing log (defined beside the chain, which the fit takes it with).
+pub use crate::chain::PointingRow;
 
 /// The columns of a pointing log of `chain`: `{joint}_cmd_deg` per joint, then the
 /// pointing convention's two (`ha_deg,dec_deg` or `az_deg,el_deg`).

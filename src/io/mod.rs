@@ -10,6 +10,7 @@ pub mod chain;
 pub mod log;
 pub mod output;
 pub mod paper;
+pub mod pointing;
 pub mod poses;
 pub mod problem;
 pub mod provenance;

@@ -11,6 +11,7 @@ use crate::common::{assert_fails, dockcal, root, stderr};
 use dockcal::chain::tpoint::TpointTerm;
 use dockcal::chain::{Chain, ChainValues, PointingRows};
 use dockcal::io::chain::{read_pointing_log, ChainProblem, PointingRow};
+use dockcal::io::pointing::PointingCalibrationFile;
 use dockcal::model::{rad_to_arcsec, wrap_pi};
 use nalgebra::{DMatrix, DVector};
 
@@ -84,8 +85,9 @@ fn solve(rows: &[(f64, Vec<f64>)], m: usize) -> (DVector<f64>, Vec<f64>, f64) {
     )
 }
 
-/// Gauss–Newton through the exact chain, from zero, on the sky residuals.
-fn exact_fit(log: &[PointingRow]) -> (Fit, ChainValues) {
+/// Gauss–Newton through the exact chain, from zero, on the sky residuals, each
+/// component weighted by `w`; also the residual sums of squares per component.
+fn exact_fit(log: &[PointingRow], w: [f64; 2]) -> (Fit, ChainValues, [f64; 2]) {
     let c = Chain::german_equatorial();
     let (idx, sign): (Vec<usize>, Vec<f64>) = TpointTerm::ALL
         .iter()
@@ -93,23 +95,25 @@ fn exact_fit(log: &[PointingRow]) -> (Fit, ChainValues) {
         .unzip();
     let model = PointingRows::new(c.clone(), idx, ChainValues::zero(&c)).unwrap();
     let mut x = DVector::zeros(6);
-    let mut last = (Vec::new(), 0.0);
+    let mut last = (Vec::new(), 0.0, [0.0; 2]);
     for iteration in 0.. {
         assert!(iteration < 50, "Gauss–Newton did not converge");
         let p = model.prepare(x.as_slice()).unwrap();
-        let mut rows = Vec::new();
+        let (mut rows, mut rss) = (Vec::new(), [0.0; 2]);
         for r in log {
             let (res, jac) = model
                 .sky_residual_jacobian(&p, &r.commanded, r.measured)
                 .unwrap();
             for (k, res) in res.into_iter().enumerate() {
-                rows.push((res, jac.row(k).iter().copied().collect()));
+                rss[k] += res * res;
+                let sw = w[k].sqrt();
+                rows.push((res * sw, jac.row(k).iter().map(|x| x * sw).collect()));
             }
         }
         let (step, sigma, _) = solve(&rows, 6);
         // The RMS at the current point (before the step).
-        let rms = (rows.iter().map(|r| r.0 * r.0).sum::<f64>() / log.len() as f64).sqrt();
-        last = (sigma, rms);
+        let rms = ((rss[0] + rss[1]) / log.len() as f64).sqrt();
+        last = (sigma, rms, rss);
         x += &step;
         if step.amax() < 1e-13 {
             break;
@@ -124,7 +128,17 @@ fn exact_fit(log: &[PointingRow]) -> (Fit, ChainValues) {
             rms: rad_to_arcsec(last.1),
         },
         model.values(x.as_slice()),
+        last.2,
     )
+}
+
+/// The engine's schedule written out with [`exact_fit`]: equal weights, then each
+/// component weighted by 1/its residual variance RSS/(n − k/2), fitted again.
+fn two_stage_fit(log: &[PointingRow]) -> (Fit, [f64; 2]) {
+    let (_, _, rss) = exact_fit(log, [1.0, 1.0]);
+    let dof = log.len() as f64 - 6.0 / 2.0;
+    let w = rss.map(|r| dof / r);
+    (exact_fit(log, w).0, w)
 }
 
 /// celestial-pointing's linear fit, written here: encoder − true ≈ Σ c·column at the
@@ -248,7 +262,7 @@ fn exact_chain_fit_of_the_real_files_beside_the_peer() {
     let peer = peer();
     for file in FILES {
         let (_dir, log) = imported(file);
-        let (dock, values) = exact_fit(&log);
+        let (dock, values, _) = exact_fit(&log, [1.0, 1.0]);
         let pf = peer_file(&peer, file);
         let peer_rms = pf["sky_rms_arcsec"].as_f64().unwrap();
         // The peer's procedure applied to the exact chain's own predictions: what a mount that
@@ -372,4 +386,186 @@ fn malformed_tpoint_files_are_refused_with_their_line_and_nothing_written() {
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert_eq!(std::fs::read_to_string(&input).unwrap(), text);
+}
+
+/// `dockcal calibrate` of an imported log with the problem file the import wrote: the
+/// calibration file read back.
+fn engine_fit(dir: &std::path::Path, extra: &[&str]) -> PointingCalibrationFile {
+    let mut args = vec![
+        "calibrate",
+        "log.csv",
+        "--problem",
+        "mount.toml",
+        "-o",
+        "cal.json",
+    ];
+    args.extend(extra);
+    let o = dockcal(dir, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let path = dir.join("cal.json");
+    PointingCalibrationFile::parse(&path, &std::fs::read_to_string(&path).unwrap()).unwrap()
+}
+
+#[test]
+fn the_engine_fits_the_real_files_as_the_gauss_newton_written_here() {
+    // The one engine (LM, plain stage then the components re-weighted by their residual
+    // variances) against the same estimator written in this test as plain Gauss–Newton.
+    for file in FILES {
+        let (dir, log) = imported(file);
+        let cal = engine_fit(dir.path(), &["--residuals", "res.csv"]);
+        let (gn, w) = two_stage_fit(&log);
+        assert_eq!(cal.rows, log.len());
+        for (k, t) in TpointTerm::ALL.iter().enumerate() {
+            let e = cal
+                .estimates
+                .iter()
+                .find(|e| e.tpoint.as_deref() == Some(t.name()))
+                .unwrap();
+            let coef = e.value * e.tpoint_sign.unwrap();
+            // Within 1e-6 σ: the engine's LM stops at its step tolerance.
+            assert!(
+                (coef - gn.coef[k]).abs() < 1e-6 * gn.sigma[k],
+                "{file} {t}: engine {coef} vs Gauss–Newton {}",
+                gn.coef[k]
+            );
+            assert!(
+                (e.sigma - gn.sigma[k]).abs() < 1e-6 * gn.sigma[k],
+                "{file} {t}: σ {} vs {}",
+                e.sigma,
+                gn.sigma[k]
+            );
+        }
+        let noise = [cal.noise_sky_longitude_arcsec, cal.noise_latitude_arcsec];
+        for c in 0..2 {
+            let expect = rad_to_arcsec(1.0 / w[c].sqrt());
+            assert!(
+                (noise[c] - expect).abs() < 1e-6 * expect,
+                "{file}: noise {noise:?}"
+            );
+        }
+        assert!((cal.sky_rms_arcsec - gn.rms).abs() < 1e-6 * gn.rms);
+        let res = std::fs::read_to_string(dir.path().join("res.csv")).unwrap();
+        assert_eq!(res.lines().count(), log.len() + 1);
+    }
+}
+
+#[test]
+fn terms_auto_on_a_real_file_keeps_the_chains_aliases_apart() {
+    let (dir, _log) = imported("cgx-l-data.dat");
+    let cal = engine_fit(dir.path(), &["--terms", "auto"]);
+    let names: Vec<&str> = cal.estimates.iter().map(|e| e.name.as_str()).collect();
+    // The HA zero and the base's turn about the pole are one term of the chain: never both.
+    assert!(
+        names.contains(&"ha_bias") && !names.contains(&"base_z"),
+        "{names:?}"
+    );
+    assert_eq!(cal.terms_chosen, "auto");
+    // Every chosen term beyond the biases was significant; every one left out is tested.
+    assert!(names.len() >= 2 && cal.score_tests.len() + names.len() <= 14);
+}
+
+#[test]
+fn a_pointing_calibration_refuses_bad_chains_logs_and_options_with_nothing_written() {
+    let problem = std::fs::read_to_string(root().join("problems/german-equatorial.toml")).unwrap();
+    let log_path = root().join("data/mount/cgx-l-log.csv");
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    let line_of = |text: &str, needle: &str| text[..text.find(needle).unwrap()].lines().count() + 1;
+    let parallel = problem
+        .replace("axis = [0, -1, 0]", "axis = [0, 0, -1]")
+        .replace("[[0, 0, 1], [1, 0, 0]]", "[[1, 0, 0], [0, 1, 0]]");
+    let first_row = log.lines().position(|l| l.starts_with("103.53")).unwrap();
+    let out_of_range = log.replacen("103.5326970833,109.33", "103.5326970833,189.33", 1);
+    // (what, problem text, log text, what stderr names, extra arguments)
+    type Case<'a> = (&'a str, String, String, Vec<String>, Vec<&'a str>);
+    let cases: Vec<Case> = vec![
+        (
+            "parallel axes",
+            parallel.clone(),
+            log.clone(),
+            vec![
+                format!(
+                    "p.toml:{}:",
+                    parallel[..parallel.rfind("axis = [0, 0, -1]").unwrap()]
+                        .lines()
+                        .count()
+                        + 1
+                ),
+                "parallel axes".into(),
+            ],
+            vec![],
+        ),
+        (
+            "non-unit axis",
+            problem.replace("axis = [0, -1, 0]", "axis = [0, -1, 1]"),
+            log.clone(),
+            vec![
+                format!("p.toml:{}:", line_of(&problem, "axis = [0, -1, 0]")),
+                "not a unit vector".into(),
+            ],
+            vec![],
+        ),
+        (
+            "a term the chain cannot express",
+            problem.replace("\"NP\", \"MA\"", "\"NP\", \"TF\""),
+            log.clone(),
+            vec!["rig.terms".into(), "cannot be expressed".into()],
+            vec![],
+        ),
+        (
+            "a position out of range",
+            problem.clone(),
+            out_of_range,
+            vec![format!("log.csv:{}:", first_row + 1), "dec_cmd_deg".into()],
+            vec![],
+        ),
+        (
+            "an option the pointing fit does not take",
+            problem.clone(),
+            log.clone(),
+            vec!["--loss (robust) is not supported for a pointing log".into()],
+            vec!["--loss", "huber"],
+        ),
+        (
+            "a term named twice on the command line",
+            problem.clone(),
+            log.clone(),
+            vec!["--terms `IH`: named twice".into()],
+            vec!["--terms", "ha_bias,IH"],
+        ),
+    ];
+    for (what, p, l, needles, extra) in cases {
+        let input = tempfile::tempdir().unwrap();
+        std::fs::write(input.path().join("p.toml"), p).unwrap();
+        std::fs::write(input.path().join("log.csv"), l).unwrap();
+        let out = tempfile::tempdir().unwrap();
+        let (pp, lp) = (input.path().join("p.toml"), input.path().join("log.csv"));
+        let mut args = vec![
+            "calibrate",
+            lp.to_str().unwrap(),
+            "--problem",
+            pp.to_str().unwrap(),
+        ];
+        args.extend(["-o", "cal.json", "--residuals", "res.csv"]);
+        args.extend(extra);
+        let o = dockcal(out.path(), &args);
+        let needles: Vec<&str> = needles.iter().map(String::as_str).collect();
+        eprintln!("{what}: {}", stderr(&o).trim());
+        assert_fails(&o, 2, &needles, out.path());
+    }
+}
+
+#[test]
+fn run_and_plan_refuse_a_mounts_problem_file_by_name_with_nothing_written() {
+    let problem = root().join("problems/german-equatorial.toml");
+    let log = root().join("data/mount/cgx-l-log.csv");
+    let (p, l) = (problem.to_str().unwrap(), log.to_str().unwrap());
+    for (args, command) in [
+        (vec!["run", l, "--problem", p, "-o", "out"], "dockcal run"),
+        (vec!["plan", "--problem", p], "dockcal plan"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let o = dockcal(dir.path(), &args);
+        let needle = format!("`{command}` does not take one yet");
+        assert_fails(&o, 2, &["german-equatorial.toml", &needle], dir.path());
+    }
 }

@@ -339,6 +339,13 @@ pub fn residual_plot_titled(rep: &CalibrationReport, thinned: &str) -> Result<St
 }
 
 pub fn run(a: Args) -> Result<u8> {
+    if let (Some(p), true) = (
+        &a.problem,
+        crate::pointing::is_chain_problem(a.problem.as_deref()),
+    ) {
+        let (res, plot) = (a.residuals.as_deref(), a.plot.is_some());
+        return crate::pointing::calibrate(&a.log, p, &a.out, res, &a.fit, plot);
+    }
     let targets: Vec<&Path> = std::iter::once(a.out.as_path())
         .chain(a.residuals.as_deref())
         .chain(a.plot.as_deref())

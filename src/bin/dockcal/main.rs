@@ -9,6 +9,7 @@ mod dynamics;
 mod errors;
 mod import;
 mod plan;
+mod pointing;
 mod report;
 mod run;
 mod simulate;

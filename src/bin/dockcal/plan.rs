@@ -69,6 +69,7 @@ pub fn run(a: Args) -> Result<u8> {
     let mut inputs = vec![a.problem.as_path()];
     inputs.extend(a.prior.as_deref());
     let mut set = crate::outputs(&inputs, &[&a.out, &json_path])?;
+    crate::pointing::refuse_chain_problem(&a.problem, "plan")?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let (families, auto) = term_set(&a)?;

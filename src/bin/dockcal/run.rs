@@ -251,6 +251,7 @@ fn prepare(
         set.declare(p)?;
     }
     crate::print_notes(&set);
+    crate::pointing::refuse_chain_problem(&a.problem, "run")?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let mut notes = problem.notes.clone();
