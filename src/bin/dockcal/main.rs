@@ -10,6 +10,7 @@ mod errors;
 mod history;
 mod import;
 mod plan;
+mod pointing;
 mod report;
 mod run;
 mod simulate;
