@@ -63,28 +63,54 @@ pub(super) fn scaled_by_residual_variance(
     ainv * (wss / (m - k).max(1.0))
 }
 
-/// The robust sandwich covariance of `k` free parameters,
-/// K²·m/(m−k)·A⁻¹BA⁻¹, from the sums over the `m` normalised residuals u
-/// and their rows J̃ = √w·J: `a` = A = Σψ′(u)·J̃J̃ᵀ, `b` = B = Σψ(u)²·J̃J̃ᵀ
-/// (k × k), `[s1, s2]` = [Σψ′, Σψ′²], and Huber's small-sample factor
-/// K = 1 + (k/m)·var(ψ′)/mean(ψ′)². `None` when A is not positive definite,
+/// One axis' share of the robust sandwich: its normalised residuals' count
+/// `n`, Σψ′(u), Σψ′(u)² and Σψ(u)².
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct AxisPsi {
+    pub n: f64,
+    pub s1: f64,
+    pub s2: f64,
+    pub p2: f64,
+}
+
+/// The robust sandwich covariance of `k` free parameters, per axis
+/// (docs/MODEL.md §8.1): K²·A⁻¹BA⁻¹ with A = Σₐ mean(ψ′)ₐ·Mₐ,
+/// B = Σₐ Σψ²ₐ/(nₐ − k/3)·Mₐ, Mₐ = ΣJ̃J̃ᵀ over axis a's residuals (`m`,
+/// k × k), and Huber's small-sample factor K = 1 + (k/m)·var(ψ′)/mean(ψ′)²
+/// over all m residuals. It takes each axis' normalised residuals as one
+/// distribution (the noise model right up to a factor per axis, the factor
+/// estimated from the residuals): Huber's (1981, §7.6) form of the sandwich,
+/// whose per-axis scalar means carry about n − k/3 degrees of freedom each,
+/// where the row-by-row ΣψᵢJ̃ᵢJ̃ᵢᵀ of 24 rows ranged 0.4–2× the Cramér–Rao
+/// bound. Under the squared loss (ψ = u) it is the per-axis
+/// residual-variance covariance. `None` when A is not positive definite, a
 /// mean ψ′ is not positive, or the result is not finite.
-pub(super) fn sandwich(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    [s1, s2]: [f64; 2],
-    m: usize,
-) -> Option<DMatrix<f64>> {
-    let k = a.nrows();
-    let ainv = a.clone().cholesky()?.inverse();
-    let m = m as f64;
-    let mean = s1 / m;
+pub(super) fn sandwich(m: &[DMatrix<f64>; 3], axes: &[AxisPsi; 3]) -> Option<DMatrix<f64>> {
+    let k = m[0].nrows();
+    let kf = k as f64;
+    let (mut a, mut b) = (DMatrix::zeros(k, k), DMatrix::zeros(k, k));
+    for (ma, ax) in m.iter().zip(axes) {
+        if ax.n <= 0.0 {
+            continue;
+        }
+        let mean = ax.s1 / ax.n;
+        if mean.is_nan() || mean <= 0.0 {
+            return None;
+        }
+        a += ma * mean;
+        b += ma * (ax.p2 / (ax.n - kf / 3.0).max(1.0));
+    }
+    let (n, s1, s2) = axes.iter().fold((0.0, 0.0, 0.0), |(n, s1, s2), x| {
+        (n + x.n, s1 + x.s1, s2 + x.s2)
+    });
+    let mean = s1 / n;
     if mean.is_nan() || mean <= 0.0 {
         return None;
     }
-    let var = (s2 / m - mean * mean).max(0.0);
-    let kf = 1.0 + (k as f64 / m) * var / (mean * mean);
-    let cov = &ainv * b * &ainv * (kf * kf * m / (m - k as f64).max(1.0));
+    let var = (s2 / n - mean * mean).max(0.0);
+    let kh = 1.0 + (kf / n) * var / (mean * mean);
+    let ainv = a.cholesky()?.inverse();
+    let cov = &ainv * b * &ainv * (kh * kh);
     cov.iter().all(|v| v.is_finite()).then_some(cov)
 }
 
@@ -135,39 +161,60 @@ pub fn cramer_rao_std(
 mod tests {
     use super::*;
 
-    /// Under the squared loss (ψ(u) = u, ψ′ = 1, so K = 1) the sandwich is the
-    /// HC1 estimator m/(m−k)·Σᵢ uᵢ²·ℓᵢℓᵢᵀ written through each row's influence
-    /// vector ℓᵢ = (XᵀX)⁻¹xᵢ; with ψ′ varying, Huber's K scales it by K².
+    /// Under the squared loss (ψ(u) = u, ψ′ = 1, so K = 1) the per-axis
+    /// sandwich is (XᵀX)⁻¹XᵀΩX(XᵀX)⁻¹ on the stacked design X with Ω the
+    /// axes' residual variances sₐ² = Σu²/(n − k/3), formed here in full;
+    /// with ψ′ varying, Huber's K scales it by K² and mean ψ′ divides A.
     #[test]
-    fn the_sandwich_is_hc1_and_huber_k_scales_it() {
-        let m = 40usize;
-        let x = DMatrix::from_fn(m, 2, |i, j| if j == 0 { 1.0 } else { i as f64 / 7.0 });
-        let u: Vec<f64> = (0..m)
-            .map(|i| ((i * 37 % 11) as f64 - 5.0) * (1.0 + i as f64 / 20.0))
+    fn the_sandwich_is_the_per_axis_variance_form_and_huber_k_scales_it() {
+        let n = 40usize;
+        let x =
+            |ax: usize, i: usize| [1.0, (i as f64 / 7.0) * (1.0 + ax as f64), (ax as f64 - 1.0)];
+        let u = |ax: usize, i: usize| ((i * 37 % 11) as f64 - 5.0) * (1.0 + ax as f64 / 2.0);
+        let mut m: [DMatrix<f64>; 3] = std::array::from_fn(|_| DMatrix::zeros(3, 3));
+        let mut axes = [AxisPsi::default(); 3];
+        for ax in 0..3 {
+            for i in 0..n {
+                let r = DVector::from_row_slice(&x(ax, i));
+                m[ax] += &r * r.transpose();
+                axes[ax].n += 1.0;
+                axes[ax].s1 += 1.0;
+                axes[ax].s2 += 1.0;
+                axes[ax].p2 += u(ax, i).powi(2);
+            }
+        }
+        // Independently: the textbook (XᵀX)⁻¹ XᵀΩX (XᵀX)⁻¹ with Ω the axes' variances, on the stacked design.
+        let rows: Vec<(usize, usize)> = (0..3).flat_map(|a| (0..n).map(move |i| (a, i))).collect();
+        let xs = DMatrix::from_fn(rows.len(), 3, |r, j| x(rows[r].0, rows[r].1)[j]);
+        let s2: Vec<f64> = (0..3)
+            .map(|a| (0..n).map(|i| u(a, i).powi(2)).sum::<f64>() / (n as f64 - 1.0))
             .collect();
-        let xtx = x.transpose() * &x;
-        let mut b = DMatrix::zeros(2, 2);
-        for i in 0..m {
-            let r = x.row(i).transpose();
-            b += &r * r.transpose() * (u[i] * u[i]);
+        let omega = DMatrix::from_fn(rows.len(), rows.len(), |r, c| {
+            if r == c {
+                s2[rows[r].0]
+            } else {
+                0.0
+            }
+        });
+        let xtx = (xs.transpose() * &xs).try_inverse().unwrap();
+        let want = &xtx * xs.transpose() * omega * &xs * &xtx;
+        let got = sandwich(&m, &axes).unwrap();
+        assert!((&got - &want).abs().max() < 1e-12 * want.abs().max());
+        // Half the residuals with ψ′ = 1, half with ψ′ = 0.5: mean 0.75, var 0.0625.
+        let mut half = axes;
+        for a in &mut half {
+            a.s1 = 0.75 * n as f64;
+            a.s2 = 0.625 * n as f64;
         }
-        let inv = xtx.clone().try_inverse().unwrap();
-        let mut hc1 = DMatrix::zeros(2, 2);
-        for i in 0..m {
-            let l = &inv * x.row(i).transpose();
-            hc1 += &l * l.transpose() * (u[i] * u[i]);
-        }
-        hc1 *= m as f64 / (m - 2) as f64;
-        let got = sandwich(&xtx, &b, [m as f64, m as f64], m).unwrap();
-        assert!((&got - &hc1).abs().max() < 1e-12 * hc1.abs().max());
-        // Half the rows with ψ′ = 1, half with ψ′ = 0.5: mean 0.75, var 0.0625.
-        let (s1, s2) = (0.75 * m as f64, (0.5 + 0.125) * m as f64);
-        let kf: f64 = 1.0 + (2.0 / m as f64) * 0.0625 / 0.5625;
-        let scaled = sandwich(&xtx, &b, [s1, s2], m).unwrap();
-        assert!((&scaled - &hc1 * (kf * kf)).abs().max() < 1e-12 * hc1.abs().max());
+        let kf: f64 = 1.0 + (3.0 / (3.0 * n as f64)) * 0.0625 / 0.5625;
+        let scaled = sandwich(&m, &half).unwrap();
+        let expect = &want * (kf * kf / (0.75 * 0.75));
+        assert!((&scaled - &expect).abs().max() < 1e-12 * want.abs().max());
         // Not positive definite, or no positive ψ′: no sandwich.
-        assert!(sandwich(&(-&xtx), &b, [m as f64; 2], m).is_none());
-        assert!(sandwich(&xtx, &b, [0.0, 0.0], m).is_none());
+        assert!(sandwich(&m.clone().map(|a| -a), &axes).is_none());
+        let mut none = axes;
+        none[1].s1 = 0.0;
+        assert!(sandwich(&m, &none).is_none());
     }
 
     /// The scaled inverse normal is (XᵀX)⁻¹·RSS/(m − k), the textbook

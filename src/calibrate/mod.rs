@@ -28,6 +28,7 @@
 //! assert!((rep.params.delta1_arcsec() - 25.0).abs() < 1e-6);
 //! ```
 
+mod breakdown;
 mod covariance;
 pub mod extended;
 mod fit_checks;
@@ -464,6 +465,8 @@ fn calibrate_paper_scored(
         rep = passes::build(report_inputs(rows, s, &setup, noise, &run))?;
         tests = score(&rep.params);
     }
+    rep.warnings
+        .extend(run.breakdown.as_ref().map(breakdown::warning));
     if !rep.is_determined() {
         tests.clear();
     }

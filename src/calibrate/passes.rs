@@ -98,18 +98,16 @@ fn quadratic_form<const N: usize>(a: &SMatrix<f64, N, N>, x: &[f64; N]) -> f64 {
     q
 }
 
-/// The sandwich's sums over the rows: A = Σψ′(u)·J̃J̃ᵀ, B = Σψ(u)²·J̃J̃ᵀ
-/// (upper triangles until [`PassSums::finish`]), Σψ′ and Σψ′²; and,
+/// The sandwich's sums over the rows, per axis: Mₐ = ΣJ̃J̃ᵀ (upper
+/// triangles until [`PassSums::finish`]), Σψ′, Σψ′² and Σψ²; and,
 /// for every loss, the raw residuals' sum of squares per axis (rad²); and,
 /// with a covariance, the objective's gradient Σω·u·J̃, ½Σu² (the normalised
 /// residuals' half sum of squares, row by row), and per axis Σu² and Σh (as
 /// [`RowStats::kept_sums`] forms them over every row: the same bits).
 #[derive(Clone, Copy)]
 pub(super) struct PassSums<const N: usize> {
-    a: SMatrix<f64, N, N>,
-    b: SMatrix<f64, N, N>,
-    s1: f64,
-    s2: f64,
+    m: [SMatrix<f64, N, N>; 3],
+    psi: [super::covariance::AxisPsi; 3],
     rss: [f64; 3],
     g: [f64; N],
     pub half_wss: f64,
@@ -120,10 +118,8 @@ pub(super) struct PassSums<const N: usize> {
 impl<const N: usize> PassSums<N> {
     fn zero() -> Self {
         Self {
-            a: SMatrix::zeros(),
-            b: SMatrix::zeros(),
-            s1: 0.0,
-            s2: 0.0,
+            m: [SMatrix::zeros(); 3],
+            psi: Default::default(),
             rss: [0.0; 3],
             g: [0.0; N],
             half_wss: 0.0,
@@ -133,10 +129,16 @@ impl<const N: usize> PassSums<N> {
     }
     fn add(self, o: Self) -> Self {
         Self {
-            a: self.a + o.a,
-            b: self.b + o.b,
-            s1: self.s1 + o.s1,
-            s2: self.s2 + o.s2,
+            m: std::array::from_fn(|ax| self.m[ax] + o.m[ax]),
+            psi: std::array::from_fn(|ax| {
+                let (a, b) = (self.psi[ax], o.psi[ax]);
+                super::covariance::AxisPsi {
+                    n: a.n + b.n,
+                    s1: a.s1 + b.s1,
+                    s2: a.s2 + b.s2,
+                    p2: a.p2 + b.p2,
+                }
+            }),
             rss: std::array::from_fn(|ax| self.rss[ax] + o.rss[ax]),
             g: std::array::from_fn(|i| self.g[i] + o.g[i]),
             half_wss: self.half_wss + o.half_wss,
@@ -145,8 +147,9 @@ impl<const N: usize> PassSums<N> {
         }
     }
     fn finish(mut self) -> Self {
-        super::problem::mirror_upper(&mut self.a);
-        super::problem::mirror_upper(&mut self.b);
+        for m in &mut self.m {
+            super::problem::mirror_upper(m);
+        }
         self
     }
 }
@@ -183,10 +186,12 @@ fn residual_row<M: RowModel<N>, const N: usize>(
         }
         if robust {
             let d = pr.loss.psi_slope(su[ax], c);
-            super::problem::add_outer_upper(&mut acc.a, &x, d);
-            super::problem::add_outer_upper(&mut acc.b, &x, (omega * su[ax]).powi(2));
-            acc.s1 += d;
-            acc.s2 += d * d;
+            super::problem::add_outer_upper(&mut acc.m[ax], &x, 1.0);
+            let p = &mut acc.psi[ax];
+            p.n += 1.0;
+            p.s1 += d;
+            p.s2 += d * d;
+            p.p2 += (omega * su[ax]).powi(2);
         }
     }
 }
@@ -248,19 +253,38 @@ fn residual_scales(n: usize, stats: &RowStats, rss: [f64; 3]) -> ([f64; 3], [f64
 
 /// Stage 3b (robust losses), the sandwich covariance of the free parameters
 /// from the residual pass's sums ([`super::covariance::sandwich`]).
-fn sandwich<const N: usize>(
-    free: &[usize],
-    sums: &PassSums<N>,
-    n_residuals: usize,
-) -> Option<DMatrix<f64>> {
+fn sandwich<const N: usize>(free: &[usize], sums: &PassSums<N>) -> Option<DMatrix<f64>> {
     let k = free.len();
     let pick = |m: &SMatrix<f64, N, N>| DMatrix::from_fn(k, k, |i, j| m[(free[i], free[j])]);
-    super::covariance::sandwich(
-        &pick(&sums.a),
-        &pick(&sums.b),
-        [sums.s1, sums.s2],
-        n_residuals,
-    )
+    super::covariance::sandwich(&sums.m.each_ref().map(pick), &sums.psi)
+}
+
+/// The down-weighted residuals (IRLS weight below
+/// [`super::breakdown::DOWN_WEIGHT`]) whose row's leverage at full weight,
+/// q/(1 + (1 − ω)q) with q = J̃ᵀ(JᵀWJ)⁻¹J̃ of the robust fit's matrix (the
+/// pass' leverage is ω·q), is at least [`super::breakdown::CARRY_LEVERAGE`]:
+/// (log line, axis, that leverage). None under the squared loss.
+fn carriers(ctx: &Context<'_>, stats: &RowStats) -> Vec<(usize, &'static str, f64)> {
+    use super::breakdown::{CARRY_LEVERAGE, DOWN_WEIGHT};
+    if ctx.loss == Loss::Squared {
+        return Vec::new();
+    }
+    let tuning = ctx.loss.tuning();
+    let mut out = Vec::new();
+    for (i, (u, h)) in stats.u.iter().zip(&stats.h).enumerate() {
+        for ax in 0..3 {
+            let omega = ctx.loss.rho_weight(u[ax], tuning * ctx.scale[ax]).1;
+            if omega >= DOWN_WEIGHT {
+                continue;
+            }
+            let q = h[ax] as f64 / omega.max(1e-300);
+            let full = q / (1.0 + (1.0 - omega) * q);
+            if full >= CARRY_LEVERAGE {
+                out.push((ctx.rows.get(i).line, ["yaw", "roll", "pitch"][ax], full));
+            }
+        }
+    }
+    out
 }
 
 /// Stage 9, the warnings on conditioning, the model, the loss and the solver.
@@ -438,9 +462,10 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
     let (outliers, flags, studentizer, wss) = outliers_and_wss(ctx, &stats, &robust_scale, pass);
     let robust = ctx.loss != Loss::Squared;
     let used = m - if robust { outliers.len() as f64 } else { 0.0 };
-    let sandwich = sandwich_sums.and_then(|ss| sandwich(free, &ss, inp.n_residuals));
+    let sandwich = sandwich_sums.and_then(|ss| sandwich(free, &ss));
     let (cov, method) = covariance(ctx, ainv.as_ref(), sandwich, wss);
     let (lack_of_fit, mut warnings) = lack_of_fit(ctx, &stats);
+    warnings.extend(super::breakdown::carrier_warning(&carriers(ctx, &stats)));
     let noise = noise_checks(ctx, inp.has_sigma, (&stats, &flags), wss, used);
     warnings.extend(noise.warnings);
     let (chi2, chi2_per_axis) = (noise.chi2, noise.per_axis);

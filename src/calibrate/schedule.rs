@@ -133,6 +133,9 @@ pub(super) struct LmRun<'a, M, const N: usize> {
     pub normal_at: DVector<f64>,
     /// The problem, handed back for the next stage.
     pub problem: Problem<'a, M, N>,
+    /// A robust fit that stayed far from its squared-loss fit
+    /// ([`super::breakdown`]).
+    pub breakdown: Option<super::breakdown::Breakdown>,
 }
 
 impl<M: RowModel<N>, const N: usize> LmRun<'_, M, N> {
@@ -194,6 +197,7 @@ pub(super) fn run_stage<'a, M: RowModel<N>, const N: usize>(
         normal,
         normal_at,
         problem,
+        breakdown: None,
     })
 }
 
@@ -244,23 +248,25 @@ fn reweight_axes<'a, M: RowModel<N>, const N: usize>(
     })
 }
 
-/// Sets the robust loss and its scale from the MAD of the normalised
-/// residuals at `p`: with absolute noise the MAD only sets where the loss
-/// turns robust; without, it is the axis' noise and weights the axis too.
+/// Sets the robust loss and its scale: with absolute noise (sigma columns,
+/// the instrument's stated noise) the stated noise itself (a scale of 1 in
+/// normalised units; the χ² tests check it), not the MAD of a few dozen
+/// residuals; without, the MAD of the normalised residuals at `p` is the
+/// axis' noise and weights the axis.
 fn robust_weights<M: RowModel<N>, const N: usize>(
     problem: &mut Problem<'_, M, N>,
     p: &DVector<f64>,
     loss: Loss,
 ) {
     problem.loss = loss;
+    if problem.absolute {
+        problem.scale = [1.0; 3];
+        return;
+    }
     let u = problem.normalised_residuals(&problem.values(p));
     let mad = mad_scales_of(u[0].len(), |i| [u[0][i], u[1][i], u[2][i]]).map(|m| m.max(1e-12));
-    if problem.absolute {
-        problem.scale = mad;
-    } else {
-        problem.axis_weight = std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
-        problem.scale = [1.0; 3];
-    }
+    problem.axis_weight = std::array::from_fn(|a| problem.axis_weight[a] / (mad[a] * mad[a]));
+    problem.scale = [1.0; 3];
 }
 
 /// Stage 3 (robust loss): scales by the MAD and reweights iteratively,
@@ -299,8 +305,49 @@ pub(super) fn fit_stages<'a, M: RowModel<N>, const N: usize>(
         run = reweight_axes(run, s, final_step, progress)?;
     }
     if robust && s.loss != Loss::Squared {
+        let squared = (run.p.clone(), run.normal.jtwj.clone());
         run = robust_rounds(run, s, 2, progress)?;
+        run = breakdown_restart(run, &squared, s, progress)?;
     }
+    Ok(run)
+}
+
+/// The breakdown diagnostic's restart ([`super::breakdown`]): a robust fit
+/// further than [`super::breakdown::FAR_SIGMAS`] from the squared-loss fit
+/// `squared` (its free parameters and JᵀWJ) is compared with it under the
+/// final robust objective (its scale and weights); where the squared-loss
+/// fit's cost is lower, the robust stage runs again from it and its solution
+/// (of lower cost still) is kept. A fit still far is diagnosed.
+fn breakdown_restart<'a, M: RowModel<N>, const N: usize>(
+    run: LmRun<'a, M, N>,
+    squared: &(DVector<f64>, nalgebra::DMatrix<f64>),
+    s: &CalibrationSettings,
+    progress: &mut dyn FnMut(u64, f64),
+) -> Result<LmRun<'a, M, N>, CalibrationError> {
+    use super::breakdown::{diagnose, moved_in_sigmas, FAR_SIGMAS};
+    if moved_in_sigmas(&run.p, &squared.0, &squared.1) <= FAR_SIGMAS {
+        return Ok(run);
+    }
+    let cost = |pr: &Problem<'_, M, N>, p: &DVector<f64>| -> f64 {
+        pr.cost_at(&pr.values(p)).iter().sum()
+    };
+    let mut run = run;
+    if cost(&run.problem, &squared.0) < cost(&run.problem, &run.p) {
+        let (problem, iterations) = (run.problem, run.iterations);
+        let next = run_stage(
+            problem,
+            squared.0.clone(),
+            s,
+            FitStage::Robust,
+            0.0,
+            progress,
+        )?;
+        run = LmRun {
+            iterations: iterations + next.iterations,
+            ..next
+        };
+    }
+    run.breakdown = diagnose(&run.problem, &run.p, squared);
     Ok(run)
 }
 

@@ -72,8 +72,8 @@ fn estimates(rep: &CalibrationReport) -> [(f64, f64); N_TERMS] {
 /// The Huber sandwich of a term fit with sigma columns, formed here from the
 /// report's residual rows (residuals and IRLS weights ω: ψ = ω·u, ψ′ = 1
 /// where ω = 1, else 0) and central differences of the measured chain at the
-/// estimate: A = Σψ′·jjᵀ, B = Σψ²·jjᵀ, K = 1 + (k/m)·var ψ′/mean² ψ′,
-/// cov = K²·m/(m − k)·A⁻¹BA⁻¹, against the report's σ of every term; and
+/// estimate, as docs/MODEL.md §8.1's per-axis sandwich
+/// (`calibrate_honesty::per_axis_sandwich`), against the report's σ of every term; and
 /// the dof the report gives: the twelve terms' (std_dof = n − 12/3,
 /// lack of fit on setpoints − 12/3).
 #[test]
@@ -86,8 +86,8 @@ fn a_term_fit_reports_its_own_robust_sandwich_and_dof() {
     let rep = Calibration::new(&s).fit(&log.rows).unwrap();
     assert_eq!(rep.covariance_method, Some(CovarianceMethod::Sandwich));
     let v = rep.parameters.term_values();
-    let (mut a, mut b) = (DMatrix::<f64>::zeros(12, 12), DMatrix::<f64>::zeros(12, 12));
-    let (mut s1, mut s2, mut m) = (0.0, 0.0, 0.0);
+    let mut terms = Vec::new();
+    let (mut s1, mut m) = (0.0, 0.0);
     for (row, res) in log.rows.iter().zip(&rep.residuals) {
         let h = 1e-7;
         let jac: Vec<[f64; 3]> = (0..N_TERMS)
@@ -105,18 +105,13 @@ fn a_term_fit_reports_its_own_robust_sandwich_and_dof() {
             let w = res.weight[ax];
             let (psi, dpsi) = (w * u, if w == 1.0 { 1.0 } else { 0.0 });
             let j = DVector::from_fn(N_TERMS, |k, _| jac[k][ax] / sigma[ax]);
-            a += dpsi * &j * j.transpose();
-            b += psi * psi * &j * j.transpose();
+            terms.push((ax, psi, dpsi, j));
             s1 += dpsi;
-            s2 += dpsi * dpsi;
             m += 1.0;
         }
     }
     assert!(s1 < m, "the loss must down-weight some residuals");
-    let ai = a.try_inverse().unwrap();
-    let (mean, k) = (s1 / m, N_TERMS as f64);
-    let kf = 1.0 + k / m * (s2 / m - mean * mean) / (mean * mean);
-    let cov = &ai * b * &ai * (kf * kf * m / (m - k));
+    let cov = crate::calibrate_honesty::per_axis_sandwich(&terms);
     let got = estimates(&rep);
     for (i, t) in Term::ALL.iter().enumerate() {
         let mine = t.to_unit(cov[(i, i)].sqrt());

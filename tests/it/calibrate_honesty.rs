@@ -8,11 +8,12 @@
 //! `cargo test --release --test it -- --ignored --nocapture calibrate_honesty::`.
 //! The quick versions run with every `cargo test` on fewer logs and wider bands.
 
+use dockcal::calibrate::cramer_rao_std;
 use dockcal::calibrate::{
     calibrate, CalibrationReport, CalibrationSettings, CovarianceMethod, Loss, NoiseSource,
 };
 use dockcal::io::Problem;
-use dockcal::model::{arcsec_to_rad, Axis, Param, RigParams};
+use dockcal::model::{arcsec_to_rad, rad_to_arcsec, Axis, ModelKind, Param, RigParams};
 use dockcal::rig::Measurement;
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use nalgebra::{DMatrix, DVector};
@@ -234,10 +235,38 @@ fn instrument_noise_catches_a_model_that_does_not_fit() {
     assert!((chi2 - rep.chi2_per_axis[0].chi2.unwrap()).abs() < 1e-6 * chi2);
 }
 
+/// The per-axis sandwich of docs/MODEL.md §8.1 written here from each
+/// residual's (axis, ψ, ψ′, J̃): A = Σₐ mean(ψ′)ₐ·Σ J̃J̃ᵀ, B = Σₐ Σψ²ₐ/(nₐ − k/3)·Σ J̃J̃ᵀ
+/// over the axis' residuals, K = 1 + (k/m)·var ψ′/mean² ψ′ over all m,
+/// cov = K²·A⁻¹BA⁻¹.
+pub(crate) fn per_axis_sandwich(terms: &[(usize, f64, f64, DVector<f64>)]) -> DMatrix<f64> {
+    let k = terms[0].3.len();
+    let mut mm = vec![DMatrix::<f64>::zeros(k, k); 3];
+    let (mut n, mut s1, mut p2) = ([0.0f64; 3], [0.0f64; 3], [0.0f64; 3]);
+    let mut s2 = 0.0;
+    for (ax, psi, dpsi, j) in terms {
+        mm[*ax] += j * j.transpose();
+        n[*ax] += 1.0;
+        s1[*ax] += dpsi;
+        p2[*ax] += psi * psi;
+        s2 += dpsi * dpsi;
+    }
+    let (mut a, mut b) = (DMatrix::<f64>::zeros(k, k), DMatrix::<f64>::zeros(k, k));
+    for ax in 0..3 {
+        a += &mm[ax] * (s1[ax] / n[ax]);
+        b += &mm[ax] * (p2[ax] / (n[ax] - k as f64 / 3.0));
+    }
+    let m: f64 = n.iter().sum();
+    let mean = s1.iter().sum::<f64>() / m;
+    let kf = 1.0 + k as f64 / m * (s2 / m - mean * mean) / (mean * mean);
+    let ai = a.try_inverse().unwrap();
+    &ai * b * &ai * (kf * kf)
+}
+
 #[test]
 fn sandwich_matches_a_covariance_formed_in_the_test() {
     // The Huber sandwich recomputed here from the residual rows and central-difference
-    // Jacobians of the model: A = Σ ψ′ j jᵀ, B = Σ ψ² j jᵀ, cov = K² m/(m−k) A⁻¹BA⁻¹.
+    // Jacobians of the model ([`per_axis_sandwich`]).
     let spec = SimulationSpec {
         outlier_fraction: 0.05,
         outlier_sigma: arcsec_to_rad(30.0),
@@ -254,8 +283,7 @@ fn sandwich_matches_a_covariance_formed_in_the_test() {
     let rep = calibrate(&log.rows, &s).unwrap();
     // Huber's weight is 1 inside its corner and c/|u| beyond: ψ = ω·u, ψ′ = 1 or 0.
     let sigma = arcsec_to_rad(1.0);
-    let (mut a, mut b) = (DMatrix::<f64>::zeros(5, 5), DMatrix::<f64>::zeros(5, 5));
-    let (mut s1, mut s2, mut m) = (0.0, 0.0, 0.0);
+    let mut terms = Vec::new();
     #[allow(clippy::needless_range_loop)]
     for (row, res) in log.rows.iter().zip(&rep.residuals) {
         let h = 1e-7;
@@ -277,17 +305,10 @@ fn sandwich_matches_a_covariance_formed_in_the_test() {
             let w = res.weight[ax];
             let (psi, dpsi) = (w * u, if w == 1.0 { 1.0 } else { 0.0 });
             let j = DVector::from_fn(5, |k, _| jac[k][ax] / sigma);
-            a += dpsi * &j * j.transpose();
-            b += psi * psi * &j * j.transpose();
-            s1 += dpsi;
-            s2 += dpsi * dpsi;
-            m += 1.0;
+            terms.push((ax, psi, dpsi, j));
         }
     }
-    let ai = a.try_inverse().unwrap();
-    let (mean, k) = (s1 / m, 5.0);
-    let kf = 1.0 + k / m * (s2 / m - mean * mean) / (mean * mean);
-    let cov = &ai * b * &ai * (kf * kf * m / (m - k));
+    let cov = per_axis_sandwich(&terms);
     for i in 0..5 {
         let mine = dockcal::model::rad_to_arcsec(cov[(i, i)].sqrt());
         let theirs = rep.parameters[Param::ALL[i]].std_arcsec.unwrap();
@@ -297,4 +318,223 @@ fn sandwich_matches_a_covariance_formed_in_the_test() {
             Param::ALL[i]
         );
     }
+}
+
+/// One cell of the robust-σ Monte Carlo (issue 26 items 1 and 2).
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    loss: Loss,
+    /// The paper's 24 groups (24 rows) or the 11 × 11 grid (121 rows).
+    groups: bool,
+    /// Fraction of rows with an outlier of 120″ (each axis).
+    outliers: f64,
+    /// The instrument's noise (1″) stated to the fit.
+    stated: bool,
+}
+
+/// What a cell's logs give: coverage of ±t·σ per parameter and of the joint
+/// 95 % ellipsoid; the logs (seeds) with an estimate beyond 5 Cramér–Rao
+/// bounds of the truth (a breakdown: the audit's δ₂ was 57 off) without a
+/// warning, and how many were warned; and how many logs had an estimate
+/// beyond 5 of its own σ (t on 22 dof puts about 1e-4 of estimates there).
+struct CellResult {
+    per: [f64; 5],
+    joint: f64,
+    beyond5_unwarned: Vec<u64>,
+    beyond5_warned: usize,
+    beyond5_own: usize,
+}
+
+/// The truth of the audit's 24-group logs (the pinned `truth_*` cases' paper terms).
+fn audit_truth() -> RigParams {
+    RigParams::from_arcsec(24.0, -17.5, 22.0, -15.0, 12.0)
+}
+
+fn run_cell(c: Cell, trials: usize, seed0: u64) -> CellResult {
+    let env = envelope();
+    let t = audit_truth();
+    let settings = CalibrationSettings {
+        loss: c.loss,
+        instrument_noise: c.stated.then_some([arcsec_to_rad(1.0); 3]),
+        score_tests: false,
+        ..Default::default()
+    };
+    let res: Vec<(u64, [bool; 5], bool, bool, bool, bool)> = (0..trials)
+        .into_par_iter()
+        .map(|i| {
+            let seed = seed0 + i as u64;
+            let spec = SimulationSpec {
+                poses: if c.groups {
+                    groups()
+                } else {
+                    PoseSet::Grid { n: 11 }
+                },
+                outlier_fraction: c.outliers,
+                outlier_sigma: arcsec_to_rad(120.0),
+                seed,
+                truth: t,
+                ..Default::default()
+            };
+            let log = simulate(&spec, &env).unwrap();
+            let rep = calibrate(&log.rows, &settings).unwrap();
+            let cmds: Vec<_> = log.rows.iter().map(|r| r.cmd).collect();
+            let one = [arcsec_to_rad(1.0); 3];
+            let crlb = cramer_rao_std(&cmds, &t, one, ModelKind::Exact, &[None; 5]);
+            let (mut far, mut own) = (false, false);
+            let per: [bool; 5] = std::array::from_fn(|k| {
+                let p = Param::ALL[k];
+                let d = (rep.parameters[p].value_arcsec - t.to_arcsec()[k]).abs();
+                far |= d > 5.0 * rad_to_arcsec(crlb[k].unwrap());
+                own |= d > 5.0 * rep.parameters[p].std_arcsec.unwrap();
+                d <= rep.half_width95_arcsec(p).unwrap()
+            });
+            let warned = rep.warnings.iter().any(|w| w.contains("breakdown"));
+            (seed, per, in_ellipsoid(&rep, &t), far, warned, own)
+        })
+        .collect();
+    let n = trials as f64;
+    let per = std::array::from_fn(|k| res.iter().filter(|h| h.1[k]).count() as f64 / n);
+    let joint = res.iter().filter(|h| h.2).count() as f64 / n;
+    let r = CellResult {
+        per,
+        joint,
+        beyond5_unwarned: res.iter().filter(|h| h.3 && !h.4).map(|h| h.0).collect(),
+        beyond5_warned: res.iter().filter(|h| h.3 && h.4).count(),
+        beyond5_own: res.iter().filter(|h| h.5).count(),
+    };
+    eprintln!(
+        "| {} | {} | {} | {} | {trials} | {} | {:.1} % | {} unwarned, {} warned | {} |",
+        c.loss,
+        if c.groups {
+            "24 groups"
+        } else {
+            "11 × 11 grid"
+        },
+        if c.outliers > 0.0 {
+            format!("{:.0} % of 120″", c.outliers * 100.0)
+        } else {
+            "clean".into()
+        },
+        if c.stated {
+            "stated 1″"
+        } else {
+            "not stated"
+        },
+        r.per
+            .iter()
+            .map(|p| format!("{:.1}", p * 100.0))
+            .collect::<Vec<_>>()
+            .join(", "),
+        r.joint * 100.0,
+        r.beyond5_unwarned.len(),
+        r.beyond5_warned,
+        r.beyond5_own,
+    );
+    r
+}
+
+/// Every cell: loss × design × clean/outliers × noise stated or not.
+fn cells() -> Vec<Cell> {
+    let mut v = Vec::new();
+    for loss in [Loss::Squared, Loss::Huber, Loss::Cauchy] {
+        for groups in [true, false] {
+            for outliers in [0.0, 0.03] {
+                for stated in [false, true] {
+                    v.push(Cell {
+                        loss,
+                        groups,
+                        outliers,
+                        stated,
+                    });
+                }
+            }
+        }
+    }
+    v
+}
+
+/// The fast version of the 24-group cells: 200 logs each of Huber (noise not
+/// stated, clean) and Cauchy (stated, 3 % outliers). The base's per-axis-free
+/// sandwich gave 87–92 % jointly on these designs; 200 logs have a binomial
+/// sd of 1.5 %, so the band is wider than the full run's.
+#[test]
+fn robust_sigma_cover_on_the_24_groups_quick() {
+    for (c, seed) in [
+        (
+            Cell {
+                loss: Loss::Huber,
+                groups: true,
+                outliers: 0.0,
+                stated: false,
+            },
+            30_000_000,
+        ),
+        (
+            Cell {
+                loss: Loss::Cauchy,
+                groups: true,
+                outliers: 0.03,
+                stated: true,
+            },
+            31_000_000,
+        ),
+    ] {
+        let r = run_cell(c, 200, seed);
+        assert!(
+            r.per.iter().all(|p| (0.91..=0.99).contains(p)),
+            "{c:?}: {:?}",
+            r.per
+        );
+        assert!(
+            (0.925..=0.99).contains(&r.joint),
+            "{c:?}: joint {}",
+            r.joint
+        );
+        assert!(
+            r.beyond5_unwarned.is_empty(),
+            "{c:?}: {:?}",
+            r.beyond5_unwarned
+        );
+    }
+}
+
+#[test]
+#[ignore = "Monte Carlo: 1000 logs in each of 24 cells (README, issue 26)"]
+fn robust_sigma_cover_every_cell_full() {
+    // The issue's target: 95 ± 1.5 % per term, 95 ± 2 % jointly. The squared
+    // loss with outliers is not held to it: its fit is pulled by them (it
+    // flags them and warns, suggesting a robust loss), and with the noise
+    // stated its σ are those of the stated noise alone.
+    let mut bad = Vec::new();
+    for (i, c) in cells().into_iter().enumerate() {
+        let r = run_cell(c, 1000, 10_000_000 + 100_000 * i as u64);
+        if c.loss == Loss::Squared && c.outliers > 0.0 {
+            continue;
+        }
+        if !r.per.iter().all(|p| (0.935..=0.965).contains(p)) || !(0.93..=0.97).contains(&r.joint) {
+            bad.push(format!("{c:?}: {:?} {}", r.per, r.joint));
+        }
+    }
+    assert!(bad.is_empty(), "{bad:#?}");
+}
+
+#[test]
+#[ignore = "Monte Carlo: 2000 clean 24-group logs per robust loss, noise stated or not (README, issue 26)"]
+fn robust_fits_never_break_down_silently_full() {
+    let mut bad = Vec::new();
+    for (i, loss) in [Loss::Huber, Loss::Cauchy].into_iter().enumerate() {
+        for stated in [false, true] {
+            let c = Cell {
+                loss,
+                groups: true,
+                outliers: 0.0,
+                stated,
+            };
+            let r = run_cell(c, 2000, 20_000_000 + 1_000_000 * i as u64);
+            if !r.beyond5_unwarned.is_empty() {
+                bad.push(format!("{c:?}: seeds {:?}", r.beyond5_unwarned));
+            }
+        }
+    }
+    assert!(bad.is_empty(), "{bad:#?}");
 }
