@@ -173,13 +173,18 @@ impl ErrorModel {
 /// ```
 pub fn attitude_error(rig: &ErrorModel, cmd: &JointAngles, desired: &JointAngles) -> [f64; 3] {
     let ideal = ModelKind::Exact.attitude(&RigParams::ideal(), desired);
+    rig_attitude(rig, cmd).minus(&ideal)
+}
+
+/// The attitude of the rig `rig` commanded at `cmd` (its joint scale errors and mount
+/// applied): [`attitude_error`] before the ideal attitude is subtracted.
+pub(crate) fn rig_attitude(rig: &ErrorModel, cmd: &JointAngles) -> Attitude {
     if rig.mount == [0.0; 2] {
         return rig
             .model
-            .attitude(&rig.params, &scale_joints(cmd, &rig.joint_scale))
-            .minus(&ideal);
+            .attitude(&rig.params, &scale_joints(cmd, &rig.joint_scale));
     }
-    crate::terms::measured_attitude(&rig.term_values(), cmd).minus(&ideal)
+    crate::terms::measured_attitude(&rig.term_values(), cmd)
 }
 
 /// The predicted error [γ, α, β] (rad) of the rig `rig` at each node of `table`,

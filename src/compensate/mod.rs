@@ -34,6 +34,7 @@
 
 mod baseline;
 mod bounds;
+mod confidence;
 mod context;
 mod error;
 mod error_model;

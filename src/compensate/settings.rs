@@ -37,8 +37,10 @@ pub mod limits {
     pub const MAX_EVALUATION_POINTS: usize = 161 * 161;
     /// Verification points at most (401 × 401).
     pub const MAX_VERIFICATION_POINTS: usize = 401 * 401;
-    /// Verification points × parameter samples at most (about 10 s of exact evaluations).
-    pub const MAX_VERIFICATION_WORK: usize = 100_000_000;
+    /// Verification points × parameter samples at most: draws of the linearised errors,
+    /// of which the tile bounds evaluate a few points each (401 × 401 points × 11,999
+    /// draws is 1.9e9).
+    pub const MAX_VERIFICATION_WORK: usize = 4_000_000_000;
 }
 
 /// Settings of a compensation, with sane defaults. Problem files set them in `[compensation]`.
@@ -107,7 +109,7 @@ impl Default for CompensationSettings {
             max_iterations: 20,
             tolerance_arcsec: 1e-3,
             clarabel_max_iter: 200,
-            confidence_samples: 200,
+            confidence_samples: 11_999,
             allow_worse: false,
             joint_scale: [0.0; 3],
             phi_spacing_deg: 5.0,

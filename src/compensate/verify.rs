@@ -2,15 +2,13 @@
 //! a grid denser than the nodes, with a confidence bound over the
 //! calibration's uncertainty, and against measured logs.
 
+use super::confidence::confidence95;
+pub use super::confidence::{bound_rank, Confidence95, MC_ERROR_TARGET};
 use super::{attitude_error, refine, refine_1d, CompensationTable, ErrorModel};
 use crate::grid::Grid2;
 use crate::model::{rad_to_arcsec, Joint, JointAngles, ModelKind, RigParams};
 use crate::rig::JointBox;
 use crate::rig::Measurement;
-use nalgebra::{SMatrix, SVector, SymmetricEigen};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -52,7 +50,7 @@ impl Default for VerifySettings {
     fn default() -> Self {
         Self {
             density: 4,
-            confidence_samples: 200,
+            confidence_samples: 11_999,
             seed: 1,
             joint_scale: [0.0; 3],
             mount: [0.0; 2],
@@ -87,20 +85,6 @@ impl TermCovariance {
             terms: crate::terms::Term::ALL[..5].to_vec(),
             cov: cov.iter().map(|r| r.to_vec()).collect(),
         }
-    }
-
-    /// Whether it draws a term beyond the paper's five that the verified rig has: a scale
-    /// term, or a mount term when `mounted` (the mount is a rig error).
-    fn draws_extra(&self, mounted: bool) -> bool {
-        use crate::terms::TermFamily;
-        self.terms.iter().enumerate().any(|(i, t)| {
-            let rig = match t.family() {
-                TermFamily::Scale => true,
-                TermFamily::Mount => mounted,
-                _ => false,
-            };
-            rig && self.cov[i][i] > 0.0
-        })
     }
 }
 
@@ -212,6 +196,10 @@ pub struct Verification {
     /// The same bound without the table (arcsec).
     #[serde(default, with = "crate::names::axes::option")]
     pub confidence95_before_arcsec: Option<[f64; 3]>,
+    /// Both bounds with their Monte Carlo standard errors, the worst cases' standard
+    /// deviations, the draws and their seed; `None` without a covariance.
+    #[serde(skip)]
+    pub confidence95: Option<Confidence95>,
     /// Per axis, where the table makes the error larger than without it beyond
     /// [`super::NO_WORSE_ARCSEC`].
     #[serde(with = "crate::names::axes")]
@@ -265,7 +253,8 @@ fn errors_over(
 ///
 /// `covariance` (rad², order of [`crate::model::PARAM_NAMES`]) gives the
 /// confidence bound: the rig's parameters are drawn from N(params, covariance)
-/// and the 95th percentile of the worst case over the samples is reported.
+/// and the 95th percentile of the worst case over the draws is reported (see
+/// [`verify_terms`]).
 ///
 /// ```
 /// use dockcal::compensate::{newton_baseline, verify, VerifySettings};
@@ -294,8 +283,10 @@ pub fn verify(
 /// paper's five and the rig-error terms beyond them that the verified rig has (the
 /// joints' scale errors; the instrument's mounting when [`VerifySettings::mount`] is
 /// nonzero, a rig error) from it, jointly. Other terms' rows (target, and mount under
-/// `reference = "rig"`) are measurement-chain terms and are not drawn. Without such an
-/// extra term the draws are [`verify`]'s, sample for sample.
+/// `reference = "rig"`) are measurement-chain terms and are not drawn. The draws and the
+/// bound: [`Confidence95`] (the errors linearised in the drawn terms, at least
+/// `confidence_samples` draws seeded from the calibration's content, grown until the
+/// bound's Monte Carlo error is within [`MC_ERROR_TARGET`] of the worst case's σ).
 ///
 /// ```
 /// use dockcal::compensate::verify::{verify_terms, TermCovariance};
@@ -350,7 +341,8 @@ pub fn verify_terms(
             m.max(rad_to_arcsec(after_errors[k][a].abs()))
         })
     });
-    let conf = covariance.map(|cov| confidence95(table, params, cov, &pts, s));
+    let shape = [phi.len(), grid.xs().len(), grid.ys().len()];
+    let conf = covariance.map(|cov| confidence95(table, params, cov, &pts, shape, s));
     Ok(Verification {
         points: [grid.xs().len(), grid.ys().len()],
         phi_deg: phi.iter().map(|&f| super::table::decimal_deg(f)).collect(),
@@ -362,8 +354,9 @@ pub fn verify_terms(
         after_errors,
         binding,
         binding_floor_arcsec,
-        confidence95_worst_arcsec: conf.map(|c| c.1),
-        confidence95_before_arcsec: conf.map(|c| c.0),
+        confidence95_worst_arcsec: conf.map(|c| c.after_arcsec),
+        confidence95_before_arcsec: conf.map(|c| c.before_arcsec),
+        confidence95: conf,
         max_offset_deg: table.max_abs_offset().to_degrees(),
         max_step_deg: table.max_step().to_degrees(),
     })
@@ -411,98 +404,6 @@ fn bindings(
         }
     }
     binding
-}
-
-/// `samples` rigs drawn from N(estimate, cov), seeded: with only the paper's five (or no
-/// extra term the rig has) exactly the draws of a 5 × 5 covariance, else jointly over the
-/// terms of `cov` the rig has.
-fn draws(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) -> Vec<ErrorModel> {
-    let mounted = s.mount != [0.0; 2];
-    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
-    if !cov.draws_extra(mounted) {
-        let at = |t: usize| cov.terms.iter().position(|x| x.index() == t);
-        let c = SMatrix::<f64, 5, 5>::from_fn(|i, j| match (at(i), at(j)) {
-            (Some(a), Some(b)) => cov.cov[a][b],
-            _ => 0.0,
-        });
-        let eig = SymmetricEigen::new(c);
-        let sq = SMatrix::<f64, 5, 5>::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-        let l = eig.eigenvectors * sq;
-        return (0..s.confidence_samples)
-            .map(|_| {
-                let z = SVector::<f64, 5>::from_fn(|_, _| StandardNormal.sample(&mut rng));
-                let d = l * z;
-                let p = params.to_array();
-                s.error_model(&RigParams::from_array(std::array::from_fn(|i| p[i] + d[i])))
-            })
-            .collect();
-    }
-    let n = cov.terms.len();
-    let c = nalgebra::DMatrix::from_fn(n, n, |i, j| cov.cov[i][j]);
-    let eig = c.symmetric_eigen();
-    let l = &eig.eigenvectors
-        * nalgebra::DMatrix::from_diagonal(&eig.eigenvalues.map(|v| v.max(0.0).sqrt()));
-    let base = s.error_model(params).term_values();
-    (0..s.confidence_samples)
-        .map(|_| {
-            let z = nalgebra::DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng));
-            let d = &l * z;
-            let mut v = base;
-            for (k, t) in cov.terms.iter().enumerate() {
-                use crate::terms::TermFamily;
-                let drawn = match t.family() {
-                    TermFamily::Paper | TermFamily::Scale => true,
-                    TermFamily::Mount => mounted,
-                    TermFamily::Target => false,
-                };
-                if drawn {
-                    v.set(*t, v.get(*t) + d[k]);
-                }
-            }
-            use crate::terms::Term;
-            let k = [Term::ScalePsi, Term::ScaleTheta, Term::ScalePhi].map(|t| v.get(t));
-            let m = [v.get(Term::MountX), v.get(Term::MountY)];
-            ErrorModel::new(v.rig_params(), ModelKind::Exact)
-                .with_joint_scale(k)
-                .with_mount(if mounted { m } else { [0.0; 2] })
-        })
-        .collect()
-}
-
-/// Per axis, the 95th percentiles over rigs drawn from N(estimate, cov) of the worst
-/// |error| at `pts` (arcsec), without and with the table. The draws are seeded.
-fn confidence95(
-    table: &CompensationTable,
-    params: &RigParams,
-    cov: &TermCovariance,
-    pts: &[JointAngles],
-    s: &VerifySettings,
-) -> ([f64; 3], [f64; 3]) {
-    let samples = draws(params, cov, s);
-    let worst = |e: Vec<[f64; 3]>| -> [f64; 3] {
-        std::array::from_fn(|a| e.iter().fold(0.0f64, |m, x| m.max(x[a].abs())))
-    };
-    let worsts: Vec<([f64; 3], [f64; 3])> = samples
-        .par_iter()
-        .map(|q| {
-            (
-                worst(errors_over(None, q, pts)),
-                worst(errors_over(Some(table), q, pts)),
-            )
-        })
-        .collect();
-    let p95 = |after: bool| -> [f64; 3] {
-        std::array::from_fn(|a| {
-            let mut v: Vec<f64> = worsts
-                .iter()
-                .map(|w| if after { w.1[a] } else { w.0[a] })
-                .collect();
-            v.sort_by(|x, y| x.total_cmp(y));
-            let k = ((0.95 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-            rad_to_arcsec(v[k])
-        })
-    };
-    (p95(false), p95(true))
 }
 
 /// Errors measured in a log taken with the table applied, beside what the

@@ -450,7 +450,7 @@ fn hopeless_or_huge_settings_are_refused_up_front() {
             &["p.toml:", "axis_weights = [1e-300, 1, 1] must be a list of 3 values, each within [0.001, 1000]"],
         ),
         (
-            "confidence_samples = 200",
+            "confidence_samples = 11999",
             "confidence_samples = 9223372036854775807",
             &["p.toml:", "confidence_samples"],
         ),

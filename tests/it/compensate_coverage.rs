@@ -9,7 +9,12 @@
 //! drawing the paper's five alone (the mount held) overstates it several times over,
 //! since bias_psi and mount_y are correlated at −0.99 on this design.
 //!
-//! Slow (about 20 s): `cargo test --release --test it -- --ignored compensate_coverage::`.
+//! The bound's own numerics (the linearisation against the exact model, the branch and
+//! bound against every point, the quantile against the half-normal's, the draws' seed and
+//! Monte Carlo error) are tested beside it in `src/compensate/confidence.rs`.
+//!
+//! Slow (about 20 s): `cargo test --release --test it -- --ignored compensate_coverage::`;
+//! `DOCKCAL_COVERAGE_SEEDS=1000` for 1,000 rigs.
 
 use crate::common;
 use common::{instrument_problem, run_ok};
@@ -138,8 +143,9 @@ fn one_seed(dir: &Path, problem: &Path, seed: u64) -> [[f64; 3]; 4] {
     let side: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(table.with_extension("json")).unwrap())
             .unwrap();
-    let bound =
-        |k: &str| -> [f64; 3] { std::array::from_fn(|a| side["verified"][k][a].as_f64().unwrap()) };
+    let bound = |k: &str| -> [f64; 3] {
+        ["yaw", "roll", "pitch"].map(|a| side["verified"][k][a].as_f64().unwrap())
+    };
     let truth = truth_values();
     let rule = command(&table);
     [
