@@ -670,15 +670,25 @@ fn the_traced_reader_hashes_every_byte_and_reads_the_same_rows() {
     use sha2::Digest;
     let tmp = tempfile::tempdir().unwrap();
     let p = tmp.path().join("many-blocks.csv");
-    let mut text = String::from("# a comment\r\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\r\n");
+    let mut text = String::from(
+        "# a comment\r\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\r\n",
+    );
     for i in 0..80_000u32 {
         let x = f64::from(i % 7_919) * 1e-3;
-        text.push_str(&format!("{x},{:.6},1.5,{x},{:.6},1.5\r\n", x / 2.0, x / 2.0));
+        text.push_str(&format!(
+            "{x},{:.6},1.5,{x},{:.6},1.5\r\n",
+            x / 2.0,
+            x / 2.0
+        ));
         if i % 25_000 == 24_999 {
             text.push_str("# between blocks\r\n\r\n");
         }
     }
-    assert!(text.len() > 3 << 20, "{} bytes: fewer than four blocks", text.len());
+    assert!(
+        text.len() > 3 << 20,
+        "{} bytes: fewer than four blocks",
+        text.len()
+    );
     std::fs::write(&p, &text).unwrap();
     let opts = LogOptions::default();
     let (log, input) = read_log_rows_traced(&p, opts).unwrap();
