@@ -37,12 +37,14 @@ mod outliers;
 mod passes;
 mod problem;
 mod report;
+mod residuals;
 mod schedule;
 mod settings;
 mod table;
 mod term_fit;
 mod terms_report;
 
+pub use residuals::Residuals;
 pub use settings::{CalibrationSettings, FitStage, Loss};
 
 pub use crate::model::AxisValues;
@@ -504,6 +506,7 @@ fn huber_settings(s: &CalibrationSettings, rep: &CalibrationReport) -> Calibrati
         loss: Loss::Huber,
         initial: rep.params,
         keep_residuals: false,
+        keep_residual_stats: false,
         ..s.clone()
     }
 }

@@ -89,6 +89,7 @@ pub(super) fn bonferroni_bound(m: f64, dof: Option<f64>) -> f64 {
 /// instrument's) t = u/√(1−h), u in σ units. Without, u is divided by the
 /// axis' residual standard deviation with the residual itself left out
 /// (externally studentized), which follows Student's t on ν − 1 dof.
+#[derive(Debug, Clone, PartialEq)]
 pub(super) struct Studentizer {
     absolute: bool,
     /// Per axis: Σ u² over the residuals not flagged.
@@ -100,7 +101,7 @@ pub(super) struct Studentizer {
 }
 
 impl Studentizer {
-    fn t(&self, ax: usize, u: f64, h: f64, flagged: bool) -> f64 {
+    pub(super) fn t(&self, ax: usize, u: f64, h: f64, flagged: bool) -> f64 {
         let q = (1.0 - h).max(1e-6);
         if self.absolute {
             return u / q.sqrt();

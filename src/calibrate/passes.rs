@@ -454,6 +454,10 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
     } else {
         Vec::new()
     };
+    let residual_stats = inp
+        .settings
+        .keep_residual_stats
+        .then(|| super::residuals::Residuals::new(ctx, stats, flags, &studentizer));
     let robust_scale = reported_robust_scale(ctx, robust_scale);
     let absolute_std = inp.noise.is_absolute() && method != CovarianceMethod::Sandwich;
     let report = CalibrationReport {
@@ -486,6 +490,7 @@ pub(super) fn build_checked<M: RowModel<N>, const N: usize>(
         robust_comparison: None,
         terms: None,
         residuals,
+        residual_stats,
         params: RigParams::from_array(std::array::from_fn(|i| inp.estimate[i])),
     };
     Ok(Built {

@@ -450,6 +450,10 @@ pub struct CalibrationReport {
     /// One row per log row, when [`CalibrationSettings::keep_residuals`] asked for them.
     #[serde(skip)]
     pub residuals: Vec<ResidualRow>,
+    /// Every row's residuals kept compactly (37 bytes a row), when
+    /// [`CalibrationSettings::keep_residual_stats`] asked for them: read them with the log's rows.
+    #[serde(skip)]
+    pub residual_stats: Option<super::residuals::Residuals>,
     /// The estimate (rad), for use in code.
     #[serde(skip)]
     pub params: RigParams,

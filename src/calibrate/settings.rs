@@ -123,6 +123,10 @@ pub struct CalibrationSettings {
     pub instrument_noise: Option<[f64; 3]>,
     /// Keep one [`ResidualRow`] per log row in [`CalibrationReport::residuals`].
     pub keep_residuals: bool,
+    /// Keep every row's residuals compactly in [`CalibrationReport::residual_stats`]
+    /// (37 bytes a row instead of 112; read with the log's rows): for a long log's
+    /// residual file and plot.
+    pub keep_residual_stats: bool,
     /// The terms fitted (default: the paper's five; [`crate::terms`]).
     pub terms: TermChoice,
     /// Terms beyond the paper's five held at a value (rad, or a plain ratio
@@ -147,6 +151,7 @@ impl Default for CalibrationSettings {
             lm: LmSettings::default(),
             instrument_noise: None,
             keep_residuals: false,
+            keep_residual_stats: false,
             terms: TermChoice::default(),
             fixed_extra: [None; 7],
             score_tests: true,

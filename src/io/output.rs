@@ -227,11 +227,52 @@ fn kind(ft: std::fs::FileType) -> Option<&'static str> {
     }
 }
 
+/// What writes a streamed target's content ([`OutputSet::stage_stream`]).
+pub type StreamWriter = Box<dyn FnOnce(&mut dyn Write) -> std::io::Result<()> + Send>;
+
+/// A streamed target's writer (boxed: it owns what it writes).
+struct Stream(StreamWriter);
+
+impl std::fmt::Debug for Stream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Stream")
+    }
+}
+
 /// One output of a set.
 #[derive(Debug)]
 struct Target {
     id: FileId,
     bytes: Option<Vec<u8>>,
+    /// Or a writer that makes the content at the commit, into the temporary.
+    stream: Option<Stream>,
+}
+
+impl Target {
+    fn is_staged(&self) -> bool {
+        self.bytes.is_some() || self.stream.is_some()
+    }
+}
+
+/// A staged target's content, as the commit writes it.
+enum Content<'a> {
+    Bytes(&'a [u8]),
+    Stream(StreamWriter),
+}
+
+/// A writer that stops at an abort ([`abort_commits`]) between its writes.
+struct Checked<W: Write>(W);
+
+impl<W: Write> Write for Checked<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if ABORT.load(Ordering::SeqCst) {
+            return Err(std::io::Error::other("interrupted"));
+        }
+        self.0.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
 }
 
 /// The files one run writes, all or none. See the [module](self) documentation.
@@ -397,7 +438,11 @@ impl OutputSet {
         }
         check_target(path)?;
         self.notes.extend(clean_stale(path));
-        self.targets.push(Target { id, bytes: None });
+        self.targets.push(Target {
+            id,
+            bytes: None,
+            stream: None,
+        });
         Ok(())
     }
 
@@ -438,6 +483,7 @@ impl OutputSet {
                 inode: None,
             },
             bytes: None,
+            stream: None,
         }))
     }
 
@@ -451,21 +497,47 @@ impl OutputSet {
     /// assert!(set.stage(&dir.path().join("./a.txt"), b"2".to_vec()).is_ok());
     /// ```
     pub fn stage(&mut self, path: &Path, bytes: Vec<u8>) -> Result<(), OutputError> {
+        let t = self.target_mut(path)?;
+        (t.bytes, t.stream) = (Some(bytes), None);
+        Ok(())
+    }
+
+    /// Stages a target whose content `write` makes at the commit, straight into the
+    /// temporary (a content too large to hold: a 10-million-row residual file). As
+    /// [`OutputSet::stage`] otherwise; an error of `write` fails the commit, which then
+    /// leaves every target as it was.
+    ///
+    /// ```
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let p = dir.path().join("big.csv");
+    /// let mut set = dockcal::io::output::OutputSet::new();
+    /// set.stage_stream(&p, Box::new(|w| (0..3).try_for_each(|i| writeln!(w, "{i}")))).unwrap();
+    /// assert!(!p.exists());
+    /// set.commit().unwrap();
+    /// assert_eq!(std::fs::read_to_string(&p).unwrap(), "0\n1\n2\n");
+    /// ```
+    pub fn stage_stream(&mut self, path: &Path, write: StreamWriter) -> Result<(), OutputError> {
+        let t = self.target_mut(path)?;
+        (t.bytes, t.stream) = (None, Some(Stream(write)));
+        Ok(())
+    }
+
+    /// The target `path` names, declared first if it was not.
+    fn target_mut(&mut self, path: &Path) -> Result<&mut Target, OutputError> {
         let id = file_id(path);
         let stdout = path == Path::new("-");
-        if let Some(t) = self
+        let k = match self
             .targets
-            .iter_mut()
-            .find(|t| t.id.same(&id) || (stdout && t.id.shown == path))
+            .iter()
+            .position(|t| t.id.same(&id) || (stdout && t.id.shown == path))
         {
-            t.bytes = Some(bytes);
-            return Ok(());
-        }
-        self.declare(path)?;
-        if let Some(t) = self.targets.last_mut() {
-            t.bytes = Some(bytes);
-        }
-        Ok(())
+            Some(k) => k,
+            None => {
+                self.declare(path)?;
+                self.targets.len() - 1
+            }
+        };
+        Ok(&mut self.targets[k])
     }
 
     /// Makes the commit replace the whole previous set: every declared target
@@ -501,7 +573,7 @@ impl OutputSet {
     pub fn unstaged_existing(&self) -> Vec<PathBuf> {
         self.targets
             .iter()
-            .filter(|t| t.bytes.is_none() && std::fs::symlink_metadata(&t.id.shown).is_ok())
+            .filter(|t| !t.is_staged() && std::fs::symlink_metadata(&t.id.shown).is_ok())
             .map(|t| t.id.shown.clone())
             .collect()
     }
@@ -560,17 +632,27 @@ impl OutputSet {
     /// assert_eq!(set.commit().unwrap().len(), 1);
     /// assert_eq!(std::fs::read_dir(dir.path().join("x")).unwrap().count(), 1);
     /// ```
-    pub fn commit(self) -> Result<Vec<PathBuf>, OutputError> {
-        if let [t] = &self.targets[..]
+    pub fn commit(mut self) -> Result<Vec<PathBuf>, OutputError> {
+        if let [t] = &mut self.targets[..]
             && t.id.shown == Path::new("-")
         {
-            return write_stdout(t.bytes.as_deref());
+            return write_stdout(t.bytes.as_deref(), t.stream.take());
         }
         let mut live = live();
-        let staged: Vec<(&Path, &[u8])> = self
-            .targets
-            .iter()
-            .filter_map(|t| t.bytes.as_deref().map(|b| (t.id.shown.as_path(), b)))
+        let streams: Vec<Option<Stream>> =
+            self.targets.iter_mut().map(|t| t.stream.take()).collect();
+        let unstaged: Vec<bool> = (self.targets.iter().zip(&streams))
+            .map(|(t, w)| t.bytes.is_none() && w.is_none())
+            .collect();
+        let mut staged: Vec<(&Path, Option<Content>)> = (self.targets.iter().zip(streams))
+            .filter_map(|(t, w)| {
+                let content = match (&t.bytes, w) {
+                    (Some(b), _) => Content::Bytes(b),
+                    (None, Some(Stream(w))) => Content::Stream(w),
+                    (None, None) => return None,
+                };
+                Some((t.id.shown.as_path(), Some(content)))
+            })
             .collect();
         let mut made_dirs = Vec::new();
         let mut temps = Vec::new();
@@ -578,13 +660,15 @@ impl OutputSet {
             true => self
                 .targets
                 .iter()
-                .filter(|t| t.bytes.is_none())
-                .map(|t| t.id.shown.as_path())
+                .zip(&unstaged)
+                .filter(|(_, u)| **u)
+                .map(|(t, _)| t.id.shown.as_path())
                 .collect(),
             false => Vec::new(),
         };
-        let written = write_temps(&staged, &mut live, &mut made_dirs, &mut temps);
-        let result = written.and_then(|()| rename_all(&staged, &temps, &old));
+        let written = write_temps(&mut staged, &mut live, &mut made_dirs, &mut temps);
+        let paths: Vec<&Path> = staged.iter().map(|s| s.0).collect();
+        let result = written.and_then(|()| rename_all(&paths, &temps, &old));
         if result.is_err() {
             for t in &temps {
                 let _ = std::fs::remove_file(t);
@@ -594,17 +678,19 @@ impl OutputSet {
             }
         }
         live.clear();
-        result.map(|()| staged.iter().map(|s| s.0.to_path_buf()).collect())
+        result.map(|()| paths.iter().map(|p| p.to_path_buf()).collect())
     }
 }
 
 /// Writes the content of the target `-` to standard output (nothing if it was not staged).
-fn write_stdout(bytes: Option<&[u8]>) -> Result<Vec<PathBuf>, OutputError> {
-    let Some(b) = bytes else {
-        return Ok(Vec::new());
-    };
+fn write_stdout(bytes: Option<&[u8]>, stream: Option<Stream>) -> Result<Vec<PathBuf>, OutputError> {
     let mut out = std::io::stdout().lock();
-    out.write_all(b)
+    let written = match (bytes, stream) {
+        (Some(b), _) => out.write_all(b),
+        (None, Some(Stream(w))) => w(&mut out),
+        (None, None) => return Ok(Vec::new()),
+    };
+    written
         .and_then(|()| out.flush())
         .map_err(|source| OutputError::Write {
             path: PathBuf::from("-"),
@@ -662,12 +748,12 @@ fn werr(path: &Path, renamed: usize) -> impl FnOnce(std::io::Error) -> OutputErr
 
 /// Writes each staged file to its temporary (registered in `live` before it is created).
 fn write_temps(
-    staged: &[(&Path, &[u8])],
+    staged: &mut [(&Path, Option<Content>)],
     live: &mut Vec<PathBuf>,
     made_dirs: &mut Vec<PathBuf>,
     temps: &mut Vec<PathBuf>,
 ) -> Result<(), OutputError> {
-    for (k, (path, bytes)) in staged.iter().enumerate() {
+    for (k, (path, content)) in staged.iter_mut().enumerate() {
         interrupted()?;
         let dir = parent(path);
         make_dirs(&dir, made_dirs).map_err(werr(path, 0))?;
@@ -679,9 +765,21 @@ fn write_temps(
             .create_new(true)
             .open(&tmp)
             .map_err(werr(path, 0))?;
-        for chunk in bytes.chunks(CHUNK) {
-            interrupted()?;
-            f.write_all(chunk).map_err(werr(path, 0))?;
+        match content.take() {
+            Some(Content::Bytes(bytes)) => {
+                for chunk in bytes.chunks(CHUNK) {
+                    interrupted()?;
+                    f.write_all(chunk).map_err(werr(path, 0))?;
+                }
+            }
+            Some(Content::Stream(w)) => {
+                let mut b = Checked(std::io::BufWriter::with_capacity(CHUNK, &mut f));
+                let done = w(&mut b).and_then(|()| b.flush());
+                drop(b);
+                interrupted()?;
+                done.map_err(werr(path, 0))?;
+            }
+            None => {}
         }
         f.sync_all().map_err(werr(path, 0))?;
     }
@@ -691,18 +789,14 @@ fn write_temps(
 /// Renames the temporaries into place, after rechecking every target (a
 /// folder or FIFO may have taken a target's place since it was declared)
 /// and removing the previous set's files this set does not write (`old`).
-fn rename_all(
-    staged: &[(&Path, &[u8])],
-    temps: &[PathBuf],
-    old: &[&Path],
-) -> Result<(), OutputError> {
-    for path in staged.iter().map(|s| s.0).chain(old.iter().copied()) {
+fn rename_all(staged: &[&Path], temps: &[PathBuf], old: &[&Path]) -> Result<(), OutputError> {
+    for path in staged.iter().copied().chain(old.iter().copied()) {
         check_target(path)?;
     }
     // Replacing a previous set: its last file (the record naming the set) goes first,
     // so that a kill between the renames leaves no record of files already gone.
     let seal = match (old.is_empty(), staged.last()) {
-        (false, Some(&(last, _))) if staged.len() > 1 => Some(last),
+        (false, Some(&last)) if staged.len() > 1 => Some(last),
         _ => None,
     };
     for path in seal.into_iter().chain(old.iter().copied()) {
@@ -713,7 +807,7 @@ fn rename_all(
             _ => {}
         }
     }
-    for (k, ((path, _), tmp)) in staged.iter().zip(temps).enumerate() {
+    for (k, (path, tmp)) in staged.iter().zip(temps).enumerate() {
         std::fs::rename(tmp, path).map_err(werr(path, k))?;
     }
     Ok(())

@@ -605,7 +605,17 @@ pub fn correlated_pairs(cov: &DMatrix<f64>, threshold: f64) -> Vec<(usize, usize
     out
 }
 
-fn check_request(req: &PlanRequest, k: usize, s: &PlanSettings) -> Result<(), PlanError> {
+/// Checks a request for `k` terms and its settings against every bound [`plan`] holds it to,
+/// before anything is allocated (what `plan` does first).
+///
+/// ```
+/// use dockcal::plan::{check_request, PlanRequest, PlanSettings};
+/// let s = PlanSettings::default();
+/// assert!(check_request(&PlanRequest::default(), 5, &s).is_ok());
+/// let huge = PlanRequest { repeats: usize::MAX, ..Default::default() };
+/// assert!(check_request(&huge, 5, &s).unwrap_err().to_string().contains("--repeats"));
+/// ```
+pub fn check_request(req: &PlanRequest, k: usize, s: &PlanSettings) -> Result<(), PlanError> {
     s.validate()?;
     if req.repeats == 0 {
         return Err(PlanError::NoRepeats);

@@ -477,6 +477,17 @@ fn the_sample_report_is_small_legible_printable_and_has_no_blanks() {
         "the yaw floor {bound:.3}"
     );
     assert_eq!(html.matches("after: ").count(), 3);
+    let heat = std::fs::read_to_string(tmp.path().join("out/verify_heatmaps.svg")).unwrap();
+    assert_heatmaps_show_something(&heat);
+    // The check itself fails on a panel of one colour whose note is gone.
+    let bad = heat
+        .replace("every point at or below", "-")
+        .replace("nearly uniform on this scale:", "-");
+    let caught = std::panic::catch_unwind(|| assert_heatmaps_show_something(&bad));
+    assert!(
+        caught.is_err(),
+        "a panel of one colour without a note passed"
+    );
     // Printed: a page per section, the command box wrapped, not cut.
     let print = &html[html.find("@media print").expect("a print style sheet")..];
     assert!(print.contains("section{break-before:page}"));
@@ -720,4 +731,55 @@ fn report_refuses_a_corrupt_or_missing_companion_naming_it() {
         "{}",
         stderr(&o)
     );
+}
+
+/// Each before/after heatmap panel of `svg` (as `floor_heatmaps_svg` lays them out: a
+/// 430-px column each, then the colour bar) has cells of more than one colour, or the
+/// note that says why not (uniform on the shared scale; everything at or below the floor).
+fn assert_heatmaps_show_something(svg: &str) {
+    let attr = |tag: &str, name: &str| -> Option<String> {
+        let k = tag.find(&format!(" {name}=\""))? + name.len() + 3;
+        Some(tag[k..k + tag[k..].find('"')?].to_string())
+    };
+    // Panel captions and notes (texts), and cells (rects), in document order.
+    let mut panels: Vec<(String, std::collections::BTreeSet<String>, bool)> = Vec::new();
+    let mut rest = svg;
+    while let Some(k) = rest.find('<') {
+        rest = &rest[k..];
+        let end = rest.find('>').unwrap_or(rest.len() - 1);
+        let tag = &rest[..=end];
+        if tag.starts_with("<text") {
+            let body = &rest[end + 1..];
+            let text = body[..body.find("</text>").unwrap_or(0)].trim();
+            if text.contains(" before (no table): ") || text.contains(" after: ") {
+                panels.push((text.to_string(), Default::default(), false));
+            } else if text.starts_with("nearly uniform")
+                || text.starts_with("every point at or below")
+            {
+                panels.last_mut().expect("a note inside a panel").2 = true;
+            }
+        } else if tag.starts_with("<rect") {
+            let x: f64 = attr(tag, "x").and_then(|v| v.parse().ok()).unwrap_or(0.0);
+            let fill = attr(tag, "fill").unwrap_or_default();
+            if let Some(p) = panels.last_mut() {
+                let col = if p.0.contains(" before ") {
+                    0.0..430.0
+                } else {
+                    430.0..860.0
+                };
+                if col.contains(&x) && fill != "#FFFFFF" {
+                    p.1.insert(fill);
+                }
+            }
+        }
+        rest = &rest[end + 1..];
+    }
+    assert_eq!(panels.len(), 6, "three axes, before and after");
+    for (caption, colours, note) in &panels {
+        assert!(
+            colours.len() > 1 || *note,
+            "`{caption}`: {} colour(s) and no note saying why",
+            colours.len()
+        );
+    }
 }

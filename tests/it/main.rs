@@ -41,6 +41,7 @@ mod pinned_fits;
 mod plan;
 mod readers;
 mod report_figures;
+mod residual_stream;
 mod table_crate;
 mod terms;
 mod tpoint;

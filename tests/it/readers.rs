@@ -67,12 +67,23 @@ fn table_target(data: &[u8]) {
     }
 }
 
+/// The targets whose bodies live in fuzz/bodies/, shared with the fuzzers word for word.
+mod shared {
+    include!("../../fuzz/bodies/count.rs");
+    include!("../../fuzz/bodies/plan_input.rs");
+    include!("../../fuzz/bodies/simulate_options.rs");
+    include!("../../fuzz/bodies/report_inputs.rs");
+}
+
 type Target = fn(&[u8]);
-const TARGETS: [(&str, Target); 4] = [
+const TARGETS: [(&str, Target); 7] = [
     ("log_reader", log_target),
     ("problem_file", problem_target),
     ("calibration_json", calibration_target),
     ("table_sidecar", table_target),
+    ("plan_input", shared::plan_target),
+    ("simulate_options", shared::simulate_target),
+    ("report_inputs", shared::report_target),
 ];
 
 fn corpus(name: &str) -> Vec<Vec<u8>> {

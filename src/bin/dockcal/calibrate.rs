@@ -1,7 +1,7 @@
 //! `dockcal calibrate`: fit the rig's parameters to a log.
 
 use anyhow::{Context, Result};
-use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
+use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss, ResidualRow, Residuals};
 use dockcal::io::log::{read_log_rows, LogOptions, RigLog};
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::CalibrationFile;
@@ -188,7 +188,7 @@ impl FitArgs {
             max_iterations: self.max_iterations,
             outlier_threshold: self.outlier_threshold,
             instrument_noise: noise,
-            keep_residuals: ctx.keep_residuals,
+            keep_residual_stats: ctx.keep_residuals,
             terms: match &self.terms {
                 Some(t) => {
                     check_list("--terms", t)?;
@@ -269,8 +269,9 @@ pub fn read_rows(log: &Path, fa: &FitArgs) -> Result<RigLog<LogRows>> {
     Ok(log_data)
 }
 
-/// Reads, fits, prints; returns the report (undetermined reports are returned too).
-pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationReport> {
+/// Reads, fits, prints; returns the report (undetermined reports are returned too) and
+/// the log's rows (its residual rows are read with them).
+pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<(CalibrationReport, LogRows)> {
     let settings = fa
         .settings(ctx)
         .map_err(|e| crate::usage(format!("{e:#}")))?;
@@ -286,17 +287,20 @@ pub fn fit(log: &Path, fa: &FitArgs, ctx: &FitContext) -> Result<CalibrationRepo
         rep.warnings
             .push(format!("{} bad rows were skipped", log_data.skipped.len()));
     }
-    Ok(rep)
+    Ok((rep, log_data.rows))
 }
 
 /// At most this many rows are drawn per panel (every k-th row), outliers always.
-const PLOT_ROWS: usize = 20_000;
+pub const PLOT_ROWS: usize = 20_000;
 
-/// The residual plot's panels, `[axis][joint]`, from the report's residual rows.
-pub fn residual_panels(rep: &CalibrationReport) -> [[ResidualPanel; 3]; 3] {
+/// The residual plot's panels, `[axis][joint]`, in one pass over `rows`: every
+/// `stride`-th row (and every outlier) is drawn; no row is held but those.
+pub fn residual_panels(
+    rows: impl Iterator<Item = ResidualRow>,
+    stride: usize,
+) -> [[ResidualPanel; 3]; 3] {
     let mut panels: [[ResidualPanel; 3]; 3] = Default::default();
-    let stride = rep.residuals.len().div_ceil(PLOT_ROWS).max(1);
-    for (i, r) in rep.residuals.iter().enumerate() {
+    for (i, r) in rows.enumerate() {
         let pose = r.cmd.to_deg();
         for (ax, row) in panels.iter_mut().enumerate() {
             if !(r.outlier[ax] || i % stride == 0) {
@@ -315,27 +319,48 @@ pub fn residual_panels(rep: &CalibrationReport) -> [[ResidualPanel; 3]; 3] {
     panels
 }
 
+/// A fit's residual rows as the report keeps them, with the log's rows they are read with.
+#[derive(Clone, Copy)]
+pub struct ResidualSource<'a> {
+    pub kept: &'a Residuals,
+    pub rows: &'a LogRows,
+}
+
+impl ResidualSource<'_> {
+    /// The report's kept residuals and the log's rows, or an error if the fit kept none.
+    pub fn of<'a>(rep: &'a CalibrationReport, rows: &'a LogRows) -> Result<ResidualSource<'a>> {
+        let kept = rep
+            .residual_stats
+            .as_ref()
+            .context("the fit kept no residual rows")?;
+        Ok(ResidualSource { kept, rows })
+    }
+}
+
 /// The residual plot (SVG text) of a report fitted with residual rows.
-pub fn residual_plot(rep: &CalibrationReport) -> Result<String> {
-    let thinned = if rep.residuals.len() > PLOT_ROWS {
-        format!(
-            " (every {}th row drawn)",
-            rep.residuals.len().div_ceil(PLOT_ROWS)
-        )
+pub fn residual_plot(rep: &CalibrationReport, src: ResidualSource<'_>) -> Result<String> {
+    let n = src.kept.len();
+    let thinned = if n > PLOT_ROWS {
+        format!(" (every {}th row drawn)", n.div_ceil(PLOT_ROWS))
     } else {
         String::new()
     };
-    residual_plot_titled(rep, &thinned)
+    let panels = residual_panels(src.kept.iter(src.rows), n.div_ceil(PLOT_ROWS).max(1));
+    residual_plot_titled(rep, &panels, &thinned)
 }
 
-/// The residual plot, its title naming the log's rows and loss, then `thinned` (what of the
-/// rows is drawn).
-pub fn residual_plot_titled(rep: &CalibrationReport, thinned: &str) -> Result<String> {
+/// The residual plot of `panels`, its title naming the log's rows and loss, then `thinned`
+/// (what of the rows is drawn).
+pub fn residual_plot_titled(
+    rep: &CalibrationReport,
+    panels: &[[ResidualPanel; 3]; 3],
+    thinned: &str,
+) -> Result<String> {
     let title = format!(
         "calibration residuals, {} rows, loss {}{thinned}",
         rep.n_rows, rep.loss
     );
-    Ok(residuals_svg(&title, &residual_panels(rep))?)
+    Ok(residuals_svg(&title, panels)?)
 }
 
 pub fn run(a: Args) -> Result<u8> {
@@ -356,8 +381,9 @@ pub fn run(a: Args) -> Result<u8> {
         default_terms: TermChoice::default(),
     };
     // The log's hash for the provenance is taken beside the fit, not after it.
-    let (rep, log_input) = RunInput::of_file_beside(&a.log, || fit(&a.log, &a.fit, &ctx));
-    let mut rep = rep?;
+    let (fitted, log_input) = RunInput::of_file_beside(&a.log, || fit(&a.log, &a.fit, &ctx));
+    let (mut rep, rows) = fitted?;
+    let kept = rep.residual_stats.take();
     if let (Some(t), Some(p)) = (rep.terms.as_mut(), &problem) {
         t.reference = Some(p.reference);
     }
@@ -384,13 +410,21 @@ pub fn run(a: Args) -> Result<u8> {
     let json = file.to_json();
     crate::console::document_text(json.clone());
     out.stage(&a.out, json.into_bytes())?;
-    let rep = file.report;
-    if let Some(p) = &a.residuals {
-        let csv = dockcal::io::residuals::residuals_csv(&rep.residuals);
-        out.stage(p, csv.into_bytes())?;
+    let mut rep = file.report;
+    rep.residual_stats = kept;
+    let plot = match &a.plot {
+        Some(_) => Some(residual_plot(&rep, ResidualSource::of(&rep, &rows)?)?),
+        None => None,
+    };
+    if let (Some(p), Some(kept)) = (&a.residuals, rep.residual_stats.take()) {
+        // Written straight into the temporary at the commit, row by row.
+        let write = move |w: &mut dyn std::io::Write| {
+            dockcal::io::residuals::write_residuals_csv(w, kept.iter(&rows))
+        };
+        out.stage_stream(p, Box::new(write))?;
     }
-    if let Some(p) = &a.plot {
-        out.stage(p, residual_plot(&rep)?.into_bytes())?;
+    if let (Some(p), Some(svg)) = (&a.plot, plot) {
+        out.stage(p, svg.into_bytes())?;
     }
     out.commit()?;
     for p in targets {

@@ -1,13 +1,14 @@
 //! `dockcal run`: calibrate, compensate and verify in one go, into one folder.
 
 use crate::calibrate::{
-    read_rows, residual_plot, residual_plot_titled, FitArgs, FitContext, EXIT_UNDETERMINED,
+    read_rows, residual_panels, residual_plot, residual_plot_titled, FitArgs, FitContext,
+    ResidualSource, EXIT_UNDETERMINED, PLOT_ROWS,
 };
 use crate::compensate::{
     command_line, headline, print_compensation, print_solve, print_verification, settings,
     stage_table, table_files, write_heatmaps, SettingsArgs,
 };
-use anyhow::Result;
+use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::SolveRecord;
 use dockcal::io::output::OutputSet;
@@ -313,7 +314,7 @@ pub fn run(a: Args) -> Result<u8> {
     let mut observer = Cli::fitting(a.fit.verbose);
     observer.run_loss_note = Some(a.fit.loss.is_none());
     observer.show_solves = a.comp.show_solves;
-    let art = match dockcal::pipeline::run(inputs, &pipeline, &mut observer) {
+    let mut art = match dockcal::pipeline::run(inputs, &pipeline, &mut observer) {
         Ok(art) => art,
         Err(PipelineError::Undetermined(_)) => {
             eprintln!(
@@ -333,11 +334,18 @@ pub fn run(a: Args) -> Result<u8> {
         }
     };
     drop(observer);
-    stage_files(&mut set, &f, &art, &problem, &a)?;
+    // The residual rows are read from the fit's compact statistics with the log's rows
+    // (taken out, so that no copy of the report copies them).
+    let kept = art.calibration.residual_stats.take();
+    let src = ResidualSource {
+        kept: kept.as_ref().context("the fit kept no residual rows")?,
+        rows: &data.rows,
+    };
+    stage_files(&mut set, &f, &art, &problem, &a, src)?;
     let v = art.verification();
     replaced_note(&set, &f, &a.out, &mut notes);
     let record = run_record(&set, &f, &art, &problem, &a, &log, &command, notes);
-    let small = report_residual_plot(&art.calibration)?;
+    let small = report_residual_plot(&art.calibration, src)?;
     crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
     crate::console::document(&record);
     set.stage(
@@ -393,13 +401,17 @@ fn stage_files(
     art: &RunArtifacts,
     problem: &Problem,
     a: &Args,
+    src: ResidualSource<'_>,
 ) -> Result<()> {
     let cal = CalibrationFile {
         report: art.calibration.clone(),
         provenance: Some(art.provenance.clone()),
     };
     set.stage(&f.cal, cal.to_json().into_bytes())?;
-    set.stage(&f.residuals, residual_plot(&art.calibration)?.into_bytes())?;
+    set.stage(
+        &f.residuals,
+        residual_plot(&art.calibration, src)?.into_bytes(),
+    )?;
     for l in headline(art.verification()) {
         crate::outln!("{l}");
     }
@@ -439,22 +451,23 @@ const REPORT_ROWS: usize = 1000;
 
 /// The report's residual plot: `residuals.svg` itself for a short log, else one drawn from
 /// every k-th row (and every outlier), saying so in its title.
-fn report_residual_plot(rep: &CalibrationReport) -> Result<Option<String>> {
-    let n = rep.residuals.len();
+fn report_residual_plot(
+    rep: &CalibrationReport,
+    src: ResidualSource<'_>,
+) -> Result<Option<String>> {
+    let n = src.kept.len();
     if n <= REPORT_ROWS {
         return Ok(None);
     }
     let k = n.div_ceil(REPORT_ROWS);
-    let mut small = rep.clone();
-    small.residuals = rep
-        .residuals
-        .iter()
-        .enumerate()
-        .filter(|(i, r)| i % k == 0 || r.outlier.iter().any(|o| *o))
-        .map(|(_, r)| r.clone())
-        .collect();
+    let drawn = |i: usize| i % k == 0 || src.kept.outlier(i).iter().any(|o| *o);
+    let small = (0..n).filter(|&i| drawn(i)).count();
+    let rows = (0..n)
+        .filter(|&i| drawn(i))
+        .map(|i| src.kept.row(i, src.rows));
+    let panels = residual_panels(rows, small.div_ceil(PLOT_ROWS).max(1));
     let thinned = format!(" (every {k}th row drawn, and every outlier)");
-    Ok(Some(residual_plot_titled(&small, &thinned)?))
+    Ok(Some(residual_plot_titled(rep, &panels, &thinned)?))
 }
 
 /// The table's files this run stages (a 3-D table has no phi table; a table without

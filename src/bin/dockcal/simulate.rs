@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use dockcal::compensate::CompensationTable;
 use dockcal::io::output::OutputSet;
 use dockcal::io::table::check_table;
-use dockcal::io::{log::log_text, Problem};
+use dockcal::io::Problem;
 use dockcal::model::JointAngles;
 use dockcal::model::{arcsec_to_rad, ModelKind, PARAM_NAMES};
 use dockcal::simulate::{PoseSet, SimulationSpec};
@@ -295,9 +295,8 @@ fn write(
         noise[1],
         noise[2]
     );
-    let mut comments = vec![header.as_str(), truth_line.as_str()];
-    comments.extend(table.map(|t| t.note.as_str()));
-    let text = log_text(&comments, &log.rows);
+    let mut comments = vec![header, truth_line];
+    comments.extend(table.map(|t| t.note.clone()));
     let truth_path = truth_path(a);
     let truth = dockcal::simulate::TruthRecord::new(
         spec,
@@ -311,12 +310,18 @@ fn write(
         &truth_path,
         serde_json::to_string_pretty(&truth)?.into_bytes(),
     )?;
-    set.stage(&a.out, text.into_bytes())?;
+    let n = log.rows.len();
+    let rows = log.rows;
+    // Written straight into the temporary at the commit (a 10-million-row log is 750 MB).
+    let write = move |w: &mut dyn std::io::Write| {
+        let c: Vec<&str> = comments.iter().map(String::as_str).collect();
+        dockcal::io::log::write_log_text(w, &c, &rows)
+    };
+    set.stage_stream(&a.out, Box::new(write))?;
     set.commit()?;
     crate::outln!(
-        "wrote {} ({} rows) and {}",
+        "wrote {} ({n} rows) and {}",
         a.out.display(),
-        log.rows.len(),
         truth_path.display()
     );
     Ok(())

@@ -32,9 +32,46 @@ pub fn write_log(path: &Path, comments: &[&str], rows: &[Measurement]) -> Result
 /// assert_eq!(t, "# empty\npsi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg\n");
 /// ```
 pub fn log_text(comments: &[&str], rows: &[Measurement]) -> String {
-    use std::fmt::Write;
-    let with_sigma = !rows.is_empty() && rows.iter().all(|r| r.sigma.is_some());
     let mut s = String::with_capacity(rows.len() * 100 + 200);
+    let with_sigma = log_head(&mut s, comments, rows);
+    for r in rows {
+        push_row(&mut s, r, with_sigma);
+    }
+    s
+}
+
+/// A log as [`log_text`] makes it, written to `w` as it is made (the same bytes,
+/// without holding them: a 10-million-row log is 750 MB of text).
+///
+/// ```
+/// use dockcal::rig::Measurement;
+/// use dockcal::model::{Attitude, JointAngles};
+/// let m = Measurement { line: 0, cmd: JointAngles::from_deg(1.0, 2.0, 3.0), att: Attitude::new(0.01, 0.02, 0.03), sigma: None };
+/// let rows = vec![m; 5];
+/// let mut out = Vec::new();
+/// dockcal::io::log::write_log_text(&mut out, &["# five"], &rows).unwrap();
+/// assert_eq!(out, dockcal::io::log::log_text(&["# five"], &rows).into_bytes());
+/// ```
+pub fn write_log_text(
+    w: &mut dyn std::io::Write,
+    comments: &[&str],
+    rows: &[Measurement],
+) -> std::io::Result<()> {
+    let mut s = String::with_capacity(1 << 16);
+    let with_sigma = log_head(&mut s, comments, rows);
+    for r in rows {
+        push_row(&mut s, r, with_sigma);
+        if s.len() > 60_000 {
+            w.write_all(s.as_bytes())?;
+            s.clear();
+        }
+    }
+    w.write_all(s.as_bytes())
+}
+
+/// The comments and the header; whether the rows carry sigma columns.
+fn log_head(s: &mut String, comments: &[&str], rows: &[Measurement]) -> bool {
+    let with_sigma = !rows.is_empty() && rows.iter().all(|r| r.sigma.is_some());
     for c in comments {
         s.push_str(c);
         s.push('\n');
@@ -44,24 +81,27 @@ pub fn log_text(comments: &[&str], rows: &[Measurement]) -> String {
         s.push_str(",yaw_sigma_arcsec,roll_sigma_arcsec,pitch_sigma_arcsec");
     }
     s.push('\n');
-    for r in rows {
-        let c = r.cmd.to_deg();
-        let a = r.att.to_deg();
+    with_sigma
+}
+
+/// One row's line.
+fn push_row(s: &mut String, r: &Measurement, with_sigma: bool) {
+    use std::fmt::Write;
+    let c = r.cmd.to_deg();
+    let a = r.att.to_deg();
+    let _ = write!(
+        s,
+        "{},{},{},{:.12},{:.12},{:.12}",
+        c[0], c[1], c[2], a[0], a[1], a[2]
+    );
+    if let (true, Some(sg)) = (with_sigma, r.sigma) {
         let _ = write!(
             s,
-            "{},{},{},{:.12},{:.12},{:.12}",
-            c[0], c[1], c[2], a[0], a[1], a[2]
+            ",{},{},{}",
+            rad_to_arcsec(sg[0]),
+            rad_to_arcsec(sg[1]),
+            rad_to_arcsec(sg[2])
         );
-        if let (true, Some(sg)) = (with_sigma, r.sigma) {
-            let _ = write!(
-                s,
-                ",{},{},{}",
-                rad_to_arcsec(sg[0]),
-                rad_to_arcsec(sg[1]),
-                rad_to_arcsec(sg[2])
-            );
-        }
-        s.push('\n');
     }
-    s
+    s.push('\n');
 }
