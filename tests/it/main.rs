@@ -43,6 +43,7 @@ mod plan;
 mod readers;
 mod record;
 mod report_figures;
+mod residual_stream;
 mod table_crate;
 mod terms;
 mod tpoint;
