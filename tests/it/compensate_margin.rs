@@ -189,8 +189,8 @@ fn the_worst_worsening_matches_a_dense_evaluation() {
             &VerifySettings::default(),
         )
         .unwrap();
-        for a in 0..3 {
-            let w: Worse = v.worse[a];
+        for (a, &w) in v.worse.iter().enumerate() {
+            let w: Worse = w;
             assert_eq!(
                 w.any(),
                 allow_worse && w.max_arcsec > NO_WORSE_ARCSEC,
