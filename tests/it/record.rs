@@ -194,6 +194,10 @@ fn calibrate_records_and_history_answers() {
     let s = Store::open(&db).unwrap();
     let list = s.list(Some("rig-a")).unwrap();
     assert_eq!(list.len(), 2);
+    // Records made in one second tie on recorded_utc (then run id order, random): order
+    // them by their logs' dates.
+    let mut list = list;
+    list.sort_by_key(|x| x.measured.clone());
     let r = s.get(&list[0].run_id).unwrap();
     assert_eq!(r.identity.instrument_serial.as_deref(), Some("SN 4411"));
     assert_eq!(
