@@ -318,6 +318,19 @@ impl Calibration {
     /// Writes `calibration.json` (all or nothing; never over an input of the set).
     fn write(&self, path: PathBuf) -> PyResult<Calibration> {
         let mut set = OutputSet::new();
+        // The log and problem the calibration was made from are inputs of the set:
+        // never written over (the CLI's rule).
+        let prov = self.file.provenance.as_ref();
+        let made_from = prov
+            .into_iter()
+            .flat_map(|p| [p.log.as_ref(), p.problem.as_ref()])
+            .flatten()
+            .map(|i| i.path.clone())
+            .chain(self.file.report.source_log.clone())
+            .filter(|p| !p.starts_with("builtin:") && p != "-");
+        for p in made_from {
+            set.input(std::path::Path::new(&p)).map_err(input)?;
+        }
         set.declare(&path).map_err(input)?;
         set.stage(&path, self.file.to_json().into_bytes())
             .map_err(input)?;

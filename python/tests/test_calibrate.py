@@ -1,6 +1,7 @@
 """calibrate and Calibration: the CLI's fit and its calibration.json, byte for byte."""
 
 import json
+import pathlib
 
 import numpy as np
 import pandas as pd
@@ -113,3 +114,20 @@ def test_bad_settings_are_input_errors_like_the_cli(tmp_path, sample, kwargs, cl
 def test_bad_json_names_line_and_column():
     with pytest.raises(dockcal.InputError, match=r"c\.json:2:"):
         dockcal.Calibration.from_json('{\n  "parameters": 3\n}', path="c.json")
+
+
+def test_write_never_replaces_the_log_or_problem_it_was_made_from(tmp_path, sample):
+    import hashlib
+    import shutil
+    log = tmp_path / "log.csv"
+    shutil.copy(sample, log)
+    problem = tmp_path / "p.toml"
+    shutil.copy(pathlib.Path(__file__).resolve().parents[2] / "problems" / "paper-rig.toml", problem)
+    before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (log, problem)}
+    cal = dockcal.calibrate(dockcal.read_log(str(log)), problem=str(problem))
+    for target in (log, problem):
+        with pytest.raises(dockcal.InputError):
+            cal.write(str(target))
+    assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (log, problem)} == before
+    cal.write(str(tmp_path / "cal.json"))  # another path is written
+    assert (tmp_path / "cal.json").read_text() == cal.to_json()

@@ -113,6 +113,10 @@ pub enum CalibrationError {
     /// A pointing log's fit refused (its chain, loss or terms), with the reason.
     #[error("pointing calibration: {0}")]
     Pointing(String),
+    /// A pointing log that cannot determine the terms asked of it (too few distinct
+    /// poses, or terms this log's poses alias), with the terms named.
+    #[error("pointing calibration: {0}")]
+    Undetermined(String),
     /// The solver failed in one stage of the fit.
     #[error("the least-squares solver failed in the {stage} stage: {message}")]
     Solver {

@@ -194,8 +194,11 @@ pub fn calibrate_pointing(
     let g = sums.total_g();
     let k = free.len();
     let af = DMatrix::from_fn(k, k, |i, j| a[(free[i], free[j])]);
-    let ainv = covariance::inverse_normal(&af).ok_or_else(|| aliased(chain, free, &af))?;
     let m = 2.0 * rows.len() as f64;
+    if m <= k as f64 || !determined(&af) {
+        return Err(aliased(chain, free, &af));
+    }
+    let ainv = covariance::inverse_normal(&af).ok_or_else(|| aliased(chain, free, &af))?;
     let wss = 2.0 * sums.cost.iter().sum::<f64>();
     let cov = covariance::scaled_by_residual_variance(&ainv, wss, m, k as f64);
     let s2 = wss / (m - k as f64).max(1.0);
@@ -296,6 +299,19 @@ fn prepared(
 }
 
 /// The refusal of a singular normal matrix: the free terms in its null direction.
+/// Relative smallest singular value of the column-scaled Jacobian below which the log
+/// cannot separate the free terms (the attitude term fit's rule, `extended::IDENTIFIABLE`).
+const DETERMINED: f64 = 1e-4;
+
+/// Whether the normal matrix's column-scaled singular values are all above
+/// [`DETERMINED`] of the largest: a rank or conditioning check, so that an aliased or
+/// rank-deficient log (two poses repeated, one declination) is refused, not given σ = 0.
+fn determined(a: &DMatrix<f64>) -> bool {
+    let (sv, _, _) = covariance::scaled_singular_values(a);
+    let smax = sv.first().copied().unwrap_or(0.0);
+    smax > 0.0 && sv.last().is_some_and(|s| *s > DETERMINED * smax)
+}
+
 fn aliased(chain: &Chain, free: &[usize], a: &DMatrix<f64>) -> CalibrationError {
     let d: Vec<f64> = (0..a.nrows())
         .map(|i| a[(i, i)].max(1e-300).sqrt())
@@ -308,8 +324,8 @@ fn aliased(chain: &Chain, free: &[usize], a: &DMatrix<f64>) -> CalibrationError 
         .filter(|&i| v[i].abs() > 0.1 || a[(i, i)] <= 0.0)
         .map(|i| chain.term_names()[free[i]].clone())
         .collect();
-    CalibrationError::Pointing(format!(
-        "the terms {} are not separable on this log (their normal matrix is singular); fit fewer of them",
+    CalibrationError::Undetermined(format!(
+        "the log cannot determine the terms {} (their normal matrix is singular or nearly so: too few distinct poses, or poses that alias them); measure more poses or fit fewer terms",
         names.join(", ")
     ))
 }
@@ -402,8 +418,18 @@ pub fn select_pointing_terms(
         .map(|(i, _)| i)
         .collect();
     let a0 = first_order_normal(chain, rows)?;
+    let mut last: Option<PointingCalibration> = None;
     loop {
-        let fit = calibrate_pointing(chain, rows, &free, s)?;
+        let fit = match (calibrate_pointing(chain, rows, &free, s), last.take()) {
+            (Ok(fit), _) => fit,
+            // The term just added leaves the log unable to determine the set: keep the last.
+            (Err(CalibrationError::Undetermined(_)), Some(prev)) => {
+                free.pop();
+                let names = free.iter().map(|&i| chain.term_names()[i].clone());
+                return Ok((prev, names.collect()));
+            }
+            (Err(e), _) => return Err(e),
+        };
         let tested: Vec<&ScoreTest> = fit
             .score_tests
             .iter()
@@ -425,7 +451,10 @@ pub fn select_pointing_terms(
                 && 2 * rows.len() > free.len() + 1
         });
         match add.and_then(|t| chain.term_index(&t.name)) {
-            Some(i) => free.push(i),
+            Some(i) => {
+                free.push(i);
+                last = Some(fit);
+            }
             None => {
                 let names = free
                     .iter()

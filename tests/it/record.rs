@@ -581,3 +581,42 @@ fn a_foreign_or_corrupt_database_is_refused_untouched() {
         assert!(!d.join(format!("{name}-wal")).exists(), "{name}");
     }
 }
+
+/// `--db` in a folder that does not exist is refused before the fit (exit 2, nothing
+/// written); a file streamed at the commit (`--residuals`) is recorded with its SHA-256
+/// like the staged ones.
+#[test]
+fn a_missing_db_folder_is_refused_first_and_streamed_files_are_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let prob = rig_problem(d, "rig-s");
+    let prob = prob.to_str().unwrap();
+    let l = log(d, "l.csv", 3.0, 3);
+    let cal = |db: &str| {
+        let args = ["calibrate", &l, "--problem", prob, "-o", "c.json"];
+        let mut args = args.to_vec();
+        args.extend(["--residuals", "r.csv", "--record", "--db", db]);
+        dockcal(d, &args)
+    };
+    let o = cal("no/such/rec.db");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
+    assert!(!d.join("c.json").exists() && !d.join("r.csv").exists());
+    let o = cal("rec.db");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = Store::open(&d.join("rec.db")).unwrap();
+    let list = s.list(Some("rig-s")).unwrap();
+    let r = s.get(&list[0].run_id).unwrap();
+    let recorded: Vec<(String, Option<String>)> = r
+        .files
+        .iter()
+        .map(|f| (f.path.clone(), f.sha256.clone()))
+        .collect();
+    for f in ["c.json", "r.csv"] {
+        let hash = Some(sha256(&d.join(f)));
+        assert!(
+            recorded.iter().any(|(p, h)| p.ends_with(f) && *h == hash),
+            "{f} not recorded with its hash: {recorded:?}"
+        );
+    }
+}

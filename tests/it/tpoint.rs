@@ -569,3 +569,48 @@ fn run_and_plan_refuse_a_mounts_problem_file_by_name_with_nothing_written() {
         assert_fails(&o, 2, &["german-equatorial.toml", &needle], dir.path());
     }
 }
+
+/// A pointing log that cannot determine its terms (two poses repeated: 4 numbers for
+/// six terms; one declination only) is refused with exit 3 naming the terms, nothing
+/// written, never a fit with σ = 0; `--record` of a pointing log is refused, not ignored.
+#[test]
+fn an_undetermined_pointing_log_is_refused_not_given_zero_sigmas() {
+    let (tmp, _) = imported("cgx-l-data.dat");
+    let dir = tmp.path();
+    let text = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let header = lines.next().unwrap();
+    let poses: Vec<&str> = lines.take(2).collect();
+    let repeated: String = std::iter::once(header)
+        .chain((0..10).flat_map(|_| poses.iter().copied()))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(dir.join("two.csv"), repeated).unwrap();
+    let args = [
+        "calibrate",
+        "two.csv",
+        "--problem",
+        "mount.toml",
+        "-o",
+        "two.json",
+    ];
+    let o = dockcal(dir, &args);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot determine"), "{}", stderr(&o));
+    assert!(!dir.join("two.json").exists());
+    let o = dockcal(
+        dir,
+        &[
+            "calibrate",
+            "log.csv",
+            "--problem",
+            "mount.toml",
+            "-o",
+            "r.json",
+            "--record",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--record"), "{}", stderr(&o));
+    assert!(!dir.join("r.json").exists() && !dir.join("dockcal.db").exists());
+}

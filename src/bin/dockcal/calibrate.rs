@@ -379,6 +379,11 @@ pub fn run(a: Args) -> Result<u8> {
         &a.problem,
         crate::pointing::is_chain_problem(a.problem.as_deref()),
     ) {
+        if a.record {
+            return Err(crate::usage(
+                "--record is not supported for a pointing log (a chain problem file) yet; drop it",
+            ));
+        }
         let (res, plot) = (a.residuals.as_deref(), a.plot.is_some());
         return crate::pointing::calibrate(&a.log, p, &a.out, res, &a.fit, plot);
     }

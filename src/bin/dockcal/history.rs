@@ -57,6 +57,18 @@ pub fn check_db(db: &Path, set: &OutputSet) -> Result<()> {
     }
     if std::fs::symlink_metadata(db).is_ok() {
         Store::open(db).map_err(record_error)?;
+        return Ok(());
+    }
+    let folder = match db.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !folder.is_dir() {
+        return Err(crate::usage(format!(
+            "--db {}: the folder {} does not exist; create it or give another --db",
+            db.display(),
+            folder.display()
+        )));
     }
     Ok(())
 }
@@ -94,10 +106,16 @@ pub fn record(
     written: &[PathBuf],
 ) -> Result<()> {
     let (date, cond) = dockcal::record::content::log_file_notes(r.log_path);
-    let files = files
+    let mut files: Vec<RunInput> = files
         .into_iter()
         .filter(|f| written.iter().any(|w| w.display().to_string() == f.path))
         .collect();
+    // A file streamed at the commit has no staged bytes: hash it as committed.
+    for w in written {
+        if !files.iter().any(|f| f.path == w.display().to_string()) {
+            files.push(RunInput::of_file(w));
+        }
+    }
     let mut rec = Record {
         run_id: r.run_id,
         kind: r.kind.to_string(),

@@ -314,6 +314,9 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(c) = cause.downcast_ref::<dockcal::calibrate::CalibrationError>() {
             return match c {
                 dockcal::calibrate::CalibrationError::Solver { .. } => 1,
+                dockcal::calibrate::CalibrationError::Undetermined(_) => {
+                    crate::calibrate::EXIT_UNDETERMINED
+                }
                 _ => EXIT_BAD_INPUT,
             };
         }

@@ -91,8 +91,9 @@ pub fn fit(
         let free = listed_terms(&p, fa.terms.as_deref())?;
         calibrate_pointing(&p.chain, &rows, &free, &s)
     };
+    // Typed, so that the exit code follows the error (3: the log cannot determine the terms).
     let fit = fit
-        .map_err(crate::usage)
+        .map_err(anyhow::Error::from)
         .with_context(|| format!("calibrating {}", log.display()))?;
     Ok((p, rows, fit, auto))
 }

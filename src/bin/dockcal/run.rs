@@ -575,7 +575,7 @@ fn report_residual_plot(
         return Ok(None);
     }
     let k = n.div_ceil(REPORT_ROWS);
-    let drawn = |i: usize| i % k == 0 || src.kept.outlier(i).iter().any(|o| *o);
+    let drawn = |i: usize| i.is_multiple_of(k) || src.kept.outlier(i).iter().any(|o| *o);
     let small = (0..n).filter(|&i| drawn(i)).count();
     let rows = (0..n)
         .filter(|&i| drawn(i))
