@@ -11,26 +11,11 @@ use dockcal::io::Problem;
 use dockcal::model::{arcsec_to_rad, JointAngles, ModelKind, Param, RigParams};
 use dockcal::simulate::{simulate, PoseSet, SimulationSpec};
 use dockcal::terms::Term;
-use std::hint::black_box;
 use std::path::Path;
-use std::time::{Duration, Instant};
+mod common;
 
-fn time<T>(name: &str, runs: usize, mut f: impl FnMut() -> T) -> Duration {
-    let mut t: Vec<Duration> = (0..runs)
-        .map(|_| {
-            let t0 = Instant::now();
-            black_box(f());
-            t0.elapsed()
-        })
-        .collect();
-    t.sort();
-    println!(
-        "{name:<48} best {:>10.3} ms   median {:>10.3} ms   ({runs} runs)",
-        t[0].as_secs_f64() * 1e3,
-        t[runs / 2].as_secs_f64() * 1e3
-    );
-    t[0]
-}
+use common::time;
+use std::time::Instant;
 
 /// The process' peak resident set (kB, `VmHWM`), where Linux says.
 fn peak_rss_kb() -> Option<u64> {

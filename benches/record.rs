@@ -10,26 +10,11 @@
 use dockcal::drift::{compare, Estimates, TermValue};
 use dockcal::io::provenance::RunInput;
 use dockcal::record::{Identity, Record, Store};
-use std::hint::black_box;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+mod common;
 
-fn time<T>(name: &str, runs: usize, mut f: impl FnMut() -> T) -> Duration {
-    let mut t: Vec<Duration> = (0..runs)
-        .map(|_| {
-            let t0 = Instant::now();
-            black_box(f());
-            t0.elapsed()
-        })
-        .collect();
-    t.sort();
-    println!(
-        "{name:<44} best {:>9.3} ms   median {:>9.3} ms   ({runs} runs)",
-        t[0].as_secs_f64() * 1e3,
-        t[runs / 2].as_secs_f64() * 1e3
-    );
-    t[0]
-}
+use common::time;
+use std::time::Instant;
 
 /// A record of twelve terms (a 12 × 12 covariance) and ten files.
 fn record(k: usize) -> Record {
