@@ -369,16 +369,35 @@ impl TruthRecord {
         log_path: String,
         capture_dynamics: bool,
     ) -> Self {
+        let (n, outliers) = (log.rows.len(), log.outlier_rows.clone());
+        Self::of_rows(spec, n, outliers, command, log_path, capture_dynamics)
+    }
+
+    /// The record of `n_rows` rows made from `spec`, of which `outlier_rows` (from 1) are outliers.
+    ///
+    /// ```
+    /// use dockcal::simulate::{SimulationSpec, TruthRecord};
+    /// let t = TruthRecord::of_rows(&SimulationSpec::default(), 121, vec![], "dockcal simulate".into(), "log.csv".into(), false);
+    /// assert_eq!(t.n_rows, 121);
+    /// ```
+    pub fn of_rows(
+        spec: &SimulationSpec,
+        n_rows: usize,
+        outlier_rows: Vec<usize>,
+        command: String,
+        log_path: String,
+        capture_dynamics: bool,
+    ) -> Self {
         use crate::model::{rad_to_arcsec, AxisValues, Param};
         let truth = spec.truth.to_array();
         Self {
             command,
             log: log_path,
             model: spec.model,
-            n_rows: log.rows.len(),
+            n_rows,
             noise_arcsec: AxisValues::new(spec.noise.map(rad_to_arcsec)),
             outlier_fraction: spec.outlier_fraction,
-            outlier_rows: log.outlier_rows.clone(),
+            outlier_rows,
             outlier_sigma_arcsec: rad_to_arcsec(spec.outlier_sigma),
             parameters: Param::ALL
                 .iter()
@@ -493,6 +512,47 @@ pub fn simulate_with<E>(
 where
     E: std::error::Error + Send + Sync + 'static,
 {
+    Ok(prepare_with(spec, envelope, joint_errors)?.into_log())
+}
+
+/// A synthetic log before its rows are drawn: the poses, their joint errors
+/// and the generator's state. Its rows are drawn on demand, the same rows
+/// every time, so a 10-million-row log is written without being held.
+///
+/// ```
+/// use dockcal::simulate::{prepare_with, simulate, SimulationSpec};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
+/// let spec = SimulationSpec { outlier_fraction: 0.1, ..Default::default() };
+/// let plan = prepare_with(&spec, &env, |p| Ok::<_, std::convert::Infallible>(vec![[0.0; 3]; p.len()])).unwrap();
+/// let log = simulate(&spec, &env).unwrap();
+/// assert_eq!(plan.rows().map(|(m, _)| m).collect::<Vec<_>>(), log.rows);
+/// assert_eq!(plan.outlier_rows(), log.outlier_rows);
+/// ```
+#[derive(Debug, Clone)]
+pub struct SyntheticPlan {
+    spec: SimulationSpec,
+    cmds: Vec<JointAngles>,
+    errors: Vec<[f64; 3]>,
+    rng: ChaCha8Rng,
+}
+
+/// Draws the poses of `spec` and their joint errors (see [`simulate_with`]),
+/// leaving the rows to [`SyntheticPlan::rows`].
+///
+/// ```
+/// use dockcal::simulate::{prepare_with, SimulationSpec};
+/// let env = dockcal::io::Problem::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/problems/paper-rig.toml"))).unwrap().rig.envelope;
+/// let plan = prepare_with(&SimulationSpec::default(), &env, |p| Ok::<_, std::convert::Infallible>(vec![[0.0; 3]; p.len()])).unwrap();
+/// assert_eq!(plan.len(), 121);
+/// ```
+pub fn prepare_with<E>(
+    spec: &SimulationSpec,
+    envelope: &JointBox,
+    joint_errors: impl FnOnce(&[JointAngles]) -> Result<Vec<[f64; 3]>, E>,
+) -> Result<SyntheticPlan, SimulateError>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
     spec.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let mut cmds = poses(&spec.poses, envelope, &mut rng);
@@ -513,52 +573,129 @@ where
             poses: cmds.len(),
         });
     }
-    Ok(measure(spec, &cmds, &errors, &mut rng))
+    Ok(SyntheticPlan {
+        spec: spec.clone(),
+        cmds,
+        errors,
+        rng,
+    })
+}
+
+impl SyntheticPlan {
+    /// The number of rows: poses × repeats.
+    pub fn len(&self) -> usize {
+        self.cmds.len() * self.spec.repeats
+    }
+
+    /// Whether the log has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Whether every row carries the stated sigma columns.
+    pub fn with_sigmas(&self) -> bool {
+        self.spec.with_sigmas && !self.is_empty()
+    }
+
+    /// The rows in order, each with whether it received an outlier error.
+    pub fn rows(&self) -> SyntheticRows<'_> {
+        let terms = self.spec.term_values();
+        SyntheticRows {
+            plan: self,
+            extended: !terms.is_paper(),
+            terms,
+            rng: self.rng.clone(),
+            pose: 0,
+            repeat: 0,
+            clean: None,
+            line: 0,
+        }
+    }
+
+    /// The row numbers (from 1) that receive outlier errors: one pass of the generator.
+    pub fn outlier_rows(&self) -> Vec<usize> {
+        self.rows()
+            .filter(|(_, outlier)| *outlier)
+            .map(|(m, _)| m.line)
+            .collect()
+    }
+
+    /// All rows, held.
+    pub fn into_log(self) -> SyntheticLog {
+        let mut rows = Vec::with_capacity(self.len());
+        let mut outlier_rows = Vec::new();
+        for (m, outlier) in self.rows() {
+            if outlier {
+                outlier_rows.push(m.line);
+            }
+            rows.push(m);
+        }
+        SyntheticLog { rows, outlier_rows }
+    }
+}
+
+/// The rows of a [`SyntheticPlan`]: each pose's attitude with its joint errors,
+/// `repeats` times with noise and, by chance, an outlier.
+#[derive(Debug)]
+pub struct SyntheticRows<'a> {
+    plan: &'a SyntheticPlan,
+    terms: TermValues,
+    extended: bool,
+    rng: ChaCha8Rng,
+    pose: usize,
+    repeat: usize,
+    clean: Option<crate::model::Attitude>,
+    line: usize,
+}
+
+impl Iterator for SyntheticRows<'_> {
+    type Item = (Measurement, bool);
+
+    fn next(&mut self) -> Option<(Measurement, bool)> {
+        let spec = &self.plan.spec;
+        if self.repeat == spec.repeats {
+            self.pose += 1;
+            self.repeat = 0;
+            self.clean = None;
+        }
+        let cmd = *self.plan.cmds.get(self.pose)?;
+        let clean = match self.clean {
+            Some(c) => c,
+            None => {
+                let [dp, dt, df] = self.plan.errors[self.pose];
+                let actual = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
+                let c = if self.extended {
+                    crate::terms::measured_attitude(&self.terms, &actual)
+                } else {
+                    spec.model.attitude(&spec.truth, &actual)
+                };
+                *self.clean.insert(c)
+            }
+        };
+        self.repeat += 1;
+        self.line += 1;
+        let mut a = clean.to_array();
+        for (k, v) in a.iter_mut().enumerate() {
+            *v += spec.noise[k] * normal(&mut self.rng);
+        }
+        let outlier =
+            spec.outlier_fraction > 0.0 && self.rng.random::<f64>() < spec.outlier_fraction;
+        if outlier {
+            for v in a.iter_mut() {
+                *v += spec.outlier_sigma * normal(&mut self.rng);
+            }
+        }
+        let m = Measurement {
+            line: self.line,
+            cmd,
+            att: crate::model::Attitude::new(a[0], a[1], a[2]),
+            sigma: spec.with_sigmas.then_some(spec.noise),
+        };
+        Some((m, outlier))
+    }
 }
 
 /// A standard normal draw (the same stream as `Normal::new(0.0, 1.0)`, whose sample is 0 + 1·z).
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     StandardNormal.sample(rng)
-}
-
-/// The rows of a synthetic log: each pose's attitude with its joint errors, `repeats`
-/// times with noise and, by chance, an outlier.
-fn measure(
-    spec: &SimulationSpec,
-    cmds: &[JointAngles],
-    errors: &[[f64; 3]],
-    rng: &mut ChaCha8Rng,
-) -> SyntheticLog {
-    let mut rows = Vec::with_capacity(cmds.len() * spec.repeats);
-    let mut outlier_rows = Vec::new();
-    let terms = spec.term_values();
-    let extended = !terms.is_paper();
-    for (cmd, err) in cmds.iter().zip(errors) {
-        let [dp, dt, df] = *err;
-        let actual_cmd = JointAngles::new(cmd.psi + dp, cmd.theta + dt, cmd.phi + df);
-        let clean = if extended {
-            crate::terms::measured_attitude(&terms, &actual_cmd)
-        } else {
-            spec.model.attitude(&spec.truth, &actual_cmd)
-        };
-        for _ in 0..spec.repeats {
-            let mut a = clean.to_array();
-            for (k, v) in a.iter_mut().enumerate() {
-                *v += spec.noise[k] * normal(rng);
-            }
-            if spec.outlier_fraction > 0.0 && rng.random::<f64>() < spec.outlier_fraction {
-                for v in a.iter_mut() {
-                    *v += spec.outlier_sigma * normal(rng);
-                }
-                outlier_rows.push(rows.len() + 1);
-            }
-            rows.push(Measurement {
-                line: rows.len() + 1,
-                cmd: *cmd,
-                att: crate::model::Attitude::new(a[0], a[1], a[2]),
-                sigma: spec.with_sigmas.then_some(spec.noise),
-            });
-        }
-    }
-    SyntheticLog { rows, outlier_rows }
 }

@@ -257,14 +257,14 @@ fn write(
 ) -> Result<()> {
     let log = if a.dynamics {
         let pb = crate::spinner("simulating the captures at the poses");
-        let log = dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
+        let log = dockcal::simulate::prepare_with(spec, &problem.rig.envelope, |poses| {
             dockcal::dynamics::joint_errors(&problem.rig, &problem.capture, poses)
                 .map(|e| with_table(table, poses, e))
         });
         pb.finish_and_clear();
         log
     } else {
-        dockcal::simulate::simulate_with(spec, &problem.rig.envelope, |poses| {
+        dockcal::simulate::prepare_with(spec, &problem.rig.envelope, |poses| {
             Ok::<_, std::convert::Infallible>(with_table(table, poses, vec![[0.0; 3]; poses.len()]))
         })
     }?;
@@ -298,9 +298,12 @@ fn write(
     let mut comments = vec![header, truth_line];
     comments.extend(table.map(|t| t.note.clone()));
     let truth_path = truth_path(a);
-    let truth = dockcal::simulate::TruthRecord::new(
+    // The rows are drawn twice, the same both times: once for the outliers the truth
+    // names, once into the log as it is written (10 million rows are never held).
+    let truth = dockcal::simulate::TruthRecord::of_rows(
         spec,
-        &log,
+        log.len(),
+        log.outlier_rows(),
         format!("dockcal {command}"),
         a.out.display().to_string(),
         a.dynamics,
@@ -310,12 +313,12 @@ fn write(
         &truth_path,
         serde_json::to_string_pretty(&truth)?.into_bytes(),
     )?;
-    let n = log.rows.len();
-    let rows = log.rows;
+    let n = log.len();
     // Written straight into the temporary at the commit (a 10-million-row log is 750 MB).
     let write = move |w: &mut dyn std::io::Write| {
         let c: Vec<&str> = comments.iter().map(String::as_str).collect();
-        dockcal::io::log::write_log_text(w, &c, &rows)
+        let rows = log.rows().map(|(m, _)| m);
+        dockcal::io::log::write_log_rows(w, &c, log.with_sigmas(), rows)
     };
     set.stage_stream(&a.out, Box::new(write))?;
     set.commit()?;

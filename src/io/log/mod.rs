@@ -33,7 +33,7 @@ mod write;
 
 pub use columns::{LOG_QUANTITIES, SIGMA_COLUMNS};
 pub use memory::available_memory;
-pub use write::{log_text, write_log, write_log_text};
+pub use write::{log_text, write_log, write_log_rows, write_log_text};
 
 use super::provenance::{Hashing, RunInput};
 use super::records::{self, HeaderSearch};

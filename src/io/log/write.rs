@@ -33,7 +33,8 @@ pub fn write_log(path: &Path, comments: &[&str], rows: &[Measurement]) -> Result
 /// ```
 pub fn log_text(comments: &[&str], rows: &[Measurement]) -> String {
     let mut s = String::with_capacity(rows.len() * 100 + 200);
-    let with_sigma = log_head(&mut s, comments, rows);
+    let with_sigma = all_with_sigma(rows);
+    log_head(&mut s, comments, with_sigma);
     for r in rows {
         push_row(&mut s, r, with_sigma);
     }
@@ -57,10 +58,33 @@ pub fn write_log_text(
     comments: &[&str],
     rows: &[Measurement],
 ) -> std::io::Result<()> {
+    let with_sigma = all_with_sigma(rows);
+    write_log_rows(w, comments, with_sigma, rows.iter().copied())
+}
+
+/// Writes a log whose rows come one at a time (a simulated log too large to hold):
+/// the sigma columns when `with_sigma`, then each row as [`write_log_text`] does.
+///
+/// ```
+/// use dockcal::model::JointAngles;
+/// use dockcal::rig::Measurement;
+/// let m = Measurement { line: 1, cmd: JointAngles::new(0.0, 0.0, 0.0), att: dockcal::model::Attitude::new(0.0, 0.0, 0.0), sigma: None };
+/// let mut a = Vec::new();
+/// dockcal::io::log::write_log_rows(&mut a, &[], false, std::iter::once(m)).unwrap();
+/// let mut b = Vec::new();
+/// dockcal::io::log::write_log_text(&mut b, &[], &[m]).unwrap();
+/// assert_eq!(a, b);
+/// ```
+pub fn write_log_rows(
+    w: &mut dyn std::io::Write,
+    comments: &[&str],
+    with_sigma: bool,
+    rows: impl IntoIterator<Item = Measurement>,
+) -> std::io::Result<()> {
     let mut s = String::with_capacity(1 << 16);
-    let with_sigma = log_head(&mut s, comments, rows);
+    log_head(&mut s, comments, with_sigma);
     for r in rows {
-        push_row(&mut s, r, with_sigma);
+        push_row(&mut s, &r, with_sigma);
         if s.len() > 60_000 {
             w.write_all(s.as_bytes())?;
             s.clear();
@@ -69,9 +93,13 @@ pub fn write_log_text(
     w.write_all(s.as_bytes())
 }
 
-/// The comments and the header; whether the rows carry sigma columns.
-fn log_head(s: &mut String, comments: &[&str], rows: &[Measurement]) -> bool {
-    let with_sigma = !rows.is_empty() && rows.iter().all(|r| r.sigma.is_some());
+/// Whether the rows carry sigma columns: every row has its sigmas.
+fn all_with_sigma(rows: &[Measurement]) -> bool {
+    !rows.is_empty() && rows.iter().all(|r| r.sigma.is_some())
+}
+
+/// The comments and the header, with the sigma columns when `with_sigma`.
+fn log_head(s: &mut String, comments: &[&str], with_sigma: bool) {
     for c in comments {
         s.push_str(c);
         s.push('\n');
@@ -81,7 +109,6 @@ fn log_head(s: &mut String, comments: &[&str], rows: &[Measurement]) -> bool {
         s.push_str(",yaw_sigma_arcsec,roll_sigma_arcsec,pitch_sigma_arcsec");
     }
     s.push('\n');
-    with_sigma
 }
 
 /// One row's line.
