@@ -1,9 +1,9 @@
 //! `calibrate` and `Calibration`: the fit `dockcal calibrate` runs, and its
 //! `calibration.json` (the same text, read and written by the library's `io`).
 
-use crate::errors::{bad, input, pipeline};
+use crate::errors::{bad, calibration, input, pipeline};
 use crate::log::Log;
-use dockcal::calibrate::{CalibrationReport, CalibrationSettings, Loss};
+use dockcal::calibrate::{CalibrationSettings, Loss};
 use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{Provenance, RunInput};
 use dockcal::io::results::CalibrationFile;
@@ -116,18 +116,6 @@ pub fn settings(a: &FitArgs, instrument_noise: Option<[f64; 3]>) -> PyResult<Cal
     Ok(s)
 }
 
-/// The CLI's refusal of a fitted rig no table can compensate.
-fn refuse_implausible(log: &str, rep: &CalibrationReport, p: Option<&Problem>) -> PyResult<()> {
-    let reference = p.map(|p| p.reference).unwrap_or_default();
-    rep.parameters.check_plausible(reference).map_err(|e| {
-        bad(format!(
-            "{log}: the fitted rig is implausible: {e}; `compensate` would refuse it; no calibration written. \
-             A log whose measured and commanded columns are in different units (radians in `_deg` columns) \
-             fits like this: check the units; if they are right, the rig is beyond what dockcal compensates"
-        ))
-    })
-}
-
 /// Fits `log` as `dockcal calibrate` does; the provenance names the command `what`.
 pub fn fit(
     py: Python<'_>,
@@ -158,7 +146,9 @@ pub fn fit(
             "",
         ));
     }
-    refuse_implausible(&name, &rep, problem)?;
+    let reference = problem.map(|p| p.reference).unwrap_or_default();
+    rep.refuse_implausible(&name, reference)
+        .map_err(|e| calibration(e, ""))?;
     let mut prov = Provenance::new(OutputSet::new().run_id(), what);
     prov.log = log.path.as_deref().map(RunInput::of_file);
     prov.problem = problem.map(|p| RunInput::of_file(&p.path));

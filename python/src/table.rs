@@ -128,12 +128,7 @@ fn poses(a: &[PyReadonlyArray1<'_, f64>; 3]) -> PyResult<Vec<JointAngles>> {
 fn sidecar(t: &Table, out: &Path, cal_path: &Path) -> TableSidecar {
     let file = out.file_name().map(|n| n.to_string_lossy().into_owned());
     let rep = &t.cal.file.report;
-    let summary = CalibrationSummary {
-        file: cal_path.display().to_string(),
-        model: rep.model,
-        parameters: rep.parameters,
-        status: rep.status,
-    };
+    let summary = CalibrationSummary::of(cal_path, rep);
     let a = &t.t;
     let mut s = TableSidecar::new(
         &file.unwrap_or_default(),

@@ -117,6 +117,17 @@ pub enum CalibrationError {
     /// poses, or terms this log's poses alias), with the terms named.
     #[error("pointing calibration: {0}")]
     Undetermined(String),
+    /// The fitted values are beyond what `compensate` accepts (the shared rule,
+    /// [`crate::rig::check_plausible`]): no calibration is written.
+    #[error("{log}: the fitted rig is implausible: {why}; `compensate` would refuse it; no calibration written. \
+             A log whose measured and commanded columns are in different units (radians in `_deg` columns) \
+             fits like this: check the units; if they are right, the rig is beyond what dockcal compensates")]
+    Implausible {
+        /// The log fitted (its path, or what stands for it).
+        log: String,
+        /// Which values are beyond the rule.
+        why: crate::rig::Implausible,
+    },
     /// The solver failed in one stage of the fit.
     #[error("the least-squares solver failed in the {stage} stage: {message}")]
     Solver {

@@ -460,6 +460,42 @@ pub struct CalibrationReport {
 }
 
 impl CalibrationReport {
+    /// Refuses a calibration of `log` whose values its own `compensate` would refuse
+    /// under `reference` (the one message the CLI and the Python bindings give).
+    ///
+    /// ```
+    /// use dockcal::calibrate::{calibrate, CalibrationError, CalibrationSettings};
+    /// use dockcal::model::{JointAngles, ModelKind, RigParams};
+    /// use dockcal::rig::Measurement;
+    /// use dockcal::terms::Reference;
+    /// let rows = |truth: RigParams| -> Vec<Measurement> { (0..36).map(|i| {
+    ///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 10.0 * (i % 2) as f64);
+    ///     Measurement { line: i + 1, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+    /// }).collect() };
+    /// let s = CalibrationSettings::default();
+    /// let good = calibrate(&rows(RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0)), &s).unwrap();
+    /// assert!(good.refuse_implausible("log.csv", Reference::Rig).is_ok());
+    /// let mut bad = good.clone();
+    /// bad.parameters = dockcal::rig::Parameters::from_fn(|p| {
+    ///     dockcal::rig::ParamEstimate { value_arcsec: 1e9, ..good.parameters[p] }
+    /// });
+    /// let e = bad.refuse_implausible("log.csv", Reference::Rig).unwrap_err();
+    /// assert!(matches!(e, CalibrationError::Implausible { .. }));
+    /// assert!(e.to_string().starts_with("log.csv: the fitted rig is implausible: "));
+    /// ```
+    pub fn refuse_implausible(
+        &self,
+        log: &str,
+        reference: crate::terms::Reference,
+    ) -> Result<(), super::CalibrationError> {
+        self.parameters.check_plausible(reference).map_err(|why| {
+            super::CalibrationError::Implausible {
+                log: log.to_string(),
+                why,
+            }
+        })
+    }
+
     /// Whether every free parameter is determined by the log.
     pub fn is_determined(&self) -> bool {
         self.identifiability.undetermined.is_empty() && self.status != Status::Undetermined

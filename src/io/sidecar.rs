@@ -208,6 +208,32 @@ pub struct CalibrationSummary {
     pub status: CalibrationStatus,
 }
 
+impl CalibrationSummary {
+    /// What a table's sidecar records of the calibration `cal`, read from `file`.
+    ///
+    /// ```
+    /// use dockcal::calibrate::{calibrate, CalibrationSettings};
+    /// use dockcal::model::{JointAngles, ModelKind, RigParams};
+    /// use dockcal::rig::Measurement;
+    /// let truth = RigParams::from_arcsec(25.0, -18.0, 12.0, -9.0, 6.0);
+    /// let rows: Vec<Measurement> = (0..36).map(|i| {
+    ///     let cmd = JointAngles::from_deg(2.0 * (i % 6) as f64, 2.0 * (i / 6) as f64, 10.0 * (i % 2) as f64);
+    ///     Measurement { line: i + 1, cmd, att: ModelKind::Exact.attitude(&truth, &cmd), sigma: None }
+    /// }).collect();
+    /// let rep = calibrate(&rows, &CalibrationSettings::default()).unwrap();
+    /// let s = dockcal::io::sidecar::CalibrationSummary::of("c.json".as_ref(), &rep);
+    /// assert_eq!((s.file.as_str(), s.model, s.status), ("c.json", rep.model, rep.status));
+    /// ```
+    pub fn of(file: &std::path::Path, cal: &crate::calibrate::CalibrationReport) -> Self {
+        CalibrationSummary {
+            file: file.display().to_string(),
+            model: cal.model,
+            parameters: cal.parameters,
+            status: cal.status,
+        }
+    }
+}
+
 /// The solver's figures, and the baseline's for comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolverSummary {

@@ -316,16 +316,6 @@ pub fn print_compensation(c: &Compensation, b: &dockcal::compensate::Baseline) {
     }
 }
 
-/// What the sidecar records of the calibration.
-fn calibration_summary(cal_path: &Path, cal: &CalibrationReport) -> CalibrationSummary {
-    CalibrationSummary {
-        file: cal_path.display().to_string(),
-        model: cal.model,
-        parameters: cal.parameters,
-        status: cal.status,
-    }
-}
-
 /// The files a compensation writes to `out` (the table, its sidecar, the C header if asked).
 pub fn table_files<'a>(
     out: &'a Path,
@@ -362,7 +352,7 @@ pub fn stage_table(
         &file.unwrap_or_default(),
         &t.compensation,
         &t.baseline,
-        calibration_summary(cal_path, cal),
+        CalibrationSummary::of(cal_path, cal),
         &t.verification,
         &problem.rig.joint_range,
     );

@@ -250,14 +250,8 @@ pub fn refuse_implausible(
     rep: &dockcal::calibrate::CalibrationReport,
     reference: dockcal::terms::Reference,
 ) -> anyhow::Result<()> {
-    rep.parameters.check_plausible(reference).map_err(|e| {
-        usage(format!(
-            "{}: the fitted rig is implausible: {e}; `compensate` would refuse it; no calibration written. \
-             A log whose measured and commanded columns are in different units (radians in `_deg` columns) \
-             fits like this: check the units; if they are right, the rig is beyond what dockcal compensates",
-            log.display()
-        ))
-    })
+    rep.refuse_implausible(&log.display().to_string(), reference)
+        .map_err(usage)
 }
 
 /// Blocks SIGINT and SIGTERM in every thread and handles them in one: a
