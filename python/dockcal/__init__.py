@@ -21,8 +21,8 @@ from ._native import CompensationError, DockcalError, InputError, Unidentifiable
 
 __version__ = _native.__version__
 __all__ = [
-    "Log", "Calibration", "Table", "Plan", "Run",
-    "read_log", "calibrate", "compensate", "verify", "plan", "simulate", "run",
+    "Log", "Calibration", "Table", "Plan", "Run", "History", "Drift",
+    "read_log", "calibrate", "compensate", "verify", "plan", "simulate", "run", "open_history",
     "DockcalError", "InputError", "Unidentifiable", "CompensationError",
 ]
 
@@ -68,29 +68,38 @@ class Log:
 
     @staticmethod
     def from_arrays(psi_deg, theta_deg, phi_deg, yaw_deg, roll_deg, pitch_deg,
-                    yaw_sigma_arcsec=None, roll_sigma_arcsec=None, pitch_sigma_arcsec=None) -> "Log":
+                    yaw_sigma_arcsec=None, roll_sigma_arcsec=None, pitch_sigma_arcsec=None,
+                    force_units: bool = False) -> "Log":
         """A log from arrays (deg; sigmas arcsec, all three or none), checked as the CSV
-        reader checks rows. Contiguous float64 arrays are read without a copy."""
-        sig = [None if s is None else _f64(s)
-               for s in (yaw_sigma_arcsec, roll_sigma_arcsec, pitch_sigma_arcsec)]
-        return Log(_native.Log.from_arrays(
-            _f64(psi_deg), _f64(theta_deg), _f64(phi_deg),
-            _f64(yaw_deg), _f64(roll_deg), _f64(pitch_deg), *sig))
+        reader checks a file: finite values, ranges, the model's domain, and degree
+        columns that look like radians (refused unless ``force_units``, then a warning).
+        A bad value raises InputError naming its column and row (from 0). Contiguous
+        float64 arrays are read without a copy."""
+        return Log._columns([psi_deg, theta_deg, phi_deg, yaw_deg, roll_deg, pitch_deg],
+                            [False] * 6, [yaw_sigma_arcsec, roll_sigma_arcsec, pitch_sigma_arcsec],
+                            force_units)
 
     @staticmethod
-    def from_dataframe(df: pd.DataFrame) -> "Log":
+    def _columns(angles, radians, sigmas, force_units) -> "Log":
+        sig = [None if x is None else _f64(x) for x in sigmas]
+        return Log(_native.Log.from_arrays(*[_f64(a) for a in angles], *sig,
+                                           radians=list(radians), force_units=force_units))
+
+    @staticmethod
+    def from_dataframe(df: pd.DataFrame, force_units: bool = False) -> "Log":
         """A log from a DataFrame with the CSV's columns: ``psi_cmd_deg, theta_cmd_deg,
         phi_cmd_deg, yaw_deg, roll_deg, pitch_deg`` (each may end in ``_rad`` instead) and
         optionally ``yaw_sigma_arcsec, roll_sigma_arcsec, pitch_sigma_arcsec``. Other
-        columns are ignored."""
-        cols = []
+        columns are ignored. Checked as ``from_arrays`` (and the CSV reader) check; a
+        bad value's row is its position (from 0), not the DataFrame's index."""
+        cols, radians = [], []
         for q in ANGLE_COLUMNS:
             if f"{q}_deg" in df.columns and f"{q}_rad" in df.columns:
                 raise InputError(f"columns {q}_deg and {q}_rad: give the quantity once")
-            if f"{q}_deg" in df.columns:
-                cols.append(df[f"{q}_deg"].to_numpy(dtype=np.float64))
-            elif f"{q}_rad" in df.columns:
-                cols.append(np.degrees(df[f"{q}_rad"].to_numpy(dtype=np.float64)))
+            if f"{q}_deg" in df.columns or f"{q}_rad" in df.columns:
+                rad = f"{q}_rad" in df.columns
+                cols.append(df[f"{q}_rad" if rad else f"{q}_deg"].to_numpy(dtype=np.float64))
+                radians.append(rad)
             else:
                 raise InputError(f"missing column {q}_deg (or {q}_rad); the DataFrame has "
                                  f"{', '.join(map(str, df.columns))}")
@@ -99,7 +108,7 @@ class Log:
             raise InputError(f"sigma columns {', '.join(present)}: give all three "
                              f"({', '.join(SIGMA_COLUMNS)}) or none")
         sig = [df[c].to_numpy(dtype=np.float64) for c in present] if present else [None] * 3
-        return Log.from_arrays(*cols, *sig)
+        return Log._columns(cols, radians, sig, force_units)
 
     def to_dataframe(self) -> pd.DataFrame:
         """The rows with the CSV's columns (deg; sigmas arcsec), indexed by ``line``
@@ -359,3 +368,81 @@ def run(log: Log, problem: PathLike = "paper-rig", terms: Union[None, str, Seque
                        fix, model, noise_arcsec, None, 100, True)
     cal, table = _native.run(log._native, os.fspath(problem), fit, grid_spacing_deg, objective)
     return Run(calibration=Calibration(cal), table=Table(table))
+
+
+@dataclass
+class Drift:
+    """``dockcal history compare``'s drift test of a later calibration against an
+    earlier one. ``terms``: per term both fitted freely (index ``term``): ``unit``,
+    ``before``, ``after``, ``difference``, ``combined_sigma`` (sqrt of the two variances)
+    and ``z`` = difference / combined_sigma. Jointly ``chi2`` = d' (C_a + C_b)^+ d with
+    ``dof`` = rank, ``p_value`` = P(chi2_dof >= chi2), ``drifted`` = p < 0.01. The test
+    assumes the two logs are independent measurements and the covariances are right."""
+
+    terms: pd.DataFrame
+    not_compared: List[str]
+    chi2: float
+    dof: int
+    p_value: float
+    drifted: bool
+
+
+class History:
+    """A rig's record database (SQLite; ``dockcal run`` records into it): the
+    ``dockcal history`` commands. ``db`` must exist; a file that is not a dockcal
+    record raises InputError (and is left untouched)."""
+
+    def __init__(self, db: PathLike):
+        self._native = _native.History(os.fspath(db))
+
+    @property
+    def path(self) -> str:
+        return self._native.path
+
+    def list(self, rig: Optional[str] = None) -> pd.DataFrame:
+        """``history list``: one row per record, oldest first (columns ``run_id, kind,
+        rig_id, recorded_utc, measured, operator, deployed``)."""
+        rows = json.loads(self._native.list_json(rig))
+        cols = ["run_id", "kind", "rig_id", "recorded_utc", "measured", "operator", "deployed"]
+        return pd.DataFrame(rows, columns=cols)
+
+    def show(self, run_id: str) -> Dict[str, Any]:
+        """``history show``: the record as ``dockcal --json history show`` gives it, with
+        ``estimates`` made a dict term -> {value, sigma, unit} (sigma: 1 sigma, None
+        when fixed), ``term_order`` and ``covariance`` (NumPy, in the product of the
+        terms' units: arcsec^2, ppm^2, arcsec*ppm) beside it. A unique prefix of the run
+        id is enough; an unknown one raises InputError."""
+        r = json.loads(self._native.show_json(run_id))
+        e = r.get("estimates")
+        if e is not None:
+            r["term_order"] = [t["term"] for t in e["terms"]]
+            r["covariance"] = np.array(e["covariance"], dtype=np.float64).reshape(
+                len(e["terms"]), len(e["terms"]))
+            r["estimates"] = {t["term"]: {"value": t["value"], "sigma": t["sigma"],
+                                          "unit": t["unit"]} for t in e["terms"]}
+        return r
+
+    def compare(self, a: str, b: str) -> Drift:
+        """``history compare A B``: the drift test of run B against run A."""
+        d = json.loads(self._native.compare_json(a, b))
+        cols = ["term", "unit", "before", "after", "difference", "combined_sigma", "z"]
+        terms = pd.DataFrame(d["terms"], columns=cols).set_index("term")
+        return Drift(terms=terms, not_compared=list(d["not_compared"]), chi2=d["chi2"],
+                     dof=d["dof"], p_value=d["p_value"], drifted=d["drifted"])
+
+    def deploy(self, run_id: str, operator: Optional[str] = None) -> Dict[str, Any]:
+        """``history deploy``: marks the table of ``run_id`` as the one now on the
+        controller (only a record with a table); returns the deployment."""
+        return json.loads(self._native.deploy_json(run_id, operator))
+
+    def deployed(self, rig: str) -> Optional[Dict[str, Any]]:
+        """The rig's deployment now (``run_id``, ``deployed_utc``, ``operator``), or None."""
+        return json.loads(self._native.deployed_json(rig))
+
+    def __repr__(self) -> str:
+        return repr(self._native)
+
+
+def open_history(db: PathLike) -> History:
+    """The record database ``db`` (see History)."""
+    return History(db)

@@ -14,6 +14,7 @@ use pyo3::prelude::*;
 
 mod cal;
 mod errors;
+mod history;
 mod log;
 mod stages;
 mod table;
@@ -39,6 +40,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<log::Log>()?;
     m.add_class::<cal::Calibration>()?;
     m.add_class::<table::Table>()?;
+    m.add_class::<history::History>()?;
     m.add_function(wrap_pyfunction!(log::read_log, m)?)?;
     m.add_function(wrap_pyfunction!(cal::calibrate, m)?)?;
     m.add_function(wrap_pyfunction!(table::compensate, m)?)?;

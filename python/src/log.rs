@@ -1,12 +1,11 @@
 //! `Log`: a rig log's rows, read from a CSV file by the library's reader or built
-//! from NumPy arrays (in degrees, sigmas in arc-seconds) with the reader's checks.
+//! from NumPy arrays (in degrees, sigmas in arc-seconds) with the reader's checks
+//! (`dockcal::io::log::log_from_columns`).
 
 use crate::errors::{bad, input};
-use dockcal::io::log::{
-    read_log_rows, LogOptions, MAX_ANGLE_DEG, MAX_ROLL_DEG, SIGMA_RANGE_ARCSEC,
-};
-use dockcal::model::{arcsec_to_rad, rad_to_arcsec, Attitude, JointAngles};
-use dockcal::rig::{LogRows, Measurement};
+use dockcal::io::log::{log_from_columns, read_log_rows, LogColumns, LogOptions, SIGMA_COLUMNS};
+use dockcal::model::rad_to_arcsec;
+use dockcal::rig::LogRows;
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -20,13 +19,6 @@ pub const COLUMNS: [&str; 6] = [
     "yaw_deg",
     "roll_deg",
     "pitch_deg",
-];
-
-/// The sigma columns (arcsec).
-pub const SIGMAS: [&str; 3] = [
-    "yaw_sigma_arcsec",
-    "roll_sigma_arcsec",
-    "pitch_sigma_arcsec",
 ];
 
 /// A rig log: commanded joints and measured attitudes (and optional sigmas) per row.
@@ -46,105 +38,19 @@ fn column<'a>(name: &str, a: &'a PyReadonlyArray1<'_, f64>) -> PyResult<&'a [f64
         .map_err(|_| bad(format!("{name}: expected a contiguous float64 array")))
 }
 
-/// Row `i`'s value of column `name` is out of its range, or not finite.
-fn row_error(name: &str, i: usize, v: f64, why: &str) -> PyErr {
-    bad(format!("{name}[{i}]: `{v}` {why}"))
-}
-
-/// Checks one row as the CSV reader does (finite, in range, in the model's domain).
-fn check_row(v: &[f64; 6], i: usize) -> PyResult<(JointAngles, Attitude)> {
-    for (k, &x) in v.iter().enumerate() {
-        if !x.is_finite() {
-            return Err(row_error(COLUMNS[k], i, x, "is not finite"));
-        }
-    }
-    for (k, limit) in [
-        (2, MAX_ANGLE_DEG),
-        (3, MAX_ANGLE_DEG),
-        (4, MAX_ROLL_DEG),
-        (5, MAX_ANGLE_DEG),
-    ] {
-        if v[k].abs() > limit {
-            let why = format!("is out of range (allowed |value| <= {limit} deg)");
-            return Err(row_error(COLUMNS[k], i, v[k], &why));
-        }
-    }
-    let r = v.map(f64::to_radians);
-    let cmd = JointAngles::new(r[0], r[1], r[2]);
-    if let Err(e) = cmd.check_domain() {
-        let k = usize::from(!matches!(
-            e,
-            dockcal::model::DomainError::OutOfRange { name: "psi", .. }
-        ));
-        return Err(bad(format!("{}[{i}]: {e}", COLUMNS[k])));
-    }
-    Ok((cmd, Attitude::new(r[3], r[4], r[5])))
-}
-
-/// A row's sigmas (arcsec in, rad out), each within the reader's range.
-fn check_sigma(s: [f64; 3], i: usize) -> PyResult<[f64; 3]> {
-    let (lo, hi) = SIGMA_RANGE_ARCSEC;
-    for (k, &x) in s.iter().enumerate() {
-        if !(lo..=hi).contains(&x) {
-            let why =
-                format!("is not a usable standard deviation (allowed [{lo:e}, {hi:e}] arcsec)");
-            return Err(row_error(SIGMAS[k], i, x, &why));
-        }
-    }
-    Ok(s.map(arcsec_to_rad))
-}
-
-/// The rows of the columns (deg; sigmas arcsec), checked; row `i` gets line `i + 1`.
-fn rows_of(cols: [&[f64]; 6], sig: Option<[&[f64]; 3]>) -> PyResult<LogRows> {
-    let n = cols[0].len();
-    for (k, c) in cols.iter().enumerate() {
-        if c.len() != n {
-            return Err(bad(format!(
-                "{}: {} values, expected {n} (as psi_deg)",
-                COLUMNS[k],
-                c.len()
-            )));
-        }
-    }
-    for (k, c) in sig.iter().flatten().enumerate() {
-        if c.len() != n {
-            return Err(bad(format!(
-                "{}: {} values, expected {n} (as psi_deg)",
-                SIGMAS[k],
-                c.len()
-            )));
-        }
-    }
-    if n == 0 {
-        return Err(bad("the log has no rows"));
-    }
-    let mut rows = LogRows::new();
-    for i in 0..n {
-        let (cmd, att) = check_row(&cols.map(|c| c[i]), i)?;
-        let sigma = match sig {
-            Some(s) => Some(check_sigma(s.map(|c| c[i]), i)?),
-            None => None,
-        };
-        rows.push(Measurement {
-            line: i + 1,
-            cmd,
-            att,
-            sigma,
-        });
-    }
-    Ok(rows)
-}
-
 type Sig<'py> = Option<PyReadonlyArray1<'py, f64>>;
 
 #[pymethods]
 impl Log {
-    /// A log from arrays: commanded joints and measured attitudes in degrees, the
-    /// optional sigmas in arc-seconds (all three or none). Contiguous float64 arrays
-    /// are read in place (no copy); the rows are checked as the CSV reader checks them.
+    /// A log from arrays: commanded joints and measured attitudes in degrees (radians
+    /// for the columns `radians` marks), the optional sigmas in arc-seconds (all three
+    /// or none). Contiguous float64 arrays are read in place (no copy); the rows and the
+    /// columns' units are checked as the CSV reader checks them (`force_units`: accept
+    /// degree columns that look like radians, with a warning).
     #[staticmethod]
     #[pyo3(signature = (psi_deg, theta_deg, phi_deg, yaw_deg, roll_deg, pitch_deg,
-        yaw_sigma_arcsec=None, roll_sigma_arcsec=None, pitch_sigma_arcsec=None))]
+        yaw_sigma_arcsec=None, roll_sigma_arcsec=None, pitch_sigma_arcsec=None,
+        radians=[false; 6], force_units=false))]
     #[allow(clippy::too_many_arguments)]
     fn from_arrays<'py>(
         py: Python<'py>,
@@ -157,20 +63,22 @@ impl Log {
         yaw_sigma_arcsec: Sig<'py>,
         roll_sigma_arcsec: Sig<'py>,
         pitch_sigma_arcsec: Sig<'py>,
+        radians: [bool; 6],
+        force_units: bool,
     ) -> PyResult<Log> {
         let arrays = [
             &psi_deg, &theta_deg, &phi_deg, &yaw_deg, &roll_deg, &pitch_deg,
         ];
-        let mut cols: [&[f64]; 6] = [&[]; 6];
+        let mut angles: [&[f64]; 6] = [&[]; 6];
         for (k, a) in arrays.iter().enumerate() {
-            cols[k] = column(COLUMNS[k], a)?;
+            angles[k] = column(COLUMNS[k], a)?;
         }
-        let sig = match (&yaw_sigma_arcsec, &roll_sigma_arcsec, &pitch_sigma_arcsec) {
+        let sigmas = match (&yaw_sigma_arcsec, &roll_sigma_arcsec, &pitch_sigma_arcsec) {
             (None, None, None) => None,
             (Some(a), Some(b), Some(c)) => Some([
-                column(SIGMAS[0], a)?,
-                column(SIGMAS[1], b)?,
-                column(SIGMAS[2], c)?,
+                column(SIGMA_COLUMNS[0], a)?,
+                column(SIGMA_COLUMNS[1], b)?,
+                column(SIGMA_COLUMNS[2], c)?,
             ]),
             _ => {
                 return Err(bad(
@@ -178,11 +86,18 @@ impl Log {
                 ))
             }
         };
-        let rows = py.detach(|| rows_of(cols, sig))?;
+        let c = LogColumns {
+            angles,
+            radians,
+            sigmas,
+        };
+        let (rows, warnings) = py
+            .detach(|| log_from_columns(&c, force_units))
+            .map_err(input)?;
         Ok(Log {
             rows,
             path: None,
-            warnings: Vec::new(),
+            warnings,
             skipped: Vec::new(),
             ignored_columns: Vec::new(),
         })
@@ -243,7 +158,7 @@ impl Log {
             d.set_item(name, PyArray1::from_vec(py, c))?;
         }
         if has_sigma {
-            for (name, c) in SIGMAS.iter().zip(sig) {
+            for (name, c) in SIGMA_COLUMNS.iter().zip(sig) {
                 d.set_item(name, PyArray1::from_vec(py, c))?;
             }
         }

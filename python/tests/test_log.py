@@ -61,16 +61,85 @@ def test_non_contiguous_and_integer_input_is_converted(sample):
 
 
 @pytest.mark.parametrize("col,value,expected", [
-    ("psi_cmd_deg", np.nan, "psi_cmd_deg[2]: `NaN` is not finite"),
-    ("roll_deg", 95.0, "roll_deg[2]: `95` is out of range (allowed |value| <= 90 deg)"),
-    ("theta_cmd_deg", 90.0, "theta_cmd_deg[2]:"),
+    ("psi_cmd_deg", np.nan, "column psi_cmd_deg, row 2: `NaN` is not a finite number"),
+    ("yaw_deg", np.inf, "column yaw_deg, row 2: `inf` is not a finite number"),
+    ("roll_deg", 95.0, "column roll_deg, row 2: `95` is out of range (allowed |value| <= 90 deg)"),
+    ("phi_cmd_deg", -400.0, "column phi_cmd_deg, row 2: `-400` is out of range (allowed |value| <= 360 deg)"),
+    ("theta_cmd_deg", 90.0, "column theta_cmd_deg, row 2: "),
 ])
 def test_bad_rows_name_column_and_row(sample, col, value, expected):
     ref = pd.read_csv(sample, comment="#")
     ref.loc[2, col] = value
     with pytest.raises(dockcal.InputError) as e:
         dockcal.Log.from_dataframe(ref)
-    assert expected in str(e.value)
+    assert str(e.value).startswith(expected), str(e.value)
+
+
+def _cli_message(tmp_path, df, name="bad.csv"):
+    """The CLI's error on `df` written as a CSV: the text after its file, line and key."""
+    path = tmp_path / name
+    df.to_csv(path, index=False, float_format="%.17g")  # 95.0 written as 95, as Rust shows it
+    r = run_cli("calibrate", path, "--out", tmp_path / "cal.json", check=False)
+    assert r.returncode == 2, r.stderr
+    line = [l for l in r.stderr.splitlines() if str(path) in l][0]
+    return line.split("`: ", 1)[1]
+
+
+@pytest.mark.parametrize("col,value", [
+    ("roll_deg", 95.0), ("pitch_deg", -361.0), ("theta_cmd_deg", 90.0), ("psi_cmd_deg", 200.0),
+])
+def test_array_checks_are_the_csv_readers(tmp_path, sample, col, value):
+    """The same bad value, from arrays and in a CSV given to the real CLI: one message."""
+    ref = pd.read_csv(sample, comment="#")
+    ref.loc[7, col] = value
+    with pytest.raises(dockcal.InputError) as e:
+        dockcal.Log.from_dataframe(ref)
+    head, tail = str(e.value).split(": ", 1)
+    assert head == f"column {col}, row 7"
+    assert tail == _cli_message(tmp_path, ref)
+
+
+def test_bad_sigmas_name_column_and_row(sample):
+    ref = pd.read_csv(sample, comment="#").assign(
+        yaw_sigma_arcsec=1.0, roll_sigma_arcsec=1.0, pitch_sigma_arcsec=1.0)
+    for v in (0.0, -1.0, np.nan):
+        ref.loc[4, "roll_sigma_arcsec"] = v
+        with pytest.raises(dockcal.InputError, match=r"^column roll_sigma_arcsec, row 4: .* "
+                           r"is not a usable standard deviation"):
+            dockcal.Log.from_dataframe(ref)
+
+
+def test_radian_looking_degree_columns_are_refused(tmp_path, sample):
+    """A log in radians under `_deg` names: refused with the CLI's message (the CSV
+    reader's check), accepted with a warning under force_units; the same rows under
+    `_rad` names are fine and equal the degrees."""
+    ref = pd.read_csv(sample, comment="#")
+    rad = ref.copy()
+    rad[COLS] = np.radians(ref[COLS])
+    with pytest.raises(dockcal.InputError) as e:
+        dockcal.Log.from_dataframe(rad)
+    msg = str(e.value)
+    assert msg.startswith("column psi_cmd_deg,theta_cmd_deg,phi_cmd_deg,yaw_deg,roll_deg,pitch_deg: "
+                          "every value in the degree columns"), msg
+    assert msg.split(": ", 1)[1] == _cli_message(tmp_path, rad)
+    forced = dockcal.Log.from_dataframe(rad, force_units=True)
+    assert len(forced) == 600 and "look like radians" in forced.warnings[0]
+    named = rad.rename(columns={c: c.replace("_deg", "_rad") for c in COLS})
+    np.testing.assert_allclose(dockcal.Log.from_dataframe(named).to_dataframe()[COLS].to_numpy(),
+                               ref[COLS].to_numpy(), atol=1e-12)
+
+
+def test_one_radian_column_among_degrees_is_refused(tmp_path, sample):
+    """A mix of units (the yaw column alone in radians): the CLI's per-column check."""
+    ref = pd.read_csv(sample, comment="#")
+    mixed = ref.assign(yaw_deg=np.radians(ref["yaw_deg"]))
+    with pytest.raises(dockcal.InputError) as e:
+        dockcal.Log.from_dataframe(mixed)
+    msg = str(e.value)
+    assert msg.startswith("column yaw_deg: the columns yaw_deg look like radians"), msg
+    assert msg.split(": ", 1)[1] == _cli_message(tmp_path, mixed)
+    with pytest.raises(dockcal.InputError, match="look like radians"):
+        dockcal.Log.from_arrays(*(mixed[c].to_numpy() for c in COLS))
 
 
 def test_bad_frames(sample):

@@ -89,6 +89,17 @@ pub enum IoError {
         /// The setting, its value and what it may be (boxed: the variant stays small).
         error: Box<crate::settings::SettingError>,
     },
+    /// A value of a log given as arrays (not a file) is refused: its column and, for
+    /// a value, its row (the array's index, from 0).
+    #[error("column {column}{}: {message}", row.map_or(String::new(), |r| format!(", row {r}")))]
+    Column {
+        /// The column (`yaw_deg`, …).
+        column: String,
+        /// The row (from 0), or `None` for the column as a whole.
+        row: Option<usize>,
+        /// What is wrong.
+        message: String,
+    },
     /// A value is out of range or inconsistent.
     #[error("{path}:{line}: `{key}`: {message}")]
     Value {

@@ -18,10 +18,10 @@ mod store;
 
 pub use store::{Deployment, Store, CURRENT_VERSION, SCHEMA_V1};
 
-use crate::drift::Estimates;
+use crate::drift::{Drift, Estimates};
 use crate::io::provenance::RunInput;
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The environment variable that names the database when `--db` is not given.
 pub const DB_ENV: &str = "DOCKCAL_DB";
@@ -193,6 +193,59 @@ pub struct Summary {
     pub operator: Option<String>,
     /// Whether a table of this record is deployed now (the rig's latest deployment).
     pub deployed: bool,
+}
+
+/// The record database at `path`, which must exist: reading the record never makes one.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let db = dir.path().join("d.db");
+/// let e = dockcal::record::open_existing(&db).err().unwrap();
+/// assert!(e.to_string().contains("no record database there"));
+/// dockcal::record::Store::open(&db).unwrap();
+/// assert!(dockcal::record::open_existing(&db).is_ok());
+/// ```
+pub fn open_existing(path: &Path) -> Result<Store, RecordError> {
+    if std::fs::symlink_metadata(path).is_err() {
+        return Err(RecordError::NotFound {
+            path: path.to_path_buf(),
+            what: format!(
+                "no record database there (give --db PATH or set {DB_ENV}; `dockcal run --out DIR` records into dockcal.db beside DIR)"
+            ),
+        });
+    }
+    Store::open(path)
+}
+
+/// The drift test ([`crate::drift::compare`]) of run `b` against run `a` (run ids or
+/// unique prefixes of them), with the two records: what `dockcal history compare`
+/// prints. A record without estimates, or two with no free term in common, is an error.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let store = dockcal::record::Store::open(&dir.path().join("d.db")).unwrap();
+/// let e = dockcal::record::compare_runs(&store, "a", "b").err().unwrap();
+/// assert!(e.is_bad_input());
+/// ```
+pub fn compare_runs(
+    store: &Store,
+    a: &str,
+    b: &str,
+) -> Result<(Record, Record, Drift), RecordError> {
+    let ra = store.get(a)?;
+    let rb = store.get(b)?;
+    let missing = |what: String| RecordError::NotFound {
+        path: store.path().to_path_buf(),
+        what,
+    };
+    let estimates = |r: &Record| {
+        r.estimates
+            .clone()
+            .ok_or_else(|| missing(format!("run {} recorded no estimates", r.run_id)))
+    };
+    let d = crate::drift::compare(&estimates(&ra)?, &estimates(&rb)?)
+        .map_err(|e| missing(format!("runs {} and {}: {e}", ra.run_id, rb.run_id)))?;
+    Ok((ra, rb, d))
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! outputs are committed.
 
 use anyhow::{Context, Result};
-use dockcal::drift::{compare, Drift, Estimates};
+use dockcal::drift::{compare, Drift};
 use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{RunInput, GIT_COMMIT, VERSION};
 use dockcal::record::{Identity, Record, RecordError, Store, DB_ENV};
@@ -278,13 +278,7 @@ enum ExportFormat {
 
 /// An existing database (history never makes one).
 fn open_existing(db: &Path) -> Result<Store> {
-    if std::fs::symlink_metadata(db).is_err() {
-        return Err(crate::usage(format!(
-            "{}: no record database there (give --db PATH or set {DB_ENV}; `dockcal run --out DIR` records into dockcal.db beside DIR)",
-            db.display()
-        )));
-    }
-    Store::open(db).map_err(record_error)
+    dockcal::record::open_existing(db).map_err(record_error)
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -411,28 +405,14 @@ fn show(r: &Record) {
     }
 }
 
-/// The estimates of a record, or an error naming it.
-fn estimates<'a>(store: &Store, r: &'a Record) -> Result<&'a Estimates> {
-    r.estimates.as_ref().ok_or_else(|| {
-        crate::usage(format!(
-            "{}: run {} recorded no estimates",
-            store.path().display(),
-            r.run_id
-        ))
-    })
-}
-
 fn compare_runs(store: &Store, a: &str, b: &str) -> Result<()> {
-    let ra = store.get(a).map_err(record_error)?;
-    let rb = store.get(b).map_err(record_error)?;
+    let (ra, rb, d) = dockcal::record::compare_runs(store, a, b).map_err(record_error)?;
     if ra.identity.rig_id != rb.identity.rig_id {
         crate::console::warn(format_args!(
             "runs {} and {} are of different rigs ({} and {}): the test asks whether they are one rig",
             ra.run_id, rb.run_id, ra.identity.rig_id, rb.identity.rig_id
         ));
     }
-    let d = compare(estimates(store, &ra)?, estimates(store, &rb)?)
-        .map_err(|e| crate::usage(format!("runs {} and {}: {e}", ra.run_id, rb.run_id)))?;
     crate::console::document(&d);
     print_drift(&d, &ra, &rb);
     Ok(())

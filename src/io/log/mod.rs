@@ -21,6 +21,7 @@
 //! `"` by the csv crate. The two follow the same rules (a property test
 //! checks that they give the same rows and errors).
 
+mod arrays;
 mod blocks;
 mod columns;
 mod memory;
@@ -31,6 +32,7 @@ mod tests;
 mod units;
 mod write;
 
+pub use arrays::{log_from_columns, LogColumns};
 pub use columns::{LOG_QUANTITIES, SIGMA_COLUMNS};
 pub use memory::available_memory;
 pub use write::{log_text, write_log, write_log_text};

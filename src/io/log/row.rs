@@ -27,23 +27,39 @@ pub(super) fn parse_angles(
         let x = parse_field(rec[c.index], &pos)?;
         v[k] = if c.radians { x } else { x.to_radians() };
     }
+    check_angles(&v, |k| {
+        crate::io::echo(&String::from_utf8_lossy(rec[cols[k].index]))
+    })
+    .map_err(|(k, message)| {
+        CsvPos {
+            path,
+            line,
+            column: &cols[k].name,
+        }
+        .error(message)
+    })
+}
+
+/// Checks a row's six angles (rad, in the order of [`super::LOG_QUANTITIES`]): the
+/// measured yaw, pitch and commanded φ within ±[`MAX_ANGLE_DEG`], the roll within
+/// ±[`MAX_ROLL_DEG`], the commands in the model's domain. The error: the column's
+/// index and what is wrong, with `shown(k)` the value as given.
+pub(super) fn check_angles(
+    v: &[f64; 6],
+    shown: impl Fn(usize) -> String,
+) -> Result<(JointAngles, Attitude), (usize, String)> {
     for (k, limit) in [
         (2, MAX_ANGLE_DEG),
         (3, MAX_ANGLE_DEG),
         (4, MAX_ROLL_DEG),
         (5, MAX_ANGLE_DEG),
     ] {
-        let deg = v[k].to_degrees();
-        if deg.abs() > limit {
-            let pos = CsvPos {
-                path,
-                line,
-                column: &cols[k].name,
-            };
-            let f = crate::io::echo(&String::from_utf8_lossy(rec[cols[k].index]));
-            return Err(pos.error(format!(
-                "`{f}` is out of range (allowed |value| <= {limit} deg)"
-            )));
+        if v[k].to_degrees().abs() > limit {
+            let f = shown(k);
+            return Err((
+                k,
+                format!("`{f}` is out of range (allowed |value| <= {limit} deg)"),
+            ));
         }
     }
     let cmd = JointAngles::new(v[0], v[1], v[2]);
@@ -52,14 +68,22 @@ pub(super) fn parse_angles(
             crate::model::DomainError::OutOfRange { name: "psi", .. } => 0,
             _ => 1,
         };
-        let pos = CsvPos {
-            path,
-            line,
-            column: &cols[k].name,
-        };
-        return Err(pos.error(e));
+        return Err((k, e.to_string()));
     }
     Ok((cmd, Attitude::new(v[3], v[4], v[5])))
+}
+
+/// Checks a standard deviation (arcsec) against [`SIGMA_RANGE_ARCSEC`]; the error says
+/// what is wrong with `shown`, the value as given.
+pub(super) fn check_sigma(x: f64, shown: impl Fn() -> String) -> Result<f64, String> {
+    let (lo, hi) = SIGMA_RANGE_ARCSEC;
+    if !(lo..=hi).contains(&x) {
+        let f = shown();
+        return Err(format!(
+            "`{f}` is not a usable standard deviation (allowed [{lo:e}, {hi:e}] arcsec)"
+        ));
+    }
+    Ok(arcsec_to_rad(x))
 }
 
 /// A row's three standard deviations in radians, from arcsec; each must be positive.
@@ -77,14 +101,8 @@ pub(super) fn parse_sigma(
             column: SIGMA_COLUMNS[k],
         };
         let x = parse_field(rec[i], &pos)?;
-        let (lo, hi) = SIGMA_RANGE_ARCSEC;
-        if !(lo..=hi).contains(&x) {
-            let f = crate::io::echo(&String::from_utf8_lossy(rec[i]));
-            return Err(pos.error(format!(
-                "`{f}` is not a usable standard deviation (allowed [{lo:e}, {hi:e}] arcsec)"
-            )));
-        }
-        s[k] = arcsec_to_rad(x);
+        s[k] = check_sigma(x, || crate::io::echo(&String::from_utf8_lossy(rec[i])))
+            .map_err(|m| pos.error(m))?;
     }
     Ok(s)
 }
