@@ -53,6 +53,7 @@ pub mod terms;
 
 pub mod analysis;
 pub mod calibrate;
+pub mod certificate;
 pub mod compensate;
 pub mod drift;
 pub mod dynamics;

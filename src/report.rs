@@ -18,6 +18,9 @@ use crate::io::results::{CalibrationFile, VerifyFile};
 use crate::io::sidecar::{TableSidecar, VerifiedBounds};
 use crate::model::{Joint, Param};
 
+mod certificate;
+pub use certificate::{AsFound, AsLeftMeasured, CertificateInputs};
+
 /// The files of an output folder the report is made from, read back into their
 /// types (each `None` when absent).
 #[derive(Debug, Clone, Default)]
@@ -41,6 +44,9 @@ pub struct ReportFiles {
     /// The rig's name, for the title: the problem file's stem (`paper-rig`), as `run.json`
     /// or a result file's provenance records it; `None` where none does.
     pub rig: Option<String>,
+    /// What the certificate needs beyond the result files (identities, date and
+    /// conditions, the tolerance, as found); `None`: the certificate says what is not stated.
+    pub certificate: Option<CertificateInputs>,
     /// What reading the folder found worth telling (a figure not read, and why): shown
     /// where the figure would be.
     pub notes: Vec<String>,
@@ -356,13 +362,15 @@ th{background:#eef}td.l,th.l{text-align:left}.warn{background:#fff3cd;border-lef
 .big{font-size:1.25em}figure{margin:.5em 0;overflow-x:auto}figure svg{max-width:100%;height:auto}\
 code{background:#f4f4f4;padding:0 .2em;overflow-wrap:anywhere}pre{background:#f4f4f4;padding:.6em;overflow-x:auto}\
 figcaption{font-size:14px;color:#444}.sub{font-size:14px;color:#555}\
+.box{border:1px solid #369;padding:.3em .8em;margin:.6em 0}.sign{display:flex;align-items:flex-end;gap:.6em;margin:1.4em 0 .4em}\
+.sign .blank{flex:1;border-bottom:1px solid #222;min-height:1.2em}.sign .short{flex:0 0 9em}\
 @media print{body{max-width:none;margin:0;font-size:11pt}section{break-before:page}h2,h3{break-after:avoid}\
-figure,table,.warn,.ok{break-inside:avoid}figure{overflow:visible}\
+figure,table,tr,.warn,.ok,.box{break-inside:avoid}figure{overflow:visible}\
 pre{white-space:pre-wrap;overflow-wrap:anywhere;overflow:visible}}";
 
 /// Renders the report: one self-contained HTML page with the sections
-/// `calibration`, `compensation`, `verification`, `inputs` and `next` (their
-/// element ids). `run_id` names the run (from `run.json` when there is one).
+/// `calibration`, `compensation`, `verification`, `certificate`, `inputs` and `next`
+/// (their element ids). `run_id` names the run (from `run.json` when there is one).
 ///
 /// ```
 /// let f = dockcal::report::ReportFiles { folder: "out".into(), ..Default::default() };
@@ -404,6 +412,7 @@ pub fn render(f: &ReportFiles) -> String {
     h.push_str(&calibration_section(f));
     h.push_str(&compensation_section(f));
     h.push_str(&verification_section(f));
+    h.push_str(&certificate::section(f));
     h.push_str(&inputs_section(f));
     h.push_str(&next_section(f));
     h.push_str("</body></html>\n");

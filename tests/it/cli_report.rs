@@ -10,10 +10,11 @@ use crate::common;
 use common::*;
 use std::path::Path;
 
-const SECTIONS: [&str; 5] = [
+const SECTIONS: [&str; 6] = [
     "calibration",
     "compensation",
     "verification",
+    "certificate",
     "inputs",
     "next",
 ];
@@ -329,18 +330,7 @@ fn the_report_renders_in_headless_chromium() {
     assert!(o.status.success(), "{}", stderr(&o));
     let page = tmp.path().join("out/report.html");
     let profile = tempfile::tempdir().unwrap();
-    let o = std::process::Command::new(chromium)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-        ])
-        .arg(format!("--user-data-dir={}", profile.path().display()))
+    let o = common::chromium(profile.path())
         .arg("--dump-dom")
         .arg(format!("file://{}", page.display()))
         .output()

@@ -16,7 +16,8 @@ fn layer(module: &str) -> Option<u8> {
         "model" | "grid" => 1,
         "terms" | "chain" => 2,
         "rig" => 3,
-        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" | "drift" => 4,
+        "analysis" | "calibrate" | "compensate" | "dynamics" | "simulate" | "plan" | "drift"
+        | "certificate" => 4,
         "io" | "plot" => 5,
         "pipeline" | "record" => 6,
         "report" => 7,

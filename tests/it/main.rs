@@ -12,6 +12,7 @@ mod calibrate_engine;
 mod calibrate_fit;
 mod calibrate_honesty;
 mod calibrate_robust;
+mod certificate;
 mod chain;
 mod cli_calibrate;
 mod cli_compensate;

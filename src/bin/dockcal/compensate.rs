@@ -54,6 +54,12 @@ pub struct Args {
     out: PathBuf,
     #[command(flatten)]
     settings: SettingsArgs,
+    /// Record the table and its verification in the rig's record database (see --db;
+    /// default: dockcal.db beside the table).
+    #[arg(long)]
+    record: bool,
+    #[command(flatten)]
+    rec: crate::history::RecordArgs,
 }
 
 /// Reads a calibration JSON with its provenance, naming the file, line and column of a
@@ -410,7 +416,15 @@ pub fn run(a: Args) -> Result<()> {
     crate::print_notes(&set);
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
-    let cal = read_calibration(&a.calibration)?;
+    let db = a.record.then(|| {
+        let beside = a.out.parent().filter(|p| !p.as_os_str().is_empty());
+        a.rec.db_path(beside.unwrap_or(Path::new(".")))
+    });
+    if let Some(db) = &db {
+        crate::history::check_db(db, &set)?;
+    }
+    let cal_file = read_calibration_file(&a.calibration)?;
+    let cal = cal_file.report.clone();
     settings(&problem, &a.settings)?;
     let verification = make_table(
         &a.calibration,
@@ -420,8 +434,37 @@ pub fn run(a: Args) -> Result<()> {
         &a.out,
         &mut set,
     )?;
-    set.commit()?;
+    let staged: Vec<PathBuf> = [
+        a.out.clone(),
+        dockcal::io::table::phi_path(&a.out),
+        a.out.with_extension("json"),
+        a.out.with_extension("h"),
+    ]
+    .into();
+    let hashes = crate::history::staged_hashes(&set, &staged);
+    let run_id = set.run_id().to_string();
+    let written = set.commit()?;
     print_verification(&verification, false);
+    if let Some(db) = &db {
+        let prov = cal_file.provenance.as_ref();
+        let log_path = prov
+            .and_then(|p| p.log.as_ref())
+            .map(|l| PathBuf::from(&l.path));
+        let r = crate::history::Recording {
+            kind: "compensate",
+            run_id,
+            command: format!("dockcal {command}"),
+            identity: crate::run::identity(&problem),
+            args: &a.rec,
+            // The calibration's own log: a table is no new calibration, and the drift test
+            // against the calibration's record is skipped as the same log.
+            log: prov.and_then(|p| p.log.clone()),
+            problem: Some(RunInput::of_file(&problem.path)),
+            log_path: log_path.as_deref().unwrap_or(&a.calibration),
+        };
+        let figures = serde_json::to_value(VerifiedBounds::from(&verification)).ok();
+        crate::history::record(db, r, &cal, figures, None, hashes, &written)?;
+    }
     let table_3d = settings(&problem, &a.settings)?
         .for_calibration(&cal.parameters, problem.reference)
         .is_3d();
@@ -463,6 +506,13 @@ pub struct VerifyArgs {
     /// Output folder for verify.json and verify_heatmaps.svg.
     #[arg(long, short, default_value = "out")]
     out: PathBuf,
+    /// Record the verification in the rig's record database (see --db; default: dockcal.db
+    /// beside the output folder): with --log, the measured as-left, attached to the run
+    /// whose table it verifies.
+    #[arg(long)]
+    record: bool,
+    #[command(flatten)]
+    rec: crate::history::RecordArgs,
 }
 
 /// `verify --log`: the measured errors beside the predicted ones, with a warning when the
@@ -555,7 +605,14 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let mut set = crate::outputs(&inputs, &[&jp, &sp])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
-    let (table, _) = check_table(&a.table)?;
+    let db = a.record.then(|| {
+        let beside = a.out.parent().filter(|p| !p.as_os_str().is_empty());
+        a.rec.db_path(beside.unwrap_or(Path::new(".")))
+    });
+    if let Some(db) = &db {
+        crate::history::check_db(db, &set)?;
+    }
+    let (table, table_side) = check_table(&a.table)?;
     let cal_file = read_calibration_file(&a.calibration)?;
     let cal = &cal_file.report;
     problem.compensation.validate().map_err(crate::usage)?;
@@ -604,9 +661,54 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     crate::console::document_text(json.clone());
     set.stage(&jp, json.into_bytes())?;
     write_heatmaps(&mut set, &v, &sp)?;
-    set.commit()?;
+    let hashes = crate::history::staged_hashes(&set, &[jp.clone(), sp.clone()]);
+    let written = set.commit()?;
     crate::outln!("wrote {} and {}", jp.display(), sp.display());
+    if let Some(db) = &db {
+        let verified_run = table_side
+            .and_then(|s| s.run_id)
+            .or_else(|| cal_file.provenance.as_ref().map(|p| p.run_id.clone()));
+        let figures = verify_record(&file, verified_run);
+        let prov = file.provenance.as_ref();
+        let r = crate::history::Recording {
+            kind: "verify",
+            run_id: prov.map_or(String::new(), |p| p.run_id.clone()),
+            command: prov.map_or(String::new(), |p| p.command.clone()),
+            identity: crate::run::identity(&problem),
+            args: &a.rec,
+            // The calibration's own log: a verification is no new calibration, and the
+            // drift test against the run it verifies is skipped as the same log.
+            log: prov.and_then(|p| p.log.clone()),
+            problem: prov.and_then(|p| p.problem.clone()),
+            log_path: a.log.as_deref().unwrap_or(&a.calibration),
+        };
+        crate::history::record(db, r, cal, figures.0, figures.1, hashes, &written)?;
+    }
     Ok(())
+}
+
+/// What `verify --record` keeps: the verification's figures (the model bounds and,
+/// with `--log`, the measured check) and, in the record's `as_found` column, the run
+/// whose table it verifies with the measured as-left (worst and RMS per axis).
+fn verify_record(
+    file: &VerifyFile,
+    verified_run: Option<String>,
+) -> (Option<serde_json::Value>, Option<serde_json::Value>) {
+    let r = &file.report;
+    let figures = serde_json::to_value(serde_json::json!({
+        "model": r.model,
+        "measured": r.measured,
+    }))
+    .ok();
+    let left = serde_json::to_value(serde_json::json!({
+        "verifies_run": verified_run,
+        "table": r.table,
+        "as_left_measured": r.measured.as_ref().map(|m| &m.measured_after),
+        "measured_rows": r.measured.as_ref().map(|m| m.n_rows),
+        "measured_log": file.provenance.as_ref().and_then(|p| p.measured_log.clone()),
+    }))
+    .ok();
+    (figures, left)
 }
 
 #[derive(clap::Args)]

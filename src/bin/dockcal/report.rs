@@ -7,9 +7,13 @@
 
 use anyhow::Result;
 use dockcal::io::output::OutputSet;
+use dockcal::io::provenance::RunInput;
 use dockcal::io::results::{CalibrationFile, VerifyFile};
 use dockcal::io::table::{check_against_sidecar, sidecar_from_text};
-use dockcal::report::{render, ReportFiles, RunRecord, GENERATOR, MAX_FIGURE_BYTES};
+use dockcal::io::Problem;
+use dockcal::report::{
+    render, AsFound, CertificateInputs, ReportFiles, RunRecord, GENERATOR, MAX_FIGURE_BYTES,
+};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -23,6 +27,10 @@ pub struct Args {
     /// The table in DIR whose sidecar the report shows (its name; default compensation.csv).
     #[arg(long)]
     table: Option<String>,
+    /// The record database the certificate's identities, operator and as found are read
+    /// from (an older schema is migrated as any open does). Default: $DOCKCAL_DB, else dockcal.db beside DIR.
+    #[arg(long, value_name = "PATH")]
+    db: Option<PathBuf>,
 }
 
 /// The table a report shows by default.
@@ -150,6 +158,7 @@ pub fn stage_report(
     path: &Path,
     run: &RunRecord,
     residuals: Option<String>,
+    certificate: Option<CertificateInputs>,
 ) -> Result<()> {
     let mut f = gather(dir, DEFAULT_TABLE, Some(run), |p| {
         Ok(set
@@ -159,6 +168,7 @@ pub fn stage_report(
     if residuals.is_some() {
         f.residuals_svg = residuals;
     }
+    f.certificate = certificate;
     set.stage(path, render(&f).into_bytes())?;
     Ok(())
 }
@@ -251,6 +261,12 @@ pub fn run(a: Args) -> Result<()> {
         )));
     }
     check_table(&a.dir, &table, a.table.is_some())?;
+    let mut f = f;
+    let db =
+        a.db.clone()
+            .or_else(|| std::env::var_os(dockcal::record::DB_ENV).map(PathBuf::from))
+            .unwrap_or_else(|| beside(&a.dir).join("dockcal.db"));
+    f.certificate = Some(folder_certificate(&f, &db));
     for n in &f.notes {
         eprintln!("note: {n}");
     }
@@ -260,4 +276,134 @@ pub fn run(a: Args) -> Result<()> {
     crate::console::wrote(out.display());
     crate::outln!("wrote {}", out.display());
     Ok(())
+}
+
+/// The folder beside which `run --out DIR` records: DIR's parent (`.` for a bare name).
+fn beside(dir: &Path) -> PathBuf {
+    match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// The certificate's inputs of a run: identities, tolerance and the instrument's noise
+/// from the problem file, the operator and the measurement's date and conditions from
+/// the command line (else the log's `# date:` and `# conditions:` lines), as found.
+pub fn certificate_inputs(
+    problem: &Problem,
+    rec: &crate::history::RecordArgs,
+    log: &Path,
+    as_found: Option<AsFound>,
+    source: &str,
+) -> CertificateInputs {
+    let (date, cond) = dockcal::record::content::log_file_notes(log);
+    let i = &problem.identity;
+    CertificateInputs {
+        rig_id: Some(i.rig_id.clone()),
+        instrument_id: i.instrument_id.clone(),
+        instrument_serial: i.instrument_serial.clone(),
+        instrument_certificate: i.instrument_certificate.clone(),
+        operator: rec.operator.clone(),
+        measured: rec.measured.clone().or(date),
+        conditions: rec.conditions.clone().or(cond),
+        tolerance_arcsec: Some(problem.rig.tolerance_arcsec()),
+        instrument_noise_arcsec: problem
+            .instrument_noise
+            .map(|n| n.map(dockcal::model::rad_to_arcsec)),
+        as_found,
+        as_left_measured: None,
+        source: source.into(),
+    }
+}
+
+/// The problem file a folder's records name, read again only when its SHA-256 is still
+/// the recorded one (a built-in problem always is).
+fn recorded_problem(f: &ReportFiles) -> Option<(Problem, String)> {
+    let from = |p: Option<&dockcal::io::provenance::Provenance>| p.and_then(|p| p.problem.clone());
+    let input: RunInput = f
+        .run
+        .as_ref()
+        .map(|r| r.problem.clone())
+        .or_else(|| from(f.calibration.as_ref().and_then(|c| c.provenance.as_ref())))
+        .or_else(|| from(f.verify.as_ref().and_then(|v| v.provenance.as_ref())))?;
+    let path = PathBuf::from(&input.path);
+    let builtin = dockcal::io::builtin::lookup(&path).is_some();
+    if !builtin && RunInput::of_file(&path).sha256 != input.sha256 {
+        crate::console::note(format_args!(
+            "the certificate does not read the problem file {}: it is missing or no longer the one recorded (SHA-256)",
+            input.path
+        ));
+        return None;
+    }
+    Problem::load(&path).ok().map(|p| (p, input.path))
+}
+
+/// The certificate's inputs of a folder (`dockcal report`): the recorded problem file,
+/// the recorded log's comment lines, and the run's record in `db` when there is one
+/// (a database that is not dockcal's is skipped with a note, unchanged).
+fn folder_certificate(f: &ReportFiles, db: &Path) -> CertificateInputs {
+    let log = f.run.as_ref().map(|r| PathBuf::from(&r.log.path));
+    let mut c = match recorded_problem(f) {
+        Some((p, path)) => certificate_inputs(
+            &p,
+            &crate::history::RecordArgs::default(),
+            log.as_deref().unwrap_or(Path::new("")),
+            None,
+            &format!("the problem file {path}"),
+        ),
+        None => CertificateInputs {
+            source: "no problem file could be read again: identities and tolerance not stated"
+                .into(),
+            ..Default::default()
+        },
+    };
+    let Some(run_id) = f.run.as_ref().map(|r| r.run_id.clone()) else {
+        return c;
+    };
+    if !db.is_file() {
+        return c;
+    }
+    let rec = dockcal::record::Store::open(db).and_then(|s| s.get(&run_id));
+    match rec {
+        Ok(r) => {
+            let i = r.identity;
+            c.rig_id = Some(i.rig_id);
+            c.instrument_id = i.instrument_id.or(c.instrument_id);
+            c.instrument_serial = i.instrument_serial.or(c.instrument_serial);
+            c.instrument_certificate = i.instrument_certificate.or(c.instrument_certificate);
+            c.operator = i.operator;
+            c.measured = r.measured.or(c.measured);
+            c.conditions = r.conditions.or(c.conditions);
+            c.as_found = r.as_found.and_then(|v| serde_json::from_value(v).ok());
+            c.as_left_measured = attached_as_left(db, &c, &run_id);
+            c.source = format!("{} and the record {}", c.source, db.display());
+        }
+        Err(e) => crate::console::note(format_args!(
+            "the certificate reads no record of run {run_id}: {e}"
+        )),
+    }
+    c
+}
+
+/// The latest `verify --log … --record` attached to `run_id` (its `as_found` column names
+/// the run it verifies), as the certificate's as-left measured.
+fn attached_as_left(
+    db: &Path,
+    c: &CertificateInputs,
+    run_id: &str,
+) -> Option<dockcal::report::AsLeftMeasured> {
+    let store = dockcal::record::Store::open(db).ok()?;
+    let all = store.all(c.rig_id.as_deref()).ok()?;
+    all.into_iter()
+        .rev()
+        .filter(|r| r.kind == "verify")
+        .find_map(|r| {
+            let v = r.as_found?;
+            (v.get("verifies_run")?.as_str()? == run_id).then_some(())?;
+            Some(dockcal::report::AsLeftMeasured {
+                verify_run: r.run_id,
+                stats: serde_json::from_value(v.get("as_left_measured")?.clone()).ok()?,
+                rows: v.get("measured_rows")?.as_u64()? as usize,
+            })
+        })
 }

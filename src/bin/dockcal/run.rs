@@ -18,7 +18,7 @@ use dockcal::io::sidecar::{VerifiedBounds, VerifyReport};
 use dockcal::io::{builtin, Problem};
 use dockcal::model::Axis;
 use dockcal::pipeline::{Inputs, Observer, PipelineError, RunArtifacts};
-use dockcal::report::RunRecord;
+use dockcal::report::{AsFound, RunRecord};
 use std::path::{Path, PathBuf};
 
 /// The binary's observer of the pipeline: the solver's stages under `--verbose`, the
@@ -358,7 +358,17 @@ pub fn run(a: Args) -> Result<u8> {
     replaced_note(&set, &f, &a.out, &mut notes);
     let record = run_record(&set, &f, &art, &problem, &a, &log, &command, notes);
     let small = report_residual_plot(&art.calibration, src)?;
-    crate::report::stage_report(&mut set, &a.out, &f.report, &record, small)?;
+    // As found: the table on the controller (on record) against this calibration, before
+    // the commit, which may replace that very table; it goes into the certificate too.
+    let found = db.as_deref().and_then(|db| as_found(db, &problem, &art));
+    let cert = crate::report::certificate_inputs(
+        &problem,
+        &a.rec,
+        &log,
+        found.clone(),
+        "the problem file and the command line (this run)",
+    );
+    crate::report::stage_report(&mut set, &a.out, &f.report, &record, small, Some(cert))?;
     crate::console::document(&record);
     set.stage(
         &f.record,
@@ -366,9 +376,7 @@ pub fn run(a: Args) -> Result<u8> {
     )?;
     let paths: Vec<PathBuf> = record.files.iter().map(PathBuf::from).collect();
     let hashes = crate::history::staged_hashes(&set, &paths);
-    // As found: the table on the controller (on record) against this calibration, before
-    // the commit, which may replace that very table.
-    let found = db.as_deref().and_then(|db| as_found(db, &problem, &art));
+    let found = found.and_then(|x| serde_json::to_value(x).ok());
     let written = set.commit()?;
     summary(v, &written);
     if let Some(db) = &db {
@@ -393,7 +401,7 @@ pub fn run(a: Args) -> Result<u8> {
 /// table it was using), beside this run's own table (as left, predicted). Skipped, with
 /// a note, when there is no database or deployment, or the table is no longer at its
 /// recorded path with its recorded SHA-256.
-fn as_found(db: &Path, problem: &Problem, art: &RunArtifacts) -> Option<serde_json::Value> {
+fn as_found(db: &Path, problem: &Problem, art: &RunArtifacts) -> Option<AsFound> {
     use dockcal::record::Store;
     std::fs::symlink_metadata(db).ok()?;
     let store = Store::open(db).ok()?;
@@ -449,15 +457,14 @@ fn as_found(db: &Path, problem: &Problem, art: &RunArtifacts) -> Option<serde_js
             left.after.worst_arcsec[k]
         );
     }
-    serde_json::to_value(serde_json::json!({
-        "deployed_run": dep.run_id,
-        "deployed_utc": dep.deployed_utc,
-        "table": t.path,
-        "table_sha256": t.sha256,
-        "as_found": found,
-        "as_left_predicted": left,
-    }))
-    .ok()
+    Some(AsFound {
+        deployed_run: dep.run_id,
+        deployed_utc: dep.deployed_utc,
+        table: t.path.clone(),
+        table_sha256: t.sha256.clone(),
+        as_found: found,
+        as_left_predicted: left,
+    })
 }
 
 /// The record's identities from the problem file.

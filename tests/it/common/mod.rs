@@ -180,3 +180,21 @@ pub fn sample_in_units(radians: &[usize]) -> String {
     }
     out
 }
+
+/// Headless Chromium (`/usr/bin/chromium`) with a fresh profile in `profile` and nothing
+/// fetched from the network: add the page and what to do (`--dump-dom`, `--print-to-pdf=…`).
+pub fn chromium(profile: &Path) -> Command {
+    let mut c = Command::new("/usr/bin/chromium");
+    c.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+    ])
+    .arg(format!("--user-data-dir={}", profile.display()));
+    c
+}
