@@ -182,7 +182,7 @@ pub fn calibrate(
 /// assert!(c.cov[0][0] > 0.0);
 /// ```
 pub fn term_covariance(cal: &CalibrationReport) -> Result<TermCovariance, PipelineError> {
-    let paper = TermCovariance::paper(&cal.covariance_rad2());
+    let paper = TermCovariance::paper(&cal.covariance_rad2()).with_dof(cal.std_dof);
     let Some(t) = &cal.terms else {
         return Ok(paper);
     };
@@ -226,6 +226,7 @@ pub fn term_covariance(cal: &CalibrationReport) -> Result<TermCovariance, Pipeli
     Ok(TermCovariance {
         terms: t.term_order.clone(),
         cov,
+        dof: cal.std_dof,
     })
 }
 

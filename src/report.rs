@@ -620,7 +620,7 @@ fn bounds_table(b: &VerifiedBounds) -> String {
     else {
         return "<p class=\"warn\">No 95 % bound on the real rig: the calibration has no covariance (the figures below are model-only).</p>\n".into();
     };
-    let mut h = String::from("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty.</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
+    let mut h = String::from("<p>Expected on the real rig: the worst |error| over the envelope with 95 % confidence over the calibration's uncertainty (the fitted rig-error terms, Student-t draws when the fit estimated its noise scale; it leaves out measurement noise, so a log measured with the table reads worse by about the noise's own worst case, and terms not fitted).</p>\n<table><tr><th class=\"l\">axis</th><th>no table (″)</th><th>with the table (″)</th><th>cut</th></tr>\n");
     for k in 0..3 {
         let cut = if after[k] > 0.0 {
             format!("{:.1}×", before[k] / after[k])

@@ -1,6 +1,9 @@
 //! The 95 % bound of the verification (docs/MODEL.md §8.2, "The 95 % bound"): per axis, the
 //! 95th percentile, over rigs drawn from N(estimate, covariance) of the calibration, of the
-//! worst |error| at the verification's points, without and with the table.
+//! worst |error| at the verification's points, without and with the table. When the
+//! covariance's scale was estimated from the residuals ([`TermCovariance::dof`], the
+//! calibration's `std_dof`), the draws are from the multivariate t with those degrees of
+//! freedom instead: the normal's draws take an estimated σ as exact and undercover.
 //!
 //! The error at a point is linear in the drawn terms to within the squared uncertainty
 //! (relative size about σ in radians, 1e-5 for σ = 2″): it is linearised once, with the
@@ -21,7 +24,7 @@ use crate::model::{rad_to_arcsec, JointAngles, ModelKind, RigParams};
 use crate::terms::{Term, TermFamily, TermValues};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
+use rand_distr::{ChiSquared, Distribution, StandardNormal};
 use rayon::prelude::*;
 
 /// The largest Monte Carlo standard error of a bound the draws are grown to reach, as a
@@ -74,6 +77,7 @@ fn content_seed(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) ->
         }
     };
     eat(s.seed);
+    eat(cov.dof.unwrap_or(f64::INFINITY).to_bits());
     params.to_array().iter().for_each(|x| eat(x.to_bits()));
     s.joint_scale.iter().for_each(|x| eat(x.to_bits()));
     s.mount.iter().for_each(|x| eat(x.to_bits()));
@@ -82,6 +86,28 @@ fn content_seed(params: &RigParams, cov: &TermCovariance, s: &VerifySettings) ->
         row.iter().for_each(|x| eat(x.to_bits()));
     }
     h
+}
+
+/// The χ² of a multivariate t's scale, for a covariance whose scale was estimated with
+/// `dof` degrees of freedom (`None`, not finite or not positive: a known covariance, the
+/// normal).
+fn student(dof: Option<f64>) -> Option<(ChiSquared<f64>, f64)> {
+    let nu = dof.filter(|v| v.is_finite() && *v > 0.0)?;
+    ChiSquared::new(nu).ok().map(|c| (c, nu))
+}
+
+/// One draw's whitened deviation onto `z`: `r` standard normals, all divided by
+/// √(χ²_ν/ν) for a multivariate t with ν degrees of freedom. A covariance σ̂²·C whose
+/// scale has ν·σ̂²/σ² ~ χ²_ν: the t draw about the estimate is the pivot's own law, so a
+/// bound that is homogeneous in the deviation (the worst case after an unbiased table)
+/// covers exactly 95 %, where normal draws cover P(|t_ν| ≤ 1.96) (93.7 % at ν = 22).
+fn draw(rng: &mut ChaCha8Rng, r: usize, t: Option<&(ChiSquared<f64>, f64)>, z: &mut Vec<f64>) {
+    let start = z.len();
+    z.extend((0..r).map(|_| -> f64 { StandardNormal.sample(rng) }));
+    if let Some((chi, nu)) = t {
+        let k = (nu / chi.sample(rng).max(f64::MIN_POSITIVE)).sqrt();
+        z[start..].iter_mut().for_each(|x| *x *= k);
+    }
 }
 
 /// Whether the verified rig has the term `t` as a rig error, drawn by the bound.
@@ -354,6 +380,7 @@ pub(super) fn confidence95(
     let balls: Vec<Balls> = lin.rows.iter().map(|rows| balls(rows, r, &t)).collect();
     let seed = content_seed(params, cov, s);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let t_scale = student(cov.dof);
     let n0 = s.confidence_samples.max(1);
     let mut z: Vec<f64> = Vec::new();
     let mut w: Vec<[f64; 6]> = Vec::new();
@@ -365,7 +392,9 @@ pub(super) fn confidence95(
             let one = std::array::from_fn(|ch| worst(&lin.rows[ch], 0, &t, &balls[ch], &[], &[]).0);
             w = vec![one; n];
         } else {
-            z.extend((0..(n - w.len()) * r).map(|_| -> f64 { StandardNormal.sample(&mut rng) }));
+            for _ in w.len()..n {
+                draw(&mut rng, r, t_scale.as_ref(), &mut z);
+            }
             if w.is_empty() {
                 cand = pilot(&lin, &t, &balls, &z[..n.min(64) * r]);
             }
@@ -530,31 +559,32 @@ mod tests {
         }
     }
 
-    #[test]
-    fn one_direction_gives_the_half_normals_quantile() {
-        // An ideal rig, no table, only Δψ uncertain (σ = 2″): the worst yaw over the points
-        // is |z|·max|∂γ/∂Δψ|·σ, whose 95 % point is 1.959964 of the largest unit response.
+    /// An ideal rig, no table, only Δψ uncertain (σ = 2″, its scale's degrees of freedom
+    /// `dof`): the bound and the largest unit response max|∂γ/∂Δψ|·σ over the points (″).
+    fn one_direction(dof: Option<f64>) -> (Confidence95, f64) {
         let (table, _, _, pts) = setup();
         let zero_table = CompensationTable::zero(table.grid().clone());
         let mut c = [[0.0; 5]; 5];
         let sd = arcsec_to_rad(2.0);
         c[2][2] = sd * sd;
-        let cov = TermCovariance::paper(&c);
+        let cov = TermCovariance::paper(&c).with_dof(dof);
         let s = VerifySettings::default();
-        let b = confidence95(
-            &zero_table,
-            &RigParams::ideal(),
-            &cov,
-            &pts,
-            [2, 17, 17],
-            &s,
-        );
+        let ideal = RigParams::ideal();
+        let b = confidence95(&zero_table, &ideal, &cov, &pts, [2, 17, 17], &s);
         let moved = RigParams::from_array([0.0, 0.0, sd, 0.0, 0.0]);
         let unit = pts
             .iter()
             .map(|x| super::super::attitude_error(&s.error_model(&moved), x, x)[0].abs())
             .fold(0.0f64, f64::max);
-        let want = 1.959964 * rad_to_arcsec(unit);
+        (b, rad_to_arcsec(unit))
+    }
+
+    #[test]
+    fn one_direction_gives_the_half_normals_quantile() {
+        // The worst yaw over the points is |z|·max|∂γ/∂Δψ|·σ, whose 95 % point is
+        // 1.959964 of the largest unit response.
+        let (b, unit) = one_direction(None);
+        let want = 1.959964 * unit;
         let got = b.before_arcsec[0];
         assert!(
             (got - want).abs() < 3.0 * b.mc_error_before_arcsec[0],
@@ -567,9 +597,35 @@ mod tests {
         );
         // The half-normal's sd, 0.6028 of the unit response.
         assert!(
-            (b.sd_before_arcsec[0] / rad_to_arcsec(unit) - 0.60281).abs() < 0.01,
+            (b.sd_before_arcsec[0] / unit - 0.60281).abs() < 0.01,
             "{b:?}"
         );
+    }
+
+    #[test]
+    fn an_estimated_scale_draws_students_t_and_covers() {
+        // As above with σ̂ = 2″ estimated on ν = 22 degrees of freedom (24 rows, two terms
+        // on the axis): the worst yaw is |t₂₂|·max|∂γ/∂Δψ|·σ̂, whose 95 % point is
+        // t₂₂(0.975) = 2.073873 (a t table) of the unit response. The pivot: with the truth
+        // at σ·z and σ̂² ~ σ²·χ²₂₂/22, such a bound covers exactly 95 %; the normal's 1.96
+        // covers P(|t₂₂| ≤ 1.96) = 0.9373 (a t table), and is 5.5 % short of it here.
+        let (t, unit) = one_direction(Some(22.0));
+        let (got, mc) = (
+            t.before_arcsec[0] / unit,
+            t.mc_error_before_arcsec[0] / unit,
+        );
+        assert!((got - 2.073873).abs() < 3.0 * mc, "{got} ± {mc}");
+        assert!(got > 1.959964 + 6.0 * mc, "{got} ± {mc}");
+        assert!(
+            mc <= MC_ERROR_TARGET * t.sd_before_arcsec[0] / unit,
+            "{t:?}"
+        );
+        // The limits: a known covariance and ν → ∞ are the normal's.
+        for dof in [None, Some(f64::INFINITY), Some(0.0)] {
+            let n = one_direction(dof).0.before_arcsec[0] / unit;
+            assert!((n - 1.959964).abs() < 0.04, "{dof:?}: {n}");
+        }
+        assert_ne!(one_direction(Some(23.0)).0.seed, t.seed);
     }
 
     #[test]

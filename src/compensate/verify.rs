@@ -67,6 +67,11 @@ pub struct TermCovariance {
     pub terms: Vec<crate::terms::Term>,
     /// The covariance (code units²).
     pub cov: Vec<Vec<f64>>,
+    /// Degrees of freedom of the covariance's scale when it was estimated from the
+    /// residuals (the calibration's `std_dof`): the confidence draws are then from the
+    /// multivariate t with these degrees of freedom, not the normal. `None`: the
+    /// covariance is known (absolute weights), normal draws.
+    pub dof: Option<f64>,
 }
 
 impl TermCovariance {
@@ -84,7 +89,20 @@ impl TermCovariance {
         Self {
             terms: crate::terms::Term::ALL[..5].to_vec(),
             cov: cov.iter().map(|r| r.to_vec()).collect(),
+            dof: None,
         }
+    }
+
+    /// The same covariance with its scale's degrees of freedom (`None`: known).
+    ///
+    /// ```
+    /// use dockcal::compensate::verify::TermCovariance;
+    /// let t = TermCovariance::paper(&[[0.0; 5]; 5]).with_dof(Some(22.0));
+    /// assert_eq!(t.dof, Some(22.0));
+    /// ```
+    pub fn with_dof(mut self, dof: Option<f64>) -> Self {
+        self.dof = dof;
+        self
     }
 }
 
@@ -327,7 +345,7 @@ pub fn verify(
 /// let rig = dockcal::RigParams::ideal();
 /// let s = VerifySettings { confidence_samples: 50, ..Default::default() };
 /// // An ideal rig whose only uncertainty is a 100 ppm σ on the θ scale: θ·k_θ of roll at 10°.
-/// let mut cov = TermCovariance { terms: vec![Term::ScaleTheta], cov: vec![vec![1e-8]] };
+/// let mut cov = TermCovariance { terms: vec![Term::ScaleTheta], cov: vec![vec![1e-8]], dof: None };
 /// let v = verify_terms(&t, &rig, Some(&cov), &pr.rig.envelope, &pr.rig.joint_range, &s).unwrap();
 /// let roll = v.confidence95_before_arcsec.unwrap()[1];
 /// assert!(roll > 1.0 && roll < 3.0 * 7.2, "{roll}");

@@ -106,6 +106,9 @@ fn stats_line(name: &str, worst: [f64; 3], rms: [f64; 3]) -> String {
     )
 }
 
+/// What the headline's 95 % covers and leaves out (README "What the bound is").
+const BOUND_SCOPE: &str = "  (95 % over the uncertainty of the fitted rig-error terms, Student-t draws when the fit estimated its noise scale; it leaves out measurement noise, so a log measured with the table reads worse by about the noise's own worst case, and terms not fitted)";
+
 /// The headline of a verification: the error expected on the real rig (the 95 % bound over
 /// the calibration's uncertainty), before and after, per axis.
 pub fn headline(v: &Verification) -> Vec<String> {
@@ -117,6 +120,7 @@ pub fn headline(v: &Verification) -> Vec<String> {
                 let k = ax.index();
                 out.push(format!("  {:<5} {:>10.4} -> {:>8.4}", ax.name(), b[k], a[k]));
             }
+            out.push(BOUND_SCOPE.into());
         }
         _ => out.push("no covariance: the error expected on the real rig is unknown; model-only figures follow".into()),
     }
