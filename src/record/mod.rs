@@ -7,16 +7,26 @@
 //! it found (every estimate with the full covariance, the terms and loss), what it
 //! wrote (each committed file with its SHA-256) and the verification's figures.
 //! [`Store`] keeps records in one database file (`store.rs`: schema versions and
-//! migrations, WAL, a busy timeout, one transaction a record). The drift test
-//! between two records is [`crate::drift`]'s.
+//! migrations, WAL, a busy timeout, one transaction a record) or, with the `postgres`
+//! feature, in a PostgreSQL server shared by a lab's rigs and stations (`pg.rs`: the
+//! same schema and versions, one transaction a record). The drift test between two
+//! records is [`crate::drift`]'s.
 //!
 //! This module converts between the database and these types, and builds a
 //! record from the typed results ([`content`]); it computes nothing of its own.
 
+mod backend;
 pub mod content;
+pub mod export;
+#[cfg(feature = "postgres")]
+mod pg;
+#[cfg(feature = "postgres")]
+pub use pg::pg_schema_v1;
+mod rows;
 mod store;
 
-pub use store::{Deployment, Store, CURRENT_VERSION, SCHEMA_V1};
+pub use backend::{is_server_url, Deployment, Store};
+pub use store::{CURRENT_VERSION, SCHEMA_V1};
 
 use crate::drift::Estimates;
 use crate::io::provenance::RunInput;
@@ -31,6 +41,36 @@ pub const DB_ENV: &str = "DOCKCAL_DB";
 /// after its first rows, so that a test can kill the process mid-record. Never set it
 /// in production.
 pub const TEST_PAUSE_ENV: &str = "DOCKCAL_TEST_PAUSE_IN_RECORD_MS";
+
+/// The [`TEST_PAUSE_ENV`] test hook.
+fn test_pause() {
+    if let Some(ms) = std::env::var(TEST_PAUSE_ENV)
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+}
+
+/// A database URL as it may be shown: its password (if any) replaced by `***`.
+///
+/// ```
+/// assert_eq!(dockcal::record::redacted("postgres://lab:pw@db1/rec"), "postgres://lab:***@db1/rec");
+/// assert_eq!(dockcal::record::redacted("postgres://lab@db1/rec"), "postgres://lab@db1/rec");
+/// ```
+pub fn redacted(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    let auth_end = rest.find(['/', '?']).unwrap_or(rest.len());
+    match rest[..auth_end].rfind('@') {
+        Some(at) => match rest[..at].split_once(':') {
+            Some((user, _)) => format!("{scheme}://{user}:***{}", &rest[at..]),
+            None => url.to_string(),
+        },
+        None => url.to_string(),
+    }
+}
 
 /// The record's errors.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +132,35 @@ pub enum RecordError {
         /// The parse error.
         source: serde_json::Error,
     },
+    /// A PostgreSQL URL given to a dockcal built without the `postgres` feature.
+    #[error("{path}: this dockcal was built without PostgreSQL support; rebuild it with `--features postgres` (cargo build/install), or give --db a file path for SQLite")]
+    NoPostgres {
+        /// The URL (without its password).
+        path: PathBuf,
+    },
+    /// A PostgreSQL URL that does not parse, or a server that cannot be reached or
+    /// refuses the connection (within the connect timeout).
+    #[cfg(feature = "postgres")]
+    #[error("{path}: cannot connect to the PostgreSQL server ({what}): {why}")]
+    Connect {
+        /// The URL (without its password).
+        path: PathBuf,
+        /// What was tried.
+        what: String,
+        /// The client's error.
+        why: String,
+    },
+    /// A failure of the PostgreSQL server while reading or writing.
+    #[cfg(feature = "postgres")]
+    #[error("{path}: {what}: {source}")]
+    Postgres {
+        /// The URL (without its password).
+        path: PathBuf,
+        /// What was being done.
+        what: String,
+        /// The client's error.
+        source: postgres::Error,
+    },
     /// The database path cannot be inspected.
     #[error("{path}: {source}")]
     Io {
@@ -110,7 +179,12 @@ impl RecordError {
     /// assert!(e.is_bad_input());
     /// ```
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, RecordError::Sqlite { .. } | RecordError::Io { .. })
+        match self {
+            RecordError::Sqlite { .. } | RecordError::Io { .. } => false,
+            #[cfg(feature = "postgres")]
+            RecordError::Postgres { .. } => false,
+            _ => true,
+        }
     }
 }
 

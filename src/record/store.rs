@@ -1,8 +1,8 @@
 //! The record's SQLite database: schema versions and their migrations, WAL and a
 //! busy timeout, one transaction a record.
 
-use super::{Identity, Record, RecordError, Summary};
-use crate::drift::Estimates;
+use super::rows::{record_from, run_values, N_RUN_COLUMNS, RUN_COLUMNS};
+use super::{Deployment, Record, RecordError, Summary};
 use crate::io::provenance::RunInput;
 use rusqlite::{params, Connection, OpenFlags, OptionalExtension, TransactionBehavior};
 use std::path::{Path, PathBuf};
@@ -37,8 +37,20 @@ ALTER TABLE runs ADD COLUMN as_found_json TEXT;
 ALTER TABLE runs ADD COLUMN drift_json TEXT;
 ";
 
+/// Version 2 → 3: a monotonic insert sequence for the runs (records made in the same
+/// second keep the order they were made in) and for each run's files (the order they
+/// were recorded in; SQLite's implicit rowid may change under VACUUM). Existing rows
+/// keep their insertion order, their rowid.
+const MIGRATE_V3: &str = "
+ALTER TABLE runs ADD COLUMN seq INTEGER;
+UPDATE runs SET seq = rowid;
+CREATE UNIQUE INDEX runs_by_seq ON runs (seq);
+ALTER TABLE files ADD COLUMN idx INTEGER;
+UPDATE files SET idx = rowid;
+";
+
 /// The migrations: entry k takes a database from version k to k + 1 (entry 0 makes one).
-const MIGRATIONS: [&str; 2] = [SCHEMA_V1, MIGRATE_V2];
+const MIGRATIONS: [&str; 3] = [SCHEMA_V1, MIGRATE_V2, MIGRATE_V3];
 
 /// The schema version this build writes.
 pub const CURRENT_VERSION: i64 = MIGRATIONS.len() as i64;
@@ -46,30 +58,13 @@ pub const CURRENT_VERSION: i64 = MIGRATIONS.len() as i64;
 /// How long a writer waits for another's lock before it gives up.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// A deployment: the record whose table is on the controller since `deployed_utc`.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Deployment {
-    /// The record.
-    pub run_id: String,
-    /// When it was marked deployed (UTC, ISO 8601).
-    pub deployed_utc: String,
-    /// Who marked it.
-    pub operator: Option<String>,
-}
-
-/// A record database, open.
-pub struct Store {
+/// A record database in an SQLite file, open.
+pub(super) struct Sqlite {
     conn: Connection,
     path: PathBuf,
 }
 
-/// The run columns a record is read from, in order.
-const RUN_COLUMNS: &str = "run_id, kind, rig_id, instrument_id, instrument_serial, \
-    instrument_certificate, operator, measured, conditions, recorded_utc, command, \
-    dockcal_version, git_commit, log_json, problem_json, model, loss, terms, \
-    covariance_json, verification_json, as_found_json, drift_json";
-
-impl Store {
+impl Sqlite {
     /// Opens the database at `path`, making it (and its schema) when there is none, and
     /// migrating an earlier schema. A file that is not SQLite, another program's SQLite
     /// database, or a corrupt one is refused and left as it was.
@@ -81,13 +76,13 @@ impl Store {
     /// std::fs::write(dir.path().join("x.db"), "not a database").unwrap();
     /// assert!(dockcal::record::Store::open(&dir.path().join("x.db")).is_err());
     /// ```
-    pub fn open(path: &Path) -> Result<Store, RecordError> {
+    pub fn open(path: &Path) -> Result<Sqlite, RecordError> {
         let existing = check_file(path)?;
         let flags = OpenFlags::SQLITE_OPEN_READ_WRITE
             | OpenFlags::SQLITE_OPEN_CREATE
             | OpenFlags::SQLITE_OPEN_NO_MUTEX;
         let conn = Connection::open_with_flags(path, flags).map_err(|e| corrupt(path, e))?;
-        let mut s = Store {
+        let mut s = Sqlite {
             conn,
             path: path.to_path_buf(),
         };
@@ -211,11 +206,17 @@ impl Store {
             .transaction_with_behavior(TransactionBehavior::Immediate)
             .map_err(err)?;
         insert_run(&tx, r).map_err(err)?;
-        test_pause();
-        for f in &r.files {
+        super::test_pause();
+        for (k, f) in r.files.iter().enumerate() {
             tx.execute(
-                "INSERT INTO files (run_id, path, sha256, bytes) VALUES (?1, ?2, ?3, ?4)",
-                params![r.run_id, f.path, f.sha256, f.bytes.map(|b| b as i64)],
+                "INSERT INTO files (run_id, idx, path, sha256, bytes) VALUES (?1, ?2, ?3, ?4, ?5)",
+                params![
+                    r.run_id,
+                    k as i64,
+                    f.path,
+                    f.sha256,
+                    f.bytes.map(|b| b as i64)
+                ],
             )
             .map_err(err)?;
         }
@@ -226,12 +227,13 @@ impl Store {
     pub fn get(&self, run_id: &str) -> Result<Record, RecordError> {
         let id = self.resolve(run_id)?;
         let sql = format!("SELECT {RUN_COLUMNS} FROM runs WHERE run_id = ?1");
-        let mut r = self
+        let cols = self
             .conn
-            .query_row(&sql, params![id], row_to_record)
+            .query_row(&sql, params![id], |row| {
+                (0..N_RUN_COLUMNS).map(|k| row.get(k)).collect()
+            })
             .map_err(|e| self.sql("reading a record", e))?;
-        self.fill(&mut r)?;
-        Ok(r.record)
+        record_from(&self.path, cols, self.estimates(&id)?, self.files(&id)?)
     }
 
     /// The run id a prefix names (exactly one record).
@@ -252,41 +254,6 @@ impl Store {
             path: self.path.clone(),
             what,
         }
-    }
-
-    /// Reads a record's JSON columns, estimates and files.
-    fn fill(&self, r: &mut RawRecord) -> Result<(), RecordError> {
-        let id = r.record.run_id.clone();
-        let json =
-            |col: &str, text: &Option<String>| -> Result<Option<serde_json::Value>, RecordError> {
-                text.as_deref()
-                    .map(serde_json::from_str)
-                    .transpose()
-                    .map_err(|e| RecordError::Json {
-                        path: self.path.clone(),
-                        run_id: id.clone(),
-                        column: col.to_string(),
-                        source: e,
-                    })
-            };
-        r.record.verification = json("verification_json", &r.verification)?;
-        r.record.as_found = json("as_found_json", &r.as_found)?;
-        r.record.drift = json("drift_json", &r.drift)?;
-        r.record.log = json("log_json", &r.log)?.and_then(|v| serde_json::from_value(v).ok());
-        r.record.problem =
-            json("problem_json", &r.problem)?.and_then(|v| serde_json::from_value(v).ok());
-        if let Some(cov) = json("covariance_json", &r.covariance)? {
-            let covariance = serde_json::from_value(cov).map_err(|e| RecordError::Json {
-                path: self.path.clone(),
-                run_id: id.clone(),
-                column: "covariance_json".into(),
-                source: e,
-            })?;
-            let terms = self.estimates(&id)?;
-            r.record.estimates = Some(Estimates { terms, covariance });
-        }
-        r.record.files = self.files(&id)?;
-        Ok(())
     }
 
     /// Every row of a query, each mapped by `map` (`what` names it in an error).
@@ -316,7 +283,7 @@ impl Store {
     }
 
     fn files(&self, id: &str) -> Result<Vec<RunInput>, RecordError> {
-        let sql = "SELECT path, sha256, bytes FROM files WHERE run_id = ?1 ORDER BY rowid";
+        let sql = "SELECT path, sha256, bytes FROM files WHERE run_id = ?1 ORDER BY idx";
         self.rows(sql, params![id], "reading files", |r| {
             Ok(RunInput {
                 path: r.get(0)?,
@@ -330,7 +297,7 @@ impl Store {
     pub fn list(&self, rig: Option<&str>) -> Result<Vec<Summary>, RecordError> {
         let deployed: Vec<String> = self.deployed_ids()?;
         let sql = "SELECT run_id, kind, rig_id, recorded_utc, measured, operator FROM runs \
-                   WHERE ?1 IS NULL OR rig_id = ?1 ORDER BY recorded_utc, run_id";
+                   WHERE ?1 IS NULL OR rig_id = ?1 ORDER BY seq";
         self.rows(sql, params![rig], "listing", |r| {
             let run_id: String = r.get(0)?;
             Ok(Summary {
@@ -345,54 +312,28 @@ impl Store {
         })
     }
 
-    /// Every record in full, oldest first (of one rig when `rig` is given).
-    pub fn all(&self, rig: Option<&str>) -> Result<Vec<Record>, RecordError> {
-        self.list(rig)?
-            .iter()
-            .map(|s| self.get(&s.run_id))
-            .collect()
-    }
-
-    /// The rig's latest record with estimates, other than `except`.
-    pub fn last_of_rig(&self, rig: &str, except: &str) -> Result<Option<Record>, RecordError> {
-        let id: Option<String> = self
-            .conn
+    /// The run id of the rig's latest record with estimates, other than `except`.
+    pub fn last_id_of_rig(&self, rig: &str, except: &str) -> Result<Option<String>, RecordError> {
+        self.conn
             .query_row(
                 "SELECT run_id FROM runs WHERE rig_id = ?1 AND run_id != ?2 \
-                 AND covariance_json IS NOT NULL ORDER BY recorded_utc DESC, run_id DESC LIMIT 1",
+                 AND covariance_json IS NOT NULL ORDER BY seq DESC LIMIT 1",
                 params![rig, except],
                 |r| r.get(0),
             )
             .optional()
-            .map_err(|e| self.sql("finding the last record", e))?;
-        id.map(|id| self.get(&id)).transpose()
+            .map_err(|e| self.sql("finding the last record", e))
     }
 
-    /// Marks the table of `run_id` as the one on the controller now.
-    pub fn deploy(
-        &mut self,
-        run_id: &str,
-        operator: Option<&str>,
-        utc: &str,
-    ) -> Result<Deployment, RecordError> {
-        let r = self.get(run_id)?;
-        if !r.files.iter().any(|f| f.path.ends_with(".csv")) {
-            return Err(self.missing(format!(
-                "run {} recorded no table (it was `{}`); only a record with a table can be deployed",
-                r.run_id, r.kind
-            )));
-        }
+    /// Records a deployment (of a run on record).
+    pub fn add_deployment(&mut self, d: &Deployment) -> Result<(), RecordError> {
         self.conn
             .execute(
                 "INSERT INTO deployments (run_id, deployed_utc, operator) VALUES (?1, ?2, ?3)",
-                params![r.run_id, utc, operator],
+                params![d.run_id, d.deployed_utc, d.operator],
             )
-            .map_err(|e| self.sql("recording the deployment", e))?;
-        Ok(Deployment {
-            run_id: r.run_id,
-            deployed_utc: utc.to_string(),
-            operator: operator.map(str::to_string),
-        })
+            .map(|_| ())
+            .map_err(|e| self.sql("recording the deployment", e))
     }
 
     /// The rig's deployment now (its latest), if any.
@@ -487,53 +428,16 @@ fn version_of(conn: &Connection) -> rusqlite::Result<i64> {
     .map(|v| v.unwrap_or(0))
 }
 
-/// The [`super::TEST_PAUSE_ENV`] test hook.
-fn test_pause() {
-    if let Some(ms) = std::env::var(super::TEST_PAUSE_ENV)
-        .ok()
-        .and_then(|v| v.parse::<u64>().ok())
-    {
-        std::thread::sleep(Duration::from_millis(ms));
-    }
-}
-
-fn to_json<T: serde::Serialize>(v: &Option<T>) -> Option<String> {
-    v.as_ref().and_then(|v| serde_json::to_string(v).ok())
-}
-
-/// The run row and its estimates.
+/// The run row (its insert sequence next) and its estimates.
 fn insert_run(tx: &rusqlite::Transaction, r: &Record) -> rusqlite::Result<()> {
-    let i = &r.identity;
-    let cov = r.estimates.as_ref().map(|e| &e.covariance);
+    let marks: Vec<String> = (1..=N_RUN_COLUMNS).map(|k| format!("?{k}")).collect();
     tx.execute(
         &format!(
-            "INSERT INTO runs ({RUN_COLUMNS}) VALUES \
-             (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22)"
+            "INSERT INTO runs ({RUN_COLUMNS}, seq) VALUES ({}, \
+             (SELECT coalesce(max(seq), 0) + 1 FROM runs))",
+            marks.join(", ")
         ),
-        params![
-            r.run_id,
-            r.kind,
-            i.rig_id,
-            i.instrument_id,
-            i.instrument_serial,
-            i.instrument_certificate,
-            i.operator,
-            r.measured,
-            r.conditions,
-            r.recorded_utc,
-            r.command,
-            r.dockcal_version,
-            r.git_commit,
-            to_json(&r.log),
-            to_json(&r.problem),
-            r.model,
-            r.loss,
-            r.terms,
-            to_json(&cov),
-            to_json(&r.verification),
-            to_json(&r.as_found),
-            to_json(&r.drift),
-        ],
+        rusqlite::params_from_iter(run_values(r)),
     )?;
     for (k, t) in r.estimates.iter().flat_map(|e| e.terms.iter()).enumerate() {
         tx.execute(
@@ -544,59 +448,10 @@ fn insert_run(tx: &rusqlite::Transaction, r: &Record) -> rusqlite::Result<()> {
     Ok(())
 }
 
-/// A record as read from its row, its JSON columns still text.
-struct RawRecord {
-    record: Record,
-    log: Option<String>,
-    problem: Option<String>,
-    covariance: Option<String>,
-    verification: Option<String>,
-    as_found: Option<String>,
-    drift: Option<String>,
-}
-
-fn row_to_record(row: &rusqlite::Row) -> rusqlite::Result<RawRecord> {
-    Ok(RawRecord {
-        record: Record {
-            run_id: row.get(0)?,
-            kind: row.get(1)?,
-            identity: Identity {
-                rig_id: row.get(2)?,
-                instrument_id: row.get(3)?,
-                instrument_serial: row.get(4)?,
-                instrument_certificate: row.get(5)?,
-                operator: row.get(6)?,
-            },
-            measured: row.get(7)?,
-            conditions: row.get(8)?,
-            recorded_utc: row.get(9)?,
-            command: row.get(10)?,
-            dockcal_version: row.get(11)?,
-            git_commit: row.get(12)?,
-            log: None,
-            problem: None,
-            model: row.get(15)?,
-            loss: row.get(16)?,
-            terms: row.get(17)?,
-            estimates: None,
-            files: Vec::new(),
-            verification: None,
-            as_found: None,
-            drift: None,
-        },
-        log: row.get(13)?,
-        problem: row.get(14)?,
-        covariance: row.get(18)?,
-        verification: row.get(19)?,
-        as_found: row.get(20)?,
-        drift: row.get(21)?,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::super::content::tests::sample_record;
-    use super::*;
+    use super::super::Store;
 
     #[test]
     fn records_round_trip_and_list_by_rig() {

@@ -42,6 +42,7 @@ mod pinned_fits;
 mod plan;
 mod readers;
 mod record;
+mod record_pg;
 mod report_figures;
 mod residual_stream;
 mod table_crate;

@@ -91,7 +91,7 @@ fn a_version_1_database_is_migrated() {
         .unwrap();
     }
     let mut s = Store::open(&db).unwrap();
-    assert_eq!((s.version().unwrap(), CURRENT_VERSION), (2, 2));
+    assert_eq!((s.version().unwrap(), CURRENT_VERSION), (3, 3));
     let r = s.get("20261101T000000Z-0000aaaa").unwrap();
     assert_eq!(r.identity.operator.as_deref(), Some("ann"));
     let e = r.estimates.unwrap();
@@ -101,7 +101,7 @@ fn a_version_1_database_is_migrated() {
     assert_eq!(s.deployed("rig-7").unwrap().unwrap().run_id, r.run_id);
     drop(s);
     // A second open finds the current version and changes nothing.
-    assert_eq!(Store::open(&db).unwrap().version().unwrap(), 2);
+    assert_eq!(Store::open(&db).unwrap().version().unwrap(), 3);
 }
 
 /// A problem file with the record's identities.
@@ -265,7 +265,9 @@ fn calibrate_records_and_history_answers() {
         .unwrap()
         .contains("<svg"));
     let o = h(&["export", "--format", "json"]);
-    let back: Vec<dockcal::record::Record> = serde_json::from_slice(&o.stdout).unwrap();
+    // Every figure's key names its unit; the export reads back to the records.
+    let back = dockcal::record::export::from_json(serde_json::from_slice(&o.stdout).unwrap());
+    let back = back.unwrap();
     assert_eq!(back, s.all(None).unwrap());
     let o = h(&["export", "--format", "csv"]);
     let csv = stdout(&o);

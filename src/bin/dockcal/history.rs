@@ -6,14 +6,15 @@ use anyhow::{Context, Result};
 use dockcal::drift::{compare, Drift, Estimates};
 use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{RunInput, GIT_COMMIT, VERSION};
-use dockcal::record::{Identity, Record, RecordError, Store, DB_ENV};
+use dockcal::record::{is_server_url, redacted, Identity, Record, RecordError, Store, DB_ENV};
 use std::path::{Path, PathBuf};
 
 /// The recording options of `run` and `calibrate`.
 #[derive(clap::Args, Clone, Default)]
 pub struct RecordArgs {
-    /// The record database (SQLite). Default: $DOCKCAL_DB, else dockcal.db beside the outputs.
-    #[arg(long, value_name = "PATH")]
+    /// The record database: an SQLite file, or postgres://user@host/db (a dockcal built
+    /// with the `postgres` feature). Default: $DOCKCAL_DB, else dockcal.db beside the outputs.
+    #[arg(long, value_name = "PATH|URL")]
     pub db: Option<PathBuf>,
     /// The operator's name, for the record.
     #[arg(long)]
@@ -49,6 +50,11 @@ fn record_error(e: RecordError) -> anyhow::Error {
 /// there must be dockcal's (a foreign or corrupt file is exit 2, untouched), and it must
 /// not be one of the run's files. Nothing is created yet.
 pub fn check_db(db: &Path, set: &OutputSet) -> Result<()> {
+    if is_server_url(db) {
+        // A server: reachable, and its database dockcal's (made or migrated now).
+        Store::open(db).map_err(record_error)?;
+        return Ok(());
+    }
     if set.is_declared(db) {
         return Err(crate::usage(format!(
             "--db {}: the record database cannot be one of the files this command writes",
@@ -144,12 +150,8 @@ pub fn record(
         as_found,
         drift: None,
     };
-    let not_recorded = || {
-        format!(
-            "the outputs are written; the record in {} was not",
-            db.display()
-        )
-    };
+    let shown = shown(db);
+    let not_recorded = || format!("the outputs are written; the record in {shown} was not");
     let mut store = Store::open(db)
         .map_err(record_error)
         .with_context(not_recorded)?;
@@ -165,10 +167,9 @@ pub fn record(
         .map_err(record_error)
         .with_context(not_recorded)?;
     crate::outln!(
-        "recorded run {} of rig {} in {}",
+        "recorded run {} of rig {} in {shown}",
         rec.run_id,
-        rec.identity.rig_id,
-        db.display()
+        rec.identity.rig_id
     );
     Ok(())
 }
@@ -178,12 +179,9 @@ fn drift_against(rec: &mut Record, prev: &Record) {
     let (Some(a), Some(b)) = (&prev.estimates, &rec.estimates) else {
         return;
     };
-    let hash = |r: &Record| r.log.as_ref().and_then(|l| l.sha256.clone());
-    if hash(prev).is_some() && hash(prev) == hash(rec) {
+    if let Some(why) = same_measurement(prev, rec) {
         crate::console::note(format_args!(
-            "no drift test against the rig's last record, run {}: it fitted the same log (SHA-256 {}), not an independent measurement",
-            prev.run_id,
-            hash(rec).unwrap_or_default()
+            "no drift test against the rig's last record: {why}, not an independent measurement"
         ));
         return;
     }
@@ -219,8 +217,9 @@ fn since(r: &Record) -> String {
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The record database. Default: $DOCKCAL_DB, else dockcal.db (where `dockcal run` records).
-    #[arg(long, value_name = "PATH", global = true)]
+    /// The record database (a file, or postgres://user@host/db). Default: $DOCKCAL_DB,
+    /// else dockcal.db (where `dockcal run` records).
+    #[arg(long, value_name = "PATH|URL", global = true)]
     db: Option<PathBuf>,
     #[command(subcommand)]
     command: HistoryCommand,
@@ -276,9 +275,15 @@ enum ExportFormat {
     Json,
 }
 
-/// An existing database (history never makes one).
+/// A database location as it may be shown (a URL without its password).
+fn shown(db: &Path) -> String {
+    redacted(&db.display().to_string())
+}
+
+/// An existing database (history never makes a file; a server's database gets the
+/// schema when it has none).
 fn open_existing(db: &Path) -> Result<Store> {
-    if std::fs::symlink_metadata(db).is_err() {
+    if !is_server_url(db) && std::fs::symlink_metadata(db).is_err() {
         return Err(crate::usage(format!(
             "{}: no record database there (give --db PATH or set {DB_ENV}; `dockcal run --out DIR` records into dockcal.db beside DIR)",
             db.display()
@@ -431,11 +436,35 @@ fn compare_runs(store: &Store, a: &str, b: &str) -> Result<()> {
             ra.run_id, rb.run_id, ra.identity.rig_id, rb.identity.rig_id
         ));
     }
+    if let Some(why) = same_measurement(&ra, &rb) {
+        let words =
+            format!("{why}: no drift test possible (it needs two independent measurements)");
+        crate::console::document(&serde_json::json!({
+            "a": ra.run_id, "b": rb.run_id, "drift_test": null, "why": words,
+        }));
+        crate::outln!("{words}");
+        return Ok(());
+    }
     let d = compare(estimates(store, &ra)?, estimates(store, &rb)?)
         .map_err(|e| crate::usage(format!("runs {} and {}: {e}", ra.run_id, rb.run_id)))?;
     crate::console::document(&d);
     print_drift(&d, &ra, &rb);
     Ok(())
+}
+
+/// Why two records are one measurement (one run, or one log by its SHA-256), if they are.
+fn same_measurement(a: &Record, b: &Record) -> Option<String> {
+    if a.run_id == b.run_id {
+        return Some(format!("run {} against itself: same log", a.run_id));
+    }
+    let hash = |r: &Record| r.log.as_ref().and_then(|l| l.sha256.clone());
+    match (hash(a), hash(b)) {
+        (Some(x), Some(y)) if x == y => Some(format!(
+            "runs {} and {} fitted the same log (SHA-256 {x})",
+            a.run_id, b.run_id
+        )),
+        _ => None,
+    }
 }
 
 fn print_drift(d: &Drift, a: &Record, b: &Record) {
@@ -484,7 +513,7 @@ fn trend(
     if rigs.len() > 1 {
         return Err(crate::usage(format!(
             "{}: records of {} rigs ({}); name one with --rig",
-            db.display(),
+            shown(db),
             rigs.len(),
             rigs.join(", ")
         )));
@@ -522,7 +551,7 @@ fn trend(
     if points.is_empty() {
         return Err(crate::usage(format!(
             "{}: no record holds the term `{term}`",
-            db.display()
+            shown(db)
         )));
     }
     crate::console::document(
@@ -558,13 +587,14 @@ fn export(
     out: Option<&Path>,
 ) -> Result<()> {
     let records = store.all(rig).map_err(record_error)?;
+    let json = dockcal::record::export::to_json(&records);
     let text = match format {
-        ExportFormat::Json => serde_json::to_string_pretty(&records)?,
+        ExportFormat::Json => serde_json::to_string_pretty(&json)?,
         ExportFormat::Csv => export_csv(db, &records),
     };
     match out {
         None => {
-            crate::console::document(&records);
+            crate::console::document(&json);
             crate::out!("{text}");
         }
         Some(p) => {
@@ -630,6 +660,6 @@ fn export_csv(db: &Path, records: &[Record]) -> String {
     format!(
         "# made by: dockcal {} (git {GIT_COMMIT}), history export of {}\n{body}",
         VERSION,
-        db.display()
+        shown(db)
     )
 }
