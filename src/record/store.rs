@@ -40,11 +40,13 @@ ALTER TABLE runs ADD COLUMN drift_json TEXT;
 /// Version 2 → 3: a monotonic insert sequence for the runs (records made in the same
 /// second keep the order they were made in) and for each run's files (the order they
 /// were recorded in; SQLite's implicit rowid may change under VACUUM). Existing rows
-/// keep their insertion order, their rowid.
+/// keep their insertion order, their rowid. `runs_listing` covers `list`, so that it
+/// reads the index and not the records (10,000 records: about 64 MB).
 const MIGRATE_V3: &str = "
 ALTER TABLE runs ADD COLUMN seq INTEGER;
 UPDATE runs SET seq = rowid;
 CREATE UNIQUE INDEX runs_by_seq ON runs (seq);
+CREATE INDEX runs_listing ON runs (seq, run_id, kind, rig_id, recorded_utc, measured, operator);
 ALTER TABLE files ADD COLUMN idx INTEGER;
 UPDATE files SET idx = rowid;
 ";

@@ -333,18 +333,17 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 fn list(store: &Store, rig: Option<&str>) -> Result<()> {
+    use std::fmt::Write;
     let rows = store.list(rig).map_err(record_error)?;
     crate::console::document(&rows);
-    crate::outln!(
-        "  {:<26} {:<9} {:<20} {:<20} {:<12} operator",
-        "run",
-        "kind",
-        "rig",
-        "recorded_utc",
-        "measured"
+    // One write for the whole listing (10,000 records: one line each).
+    let mut text = format!(
+        "  {:<26} {:<9} {:<20} {:<20} {:<12} operator\n",
+        "run", "kind", "rig", "recorded_utc", "measured"
     );
     for s in &rows {
-        crate::outln!(
+        let _ = writeln!(
+            text,
             "{} {:<26} {:<9} {:<20} {:<20} {:<12} {}",
             if s.deployed { "*" } else { " " },
             s.run_id,
@@ -356,7 +355,8 @@ fn list(store: &Store, rig: Option<&str>) -> Result<()> {
         );
     }
     let plural = if rows.len() == 1 { "" } else { "s" };
-    crate::outln!("{} record{plural}", rows.len());
+    let _ = writeln!(text, "{} record{plural}", rows.len());
+    crate::out!("{text}");
     Ok(())
 }
 
