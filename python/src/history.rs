@@ -5,7 +5,7 @@
 
 use crate::errors::chain;
 use crate::errors::{DockcalError, InputError};
-use dockcal::record::{compare_runs, open_existing, RecordError, Store};
+use dockcal::record::{compare_runs, open_existing, same_measurement, RecordError, Store};
 use pyo3::prelude::*;
 use pyo3::PyErr;
 use serde::Serialize;
@@ -75,7 +75,19 @@ impl History {
 
     /// `history compare A B`: the drift test of B against A.
     fn compare_json(&self, py: Python<'_>, a: String, b: String) -> PyResult<String> {
-        self.with(py, |s| compare_runs(s, &a, &b).map(|(_, _, d)| d))
+        self.with(py, |s| {
+            let (ra, rb, d) = compare_runs(s, &a, &b)?;
+            // As `dockcal history compare` says: one measurement cannot test drift.
+            match same_measurement(&ra, &rb) {
+                Some(why) => Err(RecordError::NotFound {
+                    path: s.path().to_path_buf(),
+                    what: format!(
+                        "{why}: no drift test possible (it needs two independent measurements)"
+                    ),
+                }),
+                None => Ok(d),
+            }
+        })
     }
 
     /// `history deploy RUN`: marks the table of RUN as the one now on the controller.

@@ -94,6 +94,14 @@ def test_unknown_run_raises_the_clis_message(db):
         dockcal.History(path).compare("x", "y")
 
 
+def test_a_run_against_itself_is_no_drift_test_as_in_the_cli(db):
+    path, ids = db
+    with pytest.raises(dockcal.InputError, match="no drift test possible"):
+        dockcal.History(path).compare(ids["l1"], ids["l1"])
+    r = run_cli("history", "--db", path, "compare", ids["l1"], ids["l1"])
+    assert "no drift test possible" in r.stdout, r.stdout
+
+
 def test_missing_or_foreign_database(tmp_path):
     with pytest.raises(dockcal.InputError) as e:
         dockcal.History(tmp_path / "none.db")

@@ -7,16 +7,26 @@
 //! it found (every estimate with the full covariance, the terms and loss), what it
 //! wrote (each committed file with its SHA-256) and the verification's figures.
 //! [`Store`] keeps records in one database file (`store.rs`: schema versions and
-//! migrations, WAL, a busy timeout, one transaction a record). The drift test
-//! between two records is [`crate::drift`]'s.
+//! migrations, WAL, a busy timeout, one transaction a record) or, with the `postgres`
+//! feature, in a PostgreSQL server shared by a lab's rigs and stations (`pg.rs`: the
+//! same schema and versions, one transaction a record). The drift test between two
+//! records is [`crate::drift`]'s.
 //!
 //! This module converts between the database and these types, and builds a
 //! record from the typed results ([`content`]); it computes nothing of its own.
 
+mod backend;
 pub mod content;
+pub mod export;
+#[cfg(feature = "postgres")]
+mod pg;
+#[cfg(feature = "postgres")]
+pub use pg::pg_schema_v1;
+mod rows;
 mod store;
 
-pub use store::{Deployment, Store, CURRENT_VERSION, SCHEMA_V1};
+pub use backend::{is_server_url, Deployment, Store};
+pub use store::{CURRENT_VERSION, SCHEMA_V1};
 
 use crate::drift::{Drift, Estimates};
 use crate::io::provenance::RunInput;
@@ -31,6 +41,36 @@ pub const DB_ENV: &str = "DOCKCAL_DB";
 /// after its first rows, so that a test can kill the process mid-record. Never set it
 /// in production.
 pub const TEST_PAUSE_ENV: &str = "DOCKCAL_TEST_PAUSE_IN_RECORD_MS";
+
+/// The [`TEST_PAUSE_ENV`] test hook.
+fn test_pause() {
+    if let Some(ms) = std::env::var(TEST_PAUSE_ENV)
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
+}
+
+/// A database URL as it may be shown: its password (if any) replaced by `***`.
+///
+/// ```
+/// assert_eq!(dockcal::record::redacted("postgres://lab:pw@db1/rec"), "postgres://lab:***@db1/rec");
+/// assert_eq!(dockcal::record::redacted("postgres://lab@db1/rec"), "postgres://lab@db1/rec");
+/// ```
+pub fn redacted(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    let auth_end = rest.find(['/', '?']).unwrap_or(rest.len());
+    match rest[..auth_end].rfind('@') {
+        Some(at) => match rest[..at].split_once(':') {
+            Some((user, _)) => format!("{scheme}://{user}:***{}", &rest[at..]),
+            None => url.to_string(),
+        },
+        None => url.to_string(),
+    }
+}
 
 /// The record's errors.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +132,35 @@ pub enum RecordError {
         /// The parse error.
         source: serde_json::Error,
     },
+    /// A PostgreSQL URL given to a dockcal built without the `postgres` feature.
+    #[error("{path}: this dockcal was built without PostgreSQL support; rebuild it with `--features postgres` (cargo build/install), or give --db a file path for SQLite")]
+    NoPostgres {
+        /// The URL (without its password).
+        path: PathBuf,
+    },
+    /// A PostgreSQL URL that does not parse, or a server that cannot be reached or
+    /// refuses the connection (within the connect timeout).
+    #[cfg(feature = "postgres")]
+    #[error("{path}: cannot connect to the PostgreSQL server ({what}): {why}")]
+    Connect {
+        /// The URL (without its password).
+        path: PathBuf,
+        /// What was tried.
+        what: String,
+        /// The client's error.
+        why: String,
+    },
+    /// A failure of the PostgreSQL server while reading or writing.
+    #[cfg(feature = "postgres")]
+    #[error("{path}: {what}: {source}")]
+    Postgres {
+        /// The URL (without its password).
+        path: PathBuf,
+        /// What was being done.
+        what: String,
+        /// The client's error.
+        source: postgres::Error,
+    },
     /// The database path cannot be inspected.
     #[error("{path}: {source}")]
     Io {
@@ -110,7 +179,12 @@ impl RecordError {
     /// assert!(e.is_bad_input());
     /// ```
     pub fn is_bad_input(&self) -> bool {
-        !matches!(self, RecordError::Sqlite { .. } | RecordError::Io { .. })
+        match self {
+            RecordError::Sqlite { .. } | RecordError::Io { .. } => false,
+            #[cfg(feature = "postgres")]
+            RecordError::Postgres { .. } => false,
+            _ => true,
+        }
     }
 }
 
@@ -206,7 +280,7 @@ pub struct Summary {
 /// assert!(dockcal::record::open_existing(&db).is_ok());
 /// ```
 pub fn open_existing(path: &Path) -> Result<Store, RecordError> {
-    if std::fs::symlink_metadata(path).is_err() {
+    if !is_server_url(path) && std::fs::symlink_metadata(path).is_err() {
         return Err(RecordError::NotFound {
             path: path.to_path_buf(),
             what: format!(
@@ -246,6 +320,32 @@ pub fn compare_runs(
     let d = crate::drift::compare(&estimates(&ra)?, &estimates(&rb)?)
         .map_err(|e| missing(format!("runs {} and {}: {e}", ra.run_id, rb.run_id)))?;
     Ok((ra, rb, d))
+}
+
+/// Why two records are one measurement (one run, or one log by its SHA-256), if they
+/// are: then no drift test between them is possible.
+///
+/// ```
+/// use dockcal::record::{Identity, Record};
+/// let r: Record = serde_json::from_value(serde_json::json!({
+///     "run_id": "r1", "kind": "run", "identity": serde_json::to_value(Identity::default()).unwrap(),
+///     "recorded_utc": "2026-12-24T00:00:00Z", "command": "dockcal run",
+///     "dockcal_version": "0", "git_commit": "-", "files": [],
+/// })).unwrap();
+/// assert!(dockcal::record::same_measurement(&r, &r).unwrap().contains("against itself"));
+/// ```
+pub fn same_measurement(a: &Record, b: &Record) -> Option<String> {
+    if a.run_id == b.run_id {
+        return Some(format!("run {} against itself: same log", a.run_id));
+    }
+    let hash = |r: &Record| r.log.as_ref().and_then(|l| l.sha256.clone());
+    match (hash(a), hash(b)) {
+        (Some(x), Some(y)) if x == y => Some(format!(
+            "runs {} and {} fitted the same log (SHA-256 {x})",
+            a.run_id, b.run_id
+        )),
+        _ => None,
+    }
 }
 
 #[cfg(test)]

@@ -6,14 +6,15 @@ use anyhow::{Context, Result};
 use dockcal::drift::{compare, Drift};
 use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{RunInput, GIT_COMMIT, VERSION};
-use dockcal::record::{Identity, Record, RecordError, Store, DB_ENV};
+use dockcal::record::{is_server_url, redacted, Identity, Record, RecordError, Store, DB_ENV};
 use std::path::{Path, PathBuf};
 
 /// The recording options of `run` and `calibrate`.
 #[derive(clap::Args, Clone, Default)]
 pub struct RecordArgs {
-    /// The record database (SQLite). Default: $DOCKCAL_DB, else dockcal.db beside the outputs.
-    #[arg(long, value_name = "PATH")]
+    /// The record database: an SQLite file, or postgres://user@host/db (a dockcal built
+    /// with the `postgres` feature). Default: $DOCKCAL_DB, else dockcal.db beside the outputs.
+    #[arg(long, value_name = "PATH|URL")]
     pub db: Option<PathBuf>,
     /// The operator's name, for the record.
     #[arg(long)]
@@ -49,6 +50,11 @@ fn record_error(e: RecordError) -> anyhow::Error {
 /// there must be dockcal's (a foreign or corrupt file is exit 2, untouched), and it must
 /// not be one of the run's files. Nothing is created yet.
 pub fn check_db(db: &Path, set: &OutputSet) -> Result<()> {
+    if is_server_url(db) {
+        // A server: reachable, and its database dockcal's (made or migrated now).
+        Store::open(db).map_err(record_error)?;
+        return Ok(());
+    }
     if set.is_declared(db) {
         return Err(crate::usage(format!(
             "--db {}: the record database cannot be one of the files this command writes",
@@ -91,6 +97,29 @@ pub struct Recording<'a> {
     pub log: Option<RunInput>,
     pub problem: Option<RunInput>,
     pub log_path: &'a Path,
+}
+
+impl<'a> Recording<'a> {
+    /// A step's recording from the provenance its file carries: its run id, command
+    /// line, log and problem file as it recorded them.
+    pub fn of_provenance(
+        kind: &'static str,
+        prov: Option<&dockcal::io::provenance::Provenance>,
+        problem: &dockcal::io::Problem,
+        args: &'a RecordArgs,
+        log_path: &'a Path,
+    ) -> Self {
+        Recording {
+            kind,
+            run_id: prov.map_or(String::new(), |p| p.run_id.clone()),
+            command: prov.map_or(String::new(), |p| p.command.clone()),
+            identity: crate::run::identity(problem),
+            args,
+            log: prov.and_then(|p| p.log.clone()),
+            problem: prov.and_then(|p| p.problem.clone()),
+            log_path,
+        }
+    }
 }
 
 /// Records a committed calibration (and its table and verification) in `db`; compares
@@ -144,12 +173,8 @@ pub fn record(
         as_found,
         drift: None,
     };
-    let not_recorded = || {
-        format!(
-            "the outputs are written; the record in {} was not",
-            db.display()
-        )
-    };
+    let shown = shown(db);
+    let not_recorded = || format!("the outputs are written; the record in {shown} was not");
     let mut store = Store::open(db)
         .map_err(record_error)
         .with_context(not_recorded)?;
@@ -165,10 +190,9 @@ pub fn record(
         .map_err(record_error)
         .with_context(not_recorded)?;
     crate::outln!(
-        "recorded run {} of rig {} in {}",
+        "recorded run {} of rig {} in {shown}",
         rec.run_id,
-        rec.identity.rig_id,
-        db.display()
+        rec.identity.rig_id
     );
     Ok(())
 }
@@ -178,12 +202,9 @@ fn drift_against(rec: &mut Record, prev: &Record) {
     let (Some(a), Some(b)) = (&prev.estimates, &rec.estimates) else {
         return;
     };
-    let hash = |r: &Record| r.log.as_ref().and_then(|l| l.sha256.clone());
-    if hash(prev).is_some() && hash(prev) == hash(rec) {
+    if let Some(why) = dockcal::record::same_measurement(prev, rec) {
         crate::console::note(format_args!(
-            "no drift test against the rig's last record, run {}: it fitted the same log (SHA-256 {}), not an independent measurement",
-            prev.run_id,
-            hash(rec).unwrap_or_default()
+            "no drift test against the rig's last record: {why}, not an independent measurement"
         ));
         return;
     }
@@ -219,8 +240,9 @@ fn since(r: &Record) -> String {
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The record database. Default: $DOCKCAL_DB, else dockcal.db (where `dockcal run` records).
-    #[arg(long, value_name = "PATH", global = true)]
+    /// The record database (a file, or postgres://user@host/db). Default: $DOCKCAL_DB,
+    /// else dockcal.db (where `dockcal run` records).
+    #[arg(long, value_name = "PATH|URL", global = true)]
     db: Option<PathBuf>,
     #[command(subcommand)]
     command: HistoryCommand,
@@ -276,7 +298,13 @@ enum ExportFormat {
     Json,
 }
 
-/// An existing database (history never makes one).
+/// A database location as it may be shown (a URL without its password).
+fn shown(db: &Path) -> String {
+    redacted(&db.display().to_string())
+}
+
+/// An existing database (history never makes a file; a server's database gets the
+/// schema when it has none).
 fn open_existing(db: &Path) -> Result<Store> {
     dockcal::record::open_existing(db).map_err(record_error)
 }
@@ -322,18 +350,17 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 fn list(store: &Store, rig: Option<&str>) -> Result<()> {
+    use std::fmt::Write;
     let rows = store.list(rig).map_err(record_error)?;
     crate::console::document(&rows);
-    crate::outln!(
-        "  {:<26} {:<9} {:<20} {:<20} {:<12} operator",
-        "run",
-        "kind",
-        "rig",
-        "recorded_utc",
-        "measured"
+    // One write for the whole listing (10,000 records: one line each).
+    let mut text = format!(
+        "  {:<26} {:<9} {:<20} {:<20} {:<12} operator\n",
+        "run", "kind", "rig", "recorded_utc", "measured"
     );
     for s in &rows {
-        crate::outln!(
+        let _ = writeln!(
+            text,
             "{} {:<26} {:<9} {:<20} {:<20} {:<12} {}",
             if s.deployed { "*" } else { " " },
             s.run_id,
@@ -345,7 +372,8 @@ fn list(store: &Store, rig: Option<&str>) -> Result<()> {
         );
     }
     let plural = if rows.len() == 1 { "" } else { "s" };
-    crate::outln!("{} record{plural}", rows.len());
+    let _ = writeln!(text, "{} record{plural}", rows.len());
+    crate::out!("{text}");
     Ok(())
 }
 
@@ -413,6 +441,15 @@ fn compare_runs(store: &Store, a: &str, b: &str) -> Result<()> {
             ra.run_id, rb.run_id, ra.identity.rig_id, rb.identity.rig_id
         ));
     }
+    if let Some(why) = dockcal::record::same_measurement(&ra, &rb) {
+        let words =
+            format!("{why}: no drift test possible (it needs two independent measurements)");
+        crate::console::document(&serde_json::json!({
+            "a": ra.run_id, "b": rb.run_id, "drift_test": null, "why": words,
+        }));
+        crate::outln!("{words}");
+        return Ok(());
+    }
     crate::console::document(&d);
     print_drift(&d, &ra, &rb);
     Ok(())
@@ -464,7 +501,7 @@ fn trend(
     if rigs.len() > 1 {
         return Err(crate::usage(format!(
             "{}: records of {} rigs ({}); name one with --rig",
-            db.display(),
+            shown(db),
             rigs.len(),
             rigs.join(", ")
         )));
@@ -502,7 +539,7 @@ fn trend(
     if points.is_empty() {
         return Err(crate::usage(format!(
             "{}: no record holds the term `{term}`",
-            db.display()
+            shown(db)
         )));
     }
     crate::console::document(
@@ -538,13 +575,14 @@ fn export(
     out: Option<&Path>,
 ) -> Result<()> {
     let records = store.all(rig).map_err(record_error)?;
+    let json = dockcal::record::export::to_json(&records);
     let text = match format {
-        ExportFormat::Json => serde_json::to_string_pretty(&records)?,
+        ExportFormat::Json => serde_json::to_string_pretty(&json)?,
         ExportFormat::Csv => export_csv(db, &records),
     };
     match out {
         None => {
-            crate::console::document(&records);
+            crate::console::document(&json);
             crate::out!("{text}");
         }
         Some(p) => {
@@ -610,6 +648,6 @@ fn export_csv(db: &Path, records: &[Record]) -> String {
     format!(
         "# made by: dockcal {} (git {GIT_COMMIT}), history export of {}\n{body}",
         VERSION,
-        db.display()
+        shown(db)
     )
 }
