@@ -435,20 +435,7 @@ pub fn run(a: Args) -> Result<u8> {
     out.stage(&a.out, json.into_bytes())?;
     let mut rep = file.report;
     rep.residual_stats = kept;
-    let plot = match &a.plot {
-        Some(_) => Some(residual_plot(&rep, ResidualSource::of(&rep, &rows)?)?),
-        None => None,
-    };
-    if let (Some(p), Some(kept)) = (&a.residuals, rep.residual_stats.take()) {
-        // Written straight into the temporary at the commit, row by row.
-        let write = move |w: &mut dyn std::io::Write| {
-            dockcal::io::residuals::write_residuals_csv(w, kept.iter(&rows))
-        };
-        out.stage_stream(p, Box::new(write))?;
-    }
-    if let (Some(p), Some(svg)) = (&a.plot, plot) {
-        out.stage(p, svg.into_bytes())?;
-    }
+    stage_residuals(&a, &mut out, &mut rep, rows)?;
     let paths: Vec<PathBuf> = targets.iter().map(|p| p.to_path_buf()).collect();
     let hashes = crate::history::staged_hashes(&out, &paths);
     let written = out.commit()?;
@@ -457,19 +444,35 @@ pub fn run(a: Args) -> Result<u8> {
     }
     if let (Some(db), Some(problem)) = (db, &problem) {
         let prov = file.provenance.as_ref();
-        let r = crate::history::Recording {
-            kind: "calibrate",
-            run_id: prov.map_or(String::new(), |p| p.run_id.clone()),
-            command: prov.map_or(String::new(), |p| p.command.clone()),
-            identity: crate::run::identity(problem),
-            args: &a.rec,
-            log: prov.and_then(|p| p.log.clone()),
-            problem: prov.and_then(|p| p.problem.clone()),
-            log_path: &a.log,
-        };
+        let r =
+            crate::history::Recording::of_provenance("calibrate", prov, problem, &a.rec, &a.log);
         crate::history::record(&db, r, &rep, None, None, hashes, &written)?;
     }
     Ok(0)
+}
+
+/// The residual file (streamed into its temporary at the commit, row by row) and the
+/// residual plot, staged when asked for.
+fn stage_residuals(
+    a: &Args,
+    out: &mut OutputSet,
+    rep: &mut CalibrationReport,
+    rows: LogRows,
+) -> Result<()> {
+    let plot = match &a.plot {
+        Some(_) => Some(residual_plot(rep, ResidualSource::of(rep, &rows)?)?),
+        None => None,
+    };
+    if let (Some(p), Some(kept)) = (&a.residuals, rep.residual_stats.take()) {
+        let write = move |w: &mut dyn std::io::Write| {
+            dockcal::io::residuals::write_residuals_csv(w, kept.iter(&rows))
+        };
+        out.stage_stream(p, Box::new(write))?;
+    }
+    if let (Some(p), Some(svg)) = (&a.plot, plot) {
+        out.stage(p, svg.into_bytes())?;
+    }
+    Ok(())
 }
 
 /// `--record`'s database, checked before the fit (`None` without `--record`).

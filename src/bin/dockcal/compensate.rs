@@ -580,8 +580,13 @@ fn measured_check(
     Ok(m)
 }
 
-pub fn run_verify(a: VerifyArgs) -> Result<()> {
-    let (jp, sp) = (a.out.join("verify.json"), a.out.join("verify_heatmaps.svg"));
+/// `verify`'s output set (its inputs declared and checked), problem and, with
+/// `--record`, its record database (checked before the work).
+fn verify_outputs(
+    a: &VerifyArgs,
+    jp: &Path,
+    sp: &Path,
+) -> Result<(OutputSet, Problem, Option<PathBuf>)> {
     let side = (
         a.table.with_extension("json"),
         a.table.with_extension("h"),
@@ -596,7 +601,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         &a.problem,
     ];
     inputs.extend(a.log.as_deref());
-    let mut set = crate::outputs(&inputs, &[&jp, &sp])?;
+    let mut set = crate::outputs(&inputs, &[jp, sp])?;
     let problem = Problem::load(&a.problem)?;
     crate::more_inputs(&mut set, crate::problem_inputs(&problem))?;
     let db = a.record.then(|| {
@@ -606,6 +611,12 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     if let Some(db) = &db {
         crate::history::check_db(db, &set)?;
     }
+    Ok((set, problem, db))
+}
+
+pub fn run_verify(a: VerifyArgs) -> Result<()> {
+    let (jp, sp) = (a.out.join("verify.json"), a.out.join("verify_heatmaps.svg"));
+    let (mut set, problem, db) = verify_outputs(&a, &jp, &sp)?;
     let (table, table_side) = check_table(&a.table)?;
     let cal_file = read_calibration_file(&a.calibration)?;
     let cal = &cal_file.report;
@@ -663,19 +674,13 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
             .and_then(|s| s.run_id)
             .or_else(|| cal_file.provenance.as_ref().map(|p| p.run_id.clone()));
         let figures = verify_record(&file, verified_run);
+        // The calibration's own log (in the provenance): a verification is no new
+        // calibration, and the drift test against the run it verifies is skipped as the
+        // same log.
+        let log_path = a.log.as_deref().unwrap_or(&a.calibration);
         let prov = file.provenance.as_ref();
-        let r = crate::history::Recording {
-            kind: "verify",
-            run_id: prov.map_or(String::new(), |p| p.run_id.clone()),
-            command: prov.map_or(String::new(), |p| p.command.clone()),
-            identity: crate::run::identity(&problem),
-            args: &a.rec,
-            // The calibration's own log: a verification is no new calibration, and the
-            // drift test against the run it verifies is skipped as the same log.
-            log: prov.and_then(|p| p.log.clone()),
-            problem: prov.and_then(|p| p.problem.clone()),
-            log_path: a.log.as_deref().unwrap_or(&a.calibration),
-        };
+        let r =
+            crate::history::Recording::of_provenance("verify", prov, &problem, &a.rec, log_path);
         crate::history::record(db, r, cal, figures.0, figures.1, hashes, &written)?;
     }
     Ok(())

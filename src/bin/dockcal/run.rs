@@ -11,6 +11,7 @@ use crate::compensate::{
 use anyhow::{Context, Result};
 use dockcal::calibrate::CalibrationReport;
 use dockcal::compensate::SolveRecord;
+use dockcal::io::log::RigLog;
 use dockcal::io::output::OutputSet;
 use dockcal::io::provenance::{Provenance, RunInput, GIT_COMMIT};
 use dockcal::io::results::{CalibrationFile, VerifyFile};
@@ -304,48 +305,10 @@ pub fn run(a: Args) -> Result<u8> {
         crate::console::note(&n);
         notes.push(n);
     }
-    crate::outln!("== calibrate {}", log.display());
-    // The log's hash for the provenance is taken as it is read.
-    let (data, log_input) = read_rows(&log, &a.fit)?;
-    let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {command}"));
-    provenance.log = Some(log_input);
-    provenance.problem = Some(RunInput::of_file(&problem.path));
-    let inputs = Inputs {
-        problem: &problem,
-        log: &data.rows,
-        skipped_rows: data.skipped.len(),
-        provenance,
+    let (data, mut art) = match fit(&a, &log, &f, &problem, &set, &command)? {
+        Ok(fitted) => fitted,
+        Err(code) => return Ok(code),
     };
-    let pipeline = dockcal::pipeline::Settings {
-        calibration: a
-            .fit
-            .settings(&fit_context(&problem))
-            .map_err(|e| crate::usage(format!("{e:#}")))?,
-        compensation: Some(settings(&problem, &a.comp)?),
-    };
-    let mut observer = Cli::fitting(a.fit.verbose);
-    observer.run_loss_note = Some(a.fit.loss.is_none());
-    observer.show_solves = a.comp.show_solves;
-    let mut art = match dockcal::pipeline::run(inputs, &pipeline, &mut observer) {
-        Ok(art) => art,
-        Err(PipelineError::Undetermined(_)) => {
-            eprintln!(
-                "error: {}: the log cannot determine the parameters; nothing written",
-                log.display()
-            );
-            return Ok(EXIT_UNDETERMINED);
-        }
-        Err(e) => {
-            let e = pipeline_error(e);
-            return Err(
-                match e.downcast_ref::<dockcal::calibrate::CalibrationError>() {
-                    Some(_) => e.context(format!("calibrating {}", log.display())),
-                    None => e.context(format!("compensating {}", f.cal.display())),
-                },
-            );
-        }
-    };
-    drop(observer);
     // The residual rows are read from the fit's compact statistics with the log's rows
     // (taken out, so that no copy of the report copies them).
     let kept = art.calibration.residual_stats.take();
@@ -380,20 +343,85 @@ pub fn run(a: Args) -> Result<u8> {
     let written = set.commit()?;
     summary(v, &written);
     if let Some(db) = &db {
-        let r = crate::history::Recording {
-            kind: "run",
-            run_id: record.run_id.clone(),
-            command: record.command.clone(),
-            identity: identity(&problem),
-            args: &a.rec,
-            log: Some(record.log.clone()),
-            problem: Some(record.problem.clone()),
-            log_path: &log,
-        };
+        let r = recording(&record, &problem, &a, &log);
         let figures = serde_json::to_value(VerifiedBounds::from(v)).ok();
         crate::history::record(db, r, &art.calibration, figures, found, hashes, &written)?;
     }
     Ok(0)
+}
+
+/// The log read and fitted, and the table made and verified: the pipeline's work.
+/// `Err(exit code)` when the log cannot determine the parameters (nothing written).
+fn fit(
+    a: &Args,
+    log: &Path,
+    f: &RunFiles,
+    problem: &Problem,
+    set: &OutputSet,
+    command: &str,
+) -> Result<Result<(RigLog<dockcal::rig::LogRows>, RunArtifacts), u8>> {
+    crate::outln!("== calibrate {}", log.display());
+    // The log's hash for the provenance is taken as it is read.
+    let (data, log_input) = read_rows(log, &a.fit)?;
+    let mut provenance = Provenance::new(set.run_id(), &format!("dockcal {command}"));
+    provenance.log = Some(log_input);
+    provenance.problem = Some(RunInput::of_file(&problem.path));
+    let inputs = Inputs {
+        problem,
+        log: &data.rows,
+        skipped_rows: data.skipped.len(),
+        provenance,
+    };
+    let pipeline = dockcal::pipeline::Settings {
+        calibration: a
+            .fit
+            .settings(&fit_context(problem))
+            .map_err(|e| crate::usage(format!("{e:#}")))?,
+        compensation: Some(settings(problem, &a.comp)?),
+    };
+    let mut observer = Cli::fitting(a.fit.verbose);
+    observer.run_loss_note = Some(a.fit.loss.is_none());
+    observer.show_solves = a.comp.show_solves;
+    let art = match dockcal::pipeline::run(inputs, &pipeline, &mut observer) {
+        Ok(art) => art,
+        Err(PipelineError::Undetermined(_)) => {
+            eprintln!(
+                "error: {}: the log cannot determine the parameters; nothing written",
+                log.display()
+            );
+            return Ok(Err(EXIT_UNDETERMINED));
+        }
+        Err(e) => {
+            let e = pipeline_error(e);
+            return Err(
+                match e.downcast_ref::<dockcal::calibrate::CalibrationError>() {
+                    Some(_) => e.context(format!("calibrating {}", log.display())),
+                    None => e.context(format!("compensating {}", f.cal.display())),
+                },
+            );
+        }
+    };
+    drop(observer);
+    Ok(Ok((data, art)))
+}
+
+/// What the rig's record keeps of this run, beside its calibration and files.
+fn recording<'a>(
+    record: &RunRecord,
+    problem: &Problem,
+    a: &'a Args,
+    log: &'a Path,
+) -> crate::history::Recording<'a> {
+    crate::history::Recording {
+        kind: "run",
+        run_id: record.run_id.clone(),
+        command: record.command.clone(),
+        identity: identity(problem),
+        args: &a.rec,
+        log: Some(record.log.clone()),
+        problem: Some(record.problem.clone()),
+        log_path: log,
+    }
 }
 
 /// As found and as left: the rig's deployed table (the latest `history deploy` of this
