@@ -284,6 +284,9 @@ pub struct TermInputs {
     /// was formed from the stated noise alone (`None` when it is scaled by the
     /// residuals, which holds any lack of fit already).
     pub chi2_reduced: Option<f64>,
+    /// The degrees of freedom of that χ² (the lack of fit is estimated from it, so it
+    /// carries them; `INFINITY` when unknown).
+    pub chi2_dof: f64,
     /// The instrument's stated standard uncertainty of a reading (arcsec), when stated.
     pub instrument_u: Option<f64>,
 }
@@ -295,7 +298,7 @@ pub struct TermInputs {
 ///
 /// ```
 /// use dockcal::certificate::{term_budget, TermInputs};
-/// let b = term_budget(&TermInputs { sigma_fit: 1.0, dof_fit: 20.0, chi2_reduced: Some(2.0), instrument_u: Some(1.0) }).unwrap();
+/// let b = term_budget(&TermInputs { sigma_fit: 1.0, dof_fit: 20.0, chi2_reduced: Some(2.0), chi2_dof: 20.0, instrument_u: Some(1.0) }).unwrap();
 /// // 1 (fit) + 1 (lack of fit: √(2 − 1)) + 1 (instrument): u_c = √3.
 /// assert!((b.combined - 3f64.sqrt()).abs() < 1e-12);
 /// // ν_eff = 9 / (1/20 + 1/20) = 90.
@@ -316,7 +319,7 @@ pub fn term_budget(t: &TermInputs) -> Result<Budget, CertificateError> {
             evaluation: Evaluation::TypeA,
             distribution: Distribution::StudentT,
             u: t.sigma_fit * (r - 1.0).sqrt(),
-            dof: t.dof_fit,
+            dof: t.chi2_dof,
             note: format!("reduced χ² {r:.3} > 1: the excess, σ·√(χ²/ν − 1)"),
         },
         Some(r) => Component {
@@ -524,6 +527,7 @@ mod tests {
             sigma_fit: 0.8,
             dof_fit: 22.0,
             chi2_reduced: Some(0.9),
+            chi2_dof: 30.0,
             instrument_u: None,
         })
         .unwrap();
@@ -531,6 +535,24 @@ mod tests {
         assert!((b.dof_eff - 22.0).abs() < 1e-9);
         assert!((b.k95 - k95(22.0)).abs() < 1e-15);
         assert!((b.expanded_95 - 0.8 * k95(22.0)).abs() < 1e-12);
+    }
+
+    /// With the noise stated the fit's σ has ν = ∞, but the lack of fit is estimated
+    /// from the χ² on its 7 dof: ν_eff is finite. By hand: u_lof = 2·√(14 − 1) = 7.2111,
+    /// u_c² = 4 + 52 = 56, ν_eff = 56² / (52² / 7) = 8.2840.
+    #[test]
+    fn a_lack_of_fit_carries_the_chi2_dof() {
+        let b = term_budget(&TermInputs {
+            sigma_fit: 2.0,
+            dof_fit: f64::INFINITY,
+            chi2_reduced: Some(14.0),
+            chi2_dof: 7.0,
+            instrument_u: None,
+        })
+        .unwrap();
+        assert!((b.combined - 56f64.sqrt()).abs() < 1e-12);
+        assert!((b.dof_eff - 56.0 * 56.0 / (52.0 * 52.0 / 7.0)).abs() < 1e-9);
+        assert!(b.k95 > 2.2, "k95 {} at ν_eff {}", b.k95, b.dof_eff);
     }
 
     /// A measured result with a 1″ noise, a 0.3″ floor and a bound 0.5″ above: by hand

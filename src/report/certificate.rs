@@ -184,11 +184,15 @@ fn identification(f: &ReportFiles, ci: &CertificateInputs) -> String {
 
 /// The reduced χ² of the fit against the stated noise, when the covariance was formed
 /// from that noise alone (`InverseNormal`); `None` when it is scaled by the residuals.
-fn chi2_reduced(c: &CalibrationReport) -> Option<f64> {
+fn chi2_reduced(c: &CalibrationReport) -> Option<(f64, f64)> {
     if c.covariance_method != Some(CovarianceMethod::InverseNormal) {
         return None;
     }
-    if let Some(x) = c.chi2.as_ref().and_then(|x| x.chi2.map(|v| v / x.dof)) {
+    if let Some(x) = c
+        .chi2
+        .as_ref()
+        .and_then(|x| x.chi2.map(|v| (v / x.dof, x.dof)))
+    {
         return Some(x);
     }
     let (s, n) = c
@@ -196,18 +200,22 @@ fn chi2_reduced(c: &CalibrationReport) -> Option<f64> {
         .iter()
         .filter_map(|a| a.chi2.map(|v| (v, a.dof)))
         .fold((0.0, 0.0), |(s, n), (v, d)| (s + v, n + d));
-    (n > 0.0).then(|| s / n)
+    (n > 0.0).then(|| (s / n, n))
 }
 
-/// The instrument's stated standard uncertainty of a reading: the largest axis' noise.
+/// The instrument's stated standard uncertainty of a reading: the largest axis' noise,
+/// as the fit used it (a `--noise-arcsec` given to the fit overrides the problem file),
+/// else the problem file's.
 fn instrument_u(c: &CalibrationReport, ci: &CertificateInputs) -> Option<f64> {
-    ci.instrument_noise_arcsec
-        .map(|n| n.iter().cloned().fold(0.0, f64::max))
-        .or_else(|| {
-            c.instrument_noise_arcsec
-                .as_ref()
-                .map(|n| n.yaw.max(n.roll).max(n.pitch))
-        })
+    reading_noise(c, ci).map(|n| n.iter().cloned().fold(0.0, f64::max))
+}
+
+/// The stated noise of a reading per axis (arcsec): the fit's, else the problem file's.
+fn reading_noise(c: &CalibrationReport, ci: &CertificateInputs) -> Option<[f64; 3]> {
+    c.instrument_noise_arcsec
+        .as_ref()
+        .map(|n| [n.yaw, n.roll, n.pitch])
+        .or(ci.instrument_noise_arcsec)
 }
 
 fn results(c: &CalibrationReport, ci: &CertificateInputs) -> String {
@@ -232,7 +240,8 @@ fn results(c: &CalibrationReport, ci: &CertificateInputs) -> String {
         let b = match term_budget(&TermInputs {
             sigma_fit: sigma,
             dof_fit: dof,
-            chi2_reduced: chi,
+            chi2_reduced: chi.map(|c| c.0),
+            chi2_dof: chi.map_or(f64::INFINITY, |c| c.1),
             instrument_u: inst,
         }) {
             Ok(b) => b,
@@ -250,7 +259,8 @@ fn results(c: &CalibrationReport, ci: &CertificateInputs) -> String {
             .filter(|_| matches!(param, Param::Delta1 | Param::Delta2));
         let conformity = match tol {
             Some(t) => {
-                let d = decide(p.value_arcsec, b.expanded_k2, t);
+                // The guard band is the 95 % interval: U95 = k95·u_c, never below k = 2.
+                let d = decide(p.value_arcsec, b.expanded_k2.max(b.expanded_95), t);
                 decided.push((label, d, simple_acceptance(p.value_arcsec, t)));
                 format!("<b>{d}</b>")
             }
@@ -310,7 +320,7 @@ fn decision_rule(
         return "<div class=\"box\"><p><b>Decision rule:</b> none applied: no tolerance was read (the problem file's <code>nonorthogonality_tolerance_arcsec</code>), so no conformity is stated.</p></div>\n".into();
     };
     let mut h = format!(
-        "<div class=\"box\"><p><b>Decision rule</b> (ILAC-G8:09, guard band w = U at k = 2): against the tolerance |δ| ≤ {t:.1}″ of the problem file, a result is a <b>pass</b> when |x| + U ≤ {t:.1}″, a <b>fail</b> when |x| − U > {t:.1}″, and <b>conditional</b> (conditional pass or conditional fail, by which side of the limit the value lies) when the interval x ± U straddles the limit. For comparison, ILAC-G8:2019's simple acceptance (w = 0) accepts when |x| ≤ {t:.1}″.</p>\n<p><b>Conformity statement:</b> "
+        "<div class=\"box\"><p><b>Decision rule</b> (ILAC-G8:09, guard band w = U: the 95 % interval, U = max(k95, 2)·u_c, so that a low ν_eff widens it): against the tolerance |δ| ≤ {t:.1}″ of the problem file, a result is a <b>pass</b> when |x| + U ≤ {t:.1}″, a <b>fail</b> when |x| − U > {t:.1}″, and <b>conditional</b> (conditional pass or conditional fail, by which side of the limit the value lies) when the interval x ± U straddles the limit. For comparison, ILAC-G8:2019's simple acceptance (w = 0) accepts when |x| ≤ {t:.1}″.</p>\n<p><b>Conformity statement:</b> "
     );
     let parts: Vec<String> = decided
         .iter()
@@ -412,25 +422,13 @@ fn result_rows(
     if let Some(b) = left {
         rows.push(modelled("as left, predicted (this table)", b, true));
     }
-    let noise = ci.instrument_noise_arcsec.or_else(|| {
-        c.instrument_noise_arcsec
-            .as_ref()
-            .map(|n| [n.yaw, n.roll, n.pitch])
-    });
-    if let Some((m, _, from)) = measured {
+    if let Some((m, n, from)) = measured {
+        // A statistic of the readings (the worst of n, each with its reading noise), not
+        // an estimate of the rig's error: it gets no uncertainty budget (see below).
         rows.push(Row {
-            what: format!("as left, measured ({from})"),
+            what: format!("as left, measured ({from}): worst |reading error| of {n} readings, reading noise included"),
             values: m.worst_arcsec,
-            budgets: (0..3)
-                .map(|k| {
-                    budget(
-                        m.worst_arcsec[k],
-                        None,
-                        left.map(|b| b.after.worst_arcsec[k]),
-                        noise.map(|n| n[k]),
-                    )
-                })
-                .collect(),
+            budgets: vec![None, None, None],
         })
     }
     rows
@@ -477,14 +475,14 @@ fn found_left(f: &ReportFiles, c: &CalibrationReport, ci: &CertificateInputs) ->
                     b.k95
                 )),
                 None => h.push_str(&format!(
-                    "<td><b>{}</b></td><td>no budget</td><td>no budget</td>",
+                    "<td><b>{}</b></td><td>–</td><td>–</td>",
                     arcsec_text(r.values[k])
                 )),
             }
         }
         h.push_str("</tr>\n");
     }
-    h.push_str("</table>\n<p class=\"sub\">Budgets of these results (docs/MODEL.md §15.3): the calibration's uncertainty through the table, (95 % bound − value)/1.645, Type A on the fit's degrees of freedom; the table's interpolation floor, rectangular over ± the model-only worst |error| with the table (as left); the instrument's stated noise, Type B normal (measured). No tolerance is stated for these results: no conformity statement.</p>\n");
+    h.push_str("</table>\n<p class=\"sub\">Budgets of these results (docs/MODEL.md §15.3): the calibration's uncertainty through the table, (95 % bound − value)/1.645, Type A on the fit's degrees of freedom; the table's interpolation floor, rectangular over ± the model-only worst |error| with the table (as left); no budget for the measured row: the worst of N readings is biased up by about √(2 ln N) reading σ and is not the rig's error with the table (compare it with the predicted bound widened by that much noise; the RMS below, against the reading noise, says more). No tolerance is stated for these results: no conformity statement.</p>\n");
     if let Some((m, n, _)) = &measured {
         h.push_str(&format!(
             "<p>Measured residual error with the table (as left): worst |error| yaw {}″, roll {}″, pitch {}″; RMS yaw {}″, roll {}″, pitch {}″, over {n} rows.</p>\n",
