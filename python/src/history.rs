@@ -81,9 +81,7 @@ impl History {
             match same_measurement(&ra, &rb) {
                 Some(why) => Err(RecordError::NotFound {
                     path: s.path().to_path_buf(),
-                    what: format!(
-                        "{why}: no drift test possible (it needs two independent measurements)"
-                    ),
+                    what: format!("{why}: {}", dockcal::record::NO_DRIFT_TEST),
                 }),
                 None => Ok(d),
             }

@@ -322,6 +322,9 @@ pub fn compare_runs(
     Ok((ra, rb, d))
 }
 
+/// What is said of two records that are one measurement, after [`same_measurement`]'s why.
+pub const NO_DRIFT_TEST: &str = "no drift test possible (it needs two independent measurements)";
+
 /// Why two records are one measurement (one run, or one log by its SHA-256), if they
 /// are: then no drift test between them is possible.
 ///

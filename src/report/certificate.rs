@@ -386,28 +386,20 @@ fn result_rows(
 ) -> Vec<Row> {
     let dof = c.std_dof.unwrap_or(f64::INFINITY);
     let left = super::bounds(f);
-    let budget = |value: f64, bound: Option<f64>, floor: Option<f64>, noise: Option<f64>| {
-        compensated_budget(&CompensatedInputs {
-            value,
-            bound95: bound,
-            dof_fit: dof,
-            floor,
-            noise,
-        })
-        .ok()
-    };
     let modelled = |what: &str, b: &VerifiedBounds, floor: bool| Row {
         what: what.into(),
         values: b.after.worst_arcsec,
         budgets: (0..3)
             .map(|k| {
                 let w = b.after.worst_arcsec[k];
-                budget(
-                    w,
-                    b.confidence95_worst_arcsec.map(|x| x[k]),
-                    floor.then_some(w),
-                    None,
-                )
+                compensated_budget(&CompensatedInputs {
+                    value: w,
+                    bound95: b.confidence95_worst_arcsec.map(|x| x[k]),
+                    dof_fit: dof,
+                    floor: floor.then_some(w),
+                    noise: None,
+                })
+                .ok()
             })
             .collect(),
     };

@@ -442,8 +442,7 @@ fn compare_runs(store: &Store, a: &str, b: &str) -> Result<()> {
         ));
     }
     if let Some(why) = dockcal::record::same_measurement(&ra, &rb) {
-        let words =
-            format!("{why}: no drift test possible (it needs two independent measurements)");
+        let words = format!("{why}: {}", dockcal::record::NO_DRIFT_TEST);
         crate::console::document(&serde_json::json!({
             "a": ra.run_id, "b": rb.run_id, "drift_test": null, "why": words,
         }));
